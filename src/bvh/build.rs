@@ -1,0 +1,243 @@
+//! The GPU BVH builder: a linear BVH (Karras, HPG 2012) in six compute passes,
+//!
+//! | pass | file                      | reads                        | writes                |
+//! |------|---------------------------|------------------------------|-----------------------|
+//! | 1    | wgsl/bvh_bounds.wgsl      | positions                    | centroid_bounds       |
+//! | 2    | wgsl/bvh_morton.wgsl      | positions, centroid_bounds   | keys, values          |
+//! | 3    | wgsl/radix_sort.wgsl      | keys, values                 | keys, values (sorted) |
+//! | 4    | wgsl/bvh_hierarchy.wgsl   | keys                         | children, parents     |
+//! | 5    | wgsl/bvh_refit.wgsl       | positions, values, children, parents | boxes         |
+//! | 6    | wgsl/bvh_pack.wgsl        | positions, values, children, boxes | nodes, tris     |
+//!
+//! recorded into one command buffer. The CPU only sizes buffers and records dispatches.
+
+use super::sort::RadixSort;
+use super::types::{BvhInfo, BvhNode, TriAccel};
+use super::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/shared/bvh_build.wgsl `BuildParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct BuildParams {
+    num_tris: u32,
+    node_split: u32,
+    tri_split: u32,
+    pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<BuildParams>() == 16);
+
+/// Build settings, as `const` presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BuildOptions {
+    /// Cap on the bytes of one storage binding, below the device's own limit. Only tests
+    /// set it, to exercise the split of node and triangle arrays on small scenes.
+    pub max_binding_bytes: Option<u64>,
+}
+
+impl BuildOptions {
+    pub const fn default_preset() -> BuildOptions {
+        BuildOptions { max_binding_bytes: None }
+    }
+
+    /// Split bindings at `bytes` (for tests of the two-binding layout).
+    pub const fn with_binding_cap(bytes: u64) -> BuildOptions {
+        BuildOptions { max_binding_bytes: Some(bytes) }
+    }
+}
+
+impl Default for BuildOptions {
+    fn default() -> Self {
+        Self::default_preset()
+    }
+}
+
+const WG: u32 = 256;
+
+/// The compiled build kernels; make once, build many trees.
+pub struct BvhBuilder {
+    bounds: (Arc<Stage>, Kernel),
+    morton: (Arc<Stage>, Kernel),
+    sort: RadixSort,
+    hierarchy: (Arc<Stage>, Kernel),
+    refit: (Arc<Stage>, Kernel),
+    pack: (Arc<Stage>, Kernel, Kernel),
+}
+
+fn single(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<(Arc<Stage>, Kernel)> {
+    let s = Stage::new(gpu, file)?;
+    let k = s.kernel(gpu, entry);
+    Ok((s, k))
+}
+
+/// Elements of `elem` bytes that fit in one binding of `cap` bytes.
+fn per_binding(cap: u64, elem: u64) -> u64 {
+    cap / elem
+}
+
+impl BvhBuilder {
+    pub fn new(gpu: &Gpu) -> Result<BvhBuilder> {
+        let pack = Stage::new(gpu, "bvh_pack.wgsl")?;
+        Ok(BvhBuilder {
+            bounds: single(gpu, "bvh_bounds.wgsl", "centroid_bounds_main")?,
+            morton: single(gpu, "bvh_morton.wgsl", "morton_main")?,
+            sort: RadixSort::new(gpu)?,
+            hierarchy: single(gpu, "bvh_hierarchy.wgsl", "hierarchy_main")?,
+            refit: single(gpu, "bvh_refit.wgsl", "refit_main")?,
+            pack: (
+                pack.clone(),
+                pack.kernel(gpu, "pack_nodes_main"),
+                pack.kernel(gpu, "pack_tris_main"),
+            ),
+        })
+    }
+
+    /// Record and submit the build over `num_tris` triangles whose corners are in
+    /// `positions` (9 f32 per triangle). Returns without waiting; the tree is ready for any
+    /// later submission on the same queue.
+    pub fn build(
+        &self,
+        gpu: &Gpu,
+        positions: &wgpu::Buffer,
+        num_tris: u32,
+        opts: &BuildOptions,
+    ) -> Result<Bvh> {
+        let n = num_tris;
+        if n >= LEAF_LIMIT {
+            return Err(Error::Limits(format!(
+                "{n} triangles: the BVH indexes at most {} triangles",
+                LEAF_LIMIT - 1
+            )));
+        }
+        let cap = opts
+            .max_binding_bytes
+            .map_or(gpu.max_binding_bytes(), |c| c.min(gpu.max_binding_bytes()));
+        let num_nodes = n.saturating_sub(1).max(1);
+        let node_bytes = std::mem::size_of::<BvhNode>() as u64;
+        let tri_bytes = std::mem::size_of::<TriAccel>() as u64;
+        let node_split = per_binding(cap, node_bytes).min(num_nodes as u64) as u32;
+        let tri_split = per_binding(cap, tri_bytes).min(n as u64) as u32;
+        let nodes_rest = (num_nodes - node_split) as u64;
+        let tris_rest = (n - tri_split) as u64;
+        if nodes_rest * node_bytes > cap || tris_rest * tri_bytes > cap {
+            return Err(Error::Limits(format!(
+                "BVH over {n} triangles needs {:.1} MiB of nodes and {:.1} MiB of triangles; \
+                 the adapter allows two bindings of {:.1} MiB each",
+                (num_nodes as u64 * node_bytes) as f64 / 1048576.0,
+                (n as u64 * tri_bytes) as f64 / 1048576.0,
+                cap as f64 / 1048576.0
+            )));
+        }
+        let info = BvhInfo { node_split, tri_split, num_tris: n, num_nodes };
+        let nodes0 = gpu.storage("bvh nodes0", node_split as u64 * node_bytes)?;
+        let nodes1 = gpu.storage("bvh nodes1", nodes_rest.max(1) * node_bytes)?;
+        let tris0 = gpu.storage("bvh tris0", tri_split.max(1) as u64 * tri_bytes)?;
+        let tris1 = gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?;
+        let info_buf = gpu.uniform("bvh info", &info);
+        let bvh = Bvh { info, nodes: [nodes0, nodes1], tris: [tris0, tris1], info_buf };
+        if n == 0 {
+            gpu.queue.write_buffer(&bvh.nodes[0], 0, bytemuck::bytes_of(&BvhNode::EMPTY));
+            return Ok(bvh);
+        }
+
+        let nn = n as u64;
+        let params = gpu.uniform(
+            "bvh build params",
+            &BuildParams { num_tris: n, node_split, tri_split, pad: 0 },
+        );
+        let centroid_bounds = gpu.storage("bvh centroid bounds", 24)?;
+        let init: [u32; 6] = [u32::MAX, u32::MAX, u32::MAX, 0, 0, 0];
+        gpu.queue.write_buffer(&centroid_bounds, 0, bytemuck::cast_slice(&init));
+        let keys = gpu.storage("bvh morton keys", nn * 4)?;
+        let values = gpu.storage("bvh sort values", nn * 4)?;
+        let tmp_keys = gpu.storage("bvh sort tmp keys", nn * 4)?;
+        let tmp_values = gpu.storage("bvh sort tmp values", nn * 4)?;
+        let children = gpu.storage("bvh children", num_nodes as u64 * 8)?;
+        let parents = gpu.storage("bvh parents", (2 * nn - 1) * 4)?;
+        let boxes = gpu.storage("bvh boxes", (2 * nn - 1) * 24)?;
+        let arrivals = gpu.storage("bvh arrivals", num_nodes as u64 * 4)?;
+
+        let b_bounds = self.bounds.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", positions.as_entire_binding()),
+                ("centroid_bounds", centroid_bounds.as_entire_binding()),
+            ],
+        )?;
+        let b_morton = self.morton.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", positions.as_entire_binding()),
+                ("centroid_bounds", centroid_bounds.as_entire_binding()),
+                ("keys", keys.as_entire_binding()),
+                ("values", values.as_entire_binding()),
+            ],
+        )?;
+        let b_hier = self.hierarchy.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("keys", keys.as_entire_binding()),
+                ("children", children.as_entire_binding()),
+                ("parents", parents.as_entire_binding()),
+            ],
+        )?;
+        let b_refit = self.refit.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", positions.as_entire_binding()),
+                ("values", values.as_entire_binding()),
+                ("children", children.as_entire_binding()),
+                ("parents", parents.as_entire_binding()),
+                ("boxes", boxes.as_entire_binding()),
+                ("arrivals", arrivals.as_entire_binding()),
+            ],
+        )?;
+        let b_pack = self.pack.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", positions.as_entire_binding()),
+                ("values", values.as_entire_binding()),
+                ("children", children.as_entire_binding()),
+                ("boxes", boxes.as_entire_binding()),
+                ("nodes0", bvh.nodes[0].as_entire_binding()),
+                ("nodes1", bvh.nodes[1].as_entire_binding()),
+                ("tris0", bvh.tris[0].as_entire_binding()),
+                ("tris1", bvh.tris[1].as_entire_binding()),
+            ],
+        )?;
+
+        let groups = n.div_ceil(WG);
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bvh build") });
+        enc.clear_buffer(&arrivals, 0, None);
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("bvh build"),
+                timestamp_writes: None,
+            });
+            self.bounds.1.dispatch(&mut pass, &b_bounds, groups, max_dim);
+            self.morton.1.dispatch(&mut pass, &b_morton, groups, max_dim);
+            self.sort.encode(gpu, &mut pass, &keys, &values, &tmp_keys, &tmp_values, n, 30)?;
+            self.hierarchy.1.dispatch(&mut pass, &b_hier, groups, max_dim);
+            self.refit.1.dispatch(&mut pass, &b_refit, groups, max_dim);
+            self.pack.1.dispatch(&mut pass, &b_pack, num_nodes.div_ceil(WG), max_dim);
+            self.pack.2.dispatch(&mut pass, &b_pack, groups, max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(bvh)
+    }
+}
+
+/// Leaf indices carry LEAF_BIT, so a tree holds fewer than 2^31 triangles.
+const LEAF_LIMIT: u32 = super::types::LEAF_BIT;

@@ -1,0 +1,89 @@
+//! GPU radix sort of (key, value) u32 pairs: wgsl/radix_sort.wgsl, 4 bits per pass.
+
+use crate::Result;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use bytemuck::{Pod, Zeroable};
+
+/// Keep in sync with wgsl/radix_sort.wgsl `SortParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct SortParams {
+    count: u32,
+    shift: u32,
+    num_groups: u32,
+    pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<SortParams>() == 16);
+
+const WG: u32 = 256;
+const BITS_PER_PASS: u32 = 4;
+
+pub struct RadixSort {
+    stage: std::sync::Arc<Stage>,
+    histogram: Kernel,
+    scan: Kernel,
+    scatter: Kernel,
+}
+
+impl RadixSort {
+    pub fn new(gpu: &Gpu) -> Result<RadixSort> {
+        let stage = Stage::new(gpu, "radix_sort.wgsl")?;
+        Ok(RadixSort {
+            histogram: stage.kernel(gpu, "histogram_main"),
+            scan: stage.kernel(gpu, "scan_main"),
+            scatter: stage.kernel(gpu, "scatter_main"),
+            stage,
+        })
+    }
+
+    /// Record a stable sort of `count` pairs by the low `key_bits` bits of the keys. The
+    /// sorted pairs end in `keys`/`values` (the pass count is rounded up to an even number,
+    /// so the ping-pong through `tmp_*` ends where it started).
+    #[allow(clippy::too_many_arguments, reason = "four buffers of one sort, named apart")]
+    pub fn encode(
+        &self,
+        gpu: &Gpu,
+        pass: &mut wgpu::ComputePass<'_>,
+        keys: &wgpu::Buffer,
+        values: &wgpu::Buffer,
+        tmp_keys: &wgpu::Buffer,
+        tmp_values: &wgpu::Buffer,
+        count: u32,
+        key_bits: u32,
+    ) -> Result<()> {
+        if count <= 1 {
+            return Ok(());
+        }
+        let num_groups = count.div_ceil(WG);
+        let table = gpu.storage("radix table", num_groups as u64 * 16 * 4)?;
+        let passes = key_bits.div_ceil(BITS_PER_PASS).next_multiple_of(2);
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        for p in 0..passes {
+            let params = gpu.uniform(
+                "radix params",
+                &SortParams { count, shift: p * BITS_PER_PASS, num_groups, pad: 0 },
+            );
+            let (ki, vi, ko, vo) = if p % 2 == 0 {
+                (keys, values, tmp_keys, tmp_values)
+            } else {
+                (tmp_keys, tmp_values, keys, values)
+            };
+            let bg = self.stage.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("keys_in", ki.as_entire_binding()),
+                    ("values_in", vi.as_entire_binding()),
+                    ("keys_out", ko.as_entire_binding()),
+                    ("values_out", vo.as_entire_binding()),
+                    ("table", table.as_entire_binding()),
+                ],
+            )?;
+            self.histogram.dispatch(pass, &bg, num_groups, max_dim);
+            self.scan.dispatch(pass, &bg, 1, max_dim);
+            self.scatter.dispatch(pass, &bg, num_groups, max_dim);
+        }
+        Ok(())
+    }
+}

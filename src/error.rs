@@ -1,0 +1,43 @@
+//! The library's error type. Every variant names the input it is about, so the CLI can print
+//! one clear line and exit non-zero.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A scene file could not be read or is not valid glTF 2.0 that gpurad can use.
+    #[error("{path}: {message}")]
+    Scene { path: PathBuf, message: String },
+
+    /// No adapter, or the asked adapter is not there.
+    #[error("{0}")]
+    Adapter(String),
+
+    /// The device could not be created or was lost.
+    #[error("GPU device: {0}")]
+    Device(String),
+
+    /// The work does not fit the adapter's limits (memory, bindings).
+    #[error("{0}")]
+    Limits(String),
+
+    /// A WGSL shader failed to parse or validate (the message holds the span).
+    #[error("shader {name}: {message}")]
+    Shader { name: String, message: String },
+
+    /// An output file could not be written.
+    #[error("{path}: {message}")]
+    Output { path: PathBuf, message: String },
+
+    /// A GPU readback or submission failed.
+    #[error("GPU: {0}")]
+    Gpu(String),
+}
+
+impl Error {
+    pub fn scene(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::Scene { path: path.into(), message: message.into() }
+    }
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

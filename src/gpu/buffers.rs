@@ -1,0 +1,124 @@
+//! Buffer helpers: labelled creation with a size check against the device's limits, uploads
+//! and blocking readbacks (readbacks are for output, statistics and tests only).
+
+use super::Gpu;
+use crate::{Error, Result};
+use wgpu::util::DeviceExt;
+
+const MIB: f64 = 1024.0 * 1024.0;
+
+impl Gpu {
+    /// Refuse a buffer the device cannot hold, naming it and both sizes.
+    pub fn check_size(&self, label: &str, bytes: u64, as_binding: bool) -> Result<()> {
+        let limit = if as_binding { self.max_binding_bytes() } else { self.limits.max_buffer_size };
+        if bytes > limit {
+            return Err(Error::Limits(format!(
+                "{label} needs {:.1} MiB, the adapter allows {:.1} MiB per {} ({})",
+                bytes as f64 / MIB,
+                limit as f64 / MIB,
+                if as_binding { "storage binding" } else { "buffer" },
+                self.info.name
+            )));
+        }
+        Ok(())
+    }
+
+    /// A storage buffer of `bytes` (at least 16, so empty inputs still bind).
+    pub fn storage(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+        let bytes = bytes.max(16).next_multiple_of(4);
+        self.check_size(label, bytes, true)?;
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }))
+    }
+
+    /// A storage buffer that may exceed one binding: stages bind it by ranges (batches of
+    /// rays, hits). Limited by the device's largest buffer.
+    pub fn storage_unbound(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+        let bytes = bytes.max(16).next_multiple_of(4);
+        self.check_size(label, bytes, false)?;
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }))
+    }
+
+    /// A storage buffer holding `data` (padded to 16 bytes when empty).
+    pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<wgpu::Buffer> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        if bytes.len() < 16 || bytes.len() % 4 != 0 {
+            let buf = self.storage(label, bytes.len() as u64)?;
+            if !bytes.is_empty() {
+                let mut padded = bytes.to_vec();
+                padded.resize(bytes.len().next_multiple_of(4), 0);
+                self.queue.write_buffer(&buf, 0, &padded);
+            }
+            return Ok(buf);
+        }
+        self.check_size(label, bytes.len() as u64, true)?;
+        Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytes,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+        }))
+    }
+
+    /// A uniform buffer holding one `T`.
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
+    }
+
+    /// Copy `bytes` bytes of `buf` from `offset` back to the host (blocking).
+    pub fn read_bytes(&self, buf: &wgpu::Buffer, offset: u64, bytes: u64) -> Result<Vec<u8>> {
+        if bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback staging"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+        enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
+        self.queue.submit([enc.finish()]);
+        let (tx, rx) = flume::bounded(1);
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("readback callback was dropped".into()))?
+            .map_err(|e| Error::Gpu(format!("mapping {:?} for readback: {e}", buf)))?;
+        let data = staging
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("reading mapped {:?}: {e}", buf)))?
+            .to_vec();
+        staging.unmap();
+        Ok(data)
+    }
+
+    /// Read `count` elements of `T` from the start of `buf`.
+    pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, count: usize) -> Result<Vec<T>> {
+        let bytes = self.read_bytes(buf, 0, (count * std::mem::size_of::<T>()) as u64)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+}

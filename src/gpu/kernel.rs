@@ -1,0 +1,154 @@
+//! A compute kernel: one entry point of one stage file, with its bind-group layout built from
+//! the stage's reflected bindings. Binding is by name, in the stage's binding order, so a
+//! caller states what the pass reads and writes and a mismatch with the WGSL is an error
+//! rather than a silently swapped buffer.
+
+use super::Gpu;
+use super::shaders::{self, BindingDecl, BindingKind};
+use crate::{Error, Result};
+use std::sync::Arc;
+
+/// The compiled module and layout of one stage file, shared by its entry points.
+pub struct Stage {
+    pub name: &'static str,
+    pub bindings: Vec<BindingDecl>,
+    module: wgpu::ShaderModule,
+    layout: wgpu::BindGroupLayout,
+    pipeline_layout: wgpu::PipelineLayout,
+}
+
+impl Stage {
+    pub fn new(gpu: &Gpu, name: &'static str) -> Result<Arc<Stage>> {
+        let source = shaders::compose(name)?;
+        let naga_module = shaders::validate_source(name, &source)?;
+        let bindings = shaders::reflect_bindings(name, &naga_module)?;
+        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(name),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+            .iter()
+            .map(|b| wgpu::BindGroupLayoutEntry {
+                binding: b.binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: match b.kind {
+                        BindingKind::StorageRead => {
+                            wgpu::BufferBindingType::Storage { read_only: true }
+                        }
+                        BindingKind::StorageReadWrite => {
+                            wgpu::BufferBindingType::Storage { read_only: false }
+                        }
+                        BindingKind::Uniform => wgpu::BufferBindingType::Uniform,
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let layout = gpu.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(name),
+            entries: &entries,
+        });
+        let pipeline_layout = gpu.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(name),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        Ok(Arc::new(Stage { name, bindings, module, layout, pipeline_layout }))
+    }
+
+    /// A pipeline for one entry point of this stage.
+    pub fn kernel(self: &Arc<Self>, gpu: &Gpu, entry: &'static str) -> Kernel {
+        let label = format!("{}::{entry}", self.name);
+        let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(&label),
+            layout: Some(&self.pipeline_layout),
+            module: &self.module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        Kernel { stage: self.clone(), entry, pipeline }
+    }
+
+    /// A bind group from `(name, resource)` pairs given in the stage's binding order.
+    pub fn bind(
+        &self,
+        gpu: &Gpu,
+        resources: &[(&str, wgpu::BindingResource<'_>)],
+    ) -> Result<wgpu::BindGroup> {
+        let names: Vec<&str> = resources.iter().map(|(n, _)| *n).collect();
+        let expected: Vec<&str> = self.bindings.iter().map(|b| b.name.as_str()).collect();
+        if names != expected {
+            return Err(Error::Shader {
+                name: self.name.into(),
+                message: format!("bound {names:?}, the shader declares {expected:?}"),
+            });
+        }
+        let entries: Vec<wgpu::BindGroupEntry> = resources
+            .iter()
+            .enumerate()
+            .map(|(i, (_, r))| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
+            .collect();
+        Ok(gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(self.name),
+            layout: &self.layout,
+            entries: &entries,
+        }))
+    }
+}
+
+/// One entry point, ready to dispatch.
+pub struct Kernel {
+    pub stage: Arc<Stage>,
+    pub entry: &'static str,
+    pub pipeline: wgpu::ComputePipeline,
+}
+
+impl Kernel {
+    /// Record a dispatch of `groups` workgroups, folded into a 2-D grid when it exceeds the
+    /// per-dimension limit. Shaders recover the linear index with `linear_workgroup()`
+    /// (wgsl/shared/dispatch.wgsl) and guard against the padding.
+    pub fn dispatch(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind_group: &wgpu::BindGroup,
+        groups: u32,
+        max_per_dim: u32,
+    ) {
+        if groups == 0 {
+            return;
+        }
+        let [x, y] = grid(groups, max_per_dim);
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups(x, y, 1);
+    }
+}
+
+/// Fold `groups` into `[x, y]` with `x <= max_per_dim` and `x * y >= groups`.
+pub fn grid(groups: u32, max_per_dim: u32) -> [u32; 2] {
+    let max = max_per_dim.max(1);
+    if groups <= max {
+        [groups, 1]
+    } else {
+        let y = groups.div_ceil(max);
+        [groups.div_ceil(y), y]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::grid;
+
+    #[test]
+    fn grid_covers_every_group_within_the_limit() {
+        for &(g, m) in &[(1, 65535), (65535, 65535), (65536, 65535), (1 << 24, 65535), (7, 2)] {
+            let [x, y] = grid(g, m);
+            assert!(x <= m && (x as u64) * (y as u64) >= g as u64, "{g} {m} -> {x} {y}");
+            assert!((x as u64) * (y as u64) < g as u64 + x as u64, "too much padding");
+        }
+    }
+}

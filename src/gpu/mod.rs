@@ -1,0 +1,212 @@
+//! The GPU side of gpurad: adapter choice, the device context every stage is handed, shader
+//! composition and validation, and the small kernel/buffer helpers the stages share.
+//!
+//! Stages never create their own device: they take a [`Gpu`] (device + queue + the limits that
+//! were granted), so tests hand in the lavapipe device exactly as the CLI hands in the chosen
+//! adapter (the shape of the wgpu examples).
+
+pub mod buffers;
+pub mod kernel;
+pub mod shaders;
+
+use crate::{Error, Result};
+use serde::Serialize;
+
+/// A device and queue with the facts about the adapter that stages need.
+#[derive(Clone)]
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    /// The limits granted to `device` (the adapter's own, so big scenes fit where they can).
+    pub limits: wgpu::Limits,
+    /// Whether timestamp queries were granted (GPU timings in stats and benches).
+    pub timestamps: bool,
+}
+
+/// What `gpurad adapters` prints about one adapter.
+#[derive(Debug, Clone, Serialize)]
+pub struct AdapterSummary {
+    pub index: usize,
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_compute_workgroups_per_dimension: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub timestamp_query: bool,
+}
+
+/// Which backends to enumerate. gpurad targets Vulkan; GL (llvmpipe through EGL) only when
+/// asked, because it is slower and lacks features the stages rely on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    #[default]
+    Vulkan,
+    All,
+}
+
+impl BackendChoice {
+    fn backends(self) -> wgpu::Backends {
+        match self {
+            BackendChoice::Vulkan => wgpu::Backends::VULKAN,
+            BackendChoice::All => wgpu::Backends::all(),
+        }
+    }
+}
+
+fn instance(backends: BackendChoice) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends = backends.backends();
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter wgpu sees for the chosen backends, in wgpu's order (the order `--adapter
+/// INDEX` refers to).
+pub fn enumerate_adapters(backends: BackendChoice) -> Vec<wgpu::Adapter> {
+    pollster::block_on(instance(backends).enumerate_adapters(backends.backends()))
+}
+
+pub fn summarize(index: usize, adapter: &wgpu::Adapter) -> AdapterSummary {
+    let info = adapter.get_info();
+    let limits = adapter.limits();
+    AdapterSummary {
+        index,
+        name: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: info.driver.clone(),
+        driver_info: info.driver_info.clone(),
+        max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size,
+        max_buffer_size: limits.max_buffer_size,
+        max_compute_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+        max_compute_invocations_per_workgroup: limits.max_compute_invocations_per_workgroup,
+        timestamp_query: adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY),
+    }
+}
+
+const NO_ADAPTER_HELP: &str = "no Vulkan adapter found. gpurad needs a Vulkan driver: on Debian \
+     `apt-get install mesa-vulkan-drivers` gives lavapipe, a CPU Vulkan device that works \
+     everywhere (or install your GPU's Vulkan driver)";
+
+/// Preference when no adapter is named: discrete, then integrated, then virtual, then CPU.
+fn type_rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+/// Resolve `--adapter`: an index into [`enumerate_adapters`], or a case-insensitive
+/// substring of the adapter's name; `None` picks by device type (see [`type_rank`]).
+pub fn select_adapter(
+    adapters: &[wgpu::Adapter],
+    wanted: Option<&str>,
+) -> Result<(usize, wgpu::Adapter)> {
+    if adapters.is_empty() {
+        return Err(Error::Adapter(NO_ADAPTER_HELP.into()));
+    }
+    let names: Vec<String> = adapters
+        .iter()
+        .enumerate()
+        .map(|(i, a)| format!("{i}: {}", a.get_info().name))
+        .collect();
+    match wanted {
+        None => {
+            let (i, a) = adapters
+                .iter()
+                .enumerate()
+                .min_by_key(|(i, a)| (type_rank(a.get_info().device_type), *i))
+                .expect("adapters is not empty");
+            Ok((i, a.clone()))
+        }
+        Some(s) => {
+            if let Ok(i) = s.parse::<usize>() {
+                return adapters.get(i).map(|a| (i, a.clone())).ok_or_else(|| {
+                    Error::Adapter(format!(
+                        "--adapter {i}: no adapter with that index (have {})",
+                        names.join(", ")
+                    ))
+                });
+            }
+            let needle = s.to_lowercase();
+            adapters
+                .iter()
+                .enumerate()
+                .find(|(_, a)| a.get_info().name.to_lowercase().contains(&needle))
+                .map(|(i, a)| (i, a.clone()))
+                .ok_or_else(|| {
+                    Error::Adapter(format!(
+                        "--adapter {s:?}: no adapter name contains it (have {})",
+                        names.join(", ")
+                    ))
+                })
+        }
+    }
+}
+
+impl Gpu {
+    /// Open a device on `adapter` with the adapter's own limits (so scenes larger than the
+    /// WebGPU defaults fit) and timestamp queries where offered.
+    pub fn from_adapter(adapter: &wgpu::Adapter) -> Result<Gpu> {
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        let required_features = if timestamps {
+            wgpu::Features::TIMESTAMP_QUERY
+        } else {
+            wgpu::Features::empty()
+        };
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("gpurad device"),
+            required_features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::Device(format!("{} ({:?}): {e}", info.name, info.backend)))?;
+        // Uncaptured errors would otherwise panic inside wgpu; stages check their own
+        // submissions, so here they only need to be logged.
+        device.on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| {
+            log::error!("wgpu: {e}");
+        }));
+        Ok(Gpu { device, queue, info, limits, timestamps })
+    }
+
+    /// The adapter gpurad would pick with `--adapter wanted` (None = by device type).
+    pub fn open(wanted: Option<&str>, backends: BackendChoice) -> Result<Gpu> {
+        let adapters = enumerate_adapters(backends);
+        let (i, adapter) = select_adapter(&adapters, wanted)?;
+        let gpu = Gpu::from_adapter(&adapter)?;
+        log::info!(
+            "adapter {i}: {} ({:?}, {:?}, driver {})",
+            gpu.info.name,
+            gpu.info.backend,
+            gpu.info.device_type,
+            gpu.info.driver
+        );
+        Ok(gpu)
+    }
+
+    /// Largest storage binding, in bytes, this device allows (capped to what one u32 binding
+    /// size can name).
+    pub fn max_binding_bytes(&self) -> u64 {
+        self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size)
+    }
+
+    /// Block until all submitted work is done.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))
+    }
+}

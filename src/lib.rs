@@ -1,0 +1,14 @@
+//! gpurad: meshless finite-element radiosity (Lehtinen 2008, validated in the seed paper)
+//! with the whole solve in WGSL compute shaders on wgpu. See ARCHITECTURE.md.
+
+pub mod bench;
+pub mod bvh;
+pub mod error;
+pub mod gpu;
+pub mod gpu_scene;
+pub mod output;
+pub mod scene;
+pub mod synth;
+pub mod trace;
+
+pub use error::{Error, Result};

@@ -1,0 +1,399 @@
+//! Ray queries on the GPU: closest hit, any hit and hit-surface attributes over batches of
+//! rays (wgsl/trace_closest.wgsl, wgsl/trace_any.wgsl, wgsl/hit_surface.wgsl), and ray
+//! batches generated on the GPU for benchmarks and tests (wgsl/ray_gen.wgsl).
+//!
+//! Batches larger than one storage binding are split into ranges of the same buffers, and
+//! each range's dispatch is folded into a 2-D grid, so no batch is truncated.
+
+use crate::bvh::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu_scene::GpuScene;
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::num::NonZeroU64;
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/shared/ray.wgsl `Ray`. Hits count for tmin < t < tmax.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Ray {
+    pub origin: [f32; 3],
+    pub tmin: f32,
+    pub dir: [f32; 3],
+    pub tmax: f32,
+}
+const _: () = assert!(std::mem::size_of::<Ray>() == 32);
+
+/// Keep in sync with wgsl/shared/ray.wgsl `Hit`. `tri == MISS` for no hit.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Hit {
+    pub t: f32,
+    pub tri: u32,
+    pub u: f32,
+    pub v: f32,
+}
+const _: () = assert!(std::mem::size_of::<Hit>() == 16);
+
+pub const MISS: u32 = u32::MAX;
+
+/// Keep in sync with wgsl/hit_surface.wgsl `Surface`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Surface {
+    pub normal: [f32; 3],
+    pub material: u32,
+}
+const _: () = assert!(std::mem::size_of::<Surface>() == 16);
+
+/// Keep in sync with wgsl/ray_gen.wgsl `RayGenParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+struct RayGenParams {
+    count: u32,
+    first: u32,
+    seed: u32,
+    num_tris: u32,
+    width: u32,
+    height: u32,
+    pad0: u32,
+    pad1: u32,
+    eye: [f32; 4],
+    forward: [f32; 4],
+    right: [f32; 4],
+    up: [f32; 4],
+}
+const _: () = assert!(std::mem::size_of::<RayGenParams>() == 96);
+
+const TRACE_WG: u32 = 64;
+
+/// Split `count` elements into ranges that fit one binding for every element size given,
+/// each a multiple of 256 elements (so byte offsets meet any offset alignment) but the last.
+pub fn chunks(gpu: &Gpu, count: u64, elem_sizes: &[u64]) -> Vec<(u64, u64)> {
+    let largest = elem_sizes.iter().copied().max().unwrap_or(1).max(1);
+    let align = 256u64.max(gpu.limits.min_storage_buffer_offset_alignment as u64);
+    let per = ((gpu.max_binding_bytes() / largest) / align * align).max(align);
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < count {
+        let len = per.min(count - start);
+        out.push((start, len));
+        start += len;
+    }
+    out
+}
+
+fn range(buf: &wgpu::Buffer, first: u64, len: u64, elem: u64) -> wgpu::BindingResource<'_> {
+    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer: buf,
+        offset: first * elem,
+        size: NonZeroU64::new(len * elem),
+    })
+}
+
+fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()> {
+    if buf.size() < count * elem {
+        return Err(Error::Gpu(format!(
+            "{what}: buffer of {} bytes is too small for {count} elements of {elem} bytes",
+            buf.size()
+        )));
+    }
+    Ok(())
+}
+
+/// The compiled ray-query kernels.
+pub struct RayCaster {
+    closest: (Arc<Stage>, Kernel),
+    any: (Arc<Stage>, Kernel),
+    surface: (Arc<Stage>, Kernel),
+}
+
+impl RayCaster {
+    pub fn new(gpu: &Gpu) -> Result<RayCaster> {
+        let mk = |file: &'static str, entry: &'static str| -> Result<(Arc<Stage>, Kernel)> {
+            let s = Stage::new(gpu, file)?;
+            let k = s.kernel(gpu, entry);
+            Ok((s, k))
+        };
+        Ok(RayCaster {
+            closest: mk("trace_closest.wgsl", "closest_main")?,
+            any: mk("trace_any.wgsl", "any_main")?,
+            surface: mk("hit_surface.wgsl", "surface_main")?,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments, reason = "the query's buffers, named apart")]
+    fn encode_query(
+        &self,
+        which: &(Arc<Stage>, Kernel),
+        out_name: &str,
+        out_elem: u64,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        out: &wgpu::Buffer,
+        count: u64,
+    ) -> Result<()> {
+        check_len("rays", rays, count, 32)?;
+        check_len(out_name, out, count, out_elem)?;
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let mut groups = Vec::new();
+        for (first, len) in chunks(gpu, count, &[32, out_elem]) {
+            let [a, b, c, d, e] = bvh.bindings();
+            let bg = which.0.bind(
+                gpu,
+                &[a, b, c, d, e, ("rays", range(rays, first, len, 32)), (out_name, range(out, first, len, out_elem))],
+            )?;
+            groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
+        }
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(which.0.name),
+            timestamp_writes: None,
+        });
+        for (bg, g) in &groups {
+            which.1.dispatch(&mut pass, bg, *g, max_dim);
+        }
+        Ok(())
+    }
+
+    /// Record closest-hit queries: `hits[i]` for `rays[i]`, i < count.
+    pub fn encode_closest(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        hits: &wgpu::Buffer,
+        count: u64,
+    ) -> Result<()> {
+        self.encode_query(&self.closest, "hits", 16, gpu, enc, bvh, rays, hits, count)
+    }
+
+    /// Record any-hit queries: `occluded[i]` (u32 0 or 1) for `rays[i]`.
+    pub fn encode_any(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        occluded: &wgpu::Buffer,
+        count: u64,
+    ) -> Result<()> {
+        self.encode_query(&self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count)
+    }
+
+    /// Record the shading normal and material at each of `count` hits.
+    pub fn encode_surface(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        hits: &wgpu::Buffer,
+        surfaces: &wgpu::Buffer,
+        count: u64,
+    ) -> Result<()> {
+        check_len("hits", hits, count, 16)?;
+        check_len("surfaces", surfaces, count, 16)?;
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let mut groups = Vec::new();
+        for (first, len) in chunks(gpu, count, &[16]) {
+            let bg = self.surface.0.bind(
+                gpu,
+                &[
+                    ("hits", range(hits, first, len, 16)),
+                    ("normals", scene.normals.as_entire_binding()),
+                    ("material_ids", scene.material_ids.as_entire_binding()),
+                    ("surfaces", range(surfaces, first, len, 16)),
+                ],
+            )?;
+            groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
+        }
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("hit surface"),
+            timestamp_writes: None,
+        });
+        for (bg, g) in &groups {
+            self.surface.1.dispatch(&mut pass, bg, *g, max_dim);
+        }
+        Ok(())
+    }
+
+    /// Upload `rays`, run closest-hit queries and read the hits back (tests, tools).
+    pub fn closest(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<Hit>> {
+        let rb = gpu.storage_init("rays", rays)?;
+        let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
+        gpu.queue.submit([enc.finish()]);
+        gpu.read(&hb, rays.len())
+    }
+
+    /// Closest hits with their surface attributes (tests, tools).
+    pub fn closest_with_surface(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        rays: &[Ray],
+    ) -> Result<(Vec<Hit>, Vec<Surface>)> {
+        let n = rays.len() as u64;
+        let rb = gpu.storage_init("rays", rays)?;
+        let hb = gpu.storage("hits", n * 16)?;
+        let sb = gpu.storage("surfaces", n * 16)?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, n)?;
+        self.encode_surface(gpu, &mut enc, scene, &hb, &sb, n)?;
+        gpu.queue.submit([enc.finish()]);
+        Ok((gpu.read(&hb, rays.len())?, gpu.read(&sb, rays.len())?))
+    }
+
+    /// Upload `rays`, run any-hit queries and read the flags back (tests, tools).
+    pub fn any(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<bool>> {
+        let rb = gpu.storage_init("rays", rays)?;
+        let ob = gpu.storage("occluded", rays.len() as u64 * 4)?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        self.encode_any(gpu, &mut enc, bvh, &rb, &ob, rays.len() as u64)?;
+        gpu.queue.submit([enc.finish()]);
+        Ok(gpu.read::<u32>(&ob, rays.len())?.into_iter().map(|o| o != 0).collect())
+    }
+}
+
+/// A pinhole camera for generated primary rays.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pinhole {
+    pub eye: glam::Vec3,
+    pub forward: glam::Vec3,
+    pub up: glam::Vec3,
+    /// Vertical field of view, radians.
+    pub yfov: f32,
+}
+
+impl Pinhole {
+    /// A camera that sees the whole box `lo..hi` from the front (+Z), slightly above.
+    pub fn framing(lo: glam::Vec3, hi: glam::Vec3, yfov: f32) -> Pinhole {
+        let c = (lo + hi) * 0.5;
+        let r = ((hi - lo).length() * 0.5).max(1e-3);
+        let back = glam::Vec3::new(0.0, 0.35, 1.0).normalize();
+        let dist = r / (yfov * 0.5).sin();
+        Pinhole { eye: c + back * dist, forward: -back, up: glam::Vec3::Y, yfov }
+    }
+}
+
+/// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
+pub struct RayGen {
+    stage: Arc<Stage>,
+    incoherent: Kernel,
+    camera: Kernel,
+}
+
+impl RayGen {
+    pub fn new(gpu: &Gpu) -> Result<RayGen> {
+        let stage = Stage::new(gpu, "ray_gen.wgsl")?;
+        Ok(RayGen {
+            incoherent: stage.kernel(gpu, "incoherent_main"),
+            camera: stage.kernel(gpu, "camera_main"),
+            stage,
+        })
+    }
+
+    fn encode(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        kernel: &Kernel,
+        params: RayGenParams,
+        positions: &wgpu::Buffer,
+        rays: &wgpu::Buffer,
+    ) -> Result<()> {
+        check_len("rays", rays, params.count as u64, 32)?;
+        let mut groups = Vec::new();
+        for (first, len) in chunks(gpu, params.count as u64, &[32]) {
+            let p = RayGenParams { count: len as u32, first: first as u32, ..params };
+            let pb = gpu.uniform("ray gen params", &p);
+            let bg = self.stage.bind(
+                gpu,
+                &[
+                    ("params", pb.as_entire_binding()),
+                    ("positions", positions.as_entire_binding()),
+                    ("rays", range(rays, first, len, 32)),
+                ],
+            )?;
+            groups.push((bg, (len as u32).div_ceil(64)));
+        }
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("ray gen"),
+            timestamp_writes: None,
+        });
+        for (bg, g) in &groups {
+            kernel.dispatch(&mut pass, bg, *g, gpu.limits.max_compute_workgroups_per_dimension);
+        }
+        Ok(())
+    }
+
+    /// `count` rays from uniformly chosen triangles, at uniform points, cosine-weighted
+    /// around the geometric normal (the transfer-matrix workload).
+    pub fn encode_incoherent(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        rays: &wgpu::Buffer,
+        count: u32,
+        seed: u32,
+    ) -> Result<()> {
+        let params = RayGenParams {
+            count,
+            first: 0,
+            seed,
+            num_tris: scene.num_tris,
+            width: 0,
+            height: 0,
+            pad0: 0,
+            pad1: 0,
+            eye: [0.0; 4],
+            forward: [0.0; 4],
+            right: [0.0; 4],
+            up: [0.0; 4],
+        };
+        self.encode(gpu, enc, &self.incoherent, params, &scene.positions, rays)
+    }
+
+    /// One primary ray per pixel centre of a `width` x `height` image, row-major from the top.
+    #[allow(clippy::too_many_arguments, reason = "image size and camera are separate inputs")]
+    pub fn encode_camera(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        rays: &wgpu::Buffer,
+        width: u32,
+        height: u32,
+        cam: &Pinhole,
+    ) -> Result<()> {
+        let f = cam.forward.normalize();
+        let right = f.cross(cam.up).normalize();
+        let up = right.cross(f);
+        let th = (cam.yfov * 0.5).tan();
+        let aspect = width as f32 / height.max(1) as f32;
+        let count = width.checked_mul(height).ok_or_else(|| {
+            Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
+        })?;
+        let params = RayGenParams {
+            count,
+            first: 0,
+            seed: 0,
+            num_tris: scene.num_tris,
+            width,
+            height,
+            pad0: 0,
+            pad1: 0,
+            eye: cam.eye.extend(0.0).to_array(),
+            forward: f.extend(0.0).to_array(),
+            right: (right * th * aspect).extend(0.0).to_array(),
+            up: (up * th).extend(0.0).to_array(),
+        };
+        self.encode(gpu, enc, &self.camera, params, &scene.positions, rays)
+    }
+}

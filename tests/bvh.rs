@@ -1,0 +1,137 @@
+//! The GPU BVH builder on lavapipe: every structural invariant after each build, on ordinary
+//! and degenerate inputs, the two-binding split, the radix sort against a CPU sort, and the
+//! tree's SAH cost against a CPU binned-SAH build.
+
+mod common;
+
+use common::{Rng, binned_sah_build, gpu, random_soup};
+use gpurad::bvh::{BuildOptions, BvhBuilder, BvhHost, RadixSort};
+use gpurad::gpu_scene::{GpuScene, flatten};
+use gpurad::synth::room_with_spheres;
+
+fn build_host(positions: &[f32], opts: BuildOptions) -> BvhHost {
+    let g = gpu();
+    let normals = vec![0.0f32; positions.len()];
+    let ids = vec![0u32; positions.len() / 9];
+    let gs = GpuScene::upload_raw(g, positions, &normals, &ids).unwrap();
+    let bvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &opts).unwrap();
+    bvh.download(g).unwrap()
+}
+
+fn build_and_validate(name: &str, positions: &[f32]) -> BvhHost {
+    let host = build_host(positions, BuildOptions::default_preset());
+    match host.validate(positions) {
+        Ok(s) => eprintln!("{name}: {} triangles, depth {}, SAH {:.2}", s.leaves, s.depth, host.sah_cost()),
+        Err(e) => panic!("{name}: invalid BVH: {e}"),
+    }
+    host
+}
+
+#[test]
+fn empty_one_and_two_triangles() {
+    build_and_validate("empty", &[]);
+    let one = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0];
+    let h = build_and_validate("one", &one);
+    assert_eq!(h.nodes.len(), 1);
+    let mut two = one.to_vec();
+    two.extend([5.0, 0.0, 0.0, 6.0, 0.0, 0.0, 5.0, 1.0, 0.0]);
+    build_and_validate("two", &two);
+}
+
+#[test]
+fn identical_triangles_give_a_balanced_tree() {
+    // Every Morton code equal: the index tie-break alone shapes the tree (depth ~ log2 n).
+    let tri = [1.0f32, 2.0, 3.0, 2.0, 2.0, 3.0, 1.0, 3.0, 3.0];
+    let n = 5000;
+    let positions: Vec<f32> = tri.iter().copied().cycle().take(9 * n).collect();
+    let h = build_host(&positions, BuildOptions::default_preset());
+    let s = h.validate(&positions).unwrap();
+    assert!(s.depth <= 15, "depth {} for {n} identical triangles", s.depth);
+}
+
+#[test]
+fn huge_tiny_and_flat_coordinates() {
+    build_and_validate("huge (1e15)", &random_soup(2000, 1e15, -5e14, 1));
+    build_and_validate("tiny (1e-15)", &random_soup(2000, 1e-15, 0.0, 2));
+    build_and_validate("far from origin", &random_soup(2000, 1.0, 1e6, 3));
+    // All in the plane z = 0: a flat axis must not divide by zero.
+    let mut flat = random_soup(2000, 10.0, 0.0, 4);
+    for (i, v) in flat.iter_mut().enumerate() {
+        if i % 3 == 2 {
+            *v = 0.0;
+        }
+    }
+    build_and_validate("flat", &flat);
+}
+
+#[test]
+fn random_soups_of_many_sizes() {
+    for (i, n) in [3usize, 255, 256, 257, 1000, 65_537].into_iter().enumerate() {
+        build_and_validate(&format!("soup {n}"), &random_soup(n, 100.0, -50.0, 10 + i as u64));
+    }
+}
+
+#[test]
+fn room_scene_and_sah_against_cpu_binned_sah() {
+    let room = room_with_spheres(10.0, 4, 24, 13);
+    let positions = flatten(&room.positions);
+    let gpu_tree = build_and_validate("room", &positions);
+    let cpu_tree = binned_sah_build(&positions);
+    cpu_tree.validate(&positions).expect("reference tree is valid");
+    let (g, c) = (gpu_tree.sah_cost(), cpu_tree.sah_cost());
+    eprintln!("SAH cost: GPU LBVH {g:.2}, CPU binned SAH {c:.2}, ratio {:.3}", g / c);
+    // A Morton-order LBVH costs more than a full SAH build, most on scenes like this one
+    // where a few wall triangles span the whole room and land deep in the tree: measured
+    // 1.86x here. 2.2x is where it would say the builder got worse.
+    assert!(g >= c * 0.9 && g <= c * 2.2, "LBVH SAH {g} vs binned {c}");
+}
+
+#[test]
+fn split_bindings_hold_the_same_tree() {
+    let positions = random_soup(3000, 10.0, 0.0, 7);
+    let whole = build_host(&positions, BuildOptions::default_preset());
+    // 1000 nodes (64 B) / 1000 triangles (48 B) per binding: three bindings' worth would be
+    // needed, two are there, so this must refuse; 1600 per binding splits in two.
+    let g = gpu();
+    let normals = vec![0.0f32; positions.len()];
+    let gs = GpuScene::upload_raw(g, &positions, &normals, &vec![0; 3000]).unwrap();
+    let err = BvhBuilder::new(g)
+        .unwrap()
+        .build(g, &gs.positions, gs.num_tris, &BuildOptions::with_binding_cap(64 * 1000))
+        .err()
+        .expect("a tree needing three bindings must be refused");
+    assert!(err.to_string().contains("MiB"), "{err}");
+    let split = build_host(&positions, BuildOptions::with_binding_cap(64 * 1600));
+    split.validate(&positions).unwrap();
+    assert_eq!(whole.nodes, split.nodes);
+    assert_eq!(whole.tris, split.tris);
+}
+
+#[test]
+fn radix_sort_matches_a_stable_cpu_sort() {
+    let g = gpu();
+    let sort = RadixSort::new(g).unwrap();
+    for (n, bits) in [(1usize, 32u32), (17, 32), (256, 8), (4097, 30), (100_000, 32)] {
+        let mut r = Rng(n as u64);
+        // Few distinct keys for small n so stability is exercised.
+        let mask = if bits == 32 { u32::MAX } else { (1u32 << bits) - 1 };
+        let keys: Vec<u32> = (0..n).map(|_| (r.next_u64() as u32) & mask & if n < 5000 { 0xF0F } else { !0 }).collect();
+        let values: Vec<u32> = (0..n as u32).collect();
+        let kb = g.storage_init("k", &keys).unwrap();
+        let vb = g.storage_init("v", &values).unwrap();
+        let tk = g.storage("tk", n as u64 * 4).unwrap();
+        let tv = g.storage("tv", n as u64 * 4).unwrap();
+        let mut enc = g.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            sort.encode(g, &mut pass, &kb, &vb, &tk, &tv, n as u32, bits).unwrap();
+        }
+        g.queue.submit([enc.finish()]);
+        let got_k: Vec<u32> = g.read(&kb, n).unwrap();
+        let got_v: Vec<u32> = g.read(&vb, n).unwrap();
+        let mut expect: Vec<(u32, u32)> = keys.iter().copied().zip(values).collect();
+        expect.sort_by_key(|p| p.0); // stable
+        assert_eq!(got_k, expect.iter().map(|p| p.0).collect::<Vec<_>>(), "keys, n = {n}");
+        assert_eq!(got_v, expect.iter().map(|p| p.1).collect::<Vec<_>>(), "values (stability), n = {n}");
+    }
+}

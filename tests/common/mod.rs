@@ -1,0 +1,293 @@
+//! Shared test support: the lavapipe (or other Vulkan) device, and the CPU references the GPU
+//! stages are compared with. Each reference is the obvious algorithm, in f64 where it
+//! matters, so a disagreement points at the GPU side.
+
+#![allow(dead_code, reason = "each test binary uses a different subset")]
+
+use gpurad::bvh::{BvhHost, BvhNode, INVALID, LEAF_BIT, TriAccel};
+use gpurad::gpu::{BackendChoice, Gpu};
+use std::sync::OnceLock;
+
+/// One device per test binary (pipeline compilation on lavapipe is slow enough to share).
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| {
+        Gpu::open(std::env::var("GPURAD_TEST_ADAPTER").ok().as_deref(), BackendChoice::Vulkan)
+            .expect("tests need a Vulkan adapter: apt-get install mesa-vulkan-drivers (lavapipe)")
+    })
+}
+
+/// Small deterministic RNG (SplitMix64) so tests need no crate and repeat exactly.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+        z ^ (z >> 31)
+    }
+    pub fn f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn f32(&mut self) -> f32 {
+        self.f64() as f32
+    }
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.f64()
+    }
+    /// Uniform direction on the sphere.
+    pub fn dir(&mut self) -> [f64; 3] {
+        let z = self.range(-1.0, 1.0);
+        let phi = self.range(0.0, std::f64::consts::TAU);
+        let r = (1.0 - z * z).sqrt();
+        [r * phi.cos(), r * phi.sin(), z]
+    }
+}
+
+pub fn tri_corners(positions: &[f32], i: usize) -> [[f64; 3]; 3] {
+    let p = &positions[i * 9..i * 9 + 9];
+    [0, 1, 2].map(|c| [p[c * 3] as f64, p[c * 3 + 1] as f64, p[c * 3 + 2] as f64])
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// A brute-force hit: the closest triangle, its distance and barycentrics, and how close
+/// the hit lies to the triangle's edges (min barycentric, scaled to the ray's direction):
+/// hits within a few ULPs of an edge may legitimately go to the neighbour.
+#[derive(Debug, Clone, Copy)]
+pub struct RefHit {
+    pub t: f64,
+    pub tri: usize,
+    pub u: f64,
+    pub v: f64,
+    pub edge_margin: f64,
+}
+
+/// Moller-Trumbore in f64 against one triangle; (t, u, v) for tmin < t < tmax.
+pub fn intersect(o: [f64; 3], d: [f64; 3], c: [[f64; 3]; 3], tmin: f64, tmax: f64) -> Option<(f64, f64, f64)> {
+    let e1 = sub(c[1], c[0]);
+    let e2 = sub(c[2], c[0]);
+    let p = cross(d, e2);
+    let det = dot(e1, p);
+    if det == 0.0 {
+        return None;
+    }
+    let s = sub(o, c[0]);
+    let u = dot(s, p) / det;
+    let q = cross(s, e1);
+    let v = dot(d, q) / det;
+    let t = dot(e2, q) / det;
+    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > tmin && t < tmax).then_some((t, u, v))
+}
+
+/// Closest hit over every triangle (the reference for trace_closest).
+pub fn brute_closest(positions: &[f32], o: [f64; 3], d: [f64; 3], tmin: f64, tmax: f64) -> Option<RefHit> {
+    let n = positions.len() / 9;
+    let mut best: Option<RefHit> = None;
+    for i in 0..n {
+        if let Some((t, u, v)) = intersect(o, d, tri_corners(positions, i), tmin, best.map_or(tmax, |b| b.t)) {
+            best = Some(RefHit { t, tri: i, u, v, edge_margin: u.min(v).min(1.0 - u - v) });
+        }
+    }
+    best
+}
+
+/// Every hit within `tol` (relative) of the closest distance, and the smallest edge margin
+/// over the triangles the ray passes near: used to decide whether a disagreement is a tie.
+pub fn near_ties(positions: &[f32], o: [f64; 3], d: [f64; 3], t: f64, tol: f64) -> Vec<usize> {
+    let n = positions.len() / 9;
+    (0..n)
+        .filter(|&i| {
+            intersect(o, d, tri_corners(positions, i), 0.0, f64::INFINITY)
+                .is_some_and(|(ti, _, _)| (ti - t).abs() <= tol * t.abs().max(1e-30))
+        })
+        .collect()
+}
+
+/// Whether the ray passes within `eps` (barycentric) of any triangle's edge at a distance
+/// below tmax: such rays may hit or miss in f32.
+pub fn grazes_an_edge(positions: &[f32], o: [f64; 3], d: [f64; 3], tmax: f64, eps: f64) -> bool {
+    let n = positions.len() / 9;
+    (0..n).any(|i| {
+        let c = tri_corners(positions, i);
+        let e1 = sub(c[1], c[0]);
+        let e2 = sub(c[2], c[0]);
+        let p = cross(d, e2);
+        let det = dot(e1, p);
+        if det.abs() < 1e-300 {
+            return false;
+        }
+        let s = sub(o, c[0]);
+        let u = dot(s, p) / det;
+        let q = cross(s, e1);
+        let v = dot(d, q) / det;
+        let t = dot(e2, q) / det;
+        let w = 1.0 - u - v;
+        t > -eps && t < tmax * (1.0 + eps) && u > -eps && v > -eps && w > -eps && (u.abs() < eps || v.abs() < eps || w.abs() < eps)
+    })
+}
+
+/// Reference CPU BVH: top-down binned SAH (16 bins over centroids, the best axis), split to
+/// one triangle per leaf like the GPU LBVH, in the same node layout so
+/// `BvhHost::sah_cost` scores both the same way.
+pub fn binned_sah_build(positions: &[f32]) -> BvhHost {
+    let n = positions.len() / 9;
+    let boxes: Vec<([f32; 3], [f32; 3])> = (0..n)
+        .map(|i| {
+            let p = &positions[i * 9..i * 9 + 9];
+            let mut lo = [f32::INFINITY; 3];
+            let mut hi = [f32::NEG_INFINITY; 3];
+            for c in 0..3 {
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[c * 3 + k]);
+                    hi[k] = hi[k].max(p[c * 3 + k]);
+                }
+            }
+            (lo, hi)
+        })
+        .collect();
+    let cent: Vec<[f32; 3]> = boxes.iter().map(|(l, h)| [0, 1, 2].map(|k| 0.5 * (l[k] + h[k]))).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut nodes: Vec<BvhNode> = Vec::new();
+    let mut leaf_order: Vec<usize> = Vec::new();
+    let union = |a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])| {
+        ([0, 1, 2].map(|k| a.0[k].min(b.0[k])), [0, 1, 2].map(|k| a.1[k].max(b.1[k])))
+    };
+    let area = |b: ([f32; 3], [f32; 3])| {
+        let d = [0, 1, 2].map(|k| (b.1[k] - b.0[k]).max(0.0) as f64);
+        2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
+    };
+    let empty = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    // Returns the child reference and box of the subtree over order[lo..hi].
+    fn build(
+        lo: usize,
+        hi: usize,
+        order: &mut [usize],
+        boxes: &[([f32; 3], [f32; 3])],
+        cent: &[[f32; 3]],
+        nodes: &mut Vec<BvhNode>,
+        leaf_order: &mut Vec<usize>,
+        union: &dyn Fn(([f32; 3], [f32; 3]), ([f32; 3], [f32; 3])) -> ([f32; 3], [f32; 3]),
+        area: &dyn Fn(([f32; 3], [f32; 3])) -> f64,
+        empty: ([f32; 3], [f32; 3]),
+    ) -> (u32, ([f32; 3], [f32; 3])) {
+        if hi - lo == 1 {
+            let j = leaf_order.len() as u32;
+            leaf_order.push(order[lo]);
+            return (LEAF_BIT | j, boxes[order[lo]]);
+        }
+        let me = nodes.len();
+        nodes.push(BvhNode::EMPTY);
+        let mut cb = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for &i in &order[lo..hi] {
+            cb = union(cb, (cent[i], cent[i]));
+        }
+        const BINS: usize = 16;
+        let mut best = (f64::INFINITY, 0usize, 0usize);
+        for axis in 0..3 {
+            let ext = cb.1[axis] - cb.0[axis];
+            if ext <= 0.0 {
+                continue;
+            }
+            let mut bb = [empty; BINS];
+            let mut cnt = [0usize; BINS];
+            for &i in &order[lo..hi] {
+                let b = (((cent[i][axis] - cb.0[axis]) / ext * BINS as f32) as usize).min(BINS - 1);
+                bb[b] = union(bb[b], boxes[i]);
+                cnt[b] += 1;
+            }
+            for s in 1..BINS {
+                let (mut l, mut r) = (empty, empty);
+                let (mut nl, mut nr) = (0, 0);
+                for b in 0..s {
+                    l = union(l, bb[b]);
+                    nl += cnt[b];
+                }
+                for b in s..BINS {
+                    r = union(r, bb[b]);
+                    nr += cnt[b];
+                }
+                if nl == 0 || nr == 0 {
+                    continue;
+                }
+                let c = area(l) * nl as f64 + area(r) * nr as f64;
+                if c < best.0 {
+                    best = (c, axis, s);
+                }
+            }
+        }
+        let mid = if best.0.is_finite() {
+            let (axis, s) = (best.1, best.2);
+            let ext = cb.1[axis] - cb.0[axis];
+            let slice = &mut order[lo..hi];
+            let mut m = 0;
+            for k in 0..slice.len() {
+                let i = slice[k];
+                let b = (((cent[i][axis] - cb.0[axis]) / ext * BINS as f32) as usize).min(BINS - 1);
+                if b < s {
+                    slice.swap(k, m);
+                    m += 1;
+                }
+            }
+            lo + m
+        } else {
+            (lo + hi) / 2 // all centroids equal: split in the middle
+        };
+        let (l, lb) = build(lo, mid, order, boxes, cent, nodes, leaf_order, union, area, empty);
+        let (r, rb) = build(mid, hi, order, boxes, cent, nodes, leaf_order, union, area, empty);
+        nodes[me] = BvhNode { lmin: lb.0, left: l, lmax: lb.1, right: r, rmin: rb.0, pad0: 0, rmax: rb.1, pad1: 0 };
+        (me as u32, union(lb, rb))
+    }
+    if n == 0 {
+        return BvhHost { nodes: vec![BvhNode::EMPTY], tris: vec![] };
+    }
+    if n == 1 {
+        let b = boxes[0];
+        let p = &positions[0..9];
+        return BvhHost {
+            nodes: vec![BvhNode { lmin: b.0, left: LEAF_BIT, lmax: b.1, right: INVALID, rmin: [0.0; 3], pad0: 0, rmax: [0.0; 3], pad1: 0 }],
+            tris: vec![TriAccel { v0: [p[0], p[1], p[2]], id: 0, e1: [0.0; 3], pad0: 0, e2: [0.0; 3], pad1: 0 }],
+        };
+    }
+    build(0, n, &mut order, &boxes, &cent, &mut nodes, &mut leaf_order, &union, &area, empty);
+    let tris = leaf_order
+        .iter()
+        .map(|&i| {
+            let p = &positions[i * 9..i * 9 + 9];
+            TriAccel {
+                v0: [p[0], p[1], p[2]],
+                id: i as u32,
+                e1: [p[3] - p[0], p[4] - p[1], p[5] - p[2]],
+                pad0: 0,
+                e2: [p[6] - p[0], p[7] - p[1], p[8] - p[2]],
+                pad1: 0,
+            }
+        })
+        .collect();
+    BvhHost { nodes, tris }
+}
+
+/// A triangle soup of `n` random small triangles in a cube of side `scale` at `offset`.
+pub fn random_soup(n: usize, scale: f64, offset: f64, seed: u64) -> Vec<f32> {
+    let mut r = Rng(seed);
+    let mut out = Vec::with_capacity(n * 9);
+    for _ in 0..n {
+        let c = [0, 1, 2].map(|_| offset + r.range(0.0, scale));
+        for _ in 0..3 {
+            for k in 0..3 {
+                out.push((c[k] + r.range(-0.05, 0.05) * scale) as f32);
+            }
+        }
+    }
+    out
+}

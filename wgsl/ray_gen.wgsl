@@ -1,0 +1,76 @@
+// Benchmark and test ray batches (src/trace.rs `RayGen`), generated on the GPU:
+//   incoherent_main: from random points on random triangles, cosine-weighted around the
+//     geometric normal: the ray distribution of transfer-matrix construction (method.md M5);
+//   camera_main: one pinhole primary ray per pixel centre.
+
+#include "shared/dispatch.wgsl"
+#include "shared/ray.wgsl"
+#include "shared/rng.wgsl"
+
+// Keep in sync with src/trace.rs `RayGenParams`.
+struct RayGenParams {
+    // Rays of this dispatch, and the batch index of its first ray (`rays` is bound from it).
+    count: u32,
+    first: u32,
+    seed: u32,
+    num_tris: u32,
+    width: u32,
+    height: u32,
+    pad0: u32,
+    pad1: u32,
+    // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
+    eye: vec4<f32>,
+    forward: vec4<f32>,
+    right: vec4<f32>,
+    up: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> params: RayGenParams;
+@group(0) @binding(1) var<storage, read> positions: array<f32>;
+@group(0) @binding(2) var<storage, read_write> rays: array<Ray>;
+
+const FAR: f32 = 3.402823e38;
+
+@compute @workgroup_size(64)
+fn incoherent_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let local = linear_workgroup(wid, nwg) * 64u + lid;
+    if local >= params.count || params.num_tris == 0u {
+        return;
+    }
+    let i = params.first + local;
+    let tri = pcg_hash(params.seed ^ pcg_hash(i)) % params.num_tris;
+    let b = tri * 9u;
+    let v0 = vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u]);
+    let v1 = vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u]);
+    let v2 = vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u]);
+    // Uniform point on the triangle (Turk's square-root parameterisation).
+    let r1 = sqrt(rand01(params.seed, i, 0u));
+    let r2 = rand01(params.seed, i, 1u);
+    let p = v0 * (1.0 - r1) + v1 * (r1 * (1.0 - r2)) + v2 * (r1 * r2);
+    let ng = normalize(cross(v1 - v0, v2 - v0));
+    let dir = cosine_direction(ng, rand01(params.seed, i, 2u), rand01(params.seed, i, 3u));
+    rays[local] = Ray(offset_ray_origin(p, ng), 0.0, dir, FAR);
+}
+
+@compute @workgroup_size(64)
+fn camera_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let local = linear_workgroup(wid, nwg) * 64u + lid;
+    if local >= params.count {
+        return;
+    }
+    let i = params.first + local;
+    let w = max(params.width, 1u);
+    let h = max(params.height, 1u);
+    let x = (f32(i % w) + 0.5) / f32(w) * 2.0 - 1.0;
+    let y = 1.0 - (f32(i / w) + 0.5) / f32(h) * 2.0;
+    let dir = normalize(params.forward.xyz + x * params.right.xyz + y * params.up.xyz);
+    rays[local] = Ray(params.eye.xyz, 0.0, dir, FAR);
+}

@@ -1,0 +1,194 @@
+// Closest-hit and any-hit traversal of the scene BVH (built by bvh_*.wgsl).
+//
+// Every stage that traces rays includes this file, which owns bindings 0-4 (the tree); the
+// stage's own bindings start at 5. Host side: src/bvh/mod.rs `Bvh::bindings`.
+
+#include "shared/bvh_types.wgsl"
+#include "shared/ray.wgsl"
+
+@group(0) @binding(0) var<storage, read> bvh_nodes0: array<BvhNode>;
+@group(0) @binding(1) var<storage, read> bvh_nodes1: array<BvhNode>;
+@group(0) @binding(2) var<storage, read> bvh_tris0: array<TriAccel>;
+@group(0) @binding(3) var<storage, read> bvh_tris1: array<TriAccel>;
+@group(0) @binding(4) var<uniform> bvh_info: BvhInfo;
+
+// The depth of an LBVH over 30-bit Morton codes with index tie-breaks is at most
+// 30 + ceil(log2 n) + 1, and traversal pushes at most one node per level, so 64 entries hold
+// any tree of fewer than 2^32 triangles (BvhHost::validate checks the depth).
+const STACK_SIZE: u32 = 64u;
+const F32_MAX: f32 = 3.402823e38;
+
+fn load_node(i: u32) -> BvhNode {
+    if i < bvh_info.node_split {
+        return bvh_nodes0[i];
+    }
+    return bvh_nodes1[i - bvh_info.node_split];
+}
+
+fn load_tri(i: u32) -> TriAccel {
+    if i < bvh_info.tri_split {
+        return bvh_tris0[i];
+    }
+    return bvh_tris1[i - bvh_info.tri_split];
+}
+
+// Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond
+// tmax. The far distance is widened by 1 + 2 gamma(3) (Ize, "Robust BVH Ray Traversal",
+// JCGT 2013) so rounding never culls a box the ray touches.
+fn box_entry(bmin: vec3<f32>, bmax: vec3<f32>, org: vec3<f32>, inv_dir: vec3<f32>,
+             tmin: f32, tmax: f32) -> f32 {
+    let t0 = (bmin - org) * inv_dir;
+    let t1 = (bmax - org) * inv_dir;
+    let tnear = max(max(min(t0.x, t1.x), min(t0.y, t1.y)), max(min(t0.z, t1.z), tmin));
+    let tfar = min(min(max(t0.x, t1.x), max(t0.y, t1.y)), min(max(t0.z, t1.z), tmax))
+        * 1.0000004;
+    return select(F32_MAX, tnear, tnear <= tfar);
+}
+
+// Moller-Trumbore. Barycentric bounds are inclusive with no epsilon (a ray through a shared
+// edge hits one of the two triangles, or both with the same t), and a triangle seen exactly
+// edge-on (det == 0) is missed. Both faces are hit: culling is the caller's decision, since
+// radiosity gathers from double-sided surfaces. Returns (t, u, v); t = F32_MAX for a miss.
+fn intersect_tri(tri: TriAccel, org: vec3<f32>, dir: vec3<f32>, tmin: f32, tmax: f32)
+    -> vec3<f32> {
+    let p = cross(dir, tri.e2);
+    let det = dot(tri.e1, p);
+    let inv_det = 1.0 / det;
+    let s = org - tri.v0;
+    let u = dot(s, p) * inv_det;
+    let q = cross(s, tri.e1);
+    let v = dot(dir, q) * inv_det;
+    let t = dot(tri.e2, q) * inv_det;
+    let ok = det != 0.0 && u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > tmin && t < tmax;
+    return vec3<f32>(select(F32_MAX, t, ok), u, v);
+}
+
+fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
+    // A zero component would give inf * 0 = NaN in the slab test; a tiny one keeps the
+    // sign and makes the slab infinite instead.
+    let tiny = 1e-30;
+    let dd = select(d, select(vec3<f32>(tiny), vec3<f32>(-tiny), d < vec3<f32>(0.0)),
+                    abs(d) < vec3<f32>(tiny));
+    return 1.0 / dd;
+}
+
+// The closest hit with tmin < t < tmax.
+fn trace_closest(ray: Ray) -> Hit {
+    var hit = Hit(ray.tmax, INVALID, 0.0, 0.0);
+    if bvh_info.num_tris == 0u {
+        return hit;
+    }
+    let inv_dir = safe_inverse(ray.dir);
+    var stack: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let nd = load_node(node);
+        var next_l = INVALID;
+        var next_r = INVALID;
+        var tl = F32_MAX;
+        var tr = F32_MAX;
+        if nd.left != INVALID {
+            tl = box_entry(nd.lmin, nd.lmax, ray.origin, inv_dir, ray.tmin, hit.t);
+            if tl != F32_MAX {
+                if (nd.left & LEAF_BIT) != 0u {
+                    let tri = load_tri(nd.left & ~LEAF_BIT);
+                    let r = intersect_tri(tri, ray.origin, ray.dir, ray.tmin, hit.t);
+                    if r.x != F32_MAX {
+                        hit = Hit(r.x, tri.id, r.y, r.z);
+                    }
+                } else {
+                    next_l = nd.left;
+                }
+            }
+        }
+        if nd.right != INVALID {
+            tr = box_entry(nd.rmin, nd.rmax, ray.origin, inv_dir, ray.tmin, hit.t);
+            if tr != F32_MAX {
+                if (nd.right & LEAF_BIT) != 0u {
+                    let tri = load_tri(nd.right & ~LEAF_BIT);
+                    let r = intersect_tri(tri, ray.origin, ray.dir, ray.tmin, hit.t);
+                    if r.x != F32_MAX {
+                        hit = Hit(r.x, tri.id, r.y, r.z);
+                    }
+                } else {
+                    next_r = nd.right;
+                }
+            }
+        }
+        if next_l != INVALID && next_r != INVALID {
+            // Visit the nearer child first; the farther one waits on the stack.
+            let near_is_left = tl <= tr;
+            node = select(next_r, next_l, near_is_left);
+            stack[min(sp, STACK_SIZE - 1u)] = select(next_l, next_r, near_is_left);
+            sp = sp + 1u;
+        } else if next_l != INVALID {
+            node = next_l;
+        } else if next_r != INVALID {
+            node = next_r;
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp = sp - 1u;
+            node = stack[min(sp, STACK_SIZE - 1u)];
+        }
+    }
+    return hit;
+}
+
+// Whether anything is hit with tmin < t < tmax (shadow rays); stops at the first hit.
+fn trace_any(ray: Ray) -> bool {
+    if bvh_info.num_tris == 0u {
+        return false;
+    }
+    let inv_dir = safe_inverse(ray.dir);
+    var stack: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let nd = load_node(node);
+        var next_l = INVALID;
+        var next_r = INVALID;
+        if nd.left != INVALID
+            && box_entry(nd.lmin, nd.lmax, ray.origin, inv_dir, ray.tmin, ray.tmax) != F32_MAX {
+            if (nd.left & LEAF_BIT) != 0u {
+                let r = intersect_tri(load_tri(nd.left & ~LEAF_BIT), ray.origin, ray.dir,
+                                      ray.tmin, ray.tmax);
+                if r.x != F32_MAX {
+                    return true;
+                }
+            } else {
+                next_l = nd.left;
+            }
+        }
+        if nd.right != INVALID
+            && box_entry(nd.rmin, nd.rmax, ray.origin, inv_dir, ray.tmin, ray.tmax) != F32_MAX {
+            if (nd.right & LEAF_BIT) != 0u {
+                let r = intersect_tri(load_tri(nd.right & ~LEAF_BIT), ray.origin, ray.dir,
+                                      ray.tmin, ray.tmax);
+                if r.x != F32_MAX {
+                    return true;
+                }
+            } else {
+                next_r = nd.right;
+            }
+        }
+        if next_l != INVALID && next_r != INVALID {
+            node = next_l;
+            stack[min(sp, STACK_SIZE - 1u)] = next_r;
+            sp = sp + 1u;
+        } else if next_l != INVALID {
+            node = next_l;
+        } else if next_r != INVALID {
+            node = next_r;
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp = sp - 1u;
+            node = stack[min(sp, STACK_SIZE - 1u)];
+        }
+    }
+    return false;
+}
