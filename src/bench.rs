@@ -6,6 +6,7 @@
 use crate::Result;
 use crate::bvh::{BuildOptions, BvhBuilder};
 use crate::gpu::Gpu;
+use crate::gpu::timer::GpuTimer;
 use crate::gpu_scene::{GpuScene, flatten};
 use crate::scene::Scene;
 use crate::trace::{Pinhole, RayCaster, RayGen};
@@ -37,6 +38,8 @@ pub struct RayBench {
     pub build_ms: f64,
     pub build_ms_spread: Spread,
     pub build_ms_per_mtri: f64,
+    /// GPU time of each build pass (timestamp queries; empty where unsupported).
+    pub build_passes_ms: Vec<(String, f64)>,
     pub sah_cost: f64,
     pub bvh_depth: u32,
     pub bvh_bytes: u64,
@@ -72,6 +75,10 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
             Ok(())
         })?);
     }
+    let mut timer = GpuTimer::new(gpu, 64);
+    bvh = builder.build_timed(gpu, &gs.positions, gs.num_tris, &opts, Some(&mut timer))?;
+    gpu.wait()?;
+    let build_passes_ms = timer.read(gpu)?;
     let host = bvh.download(gpu)?;
     let stats = host
         .validate(&flatten(&scene.positions))
@@ -125,6 +132,7 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
         build_ms: build.median,
         build_ms_per_mtri: build.median / (gs.num_tris.max(1) as f64 / 1e6),
         build_ms_spread: build,
+        build_passes_ms,
         sah_cost: sah,
         bvh_depth: stats.depth,
         bvh_bytes: bvh.bytes(),

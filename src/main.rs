@@ -221,6 +221,11 @@ fn run(cli: Cli) -> Result<()> {
                     r.incoherent_spread.min, r.incoherent_spread.max, r.incoherent_hit_fraction * 100.0,
                     r.camera_mrays_per_s, r.camera_spread.min, r.camera_spread.max, r.rays, r.repeats
                 );
+                if !r.build_passes_ms.is_empty() {
+                    let parts: Vec<String> =
+                        r.build_passes_ms.iter().map(|(n, ms)| format!("{n} {ms:.2}")).collect();
+                    println!("  build passes (GPU ms): {}", parts.join(", "));
+                }
                 results.push(r);
             }
             if let Some(p) = json {

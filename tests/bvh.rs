@@ -122,10 +122,7 @@ fn radix_sort_matches_a_stable_cpu_sort() {
         let tk = g.storage("tk", n as u64 * 4).unwrap();
         let tv = g.storage("tv", n as u64 * 4).unwrap();
         let mut enc = g.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            sort.encode(g, &mut pass, &kb, &vb, &tk, &tv, n as u32, bits).unwrap();
-        }
+        sort.encode(g, &mut enc, None, &kb, &vb, &tk, &tv, n as u32, bits).unwrap();
         g.queue.submit([enc.finish()]);
         let got_k: Vec<u32> = g.read(&kb, n).unwrap();
         let got_v: Vec<u32> = g.read(&vb, n).unwrap();
@@ -134,4 +131,43 @@ fn radix_sort_matches_a_stable_cpu_sort() {
         assert_eq!(got_k, expect.iter().map(|p| p.0).collect::<Vec<_>>(), "keys, n = {n}");
         assert_eq!(got_v, expect.iter().map(|p| p.1).collect::<Vec<_>>(), "values (stability), n = {n}");
     }
+}
+
+#[test]
+fn traversal_speed_follows_sah_cost() {
+    // Not a timed assertion: prints how much a better tree (CPU binned SAH, uploaded) speeds
+    // up the same WGSL traversal over the GPU LBVH, as a ratio within one run.
+    let g = gpu();
+    let room = room_with_spheres(20.0, 4, 48, 25);
+    let positions = flatten(&room.positions);
+    let normals = flatten(&room.normals);
+    let gs = GpuScene::upload_raw(g, &positions, &normals, &room.material_ids).unwrap();
+    let lbvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let sah_host = binned_sah_build(&positions);
+    let sah = gpurad::bvh::Bvh::upload(g, &sah_host).unwrap();
+    let caster = gpurad::trace::RayCaster::new(g).unwrap();
+    let count = 200_000u32;
+    let rb = g.storage("rays", count as u64 * 32).unwrap();
+    let hb = g.storage("hits", count as u64 * 16).unwrap();
+    let mut enc = g.device.create_command_encoder(&Default::default());
+    gpurad::trace::RayGen::new(g).unwrap().encode_incoherent(g, &mut enc, &gs, &rb, count, 3).unwrap();
+    g.queue.submit([enc.finish()]);
+    let mut time = |bvh: &gpurad::bvh::Bvh| {
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t = std::time::Instant::now();
+            let mut enc = g.device.create_command_encoder(&Default::default());
+            caster.encode_closest(g, &mut enc, bvh, &rb, &hb, count as u64).unwrap();
+            g.queue.submit([enc.finish()]);
+            g.wait().unwrap();
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        best
+    };
+    let (tl, ts) = (time(&lbvh), time(&sah));
+    let lh = lbvh.download(g).unwrap();
+    eprintln!(
+        "{} tris: LBVH SAH {:.1} {:.2} Mrays/s; binned SAH {:.1} {:.2} Mrays/s; speed-up {:.2}x",
+        gs.num_tris, lh.sah_cost(), count as f64 / tl / 1e6, sah_host.sah_cost(), count as f64 / ts / 1e6, tl / ts
+    );
 }

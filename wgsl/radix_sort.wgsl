@@ -1,12 +1,14 @@
-// Stable LSD radix sort of (key, value) u32 pairs, 4 bits per pass (src/bvh/sort.rs).
+// Stable LSD radix sort of (key, value) u32 pairs, 4 bits per pass (src/bvh/sort.rs), in
+// the shape of AMD FidelityFX Parallel Sort: a workgroup owns a block of 256 threads x 16
+// keys, so the costly workgroup-wide steps (barriers, scans) are paid once per 4,096 keys.
 // Each pass runs three entry points:
-//   histogram_main: per workgroup of 256 keys, how many keys have each digit;
-//   scan_main:      one workgroup turns the digit-major table [digit][workgroup] into
-//                   exclusive offsets (where each workgroup's keys of each digit start);
-//   scatter_main:   each key goes to its offset plus its rank among the equal digits of
-//                   its workgroup, so the pass is stable.
-// The local rank uses 16 digit counters packed two per u32 (16 bits hold counts up to 256)
-// and a Hillis-Steele scan over the workgroup.
+//   histogram_main: per block, how many keys have each digit;
+//   scan_main:      one workgroup turns the digit-major table [digit][block] into exclusive
+//                   offsets (where each block's keys of each digit start);
+//   scatter_main:   each thread counts the digits of its 16 consecutive keys, a workgroup
+//                   scan of those counts gives every thread its offset per digit, and the
+//                   thread writes its keys in order, so equal digits keep their order.
+// The per-thread digit counts travel packed two per u32 (16 bits hold up to 4,096).
 
 #include "shared/dispatch.wgsl"
 
@@ -26,6 +28,8 @@ struct SortParams {
 @group(0) @binding(5) var<storage, read_write> table: array<u32>;
 
 const WG: u32 = 256u;
+const KPT: u32 = 16u; // keys per thread; keep BLOCK in sync with src/bvh/sort.rs
+const BLOCK: u32 = 4096u;
 const RADIX: u32 = 16u;
 
 var<workgroup> counts: array<atomic<u32>, 16>;
@@ -43,9 +47,19 @@ fn histogram_main(
         atomicStore(&counts[lid], 0u);
     }
     workgroupBarrier();
-    let i = g * WG + lid;
-    if i < params.count {
-        atomicAdd(&counts[(keys_in[i] >> params.shift) & 15u], 1u);
+    var mine: array<u32, 16>;
+    for (var k = 0u; k < KPT; k = k + 1u) {
+        // Strided, so neighbouring threads read neighbouring keys (order is irrelevant here).
+        let i = g * BLOCK + k * WG + lid;
+        if i < params.count {
+            let d = (keys_in[i] >> params.shift) & 15u;
+            mine[d] = mine[d] + 1u;
+        }
+    }
+    for (var d = 0u; d < RADIX; d = d + 1u) {
+        if mine[d] != 0u {
+            atomicAdd(&counts[d], mine[d]);
+        }
     }
     workgroupBarrier();
     if lid < RADIX && g < params.num_groups {
@@ -90,22 +104,20 @@ fn scatter_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let g = linear_workgroup(wid, nwg);
-    let i = g * WG + lid;
-    let valid = i < params.count;
-    var key = 0u;
-    var digit = RADIX; // no digit: padding thread
-    if valid {
-        key = keys_in[i];
-        digit = (key >> params.shift) & 15u;
+    let first = g * BLOCK + lid * KPT; // this thread's consecutive keys
+    var mine: array<u32, 8>;
+    for (var k = 0u; k < KPT; k = k + 1u) {
+        let i = first + k;
+        if i < params.count {
+            let d = (keys_in[i] >> params.shift) & 15u;
+            mine[d >> 1u] = mine[d >> 1u] + (1u << ((d & 1u) * 16u));
+        }
     }
     for (var w = 0u; w < 8u; w = w + 1u) {
-        var one = 0u;
-        if valid && (digit >> 1u) == w {
-            one = 1u << ((digit & 1u) * 16u);
-        }
-        packed[lid * 8u + w] = one;
+        packed[lid * 8u + w] = mine[w];
     }
     workgroupBarrier();
+    // Inclusive Hillis-Steele scan of the packed counts over the workgroup's threads.
     for (var off = 1u; off < WG; off = off << 1u) {
         var v: array<u32, 8>;
         for (var w = 0u; w < 8u; w = w + 1u) {
@@ -120,10 +132,26 @@ fn scatter_main(
         }
         workgroupBarrier();
     }
-    if valid && g < params.num_groups {
-        let inclusive = (packed[lid * 8u + (digit >> 1u)] >> ((digit & 1u) * 16u)) & 0xffffu;
-        let dst = table[digit * params.num_groups + g] + inclusive - 1u;
-        keys_out[dst] = key;
-        values_out[dst] = values_in[i];
+    if g >= params.num_groups {
+        return;
+    }
+    // Where this thread's keys of each digit go: the block's offset, plus the keys of that
+    // digit in earlier threads (inclusive scan minus this thread's own count).
+    var next: array<u32, 16>;
+    for (var d = 0u; d < RADIX; d = d + 1u) {
+        let sh = (d & 1u) * 16u;
+        let before = ((packed[lid * 8u + (d >> 1u)] >> sh) & 0xffffu) - ((mine[d >> 1u] >> sh) & 0xffffu);
+        next[d] = table[d * params.num_groups + g] + before;
+    }
+    for (var k = 0u; k < KPT; k = k + 1u) {
+        let i = first + k;
+        if i < params.count {
+            let key = keys_in[i];
+            let d = (key >> params.shift) & 15u;
+            let dst = next[d];
+            next[d] = dst + 1u;
+            keys_out[dst] = key;
+            values_out[dst] = values_in[i];
+        }
     }
 }

@@ -16,6 +16,7 @@ use super::types::{BvhInfo, BvhNode, TriAccel};
 use super::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::timer::{GpuTimer, begin_pass};
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
@@ -105,6 +106,19 @@ impl BvhBuilder {
         positions: &wgpu::Buffer,
         num_tris: u32,
         opts: &BuildOptions,
+    ) -> Result<Bvh> {
+        self.build_timed(gpu, positions, num_tris, opts, None)
+    }
+
+    /// [`build`](Self::build), with each pass timed on the GPU by `timer` (per-pass
+    /// timestamps; see `GpuTimer::read`).
+    pub fn build_timed(
+        &self,
+        gpu: &Gpu,
+        positions: &wgpu::Buffer,
+        num_tris: u32,
+        opts: &BuildOptions,
+        mut timer: Option<&mut GpuTimer>,
     ) -> Result<Bvh> {
         let n = num_tris;
         if n >= LEAF_LIMIT {
@@ -221,16 +235,16 @@ impl BvhBuilder {
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bvh build") });
         enc.clear_buffer(&arrivals, 0, None);
+        // One compute pass per build pass, so each can be timed.
+        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
+        self.bounds.1.dispatch(&mut begin(&mut enc, "bvh: centroid bounds"), &b_bounds, groups, max_dim);
+        self.morton.1.dispatch(&mut begin(&mut enc, "bvh: morton codes"), &b_morton, groups, max_dim);
+        self.sort.encode(gpu, &mut enc, timer.as_deref_mut(), &keys, &values, &tmp_keys, &tmp_values, n, 30)?;
+        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
+        self.hierarchy.1.dispatch(&mut begin(&mut enc, "bvh: hierarchy"), &b_hier, groups, max_dim);
+        self.refit.1.dispatch(&mut begin(&mut enc, "bvh: refit"), &b_refit, groups, max_dim);
         {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("bvh build"),
-                timestamp_writes: None,
-            });
-            self.bounds.1.dispatch(&mut pass, &b_bounds, groups, max_dim);
-            self.morton.1.dispatch(&mut pass, &b_morton, groups, max_dim);
-            self.sort.encode(gpu, &mut pass, &keys, &values, &tmp_keys, &tmp_values, n, 30)?;
-            self.hierarchy.1.dispatch(&mut pass, &b_hier, groups, max_dim);
-            self.refit.1.dispatch(&mut pass, &b_refit, groups, max_dim);
+            let mut pass = begin(&mut enc, "bvh: pack");
             self.pack.1.dispatch(&mut pass, &b_pack, num_nodes.div_ceil(WG), max_dim);
             self.pack.2.dispatch(&mut pass, &b_pack, groups, max_dim);
         }

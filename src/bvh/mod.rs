@@ -34,6 +34,23 @@ impl Bvh {
         ]
     }
 
+    /// Upload a tree built elsewhere (tests compare traversal over reference trees). The
+    /// product always builds on the GPU (`BvhBuilder`).
+    pub fn upload(gpu: &Gpu, host: &BvhHost) -> Result<Bvh> {
+        let num_tris = host.tris.len() as u32;
+        let num_nodes = host.nodes.len() as u32;
+        let info = BvhInfo { node_split: num_nodes, tri_split: num_tris, num_tris, num_nodes };
+        Ok(Bvh {
+            info,
+            nodes: [gpu.storage_init("bvh nodes0", &host.nodes)?, gpu.storage("bvh nodes1", 64)?],
+            tris: [
+                if host.tris.is_empty() { gpu.storage("bvh tris0", 48)? } else { gpu.storage_init("bvh tris0", &host.tris)? },
+                gpu.storage("bvh tris1", 48)?,
+            ],
+            info_buf: gpu.uniform("bvh info", &info),
+        })
+    }
+
     /// Bytes of GPU memory the tree occupies.
     pub fn bytes(&self) -> u64 {
         self.nodes.iter().chain(&self.tris).map(|b| b.size()).sum()

@@ -3,6 +3,7 @@
 use crate::Result;
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::timer::{GpuTimer, begin_pass};
 use bytemuck::{Pod, Zeroable};
 
 /// Keep in sync with wgsl/radix_sort.wgsl `SortParams`.
@@ -16,7 +17,8 @@ struct SortParams {
 }
 const _: () = assert!(std::mem::size_of::<SortParams>() == 16);
 
-const WG: u32 = 256;
+/// Keys per workgroup: 256 threads x 16 keys (keep in sync with wgsl/radix_sort.wgsl BLOCK).
+const BLOCK: u32 = 4096;
 const BITS_PER_PASS: u32 = 4;
 
 pub struct RadixSort {
@@ -44,7 +46,8 @@ impl RadixSort {
     pub fn encode(
         &self,
         gpu: &Gpu,
-        pass: &mut wgpu::ComputePass<'_>,
+        enc: &mut wgpu::CommandEncoder,
+        mut timer: Option<&mut GpuTimer>,
         keys: &wgpu::Buffer,
         values: &wgpu::Buffer,
         tmp_keys: &wgpu::Buffer,
@@ -55,7 +58,7 @@ impl RadixSort {
         if count <= 1 {
             return Ok(());
         }
-        let num_groups = count.div_ceil(WG);
+        let num_groups = count.div_ceil(BLOCK);
         let table = gpu.storage("radix table", num_groups as u64 * 16 * 4)?;
         let passes = key_bits.div_ceil(BITS_PER_PASS).next_multiple_of(2);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -80,9 +83,14 @@ impl RadixSort {
                     ("table", table.as_entire_binding()),
                 ],
             )?;
-            self.histogram.dispatch(pass, &bg, num_groups, max_dim);
-            self.scan.dispatch(pass, &bg, 1, max_dim);
-            self.scatter.dispatch(pass, &bg, num_groups, max_dim);
+            let mut pass = begin_pass(enc, timer.as_deref_mut(), "sort: histogram");
+            self.histogram.dispatch(&mut pass, &bg, num_groups, max_dim);
+            drop(pass);
+            let mut pass = begin_pass(enc, timer.as_deref_mut(), "sort: scan");
+            self.scan.dispatch(&mut pass, &bg, 1, max_dim);
+            drop(pass);
+            let mut pass = begin_pass(enc, timer.as_deref_mut(), "sort: scatter");
+            self.scatter.dispatch(&mut pass, &bg, num_groups, max_dim);
         }
         Ok(())
     }

@@ -17,15 +17,33 @@ pub struct Stage {
     pipeline_layout: wgpu::PipelineLayout,
 }
 
+/// Stages compiled without wgpu's runtime bounds checks and loop bounding: the ray
+/// traversal kernels, where the checks cost about half the throughput on lavapipe. Their
+/// indices are safe by construction: node and leaf references come from the BVH builder
+/// (whose trees `BvhHost::validate` checks in tests, on degenerate inputs too), the stack
+/// index is clamped in wgsl/shared/traverse.wgsl, and ray indices are guarded by
+/// arrayLength. Every other stage keeps the checks.
+const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl"];
+
 impl Stage {
     pub fn new(gpu: &Gpu, name: &'static str) -> Result<Arc<Stage>> {
         let source = shaders::compose(name)?;
         let naga_module = shaders::validate_source(name, &source)?;
         let bindings = shaders::reflect_bindings(name, &naga_module)?;
-        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        let desc = wgpu::ShaderModuleDescriptor {
             label: Some(name),
             source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        };
+        let module = if TRUSTED.contains(&name) {
+            // SAFETY: see TRUSTED: every index these shaders compute is in range by the
+            // invariants above, so the checks wgpu would add can never fire.
+            unsafe {
+                gpu.device
+                    .create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
+            }
+        } else {
+            gpu.device.create_shader_module(desc)
+        };
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .map(|b| wgpu::BindGroupLayoutEntry {

@@ -8,6 +8,7 @@
 pub mod buffers;
 pub mod kernel;
 pub mod shaders;
+pub mod timer;
 
 use crate::{Error, Result};
 use serde::Serialize;

@@ -58,8 +58,7 @@ pub(crate) fn read_f32(
 ) -> Result<Floats, String> {
     let acc = accessor(root, index)?;
     let normalized = acc.normalized;
-    let (components, values) =
-        decode(root, bufs, index, |ct, b| component_f32(ct, b, normalized))?;
+    let (components, values) = decode(root, bufs, index, |ct, b| component_f32(ct, b, normalized))?;
     Ok(Floats { components, values })
 }
 
@@ -135,9 +134,8 @@ fn layout(ty: Type, ct: ComponentType) -> Layout {
     };
     let column_bytes = rows * size;
     let column_stride = if is_matrix { column_bytes.div_ceil(4) * 4 } else { column_bytes };
-    let offsets = (0..columns)
-        .flat_map(|c| (0..rows).map(move |r| c * column_stride + r * size))
-        .collect();
+    let offsets =
+        (0..columns).flat_map(|c| (0..rows).map(move |r| c * column_stride + r * size)).collect();
     Layout { component_size: size, offsets, element_size: column_stride * columns }
 }
 
@@ -244,7 +242,10 @@ pub(crate) fn view_bytes<'b>(
     view_index: usize,
 ) -> Result<(&'b [u8], Option<usize>), String> {
     let view = root.buffer_views.get(view_index).ok_or_else(|| {
-        format!("bufferViews[{view_index}] does not exist (the file has {})", root.buffer_views.len())
+        format!(
+            "bufferViews[{view_index}] does not exist (the file has {})",
+            root.buffer_views.len()
+        )
     })?;
     let buffer_index = view.buffer.value();
     let data = bufs.buffer(buffer_index)?;
@@ -277,12 +278,16 @@ fn apply_sparse<T: Copy>(
 ) -> Result<(), String> {
     let n = sparse.count.0;
     if n > count {
-        return Err(format!("accessors[{index}].sparse.count {n} exceeds the accessor count {count}"));
+        return Err(format!(
+            "accessors[{index}].sparse.count {n} exceeds the accessor count {count}"
+        ));
     }
     let index_ct = match sparse.indices.component_type {
         Checked::Valid(c) => c.0,
         Checked::Invalid => {
-            return Err(format!("accessors[{index}].sparse.indices.componentType is not a valid value"));
+            return Err(format!(
+                "accessors[{index}].sparse.indices.componentType is not a valid value"
+            ));
         }
     };
     let index_size = index_ct.size();
@@ -326,7 +331,9 @@ fn apply_sparse<T: Copy>(
             let v = vbytes
                 .get(base + co..base + co + lay.component_size)
                 .and_then(|b| convert(ct, b))
-                .ok_or_else(|| format!("accessors[{index}].sparse.values: entry {k} out of bounds"))?;
+                .ok_or_else(|| {
+                    format!("accessors[{index}].sparse.values: entry {k} out of bounds")
+                })?;
             let slot = (target as usize)
                 .checked_mul(ncomp)
                 .and_then(|s| s.checked_add(c))

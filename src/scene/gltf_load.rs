@@ -16,8 +16,7 @@
 use super::accessor::{self, BufferSource, Floats};
 use super::texture::{self, ImageProblem};
 use super::{
-    Camera, Light, LightKind, Material, Projection, Scene, Texture, TextureRef,
-    Unsupported,
+    Camera, Light, LightKind, Material, Projection, Scene, Texture, TextureRef, Unsupported,
 };
 use base64::Engine as _;
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3, Vec4};
@@ -28,7 +27,7 @@ use gltf::json::{
 };
 use std::borrow::Cow;
 use std::cell::OnceCell;
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, hash_map::Entry};
 use std::io::Read as _;
 use std::path::{Path, PathBuf};
 
@@ -142,7 +141,9 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
             .checked_add(chunk_len as usize)
             .and_then(|end| data.get(start..end))
             .ok_or_else(|| {
-                format!("GLB: chunk {k} (length {chunk_len}) runs past the declared length {length}")
+                format!(
+                    "GLB: chunk {k} (length {chunk_len}) runs past the declared length {length}"
+                )
             })?;
         match (chunk_type, k) {
             (CHUNK_JSON, 0) => json = Some(body),
@@ -152,7 +153,9 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
             }
             (CHUNK_BIN, _) if bin.is_some() => return Err("GLB: more than one BIN chunk".into()),
             (CHUNK_BIN, 1) => bin = Some(body),
-            (CHUNK_BIN, _) => return Err("GLB: the BIN chunk must directly follow the JSON chunk".into()),
+            (CHUNK_BIN, _) => {
+                return Err("GLB: the BIN chunk must directly follow the JSON chunk".into());
+            }
             // Unknown chunk types must be ignored (spec).
             _ => {}
         }
@@ -166,9 +169,9 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
     Ok(Glb { json, bin })
 }
 
-/// Parses the glTF JSON. Integers written as floats (`"bufferView": 0.0`) are legal JSON-schema
-/// integers that gltf-json rejects, so on failure the document is retried with integral floats
-/// turned into integers; the first error is reported if that does not help either.
+/// Parses the glTF JSON. gltf-json is stricter than the glTF spec in a few places, so when the
+/// strict parse fails the document is retried after [`relax`]; the first error is reported if
+/// that does not help either.
 fn parse_json(bytes: &[u8]) -> Result<json::Root, String> {
     // GLB JSON chunks are padded with spaces; some writers pad with NULs.
     let end = bytes
@@ -183,11 +186,31 @@ fn parse_json(bytes: &[u8]) -> Result<json::Root, String> {
         Ok(root) => Ok(root),
         Err(first) => serde_json::from_slice::<serde_json::Value>(text)
             .ok()
-            .and_then(|mut v| integral_floats_to_ints(&mut v).then_some(v))
+            .and_then(|mut v| relax(&mut v).then_some(v))
             .and_then(|v| serde_json::to_vec(&v).ok())
             .and_then(|b| json::Root::from_slice(&b).ok())
             .ok_or_else(|| format!("JSON: {first}")),
     }
+}
+
+/// Rewrites valid glTF that gltf-json cannot deserialize; true if anything changed:
+/// integers written as floats (`"bufferView": 0.0`, legal JSON-schema integers), scenes
+/// without `nodes` (optional in the spec), and animations, which gpurad never reads and
+/// gltf-json models too strictly (a channel target's `node` is optional since glTF 2.0.1).
+fn relax(doc: &mut serde_json::Value) -> bool {
+    let mut changed = integral_floats_to_ints(doc);
+    if let Some(root) = doc.as_object_mut() {
+        changed |= root.remove("animations").is_some();
+        if let Some(scenes) = root.get_mut("scenes").and_then(|s| s.as_array_mut()) {
+            for scene in scenes.iter_mut().filter_map(|s| s.as_object_mut()) {
+                if !scene.contains_key("nodes") {
+                    scene.insert("nodes".into(), serde_json::Value::Array(Vec::new()));
+                    changed = true;
+                }
+            }
+        }
+    }
+    changed
 }
 
 /// Replaces floats with no fractional part by integers; true if anything changed. Recursion is
@@ -202,7 +225,9 @@ fn integral_floats_to_ints(v: &mut serde_json::Value) -> bool {
             }
             _ => false,
         },
-        Value::Array(a) => a.iter_mut().fold(false, |changed, x| integral_floats_to_ints(x) | changed),
+        Value::Array(a) => {
+            a.iter_mut().fold(false, |changed, x| integral_floats_to_ints(x) | changed)
+        }
         Value::Object(o) => {
             o.values_mut().fold(false, |changed, x| integral_floats_to_ints(x) | changed)
         }
@@ -224,7 +249,10 @@ fn check_version(asset: &json::Asset) -> Result<(), String> {
         format!("asset.version {:?} is not of the form MAJOR.MINOR", asset.version)
     })?;
     if major != 2 {
-        return Err(format!("asset.version {} is not glTF 2.x; gpurad reads glTF 2.0", asset.version));
+        return Err(format!(
+            "asset.version {} is not glTF 2.x; gpurad reads glTF 2.0",
+            asset.version
+        ));
     }
     if let Some(min) = &asset.min_version {
         let v = parse_version(min)
@@ -276,7 +304,7 @@ fn validate(root: &json::Root) -> Result<(), String> {
     let mut problems: Vec<String> = Vec::new();
     root.validate(root, json::Path::new, &mut |path, err| {
         let path = path();
-        if !tolerated(root, path.as_str(), err) {
+        if !tolerated(path.as_str(), err) {
             problems.push(format!("{path}: {}", describe(err)));
         }
     });
@@ -298,27 +326,33 @@ fn describe(err: json::validation::Error) -> &'static str {
     }
 }
 
-/// gltf-json problems that gpurad handles itself instead of refusing the file.
-fn tolerated(root: &json::Root, path: &str, err: json::validation::Error) -> bool {
+/// gltf-json problems that gpurad handles itself instead of refusing the file (each is valid
+/// glTF, or something the Khronos validator only warns about).
+fn tolerated(path: &str, err: json::validation::Error) -> bool {
     use json::validation::Error as E;
+    let indexed = |prefix: &str, suffix: &str| {
+        path.strip_prefix(prefix)
+            .and_then(|rest| rest.strip_suffix(suffix))
+            .is_some_and(|i| !i.is_empty() && i.bytes().all(|b| b.is_ascii_digit()))
+    };
     match err {
         // gpurad checks extensionsRequired against what it implements (check_required_extensions).
         E::Unsupported => path.starts_with("extensionsRequired"),
-        // A light type from a newer spec: the light is skipped with an Unsupported entry.
-        E::Invalid => path.starts_with("extensions.KHR_lights_punctual.lights[") && path.ends_with("].type"),
+        E::Invalid => {
+            // A light type from a newer spec: the light is skipped with an Unsupported entry.
+            indexed("extensions.khrLightsPunctual.lights[", "].type")
+                || indexed("extensions.KHR_lights_punctual.lights[", "].type")
+                // An unknown accessor type: refused only if a drawn primitive reads it.
+                || indexed("accessors[", "].type")
+        }
         E::Missing => {
-            // A primitive without POSITION draws nothing: skipped with an Unsupported entry.
-            if path.starts_with("meshes[") && path.ends_with(".attributes[\"POSITION\"]") {
-                return true;
-            }
-            // A texture whose image comes only from an extension (KHR_texture_basisu,
-            // EXT_texture_webp, ...): skipped when used, the material keeps its factor.
-            path.strip_prefix("textures[")
-                .and_then(|rest| rest.strip_suffix("].source"))
-                .and_then(|i| i.parse::<usize>().ok())
-                .and_then(|i| root.textures.get(i))
-                .and_then(|t| t.extensions.as_ref())
-                .is_some_and(|e| !e.others.is_empty())
+            // No bufferView is legal: the accessor is zeros (plus any sparse values).
+            indexed("accessors[", "].bufferView")
+                // No source is legal (an extension may supply one): such a texture is
+                // skipped when used, and the material keeps its factor.
+                || indexed("textures[", "].source")
+                // A primitive without POSITION draws nothing: skipped with an Unsupported entry.
+                || (path.starts_with("meshes[") && path.ends_with(".attributes[\"POSITION\"]"))
         }
         _ => false,
     }
@@ -450,7 +484,11 @@ fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, String> {
         return Err(format!("{what}: {} is not a file", path.display()));
     }
     if meta.len() > limit {
-        return Err(format!("{what}: {} is {} bytes, over the {limit}-byte limit", path.display(), meta.len()));
+        return Err(format!(
+            "{what}: {} is {} bytes, over the {limit}-byte limit",
+            path.display(),
+            meta.len()
+        ));
     }
     std::fs::read(path).map_err(|e| format!("{what}: cannot read {}: {e}", path.display()))
 }
@@ -485,14 +523,17 @@ impl<'a> Buffers<'a> {
         if len > MAX_RESOURCE_BYTES {
             return Err(format!("{what}: byteLength {len} is over gpurad's 2 GiB limit"));
         }
-        let len_usize = usize::try_from(len).map_err(|_| format!("{what}: byteLength {len} too large"))?;
+        let len_usize =
+            usize::try_from(len).map_err(|_| format!("{what}: byteLength {len} too large"))?;
         let Some(uri) = &buf.uri else {
             return match (index, self.bin) {
                 (0, Some(bin)) => bin.get(..len_usize).map(Cow::Borrowed).ok_or_else(|| {
                     format!("{what}: byteLength {len} exceeds the {}-byte GLB BIN chunk", bin.len())
                 }),
                 (0, None) => Err(format!("{what} has no uri and the file has no GLB BIN chunk")),
-                _ => Err(format!("{what} has no uri (only buffers[0] of a .glb may use the BIN chunk)")),
+                _ => Err(format!(
+                    "{what} has no uri (only buffers[0] of a .glb may use the BIN chunk)"
+                )),
             };
         };
         match self.resolver.resolve(uri, &format!("{what}.uri"))? {
@@ -510,9 +551,12 @@ impl<'a> Buffers<'a> {
                 let shown = path.display();
                 let file = std::fs::File::open(&path)
                     .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?;
-                let size = file.metadata().map_err(|e| format!("{what}: cannot read {shown}: {e}"))?.len();
+                let size =
+                    file.metadata().map_err(|e| format!("{what}: cannot read {shown}: {e}"))?.len();
                 if size < len {
-                    return Err(format!("{what}: byteLength {len} exceeds the {size} bytes of {shown}"));
+                    return Err(format!(
+                        "{what}: byteLength {len} exceeds the {size} bytes of {shown}"
+                    ));
                 }
                 // Read exactly byteLength: the size check above came before any allocation.
                 let mut bytes = Vec::with_capacity(len_usize);
@@ -520,7 +564,10 @@ impl<'a> Buffers<'a> {
                     .read_to_end(&mut bytes)
                     .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?;
                 if bytes.len() < len_usize {
-                    return Err(format!("{what}: {shown} ended after {} of {len} bytes", bytes.len()));
+                    return Err(format!(
+                        "{what}: {shown} ended after {} of {len} bytes",
+                        bytes.len()
+                    ));
                 }
                 Ok(Cow::Owned(bytes))
             }
@@ -748,7 +795,8 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
         // first keeps the test scale-free and the cross product from overflowing.
         let (e1, e2) = ((b - a).normalize_or_zero(), (c - a).normalize_or_zero());
         let cross = e1.cross(e2);
-        if !(cross.length() > f32::EPSILON) {
+        let sine = cross.length();
+        if sine.is_nan() || sine <= f32::EPSILON {
             scene.stats.degenerate += 1;
             continue;
         }
@@ -759,12 +807,21 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
             let n = wn.as_ref().and_then(|w| w.get(i)).copied();
             scene.normals.push(n.filter(|n| n.is_finite() && *n != Vec3::ZERO).unwrap_or(flat));
             let uv = |set: &Option<Vec<Vec2>>| {
-                set.as_ref().and_then(|s| s.get(i)).copied().filter(|u| u.is_finite()).unwrap_or(Vec2::ZERO)
+                set.as_ref()
+                    .and_then(|s| s.get(i))
+                    .copied()
+                    .filter(|u| u.is_finite())
+                    .unwrap_or(Vec2::ZERO)
             };
             scene.uv_base.push(uv(&prim.uv_base));
             scene.uv_emissive.push(uv(&prim.uv_emissive));
             scene.colors.push(
-                prim.colors.as_ref().and_then(|s| s.get(i)).copied().filter(|c| c.is_finite()).unwrap_or(Vec4::ONE),
+                prim.colors
+                    .as_ref()
+                    .and_then(|s| s.get(i))
+                    .copied()
+                    .filter(|c| c.is_finite())
+                    .unwrap_or(Vec4::ONE),
             );
         }
         scene.material_ids.push(prim.material);
@@ -839,7 +896,10 @@ impl Loader<'_> {
                 return Err(format!("scene {s} was requested but the file has no scenes"));
             }
             if !root.meshes.is_empty() {
-                log::warn!("{}: the file has meshes but no scenes: nothing to draw", self.path.display());
+                log::warn!(
+                    "{}: the file has meshes but no scenes: nothing to draw",
+                    self.path.display()
+                );
             }
             return Ok(self.scene);
         }
@@ -859,7 +919,10 @@ impl Loader<'_> {
         let placed = walk_scene(root, scene_index, &parent)?;
         let mut draws = Vec::new();
         for p in &placed {
-            let node = root.nodes.get(p.node).ok_or_else(|| format!("nodes[{}] does not exist", p.node))?;
+            let node = root
+                .nodes
+                .get(p.node)
+                .ok_or_else(|| format!("nodes[{}] does not exist", p.node))?;
             if let Some(mesh) = node.mesh {
                 let instances = self.instance_count(p.node, node)?;
                 draws.push(Draw { node: p.node, mesh: mesh.value(), world: p.world, instances });
@@ -896,8 +959,14 @@ impl Loader<'_> {
     }
 
     /// The EXT_mesh_gpu_instancing attribute accessors of `node`: (name, accessor index).
-    fn instancing_attributes(&self, ni: usize, node: &json::Node) -> Result<Vec<(&'static str, usize)>, String> {
-        let Some(ext) = node.extensions.as_ref().and_then(|e| e.others.get("EXT_mesh_gpu_instancing")) else {
+    fn instancing_attributes(
+        &self,
+        ni: usize,
+        node: &json::Node,
+    ) -> Result<Vec<(&'static str, usize)>, String> {
+        let Some(ext) =
+            node.extensions.as_ref().and_then(|e| e.others.get("EXT_mesh_gpu_instancing"))
+        else {
             return Ok(Vec::new());
         };
         let what = format!("nodes[{ni}].extensions.EXT_mesh_gpu_instancing");
@@ -912,7 +981,9 @@ impl Loader<'_> {
                     .as_u64()
                     .and_then(|i| usize::try_from(i).ok())
                     .filter(|&i| i < self.root.accessors.len())
-                    .ok_or_else(|| format!("{what}.attributes.{name}: {v} is not an accessor index"))?;
+                    .ok_or_else(|| {
+                        format!("{what}.attributes.{name}: {v} is not an accessor index")
+                    })?;
                 out.push((name, idx));
             }
         }
@@ -943,7 +1014,10 @@ impl Loader<'_> {
             let f = accessor::read_f32(self.root, &self.buffers, idx)?;
             let want = if name == "ROTATION" { 4 } else { 3 };
             if f.components != want {
-                return Err(format!("{what}.{name}: accessors[{idx}] has {} components, expected {want}", f.components));
+                return Err(format!(
+                    "{what}.{name}: accessors[{idx}] has {} components, expected {want}",
+                    f.components
+                ));
             }
             match name {
                 "TRANSLATION" => t = Some(f),
@@ -963,7 +1037,11 @@ impl Loader<'_> {
     }
 
     fn place_light(&mut self, p: &Placed, node: &json::Node) {
-        let Some(li) = node.extensions.as_ref().and_then(|e| e.khr_lights_punctual.as_ref()).map(|l| l.light.value())
+        let Some(li) = node
+            .extensions
+            .as_ref()
+            .and_then(|e| e.khr_lights_punctual.as_ref())
+            .map(|l| l.light.value())
         else {
             return;
         };
@@ -974,7 +1052,10 @@ impl Loader<'_> {
             .and_then(|e| e.khr_lights_punctual.as_ref())
             .and_then(|l| l.lights.get(li))
         else {
-            self.unsupported(format!("nodes[{}] light {li}", p.node), "light does not exist; skipped");
+            self.unsupported(
+                format!("nodes[{}] light {li}", p.node),
+                "light does not exist; skipped",
+            );
             return;
         };
         use json::extensions::scene::khr_lights_punctual::Type;
@@ -983,10 +1064,10 @@ impl Loader<'_> {
             Checked::Valid(Type::Point) => LightKind::Point,
             Checked::Valid(Type::Spot) => {
                 // Spec defaults when the spot object is absent: inner 0, outer pi/4.
-                let (inner, outer) = light
-                    .spot
-                    .as_ref()
-                    .map_or((0.0, std::f32::consts::FRAC_PI_4), |s| (s.inner_cone_angle, s.outer_cone_angle));
+                let (inner, outer) =
+                    light.spot.as_ref().map_or((0.0, std::f32::consts::FRAC_PI_4), |s| {
+                        (s.inner_cone_angle, s.outer_cone_angle)
+                    });
                 LightKind::Spot { inner_cone_angle: inner, outer_cone_angle: outer }
             }
             Checked::Invalid => {
@@ -1002,7 +1083,8 @@ impl Loader<'_> {
             .clone()
             .or_else(|| self.root.nodes.get(p.node).and_then(|n| n.name.clone()))
             .unwrap_or_else(|| format!("lights[{li}]"));
-        let direction = p.world.transform_vector3(Vec3::NEG_Z).try_normalize().unwrap_or(Vec3::NEG_Z);
+        let direction =
+            p.world.transform_vector3(Vec3::NEG_Z).try_normalize().unwrap_or(Vec3::NEG_Z);
         self.scene.lights.push(Light {
             name,
             kind,
@@ -1025,11 +1107,17 @@ impl Loader<'_> {
                 znear: pc.znear,
                 zfar: pc.zfar,
             },
-            (Checked::Valid(Type::Orthographic), _, Some(o)) => {
-                Projection::Orthographic { xmag: o.xmag, ymag: o.ymag, znear: o.znear, zfar: o.zfar }
-            }
+            (Checked::Valid(Type::Orthographic), _, Some(o)) => Projection::Orthographic {
+                xmag: o.xmag,
+                ymag: o.ymag,
+                znear: o.znear,
+                zfar: o.zfar,
+            },
             _ => {
-                self.unsupported(format!("cameras[{ci}]"), "camera type without matching parameters; skipped");
+                self.unsupported(
+                    format!("cameras[{ci}]"),
+                    "camera type without matching parameters; skipped",
+                );
                 return;
             }
         };
@@ -1038,7 +1126,11 @@ impl Loader<'_> {
             .clone()
             .or_else(|| node.name.clone())
             .unwrap_or_else(|| format!("cameras[{ci}]"));
-        self.scene.cameras.push(Camera { name, projection, world_from_camera: orthonormalize(&p.world) });
+        self.scene.cameras.push(Camera {
+            name,
+            projection,
+            world_from_camera: orthonormalize(&p.world),
+        });
     }
 
     /// Counts `stats.triangles_drawn` from accessor counts alone (nothing decoded yet) and
@@ -1051,7 +1143,10 @@ impl Loader<'_> {
         let mut skipped_modes: BTreeMap<(usize, usize), Mode> = BTreeMap::new();
         let mut no_position: BTreeSet<(usize, usize)> = BTreeSet::new();
         for d in draws {
-            let mesh = root.meshes.get(d.mesh).ok_or_else(|| format!("meshes[{}] does not exist", d.mesh))?;
+            let mesh = root
+                .meshes
+                .get(d.mesh)
+                .ok_or_else(|| format!("meshes[{}] does not exist", d.mesh))?;
             let copies = d.instances.unwrap_or(1);
             for (pi, prim) in mesh.primitives.iter().enumerate() {
                 let Checked::Valid(mode) = prim.mode else { continue };
@@ -1090,7 +1185,10 @@ impl Loader<'_> {
             self.unsupported(what, "gpurad renders only triangles; skipped");
         }
         if !no_position.is_empty() {
-            self.unsupported(format!("{} primitives without POSITION", no_position.len()), "nothing to draw; skipped");
+            self.unsupported(
+                format!("{} primitives without POSITION", no_position.len()),
+                "nothing to draw; skipped",
+            );
         }
         Ok(used)
     }
@@ -1104,7 +1202,8 @@ impl Loader<'_> {
         let mut slots = HashMap::new();
         // BTreeSet orders None first; the default material goes last.
         for &mi in used.iter().filter(|m| m.is_some()).chain(used.iter().filter(|m| m.is_none())) {
-            let id = u32::try_from(self.scene.materials.len()).map_err(|_| "too many materials".to_string())?;
+            let id = u32::try_from(self.scene.materials.len())
+                .map_err(|_| "too many materials".to_string())?;
             let (material, base_set, emissive_set) = match mi {
                 Some(mi) => self.material(mi)?,
                 None => (Material::default(), 0, 0),
@@ -1117,7 +1216,8 @@ impl Loader<'_> {
 
     /// `materials[mi]` and the UV sets of its base-colour and emissive textures.
     fn material(&mut self, mi: usize) -> Result<(Material, u32, u32), String> {
-        let m = self.root.materials.get(mi).ok_or_else(|| format!("materials[{mi}] does not exist"))?;
+        let m =
+            self.root.materials.get(mi).ok_or_else(|| format!("materials[{mi}] does not exist"))?;
         let pbr = &m.pbr_metallic_roughness;
         let base_color = Vec4::from_array(pbr.base_color_factor.0);
         let strength = m
@@ -1127,7 +1227,9 @@ impl Loader<'_> {
             .map_or(1.0, |s| s.emissive_strength.0);
         let emissive = Vec3::from_array(m.emissive_factor.0) * strength;
         if !base_color.is_finite() || !emissive.is_finite() {
-            return Err(format!("materials[{mi}]: baseColorFactor or emissive factor is not finite"));
+            return Err(format!(
+                "materials[{mi}]: baseColorFactor or emissive factor is not finite"
+            ));
         }
         let (base_tex, base_set) = match &pbr.base_color_texture {
             Some(info) => self.texture_ref(info)?,
@@ -1150,7 +1252,10 @@ impl Loader<'_> {
 
     /// A material's textureInfo: the decoded texture (None if skipped) with its
     /// KHR_texture_transform, and the UV set to read (the extension's texCoord overrides).
-    fn texture_ref(&mut self, info: &json::texture::Info) -> Result<(Option<TextureRef>, u32), String> {
+    fn texture_ref(
+        &mut self,
+        info: &json::texture::Info,
+    ) -> Result<(Option<TextureRef>, u32), String> {
         let tt = info.extensions.as_ref().and_then(|e| e.texture_transform.as_ref());
         let set = tt.and_then(|t| t.tex_coord).unwrap_or(info.tex_coord);
         let transform = tt.map_or(texture::IDENTITY_UV, |t| {
@@ -1171,27 +1276,37 @@ impl Loader<'_> {
         let src = tex.source.value();
         let result = match root.images.get(src) {
             None => {
-                // Only an extension image (KHR_texture_basisu, EXT_texture_webp, ...).
-                let exts: Vec<&str> =
-                    tex.extensions.iter().flat_map(|e| e.others.keys().map(String::as_str)).collect();
-                self.unsupported(
-                    format!("textures[{ti}]"),
-                    format!("image only through {}, which gpurad does not decode; materials use their factors", exts.join(", ")),
-                );
+                // No core source: at most an extension image (KHR_texture_basisu, ...).
+                let exts: Vec<&str> = tex
+                    .extensions
+                    .iter()
+                    .flat_map(|e| e.others.keys().map(String::as_str))
+                    .collect();
+                let why = if exts.is_empty() {
+                    "no source image; materials use their factors".to_string()
+                } else {
+                    format!(
+                        "image only through {}, which gpurad does not decode; materials use their factors",
+                        exts.join(", ")
+                    )
+                };
+                self.unsupported(format!("textures[{ti}]"), why);
                 None
             }
             Some(img) => {
                 let (bytes, mime) = self.image_bytes(src, img)?;
                 match texture::decode_image(&bytes, mime.as_deref()) {
                     Ok(d) => {
-                        let (wrap_s, wrap_t, nearest) = texture::sampler_params(root, tex.sampler.map(|s| s.value()));
+                        let (wrap_s, wrap_t, nearest) =
+                            texture::sampler_params(root, tex.sampler.map(|s| s.value()));
                         let name = tex
                             .name
                             .clone()
                             .or_else(|| img.name.clone())
                             .or_else(|| img.uri.clone().filter(|u| !u.starts_with("data:")))
                             .unwrap_or_else(|| format!("textures[{ti}]"));
-                        let id = u32::try_from(self.scene.textures.len()).map_err(|_| "too many textures".to_string())?;
+                        let id = u32::try_from(self.scene.textures.len())
+                            .map_err(|_| "too many textures".to_string())?;
                         self.scene.textures.push(Texture {
                             name,
                             width: d.width,
@@ -1219,7 +1334,11 @@ impl Loader<'_> {
     }
 
     /// The encoded bytes of `images[ii]` and its MIME type if known.
-    fn image_bytes(&self, ii: usize, img: &json::Image) -> Result<(Cow<'_, [u8]>, Option<String>), String> {
+    fn image_bytes(
+        &self,
+        ii: usize,
+        img: &json::Image,
+    ) -> Result<(Cow<'_, [u8]>, Option<String>), String> {
         let what = format!("images[{ii}]");
         let declared = img.mime_type.as_ref().map(|m| m.0.clone());
         if let Some(uri) = &img.uri {
@@ -1227,7 +1346,9 @@ impl Loader<'_> {
                 UriTarget::Data { mime, bytes } => {
                     Ok((Cow::Owned(bytes), Some(mime).filter(|m| !m.is_empty()).or(declared)))
                 }
-                UriTarget::File(p) => Ok((Cow::Owned(read_file(&p, MAX_RESOURCE_BYTES, &what)?), declared)),
+                UriTarget::File(p) => {
+                    Ok((Cow::Owned(read_file(&p, MAX_RESOURCE_BYTES, &what)?), declared))
+                }
             };
         }
         match img.buffer_view {
@@ -1240,8 +1361,13 @@ impl Loader<'_> {
     }
 
     /// Decodes every drawn primitive once and appends each instance to the scene.
-    fn build_geometry(&mut self, draws: &[Draw], slots: &HashMap<Option<usize>, MaterialSlot>) -> Result<(), String> {
-        let corners = usize::try_from(self.scene.stats.triangles_drawn.saturating_mul(3)).unwrap_or(0);
+    fn build_geometry(
+        &mut self,
+        draws: &[Draw],
+        slots: &HashMap<Option<usize>, MaterialSlot>,
+    ) -> Result<(), String> {
+        let corners =
+            usize::try_from(self.scene.stats.triangles_drawn.saturating_mul(3)).unwrap_or(0);
         let s = &mut self.scene;
         s.positions.reserve(corners);
         s.normals.reserve(corners);
@@ -1254,24 +1380,28 @@ impl Loader<'_> {
         for d in draws {
             let Some(mesh) = self.root.meshes.get(d.mesh) else { continue };
             let transforms = match d.instances {
-                Some(_) => self.instance_transforms(d.node)?.into_iter().map(|m| d.world * m).collect(),
+                Some(_) => {
+                    self.instance_transforms(d.node)?.into_iter().map(|m| d.world * m).collect()
+                }
                 None => vec![d.world],
             };
             for (pi, prim) in mesh.primitives.iter().enumerate() {
                 let Checked::Valid(mode) = prim.mode else { continue };
-                if triangle_count(mode, 0).is_none() || !prim.attributes.contains_key(&Checked::Valid(Semantic::Positions)) {
+                if triangle_count(mode, 0).is_none()
+                    || !prim.attributes.contains_key(&Checked::Valid(Semantic::Positions))
+                {
                     continue;
                 }
-                let key = (d.mesh, pi);
-                if !cache.contains_key(&key) {
-                    let slot = slots
-                        .get(&prim.material.map(|m| m.value()))
-                        .copied()
-                        .unwrap_or(MaterialSlot { id: 0, base_set: 0, emissive_set: 0 });
-                    let local = self.decode_primitive(d.mesh, pi, prim, mode, slot)?;
-                    cache.insert(key, local);
-                }
-                let Some(local) = cache.get(&key) else { continue };
+                let local = match cache.entry((d.mesh, pi)) {
+                    Entry::Occupied(e) => e.into_mut(),
+                    Entry::Vacant(v) => {
+                        let slot = slots
+                            .get(&prim.material.map(|m| m.value()))
+                            .copied()
+                            .unwrap_or(MaterialSlot { id: 0, base_set: 0, emissive_set: 0 });
+                        v.insert(self.decode_primitive(d.mesh, pi, prim, mode, slot)?)
+                    }
+                };
                 for world in &transforms {
                     if !world.is_finite() {
                         return Err(format!("nodes[{}]: instance transform is not finite", d.node));
@@ -1337,8 +1467,11 @@ impl Loader<'_> {
         let n = pos.len();
         let positions: Vec<Vec3> = (0..n).map(|i| vec3_at(&pos, i)).collect();
         if let Some(bad) = positions.iter().position(|p| !p.is_finite()) {
-            let idx = prim.attributes.get(&Checked::Valid(Semantic::Positions)).map_or(0, |a| a.value());
-            return Err(format!("accessors[{idx}] (POSITION of {what}): element {bad} is not finite"));
+            let idx =
+                prim.attributes.get(&Checked::Valid(Semantic::Positions)).map_or(0, |a| a.value());
+            return Err(format!(
+                "accessors[{idx}] (POSITION of {what}): element {bad} is not finite"
+            ));
         }
         let normals = self
             .attribute(prim, Semantic::Normals, &what, &[3], Some(n))?
@@ -1349,7 +1482,11 @@ impl Loader<'_> {
                 .map(|f| (0..n).map(|i| vec2_at(&f, i)).collect()))
         };
         let uv_base = uvs(slot.base_set)?;
-        let uv_emissive = if slot.emissive_set == slot.base_set { uv_base.clone() } else { uvs(slot.emissive_set)? };
+        let uv_emissive = if slot.emissive_set == slot.base_set {
+            uv_base.clone()
+        } else {
+            uvs(slot.emissive_set)?
+        };
         let colors = self
             .attribute(prim, Semantic::Colors(0), &what, &[3, 4], Some(n))?
             .map(|f| (0..n).map(|i| vec4_at(&f, i, 1.0)).collect());
@@ -1438,15 +1575,28 @@ mod tests {
 
     #[test]
     fn negative_scale_flips_winding() {
-        for (scale, expect) in [(Vec3::ONE, Vec3::Z), (Vec3::new(1.0, 1.0, -1.0), -Vec3::Z), (Vec3::new(-1.0, 1.0, 1.0), Vec3::Z)] {
+        for (scale, expect) in [
+            (Vec3::ONE, Vec3::Z),
+            (Vec3::new(1.0, 1.0, -1.0), -Vec3::Z),
+            (Vec3::new(-1.0, 1.0, 1.0), Vec3::Z),
+        ] {
             let mut s = Scene::default();
-            emit(&mut s, &unit_triangle(Some(vec![Vec3::Z; 3])), &Mat4::from_scale(scale), 0).unwrap();
+            emit(&mut s, &unit_triangle(Some(vec![Vec3::Z; 3])), &Mat4::from_scale(scale), 0)
+                .unwrap();
             let g = geometric_normal(&s, 0);
             // The front face (counter-clockwise) agrees with the transformed shading normal.
-            assert!(g.dot(s.normals[0]) > 0.999, "scale {scale}: geometric {g}, shading {}", s.normals[0]);
+            assert!(
+                g.dot(s.normals[0]) > 0.999,
+                "scale {scale}: geometric {g}, shading {}",
+                s.normals[0]
+            );
             assert!(g.abs_diff_eq(expect, 1e-6), "scale {scale}: {g}");
             // The swap keeps each corner's own attributes.
-            let i = s.positions.iter().position(|p| p.abs_diff_eq(Vec3::new(scale.x, 0.0, 0.0), 1e-6)).unwrap();
+            let i = s
+                .positions
+                .iter()
+                .position(|p| p.abs_diff_eq(Vec3::new(scale.x, 0.0, 0.0), 1e-6))
+                .unwrap();
             assert_eq!(s.uv_base[i], Vec2::X);
         }
     }
@@ -1486,9 +1636,14 @@ mod tests {
 
     #[test]
     fn orthonormalize_removes_scale() {
-        let m = Mat4::from_scale_rotation_translation(Vec3::new(2.0, 3.0, 4.0), Quat::from_rotation_y(0.7), Vec3::new(1.0, 2.0, 3.0));
+        let m = Mat4::from_scale_rotation_translation(
+            Vec3::new(2.0, 3.0, 4.0),
+            Quat::from_rotation_y(0.7),
+            Vec3::new(1.0, 2.0, 3.0),
+        );
         let o = orthonormalize(&m);
-        let want = Mat4::from_rotation_translation(Quat::from_rotation_y(0.7), Vec3::new(1.0, 2.0, 3.0));
+        let want =
+            Mat4::from_rotation_translation(Quat::from_rotation_y(0.7), Vec3::new(1.0, 2.0, 3.0));
         assert!(o.abs_diff_eq(want, 1e-5), "{o}");
     }
 
@@ -1502,7 +1657,16 @@ mod tests {
         };
         assert_eq!(ok("Box%20With%20Spaces.bin"), Path::new("/models/box/Box With Spaces.bin"));
         assert_eq!(ok("sub/./../tex.png"), Path::new("/models/box/tex.png"));
-        for bad in ["../x.bin", "a/../../x.bin", "..%2Fx.bin", "..\\x.bin", "/etc/passwd", "C:/x.bin", "http://example.com/b.bin", "file:///etc/passwd"] {
+        for bad in [
+            "../x.bin",
+            "a/../../x.bin",
+            "..%2Fx.bin",
+            "..\\x.bin",
+            "/etc/passwd",
+            "C:/x.bin",
+            "http://example.com/b.bin",
+            "file:///etc/passwd",
+        ] {
             assert!(r.resolve(bad, "buffers[0].uri").is_err(), "{bad} should be refused");
         }
         let open = Resolver { base_dir: Path::new("/models/box"), allow_outside: true };
@@ -1512,7 +1676,8 @@ mod tests {
 
     #[test]
     fn data_uris() {
-        let (mime, bytes) = parse_data_uri("data:application/octet-stream;base64,AAEC", "u").unwrap();
+        let (mime, bytes) =
+            parse_data_uri("data:application/octet-stream;base64,AAEC", "u").unwrap();
         assert_eq!((mime.as_str(), bytes), ("application/octet-stream", vec![0, 1, 2]));
         // Unpadded base64 is accepted.
         assert_eq!(parse_data_uri("data:;base64,AAECAw", "u").unwrap().1, vec![0, 1, 2, 3]);
@@ -1545,9 +1710,16 @@ mod tests {
 
     #[test]
     fn integers_written_as_floats() {
-        let root = parse_json(br#"{"asset":{"version":"2.0"},"scene":0.0,"scenes":[{"nodes":[0.0]}],"nodes":[{}]}"#).unwrap();
+        let root = parse_json(
+            br#"{"asset":{"version":"2.0"},"scene":0.0,"scenes":[{"nodes":[0.0]}],"nodes":[{}]}"#,
+        )
+        .unwrap();
         assert_eq!(root.scene.map(|s| s.value()), Some(0));
-        assert!(parse_json(br#"{"asset":{"version":"2.0"},"scene":0.5}"#).unwrap_err().starts_with("JSON"));
+        assert!(
+            parse_json(br#"{"asset":{"version":"2.0"},"scene":0.5}"#)
+                .unwrap_err()
+                .starts_with("JSON")
+        );
     }
 
     #[test]

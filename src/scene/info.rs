@@ -63,7 +63,11 @@ impl SceneInfo {
             triangles_kept: scene.triangle_count() as u64,
             materials: scene.materials.len(),
             // Emission is factor x texture, so a zero factor emits nothing whatever the texture.
-            emissive_materials: scene.materials.iter().filter(|m| m.emissive.max_element() > 0.0).count(),
+            emissive_materials: scene
+                .materials
+                .iter()
+                .filter(|m| m.emissive.max_element() > 0.0)
+                .count(),
             double_sided_materials: scene.materials.iter().filter(|m| m.double_sided).count(),
             textures: scene.textures.len(),
             lights: scene.lights.len(),
@@ -122,7 +126,11 @@ impl fmt::Display for SceneInfo {
         writeln!(f, "lights:     {}", self.lights)?;
         for l in &self.light_list {
             let [r, g, b] = l.color;
-            writeln!(f, "  - {} ({}), intensity {}, colour ({r}, {g}, {b})", l.name, l.kind, l.intensity)?;
+            writeln!(
+                f,
+                "  - {} ({}), intensity {}, colour ({r}, {g}, {b})",
+                l.name, l.kind, l.intensity
+            )?;
         }
         writeln!(f, "cameras:    {}", self.cameras)?;
         for c in &self.camera_list {
@@ -148,12 +156,14 @@ mod tests {
 
     #[test]
     fn summary_counts_and_display() {
-        let mut s = Scene::default();
-        s.positions = vec![Vec3::ZERO, Vec3::X, Vec3::new(0.0, 2.0, -1.0)];
-        s.materials = vec![
-            Material { emissive: Vec3::ONE, double_sided: true, ..Material::default() },
-            Material::default(),
-        ];
+        let mut s = Scene {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::new(0.0, 2.0, -1.0)],
+            materials: vec![
+                Material { emissive: Vec3::ONE, double_sided: true, ..Material::default() },
+                Material::default(),
+            ],
+            ..Scene::default()
+        };
         s.lights.push(Light {
             name: "sun".into(),
             kind: LightKind::Directional,
@@ -170,13 +180,18 @@ mod tests {
         });
         s.stats.triangles_drawn = 2;
         s.stats.degenerate = 1;
-        s.stats.unsupported.push(Unsupported { what: "KHR_materials_sheen".into(), why: "ignored".into() });
+        s.stats
+            .unsupported
+            .push(Unsupported { what: "KHR_materials_sheen".into(), why: "ignored".into() });
         let info = SceneInfo::from_scene(&s);
         assert_eq!((info.triangles, info.triangles_kept, info.degenerate), (2, 1, 1));
         assert_eq!((info.emissive_materials, info.double_sided_materials), (1, 1));
         assert_eq!(info.bounds, Bounds { min: [0.0, 0.0, -1.0], max: [1.0, 2.0, 0.0] });
         let text = info.to_string();
-        assert!(text.contains("sun (directional)") && text.contains("cam (orthographic)"), "{text}");
+        assert!(
+            text.contains("sun (directional)") && text.contains("cam (orthographic)"),
+            "{text}"
+        );
         assert!(text.contains("KHR_materials_sheen"), "{text}");
         let json = serde_json::to_value(&info).unwrap();
         assert_eq!(json["camera_list"][0]["type"], "orthographic");

@@ -107,10 +107,7 @@ pub(crate) const IDENTITY_UV: [[f32; 3]; 2] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
 /// sample viewer, three.js and CesiumJS agree on; UV v points down the image).
 pub(crate) fn transform_matrix(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> [[f32; 3]; 2] {
     let (s, c) = rotation.sin_cos();
-    [
-        [c * scale[0], s * scale[1], offset[0]],
-        [-s * scale[0], c * scale[1], offset[1]],
-    ]
+    [[c * scale[0], s * scale[1], offset[0]], [-s * scale[0], c * scale[1], offset[1]]]
 }
 
 #[cfg(test)]
@@ -118,10 +115,7 @@ mod tests {
     use super::*;
 
     fn apply(m: [[f32; 3]; 2], uv: [f32; 2]) -> [f32; 2] {
-        [
-            m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2],
-            m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2],
-        ]
+        [m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2], m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2]]
     }
 
     fn close(a: [f32; 2], b: [f32; 2]) -> bool {
@@ -149,8 +143,17 @@ mod tests {
         // (cos, -sin) and (sin, cos), i.e. rows [[cos, sin], [-sin, cos]]), multiplied out.
         let (o, r, s) = ([0.1f32, 0.2], 0.3f32, [1.5f32, 0.5]);
         let t = glam::Mat3::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, o[0], o[1], 1.0]);
-        let rot =
-            glam::Mat3::from_cols_array(&[r.cos(), -r.sin(), 0.0, r.sin(), r.cos(), 0.0, 0.0, 0.0, 1.0]);
+        let rot = glam::Mat3::from_cols_array(&[
+            r.cos(),
+            -r.sin(),
+            0.0,
+            r.sin(),
+            r.cos(),
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ]);
         let sc = glam::Mat3::from_diagonal(glam::Vec3::new(s[0], s[1], 1.0));
         let reference = t * rot * sc;
         let m = transform_matrix(o, r, s);
@@ -195,7 +198,9 @@ mod tests {
     #[test]
     fn ktx2_and_webp_are_unsupported_not_errors() {
         let ktx2 = b"\xABKTX 20\xBB\r\n\x1A\n\0\0\0\0".to_vec();
-        assert!(matches!(decode_image(&ktx2, Some("image/ktx2")), Err(ImageProblem::Unsupported(m)) if m.contains("KTX2")));
+        assert!(
+            matches!(decode_image(&ktx2, Some("image/ktx2")), Err(ImageProblem::Unsupported(m)) if m.contains("KTX2"))
+        );
         let webp = b"RIFF\x10\0\0\0WEBPVP8 ".to_vec();
         assert!(matches!(decode_image(&webp, None), Err(ImageProblem::Unsupported(_))));
     }
