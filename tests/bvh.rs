@@ -1,6 +1,7 @@
 //! The GPU BVH builder on lavapipe: every structural invariant after each build, on ordinary
-//! and degenerate inputs, the two-binding split, the radix sort against a CPU sort, and the
-//! tree's SAH cost against a CPU binned-SAH build.
+//! and degenerate inputs, with both builders (PLOC, the default, and the linear BVH), the
+//! two-binding split, the radix sort against a CPU sort, and the trees' SAH costs against
+//! a CPU binned-SAH build.
 
 mod common;
 
@@ -18,11 +19,22 @@ fn build_host(positions: &[f32], opts: BuildOptions) -> BvhHost {
     bvh.download(g).unwrap()
 }
 
+/// Build with both builders, validate both; returns the default (PLOC) tree.
 fn build_and_validate(name: &str, positions: &[f32]) -> BvhHost {
+    let lbvh = build_host(positions, BuildOptions::lbvh());
+    if let Err(e) = lbvh.validate(positions) {
+        panic!("{name}: invalid LBVH: {e}");
+    }
     let host = build_host(positions, BuildOptions::default_preset());
     match host.validate(positions) {
-        Ok(s) => eprintln!("{name}: {} triangles, depth {}, SAH {:.2}", s.leaves, s.depth, host.sah_cost()),
-        Err(e) => panic!("{name}: invalid BVH: {e}"),
+        Ok(s) => eprintln!(
+            "{name}: {} triangles, depth {}, SAH {:.2} (LBVH {:.2})",
+            s.leaves,
+            s.depth,
+            host.sah_cost(),
+            lbvh.sah_cost()
+        ),
+        Err(e) => panic!("{name}: invalid PLOC BVH: {e}"),
     }
     host
 }
@@ -44,9 +56,28 @@ fn identical_triangles_give_a_balanced_tree() {
     let tri = [1.0f32, 2.0, 3.0, 2.0, 2.0, 3.0, 1.0, 3.0, 3.0];
     let n = 5000;
     let positions: Vec<f32> = tri.iter().copied().cycle().take(9 * n).collect();
+    for opts in [BuildOptions::default_preset(), BuildOptions::lbvh()] {
+        let h = build_host(&positions, opts);
+        let s = h.validate(&positions).unwrap();
+        assert!(s.depth <= 15, "{opts:?}: depth {} for {n} identical triangles", s.depth);
+    }
+}
+
+#[test]
+fn a_chain_too_deep_for_the_traversal_stack_falls_back_to_the_linear_bvh() {
+    // Nested triangles growing by 1.9x, all with a corner at the origin: the cheapest merge
+    // is always the two smallest clusters, so greedy clustering makes a chain 99 levels
+    // deep, past the traversal stack (64), merging one pair per iteration.
+    let mut positions = Vec::new();
+    for k in 0..100 {
+        let s = 1.9f32.powi(k - 50);
+        positions.extend([0.0, 0.0, 0.0, s, 0.0, 0.0, 0.0, s, 0.0]);
+    }
+    let lbvh = build_host(&positions, BuildOptions::lbvh());
     let h = build_host(&positions, BuildOptions::default_preset());
-    let s = h.validate(&positions).unwrap();
-    assert!(s.depth <= 15, "depth {} for {n} identical triangles", s.depth);
+    let stats = h.validate(&positions).expect("the fallback tree is valid and shallow enough");
+    eprintln!("chain of 100: depth {}", stats.depth);
+    assert_eq!(h.nodes, lbvh.nodes, "the deep PLOC tree was replaced by the linear BVH");
 }
 
 #[test]
@@ -75,15 +106,21 @@ fn random_soups_of_many_sizes() {
 fn room_scene_and_sah_against_cpu_binned_sah() {
     let room = room_with_spheres(10.0, 4, 24, 13);
     let positions = flatten(&room.positions);
-    let gpu_tree = build_and_validate("room", &positions);
+    let ploc = build_and_validate("room", &positions);
+    let lbvh = build_host(&positions, BuildOptions::lbvh());
     let cpu_tree = binned_sah_build(&positions);
     cpu_tree.validate(&positions).expect("reference tree is valid");
-    let (g, c) = (gpu_tree.sah_cost(), cpu_tree.sah_cost());
-    eprintln!("SAH cost: GPU LBVH {g:.2}, CPU binned SAH {c:.2}, ratio {:.3}", g / c);
-    // A Morton-order LBVH costs more than a full SAH build, most on scenes like this one
-    // where a few wall triangles span the whole room and land deep in the tree: measured
-    // 1.86x here. 2.2x is where it would say the builder got worse.
-    assert!(g >= c * 0.9 && g <= c * 2.2, "LBVH SAH {g} vs binned {c}");
+    let (p, l, c) = (ploc.sah_cost(), lbvh.sah_cost(), cpu_tree.sah_cost());
+    eprintln!(
+        "SAH cost: GPU PLOC {p:.2} ({:.3}x), GPU LBVH {l:.2} ({:.3}x), CPU binned SAH {c:.2}",
+        p / c,
+        l / c
+    );
+    // PLOC (radius 8) was measured at 1.02x the binned-SAH cost here; 1.15x would mean the
+    // clustering broke. A Morton-order LBVH costs much more on scenes like this one, where
+    // a few wall triangles span the room and land deep in the tree: measured 1.86x.
+    assert!(p >= c * 0.85 && p <= c * 1.15, "PLOC SAH {p} vs binned {c}");
+    assert!(l >= c * 0.9 && l <= c * 2.2, "LBVH SAH {l} vs binned {c}");
 }
 
 #[test]
@@ -97,11 +134,11 @@ fn split_bindings_hold_the_same_tree() {
     let gs = GpuScene::upload_raw(g, &positions, &normals, &vec![0; 3000]).unwrap();
     let err = BvhBuilder::new(g)
         .unwrap()
-        .build(g, &gs.positions, gs.num_tris, &BuildOptions::with_binding_cap(64 * 1000))
+        .build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset().with_binding_cap(64 * 1000))
         .err()
         .expect("a tree needing three bindings must be refused");
     assert!(err.to_string().contains("MiB"), "{err}");
-    let split = build_host(&positions, BuildOptions::with_binding_cap(64 * 1600));
+    let split = build_host(&positions, BuildOptions::default_preset().with_binding_cap(64 * 1600));
     split.validate(&positions).unwrap();
     assert_eq!(whole.nodes, split.nodes);
     assert_eq!(whole.tris, split.tris);
@@ -142,7 +179,9 @@ fn traversal_speed_follows_sah_cost() {
     let positions = flatten(&room.positions);
     let normals = flatten(&room.normals);
     let gs = GpuScene::upload_raw(g, &positions, &normals, &room.material_ids).unwrap();
-    let lbvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let lbvh = builder.build(g, &gs.positions, gs.num_tris, &BuildOptions::lbvh()).unwrap();
+    let ploc = builder.build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
     let sah_host = binned_sah_build(&positions);
     let sah = gpurad::bvh::Bvh::upload(g, &sah_host).unwrap();
     let caster = gpurad::trace::RayCaster::new(g).unwrap();
@@ -152,7 +191,7 @@ fn traversal_speed_follows_sah_cost() {
     let mut enc = g.device.create_command_encoder(&Default::default());
     gpurad::trace::RayGen::new(g).unwrap().encode_incoherent(g, &mut enc, &gs, &rb, count, 3).unwrap();
     g.queue.submit([enc.finish()]);
-    let mut time = |bvh: &gpurad::bvh::Bvh| {
+    let time = |bvh: &gpurad::bvh::Bvh| {
         let mut best = f64::INFINITY;
         for _ in 0..3 {
             let t = std::time::Instant::now();
@@ -164,10 +203,18 @@ fn traversal_speed_follows_sah_cost() {
         }
         best
     };
-    let (tl, ts) = (time(&lbvh), time(&sah));
-    let lh = lbvh.download(g).unwrap();
+    let (tl, tp, ts) = (time(&lbvh), time(&ploc), time(&sah));
+    let mr = |t: f64| count as f64 / t / 1e6;
     eprintln!(
-        "{} tris: LBVH SAH {:.1} {:.2} Mrays/s; binned SAH {:.1} {:.2} Mrays/s; speed-up {:.2}x",
-        gs.num_tris, lh.sah_cost(), count as f64 / tl / 1e6, sah_host.sah_cost(), count as f64 / ts / 1e6, tl / ts
+        "{} tris, incoherent rays: LBVH (SAH {:.1}) {:.2} Mrays/s; PLOC (SAH {:.1}) {:.2}; \
+         CPU binned SAH (SAH {:.1}) {:.2}; PLOC/LBVH speed-up {:.2}x",
+        gs.num_tris,
+        lbvh.download(g).unwrap().sah_cost(),
+        mr(tl),
+        ploc.download(g).unwrap().sah_cost(),
+        mr(tp),
+        sah_host.sah_cost(),
+        mr(ts),
+        tl / tp
     );
 }

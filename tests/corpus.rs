@@ -38,7 +38,7 @@ fn corpus_dir() -> Option<PathBuf> {
 
 /// What loading one file gave.
 enum Outcome {
-    Loaded { triangles: u64 },
+    Loaded { triangles: u64, lights: usize, cameras: usize },
     Refused(String),
     Panicked(String),
     TimedOut,
@@ -54,7 +54,11 @@ fn try_load(path: &Path) -> (Outcome, Duration) {
             load(&p, &LoadOptions::default())
         }));
         let outcome = match r {
-            Ok(Ok(scene)) => Outcome::Loaded { triangles: scene.stats.triangles_drawn },
+            Ok(Ok(scene)) => Outcome::Loaded {
+                triangles: scene.stats.triangles_drawn,
+                lights: scene.lights.len(),
+                cameras: scene.cameras.len(),
+            },
             Ok(Err(gpurad::Error::Scene { message, .. })) => Outcome::Refused(message),
             Ok(Err(other)) => Outcome::Refused(format!("(not a Scene error) {other}")),
             Err(payload) => Outcome::Panicked(
@@ -78,6 +82,8 @@ fn try_load(path: &Path) -> (Outcome, Duration) {
 struct Row {
     file: String,
     triangles: u64,
+    lights: usize,
+    cameras: usize,
     features: String,
 }
 
@@ -104,6 +110,8 @@ fn parse_index(text: &str) -> Vec<Row> {
         rows.push(Row {
             file: cells[2].trim_matches('`').to_string(),
             triangles,
+            lights: cells[6].parse().unwrap_or(0),
+            cameras: cells[7].parse().unwrap_or(0),
             features: cells[8].to_string(),
         });
     }
@@ -144,18 +152,30 @@ fn index_files_load_with_expected_triangle_counts() {
         let (outcome, took) = try_load(&dir.join(&row.file));
         let expect = expected_refusal(&row.features);
         let (got, verdict) = match (&outcome, &expect) {
-            (Outcome::Loaded { triangles }, None) if *triangles == row.triangles => {
+            // Every corpus light and camera hangs off a node of the default scene, so the
+            // placed counts must equal the index's lights[] / cameras[] counts.
+            (Outcome::Loaded { triangles, lights, cameras }, None)
+                if *triangles == row.triangles
+                    && (*lights, *cameras) != (row.lights, row.cameras) =>
+            {
+                failures.push(format!(
+                    "{}: {lights} lights / {cameras} cameras placed, index has {} / {}",
+                    row.file, row.lights, row.cameras
+                ));
+                (triangles.to_string(), "LIGHT/CAMERA MISMATCH".into())
+            }
+            (Outcome::Loaded { triangles, .. }, None) if *triangles == row.triangles => {
                 loaded += 1;
                 (triangles.to_string(), "ok".to_string())
             }
-            (Outcome::Loaded { triangles }, None) => {
+            (Outcome::Loaded { triangles, .. }, None) => {
                 failures.push(format!(
                     "{}: {triangles} triangles, index says {}",
                     row.file, row.triangles
                 ));
                 (triangles.to_string(), "MISMATCH".into())
             }
-            (Outcome::Loaded { triangles }, Some(why)) => {
+            (Outcome::Loaded { triangles, .. }, Some(why)) => {
                 failures.push(format!("{}: loaded, but must be refused ({why})", row.file));
                 (triangles.to_string(), format!("LOADED, must refuse ({why})"))
             }
@@ -297,7 +317,7 @@ fn validator_suite_never_panics_and_refuses_clearly() {
             Outcome::Panicked(m) => failures.push(format!("{rel}: PANIC {m}")),
             Outcome::TimedOut => failures.push(format!("{rel}: took over {PER_FILE_LIMIT:?}")),
             Outcome::Loaded { .. } if errors == 0 => valid_loaded += 1,
-            Outcome::Loaded { triangles } => {
+            Outcome::Loaded { triangles, .. } => {
                 accepted_invalid.push(format!("{rel} ({triangles} tris): {}", codes.join(", ")))
             }
             Outcome::Refused(m) if errors > 0 => {
@@ -578,4 +598,32 @@ fn quantized_duck_matches_float_duck() {
     let ((p0, p1), (q0, q1)) = (uv_bounds(&plain), uv_bounds(&quant));
     assert!(p0.abs_diff_eq(q0, 0.01) && p1.abs_diff_eq(q1, 0.01), "{p0} {p1} vs {q0} {q1}");
     assert_eq!(plain.triangle_count(), quant.triangle_count());
+}
+
+/// Eyeball check of the human summary on a few scenes with lights, cameras and emitters.
+#[test]
+fn scene_info_summaries() {
+    let Some(dir) = corpus_dir() else { return };
+    for (file, lights, cameras) in [
+        ("LightsPunctualLamp/glTF/LightsPunctualLamp.gltf", 5, 0),
+        ("Cameras/glTF/Cameras.gltf", 0, 2),
+        ("Bevy_CornellBox/CornellBox.glb", 0, 0),
+    ] {
+        let s = load(&dir.join(file), &LoadOptions::default()).expect(file);
+        let info = gpurad::scene::SceneInfo::from_scene(&s);
+        println!("{info}\n");
+        assert_eq!((info.lights, info.cameras), (lights, cameras), "{file}");
+        assert_eq!(info.triangles_kept + info.degenerate, info.triangles, "{file}");
+        assert!(serde_json::to_string(&info).is_ok());
+    }
+    // The Bevy Cornell box ceiling light: emissive factor x KHR_materials_emissive_strength 100.
+    let s = load(&dir.join("Bevy_CornellBox/CornellBox.glb"), &LoadOptions::default()).unwrap();
+    assert!(s.materials.iter().any(|m| m.emissive.max_element() >= 50.0), "{:?}", s.materials);
+    let cams = load(&dir.join("Cameras/glTF/Cameras.gltf"), &LoadOptions::default()).unwrap();
+    let kinds: Vec<bool> = cams
+        .cameras
+        .iter()
+        .map(|c| matches!(c.projection, gpurad::scene::Projection::Perspective { .. }))
+        .collect();
+    assert!(kinds.contains(&true) && kinds.contains(&false));
 }

@@ -9,8 +9,12 @@
 //! | 5    | wgsl/bvh_refit.wgsl       | positions, values, children, parents | boxes         |
 //! | 6    | wgsl/bvh_pack.wgsl        | positions, values, children, boxes | nodes, tris     |
 //!
-//! recorded into one command buffer. The CPU only sizes buffers and records dispatches.
+//! recorded into one command buffer. That is the linear BVH ([`Builder::Lbvh`]); the
+//! default [`Builder::Ploc`] replaces passes 4-5 and the node half of pass 6 by the
+//! clustering iterations of wgsl/bvh_ploc.wgsl (`ploc.rs`). The CPU only sizes buffers
+//! and records dispatches.
 
+use super::ploc::Ploc;
 use super::sort::RadixSort;
 use super::types::{BvhInfo, BvhNode, TriAccel};
 use super::Bvh;
@@ -32,22 +36,43 @@ struct BuildParams {
 }
 const _: () = assert!(std::mem::size_of::<BuildParams>() == 16);
 
+/// Which algorithm builds the tree's hierarchy (both start from Morton-sorted triangles).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Builder {
+    /// Karras' linear BVH: fastest to build, worst trees (the split is by Morton bits).
+    Lbvh,
+    /// Parallel locally-ordered clustering with this search radius: near-SAH trees.
+    Ploc { radius: u32 },
+}
+
 /// Build settings, as `const` presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BuildOptions {
+    pub builder: Builder,
     /// Cap on the bytes of one storage binding, below the device's own limit. Only tests
     /// set it, to exercise the split of node and triangle arrays on small scenes.
     pub max_binding_bytes: Option<u64>,
 }
 
 impl BuildOptions {
+    /// The default: PLOC with radius 8 (Meister and Bittner's quality/speed balance).
     pub const fn default_preset() -> BuildOptions {
-        BuildOptions { max_binding_bytes: None }
+        BuildOptions { builder: Builder::Ploc { radius: 8 }, max_binding_bytes: None }
     }
 
-    /// Split bindings at `bytes` (for tests of the two-binding layout).
-    pub const fn with_binding_cap(bytes: u64) -> BuildOptions {
-        BuildOptions { max_binding_bytes: Some(bytes) }
+    /// The linear BVH, for comparison and for the fastest possible build.
+    pub const fn lbvh() -> BuildOptions {
+        BuildOptions { builder: Builder::Lbvh, max_binding_bytes: None }
+    }
+
+    /// PLOC with another search radius.
+    pub const fn ploc(radius: u32) -> BuildOptions {
+        BuildOptions { builder: Builder::Ploc { radius }, max_binding_bytes: None }
+    }
+
+    /// The same, with bindings split at `bytes` (tests of the two-binding layout).
+    pub const fn with_binding_cap(self, bytes: u64) -> BuildOptions {
+        BuildOptions { max_binding_bytes: Some(bytes), ..self }
     }
 }
 
@@ -67,6 +92,7 @@ pub struct BvhBuilder {
     hierarchy: (Arc<Stage>, Kernel),
     refit: (Arc<Stage>, Kernel),
     pack: (Arc<Stage>, Kernel, Kernel),
+    ploc: Ploc,
 }
 
 fn single(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<(Arc<Stage>, Kernel)> {
@@ -94,6 +120,7 @@ impl BvhBuilder {
                 pack.kernel(gpu, "pack_nodes_main"),
                 pack.kernel(gpu, "pack_tris_main"),
             ),
+            ploc: Ploc::new(gpu)?,
         })
     }
 
@@ -170,10 +197,14 @@ impl BvhBuilder {
         let values = gpu.storage("bvh sort values", nn * 4)?;
         let tmp_keys = gpu.storage("bvh sort tmp keys", nn * 4)?;
         let tmp_values = gpu.storage("bvh sort tmp values", nn * 4)?;
-        let children = gpu.storage("bvh children", num_nodes as u64 * 8)?;
-        let parents = gpu.storage("bvh parents", (2 * nn - 1) * 4)?;
-        let boxes = gpu.storage("bvh boxes", (2 * nn - 1) * 24)?;
-        let arrivals = gpu.storage("bvh arrivals", num_nodes as u64 * 4)?;
+        // The LBVH's intermediate arrays; PLOC writes nodes directly (and the pack stage
+        // then only reads these as placeholders).
+        let lbvh = opts.builder == Builder::Lbvh || n == 1;
+        let (lb_nodes, lb_all) = if lbvh { (num_nodes as u64, 2 * nn - 1) } else { (1, 1) };
+        let children = gpu.storage("bvh children", lb_nodes * 8)?;
+        let parents = gpu.storage("bvh parents", lb_all * 4)?;
+        let boxes = gpu.storage("bvh boxes", lb_all * 24)?;
+        let arrivals = gpu.storage("bvh arrivals", lb_nodes * 4)?;
 
         let b_bounds = self.bounds.0.bind(
             gpu,
@@ -234,21 +265,44 @@ impl BvhBuilder {
         let mut enc = gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bvh build") });
-        enc.clear_buffer(&arrivals, 0, None);
         // One compute pass per build pass, so each can be timed.
         let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
         self.bounds.1.dispatch(&mut begin(&mut enc, "bvh: centroid bounds"), &b_bounds, groups, max_dim);
         self.morton.1.dispatch(&mut begin(&mut enc, "bvh: morton codes"), &b_morton, groups, max_dim);
         self.sort.encode(gpu, &mut enc, timer.as_deref_mut(), &keys, &values, &tmp_keys, &tmp_values, n, 30)?;
         let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
-        self.hierarchy.1.dispatch(&mut begin(&mut enc, "bvh: hierarchy"), &b_hier, groups, max_dim);
-        self.refit.1.dispatch(&mut begin(&mut enc, "bvh: refit"), &b_refit, groups, max_dim);
-        {
-            let mut pass = begin(&mut enc, "bvh: pack");
-            self.pack.1.dispatch(&mut pass, &b_pack, num_nodes.div_ceil(WG), max_dim);
-            self.pack.2.dispatch(&mut pass, &b_pack, groups, max_dim);
+        self.pack.2.dispatch(&mut begin(&mut enc, "bvh: pack triangles"), &b_pack, groups, max_dim);
+        match opts.builder {
+            Builder::Ploc { radius } if n >= 2 => {
+                let (_, height) = self.ploc.build(
+                    gpu,
+                    enc,
+                    timer,
+                    positions,
+                    &values,
+                    [&bvh.nodes[0], &bvh.nodes[1]],
+                    n,
+                    node_split,
+                    radius.max(1),
+                )?;
+                if height > super::MAX_DEPTH {
+                    // Greedy clustering has no depth bound (triangles of geometrically
+                    // growing size make a chain); the LBVH's is 63 levels. Rebuild as one.
+                    log::warn!(
+                        "PLOC tree is {height} levels deep (traversal allows {}); using the linear BVH",
+                        super::MAX_DEPTH
+                    );
+                    return self.build_timed(gpu, positions, num_tris, &BuildOptions { builder: Builder::Lbvh, ..*opts }, None);
+                }
+            }
+            _ => {
+                enc.clear_buffer(&arrivals, 0, None);
+                self.hierarchy.1.dispatch(&mut begin(&mut enc, "bvh: hierarchy"), &b_hier, groups, max_dim);
+                self.refit.1.dispatch(&mut begin(&mut enc, "bvh: refit"), &b_refit, groups, max_dim);
+                self.pack.1.dispatch(&mut begin(&mut enc, "bvh: pack nodes"), &b_pack, num_nodes.div_ceil(WG), max_dim);
+                gpu.queue.submit([enc.finish()]);
+            }
         }
-        gpu.queue.submit([enc.finish()]);
         Ok(bvh)
     }
 }

@@ -3,10 +3,11 @@
 //! download, `validate()` of every structural invariant, and the SAH cost.
 
 mod build;
+mod ploc;
 mod sort;
 pub mod types;
 
-pub use build::{BuildOptions, BvhBuilder};
+pub use build::{BuildOptions, Builder, BvhBuilder};
 pub use sort::RadixSort;
 pub use types::{BvhInfo, BvhNode, INVALID, LEAF_BIT, TriAccel};
 

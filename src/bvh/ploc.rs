@@ -1,0 +1,202 @@
+//! The PLOC builder's host side: buffers and the recorded iterations of wgsl/bvh_ploc.wgsl
+//! and wgsl/bvh_ploc_state.wgsl. Iterations are recorded in batches with indirect
+//! dispatches sized on the GPU; after a batch the host reads the cluster count once, and
+//! records another batch only if the tree is not finished (each iteration merges at least
+//! the globally closest pair, and in practice about a third of the clusters).
+
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::timer::{GpuTimer, begin_pass};
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/shared/ploc_types.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct PlocParams {
+    num_tris: u32,
+    node_split: u32,
+    radius: u32,
+    max_groups_per_dim: u32,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct PlocState {
+    count: u32,
+    next_count: u32,
+    merged: u32,
+    new_nodes: u32,
+    root_height: u32,
+    pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct PlocArgs {
+    clusters: [u32; 3],
+    pad0: u32,
+    blocks: [u32; 3],
+    pad1: u32,
+}
+const _: () = assert!(std::mem::size_of::<PlocArgs>() == 32);
+
+/// Iterations recorded per batch: enough for the scenes measured (1M triangles finish in
+/// about 25), so normally one batch and one readback.
+const BATCH: u32 = 40;
+/// Give up (a bug, not a scene) after this many iterations.
+const MAX_ITERATIONS: u32 = 4000;
+const WG: u32 = 256;
+const BLOCK: u32 = 4096;
+
+pub struct Ploc {
+    stage: Arc<Stage>,
+    state_stage: Arc<Stage>,
+    init: Kernel,
+    nn: Kernel,
+    flags: Kernel,
+    scan_blocks: Kernel,
+    scan_sums: Kernel,
+    compact: Kernel,
+    state: Kernel,
+}
+
+fn fold(groups: u32, max: u32) -> [u32; 3] {
+    let [x, y] = crate::gpu::kernel::grid(groups, max);
+    [x, y, 1]
+}
+
+impl Ploc {
+    pub fn new(gpu: &Gpu) -> Result<Ploc> {
+        let stage = Stage::new(gpu, "bvh_ploc.wgsl")?;
+        let state_stage = Stage::new(gpu, "bvh_ploc_state.wgsl")?;
+        Ok(Ploc {
+            init: stage.kernel(gpu, "init_main"),
+            nn: stage.kernel(gpu, "nn_main"),
+            flags: stage.kernel(gpu, "flags_main"),
+            scan_blocks: stage.kernel(gpu, "scan_blocks_main"),
+            scan_sums: stage.kernel(gpu, "scan_sums_main"),
+            compact: stage.kernel(gpu, "compact_main"),
+            state: state_stage.kernel(gpu, "state_main"),
+            stage,
+            state_stage,
+        })
+    }
+
+    /// Build the internal nodes of a tree over `n >= 2` triangles sorted by Morton code
+    /// (`values`: triangle index per sorted position) into `nodes` (split at `node_split`).
+    /// Submits `enc` (the sort before it) with the first batch. Returns the iterations run
+    /// and the tree's height.
+    #[allow(clippy::too_many_arguments, reason = "the build's buffers, named apart")]
+    pub fn build(
+        &self,
+        gpu: &Gpu,
+        mut enc: wgpu::CommandEncoder,
+        mut timer: Option<&mut GpuTimer>,
+        positions: &wgpu::Buffer,
+        values: &wgpu::Buffer,
+        nodes: [&wgpu::Buffer; 2],
+        n: u32,
+        node_split: u32,
+        radius: u32,
+    ) -> Result<(u32, u32)> {
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let params = gpu.uniform(
+            "ploc params",
+            &PlocParams { num_tris: n, node_split, radius, max_groups_per_dim: max_dim },
+        );
+        let nn64 = n as u64;
+        let clusters = [gpu.storage("ploc clusters a", nn64 * 32)?, gpu.storage("ploc clusters b", nn64 * 32)?];
+        let nn = gpu.storage("ploc nearest", nn64 * 4)?;
+        let flags = gpu.storage("ploc flags", nn64 * 8)?;
+        let block_sums = gpu.storage("ploc block sums", n.div_ceil(BLOCK) as u64 * 8)?;
+        let state = gpu.storage_init("ploc state", &[PlocState { count: n, next_count: n, merged: 0, new_nodes: 0, root_height: 0, pad: [0; 3] }])?;
+        let args = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("ploc dispatch sizes"),
+            size: 32,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let first_args = PlocArgs {
+            clusters: fold(n.div_ceil(WG), max_dim),
+            pad0: 0,
+            blocks: fold(n.div_ceil(BLOCK), max_dim),
+            pad1: 0,
+        };
+        gpu.queue.write_buffer(&args, 0, bytemuck::bytes_of(&first_args));
+        // Bind groups for both ping-pong directions: [a -> b, b -> a].
+        let bind = |from: usize| {
+            self.stage.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("positions", positions.as_entire_binding()),
+                    ("values", values.as_entire_binding()),
+                    ("clusters_in", clusters[from].as_entire_binding()),
+                    ("clusters_out", clusters[1 - from].as_entire_binding()),
+                    ("nn", nn.as_entire_binding()),
+                    ("flags", flags.as_entire_binding()),
+                    ("block_sums", block_sums.as_entire_binding()),
+                    ("state", state.as_entire_binding()),
+                    ("nodes0", nodes[0].as_entire_binding()),
+                    ("nodes1", nodes[1].as_entire_binding()),
+                ],
+            )
+        };
+        // Init writes clusters_out, so it runs with the b -> a group: clusters start in a.
+        let groups = [bind(0)?, bind(1)?];
+        let state_bg = self.state_stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("state", state.as_entire_binding()),
+                ("args", args.as_entire_binding()),
+            ],
+        )?;
+        {
+            let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc init");
+            self.init.dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
+        }
+        let mut iterations = 0;
+        let mut from = 0usize;
+        loop {
+            {
+                let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
+                for _ in 0..BATCH {
+                    let bg = &groups[from];
+                    for (k, offset) in [(&self.nn, 0), (&self.flags, 0), (&self.scan_blocks, 16)] {
+                        pass.set_pipeline(&k.pipeline);
+                        pass.set_bind_group(0, bg, &[]);
+                        pass.dispatch_workgroups_indirect(&args, offset);
+                    }
+                    self.scan_sums.dispatch(&mut pass, bg, 1, max_dim);
+                    pass.set_pipeline(&self.compact.pipeline);
+                    pass.set_bind_group(0, bg, &[]);
+                    pass.dispatch_workgroups_indirect(&args, 0);
+                    self.state.dispatch(&mut pass, &state_bg, 1, max_dim);
+                    from = 1 - from;
+                }
+            }
+            gpu.queue.submit([enc.finish()]);
+            iterations += BATCH;
+            let s: Vec<PlocState> = gpu.read(&state, 1)?;
+            if s[0].count <= 1 {
+                if s[0].merged + 1 != n {
+                    return Err(Error::Gpu(format!(
+                        "PLOC finished with {} nodes for {n} triangles",
+                        s[0].merged
+                    )));
+                }
+                return Ok((iterations, s[0].root_height));
+            }
+            if iterations >= MAX_ITERATIONS {
+                return Err(Error::Gpu(format!(
+                    "PLOC did not converge: {} clusters left after {iterations} iterations",
+                    s[0].count
+                )));
+            }
+            enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("ploc") });
+        }
+    }
+}
