@@ -108,8 +108,9 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
     let hits: Vec<crate::trace::Hit> = gpu.read(&hit_buf, rays as usize)?;
     let hit_fraction = hits.iter().filter(|h| h.tri != crate::trace::MISS).count() as f64 / rays.max(1) as f64;
 
+    // The scene's first camera, else one framing the bounds from outside.
     let (lo, hi) = scene.bounds();
-    let cam = Pinhole::framing(lo, hi, 0.8);
+    let cam = scene.cameras.first().map_or_else(|| Pinhole::framing(lo, hi, 0.8), Pinhole::from_camera);
     let width = 1024.min(rays.max(1));
     let height = (rays / width).max(1);
     let cam_rays = width * height;

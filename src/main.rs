@@ -97,6 +97,10 @@ enum Bench {
         path: Option<PathBuf>,
         #[command(flatten)]
         load: LoadArgs,
+        /// Size of the synthetic room when no SCENE is given (triangles, approximately).
+        #[arg(long, default_value_t = 1_000_000, value_name = "TRIANGLES",
+              value_parser = clap::value_parser!(u64).range(1_000..=30_000_000))]
+        synthetic: u64,
         /// Rays per batch.
         #[arg(long, default_value_t = 1 << 20, value_parser = clap::value_parser!(u32).range(1..=(1 << 26)))]
         rays: u32,
@@ -113,6 +117,13 @@ enum Bench {
 }
 
 fn main() {
+    // Mesa's implicit device-select layer only reorders adapters for a display, which gpurad
+    // does not use (it picks its own adapter), and without a display session it prints
+    // "XDG_RUNTIME_DIR is invalid" twice on every run. A user's own setting wins.
+    if std::env::var_os("NODEVICE_SELECT").is_none() {
+        // SAFETY: first statement of main, before any thread exists.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
     let cli = Cli::parse();
     let level = if cli.global.quiet {
         log::LevelFilter::Error
@@ -189,15 +200,19 @@ fn run(cli: Cli) -> Result<()> {
             if json {
                 println!("{}", serde_json::to_string_pretty(&info)?);
             } else {
-                print!("{info}");
+                println!("{info}");
             }
         }
-        Command::Bench(Bench::Rays { path, load, rays, repeats, all_adapters, json }) => {
+        Command::Bench(Bench::Rays { path, load, synthetic, rays, repeats, all_adapters, json }) => {
             let scene = match &path {
                 Some(p) => scene::load(p, &load.options())?,
                 None => {
-                    eprintln!("gpurad: no scene given: using the synthetic benchmark room");
-                    gpurad::synth::benchmark_room()
+                    let s = gpurad::synth::benchmark_room_of(synthetic);
+                    eprintln!(
+                        "gpurad: no scene given: using the synthetic benchmark room ({} triangles)",
+                        s.triangle_count()
+                    );
+                    s
                 }
             };
             let gpus: Vec<Gpu> = if all_adapters || cli.global.adapter.as_deref() == Some("all") {

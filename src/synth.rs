@@ -68,13 +68,34 @@ pub fn room_with_spheres(size: f32, spheres_per_side: u32, segments: u32, rings:
             }
         }
     }
+    // A camera inside the room, near the front wall and above the spheres, looking at the
+    // back corner, so camera rays see the room as a user's would.
+    let eye = Vec3::new(-0.8 * h, 0.6 * size, 0.9 * h);
+    let target = Vec3::new(0.3 * h, 0.1 * size, -0.6 * h);
+    s.cameras.push(crate::scene::Camera {
+        name: "inside".into(),
+        projection: crate::scene::Projection::Perspective { yfov: 1.0, aspect_ratio: None, znear: 0.01, zfar: None },
+        world_from_camera: glam::Mat4::look_at_rh(eye, target, Vec3::Y).inverse(),
+    });
     let t = s.positions.len() as u64 / 3;
     s.stats = LoadStats { triangles_drawn: t, ..Default::default() };
     s.source = "synthetic room".into();
     s
 }
 
-/// The fixed benchmark scene: about 1M triangles (12 + 100 spheres of 64 x 80).
+/// The fixed benchmark scene: about 1M triangles (12 + 100 spheres of 64 x 79 quads).
 pub fn benchmark_room() -> Scene {
     room_with_spheres(20.0, 10, 64, 79)
+}
+
+/// The benchmark room with about `triangles` triangles (100 spheres, finer or coarser).
+pub fn benchmark_room_of(triangles: u64) -> Scene {
+    if triangles >= 990_000 && triangles <= 1_010_000 {
+        return benchmark_room();
+    }
+    let per_sphere = (triangles.saturating_sub(12) / 100).max(8) as f64;
+    // segments * (2 rings - 2) triangles per sphere, with segments ~ 0.8 rings.
+    let rings = ((per_sphere / 1.6).sqrt().round() as u32).max(3);
+    let segments = ((per_sphere / (2.0 * rings as f64 - 2.0)).round() as u32).max(3);
+    room_with_spheres(20.0, 10, segments, rings)
 }

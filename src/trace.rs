@@ -271,6 +271,22 @@ pub struct Pinhole {
 }
 
 impl Pinhole {
+    /// The pinhole of a glTF camera (orthographic cameras are approximated by a narrow
+    /// perspective from their position; only benchmarks and tests use this).
+    pub fn from_camera(cam: &crate::scene::Camera) -> Pinhole {
+        let m = cam.world_from_camera;
+        let yfov = match cam.projection {
+            crate::scene::Projection::Perspective { yfov, .. } => yfov,
+            crate::scene::Projection::Orthographic { .. } => 0.2,
+        };
+        Pinhole {
+            eye: m.w_axis.truncate(),
+            forward: -m.z_axis.truncate().normalize(),
+            up: m.y_axis.truncate().normalize(),
+            yfov,
+        }
+    }
+
     /// A camera that sees the whole box `lo..hi` from the front (+Z), slightly above.
     pub fn framing(lo: glam::Vec3, hi: glam::Vec3, yfov: f32) -> Pinhole {
         let c = (lo + hi) * 0.5;

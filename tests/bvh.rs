@@ -204,6 +204,18 @@ fn traversal_speed_follows_sah_cost() {
         best
     };
     let (tl, tp, ts) = (time(&lbvh), time(&ploc), time(&sah));
+    // Traversal cost per ray from the CPU twin, over the same rays.
+    let rays: Vec<gpurad::trace::Ray> = g.read(&rb, 2000).unwrap();
+    for (name, host) in [("LBVH", lbvh.download(g).unwrap()), ("PLOC", ploc.download(g).unwrap()), ("binned SAH", sah_host.clone())] {
+        let (mut v, mut t) = (0u64, 0u64);
+        for r in &rays {
+            let (_, visits, tests) =
+                common::traverse_counting(&host, r.origin.map(|x| x as f64), r.dir.map(|x| x as f64));
+            v += visits as u64;
+            t += tests as u64;
+        }
+        eprintln!("{name}: {:.1} node visits, {:.1} triangle tests per incoherent ray", v as f64 / 2000.0, t as f64 / 2000.0);
+    }
     let mr = |t: f64| count as f64 / t / 1e6;
     eprintln!(
         "{} tris, incoherent rays: LBVH (SAH {:.1}) {:.2} Mrays/s; PLOC (SAH {:.1}) {:.2}; \

@@ -23,6 +23,9 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
     /// Whether timestamp queries were granted (GPU timings in stats and benches).
     pub timestamps: bool,
+    /// The first validation or out-of-memory error wgpu reported outside an error scope;
+    /// [`Gpu::wait`] turns it into an `Err`, so no failed dispatch passes silently.
+    errors: std::sync::Arc<std::sync::Mutex<Option<String>>>,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -174,12 +177,19 @@ impl Gpu {
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc))
             .map_err(|e| Error::Device(format!("{} ({:?}): {e}", info.name, info.backend)))?;
-        // Uncaptured errors would otherwise panic inside wgpu; stages check their own
-        // submissions, so here they only need to be logged.
-        device.on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| {
+        // Uncaptured errors would otherwise panic inside wgpu. Keep the first, report it at
+        // the next wait.
+        let errors = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
+        let sink = errors.clone();
+        device.on_uncaptured_error(std::sync::Arc::new(move |e: wgpu::Error| {
             log::error!("wgpu: {e}");
+            if let Ok(mut slot) = sink.lock()
+                && slot.is_none()
+            {
+                *slot = Some(e.to_string());
+            }
         }));
-        Ok(Gpu { device, queue, info, limits, timestamps })
+        Ok(Gpu { device, queue, info, limits, timestamps, errors })
     }
 
     /// The adapter gpurad would pick with `--adapter wanted` (None = by device type).
@@ -203,11 +213,15 @@ impl Gpu {
         self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size)
     }
 
-    /// Block until all submitted work is done.
+    /// Block until all submitted work is done; fails if wgpu reported an error since the
+    /// last wait (a rejected dispatch, device loss, out of memory).
     pub fn wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map(|_| ())
-            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))
+            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+        if let Some(e) = self.errors.lock().ok().and_then(|mut s| s.take()) {
+            return Err(Error::Gpu(e));
+        }
+        Ok(())
     }
 }

@@ -291,3 +291,53 @@ pub fn random_soup(n: usize, scale: f64, offset: f64, seed: u64) -> Vec<f32> {
     }
     out
 }
+
+/// CPU twin of `trace_closest` in wgsl/shared/traverse.wgsl over a downloaded tree: the
+/// same ordered traversal, in f64, counting node visits and triangle tests (for benchmarks
+/// of traversal cost; the GPU kernel is compared against `brute_closest`).
+pub fn traverse_counting(host: &BvhHost, o: [f64; 3], d: [f64; 3]) -> (Option<(f64, u32)>, u32, u32) {
+    if host.tris.is_empty() {
+        return (None, 0, 0);
+    }
+    let inv = d.map(|x| 1.0 / if x.abs() < 1e-30 { 1e-30f64.copysign(x) } else { x });
+    let entry = |lo: [f32; 3], hi: [f32; 3], tmax: f64| -> f64 {
+        let mut tn = 0.0f64;
+        let mut tf = tmax;
+        for k in 0..3 {
+            let a = (lo[k] as f64 - o[k]) * inv[k];
+            let b = (hi[k] as f64 - o[k]) * inv[k];
+            tn = tn.max(a.min(b));
+            tf = tf.min(a.max(b));
+        }
+        if tn <= tf * 1.0000004 { tn } else { f64::INFINITY }
+    };
+    let mut best: Option<(f64, u32)> = None;
+    let (mut visits, mut tests) = (0u32, 0u32);
+    let mut stack = vec![0u32];
+    while let Some(n) = stack.pop() {
+        visits += 1;
+        let node = host.nodes[n as usize];
+        let tmax = best.map_or(f64::INFINITY, |b| b.0);
+        let mut next = Vec::new();
+        for (c, lo, hi) in node.children() {
+            let t = entry(lo, hi, best.map_or(tmax, |b| b.0));
+            if t.is_infinite() {
+                continue;
+            }
+            if c & LEAF_BIT != 0 {
+                tests += 1;
+                let tri = host.tris[(c & !LEAF_BIT) as usize];
+                let v0 = tri.v0.map(|x| x as f64);
+                let c3 = [v0, [0, 1, 2].map(|k| v0[k] + tri.e1[k] as f64), [0, 1, 2].map(|k| v0[k] + tri.e2[k] as f64)];
+                if let Some((t, _, _)) = intersect(o, d, c3, 0.0, best.map_or(f64::INFINITY, |b| b.0)) {
+                    best = Some((t, tri.id));
+                }
+            } else {
+                next.push((t, c));
+            }
+        }
+        next.sort_by(|a, b| b.0.total_cmp(&a.0)); // far first on the stack, near popped next
+        stack.extend(next.into_iter().map(|(_, c)| c));
+    }
+    (best, visits, tests)
+}

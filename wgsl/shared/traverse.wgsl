@@ -6,10 +6,13 @@
 #include "shared/bvh_types.wgsl"
 #include "shared/ray.wgsl"
 
-@group(0) @binding(0) var<storage, read> bvh_nodes0: array<BvhNode>;
-@group(0) @binding(1) var<storage, read> bvh_nodes1: array<BvhNode>;
-@group(0) @binding(2) var<storage, read> bvh_tris0: array<TriAccel>;
-@group(0) @binding(3) var<storage, read> bvh_tris1: array<TriAccel>;
+// Declared as vec4 arrays (4 per BvhNode, 3 per TriAccel, the same bytes) so each node is
+// four 16-byte loads: CPU adapters such as lavapipe turn a struct load into one gather per
+// scalar member, four times the memory operations.
+@group(0) @binding(0) var<storage, read> bvh_nodes0: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> bvh_nodes1: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bvh_tris0: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bvh_tris1: array<vec4<f32>>;
 @group(0) @binding(4) var<uniform> bvh_info: BvhInfo;
 
 // The depth of an LBVH over 30-bit Morton codes with index tie-breaks is at most
@@ -18,18 +21,35 @@
 const STACK_SIZE: u32 = 64u;
 const F32_MAX: f32 = 3.402823e38;
 
+fn node_from(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) -> BvhNode {
+    return BvhNode(a.xyz, bitcast<u32>(a.w), b.xyz, bitcast<u32>(b.w), c.xyz, 0u, d.xyz, 0u);
+}
+
 fn load_node(i: u32) -> BvhNode {
     if i < bvh_info.node_split {
-        return bvh_nodes0[i];
+        let k = i * 4u;
+        return node_from(bvh_nodes0[k], bvh_nodes0[k + 1u], bvh_nodes0[k + 2u], bvh_nodes0[k + 3u]);
     }
-    return bvh_nodes1[i - bvh_info.node_split];
+    let k = (i - bvh_info.node_split) * 4u;
+    return node_from(bvh_nodes1[k], bvh_nodes1[k + 1u], bvh_nodes1[k + 2u], bvh_nodes1[k + 3u]);
 }
 
 fn load_tri(i: u32) -> TriAccel {
+    var a: vec4<f32>;
+    var b: vec4<f32>;
+    var c: vec4<f32>;
     if i < bvh_info.tri_split {
-        return bvh_tris0[i];
+        let k = i * 3u;
+        a = bvh_tris0[k];
+        b = bvh_tris0[k + 1u];
+        c = bvh_tris0[k + 2u];
+    } else {
+        let k = (i - bvh_info.tri_split) * 3u;
+        a = bvh_tris1[k];
+        b = bvh_tris1[k + 1u];
+        c = bvh_tris1[k + 2u];
     }
-    return bvh_tris1[i - bvh_info.tri_split];
+    return TriAccel(a.xyz, bitcast<u32>(a.w), b.xyz, 0u, c.xyz, 0u);
 }
 
 // Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond

@@ -1,0 +1,98 @@
+//! The command line as a user meets it: real invocations of the built binary.
+
+use std::process::Command;
+
+fn gpurad() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gpurad"))
+}
+
+fn run(cmd: &mut Command) -> (i32, String, String) {
+    let out = cmd.output().expect("run gpurad");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scene(name: &str) -> String {
+    format!("{}/scenes/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn info_json_has_the_documented_keys() {
+    let (code, out, err) = run(gpurad().args(["info", "--json", &scene("cornell_box.gltf")]));
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    for key in ["triangles", "degenerate", "materials", "textures", "lights", "cameras", "bounds", "unsupported"] {
+        assert!(v.get(key).is_some(), "missing {key} in {out}");
+    }
+    assert_eq!(v["triangles"], 32);
+    assert_eq!(v["cameras"], 1);
+    assert_eq!(v["bounds"]["min"].as_array().map(|a| a.len()), Some(3));
+}
+
+#[test]
+fn bad_scene_paths_and_flags_are_refused_clearly() {
+    let (code, _, err) = run(gpurad().args(["info", "/nonexistent/scene.gltf"]));
+    assert_eq!(code, 1);
+    assert!(err.contains("/nonexistent/scene.gltf") && err.lines().count() == 1, "{err}");
+    let (code, _, err) = run(gpurad().args(["info", "--scene", "7", &scene("cornell_box.gltf")]));
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("scene"), "{err}");
+    let (code, _, err) = run(gpurad().args(["bench", "rays", "--rays", "0"]));
+    assert_ne!(code, 0);
+    assert!(err.contains("--rays"), "{err}");
+    let (code, _, err) = run(gpurad().args(["--adapter", "no-such-adapter", "bench", "rays", &scene("cornell_box.gltf")]));
+    assert_eq!(code, 1);
+    assert!(err.contains("no-such-adapter") && err.contains("have"), "{err}");
+}
+
+#[test]
+fn no_vulkan_driver_says_how_to_get_one() {
+    // An ICD list naming nothing: the Vulkan loader finds no driver.
+    let (code, _, err) = run(gpurad()
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .args(["bench", "rays", &scene("cornell_box.gltf")]));
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("apt-get install mesa-vulkan-drivers"), "{err}");
+}
+
+#[test]
+fn adapters_lists_lavapipe_with_its_limits() {
+    let (code, out, err) = run(gpurad().args(["adapters", "--json"]));
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let list = v.as_array().expect("a list");
+    assert!(!list.is_empty());
+    for a in list {
+        for key in ["index", "name", "backend", "device_type", "driver", "max_storage_buffer_binding_size", "max_buffer_size", "max_compute_workgroups_per_dimension"] {
+            assert!(a.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(a["backend"], "Vulkan", "only Vulkan unless --backend all");
+    }
+}
+
+#[test]
+fn bench_rays_writes_json_with_the_documented_keys() {
+    let dir = std::env::temp_dir().join(format!("gpurad-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("bench.json");
+    let (code, out, err) = run(gpurad().args([
+        "bench", "rays", &scene("cornell_box.gltf"), "--rays", "4096", "--repeats", "1", "--json",
+        json.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("Mrays/s"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in ["adapter", "triangles", "build_ms", "sah_cost", "rays", "incoherent_mrays_per_s", "camera_mrays_per_s"] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(v["triangles"], 32);
+    assert!(v["incoherent_mrays_per_s"].as_f64().unwrap() > 0.0);
+    // The box has an open front: some incoherent rays leave it, most hit.
+    let hit = v["incoherent_hit_fraction"].as_f64().unwrap();
+    assert!(hit > 0.5 && hit < 1.0, "hit fraction {hit}");
+    std::fs::remove_dir_all(&dir).ok();
+}
