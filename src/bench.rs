@@ -23,7 +23,11 @@ pub struct Spread {
 impl Spread {
     fn of(mut v: Vec<f64>) -> Spread {
         v.sort_by(f64::total_cmp);
-        Spread { median: v[v.len() / 2], min: v[0], max: v[v.len() - 1] }
+        Spread {
+            median: v[v.len() / 2],
+            min: v[0],
+            max: v[v.len() - 1],
+        }
     }
 }
 
@@ -104,13 +108,19 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
     raygen.encode_incoherent(gpu, &mut enc, &gs, &ray_buf, rays, 0x5eed)?;
     gpu.queue.submit([enc.finish()]);
     run("warm-up")?;
-    let inc: Vec<f64> = (0..repeats).map(|_| run("incoherent")).collect::<Result<_>>()?;
+    let inc: Vec<f64> = (0..repeats)
+        .map(|_| run("incoherent"))
+        .collect::<Result<_>>()?;
     let hits: Vec<crate::trace::Hit> = gpu.read(&hit_buf, rays as usize)?;
-    let hit_fraction = hits.iter().filter(|h| h.tri != crate::trace::MISS).count() as f64 / rays.max(1) as f64;
+    let hit_fraction =
+        hits.iter().filter(|h| h.tri != crate::trace::MISS).count() as f64 / rays.max(1) as f64;
 
     // The scene's first camera, else one framing the bounds from outside.
     let (lo, hi) = scene.bounds();
-    let cam = scene.cameras.first().map_or_else(|| Pinhole::framing(lo, hi, 0.8), Pinhole::from_camera);
+    let cam = scene
+        .cameras
+        .first()
+        .map_or_else(|| Pinhole::framing(lo, hi, 0.8), Pinhole::from_camera);
     let width = 1024.min(rays.max(1));
     let height = (rays / width).max(1);
     let cam_rays = width * height;

@@ -36,7 +36,10 @@ pub enum Error {
 
 impl Error {
     pub fn scene(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
-        Error::Scene { path: path.into(), message: message.into() }
+        Error::Scene {
+            path: path.into(),
+            message: message.into(),
+        }
     }
 }
 

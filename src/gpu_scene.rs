@@ -21,11 +21,21 @@ pub fn flatten(v: &[glam::Vec3]) -> Vec<f32> {
 
 impl GpuScene {
     pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuScene> {
-        Self::upload_raw(gpu, &flatten(&scene.positions), &flatten(&scene.normals), &scene.material_ids)
+        Self::upload_raw(
+            gpu,
+            &flatten(&scene.positions),
+            &flatten(&scene.normals),
+            &scene.material_ids,
+        )
     }
 
     /// From flat arrays (tests and synthetic scenes): 9 floats per triangle each.
-    pub fn upload_raw(gpu: &Gpu, positions: &[f32], normals: &[f32], material_ids: &[u32]) -> Result<GpuScene> {
+    pub fn upload_raw(
+        gpu: &Gpu,
+        positions: &[f32],
+        normals: &[f32],
+        material_ids: &[u32],
+    ) -> Result<GpuScene> {
         Ok(GpuScene {
             num_tris: (positions.len() / 9) as u32,
             positions: gpu.storage_init("scene positions", positions)?,

@@ -7,7 +7,11 @@ use gpurad::scene::{self, LoadOptions, SceneInfo};
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "gpurad", version, about = "Meshless finite-element radiosity on the GPU")]
+#[command(
+    name = "gpurad",
+    version,
+    about = "Meshless finite-element radiosity on the GPU"
+)]
 struct Cli {
     #[command(flatten)]
     global: Global,
@@ -84,7 +88,10 @@ struct LoadArgs {
 
 impl LoadArgs {
     fn options(&self) -> LoadOptions {
-        LoadOptions { scene: self.scene, allow_outside_paths: self.allow_outside_paths }
+        LoadOptions {
+            scene: self.scene,
+            allow_outside_paths: self.allow_outside_paths,
+        }
     }
 }
 
@@ -161,7 +168,11 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Adapters { json } => {
             let adapters = gpu::enumerate_adapters(cli.global.backend.into());
-            let list: Vec<_> = adapters.iter().enumerate().map(|(i, a)| gpu::summarize(i, a)).collect();
+            let list: Vec<_> = adapters
+                .iter()
+                .enumerate()
+                .map(|(i, a)| gpu::summarize(i, a))
+                .collect();
             if json {
                 println!("{}", serde_json::to_string_pretty(&list)?);
             } else if list.is_empty() {
@@ -173,7 +184,15 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 println!(
                     "{:>3}  {:<36} {:<8} {:<14} {:<22} {:>12} {:>12} {:>9} {:>4}",
-                    "idx", "name", "backend", "type", "driver", "max binding", "max buffer", "max wg/dim", "ts"
+                    "idx",
+                    "name",
+                    "backend",
+                    "type",
+                    "driver",
+                    "max binding",
+                    "max buffer",
+                    "max wg/dim",
+                    "ts"
                 );
                 for a in &list {
                     println!(
@@ -203,7 +222,15 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{info}");
             }
         }
-        Command::Bench(Bench::Rays { path, load, synthetic, rays, repeats, all_adapters, json }) => {
+        Command::Bench(Bench::Rays {
+            path,
+            load,
+            synthetic,
+            rays,
+            repeats,
+            all_adapters,
+            json,
+        }) => {
             let scene = match &path {
                 Some(p) => scene::load(p, &load.options())?,
                 None => {
@@ -218,9 +245,14 @@ fn run(cli: Cli) -> Result<()> {
             let gpus: Vec<Gpu> = if all_adapters || cli.global.adapter.as_deref() == Some("all") {
                 let adapters = gpu::enumerate_adapters(cli.global.backend.into());
                 if adapters.is_empty() {
-                    bail!(gpurad::Error::Adapter("no adapter found; on Debian `apt-get install mesa-vulkan-drivers`".into()));
+                    bail!(gpurad::Error::Adapter(
+                        "no adapter found; on Debian `apt-get install mesa-vulkan-drivers`".into()
+                    ));
                 }
-                adapters.iter().map(Gpu::from_adapter).collect::<Result<_, _>>()?
+                adapters
+                    .iter()
+                    .map(Gpu::from_adapter)
+                    .collect::<Result<_, _>>()?
             } else {
                 vec![open_gpu(&cli.global)?]
             };
@@ -231,14 +263,31 @@ fn run(cli: Cli) -> Result<()> {
                 println!(
                     "{} ({}): {} triangles, build {:.2} ms ({:.1} ms/Mtri, {:.2}..{:.2}), SAH {:.1}, depth {}\n  \
                      incoherent {:.2} Mrays/s ({:.2}..{:.2}, {:.0}% hit), camera {:.2} Mrays/s ({:.2}..{:.2}), {} rays, median of {}",
-                    r.adapter, r.backend, r.triangles, r.build_ms, r.build_ms_per_mtri, r.build_ms_spread.min,
-                    r.build_ms_spread.max, r.sah_cost, r.bvh_depth, r.incoherent_mrays_per_s,
-                    r.incoherent_spread.min, r.incoherent_spread.max, r.incoherent_hit_fraction * 100.0,
-                    r.camera_mrays_per_s, r.camera_spread.min, r.camera_spread.max, r.rays, r.repeats
+                    r.adapter,
+                    r.backend,
+                    r.triangles,
+                    r.build_ms,
+                    r.build_ms_per_mtri,
+                    r.build_ms_spread.min,
+                    r.build_ms_spread.max,
+                    r.sah_cost,
+                    r.bvh_depth,
+                    r.incoherent_mrays_per_s,
+                    r.incoherent_spread.min,
+                    r.incoherent_spread.max,
+                    r.incoherent_hit_fraction * 100.0,
+                    r.camera_mrays_per_s,
+                    r.camera_spread.min,
+                    r.camera_spread.max,
+                    r.rays,
+                    r.repeats
                 );
                 if !r.build_passes_ms.is_empty() {
-                    let parts: Vec<String> =
-                        r.build_passes_ms.iter().map(|(n, ms)| format!("{n} {ms:.2}")).collect();
+                    let parts: Vec<String> = r
+                        .build_passes_ms
+                        .iter()
+                        .map(|(n, ms)| format!("{n} {ms:.2}"))
+                        .collect();
                     println!("  build passes (GPU ms): {}", parts.join(", "));
                 }
                 results.push(r);

@@ -19,8 +19,16 @@ fn push_tri(s: &mut Scene, a: Vec3, b: Vec3, c: Vec3, n: [Vec3; 3], mat: u32) {
 pub fn room_with_spheres(size: f32, spheres_per_side: u32, segments: u32, rings: u32) -> Scene {
     let mut s = Scene {
         materials: vec![
-            Material { name: "walls".into(), base_color: Vec4::new(0.7, 0.7, 0.7, 1.0), ..Default::default() },
-            Material { name: "spheres".into(), base_color: Vec4::new(0.5, 0.6, 0.8, 1.0), ..Default::default() },
+            Material {
+                name: "walls".into(),
+                base_color: Vec4::new(0.7, 0.7, 0.7, 1.0),
+                ..Default::default()
+            },
+            Material {
+                name: "spheres".into(),
+                base_color: Vec4::new(0.5, 0.6, 0.8, 1.0),
+                ..Default::default()
+            },
         ],
         ..Default::default()
     };
@@ -28,12 +36,50 @@ pub fn room_with_spheres(size: f32, spheres_per_side: u32, segments: u32, rings:
     // Room: corners of [-h, h] x [0, size] x [-h, h]; each face wound to face inward.
     let c = |x: f32, y: f32, z: f32| Vec3::new(x * h, y * size, z * h);
     let quads = [
-        ([c(-1., 0., -1.), c(-1., 0., 1.), c(1., 0., 1.), c(1., 0., -1.)], Vec3::Y), // floor
-        ([c(-1., 1., -1.), c(1., 1., -1.), c(1., 1., 1.), c(-1., 1., 1.)], -Vec3::Y), // ceiling
-        ([c(-1., 0., -1.), c(1., 0., -1.), c(1., 1., -1.), c(-1., 1., -1.)], Vec3::Z), // back
-        ([c(-1., 0., 1.), c(-1., 1., 1.), c(1., 1., 1.), c(1., 0., 1.)], -Vec3::Z),  // front
-        ([c(-1., 0., -1.), c(-1., 1., -1.), c(-1., 1., 1.), c(-1., 0., 1.)], Vec3::X), // left
-        ([c(1., 0., -1.), c(1., 0., 1.), c(1., 1., 1.), c(1., 1., -1.)], -Vec3::X),  // right
+        (
+            [
+                c(-1., 0., -1.),
+                c(-1., 0., 1.),
+                c(1., 0., 1.),
+                c(1., 0., -1.),
+            ],
+            Vec3::Y,
+        ), // floor
+        (
+            [
+                c(-1., 1., -1.),
+                c(1., 1., -1.),
+                c(1., 1., 1.),
+                c(-1., 1., 1.),
+            ],
+            -Vec3::Y,
+        ), // ceiling
+        (
+            [
+                c(-1., 0., -1.),
+                c(1., 0., -1.),
+                c(1., 1., -1.),
+                c(-1., 1., -1.),
+            ],
+            Vec3::Z,
+        ), // back
+        (
+            [c(-1., 0., 1.), c(-1., 1., 1.), c(1., 1., 1.), c(1., 0., 1.)],
+            -Vec3::Z,
+        ), // front
+        (
+            [
+                c(-1., 0., -1.),
+                c(-1., 1., -1.),
+                c(-1., 1., 1.),
+                c(-1., 0., 1.),
+            ],
+            Vec3::X,
+        ), // left
+        (
+            [c(1., 0., -1.), c(1., 0., 1.), c(1., 1., 1.), c(1., 1., -1.)],
+            -Vec3::X,
+        ), // right
     ];
     for (q, n) in quads {
         push_tri(&mut s, q[0], q[1], q[2], [n; 3], 0);
@@ -45,12 +91,20 @@ pub fn room_with_spheres(size: f32, spheres_per_side: u32, segments: u32, rings:
     let point = |centre: Vec3, i: u32, j: u32| {
         let theta = std::f32::consts::PI * j as f32 / rings as f32;
         let phi = std::f32::consts::TAU * i as f32 / segments as f32;
-        let n = Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
+        let n = Vec3::new(
+            theta.sin() * phi.cos(),
+            theta.cos(),
+            theta.sin() * phi.sin(),
+        );
         (centre + n * r, n)
     };
     for a in 0..k {
         for b in 0..k {
-            let centre = Vec3::new(-h + cell * (a as f32 + 0.5), r * 1.2 + (a + b) as f32 % 3.0 * r * 0.5, -h + cell * (b as f32 + 0.5));
+            let centre = Vec3::new(
+                -h + cell * (a as f32 + 0.5),
+                r * 1.2 + (a + b) as f32 % 3.0 * r * 0.5,
+                -h + cell * (b as f32 + 0.5),
+            );
             for j in 0..rings {
                 for i in 0..segments {
                     let (p00, n00) = point(centre, i, j);
@@ -74,11 +128,19 @@ pub fn room_with_spheres(size: f32, spheres_per_side: u32, segments: u32, rings:
     let target = Vec3::new(0.3 * h, 0.1 * size, -0.6 * h);
     s.cameras.push(crate::scene::Camera {
         name: "inside".into(),
-        projection: crate::scene::Projection::Perspective { yfov: 1.0, aspect_ratio: None, znear: 0.01, zfar: None },
+        projection: crate::scene::Projection::Perspective {
+            yfov: 1.0,
+            aspect_ratio: None,
+            znear: 0.01,
+            zfar: None,
+        },
         world_from_camera: glam::Mat4::look_at_rh(eye, target, Vec3::Y).inverse(),
     });
     let t = s.positions.len() as u64 / 3;
-    s.stats = LoadStats { triangles_drawn: t, ..Default::default() };
+    s.stats = LoadStats {
+        triangles_drawn: t,
+        ..Default::default()
+    };
     s.source = "synthetic room".into();
     s
 }
@@ -90,7 +152,7 @@ pub fn benchmark_room() -> Scene {
 
 /// The benchmark room with about `triangles` triangles (100 spheres, finer or coarser).
 pub fn benchmark_room_of(triangles: u64) -> Scene {
-    if triangles >= 990_000 && triangles <= 1_010_000 {
+    if (990_000..=1_010_000).contains(&triangles) {
         return benchmark_room();
     }
     let per_sphere = (triangles.saturating_sub(12) / 100).max(8) as f64;

@@ -123,7 +123,10 @@ impl RayCaster {
         })
     }
 
-    #[allow(clippy::too_many_arguments, reason = "the query's buffers, named apart")]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the query's buffers, named apart"
+    )]
     fn encode_query(
         &self,
         which: &(Arc<Stage>, Kernel),
@@ -144,7 +147,15 @@ impl RayCaster {
             let [a, b, c, d, e] = bvh.bindings();
             let bg = which.0.bind(
                 gpu,
-                &[a, b, c, d, e, ("rays", range(rays, first, len, 32)), (out_name, range(out, first, len, out_elem))],
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("rays", range(rays, first, len, 32)),
+                    (out_name, range(out, first, len, out_elem)),
+                ],
             )?;
             groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
         }
@@ -181,7 +192,9 @@ impl RayCaster {
         occluded: &wgpu::Buffer,
         count: u64,
     ) -> Result<()> {
-        self.encode_query(&self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count)
+        self.encode_query(
+            &self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count,
+        )
     }
 
     /// Record the shading normal and material at each of `count` hits.
@@ -256,7 +269,11 @@ impl RayCaster {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         self.encode_any(gpu, &mut enc, bvh, &rb, &ob, rays.len() as u64)?;
         gpu.queue.submit([enc.finish()]);
-        Ok(gpu.read::<u32>(&ob, rays.len())?.into_iter().map(|o| o != 0).collect())
+        Ok(gpu
+            .read::<u32>(&ob, rays.len())?
+            .into_iter()
+            .map(|o| o != 0)
+            .collect())
     }
 }
 
@@ -293,7 +310,12 @@ impl Pinhole {
         let r = ((hi - lo).length() * 0.5).max(1e-3);
         let back = glam::Vec3::new(0.0, 0.35, 1.0).normalize();
         let dist = r / (yfov * 0.5).sin();
-        Pinhole { eye: c + back * dist, forward: -back, up: glam::Vec3::Y, yfov }
+        Pinhole {
+            eye: c + back * dist,
+            forward: -back,
+            up: glam::Vec3::Y,
+            yfov,
+        }
     }
 }
 
@@ -326,7 +348,11 @@ impl RayGen {
         check_len("rays", rays, params.count as u64, 32)?;
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, params.count as u64, &[32]) {
-            let p = RayGenParams { count: len as u32, first: first as u32, ..params };
+            let p = RayGenParams {
+                count: len as u32,
+                first: first as u32,
+                ..params
+            };
             let pb = gpu.uniform("ray gen params", &p);
             let bg = self.stage.bind(
                 gpu,
@@ -343,7 +369,12 @@ impl RayGen {
             timestamp_writes: None,
         });
         for (bg, g) in &groups {
-            kernel.dispatch(&mut pass, bg, *g, gpu.limits.max_compute_workgroups_per_dimension);
+            kernel.dispatch(
+                &mut pass,
+                bg,
+                *g,
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
         }
         Ok(())
     }
@@ -377,7 +408,10 @@ impl RayGen {
     }
 
     /// One primary ray per pixel centre of a `width` x `height` image, row-major from the top.
-    #[allow(clippy::too_many_arguments, reason = "image size and camera are separate inputs")]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "image size and camera are separate inputs"
+    )]
     pub fn encode_camera(
         &self,
         gpu: &Gpu,

@@ -15,7 +15,10 @@ fn build_host(positions: &[f32], opts: BuildOptions) -> BvhHost {
     let normals = vec![0.0f32; positions.len()];
     let ids = vec![0u32; positions.len() / 9];
     let gs = GpuScene::upload_raw(g, positions, &normals, &ids).unwrap();
-    let bvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &opts).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(g, &gs.positions, gs.num_tris, &opts)
+        .unwrap();
     bvh.download(g).unwrap()
 }
 
@@ -59,7 +62,11 @@ fn identical_triangles_give_a_balanced_tree() {
     for opts in [BuildOptions::default_preset(), BuildOptions::lbvh()] {
         let h = build_host(&positions, opts);
         let s = h.validate(&positions).unwrap();
-        assert!(s.depth <= 15, "{opts:?}: depth {} for {n} identical triangles", s.depth);
+        assert!(
+            s.depth <= 15,
+            "{opts:?}: depth {} for {n} identical triangles",
+            s.depth
+        );
     }
 }
 
@@ -75,9 +82,14 @@ fn a_chain_too_deep_for_the_traversal_stack_falls_back_to_the_linear_bvh() {
     }
     let lbvh = build_host(&positions, BuildOptions::lbvh());
     let h = build_host(&positions, BuildOptions::default_preset());
-    let stats = h.validate(&positions).expect("the fallback tree is valid and shallow enough");
+    let stats = h
+        .validate(&positions)
+        .expect("the fallback tree is valid and shallow enough");
     eprintln!("chain of 100: depth {}", stats.depth);
-    assert_eq!(h.nodes, lbvh.nodes, "the deep PLOC tree was replaced by the linear BVH");
+    assert_eq!(
+        h.nodes, lbvh.nodes,
+        "the deep PLOC tree was replaced by the linear BVH"
+    );
 }
 
 #[test]
@@ -97,8 +109,14 @@ fn huge_tiny_and_flat_coordinates() {
 
 #[test]
 fn random_soups_of_many_sizes() {
-    for (i, n) in [3usize, 255, 256, 257, 1000, 65_537].into_iter().enumerate() {
-        build_and_validate(&format!("soup {n}"), &random_soup(n, 100.0, -50.0, 10 + i as u64));
+    for (i, n) in [3usize, 255, 256, 257, 1000, 65_537]
+        .into_iter()
+        .enumerate()
+    {
+        build_and_validate(
+            &format!("soup {n}"),
+            &random_soup(n, 100.0, -50.0, 10 + i as u64),
+        );
     }
 }
 
@@ -109,7 +127,9 @@ fn room_scene_and_sah_against_cpu_binned_sah() {
     let ploc = build_and_validate("room", &positions);
     let lbvh = build_host(&positions, BuildOptions::lbvh());
     let cpu_tree = binned_sah_build(&positions);
-    cpu_tree.validate(&positions).expect("reference tree is valid");
+    cpu_tree
+        .validate(&positions)
+        .expect("reference tree is valid");
     let (p, l, c) = (ploc.sah_cost(), lbvh.sah_cost(), cpu_tree.sah_cost());
     eprintln!(
         "SAH cost: GPU PLOC {p:.2} ({:.3}x), GPU LBVH {l:.2} ({:.3}x), CPU binned SAH {c:.2}",
@@ -134,11 +154,19 @@ fn split_bindings_hold_the_same_tree() {
     let gs = GpuScene::upload_raw(g, &positions, &normals, &vec![0; 3000]).unwrap();
     let err = BvhBuilder::new(g)
         .unwrap()
-        .build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset().with_binding_cap(64 * 1000))
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset().with_binding_cap(64 * 1000),
+        )
         .err()
         .expect("a tree needing three bindings must be refused");
     assert!(err.to_string().contains("MiB"), "{err}");
-    let split = build_host(&positions, BuildOptions::default_preset().with_binding_cap(64 * 1600));
+    let split = build_host(
+        &positions,
+        BuildOptions::default_preset().with_binding_cap(64 * 1600),
+    );
     split.validate(&positions).unwrap();
     assert_eq!(whole.nodes, split.nodes);
     assert_eq!(whole.tris, split.tris);
@@ -148,25 +176,46 @@ fn split_bindings_hold_the_same_tree() {
 fn radix_sort_matches_a_stable_cpu_sort() {
     let g = gpu();
     let sort = RadixSort::new(g).unwrap();
-    for (n, bits) in [(1usize, 32u32), (17, 32), (256, 8), (4097, 30), (100_000, 32)] {
+    for (n, bits) in [
+        (1usize, 32u32),
+        (17, 32),
+        (256, 8),
+        (4097, 30),
+        (100_000, 32),
+    ] {
         let mut r = Rng(n as u64);
         // Few distinct keys for small n so stability is exercised.
-        let mask = if bits == 32 { u32::MAX } else { (1u32 << bits) - 1 };
-        let keys: Vec<u32> = (0..n).map(|_| (r.next_u64() as u32) & mask & if n < 5000 { 0xF0F } else { !0 }).collect();
+        let mask = if bits == 32 {
+            u32::MAX
+        } else {
+            (1u32 << bits) - 1
+        };
+        let keys: Vec<u32> = (0..n)
+            .map(|_| (r.next_u64() as u32) & mask & if n < 5000 { 0xF0F } else { !0 })
+            .collect();
         let values: Vec<u32> = (0..n as u32).collect();
         let kb = g.storage_init("k", &keys).unwrap();
         let vb = g.storage_init("v", &values).unwrap();
         let tk = g.storage("tk", n as u64 * 4).unwrap();
         let tv = g.storage("tv", n as u64 * 4).unwrap();
         let mut enc = g.device.create_command_encoder(&Default::default());
-        sort.encode(g, &mut enc, None, &kb, &vb, &tk, &tv, n as u32, bits).unwrap();
+        sort.encode(g, &mut enc, None, &kb, &vb, &tk, &tv, n as u32, bits)
+            .unwrap();
         g.queue.submit([enc.finish()]);
         let got_k: Vec<u32> = g.read(&kb, n).unwrap();
         let got_v: Vec<u32> = g.read(&vb, n).unwrap();
         let mut expect: Vec<(u32, u32)> = keys.iter().copied().zip(values).collect();
         expect.sort_by_key(|p| p.0); // stable
-        assert_eq!(got_k, expect.iter().map(|p| p.0).collect::<Vec<_>>(), "keys, n = {n}");
-        assert_eq!(got_v, expect.iter().map(|p| p.1).collect::<Vec<_>>(), "values (stability), n = {n}");
+        assert_eq!(
+            got_k,
+            expect.iter().map(|p| p.0).collect::<Vec<_>>(),
+            "keys, n = {n}"
+        );
+        assert_eq!(
+            got_v,
+            expect.iter().map(|p| p.1).collect::<Vec<_>>(),
+            "values (stability), n = {n}"
+        );
     }
 }
 
@@ -180,8 +229,17 @@ fn traversal_speed_follows_sah_cost() {
     let normals = flatten(&room.normals);
     let gs = GpuScene::upload_raw(g, &positions, &normals, &room.material_ids).unwrap();
     let builder = BvhBuilder::new(g).unwrap();
-    let lbvh = builder.build(g, &gs.positions, gs.num_tris, &BuildOptions::lbvh()).unwrap();
-    let ploc = builder.build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let lbvh = builder
+        .build(g, &gs.positions, gs.num_tris, &BuildOptions::lbvh())
+        .unwrap();
+    let ploc = builder
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
     let sah_host = binned_sah_build(&positions);
     let sah = gpurad::bvh::Bvh::upload(g, &sah_host).unwrap();
     let caster = gpurad::trace::RayCaster::new(g).unwrap();
@@ -189,14 +247,19 @@ fn traversal_speed_follows_sah_cost() {
     let rb = g.storage("rays", count as u64 * 32).unwrap();
     let hb = g.storage("hits", count as u64 * 16).unwrap();
     let mut enc = g.device.create_command_encoder(&Default::default());
-    gpurad::trace::RayGen::new(g).unwrap().encode_incoherent(g, &mut enc, &gs, &rb, count, 3).unwrap();
+    gpurad::trace::RayGen::new(g)
+        .unwrap()
+        .encode_incoherent(g, &mut enc, &gs, &rb, count, 3)
+        .unwrap();
     g.queue.submit([enc.finish()]);
     let time = |bvh: &gpurad::bvh::Bvh| {
         let mut best = f64::INFINITY;
         for _ in 0..3 {
             let t = std::time::Instant::now();
             let mut enc = g.device.create_command_encoder(&Default::default());
-            caster.encode_closest(g, &mut enc, bvh, &rb, &hb, count as u64).unwrap();
+            caster
+                .encode_closest(g, &mut enc, bvh, &rb, &hb, count as u64)
+                .unwrap();
             g.queue.submit([enc.finish()]);
             g.wait().unwrap();
             best = best.min(t.elapsed().as_secs_f64());
@@ -206,15 +269,26 @@ fn traversal_speed_follows_sah_cost() {
     let (tl, tp, ts) = (time(&lbvh), time(&ploc), time(&sah));
     // Traversal cost per ray from the CPU twin, over the same rays.
     let rays: Vec<gpurad::trace::Ray> = g.read(&rb, 2000).unwrap();
-    for (name, host) in [("LBVH", lbvh.download(g).unwrap()), ("PLOC", ploc.download(g).unwrap()), ("binned SAH", sah_host.clone())] {
+    for (name, host) in [
+        ("LBVH", lbvh.download(g).unwrap()),
+        ("PLOC", ploc.download(g).unwrap()),
+        ("binned SAH", sah_host.clone()),
+    ] {
         let (mut v, mut t) = (0u64, 0u64);
         for r in &rays {
-            let (_, visits, tests) =
-                common::traverse_counting(&host, r.origin.map(|x| x as f64), r.dir.map(|x| x as f64));
+            let (_, visits, tests) = common::traverse_counting(
+                &host,
+                r.origin.map(|x| x as f64),
+                r.dir.map(|x| x as f64),
+            );
             v += visits as u64;
             t += tests as u64;
         }
-        eprintln!("{name}: {:.1} node visits, {:.1} triangle tests per incoherent ray", v as f64 / 2000.0, t as f64 / 2000.0);
+        eprintln!(
+            "{name}: {:.1} node visits, {:.1} triangle tests per incoherent ray",
+            v as f64 / 2000.0,
+            t as f64 / 2000.0
+        );
     }
     let mr = |t: f64| count as f64 / t / 1e6;
     eprintln!(

@@ -24,7 +24,16 @@ fn info_json_has_the_documented_keys() {
     let (code, out, err) = run(gpurad().args(["info", "--json", &scene("cornell_box.gltf")]));
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).expect("JSON");
-    for key in ["triangles", "degenerate", "materials", "textures", "lights", "cameras", "bounds", "unsupported"] {
+    for key in [
+        "triangles",
+        "degenerate",
+        "materials",
+        "textures",
+        "lights",
+        "cameras",
+        "bounds",
+        "unsupported",
+    ] {
         assert!(v.get(key).is_some(), "missing {key} in {out}");
     }
     assert_eq!(v["triangles"], 32);
@@ -36,16 +45,28 @@ fn info_json_has_the_documented_keys() {
 fn bad_scene_paths_and_flags_are_refused_clearly() {
     let (code, _, err) = run(gpurad().args(["info", "/nonexistent/scene.gltf"]));
     assert_eq!(code, 1);
-    assert!(err.contains("/nonexistent/scene.gltf") && err.lines().count() == 1, "{err}");
+    assert!(
+        err.contains("/nonexistent/scene.gltf") && err.lines().count() == 1,
+        "{err}"
+    );
     let (code, _, err) = run(gpurad().args(["info", "--scene", "7", &scene("cornell_box.gltf")]));
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("scene"), "{err}");
     let (code, _, err) = run(gpurad().args(["bench", "rays", "--rays", "0"]));
     assert_ne!(code, 0);
     assert!(err.contains("--rays"), "{err}");
-    let (code, _, err) = run(gpurad().args(["--adapter", "no-such-adapter", "bench", "rays", &scene("cornell_box.gltf")]));
+    let (code, _, err) = run(gpurad().args([
+        "--adapter",
+        "no-such-adapter",
+        "bench",
+        "rays",
+        &scene("cornell_box.gltf"),
+    ]));
     assert_eq!(code, 1);
-    assert!(err.contains("no-such-adapter") && err.contains("have"), "{err}");
+    assert!(
+        err.contains("no-such-adapter") && err.contains("have"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -67,7 +88,16 @@ fn adapters_lists_lavapipe_with_its_limits() {
     let list = v.as_array().expect("a list");
     assert!(!list.is_empty());
     for a in list {
-        for key in ["index", "name", "backend", "device_type", "driver", "max_storage_buffer_binding_size", "max_buffer_size", "max_compute_workgroups_per_dimension"] {
+        for key in [
+            "index",
+            "name",
+            "backend",
+            "device_type",
+            "driver",
+            "max_storage_buffer_binding_size",
+            "max_buffer_size",
+            "max_compute_workgroups_per_dimension",
+        ] {
             assert!(a.get(key).is_some(), "missing {key}");
         }
         assert_eq!(a["backend"], "Vulkan", "only Vulkan unless --backend all");
@@ -80,13 +110,29 @@ fn bench_rays_writes_json_with_the_documented_keys() {
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("bench.json");
     let (code, out, err) = run(gpurad().args([
-        "bench", "rays", &scene("cornell_box.gltf"), "--rays", "4096", "--repeats", "1", "--json",
+        "bench",
+        "rays",
+        &scene("cornell_box.gltf"),
+        "--rays",
+        "4096",
+        "--repeats",
+        "1",
+        "--json",
         json.to_str().unwrap(),
     ]));
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("Mrays/s"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for key in ["adapter", "triangles", "build_ms", "sah_cost", "rays", "incoherent_mrays_per_s", "camera_mrays_per_s"] {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "adapter",
+        "triangles",
+        "build_ms",
+        "sah_cost",
+        "rays",
+        "incoherent_mrays_per_s",
+        "camera_mrays_per_s",
+    ] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     assert_eq!(v["triangles"], 32);

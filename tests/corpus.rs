@@ -38,7 +38,11 @@ fn corpus_dir() -> Option<PathBuf> {
 
 /// What loading one file gave.
 enum Outcome {
-    Loaded { triangles: u64, lights: usize, cameras: usize },
+    Loaded {
+        triangles: u64,
+        lights: usize,
+        cameras: usize,
+    },
     Refused(String),
     Panicked(String),
     TimedOut,
@@ -105,8 +109,9 @@ fn parse_index(text: &str) -> Vec<Row> {
             continue; // header or separator row
         }
         let tri_text = cells[3].split(" (").next().unwrap_or("").replace(',', "");
-        let triangles =
-            tri_text.parse().unwrap_or_else(|_| panic!("bad triangles cell {:?}", cells[3]));
+        let triangles = tri_text
+            .parse()
+            .unwrap_or_else(|_| panic!("bad triangles cell {:?}", cells[3]));
         rows.push(Row {
             file: cells[2].trim_matches('`').to_string(),
             triangles,
@@ -129,8 +134,10 @@ fn expected_refusal(features: &str) -> Option<String> {
         }
         if let Some(v) = item.strip_prefix("minVersion=") {
             let (major, minor) = v.split_once('.').unwrap_or((v, "0"));
-            let newer =
-                (major.parse::<u32>().unwrap_or(0), minor.parse::<u32>().unwrap_or(0)) > (2, 0);
+            let newer = (
+                major.parse::<u32>().unwrap_or(0),
+                minor.parse::<u32>().unwrap_or(0),
+            ) > (2, 0);
             if newer {
                 return Some("minVersion".into());
             }
@@ -154,9 +161,15 @@ fn index_files_load_with_expected_triangle_counts() {
         let (got, verdict) = match (&outcome, &expect) {
             // Every corpus light and camera hangs off a node of the default scene, so the
             // placed counts must equal the index's lights[] / cameras[] counts.
-            (Outcome::Loaded { triangles, lights, cameras }, None)
-                if *triangles == row.triangles
-                    && (*lights, *cameras) != (row.lights, row.cameras) =>
+            (
+                Outcome::Loaded {
+                    triangles,
+                    lights,
+                    cameras,
+                },
+                None,
+            ) if *triangles == row.triangles
+                && (*lights, *cameras) != (row.lights, row.cameras) =>
             {
                 failures.push(format!(
                     "{}: {lights} lights / {cameras} cameras placed, index has {} / {}",
@@ -177,7 +190,10 @@ fn index_files_load_with_expected_triangle_counts() {
             }
             (Outcome::Loaded { triangles, .. }, Some(why)) => {
                 failures.push(format!("{}: loaded, but must be refused ({why})", row.file));
-                (triangles.to_string(), format!("LOADED, must refuse ({why})"))
+                (
+                    triangles.to_string(),
+                    format!("LOADED, must refuse ({why})"),
+                )
             }
             (Outcome::Refused(msg), Some(why)) if msg.contains(why.as_str()) => {
                 refused += 1;
@@ -188,7 +204,10 @@ fn index_files_load_with_expected_triangle_counts() {
                 ("-".into(), format!("REFUSED, not naming {why}: {msg}"))
             }
             (Outcome::Refused(msg), None) => {
-                failures.push(format!("{}: refusal not explained by the index: {msg}", row.file));
+                failures.push(format!(
+                    "{}: refusal not explained by the index: {msg}",
+                    row.file
+                ));
                 ("-".into(), format!("UNEXPLAINED REFUSAL: {msg}"))
             }
             (Outcome::Panicked(msg), _) => {
@@ -221,7 +240,10 @@ fn index_files_load_with_expected_triangle_counts() {
     );
 
     // The Draco variants specifically must be refused by name.
-    let draco: Vec<&Row> = rows.iter().filter(|r| r.file.contains("glTF-Draco")).collect();
+    let draco: Vec<&Row> = rows
+        .iter()
+        .filter(|r| r.file.contains("glTF-Draco"))
+        .collect();
     assert!(!draco.is_empty());
     for r in draco {
         match try_load(&dir.join(&r.file)).0 {
@@ -234,7 +256,9 @@ fn index_files_load_with_expected_triangle_counts() {
 }
 
 fn collect_models(dir: &Path, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in entries.flatten() {
         let p = e.path();
         if p.is_dir() {
@@ -291,7 +315,11 @@ fn validator_suite_never_panics_and_refuses_clearly() {
     let mut accepted_invalid = Vec::new();
     let (mut valid_loaded, mut valid_refused_ext, mut invalid_refused) = (0, 0, 0);
     for path in &files {
-        let rel = path.strip_prefix(&suite).unwrap_or(path).display().to_string();
+        let rel = path
+            .strip_prefix(&suite)
+            .unwrap_or(path)
+            .display()
+            .to_string();
         let report_path = PathBuf::from(format!("{}.report.json", path.display()));
         let report: serde_json::Value = std::fs::read(&report_path)
             .ok()
@@ -386,7 +414,10 @@ fn validator_suite_meshes_forced_into_a_scene() {
     files.sort();
     let tmp = std::env::temp_dir().join(format!("gpurad-forced-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
-    let opts = LoadOptions { allow_outside_paths: true, ..Default::default() };
+    let opts = LoadOptions {
+        allow_outside_paths: true,
+        ..Default::default()
+    };
 
     let (mut tried, mut loaded, mut refused, mut failures) = (0, 0, 0, Vec::new());
     for (k, path) in files.iter().enumerate() {
@@ -398,23 +429,36 @@ fn validator_suite_meshes_forced_into_a_scene() {
         let Some(meshes) = doc.get("meshes").and_then(|m| m.as_array()).map(Vec::len) else {
             continue;
         };
-        let Some(root) = doc.as_object_mut() else { continue };
+        let Some(root) = doc.as_object_mut() else {
+            continue;
+        };
         if meshes == 0 {
             continue;
         }
         // New parentless nodes, one per mesh, in a new scene made the default.
         let nodes = root.entry("nodes").or_insert_with(|| serde_json::json!([]));
-        let Some(nodes) = nodes.as_array_mut() else { continue };
+        let Some(nodes) = nodes.as_array_mut() else {
+            continue;
+        };
         let first = nodes.len();
         nodes.extend((0..meshes).map(|m| serde_json::json!({"mesh": m})));
-        let scenes = root.entry("scenes").or_insert_with(|| serde_json::json!([]));
-        let Some(scenes) = scenes.as_array_mut() else { continue };
+        let scenes = root
+            .entry("scenes")
+            .or_insert_with(|| serde_json::json!([]));
+        let Some(scenes) = scenes.as_array_mut() else {
+            continue;
+        };
         scenes.push(serde_json::json!({"nodes": (first..first + meshes).collect::<Vec<_>>()}));
         let scene_index = scenes.len() - 1;
         root.insert("scene".into(), serde_json::json!(scene_index));
         let folder = path.parent().unwrap();
         for key in ["buffers", "images"] {
-            for item in root.get_mut(key).and_then(|v| v.as_array_mut()).into_iter().flatten() {
+            for item in root
+                .get_mut(key)
+                .and_then(|v| v.as_array_mut())
+                .into_iter()
+                .flatten()
+            {
                 if let Some(uri) = item.get("uri").and_then(|u| u.as_str())
                     && !uri.contains(':')
                 {
@@ -426,7 +470,11 @@ fn validator_suite_meshes_forced_into_a_scene() {
         let copy = tmp.join(format!("{k}.gltf"));
         std::fs::write(&copy, serde_json::to_vec(&doc).unwrap()).unwrap();
         tried += 1;
-        let rel = path.strip_prefix(&suite).unwrap_or(path).display().to_string();
+        let rel = path
+            .strip_prefix(&suite)
+            .unwrap_or(path)
+            .display()
+            .to_string();
         let (tx, rx) = mpsc::channel();
         let (c, o) = (copy.clone(), opts.clone());
         std::thread::spawn(move || {
@@ -440,8 +488,9 @@ fn validator_suite_meshes_forced_into_a_scene() {
                     refused += 1;
                     println!("forced   {rel}: {message}");
                 } else {
-                    failures
-                        .push(format!("{rel}: refusal does not name the file part: {message:?}"));
+                    failures.push(format!(
+                        "{rel}: refusal does not name the file part: {message:?}"
+                    ));
                 }
             }
             Ok(Ok(Err(other))) => failures.push(format!("{rel}: wrong error kind {other}")),
@@ -485,7 +534,9 @@ fn corrupted_glb_files_never_panic() {
     };
     let (mut cases, mut ok, mut failures) = (0, 0, Vec::new());
     for src in sources {
-        let Ok(original) = std::fs::read(dir.join(src)) else { continue };
+        let Ok(original) = std::fs::read(dir.join(src)) else {
+            continue;
+        };
         let digits: Vec<usize> = original
             .iter()
             .enumerate()
@@ -523,7 +574,10 @@ fn corrupted_glb_files_never_panic() {
         }
     }
     let _ = std::fs::remove_dir_all(&tmp);
-    println!("corrupted GLBs: {cases} cases, {ok} still loaded, {} failures", failures.len());
+    println!(
+        "corrupted GLBs: {cases} cases, {ok} still loaded, {} failures",
+        failures.len()
+    );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
@@ -536,7 +590,9 @@ fn winding_agrees_with_shading_normals() {
     let rows = parse_index(&std::fs::read_to_string(dir.join("INDEX.md")).expect("INDEX.md"));
     let mut bad = Vec::new();
     for r in rows {
-        let Ok(s) = load(&dir.join(&r.file), &LoadOptions::default()) else { continue };
+        let Ok(s) = load(&dir.join(&r.file), &LoadOptions::default()) else {
+            continue;
+        };
         let n = s.triangle_count();
         let agree = (0..n)
             .filter(|&t| {
@@ -554,7 +610,10 @@ fn winding_agrees_with_shading_normals() {
             ));
         }
         if n > 0 && (agree as f64) < 0.999 * n as f64 {
-            bad.push(format!("{}: only {agree} of {n} triangles agree with their normals", r.file));
+            bad.push(format!(
+                "{}: only {agree} of {n} triangles agree with their normals",
+                r.file
+            ));
         }
         if s.normals.len() != s.positions.len()
             || s.uv_base.len() != s.positions.len()
@@ -563,7 +622,10 @@ fn winding_agrees_with_shading_normals() {
         {
             bad.push(format!("{}: per-corner arrays differ in length", r.file));
         }
-        if s.material_ids.iter().any(|&m| m as usize >= s.materials.len()) {
+        if s.material_ids
+            .iter()
+            .any(|&m| m as usize >= s.materials.len())
+        {
             bad.push(format!("{}: material id out of range", r.file));
         }
     }
@@ -576,8 +638,11 @@ fn winding_agrees_with_shading_normals() {
 fn quantized_duck_matches_float_duck() {
     let Some(dir) = corpus_dir() else { return };
     let plain = load(&dir.join("Duck/glTF/Duck.gltf"), &LoadOptions::default()).expect("Duck");
-    let quant = load(&dir.join("Duck/glTF-Quantized/Duck.gltf"), &LoadOptions::default())
-        .expect("quantized Duck");
+    let quant = load(
+        &dir.join("Duck/glTF-Quantized/Duck.gltf"),
+        &LoadOptions::default(),
+    )
+    .expect("quantized Duck");
     let ((a0, a1), (b0, b1)) = (plain.bounds(), quant.bounds());
     let extent = (a1 - a0).max_element();
     assert!(
@@ -586,17 +651,27 @@ fn quantized_duck_matches_float_duck() {
     );
     // UV ranges agree once the texture transform is applied.
     let uv_bounds = |s: &gpurad::scene::Scene| {
-        let m = s.materials[0].base_color_texture.as_ref().expect("duck texture").transform;
-        s.uv_base.iter().fold((glam::Vec2::INFINITY, glam::Vec2::NEG_INFINITY), |(lo, hi), uv| {
-            let t = glam::Vec2::new(
-                m[0][0] * uv.x + m[0][1] * uv.y + m[0][2],
-                m[1][0] * uv.x + m[1][1] * uv.y + m[1][2],
-            );
-            (lo.min(t), hi.max(t))
-        })
+        let m = s.materials[0]
+            .base_color_texture
+            .as_ref()
+            .expect("duck texture")
+            .transform;
+        s.uv_base.iter().fold(
+            (glam::Vec2::INFINITY, glam::Vec2::NEG_INFINITY),
+            |(lo, hi), uv| {
+                let t = glam::Vec2::new(
+                    m[0][0] * uv.x + m[0][1] * uv.y + m[0][2],
+                    m[1][0] * uv.x + m[1][1] * uv.y + m[1][2],
+                );
+                (lo.min(t), hi.max(t))
+            },
+        )
     };
     let ((p0, p1), (q0, q1)) = (uv_bounds(&plain), uv_bounds(&quant));
-    assert!(p0.abs_diff_eq(q0, 0.01) && p1.abs_diff_eq(q1, 0.01), "{p0} {p1} vs {q0} {q1}");
+    assert!(
+        p0.abs_diff_eq(q0, 0.01) && p1.abs_diff_eq(q1, 0.01),
+        "{p0} {p1} vs {q0} {q1}"
+    );
     assert_eq!(plain.triangle_count(), quant.triangle_count());
 }
 
@@ -613,13 +688,29 @@ fn scene_info_summaries() {
         let info = gpurad::scene::SceneInfo::from_scene(&s);
         println!("{info}\n");
         assert_eq!((info.lights, info.cameras), (lights, cameras), "{file}");
-        assert_eq!(info.triangles_kept + info.degenerate, info.triangles, "{file}");
+        assert_eq!(
+            info.triangles_kept + info.degenerate,
+            info.triangles,
+            "{file}"
+        );
         assert!(serde_json::to_string(&info).is_ok());
     }
     // The Bevy Cornell box ceiling light: emissive factor x KHR_materials_emissive_strength 100.
-    let s = load(&dir.join("Bevy_CornellBox/CornellBox.glb"), &LoadOptions::default()).unwrap();
-    assert!(s.materials.iter().any(|m| m.emissive.max_element() >= 50.0), "{:?}", s.materials);
-    let cams = load(&dir.join("Cameras/glTF/Cameras.gltf"), &LoadOptions::default()).unwrap();
+    let s = load(
+        &dir.join("Bevy_CornellBox/CornellBox.glb"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    assert!(
+        s.materials.iter().any(|m| m.emissive.max_element() >= 50.0),
+        "{:?}",
+        s.materials
+    );
+    let cams = load(
+        &dir.join("Cameras/glTF/Cameras.gltf"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
     let kinds: Vec<bool> = cams
         .cameras
         .iter()

@@ -155,7 +155,11 @@ fn load_ok(path: &Path) -> Scene {
 fn load_err(path: &Path, opts: &LoadOptions) -> String {
     match load(path, opts) {
         Ok(s) => {
-            panic!("{} should be refused, loaded {} triangles", path.display(), s.triangle_count())
+            panic!(
+                "{} should be refused, loaded {} triangles",
+                path.display(),
+                s.triangle_count()
+            )
         }
         Err(gpurad::Error::Scene { message, .. }) => message,
         Err(other) => panic!("wrong error kind: {other}"),
@@ -192,7 +196,10 @@ fn external_bin() {
     assert_eq!(s.materials[0], gpurad::scene::Material::default());
     assert_eq!(s.material_ids, vec![0]);
     let info = SceneInfo::from_scene(&s);
-    assert_eq!((info.triangles, info.triangles_kept, info.materials), (1, 1, 1));
+    assert_eq!(
+        (info.triangles, info.triangles_kept, info.materials),
+        (1, 1, 1)
+    );
 }
 
 #[test]
@@ -201,8 +208,14 @@ fn percent_encoded_uri_with_spaces() {
     let mut b = Builder::default();
     let prim = triangle(&mut b);
     std::fs::write(dir.join("my tri.bin"), &b.bin).unwrap();
-    let doc = b.document(Some("my%20tri.bin"), one_mesh_scene(prim, json!({"mesh": 0})));
-    assert_eq!(load_ok(&write_gltf(&dir, "t.gltf", &doc)).triangle_count(), 1);
+    let doc = b.document(
+        Some("my%20tri.bin"),
+        one_mesh_scene(prim, json!({"mesh": 0})),
+    );
+    assert_eq!(
+        load_ok(&write_gltf(&dir, "t.gltf", &doc)).triangle_count(),
+        1
+    );
 }
 
 #[test]
@@ -210,7 +223,10 @@ fn data_uri_buffer() {
     let dir = tmpdir("datauri");
     let mut b = Builder::default();
     let prim = triangle(&mut b);
-    let doc = b.document(Some(&b.data_uri()), one_mesh_scene(prim, json!({"mesh": 0})));
+    let doc = b.document(
+        Some(&b.data_uri()),
+        one_mesh_scene(prim, json!({"mesh": 0})),
+    );
     let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
     assert_eq!(s.positions, vec![Vec3::ZERO, Vec3::X, Vec3::Y]);
 }
@@ -220,8 +236,10 @@ fn glb_container() {
     let dir = tmpdir("glb");
     let mut b = Builder::default();
     let prim = triangle(&mut b);
-    let doc =
-        b.document(None, one_mesh_scene(prim, json!({"mesh": 0, "translation": [0.0, 0.0, 5.0]})));
+    let doc = b.document(
+        None,
+        one_mesh_scene(prim, json!({"mesh": 0, "translation": [0.0, 0.0, 5.0]})),
+    );
     let path = dir.join("t.glb");
     std::fs::write(&path, glb_bytes(&doc, &b.bin)).unwrap();
     let s = load_ok(&path);
@@ -249,7 +267,10 @@ fn dotdot_uri_refused() {
     let e = load_err(&path, &LoadOptions::default());
     assert!(e.contains("buffers[0].uri") && e.contains("leaves"), "{e}");
     // Allowed when asked.
-    let opts = LoadOptions { allow_outside_paths: true, ..Default::default() };
+    let opts = LoadOptions {
+        allow_outside_paths: true,
+        ..Default::default()
+    };
     assert_eq!(load(&path, &opts).unwrap().triangle_count(), 1);
 }
 
@@ -260,7 +281,10 @@ fn absolute_uri_refused() {
     let (_d2, path) = external_triangle("absolute2", &abs);
     let e = load_err(&path, &LoadOptions::default());
     assert!(e.contains("absolute"), "{e}");
-    let opts = LoadOptions { allow_outside_paths: true, ..Default::default() };
+    let opts = LoadOptions {
+        allow_outside_paths: true,
+        ..Default::default()
+    };
     assert_eq!(load(&path, &opts).unwrap().triangle_count(), 1);
 }
 
@@ -269,7 +293,10 @@ fn http_uri_refused() {
     let (_dir, path) = external_triangle("http", "http://example.com/tri.bin");
     let e = load_err(&path, &LoadOptions::default());
     assert!(e.contains("http:") && e.contains("buffers[0].uri"), "{e}");
-    let opts = LoadOptions { allow_outside_paths: true, ..Default::default() };
+    let opts = LoadOptions {
+        allow_outside_paths: true,
+        ..Default::default()
+    };
     assert!(load_err(&path, &opts).contains("http:"));
 }
 
@@ -283,7 +310,9 @@ fn missing_files() {
     let e = load_err(&path, &LoadOptions::default());
     assert!(e.contains("buffers[0]") && e.contains("tri.bin"), "{e}");
     // Whole error line names the glTF file.
-    let full = load(&path, &LoadOptions::default()).unwrap_err().to_string();
+    let full = load(&path, &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(full.contains("tri.gltf") && !full.contains('\n'), "{full}");
 }
 
@@ -325,7 +354,11 @@ fn trs_and_matrix_agree() {
         );
     }
     // (1,0,0) scaled by 2 then rotated 90 degrees about Z lands on (0,2,0), then offset by t.
-    assert!(sc.positions[1].abs_diff_eq(Vec3::new(1.0, 4.0, 3.0), 1e-5), "{}", sc.positions[1]);
+    assert!(
+        sc.positions[1].abs_diff_eq(Vec3::new(1.0, 4.0, 3.0), 1e-5),
+        "{}",
+        sc.positions[1]
+    );
 }
 
 #[test]
@@ -345,7 +378,11 @@ fn child_transforms_compose() {
     let sc = load_ok(&write_gltf(&dir, "t.gltf", &doc));
     assert_eq!(
         sc.positions,
-        vec![Vec3::new(10.0, 0.0, 0.0), Vec3::new(12.0, 0.0, 0.0), Vec3::new(10.0, 2.0, 0.0)]
+        vec![
+            Vec3::new(10.0, 0.0, 0.0),
+            Vec3::new(12.0, 0.0, 0.0),
+            Vec3::new(10.0, 2.0, 0.0)
+        ]
     );
 }
 
@@ -362,7 +399,10 @@ fn negative_scale_flips_winding() {
         let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
         let g = geometric_normal(&s, 0);
         for n in &s.normals {
-            assert!(g.dot(*n) > 0.999, "scale {scale:?}: geometric {g} vs shading {n}");
+            assert!(
+                g.dot(*n) > 0.999,
+                "scale {scale:?}: geometric {g} vs shading {n}"
+            );
         }
         // The mirrored +Z normal: -Z for a Z flip or full negation, +Z for an X flip.
         let want = if scale[2] < 0.0 { -Vec3::Z } else { Vec3::Z };
@@ -374,12 +414,25 @@ fn negative_scale_flips_winding() {
 fn missing_normals_become_flat_and_degenerates_drop() {
     let dir = tmpdir("flat");
     let mut b = Builder::default();
-    let pos = b.floats(&[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0], "VEC3");
+    let pos = b.floats(
+        &[0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 2.0, 0.0, 0.0],
+        "VEC3",
+    );
     let idx = b.indices(&[0, 1, 2, 0, 2, 3]); // second triangle is collinear
     let prim = json!({"attributes": {"POSITION": pos}, "indices": idx});
-    let doc = b.document(Some(&b.data_uri()), one_mesh_scene(prim, json!({"mesh": 0})));
+    let doc = b.document(
+        Some(&b.data_uri()),
+        one_mesh_scene(prim, json!({"mesh": 0})),
+    );
     let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
-    assert_eq!((s.stats.triangles_drawn, s.stats.degenerate, s.triangle_count() as u64), (2, 1, 1));
+    assert_eq!(
+        (
+            s.stats.triangles_drawn,
+            s.stats.degenerate,
+            s.triangle_count() as u64
+        ),
+        (2, 1, 1)
+    );
     assert_eq!(s.normals, vec![-Vec3::Z; 3]);
 }
 
@@ -390,9 +443,15 @@ fn index_out_of_range_names_accessor() {
     let pos = b.floats(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], "VEC3");
     let idx = b.indices(&[0, 1, 7]);
     let prim = json!({"attributes": {"POSITION": pos}, "indices": idx});
-    let doc = b.document(Some(&b.data_uri()), one_mesh_scene(prim, json!({"mesh": 0})));
+    let doc = b.document(
+        Some(&b.data_uri()),
+        one_mesh_scene(prim, json!({"mesh": 0})),
+    );
     let e = load_err(&write_gltf(&dir, "t.gltf", &doc), &LoadOptions::default());
-    assert!(e.contains(&format!("accessors[{idx}]")) && e.contains("index 7"), "{e}");
+    assert!(
+        e.contains(&format!("accessors[{idx}]")) && e.contains("index 7"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -403,9 +462,15 @@ fn non_finite_position_names_accessor() {
     b.accessors[pos]["min"] = json!([0.0, 0.0, 0.0]);
     b.accessors[pos]["max"] = json!([1.0, 1.0, 0.0]);
     let prim = json!({"attributes": {"POSITION": pos}});
-    let doc = b.document(Some(&b.data_uri()), one_mesh_scene(prim, json!({"mesh": 0})));
+    let doc = b.document(
+        Some(&b.data_uri()),
+        one_mesh_scene(prim, json!({"mesh": 0})),
+    );
     let e = load_err(&write_gltf(&dir, "t.gltf", &doc), &LoadOptions::default());
-    assert!(e.contains(&format!("accessors[{pos}]")) && e.contains("not finite"), "{e}");
+    assert!(
+        e.contains(&format!("accessors[{pos}]")) && e.contains("not finite"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -437,11 +502,15 @@ fn strips_fans_and_skipped_modes() {
     let mut b = Builder::default();
     // A planar zig-zag of 5 vertices: 3 strip triangles, 3 fan triangles.
     let pos = b.floats(
-        &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 2.0, 0.0],
+        &[
+            0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 2.0, 0.0,
+        ],
         "VEC3",
     );
     let fan = b.floats(
-        &[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, -1.0, 1.0, 0.0],
+        &[
+            0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, -1.0, 1.0, 0.0,
+        ],
         "VEC3",
     );
     let scenes = json!({
@@ -460,10 +529,17 @@ fn strips_fans_and_skipped_modes() {
     assert_eq!(s.triangle_count(), 6);
     // Strip and fan triangles all keep the counter-clockwise (+Z facing) winding.
     for t in 0..6 {
-        assert!(geometric_normal(&s, t).abs_diff_eq(Vec3::Z, 1e-6), "triangle {t}");
+        assert!(
+            geometric_normal(&s, t).abs_diff_eq(Vec3::Z, 1e-6),
+            "triangle {t}"
+        );
     }
-    let skipped: Vec<_> =
-        s.stats.unsupported.iter().filter(|u| u.what.contains("primitives of mode")).collect();
+    let skipped: Vec<_> = s
+        .stats
+        .unsupported
+        .iter()
+        .filter(|u| u.what.contains("primitives of mode"))
+        .collect();
     assert_eq!(skipped.len(), 1, "{:?}", s.stats.unsupported);
     assert!(
         skipped[0].what.starts_with("2 primitives") && skipped[0].what.contains("LINES"),
@@ -475,8 +551,12 @@ fn strips_fans_and_skipped_modes() {
 fn png_data_uri(w: u32, h: u32) -> String {
     let img = image::RgbaImage::from_pixel(w, h, image::Rgba([200, 100, 50, 255]));
     let mut png = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
-    format!("data:image/png;base64,{}", base64::engine::general_purpose::STANDARD.encode(&png))
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    format!(
+        "data:image/png;base64,{}",
+        base64::engine::general_purpose::STANDARD.encode(&png)
+    )
 }
 
 #[test]
@@ -509,10 +589,16 @@ fn texture_transform_matrix_and_texcoord_override() {
     let m = &s.materials[0];
     assert!(m.double_sided);
     assert_eq!(m.emissive, Vec3::new(4.0, 2.0, 0.0));
-    let tr = m.base_color_texture.as_ref().expect("base colour texture").transform;
+    let tr = m
+        .base_color_texture
+        .as_ref()
+        .expect("base colour texture")
+        .transform;
     let (sn, cs) = rotation.sin_cos();
-    let want =
-        [[cs * scale[0], sn * scale[1], offset[0]], [-sn * scale[0], cs * scale[1], offset[1]]];
+    let want = [
+        [cs * scale[0], sn * scale[1], offset[0]],
+        [-sn * scale[0], cs * scale[1], offset[1]],
+    ];
     for r in 0..2 {
         for c in 0..3 {
             assert!((tr[r][c] - want[r][c]).abs() < 1e-6, "{tr:?} vs {want:?}");
@@ -526,14 +612,25 @@ fn texture_transform_matrix_and_texcoord_override() {
         m.base_color_texture.as_ref().unwrap().texture,
         "one texture, decoded once"
     );
-    assert_eq!(s.uv_base, vec![Vec2::new(0.5, 0.5), Vec2::new(0.75, 0.5), Vec2::new(0.5, 0.75)]);
+    assert_eq!(
+        s.uv_base,
+        vec![
+            Vec2::new(0.5, 0.5),
+            Vec2::new(0.75, 0.5),
+            Vec2::new(0.5, 0.75)
+        ]
+    );
     assert_eq!(s.uv_emissive, vec![Vec2::ZERO, Vec2::X, Vec2::Y]);
     let t = &s.textures[0];
     assert_eq!((t.width, t.height, t.rgba8.len()), (4, 2, 32));
     assert_eq!(&t.rgba8[..4], &[200, 100, 50, 255]);
     assert_eq!(
         (t.wrap_s, t.wrap_t, t.nearest),
-        (gpurad::scene::Wrap::ClampToEdge, gpurad::scene::Wrap::MirroredRepeat, true)
+        (
+            gpurad::scene::Wrap::ClampToEdge,
+            gpurad::scene::Wrap::MirroredRepeat,
+            true
+        )
     );
 }
 
@@ -553,7 +650,10 @@ fn unsupported_image_format_keeps_factor() {
     assert!(s.materials[0].base_color_texture.is_none());
     assert!(s.textures.is_empty());
     assert!(
-        s.stats.unsupported.iter().any(|u| u.what.contains("textures[0]")),
+        s.stats
+            .unsupported
+            .iter()
+            .any(|u| u.what.contains("textures[0]")),
         "{:?}",
         s.stats.unsupported
     );
@@ -590,7 +690,10 @@ fn required_draco_refused() {
     extra["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
     let doc = b.document(Some(&b.data_uri()), extra);
     let e = load_err(&write_gltf(&dir, "t.gltf", &doc), &LoadOptions::default());
-    assert_eq!(e, "requires extension KHR_draco_mesh_compression, which gpurad does not implement");
+    assert_eq!(
+        e,
+        "requires extension KHR_draco_mesh_compression, which gpurad does not implement"
+    );
 }
 
 #[test]
@@ -604,7 +707,12 @@ fn unknown_optional_extension_loads() {
     let doc = b.document(Some(&b.data_uri()), extra);
     let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
     assert_eq!(s.triangle_count(), 1);
-    let names: Vec<&str> = s.stats.unsupported.iter().map(|u| u.what.as_str()).collect();
+    let names: Vec<&str> = s
+        .stats
+        .unsupported
+        .iter()
+        .map(|u| u.what.as_str())
+        .collect();
     assert_eq!(names, vec!["EXT_totally_unknown", "KHR_materials_sheen"]);
 }
 
@@ -623,9 +731,22 @@ fn scene_selection() {
     let path = write_gltf(&dir, "t.gltf", &doc);
     let s = load_ok(&path);
     assert_eq!((s.stats.scene_index, s.stats.triangles_drawn), (1, 2));
-    let s0 = load(&path, &LoadOptions { scene: Some(0), ..Default::default() }).unwrap();
+    let s0 = load(
+        &path,
+        &LoadOptions {
+            scene: Some(0),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!((s0.stats.scene_index, s0.stats.triangles_drawn), (0, 1));
-    let e = load_err(&path, &LoadOptions { scene: Some(5), ..Default::default() });
+    let e = load_err(
+        &path,
+        &LoadOptions {
+            scene: Some(5),
+            ..Default::default()
+        },
+    );
     assert!(e.contains("scene 5"), "{e}");
 
     // No scenes at all: an empty scene, not an error.
@@ -642,12 +763,18 @@ fn node_cycles_and_depth_refused() {
     let dir = tmpdir("cycles");
     let b = Builder::default();
     let cyc = b.document(None, json!({"scenes": [{"nodes": [0]}], "nodes": [{"children": [1]}, {"children": [2]}, {"children": [1]}]}));
-    let e = load_err(&write_gltf(&dir, "cycle.gltf", &cyc), &LoadOptions::default());
+    let e = load_err(
+        &write_gltf(&dir, "cycle.gltf", &cyc),
+        &LoadOptions::default(),
+    );
     assert!(e.contains("nodes["), "{e}");
     let mut nodes: Vec<Value> = (1..=1100).map(|i| json!({"children": [i]})).collect();
     nodes.push(json!({}));
     let deep = b.document(None, json!({"scenes": [{"nodes": [0]}], "nodes": nodes}));
-    let e = load_err(&write_gltf(&dir, "deep.gltf", &deep), &LoadOptions::default());
+    let e = load_err(
+        &write_gltf(&dir, "deep.gltf", &deep),
+        &LoadOptions::default(),
+    );
     assert!(e.contains("1024"), "{e}");
 }
 
@@ -680,9 +807,15 @@ fn lights_and_cameras() {
     assert_eq!(l.name, "lamp");
     assert_eq!(
         l.kind,
-        gpurad::scene::LightKind::Spot { inner_cone_angle: 0.1, outer_cone_angle: 0.5 }
+        gpurad::scene::LightKind::Spot {
+            inner_cone_angle: 0.1,
+            outer_cone_angle: 0.5
+        }
     );
-    assert_eq!((l.intensity, l.range, l.color), (40.0, Some(10.0), Vec3::new(1.0, 0.5, 0.25)));
+    assert_eq!(
+        (l.intensity, l.range, l.color),
+        (40.0, Some(10.0), Vec3::new(1.0, 0.5, 0.25))
+    );
     assert!(l.position.abs_diff_eq(Vec3::new(1.0, 2.0, 3.0), 1e-6));
     assert!(l.direction.abs_diff_eq(-Vec3::Y, 1e-6), "{}", l.direction);
     assert!(s.lights[1].direction.abs_diff_eq(-Vec3::Z, 1e-6));
@@ -697,7 +830,11 @@ fn lights_and_cameras() {
         }
     ));
     // Scale removed: the orthographic camera's frame is the identity rotation.
-    assert!(s.cameras[1].world_from_camera.abs_diff_eq(Mat4::IDENTITY, 1e-6));
+    assert!(
+        s.cameras[1]
+            .world_from_camera
+            .abs_diff_eq(Mat4::IDENTITY, 1e-6)
+    );
     let info = SceneInfo::from_scene(&s);
     assert_eq!(info.light_list[0].kind, "spot");
     assert_eq!(info.camera_list[1].kind, "orthographic");

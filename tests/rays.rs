@@ -18,7 +18,11 @@ struct Setup {
 
 impl Setup {
     fn from_scene(s: &gpurad::scene::Scene) -> Setup {
-        Setup { positions: flatten(&s.positions), normals: flatten(&s.normals), materials: s.material_ids.clone() }
+        Setup {
+            positions: flatten(&s.positions),
+            normals: flatten(&s.normals),
+            materials: s.material_ids.clone(),
+        }
     }
     fn n(&self) -> usize {
         self.positions.len() / 9
@@ -47,8 +51,17 @@ fn random_rays(s: &Setup, count: usize, seed: u64) -> Vec<Ray> {
             });
             let d = r.dir().map(|x| x as f32);
             let diag = ((0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>()).sqrt() as f32;
-            let (tmin, tmax) = if i % 5 == 0 { (0.01 * diag, 0.5 * diag) } else { (0.0, f32::MAX) };
-            Ray { origin: o, tmin, dir: d, tmax }
+            let (tmin, tmax) = if i % 5 == 0 {
+                (0.01 * diag, 0.5 * diag)
+            } else {
+                (0.0, f32::MAX)
+            };
+            Ray {
+                origin: o,
+                tmin,
+                dir: d,
+                tmax,
+            }
         })
         .collect()
 }
@@ -73,13 +86,27 @@ fn compare_closest(name: &str, s: &Setup, rays: &[Ray], hits: &[Hit]) -> (usize,
                     assert!(
                         tied.contains(&(h.tri as usize)) && rel <= 1e-5,
                         "{name} ray {i}: GPU hit triangle {} at {}, reference {} at {} (ties {tied:?})",
-                        h.tri, h.t, r.tri, r.t
+                        h.tri,
+                        h.t,
+                        r.tri,
+                        r.t
                     );
                     ties += 1;
                 } else {
-                    assert!(rel <= 1e-5, "{name} ray {i}: t {} vs {} (rel {rel:e})", h.t, r.t);
-                    assert!((h.u as f64 - r.u).abs() < 1e-3 && (h.v as f64 - r.v).abs() < 1e-3,
-                        "{name} ray {i}: barycentrics ({}, {}) vs ({}, {})", h.u, h.v, r.u, r.v);
+                    assert!(
+                        rel <= 1e-5,
+                        "{name} ray {i}: t {} vs {} (rel {rel:e})",
+                        h.t,
+                        r.t
+                    );
+                    assert!(
+                        (h.u as f64 - r.u).abs() < 1e-3 && (h.v as f64 - r.v).abs() < 1e-3,
+                        "{name} ray {i}: barycentrics ({}, {}) vs ({}, {})",
+                        h.u,
+                        h.v,
+                        r.u,
+                        r.v
+                    );
                 }
             }
             (r, _) => {
@@ -90,7 +117,10 @@ fn compare_closest(name: &str, s: &Setup, rays: &[Ray], hits: &[Hit]) -> (usize,
             }
         }
     }
-    eprintln!("{name}: {} rays, {hit_count} hits agree, {ties} edge ties", rays.len());
+    eprintln!(
+        "{name}: {} rays, {hit_count} hits agree, {ties} edge ties",
+        rays.len()
+    );
     assert!(ties * 100 <= rays.len(), "{name}: too many ties ({ties})");
     (hit_count, ties)
 }
@@ -98,12 +128,23 @@ fn compare_closest(name: &str, s: &Setup, rays: &[Ray], hits: &[Hit]) -> (usize,
 fn check_scene(name: &str, s: &Setup, count: usize) {
     let g = gpu();
     let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
     let caster = RayCaster::new(g).unwrap();
     let rays = random_rays(s, count, 0xC0FFEE ^ s.n() as u64);
     let (hits, surfaces) = caster.closest_with_surface(g, &bvh, &gs, &rays).unwrap();
     let (nhit, _) = compare_closest(name, s, &rays, &hits);
-    assert!(nhit > 0 || s.n() == 0, "{name}: no ray hit anything; the test is not testing");
+    assert!(
+        nhit > 0 || s.n() == 0,
+        "{name}: no ray hit anything; the test is not testing"
+    );
 
     // Surface attributes: interpolated normal and material, computed directly.
     for (h, sf) in hits.iter().zip(&surfaces) {
@@ -114,16 +155,17 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
         let t = h.tri as usize;
         assert_eq!(sf.material, s.materials[t]);
         let w = [1.0 - h.u - h.v, h.u, h.v];
-        let mut n = [0.0f32; 3];
-        for c in 0..3 {
-            for k in 0..3 {
-                n[k] += w[c] * s.normals[t * 9 + c * 3 + k];
-            }
-        }
+        let n: [f32; 3] =
+            std::array::from_fn(|k| (0..3).map(|c| w[c] * s.normals[t * 9 + c * 3 + k]).sum());
         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
         if len > 1e-6 {
             for k in 0..3 {
-                assert!((sf.normal[k] - n[k] / len).abs() < 1e-4, "normal {:?} vs {:?}", sf.normal, n);
+                assert!(
+                    (sf.normal[k] - n[k] / len).abs() < 1e-4,
+                    "normal {:?} vs {:?}",
+                    sf.normal,
+                    n
+                );
             }
         }
     }
@@ -133,9 +175,13 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
     for (i, (ray, &occ)) in rays.iter().zip(&occluded).enumerate() {
         let o = ray.origin.map(|x| x as f64);
         let d = ray.dir.map(|x| x as f64);
-        let reference = brute_closest(&s.positions, o, d, ray.tmin as f64, ray.tmax as f64).is_some();
+        let reference =
+            brute_closest(&s.positions, o, d, ray.tmin as f64, ray.tmax as f64).is_some();
         if reference != occ {
-            assert!(grazes_an_edge(&s.positions, o, d, ray.tmax as f64, 1e-5), "{name} ray {i}: any-hit {occ}, reference {reference}");
+            assert!(
+                grazes_an_edge(&s.positions, o, d, ray.tmax as f64, 1e-5),
+                "{name} ray {i}: any-hit {occ}, reference {reference}"
+            );
         }
     }
 }
@@ -150,7 +196,11 @@ fn closest_and_any_hit_match_brute_force_in_a_room() {
 fn closest_and_any_hit_match_brute_force_in_a_triangle_soup() {
     let positions = random_soup(800, 10.0, -5.0, 99);
     let n = positions.len() / 9;
-    let s = Setup { normals: positions.clone(), materials: (0..n as u32).map(|i| i % 7).collect(), positions };
+    let s = Setup {
+        normals: positions.clone(),
+        materials: (0..n as u32).map(|i| i % 7).collect(),
+        positions,
+    };
     check_scene("soup", &s, 3000);
 }
 
@@ -158,7 +208,10 @@ fn closest_and_any_hit_match_brute_force_in_a_triangle_soup() {
 fn closest_hit_matches_brute_force_on_scene_files() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let corpus = root.join("../shared/corpus/gltf");
-    let mut files = vec![root.join("scenes/cornell_box.gltf"), root.join("scenes/textured_room.gltf")];
+    let mut files = vec![
+        root.join("scenes/cornell_box.gltf"),
+        root.join("scenes/textured_room.gltf"),
+    ];
     if corpus.is_dir() {
         files.push(corpus.join("Duck/glTF/Duck.gltf"));
         files.push(corpus.join("CornellBox-Original/glTF/CornellBox-Original.gltf"));
@@ -171,7 +224,11 @@ fn closest_hit_matches_brute_force_on_scene_files() {
             continue;
         }
         let scene = gpurad::scene::load(&f, &Default::default()).unwrap_or_else(|e| panic!("{e}"));
-        check_scene(&f.file_name().unwrap().to_string_lossy(), &Setup::from_scene(&scene), 1500);
+        check_scene(
+            &f.file_name().unwrap().to_string_lossy(),
+            &Setup::from_scene(&scene),
+            1500,
+        );
     }
 }
 
@@ -183,21 +240,44 @@ fn generated_surface_rays_do_not_hit_their_own_surface() {
     let room = room_with_spheres(10.0, 2, 32, 17);
     let s = Setup::from_scene(&room);
     let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
     let count = 20_000u32;
     let rb = g.storage("rays", count as u64 * 32).unwrap();
     let hb = g.storage("hits", count as u64 * 16).unwrap();
     let mut enc = g.device.create_command_encoder(&Default::default());
-    RayGen::new(g).unwrap().encode_incoherent(g, &mut enc, &gs, &rb, count, 42).unwrap();
-    RayCaster::new(g).unwrap().encode_closest(g, &mut enc, &bvh, &rb, &hb, count as u64).unwrap();
+    RayGen::new(g)
+        .unwrap()
+        .encode_incoherent(g, &mut enc, &gs, &rb, count, 42)
+        .unwrap();
+    RayCaster::new(g)
+        .unwrap()
+        .encode_closest(g, &mut enc, &bvh, &rb, &hb, count as u64)
+        .unwrap();
     g.queue.submit([enc.finish()]);
     let rays: Vec<Ray> = g.read(&rb, count as usize).unwrap();
     let hits: Vec<Hit> = g.read(&hb, count as usize).unwrap();
     let per_sphere = (s.n() - 12) / 4;
-    let sphere_of = |t: u32| if t < 12 { usize::MAX } else { (t as usize - 12) / per_sphere };
+    let sphere_of = |t: u32| {
+        if t < 12 {
+            usize::MAX
+        } else {
+            (t as usize - 12) / per_sphere
+        }
+    };
     let mut from_spheres = 0;
     for (ray, h) in rays.iter().zip(&hits) {
-        assert_ne!(h.tri, MISS, "a closed room: every ray hits something ({ray:?})");
+        assert_ne!(
+            h.tri, MISS,
+            "a closed room: every ray hits something ({ray:?})"
+        );
         // Which sphere the origin lies on: the nearest centre.
         let o = ray.origin;
         let on_sphere = (12..s.n()).find(|&t| {
@@ -210,11 +290,23 @@ fn generated_surface_rays_do_not_hit_their_own_surface() {
         });
         if let Some(t) = on_sphere {
             from_spheres += 1;
-            assert_ne!(sphere_of(h.tri), sphere_of(t as u32), "ray from sphere triangle {t} hit its own sphere at t = {}", h.t);
+            assert_ne!(
+                sphere_of(h.tri),
+                sphere_of(t as u32),
+                "ray from sphere triangle {t} hit its own sphere at t = {}",
+                h.t
+            );
         }
-        assert!(h.t > 1e-4, "hit at t = {} from {ray:?}: self-intersection", h.t);
+        assert!(
+            h.t > 1e-4,
+            "hit at t = {} from {ray:?}: self-intersection",
+            h.t
+        );
     }
-    assert!(from_spheres > 1000, "too few rays from spheres ({from_spheres}) for the test to mean much");
+    assert!(
+        from_spheres > 1000,
+        "too few rays from spheres ({from_spheres}) for the test to mean much"
+    );
 }
 
 #[test]
@@ -225,24 +317,46 @@ fn batches_past_one_binding_and_the_workgroup_limit_are_split_not_truncated() {
     let room = room_with_spheres(10.0, 1, 8, 5);
     let s = Setup::from_scene(&room);
     let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g).unwrap().build(g, &gs.positions, gs.num_tris, &BuildOptions::default_preset()).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
     let (width, height) = (2050u32, 2048u32);
     let count = (width * height) as u64;
-    assert!(count * 32 > g.max_binding_bytes(), "test must exceed one binding");
+    assert!(
+        count * 32 > g.max_binding_bytes(),
+        "test must exceed one binding"
+    );
     let rb = g.storage_unbound("rays", count * 32).unwrap();
     let hb = g.storage_unbound("hits", count * 16).unwrap();
     let (lo, hi) = room.bounds();
     let cam = Pinhole::framing(lo, hi, 0.9);
     let mut enc = g.device.create_command_encoder(&Default::default());
     let raygen = RayGen::new(g).unwrap();
-    raygen.encode_camera(g, &mut enc, &gs, &rb, width, height, &cam).unwrap();
-    RayCaster::new(g).unwrap().encode_closest(g, &mut enc, &bvh, &rb, &hb, count).unwrap();
+    raygen
+        .encode_camera(g, &mut enc, &gs, &rb, width, height, &cam)
+        .unwrap();
+    RayCaster::new(g)
+        .unwrap()
+        .encode_closest(g, &mut enc, &bvh, &rb, &hb, count)
+        .unwrap();
     g.queue.submit([enc.finish()]);
     let rays: Vec<Ray> = g.read(&rb, count as usize).unwrap();
     let hits: Vec<Hit> = g.read(&hb, count as usize).unwrap();
-    let sample: Vec<usize> = (0..count as usize).step_by(997).chain([count as usize - 1]).collect();
+    let sample: Vec<usize> = (0..count as usize)
+        .step_by(997)
+        .chain([count as usize - 1])
+        .collect();
     let rs: Vec<Ray> = sample.iter().map(|&i| rays[i]).collect();
     let hs: Vec<Hit> = sample.iter().map(|&i| hits[i]).collect();
-    assert!(rs.iter().all(|r| r.dir != [0.0; 3]), "every ray was generated");
+    assert!(
+        rs.iter().all(|r| r.dir != [0.0; 3]),
+        "every ray was generated"
+    );
     compare_closest("4.2M camera rays", &s, &rs, &hs);
 }

@@ -14,10 +14,10 @@
 //! clustering iterations of wgsl/bvh_ploc.wgsl (`ploc.rs`). The CPU only sizes buffers
 //! and records dispatches.
 
+use super::Bvh;
 use super::ploc::Ploc;
 use super::sort::RadixSort;
 use super::types::{BvhInfo, BvhNode, TriAccel};
-use super::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
 use crate::gpu::timer::{GpuTimer, begin_pass};
@@ -57,22 +57,34 @@ pub struct BuildOptions {
 impl BuildOptions {
     /// The default: PLOC with radius 8 (Meister and Bittner's quality/speed balance).
     pub const fn default_preset() -> BuildOptions {
-        BuildOptions { builder: Builder::Ploc { radius: 8 }, max_binding_bytes: None }
+        BuildOptions {
+            builder: Builder::Ploc { radius: 8 },
+            max_binding_bytes: None,
+        }
     }
 
     /// The linear BVH, for comparison and for the fastest possible build.
     pub const fn lbvh() -> BuildOptions {
-        BuildOptions { builder: Builder::Lbvh, max_binding_bytes: None }
+        BuildOptions {
+            builder: Builder::Lbvh,
+            max_binding_bytes: None,
+        }
     }
 
     /// PLOC with another search radius.
     pub const fn ploc(radius: u32) -> BuildOptions {
-        BuildOptions { builder: Builder::Ploc { radius }, max_binding_bytes: None }
+        BuildOptions {
+            builder: Builder::Ploc { radius },
+            max_binding_bytes: None,
+        }
     }
 
     /// The same, with bindings split at `bytes` (tests of the two-binding layout).
     pub const fn with_binding_cap(self, bytes: u64) -> BuildOptions {
-        BuildOptions { max_binding_bytes: Some(bytes), ..self }
+        BuildOptions {
+            max_binding_bytes: Some(bytes),
+            ..self
+        }
     }
 }
 
@@ -173,26 +185,43 @@ impl BvhBuilder {
                 cap as f64 / 1048576.0
             )));
         }
-        let info = BvhInfo { node_split, tri_split, num_tris: n, num_nodes };
+        let info = BvhInfo {
+            node_split,
+            tri_split,
+            num_tris: n,
+            num_nodes,
+        };
         let nodes0 = gpu.storage("bvh nodes0", node_split as u64 * node_bytes)?;
         let nodes1 = gpu.storage("bvh nodes1", nodes_rest.max(1) * node_bytes)?;
         let tris0 = gpu.storage("bvh tris0", tri_split.max(1) as u64 * tri_bytes)?;
         let tris1 = gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?;
         let info_buf = gpu.uniform("bvh info", &info);
-        let bvh = Bvh { info, nodes: [nodes0, nodes1], tris: [tris0, tris1], info_buf };
+        let bvh = Bvh {
+            info,
+            nodes: [nodes0, nodes1],
+            tris: [tris0, tris1],
+            info_buf,
+        };
         if n == 0 {
-            gpu.queue.write_buffer(&bvh.nodes[0], 0, bytemuck::bytes_of(&BvhNode::EMPTY));
+            gpu.queue
+                .write_buffer(&bvh.nodes[0], 0, bytemuck::bytes_of(&BvhNode::EMPTY));
             return Ok(bvh);
         }
 
         let nn = n as u64;
         let params = gpu.uniform(
             "bvh build params",
-            &BuildParams { num_tris: n, node_split, tri_split, pad: 0 },
+            &BuildParams {
+                num_tris: n,
+                node_split,
+                tri_split,
+                pad: 0,
+            },
         );
         let centroid_bounds = gpu.storage("bvh centroid bounds", 24)?;
         let init: [u32; 6] = [u32::MAX, u32::MAX, u32::MAX, 0, 0, 0];
-        gpu.queue.write_buffer(&centroid_bounds, 0, bytemuck::cast_slice(&init));
+        gpu.queue
+            .write_buffer(&centroid_bounds, 0, bytemuck::cast_slice(&init));
         let keys = gpu.storage("bvh morton keys", nn * 4)?;
         let values = gpu.storage("bvh sort values", nn * 4)?;
         let tmp_keys = gpu.storage("bvh sort tmp keys", nn * 4)?;
@@ -200,7 +229,11 @@ impl BvhBuilder {
         // The LBVH's intermediate arrays; PLOC writes nodes directly (and the pack stage
         // then only reads these as placeholders).
         let lbvh = opts.builder == Builder::Lbvh || n == 1;
-        let (lb_nodes, lb_all) = if lbvh { (num_nodes as u64, 2 * nn - 1) } else { (1, 1) };
+        let (lb_nodes, lb_all) = if lbvh {
+            (num_nodes as u64, 2 * nn - 1)
+        } else {
+            (1, 1)
+        };
         let children = gpu.storage("bvh children", lb_nodes * 8)?;
         let parents = gpu.storage("bvh parents", lb_all * 4)?;
         let boxes = gpu.storage("bvh boxes", lb_all * 24)?;
@@ -264,14 +297,45 @@ impl BvhBuilder {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut enc = gpu
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("bvh build") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("bvh build"),
+            });
         // One compute pass per build pass, so each can be timed.
-        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
-        self.bounds.1.dispatch(&mut begin(&mut enc, "bvh: centroid bounds"), &b_bounds, groups, max_dim);
-        self.morton.1.dispatch(&mut begin(&mut enc, "bvh: morton codes"), &b_morton, groups, max_dim);
-        self.sort.encode(gpu, &mut enc, timer.as_deref_mut(), &keys, &values, &tmp_keys, &tmp_values, n, 30)?;
-        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| begin_pass(enc, timer.as_deref_mut(), name);
-        self.pack.2.dispatch(&mut begin(&mut enc, "bvh: pack triangles"), &b_pack, groups, max_dim);
+        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| {
+            begin_pass(enc, timer.as_deref_mut(), name)
+        };
+        self.bounds.1.dispatch(
+            &mut begin(&mut enc, "bvh: centroid bounds"),
+            &b_bounds,
+            groups,
+            max_dim,
+        );
+        self.morton.1.dispatch(
+            &mut begin(&mut enc, "bvh: morton codes"),
+            &b_morton,
+            groups,
+            max_dim,
+        );
+        self.sort.encode(
+            gpu,
+            &mut enc,
+            timer.as_deref_mut(),
+            &keys,
+            &values,
+            &tmp_keys,
+            &tmp_values,
+            n,
+            30,
+        )?;
+        let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| {
+            begin_pass(enc, timer.as_deref_mut(), name)
+        };
+        self.pack.2.dispatch(
+            &mut begin(&mut enc, "bvh: pack triangles"),
+            &b_pack,
+            groups,
+            max_dim,
+        );
         match opts.builder {
             Builder::Ploc { radius } if n >= 2 => {
                 let (_, height) = self.ploc.build(
@@ -292,14 +356,38 @@ impl BvhBuilder {
                         "PLOC tree is {height} levels deep (traversal allows {}); using the linear BVH",
                         super::MAX_DEPTH
                     );
-                    return self.build_timed(gpu, positions, num_tris, &BuildOptions { builder: Builder::Lbvh, ..*opts }, None);
+                    return self.build_timed(
+                        gpu,
+                        positions,
+                        num_tris,
+                        &BuildOptions {
+                            builder: Builder::Lbvh,
+                            ..*opts
+                        },
+                        None,
+                    );
                 }
             }
             _ => {
                 enc.clear_buffer(&arrivals, 0, None);
-                self.hierarchy.1.dispatch(&mut begin(&mut enc, "bvh: hierarchy"), &b_hier, groups, max_dim);
-                self.refit.1.dispatch(&mut begin(&mut enc, "bvh: refit"), &b_refit, groups, max_dim);
-                self.pack.1.dispatch(&mut begin(&mut enc, "bvh: pack nodes"), &b_pack, num_nodes.div_ceil(WG), max_dim);
+                self.hierarchy.1.dispatch(
+                    &mut begin(&mut enc, "bvh: hierarchy"),
+                    &b_hier,
+                    groups,
+                    max_dim,
+                );
+                self.refit.1.dispatch(
+                    &mut begin(&mut enc, "bvh: refit"),
+                    &b_refit,
+                    groups,
+                    max_dim,
+                );
+                self.pack.1.dispatch(
+                    &mut begin(&mut enc, "bvh: pack nodes"),
+                    &b_pack,
+                    num_nodes.div_ceil(WG),
+                    max_dim,
+                );
                 gpu.queue.submit([enc.finish()]);
             }
         }

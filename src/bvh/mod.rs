@@ -40,12 +40,24 @@ impl Bvh {
     pub fn upload(gpu: &Gpu, host: &BvhHost) -> Result<Bvh> {
         let num_tris = host.tris.len() as u32;
         let num_nodes = host.nodes.len() as u32;
-        let info = BvhInfo { node_split: num_nodes, tri_split: num_tris, num_tris, num_nodes };
+        let info = BvhInfo {
+            node_split: num_nodes,
+            tri_split: num_tris,
+            num_tris,
+            num_nodes,
+        };
         Ok(Bvh {
             info,
-            nodes: [gpu.storage_init("bvh nodes0", &host.nodes)?, gpu.storage("bvh nodes1", 64)?],
+            nodes: [
+                gpu.storage_init("bvh nodes0", &host.nodes)?,
+                gpu.storage("bvh nodes1", 64)?,
+            ],
             tris: [
-                if host.tris.is_empty() { gpu.storage("bvh tris0", 48)? } else { gpu.storage_init("bvh tris0", &host.tris)? },
+                if host.tris.is_empty() {
+                    gpu.storage("bvh tris0", 48)?
+                } else {
+                    gpu.storage_init("bvh tris0", &host.tris)?
+                },
                 gpu.storage("bvh tris1", 48)?,
             ],
             info_buf: gpu.uniform("bvh info", &info),
@@ -91,19 +103,30 @@ pub const MAX_DEPTH: u32 = 64;
 pub const SAH_TRAVERSAL_COST: f64 = 1.0;
 pub const SAH_INTERSECTION_COST: f64 = 1.0;
 
+/// An axis-aligned box as (min, max) corners.
+pub type Aabb = ([f32; 3], [f32; 3]);
+
 fn area(lo: [f32; 3], hi: [f32; 3]) -> f64 {
     let d = [0, 1, 2].map(|k| (hi[k] as f64 - lo[k] as f64).max(0.0));
     2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
 }
 
-fn union(a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])) -> ([f32; 3], [f32; 3]) {
-    ([0, 1, 2].map(|k| a.0[k].min(b.0[k])), [0, 1, 2].map(|k| a.1[k].max(b.1[k])))
+/// The smallest box holding both.
+pub fn union(a: Aabb, b: Aabb) -> Aabb {
+    (
+        [0, 1, 2].map(|k| a.0[k].min(b.0[k])),
+        [0, 1, 2].map(|k| a.1[k].max(b.1[k])),
+    )
 }
 
 impl BvhHost {
     /// The root's box (the union of its children's).
-    pub fn root_box(&self) -> Option<([f32; 3], [f32; 3])> {
-        self.nodes.first()?.children().map(|c| (c.1, c.2)).reduce(union)
+    pub fn root_box(&self) -> Option<Aabb> {
+        self.nodes
+            .first()?
+            .children()
+            .map(|c| (c.1, c.2))
+            .reduce(union)
     }
 
     /// Check every structural invariant against the triangles the tree was built from
@@ -115,43 +138,59 @@ impl BvhHost {
     pub fn validate(&self, positions: &[f32]) -> std::result::Result<TreeStats, String> {
         let n = positions.len() / 9;
         if self.tris.len() != n {
-            return Err(format!("{} leaf triangles for {n} scene triangles", self.tris.len()));
+            return Err(format!(
+                "{} leaf triangles for {n} scene triangles",
+                self.tris.len()
+            ));
         }
         if n == 0 {
             return match self.nodes.first() {
-                Some(r) if r.left == INVALID && r.right == INVALID => {
-                    Ok(TreeStats { depth: 0, internal_nodes: 0, leaves: 0 })
-                }
+                Some(r) if r.left == INVALID && r.right == INVALID => Ok(TreeStats {
+                    depth: 0,
+                    internal_nodes: 0,
+                    leaves: 0,
+                }),
                 _ => Err("empty tree must be one node with no children".into()),
             };
         }
         let expect_nodes = n.saturating_sub(1).max(1);
         if self.nodes.len() != expect_nodes {
-            return Err(format!("{} nodes for {n} triangles, expected {expect_nodes}", self.nodes.len()));
+            return Err(format!(
+                "{} nodes for {n} triangles, expected {expect_nodes}",
+                self.nodes.len()
+            ));
         }
         let mut seen_tri = vec![false; n];
         for (j, t) in self.tris.iter().enumerate() {
             let id = t.id as usize;
             if id >= n || std::mem::replace(&mut seen_tri[id], true) {
-                return Err(format!("leaf {j} holds triangle {id}: out of range or repeated"));
+                return Err(format!(
+                    "leaf {j} holds triangle {id}: out of range or repeated"
+                ));
             }
             let v0 = &positions[id * 9..id * 9 + 3];
             if t.v0 != [v0[0], v0[1], v0[2]] {
-                return Err(format!("leaf {j}: v0 {:?} differs from triangle {id}'s {v0:?}", t.v0));
+                return Err(format!(
+                    "leaf {j}: v0 {:?} differs from triangle {id}'s {v0:?}",
+                    t.v0
+                ));
             }
         }
         let mut visited = vec![false; self.nodes.len()];
         let mut leaf_seen = vec![false; n];
         let mut depth = 0u32;
         // (node, depth of node, the box its parent stores for it)
-        let mut stack: Vec<(u32, u32, Option<([f32; 3], [f32; 3])>)> = vec![(0, 1, None)];
-        let inside = |inner: ([f32; 3], [f32; 3]), outer: ([f32; 3], [f32; 3])| {
+        let mut stack: Vec<(u32, u32, Option<Aabb>)> = vec![(0, 1, None)];
+        let inside = |inner: Aabb, outer: Aabb| {
             (0..3).all(|k| inner.0[k] >= outer.0[k] && inner.1[k] <= outer.1[k])
         };
         while let Some((ni, d, parent_box)) = stack.pop() {
             let idx = ni as usize;
             if idx >= self.nodes.len() {
-                return Err(format!("child reference to node {ni} of {}", self.nodes.len()));
+                return Err(format!(
+                    "child reference to node {ni} of {}",
+                    self.nodes.len()
+                ));
             }
             if std::mem::replace(&mut visited[idx], true) {
                 return Err(format!("node {ni} reached twice (cycle or shared child)"));
@@ -164,12 +203,16 @@ impl BvhHost {
             }
             for (c, lo, hi) in kids {
                 if lo.iter().chain(&hi).any(|v| !v.is_finite()) || (0..3).any(|k| lo[k] > hi[k]) {
-                    return Err(format!("node {ni}: child box {lo:?}..{hi:?} not finite or inverted"));
+                    return Err(format!(
+                        "node {ni}: child box {lo:?}..{hi:?} not finite or inverted"
+                    ));
                 }
                 if let Some(pb) = parent_box
                     && !inside((lo, hi), pb)
                 {
-                    return Err(format!("node {ni}: child box {lo:?}..{hi:?} outside {pb:?}"));
+                    return Err(format!(
+                        "node {ni}: child box {lo:?}..{hi:?} outside {pb:?}"
+                    ));
                 }
                 if c & LEAF_BIT != 0 {
                     let j = (c & !LEAF_BIT) as usize;
@@ -197,9 +240,15 @@ impl BvhHost {
             return Err(format!("leaf {j} is not reachable from the root"));
         }
         if depth > MAX_DEPTH {
-            return Err(format!("depth {depth} exceeds the traversal stack ({MAX_DEPTH})"));
+            return Err(format!(
+                "depth {depth} exceeds the traversal stack ({MAX_DEPTH})"
+            ));
         }
-        Ok(TreeStats { depth, internal_nodes: self.nodes.len() as u32, leaves: n as u32 })
+        Ok(TreeStats {
+            depth,
+            internal_nodes: self.nodes.len() as u32,
+            leaves: n as u32,
+        })
     }
 
     /// Surface-area-heuristic cost: every node visit costs [`SAH_TRAVERSAL_COST`] and every
@@ -207,7 +256,9 @@ impl BvhHost {
     /// random ray through the root box enters the box in question (area ratio). Root visit
     /// included. 0 for an empty tree.
     pub fn sah_cost(&self) -> f64 {
-        let Some(root) = self.root_box() else { return 0.0 };
+        let Some(root) = self.root_box() else {
+            return 0.0;
+        };
         let root_area = area(root.0, root.1);
         if root_area <= 0.0 {
             return SAH_TRAVERSAL_COST + self.tris.len() as f64 * SAH_INTERSECTION_COST;
@@ -216,7 +267,11 @@ impl BvhHost {
         for node in &self.nodes {
             for (c, lo, hi) in node.children() {
                 let p = area(lo, hi) / root_area;
-                cost += p * if c & LEAF_BIT != 0 { SAH_INTERSECTION_COST } else { SAH_TRAVERSAL_COST };
+                cost += p * if c & LEAF_BIT != 0 {
+                    SAH_INTERSECTION_COST
+                } else {
+                    SAH_TRAVERSAL_COST
+                };
             }
         }
         cost

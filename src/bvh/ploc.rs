@@ -88,7 +88,10 @@ impl Ploc {
     /// (`values`: triangle index per sorted position) into `nodes` (split at `node_split`).
     /// Submits `enc` (the sort before it) with the first batch. Returns the iterations run
     /// and the tree's height.
-    #[allow(clippy::too_many_arguments, reason = "the build's buffers, named apart")]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the build's buffers, named apart"
+    )]
     pub fn build(
         &self,
         gpu: &Gpu,
@@ -104,18 +107,38 @@ impl Ploc {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let params = gpu.uniform(
             "ploc params",
-            &PlocParams { num_tris: n, node_split, radius, max_groups_per_dim: max_dim },
+            &PlocParams {
+                num_tris: n,
+                node_split,
+                radius,
+                max_groups_per_dim: max_dim,
+            },
         );
         let nn64 = n as u64;
-        let clusters = [gpu.storage("ploc clusters a", nn64 * 32)?, gpu.storage("ploc clusters b", nn64 * 32)?];
+        let clusters = [
+            gpu.storage("ploc clusters a", nn64 * 32)?,
+            gpu.storage("ploc clusters b", nn64 * 32)?,
+        ];
         let nn = gpu.storage("ploc nearest", nn64 * 4)?;
         let flags = gpu.storage("ploc flags", nn64 * 8)?;
         let block_sums = gpu.storage("ploc block sums", n.div_ceil(BLOCK) as u64 * 8)?;
-        let state = gpu.storage_init("ploc state", &[PlocState { count: n, next_count: n, merged: 0, new_nodes: 0, root_height: 0, pad: [0; 3] }])?;
+        let state = gpu.storage_init(
+            "ploc state",
+            &[PlocState {
+                count: n,
+                next_count: n,
+                merged: 0,
+                new_nodes: 0,
+                root_height: 0,
+                pad: [0; 3],
+            }],
+        )?;
         let args = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("ploc dispatch sizes"),
             size: 32,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::INDIRECT
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         let first_args = PlocArgs {
@@ -124,7 +147,8 @@ impl Ploc {
             blocks: fold(n.div_ceil(BLOCK), max_dim),
             pad1: 0,
         };
-        gpu.queue.write_buffer(&args, 0, bytemuck::bytes_of(&first_args));
+        gpu.queue
+            .write_buffer(&args, 0, bytemuck::bytes_of(&first_args));
         // Bind groups for both ping-pong directions: [a -> b, b -> a].
         let bind = |from: usize| {
             self.stage.bind(
@@ -156,7 +180,8 @@ impl Ploc {
         )?;
         {
             let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc init");
-            self.init.dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
+            self.init
+                .dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
         }
         let mut iterations = 0;
         let mut from = 0usize;
@@ -196,7 +221,11 @@ impl Ploc {
                     s[0].count
                 )));
             }
-            enc = gpu.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("ploc") });
+            enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("ploc"),
+                });
         }
     }
 }

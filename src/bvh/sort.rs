@@ -42,7 +42,10 @@ impl RadixSort {
     /// Record a stable sort of `count` pairs by the low `key_bits` bits of the keys. The
     /// sorted pairs end in `keys`/`values` (the pass count is rounded up to an even number,
     /// so the ping-pong through `tmp_*` ends where it started).
-    #[allow(clippy::too_many_arguments, reason = "four buffers of one sort, named apart")]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "four buffers of one sort, named apart"
+    )]
     pub fn encode(
         &self,
         gpu: &Gpu,
@@ -65,7 +68,12 @@ impl RadixSort {
         for p in 0..passes {
             let params = gpu.uniform(
                 "radix params",
-                &SortParams { count, shift: p * BITS_PER_PASS, num_groups, pad: 0 },
+                &SortParams {
+                    count,
+                    shift: p * BITS_PER_PASS,
+                    num_groups,
+                    pad: 0,
+                },
             );
             let (ki, vi, ko, vo) = if p % 2 == 0 {
                 (keys, values, tmp_keys, tmp_values)

@@ -37,9 +37,12 @@ impl BvhNode {
 
     /// (child reference, box min, box max) of both children, skipping INVALID ones.
     pub fn children(&self) -> impl Iterator<Item = (u32, [f32; 3], [f32; 3])> {
-        [(self.left, self.lmin, self.lmax), (self.right, self.rmin, self.rmax)]
-            .into_iter()
-            .filter(|c| c.0 != INVALID)
+        [
+            (self.left, self.lmin, self.lmax),
+            (self.right, self.rmin, self.rmax),
+        ]
+        .into_iter()
+        .filter(|c| c.0 != INVALID)
     }
 }
 

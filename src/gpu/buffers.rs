@@ -10,13 +10,21 @@ const MIB: f64 = 1024.0 * 1024.0;
 impl Gpu {
     /// Refuse a buffer the device cannot hold, naming it and both sizes.
     pub fn check_size(&self, label: &str, bytes: u64, as_binding: bool) -> Result<()> {
-        let limit = if as_binding { self.max_binding_bytes() } else { self.limits.max_buffer_size };
+        let limit = if as_binding {
+            self.max_binding_bytes()
+        } else {
+            self.limits.max_buffer_size
+        };
         if bytes > limit {
             return Err(Error::Limits(format!(
                 "{label} needs {:.1} MiB, the adapter allows {:.1} MiB per {} ({})",
                 bytes as f64 / MIB,
                 limit as f64 / MIB,
-                if as_binding { "storage binding" } else { "buffer" },
+                if as_binding {
+                    "storage binding"
+                } else {
+                    "buffer"
+                },
                 self.info.name
             )));
         }
@@ -55,7 +63,7 @@ impl Gpu {
     /// A storage buffer holding `data` (padded to 16 bytes when empty).
     pub fn storage_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Result<wgpu::Buffer> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
-        if bytes.len() < 16 || bytes.len() % 4 != 0 {
+        if bytes.len() < 16 || !bytes.len().is_multiple_of(4) {
             let buf = self.storage(label, bytes.len() as u64)?;
             if !bytes.is_empty() {
                 let mut padded = bytes.to_vec();
@@ -65,22 +73,25 @@ impl Gpu {
             return Ok(buf);
         }
         self.check_size(label, bytes.len() as u64, true)?;
-        Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytes,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_SRC
-                | wgpu::BufferUsages::COPY_DST,
-        }))
+        Ok(self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytes,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            }))
     }
 
     /// A uniform buffer holding one `T`.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
-        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytemuck::bytes_of(value),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-        })
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
     }
 
     /// Copy `bytes` bytes of `buf` from `offset` back to the host (blocking).
@@ -96,7 +107,9 @@ impl Gpu {
         });
         let mut enc = self
             .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("readback") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("readback"),
+            });
         enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
         self.queue.submit([enc.finish()]);
         let (tx, rx) = flume::bounded(1);

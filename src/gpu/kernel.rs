@@ -65,30 +65,46 @@ impl Stage {
                 count: None,
             })
             .collect();
-        let layout = gpu.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some(name),
-            entries: &entries,
-        });
-        let pipeline_layout = gpu.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some(name),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        Ok(Arc::new(Stage { name, bindings, module, layout, pipeline_layout }))
+        let layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(name),
+                entries: &entries,
+            });
+        let pipeline_layout = gpu
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(name),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        Ok(Arc::new(Stage {
+            name,
+            bindings,
+            module,
+            layout,
+            pipeline_layout,
+        }))
     }
 
     /// A pipeline for one entry point of this stage.
     pub fn kernel(self: &Arc<Self>, gpu: &Gpu, entry: &'static str) -> Kernel {
         let label = format!("{}::{entry}", self.name);
-        let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(&label),
-            layout: Some(&self.pipeline_layout),
-            module: &self.module,
-            entry_point: Some(entry),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        Kernel { stage: self.clone(), entry, pipeline }
+        let pipeline = gpu
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: Some(&self.pipeline_layout),
+                module: &self.module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        Kernel {
+            stage: self.clone(),
+            entry,
+            pipeline,
+        }
     }
 
     /// A bind group from `(name, resource)` pairs given in the stage's binding order.
@@ -108,7 +124,10 @@ impl Stage {
         let entries: Vec<wgpu::BindGroupEntry> = resources
             .iter()
             .enumerate()
-            .map(|(i, (_, r))| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
+            .map(|(i, (_, r))| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: r.clone(),
+            })
             .collect();
         Ok(gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(self.name),
@@ -163,10 +182,22 @@ mod tests {
 
     #[test]
     fn grid_covers_every_group_within_the_limit() {
-        for &(g, m) in &[(1, 65535), (65535, 65535), (65536, 65535), (1 << 24, 65535), (7, 2)] {
+        for &(g, m) in &[
+            (1, 65535),
+            (65535, 65535),
+            (65536, 65535),
+            (1 << 24, 65535),
+            (7, 2),
+        ] {
             let [x, y] = grid(g, m);
-            assert!(x <= m && (x as u64) * (y as u64) >= g as u64, "{g} {m} -> {x} {y}");
-            assert!((x as u64) * (y as u64) < g as u64 + x as u64, "too much padding");
+            assert!(
+                x <= m && (x as u64) * (y as u64) >= g as u64,
+                "{g} {m} -> {x} {y}"
+            );
+            assert!(
+                (x as u64) * (y as u64) < g as u64 + x as u64,
+                "too much padding"
+            );
         }
     }
 }

@@ -189,7 +189,14 @@ impl Gpu {
                 *slot = Some(e.to_string());
             }
         }));
-        Ok(Gpu { device, queue, info, limits, timestamps, errors })
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            timestamps,
+            errors,
+        })
     }
 
     /// The adapter gpurad would pick with `--adapter wanted` (None = by device type).
@@ -210,7 +217,9 @@ impl Gpu {
     /// Largest storage binding, in bytes, this device allows (capped to what one u32 binding
     /// size can name).
     pub fn max_binding_bytes(&self) -> u64 {
-        self.limits.max_storage_buffer_binding_size.min(self.limits.max_buffer_size)
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
     }
 
     /// Block until all submitted work is done; fails if wgpu reported an error since the

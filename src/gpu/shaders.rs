@@ -99,7 +99,7 @@ pub fn validate(name: &str) -> Result<naga::Module> {
 
 /// Parse and validate WGSL text; `name` is used in the error's spans.
 pub fn validate_source(name: &str, source: &str) -> Result<naga::Module> {
-    let module = naga::front::wgsl::parse_str(&source).map_err(|e| Error::Shader {
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| Error::Shader {
         name: name.into(),
         message: e.emit_to_string_with_path(source, name),
     })?;
@@ -168,7 +168,10 @@ pub fn reflect_bindings(name: &str, module: &naga::Module) -> Result<Vec<Binding
         if b.binding as usize != i {
             return Err(Error::Shader {
                 name: name.into(),
-                message: format!("bindings must be dense from 0; found {} at position {i}", b.binding),
+                message: format!(
+                    "bindings must be dense from 0; found {} at position {i}",
+                    b.binding
+                ),
             });
         }
     }
@@ -184,15 +187,15 @@ mod tests {
         let mut failures = Vec::new();
         for f in stages() {
             match validate(f.path).and_then(|m| reflect_bindings(f.path, &m).map(|_| m)) {
-                Ok(m) => assert!(
-                    !m.entry_points.is_empty(),
-                    "{} has no entry point",
-                    f.path
-                ),
+                Ok(m) => assert!(!m.entry_points.is_empty(), "{} has no entry point", f.path),
                 Err(e) => failures.push(e.to_string()),
             }
         }
-        assert!(failures.is_empty(), "shader failures:\n{}", failures.join("\n\n"));
+        assert!(
+            failures.is_empty(),
+            "shader failures:\n{}",
+            failures.join("\n\n")
+        );
     }
 
     #[test]
@@ -206,14 +209,22 @@ mod tests {
                 if p.is_dir() {
                     dirs.push(p);
                 } else if p.extension().is_some_and(|x| x == "wgsl") {
-                    on_disk.push(p.strip_prefix(&root).unwrap().to_string_lossy().replace('\\', "/"));
+                    on_disk.push(
+                        p.strip_prefix(&root)
+                            .unwrap()
+                            .to_string_lossy()
+                            .replace('\\', "/"),
+                    );
                 }
             }
         }
         on_disk.sort();
         let mut listed: Vec<String> = FILES.iter().map(|f| f.path.to_string()).collect();
         listed.sort();
-        assert_eq!(on_disk, listed, "src/gpu/shaders.rs FILES must list exactly wgsl/");
+        assert_eq!(
+            on_disk, listed,
+            "src/gpu/shaders.rs FILES must list exactly wgsl/"
+        );
     }
 
     #[test]

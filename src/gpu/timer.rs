@@ -21,7 +21,11 @@ impl GpuTimer {
                 count: capacity * 2,
             })
         });
-        GpuTimer { query_set, capacity, names: Vec::new() }
+        GpuTimer {
+            query_set,
+            capacity,
+            names: Vec::new(),
+        }
     }
 
     /// Timestamp writes for the next pass, called `name` (None when out of room or
@@ -41,16 +45,25 @@ impl GpuTimer {
     }
 
     /// A compute pass with this timer's timestamps (when available).
-    pub fn begin(&mut self, enc: &mut wgpu::CommandEncoder, name: &str) -> wgpu::ComputePass<'static> {
+    pub fn begin(
+        &mut self,
+        enc: &mut wgpu::CommandEncoder,
+        name: &str,
+    ) -> wgpu::ComputePass<'static> {
         let tw = self.pass(name);
-        enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes: tw })
-            .forget_lifetime()
+        enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(name),
+            timestamp_writes: tw,
+        })
+        .forget_lifetime()
     }
 
     /// Milliseconds per timed pass, summed by name, in first-seen order. Submits a resolve
     /// and waits: call after the timed work was submitted.
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
-        let Some(qs) = &self.query_set else { return Ok(Vec::new()) };
+        let Some(qs) = &self.query_set else {
+            return Ok(Vec::new());
+        };
         let n = self.names.len() as u32;
         if n == 0 {
             return Ok(Vec::new());
@@ -88,7 +101,10 @@ pub fn begin_pass(
     match timer {
         Some(t) => t.begin(enc, name),
         None => enc
-            .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes: None })
+            .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(name),
+                timestamp_writes: None,
+            })
             .forget_lifetime(),
     }
 }

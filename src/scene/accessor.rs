@@ -39,7 +39,9 @@ impl Floats {
     /// Element `i` (empty slice when out of range).
     pub fn get(&self, i: usize) -> &[f32] {
         let start = i.saturating_mul(self.components);
-        self.values.get(start..start.saturating_add(self.components)).unwrap_or(&[])
+        self.values
+            .get(start..start.saturating_add(self.components))
+            .unwrap_or(&[])
     }
 }
 
@@ -71,7 +73,10 @@ pub(crate) fn read_u32(
 ) -> Result<Vec<u32>, String> {
     let acc = accessor(root, index)?;
     let ct = component_type(acc, index)?;
-    if !matches!(ct, ComponentType::U8 | ComponentType::U16 | ComponentType::U32) {
+    if !matches!(
+        ct,
+        ComponentType::U8 | ComponentType::U16 | ComponentType::U32
+    ) {
         return Err(format!(
             "accessors[{index}]: componentType {} is not an index type (UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT)",
             component_name(ct)
@@ -79,21 +84,28 @@ pub(crate) fn read_u32(
     }
     let (components, values) = decode(root, bufs, index, component_u32)?;
     if components != 1 {
-        return Err(format!("accessors[{index}]: type must be SCALAR for indices"));
+        return Err(format!(
+            "accessors[{index}]: type must be SCALAR for indices"
+        ));
     }
     Ok(values)
 }
 
 fn accessor(root: &json::Root, index: usize) -> Result<&json::Accessor, String> {
     root.accessors.get(index).ok_or_else(|| {
-        format!("accessors[{index}] does not exist (the file has {})", root.accessors.len())
+        format!(
+            "accessors[{index}] does not exist (the file has {})",
+            root.accessors.len()
+        )
     })
 }
 
 fn component_type(acc: &json::Accessor, index: usize) -> Result<ComponentType, String> {
     match acc.component_type {
         Checked::Valid(ct) => Ok(ct.0),
-        Checked::Invalid => Err(format!("accessors[{index}].componentType is not a valid value")),
+        Checked::Invalid => Err(format!(
+            "accessors[{index}].componentType is not a valid value"
+        )),
     }
 }
 
@@ -133,10 +145,19 @@ fn layout(ty: Type, ct: ComponentType) -> Layout {
         Type::Mat4 => (4, 4, true),
     };
     let column_bytes = rows * size;
-    let column_stride = if is_matrix { column_bytes.div_ceil(4) * 4 } else { column_bytes };
-    let offsets =
-        (0..columns).flat_map(|c| (0..rows).map(move |r| c * column_stride + r * size)).collect();
-    Layout { component_size: size, offsets, element_size: column_stride * columns }
+    let column_stride = if is_matrix {
+        column_bytes.div_ceil(4) * 4
+    } else {
+        column_bytes
+    };
+    let offsets = (0..columns)
+        .flat_map(|c| (0..rows).map(move |r| c * column_stride + r * size))
+        .collect();
+    Layout {
+        component_size: size,
+        offsets,
+        element_size: column_stride * columns,
+    }
 }
 
 /// Decodes every component of `accessors[index]` with `convert`, applying sparse substitution.
@@ -207,7 +228,9 @@ fn decode<T: Copy + Default>(
     };
 
     if let Some(sparse) = &acc.sparse {
-        apply_sparse(root, bufs, index, sparse, &lay, ct, count, &mut out, &convert)?;
+        apply_sparse(
+            root, bufs, index, sparse, &lay, ct, count, &mut out, &convert,
+        )?;
     }
     Ok((ncomp, out))
 }
@@ -222,7 +245,11 @@ fn check_range(
     available: usize,
 ) -> Result<(), u64> {
     if count == 0 {
-        return if offset <= available as u64 { Ok(()) } else { Err(offset) };
+        return if offset <= available as u64 {
+            Ok(())
+        } else {
+            Err(offset)
+        };
     }
     let needed = (count - 1)
         .checked_mul(stride as u64)
@@ -358,7 +385,11 @@ fn component_f32(ct: ComponentType, b: &[u8], normalized: bool) -> Option<f32> {
         }
         ComponentType::I16 => {
             let v = i16::from_le_bytes(b.try_into().ok()?) as f32;
-            if normalized { (v / 32767.0).max(-1.0) } else { v }
+            if normalized {
+                (v / 32767.0).max(-1.0)
+            } else {
+                v
+            }
         }
         ComponentType::U16 => {
             let v = u16::from_le_bytes(b.try_into().ok()?) as f32;
@@ -391,7 +422,10 @@ mod tests {
     struct Bufs(Vec<Vec<u8>>);
     impl BufferSource for Bufs {
         fn buffer(&self, index: usize) -> Result<&[u8], String> {
-            self.0.get(index).map(|v| v.as_slice()).ok_or_else(|| format!("no buffer {index}"))
+            self.0
+                .get(index)
+                .map(|v| v.as_slice())
+                .ok_or_else(|| format!("no buffer {index}"))
         }
     }
 
@@ -454,7 +488,10 @@ mod tests {
             56,
         );
         let err = read_f32(&r, &Bufs(vec![vec![0; 56]]), 0).unwrap_err();
-        assert!(err.contains("accessors[0]") && err.contains("bufferViews[0]"), "{err}");
+        assert!(
+            err.contains("accessors[0]") && err.contains("bufferViews[0]"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -538,7 +575,11 @@ mod tests {
         assert_eq!(read_u32(&r, &b, 0).unwrap(), vec![1, 2, 3]);
         assert_eq!(read_u32(&r, &b, 1).unwrap(), vec![7, 65535]);
         assert_eq!(read_u32(&r, &b, 2).unwrap(), vec![70000]);
-        assert!(read_u32(&r, &b, 3).unwrap_err().contains("not an index type"));
+        assert!(
+            read_u32(&r, &b, 3)
+                .unwrap_err()
+                .contains("not an index type")
+        );
     }
 
     #[test]
@@ -550,7 +591,10 @@ mod tests {
             r#"{"buffer":0,"byteLength":8}"#,
             8,
         );
-        assert_eq!(read_f32(&r, &Bufs(vec![data]), 0).unwrap().values, vec![1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(
+            read_f32(&r, &Bufs(vec![data]), 0).unwrap().values,
+            vec![1.0, 2.0, 3.0, 4.0]
+        );
         assert_eq!(layout(Type::Mat3, ComponentType::I16).element_size, 24);
         assert_eq!(layout(Type::Mat4, ComponentType::F32).element_size, 64);
     }
@@ -573,8 +617,14 @@ mod tests {
             28,
         );
         let b = Bufs(vec![data]);
-        assert_eq!(read_f32(&r, &b, 0).unwrap().values, vec![0.0, 10.0, 2.0, 30.0]);
-        assert_eq!(read_f32(&r, &b, 1).unwrap().values, vec![0.0, 10.0, 0.0, 30.0]);
+        assert_eq!(
+            read_f32(&r, &b, 0).unwrap().values,
+            vec![0.0, 10.0, 2.0, 30.0]
+        );
+        assert_eq!(
+            read_f32(&r, &b, 1).unwrap().values,
+            vec![0.0, 10.0, 0.0, 30.0]
+        );
     }
 
     #[test]
@@ -599,6 +649,10 @@ mod tests {
             r#"{"buffer":0,"byteLength":4}"#,
             4,
         );
-        assert!(read_f32(&r, &Bufs(vec![vec![0; 4]]), 0).unwrap_err().contains("zero-fill"));
+        assert!(
+            read_f32(&r, &Bufs(vec![vec![0; 4]]), 0)
+                .unwrap_err()
+                .contains("zero-fill")
+        );
     }
 }

@@ -64,7 +64,9 @@ pub fn load(path: &Path, opts: &LoadOptions) -> crate::Result<Scene> {
 
 fn load_inner(path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read file: {e}"))?;
-    let named_glb = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    let named_glb = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
     let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
         let glb = parse_glb(&bytes)?;
         (glb.json, glb.bin)
@@ -79,7 +81,10 @@ fn load_inner(path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
     validate(&root)?;
 
     let base_dir = path.parent().unwrap_or(Path::new(""));
-    let resolver = Resolver { base_dir, allow_outside: opts.allow_outside_paths };
+    let resolver = Resolver {
+        base_dir,
+        allow_outside: opts.allow_outside_paths,
+    };
     let loader = Loader {
         root: &root,
         path,
@@ -90,7 +95,10 @@ fn load_inner(path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
             bin,
             cells: (0..root.buffers.len()).map(|_| OnceCell::new()).collect(),
         },
-        scene: Scene { source: path.to_path_buf(), ..Scene::default() },
+        scene: Scene {
+            source: path.to_path_buf(),
+            ..Scene::default()
+        },
         textures: HashMap::new(),
     };
     loader.run(opts)
@@ -111,10 +119,16 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
     const CHUNK_JSON: u32 = 0x4E4F_534A;
     const CHUNK_BIN: u32 = 0x004E_4942;
     let u32_at = |d: &[u8], off: usize| -> Option<u32> {
-        d.get(off..off.checked_add(4)?)?.try_into().ok().map(u32::from_le_bytes)
+        d.get(off..off.checked_add(4)?)?
+            .try_into()
+            .ok()
+            .map(u32::from_le_bytes)
     };
     if data.len() < 12 {
-        return Err(format!("GLB: {} bytes is shorter than the 12-byte header", data.len()));
+        return Err(format!(
+            "GLB: {} bytes is shorter than the 12-byte header",
+            data.len()
+        ));
     }
     let version = u32_at(data, 4).unwrap_or(0);
     if version != 2 {
@@ -122,10 +136,15 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
     }
     let length = u32_at(data, 8).unwrap_or(0) as usize;
     if length > data.len() {
-        return Err(format!("GLB: header length {length} exceeds the file size {}", data.len()));
+        return Err(format!(
+            "GLB: header length {length} exceeds the file size {}",
+            data.len()
+        ));
     }
     if length < 20 {
-        return Err(format!("GLB: header length {length} leaves no room for a JSON chunk"));
+        return Err(format!(
+            "GLB: header length {length} leaves no room for a JSON chunk"
+        ));
     }
     // Bytes after the declared length are ignored (the validator only warns about them).
     let data = data.get(..length).unwrap_or(data);
@@ -149,7 +168,9 @@ fn parse_glb(data: &[u8]) -> Result<Glb<'_>, String> {
             (CHUNK_JSON, 0) => json = Some(body),
             (CHUNK_JSON, _) => return Err("GLB: more than one JSON chunk".into()),
             (other, 0) => {
-                return Err(format!("GLB: first chunk has type 0x{other:08X}, expected JSON"));
+                return Err(format!(
+                    "GLB: first chunk has type 0x{other:08X}, expected JSON"
+                ));
             }
             (CHUNK_BIN, _) if bin.is_some() => return Err("GLB: more than one BIN chunk".into()),
             (CHUNK_BIN, 1) => bin = Some(body),
@@ -220,17 +241,21 @@ fn integral_floats_to_ints(v: &mut serde_json::Value) -> bool {
     match v {
         Value::Number(n) if n.is_f64() => match n.as_f64() {
             Some(f) if f.fract() == 0.0 && f.abs() < 9.0e15 => {
-                *v = if f >= 0.0 { Value::from(f as u64) } else { Value::from(f as i64) };
+                *v = if f >= 0.0 {
+                    Value::from(f as u64)
+                } else {
+                    Value::from(f as i64)
+                };
                 true
             }
             _ => false,
         },
-        Value::Array(a) => {
-            a.iter_mut().fold(false, |changed, x| integral_floats_to_ints(x) | changed)
-        }
-        Value::Object(o) => {
-            o.values_mut().fold(false, |changed, x| integral_floats_to_ints(x) | changed)
-        }
+        Value::Array(a) => a
+            .iter_mut()
+            .fold(false, |changed, x| integral_floats_to_ints(x) | changed),
+        Value::Object(o) => o
+            .values_mut()
+            .fold(false, |changed, x| integral_floats_to_ints(x) | changed),
         _ => false,
     }
 }
@@ -246,7 +271,10 @@ fn parse_version(s: &str) -> Option<(u32, u32)> {
 
 fn check_version(asset: &json::Asset) -> Result<(), String> {
     let (major, _) = parse_version(&asset.version).ok_or_else(|| {
-        format!("asset.version {:?} is not of the form MAJOR.MINOR", asset.version)
+        format!(
+            "asset.version {:?} is not of the form MAJOR.MINOR",
+            asset.version
+        )
     })?;
     if major != 2 {
         return Err(format!(
@@ -275,7 +303,10 @@ fn check_required_extensions(root: &json::Root) -> Result<(), String> {
     }
     match missing.len() {
         0 => Ok(()),
-        1 => Err(format!("requires extension {}, which gpurad does not implement", missing[0])),
+        1 => Err(format!(
+            "requires extension {}, which gpurad does not implement",
+            missing[0]
+        )),
         _ => Err(format!(
             "requires extensions {}, which gpurad does not implement",
             missing.join(", ")
@@ -438,7 +469,9 @@ impl Resolver<'_> {
         if parts.is_empty() {
             return Err(format!("{what}: {uri:?} names no file"));
         }
-        Ok(parts.iter().fold(self.base_dir.to_path_buf(), |acc, part| acc.join(part)))
+        Ok(parts
+            .iter()
+            .fold(self.base_dir.to_path_buf(), |acc, part| acc.join(part)))
     }
 }
 
@@ -459,7 +492,12 @@ fn parse_data_uri(uri: &str, what: &str) -> Result<(String, Vec<u8>), String> {
         Some(tail) if tail.eq_ignore_ascii_case(";base64") => (&header[..header.len() - 7], true),
         _ => (header, false),
     };
-    let mime = mime.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let mime = mime
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
     let bytes = if base64 {
         // Accept data with or without '=' padding: both occur in the wild.
         let engine = base64::engine::GeneralPurpose::new(
@@ -505,7 +543,10 @@ struct Buffers<'a> {
 impl BufferSource for Buffers<'_> {
     fn buffer(&self, index: usize) -> Result<&[u8], String> {
         let cell = self.cells.get(index).ok_or_else(|| {
-            format!("buffers[{index}] does not exist (the file has {})", self.cells.len())
+            format!(
+                "buffers[{index}] does not exist (the file has {})",
+                self.cells.len()
+            )
         })?;
         match cell.get_or_init(|| self.load(index)) {
             Ok(bytes) => Ok(bytes),
@@ -518,19 +559,30 @@ impl<'a> Buffers<'a> {
     /// The bytes of `buffers[index]`, exactly byteLength long.
     fn load(&self, index: usize) -> Result<Cow<'a, [u8]>, String> {
         let what = format!("buffers[{index}]");
-        let buf = self.root.buffers.get(index).ok_or_else(|| format!("{what} does not exist"))?;
+        let buf = self
+            .root
+            .buffers
+            .get(index)
+            .ok_or_else(|| format!("{what} does not exist"))?;
         let len = buf.byte_length.0;
         if len > MAX_RESOURCE_BYTES {
-            return Err(format!("{what}: byteLength {len} is over gpurad's 2 GiB limit"));
+            return Err(format!(
+                "{what}: byteLength {len} is over gpurad's 2 GiB limit"
+            ));
         }
         let len_usize =
             usize::try_from(len).map_err(|_| format!("{what}: byteLength {len} too large"))?;
         let Some(uri) = &buf.uri else {
             return match (index, self.bin) {
                 (0, Some(bin)) => bin.get(..len_usize).map(Cow::Borrowed).ok_or_else(|| {
-                    format!("{what}: byteLength {len} exceeds the {}-byte GLB BIN chunk", bin.len())
+                    format!(
+                        "{what}: byteLength {len} exceeds the {}-byte GLB BIN chunk",
+                        bin.len()
+                    )
                 }),
-                (0, None) => Err(format!("{what} has no uri and the file has no GLB BIN chunk")),
+                (0, None) => Err(format!(
+                    "{what} has no uri and the file has no GLB BIN chunk"
+                )),
                 _ => Err(format!(
                     "{what} has no uri (only buffers[0] of a .glb may use the BIN chunk)"
                 )),
@@ -551,8 +603,10 @@ impl<'a> Buffers<'a> {
                 let shown = path.display();
                 let file = std::fs::File::open(&path)
                     .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?;
-                let size =
-                    file.metadata().map_err(|e| format!("{what}: cannot read {shown}: {e}"))?.len();
+                let size = file
+                    .metadata()
+                    .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?
+                    .len();
                 if size < len {
                     return Err(format!(
                         "{what}: byteLength {len} exceeds the {size} bytes of {shown}"
@@ -612,7 +666,13 @@ fn check_node_graph(root: &json::Root) -> Result<Vec<Option<usize>>, String> {
         depth[i] = 1;
     }
     while let Some(i) = stack.pop() {
-        for child in root.nodes.get(i).and_then(|nd| nd.children.as_ref()).into_iter().flatten() {
+        for child in root
+            .nodes
+            .get(i)
+            .and_then(|nd| nd.children.as_ref())
+            .into_iter()
+            .flatten()
+        {
             let c = child.value();
             let d = depth[i] + 1;
             if d > MAX_NODE_DEPTH {
@@ -627,7 +687,9 @@ fn check_node_graph(root: &json::Root) -> Result<Vec<Option<usize>>, String> {
         }
     }
     if let Some(i) = depth.iter().position(|&d| d == 0) {
-        return Err(format!("nodes[{i}] is part of a cycle in the node hierarchy"));
+        return Err(format!(
+            "nodes[{i}] is part of a cycle in the node hierarchy"
+        ));
     }
     Ok(parent)
 }
@@ -640,14 +702,20 @@ fn local_transform(node: &json::Node) -> Mat4 {
     let t = node.translation.map_or(Vec3::ZERO, Vec3::from_array);
     let s = node.scale.map_or(Vec3::ONE, Vec3::from_array);
     // Normalise: validators only warn about non-unit rotations; a zero quaternion -> identity.
-    let r = node.rotation.map_or(Quat::IDENTITY, |q| unit_quat(Vec4::from_array(q.0)));
+    let r = node
+        .rotation
+        .map_or(Quat::IDENTITY, |q| unit_quat(Vec4::from_array(q.0)));
     Mat4::from_scale_rotation_translation(s, r, t)
 }
 
 /// `v` (x, y, z, w) as a unit quaternion; identity if it has no usable length.
 fn unit_quat(v: Vec4) -> Quat {
     let len = v.length();
-    if len.is_finite() && len > 1e-12 { Quat::from_vec4(v / len) } else { Quat::IDENTITY }
+    if len.is_finite() && len > 1e-12 {
+        Quat::from_vec4(v / len)
+    } else {
+        Quat::IDENTITY
+    }
 }
 
 /// A node placed in the world by the scene walk.
@@ -672,7 +740,11 @@ fn walk_scene(
     for r in scene.nodes.iter().rev() {
         let r = r.value();
         match parent.get(r) {
-            None => return Err(format!("scenes[{scene_index}].nodes: node {r} does not exist")),
+            None => {
+                return Err(format!(
+                    "scenes[{scene_index}].nodes: node {r} does not exist"
+                ));
+            }
             Some(Some(p)) => {
                 return Err(format!(
                     "scenes[{scene_index}].nodes lists nodes[{r}], which is a child of nodes[{p}]"
@@ -682,10 +754,17 @@ fn walk_scene(
         }
     }
     while let Some((i, parent_world)) = stack.pop() {
-        let node = root.nodes.get(i).ok_or_else(|| format!("node {i} does not exist"))?;
-        let seen_slot = seen.get_mut(i).ok_or_else(|| format!("node {i} does not exist"))?;
+        let node = root
+            .nodes
+            .get(i)
+            .ok_or_else(|| format!("node {i} does not exist"))?;
+        let seen_slot = seen
+            .get_mut(i)
+            .ok_or_else(|| format!("node {i} does not exist"))?;
         if *seen_slot {
-            return Err(format!("scenes[{scene_index}].nodes lists nodes[{i}] twice"));
+            return Err(format!(
+                "scenes[{scene_index}].nodes lists nodes[{i}] twice"
+            ));
         }
         *seen_slot = true;
         let world = parent_world * local_transform(node);
@@ -705,9 +784,16 @@ fn walk_scene(
 fn orthonormalize(m: &Mat4) -> Mat4 {
     let z = m.z_axis.truncate().try_normalize().unwrap_or(Vec3::Z);
     let y0 = m.y_axis.truncate();
-    let y = (y0 - z * y0.dot(z)).try_normalize().unwrap_or_else(|| z.any_orthonormal_vector());
+    let y = (y0 - z * y0.dot(z))
+        .try_normalize()
+        .unwrap_or_else(|| z.any_orthonormal_vector());
     let x = y.cross(z);
-    Mat4::from_cols(x.extend(0.0), y.extend(0.0), z.extend(0.0), m.w_axis.truncate().extend(1.0))
+    Mat4::from_cols(
+        x.extend(0.0),
+        y.extend(0.0),
+        z.extend(0.0),
+        m.w_axis.truncate().extend(1.0),
+    )
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -723,7 +809,13 @@ pub(crate) fn triangulate(mode: Mode, v: &[u32]) -> Vec<[u32; 3]> {
         Mode::TriangleStrip => v
             .windows(3)
             .enumerate()
-            .map(|(i, w)| if i % 2 == 0 { [w[0], w[1], w[2]] } else { [w[0], w[2], w[1]] })
+            .map(|(i, w)| {
+                if i % 2 == 0 {
+                    [w[0], w[1], w[2]]
+                } else {
+                    [w[0], w[2], w[1]]
+                }
+            })
             .collect(),
         Mode::TriangleFan => match v.split_first() {
             Some((&first, rest)) => rest.windows(2).map(|w| [w[0], w[1], first]).collect(),
@@ -773,20 +865,35 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
     let m3 = Mat3::from_mat4(*world);
     let det = m3.determinant();
     let mirrored = det < 0.0;
-    let normal_matrix = if det != 0.0 && det.is_finite() { m3.inverse().transpose() } else { m3 };
+    let normal_matrix = if det != 0.0 && det.is_finite() {
+        m3.inverse().transpose()
+    } else {
+        m3
+    };
 
     // Transform each vertex once, not once per corner.
-    let wp: Vec<Vec3> = prim.positions.iter().map(|&p| world.transform_point3(p)).collect();
+    let wp: Vec<Vec3> = prim
+        .positions
+        .iter()
+        .map(|&p| world.transform_point3(p))
+        .collect();
     if wp.iter().any(|p| !p.is_finite()) {
-        return Err(format!("nodes[{node}]: transformed vertex positions are not finite"));
+        return Err(format!(
+            "nodes[{node}]: transformed vertex positions are not finite"
+        ));
     }
-    let wn: Option<Vec<Vec3>> = prim
-        .normals
-        .as_ref()
-        .map(|ns| ns.iter().map(|&n| (normal_matrix * n).normalize_or_zero()).collect());
+    let wn: Option<Vec<Vec3>> = prim.normals.as_ref().map(|ns| {
+        ns.iter()
+            .map(|&n| (normal_matrix * n).normalize_or_zero())
+            .collect()
+    });
 
     for tri in &prim.triangles {
-        let corners = if mirrored { [tri[0], tri[2], tri[1]] } else { *tri };
+        let corners = if mirrored {
+            [tri[0], tri[2], tri[1]]
+        } else {
+            *tri
+        };
         let [a, b, c] = corners.map(|i| wp.get(i as usize).copied());
         let (Some(a), Some(b), Some(c)) = (a, b, c) else {
             return Err(format!("nodes[{node}]: triangle index out of range"));
@@ -805,7 +912,10 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
             let i = i as usize;
             scene.positions.push([a, b, c][k]);
             let n = wn.as_ref().and_then(|w| w.get(i)).copied();
-            scene.normals.push(n.filter(|n| n.is_finite() && *n != Vec3::ZERO).unwrap_or(flat));
+            scene.normals.push(
+                n.filter(|n| n.is_finite() && *n != Vec3::ZERO)
+                    .unwrap_or(flat),
+            );
             let uv = |set: &Option<Vec<Vec2>>| {
                 set.as_ref()
                     .and_then(|s| s.get(i))
@@ -884,7 +994,10 @@ struct Loader<'a> {
 
 impl Loader<'_> {
     fn unsupported(&mut self, what: impl Into<String>, why: impl Into<String>) {
-        self.scene.stats.unsupported.push(Unsupported { what: what.into(), why: why.into() });
+        self.scene.stats.unsupported.push(Unsupported {
+            what: what.into(),
+            why: why.into(),
+        });
     }
 
     fn run(mut self, opts: &LoadOptions) -> Result<Scene, String> {
@@ -893,7 +1006,9 @@ impl Loader<'_> {
 
         if root.scenes.is_empty() {
             if let Some(s) = opts.scene {
-                return Err(format!("scene {s} was requested but the file has no scenes"));
+                return Err(format!(
+                    "scene {s} was requested but the file has no scenes"
+                ));
             }
             if !root.meshes.is_empty() {
                 log::warn!(
@@ -925,7 +1040,12 @@ impl Loader<'_> {
                 .ok_or_else(|| format!("nodes[{}] does not exist", p.node))?;
             if let Some(mesh) = node.mesh {
                 let instances = self.instance_count(p.node, node)?;
-                draws.push(Draw { node: p.node, mesh: mesh.value(), world: p.world, instances });
+                draws.push(Draw {
+                    node: p.node,
+                    mesh: mesh.value(),
+                    world: p.world,
+                    instances,
+                });
             }
             self.place_light(p, node);
             self.place_camera(p, node);
@@ -964,8 +1084,10 @@ impl Loader<'_> {
         ni: usize,
         node: &json::Node,
     ) -> Result<Vec<(&'static str, usize)>, String> {
-        let Some(ext) =
-            node.extensions.as_ref().and_then(|e| e.others.get("EXT_mesh_gpu_instancing"))
+        let Some(ext) = node
+            .extensions
+            .as_ref()
+            .and_then(|e| e.others.get("EXT_mesh_gpu_instancing"))
         else {
             return Ok(Vec::new());
         };
@@ -993,8 +1115,10 @@ impl Loader<'_> {
     /// How many instancing copies `node` draws (None = not instanced).
     fn instance_count(&self, ni: usize, node: &json::Node) -> Result<Option<u64>, String> {
         let attrs = self.instancing_attributes(ni, node)?;
-        let counts: Vec<u64> =
-            attrs.iter().map(|&(_, a)| accessor::count(self.root, a).unwrap_or(0)).collect();
+        let counts: Vec<u64> = attrs
+            .iter()
+            .map(|&(_, a)| accessor::count(self.root, a).unwrap_or(0))
+            .collect();
         match counts.split_first() {
             None => Ok(None),
             Some((&first, rest)) if rest.iter().all(|&c| c == first) => Ok(Some(first)),
@@ -1006,7 +1130,11 @@ impl Loader<'_> {
 
     /// The per-instance transforms T * R * S of an instanced node.
     fn instance_transforms(&self, ni: usize) -> Result<Vec<Mat4>, String> {
-        let node = self.root.nodes.get(ni).ok_or_else(|| format!("nodes[{ni}] does not exist"))?;
+        let node = self
+            .root
+            .nodes
+            .get(ni)
+            .ok_or_else(|| format!("nodes[{ni}] does not exist"))?;
         let attrs = self.instancing_attributes(ni, node)?;
         let what = format!("nodes[{ni}].extensions.EXT_mesh_gpu_instancing.attributes");
         let (mut t, mut r, mut s) = (None, None, None);
@@ -1025,12 +1153,18 @@ impl Loader<'_> {
                 _ => s = Some(f),
             }
         }
-        let n = [&t, &r, &s].iter().filter_map(|f| f.as_ref().map(Floats::len)).max().unwrap_or(0);
+        let n = [&t, &r, &s]
+            .iter()
+            .filter_map(|f| f.as_ref().map(Floats::len))
+            .max()
+            .unwrap_or(0);
         Ok((0..n)
             .map(|i| {
                 let tr = t.as_ref().map_or(Vec3::ZERO, |f| vec3_at(f, i));
                 let sc = s.as_ref().map_or(Vec3::ONE, |f| vec3_at(f, i));
-                let rot = r.as_ref().map_or(Quat::IDENTITY, |f| unit_quat(vec4_at(f, i, 1.0)));
+                let rot = r
+                    .as_ref()
+                    .map_or(Quat::IDENTITY, |f| unit_quat(vec4_at(f, i, 1.0)));
                 Mat4::from_scale_rotation_translation(sc, rot, tr)
             })
             .collect())
@@ -1064,11 +1198,16 @@ impl Loader<'_> {
             Checked::Valid(Type::Point) => LightKind::Point,
             Checked::Valid(Type::Spot) => {
                 // Spec defaults when the spot object is absent: inner 0, outer pi/4.
-                let (inner, outer) =
-                    light.spot.as_ref().map_or((0.0, std::f32::consts::FRAC_PI_4), |s| {
+                let (inner, outer) = light
+                    .spot
+                    .as_ref()
+                    .map_or((0.0, std::f32::consts::FRAC_PI_4), |s| {
                         (s.inner_cone_angle, s.outer_cone_angle)
                     });
-                LightKind::Spot { inner_cone_angle: inner, outer_cone_angle: outer }
+                LightKind::Spot {
+                    inner_cone_angle: inner,
+                    outer_cone_angle: outer,
+                }
             }
             Checked::Invalid => {
                 self.unsupported(
@@ -1083,8 +1222,11 @@ impl Loader<'_> {
             .clone()
             .or_else(|| self.root.nodes.get(p.node).and_then(|n| n.name.clone()))
             .unwrap_or_else(|| format!("lights[{li}]"));
-        let direction =
-            p.world.transform_vector3(Vec3::NEG_Z).try_normalize().unwrap_or(Vec3::NEG_Z);
+        let direction = p
+            .world
+            .transform_vector3(Vec3::NEG_Z)
+            .try_normalize()
+            .unwrap_or(Vec3::NEG_Z);
         self.scene.lights.push(Light {
             name,
             kind,
@@ -1097,8 +1239,12 @@ impl Loader<'_> {
     }
 
     fn place_camera(&mut self, p: &Placed, node: &json::Node) {
-        let Some(ci) = node.camera.map(|c| c.value()) else { return };
-        let Some(cam) = self.root.cameras.get(ci) else { return };
+        let Some(ci) = node.camera.map(|c| c.value()) else {
+            return;
+        };
+        let Some(cam) = self.root.cameras.get(ci) else {
+            return;
+        };
         use json::camera::Type;
         let projection = match (&cam.type_, &cam.perspective, &cam.orthographic) {
             (Checked::Valid(Type::Perspective), Some(pc), _) => Projection::Perspective {
@@ -1149,7 +1295,9 @@ impl Loader<'_> {
                 .ok_or_else(|| format!("meshes[{}] does not exist", d.mesh))?;
             let copies = d.instances.unwrap_or(1);
             for (pi, prim) in mesh.primitives.iter().enumerate() {
-                let Checked::Valid(mode) = prim.mode else { continue };
+                let Checked::Valid(mode) = prim.mode else {
+                    continue;
+                };
                 let Some(pos) = prim.attributes.get(&Checked::Valid(Semantic::Positions)) else {
                     no_position.insert((d.mesh, pi));
                     continue;
@@ -1180,8 +1328,15 @@ impl Loader<'_> {
             let mut names: Vec<&str> = skipped_modes.values().map(|&m| mode_name(m)).collect();
             names.sort_unstable();
             names.dedup();
-            let what = format!("{} primitives of mode {}", skipped_modes.len(), names.join("/"));
-            log::warn!("{}: skipping {what}: gpurad renders only triangles", self.path.display());
+            let what = format!(
+                "{} primitives of mode {}",
+                skipped_modes.len(),
+                names.join("/")
+            );
+            log::warn!(
+                "{}: skipping {what}: gpurad renders only triangles",
+                self.path.display()
+            );
             self.unsupported(what, "gpurad renders only triangles; skipped");
         }
         if !no_position.is_empty() {
@@ -1201,7 +1356,11 @@ impl Loader<'_> {
     ) -> Result<HashMap<Option<usize>, MaterialSlot>, String> {
         let mut slots = HashMap::new();
         // BTreeSet orders None first; the default material goes last.
-        for &mi in used.iter().filter(|m| m.is_some()).chain(used.iter().filter(|m| m.is_none())) {
+        for &mi in used
+            .iter()
+            .filter(|m| m.is_some())
+            .chain(used.iter().filter(|m| m.is_none()))
+        {
             let id = u32::try_from(self.scene.materials.len())
                 .map_err(|_| "too many materials".to_string())?;
             let (material, base_set, emissive_set) = match mi {
@@ -1209,15 +1368,25 @@ impl Loader<'_> {
                 None => (Material::default(), 0, 0),
             };
             self.scene.materials.push(material);
-            slots.insert(mi, MaterialSlot { id, base_set, emissive_set });
+            slots.insert(
+                mi,
+                MaterialSlot {
+                    id,
+                    base_set,
+                    emissive_set,
+                },
+            );
         }
         Ok(slots)
     }
 
     /// `materials[mi]` and the UV sets of its base-colour and emissive textures.
     fn material(&mut self, mi: usize) -> Result<(Material, u32, u32), String> {
-        let m =
-            self.root.materials.get(mi).ok_or_else(|| format!("materials[{mi}] does not exist"))?;
+        let m = self
+            .root
+            .materials
+            .get(mi)
+            .ok_or_else(|| format!("materials[{mi}] does not exist"))?;
         let pbr = &m.pbr_metallic_roughness;
         let base_color = Vec4::from_array(pbr.base_color_factor.0);
         let strength = m
@@ -1256,7 +1425,10 @@ impl Loader<'_> {
         &mut self,
         info: &json::texture::Info,
     ) -> Result<(Option<TextureRef>, u32), String> {
-        let tt = info.extensions.as_ref().and_then(|e| e.texture_transform.as_ref());
+        let tt = info
+            .extensions
+            .as_ref()
+            .and_then(|e| e.texture_transform.as_ref());
         let set = tt.and_then(|t| t.tex_coord).unwrap_or(info.tex_coord);
         let transform = tt.map_or(texture::IDENTITY_UV, |t| {
             texture::transform_matrix(t.offset.0, t.rotation.0, t.scale.0)
@@ -1272,7 +1444,10 @@ impl Loader<'_> {
             return Ok(done);
         }
         let root = self.root;
-        let tex = root.textures.get(ti).ok_or_else(|| format!("textures[{ti}] does not exist"))?;
+        let tex = root
+            .textures
+            .get(ti)
+            .ok_or_else(|| format!("textures[{ti}] does not exist"))?;
         let src = tex.source.value();
         let result = match root.images.get(src) {
             None => {
@@ -1343,12 +1518,14 @@ impl Loader<'_> {
         let declared = img.mime_type.as_ref().map(|m| m.0.clone());
         if let Some(uri) = &img.uri {
             return match self.resolver.resolve(uri, &format!("{what}.uri"))? {
-                UriTarget::Data { mime, bytes } => {
-                    Ok((Cow::Owned(bytes), Some(mime).filter(|m| !m.is_empty()).or(declared)))
-                }
-                UriTarget::File(p) => {
-                    Ok((Cow::Owned(read_file(&p, MAX_RESOURCE_BYTES, &what)?), declared))
-                }
+                UriTarget::Data { mime, bytes } => Ok((
+                    Cow::Owned(bytes),
+                    Some(mime).filter(|m| !m.is_empty()).or(declared),
+                )),
+                UriTarget::File(p) => Ok((
+                    Cow::Owned(read_file(&p, MAX_RESOURCE_BYTES, &what)?),
+                    declared,
+                )),
             };
         }
         match img.buffer_view {
@@ -1378,17 +1555,25 @@ impl Loader<'_> {
 
         let mut cache: HashMap<(usize, usize), LocalPrim> = HashMap::new();
         for d in draws {
-            let Some(mesh) = self.root.meshes.get(d.mesh) else { continue };
+            let Some(mesh) = self.root.meshes.get(d.mesh) else {
+                continue;
+            };
             let transforms = match d.instances {
-                Some(_) => {
-                    self.instance_transforms(d.node)?.into_iter().map(|m| d.world * m).collect()
-                }
+                Some(_) => self
+                    .instance_transforms(d.node)?
+                    .into_iter()
+                    .map(|m| d.world * m)
+                    .collect(),
                 None => vec![d.world],
             };
             for (pi, prim) in mesh.primitives.iter().enumerate() {
-                let Checked::Valid(mode) = prim.mode else { continue };
+                let Checked::Valid(mode) = prim.mode else {
+                    continue;
+                };
                 if triangle_count(mode, 0).is_none()
-                    || !prim.attributes.contains_key(&Checked::Valid(Semantic::Positions))
+                    || !prim
+                        .attributes
+                        .contains_key(&Checked::Valid(Semantic::Positions))
                 {
                     continue;
                 }
@@ -1398,13 +1583,20 @@ impl Loader<'_> {
                         let slot = slots
                             .get(&prim.material.map(|m| m.value()))
                             .copied()
-                            .unwrap_or(MaterialSlot { id: 0, base_set: 0, emissive_set: 0 });
+                            .unwrap_or(MaterialSlot {
+                                id: 0,
+                                base_set: 0,
+                                emissive_set: 0,
+                            });
                         v.insert(self.decode_primitive(d.mesh, pi, prim, mode, slot)?)
                     }
                 };
                 for world in &transforms {
                     if !world.is_finite() {
-                        return Err(format!("nodes[{}]: instance transform is not finite", d.node));
+                        return Err(format!(
+                            "nodes[{}]: instance transform is not finite",
+                            d.node
+                        ));
                     }
                     emit(&mut self.scene, local, world, d.node)?;
                 }
@@ -1438,7 +1630,11 @@ impl Loader<'_> {
             return Err(format!(
                 "{what}.attributes.{name}: accessors[{idx}] has {} components per element, expected {}",
                 f.components,
-                components.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" or ")
+                components
+                    .iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" or ")
             ));
         }
         if let Some(n) = count
@@ -1467,8 +1663,10 @@ impl Loader<'_> {
         let n = pos.len();
         let positions: Vec<Vec3> = (0..n).map(|i| vec3_at(&pos, i)).collect();
         if let Some(bad) = positions.iter().position(|p| !p.is_finite()) {
-            let idx =
-                prim.attributes.get(&Checked::Valid(Semantic::Positions)).map_or(0, |a| a.value());
+            let idx = prim
+                .attributes
+                .get(&Checked::Valid(Semantic::Positions))
+                .map_or(0, |a| a.value());
             return Err(format!(
                 "accessors[{idx}] (POSITION of {what}): element {bad} is not finite"
             ));
@@ -1528,7 +1726,13 @@ mod tests {
         let tris = triangulate(Mode::TriangleStrip, &[0, 1, 2, 3, 4]);
         assert_eq!(tris, vec![[0, 1, 2], [1, 3, 2], [2, 3, 4]]);
         // Every strip triangle of a planar zig-zag faces the same way.
-        let p = [Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.0, 2.0, 0.0)];
+        let p = [
+            Vec3::ZERO,
+            Vec3::X,
+            Vec3::Y,
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(0.0, 2.0, 0.0),
+        ];
         for t in &tris {
             let [a, b, c] = t.map(|i| p[i as usize]);
             assert!((b - a).cross(c - a).z > 0.0, "{t:?}");
@@ -1537,14 +1741,20 @@ mod tests {
 
     #[test]
     fn fans_pivot_on_first_vertex() {
-        assert_eq!(triangulate(Mode::TriangleFan, &[0, 1, 2, 3]), vec![[1, 2, 0], [2, 3, 0]]);
+        assert_eq!(
+            triangulate(Mode::TriangleFan, &[0, 1, 2, 3]),
+            vec![[1, 2, 0], [2, 3, 0]]
+        );
         assert!(triangulate(Mode::TriangleFan, &[0, 1]).is_empty());
         assert!(triangulate(Mode::TriangleFan, &[]).is_empty());
     }
 
     #[test]
     fn triangle_lists_drop_trailing_vertices() {
-        assert_eq!(triangulate(Mode::Triangles, &[0, 1, 2, 3, 4]), vec![[0, 1, 2]]);
+        assert_eq!(
+            triangulate(Mode::Triangles, &[0, 1, 2, 3, 4]),
+            vec![[0, 1, 2]]
+        );
         assert!(triangulate(Mode::Lines, &[0, 1, 2]).is_empty());
     }
 
@@ -1581,8 +1791,13 @@ mod tests {
             (Vec3::new(-1.0, 1.0, 1.0), Vec3::Z),
         ] {
             let mut s = Scene::default();
-            emit(&mut s, &unit_triangle(Some(vec![Vec3::Z; 3])), &Mat4::from_scale(scale), 0)
-                .unwrap();
+            emit(
+                &mut s,
+                &unit_triangle(Some(vec![Vec3::Z; 3])),
+                &Mat4::from_scale(scale),
+                0,
+            )
+            .unwrap();
             let g = geometric_normal(&s, 0);
             // The front face (counter-clockwise) agrees with the transformed shading normal.
             assert!(
@@ -1649,13 +1864,19 @@ mod tests {
 
     #[test]
     fn uri_resolution_rules() {
-        let r = Resolver { base_dir: Path::new("/models/box"), allow_outside: false };
+        let r = Resolver {
+            base_dir: Path::new("/models/box"),
+            allow_outside: false,
+        };
         let ok = |u: &str| match r.resolve(u, "buffers[0].uri") {
             Ok(UriTarget::File(p)) => p,
             Ok(_) => panic!("{u}: not a file"),
             Err(e) => panic!("{u}: {e}"),
         };
-        assert_eq!(ok("Box%20With%20Spaces.bin"), Path::new("/models/box/Box With Spaces.bin"));
+        assert_eq!(
+            ok("Box%20With%20Spaces.bin"),
+            Path::new("/models/box/Box With Spaces.bin")
+        );
         assert_eq!(ok("sub/./../tex.png"), Path::new("/models/box/tex.png"));
         for bad in [
             "../x.bin",
@@ -1667,10 +1888,19 @@ mod tests {
             "http://example.com/b.bin",
             "file:///etc/passwd",
         ] {
-            assert!(r.resolve(bad, "buffers[0].uri").is_err(), "{bad} should be refused");
+            assert!(
+                r.resolve(bad, "buffers[0].uri").is_err(),
+                "{bad} should be refused"
+            );
         }
-        let open = Resolver { base_dir: Path::new("/models/box"), allow_outside: true };
-        assert!(matches!(open.resolve("../x.bin", "u"), Ok(UriTarget::File(_))));
+        let open = Resolver {
+            base_dir: Path::new("/models/box"),
+            allow_outside: true,
+        };
+        assert!(matches!(
+            open.resolve("../x.bin", "u"),
+            Ok(UriTarget::File(_))
+        ));
         assert!(open.resolve("https://example.com/b.bin", "u").is_err());
     }
 
@@ -1678,10 +1908,19 @@ mod tests {
     fn data_uris() {
         let (mime, bytes) =
             parse_data_uri("data:application/octet-stream;base64,AAEC", "u").unwrap();
-        assert_eq!((mime.as_str(), bytes), ("application/octet-stream", vec![0, 1, 2]));
+        assert_eq!(
+            (mime.as_str(), bytes),
+            ("application/octet-stream", vec![0, 1, 2])
+        );
         // Unpadded base64 is accepted.
-        assert_eq!(parse_data_uri("data:;base64,AAECAw", "u").unwrap().1, vec![0, 1, 2, 3]);
-        assert_eq!(parse_data_uri("data:text/plain,a%20b", "u").unwrap().1, b"a b".to_vec());
+        assert_eq!(
+            parse_data_uri("data:;base64,AAECAw", "u").unwrap().1,
+            vec![0, 1, 2, 3]
+        );
+        assert_eq!(
+            parse_data_uri("data:text/plain,a%20b", "u").unwrap().1,
+            b"a b".to_vec()
+        );
         assert!(parse_data_uri("data:;base64,@@@@", "u").is_err());
         assert!(parse_data_uri("data:nocomma", "u").is_err());
     }
@@ -1691,7 +1930,11 @@ mod tests {
         let mut glb = b"glTF".to_vec();
         glb.extend(2u32.to_le_bytes());
         glb.extend(100u32.to_le_bytes());
-        assert!(parse_glb(&glb).unwrap_err().contains("exceeds the file size"));
+        assert!(
+            parse_glb(&glb)
+                .unwrap_err()
+                .contains("exceeds the file size")
+        );
         assert!(parse_glb(b"glTF\x02\0\0").unwrap_err().contains("shorter"));
         let json = br#"{"asset":{"version":"2.0"}}   "#; // 28 bytes, 4-aligned
         let mut ok = b"glTF".to_vec();
@@ -1731,8 +1974,16 @@ mod tests {
         };
         assert!(check_version(&asset("2.0", None)).is_ok());
         assert!(check_version(&asset("2.1", Some("2.0"))).is_ok());
-        assert!(check_version(&asset("1.0", None)).unwrap_err().contains("asset.version"));
-        assert!(check_version(&asset("2.1", Some("2.1"))).unwrap_err().contains("minVersion"));
+        assert!(
+            check_version(&asset("1.0", None))
+                .unwrap_err()
+                .contains("asset.version")
+        );
+        assert!(
+            check_version(&asset("2.1", Some("2.1")))
+                .unwrap_err()
+                .contains("minVersion")
+        );
         assert!(check_version(&asset("1.0.1-dev", None)).is_err());
     }
 }

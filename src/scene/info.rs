@@ -72,7 +72,10 @@ impl SceneInfo {
             textures: scene.textures.len(),
             lights: scene.lights.len(),
             cameras: scene.cameras.len(),
-            bounds: Bounds { min: min.to_array(), max: max.to_array() },
+            bounds: Bounds {
+                min: min.to_array(),
+                max: max.to_array(),
+            },
             unsupported: scene.stats.unsupported.clone(),
             light_list: scene
                 .lights
@@ -159,7 +162,11 @@ mod tests {
         let mut s = Scene {
             positions: vec![Vec3::ZERO, Vec3::X, Vec3::new(0.0, 2.0, -1.0)],
             materials: vec![
-                Material { emissive: Vec3::ONE, double_sided: true, ..Material::default() },
+                Material {
+                    emissive: Vec3::ONE,
+                    double_sided: true,
+                    ..Material::default()
+                },
                 Material::default(),
             ],
             ..Scene::default()
@@ -175,18 +182,36 @@ mod tests {
         });
         s.cameras.push(Camera {
             name: "cam".into(),
-            projection: Projection::Orthographic { xmag: 1.0, ymag: 1.0, znear: 0.1, zfar: 10.0 },
+            projection: Projection::Orthographic {
+                xmag: 1.0,
+                ymag: 1.0,
+                znear: 0.1,
+                zfar: 10.0,
+            },
             world_from_camera: Mat4::IDENTITY,
         });
         s.stats.triangles_drawn = 2;
         s.stats.degenerate = 1;
-        s.stats
-            .unsupported
-            .push(Unsupported { what: "KHR_materials_sheen".into(), why: "ignored".into() });
+        s.stats.unsupported.push(Unsupported {
+            what: "KHR_materials_sheen".into(),
+            why: "ignored".into(),
+        });
         let info = SceneInfo::from_scene(&s);
-        assert_eq!((info.triangles, info.triangles_kept, info.degenerate), (2, 1, 1));
-        assert_eq!((info.emissive_materials, info.double_sided_materials), (1, 1));
-        assert_eq!(info.bounds, Bounds { min: [0.0, 0.0, -1.0], max: [1.0, 2.0, 0.0] });
+        assert_eq!(
+            (info.triangles, info.triangles_kept, info.degenerate),
+            (2, 1, 1)
+        );
+        assert_eq!(
+            (info.emissive_materials, info.double_sided_materials),
+            (1, 1)
+        );
+        assert_eq!(
+            info.bounds,
+            Bounds {
+                min: [0.0, 0.0, -1.0],
+                max: [1.0, 2.0, 0.0]
+            }
+        );
         let text = info.to_string();
         assert!(
             text.contains("sun (directional)") && text.contains("cam (orthographic)"),

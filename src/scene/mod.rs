@@ -55,9 +55,11 @@ impl Scene {
         if self.positions.is_empty() {
             return (Vec3::ZERO, Vec3::ZERO);
         }
-        self.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
-            (lo.min(*p), hi.max(*p))
-        })
+        self.positions
+            .iter()
+            .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(*p), hi.max(*p))
+            })
     }
 }
 
@@ -123,7 +125,10 @@ pub struct Texture {
 pub enum LightKind {
     Directional,
     Point,
-    Spot { inner_cone_angle: f32, outer_cone_angle: f32 },
+    Spot {
+        inner_cone_angle: f32,
+        outer_cone_angle: f32,
+    },
 }
 
 /// A KHR_lights_punctual light placed in the world.
@@ -145,8 +150,18 @@ pub struct Light {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Projection {
-    Perspective { yfov: f32, aspect_ratio: Option<f32>, znear: f32, zfar: Option<f32> },
-    Orthographic { xmag: f32, ymag: f32, znear: f32, zfar: f32 },
+    Perspective {
+        yfov: f32,
+        aspect_ratio: Option<f32>,
+        znear: f32,
+        zfar: Option<f32>,
+    },
+    Orthographic {
+        xmag: f32,
+        ymag: f32,
+        znear: f32,
+        zfar: f32,
+    },
 }
 
 /// A glTF camera placed in the world. The camera looks along its local -Z with +Y up.

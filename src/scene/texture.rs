@@ -66,7 +66,9 @@ pub(crate) fn decode_image(bytes: &[u8], mime: Option<&str>) -> Result<DecodedIm
         )));
     }
     if width == 0 || height == 0 {
-        return Err(ImageProblem::Invalid(format!("{width}x{height} image is empty")));
+        return Err(ImageProblem::Invalid(format!(
+            "{width}x{height} image is empty"
+        )));
     }
 
     let mut reader = ImageReader::with_format(Cursor::new(bytes), format);
@@ -80,7 +82,11 @@ pub(crate) fn decode_image(bytes: &[u8], mime: Option<&str>) -> Result<DecodedIm
         .decode()
         .map_err(|e| ImageProblem::Invalid(format!("{format:?} decode failed: {e}")))?;
     let rgba = img.into_rgba8();
-    Ok(DecodedImage { width: rgba.width(), height: rgba.height(), rgba8: rgba.into_raw() })
+    Ok(DecodedImage {
+        width: rgba.width(),
+        height: rgba.height(),
+        rgba8: rgba.into_raw(),
+    })
 }
 
 /// (wrapS, wrapT, nearest magnification) of `samplers[index]`; glTF defaults when absent.
@@ -107,7 +113,10 @@ pub(crate) const IDENTITY_UV: [[f32; 3]; 2] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
 /// sample viewer, three.js and CesiumJS agree on; UV v points down the image).
 pub(crate) fn transform_matrix(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> [[f32; 3]; 2] {
     let (s, c) = rotation.sin_cos();
-    [[c * scale[0], s * scale[1], offset[0]], [-s * scale[0], c * scale[1], offset[1]]]
+    [
+        [c * scale[0], s * scale[1], offset[0]],
+        [-s * scale[0], c * scale[1], offset[1]],
+    ]
 }
 
 #[cfg(test)]
@@ -115,7 +124,10 @@ mod tests {
     use super::*;
 
     fn apply(m: [[f32; 3]; 2], uv: [f32; 2]) -> [f32; 2] {
-        [m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2], m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2]]
+        [
+            m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2],
+            m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2],
+        ]
     }
 
     fn close(a: [f32; 2], b: [f32; 2]) -> bool {
@@ -167,7 +179,8 @@ mod tests {
     fn decodes_png_to_rgba8() {
         let img = image::RgbImage::from_pixel(3, 2, image::Rgb([10, 20, 30]));
         let mut png = Vec::new();
-        img.write_to(&mut Cursor::new(&mut png), ImageFormat::Png).unwrap();
+        img.write_to(&mut Cursor::new(&mut png), ImageFormat::Png)
+            .unwrap();
         let d = decode_image(&png, Some("image/png")).unwrap();
         assert_eq!((d.width, d.height), (3, 2));
         assert_eq!(&d.rgba8[..4], &[10, 20, 30, 255]);
@@ -202,13 +215,19 @@ mod tests {
             matches!(decode_image(&ktx2, Some("image/ktx2")), Err(ImageProblem::Unsupported(m)) if m.contains("KTX2"))
         );
         let webp = b"RIFF\x10\0\0\0WEBPVP8 ".to_vec();
-        assert!(matches!(decode_image(&webp, None), Err(ImageProblem::Unsupported(_))));
+        assert!(matches!(
+            decode_image(&webp, None),
+            Err(ImageProblem::Unsupported(_))
+        ));
     }
 
     #[test]
     fn broken_png_is_invalid() {
         let png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
-        assert!(matches!(decode_image(&png, None), Err(ImageProblem::Invalid(_))));
+        assert!(matches!(
+            decode_image(&png, None),
+            Err(ImageProblem::Invalid(_))
+        ));
     }
 
     fn crc32(data: &[u8]) -> u32 {
@@ -216,7 +235,11 @@ mod tests {
         for &b in data {
             crc ^= u32::from(b);
             for _ in 0..8 {
-                crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+                crc = if crc & 1 != 0 {
+                    (crc >> 1) ^ 0xEDB8_8320
+                } else {
+                    crc >> 1
+                };
             }
         }
         !crc

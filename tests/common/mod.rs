@@ -4,7 +4,7 @@
 
 #![allow(dead_code, reason = "each test binary uses a different subset")]
 
-use gpurad::bvh::{BvhHost, BvhNode, INVALID, LEAF_BIT, TriAccel};
+use gpurad::bvh::{Aabb, BvhHost, BvhNode, INVALID, LEAF_BIT, TriAccel, union};
 use gpurad::gpu::{BackendChoice, Gpu};
 use std::sync::OnceLock;
 
@@ -12,8 +12,11 @@ use std::sync::OnceLock;
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| {
-        Gpu::open(std::env::var("GPURAD_TEST_ADAPTER").ok().as_deref(), BackendChoice::Vulkan)
-            .expect("tests need a Vulkan adapter: apt-get install mesa-vulkan-drivers (lavapipe)")
+        Gpu::open(
+            std::env::var("GPURAD_TEST_ADAPTER").ok().as_deref(),
+            BackendChoice::Vulkan,
+        )
+        .expect("tests need a Vulkan adapter: apt-get install mesa-vulkan-drivers (lavapipe)")
     })
 }
 
@@ -55,7 +58,11 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
@@ -74,7 +81,13 @@ pub struct RefHit {
 }
 
 /// Moller-Trumbore in f64 against one triangle; (t, u, v) for tmin < t < tmax.
-pub fn intersect(o: [f64; 3], d: [f64; 3], c: [[f64; 3]; 3], tmin: f64, tmax: f64) -> Option<(f64, f64, f64)> {
+pub fn intersect(
+    o: [f64; 3],
+    d: [f64; 3],
+    c: [[f64; 3]; 3],
+    tmin: f64,
+    tmax: f64,
+) -> Option<(f64, f64, f64)> {
     let e1 = sub(c[1], c[0]);
     let e2 = sub(c[2], c[0]);
     let p = cross(d, e2);
@@ -91,12 +104,30 @@ pub fn intersect(o: [f64; 3], d: [f64; 3], c: [[f64; 3]; 3], tmin: f64, tmax: f6
 }
 
 /// Closest hit over every triangle (the reference for trace_closest).
-pub fn brute_closest(positions: &[f32], o: [f64; 3], d: [f64; 3], tmin: f64, tmax: f64) -> Option<RefHit> {
+pub fn brute_closest(
+    positions: &[f32],
+    o: [f64; 3],
+    d: [f64; 3],
+    tmin: f64,
+    tmax: f64,
+) -> Option<RefHit> {
     let n = positions.len() / 9;
     let mut best: Option<RefHit> = None;
     for i in 0..n {
-        if let Some((t, u, v)) = intersect(o, d, tri_corners(positions, i), tmin, best.map_or(tmax, |b| b.t)) {
-            best = Some(RefHit { t, tri: i, u, v, edge_margin: u.min(v).min(1.0 - u - v) });
+        if let Some((t, u, v)) = intersect(
+            o,
+            d,
+            tri_corners(positions, i),
+            tmin,
+            best.map_or(tmax, |b| b.t),
+        ) {
+            best = Some(RefHit {
+                t,
+                tri: i,
+                u,
+                v,
+                edge_margin: u.min(v).min(1.0 - u - v),
+            });
         }
     }
     best
@@ -133,134 +164,66 @@ pub fn grazes_an_edge(positions: &[f32], o: [f64; 3], d: [f64; 3], tmax: f64, ep
         let v = dot(d, q) / det;
         let t = dot(e2, q) / det;
         let w = 1.0 - u - v;
-        t > -eps && t < tmax * (1.0 + eps) && u > -eps && v > -eps && w > -eps && (u.abs() < eps || v.abs() < eps || w.abs() < eps)
+        t > -eps
+            && t < tmax * (1.0 + eps)
+            && u > -eps
+            && v > -eps
+            && w > -eps
+            && (u.abs() < eps || v.abs() < eps || w.abs() < eps)
     })
 }
 
 /// Reference CPU BVH: top-down binned SAH (16 bins over centroids, the best axis), split to
-/// one triangle per leaf like the GPU LBVH, in the same node layout so
-/// `BvhHost::sah_cost` scores both the same way.
+/// one triangle per leaf like the GPU builders, in the same node layout so
+/// `BvhHost::sah_cost` scores all trees the same way.
 pub fn binned_sah_build(positions: &[f32]) -> BvhHost {
     let n = positions.len() / 9;
-    let boxes: Vec<([f32; 3], [f32; 3])> = (0..n)
+    let boxes: Vec<Aabb> = (0..n)
         .map(|i| {
-            let p = &positions[i * 9..i * 9 + 9];
-            let mut lo = [f32::INFINITY; 3];
-            let mut hi = [f32::NEG_INFINITY; 3];
-            for c in 0..3 {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[c * 3 + k]);
-                    hi[k] = hi[k].max(p[c * 3 + k]);
-                }
-            }
+            let c = tri_corners(positions, i);
+            let lo = [0, 1, 2].map(|k| c.iter().map(|p| p[k] as f32).fold(f32::INFINITY, f32::min));
+            let hi = [0, 1, 2].map(|k| {
+                c.iter()
+                    .map(|p| p[k] as f32)
+                    .fold(f32::NEG_INFINITY, f32::max)
+            });
             (lo, hi)
         })
         .collect();
-    let cent: Vec<[f32; 3]> = boxes.iter().map(|(l, h)| [0, 1, 2].map(|k| 0.5 * (l[k] + h[k]))).collect();
-    let mut order: Vec<usize> = (0..n).collect();
-    let mut nodes: Vec<BvhNode> = Vec::new();
-    let mut leaf_order: Vec<usize> = Vec::new();
-    let union = |a: ([f32; 3], [f32; 3]), b: ([f32; 3], [f32; 3])| {
-        ([0, 1, 2].map(|k| a.0[k].min(b.0[k])), [0, 1, 2].map(|k| a.1[k].max(b.1[k])))
+    let mut b = BinnedSah {
+        cent: boxes
+            .iter()
+            .map(|(l, h)| [0, 1, 2].map(|k| 0.5 * (l[k] + h[k])))
+            .collect(),
+        boxes,
+        order: (0..n).collect(),
+        nodes: Vec::new(),
+        leaf_order: Vec::new(),
     };
-    let area = |b: ([f32; 3], [f32; 3])| {
-        let d = [0, 1, 2].map(|k| (b.1[k] - b.0[k]).max(0.0) as f64);
-        2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
-    };
-    let empty = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    // Returns the child reference and box of the subtree over order[lo..hi].
-    fn build(
-        lo: usize,
-        hi: usize,
-        order: &mut [usize],
-        boxes: &[([f32; 3], [f32; 3])],
-        cent: &[[f32; 3]],
-        nodes: &mut Vec<BvhNode>,
-        leaf_order: &mut Vec<usize>,
-        union: &dyn Fn(([f32; 3], [f32; 3]), ([f32; 3], [f32; 3])) -> ([f32; 3], [f32; 3]),
-        area: &dyn Fn(([f32; 3], [f32; 3])) -> f64,
-        empty: ([f32; 3], [f32; 3]),
-    ) -> (u32, ([f32; 3], [f32; 3])) {
-        if hi - lo == 1 {
-            let j = leaf_order.len() as u32;
-            leaf_order.push(order[lo]);
-            return (LEAF_BIT | j, boxes[order[lo]]);
+    match n {
+        0 => {
+            return BvhHost {
+                nodes: vec![BvhNode::EMPTY],
+                tris: vec![],
+            };
         }
-        let me = nodes.len();
-        nodes.push(BvhNode::EMPTY);
-        let mut cb = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-        for &i in &order[lo..hi] {
-            cb = union(cb, (cent[i], cent[i]));
+        1 => {
+            let bx = b.boxes[0];
+            b.nodes.push(BvhNode {
+                lmin: bx.0,
+                lmax: bx.1,
+                left: LEAF_BIT,
+                right: INVALID,
+                ..BvhNode::EMPTY
+            });
+            b.leaf_order.push(0);
         }
-        const BINS: usize = 16;
-        let mut best = (f64::INFINITY, 0usize, 0usize);
-        for axis in 0..3 {
-            let ext = cb.1[axis] - cb.0[axis];
-            if ext <= 0.0 {
-                continue;
-            }
-            let mut bb = [empty; BINS];
-            let mut cnt = [0usize; BINS];
-            for &i in &order[lo..hi] {
-                let b = (((cent[i][axis] - cb.0[axis]) / ext * BINS as f32) as usize).min(BINS - 1);
-                bb[b] = union(bb[b], boxes[i]);
-                cnt[b] += 1;
-            }
-            for s in 1..BINS {
-                let (mut l, mut r) = (empty, empty);
-                let (mut nl, mut nr) = (0, 0);
-                for b in 0..s {
-                    l = union(l, bb[b]);
-                    nl += cnt[b];
-                }
-                for b in s..BINS {
-                    r = union(r, bb[b]);
-                    nr += cnt[b];
-                }
-                if nl == 0 || nr == 0 {
-                    continue;
-                }
-                let c = area(l) * nl as f64 + area(r) * nr as f64;
-                if c < best.0 {
-                    best = (c, axis, s);
-                }
-            }
+        _ => {
+            b.build(0, n);
         }
-        let mid = if best.0.is_finite() {
-            let (axis, s) = (best.1, best.2);
-            let ext = cb.1[axis] - cb.0[axis];
-            let slice = &mut order[lo..hi];
-            let mut m = 0;
-            for k in 0..slice.len() {
-                let i = slice[k];
-                let b = (((cent[i][axis] - cb.0[axis]) / ext * BINS as f32) as usize).min(BINS - 1);
-                if b < s {
-                    slice.swap(k, m);
-                    m += 1;
-                }
-            }
-            lo + m
-        } else {
-            (lo + hi) / 2 // all centroids equal: split in the middle
-        };
-        let (l, lb) = build(lo, mid, order, boxes, cent, nodes, leaf_order, union, area, empty);
-        let (r, rb) = build(mid, hi, order, boxes, cent, nodes, leaf_order, union, area, empty);
-        nodes[me] = BvhNode { lmin: lb.0, left: l, lmax: lb.1, right: r, rmin: rb.0, pad0: 0, rmax: rb.1, pad1: 0 };
-        (me as u32, union(lb, rb))
     }
-    if n == 0 {
-        return BvhHost { nodes: vec![BvhNode::EMPTY], tris: vec![] };
-    }
-    if n == 1 {
-        let b = boxes[0];
-        let p = &positions[0..9];
-        return BvhHost {
-            nodes: vec![BvhNode { lmin: b.0, left: LEAF_BIT, lmax: b.1, right: INVALID, rmin: [0.0; 3], pad0: 0, rmax: [0.0; 3], pad1: 0 }],
-            tris: vec![TriAccel { v0: [p[0], p[1], p[2]], id: 0, e1: [0.0; 3], pad0: 0, e2: [0.0; 3], pad1: 0 }],
-        };
-    }
-    build(0, n, &mut order, &boxes, &cent, &mut nodes, &mut leaf_order, &union, &area, empty);
-    let tris = leaf_order
+    let tris = b
+        .leaf_order
         .iter()
         .map(|&i| {
             let p = &positions[i * 9..i * 9 + 9];
@@ -274,7 +237,98 @@ pub fn binned_sah_build(positions: &[f32]) -> BvhHost {
             }
         })
         .collect();
-    BvhHost { nodes, tris }
+    BvhHost {
+        nodes: b.nodes,
+        tris,
+    }
+}
+
+const EMPTY_BOX: Aabb = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+const BINS: usize = 16;
+
+fn box_area(b: Aabb) -> f64 {
+    let d = [0, 1, 2].map(|k| (b.1[k] - b.0[k]).max(0.0) as f64);
+    2.0 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
+}
+
+struct BinnedSah {
+    boxes: Vec<Aabb>,
+    cent: Vec<[f32; 3]>,
+    order: Vec<usize>,
+    nodes: Vec<BvhNode>,
+    leaf_order: Vec<usize>,
+}
+
+impl BinnedSah {
+    fn bin(&self, i: usize, axis: usize, cb: Aabb) -> usize {
+        let ext = cb.1[axis] - cb.0[axis];
+        (((self.cent[i][axis] - cb.0[axis]) / ext * BINS as f32) as usize).min(BINS - 1)
+    }
+
+    /// The subtree over order[lo..hi]: its child reference and box.
+    fn build(&mut self, lo: usize, hi: usize) -> (u32, Aabb) {
+        if hi - lo == 1 {
+            let j = self.leaf_order.len() as u32;
+            self.leaf_order.push(self.order[lo]);
+            return (LEAF_BIT | j, self.boxes[self.order[lo]]);
+        }
+        let me = self.nodes.len();
+        self.nodes.push(BvhNode::EMPTY);
+        let cb = self.order[lo..hi]
+            .iter()
+            .fold(EMPTY_BOX, |a, &i| union(a, (self.cent[i], self.cent[i])));
+        let mut best = (f64::INFINITY, 0usize, 0usize);
+        for axis in 0..3 {
+            if cb.1[axis] - cb.0[axis] <= 0.0 {
+                continue;
+            }
+            let mut bins = [(EMPTY_BOX, 0usize); BINS];
+            for &i in &self.order[lo..hi] {
+                let b = &mut bins[self.bin(i, axis, cb)];
+                *b = (union(b.0, self.boxes[i]), b.1 + 1);
+            }
+            for s in 1..BINS {
+                let merge = |r: &[(Aabb, usize)]| {
+                    r.iter()
+                        .fold((EMPTY_BOX, 0), |a, b| (union(a.0, b.0), a.1 + b.1))
+                };
+                let (l, r) = (merge(&bins[..s]), merge(&bins[s..]));
+                if l.1 == 0 || r.1 == 0 {
+                    continue;
+                }
+                let c = box_area(l.0) * l.1 as f64 + box_area(r.0) * r.1 as f64;
+                if c < best.0 {
+                    best = (c, axis, s);
+                }
+            }
+        }
+        let mid = if best.0.is_finite() {
+            let (axis, s) = (best.1, best.2);
+            let mut m = lo;
+            for k in lo..hi {
+                if self.bin(self.order[k], axis, cb) < s {
+                    self.order.swap(k, m);
+                    m += 1;
+                }
+            }
+            m
+        } else {
+            (lo + hi) / 2 // all centroids equal: split in the middle
+        };
+        let (l, lb) = self.build(lo, mid);
+        let (r, rb) = self.build(mid, hi);
+        self.nodes[me] = BvhNode {
+            lmin: lb.0,
+            left: l,
+            lmax: lb.1,
+            right: r,
+            rmin: rb.0,
+            pad0: 0,
+            rmax: rb.1,
+            pad1: 0,
+        };
+        (me as u32, union(lb, rb))
+    }
 }
 
 /// A triangle soup of `n` random small triangles in a cube of side `scale` at `offset`.
@@ -284,8 +338,8 @@ pub fn random_soup(n: usize, scale: f64, offset: f64, seed: u64) -> Vec<f32> {
     for _ in 0..n {
         let c = [0, 1, 2].map(|_| offset + r.range(0.0, scale));
         for _ in 0..3 {
-            for k in 0..3 {
-                out.push((c[k] + r.range(-0.05, 0.05) * scale) as f32);
+            for ck in c {
+                out.push((ck + r.range(-0.05, 0.05) * scale) as f32);
             }
         }
     }
@@ -295,11 +349,21 @@ pub fn random_soup(n: usize, scale: f64, offset: f64, seed: u64) -> Vec<f32> {
 /// CPU twin of `trace_closest` in wgsl/shared/traverse.wgsl over a downloaded tree: the
 /// same ordered traversal, in f64, counting node visits and triangle tests (for benchmarks
 /// of traversal cost; the GPU kernel is compared against `brute_closest`).
-pub fn traverse_counting(host: &BvhHost, o: [f64; 3], d: [f64; 3]) -> (Option<(f64, u32)>, u32, u32) {
+pub fn traverse_counting(
+    host: &BvhHost,
+    o: [f64; 3],
+    d: [f64; 3],
+) -> (Option<(f64, u32)>, u32, u32) {
     if host.tris.is_empty() {
         return (None, 0, 0);
     }
-    let inv = d.map(|x| 1.0 / if x.abs() < 1e-30 { 1e-30f64.copysign(x) } else { x });
+    let inv = d.map(|x| {
+        1.0 / if x.abs() < 1e-30 {
+            1e-30f64.copysign(x)
+        } else {
+            x
+        }
+    });
     let entry = |lo: [f32; 3], hi: [f32; 3], tmax: f64| -> f64 {
         let mut tn = 0.0f64;
         let mut tf = tmax;
@@ -309,7 +373,11 @@ pub fn traverse_counting(host: &BvhHost, o: [f64; 3], d: [f64; 3]) -> (Option<(f
             tn = tn.max(a.min(b));
             tf = tf.min(a.max(b));
         }
-        if tn <= tf * 1.0000004 { tn } else { f64::INFINITY }
+        if tn <= tf * 1.0000004 {
+            tn
+        } else {
+            f64::INFINITY
+        }
     };
     let mut best: Option<(f64, u32)> = None;
     let (mut visits, mut tests) = (0u32, 0u32);
@@ -328,8 +396,14 @@ pub fn traverse_counting(host: &BvhHost, o: [f64; 3], d: [f64; 3]) -> (Option<(f
                 tests += 1;
                 let tri = host.tris[(c & !LEAF_BIT) as usize];
                 let v0 = tri.v0.map(|x| x as f64);
-                let c3 = [v0, [0, 1, 2].map(|k| v0[k] + tri.e1[k] as f64), [0, 1, 2].map(|k| v0[k] + tri.e2[k] as f64)];
-                if let Some((t, _, _)) = intersect(o, d, c3, 0.0, best.map_or(f64::INFINITY, |b| b.0)) {
+                let c3 = [
+                    v0,
+                    [0, 1, 2].map(|k| v0[k] + tri.e1[k] as f64),
+                    [0, 1, 2].map(|k| v0[k] + tri.e2[k] as f64),
+                ];
+                if let Some((t, _, _)) =
+                    intersect(o, d, c3, 0.0, best.map_or(f64::INFINITY, |b| b.0))
+                {
                     best = Some((t, tri.id));
                 }
             } else {
