@@ -102,24 +102,50 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
     Ok(())
 }
 
+/// A traversal kernel in two variants: for trees in one binding and split across two
+/// (the `BVH_SPLIT` pipeline constant of wgsl/shared/traverse.wgsl).
+struct Traversal {
+    whole: (Arc<Stage>, Kernel),
+    split: (Arc<Stage>, Kernel),
+}
+
+impl Traversal {
+    fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
+        let mk = |split: &str| -> Result<(Arc<Stage>, Kernel)> {
+            let s = Stage::variant(gpu, file, &[("BVH_SPLIT", split)])?;
+            let k = s.kernel(gpu, entry);
+            Ok((s, k))
+        };
+        Ok(Traversal {
+            whole: mk("false")?,
+            split: mk("true")?,
+        })
+    }
+
+    fn for_tree(&self, bvh: &Bvh) -> &(Arc<Stage>, Kernel) {
+        let i = bvh.info;
+        if i.node_split < i.num_nodes || i.tri_split < i.num_tris {
+            &self.split
+        } else {
+            &self.whole
+        }
+    }
+}
+
 /// The compiled ray-query kernels.
 pub struct RayCaster {
-    closest: (Arc<Stage>, Kernel),
-    any: (Arc<Stage>, Kernel),
+    closest: Traversal,
+    any: Traversal,
     surface: (Arc<Stage>, Kernel),
 }
 
 impl RayCaster {
     pub fn new(gpu: &Gpu) -> Result<RayCaster> {
-        let mk = |file: &'static str, entry: &'static str| -> Result<(Arc<Stage>, Kernel)> {
-            let s = Stage::new(gpu, file)?;
-            let k = s.kernel(gpu, entry);
-            Ok((s, k))
-        };
+        let surface = Stage::new(gpu, "hit_surface.wgsl")?;
         Ok(RayCaster {
-            closest: mk("trace_closest.wgsl", "closest_main")?,
-            any: mk("trace_any.wgsl", "any_main")?,
-            surface: mk("hit_surface.wgsl", "surface_main")?,
+            closest: Traversal::new(gpu, "trace_closest.wgsl", "closest_main")?,
+            any: Traversal::new(gpu, "trace_any.wgsl", "any_main")?,
+            surface: (surface.clone(), surface.kernel(gpu, "surface_main")),
         })
     }
 
@@ -129,7 +155,7 @@ impl RayCaster {
     )]
     fn encode_query(
         &self,
-        which: &(Arc<Stage>, Kernel),
+        which: &Traversal,
         out_name: &str,
         out_elem: u64,
         gpu: &Gpu,
@@ -142,10 +168,11 @@ impl RayCaster {
         check_len("rays", rays, count, 32)?;
         check_len(out_name, out, count, out_elem)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let (stage, kernel) = which.for_tree(bvh);
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, count, &[32, out_elem]) {
             let [a, b, c, d, e] = bvh.bindings();
-            let bg = which.0.bind(
+            let bg = stage.bind(
                 gpu,
                 &[
                     a,
@@ -160,11 +187,11 @@ impl RayCaster {
             groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
         }
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(which.0.name),
+            label: Some(stage.name),
             timestamp_writes: None,
         });
         for (bg, g) in &groups {
-            which.1.dispatch(&mut pass, bg, *g, max_dim);
+            kernel.dispatch(&mut pass, bg, *g, max_dim);
         }
         Ok(())
     }

@@ -170,6 +170,38 @@ fn split_bindings_hold_the_same_tree() {
     split.validate(&positions).unwrap();
     assert_eq!(whole.nodes, split.nodes);
     assert_eq!(whole.tris, split.tris);
+    // Traversal of the split tree (the BVH_SPLIT variant) finds the very same hits.
+    let builder = BvhBuilder::new(g).unwrap();
+    let opts = BuildOptions::default_preset();
+    let t_whole = builder.build(g, &gs.positions, gs.num_tris, &opts).unwrap();
+    let t_split = builder
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &opts.with_binding_cap(64 * 1600),
+        )
+        .unwrap();
+    let i = t_split.info;
+    assert!(i.node_split < i.num_nodes && i.tri_split < i.num_tris);
+    let mut r = Rng(5);
+    let rays: Vec<gpurad::trace::Ray> = (0..4000)
+        .map(|_| gpurad::trace::Ray {
+            origin: [0, 1, 2].map(|_| r.range(-2.0, 12.0) as f32),
+            tmin: 0.0,
+            dir: r.dir().map(|x| x as f32),
+            tmax: f32::MAX,
+        })
+        .collect();
+    let caster = gpurad::trace::RayCaster::new(g).unwrap();
+    let a = caster.closest(g, &t_whole, &rays).unwrap();
+    let b = caster.closest(g, &t_split, &rays).unwrap();
+    assert!(a.iter().filter(|h| h.tri != gpurad::trace::MISS).count() > 100);
+    assert_eq!(a, b, "split and whole trees traverse alike");
+    assert_eq!(
+        caster.any(g, &t_whole, &rays).unwrap(),
+        caster.any(g, &t_split, &rays).unwrap()
+    );
 }
 
 #[test]

@@ -27,7 +27,13 @@ const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl"];
 
 impl Stage {
     pub fn new(gpu: &Gpu, name: &'static str) -> Result<Arc<Stage>> {
-        let source = shaders::compose(name)?;
+        Self::variant(gpu, name, &[])
+    }
+
+    /// The stage with some `override` constants fixed at compose time
+    /// (`shaders::compose_with`).
+    pub fn variant(gpu: &Gpu, name: &'static str, consts: &[(&str, &str)]) -> Result<Arc<Stage>> {
+        let source = shaders::compose_with(name, consts)?;
         let naga_module = shaders::validate_source(name, &source)?;
         let bindings = shaders::reflect_bindings(name, &naga_module)?;
         let desc = wgpu::ShaderModuleDescriptor {

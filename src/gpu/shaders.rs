@@ -56,6 +56,35 @@ fn file(path: &str) -> Option<&'static ShaderFile> {
     FILES.iter().find(|f| f.path == path)
 }
 
+/// [`compose`], then each `override NAME: TYPE = DEFAULT;` named in `consts` becomes
+/// `const NAME: TYPE = VALUE;`, so the compiler folds it before the driver sees the shader
+/// (a variant without the branches it never takes; pipeline constants were measured not to
+/// be folded by lavapipe). An unknown name is an error.
+pub fn compose_with(name: &str, consts: &[(&str, &str)]) -> Result<String> {
+    let mut out = compose(name)?;
+    for (cname, value) in consts {
+        let prefix = format!("override {cname}:");
+        let line = out
+            .lines()
+            .find(|l| l.trim_start().starts_with(&prefix))
+            .ok_or_else(|| Error::Shader {
+                name: name.into(),
+                message: format!("no `override {cname}` to set"),
+            })?
+            .to_string();
+        let ty = line
+            .trim_start()
+            .trim_start_matches(&prefix)
+            .split('=')
+            .next()
+            .unwrap_or("")
+            .trim()
+            .to_string();
+        out = out.replace(&line, &format!("const {cname}: {ty} = {value};"));
+    }
+    Ok(out)
+}
+
 /// The stage `name` with its includes expanded. Each included file is marked by a comment
 /// line so naga's spans in the composed text can be traced back to the file.
 pub fn compose(name: &str) -> Result<String> {
@@ -225,6 +254,15 @@ mod tests {
             on_disk, listed,
             "src/gpu/shaders.rs FILES must list exactly wgsl/"
         );
+    }
+
+    #[test]
+    fn overrides_become_constants_in_variants() {
+        let src = compose_with("trace_closest.wgsl", &[("BVH_SPLIT", "false")]).unwrap();
+        assert!(src.contains("const BVH_SPLIT: bool = false;"));
+        assert!(!src.contains("override BVH_SPLIT"));
+        validate_source("trace_closest.wgsl", &src).unwrap();
+        assert!(compose_with("trace_closest.wgsl", &[("NO_SUCH", "1")]).is_err());
     }
 
     #[test]

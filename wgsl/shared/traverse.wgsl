@@ -19,6 +19,11 @@
 // 30 + ceil(log2 n) + 1, and traversal pushes at most one node per level, so 64 entries hold
 // any tree of fewer than 2^32 triangles (BvhHost::validate checks the depth).
 const STACK_SIZE: u32 = 64u;
+
+// Whether the tree spans two bindings. A pipeline constant (src/trace.rs picks the pipeline
+// per tree), so the unsplit case compiles without the second path: CPU adapters execute
+// both sides of a branch that lanes disagree on.
+override BVH_SPLIT: bool = true;
 const F32_MAX: f32 = 3.402823e38;
 
 fn node_from(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) -> BvhNode {
@@ -26,30 +31,27 @@ fn node_from(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) -> BvhNode 
 }
 
 fn load_node(i: u32) -> BvhNode {
-    if i < bvh_info.node_split {
-        let k = i * 4u;
-        return node_from(bvh_nodes0[k], bvh_nodes0[k + 1u], bvh_nodes0[k + 2u], bvh_nodes0[k + 3u]);
+    if BVH_SPLIT {
+        if i >= bvh_info.node_split {
+            let k = (i - bvh_info.node_split) * 4u;
+            return node_from(bvh_nodes1[k], bvh_nodes1[k + 1u], bvh_nodes1[k + 2u], bvh_nodes1[k + 3u]);
+        }
     }
-    let k = (i - bvh_info.node_split) * 4u;
-    return node_from(bvh_nodes1[k], bvh_nodes1[k + 1u], bvh_nodes1[k + 2u], bvh_nodes1[k + 3u]);
+    let k = i * 4u;
+    return node_from(bvh_nodes0[k], bvh_nodes0[k + 1u], bvh_nodes0[k + 2u], bvh_nodes0[k + 3u]);
 }
 
 fn load_tri(i: u32) -> TriAccel {
-    var a: vec4<f32>;
-    var b: vec4<f32>;
-    var c: vec4<f32>;
-    if i < bvh_info.tri_split {
-        let k = i * 3u;
-        a = bvh_tris0[k];
-        b = bvh_tris0[k + 1u];
-        c = bvh_tris0[k + 2u];
-    } else {
-        let k = (i - bvh_info.tri_split) * 3u;
-        a = bvh_tris1[k];
-        b = bvh_tris1[k + 1u];
-        c = bvh_tris1[k + 2u];
+    if BVH_SPLIT {
+        if i >= bvh_info.tri_split {
+            let k = (i - bvh_info.tri_split) * 3u;
+            let a = bvh_tris1[k];
+            return TriAccel(a.xyz, bitcast<u32>(a.w), bvh_tris1[k + 1u].xyz, 0u, bvh_tris1[k + 2u].xyz, 0u);
+        }
     }
-    return TriAccel(a.xyz, bitcast<u32>(a.w), b.xyz, 0u, c.xyz, 0u);
+    let k = i * 3u;
+    let a = bvh_tris0[k];
+    return TriAccel(a.xyz, bitcast<u32>(a.w), bvh_tris0[k + 1u].xyz, 0u, bvh_tris0[k + 2u].xyz, 0u);
 }
 
 // Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond
