@@ -44,3 +44,144 @@ impl GpuScene {
         })
     }
 }
+
+/// Keep in sync with wgsl/shared/material.wgsl `GpuMaterial` (112 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuMaterial {
+    pub base_color: [f32; 4],
+    pub emissive: [f32; 3],
+    pub flags: u32,
+    pub base_texture: u32,
+    pub emissive_texture: u32,
+    pub pad: [u32; 2],
+    pub base_xf: [[f32; 4]; 2],
+    pub emissive_xf: [[f32; 4]; 2],
+}
+const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 112);
+
+/// Keep in sync with wgsl/shared/material.wgsl `GpuTexture`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GpuTexture {
+    pub offset: u32,
+    pub width: u32,
+    pub height: u32,
+    /// Bits 0-1 wrap_s, 2-3 wrap_t (0 repeat, 1 mirrored, 2 clamp), bit 4 nearest.
+    pub mode: u32,
+}
+const _: () = assert!(std::mem::size_of::<GpuTexture>() == 16);
+
+pub const NO_TEXTURE: u32 = u32::MAX;
+pub const MATERIAL_DOUBLE_SIDED: u32 = 1;
+
+fn wrap_bits(w: crate::scene::Wrap) -> u32 {
+    match w {
+        crate::scene::Wrap::Repeat => 0,
+        crate::scene::Wrap::MirroredRepeat => 1,
+        crate::scene::Wrap::ClampToEdge => 2,
+    }
+}
+
+fn xf(t: &Option<crate::scene::TextureRef>) -> (u32, [[f32; 4]; 2]) {
+    match t {
+        Some(r) => (
+            r.texture,
+            [
+                [r.transform[0][0], r.transform[0][1], r.transform[0][2], 0.0],
+                [r.transform[1][0], r.transform[1][1], r.transform[1][2], 0.0],
+            ],
+        ),
+        None => (NO_TEXTURE, [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]),
+    }
+}
+
+/// The GPU form of a scene's materials.
+pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
+    scene
+        .materials
+        .iter()
+        .map(|m| {
+            let (bt, bx) = xf(&m.base_color_texture);
+            let (et, ex) = xf(&m.emissive_texture);
+            GpuMaterial {
+                base_color: m.base_color.to_array(),
+                emissive: m.emissive.to_array(),
+                flags: if m.double_sided {
+                    MATERIAL_DOUBLE_SIDED
+                } else {
+                    0
+                },
+                base_texture: bt,
+                emissive_texture: et,
+                pad: [0; 2],
+                base_xf: bx,
+                emissive_xf: ex,
+            }
+        })
+        .collect()
+}
+
+/// Texture table and texels (one packed RGBA8 u32 per texel, little-endian as
+/// `unpack4x8unorm` reads it).
+pub fn gpu_textures(scene: &Scene) -> (Vec<GpuTexture>, Vec<u32>) {
+    let mut table = Vec::with_capacity(scene.textures.len());
+    let mut texels: Vec<u32> = Vec::new();
+    for t in &scene.textures {
+        table.push(GpuTexture {
+            offset: texels.len() as u32,
+            width: t.width,
+            height: t.height,
+            mode: wrap_bits(t.wrap_s) | (wrap_bits(t.wrap_t) << 2) | if t.nearest { 16 } else { 0 },
+        });
+        texels.extend(
+            t.rgba8
+                .chunks_exact(4)
+                .map(|p| u32::from_le_bytes([p[0], p[1], p[2], p[3]])),
+        );
+    }
+    (table, texels)
+}
+
+/// Per-corner attributes: uv_base (2), uv_emissive (2), colour (4); 24 floats a triangle.
+pub fn corner_attributes(scene: &Scene) -> Vec<f32> {
+    let n = scene.positions.len();
+    let mut out = Vec::with_capacity(n * 8);
+    for i in 0..n {
+        let ub = scene.uv_base.get(i).copied().unwrap_or_default();
+        let ue = scene.uv_emissive.get(i).copied().unwrap_or_default();
+        let c = scene.colors.get(i).copied().unwrap_or(glam::Vec4::ONE);
+        out.extend([ub.x, ub.y, ue.x, ue.y, c.x, c.y, c.z, c.w]);
+    }
+    out
+}
+
+/// What material evaluation on the GPU reads (wgsl/shared/material.wgsl).
+pub struct GpuMaterials {
+    pub materials: wgpu::Buffer,
+    pub corner_attrs: wgpu::Buffer,
+    pub textures: wgpu::Buffer,
+    pub texels: wgpu::Buffer,
+}
+
+impl GpuMaterials {
+    pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuMaterials> {
+        let (table, texels) = gpu_textures(scene);
+        let mut mats = gpu_materials(scene);
+        if mats.is_empty() {
+            // Always one entry so the binding is valid (no triangle refers to it).
+            mats.push(
+                gpu_materials(&Scene {
+                    materials: vec![Default::default()],
+                    ..Default::default()
+                })[0],
+            );
+        }
+        Ok(GpuMaterials {
+            materials: gpu.storage_init("materials", &mats)?,
+            corner_attrs: gpu.storage_init("corner attributes", &corner_attributes(scene))?,
+            textures: gpu.storage_init("texture table", &table)?,
+            texels: gpu.storage_init("texels", &texels)?,
+        })
+    }
+}

@@ -17,6 +17,22 @@ struct Setup {
 }
 
 impl Setup {
+    /// The geometry on the GPU and its BVH (the default builder).
+    fn upload(&self) -> (GpuScene, gpurad::bvh::Bvh) {
+        let g = gpu();
+        let gs = GpuScene::upload_raw(g, &self.positions, &self.normals, &self.materials).unwrap();
+        let bvh = BvhBuilder::new(g)
+            .unwrap()
+            .build(
+                g,
+                &gs.positions,
+                gs.num_tris,
+                &BuildOptions::default_preset(),
+            )
+            .unwrap();
+        (gs, bvh)
+    }
+
     fn from_scene(s: &gpurad::scene::Scene) -> Setup {
         Setup {
             positions: flatten(&s.positions),
@@ -127,16 +143,7 @@ fn compare_closest(name: &str, s: &Setup, rays: &[Ray], hits: &[Hit]) -> (usize,
 
 fn check_scene(name: &str, s: &Setup, count: usize) {
     let g = gpu();
-    let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let (gs, bvh) = s.upload();
     let caster = RayCaster::new(g).unwrap();
     let rays = random_rays(s, count, 0xC0FFEE ^ s.n() as u64);
     let (hits, surfaces) = caster.closest_with_surface(g, &bvh, &gs, &rays).unwrap();
@@ -239,16 +246,7 @@ fn generated_surface_rays_do_not_hit_their_own_surface() {
     let g = gpu();
     let room = room_with_spheres(10.0, 2, 32, 17);
     let s = Setup::from_scene(&room);
-    let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let (gs, bvh) = s.upload();
     let count = 20_000u32;
     let rb = g.storage("rays", count as u64 * 32).unwrap();
     let hb = g.storage("hits", count as u64 * 16).unwrap();
@@ -316,16 +314,7 @@ fn batches_past_one_binding_and_the_workgroup_limit_are_split_not_truncated() {
     let g = gpu();
     let room = room_with_spheres(10.0, 1, 8, 5);
     let s = Setup::from_scene(&room);
-    let gs = GpuScene::upload_raw(g, &s.positions, &s.normals, &s.materials).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let (gs, bvh) = s.upload();
     let (width, height) = (2050u32, 2048u32);
     let count = (width * height) as u64;
     assert!(

@@ -5,6 +5,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/bvh_build.wgsl"
+#include "shared/triangles.wgsl"
 
 @group(0) @binding(0) var<uniform> params: BuildParams;
 // 9 floats per triangle: corners v0, v1, v2 (scene order).
@@ -31,10 +32,7 @@ fn centroid_bounds_main(
     var lo = vec3<f32>(3.402823e38);
     var hi = vec3<f32>(-3.402823e38);
     if i < params.num_tris {
-        let b = i * 9u;
-        let c = (vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u])
-            + vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u])
-            + vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u])) / 3.0;
+        let c = tri_centroid(i);
         lo = c;
         hi = c;
     }

@@ -5,6 +5,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/bvh_build.wgsl"
+#include "shared/triangles.wgsl"
 
 @group(0) @binding(0) var<uniform> params: BuildParams;
 @group(0) @binding(1) var<storage, read> positions: array<f32>;
@@ -40,10 +41,7 @@ fn morton_main(
                        unordered(centroid_bounds[2]));
     let hi = vec3<f32>(unordered(centroid_bounds[3]), unordered(centroid_bounds[4]),
                        unordered(centroid_bounds[5]));
-    let b = i * 9u;
-    let c = (vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u])
-        + vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u])
-        + vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u])) / 3.0;
+    let c = tri_centroid(i);
     // A flat axis (extent 0) quantises to 0 instead of dividing by zero.
     let extent = hi - lo;
     let rel = select(vec3<f32>(0.0), (c - lo) / extent, extent > vec3<f32>(0.0));

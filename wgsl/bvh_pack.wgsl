@@ -3,6 +3,8 @@
 // TriAccel with its edges precomputed. Both arrays may be split across two bindings.
 
 #include "shared/dispatch.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/store_node.wgsl"
 #include "shared/bvh_build.wgsl"
 #include "shared/bvh_types.wgsl"
 
@@ -32,11 +34,7 @@ fn hi_of(slot: u32) -> vec3<f32> {
 }
 
 fn store_node(i: u32, nd: BvhNode) {
-    if i < params.node_split {
-        nodes0[i] = nd;
-    } else {
-        nodes1[i - params.node_split] = nd;
-    }
+    store_node_split(i, params.node_split, nd);
 }
 
 @compute @workgroup_size(256)
@@ -75,10 +73,10 @@ fn pack_tris_main(
         return;
     }
     let id = values[j];
-    let b = id * 9u;
-    let v0 = vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u]);
-    let v1 = vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u]);
-    let v2 = vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u]);
+    let v = tri_corners(id);
+    let v0 = v[0];
+    let v1 = v[1];
+    let v2 = v[2];
     let t = TriAccel(v0, id, v1 - v0, 0u, v2 - v0, 0u);
     if j < params.tri_split {
         tris0[j] = t;

@@ -14,6 +14,8 @@
 // and the result is the same on every run (no atomics decide anything).
 
 #include "shared/dispatch.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/store_node.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/ploc_types.wgsl"
 
@@ -51,10 +53,10 @@ fn init_main(
     if j >= params.num_tris {
         return;
     }
-    let b = values[j] * 9u;
-    let v0 = vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u]);
-    let v1 = vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u]);
-    let v2 = vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u]);
+    let v = tri_corners(values[j]);
+    let v0 = v[0];
+    let v1 = v[1];
+    let v2 = v[2];
     clusters_out[j] = Cluster(min(v0, min(v1, v2)), LEAF_BIT | j, max(v0, max(v1, v2)), 0u);
 }
 
@@ -199,11 +201,7 @@ fn scan_sums_main(@builtin(local_invocation_index) lid: u32) {
 }
 
 fn store_node(i: u32, nd: BvhNode) {
-    if i < params.node_split {
-        nodes0[i] = nd;
-    } else {
-        nodes1[i - params.node_split] = nd;
-    }
+    store_node_split(i, params.node_split, nd);
 }
 
 @compute @workgroup_size(256)

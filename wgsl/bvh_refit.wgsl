@@ -8,6 +8,7 @@
 // its sibling stored before that sibling touched the shared counter.
 
 #include "shared/dispatch.wgsl"
+#include "shared/triangles.wgsl"
 #include "shared/bvh_build.wgsl"
 #include "shared/bvh_types.wgsl"
 
@@ -62,10 +63,10 @@ fn refit_main(
     if j >= n {
         return;
     }
-    let b = values[j] * 9u;
-    let v0 = vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u]);
-    let v1 = vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u]);
-    let v2 = vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u]);
+    let v = tri_corners(values[j]);
+    let v0 = v[0];
+    let v1 = v[1];
+    let v2 = v[2];
     store_box(n - 1u + j, min(v0, min(v1, v2)), max(v0, max(v1, v2)));
     if n == 1u {
         return;

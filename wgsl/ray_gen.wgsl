@@ -4,6 +4,7 @@
 //   camera_main: one pinhole primary ray per pixel centre.
 
 #include "shared/dispatch.wgsl"
+#include "shared/triangles.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/rng.wgsl"
 
@@ -43,10 +44,10 @@ fn incoherent_main(
     }
     let i = params.first + local;
     let tri = pcg_hash(params.seed ^ pcg_hash(i)) % params.num_tris;
-    let b = tri * 9u;
-    let v0 = vec3<f32>(positions[b], positions[b + 1u], positions[b + 2u]);
-    let v1 = vec3<f32>(positions[b + 3u], positions[b + 4u], positions[b + 5u]);
-    let v2 = vec3<f32>(positions[b + 6u], positions[b + 7u], positions[b + 8u]);
+    let v = tri_corners(tri);
+    let v0 = v[0];
+    let v1 = v[1];
+    let v2 = v[2];
     // Uniform point on the triangle (Turk's square-root parameterisation).
     let r1 = sqrt(rand01(params.seed, i, 0u));
     let r2 = rand01(params.seed, i, 1u);

@@ -31,25 +31,21 @@ impl Gpu {
         Ok(())
     }
 
-    /// A storage buffer of `bytes` (at least 16, so empty inputs still bind).
+    /// A storage buffer of `bytes` (at least 16, so empty inputs still bind), bound whole,
+    /// so it must fit one binding.
     pub fn storage(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
-        let bytes = bytes.max(16).next_multiple_of(4);
-        self.check_size(label, bytes, true)?;
-        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
-            size: bytes,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_SRC
-                | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        }))
+        self.storage_buffer(label, bytes, true)
     }
 
     /// A storage buffer that may exceed one binding: stages bind it by ranges (batches of
     /// rays, hits). Limited by the device's largest buffer.
     pub fn storage_unbound(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+        self.storage_buffer(label, bytes, false)
+    }
+
+    fn storage_buffer(&self, label: &str, bytes: u64, as_binding: bool) -> Result<wgpu::Buffer> {
         let bytes = bytes.max(16).next_multiple_of(4);
-        self.check_size(label, bytes, false)?;
+        self.check_size(label, bytes, as_binding)?;
         Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes,

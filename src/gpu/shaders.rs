@@ -33,6 +33,10 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/rng.wgsl",
     "shared/bvh_build.wgsl",
     "shared/ploc_types.wgsl",
+    "shared/triangles.wgsl",
+    "shared/store_node.wgsl",
+    "shared/material.wgsl",
+    "shared/site.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
@@ -45,6 +49,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "trace_any.wgsl",
     "hit_surface.wgsl",
     "ray_gen.wgsl",
+    "scan_f32.wgsl",
+    "centroids.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

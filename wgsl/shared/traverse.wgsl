@@ -94,8 +94,34 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
     return 1.0 / dd;
 }
 
-// The closest hit with tmin < t < tmax.
-fn trace_closest(ray: Ray) -> Hit {
+// Test a child of the current node: a box hit either yields a triangle test (leaves) or
+// the child to visit (returned; INVALID when missed or a leaf). Updates `hit`.
+fn visit_child(child: u32, bmin: vec3<f32>, bmax: vec3<f32>, ray: Ray, inv_dir: vec3<f32>,
+               hit: ptr<function, Hit>, t_entry: ptr<function, f32>) -> u32 {
+    *t_entry = F32_MAX;
+    if child == INVALID {
+        return INVALID;
+    }
+    let t = box_entry(bmin, bmax, ray.origin, inv_dir, ray.tmin, (*hit).t);
+    *t_entry = t;
+    if t == F32_MAX {
+        return INVALID;
+    }
+    if (child & LEAF_BIT) == 0u {
+        return child;
+    }
+    let tri = load_tri(child & ~LEAF_BIT);
+    let r = intersect_tri(tri, ray.origin, ray.dir, ray.tmin, (*hit).t);
+    if r.x != F32_MAX {
+        *hit = Hit(r.x, tri.id, r.y, r.z);
+    }
+    return INVALID;
+}
+
+// Ordered traversal: the nearer child first, the farther one on the stack. With `any_hit`
+// it stops at the first hit found (shadow rays); otherwise it returns the closest hit with
+// tmin < t < tmax. Callers pass a constant, so each entry point compiles one variant.
+fn traverse(ray: Ray, any_hit: bool) -> Hit {
     var hit = Hit(ray.tmax, INVALID, 0.0, 0.0);
     if bvh_info.num_tris == 0u {
         return hit;
@@ -106,40 +132,14 @@ fn trace_closest(ray: Ray) -> Hit {
     var node = 0u;
     loop {
         let nd = load_node(node);
-        var next_l = INVALID;
-        var next_r = INVALID;
-        var tl = F32_MAX;
-        var tr = F32_MAX;
-        if nd.left != INVALID {
-            tl = box_entry(nd.lmin, nd.lmax, ray.origin, inv_dir, ray.tmin, hit.t);
-            if tl != F32_MAX {
-                if (nd.left & LEAF_BIT) != 0u {
-                    let tri = load_tri(nd.left & ~LEAF_BIT);
-                    let r = intersect_tri(tri, ray.origin, ray.dir, ray.tmin, hit.t);
-                    if r.x != F32_MAX {
-                        hit = Hit(r.x, tri.id, r.y, r.z);
-                    }
-                } else {
-                    next_l = nd.left;
-                }
-            }
-        }
-        if nd.right != INVALID {
-            tr = box_entry(nd.rmin, nd.rmax, ray.origin, inv_dir, ray.tmin, hit.t);
-            if tr != F32_MAX {
-                if (nd.right & LEAF_BIT) != 0u {
-                    let tri = load_tri(nd.right & ~LEAF_BIT);
-                    let r = intersect_tri(tri, ray.origin, ray.dir, ray.tmin, hit.t);
-                    if r.x != F32_MAX {
-                        hit = Hit(r.x, tri.id, r.y, r.z);
-                    }
-                } else {
-                    next_r = nd.right;
-                }
-            }
+        var tl: f32;
+        var tr: f32;
+        let next_l = visit_child(nd.left, nd.lmin, nd.lmax, ray, inv_dir, &hit, &tl);
+        let next_r = visit_child(nd.right, nd.rmin, nd.rmax, ray, inv_dir, &hit, &tr);
+        if any_hit && hit.tri != INVALID {
+            break;
         }
         if next_l != INVALID && next_r != INVALID {
-            // Visit the nearer child first; the farther one waits on the stack.
             let near_is_left = tl <= tr;
             node = select(next_r, next_l, near_is_left);
             stack[min(sp, STACK_SIZE - 1u)] = select(next_l, next_r, near_is_left);
@@ -159,58 +159,12 @@ fn trace_closest(ray: Ray) -> Hit {
     return hit;
 }
 
+// The closest hit with tmin < t < tmax.
+fn trace_closest(ray: Ray) -> Hit {
+    return traverse(ray, false);
+}
+
 // Whether anything is hit with tmin < t < tmax (shadow rays); stops at the first hit.
 fn trace_any(ray: Ray) -> bool {
-    if bvh_info.num_tris == 0u {
-        return false;
-    }
-    let inv_dir = safe_inverse(ray.dir);
-    var stack: array<u32, STACK_SIZE>;
-    var sp = 0u;
-    var node = 0u;
-    loop {
-        let nd = load_node(node);
-        var next_l = INVALID;
-        var next_r = INVALID;
-        if nd.left != INVALID
-            && box_entry(nd.lmin, nd.lmax, ray.origin, inv_dir, ray.tmin, ray.tmax) != F32_MAX {
-            if (nd.left & LEAF_BIT) != 0u {
-                let r = intersect_tri(load_tri(nd.left & ~LEAF_BIT), ray.origin, ray.dir,
-                                      ray.tmin, ray.tmax);
-                if r.x != F32_MAX {
-                    return true;
-                }
-            } else {
-                next_l = nd.left;
-            }
-        }
-        if nd.right != INVALID
-            && box_entry(nd.rmin, nd.rmax, ray.origin, inv_dir, ray.tmin, ray.tmax) != F32_MAX {
-            if (nd.right & LEAF_BIT) != 0u {
-                let r = intersect_tri(load_tri(nd.right & ~LEAF_BIT), ray.origin, ray.dir,
-                                      ray.tmin, ray.tmax);
-                if r.x != F32_MAX {
-                    return true;
-                }
-            } else {
-                next_r = nd.right;
-            }
-        }
-        if next_l != INVALID && next_r != INVALID {
-            node = next_l;
-            stack[min(sp, STACK_SIZE - 1u)] = next_r;
-            sp = sp + 1u;
-        } else if next_l != INVALID {
-            node = next_l;
-        } else if next_r != INVALID {
-            node = next_r;
-        } else {
-            if sp == 0u {
-                break;
-            }
-            sp = sp - 1u;
-            node = stack[min(sp, STACK_SIZE - 1u)];
-        }
-    }
-    return false;
+    return traverse(ray, true).tri != INVALID;
 }

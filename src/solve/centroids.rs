@@ -1,0 +1,175 @@
+//! Centroid sampling (method.md M3): wgsl/centroids.wgsl and wgsl/scan_f32.wgsl.
+//!
+//! | pass | reads | writes |
+//! |---|---|---|
+//! | centroids.wgsl `areas_main` | positions, material_ids, materials | cdf (face area per triangle) |
+//! | scan_f32.wgsl (3 entry points) | cdf | cdf (cumulative area), block sums |
+//! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites |
+
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu_scene::{GpuMaterials, GpuScene};
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/shared/site.wgsl `Site`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct Site {
+    pub position: [f32; 3],
+    pub tri: u32,
+    pub normal: [f32; 3],
+    pub face: u32,
+    pub albedo: [f32; 3],
+    pub pad0: u32,
+    pub emission: [f32; 3],
+    pub pad1: u32,
+    pub bary: [f32; 2],
+    pub pad2: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<Site>() == 80);
+
+/// Keep in sync with wgsl/centroids.wgsl `CentroidParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct CentroidParams {
+    num_tris: u32,
+    count: u32,
+    seed: u32,
+    pad: u32,
+}
+
+/// Keep in sync with wgsl/scan_f32.wgsl `ScanParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ScanParams {
+    count: u32,
+    num_blocks: u32,
+    pad: [u32; 2],
+}
+
+const SCAN_BLOCK: u32 = 4096;
+
+/// Sites on the GPU.
+pub struct Sites {
+    pub count: u32,
+    pub buffer: wgpu::Buffer,
+}
+
+pub struct CentroidSampler {
+    stage: Arc<Stage>,
+    areas: Kernel,
+    sample: Kernel,
+    scan: Arc<Stage>,
+    scan_blocks: Kernel,
+    scan_sums: Kernel,
+    scan_add: Kernel,
+}
+
+impl CentroidSampler {
+    pub fn new(gpu: &Gpu) -> Result<CentroidSampler> {
+        let stage = Stage::new(gpu, "centroids.wgsl")?;
+        let scan = Stage::new(gpu, "scan_f32.wgsl")?;
+        Ok(CentroidSampler {
+            areas: stage.kernel(gpu, "areas_main"),
+            sample: stage.kernel(gpu, "sample_main"),
+            scan_blocks: scan.kernel(gpu, "blocks_main"),
+            scan_sums: scan.kernel(gpu, "sums_main"),
+            scan_add: scan.kernel(gpu, "add_main"),
+            stage,
+            scan,
+        })
+    }
+
+    /// `count` sites area-uniform over the scene from `seed`; also returns the cumulative
+    /// face-area buffer (tests check the sampling against it).
+    pub fn sample(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+        count: u32,
+        seed: u32,
+    ) -> Result<(Sites, wgpu::Buffer)> {
+        if scene.num_tris == 0 {
+            return Err(Error::Limits(
+                "centroid sampling: the scene has no triangles".into(),
+            ));
+        }
+        let n = scene.num_tris;
+        let cdf = gpu.storage("cumulative face area", n as u64 * 4)?;
+        let num_blocks = n.div_ceil(SCAN_BLOCK);
+        let block_sums = gpu.storage("area block sums", num_blocks as u64 * 4)?;
+        let sites = gpu.storage("sites", count as u64 * std::mem::size_of::<Site>() as u64)?;
+        let params = gpu.uniform(
+            "centroid params",
+            &CentroidParams {
+                num_tris: n,
+                count,
+                seed,
+                pad: 0,
+            },
+        );
+        let scan_params = gpu.uniform(
+            "scan params",
+            &ScanParams {
+                count: n,
+                num_blocks,
+                pad: [0; 2],
+            },
+        );
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("normals", scene.normals.as_entire_binding()),
+                ("material_ids", scene.material_ids.as_entire_binding()),
+                ("materials", mats.materials.as_entire_binding()),
+                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                ("textures", mats.textures.as_entire_binding()),
+                ("texels", mats.texels.as_entire_binding()),
+                ("cdf", cdf.as_entire_binding()),
+                ("sites", sites.as_entire_binding()),
+            ],
+        )?;
+        let sbg = self.scan.bind(
+            gpu,
+            &[
+                ("params", scan_params.as_entire_binding()),
+                ("values", cdf.as_entire_binding()),
+                ("block_sums", block_sums.as_entire_binding()),
+            ],
+        )?;
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("centroids"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("centroids"),
+                timestamp_writes: None,
+            });
+            self.areas
+                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+            self.scan_blocks
+                .dispatch(&mut pass, &sbg, num_blocks, max_dim);
+            self.scan_sums.dispatch(&mut pass, &sbg, 1, max_dim);
+            self.scan_add
+                .dispatch(&mut pass, &sbg, n.div_ceil(256), max_dim);
+            self.sample
+                .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok((
+            Sites {
+                count,
+                buffer: sites,
+            },
+            cdf,
+        ))
+    }
+}

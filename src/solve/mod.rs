@@ -1,0 +1,7 @@
+//! The meshless radiosity solve (method.md M2-M7), stage by stage on the GPU. Each stage
+//! is a compute shader in `wgsl/`; this module records its dispatches.
+//!
+//! Built so far: centroid sampling (M3). Radii, bases, transfer, iteration and render are
+//! the rest of the solve issue.
+
+pub mod centroids;

@@ -1,0 +1,141 @@
+// Material evaluation at a surface point: albedo (base colour factor x base-colour texture x
+// vertex colour) and emitted radiance (emissive factor x strength x emissive texture), the
+// inputs of method.md M1. Textures are sRGB-encoded RGBA8 texels, decoded here after
+// bilinear filtering of the decoded values (glTF's sRGB textures filter in linear space).
+//
+// A stage that includes this file declares, itself: `materials: array<GpuMaterial>`,
+// `material_ids: array<u32>`, `corner_attrs: array<f32>` (24 floats per triangle),
+// `textures: array<GpuTexture>` and `texels: array<u32>`.
+// Keep the structs in sync with src/gpu_scene.rs (`GpuMaterial`, `GpuTexture`).
+
+const NO_TEXTURE: u32 = 0xffffffffu;
+const MATERIAL_DOUBLE_SIDED: u32 = 1u;
+
+struct GpuMaterial {
+    base_color: vec4<f32>,
+    emissive: vec3<f32>,
+    flags: u32,
+    base_texture: u32,
+    emissive_texture: u32,
+    pad0: u32,
+    pad1: u32,
+    // KHR_texture_transform rows (a, b, c) and (d, e, f): uv' = (a u + b v + c, d u + e v + f).
+    base_xf0: vec4<f32>,
+    base_xf1: vec4<f32>,
+    emissive_xf0: vec4<f32>,
+    emissive_xf1: vec4<f32>,
+}
+
+// wrap: bits 0-1 wrap_s, bits 2-3 wrap_t (0 repeat, 1 mirrored repeat, 2 clamp), bit 4 nearest.
+struct GpuTexture {
+    offset: u32,
+    width: u32,
+    height: u32,
+    mode: u32,
+}
+
+// Per-corner attributes: uv_base (2), uv_emissive (2), colour (4) = 8 floats per corner.
+fn corner_attr(tri: u32, corner: u32, k: u32) -> f32 {
+    return corner_attrs[tri * 24u + corner * 8u + k];
+}
+
+fn interp2(tri: u32, k: u32, w: vec3<f32>) -> vec2<f32> {
+    var r = vec2<f32>(0.0);
+    for (var c = 0u; c < 3u; c = c + 1u) {
+        r = r + w[c] * vec2<f32>(corner_attr(tri, c, k), corner_attr(tri, c, k + 1u));
+    }
+    return r;
+}
+
+fn vertex_color(tri: u32, w: vec3<f32>) -> vec4<f32> {
+    var r = vec4<f32>(0.0);
+    for (var c = 0u; c < 3u; c = c + 1u) {
+        r = r + w[c] * vec4<f32>(corner_attr(tri, c, 4u), corner_attr(tri, c, 5u),
+                                 corner_attr(tri, c, 6u), corner_attr(tri, c, 7u));
+    }
+    return r;
+}
+
+fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        return c / 12.92;
+    }
+    return pow((c + 0.055) / 1.055, 2.4);
+}
+
+fn wrap_coord(i: i32, n: i32, mode: u32) -> i32 {
+    if mode == 2u {
+        return clamp(i, 0, n - 1);
+    }
+    if mode == 1u {
+        let period = 2 * n;
+        var m = i % period;
+        if m < 0 {
+            m = m + period;
+        }
+        return select(m, period - 1 - m, m >= n);
+    }
+    var m = i % n;
+    if m < 0 {
+        m = m + n;
+    }
+    return m;
+}
+
+fn texel(t: GpuTexture, x: i32, y: i32) -> vec4<f32> {
+    let xx = wrap_coord(x, i32(t.width), t.mode & 3u);
+    let yy = wrap_coord(y, i32(t.height), (t.mode >> 2u) & 3u);
+    let p = texels[t.offset + u32(yy) * t.width + u32(xx)];
+    let c = unpack4x8unorm(p);
+    return vec4<f32>(srgb_to_linear(c.x), srgb_to_linear(c.y), srgb_to_linear(c.z), c.w);
+}
+
+// Sample texture `index` at uv (glTF: (0, 0) is the top-left of the image).
+fn sample_texture(index: u32, uv: vec2<f32>) -> vec4<f32> {
+    let t = textures[index];
+    if t.width == 0u || t.height == 0u {
+        return vec4<f32>(1.0);
+    }
+    let p = uv * vec2<f32>(f32(t.width), f32(t.height)) - 0.5;
+    // Keep huge coordinates finite and inside i32 (a wrapped texture repeats anyway).
+    let pc = clamp(p, vec2<f32>(-1e7), vec2<f32>(1e7));
+    if (t.mode & 16u) != 0u {
+        let q = vec2<i32>(floor(pc + 0.5));
+        return texel(t, q.x, q.y);
+    }
+    let f = floor(pc);
+    let a = pc - f;
+    let q = vec2<i32>(f);
+    let top = mix(texel(t, q.x, q.y), texel(t, q.x + 1, q.y), a.x);
+    let bottom = mix(texel(t, q.x, q.y + 1), texel(t, q.x + 1, q.y + 1), a.x);
+    return mix(top, bottom, a.y);
+}
+
+fn transform_uv(uv: vec2<f32>, r0: vec4<f32>, r1: vec4<f32>) -> vec2<f32> {
+    return vec2<f32>(dot(r0.xyz, vec3<f32>(uv, 1.0)), dot(r1.xyz, vec3<f32>(uv, 1.0)));
+}
+
+// Linear albedo at barycentrics w of triangle tri.
+fn eval_albedo(tri: u32, w: vec3<f32>) -> vec3<f32> {
+    let m = materials[material_ids[tri]];
+    var c = m.base_color * vertex_color(tri, w);
+    if m.base_texture != NO_TEXTURE {
+        c = c * sample_texture(m.base_texture, transform_uv(interp2(tri, 0u, w), m.base_xf0, m.base_xf1));
+    }
+    return c.xyz;
+}
+
+// Linear emitted radiance L_e at barycentrics w of triangle tri.
+fn eval_emission(tri: u32, w: vec3<f32>) -> vec3<f32> {
+    let m = materials[material_ids[tri]];
+    var e = m.emissive;
+    if m.emissive_texture != NO_TEXTURE && any(e != vec3<f32>(0.0)) {
+        e = e * sample_texture(m.emissive_texture,
+                               transform_uv(interp2(tri, 2u, w), m.emissive_xf0, m.emissive_xf1)).xyz;
+    }
+    return e;
+}
+
+fn is_double_sided(tri: u32) -> bool {
+    return (materials[material_ids[tri]].flags & MATERIAL_DOUBLE_SIDED) != 0u;
+}

@@ -1,0 +1,20 @@
+// A site of the meshless basis (method.md M2, M3): a surface point with its normal and the
+// material there. Keep in sync with src/solve/centroids.rs `Site` (80 bytes).
+struct Site {
+    position: vec3<f32>,
+    // Scene triangle the site lies on.
+    tri: u32,
+    // Unit shading normal of the face the site is on.
+    normal: vec3<f32>,
+    // 0: the triangle's front face, 1: its back face (double-sided materials).
+    face: u32,
+    albedo: vec3<f32>,
+    pad0: u32,
+    // Emitted radiance L_e (E = pi L_e, method.md M1).
+    emission: vec3<f32>,
+    pad1: u32,
+    // Barycentrics (u, v) of corners 1 and 2.
+    bary: vec2<f32>,
+    pad2: u32,
+    pad3: u32,
+}
