@@ -102,15 +102,15 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
     Ok(())
 }
 
-/// A traversal kernel in two variants: for trees in one binding and split across two
-/// (the `BVH_SPLIT` pipeline constant of wgsl/shared/traverse.wgsl).
-struct Traversal {
+/// A kernel of a stage that traverses a BVH (includes wgsl/shared/traverse.wgsl), in two
+/// variants: for trees in one binding and split across two (its `BVH_SPLIT` constant).
+pub struct Traversal {
     whole: (Arc<Stage>, Kernel),
     split: (Arc<Stage>, Kernel),
 }
 
 impl Traversal {
-    fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
+    pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
         let mk = |split: &str| -> Result<(Arc<Stage>, Kernel)> {
             let s = Stage::variant(gpu, file, &[("BVH_SPLIT", split)])?;
             let k = s.kernel(gpu, entry);
@@ -122,7 +122,8 @@ impl Traversal {
         })
     }
 
-    fn for_tree(&self, bvh: &Bvh) -> &(Arc<Stage>, Kernel) {
+    /// The variant for `bvh`, with its stage (for binding).
+    pub fn for_tree(&self, bvh: &Bvh) -> &(Arc<Stage>, Kernel) {
         let i = bvh.info;
         if i.node_split < i.num_nodes || i.tri_split < i.num_tris {
             &self.split

@@ -82,11 +82,11 @@ fn sites_are_area_uniform_over_faces() {
     }
     let mut chi2 = 0.0;
     let mut faces = 0;
-    for t in 0..tris {
-        for f in 0..if ds(t) { 2 } else { 1 } {
-            let expected = n_sites as f64 * area(&s, t) / acc;
+    for (t, c) in counts.iter().enumerate() {
+        let expected = n_sites as f64 * area(&s, t) / acc;
+        for &observed in &c[..if ds(t) { 2 } else { 1 }] {
             if expected > 0.0 {
-                chi2 += (counts[t][f] as f64 - expected).powi(2) / expected;
+                chi2 += (observed as f64 - expected).powi(2) / expected;
                 faces += 1;
             }
         }
@@ -169,12 +169,11 @@ fn cpu_sample(t: &gpurad::scene::Texture, uv: Vec2) -> Vec4 {
     let (fx, fy) = (p[0].floor(), p[1].floor());
     let (ax, ay) = (p[0] - fx, p[1] - fy);
     let (x, y) = (fx as i64, fy as i64);
-    let mut out = [0.0; 4];
-    for k in 0..4 {
+    let out: [f64; 4] = std::array::from_fn(|k| {
         let top = texel(x, y)[k] * (1.0 - ax) + texel(x + 1, y)[k] * ax;
         let bottom = texel(x, y + 1)[k] * (1.0 - ax) + texel(x + 1, y + 1)[k] * ax;
-        out[k] = top * (1.0 - ay) + bottom * ay;
-    }
+        top * (1.0 - ay) + bottom * ay
+    });
     Vec4::new(out[0] as f32, out[1] as f32, out[2] as f32, out[3] as f32)
 }
 

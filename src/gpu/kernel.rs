@@ -17,13 +17,15 @@ pub struct Stage {
     pipeline_layout: wgpu::PipelineLayout,
 }
 
-/// Stages compiled without wgpu's runtime bounds checks and loop bounding: the ray
+/// Stages compiled without wgpu's runtime bounds checks and loop bounding: the BVH
 /// traversal kernels, where the checks cost about half the throughput on lavapipe. Their
 /// indices are safe by construction: node and leaf references come from the BVH builder
 /// (whose trees `BvhHost::validate` checks in tests, on degenerate inputs too), the stack
-/// index is clamped in wgsl/shared/traverse.wgsl, and ray indices are guarded by
-/// arrayLength. Every other stage keeps the checks.
-const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl"];
+/// index is clamped in wgsl/shared/traverse.wgsl, ray and site indices are guarded by
+/// arrayLength or the count, leaf ids of a site tree index the sites it was built from, and
+/// the radius lists are indexed below a neighbour count clamped to their length. Every
+/// other stage keeps the checks.
+const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl", "radii.wgsl"];
 
 impl Stage {
     pub fn new(gpu: &Gpu, name: &'static str) -> Result<Arc<Stage>> {

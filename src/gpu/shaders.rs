@@ -51,6 +51,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "ray_gen.wgsl",
     "scan_f32.wgsl",
     "centroids.wgsl",
+    "site_points.wgsl",
+    "radii.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

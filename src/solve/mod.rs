@@ -5,3 +5,4 @@
 //! the rest of the solve issue.
 
 pub mod centroids;
+pub mod radii;

@@ -1,0 +1,132 @@
+//! Nominal radii (method.md M3): the distance from each site to its m-th nearest other
+//! site, in site distance (alpha) and Euclidean distance (alpha-dot), by a k-nearest search
+//! over a BVH of the sites built with the scene's builder (wgsl/site_points.wgsl, then
+//! `BvhBuilder`, then wgsl/radii.wgsl).
+
+use super::centroids::Sites;
+use crate::bvh::{BuildOptions, Bvh, BvhBuilder};
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::trace::Traversal;
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// The largest `--neighbors` (keep in sync with wgsl/radii.wgsl MAX_NEIGHBORS).
+pub const MAX_NEIGHBORS: u32 = 32;
+
+/// Keep in sync with wgsl/radii.wgsl `RadiiParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct RadiiParams {
+    count: u32,
+    neighbors: u32,
+    pad: [u32; 2],
+}
+
+/// Radii on the GPU: (alpha, alpha-dot) per site as `[f32; 2]`; f32::MAX where fewer than
+/// m other sites are at a finite site distance.
+pub struct Radii {
+    pub buffer: wgpu::Buffer,
+    /// The BVH over the sites (leaf ids are site indices).
+    pub site_tree: Bvh,
+}
+
+pub struct RadiusFinder {
+    points: (Arc<Stage>, Kernel),
+    radii: Traversal,
+}
+
+impl RadiusFinder {
+    pub fn new(gpu: &Gpu) -> Result<RadiusFinder> {
+        let points = Stage::new(gpu, "site_points.wgsl")?;
+        Ok(RadiusFinder {
+            points: (points.clone(), points.kernel(gpu, "points_main")),
+            radii: Traversal::new(gpu, "radii.wgsl", "radii_main")?,
+        })
+    }
+
+    /// The radii of every site with `neighbors` = m (1..=MAX_NEIGHBORS, and fewer than the
+    /// number of sites).
+    pub fn compute(
+        &self,
+        gpu: &Gpu,
+        builder: &BvhBuilder,
+        sites: &Sites,
+        neighbors: u32,
+    ) -> Result<Radii> {
+        if neighbors == 0 || neighbors > MAX_NEIGHBORS {
+            return Err(Error::Limits(format!(
+                "--neighbors {neighbors}: must be 1 to {MAX_NEIGHBORS}"
+            )));
+        }
+        if neighbors >= sites.count {
+            return Err(Error::Limits(format!(
+                "--neighbors {neighbors}: must be less than the number of centroids ({})",
+                sites.count
+            )));
+        }
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let n = sites.count;
+        let points = gpu.storage("site points", n as u64 * 36)?;
+        let bg = self.points.0.bind(
+            gpu,
+            &[
+                ("sites", sites.buffer.as_entire_binding()),
+                ("points", points.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("site points"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.points
+                .1
+                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        let site_tree = builder.build(gpu, &points, n, &BuildOptions::default_preset())?;
+
+        let radii = gpu.storage("radii", n as u64 * 8)?;
+        let params = gpu.uniform(
+            "radii params",
+            &RadiiParams {
+                count: n,
+                neighbors,
+                pad: [0; 2],
+            },
+        );
+        let (stage, kernel) = self.radii.for_tree(&site_tree);
+        let [a, b, c, d, e] = site_tree.bindings();
+        let bg = stage.bind(
+            gpu,
+            &[
+                a,
+                b,
+                c,
+                d,
+                e,
+                ("params", params.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("radii", radii.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("radii"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            kernel.dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(Radii {
+            buffer: radii,
+            site_tree,
+        })
+    }
+}

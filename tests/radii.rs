@@ -1,0 +1,132 @@
+//! Nominal radii (method.md M3) on lavapipe against a brute-force k-nearest search in f64:
+//! the m-th nearest distance in site distance and in Euclidean distance, and exactly m
+//! other centroids strictly inside each radius.
+
+mod common;
+
+use common::gpu;
+use gpurad::bvh::BvhBuilder;
+use gpurad::gpu_scene::{GpuMaterials, GpuScene};
+use gpurad::scene::Material;
+use gpurad::solve::centroids::{CentroidSampler, Site};
+use gpurad::solve::radii::RadiusFinder;
+
+fn site_distance2(a: &Site, b: &Site) -> f64 {
+    let e: f64 = (0..3)
+        .map(|k| (a.position[k] as f64 - b.position[k] as f64).powi(2))
+        .sum();
+    let c: f64 = (0..3)
+        .map(|k| a.normal[k] as f64 * b.normal[k] as f64)
+        .sum();
+    if c > 0.0 { e / (c * c) } else { f64::INFINITY }
+}
+
+fn euclid2(a: &Site, b: &Site) -> f64 {
+    (0..3)
+        .map(|k| (a.position[k] as f64 - b.position[k] as f64).powi(2))
+        .sum()
+}
+
+fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32) {
+    let g = gpu();
+    let gs = GpuScene::upload(g, scene).unwrap();
+    let mats = GpuMaterials::upload(g, scene).unwrap();
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 9)
+        .unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let radii = RadiusFinder::new(g)
+        .unwrap()
+        .compute(g, &builder, &sites, m)
+        .unwrap();
+    let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+    let got: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+    let mut ties = 0;
+    for (i, s) in host.iter().enumerate() {
+        let mut sd: Vec<f64> = Vec::new();
+        let mut eu: Vec<f64> = Vec::new();
+        for (j, o) in host.iter().enumerate() {
+            if i != j {
+                sd.push(site_distance2(s, o));
+                eu.push(euclid2(s, o));
+            }
+        }
+        sd.sort_by(f64::total_cmp);
+        eu.sort_by(f64::total_cmp);
+        let (alpha, alpha_dot) = (sd[m as usize - 1].sqrt(), eu[m as usize - 1].sqrt());
+        let [ga, gd] = got[i];
+        assert!(
+            (gd as f64 - alpha_dot).abs() <= 1e-5 * alpha_dot.max(1e-6),
+            "{name} site {i}: alpha-dot {gd} vs {alpha_dot}"
+        );
+        if alpha.is_infinite() {
+            assert_eq!(ga, f32::MAX, "{name} site {i}: alpha {ga} vs none");
+        } else {
+            assert!(
+                (ga as f64 - alpha).abs() <= 1e-5 * alpha.max(1e-6),
+                "{name} site {i}: alpha {ga} vs {alpha}"
+            );
+        }
+        // Exactly m other centroids strictly inside alpha-dot (the m-th lies on it), unless
+        // the m-th and (m+1)-th distances tie.
+        let inside = eu
+            .iter()
+            .filter(|&&d| d.sqrt() < gd as f64 * (1.0 - 1e-6))
+            .count();
+        if eu[m as usize] - eu[m as usize - 1] > 1e-9 * eu[m as usize] {
+            assert_eq!(
+                inside,
+                m as usize - 1,
+                "{name} site {i}: {inside} strictly inside, the m-th on the radius"
+            );
+        } else {
+            ties += 1;
+        }
+    }
+    eprintln!("{name}: {n} sites, m = {m}: radii match brute force ({ties} ties)");
+}
+
+#[test]
+fn radii_match_brute_force_k_nearest() {
+    let mut room = gpurad::synth::room_with_spheres(10.0, 2, 12, 7);
+    room.materials.push(Material {
+        name: "two-sided".into(),
+        double_sided: true,
+        ..Default::default()
+    });
+    for (i, m) in room.material_ids.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            *m = 2;
+        }
+    }
+    check("room", &room, 3000, 10);
+    check("room m=1", &room, 500, 1);
+    check("room m=32", &room, 800, 32);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let sd =
+        gpurad::scene::load(&root.join("scenes/sphere_disk.gltf"), &Default::default()).unwrap();
+    check("sphere_disk", &sd, 2000, 10);
+}
+
+#[test]
+fn neighbours_out_of_range_are_refused() {
+    let g = gpu();
+    let scene = gpurad::synth::room_with_spheres(10.0, 1, 6, 4);
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, 20, 1)
+        .unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let finder = RadiusFinder::new(g).unwrap();
+    for m in [0, 20, 33] {
+        let e = finder
+            .compute(g, &builder, &sites, m)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("--neighbors"), "{e}");
+    }
+}
