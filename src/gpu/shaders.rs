@@ -37,6 +37,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/store_node.wgsl",
     "shared/material.wgsl",
     "shared/site.wgsl",
+    "shared/lights.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
@@ -53,6 +54,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "centroids.wgsl",
     "site_points.wgsl",
     "radii.wgsl",
+    "emission.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -5,4 +5,5 @@
 //! the rest of the solve issue.
 
 pub mod centroids;
+pub mod emission;
 pub mod radii;

@@ -1,0 +1,187 @@
+//! The emission vector (method.md M5) on lavapipe: the sphere-disk scene's direct term
+//! beta mu max(0, sin zeta) on the sphere and beta mu / 0 on the disk outside / inside the
+//! sphere's shadow (method.md M8), emitters' pi L_e, and point and spot lights against a
+//! CPU twin with brute-force shadow rays.
+
+mod common;
+
+use common::{brute_closest, gpu};
+use gpurad::bvh::{BuildOptions, BvhBuilder};
+use gpurad::gpu_scene::{GpuMaterials, GpuScene, flatten};
+use gpurad::scene::{LightKind, Scene};
+use gpurad::solve::centroids::{CentroidSampler, Site};
+use gpurad::solve::emission::{EmissionStage, gpu_lights};
+
+fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let g = gpu();
+    let gs = GpuScene::upload(g, scene).unwrap();
+    let mats = GpuMaterials::upload(g, scene).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 21)
+        .unwrap();
+    let ev = EmissionStage::new(g)
+        .unwrap()
+        .compute(g, &bvh, &gs, &gpu_lights(scene), &sites)
+        .unwrap();
+    (
+        g.read(&sites.buffer, n as usize).unwrap(),
+        g.read(&ev.epsilon, n as usize).unwrap(),
+        g.read(&ev.direct_irradiance, n as usize).unwrap(),
+    )
+}
+
+fn load(name: &str) -> Scene {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    gpurad::scene::load(&root.join("scenes").join(name), &Default::default()).unwrap()
+}
+
+#[test]
+fn sphere_disk_direct_term_is_beta_mu_sin_zeta() {
+    let (sites, eps, _) = run(&load("sphere_disk.gltf"), 6000);
+    let bm = 0.9 * 0.9;
+    let (mut on_sphere, mut lit_disk, mut shadow_disk) = (0, 0, 0);
+    let mut worst = 0.0f64;
+    for (s, e) in sites.iter().zip(&eps) {
+        let p = s.position.map(|x| x as f64);
+        let r = (p[0] * p[0] + (p[1] - 20.0).powi(2) + p[2] * p[2]).sqrt();
+        let expected = if (r - 5.0).abs() < 0.05 {
+            on_sphere += 1;
+            // Latitude from the position on the sphere (zeta = 90 deg at the top).
+            bm * ((p[1] - 20.0) / r).max(0.0)
+        } else {
+            assert!(
+                p[1].abs() < 1e-4,
+                "site neither on the sphere nor the disk: {p:?}"
+            );
+            let u = (p[0] * p[0] + p[2] * p[2]).sqrt();
+            if (u - 5.0).abs() < 0.15 {
+                continue; // the shadow edge of the tessellated sphere
+            }
+            if u > 5.0 {
+                lit_disk += 1;
+                bm
+            } else {
+                shadow_disk += 1;
+                0.0
+            }
+        };
+        for (k, &ek) in e.iter().take(3).enumerate() {
+            let err = (ek as f64 - expected).abs();
+            worst = worst.max(err);
+            assert!(
+                err < 0.01,
+                "site {p:?} channel {k}: epsilon {ek} vs beta mu sin zeta = {expected}"
+            );
+        }
+    }
+    eprintln!(
+        "sphere {on_sphere}, lit disk {lit_disk}, shadowed disk {shadow_disk} sites; worst |error| {worst:.2e}"
+    );
+    assert!(on_sphere > 50 && lit_disk > 1000 && shadow_disk > 10);
+}
+
+#[test]
+fn emitters_give_pi_times_their_radiance() {
+    let scene = load("cornell_box.gltf");
+    let (sites, eps, direct) = run(&scene, 4000);
+    let mut emitters = 0;
+    for ((s, e), d) in sites.iter().zip(&eps).zip(&direct) {
+        assert_eq!(d[..3], [0.0; 3], "no punctual lights in the Cornell box");
+        let m = &scene.materials[scene.material_ids[s.tri as usize] as usize];
+        let expected = m.emissive * std::f32::consts::PI;
+        for k in 0..3 {
+            assert!(
+                (e[k] - expected[k]).abs() <= 1e-4 * (1.0 + expected[k]),
+                "epsilon {e:?} vs {expected}"
+            );
+        }
+        emitters += (m.emissive.x > 0.0) as usize;
+    }
+    assert!(emitters > 0);
+}
+
+#[test]
+fn point_and_spot_lights_match_a_cpu_twin_with_brute_force_shadows() {
+    let scene = load("textured_room.gltf");
+    assert!(
+        scene
+            .lights
+            .iter()
+            .any(|l| matches!(l.kind, LightKind::Spot { .. }))
+    );
+    assert!(scene.lights.iter().any(|l| l.kind == LightKind::Point));
+    let (sites, _, direct) = run(&scene, 1500);
+    let positions = flatten(&scene.positions);
+    let mut lit = 0;
+    for (s, d) in sites.iter().zip(&direct) {
+        let p = glam::Vec3::from(s.position).as_dvec3();
+        let n = glam::Vec3::from(s.normal).as_dvec3();
+        let t = s.tri as usize;
+        let mut ng = (scene.positions[3 * t + 1] - scene.positions[3 * t])
+            .cross(scene.positions[3 * t + 2] - scene.positions[3 * t])
+            .normalize()
+            .as_dvec3();
+        if s.face == 1 {
+            ng = -ng;
+        }
+        let mut expected = glam::DVec3::ZERO;
+        for l in &scene.lights {
+            let v = l.position.as_dvec3() - p;
+            let dist = v.length();
+            let dir = v / dist;
+            let cosine = n.dot(dir);
+            if cosine <= 0.0 || ng.dot(dir) <= 0.0 {
+                continue;
+            }
+            let mut e = (l.color * l.intensity).as_dvec3() / (dist * dist);
+            if let Some(range) = l.range {
+                let w = (1.0 - (dist / range as f64).powi(4)).clamp(0.0, 1.0);
+                e *= w * w;
+            }
+            if let LightKind::Spot {
+                inner_cone_angle,
+                outer_cone_angle,
+            } = l.kind
+            {
+                let cd = l.direction.as_dvec3().normalize().dot(-dir);
+                let (ci, co) = (
+                    (inner_cone_angle as f64).cos(),
+                    (outer_cone_angle as f64).cos(),
+                );
+                let x = ((cd - co) / (ci - co).max(1e-4)).clamp(0.0, 1.0);
+                e *= x * x;
+            }
+            // Visibility: brute force from just off the face to just short of the light.
+            let o = p + ng * 1e-4;
+            if brute_closest(
+                &positions,
+                o.to_array(),
+                dir.to_array(),
+                0.0,
+                dist * (1.0 - 1e-4),
+            )
+            .is_none()
+            {
+                expected += e * cosine;
+            }
+        }
+        let got = glam::Vec3::new(d[0], d[1], d[2]).as_dvec3();
+        let err = (got - expected).abs().max_element();
+        assert!(
+            err <= 1e-3 * (1.0 + expected.max_element()),
+            "site {p:?}: direct irradiance {got} vs {expected}"
+        );
+        lit += (expected.max_element() > 0.0) as usize;
+    }
+    assert!(lit > 100, "too few lit sites ({lit})");
+}

@@ -1,0 +1,61 @@
+// The emission vector (method.md M5; src/solve/emission.rs): epsilon_i = E_i + rho_i *
+// (direct irradiance at site i from the punctual lights), with E = pi L_e and one shadow
+// ray per light (any-hit, from a self-intersection-free origin on the site's face).
+
+#include "shared/dispatch.wgsl"
+#include "shared/traverse.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/site.wgsl"
+#include "shared/lights.wgsl"
+
+const PI: f32 = 3.141592653589793;
+
+// Keep in sync with src/solve/emission.rs `EmissionParams`.
+struct EmissionParams {
+    count: u32,
+    num_lights: u32,
+    pad0: u32,
+    pad1: u32,
+}
+
+@group(0) @binding(5) var<uniform> params: EmissionParams;
+@group(0) @binding(6) var<storage, read> positions: array<f32>;
+@group(0) @binding(7) var<storage, read> sites: array<Site>;
+@group(0) @binding(8) var<storage, read> lights: array<GpuLight>;
+// Per site: (epsilon.rgb, 0) and the direct irradiance (rgb, 0) on its own.
+@group(0) @binding(9) var<storage, read_write> epsilon: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read_write> direct_irradiance: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn emission_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.count {
+        return;
+    }
+    let s = sites[i];
+    let v = tri_corners(s.tri);
+    var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
+    if s.face == 1u {
+        ng = -ng;
+    }
+    let origin = offset_ray_origin(s.position, ng);
+    var irradiance = vec3<f32>(0.0);
+    for (var k = 0u; k < params.num_lights; k = k + 1u) {
+        let ls = sample_light(lights[k], s.position);
+        let cosine = dot(s.normal, ls.dir);
+        // Light from behind the face (shading or geometric normal) does not reach it.
+        if cosine <= 0.0 || dot(ng, ls.dir) <= 0.0 || all(ls.irradiance == vec3<f32>(0.0)) {
+            continue;
+        }
+        let shadow = Ray(origin, 0.0, ls.dir, ls.dist * (1.0 - 1e-5));
+        if !trace_any(shadow) {
+            irradiance = irradiance + ls.irradiance * cosine;
+        }
+    }
+    direct_irradiance[i] = vec4<f32>(irradiance, 0.0);
+    epsilon[i] = vec4<f32>(PI * s.emission + s.albedo * irradiance, 0.0);
+}
