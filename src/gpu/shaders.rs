@@ -38,6 +38,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/material.wgsl",
     "shared/site.wgsl",
     "shared/lights.wgsl",
+    "shared/basis.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
@@ -55,6 +56,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "site_points.wgsl",
     "radii.wgsl",
     "emission.wgsl",
+    "support_boxes.wgsl",
+    "basis_eval.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

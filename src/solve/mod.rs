@@ -4,6 +4,7 @@
 //! Built so far: centroid sampling (M3). Radii, bases, transfer, iteration and render are
 //! the rest of the solve issue.
 
+pub mod bases;
 pub mod centroids;
 pub mod emission;
 pub mod radii;

@@ -1,0 +1,191 @@
+//! The three bases (method.md M4) and their evaluation at arbitrary surface points through a
+//! BVH over element supports (M6): wgsl/support_boxes.wgsl, the scene's `BvhBuilder`, and
+//! wgsl/basis_eval.wgsl. phi_S is global by definition: it visits every element.
+
+use super::centroids::Sites;
+use super::radii::Radii;
+use crate::Result;
+use crate::bvh::{BuildOptions, Bvh, BvhBuilder};
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::trace::Traversal;
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep the numbering in sync with wgsl/shared/basis.wgsl.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Basis {
+    /// phi_L: spline of Euclidean distance times the normal factor, normalised.
+    Lehtinen = 0,
+    /// phi_G: Gaussian of the site distance, not normalised.
+    Gaussian = 1,
+    /// phi_S: inverse-square site distance, normalised, global.
+    Shepard = 2,
+}
+
+/// Keep in sync with wgsl/support_boxes.wgsl `SupportParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct SupportParams {
+    count: u32,
+    basis: u32,
+    max_radius: f32,
+    pad: u32,
+}
+
+/// Keep in sync with wgsl/basis_eval.wgsl `EvalParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct EvalParams {
+    num_queries: u32,
+    num_elements: u32,
+    basis: u32,
+    capacity: u32,
+}
+
+/// The values of the basis at a batch of points: `capacity` (element, phi) slots per query
+/// (phi as f32 bits) and the number of elements with phi > 0 (0: a coverage gap; more than
+/// `capacity`: the list was cut).
+pub struct BasisValues {
+    pub capacity: u32,
+    pub entries: wgpu::Buffer,
+    pub counts: wgpu::Buffer,
+}
+
+pub struct BasisEvaluator {
+    supports: (Arc<Stage>, Kernel),
+    eval: Traversal,
+}
+
+impl BasisEvaluator {
+    pub fn new(gpu: &Gpu) -> Result<BasisEvaluator> {
+        let s = Stage::new(gpu, "support_boxes.wgsl")?;
+        Ok(BasisEvaluator {
+            supports: (s.clone(), s.kernel(gpu, "supports_main")),
+            eval: Traversal::new(gpu, "basis_eval.wgsl", "eval_main")?,
+        })
+    }
+
+    /// The BVH over the elements' supports for `basis` (an empty tree for phi_S, which
+    /// needs none). `max_radius` caps a support (the scene's diagonal).
+    pub fn support_tree(
+        &self,
+        gpu: &Gpu,
+        builder: &BvhBuilder,
+        sites: &Sites,
+        radii: &Radii,
+        basis: Basis,
+        max_radius: f32,
+    ) -> Result<Bvh> {
+        let opts = BuildOptions::default_preset();
+        if basis == Basis::Shepard {
+            let empty = gpu.storage("no supports", 36)?;
+            return builder.build(gpu, &empty, 0, &opts);
+        }
+        let n = sites.count;
+        let boxes = gpu.storage("support boxes", n as u64 * 36)?;
+        let params = gpu.uniform(
+            "support params",
+            &SupportParams {
+                count: n,
+                basis: basis as u32,
+                max_radius,
+                pad: 0,
+            },
+        );
+        let bg = self.supports.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("radii", radii.buffer.as_entire_binding()),
+                ("boxes", boxes.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("supports"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.supports.1.dispatch(
+                &mut pass,
+                &bg,
+                n.div_ceil(256),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.queue.submit([enc.finish()]);
+        builder.build(gpu, &boxes, n, &opts)
+    }
+
+    /// Evaluate `basis` at `num_queries` points (`queries`: the Site layout, position and
+    /// normal used), keeping up to `capacity` elements per point.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the evaluation's inputs, named apart"
+    )]
+    pub fn evaluate(
+        &self,
+        gpu: &Gpu,
+        basis: Basis,
+        tree: &Bvh,
+        sites: &Sites,
+        radii: &Radii,
+        queries: &wgpu::Buffer,
+        num_queries: u32,
+        capacity: u32,
+    ) -> Result<BasisValues> {
+        let capacity = capacity.max(1);
+        let entries = gpu.storage("basis entries", num_queries as u64 * capacity as u64 * 8)?;
+        let counts = gpu.storage("basis counts", num_queries as u64 * 4)?;
+        let params = gpu.uniform(
+            "basis eval params",
+            &EvalParams {
+                num_queries,
+                num_elements: sites.count,
+                basis: basis as u32,
+                capacity,
+            },
+        );
+        let (stage, kernel) = self.eval.for_tree(tree);
+        let [a, b, c, d, e] = tree.bindings();
+        let bg = stage.bind(
+            gpu,
+            &[
+                a,
+                b,
+                c,
+                d,
+                e,
+                ("params", params.as_entire_binding()),
+                ("elements", sites.buffer.as_entire_binding()),
+                ("radii", radii.buffer.as_entire_binding()),
+                ("queries", queries.as_entire_binding()),
+                ("entries", entries.as_entire_binding()),
+                ("counts", counts.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("basis eval"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            kernel.dispatch(
+                &mut pass,
+                &bg,
+                num_queries.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(BasisValues {
+            capacity,
+            entries,
+            counts,
+        })
+    }
+}

@@ -1,0 +1,220 @@
+//! The bases (method.md M4) evaluated on lavapipe at arbitrary surface points through the
+//! BVH over supports (M6), against the direct formulas in f64 over every element; phi_L
+//! and phi_S are partitions of unity, phi_S interpolates at its centroids.
+
+mod common;
+
+use common::gpu;
+use gpurad::bvh::BvhBuilder;
+use gpurad::gpu_scene::{GpuMaterials, GpuScene};
+use gpurad::scene::Scene;
+use gpurad::solve::bases::{Basis, BasisEvaluator};
+use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
+use gpurad::solve::radii::{Radii, RadiusFinder};
+
+struct Fixture {
+    sites: Sites,
+    radii: Radii,
+    host_sites: Vec<Site>,
+    host_radii: Vec<[f32; 2]>,
+    queries: Sites,
+    host_queries: Vec<Site>,
+    diag: f32,
+    builder: BvhBuilder,
+}
+
+fn fixture(scene: &Scene, n: u32, nq: u32, queries_are_sites: bool) -> Fixture {
+    let g = gpu();
+    let gs = GpuScene::upload(g, scene).unwrap();
+    let mats = GpuMaterials::upload(g, scene).unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let (sites, _) = sampler.sample(g, &gs, &mats, n, 31).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let radii = RadiusFinder::new(g)
+        .unwrap()
+        .compute(g, &builder, &sites, 10)
+        .unwrap();
+    let (queries, _) = if queries_are_sites {
+        sampler.sample(g, &gs, &mats, n, 31).unwrap()
+    } else {
+        sampler.sample(g, &gs, &mats, nq, 77).unwrap()
+    };
+    let (lo, hi) = scene.bounds();
+    Fixture {
+        host_sites: g.read(&sites.buffer, n as usize).unwrap(),
+        host_radii: g.read(&radii.buffer, n as usize).unwrap(),
+        host_queries: g.read(&queries.buffer, queries.count as usize).unwrap(),
+        sites,
+        radii,
+        queries,
+        diag: (hi - lo).length(),
+        builder,
+    }
+}
+
+/// The direct formula: phi_k(q) for every element, in f64 (method.md M4).
+fn reference(basis: Basis, f: &Fixture, q: &Site) -> Vec<f64> {
+    let p = glam::Vec3::from(q.position).as_dvec3();
+    let n = glam::Vec3::from(q.normal).as_dvec3();
+    let mut w: Vec<f64> = f
+        .host_sites
+        .iter()
+        .zip(&f.host_radii)
+        .map(|(s, r)| {
+            let pk = glam::Vec3::from(s.position).as_dvec3();
+            let nk = glam::Vec3::from(s.normal).as_dvec3();
+            let d = (p - pk).length();
+            let c = n.dot(nk);
+            let sd = if c > 0.0 { d / c } else { f64::INFINITY };
+            match basis {
+                Basis::Lehtinen => {
+                    let r = d / r[1] as f64;
+                    if r < 1.0 {
+                        (2.0 * r * r * r - 3.0 * r * r + 1.0) * c.max(0.0)
+                    } else {
+                        0.0
+                    }
+                }
+                Basis::Gaussian => {
+                    let r = sd / r[0] as f64;
+                    if r <= 4.0 { (-0.5 * r * r).exp() } else { 0.0 }
+                }
+                Basis::Shepard => {
+                    if sd == 0.0 {
+                        f64::INFINITY
+                    } else if sd.is_finite() {
+                        1.0 / (sd * sd)
+                    } else {
+                        0.0
+                    }
+                }
+            }
+        })
+        .collect();
+    if let Some(k) = w.iter().position(|x| x.is_infinite()) {
+        return (0..w.len())
+            .map(|j| if j == k { 1.0 } else { 0.0 })
+            .collect();
+    }
+    if basis != Basis::Gaussian {
+        let s: f64 = w.iter().sum();
+        if s > 0.0 {
+            w.iter_mut().for_each(|x| *x /= s);
+        }
+    }
+    w
+}
+
+/// GPU values per query as (element, phi), and the counts.
+fn evaluate(basis: Basis, f: &Fixture, capacity: u32) -> (Vec<Vec<(usize, f64)>>, Vec<u32>) {
+    let g = gpu();
+    let ev = BasisEvaluator::new(g).unwrap();
+    let tree = ev
+        .support_tree(g, &f.builder, &f.sites, &f.radii, basis, f.diag)
+        .unwrap();
+    let v = ev
+        .evaluate(
+            g,
+            basis,
+            &tree,
+            &f.sites,
+            &f.radii,
+            &f.queries.buffer,
+            f.queries.count,
+            capacity,
+        )
+        .unwrap();
+    let nq = f.queries.count as usize;
+    let entries: Vec<[u32; 2]> = g.read(&v.entries, nq * capacity as usize).unwrap();
+    let counts: Vec<u32> = g.read(&v.counts, nq).unwrap();
+    let lists = (0..nq)
+        .map(|q| {
+            let c = counts[q].min(capacity) as usize;
+            entries[q * capacity as usize..q * capacity as usize + c]
+                .iter()
+                .map(|e| (e[0] as usize, f32::from_bits(e[1]) as f64))
+                .collect()
+        })
+        .collect();
+    (lists, counts)
+}
+
+fn compare(name: &str, basis: Basis, f: &Fixture, capacity: u32) -> (usize, Vec<f64>) {
+    let (lists, counts) = evaluate(basis, f, capacity);
+    let mut gaps = 0;
+    let mut sums = Vec::new();
+    for (qi, q) in f.host_queries.iter().enumerate() {
+        assert!(
+            counts[qi] <= capacity,
+            "{name} query {qi}: {} elements, capacity {capacity}",
+            counts[qi]
+        );
+        let r = reference(basis, f, q);
+        let mut got = vec![0.0f64; r.len()];
+        for &(k, phi) in &lists[qi] {
+            got[k] = phi;
+        }
+        for (k, (&a, &b)) in got.iter().zip(&r).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-4 * (1.0 + b.abs()),
+                "{name} query {qi} element {k}: GPU {a} vs formula {b}"
+            );
+        }
+        if counts[qi] == 0 {
+            gaps += 1;
+        } else {
+            sums.push(got.iter().sum());
+        }
+    }
+    (gaps, sums)
+}
+
+fn room() -> Scene {
+    gpurad::synth::room_with_spheres(10.0, 2, 12, 7)
+}
+
+#[test]
+fn lehtinen_matches_the_formula_and_is_a_partition_of_unity() {
+    let f = fixture(&room(), 2000, 1500, false);
+    let (gaps, sums) = compare("phi_L", Basis::Lehtinen, &f, 64);
+    for s in &sums {
+        assert!((s - 1.0).abs() < 1e-5, "phi_L sums to {s}");
+    }
+    eprintln!(
+        "phi_L: {} queries, {gaps} coverage gaps",
+        f.host_queries.len()
+    );
+    assert!(
+        gaps * 20 < f.host_queries.len(),
+        "too many coverage gaps: {gaps}"
+    );
+}
+
+#[test]
+fn gaussian_matches_the_formula() {
+    let f = fixture(&room(), 1200, 600, false);
+    let (gaps, _) = compare("phi_G", Basis::Gaussian, &f, 1200);
+    assert!(gaps < 10, "phi_G: {gaps} gaps");
+}
+
+#[test]
+fn shepard_is_a_partition_of_unity_and_interpolates() {
+    let f = fixture(&room(), 600, 400, false);
+    let (gaps, sums) = compare("phi_S", Basis::Shepard, &f, 600);
+    assert_eq!(gaps, 0, "phi_S is global");
+    for s in &sums {
+        assert!((s - 1.0).abs() < 1e-5, "phi_S sums to {s}");
+    }
+    // At its own centroids phi_S is 1 for that element and 0 for every other.
+    let at_sites = fixture(&room(), 300, 0, true);
+    let (lists, _) = evaluate(Basis::Shepard, &at_sites, 300);
+    for (i, l) in lists.iter().enumerate() {
+        for &(k, phi) in l {
+            assert_eq!(
+                phi,
+                if k == i { 1.0 } else { 0.0 },
+                "phi_S at centroid {i}, element {k}"
+            );
+        }
+    }
+}
