@@ -58,6 +58,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "emission.wgsl",
     "support_boxes.wgsl",
     "basis_eval.wgsl",
+    "transfer_pairwise.wgsl",
+    "jacobi.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -7,4 +7,6 @@
 pub mod bases;
 pub mod centroids;
 pub mod emission;
+pub mod jacobi;
 pub mod radii;
+pub mod transfer;

@@ -1,0 +1,163 @@
+//! The Jacobi / Neumann iteration lambda <- epsilon + R lambda (method.md M5):
+//! wgsl/jacobi.wgsl over the bands of the dense transfer matrix, from lambda = epsilon,
+//! until the largest relative change is below the tolerance or the iteration limit.
+
+use super::centroids::Sites;
+use super::emission::EmissionVector;
+use super::transfer::DenseTransfer;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{self, Stage};
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/jacobi.wgsl `JacobiParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct JacobiParams {
+    count: u32,
+    first_row: u32,
+    rows: u32,
+    kernel_scale: f32,
+}
+
+/// method.md M1: the physical transfer rho/pi, or the paper's rho/(2 pi).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum TransportKernel {
+    Physical,
+    Paper,
+}
+
+impl TransportKernel {
+    pub fn scale(self) -> f32 {
+        match self {
+            TransportKernel::Physical => 1.0,
+            TransportKernel::Paper => 0.5,
+        }
+    }
+}
+
+/// The result: lambda per element (`[f32; 4]`, rgb), with how it got there.
+pub struct Solution {
+    pub lambda: wgpu::Buffer,
+    pub iterations: u32,
+    /// Largest relative change in the last iteration.
+    pub relative_change: f32,
+    /// Largest |epsilon + R lambda - lambda| over elements and channels, from the last
+    /// iteration (lambda' - lambda = epsilon + R lambda - lambda).
+    pub residual: f32,
+}
+
+/// Iterations between convergence checks (each check reads back one value per workgroup).
+const CHECK_EVERY: u32 = 4;
+
+pub struct Jacobi {
+    stage: Arc<Stage>,
+    kernel: kernel::Kernel,
+}
+
+impl Jacobi {
+    pub fn new(gpu: &Gpu) -> Result<Jacobi> {
+        let stage = Stage::new(gpu, "jacobi.wgsl")?;
+        Ok(Jacobi {
+            kernel: stage.kernel(gpu, "jacobi_main"),
+            stage,
+        })
+    }
+
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the iteration's inputs, named apart"
+    )]
+    pub fn solve(
+        &self,
+        gpu: &Gpu,
+        sites: &Sites,
+        transfer: &DenseTransfer,
+        emission: &EmissionVector,
+        kernel: TransportKernel,
+        tolerance: f32,
+        max_iterations: u32,
+    ) -> Result<Solution> {
+        let n = sites.count;
+        let groups_total = n.div_ceil(64);
+        let lambda = [
+            gpu.storage("lambda a", n as u64 * 16)?,
+            gpu.storage("lambda b", n as u64 * 16)?,
+        ];
+        let changes = gpu.storage("iteration changes", groups_total as u64 * 8)?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&emission.epsilon, 0, &lambda[0], 0, n as u64 * 16);
+        gpu.queue.submit([enc.finish()]);
+        // Bind groups per band and direction: [from a, from b].
+        let mut groups: [Vec<(wgpu::BindGroup, u32)>; 2] = [Vec::new(), Vec::new()];
+        for (dir, g) in groups.iter_mut().enumerate() {
+            for band in &transfer.bands {
+                let params = gpu.uniform(
+                    "jacobi params",
+                    &JacobiParams {
+                        count: n,
+                        first_row: band.first_row,
+                        rows: band.rows,
+                        kernel_scale: kernel.scale(),
+                    },
+                );
+                let bg = self.stage.bind(
+                    gpu,
+                    &[
+                        ("params", params.as_entire_binding()),
+                        ("sites", sites.buffer.as_entire_binding()),
+                        ("g", band.buffer.as_entire_binding()),
+                        ("epsilon", emission.epsilon.as_entire_binding()),
+                        ("lambda_in", lambda[dir].as_entire_binding()),
+                        ("lambda_out", lambda[1 - dir].as_entire_binding()),
+                        ("changes", changes.as_entire_binding()),
+                    ],
+                )?;
+                g.push((bg, band.rows.div_ceil(64)));
+            }
+        }
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let mut from = 0usize;
+        let mut done = 0u32;
+        loop {
+            let batch = CHECK_EVERY.min(max_iterations.saturating_sub(done)).max(1);
+            let mut enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("jacobi"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for _ in 0..batch {
+                    for (bg, g) in &groups[from] {
+                        self.kernel.dispatch(&mut pass, bg, *g, max_dim);
+                    }
+                    from = 1 - from;
+                }
+            }
+            gpu.queue.submit([enc.finish()]);
+            done += batch;
+            let ch: Vec<[f32; 2]> = gpu.read(&changes, groups_total as usize)?;
+            let rel = ch.iter().map(|c| c[0]).fold(0.0f32, f32::max);
+            let abs = ch.iter().map(|c| c[1]).fold(0.0f32, f32::max);
+            if !rel.is_finite() || !abs.is_finite() {
+                return Err(Error::Gpu(format!(
+                    "the iteration diverged after {done} iterations: the transfer's row sums exceed 1 \
+                     (an albedo at or above 1, or overlapping unnormalised elements such as phi_G \
+                     in a closed scene)"
+                )));
+            }
+            if rel < tolerance || done >= max_iterations {
+                let [a, b] = lambda;
+                let result = if from == 0 { a } else { b };
+                return Ok(Solution {
+                    lambda: result,
+                    iterations: done,
+                    relative_change: rel,
+                    residual: abs,
+                });
+            }
+        }
+    }
+}

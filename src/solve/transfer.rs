@@ -1,0 +1,154 @@
+//! The transfer matrix (method.md M5). The pairwise estimator (wgsl/transfer_pairwise.wgsl)
+//! is built here: a dense scalar matrix G (R = rho_i G_ij), stored as bands of rows, each
+//! band one buffer within the storage-binding limit. The gather estimator is still to come.
+
+use super::bases::Basis;
+use super::centroids::Sites;
+use super::radii::Radii;
+use crate::bvh::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu_scene::GpuScene;
+use crate::trace::Traversal;
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+
+/// Keep in sync with wgsl/transfer_pairwise.wgsl `PairwiseParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct PairwiseParams {
+    count: u32,
+    first_row: u32,
+    rows: u32,
+    basis: u32,
+    neighbors: u32,
+    max_radius: f32,
+    pad: [u32; 2],
+}
+
+/// Rows `first_row .. first_row + rows` of the dense matrix, row-major.
+pub struct Band {
+    pub first_row: u32,
+    pub rows: u32,
+    pub buffer: wgpu::Buffer,
+}
+
+/// The pairwise estimator's matrix G, as bands of rows.
+pub struct DenseTransfer {
+    pub count: u32,
+    pub bands: Vec<Band>,
+}
+
+impl DenseTransfer {
+    /// Row `i` .. as stored (tests).
+    pub fn download(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(self.count as usize * self.count as usize);
+        for b in &self.bands {
+            out.extend(gpu.read::<f32>(&b.buffer, b.rows as usize * self.count as usize)?);
+        }
+        Ok(out)
+    }
+}
+
+pub struct PairwiseTransfer {
+    kernel: Traversal,
+}
+
+impl PairwiseTransfer {
+    pub fn new(gpu: &Gpu) -> Result<PairwiseTransfer> {
+        Ok(PairwiseTransfer {
+            kernel: Traversal::new(gpu, "transfer_pairwise.wgsl", "pairwise_main")?,
+        })
+    }
+
+    /// Record and submit G for every pair of `sites` (n^2 visibility rays through `bvh`).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the estimator's inputs, named apart"
+    )]
+    pub fn build(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        sites: &Sites,
+        radii: &Radii,
+        basis: Basis,
+        neighbors: u32,
+        max_radius: f32,
+    ) -> Result<DenseTransfer> {
+        let n = sites.count;
+        let row_bytes = n as u64 * 4;
+        // Rows per band: what one binding holds, in multiples of 64 (the iteration's
+        // workgroup), and few enough that one dispatch stays short.
+        let fit = (gpu.max_binding_bytes() / row_bytes.max(1)) / 64 * 64;
+        let per_band = fit
+            .min((1u64 << 22) / n.max(1) as u64 / 64 * 64)
+            .max(64)
+            .min(n.next_multiple_of(64) as u64) as u32;
+        if fit == 0 {
+            return Err(Error::Limits(format!(
+                "pairwise transfer: a band of 64 rows of {n} elements needs {:.1} MiB, the adapter allows {:.1} MiB per binding; use --transfer gather",
+                (64 * row_bytes) as f64 / 1048576.0,
+                gpu.max_binding_bytes() as f64 / 1048576.0
+            )));
+        }
+        let (stage, kernel) = self.kernel.for_tree(bvh);
+        let mut bands = Vec::new();
+        let mut first = 0u32;
+        while first < n {
+            let rows = per_band.min(n - first);
+            let buffer = gpu.storage("pairwise transfer band", rows as u64 * row_bytes)?;
+            let params = gpu.uniform(
+                "pairwise params",
+                &PairwiseParams {
+                    count: n,
+                    first_row: first,
+                    rows,
+                    basis: basis as u32,
+                    neighbors,
+                    max_radius,
+                    pad: [0; 2],
+                },
+            );
+            let [a, b, c, d, e] = bvh.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("positions", scene.positions.as_entire_binding()),
+                    ("sites", sites.buffer.as_entire_binding()),
+                    ("radii", radii.buffer.as_entire_binding()),
+                    ("g", buffer.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("pairwise transfer"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                let groups = (rows as u64 * n as u64).div_ceil(64) as u32;
+                kernel.dispatch(
+                    &mut pass,
+                    &bg,
+                    groups,
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+            gpu.queue.submit([enc.finish()]);
+            bands.push(Band {
+                first_row: first,
+                rows,
+                buffer,
+            });
+            first += rows;
+        }
+        Ok(DenseTransfer { count: n, bands })
+    }
+}

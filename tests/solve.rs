@@ -1,0 +1,315 @@
+//! The pairwise transfer matrix and the Jacobi iteration (method.md M5) on lavapipe: G
+//! against its formula with brute-force visibility, the iteration against a dense LU solve
+//! of the same system, and a closed white furnace box.
+
+mod common;
+
+use common::{brute_closest, gpu};
+use gpurad::bvh::{BuildOptions, Bvh, BvhBuilder};
+use gpurad::gpu_scene::{GpuMaterials, GpuScene, flatten};
+use gpurad::scene::{Material, Scene};
+use gpurad::solve::bases::Basis;
+use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
+use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
+use gpurad::solve::jacobi::{Jacobi, TransportKernel};
+use gpurad::solve::radii::{Radii, RadiusFinder};
+use gpurad::solve::transfer::{DenseTransfer, PairwiseTransfer};
+
+struct Run {
+    sites: Sites,
+    radii: Radii,
+    host_sites: Vec<Site>,
+    host_radii: Vec<[f32; 2]>,
+    emission: EmissionVector,
+    transfer: DenseTransfer,
+    #[allow(dead_code, reason = "kept alive for the GPU work that uses it")]
+    bvh: Bvh,
+}
+
+const M: u32 = 10;
+
+fn run(scene: &Scene, n: u32, basis: Basis) -> Run {
+    let g = gpu();
+    let gs = GpuScene::upload(g, scene).unwrap();
+    let mats = GpuMaterials::upload(g, scene).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let bvh = builder
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 3)
+        .unwrap();
+    let radii = RadiusFinder::new(g)
+        .unwrap()
+        .compute(g, &builder, &sites, M)
+        .unwrap();
+    let emission = EmissionStage::new(g)
+        .unwrap()
+        .compute(g, &bvh, &gs, &gpu_lights(scene), &sites)
+        .unwrap();
+    let (lo, hi) = scene.bounds();
+    let transfer = PairwiseTransfer::new(g)
+        .unwrap()
+        .build(g, &bvh, &gs, &sites, &radii, basis, M, (hi - lo).length())
+        .unwrap();
+    Run {
+        host_sites: g.read(&sites.buffer, n as usize).unwrap(),
+        host_radii: g.read(&radii.buffer, n as usize).unwrap(),
+        sites,
+        radii,
+        emission,
+        transfer,
+        bvh,
+    }
+}
+
+fn face_normal(scene: &Scene, s: &Site) -> glam::DVec3 {
+    let t = s.tri as usize;
+    let p = |k: usize| scene.positions[3 * t + k].as_dvec3();
+    let n = (p(1) - p(0)).cross(p(2) - p(0)).normalize();
+    if s.face == 1 { -n } else { n }
+}
+
+#[test]
+fn pairwise_matrix_matches_its_formula_with_brute_force_visibility() {
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let n = 300u32;
+    let r = run(&scene, n, Basis::Lehtinen);
+    let g = r.transfer.download(gpu()).unwrap();
+    let positions = flatten(&scene.positions);
+    let mut visible = 0;
+    let mut disagree = 0;
+    for i in 0..n as usize {
+        for j in 0..n as usize {
+            let got = g[i * n as usize + j] as f64;
+            let (si, sj) = (&r.host_sites[i], &r.host_sites[j]);
+            let pi = glam::Vec3::from(si.position).as_dvec3();
+            let pj = glam::Vec3::from(sj.position).as_dvec3();
+            let v = pj - pi;
+            let d = v.length();
+            let dir = v / d;
+            let ci = glam::Vec3::from(si.normal).as_dvec3().dot(dir);
+            let cj = -glam::Vec3::from(sj.normal).as_dvec3().dot(dir);
+            let (ni, nj) = (face_normal(&scene, si), face_normal(&scene, sj));
+            let faces = i != j && ci > 0.0 && cj > 0.0 && ni.dot(dir) > 0.0 && nj.dot(dir) < 0.0;
+            let w = std::f64::consts::PI * (r.host_radii[j][1] as f64).powi(2) / M as f64;
+            let formula = w * ci * cj / (std::f64::consts::PI * d * d + w);
+            let o = pi + ni * 1e-4;
+            let t = pj + nj * 1e-4;
+            let seen = faces
+                && brute_closest(
+                    &positions,
+                    o.to_array(),
+                    (t - o).normalize().to_array(),
+                    0.0,
+                    (t - o).length() * (1.0 - 1e-6),
+                )
+                .is_none();
+            let expected = if seen { formula } else { 0.0 };
+            if seen {
+                visible += 1;
+            }
+            if (got - expected).abs() > 1e-4 * (1.0 + expected) {
+                disagree += 1;
+                assert!(
+                    got == 0.0 || expected == 0.0,
+                    "G[{i}][{j}] = {got}, formula {expected}"
+                );
+            }
+        }
+    }
+    eprintln!(
+        "pairwise G: {} pairs, {visible} visible, {disagree} visibility disagreements",
+        n * n
+    );
+    // Only rays grazing a block's edge may disagree on visibility between f32 and f64.
+    assert!(
+        disagree * 1000 < (n * n) as usize,
+        "{disagree} disagreements"
+    );
+    assert!(visible > (n * n / 4) as usize);
+}
+
+/// Dense LU solve (partial pivoting, f64) of (I - k diag(rho) G) lambda = epsilon per channel.
+fn lu_solve(g: &[f32], rho: &[[f32; 3]], eps: &[[f32; 4]], k: f64) -> Vec<[f64; 3]> {
+    let n = rho.len();
+    let mut out = vec![[0.0; 3]; n];
+    for c in 0..3 {
+        let mut a = vec![0.0f64; n * n];
+        let mut b: Vec<f64> = eps.iter().map(|e| e[c] as f64).collect();
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] =
+                    if i == j { 1.0 } else { 0.0 } - k * rho[i][c] as f64 * g[i * n + j] as f64;
+            }
+        }
+        for col in 0..n {
+            let p = (col..n)
+                .max_by(|&x, &y| a[x * n + col].abs().total_cmp(&a[y * n + col].abs()))
+                .unwrap();
+            if p != col {
+                for j in 0..n {
+                    a.swap(col * n + j, p * n + j);
+                }
+                b.swap(col, p);
+            }
+            for row in col + 1..n {
+                let f = a[row * n + col] / a[col * n + col];
+                for j in col..n {
+                    a[row * n + j] -= f * a[col * n + j];
+                }
+                b[row] -= f * b[col];
+            }
+        }
+        for row in (0..n).rev() {
+            let s: f64 = (row + 1..n).map(|j| a[row * n + j] * b[j]).sum();
+            b[row] = (b[row] - s) / a[row * n + row];
+        }
+        for i in 0..n {
+            out[i][c] = b[i];
+        }
+    }
+    out
+}
+
+#[test]
+fn jacobi_equals_a_dense_lu_solve() {
+    // A closed room lit by a point and a spot light: every site has a direct term or
+    // gets light by interreflection.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    // phi_G is left out: with the paper's weights (2 pi alpha^2 for overlapping, unnormalised
+    // elements) its row sums exceed 1 in a closed room and the iteration diverges (below).
+    for (basis, kernel) in [
+        (Basis::Lehtinen, TransportKernel::Physical),
+        (Basis::Shepard, TransportKernel::Paper),
+    ] {
+        let r = run(&scene, 400, basis);
+        let sol = Jacobi::new(gp)
+            .unwrap()
+            .solve(gp, &r.sites, &r.transfer, &r.emission, kernel, 1e-7, 1000)
+            .unwrap();
+        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
+        let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
+        let g = r.transfer.download(gp).unwrap();
+        let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
+        let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
+        let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+        let worst = lambda
+            .iter()
+            .zip(&exact)
+            .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{basis:?}/{kernel:?}: {} iterations, residual {:.2e}, worst |Jacobi - LU| {worst:.2e} of peak {peak:.3}",
+            sol.iterations, sol.residual
+        );
+        assert!(peak > 0.1, "the test scene must be lit (peak {peak})");
+        assert!(sol.iterations > 4, "interreflection must take iterations");
+        assert!(worst <= 1e-4 * peak, "Jacobi differs from LU by {worst}");
+        assert!(sol.relative_change < 1e-7 || sol.iterations == 1000);
+        let _ = &r.radii;
+    }
+}
+
+#[test]
+fn a_diverging_iteration_is_an_error_not_an_image_of_nan() {
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let r = run(&scene, 400, Basis::Gaussian);
+    let e = Jacobi::new(gp)
+        .unwrap()
+        .solve(
+            gp,
+            &r.sites,
+            &r.transfer,
+            &r.emission,
+            TransportKernel::Physical,
+            1e-7,
+            100_000,
+        )
+        .err()
+        .expect("diverges");
+    assert!(e.to_string().contains("diverged"), "{e}");
+}
+
+#[test]
+fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
+    // A closed box, albedo 0.5, every surface emitting radiance 1: B = pi / (1 - 0.5).
+    let mut room = gpurad::synth::room_with_spheres(4.0, 1, 3, 3);
+    room.positions.truncate(36);
+    room.normals.truncate(36);
+    room.uv_base.truncate(36);
+    room.uv_emissive.truncate(36);
+    room.colors.truncate(36);
+    room.material_ids = vec![0; 12];
+    room.materials = vec![Material {
+        base_color: glam::Vec4::new(0.5, 0.5, 0.5, 1.0),
+        emissive: glam::Vec3::ONE,
+        ..Default::default()
+    }];
+    let gp = gpu();
+    let r = run(&room, 1500, Basis::Lehtinen);
+    let sol = Jacobi::new(gp)
+        .unwrap()
+        .solve(
+            gp,
+            &r.sites,
+            &r.transfer,
+            &r.emission,
+            TransportKernel::Physical,
+            1e-6,
+            500,
+        )
+        .unwrap();
+    let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 1500).unwrap();
+    let b = 2.0 * std::f64::consts::PI;
+    let wsum: f64 = r
+        .host_radii
+        .iter()
+        .map(|x| std::f64::consts::PI * (x[1] as f64).powi(2) / M as f64)
+        .sum();
+    eprintln!(
+        "sum of element weights {wsum:.2}, surface area {:.2}",
+        6.0 * 16.0
+    );
+    let mean = lambda.iter().map(|l| l[0] as f64).sum::<f64>() / lambda.len() as f64;
+    let worst = lambda
+        .iter()
+        .map(|l| (l[0] as f64 / b - 1.0).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "white furnace: mean lambda / (E / (1 - rho)) = {:.4}, worst element {worst:.3}, {} iterations",
+        mean / b,
+        sol.iterations
+    );
+    // The pairwise point-source estimator under-counts transfer: the paper's element weights
+    // pi alpha-dot^2 / m sum to 0.968 of the surface here, and the regularised point-source
+    // form factor is low for close, non-facing pairs (elements along the box's edges come
+    // out 35% low). Measured: mean 0.933 at n = 1500, m = 10. This checks the estimator
+    // stays in that band (never above the exact value); accurate furnace results are the
+    // gather estimator's job.
+    assert!(mean / b > 0.9 && mean / b < 1.005, "mean {mean} vs {b}");
+    assert!(
+        wsum / 96.0 > 0.95 && wsum / 96.0 < 1.05,
+        "element weights {wsum} vs area 96"
+    );
+}

@@ -1,0 +1,98 @@
+// The pairwise transfer estimator (method.md M5; src/solve/transfer.rs), the seed paper's:
+// element j as a point source of weight w_j at p_j, one visibility ray per pair, with the
+// disk form-factor regularisation of Wallace et al. 1989:
+//   G_ij = w_j cos_i cos_j V(p_i, p_j) / (pi d^2 + w_j),    R_ij = rho_i G_ij.
+// The albedo is applied by the iteration (wgsl/jacobi.wgsl), so one scalar matrix serves
+// all three channels. Rows are stored densely, a band of rows per dispatch (`first_row`),
+// so the matrix can span several buffers within the binding limit.
+
+#include "shared/dispatch.wgsl"
+#include "shared/traverse.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/site.wgsl"
+#include "shared/basis.wgsl"
+
+// Keep in sync with src/solve/transfer.rs `PairwiseParams`.
+struct PairwiseParams {
+    count: u32,
+    first_row: u32,
+    rows: u32,
+    basis: u32,
+    // m: the centroids inside a nominal radius.
+    neighbors: u32,
+    // Cap on a radius (an element with no neighbour at finite site distance).
+    max_radius: f32,
+    pad0: u32,
+    pad1: u32,
+}
+
+@group(0) @binding(5) var<uniform> params: PairwiseParams;
+@group(0) @binding(6) var<storage, read> positions: array<f32>;
+@group(0) @binding(7) var<storage, read> sites: array<Site>;
+// (alpha, alpha-dot) per element (wgsl/radii.wgsl).
+@group(0) @binding(8) var<storage, read> radii: array<vec2<f32>>;
+// rows x count, row-major, for rows first_row .. first_row + rows.
+@group(0) @binding(9) var<storage, read_write> g: array<f32>;
+
+const PI: f32 = 3.141592653589793;
+
+// w_j, the integral of phi_j over the surface (method.md M5): pi alpha^2 / m for the
+// partitions of unity (alpha-dot for phi_L, alpha for phi_S) and 2 pi alpha^2 for phi_G,
+// the integral of G(r / alpha) over the plane.
+fn element_weight(j: u32) -> f32 {
+    let r = min(radii[j], vec2<f32>(params.max_radius));
+    if params.basis == BASIS_LEHTINEN {
+        return PI * r.y * r.y / f32(params.neighbors);
+    }
+    if params.basis == BASIS_SHEPARD {
+        return PI * r.x * r.x / f32(params.neighbors);
+    }
+    return 2.0 * PI * r.x * r.x;
+}
+
+fn face_normal(s: Site) -> vec3<f32> {
+    let v = tri_corners(s.tri);
+    let n = normalize(cross(v[1] - v[0], v[2] - v[0]));
+    return select(n, -n, s.face == 1u);
+}
+
+@compute @workgroup_size(64)
+fn pairwise_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let idx = linear_workgroup(wid, nwg) * 64u + lid;
+    let n = params.count;
+    if idx >= params.rows * n {
+        return;
+    }
+    let i = params.first_row + idx / n;
+    let j = idx % n;
+    if i == j {
+        g[idx] = 0.0;
+        return;
+    }
+    let si = sites[i];
+    let sj = sites[j];
+    let v = sj.position - si.position;
+    let d2 = dot(v, v);
+    let d = sqrt(d2);
+    let dir = v / max(d, 1e-30);
+    let ci = dot(si.normal, dir);
+    let cj = -dot(sj.normal, dir);
+    let ngi = face_normal(si);
+    let ngj = face_normal(sj);
+    // Both faces must see each other (shading and geometric normals).
+    if d == 0.0 || ci <= 0.0 || cj <= 0.0 || dot(ngi, dir) <= 0.0 || dot(ngj, dir) >= 0.0 {
+        g[idx] = 0.0;
+        return;
+    }
+    let o = offset_ray_origin(si.position, ngi);
+    let target_point = offset_ray_origin(sj.position, ngj);
+    let span = target_point - o;
+    let len = length(span);
+    let visible = !trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
+    let w = element_weight(j);
+    g[idx] = select(0.0, w * ci * cj / (PI * d2 + w), visible);
+}
