@@ -10,13 +10,105 @@ use std::path::PathBuf;
 #[command(
     name = "gpurad",
     version,
-    about = "Meshless finite-element radiosity on the GPU"
+    about = "Meshless finite-element radiosity on the GPU",
+    long_about = "Meshless finite-element radiosity on the GPU.\n\n\
+                  `gpurad SCENE --out IMAGE` solves the scene's diffuse global illumination \
+                  and renders it (.png tonemapped, .exr linear radiance); the subcommands \
+                  inspect scenes and adapters and run benchmarks.",
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
 )]
 struct Cli {
     #[command(flatten)]
     global: Global,
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    #[command(flatten)]
+    render: RenderArgs,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    /// glTF 2.0 scene (.gltf or .glb) to solve and render.
+    #[arg(value_name = "SCENE", required = true)]
+    scene: Option<PathBuf>,
+    /// Output image: .png (exposure, filmic tonemap, sRGB) or .exr (linear radiance B/pi).
+    #[arg(long, value_name = "FILE", required = true)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    load: LoadArgs,
+    /// Number of centroids (basis elements), sampled area-uniformly. The pairwise transfer
+    /// estimator stores n^2 entries and casts n^2 visibility rays.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(2..=16384))]
+    centroids: u32,
+    /// m: the radius of an element reaches its m-th nearest other centroid.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=32))]
+    neighbors: u32,
+    /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
+    #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
+    basis: BasisArg,
+    /// Transport kernel: physical (rho/pi) or the seed paper's (rho/(2 pi)).
+    #[arg(long, value_enum, default_value_t = KernelArg::Physical)]
+    kernel: KernelArg,
+    /// Stop iterating when the largest relative change falls below this.
+    #[arg(long, default_value_t = 1e-4, value_parser = parse_tolerance)]
+    tolerance: f32,
+    /// Stop iterating after this many iterations at most.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    max_iterations: u32,
+    /// Seed of the centroid sampling and pixel jitter.
+    #[arg(long, default_value_t = 1)]
+    seed: u32,
+    /// Image width in pixels.
+    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    width: u32,
+    /// Image height in pixels (default: from the camera's aspect ratio, else 3:4 of the width).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    height: Option<u32>,
+    /// Jittered samples per pixel.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    spp: u32,
+    /// Camera of the scene to render (default: the first; a scene without one gets an
+    /// automatic camera that frames its bounds).
+    #[arg(long, value_name = "N")]
+    camera: Option<usize>,
+    /// Exposure multiplier for PNG output (default: automatic, log-average luminance to 0.18).
+    #[arg(long, value_parser = parse_exposure)]
+    exposure: Option<f32>,
+    /// Write per-stage times and counts as JSON.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+}
+
+fn parse_tolerance(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && v > 0.0 && v < 1.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is outside (0, 1)"))
+    }
+}
+
+fn parse_exposure(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && v > 0.0 && v <= 1e6 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is outside (0, 1e6]"))
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BasisArg {
+    Lehtinen,
+    Gaussian,
+    Shepard,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum KernelArg {
+    Physical,
+    Paper,
 }
 
 #[derive(Args)]
@@ -165,7 +257,10 @@ fn open_gpu(g: &Global) -> Result<Gpu> {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    match cli.command {
+    let Some(command) = cli.command else {
+        return render(&cli.global, &cli.render);
+    };
+    match command {
         Command::Adapters { json } => {
             let adapters = gpu::enumerate_adapters(cli.global.backend.into());
             let list: Vec<_> = adapters
@@ -312,4 +407,134 @@ mod tests {
         use clap::CommandFactory;
         super::Cli::command().debug_assert();
     }
+}
+
+fn render(g: &Global, a: &RenderArgs) -> Result<()> {
+    use gpurad::solve::bases::Basis;
+    use gpurad::solve::jacobi::TransportKernel;
+    use gpurad::solve::pipeline::{SolveOptions, solve_and_render};
+    let (Some(path), Some(out)) = (&a.scene, &a.out) else {
+        bail!("give a scene and --out FILE (see gpurad --help)");
+    };
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let exr = match ext.as_deref() {
+        Some("png") => false,
+        Some("exr") => true,
+        _ => bail!(
+            "--out {}: the file name must end in .png or .exr",
+            out.display()
+        ),
+    };
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.is_dir()
+    {
+        bail!(
+            "--out {}: folder {} does not exist",
+            out.display(),
+            dir.display()
+        );
+    }
+    if let (Ok(a), Ok(b)) = (std::fs::canonicalize(path), std::fs::canonicalize(out))
+        && a == b
+    {
+        bail!(
+            "--out {}: that is the input scene; gpurad never overwrites its input",
+            out.display()
+        );
+    }
+    let scene = scene::load(path, &a.load.options())?;
+    let cam = match a.camera {
+        Some(i) => scene
+            .cameras
+            .get(i)
+            .map(gpurad::trace::Pinhole::from_camera)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--camera {i}: {} has {} camera(s)",
+                    path.display(),
+                    scene.cameras.len()
+                )
+            })?,
+        None => match scene.cameras.first() {
+            Some(c) => gpurad::trace::Pinhole::from_camera(c),
+            None => {
+                log::warn!(
+                    "{} has no camera: using an automatic camera that frames its bounds",
+                    path.display()
+                );
+                let (lo, hi) = scene.bounds();
+                gpurad::trace::Pinhole::framing(lo, hi, 0.8)
+            }
+        },
+    };
+    let aspect = a
+        .camera
+        .or(if scene.cameras.is_empty() {
+            None
+        } else {
+            Some(0)
+        })
+        .and_then(|i| scene.cameras.get(i))
+        .and_then(|c| match c.projection {
+            gpurad::scene::Projection::Perspective { aspect_ratio, .. } => aspect_ratio,
+            gpurad::scene::Projection::Orthographic { xmag, ymag, .. } => Some(xmag / ymag),
+        })
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .unwrap_or(4.0 / 3.0);
+    let height = a
+        .height
+        .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192));
+    let gpu = open_gpu(g)?;
+    let opts = SolveOptions {
+        centroids: a.centroids,
+        neighbors: a.neighbors,
+        basis: match a.basis {
+            BasisArg::Lehtinen => Basis::Lehtinen,
+            BasisArg::Gaussian => Basis::Gaussian,
+            BasisArg::Shepard => Basis::Shepard,
+        },
+        kernel: match a.kernel {
+            KernelArg::Physical => TransportKernel::Physical,
+            KernelArg::Paper => TransportKernel::Paper,
+        },
+        tolerance: a.tolerance,
+        max_iterations: a.max_iterations,
+        seed: a.seed,
+        width: a.width,
+        height,
+        spp: a.spp,
+    };
+    let (image, stats) = solve_and_render(&gpu, &scene, &cam, &opts)?;
+    if !g.quiet {
+        eprintln!(
+            "gpurad: {} triangles, {} centroids, {} iterations (relative change {:.1e}), {} coverage-gap pixels",
+            stats.triangles,
+            stats.centroids,
+            stats.iterations,
+            stats.relative_change,
+            stats.coverage_gap_pixels
+        );
+    }
+    if exr {
+        gpurad::output::write_exr(out, image.width, image.height, &image.radiance)?;
+    } else {
+        let exposure = a
+            .exposure
+            .unwrap_or_else(|| gpurad::output::auto_exposure(&image.radiance));
+        gpurad::output::write_png(
+            out,
+            image.width,
+            image.height,
+            &image.radiance,
+            exposure,
+            &image.gap_fraction,
+        )?;
+    }
+    if let Some(p) = &a.stats {
+        gpurad::output::write_atomic(p, serde_json::to_string_pretty(&stats)?.as_bytes())?;
+    }
+    Ok(())
 }

@@ -34,3 +34,81 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     }
     Ok(())
 }
+
+/// Write linear radiance as OpenEXR (RGB f32), atomically.
+pub fn write_exr(path: &Path, width: u32, height: u32, radiance: &[[f32; 3]]) -> Result<()> {
+    let err = |m: String| Error::Output {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let data: Vec<f32> = radiance.iter().flatten().copied().collect();
+    let img = image::Rgb32FImage::from_raw(width, height, data)
+        .ok_or_else(|| err("image size does not match its pixels".into()))?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    image::DynamicImage::ImageRgb32F(img)
+        .write_to(&mut bytes, image::ImageFormat::OpenExr)
+        .map_err(|e| err(e.to_string()))?;
+    write_atomic(path, &bytes.into_inner())
+}
+
+/// Luminance of linear Rec. 709 RGB.
+fn luminance(c: [f32; 3]) -> f32 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+}
+
+/// Automatic exposure: scale the log-average luminance of the lit pixels to 0.18 (Reinhard
+/// et al. 2002's key value).
+pub fn auto_exposure(radiance: &[[f32; 3]]) -> f32 {
+    let lit: Vec<f32> = radiance
+        .iter()
+        .map(|&c| luminance(c))
+        .filter(|&l| l > 0.0)
+        .collect();
+    if lit.is_empty() {
+        return 1.0;
+    }
+    let log_avg = (lit.iter().map(|l| (l + 1e-6).ln()).sum::<f32>() / lit.len() as f32).exp();
+    0.18 / log_avg
+}
+
+/// A filmic curve (Narkowicz's ACES fit), then sRGB encoding, to 8 bits.
+fn tonemap(x: f32) -> u8 {
+    let (a, b, c, d, e) = (2.51, 0.03, 2.43, 0.59, 0.14);
+    let y = ((x * (a * x + b)) / (x * (c * x + d) + e)).clamp(0.0, 1.0);
+    let s = if y <= 0.0031308 {
+        12.92 * y
+    } else {
+        1.055 * y.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// Write radiance as a tonemapped sRGB PNG, atomically; pixels flagged in `gaps` (coverage
+/// gaps) are magenta.
+pub fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    radiance: &[[f32; 3]],
+    exposure: f32,
+    gaps: &[f32],
+) -> Result<()> {
+    let err = |m: String| Error::Output {
+        path: path.to_path_buf(),
+        message: m,
+    };
+    let mut rgb = Vec::with_capacity(radiance.len() * 3);
+    for (i, c) in radiance.iter().enumerate() {
+        if gaps.get(i).is_some_and(|&g| g > 0.0) {
+            rgb.extend([255, 0, 255]);
+        } else {
+            rgb.extend(c.map(|v| tonemap(v * exposure)));
+        }
+    }
+    let img = image::RgbImage::from_raw(width, height, rgb)
+        .ok_or_else(|| err("image size does not match its pixels".into()))?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| err(e.to_string()))?;
+    write_atomic(path, &bytes.into_inner())
+}

@@ -57,8 +57,8 @@ struct RayGenParams {
     num_tris: u32,
     width: u32,
     height: u32,
-    pad0: u32,
-    pad1: u32,
+    jitter: u32,
+    ortho: u32,
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
@@ -313,22 +313,24 @@ pub struct Pinhole {
     pub up: glam::Vec3,
     /// Vertical field of view, radians.
     pub yfov: f32,
+    /// Orthographic half extents (xmag, ymag) instead of a perspective.
+    pub ortho: Option<(f32, f32)>,
 }
 
 impl Pinhole {
-    /// The pinhole of a glTF camera (orthographic cameras are approximated by a narrow
-    /// perspective from their position; only benchmarks and tests use this).
+    /// The camera of a glTF camera node (perspective or orthographic).
     pub fn from_camera(cam: &crate::scene::Camera) -> Pinhole {
         let m = cam.world_from_camera;
-        let yfov = match cam.projection {
-            crate::scene::Projection::Perspective { yfov, .. } => yfov,
-            crate::scene::Projection::Orthographic { .. } => 0.2,
+        let (yfov, ortho) = match cam.projection {
+            crate::scene::Projection::Perspective { yfov, .. } => (yfov, None),
+            crate::scene::Projection::Orthographic { xmag, ymag, .. } => (0.0, Some((xmag, ymag))),
         };
         Pinhole {
             eye: m.w_axis.truncate(),
             forward: -m.z_axis.truncate().normalize(),
             up: m.y_axis.truncate().normalize(),
             yfov,
+            ortho,
         }
     }
 
@@ -343,6 +345,7 @@ impl Pinhole {
             forward: -back,
             up: glam::Vec3::Y,
             yfov,
+            ortho: None,
         }
     }
 }
@@ -425,8 +428,8 @@ impl RayGen {
             num_tris: scene.num_tris,
             width: 0,
             height: 0,
-            pad0: 0,
-            pad1: 0,
+            jitter: 0,
+            ortho: 0,
             eye: [0.0; 4],
             forward: [0.0; 4],
             right: [0.0; 4],
@@ -450,27 +453,54 @@ impl RayGen {
         height: u32,
         cam: &Pinhole,
     ) -> Result<()> {
+        self.encode_camera_sample(gpu, enc, scene, rays, width, height, cam, None)
+    }
+
+    /// Primary rays jittered within each pixel for sample `k` of `seed` (`sample` =
+    /// Some((seed, k))), or through pixel centres (None).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "image size and camera are separate inputs"
+    )]
+    pub fn encode_camera_sample(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        rays: &wgpu::Buffer,
+        width: u32,
+        height: u32,
+        cam: &Pinhole,
+        sample: Option<(u32, u32)>,
+    ) -> Result<()> {
         let f = cam.forward.normalize();
         let right = f.cross(cam.up).normalize();
         let up = right.cross(f);
         let th = (cam.yfov * 0.5).tan();
         let aspect = width as f32 / height.max(1) as f32;
+        // Orthographic: the image plane's half extents (glTF xmag, ymag), keeping the
+        // image's aspect from ymag.
+        let (sx, sy) = match cam.ortho {
+            Some((_, ymag)) => (ymag * aspect, ymag),
+            None => (th * aspect, th),
+        };
+        let (seed, jitter) = sample.map_or((0, 0), |(seed, k)| (seed, k + 1));
         let count = width.checked_mul(height).ok_or_else(|| {
             Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
         })?;
         let params = RayGenParams {
             count,
             first: 0,
-            seed: 0,
+            seed,
             num_tris: scene.num_tris,
             width,
             height,
-            pad0: 0,
-            pad1: 0,
+            jitter,
+            ortho: cam.ortho.is_some() as u32,
             eye: cam.eye.extend(0.0).to_array(),
             forward: f.extend(0.0).to_array(),
-            right: (right * th * aspect).extend(0.0).to_array(),
-            up: (up * th).extend(0.0).to_array(),
+            right: (right * sx).extend(0.0).to_array(),
+            up: (up * sy).extend(0.0).to_array(),
         };
         self.encode(gpu, enc, &self.camera, params, &scene.positions, rays)
     }

@@ -17,8 +17,10 @@ struct RayGenParams {
     num_tris: u32,
     width: u32,
     height: u32,
-    pad0: u32,
-    pad1: u32,
+    // Camera rays: 0 through pixel centres, k > 0 jittered for sample k - 1 (with `seed`).
+    jitter: u32,
+    // Camera rays: 1 for an orthographic camera (right and up are then the half extents).
+    ortho: u32,
     // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
     eye: vec4<f32>,
     forward: vec4<f32>,
@@ -70,8 +72,19 @@ fn camera_main(
     let i = params.first + local;
     let w = max(params.width, 1u);
     let h = max(params.height, 1u);
-    let x = (f32(i % w) + 0.5) / f32(w) * 2.0 - 1.0;
-    let y = 1.0 - (f32(i / w) + 0.5) / f32(h) * 2.0;
+    var jx = 0.5;
+    var jy = 0.5;
+    if params.jitter > 0u {
+        jx = rand01(params.seed, i, 2u * params.jitter);
+        jy = rand01(params.seed, i, 2u * params.jitter + 1u);
+    }
+    let x = (f32(i % w) + jx) / f32(w) * 2.0 - 1.0;
+    let y = 1.0 - (f32(i / w) + jy) / f32(h) * 2.0;
+    if params.ortho != 0u {
+        let o = params.eye.xyz + x * params.right.xyz + y * params.up.xyz;
+        rays[local] = Ray(o, 0.0, normalize(params.forward.xyz), FAR);
+        return;
+    }
     let dir = normalize(params.forward.xyz + x * params.right.xyz + y * params.up.xyz);
     rays[local] = Ray(params.eye.xyz, 0.0, dir, FAR);
 }

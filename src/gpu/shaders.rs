@@ -60,6 +60,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "basis_eval.wgsl",
     "transfer_pairwise.wgsl",
     "jacobi.wgsl",
+    "render_basis.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -8,5 +8,7 @@ pub mod bases;
 pub mod centroids;
 pub mod emission;
 pub mod jacobi;
+pub mod pipeline;
 pub mod radii;
+pub mod render;
 pub mod transfer;

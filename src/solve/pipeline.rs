@@ -1,0 +1,179 @@
+//! The whole solve for one scene and camera, stage after stage on the GPU, with per-stage
+//! wall times and counts (`--stats`). Stages: scene BVH, centroids (M3), radii (M3),
+//! emission vector (M5), support tree (M6), transfer (M5, pairwise), Jacobi (M5), render
+//! (M7, basis mode).
+
+use super::bases::{Basis, BasisEvaluator};
+use super::centroids::CentroidSampler;
+use super::emission::{EmissionStage, gpu_lights};
+use super::jacobi::{Jacobi, TransportKernel};
+use super::radii::RadiusFinder;
+use super::render::{Image, Renderer, Solved};
+use super::transfer::PairwiseTransfer;
+use crate::bvh::{BuildOptions, BvhBuilder};
+use crate::gpu::Gpu;
+use crate::gpu_scene::{GpuMaterials, GpuScene};
+use crate::scene::Scene;
+use crate::trace::Pinhole;
+use crate::{Error, Result};
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, Clone)]
+pub struct SolveOptions {
+    pub centroids: u32,
+    pub neighbors: u32,
+    pub basis: Basis,
+    pub kernel: TransportKernel,
+    pub tolerance: f32,
+    pub max_iterations: u32,
+    pub seed: u32,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct StageTime {
+    pub stage: String,
+    pub wall_ms: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SolveStats {
+    pub adapter: String,
+    pub triangles: u32,
+    pub centroids: u32,
+    pub neighbors: u32,
+    pub basis: Basis,
+    pub transfer: &'static str,
+    pub kernel: TransportKernel,
+    pub visibility_rays: u64,
+    pub nonzeros: u64,
+    pub iterations: u32,
+    pub relative_change: f32,
+    pub residual: f32,
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    pub coverage_gap_pixels: u64,
+    pub stages: Vec<StageTime>,
+}
+
+/// Solve and render `scene` as seen by `cam`.
+pub fn solve_and_render(
+    gpu: &Gpu,
+    scene: &Scene,
+    cam: &Pinhole,
+    o: &SolveOptions,
+) -> Result<(Image, SolveStats)> {
+    if scene.triangle_count() == 0 {
+        return Err(Error::scene(
+            &scene.source,
+            "the scene has no triangles to light",
+        ));
+    }
+    let mut stages = Vec::new();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
+        gpu.wait()?;
+        let ms = clock.elapsed().as_secs_f64() * 1e3;
+        log::info!("{name}: {ms:.1} ms");
+        stages.push(StageTime {
+            stage: name.to_string(),
+            wall_ms: ms,
+        });
+        clock = Instant::now();
+        Ok(())
+    };
+    let gs = GpuScene::upload(gpu, scene)?;
+    let mats = GpuMaterials::upload(gpu, scene)?;
+    let builder = BvhBuilder::new(gpu)?;
+    let bvh = builder.build(
+        gpu,
+        &gs.positions,
+        gs.num_tris,
+        &BuildOptions::default_preset(),
+    )?;
+    lap("scene BVH", gpu)?;
+    let (sites, _) = CentroidSampler::new(gpu)?.sample(gpu, &gs, &mats, o.centroids, o.seed)?;
+    lap("centroids", gpu)?;
+    let radii = RadiusFinder::new(gpu)?.compute(gpu, &builder, &sites, o.neighbors)?;
+    lap("radii", gpu)?;
+    let emission = EmissionStage::new(gpu)?.compute(gpu, &bvh, &gs, &gpu_lights(scene), &sites)?;
+    lap("emission", gpu)?;
+    let (lo, hi) = scene.bounds();
+    let diag = (hi - lo).length().max(1e-6);
+    let evaluator = BasisEvaluator::new(gpu)?;
+    let support_tree = evaluator.support_tree(gpu, &builder, &sites, &radii, o.basis, diag)?;
+    lap("support tree", gpu)?;
+    let transfer = PairwiseTransfer::new(gpu)?.build(
+        gpu,
+        &bvh,
+        &gs,
+        &sites,
+        &radii,
+        o.basis,
+        o.neighbors,
+        diag,
+    )?;
+    lap("transfer (pairwise)", gpu)?;
+    let sol = Jacobi::new(gpu)?.solve(
+        gpu,
+        &sites,
+        &transfer,
+        &emission,
+        o.kernel,
+        o.tolerance,
+        o.max_iterations,
+    )?;
+    lap("jacobi", gpu)?;
+    if sol.relative_change >= o.tolerance {
+        log::warn!(
+            "the iteration stopped at --max-iterations {} with relative change {:.2e} (tolerance {:.2e})",
+            o.max_iterations,
+            sol.relative_change,
+            o.tolerance
+        );
+    }
+    let image = Renderer::new(gpu)?.render(
+        gpu,
+        scene,
+        &gs,
+        &bvh,
+        &Solved {
+            sites: &sites,
+            radii: &radii,
+            lambda: &sol.lambda,
+            support_tree: &support_tree,
+            basis: o.basis,
+        },
+        cam,
+        o.width,
+        o.height,
+        o.spp,
+        o.seed,
+    )?;
+    lap("render", gpu)?;
+    let n = o.centroids as u64;
+    let stats = SolveStats {
+        adapter: gpu.info.name.clone(),
+        triangles: gs.num_tris,
+        centroids: o.centroids,
+        neighbors: o.neighbors,
+        basis: o.basis,
+        transfer: "pairwise",
+        kernel: o.kernel,
+        visibility_rays: n * n.saturating_sub(1),
+        nonzeros: n * n,
+        iterations: sol.iterations,
+        relative_change: sol.relative_change,
+        residual: sol.residual,
+        width: o.width,
+        height: o.height,
+        spp: o.spp,
+        coverage_gap_pixels: image.gap_pixels,
+        stages,
+    };
+    Ok((image, stats))
+}

@@ -1,0 +1,161 @@
+//! The final render in `basis` mode (method.md M7): camera rays (wgsl/ray_gen.wgsl, jittered
+//! per sample), closest hits and surfaces (wgsl/trace_closest.wgsl, wgsl/hit_surface.wgsl)
+//! through the scene's BVH, then wgsl/render_basis.wgsl through the BVH over supports.
+//! The image holds linear radiance L = B / pi per pixel.
+
+use super::bases::Basis;
+use super::centroids::Sites;
+use super::radii::Radii;
+use crate::Result;
+use crate::bvh::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu_scene::GpuScene;
+use crate::scene::Scene;
+use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
+use bytemuck::{Pod, Zeroable};
+
+/// Keep in sync with wgsl/render_basis.wgsl `RenderParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct RenderParams {
+    pixels: u32,
+    num_elements: u32,
+    basis: u32,
+    first: u32,
+    weight: f32,
+    pad: [u32; 3],
+}
+
+/// A rendered image: linear radiance per pixel, row-major from the top-left.
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub radiance: Vec<[f32; 3]>,
+    /// Pixels with at least one sample in a coverage gap (no element covers the point).
+    pub gap_pixels: u64,
+    /// Per pixel, the fraction of samples that were coverage gaps.
+    pub gap_fraction: Vec<f32>,
+}
+
+pub struct Renderer {
+    raygen: RayGen,
+    caster: RayCaster,
+    shade: Traversal,
+}
+
+/// What the render needs from the solve.
+pub struct Solved<'a> {
+    pub sites: &'a Sites,
+    pub radii: &'a Radii,
+    pub lambda: &'a wgpu::Buffer,
+    pub support_tree: &'a Bvh,
+    pub basis: Basis,
+}
+
+impl Renderer {
+    pub fn new(gpu: &Gpu) -> Result<Renderer> {
+        Ok(Renderer {
+            raygen: RayGen::new(gpu)?,
+            caster: RayCaster::new(gpu)?,
+            shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
+        })
+    }
+
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the render's inputs, named apart"
+    )]
+    pub fn render(
+        &self,
+        gpu: &Gpu,
+        scene: &Scene,
+        gs: &GpuScene,
+        bvh: &Bvh,
+        solved: &Solved<'_>,
+        cam: &Pinhole,
+        width: u32,
+        height: u32,
+        spp: u32,
+        seed: u32,
+    ) -> Result<Image> {
+        let pixels = width as u64 * height as u64;
+        let rays = gpu.storage_unbound("camera rays", pixels * 32)?;
+        let hits = gpu.storage_unbound("camera hits", pixels * 16)?;
+        let surfaces = gpu.storage_unbound("camera surfaces", pixels * 16)?;
+        let image = gpu.storage("image", pixels * 16)?;
+        let flags: Vec<u32> = scene
+            .materials
+            .iter()
+            .map(|m| m.double_sided as u32)
+            .collect();
+        let flags = gpu.storage_init(
+            "material flags",
+            if flags.is_empty() {
+                &[0u32][..]
+            } else {
+                &flags
+            },
+        )?;
+        let (stage, kernel) = self.shade.for_tree(solved.support_tree);
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let spp = spp.max(1);
+        for k in 0..spp {
+            let params = gpu.uniform(
+                "render params",
+                &RenderParams {
+                    pixels: pixels as u32,
+                    num_elements: solved.sites.count,
+                    basis: solved.basis as u32,
+                    first: (k == 0) as u32,
+                    weight: 1.0 / spp as f32,
+                    pad: [0; 3],
+                },
+            );
+            let [a, b, c, d, e] = solved.support_tree.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("rays", rays.as_entire_binding()),
+                    ("hits", hits.as_entire_binding()),
+                    ("surfaces", surfaces.as_entire_binding()),
+                    ("material_flags", flags.as_entire_binding()),
+                    ("elements", solved.sites.buffer.as_entire_binding()),
+                    ("radii", solved.radii.buffer.as_entire_binding()),
+                    ("lambda", solved.lambda.as_entire_binding()),
+                    ("image", image.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("render"),
+                });
+            let sample = if spp == 1 { None } else { Some((seed, k)) };
+            self.raygen
+                .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
+            self.caster
+                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+            self.caster
+                .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                kernel.dispatch(&mut pass, &bg, (pixels as u32).div_ceil(64), max_dim);
+            }
+            gpu.queue.submit([enc.finish()]);
+        }
+        let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
+        Ok(Image {
+            width,
+            height,
+            gap_pixels: px.iter().filter(|p| p[3] > 0.0).count() as u64,
+            gap_fraction: px.iter().map(|p| p[3]).collect(),
+            radiance: px.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+        })
+    }
+}

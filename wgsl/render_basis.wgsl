@@ -1,0 +1,148 @@
+// The image in `basis` mode (method.md M7; src/solve/render.rs): at each camera sample's
+// closest hit, the radiosity the basis represents, B(x) = sum_k lambda_k phi_k(x), found
+// through the BVH over element supports (bindings 0-4; phi_S visits every element), as
+// radiance L = B / pi added into the image. The hit's normal faces the camera on
+// double-sided surfaces; the back of a single-sided surface is black. A point no element
+// covers is a coverage gap: counted in .w and shown magenta by the host, never NaN.
+
+#include "shared/dispatch.wgsl"
+#include "shared/traverse.wgsl"
+#include "shared/site.wgsl"
+#include "shared/basis.wgsl"
+
+const PI: f32 = 3.141592653589793;
+
+// Keep in sync with src/solve/render.rs `RenderParams`.
+struct RenderParams {
+    pixels: u32,
+    num_elements: u32,
+    basis: u32,
+    // 1 for the first sample (the image is overwritten), else 0 (added).
+    first: u32,
+    // 1 / samples per pixel.
+    weight: f32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
+}
+
+// Keep in sync with src/trace.rs `Surface`.
+struct Surface {
+    normal: vec3<f32>,
+    material: u32,
+}
+
+@group(0) @binding(5) var<uniform> params: RenderParams;
+@group(0) @binding(6) var<storage, read> rays: array<Ray>;
+@group(0) @binding(7) var<storage, read> hits: array<Hit>;
+@group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
+// Bit 0: double-sided, per material (src/gpu_scene.rs MATERIAL_DOUBLE_SIDED).
+@group(0) @binding(9) var<storage, read> material_flags: array<u32>;
+@group(0) @binding(10) var<storage, read> elements: array<Site>;
+@group(0) @binding(11) var<storage, read> radii: array<vec2<f32>>;
+@group(0) @binding(12) var<storage, read> lambda: array<vec4<f32>>;
+// Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
+@group(0) @binding(13) var<storage, read_write> image: array<vec4<f32>>;
+
+fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
+    return all(p >= lo) && all(p <= hi);
+}
+
+// (sum_k lambda_k w_k, sum_k w_k) over the elements covering p, with raw weights w_k.
+fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
+    var acc = vec4<f32>(0.0);
+    if params.basis == BASIS_SHEPARD {
+        for (var k = 0u; k < params.num_elements; k = k + 1u) {
+            let e = elements[k];
+            let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);
+            if w >= INF_DISTANCE {
+                return vec4<f32>(lambda[k].xyz, 1.0); // interpolating at a centroid
+            }
+            acc = acc + vec4<f32>(w * lambda[k].xyz, w);
+        }
+        return acc;
+    }
+    if bvh_info.num_tris == 0u {
+        return acc;
+    }
+    var stack: array<u32, STACK_SIZE>;
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let nd = load_node(node);
+        var next = array<u32, 2>(INVALID, INVALID);
+        let kids = array<u32, 2>(nd.left, nd.right);
+        let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
+        let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
+        for (var c = 0u; c < 2u; c = c + 1u) {
+            if kids[c] == INVALID || !point_in_box(p, lo[c], hi[c]) {
+                continue;
+            }
+            if (kids[c] & LEAF_BIT) == 0u {
+                next[c] = kids[c];
+                continue;
+            }
+            let k = load_tri(kids[c] & ~LEAF_BIT).id;
+            let e = elements[k];
+            let r = radii[k];
+            let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
+            acc = acc + vec4<f32>(w * lambda[k].xyz, w);
+        }
+        if next[0] != INVALID && next[1] != INVALID {
+            node = next[0];
+            stack[min(sp, STACK_SIZE - 1u)] = next[1];
+            sp = sp + 1u;
+        } else if next[0] != INVALID {
+            node = next[0];
+        } else if next[1] != INVALID {
+            node = next[1];
+        } else {
+            if sp == 0u {
+                break;
+            }
+            sp = sp - 1u;
+            node = stack[min(sp, STACK_SIZE - 1u)];
+        }
+    }
+    return acc;
+}
+
+@compute @workgroup_size(64)
+fn render_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.pixels {
+        return;
+    }
+    var value = vec4<f32>(0.0);
+    let h = hits[i];
+    if h.tri != INVALID {
+        let ray = rays[i];
+        let s = surfaces[i];
+        var n = s.normal;
+        var visible_face = true;
+        if dot(n, ray.dir) > 0.0 {
+            visible_face = (material_flags[s.material] & 1u) != 0u;
+            n = -n;
+        }
+        if visible_face {
+            let p = ray.origin + h.t * ray.dir;
+            let acc = accumulate(p, n);
+            if acc.w > 0.0 {
+                let b = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN);
+                value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI, 0.0);
+            } else {
+                value = vec4<f32>(0.0, 0.0, 0.0, 1.0);
+            }
+        }
+    }
+    let add = value * params.weight;
+    if params.first != 0u {
+        image[i] = add;
+    } else {
+        image[i] = image[i] + add;
+    }
+}
