@@ -41,6 +41,13 @@ struct RenderArgs {
     /// estimator stores n^2 entries and casts n^2 visibility rays.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(2..=16384))]
     centroids: u32,
+    /// Transfer estimator: pairwise (the paper's, dense, n^2 visibility rays) or gather
+    /// (--rays cosine rays per element, sparse). Default: pairwise up to 3000 centroids.
+    #[arg(long, value_enum)]
+    transfer: Option<TransferArg>,
+    /// Gather rays per element (--transfer gather).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    rays: u32,
     /// m: the radius of an element reaches its m-th nearest other centroid.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=32))]
     neighbors: u32,
@@ -103,6 +110,12 @@ enum BasisArg {
     Lehtinen,
     Gaussian,
     Shepard,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TransferArg {
+    Pairwise,
+    Gather,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -400,15 +413,6 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn the_command_line_definition_is_consistent() {
-        use clap::CommandFactory;
-        super::Cli::command().debug_assert();
-    }
-}
-
 fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     use gpurad::solve::bases::Basis;
     use gpurad::solve::jacobi::TransportKernel;
@@ -488,7 +492,22 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         .height
         .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192));
     let gpu = open_gpu(g)?;
+    use gpurad::solve::pipeline::TransferKind;
+    let transfer = match a.transfer {
+        Some(TransferArg::Pairwise) => TransferKind::Pairwise,
+        Some(TransferArg::Gather) => TransferKind::Gather,
+        None => {
+            let t = TransferKind::default_for(a.centroids);
+            log::info!(
+                "--transfer {t:?} (the default for {} centroids)",
+                a.centroids
+            );
+            t
+        }
+    };
     let opts = SolveOptions {
+        transfer,
+        rays: a.rays,
         centroids: a.centroids,
         neighbors: a.neighbors,
         basis: match a.basis {
@@ -537,4 +556,13 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         gpurad::output::write_atomic(p, serde_json::to_string_pretty(&stats)?.as_bytes())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
 }

@@ -11,7 +11,7 @@ use gpurad::scene::{Material, Scene};
 use gpurad::solve::bases::Basis;
 use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
 use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
-use gpurad::solve::jacobi::{Jacobi, TransportKernel};
+use gpurad::solve::jacobi::{Jacobi, Transfer, TransportKernel};
 use gpurad::solve::radii::{Radii, RadiusFinder};
 use gpurad::solve::transfer::{DenseTransfer, PairwiseTransfer};
 
@@ -22,7 +22,6 @@ struct Run {
     host_radii: Vec<[f32; 2]>,
     emission: EmissionVector,
     transfer: DenseTransfer,
-    #[allow(dead_code, reason = "kept alive for the GPU work that uses it")]
     bvh: Bvh,
 }
 
@@ -201,7 +200,15 @@ fn jacobi_equals_a_dense_lu_solve() {
         let r = run(&scene, 400, basis);
         let sol = Jacobi::new(gp)
             .unwrap()
-            .solve(gp, &r.sites, &r.transfer, &r.emission, kernel, 1e-7, 1000)
+            .solve(
+                gp,
+                &r.sites,
+                Transfer::Dense(&r.transfer),
+                &r.emission,
+                kernel,
+                1e-7,
+                1000,
+            )
             .unwrap();
         let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
         let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
@@ -240,7 +247,7 @@ fn a_diverging_iteration_is_an_error_not_an_image_of_nan() {
         .solve(
             gp,
             &r.sites,
-            &r.transfer,
+            Transfer::Dense(&r.transfer),
             &r.emission,
             TransportKernel::Physical,
             1e-7,
@@ -273,7 +280,7 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
         .solve(
             gp,
             &r.sites,
-            &r.transfer,
+            Transfer::Dense(&r.transfer),
             &r.emission,
             TransportKernel::Physical,
             1e-6,
@@ -311,5 +318,163 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
     assert!(
         wsum / 96.0 > 0.95 && wsum / 96.0 < 1.05,
         "element weights {wsum} vs area 96"
+    );
+}
+
+fn gather(
+    scene: &Scene,
+    r: &Run,
+    basis: Basis,
+    rays: u32,
+) -> gpurad::solve::transfer::SparseTransfer {
+    let g = gpu();
+    let gs = GpuScene::upload(g, scene).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
+    let (lo, hi) = scene.bounds();
+    let tree = ev
+        .support_tree(g, &builder, &r.sites, &r.radii, basis, (hi - lo).length())
+        .unwrap();
+    let flags: Vec<u32> = scene
+        .materials
+        .iter()
+        .map(|m| m.double_sided as u32)
+        .collect();
+    let flags = g.storage_init("flags", &flags).unwrap();
+    gpurad::solve::transfer::GatherTransfer::new(g)
+        .unwrap()
+        .build(
+            g, &r.bvh, &gs, &flags, &r.sites, &r.radii, basis, &tree, rays, 5,
+        )
+        .unwrap()
+}
+
+fn furnace_box() -> Scene {
+    let mut room = gpurad::synth::room_with_spheres(4.0, 1, 3, 3);
+    room.positions.truncate(36);
+    room.normals.truncate(36);
+    room.uv_base.truncate(36);
+    room.uv_emissive.truncate(36);
+    room.colors.truncate(36);
+    room.material_ids = vec![0; 12];
+    room.materials = vec![Material {
+        base_color: glam::Vec4::new(0.5, 0.5, 0.5, 1.0),
+        emissive: glam::Vec3::ONE,
+        ..Default::default()
+    }];
+    room
+}
+
+#[test]
+fn gather_white_furnace_is_exact_for_partitions_of_unity() {
+    // In a closed box every gather ray hits, and phi_L and phi_S sum to 1 wherever an
+    // element covers the hit, so every row of R sums to rho: lambda = E / (1 - rho) to the
+    // iteration's tolerance, except for rays landing in a coverage gap of phi_L (a point
+    // near an edge that no element's support reaches), each of which costs its receiver
+    // 1/M of the indirect light.
+    let room = furnace_box();
+    let gp = gpu();
+    // phi_S is global: every hit stores every element, so it gets fewer centroids.
+    for (basis, n) in [(Basis::Lehtinen, 800u32), (Basis::Shepard, 200)] {
+        let r = run(&room, n, basis);
+        let t = gather(&room, &r, basis, 32);
+        assert_eq!(t.overflows, 0);
+        let sol = Jacobi::new(gp)
+            .unwrap()
+            .solve(
+                gp,
+                &r.sites,
+                Transfer::Sparse(&t),
+                &r.emission,
+                TransportKernel::Physical,
+                1e-6,
+                500,
+            )
+            .unwrap();
+        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, n as usize).unwrap();
+        let b = 2.0 * std::f64::consts::PI;
+        let counts: Vec<u32> = gp.read(&t.values.counts, n as usize * 32).unwrap();
+        let gaps = counts.iter().filter(|&&c| c == 0).count();
+        let worst = lambda
+            .iter()
+            .map(|l| (l[0] as f64 / b - 1.0).abs())
+            .fold(0.0, f64::max);
+        let mean = lambda.iter().map(|l| l[0] as f64 / b).sum::<f64>() / n as f64;
+        eprintln!(
+            "gather furnace {basis:?}: mean {mean:.5}, worst element off by {worst:.2e}, {gaps} of {} rays in coverage gaps, {} iterations",
+            counts.len(),
+            sol.iterations
+        );
+        // Each gap ray removes at most (1/M) x (1 - rho) of a receiver's lambda relative
+        // to E/(1-rho); allow the gaps the run had, and nothing else.
+        let per_ray = 1.0 / 32.0;
+        assert!(
+            worst <= per_ray * 2.0 + 1e-4,
+            "{basis:?}: worst element {worst}"
+        );
+        assert!(
+            (mean - 1.0).abs() <= gaps as f64 / counts.len() as f64 + 1e-4,
+            "{basis:?}: mean {mean} with {gaps} gaps"
+        );
+        if basis == Basis::Shepard {
+            assert_eq!(gaps, 0, "phi_S is global");
+        }
+    }
+}
+
+#[test]
+fn the_two_estimators_agree_within_their_error() {
+    // The sphere-disk scene (open: no estimator sees a closed surface) lit by the sun:
+    // the gather estimator with many rays against the pairwise one, element by element.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sphere_disk.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let r = run(&scene, 1500, Basis::Lehtinen);
+    let t = gather(&scene, &r, Basis::Lehtinen, 128);
+    let jac = Jacobi::new(gp).unwrap();
+    let a = jac
+        .solve(
+            gp,
+            &r.sites,
+            Transfer::Dense(&r.transfer),
+            &r.emission,
+            TransportKernel::Physical,
+            1e-6,
+            500,
+        )
+        .unwrap();
+    let b = jac
+        .solve(
+            gp,
+            &r.sites,
+            Transfer::Sparse(&t),
+            &r.emission,
+            TransportKernel::Physical,
+            1e-6,
+            500,
+        )
+        .unwrap();
+    let la: Vec<[f32; 4]> = gp.read(&a.lambda, 1500).unwrap();
+    let lb: Vec<[f32; 4]> = gp.read(&b.lambda, 1500).unwrap();
+    let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 1500).unwrap();
+    // Compare the indirect parts (lambda - epsilon), where the estimators differ.
+    let ind = |l: &[[f32; 4]]| -> f64 {
+        l.iter()
+            .zip(&eps)
+            .map(|(x, e)| (x[0] - e[0]) as f64)
+            .sum::<f64>()
+    };
+    let (ia, ib) = (ind(&la), ind(&lb));
+    eprintln!(
+        "indirect light, summed over elements: pairwise {ia:.2}, gather {ib:.2} (ratio {:.3})",
+        ib / ia
+    );
+    assert!(ia > 0.0 && ib > 0.0);
+    assert!(
+        (ib / ia - 1.0).abs() < 0.1,
+        "estimators disagree: {ia} vs {ib}"
     );
 }

@@ -61,6 +61,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "transfer_pairwise.wgsl",
     "jacobi.wgsl",
     "render_basis.wgsl",
+    "gather.wgsl",
+    "jacobi_sparse.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

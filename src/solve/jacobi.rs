@@ -4,7 +4,7 @@
 
 use super::centroids::Sites;
 use super::emission::EmissionVector;
-use super::transfer::DenseTransfer;
+use super::transfer::{DenseTransfer, SparseTransfer};
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{self, Stage};
 use crate::{Error, Result};
@@ -19,6 +19,22 @@ struct JacobiParams {
     first_row: u32,
     rows: u32,
     kernel_scale: f32,
+}
+
+/// Keep in sync with wgsl/jacobi_sparse.wgsl `SparseParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct SparseParams {
+    count: u32,
+    rays_per_receiver: u32,
+    capacity: u32,
+    kernel_scale: f32,
+}
+
+/// Either estimator's matrix.
+pub enum Transfer<'a> {
+    Dense(&'a DenseTransfer),
+    Sparse(&'a SparseTransfer),
 }
 
 /// method.md M1: the physical transfer rho/pi, or the paper's rho/(2 pi).
@@ -54,14 +70,19 @@ const CHECK_EVERY: u32 = 4;
 pub struct Jacobi {
     stage: Arc<Stage>,
     kernel: kernel::Kernel,
+    sparse_stage: Arc<Stage>,
+    sparse: kernel::Kernel,
 }
 
 impl Jacobi {
     pub fn new(gpu: &Gpu) -> Result<Jacobi> {
         let stage = Stage::new(gpu, "jacobi.wgsl")?;
+        let sparse_stage = Stage::new(gpu, "jacobi_sparse.wgsl")?;
         Ok(Jacobi {
             kernel: stage.kernel(gpu, "jacobi_main"),
             stage,
+            sparse: sparse_stage.kernel(gpu, "jacobi_main"),
+            sparse_stage,
         })
     }
 
@@ -73,7 +94,7 @@ impl Jacobi {
         &self,
         gpu: &Gpu,
         sites: &Sites,
-        transfer: &DenseTransfer,
+        transfer: Transfer<'_>,
         emission: &EmissionVector,
         kernel: TransportKernel,
         tolerance: f32,
@@ -89,34 +110,67 @@ impl Jacobi {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(&emission.epsilon, 0, &lambda[0], 0, n as u64 * 16);
         gpu.queue.submit([enc.finish()]);
-        // Bind groups per band and direction: [from a, from b].
+        // Bind groups per band and direction: [from a, from b], with their kernel.
         let mut groups: [Vec<(wgpu::BindGroup, u32)>; 2] = [Vec::new(), Vec::new()];
         for (dir, g) in groups.iter_mut().enumerate() {
-            for band in &transfer.bands {
-                let params = gpu.uniform(
-                    "jacobi params",
-                    &JacobiParams {
-                        count: n,
-                        first_row: band.first_row,
-                        rows: band.rows,
-                        kernel_scale: kernel.scale(),
-                    },
-                );
-                let bg = self.stage.bind(
-                    gpu,
-                    &[
-                        ("params", params.as_entire_binding()),
-                        ("sites", sites.buffer.as_entire_binding()),
-                        ("g", band.buffer.as_entire_binding()),
-                        ("epsilon", emission.epsilon.as_entire_binding()),
-                        ("lambda_in", lambda[dir].as_entire_binding()),
-                        ("lambda_out", lambda[1 - dir].as_entire_binding()),
-                        ("changes", changes.as_entire_binding()),
-                    ],
-                )?;
-                g.push((bg, band.rows.div_ceil(64)));
+            match transfer {
+                Transfer::Dense(t) => {
+                    for band in &t.bands {
+                        let params = gpu.uniform(
+                            "jacobi params",
+                            &JacobiParams {
+                                count: n,
+                                first_row: band.first_row,
+                                rows: band.rows,
+                                kernel_scale: kernel.scale(),
+                            },
+                        );
+                        let bg = self.stage.bind(
+                            gpu,
+                            &[
+                                ("params", params.as_entire_binding()),
+                                ("sites", sites.buffer.as_entire_binding()),
+                                ("g", band.buffer.as_entire_binding()),
+                                ("epsilon", emission.epsilon.as_entire_binding()),
+                                ("lambda_in", lambda[dir].as_entire_binding()),
+                                ("lambda_out", lambda[1 - dir].as_entire_binding()),
+                                ("changes", changes.as_entire_binding()),
+                            ],
+                        )?;
+                        g.push((bg, band.rows.div_ceil(64)));
+                    }
+                }
+                Transfer::Sparse(t) => {
+                    let params = gpu.uniform(
+                        "sparse jacobi params",
+                        &SparseParams {
+                            count: n,
+                            rays_per_receiver: t.rays_per_receiver,
+                            capacity: t.values.capacity,
+                            kernel_scale: kernel.scale(),
+                        },
+                    );
+                    let bg = self.sparse_stage.bind(
+                        gpu,
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            ("entries", t.values.entries.as_entire_binding()),
+                            ("counts", t.values.counts.as_entire_binding()),
+                            ("epsilon", emission.epsilon.as_entire_binding()),
+                            ("lambda_in", lambda[dir].as_entire_binding()),
+                            ("lambda_out", lambda[1 - dir].as_entire_binding()),
+                            ("changes", changes.as_entire_binding()),
+                        ],
+                    )?;
+                    g.push((bg, n.div_ceil(64)));
+                }
             }
         }
+        let step = match transfer {
+            Transfer::Dense(_) => &self.kernel,
+            Transfer::Sparse(_) => &self.sparse,
+        };
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut from = 0usize;
         let mut done = 0u32;
@@ -131,7 +185,7 @@ impl Jacobi {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 for _ in 0..batch {
                     for (bg, g) in &groups[from] {
-                        self.kernel.dispatch(&mut pass, bg, *g, max_dim);
+                        step.dispatch(&mut pass, bg, *g, max_dim);
                     }
                     from = 1 - from;
                 }

@@ -6,10 +6,10 @@
 use super::bases::{Basis, BasisEvaluator};
 use super::centroids::CentroidSampler;
 use super::emission::{EmissionStage, gpu_lights};
-use super::jacobi::{Jacobi, TransportKernel};
+use super::jacobi::{Jacobi, Transfer, TransportKernel};
 use super::radii::RadiusFinder;
 use super::render::{Image, Renderer, Solved};
-use super::transfer::PairwiseTransfer;
+use super::transfer::{GatherTransfer, PairwiseTransfer};
 use crate::bvh::{BuildOptions, BvhBuilder};
 use crate::gpu::Gpu;
 use crate::gpu_scene::{GpuMaterials, GpuScene};
@@ -19,8 +19,31 @@ use crate::{Error, Result};
 use serde::Serialize;
 use std::time::Instant;
 
+/// Which estimator builds R (method.md M5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum TransferKind {
+    /// The paper's point-source estimator: dense, n^2 visibility rays.
+    Pairwise,
+    /// M cosine-weighted rays per element, the basis at each hit: sparse.
+    Gather,
+}
+
+impl TransferKind {
+    /// The default for n centroids: pairwise while its n^2 matrix is small, else gather.
+    pub fn default_for(n: u32) -> TransferKind {
+        if n <= 3000 {
+            TransferKind::Pairwise
+        } else {
+            TransferKind::Gather
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct SolveOptions {
+    pub transfer: TransferKind,
+    /// Gather rays per element.
+    pub rays: u32,
     pub centroids: u32,
     pub neighbors: u32,
     pub basis: Basis,
@@ -46,7 +69,7 @@ pub struct SolveStats {
     pub centroids: u32,
     pub neighbors: u32,
     pub basis: Basis,
-    pub transfer: &'static str,
+    pub transfer: TransferKind,
     pub kernel: TransportKernel,
     pub visibility_rays: u64,
     pub nonzeros: u64,
@@ -107,21 +130,71 @@ pub fn solve_and_render(
     let evaluator = BasisEvaluator::new(gpu)?;
     let support_tree = evaluator.support_tree(gpu, &builder, &sites, &radii, o.basis, diag)?;
     lap("support tree", gpu)?;
-    let transfer = PairwiseTransfer::new(gpu)?.build(
-        gpu,
-        &bvh,
-        &gs,
-        &sites,
-        &radii,
-        o.basis,
-        o.neighbors,
-        diag,
+    let flags: Vec<u32> = scene
+        .materials
+        .iter()
+        .map(|m| m.double_sided as u32)
+        .collect();
+    let flags = gpu.storage_init(
+        "material flags",
+        if flags.is_empty() {
+            &[0u32][..]
+        } else {
+            &flags
+        },
     )?;
-    lap("transfer (pairwise)", gpu)?;
+    let n = o.centroids as u64;
+    let (dense, sparse, visibility_rays, nonzeros);
+    match o.transfer {
+        TransferKind::Pairwise => {
+            let t = PairwiseTransfer::new(gpu)?.build(
+                gpu,
+                &bvh,
+                &gs,
+                &sites,
+                &radii,
+                o.basis,
+                o.neighbors,
+                diag,
+            )?;
+            (visibility_rays, nonzeros) = (n * n.saturating_sub(1), n * n);
+            (dense, sparse) = (Some(t), None);
+            lap("transfer (pairwise)", gpu)?;
+        }
+        TransferKind::Gather => {
+            let t = GatherTransfer::new(gpu)?.build(
+                gpu,
+                &bvh,
+                &gs,
+                &flags,
+                &sites,
+                &radii,
+                o.basis,
+                &support_tree,
+                o.rays,
+                o.seed,
+            )?;
+            let counts: Vec<u32> = gpu.read(&t.values.counts, (n * o.rays as u64) as usize)?;
+            (visibility_rays, nonzeros) = (
+                n * o.rays as u64,
+                counts
+                    .iter()
+                    .map(|&c| c.min(t.values.capacity) as u64)
+                    .sum(),
+            );
+            (dense, sparse) = (None, Some(t));
+            lap("transfer (gather)", gpu)?;
+        }
+    }
+    let transfer = match (&dense, &sparse) {
+        (Some(d), _) => Transfer::Dense(d),
+        (_, Some(s)) => Transfer::Sparse(s),
+        _ => unreachable!("one estimator ran"),
+    };
     let sol = Jacobi::new(gpu)?.solve(
         gpu,
         &sites,
-        &transfer,
+        transfer,
         &emission,
         o.kernel,
         o.tolerance,
@@ -155,17 +228,16 @@ pub fn solve_and_render(
         o.seed,
     )?;
     lap("render", gpu)?;
-    let n = o.centroids as u64;
     let stats = SolveStats {
         adapter: gpu.info.name.clone(),
         triangles: gs.num_tris,
         centroids: o.centroids,
         neighbors: o.neighbors,
         basis: o.basis,
-        transfer: "pairwise",
+        transfer: o.transfer,
         kernel: o.kernel,
-        visibility_rays: n * n.saturating_sub(1),
-        nonzeros: n * n,
+        visibility_rays,
+        nonzeros,
         iterations: sol.iterations,
         relative_change: sol.relative_change,
         residual: sol.residual,

@@ -152,3 +152,154 @@ impl PairwiseTransfer {
         Ok(DenseTransfer { count: n, bands })
     }
 }
+
+/// Keep in sync with wgsl/gather.wgsl `GatherParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct GatherParams {
+    receivers: u32,
+    rays_per_receiver: u32,
+    seed: u32,
+    pad: u32,
+}
+
+/// The gather estimator's rows: for receiver i and ray r, slot q = i * M + r holds up to
+/// `capacity` (element, phi) entries of the basis at the ray's hit (`values`).
+pub struct SparseTransfer {
+    pub count: u32,
+    pub rays_per_receiver: u32,
+    pub values: super::bases::BasisValues,
+    /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
+    pub overflows: u64,
+}
+
+/// The gather estimator (method.md M5): wgsl/gather.wgsl, trace, surfaces, basis.
+pub struct GatherTransfer {
+    stage: std::sync::Arc<crate::gpu::kernel::Stage>,
+    rays: crate::gpu::kernel::Kernel,
+    queries: crate::gpu::kernel::Kernel,
+    caster: crate::trace::RayCaster,
+    evaluator: super::bases::BasisEvaluator,
+}
+
+/// Elements kept per ray hit; phi_L with m = 10 covers a point with about 10-20.
+pub const GATHER_CAPACITY: u32 = 48;
+
+impl GatherTransfer {
+    pub fn new(gpu: &Gpu) -> Result<GatherTransfer> {
+        let stage = crate::gpu::kernel::Stage::new(gpu, "gather.wgsl")?;
+        Ok(GatherTransfer {
+            rays: stage.kernel(gpu, "rays_main"),
+            queries: stage.kernel(gpu, "queries_main"),
+            stage,
+            caster: crate::trace::RayCaster::new(gpu)?,
+            evaluator: super::bases::BasisEvaluator::new(gpu)?,
+        })
+    }
+
+    /// Record and submit M gather rays per receiver and the basis at their hits.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the estimator's inputs, named apart"
+    )]
+    pub fn build(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        material_flags: &wgpu::Buffer,
+        sites: &Sites,
+        radii: &Radii,
+        basis: Basis,
+        support_tree: &Bvh,
+        rays_per_receiver: u32,
+        seed: u32,
+    ) -> Result<SparseTransfer> {
+        let n = sites.count;
+        let m = rays_per_receiver.max(1);
+        let slots = n as u64 * m as u64;
+        let capacity = if basis == Basis::Shepard {
+            n
+        } else {
+            GATHER_CAPACITY
+        };
+        let entry_bytes = slots * capacity as u64 * 8;
+        if entry_bytes > gpu.max_binding_bytes() || slots > u32::MAX as u64 {
+            return Err(Error::Limits(format!(
+                "gather transfer: {n} centroids x {m} rays x {capacity} entries needs {:.1} MiB, \
+                 the adapter allows {:.1} MiB per binding; use fewer --centroids or --rays",
+                entry_bytes as f64 / 1048576.0,
+                gpu.max_binding_bytes() as f64 / 1048576.0
+            )));
+        }
+        let rays = gpu.storage("gather rays", slots * 32)?;
+        let hits = gpu.storage("gather hits", slots * 16)?;
+        let surfaces = gpu.storage("gather surfaces", slots * 16)?;
+        let queries = gpu.storage("gather queries", slots * 80)?;
+        let params = gpu.uniform(
+            "gather params",
+            &GatherParams {
+                receivers: n,
+                rays_per_receiver: m,
+                seed,
+                pad: 0,
+            },
+        );
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("material_flags", material_flags.as_entire_binding()),
+                ("rays", rays.as_entire_binding()),
+                ("hits", hits.as_entire_binding()),
+                ("surfaces", surfaces.as_entire_binding()),
+                ("queries", queries.as_entire_binding()),
+            ],
+        )?;
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let groups = (slots as u32).div_ceil(64);
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("gather"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.rays.dispatch(&mut pass, &bg, groups, max_dim);
+        }
+        self.caster
+            .encode_closest(gpu, &mut enc, bvh, &rays, &hits, slots)?;
+        self.caster
+            .encode_surface(gpu, &mut enc, scene, &hits, &surfaces, slots)?;
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.queries.dispatch(&mut pass, &bg, groups, max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        let values = self.evaluator.evaluate(
+            gpu,
+            basis,
+            support_tree,
+            sites,
+            radii,
+            &queries,
+            slots as u32,
+            capacity,
+        )?;
+        let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
+        let overflows = counts.iter().filter(|&&c| c > capacity).count() as u64;
+        if overflows > 0 {
+            log::warn!(
+                "gather transfer: {overflows} of {slots} ray hits were covered by more than {capacity} elements; the rest were dropped"
+            );
+        }
+        Ok(SparseTransfer {
+            count: n,
+            rays_per_receiver: m,
+            values,
+            overflows,
+        })
+    }
+}

@@ -1,0 +1,67 @@
+// Jacobi / Neumann iteration with the gather estimator's sparse rows (method.md M5;
+// src/solve/jacobi.rs): row i holds M ray slots of `capacity` (element, phi) entries each
+// (wgsl/basis_eval.wgsl's output), so
+//   lambda'_i = epsilon_i + k rho_i (1 / M) sum_rays sum_entries phi lambda_element.
+// Duplicate elements across rays simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
+
+#include "shared/dispatch.wgsl"
+#include "shared/site.wgsl"
+
+// Keep in sync with src/solve/jacobi.rs `SparseParams`.
+struct SparseParams {
+    count: u32,
+    rays_per_receiver: u32,
+    capacity: u32,
+    kernel_scale: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: SparseParams;
+@group(0) @binding(1) var<storage, read> sites: array<Site>;
+@group(0) @binding(2) var<storage, read> entries: array<vec2<u32>>;
+@group(0) @binding(3) var<storage, read> counts: array<u32>;
+@group(0) @binding(4) var<storage, read> epsilon: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> lambda_in: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> lambda_out: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> changes: array<vec2<f32>>;
+
+var<workgroup> wg_change: array<vec2<f32>, 64>;
+
+@compute @workgroup_size(64)
+fn jacobi_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let wg = linear_workgroup(wid, nwg);
+    let i = wg * 64u + lid;
+    var change = vec2<f32>(0.0);
+    if i < params.count {
+        var acc = vec3<f32>(0.0);
+        let m = params.rays_per_receiver;
+        for (var r = 0u; r < m; r = r + 1u) {
+            let q = i * m + r;
+            let c = min(counts[q], params.capacity);
+            for (var e = 0u; e < c; e = e + 1u) {
+                let en = entries[q * params.capacity + e];
+                acc = acc + bitcast<f32>(en.y) * lambda_in[en.x].xyz;
+            }
+        }
+        let next = epsilon[i].xyz + params.kernel_scale * sites[i].albedo * acc / f32(m);
+        let old = lambda_in[i].xyz;
+        let diff = abs(next - old);
+        let rel = diff / max(abs(next), vec3<f32>(1e-30));
+        change = vec2<f32>(max(rel.x, max(rel.y, rel.z)), max(diff.x, max(diff.y, diff.z)));
+        lambda_out[i] = vec4<f32>(next, 0.0);
+    }
+    wg_change[lid] = change;
+    workgroupBarrier();
+    for (var s = 32u; s > 0u; s = s >> 1u) {
+        if lid < s {
+            wg_change[lid] = max(wg_change[lid], wg_change[lid + s]);
+        }
+        workgroupBarrier();
+    }
+    if lid == 0u && wg * 64u < params.count {
+        changes[wg] = wg_change[0];
+    }
+}
