@@ -15,7 +15,6 @@ use std::path::PathBuf;
                   `gpurad SCENE --out IMAGE` solves the scene's diffuse global illumination \
                   and renders it (.png tonemapped, .exr linear radiance); the subcommands \
                   inspect scenes and adapters and run benchmarks.",
-    args_conflicts_with_subcommands = true,
     subcommand_negates_reqs = true
 )]
 struct Cli {
@@ -31,7 +30,7 @@ struct Cli {
 struct RenderArgs {
     /// glTF 2.0 scene (.gltf or .glb) to solve and render.
     #[arg(value_name = "SCENE", required = true)]
-    scene: Option<PathBuf>,
+    path: Option<PathBuf>,
     /// Output image: .png (exposure, filmic tonemap, sRGB) or .exr (linear radiance B/pi).
     #[arg(long, value_name = "FILE", required = true)]
     out: Option<PathBuf>,
@@ -417,7 +416,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     use gpurad::solve::bases::Basis;
     use gpurad::solve::jacobi::TransportKernel;
     use gpurad::solve::pipeline::{SolveOptions, solve_and_render};
-    let (Some(path), Some(out)) = (&a.scene, &a.out) else {
+    let (Some(path), Some(out)) = (&a.path, &a.out) else {
         bail!("give a scene and --out FILE (see gpurad --help)");
     };
     let ext = out

@@ -142,3 +142,159 @@ fn bench_rays_writes_json_with_the_documented_keys() {
     assert!(hit > 0.5 && hit < 1.0, "hit fraction {hit}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn render_writes_a_png_of_the_asked_size_and_stats() {
+    let dir = std::env::temp_dir().join(format!("gpurad-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("cornell.png");
+    let stats = dir.join("stats.json");
+    let (code, _, err) = run(gpurad().args([
+        &scene("cornell_box.gltf"),
+        "--out",
+        png.to_str().unwrap(),
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--centroids",
+        "300",
+        "--stats",
+        stats.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 0, "{err}");
+    let img = image::open(&png).expect("a PNG");
+    assert_eq!((img.width(), img.height()), (64, 48));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for key in [
+        "triangles",
+        "centroids",
+        "visibility_rays",
+        "nonzeros",
+        "iterations",
+        "residual",
+        "coverage_gap_pixels",
+        "adapter",
+        "stages",
+    ] {
+        assert!(v.get(key).is_some(), "stats lack {key}");
+    }
+    // Not black: the light and the walls it lights are in view.
+    let lit = img
+        .to_rgb8()
+        .pixels()
+        .filter(|p| p.0.iter().any(|&c| c > 40))
+        .count();
+    assert!(lit > 64 * 48 / 2, "only {lit} lit pixels");
+    // EXR holds linear radiance.
+    let exr = dir.join("cornell.exr");
+    let (code, _, err) = run(gpurad().args([
+        &scene("cornell_box.gltf"),
+        "--out",
+        exr.to_str().unwrap(),
+        "--width",
+        "32",
+        "--centroids",
+        "200",
+    ]));
+    assert_eq!(code, 0, "{err}");
+    let img = image::open(&exr).expect("an EXR").to_rgb32f();
+    assert_eq!((img.width(), img.height()), (32, 32));
+    assert!(
+        img.pixels()
+            .all(|p| p.0.iter().all(|c| c.is_finite() && *c >= 0.0))
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn render_refuses_bad_input_without_leaving_a_file() {
+    let dir = std::env::temp_dir().join(format!("gpurad-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("x.png");
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "/nonexistent/scene.gltf".into(),
+                "--out".into(),
+                out.display().to_string(),
+            ],
+            "/nonexistent/scene.gltf",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                "/nonexistent-dir/x.png".into(),
+            ],
+            "does not exist",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                dir.join("x.jpg").display().to_string(),
+            ],
+            ".png or .exr",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                out.display().to_string(),
+                "--centroids".into(),
+                "0".into(),
+            ],
+            "--centroids",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                out.display().to_string(),
+                "--tolerance".into(),
+                "0".into(),
+            ],
+            "--tolerance",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                out.display().to_string(),
+                "--width".into(),
+                "1000000".into(),
+            ],
+            "--width",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                out.display().to_string(),
+                "--camera".into(),
+                "5".into(),
+            ],
+            "--camera 5",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                scene("cornell_box.gltf"),
+            ],
+            ".png or .exr",
+        ),
+        (vec![scene("cornell_box.gltf")], "--out"),
+    ];
+    for (args, needle) in cases {
+        let (code, _, err) = run(gpurad().args(&args));
+        assert_ne!(code, 0, "{args:?} succeeded");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} left {}", out.display());
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
