@@ -7,6 +7,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"
+#include "shared/changes.wgsl"
 
 // Keep in sync with src/solve/jacobi.rs `JacobiParams`.
 struct JacobiParams {
@@ -25,8 +26,6 @@ struct JacobiParams {
 // Per workgroup of this band: (max relative change, max absolute change).
 @group(0) @binding(6) var<storage, read_write> changes: array<vec2<f32>>;
 
-var<workgroup> wg_change: array<vec2<f32>, 64>;
-
 @compute @workgroup_size(64)
 fn jacobi_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -44,22 +43,12 @@ fn jacobi_main(
             acc = acc + g[r * n + j] * lambda_in[j].xyz;
         }
         let next = epsilon[i].xyz + params.kernel_scale * sites[i].albedo * acc;
-        let old = lambda_in[i].xyz;
-        let diff = abs(next - old);
-        let rel = diff / max(abs(next), vec3<f32>(1e-30));
-        change = vec2<f32>(max(rel.x, max(rel.y, rel.z)), max(diff.x, max(diff.y, diff.z)));
+        change = channel_change(next, lambda_in[i].xyz);
         lambda_out[i] = vec4<f32>(next, 0.0);
     }
-    wg_change[lid] = change;
-    workgroupBarrier();
-    for (var s = 32u; s > 0u; s = s >> 1u) {
-        if lid < s {
-            wg_change[lid] = max(wg_change[lid], wg_change[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let largest = workgroup_max_change(lid, change);
     // Bands start at multiples of 64 rows, so their workgroups index `changes` apart.
     if lid == 0u && wg * 64u < params.rows {
-        changes[params.first_row / 64u + wg] = wg_change[0];
+        changes[params.first_row / 64u + wg] = largest;
     }
 }

@@ -6,6 +6,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"
+#include "shared/changes.wgsl"
 
 // Keep in sync with src/solve/jacobi.rs `SparseParams`.
 struct SparseParams {
@@ -23,8 +24,6 @@ struct SparseParams {
 @group(0) @binding(5) var<storage, read> lambda_in: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> lambda_out: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> changes: array<vec2<f32>>;
-
-var<workgroup> wg_change: array<vec2<f32>, 64>;
 
 @compute @workgroup_size(64)
 fn jacobi_main(
@@ -47,21 +46,11 @@ fn jacobi_main(
             }
         }
         let next = epsilon[i].xyz + params.kernel_scale * sites[i].albedo * acc / f32(m);
-        let old = lambda_in[i].xyz;
-        let diff = abs(next - old);
-        let rel = diff / max(abs(next), vec3<f32>(1e-30));
-        change = vec2<f32>(max(rel.x, max(rel.y, rel.z)), max(diff.x, max(diff.y, diff.z)));
+        change = channel_change(next, lambda_in[i].xyz);
         lambda_out[i] = vec4<f32>(next, 0.0);
     }
-    wg_change[lid] = change;
-    workgroupBarrier();
-    for (var s = 32u; s > 0u; s = s >> 1u) {
-        if lid < s {
-            wg_change[lid] = max(wg_change[lid], wg_change[lid + s]);
-        }
-        workgroupBarrier();
-    }
+    let largest = workgroup_max_change(lid, change);
     if lid == 0u && wg * 64u < params.count {
-        changes[wg] = wg_change[0];
+        changes[wg] = largest;
     }
 }

@@ -39,6 +39,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/site.wgsl",
     "shared/lights.wgsl",
     "shared/basis.wgsl",
+    "shared/changes.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
