@@ -71,6 +71,10 @@ struct RenderArgs {
     /// Image height in pixels (default: from the camera's aspect ratio, else 3:4 of the width).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=8192))]
     height: Option<u32>,
+    /// Direct light: per pixel (sharp shadows of punctual lights, full texture detail,
+    /// indirect light from the basis) or, as the seed paper, everything from the basis.
+    #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
+    direct: DirectArg,
     /// Jittered samples per pixel.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
@@ -109,6 +113,12 @@ enum BasisArg {
     Lehtinen,
     Gaussian,
     Shepard,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DirectArg {
+    Pixel,
+    Basis,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -524,6 +534,10 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         width: a.width,
         height,
         spp: a.spp,
+        direct: match a.direct {
+            DirectArg::Pixel => gpurad::solve::render::DirectMode::Pixel,
+            DirectArg::Basis => gpurad::solve::render::DirectMode::Basis,
+        },
     };
     let (image, stats) = solve_and_render(&gpu, &scene, &cam, &opts)?;
     if !g.quiet {

@@ -37,6 +37,12 @@ fn emission_main(
         return;
     }
     let s = sites[i];
+    if s.tri == INVALID {
+        // No surface (a camera ray that missed, in pixel mode).
+        direct_irradiance[i] = vec4<f32>(0.0);
+        epsilon[i] = vec4<f32>(0.0);
+        return;
+    }
     let v = tri_corners(s.tri);
     var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
     if s.face == 1u {

@@ -1,7 +1,11 @@
-// The image in `basis` mode (method.md M7; src/solve/render.rs): at each camera sample's
-// closest hit, the radiosity the basis represents, B(x) = sum_k lambda_k phi_k(x), found
-// through the BVH over element supports (bindings 0-4; phi_S visits every element), as
-// radiance L = B / pi added into the image. The hit's normal faces the camera on
+// The image (method.md M7; src/solve/render.rs), at each camera sample's closest hit:
+//   basis mode: the radiosity the basis represents, B(x) = sum_k lambda_k phi_k(x);
+//   pixel mode: B(x) = E(x) + rho(x) [direct irradiance(x) + sum_k h_k phi_k(x)] with the
+//     material and the punctual lights' direct light evaluated at the pixel (sharp shadows,
+//     full texture detail) and h_k = (R lambda)_k / rho_k = (lambda_k - epsilon_k) / rho_k,
+//     element k's indirect irradiance;
+// with the elements found through the BVH over their supports (bindings 0-4; phi_S visits
+// every element), as radiance L = B / pi added into the image. The hit's normal faces the camera on
 // double-sided surfaces; the back of a single-sided surface is black. A point no element
 // covers is a coverage gap: counted in .w and shown magenta by the host, never NaN.
 
@@ -21,7 +25,8 @@ struct RenderParams {
     first: u32,
     // 1 / samples per pixel.
     weight: f32,
-    pad0: u32,
+    // 0: basis mode, 1: pixel mode.
+    pixel_mode: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -41,8 +46,23 @@ struct Surface {
 @group(0) @binding(10) var<storage, read> elements: array<Site>;
 @group(0) @binding(11) var<storage, read> radii: array<vec2<f32>>;
 @group(0) @binding(12) var<storage, read> lambda: array<vec4<f32>>;
+// Pixel mode: epsilon per element, and per pixel its site (wgsl/hit_sites.wgsl) and direct
+// irradiance (wgsl/emission.wgsl). Placeholders in basis mode.
+@group(0) @binding(13) var<storage, read> epsilon: array<vec4<f32>>;
+@group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
+@group(0) @binding(15) var<storage, read> pixel_direct: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
-@group(0) @binding(13) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(16) var<storage, read_write> image: array<vec4<f32>>;
+
+// What element k contributes: lambda_k (basis mode) or its indirect irradiance h_k.
+fn element_value(k: u32) -> vec3<f32> {
+    if params.pixel_mode == 0u {
+        return lambda[k].xyz;
+    }
+    let rho = elements[k].albedo;
+    let scattered = lambda[k].xyz - epsilon[k].xyz;
+    return select(vec3<f32>(0.0), scattered / rho, rho > vec3<f32>(0.0));
+}
 
 fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
     return all(p >= lo) && all(p <= hi);
@@ -56,9 +76,9 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             let e = elements[k];
             let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);
             if w >= INF_DISTANCE {
-                return vec4<f32>(lambda[k].xyz, 1.0); // interpolating at a centroid
+                return vec4<f32>(element_value(k), 1.0); // interpolating at a centroid
             }
-            acc = acc + vec4<f32>(w * lambda[k].xyz, w);
+            acc = acc + vec4<f32>(w * element_value(k), w);
         }
         return acc;
     }
@@ -86,7 +106,7 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             let e = elements[k];
             let r = radii[k];
             let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
-            acc = acc + vec4<f32>(w * lambda[k].xyz, w);
+            acc = acc + vec4<f32>(w * element_value(k), w);
         }
         if next[0] != INVALID && next[1] != INVALID {
             node = next[0];
@@ -131,12 +151,17 @@ fn render_main(
         if visible_face {
             let p = ray.origin + h.t * ray.dir;
             let acc = accumulate(p, n);
-            if acc.w > 0.0 {
-                let b = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN);
-                value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI, 0.0);
-            } else {
-                value = vec4<f32>(0.0, 0.0, 0.0, 1.0);
+            let covered = acc.w > 0.0;
+            var basis_value = vec3<f32>(0.0);
+            if covered {
+                basis_value = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN);
             }
+            var b = basis_value;
+            if params.pixel_mode != 0u {
+                let ps = pixel_sites[i];
+                b = PI * ps.emission + ps.albedo * (pixel_direct[i].xyz + basis_value);
+            }
+            value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI, select(1.0, 0.0, covered));
         }
     }
     let add = value * params.weight;

@@ -64,6 +64,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "render_basis.wgsl",
     "gather.wgsl",
     "jacobi_sparse.wgsl",
+    "hit_sites.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -8,7 +8,7 @@ use super::centroids::CentroidSampler;
 use super::emission::{EmissionStage, gpu_lights};
 use super::jacobi::{Jacobi, Transfer, TransportKernel};
 use super::radii::RadiusFinder;
-use super::render::{Image, Renderer, Solved};
+use super::render::{DirectMode, Image, Renderer, Solved};
 use super::transfer::{GatherTransfer, PairwiseTransfer};
 use crate::bvh::{BuildOptions, BvhBuilder};
 use crate::gpu::Gpu;
@@ -54,6 +54,7 @@ pub struct SolveOptions {
     pub width: u32,
     pub height: u32,
     pub spp: u32,
+    pub direct: DirectMode,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -79,6 +80,7 @@ pub struct SolveStats {
     pub width: u32,
     pub height: u32,
     pub spp: u32,
+    pub direct: DirectMode,
     pub coverage_gap_pixels: u64,
     pub stages: Vec<StageTime>,
 }
@@ -123,7 +125,8 @@ pub fn solve_and_render(
     lap("centroids", gpu)?;
     let radii = RadiusFinder::new(gpu)?.compute(gpu, &builder, &sites, o.neighbors)?;
     lap("radii", gpu)?;
-    let emission = EmissionStage::new(gpu)?.compute(gpu, &bvh, &gs, &gpu_lights(scene), &sites)?;
+    let lights = gpu_lights(scene);
+    let emission = EmissionStage::new(gpu)?.compute(gpu, &bvh, &gs, &lights, &sites)?;
     lap("emission", gpu)?;
     let (lo, hi) = scene.bounds();
     let diag = (hi - lo).length().max(1e-6);
@@ -220,6 +223,10 @@ pub fn solve_and_render(
             lambda: &sol.lambda,
             support_tree: &support_tree,
             basis: o.basis,
+            epsilon: &emission.epsilon,
+            mode: o.direct,
+            materials: &mats,
+            lights: &lights,
         },
         cam,
         o.width,
@@ -244,6 +251,7 @@ pub fn solve_and_render(
         width: o.width,
         height: o.height,
         spp: o.spp,
+        direct: o.direct,
         coverage_gap_pixels: image.gap_pixels,
         stages,
     };

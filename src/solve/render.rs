@@ -1,4 +1,4 @@
-//! The final render in `basis` mode (method.md M7): camera rays (wgsl/ray_gen.wgsl, jittered
+//! The final render in `pixel` or `basis` mode (method.md M7): camera rays (wgsl/ray_gen.wgsl, jittered
 //! per sample), closest hits and surfaces (wgsl/trace_closest.wgsl, wgsl/hit_surface.wgsl)
 //! through the scene's BVH, then wgsl/render_basis.wgsl through the BVH over supports.
 //! The image holds linear radiance L = B / pi per pixel.
@@ -23,7 +23,17 @@ struct RenderParams {
     basis: u32,
     first: u32,
     weight: f32,
-    pad: [u32; 3],
+    pixel_mode: u32,
+    pad: [u32; 2],
+}
+
+/// How direct light reaches the image (method.md M7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum DirectMode {
+    /// Direct light and materials per pixel, indirect light from the basis.
+    Pixel,
+    /// The paper's: everything from the basis, B = sum_k lambda_k phi_k.
+    Basis,
 }
 
 /// A rendered image: linear radiance per pixel, row-major from the top-left.
@@ -41,6 +51,11 @@ pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
     shade: Traversal,
+    hit_sites: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
+    emission: super::emission::EmissionStage,
 }
 
 /// What the render needs from the solve.
@@ -50,6 +65,11 @@ pub struct Solved<'a> {
     pub lambda: &'a wgpu::Buffer,
     pub support_tree: &'a Bvh,
     pub basis: Basis,
+    /// epsilon per element (pixel mode subtracts it from lambda).
+    pub epsilon: &'a wgpu::Buffer,
+    pub mode: DirectMode,
+    pub materials: &'a crate::gpu_scene::GpuMaterials,
+    pub lights: &'a [super::emission::GpuLight],
 }
 
 impl Renderer {
@@ -58,6 +78,11 @@ impl Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
             shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
+            hit_sites: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
+                (s.clone(), s.kernel(gpu, "hit_sites_main"))
+            },
+            emission: super::emission::EmissionStage::new(gpu)?,
         })
     }
 
@@ -96,6 +121,29 @@ impl Renderer {
                 &flags
             },
         )?;
+        let pixel = solved.mode == DirectMode::Pixel;
+        let pixel_sites = gpu.storage("pixel sites", if pixel { pixels * 80 } else { 80 })?;
+        let hit_bg = self.hit_sites.0.bind(
+            gpu,
+            &[
+                ("material_ids", gs.material_ids.as_entire_binding()),
+                ("materials", solved.materials.materials.as_entire_binding()),
+                (
+                    "corner_attrs",
+                    solved.materials.corner_attrs.as_entire_binding(),
+                ),
+                ("textures", solved.materials.textures.as_entire_binding()),
+                ("texels", solved.materials.texels.as_entire_binding()),
+                ("rays", rays.as_entire_binding()),
+                ("hits", hits.as_entire_binding()),
+                ("surfaces", surfaces.as_entire_binding()),
+                ("pixel_sites", pixel_sites.as_entire_binding()),
+            ],
+        )?;
+        let pixel_site_set = super::centroids::Sites {
+            count: pixels as u32,
+            buffer: pixel_sites,
+        };
         let (stage, kernel) = self.shade.for_tree(solved.support_tree);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let spp = spp.max(1);
@@ -108,9 +156,41 @@ impl Renderer {
                     basis: solved.basis as u32,
                     first: (k == 0) as u32,
                     weight: 1.0 / spp as f32,
-                    pad: [0; 3],
+                    pixel_mode: pixel as u32,
+                    pad: [0; 2],
                 },
             );
+            // Pixel mode: the hits' sites and their direct light first (the scene's tree).
+            let direct = if pixel {
+                let mut enc = gpu.device.create_command_encoder(&Default::default());
+                let sample = if spp == 1 { None } else { Some((seed, k)) };
+                self.raygen
+                    .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
+                self.caster
+                    .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+                self.caster
+                    .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    self.hit_sites.1.dispatch(
+                        &mut pass,
+                        &hit_bg,
+                        (pixels as u32).div_ceil(64),
+                        max_dim,
+                    );
+                }
+                gpu.queue.submit([enc.finish()]);
+                Some(
+                    self.emission
+                        .compute(gpu, bvh, gs, solved.lights, &pixel_site_set)?,
+                )
+            } else {
+                None
+            };
+            let placeholder = gpu.storage("no pixel direct light", 16)?;
+            let direct_buf = direct
+                .as_ref()
+                .map_or(&placeholder, |d| &d.direct_irradiance);
             let [a, b, c, d, e] = solved.support_tree.bindings();
             let bg = stage.bind(
                 gpu,
@@ -128,6 +208,9 @@ impl Renderer {
                     ("elements", solved.sites.buffer.as_entire_binding()),
                     ("radii", solved.radii.buffer.as_entire_binding()),
                     ("lambda", solved.lambda.as_entire_binding()),
+                    ("epsilon", solved.epsilon.as_entire_binding()),
+                    ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
+                    ("pixel_direct", direct_buf.as_entire_binding()),
                     ("image", image.as_entire_binding()),
                 ],
             )?;

@@ -1,0 +1,120 @@
+//! The white furnace in the image (method.md M1, M5, M7): a closed box, albedo 0.5, every
+//! surface emitting radiance 1, must show radiance E / (1 - rho) / pi = 2 everywhere.
+
+mod common;
+
+use common::gpu;
+use gpurad::scene::{Camera, Material, Projection, Scene};
+use gpurad::solve::bases::Basis;
+use gpurad::solve::jacobi::TransportKernel;
+use gpurad::solve::pipeline::{SolveOptions, TransferKind, solve_and_render};
+use gpurad::solve::render::DirectMode;
+use gpurad::trace::Pinhole;
+
+fn furnace() -> Scene {
+    let mut room = gpurad::synth::room_with_spheres(4.0, 1, 3, 3);
+    for v in [&mut room.positions, &mut room.normals] {
+        v.truncate(36);
+    }
+    room.uv_base.truncate(36);
+    room.uv_emissive.truncate(36);
+    room.colors.truncate(36);
+    room.material_ids = vec![0; 12];
+    room.materials = vec![Material {
+        base_color: glam::Vec4::new(0.5, 0.5, 0.5, 1.0),
+        emissive: glam::Vec3::ONE,
+        ..Default::default()
+    }];
+    let eye = glam::Vec3::new(0.5, 2.0, 1.5);
+    room.cameras = vec![Camera {
+        name: "inside".into(),
+        projection: Projection::Perspective {
+            yfov: 1.4,
+            aspect_ratio: Some(1.0),
+            znear: 0.01,
+            zfar: None,
+        },
+        world_from_camera: glam::Mat4::look_at_rh(
+            eye,
+            glam::Vec3::new(-1.0, 0.8, -2.0),
+            glam::Vec3::Y,
+        )
+        .inverse(),
+    }];
+    room
+}
+
+fn check(
+    basis: Basis,
+    transfer: TransferKind,
+    direct: DirectMode,
+    centroids: u32,
+) -> (f64, f64, u64) {
+    let scene = furnace();
+    let cam = Pinhole::from_camera(&scene.cameras[0]);
+    let o = SolveOptions {
+        transfer,
+        rays: 32,
+        centroids,
+        neighbors: 10,
+        basis,
+        kernel: TransportKernel::Physical,
+        tolerance: 1e-6,
+        max_iterations: 500,
+        seed: 1,
+        width: 48,
+        height: 48,
+        spp: 1,
+        direct,
+    };
+    let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+    let vals: Vec<f64> = img
+        .radiance
+        .iter()
+        .zip(&img.gap_fraction)
+        .filter(|(_, g)| **g == 0.0)
+        .map(|(c, _)| c[0] as f64)
+        .collect();
+    assert!(
+        vals.len() > 48 * 40,
+        "{basis:?}: too many gap pixels ({})",
+        stats.coverage_gap_pixels
+    );
+    let worst = vals
+        .iter()
+        .map(|v| (v / 2.0 - 1.0).abs())
+        .fold(0.0, f64::max);
+    let mean = vals.iter().sum::<f64>() / vals.len() as f64 / 2.0;
+    eprintln!(
+        "furnace {basis:?} {transfer:?} {direct:?}: mean {mean:.4}, worst pixel {worst:.4}, {} gap pixels",
+        stats.coverage_gap_pixels
+    );
+    (mean, worst, stats.coverage_gap_pixels)
+}
+
+#[test]
+fn gather_furnace_image_is_two_within_two_percent() {
+    for basis in [Basis::Lehtinen, Basis::Shepard] {
+        let n = if basis == Basis::Shepard { 200 } else { 1000 };
+        for direct in [DirectMode::Pixel, DirectMode::Basis] {
+            let (_, worst, _) = check(basis, TransferKind::Gather, direct, n);
+            assert!(
+                worst < 0.02,
+                "{basis:?} {direct:?}: a pixel is {worst} off radiance 2"
+            );
+        }
+    }
+}
+
+#[test]
+fn pairwise_furnace_image_shows_the_estimators_bias() {
+    // The pairwise estimator under-counts transfer in a closed box (tests/solve.rs): the
+    // image is darker than 2, by the measured 5-10%, never brighter.
+    let (mean, _, _) = check(
+        Basis::Lehtinen,
+        TransferKind::Pairwise,
+        DirectMode::Pixel,
+        1000,
+    );
+    assert!(mean > 0.88 && mean < 1.005, "mean {mean}");
+}

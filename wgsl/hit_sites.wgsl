@@ -1,0 +1,60 @@
+// Camera hits as surface sites, for `pixel` mode (method.md M7; src/solve/render.rs): the
+// hit point, its normal turned towards the camera on double-sided surfaces (face = 1 when
+// that is the triangle's back), and the material evaluated there at full texture
+// resolution. A miss, or the back of a single-sided surface, gets tri = INVALID and a zero
+// normal. wgsl/emission.wgsl then gives the direct light at these sites.
+
+#include "shared/dispatch.wgsl"
+#include "shared/ray.wgsl"
+#include "shared/bvh_types.wgsl"
+#include "shared/site.wgsl"
+#include "shared/material.wgsl"
+
+// Keep in sync with src/trace.rs `Surface`.
+struct Surface {
+    normal: vec3<f32>,
+    material: u32,
+}
+
+@group(0) @binding(0) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(1) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(2) var<storage, read> corner_attrs: array<f32>;
+@group(0) @binding(3) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(4) var<storage, read> texels: array<u32>;
+@group(0) @binding(5) var<storage, read> rays: array<Ray>;
+@group(0) @binding(6) var<storage, read> hits: array<Hit>;
+@group(0) @binding(7) var<storage, read> surfaces: array<Surface>;
+@group(0) @binding(8) var<storage, read_write> pixel_sites: array<Site>;
+
+@compute @workgroup_size(64)
+fn hit_sites_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= arrayLength(&pixel_sites) {
+        return;
+    }
+    let h = hits[i];
+    let ray = rays[i];
+    let none = Site(ray.origin, INVALID, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
+                    vec2<f32>(0.0), 0u, 0u);
+    if h.tri == INVALID {
+        pixel_sites[i] = none;
+        return;
+    }
+    var n = surfaces[i].normal;
+    var face = 0u;
+    if dot(n, ray.dir) > 0.0 {
+        if !is_double_sided(h.tri) {
+            pixel_sites[i] = none;
+            return;
+        }
+        n = -n;
+        face = 1u;
+    }
+    let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
+    pixel_sites[i] = Site(ray.origin + h.t * ray.dir, h.tri, n, face, eval_albedo(h.tri, w), 0u,
+                          eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
+}
