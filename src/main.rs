@@ -40,6 +40,10 @@ struct RenderArgs {
     /// estimator stores n^2 entries and casts n^2 visibility rays.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(2..=16384))]
     centroids: u32,
+    /// Place centroids by dart throwing with this minimum separation (scene units) instead
+    /// of --centroids (the seed paper's validation uses 3).
+    #[arg(long, value_name = "D", value_parser = parse_separation, conflicts_with = "centroids")]
+    min_separation: Option<f32>,
     /// Transfer estimator: pairwise (the paper's, dense, n^2 visibility rays) or gather
     /// (--rays cosine rays per element, sparse). Default: pairwise up to 3000 centroids.
     #[arg(long, value_enum)]
@@ -96,6 +100,15 @@ fn parse_tolerance(s: &str) -> Result<f32, String> {
         Ok(v)
     } else {
         Err(format!("{v} is outside (0, 1)"))
+    }
+}
+
+fn parse_separation(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{v} is not a positive distance"))
     }
 }
 
@@ -501,23 +514,18 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         .height
         .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192));
     let gpu = open_gpu(g)?;
-    use gpurad::solve::pipeline::TransferKind;
-    let transfer = match a.transfer {
-        Some(TransferArg::Pairwise) => TransferKind::Pairwise,
-        Some(TransferArg::Gather) => TransferKind::Gather,
-        None => {
-            let t = TransferKind::default_for(a.centroids);
-            log::info!(
-                "--transfer {t:?} (the default for {} centroids)",
-                a.centroids
-            );
-            t
-        }
-    };
+    use gpurad::solve::pipeline::{Sampling, TransferKind};
+    let transfer = a.transfer.map(|t| match t {
+        TransferArg::Pairwise => TransferKind::Pairwise,
+        TransferArg::Gather => TransferKind::Gather,
+    });
     let opts = SolveOptions {
+        sampling: match a.min_separation {
+            Some(d) => Sampling::MinSeparation(d),
+            None => Sampling::Count(a.centroids),
+        },
         transfer,
         rays: a.rays,
-        centroids: a.centroids,
         neighbors: a.neighbors,
         basis: match a.basis {
             BasisArg::Lehtinen => Basis::Lehtinen,

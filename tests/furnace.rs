@@ -7,7 +7,7 @@ use common::gpu;
 use gpurad::scene::{Camera, Material, Projection, Scene};
 use gpurad::solve::bases::Basis;
 use gpurad::solve::jacobi::TransportKernel;
-use gpurad::solve::pipeline::{SolveOptions, TransferKind, solve_and_render};
+use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
@@ -53,9 +53,9 @@ fn check(
     let scene = furnace();
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     let o = SolveOptions {
-        transfer,
+        sampling: Sampling::Count(centroids),
+        transfer: Some(transfer),
         rays: 32,
-        centroids,
         neighbors: 10,
         basis,
         kernel: TransportKernel::Physical,

@@ -65,6 +65,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "gather.wgsl",
     "jacobi_sparse.wgsl",
     "hit_sites.wgsl",
+    "poisson.wgsl",
+    "compact_sites.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -51,6 +51,59 @@ struct ScanParams {
 
 const SCAN_BLOCK: u32 = 4096;
 
+/// Inclusive prefix sum of f32 values in place (wgsl/scan_f32.wgsl).
+pub struct ScanF32 {
+    stage: Arc<Stage>,
+    blocks: Kernel,
+    sums: Kernel,
+    add: Kernel,
+}
+
+impl ScanF32 {
+    pub fn new(gpu: &Gpu) -> Result<ScanF32> {
+        let stage = Stage::new(gpu, "scan_f32.wgsl")?;
+        Ok(ScanF32 {
+            blocks: stage.kernel(gpu, "blocks_main"),
+            sums: stage.kernel(gpu, "sums_main"),
+            add: stage.kernel(gpu, "add_main"),
+            stage,
+        })
+    }
+
+    /// Record the scan of the first `count` values of `values` into `pass`.
+    pub fn encode(
+        &self,
+        gpu: &Gpu,
+        pass: &mut wgpu::ComputePass<'_>,
+        values: &wgpu::Buffer,
+        count: u32,
+    ) -> Result<()> {
+        let num_blocks = count.div_ceil(SCAN_BLOCK);
+        let block_sums = gpu.storage("scan block sums", num_blocks as u64 * 4)?;
+        let params = gpu.uniform(
+            "scan params",
+            &ScanParams {
+                count,
+                num_blocks,
+                pad: [0; 2],
+            },
+        );
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("values", values.as_entire_binding()),
+                ("block_sums", block_sums.as_entire_binding()),
+            ],
+        )?;
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        self.blocks.dispatch(pass, &bg, num_blocks, max_dim);
+        self.sums.dispatch(pass, &bg, 1, max_dim);
+        self.add.dispatch(pass, &bg, count.div_ceil(256), max_dim);
+        Ok(())
+    }
+}
+
 /// Sites on the GPU.
 pub struct Sites {
     pub count: u32,
@@ -61,24 +114,17 @@ pub struct CentroidSampler {
     stage: Arc<Stage>,
     areas: Kernel,
     sample: Kernel,
-    scan: Arc<Stage>,
-    scan_blocks: Kernel,
-    scan_sums: Kernel,
-    scan_add: Kernel,
+    scan: ScanF32,
 }
 
 impl CentroidSampler {
     pub fn new(gpu: &Gpu) -> Result<CentroidSampler> {
         let stage = Stage::new(gpu, "centroids.wgsl")?;
-        let scan = Stage::new(gpu, "scan_f32.wgsl")?;
         Ok(CentroidSampler {
             areas: stage.kernel(gpu, "areas_main"),
             sample: stage.kernel(gpu, "sample_main"),
-            scan_blocks: scan.kernel(gpu, "blocks_main"),
-            scan_sums: scan.kernel(gpu, "sums_main"),
-            scan_add: scan.kernel(gpu, "add_main"),
             stage,
-            scan,
+            scan: ScanF32::new(gpu)?,
         })
     }
 
@@ -99,8 +145,6 @@ impl CentroidSampler {
         }
         let n = scene.num_tris;
         let cdf = gpu.storage("cumulative face area", n as u64 * 4)?;
-        let num_blocks = n.div_ceil(SCAN_BLOCK);
-        let block_sums = gpu.storage("area block sums", num_blocks as u64 * 4)?;
         let sites = gpu.storage("sites", count as u64 * std::mem::size_of::<Site>() as u64)?;
         let params = gpu.uniform(
             "centroid params",
@@ -109,14 +153,6 @@ impl CentroidSampler {
                 count,
                 seed,
                 pad: 0,
-            },
-        );
-        let scan_params = gpu.uniform(
-            "scan params",
-            &ScanParams {
-                count: n,
-                num_blocks,
-                pad: [0; 2],
             },
         );
         let bg = self.stage.bind(
@@ -134,14 +170,6 @@ impl CentroidSampler {
                 ("sites", sites.as_entire_binding()),
             ],
         )?;
-        let sbg = self.scan.bind(
-            gpu,
-            &[
-                ("params", scan_params.as_entire_binding()),
-                ("values", cdf.as_entire_binding()),
-                ("block_sums", block_sums.as_entire_binding()),
-            ],
-        )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut enc = gpu
             .device
@@ -155,11 +183,7 @@ impl CentroidSampler {
             });
             self.areas
                 .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
-            self.scan_blocks
-                .dispatch(&mut pass, &sbg, num_blocks, max_dim);
-            self.scan_sums.dispatch(&mut pass, &sbg, 1, max_dim);
-            self.scan_add
-                .dispatch(&mut pass, &sbg, n.div_ceil(256), max_dim);
+            self.scan.encode(gpu, &mut pass, &cdf, n)?;
             self.sample
                 .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
         }

@@ -9,6 +9,7 @@ pub mod centroids;
 pub mod emission;
 pub mod jacobi;
 pub mod pipeline;
+pub mod poisson;
 pub mod radii;
 pub mod render;
 pub mod transfer;

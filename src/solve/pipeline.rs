@@ -7,6 +7,7 @@ use super::bases::{Basis, BasisEvaluator};
 use super::centroids::CentroidSampler;
 use super::emission::{EmissionStage, gpu_lights};
 use super::jacobi::{Jacobi, Transfer, TransportKernel};
+use super::poisson::PoissonSampler;
 use super::radii::RadiusFinder;
 use super::render::{DirectMode, Image, Renderer, Solved};
 use super::transfer::{GatherTransfer, PairwiseTransfer};
@@ -39,12 +40,22 @@ impl TransferKind {
     }
 }
 
+/// How the centroids are placed (method.md M3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Sampling {
+    /// This many, area-uniform.
+    Count(u32),
+    /// As many as dart throwing fits with this minimum separation.
+    MinSeparation(f32),
+}
+
 #[derive(Debug, Clone)]
 pub struct SolveOptions {
-    pub transfer: TransferKind,
+    pub sampling: Sampling,
+    /// None: the default for the number of centroids (`TransferKind::default_for`).
+    pub transfer: Option<TransferKind>,
     /// Gather rays per element.
     pub rays: u32,
-    pub centroids: u32,
     pub neighbors: u32,
     pub basis: Basis,
     pub kernel: TransportKernel,
@@ -121,7 +132,19 @@ pub fn solve_and_render(
         &BuildOptions::default_preset(),
     )?;
     lap("scene BVH", gpu)?;
-    let (sites, _) = CentroidSampler::new(gpu)?.sample(gpu, &gs, &mats, o.centroids, o.seed)?;
+    let sampler = CentroidSampler::new(gpu)?;
+    let sites = match o.sampling {
+        Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
+        Sampling::MinSeparation(d) => {
+            let (s, thrown) =
+                PoissonSampler::new(gpu)?.sample(gpu, &sampler, &builder, &gs, &mats, d, o.seed)?;
+            log::info!(
+                "--min-separation {d}: {} centroids from {thrown} candidates",
+                s.count
+            );
+            s
+        }
+    };
     lap("centroids", gpu)?;
     let radii = RadiusFinder::new(gpu)?.compute(gpu, &builder, &sites, o.neighbors)?;
     lap("radii", gpu)?;
@@ -146,9 +169,17 @@ pub fn solve_and_render(
             &flags
         },
     )?;
-    let n = o.centroids as u64;
+    let n = sites.count as u64;
     let (dense, sparse, visibility_rays, nonzeros);
-    match o.transfer {
+    let transfer_kind = o.transfer.unwrap_or_else(|| {
+        let t = TransferKind::default_for(sites.count);
+        log::info!(
+            "--transfer {t:?} (the default for {} centroids)",
+            sites.count
+        );
+        t
+    });
+    match transfer_kind {
         TransferKind::Pairwise => {
             let t = PairwiseTransfer::new(gpu)?.build(
                 gpu,
@@ -238,10 +269,10 @@ pub fn solve_and_render(
     let stats = SolveStats {
         adapter: gpu.info.name.clone(),
         triangles: gs.num_tris,
-        centroids: o.centroids,
+        centroids: sites.count,
         neighbors: o.neighbors,
         basis: o.basis,
-        transfer: o.transfer,
+        transfer: transfer_kind,
         kernel: o.kernel,
         visibility_rays,
         nonzeros,

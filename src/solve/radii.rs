@@ -32,16 +32,56 @@ pub struct Radii {
     pub site_tree: Bvh,
 }
 
+/// Sites as degenerate triangles (9 floats each) for the BVH builder
+/// (wgsl/site_points.wgsl).
+pub struct SitePoints {
+    stage: Arc<Stage>,
+    kernel: Kernel,
+}
+
+impl SitePoints {
+    pub fn new(gpu: &Gpu) -> Result<SitePoints> {
+        let stage = Stage::new(gpu, "site_points.wgsl")?;
+        Ok(SitePoints {
+            kernel: stage.kernel(gpu, "points_main"),
+            stage,
+        })
+    }
+
+    /// Record and submit: `points` gets 9 floats per site of `sites`.
+    pub fn write(&self, gpu: &Gpu, sites: &Sites, points: &wgpu::Buffer) -> Result<()> {
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("sites", sites.buffer.as_entire_binding()),
+                ("points", points.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("site points"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+            self.kernel
+                .dispatch(&mut pass, &bg, sites.count.div_ceil(256), max_dim);
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(())
+    }
+}
+
 pub struct RadiusFinder {
-    points: (Arc<Stage>, Kernel),
+    points: SitePoints,
     radii: Traversal,
 }
 
 impl RadiusFinder {
     pub fn new(gpu: &Gpu) -> Result<RadiusFinder> {
-        let points = Stage::new(gpu, "site_points.wgsl")?;
         Ok(RadiusFinder {
-            points: (points.clone(), points.kernel(gpu, "points_main")),
+            points: SitePoints::new(gpu)?,
             radii: Traversal::new(gpu, "radii.wgsl", "radii_main")?,
         })
     }
@@ -69,25 +109,7 @@ impl RadiusFinder {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let n = sites.count;
         let points = gpu.storage("site points", n as u64 * 36)?;
-        let bg = self.points.0.bind(
-            gpu,
-            &[
-                ("sites", sites.buffer.as_entire_binding()),
-                ("points", points.as_entire_binding()),
-            ],
-        )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("site points"),
-            });
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            self.points
-                .1
-                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
-        }
-        gpu.queue.submit([enc.finish()]);
+        self.points.write(gpu, sites, &points)?;
         let site_tree = builder.build(gpu, &points, n, &BuildOptions::default_preset())?;
 
         let radii = gpu.storage("radii", n as u64 * 8)?;
