@@ -438,7 +438,7 @@ fn run(cli: Cli) -> Result<()> {
 fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     use gpurad::solve::bases::Basis;
     use gpurad::solve::jacobi::TransportKernel;
-    use gpurad::solve::pipeline::{SolveOptions, solve_and_render};
+    use gpurad::solve::pipeline::{STAGES, SolveOptions, solve_and_render_with_progress};
     let (Some(path), Some(out)) = (&a.path, &a.out) else {
         bail!("give a scene and --out FILE (see gpurad --help)");
     };
@@ -547,7 +547,35 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             DirectArg::Basis => gpurad::solve::render::DirectMode::Basis,
         },
     };
-    let (image, stats) = solve_and_render(&gpu, &scene, &cam, &opts)?;
+    // One bar over the solve's stages, on a terminal only (and not with --quiet).
+    use std::io::IsTerminal;
+    let bar = if !g.quiet && std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(STAGES.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} {msg}")
+                .map_err(|e| anyhow::anyhow!("progress bar: {e}"))?
+                .progress_chars("=> "),
+        );
+        b.set_message(STAGES[0]);
+        Some(b)
+    } else {
+        None
+    };
+    let progress = |done: &str| {
+        if let Some(b) = &bar {
+            b.inc(1);
+            let next = STAGES
+                .iter()
+                .position(|s| done.starts_with(s))
+                .and_then(|i| STAGES.get(i + 1));
+            b.set_message(next.copied().unwrap_or("done"));
+        }
+    };
+    let result = solve_and_render_with_progress(&gpu, &scene, &cam, &opts, &progress);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (image, stats) = result?;
     if !g.quiet {
         eprintln!(
             "gpurad: {} triangles, {} centroids, {} iterations (relative change {:.1e}), {} coverage-gap pixels",

@@ -96,12 +96,35 @@ pub struct SolveStats {
     pub stages: Vec<StageTime>,
 }
 
+/// The stages `solve_and_render` reports to its progress callback, in order.
+pub const STAGES: [&str; 8] = [
+    "scene BVH",
+    "centroids",
+    "radii",
+    "emission",
+    "support tree",
+    "transfer",
+    "jacobi",
+    "render",
+];
+
 /// Solve and render `scene` as seen by `cam`.
 pub fn solve_and_render(
     gpu: &Gpu,
     scene: &Scene,
     cam: &Pinhole,
     o: &SolveOptions,
+) -> Result<(Image, SolveStats)> {
+    solve_and_render_with_progress(gpu, scene, cam, o, &|_| {})
+}
+
+/// [`solve_and_render`], calling `progress(stage)` as each stage of [`STAGES`] finishes.
+pub fn solve_and_render_with_progress(
+    gpu: &Gpu,
+    scene: &Scene,
+    cam: &Pinhole,
+    o: &SolveOptions,
+    progress: &dyn Fn(&str),
 ) -> Result<(Image, SolveStats)> {
     if scene.triangle_count() == 0 {
         return Err(Error::scene(
@@ -115,6 +138,7 @@ pub fn solve_and_render(
         gpu.wait()?;
         let ms = clock.elapsed().as_secs_f64() * 1e3;
         log::info!("{name}: {ms:.1} ms");
+        progress(name);
         stages.push(StageTime {
             stage: name.to_string(),
             wall_ms: ms,
