@@ -224,6 +224,30 @@ impl LoadArgs {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// The whole solve and render: per-stage wall times for several centroid counts, after
+    /// a warm-up run that compiles every pipeline.
+    Solve {
+        /// Scene file (default: scenes/cornell_box.gltf).
+        #[arg(value_name = "SCENE")]
+        path: Option<PathBuf>,
+        #[command(flatten)]
+        load: LoadArgs,
+        /// Centroid counts to run (comma-separated).
+        #[arg(long, value_delimiter = ',', default_values_t = [1000u32, 10000])]
+        centroids: Vec<u32>,
+        /// Transfer estimator (default: the solve's default for each count).
+        #[arg(long, value_enum)]
+        transfer: Option<TransferArg>,
+        /// Gather rays per element.
+        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        rays: u32,
+        /// Image size (square).
+        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        size: u32,
+        /// Also write the results as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+    },
     /// BVH build time, SAH cost and closest-hit throughput (incoherent and camera rays).
     Rays {
         /// Scene file (default: a fixed synthetic room of about 1M triangles).
@@ -351,6 +375,26 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 println!("{info}");
             }
+        }
+        Command::Bench(Bench::Solve {
+            path,
+            load,
+            centroids,
+            transfer,
+            rays,
+            size,
+            json,
+        }) => {
+            bench_solve(
+                &cli.global,
+                path,
+                &load,
+                &centroids,
+                transfer,
+                rays,
+                size,
+                json,
+            )?;
         }
         Command::Bench(Bench::Rays {
             path,
@@ -614,4 +658,94 @@ mod tests {
         use clap::CommandFactory;
         super::Cli::command().debug_assert();
     }
+}
+
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the benchmark's flags, named apart"
+)]
+fn bench_solve(
+    g: &Global,
+    path: Option<PathBuf>,
+    load: &LoadArgs,
+    counts: &[u32],
+    transfer: Option<TransferArg>,
+    rays: u32,
+    size: u32,
+    json: Option<PathBuf>,
+) -> Result<()> {
+    use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
+    let path = path.unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf")
+    });
+    let scene = scene::load(&path, &load.options())?;
+    let cam = match scene.cameras.first() {
+        Some(c) => gpurad::trace::Pinhole::from_camera(c),
+        None => {
+            let (lo, hi) = scene.bounds();
+            gpurad::trace::Pinhole::framing(lo, hi, 0.8)
+        }
+    };
+    let gpu = open_gpu(g)?;
+    let solver = Solver::new(&gpu)?;
+    let opts = |n: u32| SolveOptions {
+        sampling: Sampling::Count(n),
+        transfer: transfer.map(|t| match t {
+            TransferArg::Pairwise => TransferKind::Pairwise,
+            TransferArg::Gather => TransferKind::Gather,
+        }),
+        rays,
+        neighbors: 10,
+        basis: gpurad::solve::bases::Basis::Lehtinen,
+        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
+        tolerance: 1e-4,
+        max_iterations: 1000,
+        seed: 1,
+        width: size,
+        height: size,
+        spp: 1,
+        direct: gpurad::solve::render::DirectMode::Pixel,
+    };
+    // Warm-up: compiles every pipeline of both estimators.
+    for t in [TransferArg::Pairwise, TransferArg::Gather] {
+        let mut o = opts(300);
+        o.transfer = Some(match t {
+            TransferArg::Pairwise => TransferKind::Pairwise,
+            TransferArg::Gather => TransferKind::Gather,
+        });
+        solver.run(&gpu, &scene, &cam, &o, &|_| {})?;
+    }
+    let mut results = Vec::new();
+    for &n in counts {
+        let t = std::time::Instant::now();
+        match solver.run(&gpu, &scene, &cam, &opts(n), &|_| {}) {
+            Ok((_, stats)) => {
+                let total = t.elapsed().as_secs_f64() * 1e3;
+                let parts: Vec<String> = stats
+                    .stages
+                    .iter()
+                    .map(|s| format!("{} {:.0}", s.stage, s.wall_ms))
+                    .collect();
+                println!(
+                    "{} ({:?}): n = {n}, {:?}, {} rays, {} nonzeros, {} iterations: total {total:.0} ms ({})",
+                    gpu.info.name,
+                    gpu.info.backend,
+                    stats.transfer,
+                    stats.visibility_rays,
+                    stats.nonzeros,
+                    stats.iterations,
+                    parts.join(", ")
+                );
+                results.push(serde_json::json!({ "n": n, "total_ms": total, "stats": stats }));
+            }
+            Err(e) => {
+                println!("{}: n = {n}: {e}", gpu.info.name);
+                results.push(serde_json::json!({ "n": n, "error": e.to_string() }));
+            }
+        }
+    }
+    if let Some(p) = json {
+        gpurad::output::write_atomic(&p, serde_json::to_string_pretty(&results)?.as_bytes())?;
+    }
+    Ok(())
 }

@@ -96,6 +96,38 @@ pub struct SolveStats {
     pub stages: Vec<StageTime>,
 }
 
+/// Every stage's compiled pipelines, made once: a run reuses them, so repeated solves
+/// (benchmarks, relighting) do not recompile shaders.
+pub struct Solver {
+    builder: BvhBuilder,
+    sampler: CentroidSampler,
+    poisson: PoissonSampler,
+    radii: RadiusFinder,
+    emission: EmissionStage,
+    evaluator: BasisEvaluator,
+    pairwise: PairwiseTransfer,
+    gather: GatherTransfer,
+    jacobi: Jacobi,
+    renderer: Renderer,
+}
+
+impl Solver {
+    pub fn new(gpu: &Gpu) -> Result<Solver> {
+        Ok(Solver {
+            builder: BvhBuilder::new(gpu)?,
+            sampler: CentroidSampler::new(gpu)?,
+            poisson: PoissonSampler::new(gpu)?,
+            radii: RadiusFinder::new(gpu)?,
+            emission: EmissionStage::new(gpu)?,
+            evaluator: BasisEvaluator::new(gpu)?,
+            pairwise: PairwiseTransfer::new(gpu)?,
+            gather: GatherTransfer::new(gpu)?,
+            jacobi: Jacobi::new(gpu)?,
+            renderer: Renderer::new(gpu)?,
+        })
+    }
+}
+
 /// The stages `solve_and_render` reports to its progress callback, in order.
 pub const STAGES: [&str; 8] = [
     "scene BVH",
@@ -115,7 +147,7 @@ pub fn solve_and_render(
     cam: &Pinhole,
     o: &SolveOptions,
 ) -> Result<(Image, SolveStats)> {
-    solve_and_render_with_progress(gpu, scene, cam, o, &|_| {})
+    Solver::new(gpu)?.run(gpu, scene, cam, o, &|_| {})
 }
 
 /// [`solve_and_render`], calling `progress(stage)` as each stage of [`STAGES`] finishes.
@@ -126,189 +158,205 @@ pub fn solve_and_render_with_progress(
     o: &SolveOptions,
     progress: &dyn Fn(&str),
 ) -> Result<(Image, SolveStats)> {
-    if scene.triangle_count() == 0 {
-        return Err(Error::scene(
-            &scene.source,
-            "the scene has no triangles to light",
-        ));
-    }
-    let mut stages = Vec::new();
-    let mut clock = Instant::now();
-    let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-        gpu.wait()?;
-        let ms = clock.elapsed().as_secs_f64() * 1e3;
-        log::info!("{name}: {ms:.1} ms");
-        progress(name);
-        stages.push(StageTime {
-            stage: name.to_string(),
-            wall_ms: ms,
-        });
-        clock = Instant::now();
-        Ok(())
-    };
-    let gs = GpuScene::upload(gpu, scene)?;
-    let mats = GpuMaterials::upload(gpu, scene)?;
-    let builder = BvhBuilder::new(gpu)?;
-    let bvh = builder.build(
-        gpu,
-        &gs.positions,
-        gs.num_tris,
-        &BuildOptions::default_preset(),
-    )?;
-    lap("scene BVH", gpu)?;
-    let sampler = CentroidSampler::new(gpu)?;
-    let sites = match o.sampling {
-        Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
-        Sampling::MinSeparation(d) => {
-            let (s, thrown) =
-                PoissonSampler::new(gpu)?.sample(gpu, &sampler, &builder, &gs, &mats, d, o.seed)?;
+    Solver::new(gpu)?.run(gpu, scene, cam, o, progress)
+}
+
+impl Solver {
+    /// Solve and render with this solver's pipelines, calling `progress(stage)` as each
+    /// stage of [`STAGES`] finishes.
+    pub fn run(
+        &self,
+        gpu: &Gpu,
+        scene: &Scene,
+        cam: &Pinhole,
+        o: &SolveOptions,
+        progress: &dyn Fn(&str),
+    ) -> Result<(Image, SolveStats)> {
+        if scene.triangle_count() == 0 {
+            return Err(Error::scene(
+                &scene.source,
+                "the scene has no triangles to light",
+            ));
+        }
+        let mut stages = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
+            gpu.wait()?;
+            let ms = clock.elapsed().as_secs_f64() * 1e3;
+            log::info!("{name}: {ms:.1} ms");
+            progress(name);
+            stages.push(StageTime {
+                stage: name.to_string(),
+                wall_ms: ms,
+            });
+            clock = Instant::now();
+            Ok(())
+        };
+        let gs = GpuScene::upload(gpu, scene)?;
+        let mats = GpuMaterials::upload(gpu, scene)?;
+        let builder = &self.builder;
+        let bvh = builder.build(
+            gpu,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )?;
+        lap("scene BVH", gpu)?;
+        let sampler = &self.sampler;
+        let sites = match o.sampling {
+            Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
+            Sampling::MinSeparation(d) => {
+                let (s, thrown) = self
+                    .poisson
+                    .sample(gpu, sampler, builder, &gs, &mats, d, o.seed)?;
+                log::info!(
+                    "--min-separation {d}: {} centroids from {thrown} candidates",
+                    s.count
+                );
+                s
+            }
+        };
+        lap("centroids", gpu)?;
+        let radii = self.radii.compute(gpu, builder, &sites, o.neighbors)?;
+        lap("radii", gpu)?;
+        let lights = gpu_lights(scene);
+        let emission = self.emission.compute(gpu, &bvh, &gs, &lights, &sites)?;
+        lap("emission", gpu)?;
+        let (lo, hi) = scene.bounds();
+        let diag = (hi - lo).length().max(1e-6);
+        let evaluator = &self.evaluator;
+        let support_tree = evaluator.support_tree(gpu, &builder, &sites, &radii, o.basis, diag)?;
+        lap("support tree", gpu)?;
+        let flags: Vec<u32> = scene
+            .materials
+            .iter()
+            .map(|m| m.double_sided as u32)
+            .collect();
+        let flags = gpu.storage_init(
+            "material flags",
+            if flags.is_empty() {
+                &[0u32][..]
+            } else {
+                &flags
+            },
+        )?;
+        let n = sites.count as u64;
+        let (dense, sparse, visibility_rays, nonzeros);
+        let transfer_kind = o.transfer.unwrap_or_else(|| {
+            let t = TransferKind::default_for(sites.count);
             log::info!(
-                "--min-separation {d}: {} centroids from {thrown} candidates",
-                s.count
+                "--transfer {t:?} (the default for {} centroids)",
+                sites.count
             );
-            s
+            t
+        });
+        match transfer_kind {
+            TransferKind::Pairwise => {
+                let t = self.pairwise.build(
+                    gpu,
+                    &bvh,
+                    &gs,
+                    &sites,
+                    &radii,
+                    o.basis,
+                    o.neighbors,
+                    diag,
+                )?;
+                (visibility_rays, nonzeros) = (n * n.saturating_sub(1), n * n);
+                (dense, sparse) = (Some(t), None);
+                lap("transfer (pairwise)", gpu)?;
+            }
+            TransferKind::Gather => {
+                let t = self.gather.build(
+                    gpu,
+                    &bvh,
+                    &gs,
+                    &flags,
+                    &sites,
+                    &radii,
+                    o.basis,
+                    &support_tree,
+                    o.rays,
+                    o.seed,
+                )?;
+                let counts: Vec<u32> = gpu.read(&t.values.counts, (n * o.rays as u64) as usize)?;
+                (visibility_rays, nonzeros) = (
+                    n * o.rays as u64,
+                    counts
+                        .iter()
+                        .map(|&c| c.min(t.values.capacity) as u64)
+                        .sum(),
+                );
+                (dense, sparse) = (None, Some(t));
+                lap("transfer (gather)", gpu)?;
+            }
         }
-    };
-    lap("centroids", gpu)?;
-    let radii = RadiusFinder::new(gpu)?.compute(gpu, &builder, &sites, o.neighbors)?;
-    lap("radii", gpu)?;
-    let lights = gpu_lights(scene);
-    let emission = EmissionStage::new(gpu)?.compute(gpu, &bvh, &gs, &lights, &sites)?;
-    lap("emission", gpu)?;
-    let (lo, hi) = scene.bounds();
-    let diag = (hi - lo).length().max(1e-6);
-    let evaluator = BasisEvaluator::new(gpu)?;
-    let support_tree = evaluator.support_tree(gpu, &builder, &sites, &radii, o.basis, diag)?;
-    lap("support tree", gpu)?;
-    let flags: Vec<u32> = scene
-        .materials
-        .iter()
-        .map(|m| m.double_sided as u32)
-        .collect();
-    let flags = gpu.storage_init(
-        "material flags",
-        if flags.is_empty() {
-            &[0u32][..]
-        } else {
-            &flags
-        },
-    )?;
-    let n = sites.count as u64;
-    let (dense, sparse, visibility_rays, nonzeros);
-    let transfer_kind = o.transfer.unwrap_or_else(|| {
-        let t = TransferKind::default_for(sites.count);
-        log::info!(
-            "--transfer {t:?} (the default for {} centroids)",
-            sites.count
-        );
-        t
-    });
-    match transfer_kind {
-        TransferKind::Pairwise => {
-            let t = PairwiseTransfer::new(gpu)?.build(
-                gpu,
-                &bvh,
-                &gs,
-                &sites,
-                &radii,
-                o.basis,
-                o.neighbors,
-                diag,
-            )?;
-            (visibility_rays, nonzeros) = (n * n.saturating_sub(1), n * n);
-            (dense, sparse) = (Some(t), None);
-            lap("transfer (pairwise)", gpu)?;
-        }
-        TransferKind::Gather => {
-            let t = GatherTransfer::new(gpu)?.build(
-                gpu,
-                &bvh,
-                &gs,
-                &flags,
-                &sites,
-                &radii,
-                o.basis,
-                &support_tree,
-                o.rays,
-                o.seed,
-            )?;
-            let counts: Vec<u32> = gpu.read(&t.values.counts, (n * o.rays as u64) as usize)?;
-            (visibility_rays, nonzeros) = (
-                n * o.rays as u64,
-                counts
-                    .iter()
-                    .map(|&c| c.min(t.values.capacity) as u64)
-                    .sum(),
-            );
-            (dense, sparse) = (None, Some(t));
-            lap("transfer (gather)", gpu)?;
-        }
-    }
-    let transfer = match (&dense, &sparse) {
-        (Some(d), _) => Transfer::Dense(d),
-        (_, Some(s)) => Transfer::Sparse(s),
-        _ => unreachable!("one estimator ran"),
-    };
-    let sol = Jacobi::new(gpu)?.solve(
-        gpu,
-        &sites,
-        transfer,
-        &emission,
-        o.kernel,
-        o.tolerance,
-        o.max_iterations,
-    )?;
-    lap("jacobi", gpu)?;
-    if sol.relative_change >= o.tolerance {
-        log::warn!(
-            "the iteration stopped at --max-iterations {} with relative change {:.2e} (tolerance {:.2e})",
+        let transfer = match (&dense, &sparse) {
+            (Some(d), _) => Transfer::Dense(d),
+            (_, Some(s)) => Transfer::Sparse(s),
+            _ => unreachable!("one estimator ran"),
+        };
+        let sol = self.jacobi.solve(
+            gpu,
+            &sites,
+            transfer,
+            &emission,
+            o.kernel,
+            o.tolerance,
             o.max_iterations,
-            sol.relative_change,
-            o.tolerance
-        );
-    }
-    let image = Renderer::new(gpu)?.render(
-        gpu,
-        scene,
-        &gs,
-        &bvh,
-        &Solved {
-            sites: &sites,
-            radii: &radii,
-            lambda: &sol.lambda,
-            support_tree: &support_tree,
+        )?;
+        lap("jacobi", gpu)?;
+        if sol.relative_change >= o.tolerance {
+            log::warn!(
+                "the iteration stopped at --max-iterations {} with relative change {:.2e} (tolerance {:.2e})",
+                o.max_iterations,
+                sol.relative_change,
+                o.tolerance
+            );
+        }
+        let image = self.renderer.render(
+            gpu,
+            scene,
+            &gs,
+            &bvh,
+            &Solved {
+                sites: &sites,
+                radii: &radii,
+                lambda: &sol.lambda,
+                support_tree: &support_tree,
+                basis: o.basis,
+                epsilon: &emission.epsilon,
+                mode: o.direct,
+                materials: &mats,
+                lights: &lights,
+            },
+            cam,
+            o.width,
+            o.height,
+            o.spp,
+            o.seed,
+        )?;
+        lap("render", gpu)?;
+        let stats = SolveStats {
+            adapter: gpu.info.name.clone(),
+            triangles: gs.num_tris,
+            centroids: sites.count,
+            neighbors: o.neighbors,
             basis: o.basis,
-            epsilon: &emission.epsilon,
-            mode: o.direct,
-            materials: &mats,
-            lights: &lights,
-        },
-        cam,
-        o.width,
-        o.height,
-        o.spp,
-        o.seed,
-    )?;
-    lap("render", gpu)?;
-    let stats = SolveStats {
-        adapter: gpu.info.name.clone(),
-        triangles: gs.num_tris,
-        centroids: sites.count,
-        neighbors: o.neighbors,
-        basis: o.basis,
-        transfer: transfer_kind,
-        kernel: o.kernel,
-        visibility_rays,
-        nonzeros,
-        iterations: sol.iterations,
-        relative_change: sol.relative_change,
-        residual: sol.residual,
-        width: o.width,
-        height: o.height,
-        spp: o.spp,
-        direct: o.direct,
-        coverage_gap_pixels: image.gap_pixels,
-        stages,
-    };
-    Ok((image, stats))
+            transfer: transfer_kind,
+            kernel: o.kernel,
+            visibility_rays,
+            nonzeros,
+            iterations: sol.iterations,
+            relative_change: sol.relative_change,
+            residual: sol.residual,
+            width: o.width,
+            height: o.height,
+            spp: o.spp,
+            direct: o.direct,
+            coverage_gap_pixels: image.gap_pixels,
+            stages,
+        };
+        Ok((image, stats))
+    }
 }
