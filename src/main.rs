@@ -651,15 +651,6 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn the_command_line_definition_is_consistent() {
-        use clap::CommandFactory;
-        super::Cli::command().debug_assert();
-    }
-}
-
 #[allow(
     clippy::too_many_arguments,
     reason = "the benchmark's flags, named apart"
@@ -748,4 +739,13 @@ fn bench_solve(
         gpurad::output::write_atomic(&p, serde_json::to_string_pretty(&results)?.as_bytes())?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
 }

@@ -225,7 +225,7 @@ impl Solver {
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
-        let support_tree = evaluator.support_tree(gpu, &builder, &sites, &radii, o.basis, diag)?;
+        let support_tree = evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
         lap("support tree", gpu)?;
         let flags: Vec<u32> = scene
             .materials
