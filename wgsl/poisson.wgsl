@@ -91,20 +91,8 @@ fn round_main(
         if rejected {
             break;
         }
-        if next[0] != INVALID && next[1] != INVALID {
-            node = next[0];
-            stack[min(sp, STACK_SIZE - 1u)] = next[1];
-            sp = sp + 1u;
-        } else if next[0] != INVALID {
-            node = next[0];
-        } else if next[1] != INVALID {
-            node = next[1];
-        } else {
-            if sp == 0u {
-                break;
-            }
-            sp = sp - 1u;
-            node = stack[min(sp, STACK_SIZE - 1u)];
+        if !advance(next[0], next[1], &stack, &sp, &node) {
+            break;
         }
     }
     var s = KEPT;

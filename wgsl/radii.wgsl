@@ -99,21 +99,10 @@ fn radii_main(
                 dist[c] = d2;
             }
         }
-        if next[0] != INVALID && next[1] != INVALID {
-            let near_first = dist[0] <= dist[1];
-            node = select(next[1], next[0], near_first);
-            stack[min(sp, STACK_SIZE - 1u)] = select(next[0], next[1], near_first);
-            sp = sp + 1u;
-        } else if next[0] != INVALID {
-            node = next[0];
-        } else if next[1] != INVALID {
-            node = next[1];
-        } else {
-            if sp == 0u {
-                break;
-            }
-            sp = sp - 1u;
-            node = stack[min(sp, STACK_SIZE - 1u)];
+        let near_first = dist[0] <= dist[1];
+        if !advance(select(next[1], next[0], near_first), select(next[0], next[1], near_first),
+                    &stack, &sp, &node) {
+            break;
         }
     }
     let alpha = select(F32_MAX, sqrt(sd[m - 1u]), sd[m - 1u] < F32_MAX);

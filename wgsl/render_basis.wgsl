@@ -108,20 +108,8 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
             acc = acc + vec4<f32>(w * element_value(k), w);
         }
-        if next[0] != INVALID && next[1] != INVALID {
-            node = next[0];
-            stack[min(sp, STACK_SIZE - 1u)] = next[1];
-            sp = sp + 1u;
-        } else if next[0] != INVALID {
-            node = next[0];
-        } else if next[1] != INVALID {
-            node = next[1];
-        } else {
-            if sp == 0u {
-                break;
-            }
-            sp = sp - 1u;
-            node = stack[min(sp, STACK_SIZE - 1u)];
+        if !advance(next[0], next[1], &stack, &sp, &node) {
+            break;
         }
     }
     return acc;

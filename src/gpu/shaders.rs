@@ -289,7 +289,8 @@ mod tests {
 
     #[test]
     fn a_broken_shader_reports_its_span() {
-        let src = "@compute @workgroup_size(1)\nfn main() {\n  let x: u32 = 1.5;\n}\n";
+        // A deliberately broken stage, kept beside the tests (not in wgsl/).
+        let src = include_str!("../../tests/data/broken_shader.wgsl");
         let err = validate_source("t.wgsl", src).unwrap_err().to_string();
         assert!(err.contains("t.wgsl:3:"), "span missing: {err}");
     }

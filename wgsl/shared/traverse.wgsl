@@ -94,6 +94,30 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
     return 1.0 / dd;
 }
 
+// One step of a stack walk over the tree: go to `first` and keep `second` for later when
+// both are children to visit (INVALID: nothing there), go to whichever one is, or pop the
+// stack. Returns false when the walk is over. Every walk in the stages (closest and any hit,
+// k-nearest, support and radius queries) ends its loop body with this.
+fn advance(first: u32, second: u32, stack: ptr<function, array<u32, STACK_SIZE>>,
+           sp: ptr<function, u32>, node: ptr<function, u32>) -> bool {
+    if first != INVALID && second != INVALID {
+        *node = first;
+        (*stack)[min(*sp, STACK_SIZE - 1u)] = second;
+        *sp = *sp + 1u;
+    } else if first != INVALID {
+        *node = first;
+    } else if second != INVALID {
+        *node = second;
+    } else {
+        if *sp == 0u {
+            return false;
+        }
+        *sp = *sp - 1u;
+        *node = (*stack)[min(*sp, STACK_SIZE - 1u)];
+    }
+    return true;
+}
+
 // Test a child of the current node: a box hit either yields a triangle test (leaves) or
 // the child to visit (returned; INVALID when missed or a leaf). Updates `hit`.
 fn visit_child(child: u32, bmin: vec3<f32>, bmax: vec3<f32>, ray: Ray, inv_dir: vec3<f32>,
@@ -139,21 +163,11 @@ fn traverse(ray: Ray, any_hit: bool) -> Hit {
         if any_hit && hit.tri != INVALID {
             break;
         }
-        if next_l != INVALID && next_r != INVALID {
-            let near_is_left = tl <= tr;
-            node = select(next_r, next_l, near_is_left);
-            stack[min(sp, STACK_SIZE - 1u)] = select(next_l, next_r, near_is_left);
-            sp = sp + 1u;
-        } else if next_l != INVALID {
-            node = next_l;
-        } else if next_r != INVALID {
-            node = next_r;
-        } else {
-            if sp == 0u {
-                break;
-            }
-            sp = sp - 1u;
-            node = stack[min(sp, STACK_SIZE - 1u)];
+        // The nearer child first, the farther one on the stack.
+        let near_is_left = tl <= tr;
+        if !advance(select(next_r, next_l, near_is_left), select(next_l, next_r, near_is_left),
+                    &stack, &sp, &node) {
+            break;
         }
     }
     return hit;
