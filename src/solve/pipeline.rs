@@ -178,6 +178,17 @@ impl Solver {
                 "the scene has no triangles to light",
             ));
         }
+        if scene.lights.is_empty()
+            && scene
+                .materials
+                .iter()
+                .all(|m| m.emissive == glam::Vec3::ZERO)
+        {
+            log::warn!(
+                "{}: no light source (no emissive material, no KHR_lights_punctual light): the image will be black",
+                scene.source.display()
+            );
+        }
         let mut stages = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
