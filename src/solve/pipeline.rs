@@ -290,14 +290,7 @@ impl Solver {
                     o.rays,
                     o.seed,
                 )?;
-                let counts: Vec<u32> = gpu.read(&t.values.counts, (n * o.rays as u64) as usize)?;
-                (visibility_rays, nonzeros) = (
-                    n * o.rays as u64,
-                    counts
-                        .iter()
-                        .map(|&c| c.min(t.values.capacity) as u64)
-                        .sum(),
-                );
+                (visibility_rays, nonzeros) = (n * o.rays as u64, t.nonzeros);
                 (dense, sparse) = (None, Some(t));
                 lap("transfer (gather)", gpu)?;
             }

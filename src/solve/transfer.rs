@@ -171,6 +171,8 @@ pub struct SparseTransfer {
     pub values: super::bases::BasisValues,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
     pub overflows: u64,
+    /// Stored (element, phi) entries over all rows.
+    pub nonzeros: u64,
 }
 
 /// The gather estimator (method.md M5): wgsl/gather.wgsl, trace, surfaces, basis.
@@ -290,6 +292,7 @@ impl GatherTransfer {
         )?;
         let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
         let overflows = counts.iter().filter(|&&c| c > capacity).count() as u64;
+        let nonzeros = counts.iter().map(|&c| c.min(capacity) as u64).sum();
         if overflows > 0 {
             log::warn!(
                 "gather transfer: {overflows} of {slots} ray hits were covered by more than {capacity} elements; the rest were dropped"
@@ -300,6 +303,7 @@ impl GatherTransfer {
             rays_per_receiver: m,
             values,
             overflows,
+            nonzeros,
         })
     }
 }
