@@ -94,8 +94,7 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
     let raygen = RayGen::new(gpu)?;
     let ray_buf = gpu.storage_unbound("bench rays", rays as u64 * 32)?;
     let hit_buf = gpu.storage_unbound("bench hits", rays as u64 * 16)?;
-    let run = |label: &str| -> Result<f64> {
-        let _ = label;
+    let run = || -> Result<f64> {
         timed(gpu, || {
             let mut enc = gpu.device.create_command_encoder(&Default::default());
             caster.encode_closest(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, rays as u64)?;
@@ -107,10 +106,8 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
     let mut enc = gpu.device.create_command_encoder(&Default::default());
     raygen.encode_incoherent(gpu, &mut enc, &gs, &ray_buf, rays, 0x5eed)?;
     gpu.queue.submit([enc.finish()]);
-    run("warm-up")?;
-    let inc: Vec<f64> = (0..repeats)
-        .map(|_| run("incoherent"))
-        .collect::<Result<_>>()?;
+    run()?;
+    let inc: Vec<f64> = (0..repeats).map(|_| run()).collect::<Result<_>>()?;
     let hits: Vec<crate::trace::Hit> = gpu.read(&hit_buf, rays as usize)?;
     let hit_fraction =
         hits.iter().filter(|h| h.tri != crate::trace::MISS).count() as f64 / rays.max(1) as f64;
@@ -127,7 +124,7 @@ pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<R
     let mut enc = gpu.device.create_command_encoder(&Default::default());
     raygen.encode_camera(gpu, &mut enc, &gs, &ray_buf, width, height, &cam)?;
     gpu.queue.submit([enc.finish()]);
-    let cam_t: Vec<f64> = (0..repeats).map(|_| run("camera")).collect::<Result<_>>()?;
+    let cam_t: Vec<f64> = (0..repeats).map(|_| run()).collect::<Result<_>>()?;
 
     let mrays = |n: u32, s: &[f64]| Spread::of(s.iter().map(|t| n as f64 / t / 1e6).collect());
     let build = Spread::of(build_s.iter().map(|s| s * 1e3).collect());

@@ -159,6 +159,9 @@ pub fn corner_attributes(scene: &Scene) -> Vec<f32> {
 /// What material evaluation on the GPU reads (wgsl/shared/material.wgsl).
 pub struct GpuMaterials {
     pub materials: wgpu::Buffer,
+    /// One u32 per material, bit 0 double-sided: what the stages that only orient faces
+    /// read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole material.
+    pub flags: wgpu::Buffer,
     pub corner_attrs: wgpu::Buffer,
     pub textures: wgpu::Buffer,
     pub texels: wgpu::Buffer,
@@ -177,8 +180,10 @@ impl GpuMaterials {
                 })[0],
             );
         }
+        let flags: Vec<u32> = mats.iter().map(|m| m.flags).collect();
         Ok(GpuMaterials {
             materials: gpu.storage_init("materials", &mats)?,
+            flags: gpu.storage_init("material flags", &flags)?,
             corner_attrs: gpu.storage_init("corner attributes", &corner_attributes(scene))?,
             textures: gpu.storage_init("texture table", &table)?,
             texels: gpu.storage_init("texels", &texels)?,

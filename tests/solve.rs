@@ -335,12 +335,7 @@ fn gather(
     let tree = ev
         .support_tree(g, &builder, &r.sites, &r.radii, basis, (hi - lo).length())
         .unwrap();
-    let flags: Vec<u32> = scene
-        .materials
-        .iter()
-        .map(|m| m.double_sided as u32)
-        .collect();
-    let flags = g.storage_init("flags", &flags).unwrap();
+    let flags = GpuMaterials::upload(g, scene).unwrap().flags;
     gpurad::solve::transfer::GatherTransfer::new(g)
         .unwrap()
         .build(

@@ -238,19 +238,6 @@ impl Solver {
         let evaluator = &self.evaluator;
         let support_tree = evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
         lap("support tree", gpu)?;
-        let flags: Vec<u32> = scene
-            .materials
-            .iter()
-            .map(|m| m.double_sided as u32)
-            .collect();
-        let flags = gpu.storage_init(
-            "material flags",
-            if flags.is_empty() {
-                &[0u32][..]
-            } else {
-                &flags
-            },
-        )?;
         let n = sites.count as u64;
         let (dense, sparse, visibility_rays, nonzeros);
         let transfer_kind = o.transfer.unwrap_or_else(|| {
@@ -282,7 +269,7 @@ impl Solver {
                     gpu,
                     &bvh,
                     &gs,
-                    &flags,
+                    &mats.flags,
                     &sites,
                     &radii,
                     o.basis,
@@ -320,7 +307,6 @@ impl Solver {
         }
         let image = self.renderer.render(
             gpu,
-            scene,
             &gs,
             &bvh,
             &Solved {

@@ -10,7 +10,6 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-use crate::scene::Scene;
 use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
 
@@ -93,7 +92,6 @@ impl Renderer {
     pub fn render(
         &self,
         gpu: &Gpu,
-        scene: &Scene,
         gs: &GpuScene,
         bvh: &Bvh,
         solved: &Solved<'_>,
@@ -108,19 +106,6 @@ impl Renderer {
         let hits = gpu.storage_unbound("camera hits", pixels * 16)?;
         let surfaces = gpu.storage_unbound("camera surfaces", pixels * 16)?;
         let image = gpu.storage("image", pixels * 16)?;
-        let flags: Vec<u32> = scene
-            .materials
-            .iter()
-            .map(|m| m.double_sided as u32)
-            .collect();
-        let flags = gpu.storage_init(
-            "material flags",
-            if flags.is_empty() {
-                &[0u32][..]
-            } else {
-                &flags
-            },
-        )?;
         let pixel = solved.mode == DirectMode::Pixel;
         let pixel_sites = gpu.storage("pixel sites", if pixel { pixels * 80 } else { 80 })?;
         let hit_bg = self.hit_sites.0.bind(
@@ -204,7 +189,7 @@ impl Renderer {
                     ("rays", rays.as_entire_binding()),
                     ("hits", hits.as_entire_binding()),
                     ("surfaces", surfaces.as_entire_binding()),
-                    ("material_flags", flags.as_entire_binding()),
+                    ("material_flags", solved.materials.flags.as_entire_binding()),
                     ("elements", solved.sites.buffer.as_entire_binding()),
                     ("radii", solved.radii.buffer.as_entire_binding()),
                     ("lambda", solved.lambda.as_entire_binding()),
