@@ -138,14 +138,55 @@ impl CentroidSampler {
         count: u32,
         seed: u32,
     ) -> Result<(Sites, wgpu::Buffer)> {
+        let cdf = self.cumulative_area(gpu, scene, mats)?;
+        let sites = self.sample_with(gpu, scene, mats, &cdf, count, seed)?;
+        Ok((sites, cdf))
+    }
+
+    /// The cumulative face area per triangle (the last entry is the sampled total).
+    pub fn cumulative_area(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+    ) -> Result<wgpu::Buffer> {
+        let cdf = gpu.storage("cumulative face area", scene.num_tris as u64 * 4)?;
+        self.run(gpu, scene, mats, &cdf, 0, 0, true)?;
+        Ok(cdf)
+    }
+
+    /// `count` sites from `seed`, inverting a cumulative area made by
+    /// [`cumulative_area`](Self::cumulative_area).
+    pub fn sample_with(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+        cdf: &wgpu::Buffer,
+        count: u32,
+        seed: u32,
+    ) -> Result<Sites> {
+        self.run(gpu, scene, mats, cdf, count, seed, false)
+    }
+
+    #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
+    fn run(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+        cdf: &wgpu::Buffer,
+        count: u32,
+        seed: u32,
+        areas: bool,
+    ) -> Result<Sites> {
         if scene.num_tris == 0 {
             return Err(Error::Limits(
                 "centroid sampling: the scene has no triangles".into(),
             ));
         }
         let n = scene.num_tris;
-        let cdf = gpu.storage("cumulative face area", n as u64 * 4)?;
-        let sites = gpu.storage("sites", count as u64 * std::mem::size_of::<Site>() as u64)?;
+        let sites = gpu.storage("sites", count.max(1) as u64 * std::mem::size_of::<Site>() as u64)?;
         let params = gpu.uniform(
             "centroid params",
             &CentroidParams {
@@ -181,19 +222,18 @@ impl CentroidSampler {
                 label: Some("centroids"),
                 timestamp_writes: None,
             });
-            self.areas
-                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
-            self.scan.encode(gpu, &mut pass, &cdf, n)?;
+            if areas {
+                self.areas
+                    .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+                self.scan.encode(gpu, &mut pass, cdf, n)?;
+            }
             self.sample
                 .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
         }
         gpu.queue.submit([enc.finish()]);
-        Ok((
-            Sites {
-                count,
-                buffer: sites,
-            },
-            cdf,
-        ))
+        Ok(Sites {
+            count,
+            buffer: sites,
+        })
     }
 }

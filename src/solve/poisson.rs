@@ -75,7 +75,7 @@ impl PoissonSampler {
             )));
         }
         // The total face area sizes the pool (one readback of one number).
-        let (_, cdf) = sampler.sample(gpu, scene, mats, 1, seed)?;
+        let cdf = sampler.cumulative_area(gpu, scene, mats)?;
         let total = gpu.read_bytes(&cdf, (scene.num_tris as u64 - 1) * 4, 4)?;
         let area = f32::from_le_bytes([total[0], total[1], total[2], total[3]]) as f64;
         let disk = std::f64::consts::PI * (separation as f64 * 0.5).powi(2);
@@ -87,7 +87,7 @@ impl PoissonSampler {
             )));
         }
         let k = wanted as u32;
-        let (candidates, _) = sampler.sample(gpu, scene, mats, k, seed)?;
+        let candidates = sampler.sample_with(gpu, scene, mats, &cdf, k, seed)?;
         // The candidates' tree: points as degenerate triangles, as for the radii.
         let points = gpu.storage("candidate points", k as u64 * 36)?;
         self.points.write(gpu, &candidates, &points)?;
