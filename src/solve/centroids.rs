@@ -186,7 +186,10 @@ impl CentroidSampler {
             ));
         }
         let n = scene.num_tris;
-        let sites = gpu.storage("sites", count.max(1) as u64 * std::mem::size_of::<Site>() as u64)?;
+        let sites = gpu.storage(
+            "sites",
+            count.max(1) as u64 * std::mem::size_of::<Site>() as u64,
+        )?;
         let params = gpu.uniform(
             "centroid params",
             &CentroidParams {
