@@ -48,6 +48,11 @@ struct RenderArgs {
     /// (--rays cosine rays per element, sparse). Default: pairwise up to 3000 centroids.
     #[arg(long, value_enum)]
     transfer: Option<TransferArg>,
+    /// Point-source intensity of an element in the pairwise estimator: the integral of its
+    /// basis function over the surface (Monte Carlo, 32 points per element), or the seed
+    /// paper's estimate from its radius (pi alpha^2 / m; 2 pi alpha^2 for the Gaussian).
+    #[arg(long, value_enum, default_value_t = WeightsArg::Integral)]
+    weights: WeightsArg,
     /// Gather rays per element (--transfer gather).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
     rays: u32,
@@ -126,6 +131,12 @@ enum BasisArg {
     Lehtinen,
     Gaussian,
     Shepard,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WeightsArg {
+    Integral,
+    Radius,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -558,6 +569,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         .height
         .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192));
     let gpu = open_gpu(g)?;
+    use gpurad::solve::integrals::PairwiseWeights;
     use gpurad::solve::pipeline::{Sampling, TransferKind};
     let transfer = a.transfer.map(|t| match t {
         TransferArg::Pairwise => TransferKind::Pairwise,
@@ -575,6 +587,10 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             BasisArg::Lehtinen => Basis::Lehtinen,
             BasisArg::Gaussian => Basis::Gaussian,
             BasisArg::Shepard => Basis::Shepard,
+        },
+        weights: match a.weights {
+            WeightsArg::Integral => PairwiseWeights::Integral,
+            WeightsArg::Radius => PairwiseWeights::Radius,
         },
         kernel: match a.kernel {
             KernelArg::Physical => TransportKernel::Physical,
@@ -688,6 +704,7 @@ fn bench_solve(
         rays,
         neighbors: 10,
         basis: gpurad::solve::bases::Basis::Lehtinen,
+        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
         kernel: gpurad::solve::jacobi::TransportKernel::Physical,
         tolerance: 1e-4,
         max_iterations: 1000,

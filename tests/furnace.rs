@@ -6,6 +6,7 @@ mod common;
 use common::gpu;
 use gpurad::scene::{Camera, Material, Projection, Scene};
 use gpurad::solve::bases::Basis;
+use gpurad::solve::integrals::PairwiseWeights;
 use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
 use gpurad::solve::render::DirectMode;
@@ -58,6 +59,7 @@ fn check(
         rays: 32,
         neighbors: 10,
         basis,
+        weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,
         tolerance: 1e-6,
         max_iterations: 500,
@@ -108,13 +110,28 @@ fn gather_furnace_image_is_two_within_two_percent() {
 
 #[test]
 fn pairwise_furnace_image_shows_the_estimators_bias() {
-    // The pairwise estimator under-counts transfer in a closed box (tests/solve.rs): the
-    // image is darker than 2, by the measured 5-10%, never brighter.
+    // The pairwise point-source estimator under-counts transfer between close, non-facing
+    // elements (along the box's edges) in a closed box (tests/solve.rs): the image is
+    // darker than 2, never brighter. Measured at n = 1000: mean 0.972 with the integral
+    // weights (0.914 with the paper's radius weights), the worst pixels along the edges.
     let (mean, _, _) = check(
         Basis::Lehtinen,
         TransferKind::Pairwise,
         DirectMode::Pixel,
         1000,
     );
-    assert!(mean > 0.88 && mean < 1.005, "mean {mean}");
+    assert!(mean > 0.95 && mean < 1.005, "mean {mean}");
+}
+
+#[test]
+fn gaussian_furnace_image_converges_near_two() {
+    // phi_G (not a partition of unity) solved for coefficients through the lumping of
+    // src/solve/integrals.rs: it converges in the closed box, near radiance 2 but not as
+    // exactly as the partitions of unity (the lumping reproduces a constant only where
+    // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.891.
+    for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
+        let (mean, worst, _) = check(Basis::Gaussian, transfer, DirectMode::Basis, 1000);
+        eprintln!("phi_G {transfer:?}: mean {mean:.4}, worst pixel {worst:.3}");
+        assert!(mean > 0.8 && mean < 1.15, "{transfer:?}: mean {mean}");
+    }
 }

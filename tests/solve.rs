@@ -8,10 +8,11 @@ use common::{brute_closest, gpu};
 use gpurad::bvh::{BuildOptions, Bvh, BvhBuilder};
 use gpurad::gpu_scene::{GpuMaterials, GpuScene, flatten};
 use gpurad::scene::{Material, Scene};
-use gpurad::solve::bases::Basis;
+use gpurad::solve::bases::{Basis, BasisEvaluator};
 use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
 use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
-use gpurad::solve::jacobi::{Jacobi, Transfer, TransportKernel};
+use gpurad::solve::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
+use gpurad::solve::jacobi::{Jacobi, Rhs, Transfer, TransportKernel};
 use gpurad::solve::radii::{Radii, RadiusFinder};
 use gpurad::solve::transfer::{DenseTransfer, PairwiseTransfer};
 
@@ -20,6 +21,7 @@ struct Run {
     radii: Radii,
     host_sites: Vec<Site>,
     host_radii: Vec<[f32; 2]>,
+    host_weights: Vec<f32>,
     emission: EmissionVector,
     transfer: DenseTransfer,
     bvh: Bvh,
@@ -28,6 +30,10 @@ struct Run {
 const M: u32 = 10;
 
 fn run(scene: &Scene, n: u32, basis: Basis) -> Run {
+    run_with(scene, n, basis, PairwiseWeights::Integral)
+}
+
+fn run_with(scene: &Scene, n: u32, basis: Basis, method: PairwiseWeights) -> Run {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
@@ -40,10 +46,8 @@ fn run(scene: &Scene, n: u32, basis: Basis) -> Run {
             &BuildOptions::default_preset(),
         )
         .unwrap();
-    let (sites, _) = CentroidSampler::new(g)
-        .unwrap()
-        .sample(g, &gs, &mats, n, 3)
-        .unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let (sites, _) = sampler.sample(g, &gs, &mats, n, 3).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
         .compute(g, &builder, &sites, M)
@@ -53,13 +57,46 @@ fn run(scene: &Scene, n: u32, basis: Basis) -> Run {
         .compute(g, &bvh, &gs, &gpu_lights(scene), &sites)
         .unwrap();
     let (lo, hi) = scene.bounds();
+    let ev = BasisEvaluator::new(g).unwrap();
+    let diag = (hi - lo).length();
+    let tree = ev
+        .support_tree(g, &builder, &sites, &radii, basis, diag)
+        .unwrap();
+    let elements = Elements {
+        sites: &sites,
+        radii: &radii,
+        basis,
+        support_tree: &tree,
+        neighbors: M,
+        max_radius: diag,
+    };
+    let integrals = ElementIntegrals::new(g).unwrap();
+    let weights = match method {
+        PairwiseWeights::Integral => {
+            integrals
+                .integrate(
+                    g,
+                    &sampler,
+                    &ev,
+                    &gs,
+                    &mats,
+                    &elements,
+                    SAMPLES_PER_ELEMENT,
+                    9,
+                )
+                .unwrap()
+                .weights
+        }
+        PairwiseWeights::Radius => integrals.radius_weights(g, &elements).unwrap(),
+    };
     let transfer = PairwiseTransfer::new(g)
         .unwrap()
-        .build(g, &bvh, &gs, &sites, &radii, basis, M, (hi - lo).length())
+        .build(g, &bvh, &gs, &sites, &weights)
         .unwrap();
     Run {
         host_sites: g.read(&sites.buffer, n as usize).unwrap(),
         host_radii: g.read(&radii.buffer, n as usize).unwrap(),
+        host_weights: g.read(&weights, n as usize).unwrap(),
         sites,
         radii,
         emission,
@@ -83,7 +120,7 @@ fn pairwise_matrix_matches_its_formula_with_brute_force_visibility() {
     )
     .unwrap();
     let n = 300u32;
-    let r = run(&scene, n, Basis::Lehtinen);
+    let r = run_with(&scene, n, Basis::Lehtinen, PairwiseWeights::Radius);
     let g = r.transfer.download(gpu()).unwrap();
     let positions = flatten(&scene.positions);
     let mut visible = 0;
@@ -204,7 +241,7 @@ fn jacobi_equals_a_dense_lu_solve() {
                 gp,
                 &r.sites,
                 Transfer::Dense(&r.transfer),
-                &r.emission,
+                &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
                 kernel,
                 1e-7,
                 1000,
@@ -235,20 +272,19 @@ fn jacobi_equals_a_dense_lu_solve() {
 
 #[test]
 fn a_diverging_iteration_is_an_error_not_an_image_of_nan() {
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    // An albedo above 1 (a Scene built in memory: the loader clamps albedo below 1) makes
+    // every row of R sum past 1 in a closed box, so the Neumann series diverges.
+    let mut room = furnace_box();
+    room.materials[0].base_color = glam::Vec4::new(1.5, 1.5, 1.5, 1.0);
     let gp = gpu();
-    let r = run(&scene, 400, Basis::Gaussian);
+    let r = run(&room, 400, Basis::Lehtinen);
     let e = Jacobi::new(gp)
         .unwrap()
         .solve(
             gp,
             &r.sites,
             Transfer::Dense(&r.transfer),
-            &r.emission,
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
             TransportKernel::Physical,
             1e-7,
             100_000,
@@ -256,6 +292,136 @@ fn a_diverging_iteration_is_an_error_not_an_image_of_nan() {
         .err()
         .expect("diverges");
     assert!(e.to_string().contains("diverged"), "{e}");
+}
+
+#[test]
+fn gaussian_furnace_converges_with_coefficients_from_basis_sums() {
+    // phi_G is not a partition of unity (10-20 elements overlap at a point with m = 10), so
+    // the system is solved for coefficients: row i of R and epsilon_i times a_i / w_i, the
+    // element's area share over its integral (src/solve/integrals.rs). In the closed
+    // furnace box the represented radiosity sum_k lambda_k phi_k(p_i) must then be
+    // E / (1 - rho).
+    let room = furnace_box();
+    let gp = gpu();
+    let g = gpu();
+    let n = 800u32;
+    let r = run(&room, n, Basis::Gaussian);
+    let gs = GpuScene::upload(g, &room).unwrap();
+    let mats = GpuMaterials::upload(g, &room).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let ev = BasisEvaluator::new(g).unwrap();
+    let (lo, hi) = room.bounds();
+    let diag = (hi - lo).length();
+    let tree = ev
+        .support_tree(g, &builder, &r.sites, &r.radii, Basis::Gaussian, diag)
+        .unwrap();
+    let elements = Elements {
+        sites: &r.sites,
+        radii: &r.radii,
+        basis: Basis::Gaussian,
+        support_tree: &tree,
+        neighbors: M,
+        max_radius: diag,
+    };
+    let stage = ElementIntegrals::new(g).unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let integrals = stage
+        .integrate(
+            g,
+            &sampler,
+            &ev,
+            &gs,
+            &mats,
+            &elements,
+            SAMPLES_PER_ELEMENT,
+            9,
+        )
+        .unwrap();
+    let rhs = stage
+        .rhs(g, Basis::Gaussian, Some(&integrals), &r.emission, n)
+        .unwrap();
+    let scale: Vec<f32> = g.read(&rhs.row_scale, n as usize).unwrap();
+    let overlap = scale.iter().map(|&x| 1.0 / x as f64).sum::<f64>() / n as f64;
+    eprintln!("phi_G: integral over area share, mean {overlap:.2}");
+    assert!(overlap > 5.0, "phi_G elements overlap: {overlap}");
+    for (transfer, name) in [
+        (Transfer::Dense(&r.transfer), "pairwise"),
+        (
+            Transfer::Sparse(&gather(&room, &r, Basis::Gaussian, 32)),
+            "gather",
+        ),
+    ] {
+        let sol = Jacobi::new(gp)
+            .unwrap()
+            .solve(
+                gp,
+                &r.sites,
+                transfer,
+                &rhs,
+                TransportKernel::Physical,
+                1e-6,
+                500,
+            )
+            .unwrap();
+        // The radiosity at each centroid from the coefficients: sum_k lambda_k phi_k(p_i).
+        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, n as usize).unwrap();
+        let values = ev
+            .evaluate(
+                g,
+                Basis::Gaussian,
+                &tree,
+                &r.sites,
+                &r.radii,
+                &r.sites.buffer,
+                n,
+                Basis::Gaussian.capacity(M, n),
+            )
+            .unwrap();
+        let counts: Vec<u32> = g.read(&values.counts, n as usize).unwrap();
+        let cap = values.capacity as usize;
+        assert!(
+            counts.iter().all(|&c| c as usize <= cap),
+            "phi_G's capacity {cap} cut a list (max {:?})",
+            counts.iter().max()
+        );
+        let entries: Vec<[u32; 2]> = g.read(&values.entries, n as usize * cap).unwrap();
+        let b = 2.0 * std::f64::consts::PI;
+        let rel: Vec<f64> = (0..n as usize)
+            .map(|i| {
+                let c = (counts[i] as usize).min(cap);
+                let f: f64 = entries[i * cap..i * cap + c]
+                    .iter()
+                    .map(|e| f32::from_bits(e[1]) as f64 * lambda[e[0] as usize][0] as f64)
+                    .sum();
+                f / b
+            })
+            .collect();
+        let mean = rel.iter().sum::<f64>() / n as f64;
+        let worst = rel.iter().map(|v| (v - 1.0).abs()).fold(0.0, f64::max);
+        let v_mean = lambda
+            .iter()
+            .zip(&scale)
+            .map(|(l, &c)| l[0] as f64 / c as f64 / b)
+            .sum::<f64>()
+            / n as f64;
+        eprintln!("phi_G furnace, {name}: values at the centroids (lambda / c) mean {v_mean:.4}");
+        eprintln!(
+            "phi_G furnace, {name}: mean {mean:.4}, worst centroid {worst:.3}, {} iterations",
+            sol.iterations
+        );
+        assert!(sol.relative_change < 1e-6, "{name}: did not converge");
+        // Measured (n = 800): gather values 1.003, represented 1.035; pairwise values
+        // 0.819, represented 0.845. The lumping reproduces a constant only where
+        // neighbouring elements are alike (the represented constant at the centroids is
+        // about 1.03 here); the pairwise estimator adds its near-field deficit, larger for
+        // phi_G's wide, overlapping supports than for phi_L.
+        let (lo, hi) = if name == "gather" {
+            (0.97, 1.12)
+        } else {
+            (0.8, 1.0)
+        };
+        assert!(mean > lo && mean < hi, "{name}: mean {mean}");
+    }
 }
 
 #[test]
@@ -281,7 +447,7 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
             gp,
             &r.sites,
             Transfer::Dense(&r.transfer),
-            &r.emission,
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
             TransportKernel::Physical,
             1e-6,
             500,
@@ -289,11 +455,7 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
         .unwrap();
     let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 1500).unwrap();
     let b = 2.0 * std::f64::consts::PI;
-    let wsum: f64 = r
-        .host_radii
-        .iter()
-        .map(|x| std::f64::consts::PI * (x[1] as f64).powi(2) / M as f64)
-        .sum();
+    let wsum: f64 = r.host_weights.iter().map(|&w| w as f64).sum();
     eprintln!(
         "sum of element weights {wsum:.2}, surface area {:.2}",
         6.0 * 16.0
@@ -327,7 +489,16 @@ fn gather(
     basis: Basis,
     rays: u32,
 ) -> gpurad::solve::transfer::SparseTransfer {
-    let g = gpu();
+    gather_on(gpu(), scene, r, basis, rays)
+}
+
+fn gather_on(
+    g: &gpurad::gpu::Gpu,
+    scene: &Scene,
+    r: &Run,
+    basis: Basis,
+    rays: u32,
+) -> gpurad::solve::transfer::SparseTransfer {
     let gs = GpuScene::upload(g, scene).unwrap();
     let builder = BvhBuilder::new(g).unwrap();
     let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
@@ -336,11 +507,17 @@ fn gather(
         .support_tree(g, &builder, &r.sites, &r.radii, basis, (hi - lo).length())
         .unwrap();
     let flags = GpuMaterials::upload(g, scene).unwrap().flags;
+    let elements = Elements {
+        sites: &r.sites,
+        radii: &r.radii,
+        basis,
+        support_tree: &tree,
+        neighbors: M,
+        max_radius: (hi - lo).length(),
+    };
     gpurad::solve::transfer::GatherTransfer::new(g)
         .unwrap()
-        .build(
-            g, &r.bvh, &gs, &flags, &r.sites, &r.radii, basis, &tree, rays, 5,
-        )
+        .build(g, &r.bvh, &gs, &flags, &elements, rays, 5)
         .unwrap()
 }
 
@@ -380,7 +557,7 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
                 gp,
                 &r.sites,
                 Transfer::Sparse(&t),
-                &r.emission,
+                &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
                 TransportKernel::Physical,
                 1e-6,
                 500,
@@ -388,7 +565,10 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
             .unwrap();
         let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, n as usize).unwrap();
         let b = 2.0 * std::f64::consts::PI;
-        let counts: Vec<u32> = gp.read(&t.values.counts, n as usize * 32).unwrap();
+        assert_eq!(t.chunks.len(), 1);
+        let counts: Vec<u32> = gp
+            .read(&t.chunks[0].values.counts, n as usize * 32)
+            .unwrap();
         let gaps = counts.iter().filter(|&&c| c == 0).count();
         let worst = lambda
             .iter()
@@ -435,7 +615,7 @@ fn the_two_estimators_agree_within_their_error() {
             gp,
             &r.sites,
             Transfer::Dense(&r.transfer),
-            &r.emission,
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
             TransportKernel::Physical,
             1e-6,
             500,
@@ -446,7 +626,7 @@ fn the_two_estimators_agree_within_their_error() {
             gp,
             &r.sites,
             Transfer::Sparse(&t),
-            &r.emission,
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
             TransportKernel::Physical,
             1e-6,
             500,
@@ -472,4 +652,51 @@ fn the_two_estimators_agree_within_their_error() {
         (ib / ia - 1.0).abs() < 0.1,
         "estimators disagree: {ia} vs {ib}"
     );
+}
+
+#[test]
+fn gather_rows_split_into_chunks_give_the_same_solution() {
+    // A binding limit of 64 rows' entries forces the gather matrix into chunks of 64 rows;
+    // the rays follow their global slot, so the chunked matrix and its iteration must equal
+    // the single-chunk result exactly.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let n = 300u32;
+    let rays = 8u32;
+    let r = run(&scene, n, Basis::Lehtinen);
+    let row_bytes = rays as u64 * Basis::Lehtinen.capacity(M, n) as u64 * 8;
+    let small = gp.with_binding_limit(64 * row_bytes);
+    let whole = gather_on(gp, &scene, &r, Basis::Lehtinen, rays);
+    let split = gather_on(&small, &scene, &r, Basis::Lehtinen, rays);
+    assert_eq!(whole.chunks.len(), 1);
+    assert_eq!(split.chunks.len(), n.div_ceil(64) as usize);
+    assert_eq!(whole.nonzeros, split.nonzeros);
+    let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
+    let jac = Jacobi::new(gp).unwrap();
+    let solve = |t: &gpurad::solve::transfer::SparseTransfer| {
+        let sol = jac
+            .solve(
+                gp,
+                &r.sites,
+                Transfer::Sparse(t),
+                &rhs,
+                TransportKernel::Physical,
+                1e-6,
+                200,
+            )
+            .unwrap();
+        (
+            sol.iterations,
+            gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
+        )
+    };
+    let (ia, a) = solve(&whole);
+    let (ib, b) = solve(&split);
+    assert_eq!(ia, ib);
+    assert!(a.iter().any(|l| l[0] > 0.0));
+    assert_eq!(a, b, "chunked gather differs");
 }

@@ -17,11 +17,13 @@
 #include "shared/bvh_types.wgsl"
 
 // Keep in sync with src/solve/transfer.rs `GatherParams`.
+// One chunk of receivers: first_receiver .. first_receiver + receivers; slot q of the
+// chunk is ray q % M of receiver first_receiver + q / M.
 struct GatherParams {
     receivers: u32,
     rays_per_receiver: u32,
     seed: u32,
-    pad: u32,
+    first_receiver: u32,
 }
 
 // Keep in sync with src/trace.rs `Surface`.
@@ -49,13 +51,15 @@ fn rays_main(
     if q >= params.receivers * params.rays_per_receiver {
         return;
     }
-    let s = sites[q / params.rays_per_receiver];
+    let s = sites[params.first_receiver + q / params.rays_per_receiver];
+    // The random stream of the ray's global slot: the same rays however rows are chunked.
+    let g = params.first_receiver * params.rays_per_receiver + q;
     let v = tri_corners(s.tri);
     var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
     if s.face == 1u {
         ng = -ng;
     }
-    let dir = cosine_direction(s.normal, rand01(params.seed, q, 0u), rand01(params.seed, q, 1u));
+    let dir = cosine_direction(s.normal, rand01(params.seed, g, 0u), rand01(params.seed, g, 1u));
     // A direction below the geometric surface (possible where shading and geometric normals
     // differ) would start inside the surface: it gathers nothing.
     let tmax = select(0.0, 3.402823e38, dot(dir, ng) > 0.0);

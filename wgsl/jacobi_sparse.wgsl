@@ -1,7 +1,8 @@
 // Jacobi / Neumann iteration with the gather estimator's sparse rows (method.md M5;
 // src/solve/jacobi.rs): row i holds M ray slots of `capacity` (element, phi) entries each
 // (wgsl/basis_eval.wgsl's output), so
-//   lambda'_i = epsilon_i + k rho_i (1 / M) sum_rays sum_entries phi lambda_element.
+//   lambda'_i = epsilon_i + k c_i rho_i (1 / M) sum_rays sum_entries phi lambda_element
+// (c_i as in wgsl/jacobi.wgsl).
 // Duplicate elements across rays simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
 
 #include "shared/dispatch.wgsl"
@@ -9,11 +10,16 @@
 #include "shared/changes.wgsl"
 
 // Keep in sync with src/solve/jacobi.rs `SparseParams`.
+// One chunk of rows, first_row .. first_row + rows (src/solve/transfer.rs `SparseChunk`).
 struct SparseParams {
     count: u32,
     rays_per_receiver: u32,
     capacity: u32,
     kernel_scale: f32,
+    first_row: u32,
+    rows: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: SparseParams;
@@ -21,9 +27,11 @@ struct SparseParams {
 @group(0) @binding(2) var<storage, read> entries: array<vec2<u32>>;
 @group(0) @binding(3) var<storage, read> counts: array<u32>;
 @group(0) @binding(4) var<storage, read> epsilon: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> lambda_in: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read_write> lambda_out: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> changes: array<vec2<f32>>;
+// c_i for row i (src/solve/jacobi.rs `Rhs`): 1 except for phi_G.
+@group(0) @binding(5) var<storage, read> row_scale: array<f32>;
+@group(0) @binding(6) var<storage, read> lambda_in: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> lambda_out: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> changes: array<vec2<f32>>;
 
 @compute @workgroup_size(64)
 fn jacobi_main(
@@ -32,25 +40,27 @@ fn jacobi_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let wg = linear_workgroup(wid, nwg);
-    let i = wg * 64u + lid;
+    let r = wg * 64u + lid;
     var change = vec2<f32>(0.0);
-    if i < params.count {
+    if r < params.rows {
+        let i = params.first_row + r;
         var acc = vec3<f32>(0.0);
         let m = params.rays_per_receiver;
-        for (var r = 0u; r < m; r = r + 1u) {
-            let q = i * m + r;
+        for (var ray = 0u; ray < m; ray = ray + 1u) {
+            let q = r * m + ray;
             let c = min(counts[q], params.capacity);
             for (var e = 0u; e < c; e = e + 1u) {
                 let en = entries[q * params.capacity + e];
                 acc = acc + bitcast<f32>(en.y) * lambda_in[en.x].xyz;
             }
         }
-        let next = epsilon[i].xyz + params.kernel_scale * sites[i].albedo * acc / f32(m);
+        let next = epsilon[i].xyz + params.kernel_scale * row_scale[i] * sites[i].albedo * acc / f32(m);
         change = channel_change(next, lambda_in[i].xyz);
         lambda_out[i] = vec4<f32>(next, 0.0);
     }
     let largest = workgroup_max_change(lid, change);
-    if lid == 0u && wg * 64u < params.count {
-        changes[wg] = largest;
+    // Chunks start at multiples of 64 rows, so their workgroups index `changes` apart.
+    if lid == 0u && wg * 64u < params.rows {
+        changes[params.first_row / 64u + wg] = largest;
     }
 }

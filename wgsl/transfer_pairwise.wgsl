@@ -10,45 +10,25 @@
 #include "shared/traverse.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/site.wgsl"
-#include "shared/basis.wgsl"
 
 // Keep in sync with src/solve/transfer.rs `PairwiseParams`.
 struct PairwiseParams {
     count: u32,
     first_row: u32,
     rows: u32,
-    basis: u32,
-    // m: the centroids inside a nominal radius.
-    neighbors: u32,
-    // Cap on a radius (an element with no neighbour at finite site distance).
-    max_radius: f32,
-    pad0: u32,
-    pad1: u32,
+    pad: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: PairwiseParams;
 @group(0) @binding(6) var<storage, read> positions: array<f32>;
 @group(0) @binding(7) var<storage, read> sites: array<Site>;
-// (alpha, alpha-dot) per element (wgsl/radii.wgsl).
-@group(0) @binding(8) var<storage, read> radii: array<vec2<f32>>;
+// w_j per element: the point source's intensity, the integral of phi_j over the surface
+// or the paper's estimate from the radius (wgsl/element_sums.wgsl).
+@group(0) @binding(8) var<storage, read> weights: array<f32>;
 // rows x count, row-major, for rows first_row .. first_row + rows.
 @group(0) @binding(9) var<storage, read_write> g: array<f32>;
 
 const PI: f32 = 3.141592653589793;
-
-// w_j, the integral of phi_j over the surface (method.md M5): pi alpha^2 / m for the
-// partitions of unity (alpha-dot for phi_L, alpha for phi_S) and 2 pi alpha^2 for phi_G,
-// the integral of G(r / alpha) over the plane.
-fn element_weight(j: u32) -> f32 {
-    let r = min(radii[j], vec2<f32>(params.max_radius));
-    if params.basis == BASIS_LEHTINEN {
-        return PI * r.y * r.y / f32(params.neighbors);
-    }
-    if params.basis == BASIS_SHEPARD {
-        return PI * r.x * r.x / f32(params.neighbors);
-    }
-    return 2.0 * PI * r.x * r.x;
-}
 
 fn face_normal(s: Site) -> vec3<f32> {
     let v = tri_corners(s.tri);
@@ -93,6 +73,6 @@ fn pairwise_main(
     let span = target_point - o;
     let len = length(span);
     let visible = !trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
-    let w = element_weight(j);
+    let w = weights[j];
     g[idx] = select(0.0, w * ci * cj / (PI * d2 + w), visible);
 }

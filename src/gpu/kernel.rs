@@ -171,6 +171,28 @@ impl Kernel {
         pass.set_bind_group(0, bind_group, &[]);
         pass.dispatch_workgroups(x, y, 1);
     }
+
+    /// One dispatch in a pass of its own, submitted now (for a stage's single steps).
+    pub fn submit(&self, gpu: &Gpu, bind_group: &wgpu::BindGroup, groups: u32) {
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some(self.entry),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(self.entry),
+                timestamp_writes: None,
+            });
+            self.dispatch(
+                &mut pass,
+                bind_group,
+                groups,
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.queue.submit([enc.finish()]);
+    }
 }
 
 /// Fold `groups` into `[x, y]` with `x <= max_per_dim` and `x * y >= groups`.

@@ -214,6 +214,21 @@ impl Gpu {
         Ok(gpu)
     }
 
+    /// The same device and queue with a smaller storage-binding limit, so tests can drive
+    /// the splitting of large work (bands, chunks, batches) with small inputs.
+    pub fn with_binding_limit(&self, bytes: u64) -> Gpu {
+        let mut limits = self.limits.clone();
+        limits.max_storage_buffer_binding_size = limits.max_storage_buffer_binding_size.min(bytes);
+        Gpu {
+            device: self.device.clone(),
+            queue: self.queue.clone(),
+            info: self.info.clone(),
+            limits,
+            timestamps: self.timestamps,
+            errors: self.errors.clone(),
+        }
+    }
+
     /// Largest storage binding, in bytes, this device allows (capped to what one u32 binding
     /// size can name).
     pub fn max_binding_bytes(&self) -> u64 {

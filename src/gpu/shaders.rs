@@ -66,6 +66,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "jacobi_sparse.wgsl",
     "hit_sites.wgsl",
     "poisson.wgsl",
+    "element_sums.wgsl",
+    "scale_rows.wgsl",
     "compact_sites.wgsl",
 ];
 

@@ -23,6 +23,32 @@ pub enum Basis {
     Shepard = 2,
 }
 
+impl Basis {
+    /// Elements to keep per evaluated point. phi_L's support reaches the m-th neighbour, so
+    /// about m to 2m elements cover a point; phi_G reaches 4 alpha (G is cut at r = 4), about
+    /// 16 m elements (measured: 95 on average, 142 at most in a box with m = 10); phi_S is
+    /// global: all n.
+    pub fn capacity(self, neighbors: u32, n: u32) -> u32 {
+        match self {
+            Basis::Lehtinen => (5 * neighbors).clamp(16, 160),
+            Basis::Gaussian => (24 * neighbors).clamp(64, 768),
+            Basis::Shepard => n,
+        }
+        .min(n.max(1))
+    }
+}
+
+/// The elements and their basis: what every pass that evaluates the basis reads.
+pub struct Elements<'a> {
+    pub sites: &'a Sites,
+    pub radii: &'a Radii,
+    pub basis: Basis,
+    pub support_tree: &'a Bvh,
+    pub neighbors: u32,
+    /// Cap on a radius (the scene's diagonal).
+    pub max_radius: f32,
+}
+
 /// Keep in sync with wgsl/support_boxes.wgsl `SupportParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]

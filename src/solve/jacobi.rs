@@ -29,6 +29,30 @@ struct SparseParams {
     rays_per_receiver: u32,
     capacity: u32,
     kernel_scale: f32,
+    first_row: u32,
+    rows: u32,
+    pad: [u32; 2],
+}
+
+/// The system's right-hand side in the basis: epsilon as coefficients, and the factor
+/// applied to row i of R (src/solve/integrals.rs: 1 for the partitions of unity, the
+/// value-to-coefficient factor a_i / w_i for phi_G).
+pub struct Rhs {
+    /// `[f32; 4]` per element.
+    pub epsilon: wgpu::Buffer,
+    /// `f32` per element.
+    pub row_scale: wgpu::Buffer,
+}
+
+impl Rhs {
+    /// epsilon as it is, every row factor 1: the partitions of unity, whose values at the
+    /// centroids are their coefficients.
+    pub fn unscaled(gpu: &Gpu, emission: &EmissionVector, n: u32) -> Result<Rhs> {
+        Ok(Rhs {
+            epsilon: emission.epsilon.clone(),
+            row_scale: gpu.storage_init("row scale", &vec![1.0f32; n as usize])?,
+        })
+    }
 }
 
 /// Either estimator's matrix.
@@ -95,7 +119,7 @@ impl Jacobi {
         gpu: &Gpu,
         sites: &Sites,
         transfer: Transfer<'_>,
-        emission: &EmissionVector,
+        rhs: &Rhs,
         kernel: TransportKernel,
         tolerance: f32,
         max_iterations: u32,
@@ -108,7 +132,7 @@ impl Jacobi {
         ];
         let changes = gpu.storage("iteration changes", groups_total as u64 * 8)?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&emission.epsilon, 0, &lambda[0], 0, n as u64 * 16);
+        enc.copy_buffer_to_buffer(&rhs.epsilon, 0, &lambda[0], 0, n as u64 * 16);
         gpu.queue.submit([enc.finish()]);
         // Bind groups per band and direction: [from a, from b], with their kernel.
         let mut groups: [Vec<(wgpu::BindGroup, u32)>; 2] = [Vec::new(), Vec::new()];
@@ -131,7 +155,8 @@ impl Jacobi {
                                 ("params", params.as_entire_binding()),
                                 ("sites", sites.buffer.as_entire_binding()),
                                 ("g", band.buffer.as_entire_binding()),
-                                ("epsilon", emission.epsilon.as_entire_binding()),
+                                ("epsilon", rhs.epsilon.as_entire_binding()),
+                                ("row_scale", rhs.row_scale.as_entire_binding()),
                                 ("lambda_in", lambda[dir].as_entire_binding()),
                                 ("lambda_out", lambda[1 - dir].as_entire_binding()),
                                 ("changes", changes.as_entire_binding()),
@@ -141,29 +166,35 @@ impl Jacobi {
                     }
                 }
                 Transfer::Sparse(t) => {
-                    let params = gpu.uniform(
-                        "sparse jacobi params",
-                        &SparseParams {
-                            count: n,
-                            rays_per_receiver: t.rays_per_receiver,
-                            capacity: t.values.capacity,
-                            kernel_scale: kernel.scale(),
-                        },
-                    );
-                    let bg = self.sparse_stage.bind(
-                        gpu,
-                        &[
-                            ("params", params.as_entire_binding()),
-                            ("sites", sites.buffer.as_entire_binding()),
-                            ("entries", t.values.entries.as_entire_binding()),
-                            ("counts", t.values.counts.as_entire_binding()),
-                            ("epsilon", emission.epsilon.as_entire_binding()),
-                            ("lambda_in", lambda[dir].as_entire_binding()),
-                            ("lambda_out", lambda[1 - dir].as_entire_binding()),
-                            ("changes", changes.as_entire_binding()),
-                        ],
-                    )?;
-                    g.push((bg, n.div_ceil(64)));
+                    for chunk in &t.chunks {
+                        let params = gpu.uniform(
+                            "sparse jacobi params",
+                            &SparseParams {
+                                count: n,
+                                rays_per_receiver: t.rays_per_receiver,
+                                capacity: chunk.values.capacity,
+                                kernel_scale: kernel.scale(),
+                                first_row: chunk.first_row,
+                                rows: chunk.rows,
+                                pad: [0; 2],
+                            },
+                        );
+                        let bg = self.sparse_stage.bind(
+                            gpu,
+                            &[
+                                ("params", params.as_entire_binding()),
+                                ("sites", sites.buffer.as_entire_binding()),
+                                ("entries", chunk.values.entries.as_entire_binding()),
+                                ("counts", chunk.values.counts.as_entire_binding()),
+                                ("epsilon", rhs.epsilon.as_entire_binding()),
+                                ("row_scale", rhs.row_scale.as_entire_binding()),
+                                ("lambda_in", lambda[dir].as_entire_binding()),
+                                ("lambda_out", lambda[1 - dir].as_entire_binding()),
+                                ("changes", changes.as_entire_binding()),
+                            ],
+                        )?;
+                        g.push((bg, chunk.rows.div_ceil(64)));
+                    }
                 }
             }
         }

@@ -7,6 +7,7 @@
 pub mod bases;
 pub mod centroids;
 pub mod emission;
+pub mod integrals;
 pub mod jacobi;
 pub mod pipeline;
 pub mod poisson;

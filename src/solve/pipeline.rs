@@ -6,6 +6,7 @@
 use super::bases::{Basis, BasisEvaluator};
 use super::centroids::CentroidSampler;
 use super::emission::{EmissionStage, gpu_lights};
+use super::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
 use super::jacobi::{Jacobi, Transfer, TransportKernel};
 use super::poisson::PoissonSampler;
 use super::radii::RadiusFinder;
@@ -58,6 +59,8 @@ pub struct SolveOptions {
     pub rays: u32,
     pub neighbors: u32,
     pub basis: Basis,
+    /// The pairwise estimator's point-source intensities.
+    pub weights: PairwiseWeights,
     pub kernel: TransportKernel,
     pub tolerance: f32,
     pub max_iterations: u32,
@@ -107,6 +110,7 @@ pub struct Solver {
     evaluator: BasisEvaluator,
     pairwise: PairwiseTransfer,
     gather: GatherTransfer,
+    integrals: ElementIntegrals,
     jacobi: Jacobi,
     renderer: Renderer,
 }
@@ -122,6 +126,7 @@ impl Solver {
             evaluator: BasisEvaluator::new(gpu)?,
             pairwise: PairwiseTransfer::new(gpu)?,
             gather: GatherTransfer::new(gpu)?,
+            integrals: ElementIntegrals::new(gpu)?,
             jacobi: Jacobi::new(gpu)?,
             renderer: Renderer::new(gpu)?,
         })
@@ -129,12 +134,13 @@ impl Solver {
 }
 
 /// The stages `solve_and_render` reports to its progress callback, in order.
-pub const STAGES: [&str; 8] = [
+pub const STAGES: [&str; 9] = [
     "scene BVH",
     "centroids",
     "radii",
     "emission",
     "support tree",
+    "element integrals",
     "transfer",
     "jacobi",
     "render",
@@ -238,8 +244,15 @@ impl Solver {
         let evaluator = &self.evaluator;
         let support_tree = evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
         lap("support tree", gpu)?;
+        let elements = Elements {
+            sites: &sites,
+            radii: &radii,
+            basis: o.basis,
+            support_tree: &support_tree,
+            neighbors: o.neighbors,
+            max_radius: diag,
+        };
         let n = sites.count as u64;
-        let (dense, sparse, visibility_rays, nonzeros);
         let transfer_kind = o.transfer.unwrap_or_else(|| {
             let t = TransferKind::default_for(sites.count);
             log::info!(
@@ -248,40 +261,51 @@ impl Solver {
             );
             t
         });
+        // The integrals of the elements: the pairwise estimator's point sources, and phi_G's
+        // values-to-coefficients factor.
+        let integrals = if (transfer_kind == TransferKind::Pairwise
+            && o.weights == PairwiseWeights::Integral)
+            || o.basis == Basis::Gaussian
+        {
+            let i = self.integrals.integrate(
+                gpu,
+                sampler,
+                evaluator,
+                &gs,
+                &mats,
+                &elements,
+                SAMPLES_PER_ELEMENT,
+                o.seed,
+            )?;
+            lap("element integrals", gpu)?;
+            Some(i)
+        } else {
+            None
+        };
+        let (dense, sparse, visibility_rays, nonzeros);
         match transfer_kind {
             TransferKind::Pairwise => {
-                let t = self.pairwise.build(
-                    gpu,
-                    &bvh,
-                    &gs,
-                    &sites,
-                    &radii,
-                    o.basis,
-                    o.neighbors,
-                    diag,
-                )?;
+                let weights = match (&integrals, o.weights) {
+                    (Some(i), PairwiseWeights::Integral) => i.weights.clone(),
+                    _ => self.integrals.radius_weights(gpu, &elements)?,
+                };
+                let t = self.pairwise.build(gpu, &bvh, &gs, &sites, &weights)?;
                 (visibility_rays, nonzeros) = (n * n.saturating_sub(1), n * n);
                 (dense, sparse) = (Some(t), None);
                 lap("transfer (pairwise)", gpu)?;
             }
             TransferKind::Gather => {
-                let t = self.gather.build(
-                    gpu,
-                    &bvh,
-                    &gs,
-                    &mats.flags,
-                    &sites,
-                    &radii,
-                    o.basis,
-                    &support_tree,
-                    o.rays,
-                    o.seed,
-                )?;
+                let t =
+                    self.gather
+                        .build(gpu, &bvh, &gs, &mats.flags, &elements, o.rays, o.seed)?;
                 (visibility_rays, nonzeros) = (n * o.rays as u64, t.nonzeros);
                 (dense, sparse) = (None, Some(t));
                 lap("transfer (gather)", gpu)?;
             }
         }
+        let rhs = self
+            .integrals
+            .rhs(gpu, o.basis, integrals.as_ref(), &emission, sites.count)?;
         let transfer = match (&dense, &sparse) {
             (Some(d), _) => Transfer::Dense(d),
             (_, Some(s)) => Transfer::Sparse(s),
@@ -291,7 +315,7 @@ impl Solver {
             gpu,
             &sites,
             transfer,
-            &emission,
+            &rhs,
             o.kernel,
             o.tolerance,
             o.max_iterations,
@@ -315,7 +339,7 @@ impl Solver {
                 lambda: &sol.lambda,
                 support_tree: &support_tree,
                 basis: o.basis,
-                epsilon: &emission.epsilon,
+                epsilon: &rhs.epsilon,
                 mode: o.direct,
                 materials: &mats,
                 lights: &lights,

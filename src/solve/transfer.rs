@@ -1,10 +1,11 @@
 //! The transfer matrix (method.md M5). The pairwise estimator (wgsl/transfer_pairwise.wgsl)
 //! is built here: a dense scalar matrix G (R = rho_i G_ij), stored as bands of rows, each
-//! band one buffer within the storage-binding limit. The gather estimator is still to come.
+//! band one buffer within the storage-binding limit. The gather estimator (wgsl/gather.wgsl
+//! and the ray, surface and basis stages) stores sparse rows, in chunks of rows that each
+//! fit one binding.
 
 use super::bases::Basis;
 use super::centroids::Sites;
-use super::radii::Radii;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
@@ -19,10 +20,7 @@ struct PairwiseParams {
     count: u32,
     first_row: u32,
     rows: u32,
-    basis: u32,
-    neighbors: u32,
-    max_radius: f32,
-    pad: [u32; 2],
+    pad: u32,
 }
 
 /// Rows `first_row .. first_row + rows` of the dense matrix, row-major.
@@ -60,21 +58,15 @@ impl PairwiseTransfer {
         })
     }
 
-    /// Record and submit G for every pair of `sites` (n^2 visibility rays through `bvh`).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the estimator's inputs, named apart"
-    )]
+    /// Record and submit G for every pair of `sites` (n^2 visibility rays through `bvh`),
+    /// element j a point source of intensity `weights[j]` (src/solve/integrals.rs).
     pub fn build(
         &self,
         gpu: &Gpu,
         bvh: &Bvh,
         scene: &GpuScene,
         sites: &Sites,
-        radii: &Radii,
-        basis: Basis,
-        neighbors: u32,
-        max_radius: f32,
+        weights: &wgpu::Buffer,
     ) -> Result<DenseTransfer> {
         let n = sites.count;
         let row_bytes = n as u64 * 4;
@@ -104,10 +96,7 @@ impl PairwiseTransfer {
                     count: n,
                     first_row: first,
                     rows,
-                    basis: basis as u32,
-                    neighbors,
-                    max_radius,
-                    pad: [0; 2],
+                    pad: 0,
                 },
             );
             let [a, b, c, d, e] = bvh.bindings();
@@ -122,7 +111,7 @@ impl PairwiseTransfer {
                     ("params", params.as_entire_binding()),
                     ("positions", scene.positions.as_entire_binding()),
                     ("sites", sites.buffer.as_entire_binding()),
-                    ("radii", radii.buffer.as_entire_binding()),
+                    ("weights", weights.as_entire_binding()),
                     ("g", buffer.as_entire_binding()),
                 ],
             )?;
@@ -160,15 +149,23 @@ struct GatherParams {
     receivers: u32,
     rays_per_receiver: u32,
     seed: u32,
-    pad: u32,
+    first_receiver: u32,
 }
 
-/// The gather estimator's rows: for receiver i and ray r, slot q = i * M + r holds up to
-/// `capacity` (element, phi) entries of the basis at the ray's hit (`values`).
+/// Rows `first_row .. first_row + rows` of the gather estimator's matrix: for local row i
+/// and ray r, slot q = i * M + r holds up to `capacity` (element, phi) entries of the basis
+/// at the ray's hit (`values`).
+pub struct SparseChunk {
+    pub first_row: u32,
+    pub rows: u32,
+    pub values: super::bases::BasisValues,
+}
+
+/// The gather estimator's rows, in chunks that each fit one storage binding.
 pub struct SparseTransfer {
     pub count: u32,
     pub rays_per_receiver: u32,
-    pub values: super::bases::BasisValues,
+    pub chunks: Vec<SparseChunk>,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
     pub overflows: u64,
     /// Stored (element, phi) entries over all rows.
@@ -183,9 +180,6 @@ pub struct GatherTransfer {
     caster: crate::trace::RayCaster,
     evaluator: super::bases::BasisEvaluator,
 }
-
-/// Elements kept per ray hit; phi_L with m = 10 covers a point with about 10-20.
-pub const GATHER_CAPACITY: u32 = 48;
 
 impl GatherTransfer {
     pub fn new(gpu: &Gpu) -> Result<GatherTransfer> {
@@ -210,98 +204,115 @@ impl GatherTransfer {
         bvh: &Bvh,
         scene: &GpuScene,
         material_flags: &wgpu::Buffer,
-        sites: &Sites,
-        radii: &Radii,
-        basis: Basis,
-        support_tree: &Bvh,
+        e: &super::bases::Elements<'_>,
         rays_per_receiver: u32,
         seed: u32,
     ) -> Result<SparseTransfer> {
+        let (sites, basis) = (e.sites, e.basis);
         let n = sites.count;
         let m = rays_per_receiver.max(1);
-        let slots = n as u64 * m as u64;
-        let capacity = if basis == Basis::Shepard {
-            n
-        } else {
-            GATHER_CAPACITY
-        };
-        let entry_bytes = slots * capacity as u64 * 8;
-        if entry_bytes > gpu.max_binding_bytes() || slots > u32::MAX as u64 {
+        let capacity = basis.capacity(e.neighbors, n);
+        // Rows per chunk: the entries of one chunk fit one binding, in multiples of 64
+        // rows (the iteration's workgroup, so chunks index its change buffer apart).
+        let row_bytes = m as u64 * capacity as u64 * 8;
+        let fit = gpu.max_binding_bytes() / row_bytes / 64 * 64;
+        if fit == 0 {
             return Err(Error::Limits(format!(
-                "gather transfer: {n} centroids x {m} rays x {capacity} entries needs {:.1} MiB, \
-                 the adapter allows {:.1} MiB per binding; use fewer --centroids or --rays",
-                entry_bytes as f64 / 1048576.0,
-                gpu.max_binding_bytes() as f64 / 1048576.0
+                "gather transfer: 64 rows of {m} rays x {capacity} entries need {:.1} MiB, \
+                 the adapter allows {:.1} MiB per binding; use fewer --rays{}",
+                (64 * row_bytes) as f64 / 1048576.0,
+                gpu.max_binding_bytes() as f64 / 1048576.0,
+                if basis == Basis::Shepard {
+                    " or --centroids (phi_S stores every element per ray)"
+                } else {
+                    ""
+                }
             )));
         }
-        let rays = gpu.storage("gather rays", slots * 32)?;
-        let hits = gpu.storage("gather hits", slots * 16)?;
-        let surfaces = gpu.storage("gather surfaces", slots * 16)?;
-        let queries = gpu.storage("gather queries", slots * 80)?;
-        let params = gpu.uniform(
-            "gather params",
-            &GatherParams {
-                receivers: n,
-                rays_per_receiver: m,
-                seed,
-                pad: 0,
-            },
-        );
-        let bg = self.stage.bind(
-            gpu,
-            &[
-                ("params", params.as_entire_binding()),
-                ("positions", scene.positions.as_entire_binding()),
-                ("sites", sites.buffer.as_entire_binding()),
-                ("material_flags", material_flags.as_entire_binding()),
-                ("rays", rays.as_entire_binding()),
-                ("hits", hits.as_entire_binding()),
-                ("surfaces", surfaces.as_entire_binding()),
-                ("queries", queries.as_entire_binding()),
-            ],
-        )?;
+        let per_chunk = fit.min(n.next_multiple_of(64) as u64) as u32;
+        let mut chunks = Vec::new();
+        let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let groups = (slots as u32).div_ceil(64);
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("gather"),
+        let mut first = 0u32;
+        while first < n {
+            let rows = per_chunk.min(n - first);
+            let slots = rows as u64 * m as u64;
+            let rays = gpu.storage("gather rays", slots * 32)?;
+            let hits = gpu.storage("gather hits", slots * 16)?;
+            let surfaces = gpu.storage("gather surfaces", slots * 16)?;
+            let queries = gpu.storage("gather queries", slots * 80)?;
+            let params = gpu.uniform(
+                "gather params",
+                &GatherParams {
+                    receivers: rows,
+                    rays_per_receiver: m,
+                    seed,
+                    first_receiver: first,
+                },
+            );
+            let bg = self.stage.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("positions", scene.positions.as_entire_binding()),
+                    ("sites", sites.buffer.as_entire_binding()),
+                    ("material_flags", material_flags.as_entire_binding()),
+                    ("rays", rays.as_entire_binding()),
+                    ("hits", hits.as_entire_binding()),
+                    ("surfaces", surfaces.as_entire_binding()),
+                    ("queries", queries.as_entire_binding()),
+                ],
+            )?;
+            let groups = (slots as u32).div_ceil(64);
+            let mut enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("gather"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                self.rays.dispatch(&mut pass, &bg, groups, max_dim);
+            }
+            self.caster
+                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, slots)?;
+            self.caster
+                .encode_surface(gpu, &mut enc, scene, &hits, &surfaces, slots)?;
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                self.queries.dispatch(&mut pass, &bg, groups, max_dim);
+            }
+            gpu.queue.submit([enc.finish()]);
+            let values = self.evaluator.evaluate(
+                gpu,
+                basis,
+                e.support_tree,
+                sites,
+                e.radii,
+                &queries,
+                slots as u32,
+                capacity,
+            )?;
+            // Counts for the statistics (one u32 per ray: small beside the entries).
+            let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
+            overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
+            nonzeros += counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
+            chunks.push(SparseChunk {
+                first_row: first,
+                rows,
+                values,
             });
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            self.rays.dispatch(&mut pass, &bg, groups, max_dim);
+            first += rows;
         }
-        self.caster
-            .encode_closest(gpu, &mut enc, bvh, &rays, &hits, slots)?;
-        self.caster
-            .encode_surface(gpu, &mut enc, scene, &hits, &surfaces, slots)?;
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            self.queries.dispatch(&mut pass, &bg, groups, max_dim);
-        }
-        gpu.queue.submit([enc.finish()]);
-        let values = self.evaluator.evaluate(
-            gpu,
-            basis,
-            support_tree,
-            sites,
-            radii,
-            &queries,
-            slots as u32,
-            capacity,
-        )?;
-        let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
-        let overflows = counts.iter().filter(|&&c| c > capacity).count() as u64;
-        let nonzeros = counts.iter().map(|&c| c.min(capacity) as u64).sum();
         if overflows > 0 {
             log::warn!(
-                "gather transfer: {overflows} of {slots} ray hits were covered by more than {capacity} elements; the rest were dropped"
+                "gather transfer: {overflows} of {} ray hits were covered by more than {capacity} elements; the rest were dropped",
+                n as u64 * m as u64
             );
         }
         Ok(SparseTransfer {
             count: n,
             rays_per_receiver: m,
-            values,
+            chunks,
             overflows,
             nonzeros,
         })
