@@ -84,6 +84,10 @@ struct RenderArgs {
     /// indirect light from the basis) or, as the seed paper, everything from the basis.
     #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
     direct: DirectArg,
+    /// Pixel mode: shadow rays per pixel sample to the emissive surfaces (next-event
+    /// estimation of their direct light); 0 takes it from the basis instead.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
+    nee: u32,
     /// Jittered samples per pixel.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
@@ -606,6 +610,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             DirectArg::Pixel => gpurad::solve::render::DirectMode::Pixel,
             DirectArg::Basis => gpurad::solve::render::DirectMode::Basis,
         },
+        nee: a.nee,
     };
     // One bar over the solve's stages, on a terminal only (and not with --quiet).
     use std::io::IsTerminal;
@@ -713,6 +718,7 @@ fn bench_solve(
         height: size,
         spp: 1,
         direct: gpurad::solve::render::DirectMode::Pixel,
+        nee: 4,
     };
     // Warm-up: compiles every pipeline of both estimators.
     for t in [TransferArg::Pairwise, TransferArg::Gather] {

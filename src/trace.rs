@@ -59,12 +59,14 @@ struct RayGenParams {
     height: u32,
     jitter: u32,
     ortho: u32,
+    strata: u32,
+    pad: [u32; 3],
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
     up: [f32; 4],
 }
-const _: () = assert!(std::mem::size_of::<RayGenParams>() == 96);
+const _: () = assert!(std::mem::size_of::<RayGenParams>() == 112);
 
 const TRACE_WG: u32 = 64;
 
@@ -430,6 +432,8 @@ impl RayGen {
             height: 0,
             jitter: 0,
             ortho: 0,
+            strata: 1,
+            pad: [0; 3],
             eye: [0.0; 4],
             forward: [0.0; 4],
             right: [0.0; 4],
@@ -471,7 +475,7 @@ impl RayGen {
         width: u32,
         height: u32,
         cam: &Pinhole,
-        sample: Option<(u32, u32)>,
+        sample: Option<(u32, u32, u32)>,
     ) -> Result<()> {
         let f = cam.forward.normalize();
         let right = f.cross(cam.up).normalize();
@@ -484,7 +488,10 @@ impl RayGen {
             Some((_, ymag)) => (ymag * aspect, ymag),
             None => (th * aspect, th),
         };
-        let (seed, jitter) = sample.map_or((0, 0), |(seed, k)| (seed, k + 1));
+        let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
+        // Jitter stratified over a side x side grid of the pixel (the rest of the samples
+        // beyond side^2 are plain random).
+        let strata = (samples.max(1) as f64).sqrt().floor() as u32;
         let count = width.checked_mul(height).ok_or_else(|| {
             Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
         })?;
@@ -497,6 +504,8 @@ impl RayGen {
             height,
             jitter,
             ortho: cam.ortho.is_some() as u32,
+            strata,
+            pad: [0; 3],
             eye: cam.eye.extend(0.0).to_array(),
             forward: f.extend(0.0).to_array(),
             right: (right * sx).extend(0.0).to_array(),

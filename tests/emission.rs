@@ -185,3 +185,108 @@ fn point_and_spot_lights_match_a_cpu_twin_with_brute_force_shadows() {
     }
     assert!(lit > 100, "too few lit sites ({lit})");
 }
+
+#[test]
+fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
+    // The Cornell box's ceiling light seen from sites all over the box (the blocks shadow
+    // part of it): the GPU's stratified shadow-ray estimate of the direct irradiance
+    // against a CPU midpoint quadrature over every emissive triangle (an area-preserving
+    // grid of 48 x 48 cells each) with brute-force visibility.
+    let scene = load("cornell_box.gltf");
+    let g = gpu();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
+    let n = 160u32;
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 5)
+        .unwrap();
+    let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
+    let cdf = nee.cdf(g, &gs, &mats).unwrap();
+    let samples = 2048u32;
+    let got: Vec<[f32; 4]> = g
+        .read(
+            &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, samples, 7)
+                .unwrap(),
+            n as usize,
+        )
+        .unwrap();
+    let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+    let positions = flatten(&scene.positions);
+    let tri = |t: usize| -> [glam::DVec3; 3] {
+        [0, 1, 2].map(|k| scene.positions[3 * t + k].as_dvec3())
+    };
+    let emitters: Vec<usize> = (0..scene.triangle_count())
+        .filter(|&t| scene.materials[scene.material_ids[t] as usize].emissive != glam::Vec3::ZERO)
+        .collect();
+    assert!(!emitters.is_empty());
+    let k = 48;
+    let (mut sum_gpu, mut sum_cpu, mut errs) = (0.0f64, 0.0f64, Vec::new());
+    for (s, e) in host.iter().zip(&got) {
+        let x = glam::Vec3::from(s.position).as_dvec3();
+        let nx = glam::Vec3::from(s.normal).as_dvec3();
+        let o = x + nx * 1e-4;
+        let mut reference = 0.0f64;
+        for &t in &emitters {
+            let [a, b, c] = tri(t);
+            let ng = (b - a).cross(c - a);
+            let area = 0.5 * ng.length();
+            let ny = ng.normalize();
+            let le = scene.materials[scene.material_ids[t] as usize].emissive.x as f64;
+            for i in 0..k {
+                for j in 0..k {
+                    let r1 = ((i as f64 + 0.5) / k as f64).sqrt();
+                    let r2 = (j as f64 + 0.5) / k as f64;
+                    let y = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+                    let v = y - x;
+                    let d2 = v.length_squared();
+                    let dir = v / d2.sqrt();
+                    let (cx, cy) = (nx.dot(dir), -ny.dot(dir));
+                    if cx <= 0.0 || cy <= 0.0 {
+                        continue;
+                    }
+                    let to = y + ny * 1e-4;
+                    let span = to - o;
+                    let blocked = brute_closest(
+                        &positions,
+                        o.to_array(),
+                        span.normalize().to_array(),
+                        0.0,
+                        span.length() * (1.0 - 1e-6),
+                    )
+                    .is_some();
+                    if !blocked {
+                        reference += le * cx * cy / d2 * area / (k * k) as f64;
+                    }
+                }
+            }
+        }
+        let est = e[0] as f64;
+        sum_gpu += est;
+        sum_cpu += reference;
+        if reference > 0.05 {
+            errs.push((est / reference - 1.0).abs());
+        }
+    }
+    errs.sort_by(f64::total_cmp);
+    let median = errs[errs.len() / 2];
+    eprintln!(
+        "next-event estimation, {n} sites x {samples} rays: total {sum_gpu:.3} vs quadrature {sum_cpu:.3}, median relative error {median:.4} over {} lit sites",
+        errs.len()
+    );
+    assert!(errs.len() > n as usize / 3, "most sites see the light");
+    assert!(
+        (sum_gpu / sum_cpu - 1.0).abs() < 0.02,
+        "{sum_gpu} vs {sum_cpu}"
+    );
+    assert!(median < 0.03, "median relative error {median}");
+}

@@ -51,6 +51,18 @@ fn check(
     direct: DirectMode,
     centroids: u32,
 ) -> (f64, f64, u64) {
+    check_with(basis, transfer, direct, centroids, 0).0
+}
+
+/// The furnace image's (mean / 2, worst pixel's distance from 2, gap pixels), and its
+/// pixels / 2, with `nee` shadow rays per pixel to the emitters.
+fn check_with(
+    basis: Basis,
+    transfer: TransferKind,
+    direct: DirectMode,
+    centroids: u32,
+    nee: u32,
+) -> ((f64, f64, u64), Vec<f64>) {
     let scene = furnace();
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     let o = SolveOptions {
@@ -68,6 +80,7 @@ fn check(
         height: 48,
         spp: 1,
         direct,
+        nee,
     };
     let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
     let vals: Vec<f64> = img
@@ -88,10 +101,30 @@ fn check(
         .fold(0.0, f64::max);
     let mean = vals.iter().sum::<f64>() / vals.len() as f64 / 2.0;
     eprintln!(
-        "furnace {basis:?} {transfer:?} {direct:?}: mean {mean:.4}, worst pixel {worst:.4}, {} gap pixels",
+        "furnace {basis:?} {transfer:?} {direct:?} nee {nee}: mean {mean:.4}, worst pixel {worst:.4}, {} gap pixels",
         stats.coverage_gap_pixels
     );
-    (mean, worst, stats.coverage_gap_pixels)
+    let rel = vals.iter().map(|v| v / 2.0).collect();
+    ((mean, worst, stats.coverage_gap_pixels), rel)
+}
+
+#[test]
+fn next_event_estimation_counts_the_emitters_direct_light_once() {
+    // Every wall of the furnace box emits: the emitters' direct irradiance at any point is
+    // pi (the whole hemisphere at radiance 1). With next-event estimation the render adds
+    // it per pixel and takes the basis's own estimate of it out of the indirect term; the
+    // image must still be radiance 2 (counted twice it would be 2.5, not at all 1.5).
+    let ((mean, _, _), rel) =
+        check_with(Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel, 1000, 16);
+    let mut sorted = rel.clone();
+    sorted.sort_by(f64::total_cmp);
+    let p90 = sorted[sorted.len() * 9 / 10];
+    let p10 = sorted[sorted.len() / 10];
+    eprintln!("furnace with nee 16: mean {mean:.4}, 10th-90th percentile {p10:.3}-{p90:.3}");
+    // Measured: mean 0.995, 10th-90th percentile 0.898-1.079 (16 area samples per pixel
+    // over the six walls: the noise of next-event estimation, worst in a closed box).
+    assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
+    assert!(p10 > 0.85 && p90 < 1.15, "spread {p10}-{p90}");
 }
 
 #[test]

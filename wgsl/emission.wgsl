@@ -25,6 +25,9 @@ struct EmissionParams {
 // Per site: (epsilon.rgb, 0) and the direct irradiance (rgb, 0) on its own.
 @group(0) @binding(9) var<storage, read_write> epsilon: array<vec4<f32>>;
 @group(0) @binding(10) var<storage, read_write> direct_irradiance: array<vec4<f32>>;
+// Per site: the emission alone, E = pi L_e (rgb, 0): what next-event estimation takes out
+// of the basis's indirect term (wgsl/nee.wgsl).
+@group(0) @binding(11) var<storage, read_write> emitted: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
 fn emission_main(
@@ -41,6 +44,7 @@ fn emission_main(
         // No surface (a camera ray that missed, in pixel mode).
         direct_irradiance[i] = vec4<f32>(0.0);
         epsilon[i] = vec4<f32>(0.0);
+        emitted[i] = vec4<f32>(0.0);
         return;
     }
     let v = tri_corners(s.tri);
@@ -64,4 +68,5 @@ fn emission_main(
     }
     direct_irradiance[i] = vec4<f32>(irradiance, 0.0);
     epsilon[i] = vec4<f32>(PI * s.emission + s.albedo * irradiance, 0.0);
+    emitted[i] = vec4<f32>(PI * s.emission, 0.0);
 }

@@ -21,6 +21,12 @@ struct RayGenParams {
     jitter: u32,
     // Camera rays: 1 for an orthographic camera (right and up are then the half extents).
     ortho: u32,
+    // Camera rays: the jitter of samples 0 .. strata^2 - 1 is stratified on a strata x
+    // strata grid of the pixel, each pixel visiting the cells in its own rotated order.
+    strata: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
     // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
     eye: vec4<f32>,
     forward: vec4<f32>,
@@ -77,6 +83,13 @@ fn camera_main(
     if params.jitter > 0u {
         jx = rand01(params.seed, i, 2u * params.jitter);
         jy = rand01(params.seed, i, 2u * params.jitter + 1u);
+        let k = params.jitter - 1u;
+        let s = max(params.strata, 1u);
+        if k < s * s {
+            let cell = (k + pcg_hash(params.seed ^ i)) % (s * s);
+            jx = (f32(cell % s) + jx) / f32(s);
+            jy = (f32(cell / s) + jy) / f32(s);
+        }
     }
     let x = (f32(i % w) + jx) / f32(w) * 2.0 - 1.0;
     let y = 1.0 - (f32(i / w) + jy) / f32(h) * 2.0;

@@ -3,7 +3,9 @@
 //   pixel mode: B(x) = E(x) + rho(x) [direct irradiance(x) + sum_k h_k phi_k(x)] with the
 //     material and the punctual lights' direct light evaluated at the pixel (sharp shadows,
 //     full texture detail) and h_k = (R lambda)_k / rho_k = (lambda_k - epsilon_k) / rho_k,
-//     element k's indirect irradiance;
+//     element k's indirect irradiance; with next-event estimation (nee = 1) the emitters'
+//     direct irradiance at the pixel (wgsl/nee.wgsl) is added and the basis's estimate of
+//     it, (R epsilon_E)_k / rho_k, taken out of h_k, so it is counted once;
 // with the elements found through the BVH over their supports (bindings 0-4; phi_S visits
 // every element), as radiance L = B / pi added into the image. The hit's normal faces the camera on
 // double-sided surfaces; the back of a single-sided surface is black. A point no element
@@ -27,7 +29,8 @@ struct RenderParams {
     weight: f32,
     // 0: basis mode, 1: pixel mode.
     pixel_mode: u32,
-    pad1: u32,
+    // 1: next-event estimation of the emitters' direct light (pixel mode).
+    nee: u32,
     pad2: u32,
 }
 
@@ -51,8 +54,12 @@ struct Surface {
 @group(0) @binding(13) var<storage, read> epsilon: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
 @group(0) @binding(15) var<storage, read> pixel_direct: array<vec4<f32>>;
+// With nee: per pixel the emitters' sampled direct irradiance, per element the basis's own
+// estimate of it as coefficients (R epsilon_E). Placeholders otherwise.
+@group(0) @binding(16) var<storage, read> pixel_emitted: array<vec4<f32>>;
+@group(0) @binding(17) var<storage, read> emitted_once: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
-@group(0) @binding(16) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(18) var<storage, read_write> image: array<vec4<f32>>;
 
 // What element k contributes: lambda_k (basis mode) or its indirect irradiance h_k.
 fn element_value(k: u32) -> vec3<f32> {
@@ -60,7 +67,10 @@ fn element_value(k: u32) -> vec3<f32> {
         return lambda[k].xyz;
     }
     let rho = elements[k].albedo;
-    let scattered = lambda[k].xyz - epsilon[k].xyz;
+    var scattered = lambda[k].xyz - epsilon[k].xyz;
+    if params.nee != 0u {
+        scattered = scattered - emitted_once[k].xyz;
+    }
     return select(vec3<f32>(0.0), scattered / rho, rho > vec3<f32>(0.0));
 }
 
@@ -147,7 +157,11 @@ fn render_main(
             var b = basis_value;
             if params.pixel_mode != 0u {
                 let ps = pixel_sites[i];
-                b = PI * ps.emission + ps.albedo * (pixel_direct[i].xyz + basis_value);
+                var direct = pixel_direct[i].xyz;
+                if params.nee != 0u {
+                    direct = direct + pixel_emitted[i].xyz;
+                }
+                b = PI * ps.emission + ps.albedo * (direct + basis_value);
             }
             value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI, select(1.0, 0.0, covered));
         }

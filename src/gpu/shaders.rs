@@ -68,6 +68,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "poisson.wgsl",
     "element_sums.wgsl",
     "scale_rows.wgsl",
+    "emitter_power.wgsl",
+    "nee.wgsl",
     "compact_sites.wgsl",
 ];
 

@@ -62,10 +62,12 @@ struct EmissionParams {
     pad: [u32; 2],
 }
 
-/// epsilon and the direct irradiance per site, each `[f32; 4]` (rgb, 0).
+/// epsilon, the direct irradiance and the emission alone (pi L_e) per site, each
+/// `[f32; 4]` (rgb, 0).
 pub struct EmissionVector {
     pub epsilon: wgpu::Buffer,
     pub direct_irradiance: wgpu::Buffer,
+    pub emitted: wgpu::Buffer,
 }
 
 pub struct EmissionStage {
@@ -92,6 +94,7 @@ impl EmissionStage {
         let n = sites.count;
         let epsilon = gpu.storage("epsilon", n as u64 * 16)?;
         let direct = gpu.storage("direct irradiance", n as u64 * 16)?;
+        let emitted = gpu.storage("emitted", n as u64 * 16)?;
         let light_buf = if lights.is_empty() {
             gpu.storage("lights", 64)?
         } else {
@@ -121,6 +124,7 @@ impl EmissionStage {
                 ("lights", light_buf.as_entire_binding()),
                 ("epsilon", epsilon.as_entire_binding()),
                 ("direct_irradiance", direct.as_entire_binding()),
+                ("emitted", emitted.as_entire_binding()),
             ],
         )?;
         let mut enc = gpu
@@ -141,6 +145,7 @@ impl EmissionStage {
         Ok(EmissionVector {
             epsilon,
             direct_irradiance: direct,
+            emitted,
         })
     }
 }

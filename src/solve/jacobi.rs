@@ -56,6 +56,7 @@ impl Rhs {
 }
 
 /// Either estimator's matrix.
+#[derive(Clone, Copy)]
 pub enum Transfer<'a> {
     Dense(&'a DenseTransfer),
     Sparse(&'a SparseTransfer),
@@ -110,6 +111,132 @@ impl Jacobi {
         })
     }
 
+    /// The bind groups (with workgroup counts) of one iteration step lambda_out <-
+    /// epsilon + R lambda_in over every band or chunk of `transfer`.
+    #[allow(clippy::too_many_arguments, reason = "the step's buffers, named apart")]
+    fn step_groups(
+        &self,
+        gpu: &Gpu,
+        sites: &Sites,
+        transfer: Transfer<'_>,
+        rhs: &Rhs,
+        kernel: TransportKernel,
+        lambda_in: &wgpu::Buffer,
+        lambda_out: &wgpu::Buffer,
+        changes: &wgpu::Buffer,
+    ) -> Result<Vec<(wgpu::BindGroup, u32)>> {
+        let n = sites.count;
+        let mut g = Vec::new();
+        match transfer {
+            Transfer::Dense(t) => {
+                for band in &t.bands {
+                    let params = gpu.uniform(
+                        "jacobi params",
+                        &JacobiParams {
+                            count: n,
+                            first_row: band.first_row,
+                            rows: band.rows,
+                            kernel_scale: kernel.scale(),
+                        },
+                    );
+                    let bg = self.stage.bind(
+                        gpu,
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            ("g", band.buffer.as_entire_binding()),
+                            ("epsilon", rhs.epsilon.as_entire_binding()),
+                            ("row_scale", rhs.row_scale.as_entire_binding()),
+                            ("lambda_in", lambda_in.as_entire_binding()),
+                            ("lambda_out", lambda_out.as_entire_binding()),
+                            ("changes", changes.as_entire_binding()),
+                        ],
+                    )?;
+                    g.push((bg, band.rows.div_ceil(64)));
+                }
+            }
+            Transfer::Sparse(t) => {
+                for chunk in &t.chunks {
+                    let params = gpu.uniform(
+                        "sparse jacobi params",
+                        &SparseParams {
+                            count: n,
+                            rays_per_receiver: t.rays_per_receiver,
+                            capacity: chunk.values.capacity,
+                            kernel_scale: kernel.scale(),
+                            first_row: chunk.first_row,
+                            rows: chunk.rows,
+                            pad: [0; 2],
+                        },
+                    );
+                    let bg = self.sparse_stage.bind(
+                        gpu,
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            ("entries", chunk.values.entries.as_entire_binding()),
+                            ("counts", chunk.values.counts.as_entire_binding()),
+                            ("epsilon", rhs.epsilon.as_entire_binding()),
+                            ("row_scale", rhs.row_scale.as_entire_binding()),
+                            ("lambda_in", lambda_in.as_entire_binding()),
+                            ("lambda_out", lambda_out.as_entire_binding()),
+                            ("changes", changes.as_entire_binding()),
+                        ],
+                    )?;
+                    g.push((bg, chunk.rows.div_ceil(64)));
+                }
+            }
+        }
+        Ok(g)
+    }
+
+    fn step_kernel(&self, transfer: Transfer<'_>) -> &kernel::Kernel {
+        match transfer {
+            Transfer::Dense(_) => &self.kernel,
+            Transfer::Sparse(_) => &self.sparse,
+        }
+    }
+
+    /// y = R x (as one step with epsilon = 0): the transfer applied once to a vector of
+    /// coefficients, `[f32; 4]` per element (the once-scattered light of a source x).
+    pub fn apply(
+        &self,
+        gpu: &Gpu,
+        sites: &Sites,
+        transfer: Transfer<'_>,
+        row_scale: &wgpu::Buffer,
+        kernel: TransportKernel,
+        x: &wgpu::Buffer,
+    ) -> Result<wgpu::Buffer> {
+        let n = sites.count;
+        let zero = Rhs {
+            epsilon: gpu.storage("zero epsilon", n as u64 * 16)?,
+            row_scale: row_scale.clone(),
+        };
+        let y = gpu.storage("transfer applied", n as u64 * 16)?;
+        let changes = gpu.storage("apply changes", n.div_ceil(64) as u64 * 8)?;
+        let groups = self.step_groups(gpu, sites, transfer, &zero, kernel, x, &y, &changes)?;
+        let step = self.step_kernel(transfer);
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("apply transfer"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for (bg, count) in &groups {
+                step.dispatch(
+                    &mut pass,
+                    bg,
+                    *count,
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(y)
+    }
+
     #[allow(
         clippy::too_many_arguments,
         reason = "the iteration's inputs, named apart"
@@ -134,74 +261,12 @@ impl Jacobi {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(&rhs.epsilon, 0, &lambda[0], 0, n as u64 * 16);
         gpu.queue.submit([enc.finish()]);
-        // Bind groups per band and direction: [from a, from b], with their kernel.
-        let mut groups: [Vec<(wgpu::BindGroup, u32)>; 2] = [Vec::new(), Vec::new()];
-        for (dir, g) in groups.iter_mut().enumerate() {
-            match transfer {
-                Transfer::Dense(t) => {
-                    for band in &t.bands {
-                        let params = gpu.uniform(
-                            "jacobi params",
-                            &JacobiParams {
-                                count: n,
-                                first_row: band.first_row,
-                                rows: band.rows,
-                                kernel_scale: kernel.scale(),
-                            },
-                        );
-                        let bg = self.stage.bind(
-                            gpu,
-                            &[
-                                ("params", params.as_entire_binding()),
-                                ("sites", sites.buffer.as_entire_binding()),
-                                ("g", band.buffer.as_entire_binding()),
-                                ("epsilon", rhs.epsilon.as_entire_binding()),
-                                ("row_scale", rhs.row_scale.as_entire_binding()),
-                                ("lambda_in", lambda[dir].as_entire_binding()),
-                                ("lambda_out", lambda[1 - dir].as_entire_binding()),
-                                ("changes", changes.as_entire_binding()),
-                            ],
-                        )?;
-                        g.push((bg, band.rows.div_ceil(64)));
-                    }
-                }
-                Transfer::Sparse(t) => {
-                    for chunk in &t.chunks {
-                        let params = gpu.uniform(
-                            "sparse jacobi params",
-                            &SparseParams {
-                                count: n,
-                                rays_per_receiver: t.rays_per_receiver,
-                                capacity: chunk.values.capacity,
-                                kernel_scale: kernel.scale(),
-                                first_row: chunk.first_row,
-                                rows: chunk.rows,
-                                pad: [0; 2],
-                            },
-                        );
-                        let bg = self.sparse_stage.bind(
-                            gpu,
-                            &[
-                                ("params", params.as_entire_binding()),
-                                ("sites", sites.buffer.as_entire_binding()),
-                                ("entries", chunk.values.entries.as_entire_binding()),
-                                ("counts", chunk.values.counts.as_entire_binding()),
-                                ("epsilon", rhs.epsilon.as_entire_binding()),
-                                ("row_scale", rhs.row_scale.as_entire_binding()),
-                                ("lambda_in", lambda[dir].as_entire_binding()),
-                                ("lambda_out", lambda[1 - dir].as_entire_binding()),
-                                ("changes", changes.as_entire_binding()),
-                            ],
-                        )?;
-                        g.push((bg, chunk.rows.div_ceil(64)));
-                    }
-                }
-            }
-        }
-        let step = match transfer {
-            Transfer::Dense(_) => &self.kernel,
-            Transfer::Sparse(_) => &self.sparse,
-        };
+        // Bind groups per band and direction: [from a, from b].
+        let groups = [
+            self.step_groups(gpu, sites, transfer, rhs, kernel, &lambda[0], &lambda[1], &changes)?,
+            self.step_groups(gpu, sites, transfer, rhs, kernel, &lambda[1], &lambda[0], &changes)?,
+        ];
+        let step = self.step_kernel(transfer);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut from = 0usize;
         let mut done = 0u32;

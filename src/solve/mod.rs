@@ -9,6 +9,7 @@ pub mod centroids;
 pub mod emission;
 pub mod integrals;
 pub mod jacobi;
+pub mod nee;
 pub mod pipeline;
 pub mod poisson;
 pub mod radii;

@@ -69,6 +69,9 @@ pub struct SolveOptions {
     pub height: u32,
     pub spp: u32,
     pub direct: DirectMode,
+    /// Pixel mode: shadow rays per pixel sample to the emissive surfaces (next-event
+    /// estimation); 0 lets their direct light come through the basis.
+    pub nee: u32,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -167,6 +170,31 @@ pub fn solve_and_render_with_progress(
     Solver::new(gpu)?.run(gpu, scene, cam, o, progress)
 }
 
+/// A solved scene, on the GPU: everything the render (and probes of the solution such as
+/// `gpurad validate`) needs, owned, so one solve serves many views.
+pub struct SolvedScene {
+    pub scene: GpuScene,
+    pub materials: GpuMaterials,
+    pub bvh: crate::bvh::Bvh,
+    pub sites: super::centroids::Sites,
+    pub radii: super::radii::Radii,
+    pub support_tree: crate::bvh::Bvh,
+    pub basis: Basis,
+    pub neighbors: u32,
+    pub lights: Vec<super::emission::GpuLight>,
+    /// epsilon as basis coefficients, and the row scale (src/solve/jacobi.rs `Rhs`).
+    pub rhs: super::jacobi::Rhs,
+    /// lambda per element, `[f32; 4]`.
+    pub lambda: wgpu::Buffer,
+    /// The solve's statistics; the render fields are filled by [`Solver::render`].
+    pub stats: SolveStats,
+    /// The scene's diagonal (caps radii).
+    pub diagonal: f32,
+    /// Scenes with emissive surfaces: their power distribution and R epsilon_E (the
+    /// basis's estimate of their direct light), for next-event estimation in the render.
+    pub emitters: Option<(super::render::EmitterCdf, wgpu::Buffer)>,
+}
+
 impl Solver {
     /// Solve and render with this solver's pipelines, calling `progress(stage)` as each
     /// stage of [`STAGES`] finishes.
@@ -178,6 +206,77 @@ impl Solver {
         o: &SolveOptions,
         progress: &dyn Fn(&str),
     ) -> Result<(Image, SolveStats)> {
+        let solved = self.solve(gpu, scene, o, progress)?;
+        self.render(gpu, &solved, cam, o, progress)
+    }
+
+    /// Render a solved scene as seen by `cam`, with the image options of `o` (width,
+    /// height, spp, direct mode, seed); returns the image and the solve's statistics with
+    /// the render's added.
+    pub fn render(
+        &self,
+        gpu: &Gpu,
+        solved: &SolvedScene,
+        cam: &Pinhole,
+        o: &SolveOptions,
+        progress: &dyn Fn(&str),
+    ) -> Result<(Image, SolveStats)> {
+        let clock = Instant::now();
+        let image = self.renderer.render(
+            gpu,
+            &solved.scene,
+            &solved.bvh,
+            &Solved {
+                sites: &solved.sites,
+                radii: &solved.radii,
+                lambda: &solved.lambda,
+                support_tree: &solved.support_tree,
+                basis: solved.basis,
+                epsilon: &solved.rhs.epsilon,
+                mode: o.direct,
+                materials: &solved.materials,
+                lights: &solved.lights,
+                nee: match (&solved.emitters, o.nee) {
+                    (Some((cdf, once)), samples) if samples > 0 => Some(super::render::Nee {
+                        emitters: cdf,
+                        emitted_once: once,
+                        samples,
+                    }),
+                    _ => None,
+                },
+            },
+            cam,
+            o.width,
+            o.height,
+            o.spp,
+            o.seed,
+        )?;
+        gpu.wait()?;
+        let ms = clock.elapsed().as_secs_f64() * 1e3;
+        log::info!("render: {ms:.1} ms");
+        progress("render");
+        let mut stats = solved.stats.clone();
+        stats.stages.push(StageTime {
+            stage: "render".into(),
+            wall_ms: ms,
+        });
+        stats.width = o.width;
+        stats.height = o.height;
+        stats.spp = o.spp;
+        stats.direct = o.direct;
+        stats.coverage_gap_pixels = image.gap_pixels;
+        Ok((image, stats))
+    }
+
+    /// Every stage up to the solution (lambda), calling `progress(stage)` as each stage of
+    /// [`STAGES`] but the render finishes.
+    pub fn solve(
+        &self,
+        gpu: &Gpu,
+        scene: &Scene,
+        o: &SolveOptions,
+        progress: &dyn Fn(&str),
+    ) -> Result<SolvedScene> {
         if scene.triangle_count() == 0 {
             return Err(Error::scene(
                 &scene.source,
@@ -329,28 +428,23 @@ impl Solver {
                 o.tolerance
             );
         }
-        let image = self.renderer.render(
-            gpu,
-            &gs,
-            &bvh,
-            &Solved {
-                sites: &sites,
-                radii: &radii,
-                lambda: &sol.lambda,
-                support_tree: &support_tree,
-                basis: o.basis,
-                epsilon: &rhs.epsilon,
-                mode: o.direct,
-                materials: &mats,
-                lights: &lights,
-            },
-            cam,
-            o.width,
-            o.height,
-            o.spp,
-            o.seed,
-        )?;
-        lap("render", gpu)?;
+        // The emitters' once-scattered light in the basis (R epsilon_E), while R exists.
+        let emitters = if scene.materials.iter().any(|m| m.emissive != glam::Vec3::ZERO) {
+            let cdf = self.renderer.emitter_cdf(gpu, &gs, &mats)?;
+            let eps_e = match &integrals {
+                Some(i) if o.basis == Basis::Gaussian => {
+                    self.integrals
+                        .scale_vec4(gpu, &i.row_scale, &emission.emitted, sites.count)?
+                }
+                _ => emission.emitted.clone(),
+            };
+            let once = self
+                .jacobi
+                .apply(gpu, &sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
+            Some((cdf, once))
+        } else {
+            None
+        };
         let stats = SolveStats {
             adapter: gpu.info.name.clone(),
             triangles: gs.num_tris,
@@ -364,13 +458,30 @@ impl Solver {
             iterations: sol.iterations,
             relative_change: sol.relative_change,
             residual: sol.residual,
-            width: o.width,
-            height: o.height,
-            spp: o.spp,
+            width: 0,
+            height: 0,
+            spp: 0,
             direct: o.direct,
-            coverage_gap_pixels: image.gap_pixels,
+            coverage_gap_pixels: 0,
             stages,
         };
-        Ok((image, stats))
+        drop(dense);
+        drop(sparse);
+        Ok(SolvedScene {
+            scene: gs,
+            materials: mats,
+            bvh,
+            sites,
+            radii,
+            support_tree,
+            basis: o.basis,
+            neighbors: o.neighbors,
+            lights,
+            rhs,
+            lambda: sol.lambda,
+            stats,
+            diagonal: diag,
+            emitters,
+        })
     }
 }

@@ -10,6 +10,7 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
+pub use super::nee::EmitterCdf;
 use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
 
@@ -23,7 +24,8 @@ struct RenderParams {
     first: u32,
     weight: f32,
     pixel_mode: u32,
-    pad: [u32; 2],
+    nee: u32,
+    pad: u32,
 }
 
 /// How direct light reaches the image (method.md M7).
@@ -55,6 +57,16 @@ pub struct Renderer {
         crate::gpu::kernel::Kernel,
     ),
     emission: super::emission::EmissionStage,
+    emitters: super::nee::EmitterSampler,
+}
+
+/// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
+pub struct Nee<'a> {
+    pub emitters: &'a super::nee::EmitterCdf,
+    /// R epsilon_E as coefficients: the basis's own estimate of that light.
+    pub emitted_once: &'a wgpu::Buffer,
+    /// Shadow rays per pixel sample.
+    pub samples: u32,
 }
 
 /// What the render needs from the solve.
@@ -69,6 +81,8 @@ pub struct Solved<'a> {
     pub mode: DirectMode,
     pub materials: &'a crate::gpu_scene::GpuMaterials,
     pub lights: &'a [super::emission::GpuLight],
+    /// Pixel mode only; None: the emitters' direct light comes through the basis.
+    pub nee: Option<Nee<'a>>,
 }
 
 impl Renderer {
@@ -82,7 +96,18 @@ impl Renderer {
                 (s.clone(), s.kernel(gpu, "hit_sites_main"))
             },
             emission: super::emission::EmissionStage::new(gpu)?,
+            emitters: super::nee::EmitterSampler::new(gpu)?,
         })
+    }
+
+    /// The emitters' cumulative power, for next-event estimation.
+    pub fn emitter_cdf(
+        &self,
+        gpu: &Gpu,
+        gs: &GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+    ) -> Result<EmitterCdf> {
+        self.emitters.cdf(gpu, gs, mats)
     }
 
     #[allow(
@@ -132,6 +157,7 @@ impl Renderer {
         let (stage, kernel) = self.shade.for_tree(solved.support_tree);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let spp = spp.max(1);
+        let nee = solved.nee.as_ref().filter(|_| pixel);
         for k in 0..spp {
             let params = gpu.uniform(
                 "render params",
@@ -142,13 +168,14 @@ impl Renderer {
                     first: (k == 0) as u32,
                     weight: 1.0 / spp as f32,
                     pixel_mode: pixel as u32,
-                    pad: [0; 2],
+                    nee: nee.is_some() as u32,
+                    pad: 0,
                 },
             );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
                 let mut enc = gpu.device.create_command_encoder(&Default::default());
-                let sample = if spp == 1 { None } else { Some((seed, k)) };
+                let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
                 self.raygen
                     .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
                 self.caster
@@ -176,6 +203,23 @@ impl Renderer {
             let direct_buf = direct
                 .as_ref()
                 .map_or(&placeholder, |d| &d.direct_irradiance);
+            // The emitters' direct light at the same pixel sites, its own stream per sample.
+            let emitted = match nee {
+                Some(x) => Some(self.emitters.irradiance(
+                    gpu,
+                    bvh,
+                    gs,
+                    solved.materials,
+                    x.emitters,
+                    &pixel_site_set,
+                    x.samples,
+                    seed.wrapping_mul(0x9e37_79b9) ^ k,
+                )?),
+                None => None,
+            };
+            let no_emitted = gpu.storage("no emitter light", 16)?;
+            let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
+            let once_buf = nee.map_or(&no_emitted, |x| x.emitted_once);
             let [a, b, c, d, e] = solved.support_tree.bindings();
             let bg = stage.bind(
                 gpu,
@@ -196,6 +240,8 @@ impl Renderer {
                     ("epsilon", solved.epsilon.as_entire_binding()),
                     ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
                     ("pixel_direct", direct_buf.as_entire_binding()),
+                    ("pixel_emitted", emitted_buf.as_entire_binding()),
+                    ("emitted_once", once_buf.as_entire_binding()),
                     ("image", image.as_entire_binding()),
                 ],
             )?;
@@ -204,7 +250,7 @@ impl Renderer {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("render"),
                 });
-            let sample = if spp == 1 { None } else { Some((seed, k)) };
+            let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
             self.raygen
                 .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
             self.caster

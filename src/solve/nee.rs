@@ -1,0 +1,142 @@
+//! Next-event estimation of the direct light from emissive surfaces at camera hits
+//! (method.md M7, pixel mode): wgsl/emitter_power.wgsl, wgsl/scan_f32.wgsl, wgsl/nee.wgsl.
+//!
+//! | pass | reads | writes |
+//! |---|---|---|
+//! | emitter_power.wgsl `power_main` | positions, materials | cdf (power per triangle) |
+//! | scan_f32.wgsl | cdf | cdf (cumulative power) |
+//! | nee.wgsl `nee_main` | scene BVH, materials, cdf, pixel sites | direct irradiance per pixel |
+//!
+//! Without it, the emitters' direct light reaches a pixel through the basis (their emission
+//! is in epsilon, its transport in R): smooth, but only as sharp as the elements. With it,
+//! the render adds the sampled direct irradiance and subtracts the basis's own estimate of
+//! it (R epsilon_E, src/solve/jacobi.rs `Jacobi::apply`), so that light is counted once.
+
+use super::centroids::{ScanF32, Sites};
+use crate::Result;
+use crate::bvh::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu_scene::{GpuMaterials, GpuScene};
+use crate::trace::Traversal;
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// Keep in sync with wgsl/nee.wgsl `NeeParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct NeeParams {
+    count: u32,
+    num_tris: u32,
+    samples: u32,
+    seed: u32,
+}
+const _: () = assert!(std::mem::size_of::<NeeParams>() == 16);
+
+pub struct EmitterSampler {
+    power: (Arc<Stage>, Kernel),
+    scan: ScanF32,
+    nee: Traversal,
+}
+
+/// The emitters' cumulative power per triangle: what [`EmitterSampler::irradiance`] samples.
+pub struct EmitterCdf {
+    pub cdf: wgpu::Buffer,
+    pub num_tris: u32,
+}
+
+impl EmitterSampler {
+    pub fn new(gpu: &Gpu) -> Result<EmitterSampler> {
+        let s = Stage::new(gpu, "emitter_power.wgsl")?;
+        Ok(EmitterSampler {
+            power: (s.clone(), s.kernel(gpu, "power_main")),
+            scan: ScanF32::new(gpu)?,
+            nee: Traversal::new(gpu, "nee.wgsl", "nee_main")?,
+        })
+    }
+
+    /// Record and submit the cumulative emitter power of `scene`.
+    pub fn cdf(&self, gpu: &Gpu, scene: &GpuScene, mats: &GpuMaterials) -> Result<EmitterCdf> {
+        let n = scene.num_tris;
+        let cdf = gpu.storage("emitter power", n.max(1) as u64 * 4)?;
+        let bg = self.power.0.bind(
+            gpu,
+            &[
+                ("positions", scene.positions.as_entire_binding()),
+                ("material_ids", scene.material_ids.as_entire_binding()),
+                ("materials", mats.materials.as_entire_binding()),
+                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                ("textures", mats.textures.as_entire_binding()),
+                ("texels", mats.texels.as_entire_binding()),
+                ("cdf", cdf.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("emitter power"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.power.1.dispatch(
+                &mut pass,
+                &bg,
+                n.div_ceil(256),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+            self.scan.encode(gpu, &mut pass, &cdf, n)?;
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(EmitterCdf { cdf, num_tris: n })
+    }
+
+    /// Record and submit the emitters' direct irradiance at `points` (pixel sites), with
+    /// `samples` shadow rays each from `seed`; `[f32; 4]` per point.
+    #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
+    pub fn irradiance(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+        emitters: &EmitterCdf,
+        points: &Sites,
+        samples: u32,
+        seed: u32,
+    ) -> Result<wgpu::Buffer> {
+        let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
+        let params = gpu.uniform(
+            "nee params",
+            &NeeParams {
+                count: points.count,
+                num_tris: emitters.num_tris,
+                samples,
+                seed,
+            },
+        );
+        let (stage, kernel) = self.nee.for_tree(bvh);
+        let [a, b, c, d, e] = bvh.bindings();
+        let bg = stage.bind(
+            gpu,
+            &[
+                a,
+                b,
+                c,
+                d,
+                e,
+                ("params", params.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("material_ids", scene.material_ids.as_entire_binding()),
+                ("materials", mats.materials.as_entire_binding()),
+                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                ("textures", mats.textures.as_entire_binding()),
+                ("texels", mats.texels.as_entire_binding()),
+                ("cdf", emitters.cdf.as_entire_binding()),
+                ("pixel_sites", points.buffer.as_entire_binding()),
+                ("irradiance", out.as_entire_binding()),
+            ],
+        )?;
+        kernel.submit(gpu, &bg, points.count.div_ceil(64));
+        Ok(out)
+    }
+}

@@ -1,0 +1,124 @@
+// Next-event estimation of the direct light from emissive surfaces at the camera hits
+// (method.md M7, pixel mode; src/solve/nee.rs). Per pixel site x, S shadow rays to points y
+// drawn on the emitters with density pdf(y) = lum(L_e,t) / P (triangle t by its power in
+// the cumulative `cdf`, P = the total; y uniform on t), stratified over the S draws of the
+// triangle choice:
+//   E_d(x) = (1/S) sum L_e(y) cos_x cos_y V(x, y) / (|x - y|^2 pdf(y)).
+// The render adds rho(x) E_d(x) and takes the once-scattered emission out of the basis's
+// indirect term, so the emitters' direct light is counted once (src/solve/render.rs).
+
+#include "shared/dispatch.wgsl"
+#include "shared/traverse.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/rng.wgsl"
+#include "shared/site.wgsl"
+#include "shared/material.wgsl"
+
+// Keep in sync with src/solve/nee.rs `NeeParams`.
+struct NeeParams {
+    count: u32,
+    num_tris: u32,
+    samples: u32,
+    seed: u32,
+}
+
+@group(0) @binding(5) var<uniform> params: NeeParams;
+@group(0) @binding(6) var<storage, read> positions: array<f32>;
+@group(0) @binding(7) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(8) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(9) var<storage, read> corner_attrs: array<f32>;
+@group(0) @binding(10) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(11) var<storage, read> texels: array<u32>;
+// Cumulative emitter power per triangle (wgsl/emitter_power.wgsl, scanned).
+@group(0) @binding(12) var<storage, read> cdf: array<f32>;
+@group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
+// Per pixel: the direct irradiance from emitters (rgb, 0).
+@group(0) @binding(14) var<storage, read_write> irradiance: array<vec4<f32>>;
+
+fn luminance(c: vec3<f32>) -> f32 {
+    return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
+}
+
+// The first triangle whose cumulative power exceeds u.
+fn find_triangle(u: f32) -> u32 {
+    var lo = 0u;
+    var hi = params.num_tris - 1u;
+    while lo < hi {
+        let mid = (lo + hi) / 2u;
+        if cdf[mid] > u {
+            hi = mid;
+        } else {
+            lo = mid + 1u;
+        }
+    }
+    return lo;
+}
+
+@compute @workgroup_size(64)
+fn nee_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.count {
+        return;
+    }
+    let s = pixel_sites[i];
+    let total = cdf[params.num_tris - 1u];
+    if s.tri == INVALID || total <= 0.0 {
+        irradiance[i] = vec4<f32>(0.0);
+        return;
+    }
+    let vx = tri_corners(s.tri);
+    var ngx = normalize(cross(vx[1] - vx[0], vx[2] - vx[0]));
+    if s.face == 1u {
+        ngx = -ngx;
+    }
+    let origin = offset_ray_origin(s.position, ngx);
+    var e = vec3<f32>(0.0);
+    let count = max(params.samples, 1u);
+    for (var k = 0u; k < count; k = k + 1u) {
+        // Stratified over the S draws: sample k's choice lies in [k, k + 1) / S.
+        let u0 = (f32(k) + rand01(params.seed, i, 3u * k)) / f32(count);
+        let t = find_triangle(min(u0, 0.99999994) * total);
+        let m = materials[material_ids[t]];
+        let lum = luminance(m.emissive);
+        if lum <= 0.0 {
+            continue;
+        }
+        let r1 = sqrt(rand01(params.seed, i, 3u * k + 1u));
+        let r2 = rand01(params.seed, i, 3u * k + 2u);
+        let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
+        let v = tri_corners(t);
+        let y = v[0] * w.x + v[1] * w.y + v[2] * w.z;
+        var ny = normalize(cross(v[1] - v[0], v[2] - v[0]));
+        let span = y - s.position;
+        let d2 = dot(span, span);
+        if d2 <= 0.0 {
+            continue;
+        }
+        let d = sqrt(d2);
+        let dir = span / d;
+        let cos_x = dot(s.normal, dir);
+        var cos_y = -dot(ny, dir);
+        // A double-sided emitter emits from the face towards x; a single-sided one only
+        // from its front.
+        if cos_y < 0.0 && (m.flags & MATERIAL_DOUBLE_SIDED) != 0u {
+            cos_y = -cos_y;
+            ny = -ny;
+        }
+        if cos_x <= 0.0 || cos_y <= 0.0 || dot(ngx, dir) <= 0.0 {
+            continue;
+        }
+        let target_point = offset_ray_origin(y, ny);
+        let seg = target_point - origin;
+        let len = length(seg);
+        if trace_any(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5))) {
+            continue;
+        }
+        // pdf(y) = lum / total (per unit area).
+        e = e + eval_emission(t, w) * (cos_x * cos_y / d2) * (total / lum);
+    }
+    irradiance[i] = vec4<f32>(e / f32(count), 0.0);
+}
