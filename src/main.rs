@@ -37,8 +37,9 @@ struct RenderArgs {
     #[command(flatten)]
     load: LoadArgs,
     /// Number of centroids (basis elements), sampled area-uniformly. The pairwise transfer
-    /// estimator stores n^2 entries and casts n^2 visibility rays.
-    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(2..=16384))]
+    /// estimator stores n^2 entries and casts n^2 visibility rays; the gather estimator
+    /// stores about --rays x 15 entries per element, in chunks within the binding limit.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u32).range(2..=4_000_000))]
     centroids: u32,
     /// Place centroids by dart throwing with this minimum separation (scene units) instead
     /// of --centroids (the seed paper's validation uses 3).

@@ -250,13 +250,16 @@ impl Renderer {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("render"),
                 });
-            let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-            self.raygen
-                .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
-            self.caster
-                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
-            self.caster
-                .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+            // Pixel mode traced this sample's camera rays above, for the pixel sites.
+            if !pixel {
+                let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
+                self.raygen
+                    .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
+                self.caster
+                    .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+                self.caster
+                    .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+            }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 kernel.dispatch(&mut pass, &bg, (pixels as u32).div_ceil(64), max_dim);
