@@ -11,5 +11,6 @@ pub mod scene;
 pub mod solve;
 pub mod synth;
 pub mod trace;
+pub mod validate;
 
 pub use error::{Error, Result};

@@ -94,14 +94,31 @@ struct RenderArgs {
     spp: u32,
     /// Camera of the scene to render (default: the first; a scene without one gets an
     /// automatic camera that frames its bounds).
-    #[arg(long, value_name = "N")]
-    camera: Option<usize>,
+    /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
+    /// before its extension.
+    #[arg(long, value_name = "N|all", value_parser = parse_camera)]
+    camera: Option<CameraArg>,
     /// Exposure multiplier for PNG output (default: automatic, log-average luminance to 0.18).
     #[arg(long, value_parser = parse_exposure)]
     exposure: Option<f32>,
     /// Write per-stage times and counts as JSON.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum CameraArg {
+    Index(usize),
+    All,
+}
+
+fn parse_camera(s: &str) -> Result<CameraArg, String> {
+    if s == "all" {
+        return Ok(CameraArg::All);
+    }
+    s.parse()
+        .map(CameraArg::Index)
+        .map_err(|_| format!("{s:?} is neither a camera index nor `all`"))
 }
 
 fn parse_tolerance(s: &str) -> Result<f32, String> {
@@ -217,6 +234,32 @@ enum Command {
     /// Benchmarks (not timed tests).
     #[command(subcommand)]
     Bench(Bench),
+    /// The seed paper's validation (section VIII): every basis and transfer estimator on
+    /// scenes/sphere_disk.gltf against the independent reference solution, with a
+    /// convergence study; writes CSV, plots, images, a table and JSON (see VALIDATION.md).
+    Validate(ValidateArgs),
+}
+
+#[derive(Args)]
+struct ValidateArgs {
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR", default_value = "validation")]
+    out: PathBuf,
+    /// Also write the results as JSON here (always written as DIR/validation.json).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// A small run (CI): coarse probes, two densities, tiny images.
+    #[arg(long)]
+    quick: bool,
+    /// The sphere-disk scene (default: scenes/sphere_disk.gltf of this source tree).
+    #[arg(long, value_name = "FILE")]
+    scene: Option<PathBuf>,
+    /// Transport kernel of the solves and the reference: physical (rho/pi) or the paper's.
+    #[arg(long, value_enum, default_value_t = KernelArg::Physical)]
+    kernel: KernelArg,
+    /// Seed of the centroid sampling (and gather rays).
+    #[arg(long, default_value_t = 1)]
+    seed: u32,
 }
 
 #[derive(Args, Clone)]
@@ -383,6 +426,7 @@ fn run(cli: Cli) -> Result<()> {
                 bail!("no adapter found");
             }
         }
+        Command::Validate(a) => validate(&cli.global, &a)?,
         Command::Info { path, load, json } => {
             let scene = scene::load(&path, &load.options())?;
             let info = SceneInfo::from_scene(&scene);
@@ -495,10 +539,36 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
+fn validate(g: &Global, a: &ValidateArgs) -> Result<()> {
+    use gpurad::solve::jacobi::TransportKernel;
+    let scene = a.scene.clone().unwrap_or_else(|| {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/sphere_disk.gltf")
+    });
+    let mut o = gpurad::validate::ValidateOptions::new(scene, a.out.clone(), a.quick);
+    o.json = a.json.clone();
+    o.seed = a.seed;
+    o.kernel = match a.kernel {
+        KernelArg::Physical => TransportKernel::Physical,
+        KernelArg::Paper => TransportKernel::Paper,
+    };
+    o.command = std::env::args().collect::<Vec<_>>().join(" ");
+    let gpu = open_gpu(g)?;
+    let report = gpurad::validate::validate(&gpu, &o)?;
+    println!("{}", report.table);
+    if !g.quiet {
+        eprintln!(
+            "gpurad: {} files in {}",
+            report.files.len(),
+            a.out.display()
+        );
+    }
+    Ok(())
+}
+
 fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     use gpurad::solve::bases::Basis;
     use gpurad::solve::jacobi::TransportKernel;
-    use gpurad::solve::pipeline::{STAGES, SolveOptions, solve_and_render_with_progress};
+    use gpurad::solve::pipeline::{STAGES, SolveOptions};
     let (Some(path), Some(out)) = (&a.path, &a.out) else {
         bail!("give a scene and --out FILE (see gpurad --help)");
     };
@@ -532,47 +602,74 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         );
     }
     let scene = scene::load(path, &a.load.options())?;
-    let cam = match a.camera {
-        Some(i) => scene
-            .cameras
-            .get(i)
-            .map(gpurad::trace::Pinhole::from_camera)
-            .ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--camera {i}: {} has {} camera(s)",
-                    path.display(),
-                    scene.cameras.len()
-                )
-            })?,
-        None => match scene.cameras.first() {
-            Some(c) => gpurad::trace::Pinhole::from_camera(c),
+    // The views: (camera, height, output file).
+    let aspect_of = |c: &gpurad::scene::Camera| -> f32 {
+        match c.projection {
+            gpurad::scene::Projection::Perspective { aspect_ratio, .. } => aspect_ratio,
+            gpurad::scene::Projection::Orthographic { xmag, ymag, .. } => Some(xmag / ymag),
+        }
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .unwrap_or(4.0 / 3.0)
+    };
+    let height_for = |aspect: f32| {
+        a.height
+            .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192))
+    };
+    let indexed = |i: usize| -> Result<&gpurad::scene::Camera> {
+        scene.cameras.get(i).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--camera {i}: {} has {} camera(s)",
+                path.display(),
+                scene.cameras.len()
+            )
+        })
+    };
+    let mut views = Vec::new();
+    match a.camera {
+        Some(CameraArg::Index(i)) => {
+            let c = indexed(i)?;
+            views.push((
+                gpurad::trace::Pinhole::from_camera(c),
+                height_for(aspect_of(c)),
+                out.clone(),
+            ));
+        }
+        Some(CameraArg::All) if scene.cameras.len() > 1 => {
+            let stem = out
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let ext = if exr { "exr" } else { "png" };
+            for (i, c) in scene.cameras.iter().enumerate() {
+                let file = out.with_file_name(format!("{stem}_cam{i}.{ext}"));
+                views.push((
+                    gpurad::trace::Pinhole::from_camera(c),
+                    height_for(aspect_of(c)),
+                    file,
+                ));
+            }
+        }
+        _ => match scene.cameras.first() {
+            Some(c) => views.push((
+                gpurad::trace::Pinhole::from_camera(c),
+                height_for(aspect_of(c)),
+                out.clone(),
+            )),
             None => {
                 log::warn!(
                     "{} has no camera: using an automatic camera that frames its bounds",
                     path.display()
                 );
                 let (lo, hi) = scene.bounds();
-                gpurad::trace::Pinhole::framing(lo, hi, 0.8)
+                views.push((
+                    gpurad::trace::Pinhole::framing(lo, hi, 0.8),
+                    height_for(4.0 / 3.0),
+                    out.clone(),
+                ));
             }
         },
-    };
-    let aspect = a
-        .camera
-        .or(if scene.cameras.is_empty() {
-            None
-        } else {
-            Some(0)
-        })
-        .and_then(|i| scene.cameras.get(i))
-        .and_then(|c| match c.projection {
-            gpurad::scene::Projection::Perspective { aspect_ratio, .. } => aspect_ratio,
-            gpurad::scene::Projection::Orthographic { xmag, ymag, .. } => Some(xmag / ymag),
-        })
-        .filter(|r| r.is_finite() && *r > 0.0)
-        .unwrap_or(4.0 / 3.0);
-    let height = a
-        .height
-        .unwrap_or(((a.width as f32 / aspect).round() as u32).clamp(1, 8192));
+    }
+    let height = views[0].1;
     let gpu = open_gpu(g)?;
     use gpurad::solve::integrals::PairwiseWeights;
     use gpurad::solve::pipeline::{Sampling, TransferKind};
@@ -637,11 +734,63 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             b.set_message(next.copied().unwrap_or("done"));
         }
     };
-    let result = solve_and_render_with_progress(&gpu, &scene, &cam, &opts, &progress);
+    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let result = solver.solve(&gpu, &scene, &opts, &progress);
+    let solved = match result {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(b) = &bar {
+                b.finish_and_clear();
+            }
+            return Err(e.into());
+        }
+    };
+    let mut last_stats = None;
+    for (k, (cam, height, file)) in views.iter().enumerate() {
+        let view_opts = SolveOptions {
+            height: *height,
+            ..opts.clone()
+        };
+        let t = std::time::Instant::now();
+        let rendered = solver.render(&gpu, &solved, cam, &view_opts, &progress);
+        if rendered.is_err()
+            && let Some(b) = &bar
+        {
+            b.finish_and_clear();
+        }
+        let (image, stats) = rendered?;
+        if views.len() > 1 {
+            log::info!(
+                "camera {k}: {}x{} in {:.0} ms (the solve took {:.0} ms, once)",
+                image.width,
+                image.height,
+                t.elapsed().as_secs_f64() * 1e3,
+                solved.stats.stages.iter().map(|s| s.wall_ms).sum::<f64>()
+            );
+        }
+        if exr {
+            gpurad::output::write_exr(file, image.width, image.height, &image.radiance)?;
+        } else {
+            let exposure = a
+                .exposure
+                .unwrap_or_else(|| gpurad::output::auto_exposure(&image.radiance));
+            gpurad::output::write_png(
+                file,
+                image.width,
+                image.height,
+                &image.radiance,
+                exposure,
+                &image.gap_fraction,
+            )?;
+        }
+        last_stats = Some(stats);
+    }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let (image, stats) = result?;
+    let Some(stats) = last_stats else {
+        bail!("no view to render");
+    };
     if !g.quiet {
         eprintln!(
             "gpurad: {} triangles, {} centroids, {} iterations (relative change {:.1e}), {} coverage-gap pixels",
@@ -651,21 +800,6 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             stats.relative_change,
             stats.coverage_gap_pixels
         );
-    }
-    if exr {
-        gpurad::output::write_exr(out, image.width, image.height, &image.radiance)?;
-    } else {
-        let exposure = a
-            .exposure
-            .unwrap_or_else(|| gpurad::output::auto_exposure(&image.radiance));
-        gpurad::output::write_png(
-            out,
-            image.width,
-            image.height,
-            &image.radiance,
-            exposure,
-            &image.gap_fraction,
-        )?;
     }
     if let Some(p) = &a.stats {
         gpurad::output::write_atomic(p, serde_json::to_string_pretty(&stats)?.as_bytes())?;

@@ -298,3 +298,50 @@ fn render_refuses_bad_input_without_leaving_a_file() {
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn camera_all_renders_every_camera_from_one_solve() {
+    // The corpus's Cameras sample has a perspective and an orthographic camera (and no
+    // light: the images are black, which is not what is checked here).
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/corpus/gltf/Cameras/glTF-Embedded/Cameras.gltf");
+    if !src.exists() {
+        eprintln!("skipped: {} is not here", src.display());
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("gpurad-cameras-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("view.png");
+    let (code, _, err) = run(gpurad().args([
+        src.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--camera",
+        "all",
+        "--centroids",
+        "50",
+        "--width",
+        "40",
+    ]));
+    assert_eq!(code, 0, "{err}");
+    for k in 0..2 {
+        let f = dir.join(format!("view_cam{k}.png"));
+        let img = image::open(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        assert_eq!(img.width(), 40);
+    }
+    assert!(
+        !out.exists(),
+        "with --camera all the plain name is not written"
+    );
+    let (code, _, err) = run(gpurad().args([
+        src.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--camera",
+        "sideways",
+    ]));
+    assert_ne!(code, 0);
+    assert!(err.contains("sideways"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

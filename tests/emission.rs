@@ -222,9 +222,8 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
         .unwrap();
     let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let positions = flatten(&scene.positions);
-    let tri = |t: usize| -> [glam::DVec3; 3] {
-        [0, 1, 2].map(|k| scene.positions[3 * t + k].as_dvec3())
-    };
+    let tri =
+        |t: usize| -> [glam::DVec3; 3] { [0, 1, 2].map(|k| scene.positions[3 * t + k].as_dvec3()) };
     let emitters: Vec<usize> = (0..scene.triangle_count())
         .filter(|&t| scene.materials[scene.material_ids[t] as usize].emissive != glam::Vec3::ZERO)
         .collect();

@@ -114,8 +114,13 @@ fn next_event_estimation_counts_the_emitters_direct_light_once() {
     // pi (the whole hemisphere at radiance 1). With next-event estimation the render adds
     // it per pixel and takes the basis's own estimate of it out of the indirect term; the
     // image must still be radiance 2 (counted twice it would be 2.5, not at all 1.5).
-    let ((mean, _, _), rel) =
-        check_with(Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel, 1000, 16);
+    let ((mean, _, _), rel) = check_with(
+        Basis::Lehtinen,
+        TransferKind::Gather,
+        DirectMode::Pixel,
+        1000,
+        16,
+    );
     let mut sorted = rel.clone();
     sorted.sort_by(f64::total_cmp);
     let p90 = sorted[sorted.len() * 9 / 10];

@@ -71,6 +71,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "emitter_power.wgsl",
     "nee.wgsl",
     "compact_sites.wgsl",
+    "probe.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -220,7 +220,7 @@ fn decode<T: Copy + Default>(
         None => {
             if total as u64 > MAX_ZERO_FILLED_COMPONENTS {
                 return Err(format!(
-                    "accessors[{index}]: {count} elements without a bufferView is too many to zero-fill"
+                    "accessors[{index}]: {count} elements without a bufferView is too many to zero-fill (gpurad's limit is {MAX_ZERO_FILLED_COMPONENTS} components)"
                 ));
             }
             vec![T::default(); total]

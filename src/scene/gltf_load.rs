@@ -3,9 +3,18 @@
 //!
 //! The loader treats every file as hostile input: it never panics, checks every offset with
 //! checked arithmetic, refuses size bombs before allocating (buffers over 2 GiB or larger than
-//! their data, images over 16384 x 16384, node graphs that are cyclic or deeper than 1024), and
-//! resolves external files only inside the glTF's own folder unless told otherwise. Errors are
-//! one line naming the part of the file at fault (a JSON path such as `accessors[3]`).
+//! their data, images over 16384 x 16384 or with more pixels than their bytes can encode,
+//! scenes over MAX_TRIANGLES, node graphs that are cyclic or deeper than 1024), and resolves
+//! external files only inside the glTF's own folder (no absolute paths, `..`, schemes other
+//! than data:, or symbolic links leading out) unless told otherwise. Non-finite or out-of-range
+//! positions are refused; unusable normals, UVs and vertex colours, albedo at or above
+//! MAX_ALBEDO, negative emission and out-of-range lights and cameras are clamped or skipped
+//! with a `log::warn!` naming the accessor, material, light or camera. Errors are one line
+//! naming the file and the part at fault (a JSON path such as `accessors[3]`).
+//! tests/mutation.rs checks all of this against seeded mutations of real files
+//! (RELIABILITY.md has the counts).
+//!
+//! [`load_from_bytes`] is the loader; [`load`] reads the file and calls it.
 //!
 //! Order of work: container -> JSON -> version and required extensions -> gltf-json validation
 //! -> scene walk (transforms, lights, cameras) -> triangle count (cheap, from accessor counts,
@@ -16,7 +25,8 @@
 use super::accessor::{self, BufferSource, Floats};
 use super::texture::{self, ImageProblem};
 use super::{
-    Camera, Light, LightKind, Material, Projection, Scene, Texture, TextureRef, Unsupported,
+    Camera, Light, LightKind, MAX_ALBEDO, Material, Projection, Scene, Texture, TextureRef,
+    Unsupported,
 };
 use base64::Engine as _;
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3, Vec4};
@@ -51,29 +61,47 @@ pub(crate) const SUPPORTED_EXTENSIONS: &[&str] = &[
 
 /// Largest buffer or external image file accepted.
 const MAX_RESOURCE_BYTES: u64 = 2 << 30;
+/// Largest scene file accepted: a GLB's length field is a u32, so no valid GLB is larger, and
+/// a .gltf JSON document this big would need tens of GiB once parsed.
+const MAX_FILE_BYTES: u64 = u32::MAX as u64;
+/// Longest refusal message, in characters (see [`one_line`]).
+const MAX_MESSAGE_CHARS: usize = 400;
+/// Longest URI or name quoted in a message, in characters.
+const MAX_QUOTED_CHARS: usize = 64;
 /// Deepest node hierarchy accepted.
 const MAX_NODE_DEPTH: usize = 1024;
+/// Largest coordinate accepted, local or world. Later stages square distances across the
+/// scene in f32 (radii, form factors): (2 x 1e18)^2 x 3 is about 1.2e37, still finite.
+const MAX_COORDINATE: f32 = 1e18;
 /// Most triangles one load may produce (~6 GB of per-corner data): a small file that
 /// instances a big mesh many times is refused instead of exhausting memory.
 const MAX_TRIANGLES: u64 = 1 << 25;
 
 /// Loads `path` (.gltf or .glb) and flattens the chosen scene. See the module docs.
 pub fn load(path: &Path, opts: &LoadOptions) -> crate::Result<Scene> {
-    load_inner(path, opts).map_err(|message| crate::Error::scene(path, message))
+    let bytes = read_scene_file(path).map_err(|message| crate::Error::scene(path, message))?;
+    load_from_bytes(&bytes, path, opts)
 }
 
-fn load_inner(path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read file: {e}"))?;
+/// Loads a glTF or GLB document already in memory, as if it had been read from `path`: `path`
+/// is named in every message and is `Scene::source`, and its folder is where external URIs
+/// resolve (the file itself need not exist). [`load`] reads the file and calls this, so the
+/// file and in-memory loaders are one code path.
+pub fn load_from_bytes(bytes: &[u8], path: &Path, opts: &LoadOptions) -> crate::Result<Scene> {
+    load_inner(bytes, path, opts).map_err(|message| crate::Error::scene(path, one_line(&message)))
+}
+
+fn load_inner(bytes: &[u8], path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
     let named_glb = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
     let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
-        let glb = parse_glb(&bytes)?;
+        let glb = parse_glb(bytes)?;
         (glb.json, glb.bin)
     } else if named_glb {
         return Err("GLB: bad magic (the file does not start with \"glTF\")".into());
     } else {
-        (bytes.as_slice(), None)
+        (bytes, None)
     };
     let root = parse_json(json_bytes)?;
     check_version(&root.asset)?;
@@ -102,6 +130,45 @@ fn load_inner(path: &Path, opts: &LoadOptions) -> Result<Scene, String> {
         textures: HashMap::new(),
     };
     loader.run(opts)
+}
+
+/// The scene file itself, refused over MAX_FILE_BYTES before anything is allocated.
+fn read_scene_file(path: &Path) -> Result<Vec<u8>, String> {
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read file: {e}"))?;
+    if !meta.is_file() {
+        return Err("cannot read file: not a regular file".into());
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(format!(
+            "the file is {} bytes, over gpurad's {MAX_FILE_BYTES}-byte limit",
+            meta.len()
+        ));
+    }
+    std::fs::read(path).map_err(|e| format!("cannot read file: {e}"))
+}
+
+/// `message` made fit for one line of output: line breaks and other control characters
+/// (which can come from the file, through names and URIs quoted in a message) become spaces,
+/// and a message longer than MAX_MESSAGE_CHARS is cut, so a refusal never floods a terminal.
+fn one_line(message: &str) -> String {
+    let mut out: String = message
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect();
+    if let Some((cut, _)) = out.char_indices().nth(MAX_MESSAGE_CHARS) {
+        out.truncate(cut);
+        out.push_str("...");
+    }
+    out
+}
+
+/// `s` (a URI or name from the file) shortened for a message: data: URIs of a megabyte are
+/// common and must not be quoted whole.
+fn abbreviated(s: &str) -> Cow<'_, str> {
+    match s.char_indices().nth(MAX_QUOTED_CHARS) {
+        Some((cut, _)) => Cow::Owned(format!("{}...", &s[..cut])),
+        None => Cow::Borrowed(s),
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -435,13 +502,14 @@ impl Resolver<'_> {
         }
     }
 
-    /// A relative URI as a path inside `base_dir`; absolute paths and `..` escapes are refused
-    /// unless `allow_outside`. The check is lexical (symbolic links are not followed).
+    /// A relative URI as a path inside `base_dir`; absolute paths, `..` escapes and symbolic
+    /// links that lead out of the folder are refused unless `allow_outside`.
     fn file_path(&self, uri: &str, what: &str) -> Result<PathBuf, String> {
         let decoded = percent_decoded(uri, what)?;
         if self.allow_outside {
             return Ok(self.base_dir.join(decoded));
         }
+        let shown = abbreviated(uri);
         // Exporters on Windows sometimes write backslashes: treat them as separators too, so
         // `..\secret` cannot slip past the escape check.
         let p = decoded.replace('\\', "/");
@@ -449,7 +517,7 @@ impl Resolver<'_> {
         let drive = bytes.len() >= 2 && bytes[0].is_ascii_alphabetic() && bytes[1] == b':';
         if p.starts_with('/') || drive {
             return Err(format!(
-                "{what}: {uri:?} is an absolute path; gpurad reads only files inside the glTF's folder (allow_outside_paths is off)"
+                "{what}: {shown:?} is an absolute path; gpurad reads only files inside the glTF's folder (allow_outside_paths is off)"
             ));
         }
         let mut parts: Vec<&str> = Vec::new();
@@ -459,7 +527,7 @@ impl Resolver<'_> {
                 ".." => {
                     if parts.pop().is_none() {
                         return Err(format!(
-                            "{what}: {uri:?} leaves the glTF's folder; refused (allow_outside_paths is off)"
+                            "{what}: {shown:?} leaves the glTF's folder; refused (allow_outside_paths is off)"
                         ));
                     }
                 }
@@ -467,11 +535,37 @@ impl Resolver<'_> {
             }
         }
         if parts.is_empty() {
-            return Err(format!("{what}: {uri:?} names no file"));
+            return Err(format!("{what}: {shown:?} names no file"));
         }
-        Ok(parts
+        let path = parts
             .iter()
-            .fold(self.base_dir.to_path_buf(), |acc, part| acc.join(part)))
+            .fold(self.base_dir.to_path_buf(), |acc, part| acc.join(part));
+        self.check_real_path(&path, &shown, what)?;
+        Ok(path)
+    }
+
+    /// Refuses `path` (lexically inside `base_dir`) if it really lies outside: a symbolic link
+    /// on the way, to a file or a folder, can lead anywhere. Both sides are resolved with
+    /// `canonicalize`, so a folder reached through a link itself still compares equal. A path
+    /// that does not resolve (a missing file) passes: reading it reports the error.
+    fn check_real_path(&self, path: &Path, shown: &str, what: &str) -> Result<(), String> {
+        let Ok(real) = std::fs::canonicalize(path) else {
+            return Ok(());
+        };
+        let base = if self.base_dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            self.base_dir
+        };
+        let inside = std::fs::canonicalize(base).is_ok_and(|b| real.starts_with(b));
+        if inside {
+            Ok(())
+        } else {
+            Err(format!(
+                "{what}: {shown:?} leads through a symbolic link to {}, outside the glTF's folder; refused (allow_outside_paths is off)",
+                real.display()
+            ))
+        }
     }
 }
 
@@ -479,7 +573,12 @@ fn percent_decoded(s: &str, what: &str) -> Result<String, String> {
     percent_encoding::percent_decode_str(s)
         .decode_utf8()
         .map(|c| c.into_owned())
-        .map_err(|_| format!("{what}: {s:?} is not UTF-8 after percent-decoding"))
+        .map_err(|_| {
+            format!(
+                "{what}: {:?} is not UTF-8 after percent-decoding",
+                abbreviated(s)
+            )
+        })
 }
 
 /// Decodes `data:[<mime>][;base64],<payload>`.
@@ -601,6 +700,14 @@ impl<'a> Buffers<'a> {
             }
             UriTarget::File(path) => {
                 let shown = path.display();
+                // Checked before opening: opening a FIFO for reading blocks until a writer
+                // comes, and a device such as /dev/zero never ends.
+                let regular = std::fs::metadata(&path)
+                    .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?
+                    .is_file();
+                if !regular {
+                    return Err(format!("{what}: {shown} is not a regular file"));
+                }
                 let file = std::fs::File::open(&path)
                     .map_err(|e| format!("{what}: cannot read {shown}: {e}"))?;
                 let size = file
@@ -718,6 +825,18 @@ fn unit_quat(v: Vec4) -> Quat {
     }
 }
 
+/// `v` scaled to unit length; None if it has no direction (zero or not finite). It is divided
+/// by its largest component first: glam's normalize squares the components, which loses
+/// precision for tiny vectors (a transformed normal with components near 1e-20 came out 0.2%
+/// too long, found by tests/mutation.rs) and overflows for huge ones.
+fn unit(v: Vec3) -> Option<Vec3> {
+    let m = v.abs().max_element();
+    if !(m.is_finite() && m > 0.0) {
+        return None;
+    }
+    (v / m).try_normalize()
+}
+
 /// A node placed in the world by the scene walk.
 struct Placed {
     node: usize,
@@ -779,14 +898,59 @@ fn walk_scene(
     Ok(placed)
 }
 
+/// Why a camera's projection cannot make an image (glTF 2.0 section 5.12/5.13 ranges), if it
+/// cannot: a field of view outside (0, pi), a near plane not in front of the camera, a far
+/// plane not beyond it, a zero or non-finite aspect ratio or magnification.
+fn projection_problem(p: &Projection) -> Option<String> {
+    let positive = |v: f32| v.is_finite() && v > 0.0;
+    match *p {
+        Projection::Perspective {
+            yfov,
+            aspect_ratio,
+            znear,
+            zfar,
+        } => {
+            if !(positive(yfov) && yfov < std::f32::consts::PI) {
+                Some(format!("perspective.yfov {yfov} is not in (0, pi)"))
+            } else if !positive(znear) {
+                Some(format!("perspective.znear {znear} is not positive"))
+            } else if let Some(f) = zfar.filter(|&f| !(f.is_finite() && f > znear)) {
+                Some(format!("perspective.zfar {f} is not beyond znear {znear}"))
+            } else if let Some(a) = aspect_ratio.filter(|&a| !positive(a)) {
+                Some(format!("perspective.aspectRatio {a} is not positive"))
+            } else {
+                None
+            }
+        }
+        Projection::Orthographic {
+            xmag,
+            ymag,
+            znear,
+            zfar,
+        } => {
+            if !(xmag.is_finite() && ymag.is_finite() && xmag != 0.0 && ymag != 0.0) {
+                Some(format!(
+                    "orthographic.xmag {xmag} / ymag {ymag} must be finite and not zero"
+                ))
+            } else if !(znear.is_finite() && znear >= 0.0) {
+                Some(format!("orthographic.znear {znear} is negative"))
+            } else if !(zfar.is_finite() && zfar > znear) {
+                Some(format!(
+                    "orthographic.zfar {zfar} is not beyond znear {znear}"
+                ))
+            } else {
+                None
+            }
+        }
+    }
+}
+
 /// Removes scale (and shear) from a camera's world matrix: the -Z view axis keeps its
 /// direction, +Y is made orthogonal to it, X completes a right-handed frame.
 fn orthonormalize(m: &Mat4) -> Mat4 {
-    let z = m.z_axis.truncate().try_normalize().unwrap_or(Vec3::Z);
+    let z = unit(m.z_axis.truncate()).unwrap_or(Vec3::Z);
     let y0 = m.y_axis.truncate();
-    let y = (y0 - z * y0.dot(z))
-        .try_normalize()
-        .unwrap_or_else(|| z.any_orthonormal_vector());
+    let y = unit(y0 - z * y0.dot(z)).unwrap_or_else(|| z.any_orthonormal_vector());
     let x = y.cross(z);
     Mat4::from_cols(
         x.extend(0.0),
@@ -882,9 +1046,14 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
             "nodes[{node}]: transformed vertex positions are not finite"
         ));
     }
+    if let Some(p) = wp.iter().find(|p| p.abs().max_element() > MAX_COORDINATE) {
+        return Err(format!(
+            "nodes[{node}]: transformed vertex position {p} is beyond gpurad's coordinate limit {MAX_COORDINATE:e}"
+        ));
+    }
     let wn: Option<Vec<Vec3>> = prim.normals.as_ref().map(|ns| {
         ns.iter()
-            .map(|&n| (normal_matrix * n).normalize_or_zero())
+            .map(|&n| unit(normal_matrix * n).unwrap_or(Vec3::ZERO))
             .collect()
     });
 
@@ -937,6 +1106,14 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
         scene.material_ids.push(prim.material);
     }
     Ok(())
+}
+
+/// `materials[3] "Wood"`: how warnings name a material (index and, if any, the name).
+fn material_label(mi: usize, name: Option<&str>) -> String {
+    match name {
+        Some(n) if !n.is_empty() => format!("materials[{mi}] {:?}", abbreviated(n)),
+        _ => format!("materials[{mi}]"),
+    }
 }
 
 fn vec2_at(f: &Floats, i: usize) -> Vec2 {
@@ -1222,20 +1399,90 @@ impl Loader<'_> {
             .clone()
             .or_else(|| self.root.nodes.get(p.node).and_then(|n| n.name.clone()))
             .unwrap_or_else(|| format!("lights[{li}]"));
-        let direction = p
-            .world
-            .transform_vector3(Vec3::NEG_Z)
-            .try_normalize()
-            .unwrap_or(Vec3::NEG_Z);
+        let label = format!("extensions.KHR_lights_punctual.lights[{li}]");
+        let Some((kind, color, intensity)) =
+            self.usable_light(&label, kind, Vec3::from_array(light.color), light.intensity)
+        else {
+            return;
+        };
+        let direction = unit(p.world.transform_vector3(Vec3::NEG_Z)).unwrap_or(Vec3::NEG_Z);
         self.scene.lights.push(Light {
             name,
             kind,
-            color: Vec3::from_array(light.color),
-            intensity: light.intensity,
+            color,
+            intensity,
             range: light.range.filter(|r| r.is_finite() && *r > 0.0),
             position: p.world.w_axis.truncate(),
             direction,
         });
+    }
+
+    /// A light's kind, colour and intensity made usable: negative colour or intensity (negative
+    /// light) clamped to zero, spot cones put in 0 <= inner < outer <= pi/2 as the extension
+    /// requires, each with a warning. None (the light skipped, with a warning and an
+    /// Unsupported entry) when a value is not finite or the cone is empty.
+    fn usable_light(
+        &mut self,
+        label: &str,
+        kind: LightKind,
+        color: Vec3,
+        intensity: f32,
+    ) -> Option<(LightKind, Vec3, f32)> {
+        let file = self.path.display().to_string();
+        let cone_finite = match kind {
+            LightKind::Spot {
+                inner_cone_angle: i,
+                outer_cone_angle: o,
+            } => i.is_finite() && o.is_finite(),
+            _ => true,
+        };
+        if !color.is_finite() || !intensity.is_finite() || !cone_finite {
+            log::warn!(
+                "{file}: {label}: colour, intensity or cone angle is not finite; light skipped"
+            );
+            self.unsupported(
+                label,
+                "colour, intensity or cone angle is not finite; skipped",
+            );
+            return None;
+        }
+        let clamped = color.max(Vec3::ZERO);
+        if clamped != color {
+            log::warn!("{file}: {label}: colour {color} is negative; clamped to {clamped}");
+        }
+        if intensity < 0.0 {
+            log::warn!("{file}: {label}: intensity {intensity} is negative; clamped to 0");
+        }
+        let kind = match kind {
+            LightKind::Spot {
+                inner_cone_angle: inner,
+                outer_cone_angle: outer,
+            } => {
+                let half_pi = std::f32::consts::FRAC_PI_2;
+                if outer <= 0.0 {
+                    log::warn!(
+                        "{file}: {label}: outerConeAngle {outer} lights nothing; light skipped"
+                    );
+                    self.unsupported(label, "spot light with an empty cone; skipped");
+                    return None;
+                }
+                let o = outer.min(half_pi);
+                // Just inside the outer cone when inner >= outer: the hard-edged spot the
+                // file most likely means.
+                let i = inner.clamp(0.0, o * (1.0 - 1e-3));
+                if (i, o) != (inner, outer) {
+                    log::warn!(
+                        "{file}: {label}: spot cone angles inner {inner}, outer {outer} are outside 0 <= inner < outer <= pi/2; clamped to {i}, {o}"
+                    );
+                }
+                LightKind::Spot {
+                    inner_cone_angle: i,
+                    outer_cone_angle: o,
+                }
+            }
+            other => other,
+        };
+        Some((kind, clamped, intensity.max(0.0)))
     }
 
     fn place_camera(&mut self, p: &Placed, node: &json::Node) {
@@ -1267,6 +1514,14 @@ impl Loader<'_> {
                 return;
             }
         };
+        if let Some(why) = projection_problem(&projection) {
+            log::warn!(
+                "{}: cameras[{ci}]: {why}; camera skipped",
+                self.path.display()
+            );
+            self.unsupported(format!("cameras[{ci}]"), format!("{why}; skipped"));
+            return;
+        }
         let name = cam
             .name
             .clone()
@@ -1400,6 +1655,9 @@ impl Loader<'_> {
                 "materials[{mi}]: baseColorFactor or emissive factor is not finite"
             ));
         }
+        let label = material_label(mi, m.name.as_deref());
+        let base_color = self.usable_base_color(&label, base_color);
+        let emissive = self.usable_emission(&label, emissive);
         let (base_tex, base_set) = match &pbr.base_color_texture {
             Some(info) => self.texture_ref(info)?,
             None => (None, 0),
@@ -1419,6 +1677,54 @@ impl Loader<'_> {
         Ok((material, base_set, emissive_set))
     }
 
+    /// `base_color` with its RGB capped to [0, MAX_ALBEDO] and alpha to [0, 1]. glTF allows
+    /// an albedo of 1 (the default), but radiosity cannot converge on one (see MAX_ALBEDO);
+    /// values outside [0, 1] are invalid glTF. Either way the material loads, with a warning.
+    fn usable_base_color(&self, label: &str, base_color: Vec4) -> Vec4 {
+        let rgb = base_color.truncate();
+        let capped = rgb.clamp(Vec3::ZERO, Vec3::splat(MAX_ALBEDO));
+        if capped != rgb {
+            log::warn!(
+                "{}: {label}: baseColorFactor ({}, {}, {}) is outside [0, {MAX_ALBEDO}] (radiosity needs an albedo below 1); clamped to ({}, {}, {})",
+                self.path.display(),
+                rgb.x,
+                rgb.y,
+                rgb.z,
+                capped.x,
+                capped.y,
+                capped.z
+            );
+        }
+        let alpha = base_color.w.clamp(0.0, 1.0);
+        if alpha != base_color.w {
+            log::warn!(
+                "{}: {label}: baseColorFactor alpha {} is outside [0, 1]; clamped to {alpha}",
+                self.path.display(),
+                base_color.w
+            );
+        }
+        capped.extend(alpha)
+    }
+
+    /// `emissive` with negative components (negative light, from a negative emissiveFactor or
+    /// emissiveStrength) set to zero, with a warning.
+    fn usable_emission(&self, label: &str, emissive: Vec3) -> Vec3 {
+        let clamped = emissive.max(Vec3::ZERO);
+        if clamped != emissive {
+            log::warn!(
+                "{}: {label}: emission ({}, {}, {}) is negative; clamped to ({}, {}, {})",
+                self.path.display(),
+                emissive.x,
+                emissive.y,
+                emissive.z,
+                clamped.x,
+                clamped.y,
+                clamped.z
+            );
+        }
+        clamped
+    }
+
     /// A material's textureInfo: the decoded texture (None if skipped) with its
     /// KHR_texture_transform, and the UV set to read (the extension's texCoord overrides).
     fn texture_ref(
@@ -1433,6 +1739,16 @@ impl Loader<'_> {
         let transform = tt.map_or(texture::IDENTITY_UV, |t| {
             texture::transform_matrix(t.offset.0, t.rotation.0, t.scale.0)
         });
+        let transform = if transform.iter().flatten().all(|x| x.is_finite()) {
+            transform
+        } else {
+            log::warn!(
+                "{}: textures[{}]: KHR_texture_transform is not finite; the identity is used",
+                self.path.display(),
+                info.index.value()
+            );
+            texture::IDENTITY_UV
+        };
         let tex = self.texture(info.index.value())?;
         Ok((tex.map(|texture| TextureRef { texture, transform }), set))
     }
@@ -1543,16 +1859,10 @@ impl Loader<'_> {
         draws: &[Draw],
         slots: &HashMap<Option<usize>, MaterialSlot>,
     ) -> Result<(), String> {
-        let corners =
-            usize::try_from(self.scene.stats.triangles_drawn.saturating_mul(3)).unwrap_or(0);
-        let s = &mut self.scene;
-        s.positions.reserve(corners);
-        s.normals.reserve(corners);
-        s.uv_base.reserve(corners);
-        s.uv_emissive.reserve(corners);
-        s.colors.reserve(corners);
-        s.material_ids.reserve(corners / 3);
-
+        // No reserve from `stats.triangles_drawn`: that count comes from the accessors'
+        // declared counts, before any data is checked, so a file declaring 33 million
+        // triangles it does not contain had 5.4 GiB reserved before its first accessor was
+        // refused (found by tests/mutation.rs). The vectors grow with what is really kept.
         let mut cache: HashMap<(usize, usize), LocalPrim> = HashMap::new();
         for d in draws {
             let Some(mesh) = self.root.meshes.get(d.mesh) else {
@@ -1662,22 +1972,58 @@ impl Loader<'_> {
             .ok_or_else(|| format!("{what} has no POSITION"))?;
         let n = pos.len();
         let positions: Vec<Vec3> = (0..n).map(|i| vec3_at(&pos, i)).collect();
+        let accessor_of = |semantic: Semantic| {
+            prim.attributes
+                .get(&Checked::Valid(semantic))
+                .map_or(0, |a| a.value())
+        };
         if let Some(bad) = positions.iter().position(|p| !p.is_finite()) {
-            let idx = prim
-                .attributes
-                .get(&Checked::Valid(Semantic::Positions))
-                .map_or(0, |a| a.value());
             return Err(format!(
-                "accessors[{idx}] (POSITION of {what}): element {bad} is not finite"
+                "accessors[{}] (POSITION of {what}): element {bad} is not finite",
+                accessor_of(Semantic::Positions)
             ));
         }
-        let normals = self
+        if let Some(bad) = positions
+            .iter()
+            .position(|p| p.abs().max_element() > MAX_COORDINATE)
+        {
+            return Err(format!(
+                "accessors[{}] (POSITION of {what}): element {bad} {} is beyond gpurad's coordinate limit {MAX_COORDINATE:e}",
+                accessor_of(Semantic::Positions),
+                positions[bad]
+            ));
+        }
+        let normals: Option<Vec<Vec3>> = self
             .attribute(prim, Semantic::Normals, &what, &[3], Some(n))?
             .map(|f| (0..n).map(|i| vec3_at(&f, i)).collect());
+        if let Some(ns) = &normals {
+            // `emit` replaces unusable normals by the triangle's flat normal; say so.
+            let bad = ns
+                .iter()
+                .filter(|v| !v.is_finite() || *v == &Vec3::ZERO)
+                .count();
+            if bad > 0 {
+                log::warn!(
+                    "{}: accessors[{}] (NORMAL of {what}): {bad} of {n} normals are not finite or zero; flat normals used there",
+                    self.path.display(),
+                    accessor_of(Semantic::Normals)
+                );
+            }
+        }
         let uvs = |set: u32| -> Result<Option<Vec<Vec2>>, String> {
-            Ok(self
+            let uv: Option<Vec<Vec2>> = self
                 .attribute(prim, Semantic::TexCoords(set), &what, &[2], Some(n))?
-                .map(|f| (0..n).map(|i| vec2_at(&f, i)).collect()))
+                .map(|f| (0..n).map(|i| vec2_at(&f, i)).collect());
+            let bad = uv.iter().flatten().filter(|u| !u.is_finite()).count();
+            if bad > 0 {
+                // `emit` reads them as (0, 0).
+                log::warn!(
+                    "{}: accessors[{}] (TEXCOORD_{set} of {what}): {bad} of {n} coordinates are not finite; (0, 0) used there",
+                    self.path.display(),
+                    accessor_of(Semantic::TexCoords(set))
+                );
+            }
+            Ok(uv)
         };
         let uv_base = uvs(slot.base_set)?;
         let uv_emissive = if slot.emissive_set == slot.base_set {
@@ -1685,9 +2031,34 @@ impl Loader<'_> {
         } else {
             uvs(slot.emissive_set)?
         };
-        let colors = self
+        let colors: Option<Vec<Vec4>> = self
             .attribute(prim, Semantic::Colors(0), &what, &[3, 4], Some(n))?
             .map(|f| (0..n).map(|i| vec4_at(&f, i, 1.0)).collect());
+        let colors = colors.map(|cs| {
+            // COLOR_0 multiplies the albedo, so it must stay in [0, 1] (the range glTF gives
+            // it): a colour of 2 would double the albedo past MAX_ALBEDO.
+            let mut bad = 0usize;
+            let fixed: Vec<Vec4> = cs
+                .iter()
+                .map(|c| {
+                    let f = if c.is_finite() {
+                        c.clamp(Vec4::ZERO, Vec4::ONE)
+                    } else {
+                        Vec4::ONE
+                    };
+                    bad += usize::from(f != *c);
+                    f
+                })
+                .collect();
+            if bad > 0 {
+                log::warn!(
+                    "{}: accessors[{}] (COLOR_0 of {what}): {bad} of {n} colours are outside [0, 1] or not finite; clamped (non-finite ones to white)",
+                    self.path.display(),
+                    accessor_of(Semantic::Colors(0))
+                );
+            }
+            fixed
+        });
 
         let vertex_ids: Vec<u32> = match prim.indices {
             Some(ix) => {
@@ -1902,6 +2273,79 @@ mod tests {
             Ok(UriTarget::File(_))
         ));
         assert!(open.resolve("https://example.com/b.bin", "u").is_err());
+    }
+
+    #[test]
+    fn unit_vectors_from_tiny_and_huge_ones() {
+        for v in [
+            Vec3::new(1.0, -5.6e-9, -8.6e-19),
+            Vec3::new(3e-39, 1e-40, 0.0),
+            Vec3::new(1e30, 1e30, -1e30),
+            Vec3::new(0.0, 0.0, 2.0),
+        ] {
+            let u = unit(v).unwrap();
+            assert!(
+                (u.length() - 1.0).abs() < 1e-6,
+                "{v} -> {u} ({})",
+                u.length()
+            );
+            assert!(u.dot(v.signum()) > 0.0, "{v} -> {u}");
+        }
+        assert_eq!(unit(Vec3::ZERO), None);
+        assert_eq!(unit(Vec3::new(f32::NAN, 1.0, 0.0)), None);
+        assert_eq!(unit(Vec3::new(f32::INFINITY, 1.0, 0.0)), None);
+    }
+
+    #[test]
+    fn messages_are_one_short_line() {
+        assert_eq!(one_line("a\nb\r\tc"), "a b  c");
+        let m = one_line(&"x".repeat(1000));
+        assert_eq!(m.chars().count(), MAX_MESSAGE_CHARS + 3);
+        assert!(m.ends_with("..."));
+        assert_eq!(abbreviated("Box0.bin"), "Box0.bin");
+        // Cut on a character boundary, not a byte.
+        let long = abbreviated(&"\u{e9}".repeat(100)).into_owned();
+        assert_eq!(long.chars().count(), MAX_QUOTED_CHARS + 3);
+    }
+
+    #[test]
+    fn projection_ranges() {
+        let persp = |yfov, znear, zfar, aspect| Projection::Perspective {
+            yfov,
+            aspect_ratio: aspect,
+            znear,
+            zfar,
+        };
+        assert_eq!(projection_problem(&persp(0.8, 0.1, None, None)), None);
+        assert_eq!(
+            projection_problem(&persp(0.8, 0.1, Some(100.0), Some(1.5))),
+            None
+        );
+        for bad in [
+            persp(0.0, 0.1, None, None),
+            persp(3.2, 0.1, None, None),
+            persp(f32::NAN, 0.1, None, None),
+            persp(0.8, 0.0, None, None),
+            persp(0.8, 0.1, Some(0.05), None),
+            persp(0.8, 0.1, Some(f32::INFINITY), None),
+            persp(0.8, 0.1, None, Some(0.0)),
+        ] {
+            assert!(projection_problem(&bad).is_some(), "{bad:?}");
+        }
+        let ortho = |xmag, znear, zfar| Projection::Orthographic {
+            xmag,
+            ymag: 1.0,
+            znear,
+            zfar,
+        };
+        assert_eq!(projection_problem(&ortho(-2.0, 0.0, 10.0)), None);
+        for bad in [
+            ortho(0.0, 0.0, 10.0),
+            ortho(1.0, -1.0, 10.0),
+            ortho(1.0, 1.0, 1.0),
+        ] {
+            assert!(projection_problem(&bad).is_some(), "{bad:?}");
+        }
     }
 
     #[test]

@@ -9,11 +9,17 @@ mod gltf_load;
 mod info;
 mod texture;
 
-pub use gltf_load::{LoadOptions, load};
+pub use gltf_load::{LoadOptions, load, load_from_bytes};
 pub use info::SceneInfo;
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use std::path::PathBuf;
+
+/// Highest albedo (base colour factor component) the loader passes on. Radiosity needs every
+/// albedo below 1: at 1 a closed scene reflects all light forever and the Jacobi iteration
+/// diverges instead of converging, so a factor at or above this (the glTF default of 1
+/// included) is capped here, with a warning naming the material when the file states it.
+pub const MAX_ALBEDO: f32 = 0.99;
 
 /// A loaded, flattened scene. All triangle arrays are per corner (3 entries per triangle),
 /// in world space, with winding already made counter-clockwise as seen from the front face
@@ -66,21 +72,23 @@ impl Scene {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Material {
     pub name: String,
-    /// Linear baseColorFactor (RGBA).
+    /// Linear baseColorFactor (RGBA): RGB in [0, MAX_ALBEDO], alpha in [0, 1].
     pub base_color: Vec4,
     pub base_color_texture: Option<TextureRef>,
-    /// Linear emitted radiance factor: emissiveFactor x KHR_materials_emissive_strength.
+    /// Linear emitted radiance factor: emissiveFactor x KHR_materials_emissive_strength,
+    /// finite and not negative.
     pub emissive: Vec3,
     pub emissive_texture: Option<TextureRef>,
     pub double_sided: bool,
 }
 
 impl Default for Material {
-    /// The glTF 2.0 default material: white, not emissive, single-sided.
+    /// The glTF 2.0 default material: white, not emissive, single-sided; "white" is an albedo
+    /// of MAX_ALBEDO, not 1, for the reason given there.
     fn default() -> Self {
         Material {
             name: "default".into(),
-            base_color: Vec4::ONE,
+            base_color: Vec4::new(MAX_ALBEDO, MAX_ALBEDO, MAX_ALBEDO, 1.0),
             base_color_texture: None,
             emissive: Vec3::ZERO,
             emissive_texture: None,

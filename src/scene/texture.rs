@@ -2,7 +2,8 @@
 //!
 //! Texels stay sRGB-encoded as stored: the shader decodes them, so a linear-space filter or
 //! resample never happens on the CPU. Image headers are checked against a size limit before any
-//! pixel memory is allocated, so a 40-byte PNG that claims to be 100k x 100k is refused cheaply.
+//! pixel memory is allocated, so a 40-byte PNG that claims to be 100k x 100k is refused cheaply,
+//! and so is a small file claiming more pixels than its bytes can encode (see `max_pixels`).
 
 use super::Wrap;
 use gltf::json::{
@@ -15,6 +16,26 @@ use std::io::Cursor;
 
 /// Largest accepted image side, in pixels (the common GPU 2D texture limit).
 pub(crate) const MAX_IMAGE_SIDE: u32 = 16384;
+
+/// Images up to this many pixels (4 MiB as RGBA8) are decoded whatever their encoded size.
+const SMALL_IMAGE_PIXELS: u64 = 1 << 20;
+
+/// The most pixels `len` encoded bytes of `format` can describe, with a factor of 2 to spare
+/// (and never less than SMALL_IMAGE_PIXELS). A baseline or progressive JPEG spends at least
+/// one bit on every 8 x 8 block (its DC code), so at most 512 pixels per byte; PNG's deflate
+/// expands at most 1032-fold and 1-bit rows pack 8 pixels per byte, so at most 8256. A header
+/// claiming more is a truncated or forged file, and decoders do not always stop at the end
+/// of the data: a 140-byte JPEG claiming 16384 x 16384 (1 GiB as RGBA) with no scan data
+/// kept the JPEG decoder busy for 7 to 17 s (found by tests/mutation.rs).
+fn max_pixels(format: ImageFormat, len: usize) -> u64 {
+    let per_byte: u64 = match format {
+        ImageFormat::Jpeg => 2 * 512,
+        _ => 2 * 8256,
+    };
+    (len as u64)
+        .saturating_mul(per_byte)
+        .max(SMALL_IMAGE_PIXELS)
+}
 
 /// A decoded image: RGBA8, row-major from the top-left.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,6 +89,14 @@ pub(crate) fn decode_image(bytes: &[u8], mime: Option<&str>) -> Result<DecodedIm
     if width == 0 || height == 0 {
         return Err(ImageProblem::Invalid(format!(
             "{width}x{height} image is empty"
+        )));
+    }
+    let pixels = u64::from(width) * u64::from(height);
+    let most = max_pixels(format, bytes.len());
+    if pixels > most {
+        return Err(ImageProblem::Invalid(format!(
+            "{width}x{height} pixels is more than {} bytes of {format:?} can encode (at most {most} pixels); the image is truncated or forged",
+            bytes.len()
         )));
     }
 
@@ -206,6 +235,30 @@ mod tests {
             Err(ImageProblem::Invalid(m)) => assert!(m.contains("20000x20000"), "{m}"),
             other => panic!("expected a size refusal, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn header_claiming_more_pixels_than_the_data_holds_is_refused() {
+        // 2048 x 2048 (4 Mpx) in a 60-byte PNG: within the side limit, but no PNG this small
+        // can hold that many pixels.
+        let img = image::GrayImage::from_pixel(2048, 2048, image::Luma([7]));
+        let mut png = Vec::new();
+        img.write_to(&mut Cursor::new(&mut png), ImageFormat::Png)
+            .unwrap();
+        // The real file is fine (flat images compress well, but not past the bound)...
+        assert!(
+            png.len() as u64 * 2 * 8256 >= 2048 * 2048,
+            "{} bytes",
+            png.len()
+        );
+        assert_eq!(decode_image(&png, None).map(|d| d.width), Ok(2048));
+        // ...its first 60 bytes (the header and a stub of data) are not.
+        match decode_image(&png[..60], None) {
+            Err(ImageProblem::Invalid(m)) => assert!(m.contains("truncated or forged"), "{m}"),
+            other => panic!("expected a refusal, got {:?}", other.map(|d| d.width)),
+        }
+        assert_eq!(max_pixels(ImageFormat::Jpeg, 1), SMALL_IMAGE_PIXELS);
+        assert_eq!(max_pixels(ImageFormat::Jpeg, 1 << 20), 1 << 30);
     }
 
     #[test]

@@ -263,8 +263,12 @@ impl Jacobi {
         gpu.queue.submit([enc.finish()]);
         // Bind groups per band and direction: [from a, from b].
         let groups = [
-            self.step_groups(gpu, sites, transfer, rhs, kernel, &lambda[0], &lambda[1], &changes)?,
-            self.step_groups(gpu, sites, transfer, rhs, kernel, &lambda[1], &lambda[0], &changes)?,
+            self.step_groups(
+                gpu, sites, transfer, rhs, kernel, &lambda[0], &lambda[1], &changes,
+            )?,
+            self.step_groups(
+                gpu, sites, transfer, rhs, kernel, &lambda[1], &lambda[0], &changes,
+            )?,
         ];
         let step = self.step_kernel(transfer);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;

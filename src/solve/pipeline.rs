@@ -429,7 +429,11 @@ impl Solver {
             );
         }
         // The emitters' once-scattered light in the basis (R epsilon_E), while R exists.
-        let emitters = if scene.materials.iter().any(|m| m.emissive != glam::Vec3::ZERO) {
+        let emitters = if scene
+            .materials
+            .iter()
+            .any(|m| m.emissive != glam::Vec3::ZERO)
+        {
             let cdf = self.renderer.emitter_cdf(gpu, &gs, &mats)?;
             let eps_e = match &integrals {
                 Some(i) if o.basis == Basis::Gaussian => {
@@ -438,9 +442,9 @@ impl Solver {
                 }
                 _ => emission.emitted.clone(),
             };
-            let once = self
-                .jacobi
-                .apply(gpu, &sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
+            let once =
+                self.jacobi
+                    .apply(gpu, &sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
             Some((cdf, once))
         } else {
             None

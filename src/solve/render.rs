@@ -5,12 +5,12 @@
 
 use super::bases::Basis;
 use super::centroids::Sites;
+pub use super::nee::EmitterCdf;
 use super::radii::Radii;
 use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-pub use super::nee::EmitterCdf;
 use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
 

@@ -1,0 +1,2103 @@
+//! The validation run (`gpurad validate`): the seed paper's section VIII comparison of the
+//! meshless solve with the independent reference (src/validate/reference.rs) on
+//! scenes/sphere_disk.gltf, for each basis (phi_L, phi_G, phi_S; paper section VI) and each
+//! estimator of R (method.md M5: pairwise with the integral weights, pairwise with the
+//! paper's radius weights, gather), at the paper's density (minimum separation 3, m = 10,
+//! the direct light in the basis: paper section VIII-B), and a convergence study over
+//! several densities. Every number written is what was run; nothing is fitted.
+//!
+//! Outputs (all in the `--out` folder; see VALIDATION.md for a full run):
+//! - CSV of every curve: `reference_sphere.csv`, `reference_disk.csv` (B, D and their
+//!   direct and indirect parts, paper figure 10), `<basis>_<estimator>_sphere.csv` and
+//!   `_disk.csv` (the meridian `theta = 0` / ray `phi = 0` and the averages over each
+//!   parallel / circle, figures 11-13), `convergence.csv`.
+//! - Plots (PNG and SVG): `reference`, `<basis>_<estimator>`, `convergence`, and
+//!   `debug_centroids` (figures 3 and 9).
+//! - Images of the scene's camera (figure 8): `direct.png` (the direct component in the
+//!   phi_L basis), `solution_<basis>.png`; debug views `debug_centroids_view.png`
+//!   (figure 3), `debug_site_distance.png` (figure 5), `debug_single_bounce.png` (figure 7).
+//! - The table (stdout, `table.md`) and `validation.json`.
+
+use super::plot::{self, Figure, Panel, Series, Style};
+use super::probe::{self, ProbeEvaluator, ProbeGrid, ProbeValues, Probes};
+use super::reference::{self, Kernel, Reference, Resolution, SphereDisk};
+use crate::gpu::Gpu;
+use crate::scene::{self, LightKind, LoadOptions, Scene};
+use crate::solve::bases::{Basis, Elements};
+use crate::solve::centroids::Site;
+use crate::solve::integrals::{ElementIntegrals, PairwiseWeights};
+use crate::solve::jacobi::TransportKernel;
+use crate::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver, TransferKind};
+use crate::solve::render::{DirectMode, Image};
+use crate::solve::transfer::PairwiseTransfer;
+use crate::trace::{MISS, Pinhole, Ray, RayCaster};
+use crate::{Error, Result};
+use glam::Vec3;
+use serde::Serialize;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The paper's nominal-radius count m (section III).
+const NEIGHBORS: u32 = 10;
+
+/// The three bases in the order of the paper's figures 11-13 (phi_S, phi_G, phi_L) reversed
+/// so phi_L, the one the images' exposure is taken from, runs first.
+pub const BASES: [Basis; 3] = [Basis::Lehtinen, Basis::Gaussian, Basis::Shepard];
+
+/// How R is estimated (method.md M5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Estimator {
+    /// Pairwise, point sources weighted by the integral of phi_j (the solve's default).
+    PairwiseIntegral,
+    /// Pairwise with the paper's weights from the radius (section VII: pi alpha^2 / m).
+    PairwiseRadius,
+    /// Gather: cosine rays per element, the basis at each hit.
+    Gather,
+}
+
+pub const ESTIMATORS: [Estimator; 3] = [
+    Estimator::PairwiseIntegral,
+    Estimator::PairwiseRadius,
+    Estimator::Gather,
+];
+
+impl Estimator {
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::PairwiseIntegral => "pairwise-integral",
+            Estimator::PairwiseRadius => "pairwise-radius",
+            Estimator::Gather => "gather",
+        }
+    }
+
+    fn transfer(self) -> (TransferKind, PairwiseWeights) {
+        match self {
+            Estimator::PairwiseIntegral => (TransferKind::Pairwise, PairwiseWeights::Integral),
+            Estimator::PairwiseRadius => (TransferKind::Pairwise, PairwiseWeights::Radius),
+            Estimator::Gather => (TransferKind::Gather, PairwiseWeights::Integral),
+        }
+    }
+}
+
+/// The basis's file-name and JSON key.
+pub fn basis_name(b: Basis) -> &'static str {
+    match b {
+        Basis::Lehtinen => "lehtinen",
+        Basis::Gaussian => "gaussian",
+        Basis::Shepard => "shepard",
+    }
+}
+
+/// The paper's symbol.
+pub fn basis_symbol(b: Basis) -> &'static str {
+    match b {
+        Basis::Lehtinen => "phi_L",
+        Basis::Gaussian => "phi_G",
+        Basis::Shepard => "phi_S",
+    }
+}
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct ValidateOptions {
+    /// The sphere-disk scene (scenes/sphere_disk.gltf).
+    pub scene: PathBuf,
+    /// Output folder (created if missing).
+    pub out: PathBuf,
+    /// Also write the JSON here (it is always written as `validation.json` in `out`).
+    pub json: Option<PathBuf>,
+    /// The small CI-sized run.
+    pub quick: bool,
+    /// Transport kernel of the solve and of the reference (method.md M1).
+    pub kernel: TransportKernel,
+    /// Minimum separation of the table's runs (the paper's: 3).
+    pub separation: f32,
+    /// Minimum separations of the convergence study (the table's is reused).
+    pub separations: Vec<f32>,
+    /// Estimators of the convergence study.
+    pub convergence_estimators: Vec<Estimator>,
+    /// Pairwise runs only up to this many centroids (n^2 rays and matrix entries).
+    pub pairwise_max_n: u32,
+    /// phi_S gather runs only up to this many centroids (each ray stores all n elements).
+    pub shepard_gather_max_n: u32,
+    /// Gather rays per element.
+    pub rays: u32,
+    pub seed: u32,
+    /// Jacobi stopping tolerance (largest relative change).
+    pub tolerance: f32,
+    pub grid: ProbeGrid,
+    /// Images (figure 8, debug views).
+    pub width: u32,
+    pub height: u32,
+    pub spp: u32,
+    /// The command line that made the run (recorded in the JSON and the table).
+    pub command: String,
+}
+
+/// Disk probes stop short of `R`: the disk's rim is a 128-gon whose edges come within
+/// `R cos(pi / 128) = 39.988` of the centre (scenes/generate.py).
+const DISK_U_MAX: f64 = 39.95;
+
+impl ValidateOptions {
+    /// The full run (VALIDATION.md) or, with `quick`, the CI-sized one.
+    pub fn new(scene: PathBuf, out: PathBuf, quick: bool) -> ValidateOptions {
+        if quick {
+            ValidateOptions {
+                scene,
+                out,
+                json: None,
+                quick,
+                kernel: TransportKernel::Physical,
+                separation: 3.0,
+                separations: vec![6.0, 3.0],
+                convergence_estimators: vec![Estimator::PairwiseIntegral],
+                pairwise_max_n: 6000,
+                shepard_gather_max_n: 2000,
+                rays: 32,
+                seed: 1,
+                tolerance: 1e-5,
+                grid: ProbeGrid::uniform(36, 12, 40, DISK_U_MAX, 12),
+                width: 64,
+                height: 48,
+                spp: 1,
+                command: String::new(),
+            }
+        } else {
+            ValidateOptions {
+                scene,
+                out,
+                json: None,
+                quick,
+                kernel: TransportKernel::Physical,
+                separation: 3.0,
+                separations: vec![6.0, 3.0, 1.5, 0.75],
+                convergence_estimators: ESTIMATORS.to_vec(),
+                pairwise_max_n: 6000,
+                shepard_gather_max_n: 2000,
+                rays: 64,
+                seed: 1,
+                tolerance: 1e-5,
+                grid: ProbeGrid::uniform(180, 72, 160, DISK_U_MAX, 72),
+                width: 640,
+                height: 480,
+                spp: 4,
+                command: String::new(),
+            }
+        }
+    }
+
+    fn reference_kernel(&self) -> Kernel {
+        match self.kernel {
+            TransportKernel::Physical => Kernel::Physical,
+            TransportKernel::Paper => Kernel::Paper,
+        }
+    }
+}
+
+/// Errors of one curve against the reference.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Metrics {
+    pub rmse_sphere: f64,
+    pub rmse_disk: f64,
+    pub max_err_sphere: f64,
+    pub max_err_disk: f64,
+    /// The same divided by the reference's peak on that surface.
+    pub rel_rmse_sphere: f64,
+    pub rel_rmse_disk: f64,
+    pub rel_max_err_sphere: f64,
+    pub rel_max_err_disk: f64,
+    /// Where the largest error is (latitude in degrees, disk radius).
+    pub max_err_sphere_at_zeta_deg: f64,
+    pub max_err_disk_at_u: f64,
+    /// The disk without the band `|u - r| < 2 x 3` (twice the paper's separation, the same
+    /// for every density) around the shadow edge, where D jumps by beta mu and any smooth
+    /// basis must smear the jump over its radius.
+    pub rmse_disk_off_edge: f64,
+    pub max_err_disk_off_edge: f64,
+    pub rel_rmse_disk_off_edge: f64,
+    /// Rows (latitudes, radii) left out because no probe of them was covered.
+    pub uncovered_rows: usize,
+}
+
+/// The curves of one run on the probe grid (NaN where a row had no covered probe).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Curves {
+    #[serde(rename = "meridian_B")]
+    pub meridian_b: Vec<f64>,
+    #[serde(rename = "average_B")]
+    pub average_b: Vec<f64>,
+    #[serde(rename = "average_B_direct")]
+    pub average_b_direct: Vec<f64>,
+    #[serde(rename = "ray_D")]
+    pub ray_d: Vec<f64>,
+    #[serde(rename = "average_D")]
+    pub average_d: Vec<f64>,
+    #[serde(rename = "average_D_direct")]
+    pub average_d_direct: Vec<f64>,
+    /// Coverage gaps per latitude / radius (probes no element covers; left out of averages).
+    pub gaps_per_parallel: Vec<u32>,
+    pub gaps_per_circle: Vec<u32>,
+}
+
+/// One solve and what was measured on it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    pub basis: &'static str,
+    pub estimator: &'static str,
+    pub separation: f32,
+    pub n_centroids: u32,
+    pub iterations: u32,
+    pub relative_change: f32,
+    pub solve_ms: f64,
+    /// Against the averages over each parallel / circle.
+    pub average: Metrics,
+    /// Against the meridian theta = 0 / the ray phi = 0.
+    pub meridian: Metrics,
+    pub gaps_sphere: usize,
+    pub gaps_disk: usize,
+    /// Probes whose element list was cut at the evaluation's capacity.
+    pub truncated: usize,
+    /// Range of sum_k phi_k over the covered probes (1 for phi_L and phi_S).
+    pub phi_sum_min: f64,
+    pub phi_sum_max: f64,
+    pub channel_spread: f64,
+    /// The radii (method.md M3) of the sphere's and the disk's elements.
+    pub radii: RadiusStats,
+    #[serde(skip)]
+    pub curves: Curves,
+}
+
+/// Median and largest nominal radius alpha (site distance) and alpha-dot (Euclidean) of the
+/// elements on each surface, and the centroids there.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct RadiusStats {
+    pub sphere_centroids: usize,
+    pub disk_centroids: usize,
+    pub sphere_alpha_median: f64,
+    pub sphere_alpha_max: f64,
+    pub sphere_alpha_dot_median: f64,
+    pub sphere_alpha_dot_max: f64,
+    pub disk_alpha_median: f64,
+    pub disk_alpha_max: f64,
+    pub disk_alpha_dot_median: f64,
+    pub disk_alpha_dot_max: f64,
+}
+
+fn radius_stats(gpu: &Gpu, solved: &SolvedScene) -> Result<RadiusStats> {
+    let sites = probe::download_sites(gpu, &solved.sites)?;
+    let radii: Vec<[f32; 2]> = gpu.read(&solved.radii.buffer, sites.len())?;
+    let pick = |sphere: bool, c: usize| -> Vec<f64> {
+        let mut v: Vec<f64> = sites
+            .iter()
+            .zip(&radii)
+            .filter(|(s, _)| (s.position[1] > 1.0) == sphere)
+            .map(|(_, r)| r[c] as f64)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let med = |v: &[f64]| v.get(v.len() / 2).copied().unwrap_or(f64::NAN);
+    let max = |v: &[f64]| v.last().copied().unwrap_or(f64::NAN);
+    let (sa, sd, da, dd) = (pick(true, 0), pick(true, 1), pick(false, 0), pick(false, 1));
+    Ok(RadiusStats {
+        sphere_centroids: sa.len(),
+        disk_centroids: da.len(),
+        sphere_alpha_median: med(&sa),
+        sphere_alpha_max: max(&sa),
+        sphere_alpha_dot_median: med(&sd),
+        sphere_alpha_dot_max: max(&sd),
+        disk_alpha_median: med(&da),
+        disk_alpha_max: max(&da),
+        disk_alpha_dot_median: med(&dd),
+        disk_alpha_dot_max: max(&dd),
+    })
+}
+
+/// A run that was not made, and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Skipped {
+    pub basis: &'static str,
+    pub estimator: &'static str,
+    pub separation: f32,
+    pub reason: String,
+}
+
+/// Everything a validation run measured.
+pub struct Report {
+    pub json: serde_json::Value,
+    pub table: String,
+    pub files: Vec<PathBuf>,
+    pub runs: Vec<RunResult>,
+    pub skipped: Vec<Skipped>,
+}
+
+/// The scene's geometry read back from its triangles and light, checked to be a sphere
+/// above a disk (paper figure 9), with how far the tessellation is from the analytic
+/// surfaces.
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneCheck {
+    pub disk_radius: f64,
+    pub sphere_radius: f64,
+    pub height: f64,
+    pub mu: f64,
+    pub beta: f64,
+    /// Largest distance of a sphere vertex from the analytic sphere.
+    pub sphere_vertex_error: f64,
+    /// Largest distance of a sphere triangle's centroid inside the analytic sphere (the
+    /// facets' sagitta).
+    pub sphere_facet_depth: f64,
+    /// Distance from the rim circle of radius R in to the nearest point of the disk
+    /// polygon's boundary (the rim's sagitta).
+    pub disk_rim_depth: f64,
+}
+
+fn scene_err(scene: &Scene, m: String) -> Error {
+    Error::scene(
+        &scene.source,
+        format!("not the sphere-disk validation scene: {m}"),
+    )
+}
+
+/// Read the sphere-disk geometry off `scene`: triangles above y = 1 are the sphere, the rest
+/// the disk (which must lie in y = 0); one directional light pointing down; one grey albedo.
+pub fn check_scene(scene: &Scene) -> Result<SceneCheck> {
+    let pos = &scene.positions;
+    if pos.is_empty() {
+        return Err(scene_err(scene, "no triangles".into()));
+    }
+    let (mut sphere, mut disk): (Vec<usize>, Vec<usize>) = (Vec::new(), Vec::new());
+    for t in 0..pos.len() / 3 {
+        let cy = (pos[3 * t].y + pos[3 * t + 1].y + pos[3 * t + 2].y) / 3.0;
+        if cy > 1.0 {
+            sphere.push(t)
+        } else {
+            disk.push(t)
+        }
+    }
+    if sphere.is_empty() || disk.is_empty() {
+        return Err(scene_err(
+            scene,
+            "needs triangles above y = 1 (sphere) and at y = 0 (disk)".into(),
+        ));
+    }
+    let (mut lo, mut hi) = (glam::DVec3::splat(f64::MAX), glam::DVec3::splat(f64::MIN));
+    for &t in &sphere {
+        for k in 0..3 {
+            let p = pos[3 * t + k].as_dvec3();
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+    }
+    let c = (lo + hi) * 0.5;
+    let r = (hi.y - lo.y) * 0.5;
+    let (mut vertex_err, mut facet_depth) = (0.0f64, 0.0f64);
+    for &t in &sphere {
+        let mut cen = glam::DVec3::ZERO;
+        for k in 0..3 {
+            let p = pos[3 * t + k].as_dvec3();
+            vertex_err = vertex_err.max(((p - c).length() - r).abs());
+            cen += p / 3.0;
+        }
+        facet_depth = facet_depth.max(r - (cen - c).length());
+    }
+    let mut big_r = 0.0f64;
+    for &t in &disk {
+        for k in 0..3 {
+            let p = pos[3 * t + k].as_dvec3();
+            if p.y.abs() > 1e-5 {
+                return Err(scene_err(
+                    scene,
+                    format!("disk vertex at y = {} (must be 0)", p.y),
+                ));
+            }
+            big_r = big_r.max(p.x.hypot(p.z));
+        }
+    }
+    // The rim's edges: the inradius of the boundary polygon, from the longest rim edge.
+    let mut rim_depth = 0.0f64;
+    for &t in &disk {
+        for k in 0..3 {
+            let a = pos[3 * t + k].as_dvec3();
+            let b = pos[3 * t + (k + 1) % 3].as_dvec3();
+            let ra = a.x.hypot(a.z);
+            let rb = b.x.hypot(b.z);
+            if (ra - big_r).abs() < 1e-4 && (rb - big_r).abs() < 1e-4 {
+                let m = (a + b) * 0.5;
+                rim_depth = rim_depth.max(big_r - m.x.hypot(m.z));
+            }
+        }
+    }
+    if vertex_err > 1e-3 * r || c.x.abs() > 1e-3 * r || c.z.abs() > 1e-3 * r {
+        return Err(scene_err(
+            scene,
+            format!(
+                "the upper mesh is not a sphere on the y axis (centre {c}, radius {r}, vertex error {vertex_err})"
+            ),
+        ));
+    }
+    let dirs: Vec<_> = scene
+        .lights
+        .iter()
+        .filter(|l| l.kind == LightKind::Directional)
+        .collect();
+    if dirs.len() != 1 || scene.lights.len() != 1 {
+        return Err(scene_err(
+            scene,
+            format!(
+                "needs exactly one light, directional; found {}",
+                scene.lights.len()
+            ),
+        ));
+    }
+    let light = dirs[0];
+    if light.direction.dot(Vec3::NEG_Y) < 1.0 - 1e-5 {
+        return Err(scene_err(
+            scene,
+            format!(
+                "the light must point straight down (-y), not {}",
+                light.direction
+            ),
+        ));
+    }
+    let mu = (light.intensity * light.color.x) as f64;
+    let albedos: Vec<Vec3> = scene
+        .materials
+        .iter()
+        .map(|m| m.base_color.truncate())
+        .collect();
+    let beta = albedos.first().map_or(0.0, |a| a.x as f64);
+    if albedos
+        .iter()
+        .any(|a| (a.x as f64 - beta).abs() > 1e-6 || a.y != a.x || a.z != a.x)
+        || scene
+            .materials
+            .iter()
+            .any(|m| m.base_color_texture.is_some() || m.emissive != Vec3::ZERO)
+        || light.color.y != light.color.x
+        || light.color.z != light.color.x
+    {
+        return Err(scene_err(
+            scene,
+            "needs one grey, untextured, non-emissive albedo and a white light".into(),
+        ));
+    }
+    Ok(SceneCheck {
+        disk_radius: big_r,
+        sphere_radius: r,
+        height: c.y,
+        mu,
+        beta,
+        sphere_vertex_error: vertex_err,
+        sphere_facet_depth: facet_depth,
+        disk_rim_depth: rim_depth,
+    })
+}
+
+impl SceneCheck {
+    pub fn geometry(&self) -> SphereDisk {
+        SphereDisk {
+            disk_radius: self.disk_radius,
+            sphere_radius: self.sphere_radius,
+            height: self.height,
+            mu: self.mu,
+            beta: self.beta,
+        }
+    }
+}
+
+/// The reference on the probe grid.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReferenceCurves {
+    pub zeta_deg: Vec<f64>,
+    #[serde(rename = "B")]
+    pub b: Vec<f64>,
+    #[serde(rename = "B_direct")]
+    pub b_direct: Vec<f64>,
+    #[serde(rename = "B_indirect")]
+    pub b_indirect: Vec<f64>,
+    pub u: Vec<f64>,
+    #[serde(rename = "D")]
+    pub d: Vec<f64>,
+    #[serde(rename = "D_direct")]
+    pub d_direct: Vec<f64>,
+    #[serde(rename = "D_indirect")]
+    pub d_indirect: Vec<f64>,
+}
+
+impl ReferenceCurves {
+    fn new(re: &Reference, grid: &ProbeGrid) -> ReferenceCurves {
+        let g = re.scene();
+        let zr: Vec<f64> = grid.zeta_deg.iter().map(|z| z.to_radians()).collect();
+        ReferenceCurves {
+            zeta_deg: grid.zeta_deg.clone(),
+            b: zr.iter().map(|&z| re.b_at(z)).collect(),
+            b_direct: zr.iter().map(|&z| g.b_direct(z)).collect(),
+            b_indirect: zr.iter().map(|&z| re.b_indirect_at(z)).collect(),
+            u: grid.u.clone(),
+            d: grid.u.iter().map(|&u| re.d_at(u)).collect(),
+            d_direct: grid.u.iter().map(|&u| g.d_direct(u)).collect(),
+            d_indirect: grid.u.iter().map(|&u| re.d_indirect_at(u)).collect(),
+        }
+    }
+}
+
+/// Average over each row of the grid's probes, leaving gaps out (NaN for a row that is all
+/// gaps), and the first probe of each row (the meridian / ray).
+fn rows(
+    values: &[f64],
+    pv: &ProbeValues,
+    first: usize,
+    rows: usize,
+    per_row: usize,
+) -> (Vec<f64>, Vec<f64>, Vec<u32>) {
+    let (mut line, mut avg, mut gaps) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..rows {
+        let (mut s, mut k, mut g) = (0.0, 0usize, 0u32);
+        for j in 0..per_row {
+            let q = first + i * per_row + j;
+            if pv.is_gap(q) {
+                g += 1;
+            } else {
+                s += values[q];
+                k += 1;
+            }
+        }
+        let q0 = first + i * per_row;
+        line.push(if pv.is_gap(q0) { f64::NAN } else { values[q0] });
+        avg.push(if k > 0 { s / k as f64 } else { f64::NAN });
+        gaps.push(g);
+    }
+    (line, avg, gaps)
+}
+
+fn curves(grid: &ProbeGrid, pv: &ProbeValues) -> Curves {
+    let (ns, ks) = (grid.zeta_deg.len(), grid.parallel_azimuths as usize);
+    let (nd, kd) = (grid.u.len(), grid.circle_azimuths as usize);
+    let s0 = grid.sphere_count();
+    let (meridian_b, average_b, gaps_per_parallel) = rows(&pv.b, pv, 0, ns, ks);
+    let (_, average_b_direct, _) = rows(&pv.b_direct, pv, 0, ns, ks);
+    let (ray_d, average_d, gaps_per_circle) = rows(&pv.b, pv, s0, nd, kd);
+    let (_, average_d_direct, _) = rows(&pv.b_direct, pv, s0, nd, kd);
+    Curves {
+        meridian_b,
+        average_b,
+        average_b_direct,
+        ray_d,
+        average_d,
+        average_d_direct,
+        gaps_per_parallel,
+        gaps_per_circle,
+    }
+}
+
+/// (rmse, max error, where, uncovered) of `x` against `re` over the rows `keep` allows.
+fn errors(
+    x: &[f64],
+    re: &[f64],
+    at: &[f64],
+    keep: impl Fn(usize) -> bool,
+) -> (f64, f64, f64, usize) {
+    let (mut s, mut k, mut mx, mut where_, mut un) = (0.0, 0usize, 0.0f64, f64::NAN, 0usize);
+    for i in 0..x.len() {
+        if !keep(i) {
+            continue;
+        }
+        if !x[i].is_finite() {
+            un += 1;
+            continue;
+        }
+        let e = (x[i] - re[i]).abs();
+        s += e * e;
+        k += 1;
+        if e >= mx {
+            mx = e;
+            where_ = at[i];
+        }
+    }
+    let rmse = if k > 0 {
+        (s / k as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    (rmse, if k > 0 { mx } else { f64::NAN }, where_, un)
+}
+
+fn metrics(
+    b: &[f64],
+    d: &[f64],
+    re: &ReferenceCurves,
+    sphere_radius: f64,
+    separation: f64,
+) -> Metrics {
+    let peak_b = re.b.iter().fold(0.0f64, |m, v| m.max(*v));
+    let peak_d = re.d.iter().fold(0.0f64, |m, v| m.max(*v));
+    let (rs, ms, ws, us) = errors(b, &re.b, &re.zeta_deg, |_| true);
+    let (rd, md, wd, ud) = errors(d, &re.d, &re.u, |_| true);
+    let band = 2.0 * separation;
+    let (ro, mo, _, _) = errors(d, &re.d, &re.u, |i| (re.u[i] - sphere_radius).abs() >= band);
+    Metrics {
+        rmse_sphere: rs,
+        rmse_disk: rd,
+        max_err_sphere: ms,
+        max_err_disk: md,
+        rel_rmse_sphere: rs / peak_b,
+        rel_rmse_disk: rd / peak_d,
+        rel_max_err_sphere: ms / peak_b,
+        rel_max_err_disk: md / peak_d,
+        max_err_sphere_at_zeta_deg: ws,
+        max_err_disk_at_u: wd,
+        rmse_disk_off_edge: ro,
+        max_err_disk_off_edge: mo,
+        rel_rmse_disk_off_edge: ro / peak_d,
+        uncovered_rows: us + ud,
+    }
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Collects the files written.
+struct Writer {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+}
+
+impl Writer {
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    fn text(&mut self, name: &str, text: &str) -> Result<()> {
+        let p = self.path(name);
+        crate::output::write_atomic(&p, text.as_bytes())?;
+        self.files.push(p);
+        Ok(())
+    }
+
+    /// A CSV with a header and columns of equal length (NaN written as empty).
+    fn csv(&mut self, name: &str, header: &[&str], cols: &[&[f64]]) -> Result<()> {
+        let mut s = header.join(",");
+        s.push('\n');
+        let n = cols.iter().map(|c| c.len()).max().unwrap_or(0);
+        for i in 0..n {
+            let row: Vec<String> = cols
+                .iter()
+                .map(|c| match c.get(i) {
+                    Some(v) if v.is_finite() => format!("{v:.9}"),
+                    _ => String::new(),
+                })
+                .collect();
+            s.push_str(&row.join(","));
+            s.push('\n');
+        }
+        self.text(name, &s)
+    }
+
+    fn figure(&mut self, stem: &str, fig: &Figure) -> Result<()> {
+        let (png, svg) = (
+            self.path(&format!("{stem}.png")),
+            self.path(&format!("{stem}.svg")),
+        );
+        plot::write(fig, &png, &svg)?;
+        self.files.push(png);
+        self.files.push(svg);
+        Ok(())
+    }
+
+    fn image(&mut self, name: &str, img: &Image, exposure: f32) -> Result<()> {
+        let p = self.path(name);
+        crate::output::write_png(
+            &p,
+            img.width,
+            img.height,
+            &img.radiance,
+            exposure,
+            &img.gap_fraction,
+        )?;
+        self.files.push(p);
+        Ok(())
+    }
+
+    fn rgb(&mut self, name: &str, w: u32, h: u32, rgb: Vec<u8>) -> Result<()> {
+        let p = self.path(name);
+        plot::write_rgb_png(&p, w, h, rgb)?;
+        self.files.push(p);
+        Ok(())
+    }
+}
+
+fn pts(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
+    x.iter().copied().zip(y.iter().copied()).collect()
+}
+
+fn reference_figure(re: &ReferenceCurves) -> Figure {
+    Figure {
+        panels: vec![
+            Panel {
+                title: "reference: sphere B(zeta)".into(),
+                x_label: "latitude zeta (degrees)".into(),
+                y_label: "radiosity".into(),
+                series: vec![
+                    Series::new("B", pts(&re.zeta_deg, &re.b), plot::BLACK, Style::Solid),
+                    Series::new(
+                        "B* (direct)",
+                        pts(&re.zeta_deg, &re.b_direct),
+                        plot::BLUE,
+                        Style::Dashed,
+                    ),
+                    Series::new(
+                        "B+ (indirect)",
+                        pts(&re.zeta_deg, &re.b_indirect),
+                        plot::RED,
+                        Style::Solid,
+                    ),
+                ],
+                log_log: false,
+                x_range: Some((-90.0, 90.0)),
+            },
+            Panel {
+                title: "reference: disk D(u)".into(),
+                x_label: "radius u".into(),
+                y_label: "radiosity".into(),
+                series: vec![
+                    Series::new("D", pts(&re.u, &re.d), plot::BLACK, Style::Solid),
+                    Series::new(
+                        "D* (direct)",
+                        pts(&re.u, &re.d_direct),
+                        plot::BLUE,
+                        Style::Dashed,
+                    ),
+                    Series::new(
+                        "D+ (indirect)",
+                        pts(&re.u, &re.d_indirect),
+                        plot::RED,
+                        Style::Solid,
+                    ),
+                ],
+                log_log: false,
+                x_range: None,
+            },
+        ],
+        width: 1100,
+        height: 420,
+    }
+}
+
+fn run_figure(r: &RunResult, re: &ReferenceCurves) -> Figure {
+    let c = &r.curves;
+    let title = |s: &str| {
+        format!(
+            "{} {} (n = {}): {s}",
+            basis_symbol_of(r.basis),
+            r.estimator,
+            r.n_centroids
+        )
+    };
+    Figure {
+        panels: vec![
+            Panel {
+                title: title("sphere"),
+                x_label: "latitude zeta (degrees)".into(),
+                y_label: "radiosity B".into(),
+                series: vec![
+                    Series::new(
+                        "reference",
+                        pts(&re.zeta_deg, &re.b),
+                        plot::GREY,
+                        Style::Dashed,
+                    ),
+                    Series::new(
+                        "meridian theta = 0",
+                        pts(&re.zeta_deg, &c.meridian_b),
+                        plot::RED,
+                        Style::Solid,
+                    ),
+                    Series::new(
+                        "parallel average",
+                        pts(&re.zeta_deg, &c.average_b),
+                        plot::BLACK,
+                        Style::Solid,
+                    ),
+                ],
+                log_log: false,
+                x_range: Some((-90.0, 90.0)),
+            },
+            Panel {
+                title: title("disk"),
+                x_label: "radius u".into(),
+                y_label: "radiosity D".into(),
+                series: vec![
+                    Series::new("reference", pts(&re.u, &re.d), plot::GREY, Style::Dashed),
+                    Series::new("ray phi = 0", pts(&re.u, &c.ray_d), plot::RED, Style::Solid),
+                    Series::new(
+                        "circle average",
+                        pts(&re.u, &c.average_d),
+                        plot::BLACK,
+                        Style::Solid,
+                    ),
+                ],
+                log_log: false,
+                x_range: None,
+            },
+        ],
+        width: 1100,
+        height: 420,
+    }
+}
+
+fn basis_symbol_of(name: &str) -> &'static str {
+    BASES
+        .iter()
+        .find(|b| basis_name(**b) == name)
+        .map_or("?", |b| basis_symbol(*b))
+}
+
+fn basis_color(name: &str) -> (u8, u8, u8) {
+    match name {
+        "lehtinen" => plot::BLUE,
+        "gaussian" => plot::GREEN,
+        _ => plot::ORANGE,
+    }
+}
+
+fn convergence_figure(runs: &[RunResult]) -> Figure {
+    let mut sphere = Vec::new();
+    let mut disk = Vec::new();
+    for b in BASES {
+        for e in ESTIMATORS {
+            let mut rs: Vec<&RunResult> = runs
+                .iter()
+                .filter(|r| r.basis == basis_name(b) && r.estimator == e.name())
+                .collect();
+            if rs.len() < 2 {
+                continue;
+            }
+            rs.sort_by_key(|r| r.n_centroids);
+            let style = match e {
+                Estimator::PairwiseIntegral => Style::Markers,
+                Estimator::PairwiseRadius => Style::Dashed,
+                Estimator::Gather => Style::Solid,
+            };
+            let label = format!("{} {}", basis_symbol(b), e.name());
+            let c = basis_color(basis_name(b));
+            let n: Vec<f64> = rs.iter().map(|r| r.n_centroids as f64).collect();
+            let es: Vec<f64> = rs.iter().map(|r| r.average.rel_rmse_sphere).collect();
+            let ed: Vec<f64> = rs.iter().map(|r| r.average.rel_rmse_disk).collect();
+            sphere.push(Series::new(&label, pts(&n, &es), c, style));
+            disk.push(Series::new(&label, pts(&n, &ed), c, style));
+        }
+    }
+    Figure {
+        panels: vec![
+            Panel {
+                title: "sphere: RMSE / peak vs n".into(),
+                x_label: "centroids n".into(),
+                y_label: "relative RMSE (parallel averages)".into(),
+                series: sphere,
+                log_log: true,
+                x_range: None,
+            },
+            Panel {
+                title: "disk: RMSE / peak vs n".into(),
+                x_label: "centroids n".into(),
+                y_label: "relative RMSE (circle averages)".into(),
+                series: disk,
+                log_log: true,
+                x_range: None,
+            },
+        ],
+        width: 1200,
+        height: 520,
+    }
+}
+
+/// One basis's parallel / circle averages at every density (pairwise-integral) over the
+/// reference: the convergence the paper claims (section VIII-B), curve by curve.
+fn convergence_curves_figure(b: Basis, runs: &[RunResult], re: &ReferenceCurves) -> Figure {
+    let mut rs: Vec<&RunResult> = runs
+        .iter()
+        .filter(|r| r.basis == basis_name(b) && r.estimator == Estimator::PairwiseIntegral.name())
+        .collect();
+    rs.sort_by_key(|r| r.n_centroids);
+    let colors = [
+        plot::ORANGE,
+        plot::GREEN,
+        plot::BLUE,
+        plot::PURPLE,
+        plot::RED,
+        plot::BLACK,
+    ];
+    let mut sphere = vec![Series::new(
+        "reference",
+        pts(&re.zeta_deg, &re.b),
+        plot::GREY,
+        Style::Dashed,
+    )];
+    let mut disk = vec![Series::new(
+        "reference",
+        pts(&re.u, &re.d),
+        plot::GREY,
+        Style::Dashed,
+    )];
+    for (i, r) in rs.iter().enumerate() {
+        let c = colors[i % colors.len()];
+        let label = format!("n = {} (separation {})", r.n_centroids, r.separation);
+        sphere.push(Series::new(
+            &label,
+            pts(&re.zeta_deg, &r.curves.average_b),
+            c,
+            Style::Solid,
+        ));
+        disk.push(Series::new(
+            &label,
+            pts(&re.u, &r.curves.average_d),
+            c,
+            Style::Solid,
+        ));
+    }
+    Figure {
+        panels: vec![
+            Panel {
+                title: format!(
+                    "{} pairwise-integral: sphere, parallel averages",
+                    basis_symbol(b)
+                ),
+                x_label: "latitude zeta (degrees)".into(),
+                y_label: "radiosity B".into(),
+                series: sphere,
+                log_log: false,
+                x_range: Some((-90.0, 90.0)),
+            },
+            Panel {
+                title: format!(
+                    "{} pairwise-integral: disk, circle averages",
+                    basis_symbol(b)
+                ),
+                x_label: "radius u".into(),
+                y_label: "radiosity D".into(),
+                series: disk,
+                log_log: false,
+                x_range: None,
+            },
+        ],
+        width: 1100,
+        height: 420,
+    }
+}
+
+/// The longitude (degrees, 0..360) and latitude of a sphere point about the centre `c`.
+fn sphere_coords(p: Vec3, c: Vec3) -> (f64, f64) {
+    let d = (p - c).normalize_or_zero();
+    let zeta = (d.y as f64).clamp(-1.0, 1.0).asin().to_degrees();
+    let theta = (d.z as f64)
+        .atan2(d.x as f64)
+        .to_degrees()
+        .rem_euclid(360.0);
+    (theta, zeta)
+}
+
+fn centroids_figure(sites: &[Site], g: &SphereDisk) -> Figure {
+    let c = Vec3::new(0.0, g.height as f32, 0.0);
+    let (mut disk, mut sphere) = (Vec::new(), Vec::new());
+    for s in sites {
+        let p = Vec3::from_array(s.position);
+        if p.y > 1.0 {
+            sphere.push(sphere_coords(p, c));
+        } else {
+            disk.push((p.x as f64, p.z as f64));
+        }
+    }
+    let mut ds = Series::new("", disk, plot::BLACK, Style::Points);
+    ds.width = 2;
+    let mut ss = Series::new("", sphere, plot::RED, Style::Points);
+    ss.width = 3;
+    Figure {
+        panels: vec![
+            Panel {
+                title: format!("disk centroids, top view (x, z): {}", ds.points.len()),
+                x_label: "x".into(),
+                y_label: "z".into(),
+                series: vec![ds],
+                log_log: false,
+                x_range: Some((-g.disk_radius, g.disk_radius)),
+            },
+            Panel {
+                title: format!(
+                    "sphere centroids (longitude, latitude): {}",
+                    ss.points.len()
+                ),
+                x_label: "longitude theta (degrees)".into(),
+                y_label: "latitude zeta (degrees)".into(),
+                series: vec![ss],
+                log_log: false,
+                x_range: Some((0.0, 360.0)),
+            },
+        ],
+        width: 1100,
+        height: 520,
+    }
+}
+
+/// The camera of the scene (its first), else one that frames it.
+fn camera(scene: &Scene) -> Pinhole {
+    match scene.cameras.first() {
+        Some(c) => Pinhole::from_camera(c),
+        None => {
+            let (lo, hi) = scene.bounds();
+            Pinhole::framing(lo, hi, 0.8)
+        }
+    }
+}
+
+/// The camera's frame as wgsl/ray_gen.wgsl builds it: forward, right and up scaled to the
+/// image plane at distance 1.
+fn camera_frame(cam: &Pinhole, w: u32, h: u32) -> (Vec3, Vec3, Vec3) {
+    let f = cam.forward.normalize();
+    let right = f.cross(cam.up).normalize();
+    let up = right.cross(f);
+    let th = (cam.yfov * 0.5).tan();
+    let aspect = w as f32 / h.max(1) as f32;
+    (f, right * th * aspect, up * th)
+}
+
+/// Primary rays through pixel centres (perspective cameras; the debug views only).
+fn camera_rays(cam: &Pinhole, w: u32, h: u32) -> Vec<Ray> {
+    let (f, r, u) = camera_frame(cam, w, h);
+    let mut rays = Vec::with_capacity(w as usize * h as usize);
+    for py in 0..h {
+        for px in 0..w {
+            let x = (px as f32 + 0.5) / w as f32 * 2.0 - 1.0;
+            let y = 1.0 - (py as f32 + 0.5) / h as f32 * 2.0;
+            rays.push(Ray {
+                origin: cam.eye.to_array(),
+                tmin: 0.0,
+                dir: (f + x * r + y * u).normalize().to_array(),
+                tmax: 1e30,
+            });
+        }
+    }
+    rays
+}
+
+/// The pixel a world point projects to (None behind the camera or outside the image).
+fn project(cam: &Pinhole, w: u32, h: u32, p: Vec3) -> Option<(i64, i64)> {
+    let (f, r, u) = camera_frame(cam, w, h);
+    let v = p - cam.eye;
+    let z = v.dot(f);
+    if z <= 1e-6 {
+        return None;
+    }
+    let x = v.dot(r) / (z * r.length_squared());
+    let y = v.dot(u) / (z * u.length_squared());
+    let px = ((x + 1.0) * 0.5 * w as f32).floor() as i64;
+    let py = ((1.0 - y) * 0.5 * h as f32).floor() as i64;
+    (px >= 0 && py >= 0 && px < w as i64 && py < h as i64).then_some((px, py))
+}
+
+/// Linear radiance to 8-bit sRGB after `exposure` (a plain clamp: debug views only).
+fn srgb8(v: f32) -> u8 {
+    let y = v.clamp(0.0, 1.0);
+    let s = if y <= 0.0031308 {
+        12.92 * y
+    } else {
+        1.055 * y.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+fn put(rgb: &mut [u8], w: u32, h: u32, x: i64, y: i64, c: [u8; 3]) {
+    if x >= 0 && y >= 0 && x < w as i64 && y < h as i64 {
+        let i = (y as usize * w as usize + x as usize) * 3;
+        rgb[i..i + 3].copy_from_slice(&c);
+    }
+}
+
+fn mark_x(rgb: &mut [u8], w: u32, h: u32, (x, y): (i64, i64), c: [u8; 3]) {
+    for d in -5..=5i64 {
+        for t in 0..2 {
+            put(rgb, w, h, x + d + t, y + d, c);
+            put(rgb, w, h, x + d + t, y - d, c);
+        }
+    }
+}
+
+/// What the debug views and images share.
+struct ViewCtx<'a> {
+    gpu: &'a Gpu,
+    caster: &'a RayCaster,
+    cam: Pinhole,
+    w: u32,
+    h: u32,
+}
+
+/// Figure 3 (bottom) / figure 9 (right): the centroids drawn over the direct image, red
+/// where the camera sees them, dark blue where hidden (the paper samples hidden surfaces too).
+fn centroids_view(
+    v: &ViewCtx<'_>,
+    solved: &SolvedScene,
+    sites: &[Site],
+    direct: &Image,
+    exposure: f32,
+) -> Result<Vec<u8>> {
+    let mut rgb: Vec<u8> = direct
+        .radiance
+        .iter()
+        .flat_map(|c| c.map(|x| srgb8(x * exposure)))
+        .collect();
+    let rays: Vec<Ray> = sites
+        .iter()
+        .map(|s| {
+            let p = Vec3::from_array(s.position);
+            let d = p - v.cam.eye;
+            Ray {
+                origin: v.cam.eye.to_array(),
+                tmin: 0.0,
+                dir: d.normalize().to_array(),
+                tmax: d.length() * (1.0 + 1e-4) + 1e-3,
+            }
+        })
+        .collect();
+    let hits = v.caster.closest(v.gpu, &solved.bvh, &rays)?;
+    for (s, (ray, hit)) in sites.iter().zip(rays.iter().zip(&hits)) {
+        let p = Vec3::from_array(s.position);
+        let dist = (p - v.cam.eye).length();
+        let seen = hit.tri == MISS || hit.t >= dist - 1e-3 * dist.max(1.0);
+        let _ = ray;
+        if let Some((x, y)) = project(&v.cam, v.w, v.h, p) {
+            let c = if seen { [230, 20, 20] } else { [20, 20, 120] };
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    put(&mut rgb, v.w, v.h, x + dx, y + dy, c);
+                }
+            }
+        }
+    }
+    Ok(rgb)
+}
+
+/// Figure 5: the Euclidean distance (left) and the site distance (right, method.md M2) from
+/// the site `q` (marked X), drawn as 1 / (1 + d / r) with d in units of the sphere radius r.
+fn site_distance_view(
+    v: &ViewCtx<'_>,
+    solved: &SolvedScene,
+    q: (Vec3, Vec3),
+    r: f32,
+) -> Result<(u32, Vec<u8>)> {
+    let rays = camera_rays(&v.cam, v.w, v.h);
+    let (hits, surfaces) =
+        v.caster
+            .closest_with_surface(v.gpu, &solved.bvh, &solved.scene, &rays)?;
+    let w2 = 2 * v.w;
+    let mut rgb = vec![0u8; w2 as usize * v.h as usize * 3];
+    for py in 0..v.h {
+        for px in 0..v.w {
+            let i = (py * v.w + px) as usize;
+            let (hit, s, ray) = (&hits[i], &surfaces[i], &rays[i]);
+            let (ce, cs) = if hit.tri == MISS {
+                ([30, 30, 45], [30, 30, 45])
+            } else {
+                let x = Vec3::from_array(ray.origin) + Vec3::from_array(ray.dir) * hit.t;
+                let n = Vec3::from_array(s.normal);
+                let de = (x - q.0).length();
+                let c = n.dot(q.1);
+                let ds = if c > 0.0 { de / c } else { f32::INFINITY };
+                let g = |d: f32| -> [u8; 3] {
+                    let k = srgb8(1.0 / (1.0 + d / r));
+                    [k, k, k]
+                };
+                (g(de), g(ds))
+            };
+            put(&mut rgb, w2, v.h, px as i64, py as i64, ce);
+            put(&mut rgb, w2, v.h, (px + v.w) as i64, py as i64, cs);
+        }
+    }
+    if let Some((x, y)) = project(&v.cam, v.w, v.h, q.0) {
+        mark_x(&mut rgb, w2, v.h, (x, y), [230, 20, 20]);
+        mark_x(&mut rgb, w2, v.h, (x + v.w as i64, y), [230, 20, 20]);
+    }
+    Ok((w2, rgb))
+}
+
+/// Column k of R (paper section VII, figure 7): the coefficients of the light once
+/// scattered from element k alone, c_i = kernel c_i' rho_i G_ik (wgsl/jacobi.wgsl's row
+/// i applied to the unit vector e_k), from the pairwise estimator with the paper's radius
+/// weights on the solve's elements.
+fn single_bounce_coefficients(
+    gpu: &Gpu,
+    solved: &SolvedScene,
+    sites: &[Site],
+    k: usize,
+    kernel: TransportKernel,
+) -> Result<Vec<[f32; 4]>> {
+    let e = Elements {
+        sites: &solved.sites,
+        radii: &solved.radii,
+        basis: solved.basis,
+        support_tree: &solved.support_tree,
+        neighbors: solved.neighbors,
+        max_radius: solved.diagonal,
+    };
+    let weights = ElementIntegrals::new(gpu)?.radius_weights(gpu, &e)?;
+    let g = PairwiseTransfer::new(gpu)?.build(
+        gpu,
+        &solved.bvh,
+        &solved.scene,
+        &solved.sites,
+        &weights,
+    )?;
+    let dense = g.download(gpu)?;
+    let scale: Vec<f32> = gpu.read(&solved.rhs.row_scale, sites.len())?;
+    let n = sites.len();
+    Ok((0..n)
+        .map(|i| {
+            let f = kernel.scale() * scale[i] * dense[i * n + k];
+            let a = sites[i].albedo;
+            [f * a[0], f * a[1], f * a[2], 0.0]
+        })
+        .collect())
+}
+
+/// Render `solved` with `coefficients` in place of lambda.
+fn render_with(
+    solver: &Solver,
+    gpu: &Gpu,
+    solved: &mut SolvedScene,
+    coefficients: wgpu::Buffer,
+    cam: &Pinhole,
+    o: &SolveOptions,
+) -> Result<Image> {
+    let saved = std::mem::replace(&mut solved.lambda, coefficients);
+    let r = solver.render(gpu, solved, cam, o, &|_| {});
+    solved.lambda = saved;
+    Ok(r?.0)
+}
+
+fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f32) -> SolveOptions {
+    let (transfer, weights) = e.transfer();
+    SolveOptions {
+        sampling: Sampling::MinSeparation(separation),
+        transfer: Some(transfer),
+        rays: o.rays,
+        neighbors: NEIGHBORS,
+        basis,
+        weights,
+        kernel: o.kernel,
+        tolerance: o.tolerance,
+        max_iterations: 1000,
+        seed: o.seed,
+        width: o.width,
+        height: o.height,
+        spp: o.spp,
+        direct: DirectMode::Basis,
+        nee: 0,
+    }
+}
+
+/// Everything the runs share.
+struct Ctx<'a> {
+    gpu: &'a Gpu,
+    o: &'a ValidateOptions,
+    scene: Scene,
+    check: SceneCheck,
+    solver: Solver,
+    evaluator: ProbeEvaluator,
+    caster: RayCaster,
+    reference: ReferenceCurves,
+    probes: Option<Probes>,
+}
+
+impl Ctx<'_> {
+    /// Solve, place the probes on first use, evaluate, measure.
+    fn run(
+        &mut self,
+        basis: Basis,
+        e: Estimator,
+        separation: f32,
+    ) -> Result<(RunResult, SolvedScene)> {
+        let opts = solve_options(self.o, basis, e, separation);
+        let t = Instant::now();
+        let solved = self.solver.solve(self.gpu, &self.scene, &opts, &|_| {})?;
+        let solve_ms = t.elapsed().as_secs_f64() * 1e3;
+        if self.probes.is_none() {
+            let p = probe::place(
+                self.gpu,
+                &self.caster,
+                &solved.bvh,
+                &solved.scene,
+                &self.check.geometry(),
+                &self.o.grid,
+            )?;
+            self.probes = Some(p);
+        }
+        let probes = self
+            .probes
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("probes were not placed".into()))?;
+        let pv = self.evaluator.evaluate(self.gpu, &solved, &probes.sites)?;
+        let c = curves(&self.o.grid, &pv);
+        // The shadow-edge band is the same for every density (twice the table's separation),
+        // so the convergence study compares like with like.
+        let (r, s) = (self.check.sphere_radius, self.o.separation as f64);
+        let average = metrics(&c.average_b, &c.average_d, &self.reference, r, s);
+        let meridian = metrics(&c.meridian_b, &c.ray_d, &self.reference, r, s);
+        let covered: Vec<f64> = (0..pv.phi_sum.len())
+            .filter(|&k| !pv.is_gap(k))
+            .map(|k| pv.phi_sum[k])
+            .collect();
+        let sc = probes.grid.sphere_count();
+        let result = RunResult {
+            basis: basis_name(basis),
+            estimator: e.name(),
+            separation,
+            n_centroids: solved.stats.centroids,
+            iterations: solved.stats.iterations,
+            relative_change: solved.stats.relative_change,
+            solve_ms,
+            average,
+            meridian,
+            gaps_sphere: (0..sc).filter(|&k| pv.is_gap(k)).count(),
+            gaps_disk: (sc..pv.counts.len()).filter(|&k| pv.is_gap(k)).count(),
+            truncated: pv.truncated(),
+            phi_sum_min: covered.iter().copied().fold(f64::INFINITY, f64::min),
+            phi_sum_max: covered.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            channel_spread: pv.channel_spread,
+            radii: radius_stats(self.gpu, &solved)?,
+            curves: c,
+        };
+        log::info!(
+            "{} {} separation {separation}: n = {}, {} iterations, RMSE/peak sphere {:.4} disk {:.4} ({:.0} ms)",
+            basis_symbol(basis),
+            e.name(),
+            result.n_centroids,
+            result.iterations,
+            result.average.rel_rmse_sphere,
+            result.average.rel_rmse_disk,
+            solve_ms
+        );
+        if result.gaps_sphere + result.gaps_disk > 0 {
+            log::warn!(
+                "{} {}: {} sphere and {} disk probes are coverage gaps (left out of the averages)",
+                basis_symbol(basis),
+                e.name(),
+                result.gaps_sphere,
+                result.gaps_disk
+            );
+        }
+        Ok((result, solved))
+    }
+}
+
+fn run_json(r: &RunResult, with_curves: bool) -> serde_json::Value {
+    let mut v = json!({
+        "basis": r.basis,
+        "estimator": r.estimator,
+        "separation": r.separation,
+        "n_centroids": r.n_centroids,
+        "iterations": r.iterations,
+        "relative_change": r.relative_change,
+        "solve_ms": r.solve_ms,
+        "rmse_sphere": r.average.rmse_sphere,
+        "rmse_disk": r.average.rmse_disk,
+        "max_err_sphere": r.average.max_err_sphere,
+        "max_err_disk": r.average.max_err_disk,
+        "rel_rmse_sphere": r.average.rel_rmse_sphere,
+        "rel_rmse_disk": r.average.rel_rmse_disk,
+        "rel_max_err_sphere": r.average.rel_max_err_sphere,
+        "rel_max_err_disk": r.average.rel_max_err_disk,
+        "average": r.average,
+        "meridian": r.meridian,
+        "gaps_sphere": r.gaps_sphere,
+        "gaps_disk": r.gaps_disk,
+        "truncated": r.truncated,
+        "phi_sum_min": r.phi_sum_min,
+        "phi_sum_max": r.phi_sum_max,
+        "channel_spread": r.channel_spread,
+        "radii": r.radii,
+    });
+    if with_curves && let Some(m) = v.as_object_mut() {
+        m.insert("curves".into(), json!(r.curves));
+    }
+    v
+}
+
+fn fmt_e(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.4}")
+    } else {
+        "-".into()
+    }
+}
+
+fn table(o: &ValidateOptions, runs: &[RunResult], check: &SceneCheck) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Sphere-disk validation (paper section VIII): minimum separation {}, m = {NEIGHBORS}, --direct basis, kernel {:?}; \
+         errors of the parallel / circle averages against the reference (beta = {}, mu = {}), absolute and / peak \
+         (peak B = {:.4}, peak D = {:.4}); 'off edge' leaves out |u - r| < {} around the shadow edge.\n",
+        o.separation,
+        o.kernel,
+        check.beta,
+        check.mu,
+        check.beta * check.mu,
+        runs.first()
+            .map_or(f64::NAN, |r| r.average.rmse_disk / r.average.rel_rmse_disk),
+        2.0 * o.separation
+    );
+    s.push_str("| basis | estimator | n | RMSE sphere | max err sphere | RMSE disk | max err disk | RMSE/peak sphere | max/peak sphere | RMSE/peak disk | max/peak disk | RMSE/peak disk off edge | iterations |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in runs.iter().filter(|r| r.separation == o.separation) {
+        let m = &r.average;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            basis_symbol_of(r.basis),
+            r.estimator,
+            r.n_centroids,
+            fmt_e(m.rmse_sphere),
+            fmt_e(m.max_err_sphere),
+            fmt_e(m.rmse_disk),
+            fmt_e(m.max_err_disk),
+            fmt_e(m.rel_rmse_sphere),
+            fmt_e(m.rel_max_err_sphere),
+            fmt_e(m.rel_rmse_disk),
+            fmt_e(m.rel_max_err_disk),
+            fmt_e(m.rel_rmse_disk_off_edge),
+            r.iterations
+        );
+    }
+    s
+}
+
+fn convergence_table(runs: &[RunResult], skipped: &[Skipped]) -> String {
+    let mut s = String::from(
+        "| basis | estimator | separation | n | RMSE/peak sphere | RMSE/peak disk | RMSE/peak disk off edge | max/peak sphere | max/peak disk |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut rs: Vec<&RunResult> = runs.iter().collect();
+    rs.sort_by(|a, b| {
+        (a.basis, a.estimator, a.n_centroids).cmp(&(b.basis, b.estimator, b.n_centroids))
+    });
+    for r in rs {
+        let m = &r.average;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            basis_symbol_of(r.basis),
+            r.estimator,
+            r.separation,
+            r.n_centroids,
+            fmt_e(m.rel_rmse_sphere),
+            fmt_e(m.rel_rmse_disk),
+            fmt_e(m.rel_rmse_disk_off_edge),
+            fmt_e(m.rel_max_err_sphere),
+            fmt_e(m.rel_max_err_disk)
+        );
+    }
+    for k in skipped {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | skipped: {} | | | | | |",
+            basis_symbol_of(k.basis),
+            k.estimator,
+            k.separation,
+            k.reason
+        );
+    }
+    s
+}
+
+/// RMS difference between the bases' averaged curves at each (separation, estimator), over
+/// the peak: the paper's claim that the bases tend to the same values as n grows.
+fn basis_spread(runs: &[RunResult], re: &ReferenceCurves) -> Vec<serde_json::Value> {
+    let peak_b = re.b.iter().fold(0.0f64, |m, v| m.max(*v));
+    let peak_d = re.d.iter().fold(0.0f64, |m, v| m.max(*v));
+    let rms = |a: &[f64], b: &[f64]| -> f64 {
+        let d: Vec<f64> = a
+            .iter()
+            .zip(b)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|(x, y)| (x - y) * (x - y))
+            .collect();
+        if d.is_empty() {
+            f64::NAN
+        } else {
+            (d.iter().sum::<f64>() / d.len() as f64).sqrt()
+        }
+    };
+    let mut out = Vec::new();
+    let mut keys: Vec<(u32, &str)> = runs
+        .iter()
+        .map(|r| (r.separation.to_bits(), r.estimator))
+        .collect();
+    keys.sort();
+    keys.dedup();
+    for (sep, est) in keys {
+        let rs: Vec<&RunResult> = runs
+            .iter()
+            .filter(|r| r.separation.to_bits() == sep && r.estimator == est)
+            .collect();
+        let mut pairs = Vec::new();
+        for i in 0..rs.len() {
+            for j in i + 1..rs.len() {
+                pairs.push(json!({
+                    "bases": [rs[i].basis, rs[j].basis],
+                    "rel_rms_sphere": rms(&rs[i].curves.average_b, &rs[j].curves.average_b) / peak_b,
+                    "rel_rms_disk": rms(&rs[i].curves.average_d, &rs[j].curves.average_d) / peak_d,
+                }));
+            }
+        }
+        if !pairs.is_empty() {
+            out.push(json!({
+                "separation": f32::from_bits(sep),
+                "estimator": est,
+                "n_centroids": rs.first().map_or(0, |r| r.n_centroids),
+                "pairs": pairs,
+            }));
+        }
+    }
+    out
+}
+
+/// The curves of one run as CSV: `<stem>_sphere.csv` and `<stem>_disk.csv`.
+fn run_csv(
+    w: &mut Writer,
+    stem: &str,
+    r: &RunResult,
+    refc: &ReferenceCurves,
+    g: &ProbeGrid,
+) -> Result<()> {
+    let c = &r.curves;
+    w.csv(
+        &format!("{stem}_sphere.csv"),
+        &[
+            "zeta_deg",
+            "reference_B",
+            "meridian_B",
+            "average_B",
+            "average_B_direct",
+            "average_B_indirect",
+            "gaps",
+        ],
+        &[
+            &g.zeta_deg,
+            &refc.b,
+            &c.meridian_b,
+            &c.average_b,
+            &c.average_b_direct,
+            &c.average_b
+                .iter()
+                .zip(&c.average_b_direct)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+            &c.gaps_per_parallel
+                .iter()
+                .map(|&x| x as f64)
+                .collect::<Vec<_>>(),
+        ],
+    )?;
+    w.csv(
+        &format!("{stem}_disk.csv"),
+        &[
+            "u",
+            "reference_D",
+            "ray_D",
+            "average_D",
+            "average_D_direct",
+            "average_D_indirect",
+            "gaps",
+        ],
+        &[
+            &g.u,
+            &refc.d,
+            &c.ray_d,
+            &c.average_d,
+            &c.average_d_direct,
+            &c.average_d
+                .iter()
+                .zip(&c.average_d_direct)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+            &c.gaps_per_circle
+                .iter()
+                .map(|&x| x as f64)
+                .collect::<Vec<_>>(),
+        ],
+    )?;
+    Ok(())
+}
+
+/// Run the whole validation on `gpu` and write its files.
+pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
+    std::fs::create_dir_all(&o.out).map_err(|e| out_err(&o.out, e))?;
+    let mut w = Writer {
+        dir: o.out.clone(),
+        files: Vec::new(),
+    };
+    let t0 = Instant::now();
+    let scene = scene::load(&o.scene, &LoadOptions::default())?;
+    let check = check_scene(&scene)?;
+    let geom = check.geometry();
+    if (geom.disk_radius - SphereDisk::PAPER.disk_radius).abs() > 1e-3
+        || (geom.sphere_radius - SphereDisk::PAPER.sphere_radius).abs() > 1e-3
+        || (geom.height - SphereDisk::PAPER.height).abs() > 1e-3
+        || (geom.mu - SphereDisk::PAPER.mu).abs() > 1e-6
+        || (geom.beta - SphereDisk::PAPER.beta).abs() > 1e-6
+    {
+        log::warn!(
+            "{}: the scene differs from the paper's (R 40, r 5, h 20, mu 0.9, beta 0.9): {geom:?}",
+            o.scene.display()
+        );
+    }
+    // paper section VIII-A, method.md M8: FINE changes by < 1e-4 when doubled (reference.rs).
+    let t = Instant::now();
+    let re = reference::solve(&geom, o.reference_kernel(), Resolution::FINE);
+    let ref_ms = t.elapsed().as_secs_f64() * 1e3;
+    let refc = ReferenceCurves::new(&re, &o.grid);
+    w.csv(
+        "reference_sphere.csv",
+        &["zeta_deg", "B", "B_direct", "B_indirect"],
+        &[&refc.zeta_deg, &refc.b, &refc.b_direct, &refc.b_indirect],
+    )?;
+    w.csv(
+        "reference_disk.csv",
+        &["u", "D", "D_direct", "D_indirect"],
+        &[&refc.u, &refc.d, &refc.d_direct, &refc.d_indirect],
+    )?;
+    w.figure("reference", &reference_figure(&refc))?;
+
+    let mut ctx = Ctx {
+        gpu,
+        o,
+        scene,
+        check: check.clone(),
+        solver: Solver::new(gpu)?,
+        evaluator: ProbeEvaluator::new(gpu)?,
+        caster: RayCaster::new(gpu)?,
+        reference: refc.clone(),
+        probes: None,
+    };
+    let cam = camera(&ctx.scene);
+    let mut runs: Vec<RunResult> = Vec::new();
+    let mut skipped: Vec<Skipped> = Vec::new();
+    let mut exposure: Option<f32> = None;
+    let mut images = serde_json::Map::new();
+    // The paper's density: every basis with every estimator.
+    for basis in BASES {
+        for e in ESTIMATORS {
+            let (r, mut solved) = ctx.run(basis, e, o.separation)?;
+            let stem = format!("{}_{}", r.basis, r.estimator);
+            run_csv(&mut w, &stem, &r, &refc, &o.grid)?;
+            w.figure(&stem, &run_figure(&r, &refc))?;
+            if e == Estimator::PairwiseIntegral {
+                // Figure 8: the solution with each basis (and the direct component in phi_L).
+                let opts = solve_options(o, basis, e, o.separation);
+                let (img, _) = ctx.solver.render(gpu, &solved, &cam, &opts, &|_| {})?;
+                let ex =
+                    *exposure.get_or_insert_with(|| crate::output::auto_exposure(&img.radiance));
+                let name = format!("solution_{}.png", r.basis);
+                w.image(&name, &img, ex)?;
+                images.insert(name, json!({"basis": r.basis, "estimator": r.estimator, "gap_pixels": img.gap_pixels}));
+                if basis == Basis::Lehtinen {
+                    debug_views(&mut ctx, &mut w, &mut solved, &cam, &opts, ex, &mut images)?;
+                }
+            }
+            runs.push(r);
+        }
+    }
+    // Convergence study (paper section VIII-B's "further tests": the bases' limit as n grows).
+    let n_paper = runs.first().map_or(0, |r| r.n_centroids).max(1) as f64;
+    for &sep in &o.separations {
+        if sep == o.separation {
+            continue;
+        }
+        // Dart throwing fills the surface at a fixed density: n scales as 1 / separation^2.
+        let n_est = n_paper * (o.separation as f64 / sep as f64).powi(2);
+        for basis in BASES {
+            for &e in &o.convergence_estimators {
+                let cap = match (basis, e) {
+                    (_, Estimator::PairwiseIntegral | Estimator::PairwiseRadius) => {
+                        Some((o.pairwise_max_n, "pairwise: n^2 rays and matrix entries"))
+                    }
+                    (Basis::Shepard, Estimator::Gather) => Some((
+                        o.shepard_gather_max_n,
+                        "phi_S gather: every ray stores all n elements (n^2 M entries)",
+                    )),
+                    _ => None,
+                };
+                if let Some((cap, why)) = cap
+                    && n_est > cap as f64
+                {
+                    skipped.push(Skipped {
+                        basis: basis_name(basis),
+                        estimator: e.name(),
+                        separation: sep,
+                        reason: format!("n about {n_est:.0} > {cap} ({why})"),
+                    });
+                    continue;
+                }
+                let (r, _solved) = ctx.run(basis, e, sep)?;
+                run_csv(
+                    &mut w,
+                    &format!("{}_{}_sep{sep}", r.basis, r.estimator),
+                    &r,
+                    &refc,
+                    &o.grid,
+                )?;
+                runs.push(r);
+            }
+        }
+    }
+    let mut conv = String::from(
+        "basis,estimator,separation,n,rmse_sphere,rmse_disk,max_err_sphere,max_err_disk,rel_rmse_sphere,rel_rmse_disk,rel_max_err_sphere,rel_max_err_disk,rel_rmse_disk_off_edge,meridian_rel_rmse_sphere,meridian_rel_rmse_disk,iterations,solve_ms\n",
+    );
+    for r in &runs {
+        let (m, l) = (&r.average, &r.meridian);
+        let _ = writeln!(
+            conv,
+            "{},{},{},{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{},{:.1}",
+            r.basis,
+            r.estimator,
+            r.separation,
+            r.n_centroids,
+            m.rmse_sphere,
+            m.rmse_disk,
+            m.max_err_sphere,
+            m.max_err_disk,
+            m.rel_rmse_sphere,
+            m.rel_rmse_disk,
+            m.rel_max_err_sphere,
+            m.rel_max_err_disk,
+            m.rel_rmse_disk_off_edge,
+            l.rel_rmse_sphere,
+            l.rel_rmse_disk,
+            r.iterations,
+            r.solve_ms
+        );
+    }
+    w.text("convergence.csv", &conv)?;
+    w.figure("convergence", &convergence_figure(&runs))?;
+    for b in BASES {
+        w.figure(
+            &format!("{}_convergence_curves", basis_name(b)),
+            &convergence_curves_figure(b, &runs, &refc),
+        )?;
+    }
+
+    let table = table(o, &runs, &check);
+    let conv_table = convergence_table(&runs, &skipped);
+    let probes = ctx.probes.as_ref();
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# gpurad validate\n\n`{}`\n\nadapter: {}\n",
+        o.command, gpu.info.name
+    );
+    md.push_str(&table);
+    md.push_str("\n## Convergence\n\n");
+    md.push_str(&conv_table);
+    w.text("table.md", &md)?;
+
+    let mut bases = serde_json::Map::new();
+    for b in BASES {
+        let name = basis_name(b);
+        let mut ests = serde_json::Map::new();
+        for r in runs
+            .iter()
+            .filter(|r| r.basis == name && r.separation == o.separation)
+        {
+            ests.insert(r.estimator.into(), run_json(r, true));
+        }
+        // The basis's headline numbers: the solve's default estimator at the paper's density.
+        let mut head = runs
+            .iter()
+            .find(|r| {
+                r.basis == name
+                    && r.separation == o.separation
+                    && r.estimator == Estimator::PairwiseIntegral.name()
+            })
+            .map_or(json!({}), |r| run_json(r, true));
+        if let Some(m) = head.as_object_mut() {
+            m.insert("symbol".into(), json!(basis_symbol(b)));
+            m.insert("estimators".into(), serde_json::Value::Object(ests));
+        }
+        bases.insert(name.into(), head);
+    }
+    let convergence: Vec<serde_json::Value> = runs.iter().map(|r| run_json(r, false)).collect();
+    let elapsed = t0.elapsed().as_secs_f64();
+    let json_path = w.path("validation.json");
+    let mut files: Vec<String> = w
+        .files
+        .iter()
+        .map(|p| {
+            p.file_name()
+                .map_or(String::new(), |f| f.to_string_lossy().into_owned())
+        })
+        .collect();
+    files.push("validation.json".into());
+    let doc = json!({
+        "command": o.command,
+        "adapter": gpu.info.name,
+        "quick": o.quick,
+        "scene": o.scene.display().to_string(),
+        "scene_check": check,
+        "kernel": o.kernel,
+        "separation": o.separation,
+        "neighbors": NEIGHBORS,
+        "direct": "basis",
+        "gather_rays": o.rays,
+        "seed": o.seed,
+        "tolerance": o.tolerance,
+        "reference": {
+            "resolution": format!("{:?}", re.resolution()),
+            "iterations": re.iterations(),
+            "residual": re.residual(),
+            "solve_ms": ref_ms,
+            "zeta_deg": refc.zeta_deg,
+            "B": refc.b,
+            "B_direct": refc.b_direct,
+            "B_indirect": refc.b_indirect,
+            "u": refc.u,
+            "D": refc.d,
+            "D_direct": refc.d_direct,
+            "D_indirect": refc.d_indirect,
+        },
+        "probes": probes.map(|p| json!({
+            "latitudes": p.grid.zeta_deg.len(),
+            "parallel_azimuths": p.grid.parallel_azimuths,
+            "radii": p.grid.u.len(),
+            "circle_azimuths": p.grid.circle_azimuths,
+            "u_max": p.grid.u.last(),
+            "max_offset_sphere": p.max_offset_sphere,
+            "max_offset_disk": p.max_offset_disk,
+            "max_normal_angle_deg": p.max_normal_angle_deg,
+            "off_mesh": p.off_mesh,
+            "retried_edge_rays": p.retried,
+        })),
+        "bases": bases,
+        "convergence": convergence,
+        "basis_spread": basis_spread(&runs, &refc),
+        "skipped": skipped,
+        "images": images,
+        "files": files,
+        "elapsed_s": elapsed,
+    });
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| out_err(&json_path, e))?;
+    w.text("validation.json", &text)?;
+    if let Some(p) = &o.json {
+        crate::output::write_atomic(p, text.as_bytes())?;
+        w.files.push(p.clone());
+    }
+    Ok(Report {
+        json: doc,
+        table: format!("{table}\nConvergence:\n\n{conv_table}"),
+        files: w.files,
+        runs,
+        skipped,
+    })
+}
+
+/// The direct image (figure 8, top) and the debug views of figures 3, 5 and 7, from the
+/// phi_L solve at the paper's density.
+fn debug_views(
+    ctx: &mut Ctx<'_>,
+    w: &mut Writer,
+    solved: &mut SolvedScene,
+    cam: &Pinhole,
+    opts: &SolveOptions,
+    exposure: f32,
+    images: &mut serde_json::Map<String, serde_json::Value>,
+) -> Result<()> {
+    let gpu = ctx.gpu;
+    let direct = render_with(
+        &ctx.solver,
+        gpu,
+        solved,
+        solved.rhs.epsilon.clone(),
+        cam,
+        opts,
+    )?;
+    w.image("direct.png", &direct, exposure)?;
+    images.insert(
+        "direct.png".into(),
+        json!({"basis": "lehtinen", "what": "epsilon in the basis (paper figure 8, top)"}),
+    );
+    let sites = probe::download_sites(gpu, &solved.sites)?;
+    let geom = ctx.check.geometry();
+    w.figure("debug_centroids", &centroids_figure(&sites, &geom))?;
+    let v = ViewCtx {
+        gpu,
+        caster: &ctx.caster,
+        cam: *cam,
+        w: opts.width,
+        h: opts.height,
+    };
+    let rgb = centroids_view(&v, solved, &sites, &direct, exposure)?;
+    w.rgb("debug_centroids_view.png", v.w, v.h, rgb)?;
+    // Figure 5: distances from a disk site in front of the sphere, normal +y.
+    let q = (Vec3::new(0.0, 0.0, 15.0), Vec3::Y);
+    let (w2, rgb) = site_distance_view(&v, solved, q, geom.sphere_radius as f32)?;
+    w.rgb("debug_site_distance.png", w2, v.h, rgb)?;
+    images.insert("debug_site_distance.png".into(), json!({"site": q.0.to_array(), "normal": q.1.to_array(), "what": "1/(1 + d/r): Euclidean (left), site distance (right)"}));
+    // Figure 7: the sphere element facing down towards the camera side lights the disk.
+    let want = Vec3::new(0.0, -0.5, 0.866);
+    let k = sites
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.position[1] > 1.0)
+        .max_by(|a, b| {
+            Vec3::from_array(a.1.normal)
+                .dot(want)
+                .total_cmp(&Vec3::from_array(b.1.normal).dot(want))
+        })
+        .map(|(k, _)| k)
+        .ok_or_else(|| Error::Gpu("no centroid on the sphere".into()))?;
+    let coef = single_bounce_coefficients(gpu, solved, &sites, k, ctx.o.kernel)?;
+    let buf = gpu.storage_init("single-bounce coefficients", &coef)?;
+    let img = render_with(&ctx.solver, gpu, solved, buf, cam, opts)?;
+    let ex = crate::output::auto_exposure(&img.radiance);
+    let mut rgb: Vec<u8> = img
+        .radiance
+        .iter()
+        .flat_map(|c| c.map(|x| srgb8(x * ex)))
+        .collect();
+    let pk = Vec3::from_array(sites[k].position);
+    if let Some(p) = project(cam, v.w, v.h, pk) {
+        mark_x(&mut rgb, v.w, v.h, p, [230, 20, 20]);
+    }
+    w.rgb("debug_single_bounce.png", v.w, v.h, rgb)?;
+    images.insert("debug_single_bounce.png".into(), json!({"element": k, "position": pk.to_array(), "what": "column k of R (pairwise, radius weights) in the basis (paper figure 7)"}));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(b: Vec<f64>, counts: Vec<u32>) -> ProbeValues {
+        let n = b.len();
+        ProbeValues {
+            b_direct: b.iter().map(|x| x * 0.5).collect(),
+            b,
+            phi_sum: vec![1.0; n],
+            counts,
+            capacity: 8,
+            channel_spread: 0.0,
+        }
+    }
+
+    #[test]
+    fn gaps_are_left_out_of_averages_not_counted_as_zero() {
+        // Two rows of three probes; row 0 has a gap at its first probe (the meridian), row 1
+        // is all gaps.
+        let pv = values(vec![9.0, 1.0, 3.0, 5.0, 5.0, 5.0], vec![0, 4, 4, 0, 0, 0]);
+        let (line, avg, gaps) = rows(&pv.b, &pv, 0, 2, 3);
+        assert!(line[0].is_nan() && line[1].is_nan());
+        assert_eq!(avg[0], 2.0);
+        assert!(avg[1].is_nan());
+        assert_eq!(gaps, vec![1, 3]);
+        // An uncovered row is reported, not scored.
+        let (rmse, max, at, un) = errors(&avg, &[2.5, 0.0], &[-10.0, 10.0], |_| true);
+        assert_eq!((rmse, max, at, un), (0.5, 0.5, -10.0, 1));
+    }
+
+    #[test]
+    fn metrics_are_relative_to_the_reference_peak_and_skip_the_shadow_band() {
+        let re = ReferenceCurves {
+            zeta_deg: vec![-90.0, 0.0, 90.0],
+            b: vec![0.5, 0.2, 0.8],
+            b_direct: vec![0.0; 3],
+            b_indirect: vec![0.0; 3],
+            u: vec![0.0, 5.0, 20.0],
+            d: vec![0.1, 0.8, 0.8],
+            d_direct: vec![0.0; 3],
+            d_indirect: vec![0.0; 3],
+        };
+        let m = metrics(&[0.5, 0.2, 0.4], &[0.1, 0.4, 0.8], &re, 5.0, 3.0);
+        assert!((m.max_err_sphere - 0.4).abs() < 1e-12);
+        assert_eq!(m.max_err_sphere_at_zeta_deg, 90.0);
+        assert!((m.rel_max_err_sphere - 0.5).abs() < 1e-12);
+        assert!((m.rmse_sphere - (0.16f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((m.max_err_disk - 0.4).abs() < 1e-12);
+        assert_eq!(m.max_err_disk_at_u, 5.0);
+        // |u - r| < 6 leaves out u = 0 and u = 5: only u = 20 is scored off the edge.
+        assert_eq!(m.rmse_disk_off_edge, 0.0);
+        assert_eq!(m.uncovered_rows, 0);
+    }
+
+    fn scene_file(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenes")
+            .join(name)
+    }
+
+    #[test]
+    fn the_scene_file_is_the_papers_sphere_and_disk() {
+        let s = scene::load(&scene_file("sphere_disk.gltf"), &LoadOptions::default()).unwrap();
+        let c = check_scene(&s).unwrap();
+        let p = SphereDisk::PAPER;
+        assert!((c.sphere_radius - p.sphere_radius).abs() < 1e-5, "{c:?}");
+        assert!((c.height - p.height).abs() < 1e-5, "{c:?}");
+        assert!((c.disk_radius - p.disk_radius).abs() < 1e-4, "{c:?}");
+        assert!(
+            (c.mu - p.mu).abs() < 1e-6 && (c.beta - p.beta).abs() < 1e-6,
+            "{c:?}"
+        );
+        // Vertices on the sphere; facets at most r (1 - cos(pi/96) cos(pi/48))-ish inside:
+        // 5 mm on a radius of 5; the disk's 128-gon rim 40 (1 - cos(pi/128)) = 12 mm inside.
+        assert!(c.sphere_vertex_error < 1e-5, "{c:?}");
+        assert!(
+            c.sphere_facet_depth > 1e-3 && c.sphere_facet_depth < 6e-3,
+            "{c:?}"
+        );
+        let rim = 40.0 * (1.0 - (std::f64::consts::PI / 128.0).cos());
+        assert!((c.disk_rim_depth - rim).abs() < 1e-4, "{c:?}");
+        let cornell =
+            scene::load(&scene_file("cornell_box.gltf"), &LoadOptions::default()).unwrap();
+        let e = check_scene(&cornell).unwrap_err().to_string();
+        assert!(e.contains("not the sphere-disk validation scene"), "{e}");
+    }
+
+    #[test]
+    fn probe_grid_follows_the_references_coordinates() {
+        let g = SphereDisk::PAPER;
+        let grid = ProbeGrid::uniform(4, 8, 4, 40.0, 6);
+        let pts = grid.analytic(&g);
+        assert_eq!(pts.len(), 5 * 8 + 5 * 6);
+        for i in 0..5 {
+            // The meridian theta = 0 lies in the half plane z = 0, x >= 0.
+            let (p, n) = pts[grid.sphere_index(i, 0)];
+            assert!(p.z.abs() < 1e-12 && p.x >= -1e-12, "{p}");
+            let zeta = grid.zeta_deg[i].to_radians();
+            assert!((n.y - zeta.sin()).abs() < 1e-12);
+            for j in 0..8 {
+                let (p, n) = pts[grid.sphere_index(i, j)];
+                let c = glam::DVec3::new(0.0, g.height, 0.0);
+                assert!(((p - c).length() - g.sphere_radius).abs() < 1e-12);
+                assert!((n - (p - c) / g.sphere_radius).length() < 1e-12);
+            }
+            let (q, n) = pts[grid.disk_index(i, 0)];
+            assert_eq!((q.y, q.z, n), (0.0, 0.0, glam::DVec3::Y));
+            assert!((q.x - grid.u[i]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn projection_inverts_the_camera_rays() {
+        let s = scene::load(&scene_file("sphere_disk.gltf"), &LoadOptions::default()).unwrap();
+        let cam = camera(&s);
+        let (w, h) = (40, 30);
+        let rays = camera_rays(&cam, w, h);
+        for (i, r) in rays.iter().enumerate().step_by(37) {
+            let p = Vec3::from_array(r.origin) + Vec3::from_array(r.dir) * 50.0;
+            let (x, y) = project(&cam, w, h, p).unwrap();
+            assert_eq!((y * w as i64 + x) as usize, i);
+        }
+        assert!(project(&cam, w, h, cam.eye - cam.forward).is_none());
+    }
+}

@@ -1,0 +1,255 @@
+//! `gpurad validate` end to end at the CI size (`--quick`): every file written, the JSON's
+//! keys, and the accuracy of Lehtinen's basis phi_L at the seed paper's density against the
+//! independent reference (paper section VIII-B). One run of the binary serves every check;
+//! bad inputs are refused with one clear line and exit 1.
+
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn gpurad() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gpurad"))
+}
+
+fn run(cmd: &mut Command) -> (i32, String, String) {
+    let out = cmd.output().expect("run gpurad");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gpurad-validate-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+struct Quick {
+    dir: PathBuf,
+    json: Value,
+    stdout: String,
+}
+
+/// The one quick run (about 30 s on lavapipe), shared by the tests of this file.
+fn quick() -> &'static Quick {
+    static RUN: OnceLock<Quick> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let dir = tmp("quick");
+        let extra = dir.with_extension("json");
+        let (code, stdout, err) = run(gpurad().args([
+            "validate",
+            "--quick",
+            "--out",
+            dir.to_str().unwrap(),
+            "--json",
+            extra.to_str().unwrap(),
+        ]));
+        assert_eq!(code, 0, "gpurad validate --quick failed:\n{err}");
+        let text = std::fs::read_to_string(&extra).expect("--json FILE written");
+        let inner = std::fs::read_to_string(dir.join("validation.json")).expect("validation.json");
+        assert_eq!(text, inner, "--json and DIR/validation.json differ");
+        let _ = std::fs::remove_file(&extra);
+        Quick {
+            json: serde_json::from_str(&text).expect("valid JSON"),
+            dir,
+            stdout,
+        }
+    })
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v.get(key)
+        .and_then(Value::as_f64)
+        .unwrap_or_else(|| panic!("no number {key} in {v}"))
+}
+
+fn array_len(v: &Value, key: &str) -> usize {
+    v.get(key)
+        .and_then(Value::as_array)
+        .unwrap_or_else(|| panic!("no array {key}"))
+        .len()
+}
+
+#[test]
+fn quick_run_writes_every_file_and_the_json_keys() {
+    let q = quick();
+    let j = &q.json;
+    // Every file the JSON lists exists and is not empty; and the ones the issue names.
+    let files = j["files"].as_array().expect("files");
+    for f in files {
+        let p = q.dir.join(f.as_str().expect("file name"));
+        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{} missing or empty", p.display());
+    }
+    let mut expected: Vec<String> = [
+        "reference_sphere.csv",
+        "reference_disk.csv",
+        "reference.png",
+        "reference.svg",
+        "convergence.csv",
+        "convergence.png",
+        "convergence.svg",
+        "table.md",
+        "validation.json",
+        "direct.png",
+        "debug_centroids.png",
+        "debug_centroids.svg",
+        "debug_centroids_view.png",
+        "debug_site_distance.png",
+        "debug_single_bounce.png",
+    ]
+    .map(String::from)
+    .to_vec();
+    for b in ["lehtinen", "gaussian", "shepard"] {
+        expected.push(format!("solution_{b}.png"));
+        for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+            for ext in ["png", "svg"] {
+                expected.push(format!("{b}_{e}.{ext}"));
+            }
+            for part in ["sphere", "disk"] {
+                expected.push(format!("{b}_{e}_{part}.csv"));
+            }
+        }
+    }
+    for f in &expected {
+        assert!(q.dir.join(f).is_file(), "{f} not written");
+        assert!(files.iter().any(|x| x == f.as_str()), "{f} not listed");
+    }
+    // PNGs are PNGs.
+    let png = std::fs::read(q.dir.join("reference.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // The reference arrays, of matching lengths.
+    let re = &j["reference"];
+    let nz = array_len(re, "zeta_deg");
+    let nu = array_len(re, "u");
+    assert!(nz > 10 && nu > 10);
+    assert_eq!(array_len(re, "B"), nz);
+    assert_eq!(array_len(re, "D"), nu);
+    // B(90 degrees) is the direct light alone: beta mu = 0.81.
+    let b = re["B"].as_array().unwrap();
+    assert!(
+        (b[nz - 1].as_f64().unwrap() - 0.81).abs() < 1e-6,
+        "{}",
+        b[nz - 1]
+    );
+    for basis in ["lehtinen", "gaussian", "shepard"] {
+        let v = &j["bases"][basis];
+        for key in [
+            "rmse_sphere",
+            "rmse_disk",
+            "max_err_sphere",
+            "max_err_disk",
+            "n_centroids",
+        ] {
+            let x = num(v, key);
+            assert!(x.is_finite() && x >= 0.0, "{basis} {key} = {x}");
+        }
+        let c = &v["curves"];
+        assert_eq!(array_len(c, "meridian_B"), nz, "{basis}");
+        assert_eq!(array_len(c, "average_B"), nz, "{basis}");
+        assert_eq!(array_len(c, "ray_D"), nu, "{basis}");
+        assert_eq!(array_len(c, "average_D"), nu, "{basis}");
+        for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+            assert!(
+                num(&v["estimators"][e], "rmse_sphere").is_finite(),
+                "{basis} {e}"
+            );
+        }
+    }
+    // The table went to stdout and table.md.
+    assert!(
+        q.stdout.contains("| phi_L | pairwise-integral |"),
+        "{}",
+        q.stdout
+    );
+    let md = std::fs::read_to_string(q.dir.join("table.md")).unwrap();
+    assert!(md.contains("| phi_S | gather |"));
+    // The convergence study has at least two densities per basis.
+    let conv = j["convergence"].as_array().unwrap();
+    for basis in ["lehtinen", "gaussian", "shepard"] {
+        let mut ns: Vec<u64> = conv
+            .iter()
+            .filter(|r| r["basis"] == basis && r["estimator"] == "pairwise-integral")
+            .map(|r| r["n_centroids"].as_u64().unwrap())
+            .collect();
+        ns.dedup();
+        assert!(ns.len() >= 2, "{basis}: {ns:?}");
+    }
+}
+
+/// phi_L at the paper's density (minimum separation 3, m = 10, --direct basis) against the
+/// reference. Measured on lavapipe (quick probe grid, seed 1): relative RMSE of the parallel
+/// averages 0.096 (pairwise-integral), 0.090 (pairwise-radius), 0.095 (gather); of the
+/// circle averages 0.134, 0.135, 0.133, almost all of it in the smeared shadow edge at
+/// u = r (away from it: 0.0002 to 0.001). The bounds are those plus a margin of about 25 %
+/// (and 10x away from the edge).
+#[test]
+fn lehtinen_basis_agrees_with_the_reference_at_the_paper_density() {
+    let v = &quick().json["bases"]["lehtinen"];
+    let n = num(v, "n_centroids");
+    assert!((300.0..=420.0).contains(&n), "n = {n}");
+    for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+        let r = &v["estimators"][e];
+        let (s, d) = (num(r, "rel_rmse_sphere"), num(r, "rel_rmse_disk"));
+        let off = num(&r["average"], "rel_rmse_disk_off_edge");
+        eprintln!("phi_L {e}: relative RMSE sphere {s:.4}, disk {d:.4}, disk off edge {off:.5}");
+        assert!(s < 0.12, "{e}: sphere relative RMSE {s}");
+        assert!(d < 0.17, "{e}: disk relative RMSE {d}");
+        assert!(
+            off < 0.01,
+            "{e}: disk relative RMSE off the shadow edge {off}"
+        );
+        assert_eq!(
+            num(r, "gaps_sphere") + num(r, "gaps_disk"),
+            0.0,
+            "{e}: coverage gaps"
+        );
+        // A partition of unity at every probe.
+        assert!((num(r, "phi_sum_min") - 1.0).abs() < 1e-4);
+        assert!((num(r, "phi_sum_max") - 1.0).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn probes_lie_on_the_tessellated_surfaces() {
+    let p = &quick().json["probes"];
+    // The sphere's facets sink at most 0.005 below the analytic sphere (96 x 48 UV sphere).
+    assert!(num(p, "max_offset_sphere") < 6e-3, "{p}");
+    assert!(num(p, "max_offset_disk") < 1e-5, "{p}");
+    assert_eq!(num(p, "off_mesh"), 0.0, "{p}");
+    let c = &quick().json["scene_check"];
+    assert!((num(c, "sphere_radius") - 5.0).abs() < 1e-5);
+    assert!((num(c, "height") - 20.0).abs() < 1e-5);
+    assert!((num(c, "disk_radius") - 40.0).abs() < 1e-4);
+}
+
+#[test]
+fn a_scene_that_is_not_the_sphere_disk_is_refused() {
+    let dir = tmp("wrong-scene");
+    let cornell = format!("{}/scenes/cornell_box.gltf", env!("CARGO_MANIFEST_DIR"));
+    let (code, _, err) = run(gpurad().args([
+        "validate",
+        "--quick",
+        "--scene",
+        &cornell,
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("not the sphere-disk validation scene"),
+        "{err}"
+    );
+    assert!(!dir.join("validation.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let (code, _, err) = run(gpurad().args(["validate", "--kernel", "bogus"]));
+    assert_ne!(code, 0);
+    assert!(err.contains("--kernel"), "{err}");
+    let (code, _, err) =
+        run(gpurad().args(["validate", "--quick", "--out", "/proc/no-such-dir/x"]));
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("/proc/no-such-dir/x"), "{err}");
+}
