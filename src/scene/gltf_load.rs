@@ -1861,7 +1861,7 @@ impl Loader<'_> {
     ) -> Result<(), String> {
         // No reserve from `stats.triangles_drawn`: that count comes from the accessors'
         // declared counts, before any data is checked, so a file declaring 33 million
-        // triangles it does not contain had 5.4 GiB reserved before its first accessor was
+        // triangles it does not contain had 5.3 GiB reserved before its first accessor was
         // refused (found by tests/mutation.rs). The vectors grow with what is really kept.
         let mut cache: HashMap<(usize, usize), LocalPrim> = HashMap::new();
         for d in draws {
