@@ -11,6 +11,7 @@
 #include "shared/rng.wgsl"
 #include "shared/material.wgsl"
 #include "shared/site.wgsl"
+#include "shared/cdf.wgsl"
 
 // Keep in sync with src/solve/centroids.rs `CentroidParams`.
 struct CentroidParams {
@@ -62,17 +63,7 @@ fn sample_main(
     let total = cdf[params.num_tris - 1u];
     let u = rand01(params.seed, i, 0u) * total;
     // The first triangle whose cumulative area exceeds u.
-    var lo = 0u;
-    var hi = params.num_tris - 1u;
-    while lo < hi {
-        let mid = (lo + hi) / 2u;
-        if cdf[mid] > u {
-            hi = mid;
-        } else {
-            lo = mid + 1u;
-        }
-    }
-    let t = lo;
+    let t = cdf_find(u, params.num_tris);
     let before = select(0.0, cdf[max(t, 1u) - 1u], t > 0u);
     let faces = face_count(t);
     // Which face: the half of the triangle's interval the draw fell in.

@@ -13,6 +13,7 @@
 #include "shared/rng.wgsl"
 #include "shared/site.wgsl"
 #include "shared/material.wgsl"
+#include "shared/cdf.wgsl"
 
 // Keep in sync with src/solve/nee.rs `NeeParams`.
 struct NeeParams {
@@ -37,21 +38,6 @@ struct NeeParams {
 
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
-}
-
-// The first triangle whose cumulative power exceeds u.
-fn find_triangle(u: f32) -> u32 {
-    var lo = 0u;
-    var hi = params.num_tris - 1u;
-    while lo < hi {
-        let mid = (lo + hi) / 2u;
-        if cdf[mid] > u {
-            hi = mid;
-        } else {
-            lo = mid + 1u;
-        }
-    }
-    return lo;
 }
 
 @compute @workgroup_size(64)
@@ -81,7 +67,7 @@ fn nee_main(
     for (var k = 0u; k < count; k = k + 1u) {
         // Stratified over the S draws: sample k's choice lies in [k, k + 1) / S.
         let u0 = (f32(k) + rand01(params.seed, i, 3u * k)) / f32(count);
-        let t = find_triangle(min(u0, 0.99999994) * total);
+        let t = cdf_find(min(u0, 0.99999994) * total, params.num_tris);
         let m = materials[material_ids[t]];
         let lum = luminance(m.emissive);
         if lum <= 0.0 {

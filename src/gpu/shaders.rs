@@ -40,6 +40,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/lights.wgsl",
     "shared/basis.wgsl",
     "shared/changes.wgsl",
+    "shared/cdf.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
