@@ -25,6 +25,11 @@ pub enum Error {
     #[error("shader {name}: {message}")]
     Shader { name: String, message: String },
 
+    /// A saved transfer (`--load-transfer`) is unreadable, corrupted, or made for another
+    /// scene or other options (the message says what differs).
+    #[error("{path}: {message}")]
+    TransferFile { path: PathBuf, message: String },
+
     /// An output file could not be written.
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },
@@ -32,6 +37,11 @@ pub enum Error {
     /// A GPU readback or submission failed.
     #[error("GPU: {0}")]
     Gpu(String),
+
+    /// An option that does not fit the scene or its solve (the message names the option
+    /// and what it accepts).
+    #[error("{0}")]
+    Usage(String),
 }
 
 impl Error {

@@ -168,6 +168,25 @@ pub struct GpuMaterials {
 }
 
 impl GpuMaterials {
+    /// Write `scene`'s material factors into the material buffer, which keeps its size:
+    /// relighting changes emission strengths, not the materials, textures or triangles.
+    pub fn rewrite(&self, gpu: &Gpu, scene: &Scene) -> Result<()> {
+        let mats = gpu_materials(scene);
+        let bytes: &[u8] = bytemuck::cast_slice(&mats);
+        if mats.is_empty() || bytes.len() as u64 != self.materials.size() {
+            return Err(crate::Error::scene(
+                &scene.source,
+                format!(
+                    "relighting needs the same materials as the solve: {} here, {} solved",
+                    mats.len(),
+                    self.materials.size() / std::mem::size_of::<GpuMaterial>() as u64
+                ),
+            ));
+        }
+        gpu.queue.write_buffer(&self.materials, 0, bytes);
+        Ok(())
+    }
+
     pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuMaterials> {
         let (table, texels) = gpu_textures(scene);
         let mut mats = gpu_materials(scene);

@@ -1,6 +1,7 @@
 //! gpurad: meshless finite-element radiosity (Lehtinen 2008, validated in the seed paper)
 //! with the whole solve in WGSL compute shaders on wgpu. See ARCHITECTURE.md.
 
+pub mod bake;
 pub mod bench;
 pub mod bvh;
 pub mod error;
@@ -12,5 +13,6 @@ pub mod solve;
 pub mod synth;
 pub mod trace;
 pub mod validate;
+pub mod views;
 
 pub use error::{Error, Result};

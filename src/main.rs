@@ -36,6 +36,50 @@ struct RenderArgs {
     out: Option<PathBuf>,
     #[command(flatten)]
     load: LoadArgs,
+    #[command(flatten)]
+    solve: SolveArgs,
+    /// Image width in pixels.
+    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    width: u32,
+    /// Image height in pixels (default: from the camera's aspect ratio, else 3:4 of the width).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=8192))]
+    height: Option<u32>,
+    /// Direct light: per pixel (sharp shadows of punctual lights, full texture detail,
+    /// indirect light from the basis) or, as the seed paper, everything from the basis.
+    #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
+    direct: DirectArg,
+    /// Pixel mode: shadow rays per pixel sample to the emissive surfaces (next-event
+    /// estimation of their direct light); 0 takes it from the basis instead.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
+    nee: u32,
+    /// Jittered samples per pixel.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    spp: u32,
+    /// Camera of the scene to render (default: the first; a scene without one gets an
+    /// automatic camera that frames its bounds).
+    /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
+    /// before its extension.
+    #[arg(long, value_name = "N|all", value_parser = parse_camera)]
+    camera: Option<CameraArg>,
+    /// Exposure multiplier for PNG output (default: automatic, log-average luminance to 0.18).
+    #[arg(long, value_parser = parse_exposure)]
+    exposure: Option<f32>,
+    /// Write per-stage times and counts as JSON.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+    /// A debug view instead of the image (the seed paper's figures 3, 5, 7; README.md):
+    /// `centroids` (the render with a dot at each centroid the camera sees; also
+    /// <stem>_centroids.csv; PNG only), `site-distance [K]` (the site distance from site K,
+    /// default the site nearest the surface at the image centre; the Euclidean distance in
+    /// <stem>_euclidean.<ext>), `element K` (the single bounce R e_K from element K alone,
+    /// in the basis).
+    #[arg(long, value_names = ["VIEW", "K"], num_args = 1..=2)]
+    view: Option<Vec<String>>,
+}
+
+/// The solve's options, shared by the render and `gpurad bake`.
+#[derive(Args)]
+struct SolveArgs {
     /// Number of centroids (basis elements), sampled area-uniformly. The pairwise transfer
     /// estimator stores n^2 entries and casts n^2 visibility rays; the gather estimator
     /// stores about --rays x 15 entries per element, in chunks within the binding limit.
@@ -75,35 +119,76 @@ struct RenderArgs {
     /// Seed of the centroid sampling and pixel jitter.
     #[arg(long, default_value_t = 1)]
     seed: u32,
-    /// Image width in pixels.
-    #[arg(long, default_value_t = 800, value_parser = clap::value_parser!(u32).range(1..=8192))]
-    width: u32,
-    /// Image height in pixels (default: from the camera's aspect ratio, else 3:4 of the width).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=8192))]
-    height: Option<u32>,
-    /// Direct light: per pixel (sharp shadows of punctual lights, full texture detail,
-    /// indirect light from the basis) or, as the seed paper, everything from the basis.
-    #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
-    direct: DirectArg,
-    /// Pixel mode: shadow rays per pixel sample to the emissive surfaces (next-event
-    /// estimation of their direct light); 0 takes it from the basis instead.
-    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
-    nee: u32,
-    /// Jittered samples per pixel.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
-    spp: u32,
-    /// Camera of the scene to render (default: the first; a scene without one gets an
-    /// automatic camera that frames its bounds).
-    /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
-    /// before its extension.
-    #[arg(long, value_name = "N|all", value_parser = parse_camera)]
-    camera: Option<CameraArg>,
-    /// Exposure multiplier for PNG output (default: automatic, log-average luminance to 0.18).
-    #[arg(long, value_parser = parse_exposure)]
-    exposure: Option<f32>,
-    /// Write per-stage times and counts as JSON.
+    /// Write the elements and the transfer matrix R to FILE after the solve, for
+    /// --load-transfer (R depends on the geometry, albedo and these options, not on the
+    /// lights or emission).
     #[arg(long, value_name = "FILE")]
-    stats: Option<PathBuf>,
+    save_transfer: Option<PathBuf>,
+    /// Reuse a transfer saved by --save-transfer for this scene: only the emission vector,
+    /// the iteration and the render run. The scene's geometry and albedo must match the
+    /// file's (its lights and emission strengths may differ); element options not given
+    /// are the file's, and given ones must equal them.
+    #[arg(long, value_name = "FILE")]
+    load_transfer: Option<PathBuf>,
+    /// The element options given on the command line (filled after parsing).
+    #[arg(skip)]
+    given: Vec<String>,
+}
+
+/// The options R depends on, by clap id: with --load-transfer the file supplies those not
+/// given.
+const ELEMENT_FLAGS: [&str; 8] = [
+    "centroids",
+    "min_separation",
+    "seed",
+    "neighbors",
+    "basis",
+    "transfer",
+    "weights",
+    "rays",
+];
+
+impl SolveArgs {
+    /// The solve's options. The image fields (width, height, spp, direct, nee) are
+    /// placeholders: the render sets them (`SolveOptions { width, .., ..args.options() }`);
+    /// the solve itself does not read them.
+    fn options(&self) -> gpurad::solve::pipeline::SolveOptions {
+        use gpurad::solve::integrals::PairwiseWeights;
+        use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind};
+        SolveOptions {
+            sampling: match self.min_separation {
+                Some(d) => Sampling::MinSeparation(d),
+                None => Sampling::Count(self.centroids),
+            },
+            transfer: self.transfer.map(|t| match t {
+                TransferArg::Pairwise => TransferKind::Pairwise,
+                TransferArg::Gather => TransferKind::Gather,
+            }),
+            rays: self.rays,
+            neighbors: self.neighbors,
+            basis: match self.basis {
+                BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
+                BasisArg::Gaussian => gpurad::solve::bases::Basis::Gaussian,
+                BasisArg::Shepard => gpurad::solve::bases::Basis::Shepard,
+            },
+            weights: match self.weights {
+                WeightsArg::Integral => PairwiseWeights::Integral,
+                WeightsArg::Radius => PairwiseWeights::Radius,
+            },
+            kernel: match self.kernel {
+                KernelArg::Physical => gpurad::solve::jacobi::TransportKernel::Physical,
+                KernelArg::Paper => gpurad::solve::jacobi::TransportKernel::Paper,
+            },
+            tolerance: self.tolerance,
+            max_iterations: self.max_iterations,
+            seed: self.seed,
+            width: 1,
+            height: 1,
+            spp: 1,
+            direct: gpurad::solve::render::DirectMode::Basis,
+            nee: 0,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -238,6 +323,158 @@ enum Command {
     /// scenes/sphere_disk.gltf against the independent reference solution, with a
     /// convergence study; writes CSV, plots, images, a table and JSON (see VALIDATION.md).
     Validate(ValidateArgs),
+    /// Solve the scene and bake the radiosity into per-vertex colour: a GLB (binary glTF)
+    /// in world space with COLOR_0 (the display colour, shown by an unlit material) and
+    /// _RADIANCE (linear radiance B/pi); see README.md, "Bake".
+    Bake(BakeArgs),
+    /// Solve once, then render frames under changing light: a sun sweeping an arc
+    /// (--sun-from, --sun-to) and emission or light strengths scaled over time (--dim).
+    /// Frames reuse the transfer R and the camera's primary hits; only the emission vector,
+    /// the iteration (from the last frame's solution) and the render run per frame.
+    /// --out is a pattern with %d or %04d for the frame number (frames/frame_%04d.png).
+    Animate(AnimateArgs),
+}
+
+#[derive(Args)]
+struct AnimateArgs {
+    #[command(flatten)]
+    render: RenderArgs,
+    /// Number of frames; frame k is at time t = k / (frames - 1) of the changes.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    frames: u32,
+    /// The sun at the first frame, azimuth and elevation in degrees: azimuth from +Z
+    /// towards +X about the +Y (up) axis, elevation above the XZ plane. The scene's first
+    /// directional light is swept, or a sun of --sun-intensity is added.
+    #[arg(long, value_name = "AZ,EL", value_parser = parse_az_el, requires = "sun_to")]
+    sun_from: Option<(f32, f32)>,
+    /// The sun at the last frame (azimuth and elevation are interpolated linearly).
+    #[arg(long, value_name = "AZ,EL", value_parser = parse_az_el, requires = "sun_from")]
+    sun_to: Option<(f32, f32)>,
+    /// Illuminance of the added sun in lux (glTF's directional-light unit), where the
+    /// scene has no directional light.
+    #[arg(long, value_name = "LUX", default_value_t = 10.0, value_parser = parse_strength)]
+    sun_intensity: f32,
+    /// Scale the emission of the material, or the intensity of the light, called NAME
+    /// from FROM at the first frame to TO at the last (linearly); repeatable.
+    #[arg(long, value_name = "NAME:FROM:TO", value_parser = parse_dim)]
+    dim: Vec<Dim>,
+}
+
+#[derive(Clone, Debug)]
+struct Dim {
+    name: String,
+    from: f32,
+    to: f32,
+}
+
+fn parse_strength(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 && v <= 1e9 => Ok(v),
+        _ => Err(format!("{s}: must be a number from 0 to 1e9")),
+    }
+}
+
+fn parse_az_el(s: &str) -> Result<(f32, f32), String> {
+    let bad =
+        || format!("{s}: must be AZ,EL in degrees (azimuth any finite angle, elevation -90 to 90)");
+    let (a, e) = s.split_once(',').ok_or_else(bad)?;
+    let az: f32 = a.trim().parse().map_err(|_| bad())?;
+    let el: f32 = e.trim().parse().map_err(|_| bad())?;
+    if !az.is_finite() || !(-90.0..=90.0).contains(&el) {
+        return Err(bad());
+    }
+    Ok((az, el))
+}
+
+fn parse_dim(s: &str) -> Result<Dim, String> {
+    let bad = || format!("{s}: must be NAME:FROM:TO with FROM and TO from 0 to 1e6");
+    let mut parts = s.rsplitn(3, ':');
+    let to = parts.next().ok_or_else(bad)?;
+    let from = parts.next().ok_or_else(bad)?;
+    let name = parts.next().ok_or_else(bad)?;
+    let num = |x: &str| match x.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && (0.0..=1e6).contains(&v) => Ok(v),
+        _ => Err(bad()),
+    };
+    if name.is_empty() {
+        return Err(bad());
+    }
+    Ok(Dim {
+        name: name.to_string(),
+        from: num(from)?,
+        to: num(to)?,
+    })
+}
+
+#[derive(Args)]
+struct BakeArgs {
+    /// glTF 2.0 scene (.gltf or .glb) to solve and bake.
+    #[arg(value_name = "SCENE")]
+    path: PathBuf,
+    /// The baked file (.glb).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    #[command(flatten)]
+    load: LoadArgs,
+    #[command(flatten)]
+    solve: SolveArgs,
+    /// Vertices of the baked file at most (double-sided faces count twice); subdivision
+    /// stops there, with a warning.
+    #[arg(long, value_name = "N", default_value_t = 2_000_000,
+          value_parser = clap::value_parser!(u64).range(3..=100_000_000))]
+    max_vertices: u64,
+    /// Subdivide triangles until no edge is longer than this many local element radii.
+    #[arg(long, value_name = "R", default_value_t = 0.5, value_parser = parse_separation)]
+    max_edge: f32,
+    /// Direct light: at each vertex (emission and punctual lights' shadows there, indirect
+    /// light from the basis) or, as the seed paper, everything from the basis.
+    #[arg(long, value_enum, default_value_t = BakeDirectArg::Vertex)]
+    direct: BakeDirectArg,
+    /// Exposure of COLOR_0 (default: automatic, log-average luminance to 0.18).
+    #[arg(long, value_parser = parse_exposure)]
+    exposure: Option<f32>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BakeDirectArg {
+    Vertex,
+    Basis,
+}
+
+fn bake(g: &Global, a: &BakeArgs) -> Result<()> {
+    use gpurad::bake::{BakeDirect, BakeOptions};
+    gpurad::bake::check_output(&a.path, &a.out)?;
+    let scene = scene::load(&a.path, &a.load.options())?;
+    let o = BakeOptions {
+        max_vertices: a.max_vertices,
+        max_edge: a.max_edge,
+        exposure: a.exposure,
+        direct: match a.direct {
+            BakeDirectArg::Vertex => BakeDirect::Vertex,
+            BakeDirectArg::Basis => BakeDirect::Basis,
+        },
+    };
+    gpurad::bake::check_scene(&scene, &o)?;
+    let gpu = open_gpu(g)?;
+    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let (solved, _) = solve_or_load(&gpu, &solver, &scene, &a.solve, a.solve.options(), &|_| {})?;
+    let baked = gpurad::bake::bake_solved(&gpu, &scene, &solved, &o, &|_| {})?;
+    gpurad::output::write_atomic(&a.out, &baked.glb)?;
+    let r = &baked.report;
+    if !g.quiet {
+        eprintln!(
+            "gpurad: {}: {} vertices, {} triangles, {} primitives ({} subdivision levels), \
+             {} centroids, exposure {:.3}",
+            a.out.display(),
+            r.vertices,
+            r.triangles,
+            r.primitives,
+            r.subdivision.levels,
+            r.solve.centroids,
+            r.exposure
+        );
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -341,7 +578,33 @@ fn main() {
         // SAFETY: first statement of main, before any thread exists.
         unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
     }
-    let cli = Cli::parse();
+    let matches = <Cli as clap::CommandFactory>::command().get_matches();
+    let mut cli = match <Cli as clap::FromArgMatches>::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    // Which element options were given on the command line (a loaded transfer supplies
+    // the others).
+    let given = |m: &clap::ArgMatches| -> Vec<String> {
+        ELEMENT_FLAGS
+            .iter()
+            .filter(|id| {
+                m.try_get_raw(id).is_ok_and(|v| v.is_some())
+                    && m.value_source(id) == Some(clap::parser::ValueSource::CommandLine)
+            })
+            .map(|id| id.to_string())
+            .collect()
+    };
+    cli.render.solve.given = given(&matches);
+    if let (Some(Command::Animate(a)), Some(("animate", sub))) =
+        (&mut cli.command, matches.subcommand())
+    {
+        a.render.solve.given = given(sub);
+    }
+    if let (Some(Command::Bake(a)), Some(("bake", sub))) = (&mut cli.command, matches.subcommand())
+    {
+        a.solve.given = given(sub);
+    }
     let level = if cli.global.quiet {
         log::LevelFilter::Error
     } else {
@@ -427,6 +690,8 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Validate(a) => validate(&cli.global, &a)?,
+        Command::Bake(a) => bake(&cli.global, &a)?,
+        Command::Animate(a) => animate(&cli.global, &a)?,
         Command::Info { path, load, json } => {
             let scene = scene::load(&path, &load.options())?;
             let info = SceneInfo::from_scene(&scene);
@@ -565,13 +830,9 @@ fn validate(g: &Global, a: &ValidateArgs) -> Result<()> {
     Ok(())
 }
 
-fn render(g: &Global, a: &RenderArgs) -> Result<()> {
-    use gpurad::solve::bases::Basis;
-    use gpurad::solve::jacobi::TransportKernel;
-    use gpurad::solve::pipeline::{STAGES, SolveOptions};
-    let (Some(path), Some(out)) = (&a.path, &a.out) else {
-        bail!("give a scene and --out FILE (see gpurad --help)");
-    };
+/// Check an image output path before any work: .png or .exr (returns true for EXR), an
+/// existing folder, not the input scene.
+fn check_image_out(path: &std::path::Path, out: &std::path::Path) -> Result<bool> {
     let ext = out
         .extension()
         .and_then(|e| e.to_str())
@@ -601,7 +862,19 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             out.display()
         );
     }
-    let scene = scene::load(path, &a.load.options())?;
+    Ok(exr)
+}
+
+/// The views to render: (camera, image height, output file). `--camera N`, `--camera all`
+/// (a file per camera, `_cam<N>` before the extension), else the first camera or an
+/// automatic one framing the scene.
+fn camera_views(
+    a: &RenderArgs,
+    scene: &gpurad::scene::Scene,
+    path: &std::path::Path,
+    out: &std::path::Path,
+    exr: bool,
+) -> Result<Vec<(gpurad::trace::Pinhole, u32, PathBuf)>> {
     // The views: (camera, height, output file).
     let aspect_of = |c: &gpurad::scene::Camera| -> f32 {
         match c.projection {
@@ -631,7 +904,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             views.push((
                 gpurad::trace::Pinhole::from_camera(c),
                 height_for(aspect_of(c)),
-                out.clone(),
+                out.to_path_buf(),
             ));
         }
         Some(CameraArg::All) if scene.cameras.len() > 1 => {
@@ -653,7 +926,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             Some(c) => views.push((
                 gpurad::trace::Pinhole::from_camera(c),
                 height_for(aspect_of(c)),
-                out.clone(),
+                out.to_path_buf(),
             )),
             None => {
                 log::warn!(
@@ -664,43 +937,37 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
                 views.push((
                     gpurad::trace::Pinhole::framing(lo, hi, 0.8),
                     height_for(4.0 / 3.0),
-                    out.clone(),
+                    out.to_path_buf(),
                 ));
             }
         },
     }
+    Ok(views)
+}
+
+fn render(g: &Global, a: &RenderArgs) -> Result<()> {
+    use gpurad::solve::pipeline::{STAGES, SolveOptions};
+    let (Some(path), Some(out)) = (&a.path, &a.out) else {
+        bail!("give a scene and --out FILE (see gpurad --help)");
+    };
+    let exr = check_image_out(path, out)?;
+    let scene = scene::load(path, &a.load.options())?;
+    let views = camera_views(a, &scene, path, out, exr)?;
     let height = views[0].1;
+    let debug_view = match &a.view {
+        Some(words) => Some(gpurad::views::View::parse(words)?),
+        None => None,
+    };
+    if let Some(v) = debug_view {
+        // A loaded transfer brings its own centroid count: K is checked after the solve.
+        let sampling = match a.solve.load_transfer {
+            None => a.solve.options().sampling,
+            Some(_) => gpurad::solve::pipeline::Sampling::MinSeparation(1.0),
+        };
+        v.check(out, sampling)?;
+    }
     let gpu = open_gpu(g)?;
-    use gpurad::solve::integrals::PairwiseWeights;
-    use gpurad::solve::pipeline::{Sampling, TransferKind};
-    let transfer = a.transfer.map(|t| match t {
-        TransferArg::Pairwise => TransferKind::Pairwise,
-        TransferArg::Gather => TransferKind::Gather,
-    });
     let opts = SolveOptions {
-        sampling: match a.min_separation {
-            Some(d) => Sampling::MinSeparation(d),
-            None => Sampling::Count(a.centroids),
-        },
-        transfer,
-        rays: a.rays,
-        neighbors: a.neighbors,
-        basis: match a.basis {
-            BasisArg::Lehtinen => Basis::Lehtinen,
-            BasisArg::Gaussian => Basis::Gaussian,
-            BasisArg::Shepard => Basis::Shepard,
-        },
-        weights: match a.weights {
-            WeightsArg::Integral => PairwiseWeights::Integral,
-            WeightsArg::Radius => PairwiseWeights::Radius,
-        },
-        kernel: match a.kernel {
-            KernelArg::Physical => TransportKernel::Physical,
-            KernelArg::Paper => TransportKernel::Paper,
-        },
-        tolerance: a.tolerance,
-        max_iterations: a.max_iterations,
-        seed: a.seed,
         width: a.width,
         height,
         spp: a.spp,
@@ -709,6 +976,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             DirectArg::Basis => gpurad::solve::render::DirectMode::Basis,
         },
         nee: a.nee,
+        ..a.solve.options()
     };
     // One bar over the solve's stages, on a terminal only (and not with --quiet).
     use std::io::IsTerminal;
@@ -735,8 +1003,8 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         }
     };
     let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
-    let result = solver.solve(&gpu, &scene, &opts, &progress);
-    let solved = match result {
+    let result = solve_or_load(&gpu, &solver, &scene, &a.solve, opts, &progress);
+    let (solved, opts) = match result {
         Ok(s) => s,
         Err(e) => {
             if let Some(b) = &bar {
@@ -745,6 +1013,41 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             return Err(e.into());
         }
     };
+    if let Some(view) = debug_view {
+        let mut solved = solved;
+        let debug = gpurad::views::Views::new(&gpu)?;
+        for (cam, height, file) in &views {
+            let view_opts = SolveOptions {
+                height: *height,
+                ..opts.clone()
+            };
+            let written = debug.write(
+                &gpu,
+                &solver,
+                &mut solved,
+                view,
+                cam,
+                &view_opts,
+                file,
+                a.exposure,
+            );
+            if let Some(b) = bar.as_ref().filter(|_| written.is_err()) {
+                b.finish_and_clear();
+            }
+            let report = written?;
+            if !g.quiet {
+                eprintln!("gpurad: {}", report.summary);
+            }
+        }
+        if let Some(b) = &bar {
+            b.finish_and_clear();
+        }
+        if let Some(p) = &a.stats {
+            let text = serde_json::to_string_pretty(&solved.stats)?;
+            gpurad::output::write_atomic(p, text.as_bytes())?;
+        }
+        return Ok(());
+    }
     let mut last_stats = None;
     for (k, (cam, height, file)) in views.iter().enumerate() {
         let view_opts = SolveOptions {
@@ -805,6 +1108,396 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         gpurad::output::write_atomic(p, serde_json::to_string_pretty(&stats)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// `pattern` with its frame-number field (`%d`, or `%0Nd` zero-padded to N digits)
+/// replaced by `frame`; None when it has no such field or more than one.
+fn frame_path(pattern: &std::path::Path, frame: u32) -> Option<PathBuf> {
+    let text = pattern.to_str()?;
+    let at = text.find('%')?;
+    let rest = &text[at + 1..];
+    let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+    if !rest[digits.len()..].starts_with('d') || rest[digits.len() + 1..].contains('%') {
+        return None;
+    }
+    let width: usize = if digits.is_empty() {
+        0
+    } else if digits.starts_with('0') && digits.len() > 1 && digits.len() <= 2 {
+        digits[1..].parse().ok()?
+    } else {
+        return None;
+    };
+    Some(PathBuf::from(format!(
+        "{}{frame:0width$}{}",
+        &text[..at],
+        &rest[digits.len() + 1..]
+    )))
+}
+
+fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
+    use gpurad::scene::{Light, LightKind};
+    use gpurad::solve::pipeline::SolveOptions;
+    let r = &a.render;
+    let (Some(path), Some(pattern)) = (&r.path, &r.out) else {
+        bail!("give a scene and --out PATTERN (see gpurad animate --help)");
+    };
+    let Some(first) = frame_path(pattern, 0) else {
+        bail!(
+            "--out {}: must hold one frame number field, %d or %0Nd (frames/frame_%04d.png)",
+            pattern.display()
+        );
+    };
+    let exr = check_image_out(path, &first)?;
+    if matches!(r.camera, Some(CameraArg::All)) {
+        bail!("--camera all: animate renders one camera; give --camera N");
+    }
+    if r.view.is_some() {
+        bail!("--view: debug views are for single renders, not animate");
+    }
+    let mut scene = scene::load(path, &r.load.options())?;
+    // The lights of frame t: a sun on its arc, emission and intensities scaled.
+    let sun = match (a.sun_from, a.sun_to) {
+        (Some(from), Some(to)) => {
+            let k = match scene
+                .lights
+                .iter()
+                .position(|l| l.kind == LightKind::Directional)
+            {
+                Some(k) => k,
+                None => {
+                    log::info!(
+                        "{} has no directional light: adding a sun of {} lux",
+                        path.display(),
+                        a.sun_intensity
+                    );
+                    scene.lights.push(Light {
+                        name: "sun".into(),
+                        kind: LightKind::Directional,
+                        color: glam::Vec3::ONE,
+                        intensity: a.sun_intensity,
+                        range: None,
+                        position: glam::Vec3::ZERO,
+                        direction: glam::Vec3::NEG_Y,
+                    });
+                    scene.lights.len() - 1
+                }
+            };
+            Some((k, from, to))
+        }
+        _ => None,
+    };
+    let mut dims = Vec::new();
+    for d in &a.dim {
+        let mats: Vec<usize> = (0..scene.materials.len())
+            .filter(|&i| scene.materials[i].name == d.name)
+            .collect();
+        let lights: Vec<usize> = (0..scene.lights.len())
+            .filter(|&i| scene.lights[i].name == d.name)
+            .collect();
+        if mats.is_empty() && lights.is_empty() {
+            let names: Vec<&str> = scene
+                .materials
+                .iter()
+                .map(|m| m.name.as_str())
+                .chain(scene.lights.iter().map(|l| l.name.as_str()))
+                .collect();
+            bail!(
+                "--dim {}: {} has no material or light of that name (it has: {})",
+                d.name,
+                path.display(),
+                names.join(", ")
+            );
+        }
+        if mats
+            .iter()
+            .all(|&i| scene.materials[i].emissive == glam::Vec3::ZERO)
+            && lights.is_empty()
+        {
+            log::warn!(
+                "--dim {}: the material emits nothing, so dimming it changes nothing",
+                d.name
+            );
+        }
+        dims.push((d, mats, lights));
+    }
+    let base_emission: Vec<glam::Vec3> = scene.materials.iter().map(|m| m.emissive).collect();
+    let base_intensity: Vec<f32> = scene.lights.iter().map(|l| l.intensity).collect();
+    let frames = a.frames;
+    let light_at = |scene: &mut gpurad::scene::Scene, frame: u32| {
+        let t = if frames > 1 {
+            frame as f32 / (frames - 1) as f32
+        } else {
+            0.0
+        };
+        for (i, m) in scene.materials.iter_mut().enumerate() {
+            m.emissive = base_emission[i];
+        }
+        for (i, l) in scene.lights.iter_mut().enumerate() {
+            l.intensity = base_intensity[i];
+        }
+        for (d, mats, lights) in &dims {
+            let f = d.from + (d.to - d.from) * t;
+            for &i in mats {
+                scene.materials[i].emissive = base_emission[i] * f;
+            }
+            for &i in lights {
+                scene.lights[i].intensity = base_intensity[i] * f;
+            }
+        }
+        if let Some((k, from, to)) = sun {
+            let az = (from.0 + (to.0 - from.0) * t).to_radians();
+            let el = (from.1 + (to.1 - from.1) * t).to_radians();
+            let towards_sun = glam::Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
+            scene.lights[k].direction = -towards_sun;
+        }
+    };
+    light_at(&mut scene, 0);
+    let (cam, height, _) = camera_views(r, &scene, path, &first, exr)?.remove(0);
+    let gpu = open_gpu(g)?;
+    let opts = SolveOptions {
+        width: r.width,
+        height,
+        spp: r.spp,
+        direct: match r.direct {
+            DirectArg::Pixel => gpurad::solve::render::DirectMode::Pixel,
+            DirectArg::Basis => gpurad::solve::render::DirectMode::Basis,
+        },
+        nee: r.nee,
+        ..r.solve.options()
+    };
+    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let clock = std::time::Instant::now();
+    let (mut solved, opts) = solve_or_load(&gpu, &solver, &scene, &r.solve, opts, &|_| {})?;
+    let solve_ms = clock.elapsed().as_secs_f64() * 1e3;
+    // The camera's primary hits, once, where they fit a quarter of the largest buffer.
+    let budget = gpu.limits.max_buffer_size / 4;
+    let primary = solver.primary(&gpu, &solved, &cam, &opts, budget)?;
+    if primary.is_none() {
+        log::info!(
+            "the primary hits of {}x{} x {} spp exceed {} MiB: traced per frame",
+            opts.width,
+            opts.height,
+            opts.spp,
+            budget >> 20
+        );
+    }
+    use std::io::IsTerminal;
+    let bar = if !g.quiet && std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(frames as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed:>4} [{bar:30}] frame {pos}/{len} {msg}",
+            )
+            .map_err(|e| anyhow::anyhow!("progress bar: {e}"))?
+            .progress_chars("=> "),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    #[derive(serde::Serialize)]
+    struct Frame {
+        frame: u32,
+        file: PathBuf,
+        relight_ms: f64,
+        render_ms: f64,
+        iterations: u32,
+        relative_change: f32,
+    }
+    let mut records = Vec::new();
+    let mut exposure = r.exposure;
+    let result = (|| -> Result<()> {
+        for frame in 0..frames {
+            let t0 = std::time::Instant::now();
+            let mut iterations = solved.stats.iterations;
+            let mut change = solved.stats.relative_change;
+            if frame > 0 {
+                light_at(&mut scene, frame);
+                let st = solver.relight(&gpu, &mut solved, &scene, &opts)?;
+                (iterations, change) = (st.iterations, st.relative_change);
+            }
+            let relight_ms = if frame > 0 {
+                t0.elapsed().as_secs_f64() * 1e3
+            } else {
+                0.0
+            };
+            let t1 = std::time::Instant::now();
+            let (image, _) =
+                solver.render_with(&gpu, &solved, &cam, &opts, primary.as_ref(), &|_| {})?;
+            let render_ms = t1.elapsed().as_secs_f64() * 1e3;
+            let file = frame_path(pattern, frame).expect("checked above");
+            if exr {
+                gpurad::output::write_exr(&file, image.width, image.height, &image.radiance)?;
+            } else {
+                // One exposure for every frame (the first frame's, unless given), so the
+                // frames show the change of light, not an exposure that follows it.
+                let e =
+                    *exposure.get_or_insert_with(|| gpurad::output::auto_exposure(&image.radiance));
+                gpurad::output::write_png(
+                    &file,
+                    image.width,
+                    image.height,
+                    &image.radiance,
+                    e,
+                    &image.gap_fraction,
+                )?;
+            }
+            log::info!(
+                "frame {frame}: relight {relight_ms:.1} ms ({iterations} iterations), render {render_ms:.1} ms"
+            );
+            records.push(Frame {
+                frame,
+                file,
+                relight_ms,
+                render_ms,
+                iterations,
+                relative_change: change,
+            });
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+        }
+        Ok(())
+    })();
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    result?;
+    let relit: Vec<&Frame> = records.iter().skip(1).collect();
+    let mean = |f: &dyn Fn(&Frame) -> f64| {
+        if relit.is_empty() {
+            0.0
+        } else {
+            relit.iter().map(|r| f(r)).sum::<f64>() / relit.len() as f64
+        }
+    };
+    let (relight_ms, render_ms) = (mean(&|r| r.relight_ms), mean(&|r| r.render_ms));
+    if !g.quiet {
+        eprintln!(
+            "gpurad: {frames} frames of {}x{}: solve {solve_ms:.0} ms once; per relit frame {:.1} ms ({relight_ms:.1} relight + {render_ms:.1} render, {:.1} fps)",
+            opts.width,
+            opts.height,
+            relight_ms + render_ms,
+            if relight_ms + render_ms > 0.0 {
+                1e3 / (relight_ms + render_ms)
+            } else {
+                0.0
+            }
+        );
+    }
+    if let Some(p) = &r.stats {
+        #[derive(serde::Serialize)]
+        struct AnimateStats<'a> {
+            solve_ms: f64,
+            solve: &'a gpurad::solve::pipeline::SolveStats,
+            primary_hits_kept: bool,
+            mean_relight_ms: f64,
+            mean_render_ms: f64,
+            frames: &'a [Frame],
+        }
+        let st = AnimateStats {
+            solve_ms,
+            solve: &solved.stats,
+            primary_hits_kept: primary.is_some(),
+            mean_relight_ms: relight_ms,
+            mean_render_ms: render_ms,
+            frames: &records,
+        };
+        gpurad::output::write_atomic(p, serde_json::to_string_pretty(&st)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Solve `scene` with `opts`, or load the transfer that `--load-transfer` names and run
+/// only the light-dependent stages; then save the transfer where `--save-transfer` asks.
+/// Returns the solved scene and the options it was solved with (a loaded file's element
+/// options replace those not given).
+fn solve_or_load(
+    gpu: &Gpu,
+    solver: &gpurad::solve::pipeline::Solver,
+    scene: &gpurad::scene::Scene,
+    args: &SolveArgs,
+    opts: gpurad::solve::pipeline::SolveOptions,
+    progress: &dyn Fn(&str),
+) -> Result<(
+    gpurad::solve::pipeline::SolvedScene,
+    gpurad::solve::pipeline::SolveOptions,
+)> {
+    use gpurad::solve::pipeline::SolveOptions;
+    use gpurad::solve::transfer_file::{self, TransferKey};
+    if let Some(file) = &args.save_transfer
+        && let (Ok(a), Ok(b)) = (
+            std::fs::canonicalize(&scene.source),
+            std::fs::canonicalize(file),
+        )
+        && a == b
+    {
+        bail!(
+            "--save-transfer {}: that is the input scene; gpurad never overwrites its input",
+            file.display()
+        );
+    }
+    let (solved, opts) = match &args.load_transfer {
+        Some(file) => {
+            let loaded = transfer_file::read(file)?;
+            loaded.check_scene(scene)?;
+            let f = loaded.key.clone();
+            let given = |id: &str| args.given.iter().any(|g| g == id);
+            // The file's options, with those given on the command line in their place.
+            let mine = TransferKey::of(&opts, opts.transfer.unwrap_or(f.transfer));
+            let asked = TransferKey {
+                sampling: if given("centroids") || given("min_separation") {
+                    mine.sampling
+                } else {
+                    f.sampling
+                },
+                seed: if given("seed") { mine.seed } else { f.seed },
+                neighbors: if given("neighbors") {
+                    mine.neighbors
+                } else {
+                    f.neighbors
+                },
+                basis: if given("basis") { mine.basis } else { f.basis },
+                transfer: mine.transfer,
+                weights: if given("weights") {
+                    mine.weights
+                } else {
+                    f.weights
+                },
+                rays: if given("rays") { mine.rays } else { f.rays },
+            };
+            loaded.check_key(&asked)?;
+            log::info!(
+                "--load-transfer {}: {} elements, {:?} transfer",
+                file.display(),
+                loaded.sites.len(),
+                f.transfer
+            );
+            let opts = SolveOptions {
+                sampling: f.sampling,
+                transfer: Some(f.transfer),
+                rays: f.rays,
+                neighbors: f.neighbors,
+                basis: f.basis,
+                weights: f.weights,
+                seed: f.seed,
+                ..opts
+            };
+            let solved = solver.solve_loaded(gpu, scene, &loaded, &opts, progress)?;
+            (solved, opts)
+        }
+        None => (solver.solve(gpu, scene, &opts, progress)?, opts),
+    };
+    if let Some(file) = &args.save_transfer {
+        let key = TransferKey::of(&opts, solved.transfer.kind());
+        let bytes = transfer_file::save(gpu, file, &solved, scene, &key)?;
+        log::info!(
+            "--save-transfer {}: {:.1} MiB",
+            file.display(),
+            bytes as f64 / 1048576.0
+        );
+    }
+    Ok((solved, opts))
 }
 
 #[allow(

@@ -86,7 +86,8 @@ pub fn chunks(gpu: &Gpu, count: u64, elem_sizes: &[u64]) -> Vec<(u64, u64)> {
     out
 }
 
-fn range(buf: &wgpu::Buffer, first: u64, len: u64, elem: u64) -> wgpu::BindingResource<'_> {
+/// Elements `first .. first + len` of `buf` (`elem` bytes each) as a binding.
+pub fn range(buf: &wgpu::Buffer, first: u64, len: u64, elem: u64) -> wgpu::BindingResource<'_> {
     wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: buf,
         offset: first * elem,
@@ -352,6 +353,69 @@ impl Pinhole {
     }
 }
 
+impl Pinhole {
+    /// The image plane of a `width` x `height` image as wgsl/ray_gen.wgsl spans it: the unit
+    /// forward axis, and the right and up axes scaled to the plane's half extents (at
+    /// distance 1 for a perspective camera, tan(yfov / 2) times the aspect; for an
+    /// orthographic one the glTF ymag, the aspect kept from it). Pixel (x, y) of the image
+    /// is at plane coordinates (2 (x + 0.5) / width - 1, 1 - 2 (y + 0.5) / height).
+    pub fn image_plane(&self, width: u32, height: u32) -> (glam::Vec3, glam::Vec3, glam::Vec3) {
+        let f = self.forward.normalize();
+        let right = f.cross(self.up).normalize();
+        let up = right.cross(f);
+        let th = (self.yfov * 0.5).tan();
+        let aspect = width as f32 / height.max(1) as f32;
+        let (sx, sy) = match self.ortho {
+            Some((_, ymag)) => (ymag * aspect, ymag),
+            None => (th * aspect, th),
+        };
+        (f, right * sx, up * sy)
+    }
+
+    /// The pixel of a `width` x `height` image that the world point `p` projects to: None
+    /// behind the camera (or its plane, orthographic) and outside the image.
+    pub fn project(&self, width: u32, height: u32, p: glam::Vec3) -> Option<(u32, u32)> {
+        let (f, r, u) = self.image_plane(width, height);
+        let v = p - self.eye;
+        let z = v.dot(f);
+        if z <= 1e-6 {
+            return None;
+        }
+        let depth = if self.ortho.is_some() { 1.0 } else { z };
+        let x = v.dot(r) / (depth * r.length_squared());
+        let y = v.dot(u) / (depth * u.length_squared());
+        let px = ((x + 1.0) * 0.5 * width as f32).floor();
+        let py = ((1.0 - y) * 0.5 * height as f32).floor();
+        (px >= 0.0 && py >= 0.0 && px < width as f32 && py < height as f32)
+            .then_some((px as u32, py as u32))
+    }
+
+    /// The primary ray that reaches the world point `p` (None behind the camera), with the
+    /// distance along it to `p`: from the eye (perspective) or from the image plane through
+    /// the eye (orthographic).
+    pub fn ray_to(&self, p: glam::Vec3) -> Option<(Ray, f32)> {
+        let f = self.forward.normalize();
+        let v = p - self.eye;
+        let z = v.dot(f);
+        if z <= 1e-6 {
+            return None;
+        }
+        let (origin, dir, dist) = match self.ortho {
+            Some(_) => (p - f * z, f, z),
+            None => (self.eye, v / v.length(), v.length()),
+        };
+        Some((
+            Ray {
+                origin: origin.to_array(),
+                tmin: 0.0,
+                dir: dir.to_array(),
+                tmax: dist * (1.0 + 1e-4) + 1e-3,
+            },
+            dist,
+        ))
+    }
+}
+
 /// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
 pub struct RayGen {
     stage: Arc<Stage>,
@@ -477,17 +541,7 @@ impl RayGen {
         cam: &Pinhole,
         sample: Option<(u32, u32, u32)>,
     ) -> Result<()> {
-        let f = cam.forward.normalize();
-        let right = f.cross(cam.up).normalize();
-        let up = right.cross(f);
-        let th = (cam.yfov * 0.5).tan();
-        let aspect = width as f32 / height.max(1) as f32;
-        // Orthographic: the image plane's half extents (glTF xmag, ymag), keeping the
-        // image's aspect from ymag.
-        let (sx, sy) = match cam.ortho {
-            Some((_, ymag)) => (ymag * aspect, ymag),
-            None => (th * aspect, th),
-        };
+        let (f, right, up) = cam.image_plane(width, height);
         let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
         // Jitter stratified over a side x side grid of the pixel (the rest of the samples
         // beyond side^2 are plain random).
@@ -508,8 +562,8 @@ impl RayGen {
             pad: [0; 3],
             eye: cam.eye.extend(0.0).to_array(),
             forward: f.extend(0.0).to_array(),
-            right: (right * sx).extend(0.0).to_array(),
-            up: (up * sy).extend(0.0).to_array(),
+            right: right.extend(0.0).to_array(),
+            up: up.extend(0.0).to_array(),
         };
         self.encode(gpu, enc, &self.camera, params, &scene.positions, rays)
     }

@@ -700,3 +700,55 @@ fn gather_rows_split_into_chunks_give_the_same_solution() {
     assert!(a.iter().any(|l| l[0] > 0.0));
     assert_eq!(a, b, "chunked gather differs");
 }
+
+#[test]
+fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
+    // A binding limit of 64 rows forces the dense matrix into bands of 64 rows: the matrix
+    // and the iteration (8 invocations a row, change entries per 8 rows) must equal the
+    // single-band result exactly.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let n = 300u32;
+    let r = run(&scene, n, Basis::Lehtinen);
+    let small = gp.with_binding_limit(64 * n as u64 * 4);
+    let gs = GpuScene::upload(&small, &scene).unwrap();
+    let weights = small.storage_init("weights", &r.host_weights).unwrap();
+    let split = PairwiseTransfer::new(&small)
+        .unwrap()
+        .build(&small, &r.bvh, &gs, &r.sites, &weights)
+        .unwrap();
+    assert_eq!(r.transfer.bands.len(), 1);
+    assert_eq!(split.bands.len(), n.div_ceil(64) as usize);
+    assert_eq!(
+        r.transfer.download(gp).unwrap(),
+        split.download(&small).unwrap()
+    );
+    let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
+    let jac = Jacobi::new(gp).unwrap();
+    let solve = |t: &gpurad::solve::transfer::DenseTransfer| {
+        let sol = jac
+            .solve(
+                gp,
+                &r.sites,
+                Transfer::Dense(t),
+                &rhs,
+                TransportKernel::Physical,
+                1e-6,
+                200,
+            )
+            .unwrap();
+        (
+            sol.iterations,
+            gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
+        )
+    };
+    let (ia, a) = solve(&r.transfer);
+    let (ib, b) = solve(&split);
+    assert_eq!(ia, ib);
+    assert!(a.iter().any(|l| l[0] > 0.0));
+    assert_eq!(a, b, "banded pairwise differs");
+}

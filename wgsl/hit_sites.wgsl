@@ -2,7 +2,8 @@
 // hit point, its normal turned towards the camera on double-sided surfaces (face = 1 when
 // that is the triangle's back), and the material evaluated there at full texture
 // resolution. A miss, or the back of a single-sided surface, gets tri = INVALID and a zero
-// normal. wgsl/emission.wgsl then gives the direct light at these sites.
+// normal. wgsl/emission.wgsl then gives the direct light at these sites. `gpurad bake`
+// (src/bake/mod.rs) passes its vertices as hits at distance 0 along a ray onto their face.
 
 #include "shared/dispatch.wgsl"
 #include "shared/ray.wgsl"

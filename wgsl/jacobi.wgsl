@@ -3,9 +3,9 @@
 //   lambda'_i = epsilon_i + k c_i rho_i sum_j G_ij lambda_j,
 // k = 1 for the physical kernel, 1/2 for the paper's (M1), c_i the row scale that turns a
 // value at centroid i into a coefficient (1 but for phi_G; epsilon comes already scaled:
-// src/solve/integrals.rs). One thread per row of the band
-// bound as `g`; each workgroup also writes the largest relative and absolute change of its
-// rows, which the host reads to decide convergence.
+// src/solve/integrals.rs). Eight invocations per row of the band bound as `g`, eight rows
+// per workgroup; each workgroup also writes the largest relative and absolute change of
+// its rows, which the host reads to decide convergence.
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"
@@ -30,6 +30,13 @@ struct JacobiParams {
 // Per workgroup of this band: (max relative change, max absolute change).
 @group(0) @binding(7) var<storage, read_write> changes: array<vec2<f32>>;
 
+// Eight invocations share a row: lane k sums columns k, k + 8, ... so the eight read
+// adjacent entries of the row (one vector load on a CPU adapter's 8-wide SIMD, one 32-byte
+// segment on a GPU) and each streams its row in order; a workgroup holds 8 rows.
+const LANES: u32 = 8u;
+const ROWS_PER_GROUP: u32 = 8u;
+var<workgroup> partial: array<vec3<f32>, 64>;
+
 @compute @workgroup_size(64)
 fn jacobi_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -37,22 +44,32 @@ fn jacobi_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let wg = linear_workgroup(wid, nwg);
-    let r = wg * 64u + lid;
-    var change = vec2<f32>(0.0);
+    let lane = lid % LANES;
+    let r = wg * ROWS_PER_GROUP + lid / LANES;
+    let n = params.count;
+    var acc = vec3<f32>(0.0);
     if r < params.rows {
-        let i = params.first_row + r;
-        let n = params.count;
-        var acc = vec3<f32>(0.0);
-        for (var j = 0u; j < n; j = j + 1u) {
-            acc = acc + g[r * n + j] * lambda_in[j].xyz;
+        let base = r * n;
+        for (var j = lane; j < n; j = j + LANES) {
+            acc = acc + g[base + j] * lambda_in[j].xyz;
         }
-        let next = epsilon[i].xyz + params.kernel_scale * row_scale[i] * sites[i].albedo * acc;
+    }
+    partial[lid] = acc;
+    workgroupBarrier();
+    var change = vec2<f32>(0.0);
+    if lane == 0u && r < params.rows {
+        var sum = vec3<f32>(0.0);
+        for (var k = 0u; k < LANES; k = k + 1u) {
+            sum = sum + partial[lid + k];
+        }
+        let i = params.first_row + r;
+        let next = epsilon[i].xyz + params.kernel_scale * row_scale[i] * sites[i].albedo * sum;
         change = channel_change(next, lambda_in[i].xyz);
         lambda_out[i] = vec4<f32>(next, 0.0);
     }
     let largest = workgroup_max_change(lid, change);
     // Bands start at multiples of 64 rows, so their workgroups index `changes` apart.
-    if lid == 0u && wg * 64u < params.rows {
-        changes[params.first_row / 64u + wg] = largest;
+    if lid == 0u && wg * ROWS_PER_GROUP < params.rows {
+        changes[params.first_row / ROWS_PER_GROUP + wg] = largest;
     }
 }

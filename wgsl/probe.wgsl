@@ -1,14 +1,14 @@
-// Radiosity at probe points from the basis (`gpurad validate`, src/validate/probe.rs): the
-// seed paper's figures 11-13 read the solution off the basis, B(p) = sum_k lambda_k phi_k(p)
-// (method.md M4: the represented function for every basis; phi_G's lumping is already in
-// lambda, src/solve/integrals.rs). The (element, phi) lists come from wgsl/basis_eval.wgsl.
-// The same fold of epsilon gives the direct component as the basis represents it (paper
-// figure 8, top). A point no element covers (count 0) is a coverage gap: its values are 0
-// and the host reports it, never averages it in.
+// Radiosity at probe points from the basis (`gpurad validate` and `gpurad bake`,
+// src/solve/probe.rs): the seed paper's figures 11-13 read the solution off the basis,
+// B(p) = sum_k lambda_k phi_k(p) (method.md M4: the represented function for every basis;
+// phi_G's lumping is already in lambda, src/solve/integrals.rs). The (element, phi) lists
+// come from wgsl/basis_eval.wgsl. The same fold of epsilon gives the direct component as
+// the basis represents it (paper figure 8, top). A point no element covers (count 0) is a
+// coverage gap: its values are 0 and the host reports it, never averages it in.
 
 #include "shared/dispatch.wgsl"
 
-// Keep in sync with src/validate/probe.rs `ProbeParams`.
+// Keep in sync with src/solve/probe.rs `ProbeParams`.
 struct ProbeParams {
     num_queries: u32,
     capacity: u32,

@@ -72,7 +72,9 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "emitter_power.wgsl",
     "nee.wgsl",
     "compact_sites.wgsl",
+    "site_emission.wgsl",
     "probe.wgsl",
+    "site_distance.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -13,7 +13,7 @@ use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 
 /// Keep the numbering in sync with wgsl/shared/basis.wgsl.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Basis {
     /// phi_L: spline of Euclidean distance times the normal factor, normalised.
     Lehtinen = 0,

@@ -149,3 +149,43 @@ impl EmissionStage {
         })
     }
 }
+
+/// The sites' emission anew from the materials (wgsl/site_emission.wgsl), after
+/// [`crate::gpu_scene::GpuMaterials::rewrite`] changed emission strengths.
+pub struct SiteEmission {
+    stage: std::sync::Arc<crate::gpu::kernel::Stage>,
+    kernel: crate::gpu::kernel::Kernel,
+}
+
+impl SiteEmission {
+    pub fn new(gpu: &Gpu) -> Result<SiteEmission> {
+        let stage = crate::gpu::kernel::Stage::new(gpu, "site_emission.wgsl")?;
+        Ok(SiteEmission {
+            kernel: stage.kernel(gpu, "site_emission_main"),
+            stage,
+        })
+    }
+
+    /// Record and submit the rewrite of every site's `emission`.
+    pub fn refresh(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+        sites: &Sites,
+    ) -> Result<()> {
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("material_ids", scene.material_ids.as_entire_binding()),
+                ("materials", mats.materials.as_entire_binding()),
+                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                ("textures", mats.textures.as_entire_binding()),
+                ("texels", mats.texels.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+            ],
+        )?;
+        self.kernel.submit(gpu, &bg, sites.count.div_ceil(64));
+        Ok(())
+    }
+}

@@ -40,7 +40,7 @@ use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 
 /// How the pairwise estimator weighs its point sources (method.md M5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum PairwiseWeights {
     /// The integral of phi_j over the surface, by Monte Carlo (the default).
     Integral,

@@ -89,6 +89,16 @@ pub struct Solution {
     pub residual: f32,
 }
 
+/// Rows per workgroup of the iteration, so also per entry of its change buffer:
+/// wgsl/jacobi.wgsl shares each dense row among 8 invocations (8 rows a workgroup),
+/// wgsl/jacobi_sparse.wgsl gives each sparse row one (64 a workgroup).
+fn rows_per_group(transfer: Transfer<'_>) -> u32 {
+    match transfer {
+        Transfer::Dense(_) => 8,
+        Transfer::Sparse(_) => 64,
+    }
+}
+
 /// Iterations between convergence checks (each check reads back one value per workgroup).
 const CHECK_EVERY: u32 = 4;
 
@@ -152,7 +162,7 @@ impl Jacobi {
                             ("changes", changes.as_entire_binding()),
                         ],
                     )?;
-                    g.push((bg, band.rows.div_ceil(64)));
+                    g.push((bg, band.rows.div_ceil(rows_per_group(transfer))));
                 }
             }
             Transfer::Sparse(t) => {
@@ -183,7 +193,7 @@ impl Jacobi {
                             ("changes", changes.as_entire_binding()),
                         ],
                     )?;
-                    g.push((bg, chunk.rows.div_ceil(64)));
+                    g.push((bg, chunk.rows.div_ceil(rows_per_group(transfer))));
                 }
             }
         }
@@ -214,7 +224,10 @@ impl Jacobi {
             row_scale: row_scale.clone(),
         };
         let y = gpu.storage("transfer applied", n as u64 * 16)?;
-        let changes = gpu.storage("apply changes", n.div_ceil(64) as u64 * 8)?;
+        let changes = gpu.storage(
+            "apply changes",
+            n.div_ceil(rows_per_group(transfer)) as u64 * 8,
+        )?;
         let groups = self.step_groups(gpu, sites, transfer, &zero, kernel, x, &y, &changes)?;
         let step = self.step_kernel(transfer);
         let mut enc = gpu
@@ -251,15 +264,51 @@ impl Jacobi {
         tolerance: f32,
         max_iterations: u32,
     ) -> Result<Solution> {
+        self.solve_from(
+            gpu,
+            sites,
+            transfer,
+            rhs,
+            kernel,
+            tolerance,
+            max_iterations,
+            None,
+        )
+    }
+
+    /// [`Jacobi::solve`] from `start` (`[f32; 4]` per element) instead of lambda = epsilon:
+    /// relighting starts from the last frame's solution, which is near the new one when the
+    /// lights move a little. The fixed point, and so the stopping rule, is the same.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the iteration's inputs, named apart"
+    )]
+    pub fn solve_from(
+        &self,
+        gpu: &Gpu,
+        sites: &Sites,
+        transfer: Transfer<'_>,
+        rhs: &Rhs,
+        kernel: TransportKernel,
+        tolerance: f32,
+        max_iterations: u32,
+        start: Option<&wgpu::Buffer>,
+    ) -> Result<Solution> {
         let n = sites.count;
-        let groups_total = n.div_ceil(64);
+        let groups_total = n.div_ceil(rows_per_group(transfer));
         let lambda = [
             gpu.storage("lambda a", n as u64 * 16)?,
             gpu.storage("lambda b", n as u64 * 16)?,
         ];
         let changes = gpu.storage("iteration changes", groups_total as u64 * 8)?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&rhs.epsilon, 0, &lambda[0], 0, n as u64 * 16);
+        enc.copy_buffer_to_buffer(
+            start.unwrap_or(&rhs.epsilon),
+            0,
+            &lambda[0],
+            0,
+            n as u64 * 16,
+        );
         gpu.queue.submit([enc.finish()]);
         // Bind groups per band and direction: [from a, from b].
         let groups = [

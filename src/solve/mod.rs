@@ -12,6 +12,8 @@ pub mod jacobi;
 pub mod nee;
 pub mod pipeline;
 pub mod poisson;
+pub mod probe;
 pub mod radii;
 pub mod render;
 pub mod transfer;
+pub mod transfer_file;

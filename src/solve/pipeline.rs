@@ -1,17 +1,20 @@
 //! The whole solve for one scene and camera, stage after stage on the GPU, with per-stage
 //! wall times and counts (`--stats`). Stages: scene BVH, centroids (M3), radii (M3),
-//! emission vector (M5), support tree (M6), transfer (M5, pairwise), Jacobi (M5), render
-//! (M7, basis mode).
+//! support tree (M6), element integrals, transfer (M5), then the light-dependent ones:
+//! emission vector (M5) and Jacobi (M5); and the render (M7). The solved scene keeps R, so
+//! [`Solver::relight`] runs only the light-dependent stages for new lights.
 
 use super::bases::{Basis, BasisEvaluator};
 use super::centroids::CentroidSampler;
-use super::emission::{EmissionStage, gpu_lights};
-use super::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
+use super::emission::{EmissionStage, SiteEmission, gpu_lights};
+use super::integrals::{
+    ElementIntegrals, Elements, Integrals, PairwiseWeights, SAMPLES_PER_ELEMENT,
+};
 use super::jacobi::{Jacobi, Transfer, TransportKernel};
 use super::poisson::PoissonSampler;
 use super::radii::RadiusFinder;
 use super::render::{DirectMode, Image, Renderer, Solved};
-use super::transfer::{GatherTransfer, PairwiseTransfer};
+use super::transfer::{DenseTransfer, GatherTransfer, PairwiseTransfer, SparseTransfer};
 use crate::bvh::{BuildOptions, BvhBuilder};
 use crate::gpu::Gpu;
 use crate::gpu_scene::{GpuMaterials, GpuScene};
@@ -22,7 +25,7 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Which estimator builds R (method.md M5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub enum TransferKind {
     /// The paper's point-source estimator: dense, n^2 visibility rays.
     Pairwise,
@@ -42,7 +45,7 @@ impl TransferKind {
 }
 
 /// How the centroids are placed (method.md M3).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub enum Sampling {
     /// This many, area-uniform.
     Count(u32),
@@ -110,6 +113,7 @@ pub struct Solver {
     poisson: PoissonSampler,
     radii: RadiusFinder,
     emission: EmissionStage,
+    site_emission: SiteEmission,
     evaluator: BasisEvaluator,
     pairwise: PairwiseTransfer,
     gather: GatherTransfer,
@@ -126,6 +130,7 @@ impl Solver {
             poisson: PoissonSampler::new(gpu)?,
             radii: RadiusFinder::new(gpu)?,
             emission: EmissionStage::new(gpu)?,
+            site_emission: SiteEmission::new(gpu)?,
             evaluator: BasisEvaluator::new(gpu)?,
             pairwise: PairwiseTransfer::new(gpu)?,
             gather: GatherTransfer::new(gpu)?,
@@ -141,10 +146,10 @@ pub const STAGES: [&str; 9] = [
     "scene BVH",
     "centroids",
     "radii",
-    "emission",
     "support tree",
     "element integrals",
     "transfer",
+    "emission",
     "jacobi",
     "render",
 ];
@@ -193,6 +198,43 @@ pub struct SolvedScene {
     /// Scenes with emissive surfaces: their power distribution and R epsilon_E (the
     /// basis's estimate of their direct light), for next-event estimation in the render.
     pub emitters: Option<(super::render::EmitterCdf, wgpu::Buffer)>,
+    /// R, kept: it depends on the geometry, the albedo and the elements, not on the lights
+    /// (seed, section VII), so [`Solver::relight`] reuses it.
+    pub transfer: StoredTransfer,
+    /// The element integrals, where the solve made them (phi_G's row scale, the pairwise
+    /// point sources).
+    pub integrals: Option<Integrals>,
+}
+
+/// The transfer matrix of either estimator, owned.
+pub enum StoredTransfer {
+    Dense(DenseTransfer),
+    Sparse(SparseTransfer),
+}
+
+impl StoredTransfer {
+    pub fn view(&self) -> Transfer<'_> {
+        match self {
+            StoredTransfer::Dense(d) => Transfer::Dense(d),
+            StoredTransfer::Sparse(s) => Transfer::Sparse(s),
+        }
+    }
+
+    pub fn kind(&self) -> TransferKind {
+        match self {
+            StoredTransfer::Dense(_) => TransferKind::Pairwise,
+            StoredTransfer::Sparse(_) => TransferKind::Gather,
+        }
+    }
+}
+
+/// What one relighting did: the iteration's outcome and the wall time of each step.
+#[derive(Debug, Clone, Serialize)]
+pub struct RelightStats {
+    pub iterations: u32,
+    pub relative_change: f32,
+    pub residual: f32,
+    pub stages: Vec<StageTime>,
 }
 
 impl Solver {
@@ -219,6 +261,52 @@ impl Solver {
         solved: &SolvedScene,
         cam: &Pinhole,
         o: &SolveOptions,
+        progress: &dyn Fn(&str),
+    ) -> Result<(Image, SolveStats)> {
+        self.render_with(gpu, solved, cam, o, None, progress)
+    }
+
+    /// The camera's primary hits of every pixel sample of the view `o` describes
+    /// (width, height, spp, seed), kept for [`Solver::render_with`]: None when they would
+    /// take more than `budget` bytes.
+    pub fn primary(
+        &self,
+        gpu: &Gpu,
+        solved: &SolvedScene,
+        cam: &Pinhole,
+        o: &SolveOptions,
+        budget: u64,
+    ) -> Result<Option<super::render::PrimaryHits>> {
+        let bytes = o.width as u64
+            * o.height as u64
+            * o.spp.max(1) as u64
+            * super::render::Renderer::PRIMARY_BYTES_PER_SAMPLE;
+        if bytes > budget {
+            return Ok(None);
+        }
+        let p = self.renderer.primary(
+            gpu,
+            &solved.scene,
+            &solved.bvh,
+            cam,
+            o.width,
+            o.height,
+            o.spp,
+            o.seed,
+        )?;
+        gpu.wait()?;
+        Ok(Some(p))
+    }
+
+    /// [`Solver::render`] with the primary hits kept by [`Solver::primary`] (same view),
+    /// or traced anew where `primary` is None.
+    pub fn render_with(
+        &self,
+        gpu: &Gpu,
+        solved: &SolvedScene,
+        cam: &Pinhole,
+        o: &SolveOptions,
+        primary: Option<&super::render::PrimaryHits>,
         progress: &dyn Fn(&str),
     ) -> Result<(Image, SolveStats)> {
         let clock = Instant::now();
@@ -250,6 +338,7 @@ impl Solver {
             o.height,
             o.spp,
             o.seed,
+            primary,
         )?;
         gpu.wait()?;
         let ms = clock.elapsed().as_secs_f64() * 1e3;
@@ -335,9 +424,6 @@ impl Solver {
         lap("centroids", gpu)?;
         let radii = self.radii.compute(gpu, builder, &sites, o.neighbors)?;
         lap("radii", gpu)?;
-        let lights = gpu_lights(scene);
-        let emission = self.emission.compute(gpu, &bvh, &gs, &lights, &sites)?;
-        lap("emission", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
@@ -381,73 +467,24 @@ impl Solver {
         } else {
             None
         };
-        let (dense, sparse, visibility_rays, nonzeros);
-        match transfer_kind {
+        let (transfer, visibility_rays, nonzeros) = match transfer_kind {
             TransferKind::Pairwise => {
                 let weights = match (&integrals, o.weights) {
                     (Some(i), PairwiseWeights::Integral) => i.weights.clone(),
                     _ => self.integrals.radius_weights(gpu, &elements)?,
                 };
                 let t = self.pairwise.build(gpu, &bvh, &gs, &sites, &weights)?;
-                (visibility_rays, nonzeros) = (n * n.saturating_sub(1), n * n);
-                (dense, sparse) = (Some(t), None);
                 lap("transfer (pairwise)", gpu)?;
+                (StoredTransfer::Dense(t), n * n.saturating_sub(1), n * n)
             }
             TransferKind::Gather => {
                 let t =
                     self.gather
                         .build(gpu, &bvh, &gs, &mats.flags, &elements, o.rays, o.seed)?;
-                (visibility_rays, nonzeros) = (n * o.rays as u64, t.nonzeros);
-                (dense, sparse) = (None, Some(t));
                 lap("transfer (gather)", gpu)?;
+                let nz = t.nonzeros;
+                (StoredTransfer::Sparse(t), n * o.rays as u64, nz)
             }
-        }
-        let rhs = self
-            .integrals
-            .rhs(gpu, o.basis, integrals.as_ref(), &emission, sites.count)?;
-        let transfer = match (&dense, &sparse) {
-            (Some(d), _) => Transfer::Dense(d),
-            (_, Some(s)) => Transfer::Sparse(s),
-            _ => unreachable!("one estimator ran"),
-        };
-        let sol = self.jacobi.solve(
-            gpu,
-            &sites,
-            transfer,
-            &rhs,
-            o.kernel,
-            o.tolerance,
-            o.max_iterations,
-        )?;
-        lap("jacobi", gpu)?;
-        if sol.relative_change >= o.tolerance {
-            log::warn!(
-                "the iteration stopped at --max-iterations {} with relative change {:.2e} (tolerance {:.2e})",
-                o.max_iterations,
-                sol.relative_change,
-                o.tolerance
-            );
-        }
-        // The emitters' once-scattered light in the basis (R epsilon_E), while R exists.
-        let emitters = if scene
-            .materials
-            .iter()
-            .any(|m| m.emissive != glam::Vec3::ZERO)
-        {
-            let cdf = self.renderer.emitter_cdf(gpu, &gs, &mats)?;
-            let eps_e = match &integrals {
-                Some(i) if o.basis == Basis::Gaussian => {
-                    self.integrals
-                        .scale_vec4(gpu, &i.row_scale, &emission.emitted, sites.count)?
-                }
-                _ => emission.emitted.clone(),
-            };
-            let once =
-                self.jacobi
-                    .apply(gpu, &sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
-            Some((cdf, once))
-        } else {
-            None
         };
         let stats = SolveStats {
             adapter: gpu.info.name.clone(),
@@ -459,9 +496,9 @@ impl Solver {
             kernel: o.kernel,
             visibility_rays,
             nonzeros,
-            iterations: sol.iterations,
-            relative_change: sol.relative_change,
-            residual: sol.residual,
+            iterations: 0,
+            relative_change: 0.0,
+            residual: 0.0,
             width: 0,
             height: 0,
             spp: 0,
@@ -469,9 +506,13 @@ impl Solver {
             coverage_gap_pixels: 0,
             stages,
         };
-        drop(dense);
-        drop(sparse);
-        Ok(SolvedScene {
+        let mut solved = SolvedScene {
+            // Until `light` below: no light, lambda = epsilon = 0.
+            rhs: super::jacobi::Rhs {
+                epsilon: gpu.storage("epsilon", n * 16)?,
+                row_scale: gpu.storage("row scale", n * 4)?,
+            },
+            lambda: gpu.storage("lambda", n * 16)?,
             scene: gs,
             materials: mats,
             bvh,
@@ -480,12 +521,349 @@ impl Solver {
             support_tree,
             basis: o.basis,
             neighbors: o.neighbors,
-            lights,
-            rhs,
-            lambda: sol.lambda,
+            lights: Vec::new(),
             stats,
             diagonal: diag,
-            emitters,
+            emitters: None,
+            transfer,
+            integrals,
+        };
+        let lit = self.light(gpu, &mut solved, scene, o, false, progress)?;
+        solved.stats.stages.extend(lit.stages);
+        Ok(solved)
+    }
+
+    /// A solved scene from a saved transfer (src/solve/transfer_file.rs) instead of the
+    /// geometry stages: the scene's BVH is built (it is not saved), the sites, radii,
+    /// integrals and R are uploaded, the support tree is rebuilt from them, and the
+    /// light-dependent stages run for `scene`'s lights. `loaded` must have passed
+    /// `check_scene(scene)`; `o`'s element options are taken from the file.
+    pub fn solve_loaded(
+        &self,
+        gpu: &Gpu,
+        scene: &Scene,
+        loaded: &super::transfer_file::LoadedTransfer,
+        o: &SolveOptions,
+        progress: &dyn Fn(&str),
+    ) -> Result<SolvedScene> {
+        use super::transfer::{Band, SparseChunk, band_rows, chunk_rows};
+        loaded.check_scene(scene)?;
+        let key = &loaded.key;
+        let mut stages = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
+            gpu.wait()?;
+            let ms = clock.elapsed().as_secs_f64() * 1e3;
+            log::info!("{name}: {ms:.1} ms");
+            progress(name);
+            stages.push(StageTime {
+                stage: name.to_string(),
+                wall_ms: ms,
+            });
+            clock = Instant::now();
+            Ok(())
+        };
+        let gs = GpuScene::upload(gpu, scene)?;
+        let mats = GpuMaterials::upload(gpu, scene)?;
+        let bvh = self.builder.build(
+            gpu,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )?;
+        lap("scene BVH", gpu)?;
+        let n = loaded.sites.len() as u32;
+        let sites = super::centroids::Sites {
+            count: n,
+            buffer: gpu.storage_init("sites", &loaded.sites)?,
+        };
+        // The site tree comes with the radii; the saved radii then replace the computed
+        // ones (equal on the adapter that saved them), so the basis is the one R was
+        // made with.
+        let radii = self
+            .radii
+            .compute(gpu, &self.builder, &sites, key.neighbors)?;
+        gpu.queue
+            .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&loaded.radii));
+        lap("radii", gpu)?;
+        let (lo, hi) = scene.bounds();
+        let diag = (hi - lo).length().max(1e-6);
+        let support_tree =
+            self.evaluator
+                .support_tree(gpu, &self.builder, &sites, &radii, key.basis, diag)?;
+        lap("support tree", gpu)?;
+        let integrals = match &loaded.integrals {
+            Some((w, r)) => Some(Integrals {
+                weights: gpu.storage_init("element weights", w)?,
+                row_scale: gpu.storage_init("row scale", r)?,
+            }),
+            None => None,
+        };
+        let nn = n as u64;
+        let (transfer, nonzeros) = match &loaded.matrix {
+            super::transfer_file::SavedMatrix::Dense(g) => {
+                let per_band = band_rows(gpu, n)?;
+                let mut bands = Vec::new();
+                let mut first = 0u32;
+                while first < n {
+                    let rows = per_band.min(n - first);
+                    let at = first as usize * n as usize;
+                    bands.push(Band::upload_rows(
+                        gpu,
+                        first,
+                        n,
+                        &g[at..at + rows as usize * n as usize],
+                    )?);
+                    first += rows;
+                }
+                (
+                    StoredTransfer::Dense(super::transfer::DenseTransfer { count: n, bands }),
+                    nn * nn,
+                )
+            }
+            super::transfer_file::SavedMatrix::Sparse {
+                rays_per_receiver,
+                capacity,
+                counts,
+                entries,
+                nonzeros,
+                overflows,
+            } => {
+                let (m, cap) = (*rays_per_receiver, *capacity);
+                let per_chunk = chunk_rows(gpu, n, m, cap, key.basis)?;
+                let mut chunks = Vec::new();
+                let (mut first, mut at) = (0u32, 0usize);
+                while first < n {
+                    let rows = per_chunk.min(n - first);
+                    let slots = rows as usize * m as usize;
+                    let c = &counts[first as usize * m as usize..][..slots];
+                    // Back to `capacity` slots per ray, as the gather stage lays them out.
+                    let mut padded = vec![[0u32; 2]; slots * cap as usize];
+                    for (q, &k) in c.iter().enumerate() {
+                        let kept = k.min(cap) as usize;
+                        padded[q * cap as usize..][..kept].copy_from_slice(&entries[at..at + kept]);
+                        at += kept;
+                    }
+                    chunks.push(SparseChunk {
+                        first_row: first,
+                        rows,
+                        values: super::bases::BasisValues {
+                            capacity: cap,
+                            entries: gpu.storage_init("basis entries", &padded)?,
+                            counts: gpu.storage_init("basis counts", c)?,
+                        },
+                    });
+                    first += rows;
+                }
+                (
+                    StoredTransfer::Sparse(SparseTransfer {
+                        count: n,
+                        rays_per_receiver: m,
+                        chunks,
+                        overflows: *overflows,
+                        nonzeros: *nonzeros,
+                    }),
+                    *nonzeros,
+                )
+            }
+        };
+        lap("transfer (loaded)", gpu)?;
+        let stats = SolveStats {
+            adapter: gpu.info.name.clone(),
+            triangles: gs.num_tris,
+            centroids: n,
+            neighbors: key.neighbors,
+            basis: key.basis,
+            transfer: key.transfer,
+            kernel: o.kernel,
+            visibility_rays: 0,
+            nonzeros,
+            iterations: 0,
+            relative_change: 0.0,
+            residual: 0.0,
+            width: 0,
+            height: 0,
+            spp: 0,
+            direct: o.direct,
+            coverage_gap_pixels: 0,
+            stages,
+        };
+        let mut solved = SolvedScene {
+            rhs: super::jacobi::Rhs {
+                epsilon: gpu.storage("epsilon", nn * 16)?,
+                row_scale: gpu.storage("row scale", nn * 4)?,
+            },
+            lambda: gpu.storage("lambda", nn * 16)?,
+            scene: gs,
+            materials: mats,
+            bvh,
+            sites,
+            radii,
+            support_tree,
+            basis: key.basis,
+            neighbors: key.neighbors,
+            lights: Vec::new(),
+            stats,
+            diagonal: diag,
+            emitters: None,
+            transfer,
+            integrals,
+        };
+        // The saved sites carry the emission of the scene that was solved: this scene's.
+        self.site_emission
+            .refresh(gpu, &solved.scene, &solved.materials, &solved.sites)?;
+        let lit = self.light(gpu, &mut solved, scene, o, false, progress)?;
+        solved.stats.stages.extend(lit.stages);
+        Ok(solved)
+    }
+
+    /// Light a solved scene anew: `scene` has the solve's geometry and materials, with its
+    /// own punctual lights and emission strengths (KHR_lights_punctual, emissive factors).
+    /// R is reused; the emission vector, the iteration (from the last solution) and the
+    /// emitters' next-event data are recomputed. A render of the result equals a full
+    /// solve with these lights to within the Jacobi tolerance.
+    pub fn relight(
+        &self,
+        gpu: &Gpu,
+        solved: &mut SolvedScene,
+        scene: &Scene,
+        o: &SolveOptions,
+    ) -> Result<RelightStats> {
+        if scene.triangle_count() as u32 != solved.scene.num_tris {
+            return Err(Error::scene(
+                &scene.source,
+                format!(
+                    "relighting needs the solve's geometry: {} triangles here, {} solved",
+                    scene.triangle_count(),
+                    solved.scene.num_tris
+                ),
+            ));
+        }
+        solved.materials.rewrite(gpu, scene)?;
+        self.site_emission
+            .refresh(gpu, &solved.scene, &solved.materials, &solved.sites)?;
+        self.light(gpu, solved, scene, o, true, &|_| {})
+    }
+
+    /// The light-dependent stages: the emission vector (M5) from `scene`'s lights and the
+    /// sites' emission, the right-hand side, the Jacobi iteration (from the current lambda
+    /// when `warm`) and, for emissive scenes, the emitters' power and R epsilon_E.
+    fn light(
+        &self,
+        gpu: &Gpu,
+        s: &mut SolvedScene,
+        scene: &Scene,
+        o: &SolveOptions,
+        warm: bool,
+        progress: &dyn Fn(&str),
+    ) -> Result<RelightStats> {
+        let mut stages = Vec::new();
+        let mut clock = Instant::now();
+        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
+            gpu.wait()?;
+            let ms = clock.elapsed().as_secs_f64() * 1e3;
+            if warm {
+                log::debug!("{name}: {ms:.1} ms");
+            } else {
+                log::info!("{name}: {ms:.1} ms");
+            }
+            progress(name);
+            stages.push(StageTime {
+                stage: name.to_string(),
+                wall_ms: ms,
+            });
+            clock = Instant::now();
+            Ok(())
+        };
+        let n = s.sites.count;
+        let lights = gpu_lights(scene);
+        let emission = self
+            .emission
+            .compute(gpu, &s.bvh, &s.scene, &lights, &s.sites)?;
+        let rhs = self
+            .integrals
+            .rhs(gpu, s.basis, s.integrals.as_ref(), &emission, n)?;
+        if !warm
+            && scene
+                .materials
+                .iter()
+                .any(|m| m.emissive != glam::Vec3::ZERO)
+        {
+            // Emitters light the elements only through the elements on them (epsilon's E):
+            // with none, the solution has no light from them but their direct light at
+            // the pixels (--nee).
+            let emitted: Vec<[f32; 4]> = gpu.read(&emission.emitted, n as usize)?;
+            if emitted.iter().all(|e| e[..3] == [0.0; 3]) {
+                log::warn!(
+                    "{}: no centroid lies on an emissive surface, so emitted light reaches the solution \
+                     only as direct light at the pixels (no indirect light from it); use more \
+                     --centroids",
+                    scene.source.display()
+                );
+            }
+        }
+        lap("emission", gpu)?;
+        let transfer = s.transfer.view();
+        let iter_clock = Instant::now();
+        let sol = self.jacobi.solve_from(
+            gpu,
+            &s.sites,
+            transfer,
+            &rhs,
+            o.kernel,
+            o.tolerance,
+            o.max_iterations,
+            warm.then_some(&s.lambda),
+        )?;
+        if sol.relative_change >= o.tolerance {
+            log::warn!(
+                "the iteration stopped at --max-iterations {} with relative change {:.2e} (tolerance {:.2e})",
+                o.max_iterations,
+                sol.relative_change,
+                o.tolerance
+            );
+        }
+        gpu.wait()?;
+        log::debug!(
+            "jacobi iteration: {:.1} ms, {} iterations",
+            iter_clock.elapsed().as_secs_f64() * 1e3,
+            sol.iterations
+        );
+        // The emitters' once-scattered light in the basis (R epsilon_E).
+        let emitters = if scene
+            .materials
+            .iter()
+            .any(|m| m.emissive != glam::Vec3::ZERO)
+        {
+            let cdf = self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?;
+            let eps_e = match &s.integrals {
+                Some(i) if s.basis == Basis::Gaussian => {
+                    self.integrals
+                        .scale_vec4(gpu, &i.row_scale, &emission.emitted, n)?
+                }
+                _ => emission.emitted.clone(),
+            };
+            let once =
+                self.jacobi
+                    .apply(gpu, &s.sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
+            Some((cdf, once))
+        } else {
+            None
+        };
+        lap("jacobi", gpu)?;
+        s.lights = lights;
+        s.rhs = rhs;
+        s.lambda = sol.lambda;
+        s.emitters = emitters;
+        s.stats.kernel = o.kernel;
+        s.stats.iterations = sol.iterations;
+        s.stats.relative_change = sol.relative_change;
+        s.stats.residual = sol.residual;
+        Ok(RelightStats {
+            iterations: sol.iterations,
+            relative_change: sol.relative_change,
+            residual: sol.residual,
+            stages,
         })
     }
 }

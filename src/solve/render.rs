@@ -48,6 +48,16 @@ pub struct Image {
     pub gap_fraction: Vec<f32>,
 }
 
+/// The camera's primary rays, hits and hit surfaces of every pixel sample of one view
+/// ([`Renderer::primary`]): they depend on the camera and geometry only, so frames under
+/// other lights reuse them.
+pub struct PrimaryHits {
+    pub width: u32,
+    pub height: u32,
+    /// Per sample: rays, hits, surfaces.
+    pub samples: Vec<[wgpu::Buffer; 3]>,
+}
+
 pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
@@ -110,6 +120,49 @@ impl Renderer {
         self.emitters.cdf(gpu, gs, mats)
     }
 
+    /// Trace and keep the camera's primary hits of every pixel sample (`spp` jittered
+    /// samples from `seed`, as [`Renderer::render`] would trace them), so renders of the same
+    /// view under other lights (relighting, `gpurad animate`) skip them.
+    #[allow(clippy::too_many_arguments, reason = "the view's inputs, named apart")]
+    pub fn primary(
+        &self,
+        gpu: &Gpu,
+        gs: &GpuScene,
+        bvh: &Bvh,
+        cam: &Pinhole,
+        width: u32,
+        height: u32,
+        spp: u32,
+        seed: u32,
+    ) -> Result<PrimaryHits> {
+        let pixels = width as u64 * height as u64;
+        let spp = spp.max(1);
+        let mut samples = Vec::new();
+        for k in 0..spp {
+            let rays = gpu.storage_unbound("camera rays (kept)", pixels * 32)?;
+            let hits = gpu.storage_unbound("camera hits (kept)", pixels * 16)?;
+            let surfaces = gpu.storage_unbound("camera surfaces (kept)", pixels * 16)?;
+            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
+            self.raygen
+                .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
+            self.caster
+                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+            self.caster
+                .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+            gpu.queue.submit([enc.finish()]);
+            samples.push([rays, hits, surfaces]);
+        }
+        Ok(PrimaryHits {
+            width,
+            height,
+            samples,
+        })
+    }
+
+    /// The bytes [`Renderer::primary`] keeps per pixel sample (ray, hit, surface).
+    pub const PRIMARY_BYTES_PER_SAMPLE: u64 = 64;
+
     #[allow(
         clippy::too_many_arguments,
         reason = "the render's inputs, named apart"
@@ -125,40 +178,58 @@ impl Renderer {
         height: u32,
         spp: u32,
         seed: u32,
+        primary: Option<&PrimaryHits>,
     ) -> Result<Image> {
         let pixels = width as u64 * height as u64;
-        let rays = gpu.storage_unbound("camera rays", pixels * 32)?;
-        let hits = gpu.storage_unbound("camera hits", pixels * 16)?;
-        let surfaces = gpu.storage_unbound("camera surfaces", pixels * 16)?;
+        let spp = spp.max(1);
+        if let Some(p) = primary
+            && (p.width, p.height, p.samples.len() as u32) != (width, height, spp)
+        {
+            return Err(crate::Error::Usage(format!(
+                "kept primary hits of {}x{} x {} samples do not fit a {width}x{height} x {spp} render",
+                p.width,
+                p.height,
+                p.samples.len()
+            )));
+        }
+        // Without kept hits, one set of buffers that every sample traces anew.
+        let traced = match primary {
+            Some(_) => None,
+            None => Some([
+                gpu.storage_unbound("camera rays", pixels * 32)?,
+                gpu.storage_unbound("camera hits", pixels * 16)?,
+                gpu.storage_unbound("camera surfaces", pixels * 16)?,
+            ]),
+        };
         let image = gpu.storage("image", pixels * 16)?;
         let pixel = solved.mode == DirectMode::Pixel;
         let pixel_sites = gpu.storage("pixel sites", if pixel { pixels * 80 } else { 80 })?;
-        let hit_bg = self.hit_sites.0.bind(
-            gpu,
-            &[
-                ("material_ids", gs.material_ids.as_entire_binding()),
-                ("materials", solved.materials.materials.as_entire_binding()),
-                (
-                    "corner_attrs",
-                    solved.materials.corner_attrs.as_entire_binding(),
-                ),
-                ("textures", solved.materials.textures.as_entire_binding()),
-                ("texels", solved.materials.texels.as_entire_binding()),
-                ("rays", rays.as_entire_binding()),
-                ("hits", hits.as_entire_binding()),
-                ("surfaces", surfaces.as_entire_binding()),
-                ("pixel_sites", pixel_sites.as_entire_binding()),
-            ],
-        )?;
         let pixel_site_set = super::centroids::Sites {
             count: pixels as u32,
             buffer: pixel_sites,
         };
         let (stage, kernel) = self.shade.for_tree(solved.support_tree);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let spp = spp.max(1);
         let nee = solved.nee.as_ref().filter(|_| pixel);
         for k in 0..spp {
+            let [rays, hits, surfaces] = match (&traced, primary) {
+                (Some(t), _) => t,
+                (None, Some(p)) => &p.samples[k as usize],
+                (None, None) => unreachable!("traced exists without kept hits"),
+            };
+            // This sample's camera rays, unless kept.
+            let trace = |enc: &mut wgpu::CommandEncoder| -> Result<()> {
+                if traced.is_some() {
+                    let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
+                    self.raygen
+                        .encode_camera_sample(gpu, enc, gs, rays, width, height, cam, sample)?;
+                    self.caster
+                        .encode_closest(gpu, enc, bvh, rays, hits, pixels)?;
+                    self.caster
+                        .encode_surface(gpu, enc, gs, hits, surfaces, pixels)?;
+                }
+                Ok(())
+            };
             let params = gpu.uniform(
                 "render params",
                 &RenderParams {
@@ -174,14 +245,25 @@ impl Renderer {
             );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
+                let hit_bg = self.hit_sites.0.bind(
+                    gpu,
+                    &[
+                        ("material_ids", gs.material_ids.as_entire_binding()),
+                        ("materials", solved.materials.materials.as_entire_binding()),
+                        (
+                            "corner_attrs",
+                            solved.materials.corner_attrs.as_entire_binding(),
+                        ),
+                        ("textures", solved.materials.textures.as_entire_binding()),
+                        ("texels", solved.materials.texels.as_entire_binding()),
+                        ("rays", rays.as_entire_binding()),
+                        ("hits", hits.as_entire_binding()),
+                        ("surfaces", surfaces.as_entire_binding()),
+                        ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
+                    ],
+                )?;
                 let mut enc = gpu.device.create_command_encoder(&Default::default());
-                let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-                self.raygen
-                    .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
-                self.caster
-                    .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
-                self.caster
-                    .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+                trace(&mut enc)?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     self.hit_sites.1.dispatch(
@@ -252,13 +334,7 @@ impl Renderer {
                 });
             // Pixel mode traced this sample's camera rays above, for the pixel sites.
             if !pixel {
-                let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-                self.raygen
-                    .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
-                self.caster
-                    .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
-                self.caster
-                    .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
+                trace(&mut enc)?;
             }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());

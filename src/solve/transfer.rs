@@ -30,6 +30,22 @@ pub struct Band {
     pub buffer: wgpu::Buffer,
 }
 
+impl Band {
+    /// The band's rows (`rows x n`, row-major).
+    pub fn download_rows(&self, gpu: &Gpu, n: u32) -> Result<Vec<f32>> {
+        gpu.read(&self.buffer, self.rows as usize * n as usize)
+    }
+
+    /// A band of rows of n elements from row-major values (`rows x n`).
+    pub fn upload_rows(gpu: &Gpu, first_row: u32, n: u32, values: &[f32]) -> Result<Band> {
+        Ok(Band {
+            first_row,
+            rows: (values.len() / (n as usize).max(1)) as u32,
+            buffer: gpu.storage_init("pairwise transfer band", values)?,
+        })
+    }
+}
+
 /// The pairwise estimator's matrix G, as bands of rows.
 pub struct DenseTransfer {
     pub count: u32,
@@ -37,14 +53,54 @@ pub struct DenseTransfer {
 }
 
 impl DenseTransfer {
-    /// Row `i` .. as stored (tests).
+    /// The whole matrix, row-major (tests, saved transfers).
     pub fn download(&self, gpu: &Gpu) -> Result<Vec<f32>> {
         let mut out = Vec::with_capacity(self.count as usize * self.count as usize);
         for b in &self.bands {
-            out.extend(gpu.read::<f32>(&b.buffer, b.rows as usize * self.count as usize)?);
+            out.extend(b.download_rows(gpu, self.count)?);
         }
         Ok(out)
     }
+}
+
+/// Rows per band of the dense matrix of `n` elements: what one binding holds, in multiples
+/// of 64 (the iteration's workgroup), and few enough that one dispatch stays short.
+pub fn band_rows(gpu: &Gpu, n: u32) -> Result<u32> {
+    let row_bytes = n as u64 * 4;
+    let fit = (gpu.max_binding_bytes() / row_bytes.max(1)) / 64 * 64;
+    if fit == 0 {
+        return Err(Error::Limits(format!(
+            "pairwise transfer: a band of 64 rows of {n} elements needs {:.1} MiB, the adapter allows {:.1} MiB per binding; use --transfer gather",
+            (64 * row_bytes) as f64 / 1048576.0,
+            gpu.max_binding_bytes() as f64 / 1048576.0
+        )));
+    }
+    Ok(fit
+        .min((1u64 << 22) / n.max(1) as u64 / 64 * 64)
+        .max(64)
+        .min(n.next_multiple_of(64) as u64) as u32)
+}
+
+/// Rows per chunk of the gather estimator's matrix: the entries of one chunk (`m` rays of
+/// `capacity` entries a row) fit one binding, in multiples of 64 rows (the iteration's
+/// workgroup, so chunks index its change buffer apart).
+pub fn chunk_rows(gpu: &Gpu, n: u32, m: u32, capacity: u32, basis: Basis) -> Result<u32> {
+    let row_bytes = m as u64 * capacity as u64 * 8;
+    let fit = gpu.max_binding_bytes() / row_bytes / 64 * 64;
+    if fit == 0 {
+        return Err(Error::Limits(format!(
+            "gather transfer: 64 rows of {m} rays x {capacity} entries need {:.1} MiB, \
+             the adapter allows {:.1} MiB per binding; use fewer --rays{}",
+            (64 * row_bytes) as f64 / 1048576.0,
+            gpu.max_binding_bytes() as f64 / 1048576.0,
+            if basis == Basis::Shepard {
+                " or --centroids (phi_S stores every element per ray)"
+            } else {
+                ""
+            }
+        )));
+    }
+    Ok(fit.min(n.next_multiple_of(64) as u64) as u32)
 }
 
 pub struct PairwiseTransfer {
@@ -70,20 +126,7 @@ impl PairwiseTransfer {
     ) -> Result<DenseTransfer> {
         let n = sites.count;
         let row_bytes = n as u64 * 4;
-        // Rows per band: what one binding holds, in multiples of 64 (the iteration's
-        // workgroup), and few enough that one dispatch stays short.
-        let fit = (gpu.max_binding_bytes() / row_bytes.max(1)) / 64 * 64;
-        let per_band = fit
-            .min((1u64 << 22) / n.max(1) as u64 / 64 * 64)
-            .max(64)
-            .min(n.next_multiple_of(64) as u64) as u32;
-        if fit == 0 {
-            return Err(Error::Limits(format!(
-                "pairwise transfer: a band of 64 rows of {n} elements needs {:.1} MiB, the adapter allows {:.1} MiB per binding; use --transfer gather",
-                (64 * row_bytes) as f64 / 1048576.0,
-                gpu.max_binding_bytes() as f64 / 1048576.0
-            )));
-        }
+        let per_band = band_rows(gpu, n)?;
         let (stage, kernel) = self.kernel.for_tree(bvh);
         let mut bands = Vec::new();
         let mut first = 0u32;
@@ -212,24 +255,7 @@ impl GatherTransfer {
         let n = sites.count;
         let m = rays_per_receiver.max(1);
         let capacity = basis.capacity(e.neighbors, n);
-        // Rows per chunk: the entries of one chunk fit one binding, in multiples of 64
-        // rows (the iteration's workgroup, so chunks index its change buffer apart).
-        let row_bytes = m as u64 * capacity as u64 * 8;
-        let fit = gpu.max_binding_bytes() / row_bytes / 64 * 64;
-        if fit == 0 {
-            return Err(Error::Limits(format!(
-                "gather transfer: 64 rows of {m} rays x {capacity} entries need {:.1} MiB, \
-                 the adapter allows {:.1} MiB per binding; use fewer --rays{}",
-                (64 * row_bytes) as f64 / 1048576.0,
-                gpu.max_binding_bytes() as f64 / 1048576.0,
-                if basis == Basis::Shepard {
-                    " or --centroids (phi_S stores every element per ray)"
-                } else {
-                    ""
-                }
-            )));
-        }
-        let per_chunk = fit.min(n.next_multiple_of(64) as u64) as u32;
+        let per_chunk = chunk_rows(gpu, n, m, capacity, basis)?;
         let mut chunks = Vec::new();
         let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;

@@ -138,19 +138,7 @@ pub fn write(fig: &Figure, png: &Path, svg: &Path) -> Result<()> {
         draw(fig, &root, text).map_err(|e| plot_err(png, e))?;
         root.present().map_err(|e| plot_err(png, e))?;
     }
-    write_rgb_png(png, w, h, rgb)
-}
-
-/// Encode an 8-bit RGB buffer as PNG, atomically.
-pub fn write_rgb_png(path: &Path, w: u32, h: u32, rgb: Vec<u8>) -> Result<()> {
-    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| Error::Output {
-        path: path.to_path_buf(),
-        message: "image size does not match its pixels".into(),
-    })?;
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut bytes, image::ImageFormat::Png)
-        .map_err(|e| plot_err(path, e))?;
-    crate::output::write_atomic(path, &bytes.into_inner())
+    crate::output::write_rgb8_png(png, w, h, rgb)
 }
 
 type DrawResult<DB> =

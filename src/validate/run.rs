@@ -26,11 +26,12 @@ use crate::scene::{self, LightKind, LoadOptions, Scene};
 use crate::solve::bases::{Basis, Elements};
 use crate::solve::centroids::Site;
 use crate::solve::integrals::{ElementIntegrals, PairwiseWeights};
-use crate::solve::jacobi::TransportKernel;
+use crate::solve::jacobi::{Transfer, TransportKernel};
 use crate::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver, TransferKind};
 use crate::solve::render::{DirectMode, Image};
 use crate::solve::transfer::PairwiseTransfer;
-use crate::trace::{MISS, Pinhole, Ray, RayCaster};
+use crate::trace::Pinhole;
+use crate::views::{self, Views};
 use crate::{Error, Result};
 use glam::Vec3;
 use serde::Serialize;
@@ -726,7 +727,7 @@ impl Writer {
 
     fn rgb(&mut self, name: &str, w: u32, h: u32, rgb: Vec<u8>) -> Result<()> {
         let p = self.path(name);
-        plot::write_rgb_png(&p, w, h, rgb)?;
+        crate::output::write_rgb8_png(&p, w, h, rgb)?;
         self.files.push(p);
         Ok(())
     }
@@ -1055,229 +1056,6 @@ fn camera(scene: &Scene) -> Pinhole {
     }
 }
 
-/// The camera's frame as wgsl/ray_gen.wgsl builds it: forward, right and up scaled to the
-/// image plane at distance 1.
-fn camera_frame(cam: &Pinhole, w: u32, h: u32) -> (Vec3, Vec3, Vec3) {
-    let f = cam.forward.normalize();
-    let right = f.cross(cam.up).normalize();
-    let up = right.cross(f);
-    let th = (cam.yfov * 0.5).tan();
-    let aspect = w as f32 / h.max(1) as f32;
-    (f, right * th * aspect, up * th)
-}
-
-/// Primary rays through pixel centres (perspective cameras; the debug views only).
-fn camera_rays(cam: &Pinhole, w: u32, h: u32) -> Vec<Ray> {
-    let (f, r, u) = camera_frame(cam, w, h);
-    let mut rays = Vec::with_capacity(w as usize * h as usize);
-    for py in 0..h {
-        for px in 0..w {
-            let x = (px as f32 + 0.5) / w as f32 * 2.0 - 1.0;
-            let y = 1.0 - (py as f32 + 0.5) / h as f32 * 2.0;
-            rays.push(Ray {
-                origin: cam.eye.to_array(),
-                tmin: 0.0,
-                dir: (f + x * r + y * u).normalize().to_array(),
-                tmax: 1e30,
-            });
-        }
-    }
-    rays
-}
-
-/// The pixel a world point projects to (None behind the camera or outside the image).
-fn project(cam: &Pinhole, w: u32, h: u32, p: Vec3) -> Option<(i64, i64)> {
-    let (f, r, u) = camera_frame(cam, w, h);
-    let v = p - cam.eye;
-    let z = v.dot(f);
-    if z <= 1e-6 {
-        return None;
-    }
-    let x = v.dot(r) / (z * r.length_squared());
-    let y = v.dot(u) / (z * u.length_squared());
-    let px = ((x + 1.0) * 0.5 * w as f32).floor() as i64;
-    let py = ((1.0 - y) * 0.5 * h as f32).floor() as i64;
-    (px >= 0 && py >= 0 && px < w as i64 && py < h as i64).then_some((px, py))
-}
-
-/// Linear radiance to 8-bit sRGB after `exposure` (a plain clamp: debug views only).
-fn srgb8(v: f32) -> u8 {
-    let y = v.clamp(0.0, 1.0);
-    let s = if y <= 0.0031308 {
-        12.92 * y
-    } else {
-        1.055 * y.powf(1.0 / 2.4) - 0.055
-    };
-    (s * 255.0 + 0.5) as u8
-}
-
-fn put(rgb: &mut [u8], w: u32, h: u32, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && x < w as i64 && y < h as i64 {
-        let i = (y as usize * w as usize + x as usize) * 3;
-        rgb[i..i + 3].copy_from_slice(&c);
-    }
-}
-
-fn mark_x(rgb: &mut [u8], w: u32, h: u32, (x, y): (i64, i64), c: [u8; 3]) {
-    for d in -5..=5i64 {
-        for t in 0..2 {
-            put(rgb, w, h, x + d + t, y + d, c);
-            put(rgb, w, h, x + d + t, y - d, c);
-        }
-    }
-}
-
-/// What the debug views and images share.
-struct ViewCtx<'a> {
-    gpu: &'a Gpu,
-    caster: &'a RayCaster,
-    cam: Pinhole,
-    w: u32,
-    h: u32,
-}
-
-/// Figure 3 (bottom) / figure 9 (right): the centroids drawn over the direct image, red
-/// where the camera sees them, dark blue where hidden (the paper samples hidden surfaces too).
-fn centroids_view(
-    v: &ViewCtx<'_>,
-    solved: &SolvedScene,
-    sites: &[Site],
-    direct: &Image,
-    exposure: f32,
-) -> Result<Vec<u8>> {
-    let mut rgb: Vec<u8> = direct
-        .radiance
-        .iter()
-        .flat_map(|c| c.map(|x| srgb8(x * exposure)))
-        .collect();
-    let rays: Vec<Ray> = sites
-        .iter()
-        .map(|s| {
-            let p = Vec3::from_array(s.position);
-            let d = p - v.cam.eye;
-            Ray {
-                origin: v.cam.eye.to_array(),
-                tmin: 0.0,
-                dir: d.normalize().to_array(),
-                tmax: d.length() * (1.0 + 1e-4) + 1e-3,
-            }
-        })
-        .collect();
-    let hits = v.caster.closest(v.gpu, &solved.bvh, &rays)?;
-    for (s, (ray, hit)) in sites.iter().zip(rays.iter().zip(&hits)) {
-        let p = Vec3::from_array(s.position);
-        let dist = (p - v.cam.eye).length();
-        let seen = hit.tri == MISS || hit.t >= dist - 1e-3 * dist.max(1.0);
-        let _ = ray;
-        if let Some((x, y)) = project(&v.cam, v.w, v.h, p) {
-            let c = if seen { [230, 20, 20] } else { [20, 20, 120] };
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    put(&mut rgb, v.w, v.h, x + dx, y + dy, c);
-                }
-            }
-        }
-    }
-    Ok(rgb)
-}
-
-/// Figure 5: the Euclidean distance (left) and the site distance (right, method.md M2) from
-/// the site `q` (marked X), drawn as 1 / (1 + d / r) with d in units of the sphere radius r.
-fn site_distance_view(
-    v: &ViewCtx<'_>,
-    solved: &SolvedScene,
-    q: (Vec3, Vec3),
-    r: f32,
-) -> Result<(u32, Vec<u8>)> {
-    let rays = camera_rays(&v.cam, v.w, v.h);
-    let (hits, surfaces) =
-        v.caster
-            .closest_with_surface(v.gpu, &solved.bvh, &solved.scene, &rays)?;
-    let w2 = 2 * v.w;
-    let mut rgb = vec![0u8; w2 as usize * v.h as usize * 3];
-    for py in 0..v.h {
-        for px in 0..v.w {
-            let i = (py * v.w + px) as usize;
-            let (hit, s, ray) = (&hits[i], &surfaces[i], &rays[i]);
-            let (ce, cs) = if hit.tri == MISS {
-                ([30, 30, 45], [30, 30, 45])
-            } else {
-                let x = Vec3::from_array(ray.origin) + Vec3::from_array(ray.dir) * hit.t;
-                let n = Vec3::from_array(s.normal);
-                let de = (x - q.0).length();
-                let c = n.dot(q.1);
-                let ds = if c > 0.0 { de / c } else { f32::INFINITY };
-                let g = |d: f32| -> [u8; 3] {
-                    let k = srgb8(1.0 / (1.0 + d / r));
-                    [k, k, k]
-                };
-                (g(de), g(ds))
-            };
-            put(&mut rgb, w2, v.h, px as i64, py as i64, ce);
-            put(&mut rgb, w2, v.h, (px + v.w) as i64, py as i64, cs);
-        }
-    }
-    if let Some((x, y)) = project(&v.cam, v.w, v.h, q.0) {
-        mark_x(&mut rgb, w2, v.h, (x, y), [230, 20, 20]);
-        mark_x(&mut rgb, w2, v.h, (x + v.w as i64, y), [230, 20, 20]);
-    }
-    Ok((w2, rgb))
-}
-
-/// Column k of R (paper section VII, figure 7): the coefficients of the light once
-/// scattered from element k alone, c_i = kernel c_i' rho_i G_ik (wgsl/jacobi.wgsl's row
-/// i applied to the unit vector e_k), from the pairwise estimator with the paper's radius
-/// weights on the solve's elements.
-fn single_bounce_coefficients(
-    gpu: &Gpu,
-    solved: &SolvedScene,
-    sites: &[Site],
-    k: usize,
-    kernel: TransportKernel,
-) -> Result<Vec<[f32; 4]>> {
-    let e = Elements {
-        sites: &solved.sites,
-        radii: &solved.radii,
-        basis: solved.basis,
-        support_tree: &solved.support_tree,
-        neighbors: solved.neighbors,
-        max_radius: solved.diagonal,
-    };
-    let weights = ElementIntegrals::new(gpu)?.radius_weights(gpu, &e)?;
-    let g = PairwiseTransfer::new(gpu)?.build(
-        gpu,
-        &solved.bvh,
-        &solved.scene,
-        &solved.sites,
-        &weights,
-    )?;
-    let dense = g.download(gpu)?;
-    let scale: Vec<f32> = gpu.read(&solved.rhs.row_scale, sites.len())?;
-    let n = sites.len();
-    Ok((0..n)
-        .map(|i| {
-            let f = kernel.scale() * scale[i] * dense[i * n + k];
-            let a = sites[i].albedo;
-            [f * a[0], f * a[1], f * a[2], 0.0]
-        })
-        .collect())
-}
-
-/// Render `solved` with `coefficients` in place of lambda.
-fn render_with(
-    solver: &Solver,
-    gpu: &Gpu,
-    solved: &mut SolvedScene,
-    coefficients: wgpu::Buffer,
-    cam: &Pinhole,
-    o: &SolveOptions,
-) -> Result<Image> {
-    let saved = std::mem::replace(&mut solved.lambda, coefficients);
-    let r = solver.render(gpu, solved, cam, o, &|_| {});
-    solved.lambda = saved;
-    Ok(r?.0)
-}
-
 fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f32) -> SolveOptions {
     let (transfer, weights) = e.transfer();
     SolveOptions {
@@ -1307,7 +1085,7 @@ struct Ctx<'a> {
     check: SceneCheck,
     solver: Solver,
     evaluator: ProbeEvaluator,
-    caster: RayCaster,
+    views: Views,
     reference: ReferenceCurves,
     probes: Option<Probes>,
 }
@@ -1327,7 +1105,7 @@ impl Ctx<'_> {
         if self.probes.is_none() {
             let p = probe::place(
                 self.gpu,
-                &self.caster,
+                self.views.caster(),
                 &solved.bvh,
                 &solved.scene,
                 &self.check.geometry(),
@@ -1678,7 +1456,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         check: check.clone(),
         solver: Solver::new(gpu)?,
         evaluator: ProbeEvaluator::new(gpu)?,
-        caster: RayCaster::new(gpu)?,
+        views: Views::new(gpu)?,
         reference: refc.clone(),
         probes: None,
     };
@@ -1914,7 +1692,7 @@ fn debug_views(
     images: &mut serde_json::Map<String, serde_json::Value>,
 ) -> Result<()> {
     let gpu = ctx.gpu;
-    let direct = render_with(
+    let direct = views::render_with(
         &ctx.solver,
         gpu,
         solved,
@@ -1930,20 +1708,32 @@ fn debug_views(
     let sites = probe::download_sites(gpu, &solved.sites)?;
     let geom = ctx.check.geometry();
     w.figure("debug_centroids", &centroids_figure(&sites, &geom))?;
-    let v = ViewCtx {
-        gpu,
-        caster: &ctx.caster,
-        cam: *cam,
-        w: opts.width,
-        h: opts.height,
-    };
-    let rgb = centroids_view(&v, solved, &sites, &direct, exposure)?;
-    w.rgb("debug_centroids_view.png", v.w, v.h, rgb)?;
-    // Figure 5: distances from a disk site in front of the sphere, normal +y.
+    let (vw, vh) = (opts.width, opts.height);
+    // Figure 3 (bottom) / figure 9 (right): the centroids over the direct image, red where
+    // the camera sees them, blue where hidden (the paper samples hidden surfaces too).
+    let mut rgb = srgb8(&direct.radiance, exposure);
+    let seen = ctx.views.seen(gpu, solved, &sites, cam)?;
+    views::draw_centroids(&mut rgb, vw, vh, cam, &sites, &seen, true);
+    w.rgb("debug_centroids_view.png", vw, vh, rgb)?;
+    // Figure 5: distances from a disk site in front of the sphere, normal +y, in units of
+    // the sphere's radius: Euclidean left, site distance right.
     let q = (Vec3::new(0.0, 0.0, 15.0), Vec3::Y);
-    let (w2, rgb) = site_distance_view(&v, solved, q, geom.sphere_radius as f32)?;
-    w.rgb("debug_site_distance.png", w2, v.h, rgb)?;
-    images.insert("debug_site_distance.png".into(), json!({"site": q.0.to_array(), "normal": q.1.to_array(), "what": "1/(1 + d/r): Euclidean (left), site distance (right)"}));
+    let d = ctx.views.distances(gpu, solved, cam, vw, vh, q)?;
+    let r = geom.sphere_radius as f32;
+    let w2 = 2 * vw;
+    let mut rgb = vec![0u8; w2 as usize * vh as usize * 3];
+    for (half, values) in [&d.euclidean, &d.site].into_iter().enumerate() {
+        let mut part = views::distance_rgb(values, r);
+        if let Some(p) = cam.project(vw, vh, q.0) {
+            views::mark_x(&mut part, vw, vh, p, views::MARK);
+        }
+        for (row, line) in part.chunks(vw as usize * 3).enumerate() {
+            let at = (row * w2 as usize + half * vw as usize) * 3;
+            rgb[at..at + line.len()].copy_from_slice(line);
+        }
+    }
+    w.rgb("debug_site_distance.png", w2, vh, rgb)?;
+    images.insert("debug_site_distance.png".into(), json!({"site": q.0.to_array(), "normal": q.1.to_array(), "what": "1/(1 + d/r) in false colour: Euclidean (left), site distance (right)"}));
     // Figure 7: the sphere element facing down towards the camera side lights the disk.
     let want = Vec3::new(0.0, -0.5, 0.866);
     let k = sites
@@ -1957,22 +1747,49 @@ fn debug_views(
         })
         .map(|(k, _)| k)
         .ok_or_else(|| Error::Gpu("no centroid on the sphere".into()))?;
-    let coef = single_bounce_coefficients(gpu, solved, &sites, k, ctx.o.kernel)?;
-    let buf = gpu.storage_init("single-bounce coefficients", &coef)?;
-    let img = render_with(&ctx.solver, gpu, solved, buf, cam, opts)?;
-    let ex = crate::output::auto_exposure(&img.radiance);
-    let mut rgb: Vec<u8> = img
-        .radiance
-        .iter()
-        .flat_map(|c| c.map(|x| srgb8(x * ex)))
-        .collect();
+    // Column k of R from the pairwise estimator with the paper's radius weights on the
+    // solve's elements.
+    let e = Elements {
+        sites: &solved.sites,
+        radii: &solved.radii,
+        basis: solved.basis,
+        support_tree: &solved.support_tree,
+        neighbors: solved.neighbors,
+        max_radius: solved.diagonal,
+    };
+    let weights = ElementIntegrals::new(gpu)?.radius_weights(gpu, &e)?;
+    let g = PairwiseTransfer::new(gpu)?.build(
+        gpu,
+        &solved.bvh,
+        &solved.scene,
+        &solved.sites,
+        &weights,
+    )?;
+    let coef = ctx.views.single_bounce(
+        gpu,
+        solved,
+        Transfer::Dense(&g),
+        &solved.rhs.row_scale,
+        ctx.o.kernel,
+        k,
+    )?;
+    let img = views::render_with(&ctx.solver, gpu, solved, coef, cam, opts)?;
+    let mut rgb = srgb8(&img.radiance, crate::output::auto_exposure(&img.radiance));
     let pk = Vec3::from_array(sites[k].position);
-    if let Some(p) = project(cam, v.w, v.h, pk) {
-        mark_x(&mut rgb, v.w, v.h, p, [230, 20, 20]);
+    if let Some(p) = cam.project(vw, vh, pk) {
+        views::mark_x(&mut rgb, vw, vh, p, views::MARK);
     }
-    w.rgb("debug_single_bounce.png", v.w, v.h, rgb)?;
+    w.rgb("debug_single_bounce.png", vw, vh, rgb)?;
     images.insert("debug_single_bounce.png".into(), json!({"element": k, "position": pk.to_array(), "what": "column k of R (pairwise, radius weights) in the basis (paper figure 7)"}));
     Ok(())
+}
+
+/// Linear radiance times `exposure` to 8-bit sRGB, a plain clamp (the debug views only).
+fn srgb8(radiance: &[[f32; 3]], exposure: f32) -> Vec<u8> {
+    radiance
+        .iter()
+        .flat_map(|c| c.map(|x| crate::output::encode_srgb8(x * exposure)))
+        .collect()
 }
 
 #[cfg(test)]
@@ -2085,19 +1902,5 @@ mod tests {
             assert_eq!((q.y, q.z, n), (0.0, 0.0, glam::DVec3::Y));
             assert!((q.x - grid.u[i]).abs() < 1e-12);
         }
-    }
-
-    #[test]
-    fn projection_inverts_the_camera_rays() {
-        let s = scene::load(&scene_file("sphere_disk.gltf"), &LoadOptions::default()).unwrap();
-        let cam = camera(&s);
-        let (w, h) = (40, 30);
-        let rays = camera_rays(&cam, w, h);
-        for (i, r) in rays.iter().enumerate().step_by(37) {
-            let p = Vec3::from_array(r.origin) + Vec3::from_array(r.dir) * 50.0;
-            let (x, y) = project(&cam, w, h, p).unwrap();
-            assert_eq!((y * w as i64 + x) as usize, i);
-        }
-        assert!(project(&cam, w, h, cam.eye - cam.forward).is_none());
     }
 }

@@ -1,0 +1,163 @@
+//! Relighting reuses R (seed, section VII): a relit solve must equal a full solve of the
+//! same scene with the new lights, to within the Jacobi tolerance.
+
+mod common;
+
+use common::gpu;
+use glam::Vec3;
+use gpurad::scene::{Light, LightKind, Scene};
+use gpurad::solve::bases::Basis;
+use gpurad::solve::integrals::PairwiseWeights;
+use gpurad::solve::jacobi::TransportKernel;
+use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
+use gpurad::solve::render::DirectMode;
+use gpurad::trace::Pinhole;
+
+const TOLERANCE: f32 = 1e-6;
+
+fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
+    SolveOptions {
+        sampling: Sampling::Count(400),
+        transfer: Some(transfer),
+        rays: 32,
+        neighbors: 10,
+        basis,
+        weights: PairwiseWeights::Integral,
+        kernel: TransportKernel::Physical,
+        tolerance: TOLERANCE,
+        max_iterations: 2000,
+        seed: 7,
+        width: 40,
+        height: 40,
+        spp: 1,
+        direct: DirectMode::Pixel,
+        nee: 2,
+    }
+}
+
+fn cornell() -> Scene {
+    gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap()
+}
+
+/// The Cornell box with its ceiling light dimmed to `dim` and a point light added: other
+/// emission strengths and other punctual lights, the same geometry and albedo.
+fn relit(mut scene: Scene, dim: f32) -> Scene {
+    for m in &mut scene.materials {
+        if m.name == "light" {
+            m.emissive *= dim;
+        }
+    }
+    scene.lights.push(Light {
+        name: "added".into(),
+        kind: LightKind::Point,
+        color: Vec3::new(1.0, 0.8, 0.6),
+        intensity: 4.0,
+        range: None,
+        position: Vec3::new(1.0, 1.5, 1.0),
+        direction: Vec3::NEG_Z,
+    });
+    scene
+}
+
+fn lambda(solver_out: &gpurad::solve::pipeline::SolvedScene) -> Vec<[f32; 4]> {
+    gpu()
+        .read(&solver_out.lambda, solver_out.sites.count as usize)
+        .unwrap()
+}
+
+fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
+    let peak = b
+        .iter()
+        .flat_map(|v| v[..3].iter())
+        .fold(0.0f64, |m, &x| m.max(x.abs() as f64));
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] as f64 - y[c] as f64).abs()))
+        .fold(0.0, f64::max)
+        / peak
+}
+
+fn relit_equals_full_solve(transfer: TransferKind, basis: Basis) {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(transfer, basis);
+    let base = cornell();
+    let target = relit(base.clone(), 0.25);
+    let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
+    let before = lambda(&solved);
+    let stats = solver.relight(g, &mut solved, &target, &o).unwrap();
+    let full = solver.solve(g, &target, &o, &|_| {}).unwrap();
+    let (a, b) = (lambda(&solved), lambda(&full));
+    // Both iterations stop where the largest relative change is below the tolerance; with
+    // the box's albedo (at most 0.8, so the error is at most 0.8/0.2 = 4 times the last
+    // change) each is within 4 x tolerance of the fixed point, so they differ by at most
+    // 8 x tolerance of the peak; 10 x leaves room for f32 rounding of the sums.
+    let d = max_rel_diff(&a, &b);
+    assert!(
+        d <= 10.0 * TOLERANCE as f64,
+        "{transfer:?} {basis:?}: relit lambda differs from a full solve by {d:.2e} of the peak ({} iterations)",
+        stats.iterations
+    );
+    // And the lights did change the solution (the test can fail).
+    let moved = max_rel_diff(&before, &b);
+    assert!(moved > 0.1, "the relit solution barely moved: {moved:.2e}");
+    // The rendered images agree too (the same pixel samples, the same NEE streams).
+    let cam = Pinhole::from_camera(&base.cameras[0]);
+    let (ia, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
+    let (ib, _) = solver.render(g, &full, &cam, &o, &|_| {}).unwrap();
+    let peak = ib
+        .radiance
+        .iter()
+        .flat_map(|p| p.iter())
+        .fold(0.0f32, |m, &x| m.max(x));
+    let worst = ia
+        .radiance
+        .iter()
+        .zip(&ib.radiance)
+        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst <= 1e-4 * peak,
+        "{transfer:?} {basis:?}: relit image differs by {worst:.3e} (peak {peak:.3})"
+    );
+}
+
+#[test]
+fn relit_pairwise_lehtinen_equals_a_full_solve() {
+    relit_equals_full_solve(TransferKind::Pairwise, Basis::Lehtinen);
+}
+
+#[test]
+fn relit_gather_lehtinen_equals_a_full_solve() {
+    relit_equals_full_solve(TransferKind::Gather, Basis::Lehtinen);
+}
+
+#[test]
+fn relit_pairwise_gaussian_equals_a_full_solve() {
+    relit_equals_full_solve(TransferKind::Pairwise, Basis::Gaussian);
+}
+
+#[test]
+fn relighting_with_other_geometry_is_refused() {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(TransferKind::Pairwise, Basis::Lehtinen);
+    let base = cornell();
+    let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
+    let mut other = base.clone();
+    other.positions.truncate(other.positions.len() - 3);
+    other.normals.truncate(other.normals.len() - 3);
+    other.material_ids.pop();
+    let err = solver
+        .relight(g, &mut solved, &other, &o)
+        .err()
+        .expect("a scene with a triangle less must be refused");
+    assert!(
+        err.to_string().contains("triangles"),
+        "unexpected message: {err}"
+    );
+}

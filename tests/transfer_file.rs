@@ -1,0 +1,262 @@
+//! Saved transfers (src/solve/transfer_file.rs): a loaded transfer gives the solve it was
+//! saved from, relights a scene whose emission differs, and every damaged file or other
+//! scene is refused with what is wrong.
+
+mod common;
+
+use common::gpu;
+use gpurad::scene::Scene;
+use gpurad::solve::bases::Basis;
+use gpurad::solve::integrals::PairwiseWeights;
+use gpurad::solve::jacobi::TransportKernel;
+use gpurad::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver, TransferKind};
+use gpurad::solve::render::DirectMode;
+use gpurad::solve::transfer_file::{self, TransferKey};
+use std::path::{Path, PathBuf};
+
+const TOLERANCE: f32 = 1e-6;
+
+fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
+    SolveOptions {
+        // Enough centroids that some lie on the ceiling light (with 300 and seed 3 none
+        // does, and lambda is 0).
+        sampling: Sampling::Count(400),
+        transfer: Some(transfer),
+        rays: 16,
+        neighbors: 10,
+        basis,
+        weights: PairwiseWeights::Integral,
+        kernel: TransportKernel::Physical,
+        tolerance: TOLERANCE,
+        max_iterations: 2000,
+        seed: 7,
+        width: 32,
+        height: 32,
+        spp: 1,
+        direct: DirectMode::Pixel,
+        nee: 1,
+    }
+}
+
+fn cornell() -> Scene {
+    gpurad::scene::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap()
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gpurad-transfer-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn lambda(s: &SolvedScene) -> Vec<[f32; 4]> {
+    gpu().read(&s.lambda, s.sites.count as usize).unwrap()
+}
+
+fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
+    let peak = b
+        .iter()
+        .flat_map(|v| v[..3].iter())
+        .fold(0.0f64, |m, &x| m.max(x.abs() as f64));
+    assert!(
+        peak > 0.0,
+        "the reference solution is 0: no centroid on the light"
+    );
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] as f64 - y[c] as f64).abs()))
+        .fold(0.0, f64::max)
+        / peak
+}
+
+/// Save a solve of the Cornell box, load it for the box with its light at a third of its
+/// strength, and compare with a full solve of that box.
+fn round_trip(transfer: TransferKind, basis: Basis) {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(transfer, basis);
+    let scene = cornell();
+    let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
+    let d = dir(&format!("{transfer:?}-{basis:?}"));
+    let file = d.join("box.gprt");
+    let key = TransferKey::of(&o, transfer);
+    let bytes = transfer_file::save(g, &file, &solved, &scene, &key).unwrap();
+    assert_eq!(bytes, std::fs::metadata(&file).unwrap().len());
+    let loaded = transfer_file::read(&file).unwrap();
+    assert_eq!(loaded.key, key);
+    // The same scene: the same solution.
+    let again = solver
+        .solve_loaded(g, &scene, &loaded, &o, &|_| {})
+        .unwrap();
+    let same = max_rel_diff(&lambda(&again), &lambda(&solved));
+    assert!(
+        same <= 1e-6,
+        "{transfer:?} {basis:?}: a loaded transfer solves to {same:.2e} of the peak from the saved one"
+    );
+    // Other emission: the solution of a full solve of that scene.
+    let mut dim = scene.clone();
+    for m in &mut dim.materials {
+        m.emissive /= 3.0;
+    }
+    let relit = solver.solve_loaded(g, &dim, &loaded, &o, &|_| {}).unwrap();
+    let full = solver.solve(g, &dim, &o, &|_| {}).unwrap();
+    let diff = max_rel_diff(&lambda(&relit), &lambda(&full));
+    // Both within 4 x tolerance of the fixed point (albedo at most 0.8): src/../relight.rs.
+    assert!(
+        diff <= 10.0 * TOLERANCE as f64,
+        "{transfer:?} {basis:?}: loaded-and-relit differs from a full solve by {diff:.2e}"
+    );
+    let moved = max_rel_diff(&lambda(&relit), &lambda(&solved));
+    assert!(
+        moved > 0.5,
+        "the dimmer light barely changed lambda: {moved:.2e}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn pairwise_transfer_round_trips() {
+    round_trip(TransferKind::Pairwise, Basis::Lehtinen);
+}
+
+#[test]
+fn gather_transfer_round_trips() {
+    round_trip(TransferKind::Gather, Basis::Lehtinen);
+}
+
+#[test]
+fn gaussian_transfer_round_trips_with_its_integrals() {
+    round_trip(TransferKind::Pairwise, Basis::Gaussian);
+}
+
+fn saved(name: &str, transfer: TransferKind) -> (PathBuf, PathBuf, Scene) {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(transfer, Basis::Lehtinen);
+    let scene = cornell();
+    let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
+    let d = dir(name);
+    let file = d.join("box.gprt");
+    transfer_file::save(g, &file, &solved, &scene, &TransferKey::of(&o, transfer)).unwrap();
+    (d, file, scene)
+}
+
+fn refusal(path: &Path) -> String {
+    match transfer_file::read(path) {
+        Ok(_) => panic!("{} was read", path.display()),
+        Err(e) => {
+            let m = e.to_string();
+            assert!(
+                m.starts_with(&path.display().to_string()) && !m.contains('\n'),
+                "the message names the file on one line: {m}"
+            );
+            m
+        }
+    }
+}
+
+#[test]
+fn damaged_files_are_refused_with_what_is_wrong() {
+    for transfer in [TransferKind::Pairwise, TransferKind::Gather] {
+        let (d, file, _) = saved(&format!("damaged-{transfer:?}"), transfer);
+        let good = std::fs::read(&file).unwrap();
+        let bad = d.join("bad.gprt");
+        // Truncated anywhere: at each of 40 cuts, including inside the first 16 bytes.
+        for k in 0..40u64 {
+            let cut = (good.len() as u64 * k / 40) as usize;
+            std::fs::write(&bad, &good[..cut]).unwrap();
+            let m = refusal(&bad);
+            assert!(
+                m.contains("truncated") || (cut >= 8 && m.contains("corrupted")),
+                "cut at {cut}: {m}"
+            );
+        }
+        // One byte changed anywhere: 64 seeded positions.
+        let mut rng = common::Rng(11);
+        for _ in 0..64 {
+            let mut b = good.clone();
+            let at = (rng.next_u64() % b.len() as u64) as usize;
+            b[at] ^= 1 << (rng.next_u64() % 8);
+            std::fs::write(&bad, &b).unwrap();
+            let m = refusal(&bad);
+            assert!(
+                m.contains("corrupted")
+                    || m.contains("magic")
+                    || m.contains("version")
+                    || m.contains("truncated"),
+                "byte {at}: {m}"
+            );
+        }
+        // A longer file, another version, a huge header length, not a transfer at all.
+        let mut longer = good.clone();
+        longer.extend([0u8; 8]);
+        std::fs::write(&bad, &longer).unwrap();
+        assert!(refusal(&bad).contains("corrupted"));
+        let mut v2 = good.clone();
+        v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+        std::fs::write(&bad, &v2).unwrap();
+        assert!(refusal(&bad).contains("version 2"));
+        let mut huge = good.clone();
+        huge[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+        std::fs::write(&bad, &huge).unwrap();
+        assert!(refusal(&bad).contains("header of"));
+        std::fs::write(&bad, b"glTF and some more bytes than sixteen").unwrap();
+        assert!(refusal(&bad).contains("magic"));
+        assert!(refusal(&d.join("missing.gprt")).contains("cannot read"));
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}
+
+#[test]
+fn another_scene_or_other_options_are_refused_and_emission_is_not_compared() {
+    let (d, file, scene) = saved("scene", TransferKind::Pairwise);
+    let loaded = transfer_file::read(&file).unwrap();
+    // Emission strengths and punctual lights may differ.
+    let mut lit = scene.clone();
+    for m in &mut lit.materials {
+        m.emissive *= 4.0;
+    }
+    lit.lights.clear();
+    loaded.check_scene(&lit).unwrap();
+    // Geometry: a moved corner.
+    let mut moved = scene.clone();
+    moved.positions[0].x += 0.01;
+    let m = loaded.check_scene(&moved).unwrap_err().to_string();
+    assert!(
+        m.contains("the geometry") && m.contains("same 32 triangles"),
+        "{m}"
+    );
+    let mut fewer = scene.clone();
+    fewer.positions.truncate(fewer.positions.len() - 3);
+    fewer.normals.truncate(fewer.normals.len() - 3);
+    fewer.material_ids.pop();
+    let m = loaded.check_scene(&fewer).unwrap_err().to_string();
+    assert!(
+        m.contains("32 triangles in the file, 31 in the scene"),
+        "{m}"
+    );
+    // Albedo.
+    let mut grey = scene.clone();
+    grey.materials[0].base_color.x *= 0.5;
+    let m = loaded.check_scene(&grey).unwrap_err().to_string();
+    assert!(m.contains("albedo"), "{m}");
+    // Options.
+    let mut asked = loaded.key.clone();
+    loaded.check_key(&asked).unwrap();
+    asked.neighbors = 12;
+    asked.sampling = Sampling::Count(500);
+    let m = loaded.check_key(&asked).unwrap_err().to_string();
+    assert!(
+        m.contains("--neighbors 10 in the file, --neighbors 12 asked")
+            && m.contains("--centroids 400 in the file, --centroids 500 asked"),
+        "{m}"
+    );
+    // Gather rays do not matter to a pairwise transfer.
+    let mut rays = loaded.key.clone();
+    rays.rays = 99;
+    loaded.check_key(&rays).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+}
