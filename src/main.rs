@@ -358,6 +358,19 @@ struct AnimateArgs {
     /// from FROM at the first frame to TO at the last (linearly); repeatable.
     #[arg(long, value_name = "NAME:FROM:TO", value_parser = parse_dim)]
     dim: Vec<Dim>,
+    /// How frames are relit: superpose (only strengths change: each light group is
+    /// rendered once and a frame is their weighted sum, exact by linearity), iterate (the
+    /// emission vector, the iteration and the render per frame), or auto (superpose
+    /// unless the sun moves).
+    #[arg(long, value_enum, default_value_t = RelightArg::Auto)]
+    relight: RelightArg,
+}
+
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum RelightArg {
+    Auto,
+    Superpose,
+    Iterate,
 }
 
 #[derive(Clone, Debug)]
@@ -1187,7 +1200,10 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         _ => None,
     };
     let mut dims = Vec::new();
-    for d in &a.dim {
+    for (k, d) in a.dim.iter().enumerate() {
+        if a.dim[..k].iter().any(|e| e.name == d.name) {
+            bail!("--dim {}: given twice; give each name once", d.name);
+        }
         let mats: Vec<usize> = (0..scene.materials.len())
             .filter(|&i| scene.materials[i].name == d.name)
             .collect();
@@ -1281,6 +1297,89 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
             budget >> 20
         );
     }
+    let superpose = match (a.relight, sun.is_some()) {
+        (RelightArg::Superpose, true) => bail!(
+            "--relight superpose: a moving sun changes more than light strengths; use --relight iterate"
+        ),
+        (RelightArg::Iterate, _) | (RelightArg::Auto, true) => false,
+        (RelightArg::Superpose, false) | (RelightArg::Auto, false) => true,
+    };
+    // Superposition: the light groups (everything not dimmed, then each --dim target) at
+    // strength 1, one render each; a frame is their sum weighted by the strengths.
+    let precompute = std::time::Instant::now();
+    let groups = if superpose {
+        let mut whole = scene.clone();
+        for (i, m) in whole.materials.iter_mut().enumerate() {
+            m.emissive = base_emission[i];
+        }
+        for (i, l) in whole.lights.iter_mut().enumerate() {
+            l.intensity = base_intensity[i];
+        }
+        let only = |keep: &dyn Fn(bool, usize) -> bool| {
+            let mut s = whole.clone();
+            for (i, m) in s.materials.iter_mut().enumerate() {
+                if !keep(true, i) {
+                    m.emissive = glam::Vec3::ZERO;
+                }
+            }
+            for (i, l) in s.lights.iter_mut().enumerate() {
+                if !keep(false, i) {
+                    l.intensity = 0.0;
+                }
+            }
+            s
+        };
+        let dimmed = |material: bool, i: usize| {
+            dims.iter().any(|(_, m, l)| {
+                if material {
+                    m.contains(&i)
+                } else {
+                    l.contains(&i)
+                }
+            })
+        };
+        let mut scenes = vec![only(&|m, i| !dimmed(m, i))];
+        for (_, mats, lights) in &dims {
+            scenes.push(only(&|m, i| {
+                if m {
+                    mats.contains(&i)
+                } else {
+                    lights.contains(&i)
+                }
+            }));
+        }
+        log::info!(
+            "relighting by superposition of {} light group(s)",
+            scenes.len()
+        );
+        Some(gpurad::solve::superpose::Superposition::new(
+            &gpu,
+            &solver,
+            &mut solved,
+            &whole,
+            &scenes,
+            &cam,
+            &opts,
+            primary.as_ref(),
+        )?)
+    } else {
+        None
+    };
+    let precompute_ms = if superpose {
+        precompute.elapsed().as_secs_f64() * 1e3
+    } else {
+        0.0
+    };
+    let strengths = |frame: u32| -> Vec<f32> {
+        let t = if frames > 1 {
+            frame as f32 / (frames - 1) as f32
+        } else {
+            0.0
+        };
+        std::iter::once(1.0)
+            .chain(dims.iter().map(|(d, _, _)| d.from + (d.to - d.from) * t))
+            .collect()
+    };
     use std::io::IsTerminal;
     let bar = if !g.quiet && std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(frames as u64);
@@ -1301,6 +1400,8 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         file: PathBuf,
         relight_ms: f64,
         render_ms: f64,
+        /// Encoding and writing the file.
+        write_ms: f64,
         iterations: u32,
         relative_change: f32,
     }
@@ -1311,21 +1412,38 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
             let t0 = std::time::Instant::now();
             let mut iterations = solved.stats.iterations;
             let mut change = solved.stats.relative_change;
-            if frame > 0 {
-                light_at(&mut scene, frame);
-                let st = solver.relight(&gpu, &mut solved, &scene, &opts)?;
-                (iterations, change) = (st.iterations, st.relative_change);
-            }
-            let relight_ms = if frame > 0 {
-                t0.elapsed().as_secs_f64() * 1e3
-            } else {
-                0.0
+            let (image, relight_ms, render_ms) = match &groups {
+                // One weighted sum of the group images: the whole frame.
+                Some(sup) => {
+                    let image = sup.frame(&gpu, &strengths(frame))?;
+                    (iterations, change) = (0, 0.0);
+                    (image, t0.elapsed().as_secs_f64() * 1e3, 0.0)
+                }
+                None => {
+                    if frame > 0 {
+                        light_at(&mut scene, frame);
+                        let st = solver.relight(&gpu, &mut solved, &scene, &opts)?;
+                        (iterations, change) = (st.iterations, st.relative_change);
+                    }
+                    let relight_ms = if frame > 0 {
+                        t0.elapsed().as_secs_f64() * 1e3
+                    } else {
+                        0.0
+                    };
+                    let t1 = std::time::Instant::now();
+                    let (image, _) = solver.render_with(
+                        &gpu,
+                        &solved,
+                        &cam,
+                        &opts,
+                        primary.as_ref(),
+                        &|_| {},
+                    )?;
+                    (image, relight_ms, t1.elapsed().as_secs_f64() * 1e3)
+                }
             };
-            let t1 = std::time::Instant::now();
-            let (image, _) =
-                solver.render_with(&gpu, &solved, &cam, &opts, primary.as_ref(), &|_| {})?;
-            let render_ms = t1.elapsed().as_secs_f64() * 1e3;
             let file = frame_path(pattern, frame).expect("checked above");
+            let t2 = std::time::Instant::now();
             if exr {
                 gpurad::output::write_exr(&file, image.width, image.height, &image.radiance)?;
             } else {
@@ -1345,11 +1463,13 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
             log::info!(
                 "frame {frame}: relight {relight_ms:.1} ms ({iterations} iterations), render {render_ms:.1} ms"
             );
+            let write_ms = t2.elapsed().as_secs_f64() * 1e3;
             records.push(Frame {
                 frame,
                 file,
                 relight_ms,
                 render_ms,
+                write_ms,
                 iterations,
                 relative_change: change,
             });
@@ -1371,12 +1491,24 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
             relit.iter().map(|r| f(r)).sum::<f64>() / relit.len() as f64
         }
     };
-    let (relight_ms, render_ms) = (mean(&|r| r.relight_ms), mean(&|r| r.render_ms));
+    let (relight_ms, render_ms, write_ms) = (
+        mean(&|r| r.relight_ms),
+        mean(&|r| r.render_ms),
+        mean(&|r| r.write_ms),
+    );
     if !g.quiet {
         eprintln!(
-            "gpurad: {frames} frames of {}x{}: solve {solve_ms:.0} ms once; per relit frame {:.1} ms ({relight_ms:.1} relight + {render_ms:.1} render, {:.1} fps)",
+            "gpurad: {frames} frames of {}x{}: solve {solve_ms:.0} ms once{}; per relit frame {:.1} ms ({relight_ms:.1} relight + {render_ms:.1} render, {:.1} fps; {write_ms:.1} ms more to write it)",
             opts.width,
             opts.height,
+            if superpose {
+                format!(
+                    ", {} light groups rendered in {precompute_ms:.0} ms",
+                    groups.as_ref().map_or(0, |s| s.groups)
+                )
+            } else {
+                String::new()
+            },
             relight_ms + render_ms,
             if relight_ms + render_ms > 0.0 {
                 1e3 / (relight_ms + render_ms)
@@ -1388,19 +1520,27 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
     if let Some(p) = &r.stats {
         #[derive(serde::Serialize)]
         struct AnimateStats<'a> {
+            method: &'static str,
+            light_groups: u32,
+            precompute_ms: f64,
             solve_ms: f64,
             solve: &'a gpurad::solve::pipeline::SolveStats,
             primary_hits_kept: bool,
             mean_relight_ms: f64,
             mean_render_ms: f64,
+            mean_write_ms: f64,
             frames: &'a [Frame],
         }
         let st = AnimateStats {
+            method: if superpose { "superpose" } else { "iterate" },
+            light_groups: groups.as_ref().map_or(0, |s| s.groups),
+            precompute_ms,
             solve_ms,
             solve: &solved.stats,
             primary_hits_kept: primary.is_some(),
             mean_relight_ms: relight_ms,
             mean_render_ms: render_ms,
+            mean_write_ms: write_ms,
             frames: &records,
         };
         gpurad::output::write_atomic(p, serde_json::to_string_pretty(&st)?.as_bytes())?;

@@ -72,25 +72,36 @@ fn max_rel(a: &[f32], b: &[f32]) -> f32 {
         / peak
 }
 
-#[test]
-fn animate_frames_equal_renders_of_the_same_lights() {
-    let d = dir("frames");
-    let pattern = d.join("frame_%03d.exr");
-    let stats = d.join("stats.json");
+/// Animate the Cornell box's light from full strength to a quarter with `method`; the
+/// frames and the stats.
+fn dimmed_frames(d: &Path, method: &str) -> (Vec<PathBuf>, serde_json::Value) {
+    let pattern = d.join(format!("{method}_%03d.exr"));
+    let stats = d.join(format!("{method}.json"));
     let (code, err) = run(gpurad()
         .args(["animate", &scene("cornell_box.gltf"), "--out"])
         .arg(&pattern)
-        .args(["--frames", "4", "--dim", "light:1:0.25", "--stats"])
+        .args(["--frames", "4", "--dim", "light:1:0.25", "--relight", method])
+        .arg("--stats")
         .arg(&stats)
         .args(SMALL));
     assert_eq!(code, 0, "{err}");
     let frames: Vec<PathBuf> = (0..4)
-        .map(|k| d.join(format!("frame_{k:03}.exr")))
+        .map(|k| d.join(format!("{method}_{k:03}.exr")))
         .collect();
     for f in &frames {
         assert!(f.is_file(), "{} missing: {err}", f.display());
     }
-    // Frame 0 is the render of the scene as it is: the same solve, the same pixels.
+    let v = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    (frames, v)
+}
+
+#[test]
+fn animate_frames_equal_renders_of_the_same_lights() {
+    let d = dir("frames");
+    let (iterated, vi) = dimmed_frames(&d, "iterate");
+    let (superposed, vs) = dimmed_frames(&d, "superpose");
+    // Frame 0 of the iteration is the render of the scene as it is: the same solve, the
+    // same pixels.
     let plain = d.join("plain.exr");
     let (code, err) = run(gpurad()
         .arg(scene("cornell_box.gltf"))
@@ -99,36 +110,45 @@ fn animate_frames_equal_renders_of_the_same_lights() {
         .args(SMALL));
     assert_eq!(code, 0, "{err}");
     assert_eq!(
-        exr(&frames[0]),
+        exr(&iterated[0]),
         exr(&plain),
         "frame 0 differs from a plain render"
     );
-    // The last frame: the light at a quarter (15 x 0.25 = 3.75), relit, against a full
-    // solve of a file with that strength. Both iterations stop within 4 x the tolerance
-    // of their fixed point (src/solve/jacobi.rs), and the pixels are linear in lambda.
+    // The last frame: the light at a quarter (15 x 0.25 = 3.75), against a full solve of a
+    // file with that strength. Every iteration stops within 4 x the tolerance of its fixed
+    // point (src/solve/jacobi.rs), and the pixels are linear in lambda.
     let quarter = cornell_with_light(&d, 3.75);
     let full = d.join("quarter.exr");
     let (code, err) = run(gpurad().arg(&quarter).arg("--out").arg(&full).args(SMALL));
     assert_eq!(code, 0, "{err}");
-    let diff = max_rel(&exr(&frames[3]), &exr(&full));
-    assert!(
-        diff < 1e-4,
-        "the last frame differs from a full solve by {diff:.2e}"
-    );
+    for (name, frames) in [("iterate", &iterated), ("superpose", &superposed)] {
+        let diff = max_rel(&exr(&frames[3]), &exr(&full));
+        assert!(
+            diff < 1e-4,
+            "{name}: the last frame differs from a full solve by {diff:.2e}"
+        );
+    }
+    // Superposition and iteration give the same frames; frame 0 the plain render.
+    for k in 0..4 {
+        let diff = max_rel(&exr(&superposed[k]), &exr(&iterated[k]));
+        assert!(diff < 1e-4, "frame {k}: superposed vs iterated {diff:.2e}");
+    }
     // The frames darken in order.
     let mean = |f: &Path| exr(f).iter().map(|&x| x as f64).sum::<f64>();
-    let means: Vec<f64> = frames.iter().map(|f| mean(f)).collect();
+    let means: Vec<f64> = superposed.iter().map(|f| mean(f)).collect();
     assert!(
         means.windows(2).all(|w| w[1] < w[0]),
         "frames do not darken: {means:?}"
     );
-    // Stats: one record per frame, times for the relit ones.
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
-    assert_eq!(v["frames"].as_array().map(|a| a.len()), Some(4));
-    assert_eq!(v["primary_hits_kept"], true);
-    assert!(v["mean_relight_ms"].as_f64().unwrap() > 0.0);
-    assert!(v["solve_ms"].as_f64().unwrap() > 0.0);
+    // Stats: one record per frame, times for the relit ones, the method.
+    for (v, method, groups) in [(&vi, "iterate", 0), (&vs, "superpose", 2)] {
+        assert_eq!(v["method"], method);
+        assert_eq!(v["light_groups"], groups);
+        assert_eq!(v["frames"].as_array().map(|a| a.len()), Some(4));
+        assert_eq!(v["primary_hits_kept"], true);
+        assert!(v["mean_relight_ms"].as_f64().unwrap() > 0.0);
+        assert!(v["solve_ms"].as_f64().unwrap() > 0.0);
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -230,6 +250,28 @@ fn animate_refuses_bad_input_without_writing_frames() {
                 "0".into(),
             ],
             "--frames",
+        ),
+        (
+            vec![
+                d.join("f_%d.png").display().to_string(),
+                "--sun-from".into(),
+                "0,45".into(),
+                "--sun-to".into(),
+                "90,45".into(),
+                "--relight".into(),
+                "superpose".into(),
+            ],
+            "--relight superpose: a moving sun",
+        ),
+        (
+            vec![
+                d.join("f_%d.png").display().to_string(),
+                "--dim".into(),
+                "light:1:0".into(),
+                "--dim".into(),
+                "light:0:1".into(),
+            ],
+            "--dim light: given twice",
         ),
     ];
     for (args, expect) in cases {

@@ -81,6 +81,22 @@ fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
         / peak
 }
 
+/// The largest channel difference of `a` from `b`, and `b`'s peak.
+fn image_diff(a: &gpurad::solve::render::Image, b: &gpurad::solve::render::Image) -> (f32, f32) {
+    let peak = b
+        .radiance
+        .iter()
+        .flat_map(|p| p.iter())
+        .fold(0.0f32, |m, &x| m.max(x));
+    let worst = a
+        .radiance
+        .iter()
+        .zip(&b.radiance)
+        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
+        .fold(0.0f32, f32::max);
+    (worst, peak)
+}
+
 fn relit_equals_full_solve(transfer: TransferKind, basis: Basis) {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
@@ -109,17 +125,7 @@ fn relit_equals_full_solve(transfer: TransferKind, basis: Basis) {
     let cam = Pinhole::from_camera(&base.cameras[0]);
     let (ia, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
     let (ib, _) = solver.render(g, &full, &cam, &o, &|_| {}).unwrap();
-    let peak = ib
-        .radiance
-        .iter()
-        .flat_map(|p| p.iter())
-        .fold(0.0f32, |m, &x| m.max(x));
-    let worst = ia
-        .radiance
-        .iter()
-        .zip(&ib.radiance)
-        .flat_map(|(p, q)| (0..3).map(move |c| (p[c] - q[c]).abs()))
-        .fold(0.0f32, f32::max);
+    let (worst, peak) = image_diff(&ia, &ib);
     assert!(
         worst <= 1e-4 * peak,
         "{transfer:?} {basis:?}: relit image differs by {worst:.3e} (peak {peak:.3})"
@@ -160,4 +166,56 @@ fn relighting_with_other_geometry_is_refused() {
         err.to_string().contains("triangles"),
         "unexpected message: {err}"
     );
+}
+
+#[test]
+fn superposed_light_groups_equal_a_full_solve_of_those_strengths() {
+    use gpurad::solve::superpose::Superposition;
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(TransferKind::Gather, Basis::Lehtinen);
+    // The box's ceiling light and an added point light, as two groups.
+    let whole = relit(cornell(), 1.0);
+    let mut ceiling = whole.clone();
+    ceiling.lights.clear();
+    let mut point = whole.clone();
+    for m in &mut point.materials {
+        m.emissive = Vec3::ZERO;
+    }
+    let cam = Pinhole::from_camera(&whole.cameras[0]);
+    let mut solved = solver.solve(g, &whole, &o, &|_| {}).unwrap();
+    let primary = solver.primary(g, &solved, &cam, &o, u64::MAX).unwrap();
+    let sup = Superposition::new(
+        g,
+        &solver,
+        &mut solved,
+        &whole,
+        &[ceiling, point],
+        &cam,
+        &o,
+        primary.as_ref(),
+    )
+    .unwrap();
+    let frame = sup.frame(g, &[0.3, 2.0]).unwrap();
+    // The same strengths, solved and rendered from scratch.
+    let mut target = whole.clone();
+    for m in &mut target.materials {
+        m.emissive *= 0.3;
+    }
+    target.lights[0].intensity *= 2.0;
+    let full = solver.solve(g, &target, &o, &|_| {}).unwrap();
+    let (img, _) = solver.render(g, &full, &cam, &o, &|_| {}).unwrap();
+    let (worst, peak) = image_diff(&frame, &img);
+    assert!(
+        worst <= 1e-4 * peak,
+        "superposed frame differs from a full solve by {worst:.3e} (peak {peak:.3})"
+    );
+    assert_eq!(frame.gap_fraction, img.gap_fraction);
+    // And each group matters: without the point light the frame is darker.
+    let dark = sup.frame(g, &[0.3, 0.0]).unwrap();
+    let sum = |i: &gpurad::solve::render::Image| -> f64 {
+        i.radiance.iter().flatten().map(|&x| x as f64).sum()
+    };
+    assert!(sum(&dark) < 0.95 * sum(&frame));
+    assert!(sup.frame(g, &[1.0]).is_err(), "a strength per group");
 }

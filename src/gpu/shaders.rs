@@ -73,6 +73,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "nee.wgsl",
     "compact_sites.wgsl",
     "site_emission.wgsl",
+    "compose.wgsl",
     "probe.wgsl",
     "site_distance.wgsl",
 ];

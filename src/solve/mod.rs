@@ -15,5 +15,6 @@ pub mod poisson;
 pub mod probe;
 pub mod radii;
 pub mod render;
+pub mod superpose;
 pub mod transfer;
 pub mod transfer_file;

@@ -40,6 +40,7 @@ pub struct EmitterSampler {
 }
 
 /// The emitters' cumulative power per triangle: what [`EmitterSampler::irradiance`] samples.
+#[derive(Clone)]
 pub struct EmitterCdf {
     pub cdf: wgpu::Buffer,
     pub num_tris: u32,

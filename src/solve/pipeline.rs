@@ -298,6 +298,17 @@ impl Solver {
         Ok(Some(p))
     }
 
+    /// The emitters' power distribution for the materials now in `solved`, what
+    /// next-event estimation samples.
+    pub fn emitter_cdf(
+        &self,
+        gpu: &Gpu,
+        solved: &SolvedScene,
+    ) -> Result<super::render::EmitterCdf> {
+        self.renderer
+            .emitter_cdf(gpu, &solved.scene, &solved.materials)
+    }
+
     /// [`Solver::render`] with the primary hits kept by [`Solver::primary`] (same view),
     /// or traced anew where `primary` is None.
     pub fn render_with(
