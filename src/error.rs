@@ -45,6 +45,16 @@ pub enum Error {
 }
 
 impl Error {
+    /// A device error (loss, out of memory, a rejected dispatch) said with the stage that
+    /// met it: `GPU device: radii: the device was lost (...)`. Other errors pass unchanged.
+    pub fn in_stage(self, stage: &str) -> Error {
+        match self {
+            Error::Device(m) if !m.starts_with(stage) => Error::Device(format!("{stage}: {m}")),
+            Error::Gpu(m) if !m.starts_with(stage) => Error::Gpu(format!("{stage}: {m}")),
+            e => e,
+        }
+    }
+
     pub fn scene(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
         Error::Scene {
             path: path.into(),

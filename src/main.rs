@@ -382,7 +382,7 @@ struct Dim {
 
 fn parse_strength(s: &str) -> Result<f32, String> {
     match s.parse::<f32>() {
-        Ok(v) if v.is_finite() && v >= 0.0 && v <= 1e9 => Ok(v),
+        Ok(v) if (0.0..=1e9).contains(&v) => Ok(v),
         _ => Err(format!("{s}: must be a number from 0 to 1e9")),
     }
 }
@@ -1023,7 +1023,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             if let Some(b) = &bar {
                 b.finish_and_clear();
             }
-            return Err(e.into());
+            return Err(e);
         }
     };
     if let Some(view) = debug_view {

@@ -80,7 +80,14 @@ fn dimmed_frames(d: &Path, method: &str) -> (Vec<PathBuf>, serde_json::Value) {
     let (code, err) = run(gpurad()
         .args(["animate", &scene("cornell_box.gltf"), "--out"])
         .arg(&pattern)
-        .args(["--frames", "4", "--dim", "light:1:0.25", "--relight", method])
+        .args([
+            "--frames",
+            "4",
+            "--dim",
+            "light:1:0.25",
+            "--relight",
+            method,
+        ])
         .arg("--stats")
         .arg(&stats)
         .args(SMALL));

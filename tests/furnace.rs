@@ -147,18 +147,22 @@ fn gather_furnace_image_is_two_within_two_percent() {
 }
 
 #[test]
-fn pairwise_furnace_image_shows_the_estimators_bias() {
-    // The pairwise point-source estimator under-counts transfer between close, non-facing
-    // elements (along the box's edges) in a closed box (tests/solve.rs): the image is
-    // darker than 2, never brighter. Measured at n = 1000: mean 0.972 with the integral
-    // weights (0.914 with the paper's radius weights), the worst pixels along the edges.
+fn pairwise_furnace_image_mean_is_two_within_two_percent() {
+    // The pairwise point-source estimator alone under-counts transfer between close,
+    // non-facing elements (along the box's edges): mean 0.972 at n = 1000 with the integral
+    // weights, worst pixel 0.227 off (0.914 with the paper's radius weights, which keep
+    // the point sources throughout). With the near pairs summed by quadrature over the
+    // support (src/solve/transfer.rs `NearField`), measured at n = 1000: mean 0.9907,
+    // worst pixel 0.144 off. The mean meets 2%; single pixels do not: the near field's
+    // area-uniform points are sparse where the kernel peaks (receivers within a point
+    // spacing of an edge), so the rows near the edges stay noisy.
     let (mean, _, _) = check(
         Basis::Lehtinen,
         TransferKind::Pairwise,
         DirectMode::Pixel,
         1000,
     );
-    assert!(mean > 0.95 && mean < 1.005, "mean {mean}");
+    assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
 }
 
 #[test]

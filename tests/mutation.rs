@@ -102,6 +102,9 @@ impl Rng {
     }
 }
 
+/// What one worker is running (variant index) and since when, for the hang watchdog.
+type Running = Mutex<Option<(u64, Instant)>>;
+
 /// The seed of variant `i` of a run with base seed `base` (a bijection, so seeds never repeat).
 fn variant_seed(base: u64, i: u64) -> u64 {
     Rng(base ^ i.wrapping_mul(0xD1B5_4A32_D192_ED03)).next_u64()
@@ -224,7 +227,7 @@ fn split_glb(bytes: &[u8]) -> Option<(Vec<u8>, Option<Vec<u8>>)> {
 /// A GLB container around `json` and `bin`, both padded to 4 bytes as the spec asks.
 fn glb(json: &[u8], bin: Option<&[u8]>) -> Vec<u8> {
     let mut j = json.to_vec();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let mut out = b"glTF".to_vec();
@@ -1944,7 +1947,7 @@ fn refusal_problem(e: &gpurad::Error, path: &Path) -> Option<String> {
 /// What in a loaded scene breaks what the rest of gpurad relies on, if anything.
 fn scene_problem(s: &Scene) -> Option<String> {
     let n = s.positions.len();
-    if n % 3 != 0
+    if !n.is_multiple_of(3)
         || s.normals.len() != n
         || s.uv_base.len() != n
         || s.uv_emissive.len() != n
@@ -2196,8 +2199,7 @@ fn mutation_harness() {
     let next = Arc::new(AtomicU64::new(0));
     let stats: Arc<Mutex<BTreeMap<Class, ClassStats>>> = Arc::default();
     // Per worker: the variant it is running and since when (for the hang watchdog).
-    let running: Arc<Vec<Mutex<Option<(u64, Instant)>>>> =
-        Arc::new((0..threads).map(|_| Mutex::new(None)).collect());
+    let running: Arc<Vec<Running>> = Arc::new((0..threads).map(|_| Mutex::new(None)).collect());
     let start = Instant::now();
     let workers: Vec<_> = (0..threads)
         .map(|w| {
@@ -2501,9 +2503,9 @@ fn accessor_declaring_gigabytes_refused_with_the_limit() {
 fn instancing_bomb_refused_with_the_limit() {
     // A 1 kB file asking for 2^40 instances of a triangle through a zero-filled accessor.
     let (mut doc, _) = triangle_doc(UP, UNIT_TRIANGLE, None);
-    doc["accessors"]
-        .as_array_mut()
-        .map(|a| a.push(json!({"componentType": 5126, "count": 1u64 << 40, "type": "VEC3"})));
+    if let Some(a) = doc["accessors"].as_array_mut() {
+        a.push(json!({"componentType": 5126, "count": 1u64 << 40, "type": "VEC3"}));
+    }
     doc["nodes"][0]["extensions"] =
         json!({"EXT_mesh_gpu_instancing": {"attributes": {"TRANSLATION": 3}}});
     doc["extensionsUsed"] = json!(["EXT_mesh_gpu_instancing"]);
@@ -2716,12 +2718,12 @@ fn vertex_colours_outside_unit_range_clamped_with_a_warning() {
     bin.extend([0u8; 2]); // align to 4
     bin.extend(colours.iter().flatten().flat_map(|f| f.to_le_bytes()));
     doc["buffers"][0] = json!({"byteLength": bin.len(), "uri": data_uri(&bin)});
-    doc["bufferViews"]
-        .as_array_mut()
-        .map(|v| v.push(json!({"buffer": 0, "byteOffset": at + 2, "byteLength": 48})));
-    doc["accessors"].as_array_mut().map(|a| {
-        a.push(json!({"bufferView": 3, "componentType": 5126, "count": 3, "type": "VEC4"}))
-    });
+    if let Some(v) = doc["bufferViews"].as_array_mut() {
+        v.push(json!({"buffer": 0, "byteOffset": at + 2, "byteLength": 48}));
+    }
+    if let Some(a) = doc["accessors"].as_array_mut() {
+        a.push(json!({"bufferView": 3, "componentType": 5126, "count": 3, "type": "VEC4"}));
+    }
     doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = json!(3);
     let (s, w) = load_with_warnings(&doc);
     assert_eq!(s.colors[0], glam::Vec4::new(1.0, 0.5, 0.0, 1.0));

@@ -158,10 +158,9 @@ fn relighting_with_other_geometry_is_refused() {
     other.positions.truncate(other.positions.len() - 3);
     other.normals.truncate(other.normals.len() - 3);
     other.material_ids.pop();
-    let err = solver
-        .relight(g, &mut solved, &other, &o)
-        .err()
-        .expect("a scene with a triangle less must be refused");
+    let Err(err) = solver.relight(g, &mut solved, &other, &o) else {
+        panic!("a scene with a triangle less must be refused");
+    };
     assert!(
         err.to_string().contains("triangles"),
         "unexpected message: {err}"

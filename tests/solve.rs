@@ -14,7 +14,9 @@ use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
 use gpurad::solve::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
 use gpurad::solve::jacobi::{Jacobi, Rhs, Transfer, TransportKernel};
 use gpurad::solve::radii::{Radii, RadiusFinder};
-use gpurad::solve::transfer::{DenseTransfer, PairwiseTransfer};
+use gpurad::solve::transfer::{
+    DenseTransfer, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField, PairwiseTransfer,
+};
 
 struct Run {
     sites: Sites,
@@ -25,15 +27,37 @@ struct Run {
     emission: EmissionVector,
     transfer: DenseTransfer,
     bvh: Bvh,
+    /// With a near field: its points, their basis entries and counts, the entries' capacity
+    /// and the area a point stands for.
+    near: Option<NearHost>,
+}
+
+struct NearHost {
+    points: Vec<Site>,
+    entries: Vec<[u32; 2]>,
+    counts: Vec<u32>,
+    capacity: u32,
+    point_area: f32,
+    reach: f32,
 }
 
 const M: u32 = 10;
 
 fn run(scene: &Scene, n: u32, basis: Basis) -> Run {
-    run_with(scene, n, basis, PairwiseWeights::Integral)
+    // As the solve does (src/solve/pipeline.rs): phi_L's near pairs by quadrature.
+    let near = (basis == Basis::Lehtinen).then_some((NEAR_SAMPLES_PER_ELEMENT, NEAR_REACH));
+    run_with(scene, n, basis, PairwiseWeights::Integral, near)
 }
 
-fn run_with(scene: &Scene, n: u32, basis: Basis, method: PairwiseWeights) -> Run {
+/// The pairwise matrix of `n` elements; with `near` = (points per element, reach) its near
+/// pairs by quadrature (src/solve/transfer.rs `NearField`).
+fn run_with(
+    scene: &Scene,
+    n: u32,
+    basis: Basis,
+    method: PairwiseWeights,
+    near: Option<(u32, f32)>,
+) -> Run {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
@@ -89,11 +113,28 @@ fn run_with(scene: &Scene, n: u32, basis: Basis, method: PairwiseWeights) -> Run
         }
         PairwiseWeights::Radius => integrals.radius_weights(g, &elements).unwrap(),
     };
+    let near = near.map(|(k, reach)| {
+        NearField::sample(g, &sampler, &ev, &gs, &mats, &elements, k, reach, 5).unwrap()
+    });
     let transfer = PairwiseTransfer::new(g)
         .unwrap()
-        .build(g, &bvh, &gs, &sites, &weights)
+        .build_with(g, &bvh, &gs, &sites, &weights, near.as_ref())
         .unwrap();
+    let near = near.map(|f| {
+        let m = f.points.count as usize;
+        NearHost {
+            points: g.read(&f.points.buffer, m).unwrap(),
+            entries: g
+                .read(&f.values.entries, m * f.values.capacity as usize)
+                .unwrap(),
+            counts: g.read(&f.values.counts, m).unwrap(),
+            capacity: f.values.capacity,
+            point_area: f.point_area,
+            reach: f.reach,
+        }
+    });
     Run {
+        near,
         host_sites: g.read(&sites.buffer, n as usize).unwrap(),
         host_radii: g.read(&radii.buffer, n as usize).unwrap(),
         host_weights: g.read(&weights, n as usize).unwrap(),
@@ -120,7 +161,7 @@ fn pairwise_matrix_matches_its_formula_with_brute_force_visibility() {
     )
     .unwrap();
     let n = 300u32;
-    let r = run_with(&scene, n, Basis::Lehtinen, PairwiseWeights::Radius);
+    let r = run_with(&scene, n, Basis::Lehtinen, PairwiseWeights::Radius, None);
     let g = r.transfer.download(gpu()).unwrap();
     let positions = flatten(&scene.positions);
     let mut visible = 0;
@@ -470,13 +511,12 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
         mean / b,
         sol.iterations
     );
-    // The pairwise point-source estimator under-counts transfer: the paper's element weights
-    // pi alpha-dot^2 / m sum to 0.968 of the surface here, and the regularised point-source
-    // form factor is low for close, non-facing pairs (elements along the box's edges come
-    // out 35% low). Measured: mean 0.933 at n = 1500, m = 10. This checks the estimator
-    // stays in that band (never above the exact value); accurate furnace results are the
-    // gather estimator's job.
-    assert!(mean / b > 0.9 && mean / b < 1.005, "mean {mean} vs {b}");
+    // The pairwise point-source estimator under-counts transfer for close, non-facing
+    // pairs (with point sources alone, elements along the box's edges came out 35% low and
+    // the mean 0.933 at n = 1500, m = 10). With the integral weights and the near
+    // pairs by quadrature over the support (`run`, as the solve does), measured: mean
+    // 0.983, worst element 0.296 off (the near field's noise at the edges).
+    assert!(mean / b > 0.97 && mean / b < 1.01, "mean {mean} vs {b}");
     assert!(
         wsum / 96.0 > 0.95 && wsum / 96.0 < 1.05,
         "element weights {wsum} vs area 96"
@@ -704,7 +744,7 @@ fn gather_rows_split_into_chunks_give_the_same_solution() {
 #[test]
 fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
     // A binding limit of 64 rows forces the dense matrix into bands of 64 rows: the matrix
-    // and the iteration (8 invocations a row, change entries per 8 rows) must equal the
+    // (point sources and near field) and the iteration (8 invocations a row, change entries per 8 rows) must equal the
     // single-band result exactly.
     let scene = gpurad::scene::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
@@ -717,9 +757,26 @@ fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
     let small = gp.with_binding_limit(64 * n as u64 * 4);
     let gs = GpuScene::upload(&small, &scene).unwrap();
     let weights = small.storage_init("weights", &r.host_weights).unwrap();
+    // The same near field (its points and basis entries uploaded again, outside the small
+    // limit: only the matrix's bands are under test).
+    let h = r.near.as_ref().unwrap();
+    let near = NearField {
+        radii: &r.radii,
+        points: Sites {
+            count: h.points.len() as u32,
+            buffer: gp.storage_init("near points", &h.points).unwrap(),
+        },
+        values: gpurad::solve::bases::BasisValues {
+            capacity: h.capacity,
+            entries: gp.storage_init("near entries", &h.entries).unwrap(),
+            counts: gp.storage_init("near counts", &h.counts).unwrap(),
+        },
+        point_area: h.point_area,
+        reach: h.reach,
+    };
     let split = PairwiseTransfer::new(&small)
         .unwrap()
-        .build(&small, &r.bvh, &gs, &r.sites, &weights)
+        .build_with(&small, &r.bvh, &gs, &r.sites, &weights, Some(&near))
         .unwrap();
     assert_eq!(r.transfer.bands.len(), 1);
     assert_eq!(split.bands.len(), n.div_ceil(64) as usize);
@@ -751,4 +808,104 @@ fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
     assert_eq!(ia, ib);
     assert!(a.iter().any(|l| l[0] > 0.0));
     assert_eq!(a, b, "banded pairwise differs");
+}
+
+#[test]
+fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
+    // The near field (wgsl/transfer_near.wgsl) against its formula in f64 on the CPU, over
+    // the same quadrature points and basis entries, with brute-force visibility: for rows i
+    // and their near pairs j (d_ij + alpha-dot_j <= reach alpha-dot_i)
+    //   G_ij = sum_q a phi_j(y_q) cos_i cos_q V(p_i, y_q) / (pi d_iq^2 + a),
+    // and the far pairs the point source of the formula test above.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let n = 300u32;
+    let r = run_with(
+        &scene,
+        n,
+        Basis::Lehtinen,
+        PairwiseWeights::Integral,
+        // 9,600 points, 32 a share (four times the solve's): ranges of 600 points, 16
+        // dispatches of the near pass (src/solve/transfer.rs `near_points_per_dispatch`).
+        Some((32, 3.0)),
+    );
+    let h = r.near.as_ref().unwrap();
+    let g = r.transfer.download(gpu()).unwrap();
+    let positions = flatten(&scene.positions);
+    let pos = |s: &Site| glam::Vec3::from(s.position).as_dvec3();
+    let nrm = |s: &Site| glam::Vec3::from(s.normal).as_dvec3();
+    let a = h.point_area as f64;
+    let (mut checked, mut near_pairs, mut worst) = (0, 0, 0.0f64);
+    let mut disagree = 0;
+    for i in (0..n as usize).step_by(7) {
+        let si = &r.host_sites[i];
+        let (pi, ni, gi) = (pos(si), nrm(si), face_normal(&scene, si));
+        let reach = h.reach as f64 * r.host_radii[i][1] as f64;
+        let near =
+            |j: usize| (pos(&r.host_sites[j]) - pi).length() + r.host_radii[j][1] as f64 <= reach;
+        let mut expect = vec![0.0f64; n as usize];
+        for (q, sq) in h.points.iter().enumerate() {
+            let v = pos(sq) - pi;
+            let d2 = v.length_squared();
+            if d2 > reach * reach || d2 == 0.0 {
+                continue;
+            }
+            let dir = v / d2.sqrt();
+            let (ci, cq) = (ni.dot(dir), -nrm(sq).dot(dir));
+            let gq = face_normal(&scene, sq);
+            if ci <= 0.0 || cq <= 0.0 || gi.dot(dir) <= 0.0 || gq.dot(dir) >= 0.0 {
+                continue;
+            }
+            let o = pi + gi * 1e-4;
+            let t = pos(sq) + gq * 1e-4;
+            if brute_closest(
+                &positions,
+                o.to_array(),
+                (t - o).normalize().to_array(),
+                0.0,
+                (t - o).length() * (1.0 - 1e-6),
+            )
+            .is_some()
+            {
+                continue;
+            }
+            let k = a * ci * cq / (std::f64::consts::PI * d2 + a);
+            let c = h.counts[q].min(h.capacity) as usize;
+            for e in &h.entries[q * h.capacity as usize..][..c] {
+                let j = e[0] as usize;
+                if near(j) {
+                    expect[j] += f32::from_bits(e[1]) as f64 * k;
+                }
+            }
+        }
+        for j in 0..n as usize {
+            if !near(j) {
+                continue;
+            }
+            near_pairs += 1;
+            let got = g[i * n as usize + j] as f64;
+            let err = (got - expect[j]).abs();
+            // A point's visibility may differ between f32 and f64 where its ray grazes an
+            // edge: then the entry differs by at most one point's term.
+            if err > 1e-4 * (1.0 + expect[j]) {
+                disagree += 1;
+                assert!(
+                    err <= a + 1e-4,
+                    "G[{i}][{j}] = {got}, quadrature {}",
+                    expect[j]
+                );
+            }
+            worst = worst.max(err);
+            checked += 1;
+        }
+    }
+    eprintln!(
+        "near field: {checked} near pairs checked ({near_pairs}), {disagree} disagreements, worst |diff| {worst:.2e}"
+    );
+    // Measured: 2,455 near pairs, 0 disagreements, worst difference 1.1e-7.
+    assert!(checked > 300);
+    assert!(disagree * 100 <= checked, "{disagree} of {checked}");
 }

@@ -4,19 +4,24 @@
 //   G_ij = w_j cos_i cos_j V(p_i, p_j) / (pi d^2 + w_j),    R_ij = rho_i G_ij.
 // The albedo is applied by the iteration (wgsl/jacobi.wgsl), so one scalar matrix serves
 // all three channels. Rows are stored densely, a band of rows per dispatch (`first_row`),
-// so the matrix can span several buffers within the binding limit.
+// so the matrix can span several buffers within the binding limit. With `reach` > 0 the
+// pairs whose support lies within reach of the receiver are left 0 here and summed by
+// quadrature over j's support instead (wgsl/transfer_near.wgsl says why).
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/site.wgsl"
+#include "shared/site_face.wgsl"
 
 // Keep in sync with src/solve/transfer.rs `PairwiseParams`.
 struct PairwiseParams {
     count: u32,
     first_row: u32,
     rows: u32,
-    pad: u32,
+    // The near field (wgsl/transfer_near.wgsl) takes the pairs with
+    // d_ij + alpha-dot_j <= reach alpha-dot_i; 0: every pair is a point source.
+    reach: f32,
 }
 
 @group(0) @binding(5) var<uniform> params: PairwiseParams;
@@ -27,14 +32,10 @@ struct PairwiseParams {
 @group(0) @binding(8) var<storage, read> weights: array<f32>;
 // rows x count, row-major, for rows first_row .. first_row + rows.
 @group(0) @binding(9) var<storage, read_write> g: array<f32>;
+// (alpha, alpha-dot) per element (wgsl/radii.wgsl), for the near-field test.
+@group(0) @binding(10) var<storage, read> radii: array<vec2<f32>>;
 
 const PI: f32 = 3.141592653589793;
-
-fn face_normal(s: Site) -> vec3<f32> {
-    let v = tri_corners(s.tri);
-    let n = normalize(cross(v[1] - v[0], v[2] - v[0]));
-    return select(n, -n, s.face == 1u);
-}
 
 @compute @workgroup_size(64)
 fn pairwise_main(
@@ -58,6 +59,11 @@ fn pairwise_main(
     let v = sj.position - si.position;
     let d2 = dot(v, v);
     let d = sqrt(d2);
+    // Near pairs: j's whole support within reach of p_i; the near-field pass sums them.
+    if params.reach > 0.0 && d + radii[j].y <= params.reach * radii[i].y {
+        g[idx] = 0.0;
+        return;
+    }
     let dir = v / max(d, 1e-30);
     let ci = dot(si.normal, dir);
     let cj = -dot(sj.normal, dir);

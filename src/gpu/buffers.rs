@@ -3,7 +3,6 @@
 
 use super::Gpu;
 use crate::{Error, Result};
-use wgpu::util::DeviceExt;
 
 const MIB: f64 = 1024.0 * 1024.0;
 
@@ -46,14 +45,50 @@ impl Gpu {
     fn storage_buffer(&self, label: &str, bytes: u64, as_binding: bool) -> Result<wgpu::Buffer> {
         let bytes = bytes.max(16).next_multiple_of(4);
         self.check_size(label, bytes, as_binding)?;
-        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+        self.allocating(label, bytes, None)
+    }
+
+    /// Create a storage buffer of `bytes` (holding `contents`, copied through a mapping
+    /// at creation, where given) in an out-of-memory error scope, so an allocation the
+    /// device cannot satisfy is an `Err` naming the buffer at once rather than an invalid
+    /// buffer found later; on a lost device, the loss.
+    fn allocating(&self, label: &str, bytes: u64, contents: Option<&[u8]>) -> Result<wgpu::Buffer> {
+        self.check_lost()?;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes,
             usage: wgpu::BufferUsages::STORAGE
                 | wgpu::BufferUsages::COPY_SRC
                 | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        }))
+            mapped_at_creation: contents.is_some(),
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu(format!(
+                "allocating {label} ({:.1} MiB): the device is out of memory{}; \
+                 use fewer --centroids, --rays or pixels",
+                bytes as f64 / MIB,
+                match e {
+                    wgpu::Error::OutOfMemory { .. } => String::new(),
+                    e => format!(" ({e})"),
+                }
+            )));
+        }
+        if let Some(data) = contents {
+            // wgpu's `create_buffer_init` panics where this mapping fails (an invalid buffer
+            // of a lost device): here it is an error, with the loss named when it is one.
+            match buffer.get_mapped_range_mut(..) {
+                Ok(mut range) => range.slice(..data.len()).copy_from_slice(data),
+                Err(e) => {
+                    // wgpu tells of a loss once the queue is drained: wait for that.
+                    let _ = self.wait();
+                    self.check_lost()?;
+                    return Err(Error::Gpu(format!("allocating {label}: {e}")));
+                }
+            }
+            buffer.unmap();
+        }
+        Ok(buffer)
     }
 
     /// A storage buffer holding `data` (padded to 16 bytes when empty).
@@ -69,25 +104,29 @@ impl Gpu {
             return Ok(buf);
         }
         self.check_size(label, bytes.len() as u64, true)?;
-        Ok(self
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytes,
-                usage: wgpu::BufferUsages::STORAGE
-                    | wgpu::BufferUsages::COPY_SRC
-                    | wgpu::BufferUsages::COPY_DST,
-            }))
+        self.allocating(label, bytes.len() as u64, Some(bytes))
     }
 
     /// A uniform buffer holding one `T`.
+    /// Written through the queue rather than mapped at creation: on a lost device the
+    /// buffer is invalid and mapping it would panic inside wgpu; the loss is then reported
+    /// by the next wait.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::bytes_of(value),
-                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            })
+        let bytes = bytemuck::bytes_of(value);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        if (bytes.len() as u64).is_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT) {
+            self.queue.write_buffer(&buffer, 0, bytes);
+        } else {
+            let mut padded = bytes.to_vec();
+            padded.resize(bytes.len().next_multiple_of(4), 0);
+            self.queue.write_buffer(&buffer, 0, &padded);
+        }
+        buffer
     }
 
     /// Copy `bytes` bytes of `buf` from `offset` back to the host (blocking).

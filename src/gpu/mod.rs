@@ -7,6 +7,7 @@
 
 pub mod buffers;
 pub mod kernel;
+pub mod memory;
 pub mod shaders;
 pub mod timer;
 
@@ -26,6 +27,11 @@ pub struct Gpu {
     /// The first validation or out-of-memory error wgpu reported outside an error scope;
     /// [`Gpu::wait`] turns it into an `Err`, so no failed dispatch passes silently.
     errors: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    /// Set once the device is lost (driver reset, `Device::destroy`): every later
+    /// [`Gpu::wait`] fails with it, since a lost device silently drops the work it is given.
+    lost: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    /// The last stage [`Gpu::finished`] saw complete, for messages about a loss.
+    stage: std::sync::Arc<std::sync::Mutex<Option<String>>>,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -186,9 +192,32 @@ impl Gpu {
             if let Ok(mut slot) = sink.lock()
                 && slot.is_none()
             {
-                *slot = Some(e.to_string());
+                *slot = Some(match &e {
+                    wgpu::Error::OutOfMemory { source } => {
+                        format!("the device ran out of memory ({source})")
+                    }
+                    e => e.to_string(),
+                });
             }
         }));
+        let lost = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
+        let lost_sink = lost.clone();
+        device.set_device_lost_callback(move |reason, message| {
+            log::error!("wgpu: device lost ({reason:?}): {message}");
+            if let Ok(mut slot) = lost_sink.lock()
+                && slot.is_none()
+            {
+                let why = if message.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({message})")
+                };
+                *slot = Some(match reason {
+                    wgpu::DeviceLostReason::Destroyed => format!("the device was destroyed{why}"),
+                    _ => format!("the device was lost{why}; the driver may have reset it"),
+                });
+            }
+        });
         Ok(Gpu {
             device,
             queue,
@@ -196,6 +225,8 @@ impl Gpu {
             limits,
             timestamps,
             errors,
+            lost,
+            stage: Default::default(),
         })
     }
 
@@ -226,6 +257,8 @@ impl Gpu {
             limits,
             timestamps: self.timestamps,
             errors: self.errors.clone(),
+            lost: self.lost.clone(),
+            stage: self.stage.clone(),
         }
     }
 
@@ -239,12 +272,65 @@ impl Gpu {
 
     /// Block until all submitted work is done; fails if wgpu reported an error since the
     /// last wait (a rejected dispatch, device loss, out of memory).
+    ///
+    /// The wait is a loop of bounded polls (one second each) that checks for device loss
+    /// between them, so a device lost while work is queued ends the wait with an error
+    /// instead of blocking; a poll that panics inside wgpu (it does on a lost device's
+    /// fence) becomes an error too.
     pub fn wait(&self) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+        loop {
+            self.check_lost()?;
+            let polled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.device.poll(wgpu::PollType::Wait {
+                    submission_index: None,
+                    timeout: Some(std::time::Duration::from_secs(1)),
+                })
+            }));
+            match polled {
+                Ok(Ok(_)) => break,
+                Ok(Err(wgpu::PollError::Timeout)) => continue,
+                Ok(Err(e)) => return Err(Error::Gpu(format!("waiting for the device: {e}"))),
+                Err(panic) => {
+                    let what = panic
+                        .downcast_ref::<String>()
+                        .map(String::as_str)
+                        .or_else(|| panic.downcast_ref::<&str>().copied())
+                        .unwrap_or("wgpu panicked");
+                    let line = what.lines().find(|l| !l.trim().is_empty()).unwrap_or(what);
+                    return Err(Error::Device(format!(
+                        "lost while waiting for it ({})",
+                        line.trim()
+                    )));
+                }
+            }
+        }
+        self.check_lost()?;
         if let Some(e) = self.errors.lock().ok().and_then(|mut s| s.take()) {
             return Err(Error::Gpu(e));
+        }
+        Ok(())
+    }
+
+    /// Err once the device is lost (see [`Gpu::wait`]), naming the last stage that
+    /// finished before it.
+    pub fn check_lost(&self) -> Result<()> {
+        match self.lost.lock().ok().and_then(|s| s.clone()) {
+            Some(m) => Err(Error::Device(
+                match self.stage.lock().ok().and_then(|s| s.clone()) {
+                    Some(stage) => format!("{m}, after the stage {stage}"),
+                    None => m,
+                },
+            )),
+            None => Ok(()),
+        }
+    }
+
+    /// The end of a stage of a run: [`Gpu::wait`], its error said with the stage's name,
+    /// and the stage remembered for messages about a later loss.
+    pub fn finished(&self, stage: &str) -> Result<()> {
+        self.wait().map_err(|e| e.in_stage(stage))?;
+        if let Ok(mut s) = self.stage.lock() {
+            *s = Some(stage.to_string());
         }
         Ok(())
     }

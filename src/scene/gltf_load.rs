@@ -916,10 +916,10 @@ fn projection_problem(p: &Projection) -> Option<String> {
                 Some(format!("perspective.znear {znear} is not positive"))
             } else if let Some(f) = zfar.filter(|&f| !(f.is_finite() && f > znear)) {
                 Some(format!("perspective.zfar {f} is not beyond znear {znear}"))
-            } else if let Some(a) = aspect_ratio.filter(|&a| !positive(a)) {
-                Some(format!("perspective.aspectRatio {a} is not positive"))
             } else {
-                None
+                aspect_ratio
+                    .filter(|&a| !positive(a))
+                    .map(|a| format!("perspective.aspectRatio {a} is not positive"))
             }
         }
         Projection::Orthographic {

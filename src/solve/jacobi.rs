@@ -344,7 +344,15 @@ impl Jacobi {
             let ch: Vec<[f32; 2]> = gpu.read(&changes, groups_total as usize)?;
             let rel = ch.iter().map(|c| c[0]).fold(0.0f32, f32::max);
             let abs = ch.iter().map(|c| c[1]).fold(0.0f32, f32::max);
-            if !rel.is_finite() || !abs.is_finite() {
+            // A change of NaN (inf x 0 once a row has overflowed) reads as 0 here and in the
+            // shader's max, so a "converged" result is checked for finite values too.
+            let nan = (rel < tolerance || done >= max_iterations)
+                && gpu
+                    .read::<[f32; 4]>(&lambda[from], n as usize)?
+                    .iter()
+                    .flatten()
+                    .any(|v| !v.is_finite());
+            if !rel.is_finite() || !abs.is_finite() || nan {
                 return Err(Error::Gpu(format!(
                     "the iteration diverged after {done} iterations: the transfer's row sums exceed 1 \
                      (an albedo at or above 1, or overlapping unnormalised elements such as phi_G \

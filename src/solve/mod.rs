@@ -5,6 +5,7 @@
 //! the rest of the solve issue.
 
 pub mod bases;
+pub mod budget;
 pub mod centroids;
 pub mod emission;
 pub mod integrals;

@@ -281,7 +281,7 @@ impl Solver {
             * o.height as u64
             * o.spp.max(1) as u64
             * super::render::Renderer::PRIMARY_BYTES_PER_SAMPLE;
-        if bytes > budget {
+        if bytes > budget || !super::budget::room_for_primary(gpu, o) {
             return Ok(None);
         }
         let p = self.renderer.primary(
@@ -394,10 +394,11 @@ impl Solver {
                 scene.source.display()
             );
         }
+        super::budget::preflight(gpu, scene, o)?;
         let mut stages = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.wait()?;
+            gpu.finished(name)?;
             let ms = clock.elapsed().as_secs_f64() * 1e3;
             log::info!("{name}: {ms:.1} ms");
             progress(name);
@@ -433,6 +434,7 @@ impl Solver {
             }
         };
         lap("centroids", gpu)?;
+        super::budget::preflight_elements(gpu, scene, o, sites.count)?;
         let radii = self.radii.compute(gpu, builder, &sites, o.neighbors)?;
         lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
@@ -484,7 +486,27 @@ impl Solver {
                     (Some(i), PairwiseWeights::Integral) => i.weights.clone(),
                     _ => self.integrals.radius_weights(gpu, &elements)?,
                 };
-                let t = self.pairwise.build(gpu, &bvh, &gs, &sites, &weights)?;
+                // phi_L with the integral weights: the near pairs by quadrature over the
+                // support (src/solve/transfer.rs `NearField`); --weights radius stays the
+                // paper's estimator as it is.
+                let near = (o.basis == Basis::Lehtinen && o.weights == PairwiseWeights::Integral)
+                    .then(|| {
+                        super::transfer::NearField::sample(
+                            gpu,
+                            sampler,
+                            evaluator,
+                            &gs,
+                            &mats,
+                            &elements,
+                            super::transfer::NEAR_SAMPLES_PER_ELEMENT,
+                            super::transfer::NEAR_REACH,
+                            o.seed,
+                        )
+                    })
+                    .transpose()?;
+                let t =
+                    self.pairwise
+                        .build_with(gpu, &bvh, &gs, &sites, &weights, near.as_ref())?;
                 lap("transfer (pairwise)", gpu)?;
                 (StoredTransfer::Dense(t), n * n.saturating_sub(1), n * n)
             }
@@ -559,11 +581,12 @@ impl Solver {
     ) -> Result<SolvedScene> {
         use super::transfer::{Band, SparseChunk, band_rows, chunk_rows};
         loaded.check_scene(scene)?;
+        super::budget::preflight_loaded(gpu, scene, loaded, o)?;
         let key = &loaded.key;
         let mut stages = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.wait()?;
+            gpu.finished(name)?;
             let ms = clock.elapsed().as_secs_f64() * 1e3;
             log::info!("{name}: {ms:.1} ms");
             progress(name);
@@ -771,7 +794,7 @@ impl Solver {
         let mut stages = Vec::new();
         let mut clock = Instant::now();
         let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.wait()?;
+            gpu.finished(name)?;
             let ms = clock.elapsed().as_secs_f64() * 1e3;
             if warm {
                 log::debug!("{name}: {ms:.1} ms");

@@ -1,8 +1,9 @@
 //! The transfer matrix (method.md M5). The pairwise estimator (wgsl/transfer_pairwise.wgsl)
 //! is built here: a dense scalar matrix G (R = rho_i G_ij), stored as bands of rows, each
-//! band one buffer within the storage-binding limit. The gather estimator (wgsl/gather.wgsl
-//! and the ray, surface and basis stages) stores sparse rows, in chunks of rows that each
-//! fit one binding.
+//! band one buffer within the storage-binding limit; for phi_L its near pairs are summed
+//! by quadrature over the support instead ([`NearField`], wgsl/transfer_near.wgsl). The
+//! gather estimator (wgsl/gather.wgsl and the ray, surface and basis stages) stores sparse
+//! rows, in chunks of rows that each fit one binding.
 
 use super::bases::Basis;
 use super::centroids::Sites;
@@ -20,7 +21,97 @@ struct PairwiseParams {
     count: u32,
     first_row: u32,
     rows: u32,
-    pad: u32,
+    /// The near field's reach (0: none), see [`NearField`].
+    reach: f32,
+}
+
+/// Keep in sync with wgsl/transfer_near.wgsl `NearParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct NearParams {
+    count: u32,
+    first_row: u32,
+    rows: u32,
+    end_point: u32,
+    capacity: u32,
+    point_area: f32,
+    reach: f32,
+    first_point: u32,
+}
+
+/// Points per dispatch of the near field for n elements: about 2n, so a row traces about
+/// 2n x (9 m / n) ~ 200 visibility rays a dispatch whatever n (a row's reach covers about
+/// 9 m of the n element shares); wgsl/transfer_near.wgsl says why the ranges are bounded.
+fn near_points_per_dispatch(n: u32) -> u32 {
+    n.saturating_mul(2).clamp(256, 4096)
+}
+
+/// The pairwise estimator's near field: the pairs (i, j) with j's support within
+/// `reach` alpha-dot_i of p_i are summed by quadrature over area-uniform points with the
+/// basis at them, instead of as a point source (wgsl/transfer_near.wgsl says why: the
+/// point source under-counts close, non-facing pairs along edges, method.md M5). Only for
+/// phi_L, whose supports are balls of radius alpha-dot.
+pub struct NearField<'a> {
+    pub radii: &'a super::radii::Radii,
+    /// The quadrature points (the `Sites` layout) and the basis at them.
+    pub points: Sites,
+    pub values: super::bases::BasisValues,
+    /// The sampled surface area over the number of points.
+    pub point_area: f32,
+    pub reach: f32,
+}
+
+/// Area-uniform quadrature points per element for the near field. The near field of a row
+/// spans about reach^2 m element shares (the ball of reach alpha-dot_i on a plane), so
+/// reach^2 m x this many points and visibility rays a row.
+pub const NEAR_SAMPLES_PER_ELEMENT: u32 = 8;
+
+/// Near pairs: d_ij + alpha-dot_j <= NEAR_REACH alpha-dot_i.
+pub const NEAR_REACH: f32 = 3.0;
+
+impl<'a> NearField<'a> {
+    /// `per_element` x n area-uniform points from `seed` and phi_L at them.
+    #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
+    pub fn sample(
+        gpu: &Gpu,
+        sampler: &super::centroids::CentroidSampler,
+        evaluator: &super::bases::BasisEvaluator,
+        scene: &GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+        e: &super::bases::Elements<'a>,
+        per_element: u32,
+        reach: f32,
+        seed: u32,
+    ) -> Result<NearField<'a>> {
+        let n = e.sites.count;
+        let num = n
+            .checked_mul(per_element.max(1))
+            .ok_or_else(|| Error::Limits(format!("near field: {n} x {per_element} points")))?;
+        let capacity = e.basis.capacity(e.neighbors, n);
+        let cdf = sampler.cumulative_area(gpu, scene, mats)?;
+        let area = *gpu
+            .read::<f32>(&cdf, scene.num_tris as usize)?
+            .last()
+            .unwrap_or(&0.0);
+        let points = sampler.sample_with(gpu, scene, mats, &cdf, num, seed ^ 0x6e65_6172)?;
+        let values = evaluator.evaluate(
+            gpu,
+            e.basis,
+            e.support_tree,
+            e.sites,
+            e.radii,
+            &points.buffer,
+            num,
+            capacity,
+        )?;
+        Ok(NearField {
+            radii: e.radii,
+            points,
+            values,
+            point_area: area / num as f32,
+            reach,
+        })
+    }
 }
 
 /// Rows `first_row .. first_row + rows` of the dense matrix, row-major.
@@ -105,17 +196,18 @@ pub fn chunk_rows(gpu: &Gpu, n: u32, m: u32, capacity: u32, basis: Basis) -> Res
 
 pub struct PairwiseTransfer {
     kernel: Traversal,
+    near: Traversal,
 }
 
 impl PairwiseTransfer {
     pub fn new(gpu: &Gpu) -> Result<PairwiseTransfer> {
         Ok(PairwiseTransfer {
             kernel: Traversal::new(gpu, "transfer_pairwise.wgsl", "pairwise_main")?,
+            near: Traversal::new(gpu, "transfer_near.wgsl", "near_main")?,
         })
     }
 
-    /// Record and submit G for every pair of `sites` (n^2 visibility rays through `bvh`),
-    /// element j a point source of intensity `weights[j]` (src/solve/integrals.rs).
+    /// G with every pair a point source (the paper's estimator as it stands).
     pub fn build(
         &self,
         gpu: &Gpu,
@@ -124,10 +216,35 @@ impl PairwiseTransfer {
         sites: &Sites,
         weights: &wgpu::Buffer,
     ) -> Result<DenseTransfer> {
+        self.build_with(gpu, bvh, scene, sites, weights, None)
+    }
+
+    /// Record and submit G for every pair of `sites` (n^2 visibility rays through `bvh`),
+    /// element j a point source of intensity `weights[j]` (src/solve/integrals.rs), and
+    /// with `near` its near pairs by quadrature over j's support instead.
+    pub fn build_with(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        sites: &Sites,
+        weights: &wgpu::Buffer,
+        near: Option<&NearField<'_>>,
+    ) -> Result<DenseTransfer> {
         let n = sites.count;
         let row_bytes = n as u64 * 4;
         let per_band = band_rows(gpu, n)?;
         let (stage, kernel) = self.kernel.for_tree(bvh);
+        let (near_stage, near_kernel) = self.near.for_tree(bvh);
+        let no_radii;
+        let radii = match near {
+            Some(f) => &f.radii.buffer,
+            None => {
+                no_radii = gpu.storage("no radii", 16)?;
+                &no_radii
+            }
+        };
+        let reach = near.map_or(0.0, |f| f.reach);
         let mut bands = Vec::new();
         let mut first = 0u32;
         while first < n {
@@ -139,7 +256,7 @@ impl PairwiseTransfer {
                     count: n,
                     first_row: first,
                     rows,
-                    pad: 0,
+                    reach,
                 },
             );
             let [a, b, c, d, e] = bvh.bindings();
@@ -156,8 +273,49 @@ impl PairwiseTransfer {
                     ("sites", sites.buffer.as_entire_binding()),
                     ("weights", weights.as_entire_binding()),
                     ("g", buffer.as_entire_binding()),
+                    ("radii", radii.as_entire_binding()),
                 ],
             )?;
+            let mut near_bgs = Vec::new();
+            if let Some(f) = near {
+                let step = near_points_per_dispatch(n);
+                let mut first_point = 0u32;
+                while first_point < f.points.count {
+                    let params = gpu.uniform(
+                        "near-field params",
+                        &NearParams {
+                            count: n,
+                            first_row: first,
+                            rows,
+                            end_point: (first_point + step).min(f.points.count),
+                            capacity: f.values.capacity,
+                            point_area: f.point_area,
+                            reach: f.reach,
+                            first_point,
+                        },
+                    );
+                    let [a, b, c, d, e] = bvh.bindings();
+                    near_bgs.push(near_stage.bind(
+                        gpu,
+                        &[
+                            a,
+                            b,
+                            c,
+                            d,
+                            e,
+                            ("params", params.as_entire_binding()),
+                            ("positions", scene.positions.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            ("radii", f.radii.buffer.as_entire_binding()),
+                            ("points", f.points.buffer.as_entire_binding()),
+                            ("entries", f.values.entries.as_entire_binding()),
+                            ("counts", f.values.counts.as_entire_binding()),
+                            ("g", buffer.as_entire_binding()),
+                        ],
+                    )?);
+                    first_point += step;
+                }
+            }
             let mut enc = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -170,6 +328,17 @@ impl PairwiseTransfer {
                     &mut pass,
                     &bg,
                     groups,
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+            for near_bg in &near_bgs {
+                // After the point sources (they zero the near pairs these passes add to),
+                // the point ranges in order (deterministic sums).
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                near_kernel.dispatch(
+                    &mut pass,
+                    near_bg,
+                    rows.div_ceil(64),
                     gpu.limits.max_compute_workgroups_per_dimension,
                 );
             }
