@@ -329,8 +329,10 @@ enum Command {
     Bake(BakeArgs),
     /// Solve once, then render frames under changing light: a sun sweeping an arc
     /// (--sun-from, --sun-to) and emission or light strengths scaled over time (--dim).
-    /// Frames reuse the transfer R and the camera's primary hits; only the emission vector,
-    /// the iteration (from the last frame's solution) and the render run per frame.
+    /// Frames reuse the transfer R and the camera's primary hits; when only strengths
+    /// change, each light group is rendered once and a frame is their weighted sum
+    /// (--relight), else the emission vector, the iteration (from the last frame's
+    /// solution) and the render run per frame.
     /// --out is a pattern with %d or %04d for the frame number (frames/frame_%04d.png).
     Animate(AnimateArgs),
 }
