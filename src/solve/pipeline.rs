@@ -141,6 +141,44 @@ impl Solver {
     }
 }
 
+/// Per-stage wall times: each `lap` waits for the stage's GPU work, logs and records its
+/// time and tells the progress callback.
+struct Laps<'a> {
+    stages: Vec<StageTime>,
+    clock: Instant,
+    progress: &'a dyn Fn(&str),
+    /// Log at debug level (relighting, frame after frame) rather than info.
+    quiet: bool,
+}
+
+impl<'a> Laps<'a> {
+    fn new(progress: &'a dyn Fn(&str), quiet: bool) -> Laps<'a> {
+        Laps {
+            stages: Vec::new(),
+            clock: Instant::now(),
+            progress,
+            quiet,
+        }
+    }
+
+    fn lap(&mut self, name: &str, gpu: &Gpu) -> Result<()> {
+        gpu.finished(name)?;
+        let ms = self.clock.elapsed().as_secs_f64() * 1e3;
+        if self.quiet {
+            log::debug!("{name}: {ms:.1} ms");
+        } else {
+            log::info!("{name}: {ms:.1} ms");
+        }
+        (self.progress)(name);
+        self.stages.push(StageTime {
+            stage: name.to_string(),
+            wall_ms: ms,
+        });
+        self.clock = Instant::now();
+        Ok(())
+    }
+}
+
 /// The stages `solve_and_render` reports to its progress callback, in order.
 pub const STAGES: [&str; 9] = [
     "scene BVH",
@@ -204,6 +242,23 @@ pub struct SolvedScene {
     /// The element integrals, where the solve made them (phi_G's row scale, the pairwise
     /// point sources).
     pub integrals: Option<Integrals>,
+}
+
+/// What the geometry stages made, a solve's or a saved transfer's, before any light.
+struct Unlit {
+    scene: GpuScene,
+    materials: GpuMaterials,
+    bvh: crate::bvh::Bvh,
+    sites: super::centroids::Sites,
+    radii: super::radii::Radii,
+    support_tree: crate::bvh::Bvh,
+    basis: Basis,
+    neighbors: u32,
+    diagonal: f32,
+    transfer: StoredTransfer,
+    integrals: Option<Integrals>,
+    visibility_rays: u64,
+    nonzeros: u64,
 }
 
 /// The transfer matrix of either estimator, owned.
@@ -395,20 +450,7 @@ impl Solver {
             );
         }
         super::budget::preflight(gpu, scene, o)?;
-        let mut stages = Vec::new();
-        let mut clock = Instant::now();
-        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.finished(name)?;
-            let ms = clock.elapsed().as_secs_f64() * 1e3;
-            log::info!("{name}: {ms:.1} ms");
-            progress(name);
-            stages.push(StageTime {
-                stage: name.to_string(),
-                wall_ms: ms,
-            });
-            clock = Instant::now();
-            Ok(())
-        };
+        let mut laps = Laps::new(progress, false);
         let gs = GpuScene::upload(gpu, scene)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
         let builder = &self.builder;
@@ -418,7 +460,7 @@ impl Solver {
             gs.num_tris,
             &BuildOptions::default_preset(),
         )?;
-        lap("scene BVH", gpu)?;
+        laps.lap("scene BVH", gpu)?;
         let sampler = &self.sampler;
         let sites = match o.sampling {
             Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
@@ -433,15 +475,15 @@ impl Solver {
                 s
             }
         };
-        lap("centroids", gpu)?;
+        laps.lap("centroids", gpu)?;
         super::budget::preflight_elements(gpu, scene, o, sites.count)?;
         let radii = self.radii.compute(gpu, builder, &sites, o.neighbors)?;
-        lap("radii", gpu)?;
+        laps.lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
         let support_tree = evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
-        lap("support tree", gpu)?;
+        laps.lap("support tree", gpu)?;
         let elements = Elements {
             sites: &sites,
             radii: &radii,
@@ -475,7 +517,7 @@ impl Solver {
                 SAMPLES_PER_ELEMENT,
                 o.seed,
             )?;
-            lap("element integrals", gpu)?;
+            laps.lap("element integrals", gpu)?;
             Some(i)
         } else {
             None
@@ -507,63 +549,41 @@ impl Solver {
                 let t =
                     self.pairwise
                         .build_with(gpu, &bvh, &gs, &sites, &weights, near.as_ref())?;
-                lap("transfer (pairwise)", gpu)?;
+                laps.lap("transfer (pairwise)", gpu)?;
                 (StoredTransfer::Dense(t), n * n.saturating_sub(1), n * n)
             }
             TransferKind::Gather => {
                 let t =
                     self.gather
                         .build(gpu, &bvh, &gs, &mats.flags, &elements, o.rays, o.seed)?;
-                lap("transfer (gather)", gpu)?;
+                laps.lap("transfer (gather)", gpu)?;
                 let nz = t.nonzeros;
                 (StoredTransfer::Sparse(t), n * o.rays as u64, nz)
             }
         };
-        let stats = SolveStats {
-            adapter: gpu.info.name.clone(),
-            triangles: gs.num_tris,
-            centroids: sites.count,
-            neighbors: o.neighbors,
-            basis: o.basis,
-            transfer: transfer_kind,
-            kernel: o.kernel,
-            visibility_rays,
-            nonzeros,
-            iterations: 0,
-            relative_change: 0.0,
-            residual: 0.0,
-            width: 0,
-            height: 0,
-            spp: 0,
-            direct: o.direct,
-            coverage_gap_pixels: 0,
-            stages,
-        };
-        let mut solved = SolvedScene {
-            // Until `light` below: no light, lambda = epsilon = 0.
-            rhs: super::jacobi::Rhs {
-                epsilon: gpu.storage("epsilon", n * 16)?,
-                row_scale: gpu.storage("row scale", n * 4)?,
+        self.finish(
+            gpu,
+            Unlit {
+                scene: gs,
+                materials: mats,
+                bvh,
+                sites,
+                radii,
+                support_tree,
+                basis: o.basis,
+                neighbors: o.neighbors,
+                diagonal: diag,
+                transfer,
+                integrals,
+                visibility_rays,
+                nonzeros,
             },
-            lambda: gpu.storage("lambda", n * 16)?,
-            scene: gs,
-            materials: mats,
-            bvh,
-            sites,
-            radii,
-            support_tree,
-            basis: o.basis,
-            neighbors: o.neighbors,
-            lights: Vec::new(),
-            stats,
-            diagonal: diag,
-            emitters: None,
-            transfer,
-            integrals,
-        };
-        let lit = self.light(gpu, &mut solved, scene, o, false, progress)?;
-        solved.stats.stages.extend(lit.stages);
-        Ok(solved)
+            laps,
+            scene,
+            o,
+            false,
+            progress,
+        )
     }
 
     /// A solved scene from a saved transfer (src/solve/transfer_file.rs) instead of the
@@ -583,20 +603,7 @@ impl Solver {
         loaded.check_scene(scene)?;
         super::budget::preflight_loaded(gpu, scene, loaded, o)?;
         let key = &loaded.key;
-        let mut stages = Vec::new();
-        let mut clock = Instant::now();
-        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.finished(name)?;
-            let ms = clock.elapsed().as_secs_f64() * 1e3;
-            log::info!("{name}: {ms:.1} ms");
-            progress(name);
-            stages.push(StageTime {
-                stage: name.to_string(),
-                wall_ms: ms,
-            });
-            clock = Instant::now();
-            Ok(())
-        };
+        let mut laps = Laps::new(progress, false);
         let gs = GpuScene::upload(gpu, scene)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
         let bvh = self.builder.build(
@@ -605,7 +612,7 @@ impl Solver {
             gs.num_tris,
             &BuildOptions::default_preset(),
         )?;
-        lap("scene BVH", gpu)?;
+        laps.lap("scene BVH", gpu)?;
         let n = loaded.sites.len() as u32;
         let sites = super::centroids::Sites {
             count: n,
@@ -619,13 +626,13 @@ impl Solver {
             .compute(gpu, &self.builder, &sites, key.neighbors)?;
         gpu.queue
             .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&loaded.radii));
-        lap("radii", gpu)?;
+        laps.lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let support_tree =
             self.evaluator
                 .support_tree(gpu, &self.builder, &sites, &radii, key.basis, diag)?;
-        lap("support tree", gpu)?;
+        laps.lap("support tree", gpu)?;
         let integrals = match &loaded.integrals {
             Some((w, r)) => Some(Integrals {
                 weights: gpu.storage_init("element weights", w)?,
@@ -701,54 +708,32 @@ impl Solver {
                 )
             }
         };
-        lap("transfer (loaded)", gpu)?;
-        let stats = SolveStats {
-            adapter: gpu.info.name.clone(),
-            triangles: gs.num_tris,
-            centroids: n,
-            neighbors: key.neighbors,
-            basis: key.basis,
-            transfer: key.transfer,
-            kernel: o.kernel,
-            visibility_rays: 0,
-            nonzeros,
-            iterations: 0,
-            relative_change: 0.0,
-            residual: 0.0,
-            width: 0,
-            height: 0,
-            spp: 0,
-            direct: o.direct,
-            coverage_gap_pixels: 0,
-            stages,
-        };
-        let mut solved = SolvedScene {
-            rhs: super::jacobi::Rhs {
-                epsilon: gpu.storage("epsilon", nn * 16)?,
-                row_scale: gpu.storage("row scale", nn * 4)?,
+        laps.lap("transfer (loaded)", gpu)?;
+        // The saved sites carry the emission of the scene that was solved: `finish`
+        // evaluates this scene's.
+        self.finish(
+            gpu,
+            Unlit {
+                scene: gs,
+                materials: mats,
+                bvh,
+                sites,
+                radii,
+                support_tree,
+                basis: key.basis,
+                neighbors: key.neighbors,
+                diagonal: diag,
+                transfer,
+                integrals,
+                visibility_rays: 0,
+                nonzeros,
             },
-            lambda: gpu.storage("lambda", nn * 16)?,
-            scene: gs,
-            materials: mats,
-            bvh,
-            sites,
-            radii,
-            support_tree,
-            basis: key.basis,
-            neighbors: key.neighbors,
-            lights: Vec::new(),
-            stats,
-            diagonal: diag,
-            emitters: None,
-            transfer,
-            integrals,
-        };
-        // The saved sites carry the emission of the scene that was solved: this scene's.
-        self.site_emission
-            .refresh(gpu, &solved.scene, &solved.materials, &solved.sites)?;
-        let lit = self.light(gpu, &mut solved, scene, o, false, progress)?;
-        solved.stats.stages.extend(lit.stages);
-        Ok(solved)
+            laps,
+            scene,
+            o,
+            true,
+            progress,
+        )
     }
 
     /// Light a solved scene anew: `scene` has the solve's geometry and materials, with its
@@ -779,6 +764,75 @@ impl Solver {
         self.light(gpu, solved, scene, o, true, &|_| {})
     }
 
+    /// A solved scene from what the geometry stages made, lit by `scene`'s lights:
+    /// `refresh_emission` re-evaluates the sites' emission from the materials (sites that
+    /// came from a file).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the solve's parts and the light's inputs, named apart"
+    )]
+    fn finish(
+        &self,
+        gpu: &Gpu,
+        u: Unlit,
+        laps: Laps<'_>,
+        scene: &Scene,
+        o: &SolveOptions,
+        refresh_emission: bool,
+        progress: &dyn Fn(&str),
+    ) -> Result<SolvedScene> {
+        let n = u.sites.count as u64;
+        let stats = SolveStats {
+            adapter: gpu.info.name.clone(),
+            triangles: u.scene.num_tris,
+            centroids: u.sites.count,
+            neighbors: u.neighbors,
+            basis: u.basis,
+            transfer: u.transfer.kind(),
+            kernel: o.kernel,
+            visibility_rays: u.visibility_rays,
+            nonzeros: u.nonzeros,
+            iterations: 0,
+            relative_change: 0.0,
+            residual: 0.0,
+            width: 0,
+            height: 0,
+            spp: 0,
+            direct: o.direct,
+            coverage_gap_pixels: 0,
+            stages: laps.stages,
+        };
+        let mut solved = SolvedScene {
+            // Until `light` below: no light, lambda = epsilon = 0.
+            rhs: super::jacobi::Rhs {
+                epsilon: gpu.storage("epsilon", n * 16)?,
+                row_scale: gpu.storage("row scale", n * 4)?,
+            },
+            lambda: gpu.storage("lambda", n * 16)?,
+            scene: u.scene,
+            materials: u.materials,
+            bvh: u.bvh,
+            sites: u.sites,
+            radii: u.radii,
+            support_tree: u.support_tree,
+            basis: u.basis,
+            neighbors: u.neighbors,
+            lights: Vec::new(),
+            stats,
+            diagonal: u.diagonal,
+            emitters: None,
+            transfer: u.transfer,
+            integrals: u.integrals,
+        };
+        if refresh_emission {
+            self.site_emission
+                .refresh(gpu, &solved.scene, &solved.materials, &solved.sites)?;
+        }
+        let lit = self.light(gpu, &mut solved, scene, o, false, progress)?;
+        solved.stats.stages.extend(lit.stages);
+        Ok(solved)
+    }
+
     /// The light-dependent stages: the emission vector (M5) from `scene`'s lights and the
     /// sites' emission, the right-hand side, the Jacobi iteration (from the current lambda
     /// when `warm`) and, for emissive scenes, the emitters' power and R epsilon_E.
@@ -791,24 +845,7 @@ impl Solver {
         warm: bool,
         progress: &dyn Fn(&str),
     ) -> Result<RelightStats> {
-        let mut stages = Vec::new();
-        let mut clock = Instant::now();
-        let mut lap = |name: &str, gpu: &Gpu| -> Result<()> {
-            gpu.finished(name)?;
-            let ms = clock.elapsed().as_secs_f64() * 1e3;
-            if warm {
-                log::debug!("{name}: {ms:.1} ms");
-            } else {
-                log::info!("{name}: {ms:.1} ms");
-            }
-            progress(name);
-            stages.push(StageTime {
-                stage: name.to_string(),
-                wall_ms: ms,
-            });
-            clock = Instant::now();
-            Ok(())
-        };
+        let mut laps = Laps::new(progress, warm);
         let n = s.sites.count;
         let lights = gpu_lights(scene);
         let emission = self
@@ -836,7 +873,7 @@ impl Solver {
                 );
             }
         }
-        lap("emission", gpu)?;
+        laps.lap("emission", gpu)?;
         let transfer = s.transfer.view();
         let iter_clock = Instant::now();
         let sol = self.jacobi.solve_from(
@@ -884,7 +921,7 @@ impl Solver {
         } else {
             None
         };
-        lap("jacobi", gpu)?;
+        laps.lap("jacobi", gpu)?;
         s.lights = lights;
         s.rhs = rhs;
         s.lambda = sol.lambda;
@@ -897,7 +934,7 @@ impl Solver {
             iterations: sol.iterations,
             relative_change: sol.relative_change,
             residual: sol.residual,
-            stages,
+            stages: laps.stages,
         })
     }
 }
