@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::gpu;
+use common::{gpu, lambda, max_rel_diff};
 use glam::Vec3;
 use gpurad::scene::{Light, LightKind, Scene};
 use gpurad::solve::bases::Basis;
@@ -35,14 +35,6 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
     }
 }
 
-fn cornell() -> Scene {
-    gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap()
-}
-
 /// The Cornell box with its ceiling light dimmed to `dim` and a point light added: other
 /// emission strengths and other punctual lights, the same geometry and albedo.
 fn relit(mut scene: Scene, dim: f32) -> Scene {
@@ -61,24 +53,6 @@ fn relit(mut scene: Scene, dim: f32) -> Scene {
         direction: Vec3::NEG_Z,
     });
     scene
-}
-
-fn lambda(solver_out: &gpurad::solve::pipeline::SolvedScene) -> Vec<[f32; 4]> {
-    gpu()
-        .read(&solver_out.lambda, solver_out.sites.count as usize)
-        .unwrap()
-}
-
-fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
-    let peak = b
-        .iter()
-        .flat_map(|v| v[..3].iter())
-        .fold(0.0f64, |m, &x| m.max(x.abs() as f64));
-    a.iter()
-        .zip(b)
-        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] as f64 - y[c] as f64).abs()))
-        .fold(0.0, f64::max)
-        / peak
 }
 
 /// The largest channel difference of `a` from `b`, and `b`'s peak.
@@ -101,7 +75,7 @@ fn relit_equals_full_solve(transfer: TransferKind, basis: Basis) {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
     let o = options(transfer, basis);
-    let base = cornell();
+    let base = common::scene_file("cornell_box.gltf");
     let target = relit(base.clone(), 0.25);
     let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
     let before = lambda(&solved);
@@ -152,7 +126,7 @@ fn relighting_with_other_geometry_is_refused() {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
     let o = options(TransferKind::Pairwise, Basis::Lehtinen);
-    let base = cornell();
+    let base = common::scene_file("cornell_box.gltf");
     let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
     let mut other = base.clone();
     other.positions.truncate(other.positions.len() - 3);
@@ -174,7 +148,7 @@ fn superposed_light_groups_equal_a_full_solve_of_those_strengths() {
     let solver = Solver::new(g).unwrap();
     let o = options(TransferKind::Gather, Basis::Lehtinen);
     // The box's ceiling light and an added point light, as two groups.
-    let whole = relit(cornell(), 1.0);
+    let whole = relit(common::scene_file("cornell_box.gltf"), 1.0);
     let mut ceiling = whole.clone();
     ceiling.lights.clear();
     let mut point = whole.clone();

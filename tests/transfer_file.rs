@@ -4,12 +4,12 @@
 
 mod common;
 
-use common::gpu;
+use common::{gpu, lambda, max_rel_diff};
 use gpurad::scene::Scene;
 use gpurad::solve::bases::Basis;
 use gpurad::solve::integrals::PairwiseWeights;
 use gpurad::solve::jacobi::TransportKernel;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver, TransferKind};
+use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
 use gpurad::solve::render::DirectMode;
 use gpurad::solve::transfer_file::{self, TransferKey};
 use std::path::{Path, PathBuf};
@@ -38,38 +38,10 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
     }
 }
 
-fn cornell() -> Scene {
-    gpurad::scene::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap()
-}
-
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gpurad-transfer-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn lambda(s: &SolvedScene) -> Vec<[f32; 4]> {
-    gpu().read(&s.lambda, s.sites.count as usize).unwrap()
-}
-
-fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
-    let peak = b
-        .iter()
-        .flat_map(|v| v[..3].iter())
-        .fold(0.0f64, |m, &x| m.max(x.abs() as f64));
-    assert!(
-        peak > 0.0,
-        "the reference solution is 0: no centroid on the light"
-    );
-    a.iter()
-        .zip(b)
-        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] as f64 - y[c] as f64).abs()))
-        .fold(0.0, f64::max)
-        / peak
 }
 
 /// Save a solve of the Cornell box, load it for the box with its light at a third of its
@@ -78,7 +50,7 @@ fn round_trip(transfer: TransferKind, basis: Basis) {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
     let o = options(transfer, basis);
-    let scene = cornell();
+    let scene = common::scene_file("cornell_box.gltf");
     let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
     let d = dir(&format!("{transfer:?}-{basis:?}"));
     let file = d.join("box.gprt");
@@ -136,7 +108,7 @@ fn saved(name: &str, transfer: TransferKind) -> (PathBuf, PathBuf, Scene) {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
     let o = options(transfer, Basis::Lehtinen);
-    let scene = cornell();
+    let scene = common::scene_file("cornell_box.gltf");
     let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
     let d = dir(name);
     let file = d.join("box.gprt");

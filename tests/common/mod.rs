@@ -415,3 +415,37 @@ pub fn traverse_counting(
     }
     (best, visits, tests)
 }
+
+/// A scene of `scenes/`.
+pub fn scene_file(name: &str) -> gpurad::scene::Scene {
+    gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenes")
+            .join(name),
+        &Default::default(),
+    )
+    .unwrap()
+}
+
+/// A solved scene's lambda, `[f32; 4]` per element.
+pub fn lambda(s: &gpurad::solve::pipeline::SolvedScene) -> Vec<[f32; 4]> {
+    gpu().read(&s.lambda, s.sites.count as usize).unwrap()
+}
+
+/// The largest channel difference of `a` from `b`, relative to `b`'s peak (which must not
+/// be 0: a solution of 0 would hide every difference).
+pub fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
+    let peak = b
+        .iter()
+        .flat_map(|v| v[..3].iter())
+        .fold(0.0f64, |m, &x| m.max(x.abs() as f64));
+    assert!(
+        peak > 0.0,
+        "the reference solution is 0: no centroid on the light"
+    );
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] as f64 - y[c] as f64).abs()))
+        .fold(0.0, f64::max)
+        / peak
+}
