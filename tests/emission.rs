@@ -289,3 +289,125 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
     );
     assert!(median < 0.03, "median relative error {median}");
 }
+
+/// Form factor from a point to a parallel rectangle [0, a] x [0, b] at height c above a
+/// corner (the closed form in Howell's catalogue of configuration factors), extended by the signed sum of
+/// four such rectangles to a point at (x, z) under a rectangle [x0, x1] x [z0, z1].
+fn parallel_rectangle_form_factor(
+    x: f64,
+    z: f64,
+    (x0, x1, z0, z1): (f64, f64, f64, f64),
+    c: f64,
+) -> f64 {
+    let corner = |a: f64, b: f64| -> f64 {
+        // Signed: the sub-rectangle from the point's foot to (a, b).
+        let (sa, sb) = (a.signum(), b.signum());
+        let (x, y) = (a.abs() / c, b.abs() / c);
+        let (px, py) = ((1.0 + x * x).sqrt(), (1.0 + y * y).sqrt());
+        sa * sb * (x / px * (y / px).atan() + y / py * (x / py).atan())
+            / (2.0 * std::f64::consts::PI)
+    };
+    corner(x1 - x, z1 - z) - corner(x0 - x, z1 - z) - corner(x1 - x, z0 - z)
+        + corner(x0 - x, z0 - z)
+}
+
+#[test]
+fn gathered_emission_is_the_form_factor_to_the_emitter() {
+    // A floor square facing up and an emissive square of radiance L facing down above it
+    // (nothing else: rays that miss gather nothing). The emission a floor element's gather
+    // rays find is H = pi L F, F the form factor from its site to the emitter, in the
+    // mean over M cosine-weighted rays: within the Monte Carlo error of each site.
+    use glam::{Vec2, Vec3, Vec4};
+    let quad = |y: f32, lo: f32, hi: f32, up: bool| -> Vec<Vec3> {
+        let (a, b, c, d) = (
+            Vec3::new(lo, y, lo),
+            Vec3::new(hi, y, lo),
+            Vec3::new(hi, y, hi),
+            Vec3::new(lo, y, hi),
+        );
+        // Counter-clockwise seen from the side the normal points to.
+        if up {
+            vec![a, d, c, a, c, b]
+        } else {
+            vec![a, b, c, a, c, d]
+        }
+    };
+    let (c, lum) = (1.5f64, 2.0f32);
+    let mut positions = quad(0.0, -2.0, 2.0, true);
+    positions.extend(quad(c as f32, -1.0, 1.0, false));
+    let normals: Vec<Vec3> = (0..12)
+        .map(|i| if i < 6 { Vec3::Y } else { -Vec3::Y })
+        .collect();
+    let scene = Scene {
+        source: "two squares".into(),
+        uv_base: vec![Vec2::ZERO; 12],
+        uv_emissive: vec![Vec2::ZERO; 12],
+        colors: vec![Vec4::ONE; 12],
+        normals,
+        positions,
+        material_ids: vec![0, 0, 1, 1],
+        materials: vec![
+            gpurad::scene::Material::default(),
+            gpurad::scene::Material {
+                name: "light".into(),
+                emissive: Vec3::splat(lum),
+                ..Default::default()
+            },
+        ],
+        ..Default::default()
+    };
+    let g = gpu();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let bvh = BvhBuilder::new(g)
+        .unwrap()
+        .build(
+            g,
+            &gs.positions,
+            gs.num_tris,
+            &BuildOptions::default_preset(),
+        )
+        .unwrap();
+    let n = 400;
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 3)
+        .unwrap();
+    let m = 1024;
+    let h = gpurad::solve::transfer::GatherTransfer::new(g)
+        .unwrap()
+        .emission(g, &bvh, &gs, &mats, &sites, m, 9)
+        .unwrap();
+    let h: Vec<[f32; 4]> = g.read(&h, n as usize).unwrap();
+    let sites: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+    let (mut floor, mut worst_sigma, mut bias, mut sigma2) = (0, 0.0f64, 0.0f64, 0.0f64);
+    for (s, h) in sites.iter().zip(&h) {
+        if s.normal[1] < 0.0 {
+            // On the emitter, facing down into nothing.
+            assert_eq!(h[..3], [0.0; 3], "an emitter site gathered light");
+            continue;
+        }
+        floor += 1;
+        let f = parallel_rectangle_form_factor(
+            s.position[0] as f64,
+            s.position[2] as f64,
+            (-1.0, 1.0, -1.0, 1.0),
+            c,
+        );
+        let expected = std::f64::consts::PI * lum as f64 * f;
+        // The mean of M Bernoulli(F) hits, times pi L.
+        let sigma = std::f64::consts::PI * lum as f64 * (f * (1.0 - f) / m as f64).sqrt();
+        for &hk in &h[..3] {
+            worst_sigma = worst_sigma.max((hk as f64 - expected).abs() / sigma);
+        }
+        bias += h[0] as f64 - expected;
+        sigma2 += sigma * sigma;
+    }
+    let bias_sigmas = bias / sigma2.sqrt();
+    eprintln!(
+        "gathered emission on {floor} floor sites: worst {worst_sigma:.2} sigma, summed error {bias_sigmas:.2} sigma"
+    );
+    assert!(floor > 300, "{floor} floor sites");
+    assert!(worst_sigma < 5.0, "a site is {worst_sigma} sigma off");
+    assert!(bias_sigmas.abs() < 4.0, "biased: {bias_sigmas} sigma");
+}

@@ -189,6 +189,21 @@ fn superposed_light_groups_equal_a_full_solve_of_those_strengths() {
     let sum = |i: &gpurad::solve::render::Image| -> f64 {
         i.radiance.iter().flatten().map(|&x| x as f64).sum()
     };
-    assert!(sum(&dark) < 0.95 * sum(&frame));
+    let point_only = sup.frame(g, &[0.0, 2.0]).unwrap();
+    eprintln!(
+        "frame {:.1}, without the point light {:.1}, the point light alone {:.1}",
+        sum(&frame),
+        sum(&dark),
+        sum(&point_only)
+    );
+    // The groups add: the frame is the dark frame plus the point light's (to rounding).
+    assert!(
+        sum(&point_only) > 0.01 * sum(&frame),
+        "the point light group is black"
+    );
+    assert!(
+        (sum(&dark) + sum(&point_only) - sum(&frame)).abs() < 1e-4 * sum(&frame),
+        "the groups do not add"
+    );
     assert!(sup.frame(g, &[1.0]).is_err(), "a strength per group");
 }

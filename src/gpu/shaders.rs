@@ -66,6 +66,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "jacobi.wgsl",
     "render_basis.wgsl",
     "gather.wgsl",
+    "gather_emission.wgsl",
+    "combine_light.wgsl",
     "jacobi_sparse.wgsl",
     "hit_sites.wgsl",
     "poisson.wgsl",

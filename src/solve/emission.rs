@@ -189,3 +189,85 @@ impl SiteEmission {
         Ok(())
     }
 }
+
+/// Keep in sync with wgsl/combine_light.wgsl `CombineParams` (16 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct CombineParams {
+    count: u32,
+    a_scale: f32,
+    e_scale: f32,
+    h_scale: f32,
+}
+const _: () = assert!(std::mem::size_of::<CombineParams>() == 16);
+
+/// The factors of one [`CombineLight::combine`]: out = a a_in + e c E + h c rho H.
+#[derive(Debug, Clone, Copy)]
+pub struct Combination {
+    pub a: f32,
+    pub e: f32,
+    pub h: f32,
+}
+
+/// wgsl/combine_light.wgsl: the element-wise sums that turn the gather solve's light
+/// vectors into one another (the reflected light's right-hand side, its warm start, lambda
+/// and the emitters' direct light; src/solve/pipeline.rs `Solver::light`).
+pub struct CombineLight {
+    stage: std::sync::Arc<crate::gpu::kernel::Stage>,
+    kernel: crate::gpu::kernel::Kernel,
+}
+
+/// The inputs every combination reads: sites (albedo), the row scale c, the sites'
+/// emission E and the gathered emission H, each per element.
+pub struct LightVectors<'a> {
+    pub sites: &'a Sites,
+    pub row_scale: &'a wgpu::Buffer,
+    pub emitted: &'a wgpu::Buffer,
+    pub gathered: &'a wgpu::Buffer,
+}
+
+impl CombineLight {
+    pub fn new(gpu: &Gpu) -> Result<CombineLight> {
+        let stage = crate::gpu::kernel::Stage::new(gpu, "combine_light.wgsl")?;
+        Ok(CombineLight {
+            kernel: stage.kernel(gpu, "combine_main"),
+            stage,
+        })
+    }
+
+    /// Record and submit `f.a a + f.e c E + f.h c rho H` into a new buffer named `label`.
+    pub fn combine(
+        &self,
+        gpu: &Gpu,
+        v: &LightVectors<'_>,
+        a: &wgpu::Buffer,
+        f: Combination,
+        label: &str,
+    ) -> Result<wgpu::Buffer> {
+        let n = v.sites.count;
+        let out = gpu.storage(label, n as u64 * 16)?;
+        let params = gpu.uniform(
+            "combine params",
+            &CombineParams {
+                count: n,
+                a_scale: f.a,
+                e_scale: f.e,
+                h_scale: f.h,
+            },
+        );
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("sites", v.sites.buffer.as_entire_binding()),
+                ("row_scale", v.row_scale.as_entire_binding()),
+                ("a", a.as_entire_binding()),
+                ("emitted", v.emitted.as_entire_binding()),
+                ("gathered", v.gathered.as_entire_binding()),
+                ("combined", out.as_entire_binding()),
+            ],
+        )?;
+        self.kernel.submit(gpu, &bg, n.div_ceil(64));
+        Ok(out)
+    }
+}

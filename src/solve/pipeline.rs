@@ -6,7 +6,9 @@
 
 use super::bases::{Basis, BasisEvaluator};
 use super::centroids::CentroidSampler;
-use super::emission::{EmissionStage, SiteEmission, gpu_lights};
+use super::emission::{
+    Combination, CombineLight, EmissionStage, LightVectors, SiteEmission, gpu_lights,
+};
 use super::integrals::{
     ElementIntegrals, Elements, Integrals, PairwiseWeights, SAMPLES_PER_ELEMENT,
 };
@@ -114,6 +116,7 @@ pub struct Solver {
     radii: RadiusFinder,
     emission: EmissionStage,
     site_emission: SiteEmission,
+    combine: CombineLight,
     evaluator: BasisEvaluator,
     pairwise: PairwiseTransfer,
     gather: GatherTransfer,
@@ -131,6 +134,7 @@ impl Solver {
             radii: RadiusFinder::new(gpu)?,
             emission: EmissionStage::new(gpu)?,
             site_emission: SiteEmission::new(gpu)?,
+            combine: CombineLight::new(gpu)?,
             evaluator: BasisEvaluator::new(gpu)?,
             pairwise: PairwiseTransfer::new(gpu)?,
             gather: GatherTransfer::new(gpu)?,
@@ -700,6 +704,7 @@ impl Solver {
                     StoredTransfer::Sparse(SparseTransfer {
                         count: n,
                         rays_per_receiver: m,
+                        seed: key.seed,
                         chunks,
                         overflows: *overflows,
                         nonzeros: *nonzeros,
@@ -835,7 +840,9 @@ impl Solver {
 
     /// The light-dependent stages: the emission vector (M5) from `scene`'s lights and the
     /// sites' emission, the right-hand side, the Jacobi iteration (from the current lambda
-    /// when `warm`) and, for emissive scenes, the emitters' power and R epsilon_E.
+    /// when `warm`; with the gather estimator and emitters, of the reflected light, lit by
+    /// the emission the gather rays find) and, for emissive scenes, the emitters' power and
+    /// their once-scattered light in the basis.
     fn light(
         &self,
         gpu: &Gpu,
@@ -854,21 +861,70 @@ impl Solver {
         let rhs = self
             .integrals
             .rhs(gpu, s.basis, s.integrals.as_ref(), &emission, n)?;
-        if !warm
-            && scene
-                .materials
-                .iter()
-                .any(|m| m.emissive != glam::Vec3::ZERO)
-        {
-            // Emitters light the elements only through the elements on them (epsilon's E):
-            // with none, the solution has no light from them but their direct light at
-            // the pixels (--nee).
+        let emissive = scene
+            .materials
+            .iter()
+            .any(|m| m.emissive != glam::Vec3::ZERO);
+        // The gather estimator lights the elements with the emission its rays find where
+        // they land (H, wgsl/gather_emission.wgsl), and iterates the reflected light alone:
+        // u = epsilon - c E + k c rho H + R u, lambda = u + c E. Through the basis instead
+        // (lambda = epsilon + R lambda), an emitter's light is what the elements on it
+        // represent there, which mixes in every surface within their support: the
+        // Cornell box's light, 1 cm under the ceiling, shares its elements with the ceiling
+        // hidden behind it, and the box came out 0.57 x the path tracer at 8,000 elements.
+        let gathered = match &s.transfer {
+            StoredTransfer::Sparse(t) if emissive => Some(self.gather.emission(
+                gpu,
+                &s.bvh,
+                &s.scene,
+                &s.materials,
+                &s.sites,
+                t.rays_per_receiver,
+                t.seed,
+            )?),
+            _ => None,
+        };
+        let k = o.kernel.scale();
+        let vectors = gathered.as_ref().map(|h| LightVectors {
+            sites: &s.sites,
+            row_scale: &rhs.row_scale,
+            emitted: &emission.emitted,
+            gathered: h,
+        });
+        let combine = |v: &LightVectors<'_>, a: &wgpu::Buffer, (fa, fe, fh), label: &str| {
+            self.combine.combine(
+                gpu,
+                v,
+                a,
+                Combination {
+                    a: fa,
+                    e: fe,
+                    h: fh,
+                },
+                label,
+            )
+        };
+        let (reflected_rhs, reflected_start) = match &vectors {
+            Some(v) => (
+                Some(super::jacobi::Rhs {
+                    epsilon: combine(v, &rhs.epsilon, (1.0, -1.0, k), "reflected light source")?,
+                    row_scale: rhs.row_scale.clone(),
+                }),
+                warm.then(|| combine(v, &s.lambda, (1.0, -1.0, 0.0), "reflected light start"))
+                    .transpose()?,
+            ),
+            None => (None, None),
+        };
+        if !warm && emissive && gathered.is_none() {
+            // The pairwise estimator's emitters light the elements only through the elements
+            // on them (epsilon's E): with none, the solution has no light from them but
+            // their direct light at the pixels (--nee).
             let emitted: Vec<[f32; 4]> = gpu.read(&emission.emitted, n as usize)?;
             if emitted.iter().all(|e| e[..3] == [0.0; 3]) {
                 log::warn!(
                     "{}: no centroid lies on an emissive surface, so emitted light reaches the solution \
                      only as direct light at the pixels (no indirect light from it); use more \
-                     --centroids",
+                     --centroids or --transfer gather",
                     scene.source.display()
                 );
             }
@@ -880,11 +936,14 @@ impl Solver {
             gpu,
             &s.sites,
             transfer,
-            &rhs,
+            reflected_rhs.as_ref().unwrap_or(&rhs),
             o.kernel,
             o.tolerance,
             o.max_iterations,
-            warm.then_some(&s.lambda),
+            match &vectors {
+                Some(_) => reflected_start.as_ref(),
+                None => warm.then_some(&s.lambda),
+            },
         )?;
         if sol.relative_change >= o.tolerance {
             log::warn!(
@@ -894,29 +953,34 @@ impl Solver {
                 o.tolerance
             );
         }
+        let lambda = match &vectors {
+            Some(v) => combine(v, &sol.lambda, (1.0, 1.0, 0.0), "lambda")?,
+            None => sol.lambda,
+        };
         gpu.wait()?;
         log::debug!(
             "jacobi iteration: {:.1} ms, {} iterations",
             iter_clock.elapsed().as_secs_f64() * 1e3,
             sol.iterations
         );
-        // The emitters' once-scattered light in the basis (R epsilon_E).
-        let emitters = if scene
-            .materials
-            .iter()
-            .any(|m| m.emissive != glam::Vec3::ZERO)
-        {
+        // The emitters' once-scattered light in the basis, which next-event estimation
+        // replaces per pixel: k c rho H where it was gathered, R epsilon_E otherwise.
+        let emitters = if emissive {
             let cdf = self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?;
-            let eps_e = match &s.integrals {
-                Some(i) if s.basis == Basis::Gaussian => {
-                    self.integrals
-                        .scale_vec4(gpu, &i.row_scale, &emission.emitted, n)?
+            let once = match (&vectors, &gathered) {
+                (Some(v), Some(h)) => combine(v, h, (0.0, 0.0, k), "emitters' direct light")?,
+                _ => {
+                    let eps_e = match &s.integrals {
+                        Some(i) if s.basis == Basis::Gaussian => {
+                            self.integrals
+                                .scale_vec4(gpu, &i.row_scale, &emission.emitted, n)?
+                        }
+                        _ => emission.emitted.clone(),
+                    };
+                    self.jacobi
+                        .apply(gpu, &s.sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?
                 }
-                _ => emission.emitted.clone(),
             };
-            let once =
-                self.jacobi
-                    .apply(gpu, &s.sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?;
             Some((cdf, once))
         } else {
             None
@@ -924,7 +988,7 @@ impl Solver {
         laps.lap("jacobi", gpu)?;
         s.lights = lights;
         s.rhs = rhs;
-        s.lambda = sol.lambda;
+        s.lambda = lambda;
         s.emitters = emitters;
         s.stats.kernel = o.kernel;
         s.stats.iterations = sol.iterations;

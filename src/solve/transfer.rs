@@ -377,6 +377,8 @@ pub struct SparseChunk {
 pub struct SparseTransfer {
     pub count: u32,
     pub rays_per_receiver: u32,
+    /// The rays' seed: [`GatherTransfer::emission`] traces the same rays again.
+    pub seed: u32,
     pub chunks: Vec<SparseChunk>,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
     pub overflows: u64,
@@ -384,25 +386,184 @@ pub struct SparseTransfer {
     pub nonzeros: u64,
 }
 
-/// The gather estimator (method.md M5): wgsl/gather.wgsl, trace, surfaces, basis.
+/// The gather estimator (method.md M5): wgsl/gather.wgsl, trace, surfaces, basis; and the
+/// emission its rays find (wgsl/gather_emission.wgsl).
 pub struct GatherTransfer {
     stage: std::sync::Arc<crate::gpu::kernel::Stage>,
     rays: crate::gpu::kernel::Kernel,
     queries: crate::gpu::kernel::Kernel,
+    emission_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
+    emission: crate::gpu::kernel::Kernel,
     caster: crate::trace::RayCaster,
     evaluator: super::bases::BasisEvaluator,
+}
+
+/// One chunk of receivers' gather rays, traced: the buffers wgsl/gather.wgsl and the
+/// caster filled (slot q = local receiver * M + ray).
+struct TracedChunk {
+    params: wgpu::Buffer,
+    rays: wgpu::Buffer,
+    hits: wgpu::Buffer,
+    surfaces: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    slots: u64,
 }
 
 impl GatherTransfer {
     pub fn new(gpu: &Gpu) -> Result<GatherTransfer> {
         let stage = crate::gpu::kernel::Stage::new(gpu, "gather.wgsl")?;
+        let emission_stage = crate::gpu::kernel::Stage::new(gpu, "gather_emission.wgsl")?;
         Ok(GatherTransfer {
             rays: stage.kernel(gpu, "rays_main"),
             queries: stage.kernel(gpu, "queries_main"),
             stage,
+            emission: emission_stage.kernel(gpu, "gather_emission_main"),
+            emission_stage,
             caster: crate::trace::RayCaster::new(gpu)?,
             evaluator: super::bases::BasisEvaluator::new(gpu)?,
         })
+    }
+
+    /// Record the rays of receivers `first .. first + rows` (M each, from `seed`: the same
+    /// rays however the rows are chunked), their closest hits and the surfaces there.
+    #[allow(clippy::too_many_arguments, reason = "the rays' inputs, named apart")]
+    fn trace_chunk(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        material_flags: &wgpu::Buffer,
+        sites: &Sites,
+        queries: &wgpu::Buffer,
+        (m, seed): (u32, u32),
+        (first, rows): (u32, u32),
+    ) -> Result<TracedChunk> {
+        let slots = rows as u64 * m as u64;
+        let rays = gpu.storage("gather rays", slots * 32)?;
+        let hits = gpu.storage("gather hits", slots * 16)?;
+        let surfaces = gpu.storage("gather surfaces", slots * 16)?;
+        let params = gpu.uniform(
+            "gather params",
+            &GatherParams {
+                receivers: rows,
+                rays_per_receiver: m,
+                seed,
+                first_receiver: first,
+            },
+        );
+        let bind_group = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("material_flags", material_flags.as_entire_binding()),
+                ("rays", rays.as_entire_binding()),
+                ("hits", hits.as_entire_binding()),
+                ("surfaces", surfaces.as_entire_binding()),
+                ("queries", queries.as_entire_binding()),
+            ],
+        )?;
+        let groups = (slots as u32).div_ceil(64);
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.rays.dispatch(
+                &mut pass,
+                &bind_group,
+                groups,
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        self.caster
+            .encode_closest(gpu, enc, bvh, &rays, &hits, slots)?;
+        self.caster
+            .encode_surface(gpu, enc, scene, &hits, &surfaces, slots)?;
+        Ok(TracedChunk {
+            params,
+            rays,
+            hits,
+            surfaces,
+            bind_group,
+            slots,
+        })
+    }
+
+    /// H_i per element (`[f32; 4]`, E = pi L_e): the emission the gather rays of `build`
+    /// with this `rays_per_receiver` and `seed` find where they land, evaluated from `mats`
+    /// (wgsl/gather_emission.wgsl). The rays are traced again rather than kept, so that
+    /// relighting with other emission strengths, or a saved transfer, gets H for its own
+    /// materials without storing the hits.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the estimator's inputs, named apart"
+    )]
+    pub fn emission(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+        sites: &Sites,
+        rays_per_receiver: u32,
+        seed: u32,
+    ) -> Result<wgpu::Buffer> {
+        let n = sites.count;
+        let m = rays_per_receiver.max(1);
+        let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
+        // Rows per chunk: a ray buffer (32 bytes a slot) within one binding, and about a
+        // million rays per submission.
+        let by_binding = (gpu.limits.max_storage_buffer_binding_size / (32 * m as u64)) as u32;
+        let per_chunk = by_binding.min((1u32 << 20) / m).max(1).min(n.max(1));
+        // rays_main's bind group names the queries buffer it does not write here.
+        let no_queries = gpu.storage("gather queries (unused)", 80)?;
+        let mut first = 0u32;
+        while first < n {
+            let rows = per_chunk.min(n - first);
+            let mut enc = gpu
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("gathered emission"),
+                });
+            let t = self.trace_chunk(
+                gpu,
+                &mut enc,
+                bvh,
+                scene,
+                &mats.flags,
+                sites,
+                &no_queries,
+                (m, seed),
+                (first, rows),
+            )?;
+            let bg = self.emission_stage.bind(
+                gpu,
+                &[
+                    ("params", t.params.as_entire_binding()),
+                    ("material_ids", scene.material_ids.as_entire_binding()),
+                    ("materials", mats.materials.as_entire_binding()),
+                    ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                    ("textures", mats.textures.as_entire_binding()),
+                    ("texels", mats.texels.as_entire_binding()),
+                    ("rays", t.rays.as_entire_binding()),
+                    ("hits", t.hits.as_entire_binding()),
+                    ("surfaces", t.surfaces.as_entire_binding()),
+                    ("gathered", gathered.as_entire_binding()),
+                ],
+            )?;
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                self.emission.dispatch(
+                    &mut pass,
+                    &bg,
+                    rows.div_ceil(64),
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+            gpu.queue.submit([enc.finish()]);
+            first += rows;
+        }
+        Ok(gathered)
     }
 
     /// Record and submit M gather rays per receiver and the basis at their hits.
@@ -432,49 +593,31 @@ impl GatherTransfer {
         while first < n {
             let rows = per_chunk.min(n - first);
             let slots = rows as u64 * m as u64;
-            let rays = gpu.storage("gather rays", slots * 32)?;
-            let hits = gpu.storage("gather hits", slots * 16)?;
-            let surfaces = gpu.storage("gather surfaces", slots * 16)?;
             let queries = gpu.storage("gather queries", slots * 80)?;
-            let params = gpu.uniform(
-                "gather params",
-                &GatherParams {
-                    receivers: rows,
-                    rays_per_receiver: m,
-                    seed,
-                    first_receiver: first,
-                },
-            );
-            let bg = self.stage.bind(
-                gpu,
-                &[
-                    ("params", params.as_entire_binding()),
-                    ("positions", scene.positions.as_entire_binding()),
-                    ("sites", sites.buffer.as_entire_binding()),
-                    ("material_flags", material_flags.as_entire_binding()),
-                    ("rays", rays.as_entire_binding()),
-                    ("hits", hits.as_entire_binding()),
-                    ("surfaces", surfaces.as_entire_binding()),
-                    ("queries", queries.as_entire_binding()),
-                ],
-            )?;
-            let groups = (slots as u32).div_ceil(64);
             let mut enc = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("gather"),
                 });
+            let t = self.trace_chunk(
+                gpu,
+                &mut enc,
+                bvh,
+                scene,
+                material_flags,
+                sites,
+                &queries,
+                (m, seed),
+                (first, rows),
+            )?;
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                self.rays.dispatch(&mut pass, &bg, groups, max_dim);
-            }
-            self.caster
-                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, slots)?;
-            self.caster
-                .encode_surface(gpu, &mut enc, scene, &hits, &surfaces, slots)?;
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                self.queries.dispatch(&mut pass, &bg, groups, max_dim);
+                self.queries.dispatch(
+                    &mut pass,
+                    &t.bind_group,
+                    (t.slots as u32).div_ceil(64),
+                    max_dim,
+                );
             }
             gpu.queue.submit([enc.finish()]);
             let values = self.evaluator.evaluate(
@@ -507,6 +650,7 @@ impl GatherTransfer {
         Ok(SparseTransfer {
             count: n,
             rays_per_receiver: m,
+            seed,
             chunks,
             overflows,
             nonzeros,

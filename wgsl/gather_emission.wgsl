@@ -1,0 +1,70 @@
+// The emitted light each receiver gathers, evaluated exactly where its gather rays land
+// (src/solve/transfer.rs `GatherTransfer::emission`; method.md M5):
+//   H_i = (1 / M) sum over the M rays of receiver i of E(y), E = pi L_e at the hit y,
+// the same rays (same seed and slots) as wgsl/gather.wgsl's row i of R. The solve then
+// iterates only the reflected light, u = k c rho H + epsilon_P + R u, and adds the
+// emission back (lambda = u + E, wgsl/combine_light.wgsl): an emitter's light reaches a
+// receiver at its true strength, not through the basis on the emitter, which spreads it
+// onto whatever other surface lies within the emitter's elements' support (a light quad
+// 1 cm under a ceiling shares its basis with the ceiling hidden behind it).
+//   A miss, or the back of a single-sided surface, gathers nothing (as in R).
+
+#include "shared/dispatch.wgsl"
+#include "shared/ray.wgsl"
+#include "shared/bvh_types.wgsl"
+#include "shared/material.wgsl"
+
+const PI: f32 = 3.141592653589793;
+
+// Keep in sync with src/solve/transfer.rs `GatherParams` (and wgsl/gather.wgsl).
+struct GatherParams {
+    receivers: u32,
+    rays_per_receiver: u32,
+    seed: u32,
+    first_receiver: u32,
+}
+
+// Keep in sync with src/trace.rs `Surface`.
+struct Surface {
+    normal: vec3<f32>,
+    material: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: GatherParams;
+@group(0) @binding(1) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(2) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(3) var<storage, read> corner_attrs: array<f32>;
+@group(0) @binding(4) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(5) var<storage, read> texels: array<u32>;
+@group(0) @binding(6) var<storage, read> rays: array<Ray>;
+@group(0) @binding(7) var<storage, read> hits: array<Hit>;
+@group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
+// (H_i.rgb, 0) per element; this chunk writes rows first_receiver .. + receivers.
+@group(0) @binding(9) var<storage, read_write> gathered: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn gather_emission_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let r = linear_workgroup(wid, nwg) * 64u + lid;
+    if r >= params.receivers {
+        return;
+    }
+    let m = params.rays_per_receiver;
+    var sum = vec3<f32>(0.0);
+    for (var j = 0u; j < m; j = j + 1u) {
+        let q = r * m + j;
+        let h = hits[q];
+        if h.tri == INVALID {
+            continue;
+        }
+        // The face the ray arrives at: the back of a single-sided surface emits nothing.
+        if dot(surfaces[q].normal, rays[q].dir) > 0.0 && !is_double_sided(h.tri) {
+            continue;
+        }
+        sum = sum + eval_emission(h.tri, vec3<f32>(1.0 - h.u - h.v, h.u, h.v));
+    }
+    gathered[params.first_receiver + r] = vec4<f32>(PI * sum / f32(m), 0.0);
+}
