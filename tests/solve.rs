@@ -546,7 +546,7 @@ fn gather_on(
     let tree = ev
         .support_tree(g, &builder, &r.sites, &r.radii, basis, (hi - lo).length())
         .unwrap();
-    let flags = GpuMaterials::upload(g, scene).unwrap().flags;
+    let mats = GpuMaterials::upload(g, scene).unwrap();
     let elements = Elements {
         sites: &r.sites,
         radii: &r.radii,
@@ -557,7 +557,7 @@ fn gather_on(
     };
     gpurad::solve::transfer::GatherTransfer::new(g)
         .unwrap()
-        .build(g, &r.bvh, &gs, &flags, &elements, rays, 5)
+        .build(g, &r.bvh, &gs, &mats, &elements, rays, 5)
         .unwrap()
 }
 

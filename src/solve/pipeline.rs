@@ -557,9 +557,9 @@ impl Solver {
                 (StoredTransfer::Dense(t), n * n.saturating_sub(1), n * n)
             }
             TransferKind::Gather => {
-                let t =
-                    self.gather
-                        .build(gpu, &bvh, &gs, &mats.flags, &elements, o.rays, o.seed)?;
+                let t = self
+                    .gather
+                    .build(gpu, &bvh, &gs, &mats, &elements, o.rays, o.seed)?;
                 laps.lap("transfer (gather)", gpu)?;
                 let nz = t.nonzeros;
                 (StoredTransfer::Sparse(t), n * o.rays as u64, nz)
@@ -708,6 +708,7 @@ impl Solver {
                         chunks,
                         overflows: *overflows,
                         nonzeros: *nonzeros,
+                        emission: None,
                     }),
                     *nonzeros,
                 )
@@ -872,17 +873,22 @@ impl Solver {
         // represent there, which mixes in every surface within their support: the
         // Cornell box's light, 1 cm under the ceiling, shares its elements with the ceiling
         // hidden behind it, and the box came out 0.57 x the path tracer at 8,000 elements.
-        let gathered = match &s.transfer {
-            StoredTransfer::Sparse(t) if emissive => Some(self.gather.emission(
-                gpu,
-                &s.bvh,
-                &s.scene,
-                &s.materials,
-                &s.sites,
-                t.rays_per_receiver,
-                t.seed,
-            )?),
-            _ => None,
+        let gathered = match &mut s.transfer {
+            // The build's H is for the materials it saw, which the first lighting has.
+            StoredTransfer::Sparse(t) => match (t.emission.take(), emissive) {
+                (Some(h), true) if !warm => Some(h),
+                (_, true) => Some(self.gather.emission(
+                    gpu,
+                    &s.bvh,
+                    &s.scene,
+                    &s.materials,
+                    &s.sites,
+                    t.rays_per_receiver,
+                    t.seed,
+                )?),
+                (_, false) => None,
+            },
+            StoredTransfer::Dense(_) => None,
         };
         let k = o.kernel.scale();
         let vectors = gathered.as_ref().map(|h| LightVectors {

@@ -379,6 +379,9 @@ pub struct SparseTransfer {
     pub rays_per_receiver: u32,
     /// The rays' seed: [`GatherTransfer::emission`] traces the same rays again.
     pub seed: u32,
+    /// H for the materials the matrix was built with (`GatherTransfer::build` finds it on
+    /// the way), taken by the first lighting; later ones, with other emission, trace again.
+    pub emission: Option<wgpu::Buffer>,
     pub chunks: Vec<SparseChunk>,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
     pub overflows: u64,
@@ -489,6 +492,47 @@ impl GatherTransfer {
         })
     }
 
+    /// Record wgsl/gather_emission.wgsl for a traced chunk of `rows` receivers: their
+    /// rows of H in `gathered`.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the chunk's buffers and the materials, named apart"
+    )]
+    fn encode_emission(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+        t: &TracedChunk,
+        rows: u32,
+        gathered: &wgpu::Buffer,
+    ) -> Result<()> {
+        let bg = self.emission_stage.bind(
+            gpu,
+            &[
+                ("params", t.params.as_entire_binding()),
+                ("material_ids", scene.material_ids.as_entire_binding()),
+                ("materials", mats.materials.as_entire_binding()),
+                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                ("textures", mats.textures.as_entire_binding()),
+                ("texels", mats.texels.as_entire_binding()),
+                ("rays", t.rays.as_entire_binding()),
+                ("hits", t.hits.as_entire_binding()),
+                ("surfaces", t.surfaces.as_entire_binding()),
+                ("gathered", gathered.as_entire_binding()),
+            ],
+        )?;
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        self.emission.dispatch(
+            &mut pass,
+            &bg,
+            rows.div_ceil(64),
+            gpu.limits.max_compute_workgroups_per_dimension,
+        );
+        Ok(())
+    }
+
     /// H_i per element (`[f32; 4]`, E = pi L_e): the emission the gather rays of `build`
     /// with this `rays_per_receiver` and `seed` find where they land, evaluated from `mats`
     /// (wgsl/gather_emission.wgsl). The rays are traced again rather than kept, so that
@@ -536,37 +580,15 @@ impl GatherTransfer {
                 (m, seed),
                 (first, rows),
             )?;
-            let bg = self.emission_stage.bind(
-                gpu,
-                &[
-                    ("params", t.params.as_entire_binding()),
-                    ("material_ids", scene.material_ids.as_entire_binding()),
-                    ("materials", mats.materials.as_entire_binding()),
-                    ("corner_attrs", mats.corner_attrs.as_entire_binding()),
-                    ("textures", mats.textures.as_entire_binding()),
-                    ("texels", mats.texels.as_entire_binding()),
-                    ("rays", t.rays.as_entire_binding()),
-                    ("hits", t.hits.as_entire_binding()),
-                    ("surfaces", t.surfaces.as_entire_binding()),
-                    ("gathered", gathered.as_entire_binding()),
-                ],
-            )?;
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                self.emission.dispatch(
-                    &mut pass,
-                    &bg,
-                    rows.div_ceil(64),
-                    gpu.limits.max_compute_workgroups_per_dimension,
-                );
-            }
+            self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
             gpu.queue.submit([enc.finish()]);
             first += rows;
         }
         Ok(gathered)
     }
 
-    /// Record and submit M gather rays per receiver and the basis at their hits.
+    /// Record and submit M gather rays per receiver and the basis at their hits, and the
+    /// emission they find (H for `mats`, as [`GatherTransfer::emission`] would trace it).
     #[allow(
         clippy::too_many_arguments,
         reason = "the estimator's inputs, named apart"
@@ -576,7 +598,7 @@ impl GatherTransfer {
         gpu: &Gpu,
         bvh: &Bvh,
         scene: &GpuScene,
-        material_flags: &wgpu::Buffer,
+        mats: &crate::gpu_scene::GpuMaterials,
         e: &super::bases::Elements<'_>,
         rays_per_receiver: u32,
         seed: u32,
@@ -589,6 +611,7 @@ impl GatherTransfer {
         let mut chunks = Vec::new();
         let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
@@ -604,7 +627,7 @@ impl GatherTransfer {
                 &mut enc,
                 bvh,
                 scene,
-                material_flags,
+                &mats.flags,
                 sites,
                 &queries,
                 (m, seed),
@@ -619,6 +642,7 @@ impl GatherTransfer {
                     max_dim,
                 );
             }
+            self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
             gpu.queue.submit([enc.finish()]);
             let values = self.evaluator.evaluate(
                 gpu,
@@ -654,6 +678,7 @@ impl GatherTransfer {
             chunks,
             overflows,
             nonzeros,
+            emission: Some(gathered),
         })
     }
 }
