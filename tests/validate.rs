@@ -1,7 +1,9 @@
 //! `gpurad validate` end to end at the CI size (`--quick`): every file written, the JSON's
 //! keys, and the accuracy of Lehtinen's basis phi_L at the seed paper's density against the
-//! independent reference (paper section VIII-B). One run of the binary serves every check;
-//! bad inputs are refused with one clear line and exit 1.
+//! independent reference (paper section VIII-B), both as the basis represents the radiosity
+//! (`--direct basis`, the paper's) and as the render's default `--direct pixel` shows it
+//! (method.md M7). One run of the binary serves every check; bad inputs are refused with one
+//! clear line and exit 1.
 
 use serde_json::Value;
 use std::path::PathBuf;
@@ -92,6 +94,8 @@ fn quick_run_writes_every_file_and_the_json_keys() {
         "convergence.csv",
         "convergence.png",
         "convergence.svg",
+        "convergence_pixel.png",
+        "convergence_pixel.svg",
         "table.md",
         "validation.json",
         "direct.png",
@@ -105,6 +109,7 @@ fn quick_run_writes_every_file_and_the_json_keys() {
     .to_vec();
     for b in ["lehtinen", "gaussian", "shepard"] {
         expected.push(format!("solution_{b}.png"));
+        expected.push(format!("{b}_convergence_curves_pixel.png"));
         for e in ["pairwise-integral", "pairwise-radius", "gather"] {
             for ext in ["png", "svg"] {
                 expected.push(format!("{b}_{e}.{ext}"));
@@ -157,8 +162,30 @@ fn quick_run_writes_every_file_and_the_json_keys() {
                 num(&v["estimators"][e], "rmse_sphere").is_finite(),
                 "{basis} {e}"
             );
+            // The pixel mode's key, next to the basis mode's unchanged ones.
+            let p = &v["estimators"][e]["direct_pixel"];
+            assert!(num(p, "rel_rmse_sphere").is_finite(), "{basis} {e}: {p}");
+            assert!(num(p, "rel_rmse_disk").is_finite(), "{basis} {e}: {p}");
+            assert_eq!(array_len(&p["curves"], "average_B"), nz, "{basis} {e}");
+            assert_eq!(array_len(&p["curves"], "average_D"), nu, "{basis} {e}");
         }
     }
+    // The run CSVs carry the pixel mode's curves after the basis mode's columns.
+    let csv = std::fs::read_to_string(q.dir.join("lehtinen_gather_disk.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(
+        header.starts_with("u,reference_D,ray_D,average_D,")
+            && header.contains(",pixel_average_D,"),
+        "{header}"
+    );
+    let conv = std::fs::read_to_string(q.dir.join("convergence.csv")).unwrap();
+    assert!(
+        conv.lines()
+            .next()
+            .unwrap()
+            .contains(",pixel_rel_rmse_sphere,")
+    );
+    assert!(q.stdout.contains("--direct pixel"), "{}", q.stdout);
     // The table went to stdout and table.md.
     assert!(
         q.stdout.contains("| phi_L | pairwise-integral |"),
@@ -210,6 +237,62 @@ fn lehtinen_basis_agrees_with_the_reference_at_the_paper_density() {
         // A partition of unity at every probe.
         assert!((num(r, "phi_sum_min") - 1.0).abs() < 1e-4);
         assert!((num(r, "phi_sum_max") - 1.0).abs() < 1e-4);
+    }
+}
+
+/// phi_L at the paper's density as the render's default `--direct pixel` shows it: the
+/// direct light evaluated at each probe (its own shadow ray), the indirect part from the
+/// basis. Measured on lavapipe (quick probe grid, seed 1): relative RMSE of the parallel
+/// averages 0.066 (pairwise-integral), 0.050 (pairwise-radius), 0.062 (gather), all of it
+/// the basis's indirect light on the sphere's underside (21 centroids); of the circle
+/// averages 0.0009, 0.0011, 0.0025 (the shadow edge is now sharp). The bounds are those plus
+/// a margin of about 30 % on the sphere and 60 % on the disk (the gather rays' noise).
+#[test]
+fn lehtinen_pixel_mode_agrees_with_the_reference_at_the_paper_density() {
+    let v = &quick().json["bases"]["lehtinen"];
+    for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+        let p = &v["estimators"][e]["direct_pixel"];
+        let (s, d) = (num(p, "rel_rmse_sphere"), num(p, "rel_rmse_disk"));
+        eprintln!("phi_L {e} --direct pixel: relative RMSE sphere {s:.4}, disk {d:.4}");
+        assert!(s < 0.085, "{e}: pixel-mode sphere relative RMSE {s}");
+        assert!(d < 0.004, "{e}: pixel-mode disk relative RMSE {d}");
+        assert_eq!(
+            num(p, "gaps_sphere") + num(p, "gaps_disk"),
+            0.0,
+            "{e}: the render found coverage gaps at the probes"
+        );
+        // The render's own basis evaluation (wgsl/render_basis.wgsl) is the function the
+        // basis mode scores (wgsl/probe.wgsl): measured 2.6e-7.
+        let diff = num(p, "render_basis_max_diff");
+        assert!(diff < 1e-4, "{e}: render vs probe fold differ by {diff}");
+    }
+}
+
+/// The pixel mode's direct part is the scene's closed form (method.md M5, paper section
+/// VIII): B* = beta mu max(0, sin zeta) at every sphere probe, probe by probe, and D* =
+/// beta mu outside the shadow, 0 inside, at every disk probe more than 0.01 from the shadow's
+/// edge u = r. The tolerance on the sphere, 1e-3, allows the shading normals' tilt from the
+/// analytic normal (largest 0.011 degrees in the quick run: beta mu sin(0.011 deg) =
+/// 1.6e-4) with margin; measured 1.3e-4 on the sphere and 5e-8 on the disk.
+#[test]
+fn pixel_mode_direct_part_is_the_closed_form() {
+    let j = &quick().json;
+    let tilt = num(&j["probes"], "max_normal_angle_deg");
+    assert!(tilt < 0.05, "shading normals tilt {tilt} degrees");
+    for basis in ["lehtinen", "gaussian", "shepard"] {
+        for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+            let c = &j["bases"][basis]["estimators"][e]["direct_pixel"]["direct_check"];
+            let (s, d) = (num(c, "max_err_sphere"), num(c, "max_err_disk"));
+            assert!(
+                s < 1e-3,
+                "{basis} {e}: direct part on the sphere off by {s} ({c})"
+            );
+            assert!(
+                d < 1e-5,
+                "{basis} {e}: direct part on the disk off by {d} ({c})"
+            );
+            assert!(num(c, "edge_band") <= 0.01, "{c}");
+        }
     }
 }
 

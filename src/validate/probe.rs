@@ -10,7 +10,8 @@
 //! get that surface's shading normal, as the centroids do (method.md M3); the offsets from
 //! the analytic surface are reported. The basis is evaluated on the GPU
 //! (wgsl/basis_eval.wgsl) and folded with the coefficients by wgsl/probe.wgsl
-//! (src/solve/probe.rs).
+//! (src/solve/probe.rs). For the render's `--direct pixel` mode (method.md M7) the same
+//! points are handed to the render as its primary hits ([`Probes::primary_hits`]).
 
 use super::reference::SphereDisk;
 use crate::Result;
@@ -18,8 +19,9 @@ use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
 use crate::solve::centroids::{Site, Sites};
-use crate::trace::{MISS, Ray, RayCaster};
-use glam::DVec3;
+use crate::solve::render::PrimaryHits;
+use crate::trace::{Hit, MISS, Ray, RayCaster, Surface};
+use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 
 /// The basis evaluated at probe points (src/solve/probe.rs, shared with `gpurad bake`).
@@ -108,6 +110,8 @@ pub struct Probes {
     pub grid: ProbeGrid,
     /// The query points (position and shading normal used) in [`ProbeGrid`] order.
     pub sites: Vec<Site>,
+    /// The material of each probe's triangle (0 for a probe off the mesh).
+    pub materials: Vec<u32>,
     /// Largest distance from a placed sphere probe to the analytic sphere point.
     pub max_offset_sphere: f64,
     /// The same on the disk.
@@ -174,6 +178,7 @@ pub fn place(
     let mut probes = Probes {
         grid: grid.clone(),
         sites: Vec::with_capacity(analytic.len()),
+        materials: Vec::with_capacity(analytic.len()),
         max_offset_sphere: 0.0,
         max_offset_disk: 0.0,
         max_normal_angle_deg: 0.0,
@@ -211,6 +216,9 @@ pub fn place(
             bary: [h.u, h.v],
             pad2: [0; 2],
         });
+        probes
+            .materials
+            .push(if h.tri == MISS { 0 } else { s.material });
     }
     if probes.off_mesh > 0 {
         log::info!(
@@ -220,6 +228,56 @@ pub fn place(
         );
     }
     Ok(probes)
+}
+
+impl Probes {
+    /// The probes as the render's kept primary hits (src/solve/render.rs [`PrimaryHits`],
+    /// one sample of a `probes x 1` image): each probe a hit at distance 0 on a ray onto its
+    /// face along its shading normal, as `gpurad bake` passes its vertices
+    /// (src/bake/mod.rs), so the render (wgsl/hit_sites.wgsl, wgsl/emission.wgsl,
+    /// wgsl/render_basis.wgsl) shades exactly the points the basis is probed at, with the
+    /// same normal. A probe off the mesh keeps `tri = MISS`: the render leaves it black and
+    /// the caller counts it as a gap.
+    pub fn primary_hits(&self, gpu: &Gpu) -> Result<PrimaryHits> {
+        let rays: Vec<Ray> = self
+            .sites
+            .iter()
+            .map(|s| Ray {
+                origin: s.position,
+                tmin: 0.0,
+                dir: (-Vec3::from_array(s.normal)).to_array(),
+                tmax: 1.0,
+            })
+            .collect();
+        let hits: Vec<Hit> = self
+            .sites
+            .iter()
+            .map(|s| Hit {
+                t: 0.0,
+                tri: s.tri,
+                u: s.bary[0],
+                v: s.bary[1],
+            })
+            .collect();
+        let surfaces: Vec<Surface> = self
+            .sites
+            .iter()
+            .zip(&self.materials)
+            .map(|(s, &material)| Surface {
+                normal: s.normal,
+                material,
+            })
+            .collect();
+        Ok(PrimaryHits {
+            width: self.sites.len() as u32,
+            height: 1,
+            samples: vec![[
+                gpu.storage_init("probe rays (render)", &rays)?,
+                gpu.storage_init("probe hits (render)", &hits)?,
+                gpu.storage_init("probe surfaces (render)", &surfaces)?,
+            ]],
+        })
+    }
 }
 
 /// Read a solve's sites back (debug views).

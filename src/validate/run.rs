@@ -11,12 +11,21 @@
 //!   direct and indirect parts, paper figure 10), `<basis>_<estimator>_sphere.csv` and
 //!   `_disk.csv` (the meridian `theta = 0` / ray `phi = 0` and the averages over each
 //!   parallel / circle, figures 11-13), `convergence.csv`.
-//! - Plots (PNG and SVG): `reference`, `<basis>_<estimator>`, `convergence`, and
-//!   `debug_centroids` (figures 3 and 9).
+//! - Plots (PNG and SVG): `reference`, `<basis>_<estimator>` (both modes), `convergence`
+//!   and `<basis>_convergence_curves` (basis mode), `convergence_pixel` and
+//!   `<basis>_convergence_curves_pixel` (pixel mode), and `debug_centroids` (figures 3 and 9).
 //! - Images of the scene's camera (figure 8): `direct.png` (the direct component in the
 //!   phi_L basis), `solution_<basis>.png`; debug views `debug_centroids_view.png`
 //!   (figure 3), `debug_site_distance.png` (figure 5), `debug_single_bounce.png` (figure 7).
 //! - The table (stdout, `table.md`) and `validation.json`.
+//!
+//! Every run is scored in two modes (method.md M7): `--direct basis` (the paper's, the
+//! keys without a prefix: B = sum_k lambda_k phi_k at each probe, wgsl/probe.wgsl) and
+//! `--direct pixel` (the render's default, the JSON key `direct_pixel`, the `pixel_`
+//! columns): the render itself run on the probes as its primary hits (src/solve/render.rs
+//! with wgsl/hit_sites.wgsl, wgsl/emission.wgsl and wgsl/render_basis.wgsl), so the direct
+//! light is evaluated at each probe with its own shadow ray and only the indirect part
+//! comes from the basis, exactly as the product's images are made.
 
 use super::plot::{self, Figure, Panel, Series, Style};
 use super::probe::{self, ProbeEvaluator, ProbeGrid, ProbeValues, Probes};
@@ -28,9 +37,9 @@ use crate::solve::centroids::Site;
 use crate::solve::integrals::{ElementIntegrals, PairwiseWeights};
 use crate::solve::jacobi::{Transfer, TransportKernel};
 use crate::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver, TransferKind};
-use crate::solve::render::{DirectMode, Image};
+use crate::solve::render::{DirectMode, Image, PrimaryHits};
 use crate::solve::transfer::PairwiseTransfer;
-use crate::trace::Pinhole;
+use crate::trace::{MISS, Pinhole};
 use crate::views::{self, Views};
 use crate::{Error, Result};
 use glam::Vec3;
@@ -42,6 +51,16 @@ use std::time::Instant;
 
 /// The paper's nominal-radius count m (section III).
 const NEIGHBORS: u32 = 10;
+
+/// Shadow rays per sample to emissive surfaces in the pixel-mode evaluation: the render
+/// command's default `--nee` (src/main.rs). Inert on this scene (no emissive surface, so the
+/// solve has no emitters), kept so the evaluation is the product's default render.
+const PIXEL_NEE: u32 = 4;
+
+/// Half-width of the band around the shadow edge `u = r` that the check of the pixel mode's
+/// direct part on the disk leaves out: the sphere's silhouette is a 96-gon whose edges come
+/// `r (1 - cos(pi / 96)) = 0.0027` inside the circle, so a probe at `u = r` may be lit or not.
+const DIRECT_EDGE_BAND: f64 = 0.01;
 
 /// The three bases in the order of the paper's figures 11-13 (phi_S, phi_G, phi_L) reversed
 /// so phi_L, the one the images' exposure is taken from, runs first.
@@ -268,6 +287,48 @@ pub struct RunResult {
     pub radii: RadiusStats,
     #[serde(skip)]
     pub curves: Curves,
+    /// The same solve scored as the render's `--direct pixel` mode shows it.
+    pub direct_pixel: PixelResult,
+}
+
+/// One solve as the render's pixel mode (method.md M7) evaluates it at the probes:
+/// B(x) = E(x) + rho(x) [direct irradiance(x) + sum_k h_k phi_k(x)], h_k = (lambda_k -
+/// epsilon_k) / rho_k (wgsl/render_basis.wgsl), scored against the reference as the basis
+/// mode is.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PixelResult {
+    /// Against the averages over each parallel / circle.
+    pub average: Metrics,
+    /// Against the meridian theta = 0 / the ray phi = 0.
+    pub meridian: Metrics,
+    /// Probes the render found no element at (its gap flag) or off the mesh.
+    pub gaps_sphere: usize,
+    pub gaps_disk: usize,
+    /// The direct part at each probe against the scene's closed form.
+    pub direct_check: DirectCheck,
+    /// Largest |B| difference at a covered probe between the render's basis mode at the
+    /// probes (wgsl/render_basis.wgsl's own basis evaluation) and wgsl/probe.wgsl's fold:
+    /// that the pixel mode's basis term is the function the basis mode scores.
+    pub render_basis_max_diff: f64,
+    /// Largest difference between two channels of the pixel-mode B.
+    pub channel_spread: f64,
+    /// Wall time of the three renders at the probes (total, direct part, basis mode).
+    pub render_ms: f64,
+    #[serde(skip)]
+    pub curves: Curves,
+}
+
+/// The pixel mode's direct part, probe by probe (not averaged), against the once-scattered
+/// sunlight of the scene (method.md M5): B* = beta mu max(0, sin zeta) on the sphere, D* =
+/// beta mu for r <= u <= R on the disk (0 in the shadow).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct DirectCheck {
+    pub max_err_sphere: f64,
+    pub max_err_sphere_at_zeta_deg: f64,
+    /// Over the disk probes with |u - r| > `edge_band`.
+    pub max_err_disk: f64,
+    pub max_err_disk_at_u: f64,
+    pub edge_band: f64,
 }
 
 /// Median and largest nominal radius alpha (site distance) and alpha-dot (Euclidean) of the
@@ -814,15 +875,21 @@ fn run_figure(r: &RunResult, re: &ReferenceCurves) -> Figure {
                         Style::Dashed,
                     ),
                     Series::new(
-                        "meridian theta = 0",
+                        "--direct basis: meridian theta = 0",
                         pts(&re.zeta_deg, &c.meridian_b),
                         plot::RED,
                         Style::Solid,
                     ),
                     Series::new(
-                        "parallel average",
+                        "--direct basis: parallel average",
                         pts(&re.zeta_deg, &c.average_b),
                         plot::BLACK,
+                        Style::Solid,
+                    ),
+                    Series::new(
+                        "--direct pixel: parallel average",
+                        pts(&re.zeta_deg, &r.direct_pixel.curves.average_b),
+                        plot::BLUE,
                         Style::Solid,
                     ),
                 ],
@@ -835,11 +902,22 @@ fn run_figure(r: &RunResult, re: &ReferenceCurves) -> Figure {
                 y_label: "radiosity D".into(),
                 series: vec![
                     Series::new("reference", pts(&re.u, &re.d), plot::GREY, Style::Dashed),
-                    Series::new("ray phi = 0", pts(&re.u, &c.ray_d), plot::RED, Style::Solid),
                     Series::new(
-                        "circle average",
+                        "--direct basis: ray phi = 0",
+                        pts(&re.u, &c.ray_d),
+                        plot::RED,
+                        Style::Solid,
+                    ),
+                    Series::new(
+                        "--direct basis: circle average",
                         pts(&re.u, &c.average_d),
                         plot::BLACK,
+                        Style::Solid,
+                    ),
+                    Series::new(
+                        "--direct pixel: circle average",
+                        pts(&re.u, &r.direct_pixel.curves.average_d),
+                        plot::BLUE,
                         Style::Solid,
                     ),
                 ],
@@ -867,7 +945,21 @@ fn basis_color(name: &str) -> (u8, u8, u8) {
     }
 }
 
-fn convergence_figure(runs: &[RunResult]) -> Figure {
+/// Relative RMSE against n of every basis and estimator, in the basis mode (`pixel` false)
+/// or the pixel mode.
+fn convergence_figure(runs: &[RunResult], pixel: bool) -> Figure {
+    let metric = |r: &RunResult| {
+        if pixel {
+            r.direct_pixel.average
+        } else {
+            r.average
+        }
+    };
+    let mode = if pixel {
+        "--direct pixel"
+    } else {
+        "--direct basis"
+    };
     let mut sphere = Vec::new();
     let mut disk = Vec::new();
     for b in BASES {
@@ -888,8 +980,8 @@ fn convergence_figure(runs: &[RunResult]) -> Figure {
             let label = format!("{} {}", basis_symbol(b), e.name());
             let c = basis_color(basis_name(b));
             let n: Vec<f64> = rs.iter().map(|r| r.n_centroids as f64).collect();
-            let es: Vec<f64> = rs.iter().map(|r| r.average.rel_rmse_sphere).collect();
-            let ed: Vec<f64> = rs.iter().map(|r| r.average.rel_rmse_disk).collect();
+            let es: Vec<f64> = rs.iter().map(|r| metric(r).rel_rmse_sphere).collect();
+            let ed: Vec<f64> = rs.iter().map(|r| metric(r).rel_rmse_disk).collect();
             sphere.push(Series::new(&label, pts(&n, &es), c, style));
             disk.push(Series::new(&label, pts(&n, &ed), c, style));
         }
@@ -897,7 +989,7 @@ fn convergence_figure(runs: &[RunResult]) -> Figure {
     Figure {
         panels: vec![
             Panel {
-                title: "sphere: RMSE / peak vs n".into(),
+                title: format!("{mode}: sphere, RMSE / peak vs n"),
                 x_label: "centroids n".into(),
                 y_label: "relative RMSE (parallel averages)".into(),
                 series: sphere,
@@ -905,7 +997,7 @@ fn convergence_figure(runs: &[RunResult]) -> Figure {
                 x_range: None,
             },
             Panel {
-                title: "disk: RMSE / peak vs n".into(),
+                title: format!("{mode}: disk, RMSE / peak vs n"),
                 x_label: "centroids n".into(),
                 y_label: "relative RMSE (circle averages)".into(),
                 series: disk,
@@ -919,8 +1011,19 @@ fn convergence_figure(runs: &[RunResult]) -> Figure {
 }
 
 /// One basis's parallel / circle averages at every density (pairwise-integral) over the
-/// reference: the convergence the paper claims (section VIII-B), curve by curve.
-fn convergence_curves_figure(b: Basis, runs: &[RunResult], re: &ReferenceCurves) -> Figure {
+/// reference: the convergence the paper claims (section VIII-B), curve by curve, in the basis
+/// mode (`pixel` false) or the pixel mode.
+fn convergence_curves_figure(
+    b: Basis,
+    runs: &[RunResult],
+    re: &ReferenceCurves,
+    pixel: bool,
+) -> Figure {
+    let mode = if pixel {
+        "--direct pixel"
+    } else {
+        "--direct basis"
+    };
     let mut rs: Vec<&RunResult> = runs
         .iter()
         .filter(|r| r.basis == basis_name(b) && r.estimator == Estimator::PairwiseIntegral.name())
@@ -949,15 +1052,20 @@ fn convergence_curves_figure(b: Basis, runs: &[RunResult], re: &ReferenceCurves)
     for (i, r) in rs.iter().enumerate() {
         let c = colors[i % colors.len()];
         let label = format!("n = {} (separation {})", r.n_centroids, r.separation);
+        let curves = if pixel {
+            &r.direct_pixel.curves
+        } else {
+            &r.curves
+        };
         sphere.push(Series::new(
             &label,
-            pts(&re.zeta_deg, &r.curves.average_b),
+            pts(&re.zeta_deg, &curves.average_b),
             c,
             Style::Solid,
         ));
         disk.push(Series::new(
             &label,
-            pts(&re.u, &r.curves.average_d),
+            pts(&re.u, &curves.average_d),
             c,
             Style::Solid,
         ));
@@ -966,7 +1074,7 @@ fn convergence_curves_figure(b: Basis, runs: &[RunResult], re: &ReferenceCurves)
         panels: vec![
             Panel {
                 title: format!(
-                    "{} pairwise-integral: sphere, parallel averages",
+                    "{} pairwise-integral, {mode}: sphere, parallel averages",
                     basis_symbol(b)
                 ),
                 x_label: "latitude zeta (degrees)".into(),
@@ -977,7 +1085,7 @@ fn convergence_curves_figure(b: Basis, runs: &[RunResult], re: &ReferenceCurves)
             },
             Panel {
                 title: format!(
-                    "{} pairwise-integral: disk, circle averages",
+                    "{} pairwise-integral, {mode}: disk, circle averages",
                     basis_symbol(b)
                 ),
                 x_label: "radius u".into(),
@@ -1088,6 +1196,10 @@ struct Ctx<'a> {
     views: Views,
     reference: ReferenceCurves,
     probes: Option<Probes>,
+    /// The probes as the render's primary hits (made with the probes).
+    pixel_hits: Option<PrimaryHits>,
+    /// The scene's camera: the render wants one, and uses none with kept primary hits.
+    cam: Pinhole,
 }
 
 impl Ctx<'_> {
@@ -1100,7 +1212,7 @@ impl Ctx<'_> {
     ) -> Result<(RunResult, SolvedScene)> {
         let opts = solve_options(self.o, basis, e, separation);
         let t = Instant::now();
-        let solved = self.solver.solve(self.gpu, &self.scene, &opts, &|_| {})?;
+        let mut solved = self.solver.solve(self.gpu, &self.scene, &opts, &|_| {})?;
         let solve_ms = t.elapsed().as_secs_f64() * 1e3;
         if self.probes.is_none() {
             let p = probe::place(
@@ -1111,6 +1223,7 @@ impl Ctx<'_> {
                 &self.check.geometry(),
                 &self.o.grid,
             )?;
+            self.pixel_hits = Some(p.primary_hits(self.gpu)?);
             self.probes = Some(p);
         }
         let probes = self
@@ -1118,6 +1231,7 @@ impl Ctx<'_> {
             .as_ref()
             .ok_or_else(|| Error::Gpu("probes were not placed".into()))?;
         let pv = self.evaluator.evaluate(self.gpu, &solved, &probes.sites)?;
+        let direct_pixel = self.pixel_mode(&mut solved, &opts, &pv, probes)?;
         let c = curves(&self.o.grid, &pv);
         // The shadow-edge band is the same for every density (twice the table's separation),
         // so the convergence study compares like with like.
@@ -1147,17 +1261,31 @@ impl Ctx<'_> {
             channel_spread: pv.channel_spread,
             radii: radius_stats(self.gpu, &solved)?,
             curves: c,
+            direct_pixel,
         };
         log::info!(
-            "{} {} separation {separation}: n = {}, {} iterations, RMSE/peak sphere {:.4} disk {:.4} ({:.0} ms)",
+            "{} {} separation {separation}: n = {}, {} iterations, RMSE/peak sphere {:.4} disk {:.4}, \
+             --direct pixel {:.4} {:.4} ({:.0} ms)",
             basis_symbol(basis),
             e.name(),
             result.n_centroids,
             result.iterations,
             result.average.rel_rmse_sphere,
             result.average.rel_rmse_disk,
+            result.direct_pixel.average.rel_rmse_sphere,
+            result.direct_pixel.average.rel_rmse_disk,
             solve_ms
         );
+        let px = &result.direct_pixel;
+        if px.gaps_sphere + px.gaps_disk != result.gaps_sphere + result.gaps_disk {
+            log::warn!(
+                "{} {}: the render finds {} gaps at the probes, the basis evaluation {}",
+                basis_symbol(basis),
+                e.name(),
+                px.gaps_sphere + px.gaps_disk,
+                result.gaps_sphere + result.gaps_disk
+            );
+        }
         if result.gaps_sphere + result.gaps_disk > 0 {
             log::warn!(
                 "{} {}: {} sphere and {} disk probes are coverage gaps (left out of the averages)",
@@ -1169,6 +1297,159 @@ impl Ctx<'_> {
         }
         Ok((result, solved))
     }
+
+    /// `solved` as the render's `--direct pixel` mode shows it at the probes (method.md M7):
+    /// the render itself ([`Solver::render_with`], the product's code) with the probes as
+    /// its kept primary hits, so the material and the direct light come from
+    /// wgsl/hit_sites.wgsl and wgsl/emission.wgsl at each probe (one shadow ray per light)
+    /// and the indirect part from the basis in wgsl/render_basis.wgsl. Three renders: the
+    /// image (B), the same with lambda = epsilon, which makes every element's indirect
+    /// irradiance h_k = (lambda_k - epsilon_k) / rho_k exactly 0 and so leaves the pixel
+    /// mode's direct part E + rho direct irradiance as the shader forms it (no second
+    /// formula here), and the basis mode, against wgsl/probe.wgsl's fold `basis`.
+    fn pixel_mode(
+        &self,
+        solved: &mut SolvedScene,
+        opts: &SolveOptions,
+        basis: &ProbeValues,
+        probes: &Probes,
+    ) -> Result<PixelResult> {
+        let gpu = self.gpu;
+        let hits = self
+            .pixel_hits
+            .as_ref()
+            .ok_or_else(|| Error::Gpu("the probes' primary hits were not made".into()))?;
+        let mut o = opts.clone();
+        (o.width, o.height, o.spp) = (hits.width, hits.height, 1);
+        o.direct = DirectMode::Pixel;
+        o.nee = PIXEL_NEE;
+        let t = Instant::now();
+        let (total, _) =
+            self.solver
+                .render_with(gpu, solved, &self.cam, &o, Some(hits), &|_| {})?;
+        let epsilon = solved.rhs.epsilon.clone();
+        let lambda = std::mem::replace(&mut solved.lambda, epsilon);
+        let direct = self
+            .solver
+            .render_with(gpu, solved, &self.cam, &o, Some(hits), &|_| {});
+        solved.lambda = lambda;
+        let (direct, _) = direct?;
+        o.direct = DirectMode::Basis;
+        let (in_basis, _) =
+            self.solver
+                .render_with(gpu, solved, &self.cam, &o, Some(hits), &|_| {})?;
+        let render_ms = t.elapsed().as_secs_f64() * 1e3;
+        let pv = pixel_values(basis, probes, &total, &direct);
+        // The render clamps B at 0 (wgsl/render_basis.wgsl); so does the comparison.
+        let (rb, _) = probe_radiosity(&in_basis);
+        let render_basis_max_diff = (0..rb.len())
+            .filter(|&k| !basis.is_gap(k) && !pv.is_gap(k))
+            .map(|k| finite_or_inf((rb[k] - basis.b[k].max(0.0)).abs()))
+            .fold(0.0f64, f64::max);
+        let c = curves(&self.o.grid, &pv);
+        let (r, s) = (self.check.sphere_radius, self.o.separation as f64);
+        let sc = probes.grid.sphere_count();
+        Ok(PixelResult {
+            average: metrics(&c.average_b, &c.average_d, &self.reference, r, s),
+            meridian: metrics(&c.meridian_b, &c.ray_d, &self.reference, r, s),
+            gaps_sphere: (0..sc).filter(|&k| pv.is_gap(k)).count(),
+            gaps_disk: (sc..pv.counts.len()).filter(|&k| pv.is_gap(k)).count(),
+            direct_check: direct_check(&pv, probes, &self.check.geometry()),
+            render_basis_max_diff,
+            channel_spread: pv.channel_spread,
+            render_ms,
+            curves: c,
+        })
+    }
+}
+
+/// Radiosity B = pi L at each probe of a render at the probes (the mean of the channels:
+/// the scene is grey), and the largest difference between two channels.
+fn probe_radiosity(img: &Image) -> (Vec<f64>, f64) {
+    let mut spread = 0.0f64;
+    let b = img
+        .radiance
+        .iter()
+        .map(|c| {
+            let c = c.map(|x| std::f64::consts::PI * x as f64);
+            spread = spread.max(c[0].max(c[1]).max(c[2]) - c[0].min(c[1]).min(c[2]));
+            (c[0] + c[1] + c[2]) / 3.0
+        })
+        .collect();
+    (b, spread)
+}
+
+/// The pixel-mode renders at the probes as [`ProbeValues`] (`b` the image, `b_direct` its
+/// direct part), so the curves and metrics are made as the basis mode's are. A gap is what
+/// the render flags as one (no element covers the probe), or a probe off the mesh.
+fn pixel_values(
+    basis: &ProbeValues,
+    probes: &Probes,
+    total: &Image,
+    direct: &Image,
+) -> ProbeValues {
+    let (b, channel_spread) = probe_radiosity(total);
+    let (b_direct, _) = probe_radiosity(direct);
+    let counts = (0..b.len())
+        .map(|k| {
+            if probes.sites[k].tri == MISS || total.gap_fraction[k] > 0.0 {
+                0
+            } else {
+                basis.counts[k].max(1)
+            }
+        })
+        .collect();
+    ProbeValues {
+        b,
+        b_direct,
+        phi_sum: basis.phi_sum.clone(),
+        counts,
+        capacity: basis.capacity,
+        channel_spread,
+    }
+}
+
+/// A non-finite error counts as infinite (a NaN would never win a max).
+fn finite_or_inf(e: f64) -> f64 {
+    if e.is_finite() { e } else { f64::INFINITY }
+}
+
+/// The pixel mode's direct part at every probe on the mesh (gaps included: the direct
+/// part does not use the basis) against B* and D* (method.md M5), the disk without the
+/// probes within [`DIRECT_EDGE_BAND`] of the shadow's edge.
+fn direct_check(pv: &ProbeValues, probes: &Probes, g: &SphereDisk) -> DirectCheck {
+    let grid = &probes.grid;
+    let mut c = DirectCheck {
+        max_err_sphere_at_zeta_deg: f64::NAN,
+        max_err_disk_at_u: f64::NAN,
+        edge_band: DIRECT_EDGE_BAND,
+        ..Default::default()
+    };
+    let on_mesh = |k: usize| probes.sites[k].tri != MISS;
+    for (i, &z) in grid.zeta_deg.iter().enumerate() {
+        let want = g.b_direct(z.to_radians());
+        for j in 0..grid.parallel_azimuths as usize {
+            let k = grid.sphere_index(i, j);
+            let e = finite_or_inf((pv.b_direct[k] - want).abs());
+            if on_mesh(k) && e >= c.max_err_sphere {
+                (c.max_err_sphere, c.max_err_sphere_at_zeta_deg) = (e, z);
+            }
+        }
+    }
+    for (i, &u) in grid.u.iter().enumerate() {
+        if (u - g.sphere_radius).abs() <= DIRECT_EDGE_BAND {
+            continue;
+        }
+        let want = g.d_direct(u);
+        for j in 0..grid.circle_azimuths as usize {
+            let k = grid.disk_index(i, j);
+            let e = finite_or_inf((pv.b_direct[k] - want).abs());
+            if on_mesh(k) && e >= c.max_err_disk {
+                (c.max_err_disk, c.max_err_disk_at_u) = (e, u);
+            }
+        }
+    }
+    c
 }
 
 fn run_json(r: &RunResult, with_curves: bool) -> serde_json::Value {
@@ -1198,8 +1479,29 @@ fn run_json(r: &RunResult, with_curves: bool) -> serde_json::Value {
         "channel_spread": r.channel_spread,
         "radii": r.radii,
     });
-    if with_curves && let Some(m) = v.as_object_mut() {
-        m.insert("curves".into(), json!(r.curves));
+    let p = &r.direct_pixel;
+    let mut px = json!({
+        "rel_rmse_sphere": p.average.rel_rmse_sphere,
+        "rel_rmse_disk": p.average.rel_rmse_disk,
+        "average": p.average,
+        "meridian": p.meridian,
+        "gaps_sphere": p.gaps_sphere,
+        "gaps_disk": p.gaps_disk,
+        "direct_check": p.direct_check,
+        "render_basis_max_diff": p.render_basis_max_diff,
+        "channel_spread": p.channel_spread,
+        "render_ms": p.render_ms,
+    });
+    if with_curves {
+        if let Some(m) = px.as_object_mut() {
+            m.insert("curves".into(), json!(p.curves));
+        }
+        if let Some(m) = v.as_object_mut() {
+            m.insert("curves".into(), json!(r.curves));
+        }
+    }
+    if let Some(m) = v.as_object_mut() {
+        m.insert("direct_pixel".into(), px);
     }
     v
 }
@@ -1212,14 +1514,21 @@ fn fmt_e(v: f64) -> String {
     }
 }
 
-fn table(o: &ValidateOptions, runs: &[RunResult], check: &SceneCheck) -> String {
+/// The table at the paper's density for one mode: `pixel` false for `--direct basis` (the
+/// paper's), true for `--direct pixel` (the render's default).
+fn table(o: &ValidateOptions, runs: &[RunResult], check: &SceneCheck, pixel: bool) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Sphere-disk validation (paper section VIII): minimum separation {}, m = {NEIGHBORS}, --direct basis, kernel {:?}; \
+        "Sphere-disk validation (paper section VIII): minimum separation {}, m = {NEIGHBORS}, --direct {}, kernel {:?}; \
          errors of the parallel / circle averages against the reference (beta = {}, mu = {}), absolute and / peak \
          (peak B = {:.4}, peak D = {:.4}); 'off edge' leaves out |u - r| < {} around the shadow edge.\n",
         o.separation,
+        if pixel {
+            "pixel (the render's default: direct light at each probe, indirect from the basis)"
+        } else {
+            "basis (the paper's: B = sum_k lambda_k phi_k)"
+        },
         o.kernel,
         check.beta,
         check.mu,
@@ -1231,7 +1540,11 @@ fn table(o: &ValidateOptions, runs: &[RunResult], check: &SceneCheck) -> String 
     s.push_str("| basis | estimator | n | RMSE sphere | max err sphere | RMSE disk | max err disk | RMSE/peak sphere | max/peak sphere | RMSE/peak disk | max/peak disk | RMSE/peak disk off edge | iterations |\n");
     s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in runs.iter().filter(|r| r.separation == o.separation) {
-        let m = &r.average;
+        let m = if pixel {
+            &r.direct_pixel.average
+        } else {
+            &r.average
+        };
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -1255,17 +1568,19 @@ fn table(o: &ValidateOptions, runs: &[RunResult], check: &SceneCheck) -> String 
 
 fn convergence_table(runs: &[RunResult], skipped: &[Skipped]) -> String {
     let mut s = String::from(
-        "| basis | estimator | separation | n | RMSE/peak sphere | RMSE/peak disk | RMSE/peak disk off edge | max/peak sphere | max/peak disk |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| basis | estimator | separation | n | RMSE/peak sphere | RMSE/peak disk | RMSE/peak disk off edge | max/peak sphere | max/peak disk \
+         | pixel: RMSE/peak sphere | pixel: RMSE/peak disk | pixel: RMSE/peak disk off edge | pixel: max/peak sphere | pixel: max/peak disk |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut rs: Vec<&RunResult> = runs.iter().collect();
     rs.sort_by(|a, b| {
         (a.basis, a.estimator, a.n_centroids).cmp(&(b.basis, b.estimator, b.n_centroids))
     });
     for r in rs {
-        let m = &r.average;
+        let (m, p) = (&r.average, &r.direct_pixel.average);
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             basis_symbol_of(r.basis),
             r.estimator,
             r.separation,
@@ -1274,13 +1589,18 @@ fn convergence_table(runs: &[RunResult], skipped: &[Skipped]) -> String {
             fmt_e(m.rel_rmse_disk),
             fmt_e(m.rel_rmse_disk_off_edge),
             fmt_e(m.rel_max_err_sphere),
-            fmt_e(m.rel_max_err_disk)
+            fmt_e(m.rel_max_err_disk),
+            fmt_e(p.rel_rmse_sphere),
+            fmt_e(p.rel_rmse_disk),
+            fmt_e(p.rel_rmse_disk_off_edge),
+            fmt_e(p.rel_max_err_sphere),
+            fmt_e(p.rel_max_err_disk)
         );
     }
     for k in skipped {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | skipped: {} | | | | | |",
+            "| {} | {} | {} | skipped: {} | | | | | | | | | | |",
             basis_symbol_of(k.basis),
             k.estimator,
             k.separation,
@@ -1342,7 +1662,17 @@ fn basis_spread(runs: &[RunResult], re: &ReferenceCurves) -> Vec<serde_json::Val
     out
 }
 
-/// The curves of one run as CSV: `<stem>_sphere.csv` and `<stem>_disk.csv`.
+/// `a - b` element by element.
+fn minus(a: &[f64], b: &[f64]) -> Vec<f64> {
+    a.iter().zip(b).map(|(x, y)| x - y).collect()
+}
+
+fn as_f64(v: &[u32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+/// The curves of one run as CSV: `<stem>_sphere.csv` and `<stem>_disk.csv`; the basis
+/// mode's columns, then the pixel mode's (`pixel_`).
 fn run_csv(
     w: &mut Writer,
     stem: &str,
@@ -1351,6 +1681,7 @@ fn run_csv(
     g: &ProbeGrid,
 ) -> Result<()> {
     let c = &r.curves;
+    let p = &r.direct_pixel.curves;
     w.csv(
         &format!("{stem}_sphere.csv"),
         &[
@@ -1361,6 +1692,11 @@ fn run_csv(
             "average_B_direct",
             "average_B_indirect",
             "gaps",
+            "pixel_meridian_B",
+            "pixel_average_B",
+            "pixel_average_B_direct",
+            "pixel_average_B_indirect",
+            "pixel_gaps",
         ],
         &[
             &g.zeta_deg,
@@ -1368,15 +1704,13 @@ fn run_csv(
             &c.meridian_b,
             &c.average_b,
             &c.average_b_direct,
-            &c.average_b
-                .iter()
-                .zip(&c.average_b_direct)
-                .map(|(a, b)| a - b)
-                .collect::<Vec<_>>(),
-            &c.gaps_per_parallel
-                .iter()
-                .map(|&x| x as f64)
-                .collect::<Vec<_>>(),
+            &minus(&c.average_b, &c.average_b_direct),
+            &as_f64(&c.gaps_per_parallel),
+            &p.meridian_b,
+            &p.average_b,
+            &p.average_b_direct,
+            &minus(&p.average_b, &p.average_b_direct),
+            &as_f64(&p.gaps_per_parallel),
         ],
     )?;
     w.csv(
@@ -1389,6 +1723,11 @@ fn run_csv(
             "average_D_direct",
             "average_D_indirect",
             "gaps",
+            "pixel_ray_D",
+            "pixel_average_D",
+            "pixel_average_D_direct",
+            "pixel_average_D_indirect",
+            "pixel_gaps",
         ],
         &[
             &g.u,
@@ -1396,15 +1735,13 @@ fn run_csv(
             &c.ray_d,
             &c.average_d,
             &c.average_d_direct,
-            &c.average_d
-                .iter()
-                .zip(&c.average_d_direct)
-                .map(|(a, b)| a - b)
-                .collect::<Vec<_>>(),
-            &c.gaps_per_circle
-                .iter()
-                .map(|&x| x as f64)
-                .collect::<Vec<_>>(),
+            &minus(&c.average_d, &c.average_d_direct),
+            &as_f64(&c.gaps_per_circle),
+            &p.ray_d,
+            &p.average_d,
+            &p.average_d_direct,
+            &minus(&p.average_d, &p.average_d_direct),
+            &as_f64(&p.gaps_per_circle),
         ],
     )?;
     Ok(())
@@ -1449,6 +1786,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     )?;
     w.figure("reference", &reference_figure(&refc))?;
 
+    let cam = camera(&scene);
     let mut ctx = Ctx {
         gpu,
         o,
@@ -1459,8 +1797,9 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         views: Views::new(gpu)?,
         reference: refc.clone(),
         probes: None,
+        pixel_hits: None,
+        cam,
     };
-    let cam = camera(&ctx.scene);
     let mut runs: Vec<RunResult> = Vec::new();
     let mut skipped: Vec<Skipped> = Vec::new();
     let mut exposure: Option<f32> = None;
@@ -1532,13 +1871,22 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         }
     }
     let mut conv = String::from(
-        "basis,estimator,separation,n,rmse_sphere,rmse_disk,max_err_sphere,max_err_disk,rel_rmse_sphere,rel_rmse_disk,rel_max_err_sphere,rel_max_err_disk,rel_rmse_disk_off_edge,meridian_rel_rmse_sphere,meridian_rel_rmse_disk,iterations,solve_ms\n",
+        "basis,estimator,separation,n,rmse_sphere,rmse_disk,max_err_sphere,max_err_disk,rel_rmse_sphere,rel_rmse_disk,rel_max_err_sphere,rel_max_err_disk,rel_rmse_disk_off_edge,meridian_rel_rmse_sphere,meridian_rel_rmse_disk,iterations,solve_ms,\
+         pixel_rmse_sphere,pixel_rmse_disk,pixel_max_err_sphere,pixel_max_err_disk,pixel_rel_rmse_sphere,pixel_rel_rmse_disk,\
+         pixel_rel_max_err_sphere,pixel_rel_max_err_disk,pixel_rel_rmse_disk_off_edge,pixel_meridian_rel_rmse_sphere,\
+         pixel_meridian_rel_rmse_disk,pixel_direct_max_err_sphere,pixel_direct_max_err_disk\n",
     );
     for r in &runs {
         let (m, l) = (&r.average, &r.meridian);
+        let (pm, pl, pd) = (
+            &r.direct_pixel.average,
+            &r.direct_pixel.meridian,
+            &r.direct_pixel.direct_check,
+        );
         let _ = writeln!(
             conv,
-            "{},{},{},{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{},{:.1}",
+            "{},{},{},{},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{},{:.1},\
+             {:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9},{:.9}",
             r.basis,
             r.estimator,
             r.separation,
@@ -1555,19 +1903,41 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
             l.rel_rmse_sphere,
             l.rel_rmse_disk,
             r.iterations,
-            r.solve_ms
+            r.solve_ms,
+            pm.rmse_sphere,
+            pm.rmse_disk,
+            pm.max_err_sphere,
+            pm.max_err_disk,
+            pm.rel_rmse_sphere,
+            pm.rel_rmse_disk,
+            pm.rel_max_err_sphere,
+            pm.rel_max_err_disk,
+            pm.rel_rmse_disk_off_edge,
+            pl.rel_rmse_sphere,
+            pl.rel_rmse_disk,
+            pd.max_err_sphere,
+            pd.max_err_disk
         );
     }
     w.text("convergence.csv", &conv)?;
-    w.figure("convergence", &convergence_figure(&runs))?;
+    w.figure("convergence", &convergence_figure(&runs, false))?;
+    w.figure("convergence_pixel", &convergence_figure(&runs, true))?;
     for b in BASES {
         w.figure(
             &format!("{}_convergence_curves", basis_name(b)),
-            &convergence_curves_figure(b, &runs, &refc),
+            &convergence_curves_figure(b, &runs, &refc, false),
+        )?;
+        w.figure(
+            &format!("{}_convergence_curves_pixel", basis_name(b)),
+            &convergence_curves_figure(b, &runs, &refc, true),
         )?;
     }
 
-    let table = table(o, &runs, &check);
+    let table = format!(
+        "{}\n{}",
+        table(o, &runs, &check, false),
+        table(o, &runs, &check, true)
+    );
     let conv_table = convergence_table(&runs, &skipped);
     let probes = ctx.probes.as_ref();
     let mut md = String::new();
@@ -1628,6 +1998,10 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         "separation": o.separation,
         "neighbors": NEIGHBORS,
         "direct": "basis",
+        "direct_modes": {
+            "basis": "the keys without a prefix: B = sum_k lambda_k phi_k at each probe (the paper's; wgsl/probe.wgsl)",
+            "pixel": "each run's key direct_pixel: the render's default --direct pixel at each probe, direct light there (one shadow ray) plus rho sum_k h_k phi_k (wgsl/render_basis.wgsl)",
+        },
         "gather_rays": o.rays,
         "seed": o.seed,
         "tolerance": o.tolerance,
@@ -1845,6 +2219,52 @@ mod tests {
         // |u - r| < 6 leaves out u = 0 and u = 5: only u = 20 is scored off the edge.
         assert_eq!(m.rmse_disk_off_edge, 0.0);
         assert_eq!(m.uncovered_rows, 0);
+    }
+
+    #[test]
+    fn pixel_direct_check_scores_each_probe_and_skips_off_mesh_and_the_edge() {
+        let g = SphereDisk::PAPER;
+        // Latitudes -90, 0, 90; radii 0, 5 (the shadow's edge), 10; two azimuths each.
+        let grid = ProbeGrid::uniform(2, 2, 2, 10.0, 2);
+        let n = grid.sphere_count() + grid.disk_count();
+        let mut probes = Probes {
+            grid: grid.clone(),
+            sites: vec![bytemuck::Zeroable::zeroed(); n],
+            materials: vec![0; n],
+            max_offset_sphere: 0.0,
+            max_offset_disk: 0.0,
+            max_normal_angle_deg: 0.0,
+            off_mesh: 0,
+            retried: 0,
+        };
+        let mut direct = vec![0.0; n];
+        for (i, z) in grid.zeta_deg.iter().enumerate() {
+            for j in 0..2 {
+                direct[grid.sphere_index(i, j)] = g.b_direct(z.to_radians());
+            }
+        }
+        for (i, &u) in grid.u.iter().enumerate() {
+            for j in 0..2 {
+                direct[grid.disk_index(i, j)] = g.d_direct(u);
+            }
+        }
+        // Wrong at the edge u = r (left out) and at a probe off the mesh (left out).
+        direct[grid.disk_index(1, 0)] = 0.0;
+        direct[grid.sphere_index(2, 1)] = 7.0;
+        probes.sites[grid.sphere_index(2, 1)].tri = MISS;
+        // One real error on the equator.
+        direct[grid.sphere_index(1, 0)] = 0.25;
+        let mut pv = values(vec![0.0; n], vec![1; n]);
+        pv.b_direct = direct;
+        let c = direct_check(&pv, &probes, &g);
+        assert_eq!(
+            (c.max_err_sphere, c.max_err_sphere_at_zeta_deg),
+            (0.25, 0.0)
+        );
+        assert_eq!(c.max_err_disk, 0.0);
+        // A NaN is an error, not a pass.
+        pv.b_direct[grid.disk_index(2, 1)] = f64::NAN;
+        assert_eq!(direct_check(&pv, &probes, &g).max_err_disk, f64::INFINITY);
     }
 
     fn scene_file(name: &str) -> PathBuf {
