@@ -354,6 +354,9 @@ impl PairwiseTransfer {
     }
 }
 
+/// Mixed into the gather rays' seed ("gath"), as the near field's points mix in "near".
+const GATHER_SEED_SALT: u32 = 0x6761_7468;
+
 /// Keep in sync with wgsl/gather.wgsl `GatherParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -451,7 +454,10 @@ impl GatherTransfer {
             &GatherParams {
                 receivers: rows,
                 rays_per_receiver: m,
-                seed,
+                // Apart from the centroids' stream of `seed`: ray slot g would otherwise
+                // draw the numbers that placed centroid g, tying a ray's direction to where
+                // another element lies.
+                seed: seed ^ GATHER_SEED_SALT,
                 first_receiver: first,
             },
         );
