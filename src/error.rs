@@ -38,6 +38,10 @@ pub enum Error {
     #[error("GPU: {0}")]
     Gpu(String),
 
+    /// A peer ray tracer of `gpurad bench all` (Embree, obvhs) failed.
+    #[error("peer ray tracer: {0}")]
+    Peer(String),
+
     /// An option that does not fit the scene or its solve (the message names the option
     /// and what it accepts).
     #[error("{0}")]

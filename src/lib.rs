@@ -8,6 +8,7 @@ pub mod error;
 pub mod gpu;
 pub mod gpu_scene;
 pub mod output;
+pub mod peer;
 pub mod scene;
 pub mod solve;
 pub mod synth;

@@ -583,6 +583,29 @@ enum Bench {
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
     },
+    /// The fixed, seeded suite on the chosen adapter (`--adapter all`: every adapter): BVH
+    /// build, incoherent and camera rays on four scenes, and the Cornell box solve
+    /// (transfer, Jacobi, render, end to end), with the peer ray tracers of this build
+    /// (`--features embree,obvhs`) tracing the same rays, their hits checked against
+    /// gpurad's. Prints Markdown tables.
+    All {
+        /// A small suite (the Cornell box, 65,536 rays, 300 centroids, 2 repeats) for
+        /// checking the command, not for figures.
+        #[arg(long)]
+        quick: bool,
+        /// Timed repetitions per figure (default: 5, or 2 with --quick).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        repeats: Option<u32>,
+        /// Rays per batch (default: 1,048,576, or 65,536 with --quick).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1024..=(1 << 26)))]
+        rays: Option<u32>,
+        /// Also write the results as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Also write the tables as Markdown.
+        #[arg(long, value_name = "FILE")]
+        markdown: Option<PathBuf>,
+    },
 }
 
 fn main() {
@@ -756,20 +779,7 @@ fn run(cli: Cli) -> Result<()> {
                     s
                 }
             };
-            let gpus: Vec<Gpu> = if all_adapters || cli.global.adapter.as_deref() == Some("all") {
-                let adapters = gpu::enumerate_adapters(cli.global.backend.into());
-                if adapters.is_empty() {
-                    bail!(gpurad::Error::Adapter(
-                        "no adapter found; on Debian `apt-get install mesa-vulkan-drivers`".into()
-                    ));
-                }
-                adapters
-                    .iter()
-                    .map(Gpu::from_adapter)
-                    .collect::<Result<_, _>>()?
-            } else {
-                vec![open_gpu(&cli.global)?]
-            };
+            let gpus = bench_gpus(&cli.global, all_adapters)?;
             let mut results = Vec::new();
             for gpu in &gpus {
                 let r = gpurad::bench::bench_rays(gpu, &scene, rays, repeats)
@@ -815,8 +825,67 @@ fn run(cli: Cli) -> Result<()> {
                 gpurad::output::write_atomic(&p, text.as_bytes())?;
             }
         }
+        Command::Bench(Bench::All {
+            quick,
+            repeats,
+            rays,
+            json,
+            markdown,
+        }) => {
+            let mut suite = gpurad::bench::Suite::new(
+                &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes"),
+                quick,
+            )?;
+            if let Some(r) = repeats {
+                suite.repeats = r;
+            }
+            if let Some(r) = rays {
+                suite.rays = r;
+            }
+            let gpus = bench_gpus(&cli.global, false)?;
+            let quiet = cli.global.quiet;
+            let all = gpurad::bench::bench_all(&gpus, suite, &|line| {
+                if !quiet {
+                    eprintln!("gpurad: {line}");
+                }
+            })?;
+            let md = all.markdown();
+            print!("{md}");
+            if let Some(p) = json {
+                gpurad::output::write_atomic(&p, serde_json::to_string_pretty(&all)?.as_bytes())?;
+            }
+            if let Some(p) = markdown {
+                gpurad::output::write_atomic(&p, md.as_bytes())?;
+            }
+            if let Some(a) = all.adapters.iter().find(|a| a.error.is_some()) {
+                bail!(
+                    "bench all: {}: {}",
+                    a.adapter,
+                    a.error.as_deref().unwrap_or_default()
+                );
+            }
+        }
     }
     Ok(())
+}
+
+/// The adapters a benchmark runs on: every one with `all` or `--adapter all`, else the
+/// chosen one.
+fn bench_gpus(g: &Global, all: bool) -> Result<Vec<Gpu>> {
+    if all || g.adapter.as_deref() == Some("all") {
+        let adapters = gpu::enumerate_adapters(g.backend.into());
+        if adapters.is_empty() {
+            bail!(gpurad::Error::Adapter(
+                "no adapter found; on Debian `apt-get install mesa-vulkan-drivers`".into()
+            ));
+        }
+        Ok(adapters
+            .iter()
+            .map(Gpu::from_adapter)
+            .collect::<Result<_, _>>()?)
+    } else {
+        Ok(vec![open_gpu(g)?])
+    }
 }
 
 fn validate(g: &Global, a: &ValidateArgs) -> Result<()> {
@@ -1656,49 +1725,20 @@ fn bench_solve(
     size: u32,
     json: Option<PathBuf>,
 ) -> Result<()> {
-    use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
+    use gpurad::solve::pipeline::{Solver, TransferKind};
     let path = path.unwrap_or_else(|| {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf")
     });
     let scene = scene::load(&path, &load.options())?;
-    let cam = match scene.cameras.first() {
-        Some(c) => gpurad::trace::Pinhole::from_camera(c),
-        None => {
-            let (lo, hi) = scene.bounds();
-            gpurad::trace::Pinhole::framing(lo, hi, 0.8)
-        }
-    };
+    let cam = gpurad::bench::bench_camera(&scene);
     let gpu = open_gpu(g)?;
     let solver = Solver::new(&gpu)?;
-    let opts = |n: u32| SolveOptions {
-        sampling: Sampling::Count(n),
-        transfer: transfer.map(|t| match t {
-            TransferArg::Pairwise => TransferKind::Pairwise,
-            TransferArg::Gather => TransferKind::Gather,
-        }),
-        rays,
-        neighbors: 10,
-        basis: gpurad::solve::bases::Basis::Lehtinen,
-        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
-        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
-        tolerance: 1e-4,
-        max_iterations: 1000,
-        seed: 1,
-        width: size,
-        height: size,
-        spp: 1,
-        direct: gpurad::solve::render::DirectMode::Pixel,
-        nee: 4,
-    };
-    // Warm-up: compiles every pipeline of both estimators.
-    for t in [TransferArg::Pairwise, TransferArg::Gather] {
-        let mut o = opts(300);
-        o.transfer = Some(match t {
-            TransferArg::Pairwise => TransferKind::Pairwise,
-            TransferArg::Gather => TransferKind::Gather,
-        });
-        solver.run(&gpu, &scene, &cam, &o, &|_| {})?;
-    }
+    let transfer = transfer.map(|t| match t {
+        TransferArg::Pairwise => TransferKind::Pairwise,
+        TransferArg::Gather => TransferKind::Gather,
+    });
+    let opts = |n: u32| gpurad::bench::solve_options(n, transfer, rays, size);
+    gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;
     let mut results = Vec::new();
     for &n in counts {
         let t = std::time::Instant::now();

@@ -8,6 +8,7 @@
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::timer::{GpuTimer, begin_pass};
 use crate::gpu_scene::GpuScene;
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
@@ -168,6 +169,7 @@ impl RayCaster {
         rays: &wgpu::Buffer,
         out: &wgpu::Buffer,
         count: u64,
+        timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
         check_len("rays", rays, count, 32)?;
         check_len(out_name, out, count, out_elem)?;
@@ -190,10 +192,7 @@ impl RayCaster {
             )?;
             groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
         }
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some(stage.name),
-            timestamp_writes: None,
-        });
+        let mut pass = begin_pass(enc, timer, stage.name);
         for (bg, g) in &groups {
             kernel.dispatch(&mut pass, bg, *g, max_dim);
         }
@@ -210,7 +209,36 @@ impl RayCaster {
         hits: &wgpu::Buffer,
         count: u64,
     ) -> Result<()> {
-        self.encode_query(&self.closest, "hits", 16, gpu, enc, bvh, rays, hits, count)
+        self.encode_closest_timed(gpu, enc, bvh, rays, hits, count, None)
+    }
+
+    /// [`RayCaster::encode_closest`] in one pass timed by `timer` (benchmarks).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "encode_closest's buffers and the timer, named apart"
+    )]
+    pub fn encode_closest_timed(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        hits: &wgpu::Buffer,
+        count: u64,
+        timer: Option<&mut GpuTimer>,
+    ) -> Result<()> {
+        self.encode_query(
+            &self.closest,
+            "hits",
+            16,
+            gpu,
+            enc,
+            bvh,
+            rays,
+            hits,
+            count,
+            timer,
+        )
     }
 
     /// Record any-hit queries: `occluded[i]` (u32 0 or 1) for `rays[i]`.
@@ -224,7 +252,7 @@ impl RayCaster {
         count: u64,
     ) -> Result<()> {
         self.encode_query(
-            &self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count,
+            &self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count, None,
         )
     }
 

@@ -105,6 +105,56 @@ fn adapters_lists_lavapipe_with_its_limits() {
 }
 
 #[test]
+fn bench_all_quick_writes_json_and_markdown() {
+    let dir = std::env::temp_dir().join(format!("gpurad-cli-all-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("all.json");
+    let md = dir.join("all.md");
+    let (code, out, err) = run(gpurad().args([
+        "bench",
+        "all",
+        "--quick",
+        "--repeats",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+        "--markdown",
+        md.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("| cornell_box.gltf | 32 |"), "{out}");
+    assert_eq!(std::fs::read_to_string(&md).unwrap(), out);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let a = &v["adapters"][0];
+    assert!(a["error"].is_null(), "{a}");
+    let r = &a["scenes"][0]["gpurad"];
+    assert_eq!(r["triangles"], 32);
+    assert!(r["incoherent_mrays_per_s"].as_f64().unwrap() > 0.0);
+    let s = &a["solve"][0];
+    assert_eq!(s["centroids"], 300);
+    for key in [
+        "total_ms",
+        "transfer_mrays_per_s",
+        "jacobi_iterations_per_s",
+        "jacobi_gb_per_s",
+        "render_mpixels_per_s",
+    ] {
+        assert!(s[key]["median"].as_f64().unwrap() > 0.0, "{key}: {s}");
+    }
+    // Peers appear only in builds with their features; where they do, every closest hit
+    // of the 32-triangle box agrees but for rays through an edge.
+    for p in a["scenes"][0]["peers"].as_array().unwrap() {
+        let g = &p["incoherent_agreement"];
+        assert!(
+            g["agree"].as_u64().unwrap() + 16 >= g["rays"].as_u64().unwrap(),
+            "{p}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn bench_rays_writes_json_with_the_documented_keys() {
     let dir = std::env::temp_dir().join(format!("gpurad-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

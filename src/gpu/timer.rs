@@ -61,12 +61,43 @@ impl GpuTimer {
     /// Milliseconds per timed pass, summed by name, in first-seen order. Submits a resolve
     /// and waits: call after the timed work was submitted.
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
-        let Some(qs) = &self.query_set else {
+        let Some(ticks) = self.ticks(gpu)? else {
             return Ok(Vec::new());
+        };
+        let period = gpu.queue.get_timestamp_period() as f64;
+        let mut out: Vec<(String, f64)> = Vec::new();
+        for (i, name) in self.names.iter().enumerate() {
+            let ms = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1e6;
+            match out.iter_mut().find(|(n, _)| n == name) {
+                Some(e) => e.1 += ms,
+                None => out.push((name.clone(), ms)),
+            }
+        }
+        Ok(out)
+    }
+
+    /// Milliseconds from the first timed pass's start to the last one's end (None without
+    /// timestamps or passes): the GPU time of work whose passes overlap (lavapipe runs
+    /// passes concurrently, so the per-pass times of [`GpuTimer::read`] can sum to more).
+    /// Submits a resolve and waits, as `read` does.
+    pub fn span_ms(&self, gpu: &Gpu) -> Result<Option<f64>> {
+        let Some(ticks) = self.ticks(gpu)? else {
+            return Ok(None);
+        };
+        let first = ticks.iter().step_by(2).copied().min().unwrap_or(0);
+        let last = ticks.iter().skip(1).step_by(2).copied().max().unwrap_or(0);
+        let period = gpu.queue.get_timestamp_period() as f64;
+        Ok(Some(last.saturating_sub(first) as f64 * period / 1e6))
+    }
+
+    /// The raw begin/end ticks of every timed pass (None without timestamps or passes).
+    fn ticks(&self, gpu: &Gpu) -> Result<Option<Vec<u64>>> {
+        let Some(qs) = &self.query_set else {
+            return Ok(None);
         };
         let n = self.names.len() as u32;
         if n == 0 {
-            return Ok(Vec::new());
+            return Ok(None);
         }
         let bytes = n as u64 * 16;
         let resolve = gpu.device.create_buffer(&wgpu::BufferDescriptor {
@@ -78,17 +109,7 @@ impl GpuTimer {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         enc.resolve_query_set(qs, 0..2 * n, &resolve, 0);
         gpu.queue.submit([enc.finish()]);
-        let ticks: Vec<u64> = gpu.read(&resolve, 2 * n as usize)?;
-        let period = gpu.queue.get_timestamp_period() as f64;
-        let mut out: Vec<(String, f64)> = Vec::new();
-        for (i, name) in self.names.iter().enumerate() {
-            let ms = ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * period / 1e6;
-            match out.iter_mut().find(|(n, _)| n == name) {
-                Some(e) => e.1 += ms,
-                None => out.push((name.clone(), ms)),
-            }
-        }
-        Ok(out)
+        Ok(Some(gpu.read(&resolve, 2 * n as usize)?))
     }
 }
 
