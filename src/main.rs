@@ -90,7 +90,8 @@ struct SolveArgs {
     #[arg(long, value_name = "D", value_parser = parse_separation, conflicts_with = "centroids")]
     min_separation: Option<f32>,
     /// Transfer estimator: pairwise (the paper's, dense, n^2 visibility rays) or gather
-    /// (--rays cosine rays per element, sparse). Default: pairwise up to 3000 centroids.
+    /// (--rays cosine rays per element, sparse). Default: gather (measured faster for the
+    /// same error on the Cornell box, BENCHMARKS.md).
     #[arg(long, value_enum)]
     transfer: Option<TransferArg>,
     /// Point-source intensity of an element in the pairwise estimator: the integral of its

@@ -152,10 +152,11 @@ fn pairwise_furnace_image_mean_is_two_within_two_percent() {
     // non-facing elements (along the box's edges): mean 0.972 at n = 1000 with the integral
     // weights, worst pixel 0.227 off (0.914 with the paper's radius weights, which keep
     // the point sources throughout). With the near pairs summed by quadrature over the
-    // support (src/solve/transfer.rs `NearField`), measured at n = 1000: mean 0.9907,
-    // worst pixel 0.144 off. The mean meets 2%; single pixels do not: the near field's
-    // area-uniform points are sparse where the kernel peaks (receivers within a point
-    // spacing of an edge), so the rows near the edges stay noisy.
+    // support (src/solve/transfer.rs `NearField`): mean 0.9907, worst pixel 0.144 off; and
+    // with the emitted light gathered by cosine rays (src/solve/pipeline.rs `light`),
+    // measured at n = 1000: mean 0.9954, worst pixel 0.072 off. The mean meets 2%; single
+    // pixels do not: the near field's area-uniform points are sparse where the kernel peaks
+    // (receivers within a point spacing of an edge), so the rows near the edges stay noisy.
     let (mean, _, _) = check(
         Basis::Lehtinen,
         TransferKind::Pairwise,
@@ -170,7 +171,7 @@ fn gaussian_furnace_image_converges_near_two() {
     // phi_G (not a partition of unity) solved for coefficients through the lumping of
     // src/solve/integrals.rs: it converges in the closed box, near radiance 2 but not as
     // exactly as the partitions of unity (the lumping reproduces a constant only where
-    // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.891.
+    // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.980.
     for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
         let (mean, worst, _) = check(Basis::Gaussian, transfer, DirectMode::Basis, 1000);
         eprintln!("phi_G {transfer:?}: mean {mean:.4}, worst pixel {worst:.3}");

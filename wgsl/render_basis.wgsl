@@ -5,7 +5,7 @@
 //     full texture detail) and h_k = (R lambda)_k / rho_k = (lambda_k - epsilon_k) / rho_k,
 //     element k's indirect irradiance; with next-event estimation (nee = 1) the emitters'
 //     direct irradiance at the pixel (wgsl/nee.wgsl) is added and the basis's estimate of
-//     it, (R epsilon_E)_k / rho_k, taken out of h_k, so it is counted once;
+//     it, (k c rho H)_k / rho_k (src/solve/pipeline.rs `Solver::light`), taken out of h_k, so it is counted once;
 // with the elements found through the BVH over their supports (bindings 0-4; phi_S visits
 // every element), as radiance L = B / pi added into the image. The hit's normal faces the camera on
 // double-sided surfaces; the back of a single-sided surface is black. A point no element
@@ -55,7 +55,7 @@ struct Surface {
 @group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
 @group(0) @binding(15) var<storage, read> pixel_direct: array<vec4<f32>>;
 // With nee: per pixel the emitters' sampled direct irradiance, per element the basis's own
-// estimate of it as coefficients (R epsilon_E). Placeholders otherwise.
+// estimate of it as coefficients (k c rho H). Placeholders otherwise.
 @group(0) @binding(16) var<storage, read> pixel_emitted: array<vec4<f32>>;
 @group(0) @binding(17) var<storage, read> emitted_once: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).

@@ -27,7 +27,7 @@
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
 //! | transfer, gather | entries and counts n m (8 c + 4) | a chunk of r = rows per binding: r m (144 + 4 readback) |
-//! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and R epsilon_E 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n |
+//! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
 //! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; pixel mode: pixel sites 80 P, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
 //! The sizes come from the stages' own buffer sizes (`tests/budget.rs` compares them with
@@ -121,10 +121,6 @@ impl Work {
                 if two { 2.0 * a } else { a }
             })
             .sum();
-        let n_guess = match o.sampling {
-            Sampling::Count(n) => n,
-            Sampling::MinSeparation(d) => min_separation_elements(area, d) as u32,
-        };
         Work {
             triangles: scene.triangle_count() as u64,
             materials: scene.materials.len().max(1) as u64,
@@ -132,9 +128,7 @@ impl Work {
             texel_bytes: scene.textures.iter().map(|t| t.rgba8.len() as u64).sum(),
             area,
             sampling: o.sampling,
-            transfer: o
-                .transfer
-                .unwrap_or_else(|| TransferKind::default_for(n_guess)),
+            transfer: o.transfer.unwrap_or(TransferKind::DEFAULT),
             rays: o.rays,
             neighbors: o.neighbors,
             basis: o.basis,
@@ -336,7 +330,22 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             }
             k
         },
-        transient: vec![need("the iteration's vectors", 132 * n, FEWER)],
+        transient: {
+            let mut t = vec![need("the iteration's vectors", 132 * n, FEWER)];
+            if w.emissive {
+                // The emission the cosine rays find (src/solve/transfer.rs
+                // `GatherTransfer::emission`): H and the reflected light's source, start and
+                // sum, and one chunk of at most 2^20 rays with their hits and surfaces.
+                let m = w.rays.max(1) as u64;
+                let rows = (w.max_binding / (32 * m)).min((1 << 20) / m).max(1).min(n);
+                t.push(need(
+                    "the emitted light's rays and vectors",
+                    64 * n + rows * m * 64,
+                    FEWER,
+                ));
+            }
+            t
+        },
     });
     let p = w.pixels;
     let pixel = w.direct == DirectMode::Pixel;
@@ -482,7 +491,7 @@ pub fn preflight_elements(gpu: &Gpu, scene: &Scene, o: &SolveOptions, n: u32) ->
         return Ok(());
     }
     let mut work = Work::of(gpu, scene, o);
-    work.transfer = o.transfer.unwrap_or_else(|| TransferKind::default_for(n));
+    work.transfer = o.transfer.unwrap_or(TransferKind::DEFAULT);
     check(&device_memory(gpu), &estimate_for(&work, n as u64, false))
 }
 

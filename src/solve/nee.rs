@@ -10,7 +10,8 @@
 //! Without it, the emitters' direct light reaches a pixel through the basis (their emission
 //! is in epsilon, its transport in R): smooth, but only as sharp as the elements. With it,
 //! the render adds the sampled direct irradiance and subtracts the basis's own estimate of
-//! it (R epsilon_E, src/solve/jacobi.rs `Jacobi::apply`), so that light is counted once.
+//! it (k c rho H, the emission the elements' cosine rays found: src/solve/pipeline.rs
+//! `Solver::light`), so that light is counted once.
 
 use super::centroids::{ScanF32, Sites};
 use crate::Result;

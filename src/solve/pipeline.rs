@@ -36,14 +36,13 @@ pub enum TransferKind {
 }
 
 impl TransferKind {
-    /// The default for n centroids: pairwise while its n^2 matrix is small, else gather.
-    pub fn default_for(n: u32) -> TransferKind {
-        if n <= 3000 {
-            TransferKind::Pairwise
-        } else {
-            TransferKind::Gather
-        }
-    }
+    /// The default at every n: gather. Measured on the Cornell box against a path-traced
+    /// reference at 16 spp (BENCHMARKS.md, "Emitters in the gather estimator"): gather at
+    /// 1,000 elements 9.1% in a 0.65 s solve against pairwise's 10.0% in 2.1 s, gather at
+    /// 8,000 6.3% in 3.2 s against pairwise at 3,000 6.5% in 12.4 s; and the white furnace
+    /// within 0.3% in every pixel against 7%. The pairwise estimator, the paper's, stays
+    /// for `--transfer pairwise` and `gpurad validate`.
+    pub const DEFAULT: TransferKind = TransferKind::Gather;
 }
 
 /// How the centroids are placed (method.md M3).
@@ -58,7 +57,7 @@ pub enum Sampling {
 #[derive(Debug, Clone)]
 pub struct SolveOptions {
     pub sampling: Sampling,
-    /// None: the default for the number of centroids (`TransferKind::default_for`).
+    /// None: the default (`TransferKind::DEFAULT`).
     pub transfer: Option<TransferKind>,
     /// Gather rays per element.
     pub rays: u32,
@@ -237,8 +236,8 @@ pub struct SolvedScene {
     pub stats: SolveStats,
     /// The scene's diagonal (caps radii).
     pub diagonal: f32,
-    /// Scenes with emissive surfaces: their power distribution and R epsilon_E (the
-    /// basis's estimate of their direct light), for next-event estimation in the render.
+    /// Scenes with emissive surfaces: their power distribution and k c rho H (the basis's
+    /// estimate of their direct light), for next-event estimation in the render.
     pub emitters: Option<(super::render::EmitterCdf, wgpu::Buffer)>,
     /// R, kept: it depends on the geometry, the albedo and the elements, not on the lights
     /// (seed, section VII), so [`Solver::relight`] reuses it.
@@ -498,11 +497,8 @@ impl Solver {
         };
         let n = sites.count as u64;
         let transfer_kind = o.transfer.unwrap_or_else(|| {
-            let t = TransferKind::default_for(sites.count);
-            log::info!(
-                "--transfer {t:?} (the default for {} centroids)",
-                sites.count
-            );
+            let t = TransferKind::DEFAULT;
+            log::info!("--transfer {t:?} (the default)");
             t
         });
         // The integrals of the elements: the pairwise estimator's point sources, and phi_G's
@@ -866,8 +862,9 @@ impl Solver {
             .materials
             .iter()
             .any(|m| m.emissive != glam::Vec3::ZERO);
-        // The gather estimator lights the elements with the emission its rays find where
-        // they land (H, wgsl/gather_emission.wgsl), and iterates the reflected light alone:
+        // Emitters light the elements with the emission cosine rays find where they land
+        // (H, wgsl/gather_emission.wgsl: the gather estimator's own rays, or M rays per
+        // element for the pairwise one), and the iteration carries the reflected light alone:
         // u = epsilon - c E + k c rho H + R u, lambda = u + c E. Through the basis instead
         // (lambda = epsilon + R lambda), an emitter's light is what the elements on it
         // represent there, which mixes in every surface within their support: the
@@ -888,6 +885,20 @@ impl Solver {
                 )?),
                 (_, false) => None,
             },
+            // The pairwise estimator has no rays of its own: M cosine rays per element
+            // (--rays) find H for it. Its point sources would carry the emitters' light
+            // only through the elements on them, as lumped points (the Cornell box at 1,000
+            // elements 1.10 x the path tracer, the furnace's worst pixel 14% off; with H,
+            // 0.97 x and 7%).
+            StoredTransfer::Dense(_) if emissive => Some(self.gather.emission(
+                gpu,
+                &s.bvh,
+                &s.scene,
+                &s.materials,
+                &s.sites,
+                o.rays,
+                o.seed,
+            )?),
             StoredTransfer::Dense(_) => None,
         };
         let k = o.kernel.scale();
@@ -921,20 +932,6 @@ impl Solver {
             ),
             None => (None, None),
         };
-        if !warm && emissive && gathered.is_none() {
-            // The pairwise estimator's emitters light the elements only through the elements
-            // on them (epsilon's E): with none, the solution has no light from them but
-            // their direct light at the pixels (--nee).
-            let emitted: Vec<[f32; 4]> = gpu.read(&emission.emitted, n as usize)?;
-            if emitted.iter().all(|e| e[..3] == [0.0; 3]) {
-                log::warn!(
-                    "{}: no centroid lies on an emissive surface, so emitted light reaches the solution \
-                     only as direct light at the pixels (no indirect light from it); use more \
-                     --centroids or --transfer gather",
-                    scene.source.display()
-                );
-            }
-        }
         laps.lap("emission", gpu)?;
         let transfer = s.transfer.view();
         let iter_clock = Instant::now();
@@ -969,27 +966,15 @@ impl Solver {
             iter_clock.elapsed().as_secs_f64() * 1e3,
             sol.iterations
         );
-        // The emitters' once-scattered light in the basis, which next-event estimation
-        // replaces per pixel: k c rho H where it was gathered, R epsilon_E otherwise.
-        let emitters = if emissive {
-            let cdf = self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?;
-            let once = match (&vectors, &gathered) {
-                (Some(v), Some(h)) => combine(v, h, (0.0, 0.0, k), "emitters' direct light")?,
-                _ => {
-                    let eps_e = match &s.integrals {
-                        Some(i) if s.basis == Basis::Gaussian => {
-                            self.integrals
-                                .scale_vec4(gpu, &i.row_scale, &emission.emitted, n)?
-                        }
-                        _ => emission.emitted.clone(),
-                    };
-                    self.jacobi
-                        .apply(gpu, &s.sites, transfer, &rhs.row_scale, o.kernel, &eps_e)?
-                }
-            };
-            Some((cdf, once))
-        } else {
-            None
+        // The emitters' once-scattered light in the basis, k c rho H, which next-event
+        // estimation replaces per pixel.
+        // (Every emissive scene has H, above.)
+        let emitters = match (&vectors, &gathered) {
+            (Some(v), Some(h)) => Some((
+                self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?,
+                combine(v, h, (0.0, 0.0, k), "emitters' direct light")?,
+            )),
+            _ => None,
         };
         laps.lap("jacobi", gpu)?;
         s.lights = lights;

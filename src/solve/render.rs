@@ -73,7 +73,7 @@ pub struct Renderer {
 /// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
 pub struct Nee<'a> {
     pub emitters: &'a super::nee::EmitterCdf,
-    /// R epsilon_E as coefficients: the basis's own estimate of that light.
+    /// k c rho H as coefficients: the basis's own estimate of that light.
     pub emitted_once: &'a wgpu::Buffer,
     /// Shadow rays per pixel sample.
     pub samples: u32,
