@@ -24,9 +24,39 @@ fn run(cmd: &mut Command) -> (i32, String, String) {
 }
 
 fn tmp(name: &str) -> PathBuf {
+    sweep_stale_runs();
     let d = std::env::temp_dir().join(format!("gpurad-validate-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
+}
+
+/// The quick run's folder is shared by this file's tests, so no test can remove it when
+/// done: instead each run removes the folders of earlier runs whose process has ended
+/// (where /proc tells which are alive; elsewhere the folders stay).
+fn sweep_stale_runs() {
+    if !std::path::Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix("gpurad-validate-") else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            let path = e.path();
+            let _ = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+        }
+    }
 }
 
 struct Quick {
