@@ -1,24 +1,11 @@
 //! `gpurad animate` and `--save-transfer` / `--load-transfer` as a user meets them: real
 //! invocations of the built binary, compared with plain renders of the same lights.
 
+mod common;
+
+use common::cli::{gpurad, run, scene};
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn gpurad() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gpurad"))
-}
-
-fn run(cmd: &mut Command) -> (i32, String) {
-    let out = cmd.output().expect("run gpurad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn scene(name: &str) -> String {
-    format!("{}/scenes/{name}", env!("CARGO_MANIFEST_DIR"))
-}
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gpurad-animate-{name}-{}", std::process::id()));
@@ -77,7 +64,7 @@ fn max_rel(a: &[f32], b: &[f32]) -> f32 {
 fn dimmed_frames(d: &Path, method: &str) -> (Vec<PathBuf>, serde_json::Value) {
     let pattern = d.join(format!("{method}_%03d.exr"));
     let stats = d.join(format!("{method}.json"));
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .args(["animate", &scene("cornell_box.gltf"), "--out"])
         .arg(&pattern)
         .args([
@@ -110,7 +97,7 @@ fn animate_frames_equal_renders_of_the_same_lights() {
     // Frame 0 of the iteration is the render of the scene as it is: the same solve, the
     // same pixels.
     let plain = d.join("plain.exr");
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(scene("cornell_box.gltf"))
         .arg("--out")
         .arg(&plain)
@@ -126,7 +113,7 @@ fn animate_frames_equal_renders_of_the_same_lights() {
     // point (src/solve/jacobi.rs), and the pixels are linear in lambda.
     let quarter = cornell_with_light(&d, 3.75);
     let full = d.join("quarter.exr");
-    let (code, err) = run(gpurad().arg(&quarter).arg("--out").arg(&full).args(SMALL));
+    let (code, _, err) = run(gpurad().arg(&quarter).arg("--out").arg(&full).args(SMALL));
     assert_eq!(code, 0, "{err}");
     for (name, frames) in [("iterate", &iterated), ("superpose", &superposed)] {
         let diff = max_rel(&exr(&frames[3]), &exr(&full));
@@ -163,7 +150,7 @@ fn animate_frames_equal_renders_of_the_same_lights() {
 fn a_sun_sweeps_the_sphere_disk_scene() {
     let d = dir("sun");
     let pattern = d.join("sun_%d.png");
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .args(["animate", &scene("sphere_disk.gltf"), "--out"])
         .arg(&pattern)
         .args([
@@ -282,7 +269,7 @@ fn animate_refuses_bad_input_without_writing_frames() {
         ),
     ];
     for (args, expect) in cases {
-        let (code, err) = run(gpurad()
+        let (code, _, err) = run(gpurad()
             .args(["animate", &cornell, "--out"])
             .args(&args)
             .args(["--width", "16", "--centroids", "100"]));
@@ -299,7 +286,7 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
     let d = dir("transfer");
     let file = d.join("box.gprt");
     let first = d.join("first.exr");
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(scene("cornell_box.gltf"))
         .arg("--out")
         .arg(&first)
@@ -311,7 +298,7 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
     // A third of the light, from the file: element options not given are the file's.
     let third = cornell_with_light(&d, 5.0);
     let loaded = d.join("loaded.exr");
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(&third)
         .arg("--out")
         .arg(&loaded)
@@ -320,13 +307,13 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
         .args(["--width", "40", "--tolerance", "1e-6"]));
     assert_eq!(code, 0, "{err}");
     let full = d.join("full.exr");
-    let (code, err) = run(gpurad().arg(&third).arg("--out").arg(&full).args(SMALL));
+    let (code, _, err) = run(gpurad().arg(&third).arg("--out").arg(&full).args(SMALL));
     assert_eq!(code, 0, "{err}");
     let diff = max_rel(&exr(&loaded), &exr(&full));
     assert!(diff < 1e-4, "loaded transfer vs full solve: {diff:.2e}");
     // Refusals, with no image written: other options given, another scene, a damaged file.
     let out = d.join("refused.png");
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(&third)
         .arg("--out")
         .arg(&out)
@@ -339,7 +326,7 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
             && err.contains("--neighbors 10 in the file, --neighbors 8 asked"),
         "{err}"
     );
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(scene("sphere_disk.gltf"))
         .arg("--out")
         .arg(&out)
@@ -354,7 +341,7 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
     let bytes = std::fs::read(&file).unwrap();
     let cut = d.join("cut.gprt");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let (code, err) = run(gpurad()
+    let (code, _, err) = run(gpurad()
         .arg(&third)
         .arg("--out")
         .arg(&out)

@@ -6,6 +6,8 @@
 
 mod common;
 
+use common::cli::{gpurad, run, scene};
+
 use gpurad::bake::{BakeDirect, BakeOptions};
 use gpurad::scene::Material;
 use gpurad::solve::bases::Basis;
@@ -15,22 +17,6 @@ use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind};
 use gpurad::solve::render::DirectMode;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn gpurad() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gpurad"))
-}
-
-fn run(cmd: &mut Command) -> (i32, String) {
-    let out = cmd.output().expect("run gpurad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn scene(name: &str) -> String {
-    format!("{}/scenes/{name}", env!("CARGO_MANIFEST_DIR"))
-}
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gpurad-bake-{name}-{}", std::process::id()));
@@ -168,7 +154,7 @@ fn cornell_bake_is_valid_gltf_within_budget_and_its_light_keeps_its_emission() {
             .args(["--centroids", "300", "--max-vertices", budget]);
         c
     };
-    let (code, err) = run(&mut args(&out, "3000"));
+    let (code, _, err) = run(&mut args(&out, "3000"));
     assert_eq!(code, 0, "{err}");
     let bytes = std::fs::read(&out).unwrap();
     let (prims, extras) = read(&bytes);
@@ -221,7 +207,7 @@ fn cornell_bake_is_valid_gltf_within_budget_and_its_light_keeps_its_emission() {
                 .args(["--max-vertices", "3000"]);
             c
         };
-        let (code, err) = run(c.arg(flag).arg(&transfer));
+        let (code, _, err) = run(c.arg(flag).arg(&transfer));
         assert_eq!(code, 0, "{flag}: {err}");
         assert!(
             std::fs::read(&file).unwrap() == bytes,
@@ -231,7 +217,7 @@ fn cornell_bake_is_valid_gltf_within_budget_and_its_light_keeps_its_emission() {
 
     // A small budget stops the subdivision, says so, and is kept.
     let small = dir.join("small.glb");
-    let (code, err) = run(&mut args(&small, "400"));
+    let (code, _, err) = run(&mut args(&small, "400"));
     assert_eq!(code, 0, "{err}");
     assert!(
         err.contains("--max-vertices 400 stopped the subdivision"),
@@ -285,7 +271,7 @@ fn bad_input_is_refused_clearly_without_output() {
         ),
     ];
     for (args, needle) in cases {
-        let (code, err) = run(gpurad().arg("bake").args(&args));
+        let (code, _, err) = run(gpurad().arg("bake").args(&args));
         assert_eq!(code, 1, "{args:?}: {err}");
         assert!(
             err.contains(needle) && err.trim().lines().count() == 1,
@@ -295,7 +281,7 @@ fn bad_input_is_refused_clearly_without_output() {
     // A file that is not glTF.
     let junk = dir.join("junk.gltf");
     std::fs::write(&junk, b"{ not json").unwrap();
-    let (code, err) = run(gpurad().arg("bake").arg(&junk).arg("--out").arg(&out));
+    let (code, _, err) = run(gpurad().arg("bake").arg(&junk).arg("--out").arg(&out));
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("junk.gltf"), "{err}");
     // Nothing was written, not even a temporary file.

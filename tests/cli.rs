@@ -1,23 +1,8 @@
 //! The command line as a user meets it: real invocations of the built binary.
 
-use std::process::Command;
+mod common;
 
-fn gpurad() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gpurad"))
-}
-
-fn run(cmd: &mut Command) -> (i32, String, String) {
-    let out = cmd.output().expect("run gpurad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn scene(name: &str) -> String {
-    format!("{}/scenes/{name}", env!("CARGO_MANIFEST_DIR"))
-}
+use common::cli::{gpurad, run, scene};
 
 #[test]
 fn info_json_has_the_documented_keys() {

@@ -5,23 +5,13 @@
 //! (method.md M7). One run of the binary serves every check; bad inputs are refused with one
 //! clear line and exit 1.
 
+mod common;
+
+use common::cli::{gpurad, run};
+
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::Command;
 use std::sync::OnceLock;
-
-fn gpurad() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gpurad"))
-}
-
-fn run(cmd: &mut Command) -> (i32, String, String) {
-    let out = cmd.output().expect("run gpurad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 fn tmp(name: &str) -> PathBuf {
     sweep_stale_runs();

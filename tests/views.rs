@@ -5,27 +5,17 @@
 //! the Euclidean one; element K's single bounce leaves K's own wall dark; a K outside the
 //! solve is refused by name and range with no file written.
 
+mod common;
+
+use common::cli::{gpurad, run};
+
 use glam::DVec3;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::OnceLock;
 
 const CENTROIDS: &str = "80";
 const SIZE: u32 = 40;
-
-fn gpurad() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gpurad"))
-}
-
-fn run(cmd: &mut Command) -> (i32, String, String) {
-    let out = cmd.output().expect("run gpurad");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 fn scene_path() -> String {
     format!("{}/scenes/cornell_box.gltf", env!("CARGO_MANIFEST_DIR"))

@@ -4,6 +4,8 @@
 
 #![allow(dead_code, reason = "each test binary uses a different subset")]
 
+pub mod cli;
+
 use gpurad::bvh::{Aabb, BvhHost, BvhNode, INVALID, LEAF_BIT, TriAccel, union};
 use gpurad::gpu::{BackendChoice, Gpu};
 use std::sync::OnceLock;
