@@ -39,7 +39,7 @@ const _: () = assert!(std::mem::size_of::<Hit>() == 16);
 
 pub const MISS: u32 = u32::MAX;
 
-/// Keep in sync with wgsl/hit_surface.wgsl `Surface`.
+/// Keep in sync with wgsl/shared/ray.wgsl `Surface`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct Surface {

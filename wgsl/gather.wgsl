@@ -15,22 +15,7 @@
 #include "shared/ray.wgsl"
 #include "shared/site.wgsl"
 #include "shared/bvh_types.wgsl"
-
-// Keep in sync with src/solve/transfer.rs `GatherParams`.
-// One chunk of receivers: first_receiver .. first_receiver + receivers; slot q of the
-// chunk is ray q % M of receiver first_receiver + q / M.
-struct GatherParams {
-    receivers: u32,
-    rays_per_receiver: u32,
-    seed: u32,
-    first_receiver: u32,
-}
-
-// Keep in sync with src/trace.rs `Surface`.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
+#include "shared/gather_params.wgsl"
 
 @group(0) @binding(0) var<uniform> params: GatherParams;
 @group(0) @binding(1) var<storage, read> positions: array<f32>;

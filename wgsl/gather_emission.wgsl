@@ -13,22 +13,9 @@
 #include "shared/ray.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/material.wgsl"
+#include "shared/gather_params.wgsl"
 
 const PI: f32 = 3.141592653589793;
-
-// Keep in sync with src/solve/transfer.rs `GatherParams` (and wgsl/gather.wgsl).
-struct GatherParams {
-    receivers: u32,
-    rays_per_receiver: u32,
-    seed: u32,
-    first_receiver: u32,
-}
-
-// Keep in sync with src/trace.rs `Surface`.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
 
 @group(0) @binding(0) var<uniform> params: GatherParams;
 @group(0) @binding(1) var<storage, read> material_ids: array<u32>;

@@ -11,12 +11,6 @@
 #include "shared/site.wgsl"
 #include "shared/material.wgsl"
 
-// Keep in sync with src/trace.rs `Surface`.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
-
 @group(0) @binding(0) var<storage, read> material_ids: array<u32>;
 @group(0) @binding(1) var<storage, read> materials: array<GpuMaterial>;
 @group(0) @binding(2) var<storage, read> corner_attrs: array<f32>;

@@ -5,12 +5,6 @@
 #include "shared/bvh_types.wgsl"
 #include "shared/ray.wgsl"
 
-// Keep in sync with src/trace.rs `Surface` (16 bytes). For a miss: normal 0, material INVALID.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
-
 @group(0) @binding(0) var<storage, read> hits: array<Hit>;
 // 9 floats per triangle: the shading normals of corners 0, 1, 2 (scene order).
 @group(0) @binding(1) var<storage, read> normals: array<f32>;

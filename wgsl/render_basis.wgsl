@@ -34,12 +34,6 @@ struct RenderParams {
     pad2: u32,
 }
 
-// Keep in sync with src/trace.rs `Surface`.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
-
 @group(0) @binding(5) var<uniform> params: RenderParams;
 @group(0) @binding(6) var<storage, read> rays: array<Ray>;
 @group(0) @binding(7) var<storage, read> hits: array<Hit>;

@@ -22,12 +22,6 @@ struct DistanceParams {
     pad2: u32,
 }
 
-// Keep in sync with src/trace.rs `Surface`.
-struct Surface {
-    normal: vec3<f32>,
-    material: u32,
-}
-
 @group(0) @binding(0) var<uniform> params: DistanceParams;
 @group(0) @binding(1) var<storage, read> rays: array<Ray>;
 @group(0) @binding(2) var<storage, read> hits: array<Hit>;

@@ -42,6 +42,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/basis.wgsl",
     "shared/changes.wgsl",
     "shared/cdf.wgsl",
+    "shared/gather_params.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",

@@ -357,7 +357,7 @@ impl PairwiseTransfer {
 /// Mixed into the gather rays' seed ("gath"), as the near field's points mix in "near".
 const GATHER_SEED_SALT: u32 = 0x6761_7468;
 
-/// Keep in sync with wgsl/gather.wgsl `GatherParams`.
+/// Keep in sync with wgsl/shared/gather_params.wgsl `GatherParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 struct GatherParams {

@@ -1,5 +1,5 @@
 // Ray and hit records, and self-intersection-free ray origins.
-// Keep in sync with src/trace.rs (`Ray`, `Hit`).
+// Keep in sync with src/trace.rs (`Ray`, `Hit`, `Surface`).
 
 // 32 bytes. Hits are accepted for tmin < t < tmax.
 struct Ray {
@@ -16,6 +16,13 @@ struct Hit {
     tri: u32,
     u: f32,
     v: f32,
+}
+
+// 16 bytes: the shading normal at a hit (wgsl/hit_surface.wgsl) and its material. For a
+// miss: normal 0, material INVALID.
+struct Surface {
+    normal: vec3<f32>,
+    material: u32,
 }
 
 // Move a surface point off its surface along the geometric normal `n` (pointing to the side
