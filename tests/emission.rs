@@ -12,7 +12,8 @@ use gpurad::scene::{LightKind, Scene};
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::solve::emission::{EmissionStage, gpu_lights};
 
-fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
+/// `scene` on the GPU: its triangles, materials and BVH.
+fn uploaded(scene: &Scene) -> (GpuScene, GpuMaterials, gpurad::bvh::Bvh) {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
@@ -25,6 +26,12 @@ fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
             &BuildOptions::default_preset(),
         )
         .unwrap();
+    (gs, mats, bvh)
+}
+
+fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let g = gpu();
+    let (gs, mats, bvh) = uploaded(scene);
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()
         .sample(g, &gs, &mats, n, 21)
@@ -194,17 +201,7 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
     // grid of 48 x 48 cells each) with brute-force visibility.
     let scene = load("cornell_box.gltf");
     let g = gpu();
-    let gs = GpuScene::upload(g, &scene).unwrap();
-    let mats = GpuMaterials::upload(g, &scene).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let (gs, mats, bvh) = uploaded(&scene);
     let n = 160u32;
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()
@@ -357,17 +354,7 @@ fn gathered_emission_is_the_form_factor_to_the_emitter() {
         ..Default::default()
     };
     let g = gpu();
-    let gs = GpuScene::upload(g, &scene).unwrap();
-    let mats = GpuMaterials::upload(g, &scene).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let (gs, mats, bvh) = uploaded(&scene);
     let n = 400;
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()

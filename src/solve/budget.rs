@@ -336,11 +336,11 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
                 // The emission the cosine rays find (src/solve/transfer.rs
                 // `GatherTransfer::emission`): H and the reflected light's source, start and
                 // sum, and one chunk of at most 2^20 rays with their hits and surfaces.
-                let m = w.rays.max(1) as u64;
-                let rows = (w.max_binding / (32 * m)).min((1 << 20) / m).max(1).min(n);
+                let m = w.rays.max(1);
+                let rows = super::transfer::emission_chunk_rows(w.max_binding, m, n as u32);
                 t.push(need(
                     "the emitted light's rays and vectors",
-                    64 * n + rows * m * 64,
+                    64 * n + rows as u64 * m as u64 * 64,
                     FEWER,
                 ));
             }

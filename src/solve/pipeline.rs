@@ -969,12 +969,12 @@ impl Solver {
         // The emitters' once-scattered light in the basis, k c rho H, which next-event
         // estimation replaces per pixel.
         // (Every emissive scene has H, above.)
-        let emitters = match (&vectors, &gathered) {
-            (Some(v), Some(h)) => Some((
+        let emitters = match &vectors {
+            Some(v) => Some((
                 self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?,
-                combine(v, h, (0.0, 0.0, k), "emitters' direct light")?,
+                combine(v, v.gathered, (0.0, 0.0, k), "emitters' direct light")?,
             )),
-            _ => None,
+            None => None,
         };
         laps.lap("jacobi", gpu)?;
         s.lights = lights;

@@ -354,6 +354,15 @@ impl PairwiseTransfer {
     }
 }
 
+/// Receivers per chunk of [`GatherTransfer::emission`] for M rays each among n: a ray
+/// buffer (32 bytes a slot) within one binding, and at most 2^20 rays per submission
+/// (src/solve/budget.rs counts the same chunk).
+pub fn emission_chunk_rows(max_binding: u64, m: u32, n: u32) -> u32 {
+    let m = m.max(1);
+    let by_binding = (max_binding / (32 * m as u64)).min(u32::MAX as u64) as u32;
+    by_binding.min((1u32 << 20) / m).max(1).min(n.max(1))
+}
+
 /// Mixed into the gather rays' seed ("gath"), as the near field's points mix in "near".
 const GATHER_SEED_SALT: u32 = 0x6761_7468;
 
@@ -561,10 +570,7 @@ impl GatherTransfer {
         let n = sites.count;
         let m = rays_per_receiver.max(1);
         let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
-        // Rows per chunk: a ray buffer (32 bytes a slot) within one binding, and about a
-        // million rays per submission.
-        let by_binding = (gpu.limits.max_storage_buffer_binding_size / (32 * m as u64)) as u32;
-        let per_chunk = by_binding.min((1u32 << 20) / m).max(1).min(n.max(1));
+        let per_chunk = emission_chunk_rows(gpu.max_binding_bytes(), m, n);
         // rays_main's bind group names the queries buffer it does not write here.
         let no_queries = gpu.storage("gather queries (unused)", 80)?;
         let mut first = 0u32;
