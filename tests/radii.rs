@@ -130,3 +130,67 @@ fn neighbours_out_of_range_are_refused() {
         assert!(e.contains("--neighbors"), "{e}");
     }
 }
+
+/// `compute_ordered` (the solve's): the same sites, in the site tree's leaf order, with the
+/// tree relabelled to match; consecutive sites are then near each other, and the radii are
+/// still exact.
+#[test]
+fn ordered_sites_are_a_spatially_coherent_permutation() {
+    let g = gpu();
+    let scene = gpurad::synth::room_with_spheres(10.0, 2, 12, 7);
+    let n = 3000u32;
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let (mut sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 9)
+        .unwrap();
+    let before: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let radii = RadiusFinder::new(g)
+        .unwrap()
+        .compute_ordered(g, &builder, &mut sites, 10)
+        .unwrap();
+    let after: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+    // A permutation: the same sites, bit for bit.
+    let key = |s: &Site| bytemuck::bytes_of(s).to_vec();
+    let mut a: Vec<Vec<u8>> = before.iter().map(key).collect();
+    let mut b: Vec<Vec<u8>> = after.iter().map(key).collect();
+    a.sort();
+    b.sort();
+    assert!(a == b, "the ordered sites are not a permutation of the sampled ones");
+    // The tree names each leaf's own slot, and is still a valid tree over the moved sites.
+    let tree = radii.site_tree.download(g).unwrap();
+    for (k, t) in tree.tris.iter().enumerate() {
+        assert_eq!(t.id as usize, k, "leaf {k} names site {}", t.id);
+    }
+    let points: Vec<f32> = after
+        .iter()
+        .flat_map(|s| [s.position; 3].into_iter().flatten())
+        .collect();
+    tree.validate(&points).expect("the relabelled site tree");
+    // Coherent: consecutive sites lie much closer together than in sampling order.
+    let step = |v: &[Site]| {
+        v.windows(2).map(|w| euclid2(&w[0], &w[1]).sqrt()).sum::<f64>() / (v.len() - 1) as f64
+    };
+    let (s0, s1) = (step(&before), step(&after));
+    eprintln!("mean step between consecutive sites: {s0:.3} sampled, {s1:.3} ordered");
+    assert!(s1 < 0.2 * s0, "ordered step {s1} against {s0} unordered");
+    // The radii belong to the new slots (compared with brute force over the moved sites).
+    let got: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+    for (i, s) in after.iter().enumerate().step_by(97) {
+        let mut eu: Vec<f64> = after
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .map(|(_, o)| euclid2(s, o))
+            .collect();
+        eu.sort_by(f64::total_cmp);
+        let want = eu[9].sqrt();
+        assert!(
+            (got[i][1] as f64 - want).abs() <= 1e-5 * want,
+            "site {i}: alpha-dot {} vs {want}",
+            got[i][1]
+        );
+    }
+}

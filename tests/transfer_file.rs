@@ -167,10 +167,11 @@ fn damaged_files_are_refused_with_what_is_wrong() {
         longer.extend([0u8; 8]);
         std::fs::write(&bad, &longer).unwrap();
         assert!(refusal(&bad).contains("corrupted"));
-        let mut v2 = good.clone();
-        v2[8..12].copy_from_slice(&2u32.to_le_bytes());
-        std::fs::write(&bad, &v2).unwrap();
-        assert!(refusal(&bad).contains("version 2"));
+        let mut other = good.clone();
+        let version = transfer_file::VERSION + 1;
+        other[8..12].copy_from_slice(&version.to_le_bytes());
+        std::fs::write(&bad, &other).unwrap();
+        assert!(refusal(&bad).contains(&format!("version {version}")));
         let mut huge = good.clone();
         huge[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
         std::fs::write(&bad, &huge).unwrap();

@@ -48,7 +48,10 @@ fn eval_main(
     var count = 0u;
     var sum = 0.0;
     var exact = INVALID; // Shepard: the query is a centroid
-    if params.basis == BASIS_SHEPARD {
+    if all(n == vec3<f32>(0.0)) {
+        // No surface (a gather ray's miss or the back of a single-sided face): every basis
+        // is 0 there (raw_weight needs a facing normal), so the walk would find nothing.
+    } else if params.basis == BASIS_SHEPARD {
         for (var k = 0u; k < params.num_elements; k = k + 1u) {
             let e = elements[k];
             let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);

@@ -69,6 +69,16 @@ impl Bvh {
         self.nodes.iter().chain(&self.tris).map(|b| b.size()).sum()
     }
 
+    /// The leaf triangles and the split, for the one stage that relabels leaves
+    /// (wgsl/order_sites.wgsl binds them read-write under these names).
+    pub fn leaf_bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 3] {
+        [
+            ("bvh_info", self.info_buf.as_entire_binding()),
+            ("bvh_tris0", self.tris[0].as_entire_binding()),
+            ("bvh_tris1", self.tris[1].as_entire_binding()),
+        ]
+    }
+
     /// Copy the tree back (tests and statistics only).
     pub fn download(&self, gpu: &Gpu) -> Result<BvhHost> {
         let i = self.info;

@@ -59,6 +59,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "centroids.wgsl",
     "site_points.wgsl",
     "radii.wgsl",
+    "order_sites.wgsl",
     "emission.wgsl",
     "support_boxes.wgsl",
     "basis_eval.wgsl",

@@ -465,7 +465,7 @@ impl Solver {
         )?;
         laps.lap("scene BVH", gpu)?;
         let sampler = &self.sampler;
-        let sites = match o.sampling {
+        let mut sites = match o.sampling {
             Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
             Sampling::MinSeparation(d) => {
                 let (s, thrown) = self
@@ -480,7 +480,9 @@ impl Solver {
         };
         laps.lap("centroids", gpu)?;
         super::budget::preflight_elements(gpu, scene, o, sites.count)?;
-        let radii = self.radii.compute(gpu, builder, &sites, o.neighbors)?;
+        let radii = self
+            .radii
+            .compute_ordered(gpu, builder, &mut sites, o.neighbors)?;
         laps.lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);

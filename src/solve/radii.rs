@@ -76,18 +76,21 @@ impl SitePoints {
 pub struct RadiusFinder {
     points: SitePoints,
     radii: Traversal,
+    order: (Arc<Stage>, Kernel),
 }
 
 impl RadiusFinder {
     pub fn new(gpu: &Gpu) -> Result<RadiusFinder> {
+        let order = Stage::new(gpu, "order_sites.wgsl")?;
         Ok(RadiusFinder {
             points: SitePoints::new(gpu)?,
             radii: Traversal::new(gpu, "radii.wgsl", "radii_main")?,
+            order: (order.clone(), order.kernel(gpu, "order_main")),
         })
     }
 
     /// The radii of every site with `neighbors` = m (1..=MAX_NEIGHBORS, and fewer than the
-    /// number of sites).
+    /// number of sites), the sites kept in their order (a saved transfer's R refers to it).
     pub fn compute(
         &self,
         gpu: &Gpu,
@@ -95,23 +98,63 @@ impl RadiusFinder {
         sites: &Sites,
         neighbors: u32,
     ) -> Result<Radii> {
-        if neighbors == 0 || neighbors > MAX_NEIGHBORS {
-            return Err(Error::Limits(format!(
-                "--neighbors {neighbors}: must be 1 to {MAX_NEIGHBORS}"
-            )));
+        check_neighbors(sites, neighbors)?;
+        let site_tree = self.site_tree(gpu, builder, sites)?;
+        self.radii_over(gpu, site_tree, sites, neighbors)
+    }
+
+    /// [`compute`](Self::compute) for new sites, which are first put in the leaf order of
+    /// the tree over them (Morton order, wgsl/order_sites.wgsl): elements that are
+    /// neighbours on the surface are then neighbours in every per-element dispatch, whose
+    /// walks and memory reads stay coherent (the wgsl file says what that buys).
+    pub fn compute_ordered(
+        &self,
+        gpu: &Gpu,
+        builder: &BvhBuilder,
+        sites: &mut Sites,
+        neighbors: u32,
+    ) -> Result<Radii> {
+        check_neighbors(sites, neighbors)?;
+        let site_tree = self.site_tree(gpu, builder, sites)?;
+        let ordered = gpu.storage("sites (ordered)", sites.buffer.size())?;
+        let mut resources = site_tree.leaf_bindings().to_vec();
+        resources.push(("sites_in", sites.buffer.as_entire_binding()));
+        resources.push(("sites_out", ordered.as_entire_binding()));
+        let bg = self.order.0.bind(gpu, &resources)?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("order sites"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+            self.order
+                .1
+                .dispatch(&mut pass, &bg, sites.count.div_ceil(256), max_dim);
         }
-        if neighbors >= sites.count {
-            return Err(Error::Limits(format!(
-                "--neighbors {neighbors}: must be less than the number of centroids ({})",
-                sites.count
-            )));
-        }
+        gpu.queue.submit([enc.finish()]);
+        sites.buffer = ordered;
+        self.radii_over(gpu, site_tree, sites, neighbors)
+    }
+
+    /// The BVH over the sites as points (leaf ids: site indices).
+    fn site_tree(&self, gpu: &Gpu, builder: &BvhBuilder, sites: &Sites) -> Result<Bvh> {
+        let points = gpu.storage("site points", sites.count as u64 * 36)?;
+        self.points.write(gpu, sites, &points)?;
+        builder.build(gpu, &points, sites.count, &BuildOptions::default_preset())
+    }
+
+    /// wgsl/radii.wgsl over `site_tree`, whose leaves name the slots of `sites`.
+    fn radii_over(
+        &self,
+        gpu: &Gpu,
+        site_tree: Bvh,
+        sites: &Sites,
+        neighbors: u32,
+    ) -> Result<Radii> {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let n = sites.count;
-        let points = gpu.storage("site points", n as u64 * 36)?;
-        self.points.write(gpu, sites, &points)?;
-        let site_tree = builder.build(gpu, &points, n, &BuildOptions::default_preset())?;
-
         let radii = gpu.storage("radii", n as u64 * 8)?;
         let params = gpu.uniform(
             "radii params",
@@ -151,4 +194,20 @@ impl RadiusFinder {
             site_tree,
         })
     }
+}
+
+/// `--neighbors` must be 1..=MAX_NEIGHBORS and below the number of sites.
+fn check_neighbors(sites: &Sites, neighbors: u32) -> Result<()> {
+    if neighbors == 0 || neighbors > MAX_NEIGHBORS {
+        return Err(Error::Limits(format!(
+            "--neighbors {neighbors}: must be 1 to {MAX_NEIGHBORS}"
+        )));
+    }
+    if neighbors >= sites.count {
+        return Err(Error::Limits(format!(
+            "--neighbors {neighbors}: must be less than the number of centroids ({})",
+            sites.count
+        )));
+    }
+    Ok(())
 }

@@ -28,8 +28,10 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 pub const MAGIC: [u8; 8] = *b"GPURADTR";
-/// Bumped whenever the layout or the meaning of a section changes.
-pub const VERSION: u32 = 1;
+/// Bumped whenever the layout or the meaning of a section changes. 2: the gather rays draw
+/// from a salted stream of their own, so a version-1 R no longer came from the rays that
+/// trace its emission H again.
+pub const VERSION: u32 = 2;
 /// The longest header read (a corrupted length is refused before allocating it).
 pub const MAX_HEADER: u32 = 1 << 20;
 
