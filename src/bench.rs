@@ -440,6 +440,9 @@ pub struct SolveBench {
     pub render_mpixels_per_s: Spread,
     /// Median wall time of every stage, in the solve's order.
     pub stages_ms: Vec<(String, f64)>,
+    /// GPU bytes of the stored R and of the scene's BVH (`SolveStats`).
+    pub transfer_bytes: u64,
+    pub bvh_bytes: u64,
     pub repeats: u32,
 }
 
@@ -514,6 +517,8 @@ pub fn bench_solve_runs(
         render_ms: per(&|_, s| stage_ms(s, "render")),
         render_mpixels_per_s: per(&|_, s| pixels as f64 / stage_ms(s, "render") / 1e3),
         stages_ms,
+        transfer_bytes: last.transfer_bytes,
+        bvh_bytes: last.bvh_bytes,
         repeats: repeats.max(1),
     })
 }

@@ -9,6 +9,7 @@ pub mod gpu;
 pub mod gpu_scene;
 pub mod output;
 pub mod peer;
+pub mod scaling;
 pub mod scene;
 pub mod solve;
 pub mod synth;

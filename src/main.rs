@@ -155,16 +155,13 @@ impl SolveArgs {
     /// the solve itself does not read them.
     fn options(&self) -> gpurad::solve::pipeline::SolveOptions {
         use gpurad::solve::integrals::PairwiseWeights;
-        use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind};
+        use gpurad::solve::pipeline::{Sampling, SolveOptions};
         SolveOptions {
             sampling: match self.min_separation {
                 Some(d) => Sampling::MinSeparation(d),
                 None => Sampling::Count(self.centroids),
             },
-            transfer: self.transfer.map(|t| match t {
-                TransferArg::Pairwise => TransferKind::Pairwise,
-                TransferArg::Gather => TransferKind::Gather,
-            }),
+            transfer: self.transfer.map(Into::into),
             rays: self.rays,
             neighbors: self.neighbors,
             basis: match self.basis {
@@ -257,6 +254,16 @@ enum DirectArg {
 enum TransferArg {
     Pairwise,
     Gather,
+}
+
+impl From<TransferArg> for gpurad::solve::pipeline::TransferKind {
+    fn from(t: TransferArg) -> gpurad::solve::pipeline::TransferKind {
+        use gpurad::solve::pipeline::TransferKind;
+        match t {
+            TransferArg::Pairwise => TransferKind::Pairwise,
+            TransferArg::Gather => TransferKind::Gather,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -607,6 +614,54 @@ enum Bench {
         #[arg(long, value_name = "FILE")]
         markdown: Option<PathBuf>,
     },
+    /// How each stage grows: wall time per stage against the number of elements (on the
+    /// Cornell box) and against the number of triangles (the synthetic room at a fixed
+    /// element count), with each stage's fitted log-log slope, and the bytes of R per
+    /// element. Writes scaling.md, scaling.json and a log-log plot per sweep (PNG, SVG).
+    Scaling {
+        /// Folder for scaling.md, scaling.json, scaling_elements.* and scaling_triangles.*.
+        #[arg(long, value_name = "DIR", default_value = "scaling")]
+        out: PathBuf,
+        /// Element counts of the elements sweep (comma-separated; `none` to skip it).
+        #[arg(long, value_delimiter = ',', value_parser = count_or_none::<u32>, default_values = ["1000", "3000", "10000", "30000", "100000"])]
+        elements: Vec<Option<u32>>,
+        /// Triangle counts (approximate) of the triangles sweep (comma-separated; `none`
+        /// to skip it).
+        #[arg(long, value_delimiter = ',', value_parser = count_or_none::<u64>, default_values = ["1000", "10000", "100000", "1000000", "2300000"])]
+        triangles: Vec<Option<u64>>,
+        /// Elements of every point of the triangles sweep.
+        #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u32).range(11..=10_000_000))]
+        triangle_sweep_elements: u32,
+        /// Transfer estimator (default: the solve's default).
+        #[arg(long, value_enum)]
+        transfer: Option<TransferArg>,
+        /// Gather rays per element.
+        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        rays: u32,
+        /// Image size (square).
+        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
+        size: u32,
+        /// Solves per point (the median is reported).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+        repeats: u32,
+    },
+}
+
+/// A sweep's count (at least 11: a solve needs more elements than its 10 neighbours; at
+/// most 30,000,000), or `none` for an empty sweep.
+fn count_or_none<T: TryFrom<u64>>(s: &str) -> Result<Option<T>, String> {
+    if s == "none" {
+        return Ok(None);
+    }
+    let v: u64 = s
+        .parse()
+        .map_err(|_| format!("`{s}` is not a count (or `none`)"))?;
+    if !(11..=30_000_000).contains(&v) {
+        return Err(format!("{v}: must be 11 to 30,000,000"));
+    }
+    T::try_from(v)
+        .map(Some)
+        .map_err(|_| format!("{v}: too large"))
 }
 
 fn main() {
@@ -864,6 +919,49 @@ fn run(cli: Cli) -> Result<()> {
                     a.adapter,
                     a.error.as_deref().unwrap_or_default()
                 );
+            }
+        }
+        Command::Bench(Bench::Scaling {
+            out,
+            elements,
+            triangles,
+            triangle_sweep_elements,
+            transfer,
+            rays,
+            size,
+            repeats,
+        }) => {
+            let o = gpurad::scaling::ScalingOptions {
+                elements: elements.into_iter().flatten().collect(),
+                triangles: triangles.into_iter().flatten().collect(),
+                triangle_sweep_elements,
+                transfer: transfer.map(Into::into),
+                rays,
+                size,
+                repeats,
+            };
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("{}: cannot create the folder", out.display()))?;
+            let cornell = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf");
+            let scene = scene::load(&cornell, &Default::default())?;
+            let gpu = open_gpu(&cli.global)?;
+            let quiet = cli.global.quiet;
+            let s = gpurad::scaling::run(&gpu, &scene, &o, &|line| {
+                if !quiet {
+                    eprintln!("gpurad: {line}");
+                }
+            })?;
+            let md = s.markdown();
+            print!("{md}");
+            gpurad::output::write_atomic(&out.join("scaling.md"), md.as_bytes())?;
+            gpurad::output::write_atomic(
+                &out.join("scaling.json"),
+                serde_json::to_string_pretty(&s)?.as_bytes(),
+            )?;
+            for f in s.plot(&out, "scaling")? {
+                if !quiet {
+                    eprintln!("gpurad: wrote {}", f.display());
+                }
             }
         }
     }
@@ -1734,10 +1832,7 @@ fn bench_solve(
     let cam = gpurad::bench::bench_camera(&scene);
     let gpu = open_gpu(g)?;
     let solver = Solver::new(&gpu)?;
-    let transfer = transfer.map(|t| match t {
-        TransferArg::Pairwise => TransferKind::Pairwise,
-        TransferArg::Gather => TransferKind::Gather,
-    });
+    let transfer: Option<TransferKind> = transfer.map(Into::into);
     let opts = |n: u32| gpurad::bench::solve_options(n, transfer, rays, size);
     gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;
     let mut results = Vec::new();

@@ -380,3 +380,68 @@ fn camera_all_renders_every_camera_from_one_solve() {
     assert!(err.contains("sideways"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_scaling_writes_tables_plots_and_slopes() {
+    let dir = std::env::temp_dir().join(format!("gpurad-cli-scaling-{}", std::process::id()));
+    let (code, out, err) = run(gpurad().args([
+        "bench",
+        "scaling",
+        "--out",
+        dir.to_str().unwrap(),
+        "--elements",
+        "200,400,30000000",
+        "--triangles",
+        "1000,4000",
+        "--triangle-sweep-elements",
+        "200",
+        "--size",
+        "32",
+        "--rays",
+        "4",
+    ]));
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("scaling.md")).unwrap(),
+        out
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("scaling.json")).unwrap()).unwrap();
+    let sweeps = v["sweeps"].as_array().unwrap();
+    assert_eq!(sweeps.len(), 2);
+    let e = sweeps[0]["points"].as_array().unwrap();
+    assert_eq!(e.len(), 3);
+    for (p, n) in e.iter().zip([200, 400]) {
+        assert!(p["refused"].is_null(), "{p}");
+        assert_eq!(p["elements"], n);
+        assert_eq!(p["x"], n);
+        assert!(
+            p["transfer_bytes_per_element"].as_f64().unwrap() > 0.0,
+            "{p}"
+        );
+    }
+    // Beyond the adapter: refused by the memory preflight, recorded, not fitted.
+    let refused = e[2]["refused"].as_str().expect("30M elements refused");
+    assert!(refused.contains("MiB"), "{refused}");
+    let slopes = sweeps[0]["slopes"].as_array().unwrap();
+    let gather = slopes
+        .iter()
+        .find(|s| s["stage"] == "transfer (gather)")
+        .expect("the transfer's slope");
+    assert_eq!(gather["points"], 2);
+    assert!(gather["slope"].as_f64().unwrap().is_finite());
+    let t = sweeps[1]["points"].as_array().unwrap();
+    let tris: Vec<u64> = t.iter().map(|p| p["triangles"].as_u64().unwrap()).collect();
+    assert!(tris[0] < tris[1] && tris[0] >= 1000, "{tris:?}");
+    assert!(t.iter().all(|p| p["elements"] == 200));
+    for f in ["scaling_elements.png", "scaling_triangles.png"] {
+        let png = std::fs::read(dir.join(f)).unwrap();
+        assert!(png.starts_with(b"\x89PNG"), "{f}");
+    }
+    assert!(dir.join("scaling_triangles.svg").exists());
+    // A count out of range names the flag.
+    let (code, _, err) = run(gpurad().args(["bench", "scaling", "--elements", "5"]));
+    assert_ne!(code, 0);
+    assert!(err.contains("--elements") && err.contains("11 to"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -158,7 +158,10 @@ fn ordered_sites_are_a_spatially_coherent_permutation() {
     let mut b: Vec<Vec<u8>> = after.iter().map(key).collect();
     a.sort();
     b.sort();
-    assert!(a == b, "the ordered sites are not a permutation of the sampled ones");
+    assert!(
+        a == b,
+        "the ordered sites are not a permutation of the sampled ones"
+    );
     // The tree names each leaf's own slot, and is still a valid tree over the moved sites.
     let tree = radii.site_tree.download(g).unwrap();
     for (k, t) in tree.tris.iter().enumerate() {
@@ -171,7 +174,10 @@ fn ordered_sites_are_a_spatially_coherent_permutation() {
     tree.validate(&points).expect("the relabelled site tree");
     // Coherent: consecutive sites lie much closer together than in sampling order.
     let step = |v: &[Site]| {
-        v.windows(2).map(|w| euclid2(&w[0], &w[1]).sqrt()).sum::<f64>() / (v.len() - 1) as f64
+        v.windows(2)
+            .map(|w| euclid2(&w[0], &w[1]).sqrt())
+            .sum::<f64>()
+            / (v.len() - 1) as f64
     };
     let (s0, s1) = (step(&before), step(&after));
     eprintln!("mean step between consecutive sites: {s0:.3} sampled, {s1:.3} ordered");

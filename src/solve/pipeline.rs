@@ -103,6 +103,11 @@ pub struct SolveStats {
     pub spp: u32,
     pub direct: DirectMode,
     pub coverage_gap_pixels: u64,
+    /// GPU memory of the stored transfer R as allocated (dense bands, or the gather rows'
+    /// entry slots of `capacity` each and their counts), in bytes.
+    pub transfer_bytes: u64,
+    /// GPU memory of the scene's BVH (nodes and leaf triangles), in bytes.
+    pub bvh_bytes: u64,
     pub stages: Vec<StageTime>,
 }
 
@@ -282,6 +287,18 @@ impl StoredTransfer {
         match self {
             StoredTransfer::Dense(_) => TransferKind::Pairwise,
             StoredTransfer::Sparse(_) => TransferKind::Gather,
+        }
+    }
+
+    /// The GPU buffers that hold R, in bytes as allocated.
+    pub fn bytes(&self) -> u64 {
+        match self {
+            StoredTransfer::Dense(d) => d.bands.iter().map(|b| b.buffer.size()).sum(),
+            StoredTransfer::Sparse(s) => s
+                .chunks
+                .iter()
+                .map(|c| c.values.entries.size() + c.values.counts.size())
+                .sum(),
         }
     }
 }
@@ -804,6 +821,8 @@ impl Solver {
             spp: 0,
             direct: o.direct,
             coverage_gap_pixels: 0,
+            transfer_bytes: u.transfer.bytes(),
+            bvh_bytes: u.bvh.bytes(),
             stages: laps.stages,
         };
         let mut solved = SolvedScene {
