@@ -226,7 +226,9 @@ fn the_estimate_matches_what_the_allocator_holds() {
         let solved = solver.solve(&gpu, &scene, &o, &|_| {}).unwrap();
         let held = allocated(&gpu) - base;
         let dense = allocated_as(&gpu, "pairwise transfer band");
-        let sparse = allocated_as(&gpu, "basis entries") + allocated_as(&gpu, "basis counts");
+        let sparse = allocated_as(&gpu, "gather rows")
+            + allocated_as(&gpu, "gather row spans")
+            + allocated_as(&gpu, "basis counts");
         let (_image, _) = solver.render(&gpu, &solved, &cam, &o, &|_| {}).unwrap();
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         let peak = sampler.join().unwrap().saturating_sub(base);
@@ -244,24 +246,52 @@ fn the_estimate_matches_what_the_allocator_holds() {
             dense + sparse,
             tr.bytes
         );
-        // The matrix is exactly what the estimate says (allocations round up a little).
+        // The matrix: dense, exactly what the estimate says (allocations round up a
+        // little); gather, packed, exactly its entries, counts and spans, and at most the
+        // estimate's bound (every list full).
         let tr_held = (dense + sparse) as f64;
+        let m = o.rays as u64;
+        let exact = match transfer {
+            TransferKind::Pairwise => tr.bytes as f64,
+            TransferKind::Gather => {
+                (solved.stats.nonzeros * 8 + n as u64 * m * 4 + n as u64 * 8) as f64
+            }
+        };
         assert!(
-            tr_held >= tr.bytes as f64 && tr_held <= tr.bytes as f64 * 1.02 + 4096.0,
-            "transfer: {tr_held} allocated, {} estimated",
+            tr_held >= exact && tr_held <= exact * 1.02 + 3.0 * 4096.0,
+            "transfer: {tr_held} allocated, {exact} expected"
+        );
+        assert!(
+            exact <= tr.bytes as f64,
+            "{exact} above the bound {}",
             tr.bytes
         );
+        // What the bound leaves unused, out of the comparisons below.
+        let slack = tr.bytes.saturating_sub(exact as u64);
+        let transfer_at = est
+            .stages
+            .iter()
+            .position(|s| s.name == "transfer")
+            .unwrap();
         // What the solve keeps: within 2 % (allocations round up; uniforms are not counted).
-        let ratio = held as f64 / kept_est as f64;
-        assert!((0.98..=1.02).contains(&ratio), "kept {held} vs {kept_est}");
+        let ratio = held as f64 / (kept_est - slack) as f64;
+        assert!(
+            (0.98..=1.02).contains(&ratio),
+            "kept {held} vs {kept_est} - {slack}"
+        );
         // The peak: never above the estimate (it is a bound), and not far below it.
+        let peak_expect = if at >= transfer_at {
+            peak_est - slack
+        } else {
+            peak_est
+        };
         assert!(
             peak as f64 <= peak_est as f64 * 1.02,
             "measured peak {peak} above the estimate {peak_est}"
         );
         assert!(
-            peak as f64 >= peak_est as f64 * 0.8,
-            "measured peak {peak} far below the estimate {peak_est}"
+            peak as f64 >= peak_expect as f64 * 0.8,
+            "measured peak {peak} far below the estimate {peak_est} - {slack}"
         );
     }
 }

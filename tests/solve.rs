@@ -606,9 +606,7 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
         let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, n as usize).unwrap();
         let b = 2.0 * std::f64::consts::PI;
         assert_eq!(t.chunks.len(), 1);
-        let counts: Vec<u32> = gp
-            .read(&t.chunks[0].values.counts, n as usize * 32)
-            .unwrap();
+        let counts: Vec<u32> = gp.read(&t.chunks[0].counts, n as usize * 32).unwrap();
         let gaps = counts.iter().filter(|&&c| c == 0).count();
         let worst = lambda
             .iter()

@@ -1,7 +1,8 @@
 // Jacobi / Neumann iteration with the gather estimator's sparse rows (method.md M5;
-// src/solve/jacobi.rs): row i holds M ray slots of `capacity` (element, phi) entries each
-// (wgsl/basis_eval.wgsl's output), so
-//   lambda'_i = epsilon_i + k c_i rho_i (1 / M) sum_rays sum_entries phi lambda_element
+// src/solve/jacobi.rs): row i is one span of (element, phi) entries, its M rays' basis
+// lists one after another (wgsl/basis_eval.wgsl's output packed by wgsl/compact_rows.wgsl),
+// so
+//   lambda'_i = epsilon_i + k c_i rho_i (1 / M) sum over the span of phi lambda_element
 // (c_i as in wgsl/jacobi.wgsl).
 // Duplicate elements across rays simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
 
@@ -14,18 +15,19 @@
 struct SparseParams {
     count: u32,
     rays_per_receiver: u32,
-    capacity: u32,
-    kernel_scale: f32,
     first_row: u32,
     rows: u32,
+    kernel_scale: f32,
     pad0: u32,
     pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: SparseParams;
 @group(0) @binding(1) var<storage, read> sites: array<Site>;
 @group(0) @binding(2) var<storage, read> entries: array<vec2<u32>>;
-@group(0) @binding(3) var<storage, read> counts: array<u32>;
+// (start, length) of each row's entries.
+@group(0) @binding(3) var<storage, read> spans: array<vec2<u32>>;
 @group(0) @binding(4) var<storage, read> epsilon: array<vec4<f32>>;
 // c_i for row i (src/solve/jacobi.rs `Rhs`): 1 except for phi_G.
 @group(0) @binding(5) var<storage, read> row_scale: array<f32>;
@@ -45,15 +47,12 @@ fn jacobi_main(
     if r < params.rows {
         let i = params.first_row + r;
         var acc = vec3<f32>(0.0);
-        let m = params.rays_per_receiver;
-        for (var ray = 0u; ray < m; ray = ray + 1u) {
-            let q = r * m + ray;
-            let c = min(counts[q], params.capacity);
-            for (var e = 0u; e < c; e = e + 1u) {
-                let en = entries[q * params.capacity + e];
-                acc = acc + bitcast<f32>(en.y) * lambda_in[en.x].xyz;
-            }
+        let span = spans[r];
+        for (var e = span.x; e < span.x + span.y; e = e + 1u) {
+            let en = entries[e];
+            acc = acc + bitcast<f32>(en.y) * lambda_in[en.x].xyz;
         }
+        let m = params.rays_per_receiver;
         let next = epsilon[i].xyz + params.kernel_scale * row_scale[i] * sites[i].albedo * acc / f32(m);
         change = channel_change(next, lambda_in[i].xyz);
         lambda_out[i] = vec4<f32>(next, 0.0);

@@ -71,6 +71,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "gather_emission.wgsl",
     "combine_light.wgsl",
     "jacobi_sparse.wgsl",
+    "compact_rows.wgsl",
     "hit_sites.wgsl",
     "poisson.wgsl",
     "element_sums.wgsl",

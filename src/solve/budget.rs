@@ -26,7 +26,7 @@
 //! | support tree | tree(n) | boxes 36 n, build(n) |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
-//! | transfer, gather | entries and counts n m (8 c + 4) | a chunk of r = rows per binding: r m (144 + 4 readback) |
+//! | transfer, gather | at most: packed entries and counts n m (8 c + 4), row spans 8 n (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10) | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
 //! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; pixel mode: pixel sites 80 P, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
@@ -308,14 +308,16 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
                 .min(n.next_multiple_of(64));
             stages.push(Stage {
                 name: "transfer",
+                // The packed rows are only as long as the basis lists at the hits; before
+                // the run their length is bounded by every list being full.
                 kept: vec![need(
                     format!("the gather transfer of {n} elements x {m} rays x {cap} entries"),
-                    n * m * (8 * cap + 4),
+                    n * m * (8 * cap + 4) + 8 * n,
                     "; use fewer --rays or --centroids",
                 )],
                 transient: vec![need(
                     "a chunk of gather rays",
-                    rows.min(n) * m * 148,
+                    rows.min(n) * m * (148 + 8 * cap),
                     "; use fewer --rays",
                 )],
             });
@@ -615,7 +617,7 @@ mod tests {
         // Gather: entries of capacity 40 per ray, 64 rays a row.
         let cap = Basis::Lehtinen.capacity(8, 1000) as u64;
         let g = e.stages.iter().find(|s| s.name == "transfer").unwrap();
-        assert_eq!(g.kept[0].bytes, 1000 * 64 * (8 * cap + 4));
+        assert_eq!(g.kept[0].bytes, 1000 * 64 * (8 * cap + 4) + 8 * 1000);
     }
 
     #[test]

@@ -27,12 +27,12 @@ struct JacobiParams {
 struct SparseParams {
     count: u32,
     rays_per_receiver: u32,
-    capacity: u32,
-    kernel_scale: f32,
     first_row: u32,
     rows: u32,
-    pad: [u32; 2],
+    kernel_scale: f32,
+    pad: [u32; 3],
 }
+const _: () = assert!(std::mem::size_of::<SparseParams>() == 32);
 
 /// The system's right-hand side in the basis: epsilon as coefficients, and the factor
 /// applied to row i of R (src/solve/integrals.rs: 1 for the partitions of unity, the
@@ -172,11 +172,10 @@ impl Jacobi {
                         &SparseParams {
                             count: n,
                             rays_per_receiver: t.rays_per_receiver,
-                            capacity: chunk.values.capacity,
-                            kernel_scale: kernel.scale(),
                             first_row: chunk.first_row,
                             rows: chunk.rows,
-                            pad: [0; 2],
+                            kernel_scale: kernel.scale(),
+                            pad: [0; 3],
                         },
                     );
                     let bg = self.sparse_stage.bind(
@@ -184,8 +183,8 @@ impl Jacobi {
                         &[
                             ("params", params.as_entire_binding()),
                             ("sites", sites.buffer.as_entire_binding()),
-                            ("entries", chunk.values.entries.as_entire_binding()),
-                            ("counts", chunk.values.counts.as_entire_binding()),
+                            ("entries", chunk.entries.as_entire_binding()),
+                            ("spans", chunk.spans.as_entire_binding()),
                             ("epsilon", rhs.epsilon.as_entire_binding()),
                             ("row_scale", rhs.row_scale.as_entire_binding()),
                             ("lambda_in", lambda_in.as_entire_binding()),

@@ -297,7 +297,7 @@ impl StoredTransfer {
             StoredTransfer::Sparse(s) => s
                 .chunks
                 .iter()
-                .map(|c| c.values.entries.size() + c.values.counts.size())
+                .map(|c| c.entries.size() + c.counts.size() + c.spans.size())
                 .sum(),
         }
     }
@@ -696,22 +696,36 @@ impl Solver {
                 while first < n {
                     let rows = per_chunk.min(n - first);
                     let slots = rows as usize * m as usize;
+                    // The file's rows are packed as wgsl/compact_rows.wgsl packs them: row
+                    // after row, each its rays' entries in ray order.
                     let c = &counts[first as usize * m as usize..][..slots];
-                    // Back to `capacity` slots per ray, as the gather stage lays them out.
-                    let mut padded = vec![[0u32; 2]; slots * cap as usize];
-                    for (q, &k) in c.iter().enumerate() {
-                        let kept = k.min(cap) as usize;
-                        padded[q * cap as usize..][..kept].copy_from_slice(&entries[at..at + kept]);
-                        at += kept;
-                    }
+                    let spans: Vec<[u32; 2]> = c
+                        .chunks(m as usize)
+                        .scan(0u32, |start, row| {
+                            let len: u32 = row.iter().map(|&k| k.min(cap)).sum();
+                            let span = [*start, len];
+                            *start += len;
+                            Some(span)
+                        })
+                        .collect();
+                    let kept: usize = spans.last().map_or(0, |s| (s[0] + s[1]) as usize);
+                    let rows_entries = &entries[at..at + kept];
+                    at += kept;
                     chunks.push(SparseChunk {
                         first_row: first,
                         rows,
-                        values: super::bases::BasisValues {
-                            capacity: cap,
-                            entries: gpu.storage_init("basis entries", &padded)?,
-                            counts: gpu.storage_init("basis counts", c)?,
-                        },
+                        capacity: cap,
+                        counts: gpu.storage_init("basis counts", c)?,
+                        entries: gpu.storage_init(
+                            "gather rows",
+                            if kept == 0 {
+                                &[[0u32; 2]]
+                            } else {
+                                rows_entries
+                            },
+                        )?,
+                        spans: gpu.storage_init("gather row spans", &spans)?,
+                        nonzeros: kept as u64,
                     });
                     first += rows;
                 }

@@ -376,14 +376,35 @@ struct GatherParams {
     first_receiver: u32,
 }
 
-/// Rows `first_row .. first_row + rows` of the gather estimator's matrix: for local row i
-/// and ray r, slot q = i * M + r holds up to `capacity` (element, phi) entries of the basis
-/// at the ray's hit (`values`).
+/// Rows `first_row .. first_row + rows` of the gather estimator's matrix, packed
+/// (wgsl/compact_rows.wgsl): local row i is `entries[spans[i].0 ..][.. spans[i].1]`, the
+/// (element, phi) lists of the basis at its M rays' hits one after another in ray order.
 pub struct SparseChunk {
     pub first_row: u32,
     pub rows: u32,
-    pub values: super::bases::BasisValues,
+    /// Entries kept per ray when the lists were made (`Basis::capacity`).
+    pub capacity: u32,
+    /// Elements at each ray's hit, slot q = i * M + r (`u32`; more than `capacity`: the list
+    /// was cut to `capacity`). For the statistics and saved transfers.
+    pub counts: wgpu::Buffer,
+    /// The rows' entries, `[u32; 2]` (element, bitcast phi) each.
+    pub entries: wgpu::Buffer,
+    /// (start, length) in `entries` per row, `[u32; 2]`.
+    pub spans: wgpu::Buffer,
+    /// Entries in the chunk.
+    pub nonzeros: u64,
 }
+
+/// Keep in sync with wgsl/compact_rows.wgsl `CompactParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct CompactParams {
+    rows: u32,
+    rays_per_receiver: u32,
+    capacity: u32,
+    pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<CompactParams>() == 16);
 
 /// The gather estimator's rows, in chunks that each fit one storage binding.
 pub struct SparseTransfer {
@@ -409,6 +430,8 @@ pub struct GatherTransfer {
     queries: crate::gpu::kernel::Kernel,
     emission_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
     emission: crate::gpu::kernel::Kernel,
+    compact_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
+    compact: crate::gpu::kernel::Kernel,
     caster: crate::trace::RayCaster,
     evaluator: super::bases::BasisEvaluator,
 }
@@ -428,7 +451,10 @@ impl GatherTransfer {
     pub fn new(gpu: &Gpu) -> Result<GatherTransfer> {
         let stage = crate::gpu::kernel::Stage::new(gpu, "gather.wgsl")?;
         let emission_stage = crate::gpu::kernel::Stage::new(gpu, "gather_emission.wgsl")?;
+        let compact_stage = crate::gpu::kernel::Stage::new(gpu, "compact_rows.wgsl")?;
         Ok(GatherTransfer {
+            compact: compact_stage.kernel(gpu, "compact_main"),
+            compact_stage,
             rays: stage.kernel(gpu, "rays_main"),
             queries: stage.kernel(gpu, "queries_main"),
             stage,
@@ -599,6 +625,66 @@ impl GatherTransfer {
         Ok(gathered)
     }
 
+    /// Pack one chunk's padded basis lists (`kept` entries in all) into its rows' spans
+    /// (wgsl/compact_rows.wgsl); the padded lists are dropped once the packing has run.
+    fn compact(
+        &self,
+        gpu: &Gpu,
+        values: super::bases::BasisValues,
+        first: u32,
+        rows: u32,
+        m: u32,
+        kept: u64,
+    ) -> Result<SparseChunk> {
+        let entries = gpu.storage("gather rows", kept.max(1) * 8)?;
+        let spans = gpu.storage("gather row spans", rows as u64 * 8)?;
+        let placed = gpu.storage_init("gather rows placed", &[0u32])?;
+        let params = gpu.uniform(
+            "compact params",
+            &CompactParams {
+                rows,
+                rays_per_receiver: m,
+                capacity: values.capacity,
+                pad: 0,
+            },
+        );
+        let bg = self.compact_stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("counts", values.counts.as_entire_binding()),
+                ("padded", values.entries.as_entire_binding()),
+                ("packed", entries.as_entire_binding()),
+                ("spans", spans.as_entire_binding()),
+                ("placed", placed.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("compact rows"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.compact.dispatch(
+                &mut pass,
+                &bg,
+                rows.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(SparseChunk {
+            first_row: first,
+            rows,
+            capacity: values.capacity,
+            counts: values.counts,
+            entries,
+            spans,
+            nonzeros: kept,
+        })
+    }
+
     /// Record and submit M gather rays per receiver and the basis at their hits, and the
     /// emission they find (H for `mats`, as [`GatherTransfer::emission`] would trace it).
     #[allow(
@@ -666,15 +752,12 @@ impl GatherTransfer {
                 slots as u32,
                 capacity,
             )?;
-            // Counts for the statistics (one u32 per ray: small beside the entries).
+            // The counts size the packed rows (one u32 per ray: small beside the entries).
             let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
             overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
-            nonzeros += counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
-            chunks.push(SparseChunk {
-                first_row: first,
-                rows,
-                values,
-            });
+            let kept = counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
+            nonzeros += kept;
+            chunks.push(self.compact(gpu, values, first, rows, m, kept)?);
             first += rows;
         }
         if overflows > 0 {

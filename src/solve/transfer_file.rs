@@ -312,7 +312,7 @@ pub fn save(
         }),
         StoredTransfer::Sparse(s) => {
             rays_per_receiver = s.rays_per_receiver;
-            capacity = s.chunks.first().map_or(1, |c| c.values.capacity);
+            capacity = s.chunks.first().map_or(1, |c| c.capacity);
             nonzeros = s.nonzeros;
             overflows = s.overflows;
             sections.push(Section {
@@ -371,20 +371,17 @@ pub fn save(
             StoredTransfer::Sparse(s) => {
                 let m = s.rays_per_receiver as usize;
                 for c in &s.chunks {
-                    let counts: Vec<u32> = gpu
-                        .read(&c.values.counts, c.rows as usize * m)
-                        .map_err(io)?;
+                    let counts: Vec<u32> = gpu.read(&c.counts, c.rows as usize * m).map_err(io)?;
                     out.write_all(bytemuck::cast_slice(&counts))?;
                 }
+                // Row after row, each row's rays' entries in ray order (its span).
                 for c in &s.chunks {
-                    let slots = c.rows as usize * m;
-                    let cap = c.values.capacity as usize;
-                    let counts: Vec<u32> = gpu.read(&c.values.counts, slots).map_err(io)?;
+                    let spans: Vec<[u32; 2]> = gpu.read(&c.spans, c.rows as usize).map_err(io)?;
                     let entries: Vec<[u32; 2]> =
-                        gpu.read(&c.values.entries, slots * cap).map_err(io)?;
-                    for (q, &k) in counts.iter().enumerate() {
-                        let kept = (k as usize).min(cap);
-                        out.write_all(bytemuck::cast_slice(&entries[q * cap..q * cap + kept]))?;
+                        gpu.read(&c.entries, c.nonzeros as usize).map_err(io)?;
+                    for [start, len] in spans {
+                        let row = &entries[start as usize..][..len as usize];
+                        out.write_all(bytemuck::cast_slice(row))?;
                     }
                 }
             }
