@@ -162,12 +162,23 @@ pub struct GpuMaterials {
     /// One u32 per material, bit 0 double-sided: what the stages that only orient faces
     /// read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole material.
     pub flags: wgpu::Buffer,
-    pub corner_attrs: wgpu::Buffer,
+    /// The per-corner attributes in two bindings (wgsl/shared/material.wgsl
+    /// `corner_attr`): whole triangles within the first, the rest in the second (a
+    /// placeholder when all fit); bind them with [`GpuMaterials::corner_bindings`].
+    pub corner_attrs: [wgpu::Buffer; 2],
     pub textures: wgpu::Buffer,
     pub texels: wgpu::Buffer,
 }
 
 impl GpuMaterials {
+    /// The two corner-attribute bindings of every stage that evaluates materials.
+    pub fn corner_bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 2] {
+        [
+            ("corner_attrs0", self.corner_attrs[0].as_entire_binding()),
+            ("corner_attrs1", self.corner_attrs[1].as_entire_binding()),
+        ]
+    }
+
     /// Write `scene`'s material factors into the material buffer, which keeps its size:
     /// relighting changes emission strengths, not the materials, textures or triangles.
     pub fn rewrite(&self, gpu: &Gpu, scene: &Scene) -> Result<()> {
@@ -200,10 +211,21 @@ impl GpuMaterials {
             );
         }
         let flags: Vec<u32> = mats.iter().map(|m| m.flags).collect();
+        let attrs = corner_attributes(scene);
+        // Whole triangles (96 bytes) in the first binding, the rest in the second.
+        let split = ((gpu.max_binding_bytes() / 96) as usize * 24).min(attrs.len());
+        let (first, rest) = attrs.split_at(split);
         Ok(GpuMaterials {
             materials: gpu.storage_init("materials", &mats)?,
             flags: gpu.storage_init("material flags", &flags)?,
-            corner_attrs: gpu.storage_init("corner attributes", &corner_attributes(scene))?,
+            corner_attrs: [
+                gpu.storage_init("corner attributes", first)?,
+                if rest.is_empty() {
+                    gpu.storage("corner attributes (rest, none)", 16)?
+                } else {
+                    gpu.storage_init("corner attributes (rest)", rest)?
+                },
+            ],
             textures: gpu.storage_init("texture table", &table)?,
             texels: gpu.storage_init("texels", &texels)?,
         })

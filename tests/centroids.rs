@@ -223,3 +223,46 @@ fn albedo_and_emission_at_sites_match_the_material() {
         }
     }
 }
+
+/// Corner attributes past one storage binding go to a second (wgsl/shared/material.wgsl
+/// `corner_attr`): with the binding limit below their size, the sites' materials are the
+/// same, bit for bit, as with them in one binding.
+#[test]
+fn corner_attributes_split_over_two_bindings_read_the_same() {
+    let mut scene = gpurad::synth::room_with_spheres(10.0, 2, 12, 7);
+    // Vertex colours that differ per corner, so the albedo depends on every attribute.
+    for (i, c) in scene.colors.iter_mut().enumerate() {
+        let h = (i as u32).wrapping_mul(2_654_435_761);
+        *c = Vec4::new(
+            (h & 255) as f32 / 255.0,
+            ((h >> 8) & 255) as f32 / 255.0,
+            ((h >> 16) & 255) as f32 / 255.0,
+            1.0,
+        );
+    }
+    let g = gpu();
+    let corner_bytes = scene.triangle_count() as u64 * 96;
+    let capped = g.with_binding_limit(corner_bytes * 2 / 3);
+    let run = |g: &gpurad::gpu::Gpu| {
+        let gs = GpuScene::upload(g, &scene).unwrap();
+        let mats = GpuMaterials::upload(g, &scene).unwrap();
+        let split = mats.corner_attrs[1].size() > 16;
+        let (sites, _) = CentroidSampler::new(g)
+            .unwrap()
+            .sample(g, &gs, &mats, 300, 4)
+            .unwrap();
+        let s: Vec<Site> = g.read(&sites.buffer, 300).unwrap();
+        (s, split)
+    };
+    let (whole, split_whole) = run(g);
+    let (parts, split_parts) = run(&capped);
+    assert!(!split_whole && split_parts, "the cap splits the attributes");
+    assert!(
+        whole.iter().any(|s| s.albedo != whole[0].albedo),
+        "the colours vary"
+    );
+    assert!(
+        bytemuck::cast_slice::<Site, u8>(&whole) == bytemuck::cast_slice::<Site, u8>(&parts),
+        "the split attributes read differently"
+    );
+}

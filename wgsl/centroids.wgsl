@@ -26,11 +26,13 @@ struct CentroidParams {
 @group(0) @binding(2) var<storage, read> normals: array<f32>;
 @group(0) @binding(3) var<storage, read> material_ids: array<u32>;
 @group(0) @binding(4) var<storage, read> materials: array<GpuMaterial>;
-@group(0) @binding(5) var<storage, read> corner_attrs: array<f32>;
-@group(0) @binding(6) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(7) var<storage, read> texels: array<u32>;
-@group(0) @binding(8) var<storage, read_write> cdf: array<f32>;
-@group(0) @binding(9) var<storage, read_write> sites: array<Site>;
+@group(0) @binding(5) var<storage, read> corner_attrs0: array<f32>;
+// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
+@group(0) @binding(6) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(7) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(8) var<storage, read> texels: array<u32>;
+@group(0) @binding(9) var<storage, read_write> cdf: array<f32>;
+@group(0) @binding(10) var<storage, read_write> sites: array<Site>;
 
 fn face_count(tri: u32) -> f32 {
     return select(1.0, 2.0, is_double_sided(tri));

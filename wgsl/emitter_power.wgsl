@@ -10,10 +10,12 @@
 @group(0) @binding(0) var<storage, read> positions: array<f32>;
 @group(0) @binding(1) var<storage, read> material_ids: array<u32>;
 @group(0) @binding(2) var<storage, read> materials: array<GpuMaterial>;
-@group(0) @binding(3) var<storage, read> corner_attrs: array<f32>;
-@group(0) @binding(4) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(5) var<storage, read> texels: array<u32>;
-@group(0) @binding(6) var<storage, read_write> cdf: array<f32>;
+@group(0) @binding(3) var<storage, read> corner_attrs0: array<f32>;
+// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
+@group(0) @binding(4) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(5) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(6) var<storage, read> texels: array<u32>;
+@group(0) @binding(7) var<storage, read_write> cdf: array<f32>;
 
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));

@@ -27,14 +27,16 @@ struct NeeParams {
 @group(0) @binding(6) var<storage, read> positions: array<f32>;
 @group(0) @binding(7) var<storage, read> material_ids: array<u32>;
 @group(0) @binding(8) var<storage, read> materials: array<GpuMaterial>;
-@group(0) @binding(9) var<storage, read> corner_attrs: array<f32>;
-@group(0) @binding(10) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(11) var<storage, read> texels: array<u32>;
+@group(0) @binding(9) var<storage, read> corner_attrs0: array<f32>;
+// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
+@group(0) @binding(10) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(11) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(12) var<storage, read> texels: array<u32>;
 // Cumulative emitter power per triangle (wgsl/emitter_power.wgsl, scanned).
-@group(0) @binding(12) var<storage, read> cdf: array<f32>;
-@group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
+@group(0) @binding(13) var<storage, read> cdf: array<f32>;
+@group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
 // Per pixel: the direct irradiance from emitters (rgb, 0).
-@group(0) @binding(14) var<storage, read_write> irradiance: array<vec4<f32>>;
+@group(0) @binding(15) var<storage, read_write> irradiance: array<vec4<f32>>;
 
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));

@@ -277,6 +277,7 @@ impl Evaluator {
         let surfaces = gpu.storage_init("bake surfaces", &surfaces)?;
         let sites = gpu.storage("bake sites", n as u64 * 80)?;
         let m = &solved.materials;
+        let [c0, c1] = m.corner_bindings();
         let bg = self.hit_sites.0.bind(
             gpu,
             &[
@@ -285,7 +286,8 @@ impl Evaluator {
                     solved.scene.material_ids.as_entire_binding(),
                 ),
                 ("materials", m.materials.as_entire_binding()),
-                ("corner_attrs", m.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", m.textures.as_entire_binding()),
                 ("texels", m.texels.as_entire_binding()),
                 ("rays", rays.as_entire_binding()),

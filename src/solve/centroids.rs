@@ -199,6 +199,7 @@ impl CentroidSampler {
                 pad: 0,
             },
         );
+        let [c0, c1] = mats.corner_bindings();
         let bg = self.stage.bind(
             gpu,
             &[
@@ -207,7 +208,8 @@ impl CentroidSampler {
                 ("normals", scene.normals.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
                 ("materials", mats.materials.as_entire_binding()),
-                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", mats.textures.as_entire_binding()),
                 ("texels", mats.texels.as_entire_binding()),
                 ("cdf", cdf.as_entire_binding()),

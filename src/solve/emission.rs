@@ -174,12 +174,14 @@ impl SiteEmission {
         mats: &crate::gpu_scene::GpuMaterials,
         sites: &Sites,
     ) -> Result<()> {
+        let [c0, c1] = mats.corner_bindings();
         let bg = self.stage.bind(
             gpu,
             &[
                 ("material_ids", scene.material_ids.as_entire_binding()),
                 ("materials", mats.materials.as_entire_binding()),
-                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", mats.textures.as_entire_binding()),
                 ("texels", mats.texels.as_entire_binding()),
                 ("sites", sites.buffer.as_entire_binding()),

@@ -61,13 +61,15 @@ impl EmitterSampler {
     pub fn cdf(&self, gpu: &Gpu, scene: &GpuScene, mats: &GpuMaterials) -> Result<EmitterCdf> {
         let n = scene.num_tris;
         let cdf = gpu.storage("emitter power", n.max(1) as u64 * 4)?;
+        let [c0, c1] = mats.corner_bindings();
         let bg = self.power.0.bind(
             gpu,
             &[
                 ("positions", scene.positions.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
                 ("materials", mats.materials.as_entire_binding()),
-                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", mats.textures.as_entire_binding()),
                 ("texels", mats.texels.as_entire_binding()),
                 ("cdf", cdf.as_entire_binding()),
@@ -118,6 +120,7 @@ impl EmitterSampler {
         );
         let (stage, kernel) = self.nee.for_tree(bvh);
         let [a, b, c, d, e] = bvh.bindings();
+        let [c0, c1] = mats.corner_bindings();
         let bg = stage.bind(
             gpu,
             &[
@@ -130,7 +133,8 @@ impl EmitterSampler {
                 ("positions", scene.positions.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
                 ("materials", mats.materials.as_entire_binding()),
-                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", mats.textures.as_entire_binding()),
                 ("texels", mats.texels.as_entire_binding()),
                 ("cdf", emitters.cdf.as_entire_binding()),

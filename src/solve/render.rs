@@ -245,15 +245,14 @@ impl Renderer {
             );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
+                let [c0, c1] = solved.materials.corner_bindings();
                 let hit_bg = self.hit_sites.0.bind(
                     gpu,
                     &[
                         ("material_ids", gs.material_ids.as_entire_binding()),
                         ("materials", solved.materials.materials.as_entire_binding()),
-                        (
-                            "corner_attrs",
-                            solved.materials.corner_attrs.as_entire_binding(),
-                        ),
+                        c0,
+                        c1,
                         ("textures", solved.materials.textures.as_entire_binding()),
                         ("texels", solved.materials.texels.as_entire_binding()),
                         ("rays", rays.as_entire_binding()),

@@ -549,13 +549,15 @@ impl GatherTransfer {
         rows: u32,
         gathered: &wgpu::Buffer,
     ) -> Result<()> {
+        let [c0, c1] = mats.corner_bindings();
         let bg = self.emission_stage.bind(
             gpu,
             &[
                 ("params", t.params.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
                 ("materials", mats.materials.as_entire_binding()),
-                ("corner_attrs", mats.corner_attrs.as_entire_binding()),
+                c0,
+                c1,
                 ("textures", mats.textures.as_entire_binding()),
                 ("texels", mats.texels.as_entire_binding()),
                 ("rays", t.rays.as_entire_binding()),

@@ -34,9 +34,17 @@ struct GpuTexture {
     mode: u32,
 }
 
-// Per-corner attributes: uv_base (2), uv_emissive (2), colour (4) = 8 floats per corner.
+// Per-corner attributes: uv_base (2), uv_emissive (2), colour (4) = 8 floats per corner,
+// in two bindings (`corner_attrs0`, then `corner_attrs1`) as a storage binding is limited
+// (128 MiB on lavapipe: 1.4M triangles); the first holds whole triangles and exactly its
+// length (src/gpu_scene.rs `GpuMaterials::upload`).
 fn corner_attr(tri: u32, corner: u32, k: u32) -> f32 {
-    return corner_attrs[tri * 24u + corner * 8u + k];
+    let i = tri * 24u + corner * 8u + k;
+    let n0 = arrayLength(&corner_attrs0);
+    if i < n0 {
+        return corner_attrs0[i];
+    }
+    return corner_attrs1[i - n0];
 }
 
 fn interp2(tri: u32, k: u32, w: vec3<f32>) -> vec2<f32> {
