@@ -207,3 +207,33 @@ fn superposed_light_groups_equal_a_full_solve_of_those_strengths() {
     );
     assert!(sup.frame(g, &[1.0]).is_err(), "a strength per group");
 }
+
+/// The emitters' light H is traced again only when their strengths change: moving or
+/// adding punctual lights (a sun sweep) keeps it, and it still equals a fresh trace.
+#[test]
+fn the_emitters_light_is_traced_again_only_when_it_changes() {
+    for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
+        let g = gpu();
+        let solver = Solver::new(g).unwrap();
+        let o = options(transfer, Basis::Lehtinen);
+        let base = common::scene_file("cornell_box.gltf");
+        let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
+        let rays = 400 * 32;
+        // Only a punctual light added: the emitters are as solved.
+        let mut lit = base.clone();
+        lit.lights = relit(base.clone(), 1.0).lights;
+        let kept = solver.relight(g, &mut solved, &lit, &o).unwrap();
+        assert_eq!(kept.emission_rays, 0, "{transfer:?}: H traced again");
+        let with_kept = lambda(&solved);
+        // The light dimmed: traced again, then kept for the same dimming.
+        let dimmed = relit(base.clone(), 0.25);
+        let traced = solver.relight(g, &mut solved, &dimmed, &o).unwrap();
+        assert_eq!(traced.emission_rays, rays, "{transfer:?}");
+        let again = solver.relight(g, &mut solved, &dimmed, &o).unwrap();
+        assert_eq!(again.emission_rays, 0, "{transfer:?}");
+        // The kept H is the traced one: a full solve of `lit` gives the same lambda.
+        let full = solver.solve(g, &lit, &o, &|_| {}).unwrap();
+        let d = max_rel_diff(&with_kept, &lambda(&full));
+        assert!(d <= 10.0 * TOLERANCE as f64, "{transfer:?}: {d:.2e}");
+    }
+}

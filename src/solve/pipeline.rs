@@ -250,6 +250,18 @@ pub struct SolvedScene {
     /// The element integrals, where the solve made them (phi_G's row scale, the pairwise
     /// point sources).
     pub integrals: Option<Integrals>,
+    /// H of the last lighting with emitters, kept for the next: it depends on the emitters'
+    /// strengths, not on the punctual lights, so a sun sweep traces its rays once.
+    pub gathered: Option<GatheredEmission>,
+}
+
+/// H (`GatherTransfer::emission`) with what it was traced for: the materials' emission,
+/// the rays per element and their seed.
+pub struct GatheredEmission {
+    pub emissive: Vec<[f32; 3]>,
+    pub rays: u32,
+    pub seed: u32,
+    pub h: wgpu::Buffer,
 }
 
 /// What the geometry stages made, a solve's or a saved transfer's, before any light.
@@ -309,6 +321,8 @@ pub struct RelightStats {
     pub iterations: u32,
     pub relative_change: f32,
     pub residual: f32,
+    /// Rays this lighting traced for the emitters' light H (0: none, or the last H kept).
+    pub emission_rays: u64,
     pub stages: Vec<StageTime>,
 }
 
@@ -860,6 +874,7 @@ impl Solver {
             emitters: None,
             transfer: u.transfer,
             integrals: u.integrals,
+            gathered: None,
         };
         if refresh_emission {
             self.site_emission
@@ -905,36 +920,60 @@ impl Solver {
         // represent there, which mixes in every surface within their support: the
         // Cornell box's light, 1 cm under the ceiling, shares its elements with the ceiling
         // hidden behind it, and the box came out 0.57 x the path tracer at 8,000 elements.
-        let gathered = match &mut s.transfer {
-            // The build's H is for the materials it saw, which the first lighting has.
-            StoredTransfer::Sparse(t) => match (t.emission.take(), emissive) {
-                (Some(h), true) if !warm => Some(h),
-                (_, true) => Some(self.gather.emission(
-                    gpu,
-                    &s.bvh,
-                    &s.scene,
-                    &s.materials,
-                    &s.sites,
-                    t.rays_per_receiver,
-                    t.seed,
-                )?),
-                (_, false) => None,
-            },
-            // The pairwise estimator has no rays of its own: M cosine rays per element
-            // (--rays) find H for it. Its point sources would carry the emitters' light
-            // only through the elements on them, as lumped points (the Cornell box at 1,000
-            // elements 1.10 x the path tracer, the furnace's worst pixel 14% off; with H,
-            // 0.97 x and 7%).
-            StoredTransfer::Dense(_) if emissive => Some(self.gather.emission(
-                gpu,
-                &s.bvh,
-                &s.scene,
-                &s.materials,
-                &s.sites,
-                o.rays,
-                o.seed,
-            )?),
-            StoredTransfer::Dense(_) => None,
+        // The rays that find H: the gather estimator's own (its seed), or for the pairwise
+        // one, which has no rays of its own, M cosine rays per element (--rays). Its point
+        // sources would carry the emitters' light only through the elements on them, as
+        // lumped points (the Cornell box at 1,000 elements 1.10 x the path tracer, the
+        // furnace's worst pixel 14% off; with H, 0.97 x and 7%).
+        let (rays, seed) = match &s.transfer {
+            StoredTransfer::Sparse(t) => (t.rays_per_receiver, t.seed),
+            StoredTransfer::Dense(_) => (o.rays.max(1), o.seed),
+        };
+        let key: Vec<[f32; 3]> = scene
+            .materials
+            .iter()
+            .map(|m| m.emissive.to_array())
+            .collect();
+        // The build's H is for the materials it saw, which the first lighting has.
+        if let StoredTransfer::Sparse(t) = &mut s.transfer
+            && let Some(h) = t.emission.take()
+            && !warm
+        {
+            s.gathered = Some(GatheredEmission {
+                emissive: key.clone(),
+                rays,
+                seed,
+                h,
+            });
+        }
+        let mut emission_rays = 0u64;
+        let gathered = if emissive {
+            match &s.gathered {
+                Some(g) if g.emissive == key && g.rays == rays && g.seed == seed => {
+                    Some(g.h.clone())
+                }
+                _ => {
+                    let h = self.gather.emission(
+                        gpu,
+                        &s.bvh,
+                        &s.scene,
+                        &s.materials,
+                        &s.sites,
+                        rays,
+                        seed,
+                    )?;
+                    emission_rays = n as u64 * rays as u64;
+                    s.gathered = Some(GatheredEmission {
+                        emissive: key,
+                        rays,
+                        seed,
+                        h: h.clone(),
+                    });
+                    Some(h)
+                }
+            }
+        } else {
+            None
         };
         let k = o.kernel.scale();
         let vectors = gathered.as_ref().map(|h| LightVectors {
@@ -1024,6 +1063,7 @@ impl Solver {
             iterations: sol.iterations,
             relative_change: sol.relative_change,
             residual: sol.residual,
+            emission_rays,
             stages: laps.stages,
         })
     }
