@@ -164,18 +164,23 @@ pub struct GpuMaterials {
     pub flags: wgpu::Buffer,
     /// The per-corner attributes in two bindings (wgsl/shared/material.wgsl
     /// `corner_attr`): whole triangles within the first, the rest in the second (a
-    /// placeholder when all fit); bind them with [`GpuMaterials::corner_bindings`].
+    /// placeholder when all fit); bind them with [`GpuMaterials::bindings`].
     pub corner_attrs: [wgpu::Buffer; 2],
     pub textures: wgpu::Buffer,
     pub texels: wgpu::Buffer,
 }
 
 impl GpuMaterials {
-    /// The two corner-attribute bindings of every stage that evaluates materials.
-    pub fn corner_bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 2] {
+    /// The bindings of every stage that evaluates materials (wgsl/shared/material.wgsl),
+    /// in the order each declares them: the materials, the corner attributes' two
+    /// bindings, the texture table and the texels.
+    pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 5] {
         [
+            ("materials", self.materials.as_entire_binding()),
             ("corner_attrs0", self.corner_attrs[0].as_entire_binding()),
             ("corner_attrs1", self.corner_attrs[1].as_entire_binding()),
+            ("textures", self.textures.as_entire_binding()),
+            ("texels", self.texels.as_entire_binding()),
         ]
     }
 

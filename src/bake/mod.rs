@@ -277,7 +277,7 @@ impl Evaluator {
         let surfaces = gpu.storage_init("bake surfaces", &surfaces)?;
         let sites = gpu.storage("bake sites", n as u64 * 80)?;
         let m = &solved.materials;
-        let [c0, c1] = m.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = m.bindings();
         let bg = self.hit_sites.0.bind(
             gpu,
             &[
@@ -285,11 +285,11 @@ impl Evaluator {
                     "material_ids",
                     solved.scene.material_ids.as_entire_binding(),
                 ),
-                ("materials", m.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", m.textures.as_entire_binding()),
-                ("texels", m.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("rays", rays.as_entire_binding()),
                 ("hits", hits.as_entire_binding()),
                 ("surfaces", surfaces.as_entire_binding()),

@@ -199,7 +199,7 @@ impl CentroidSampler {
                 pad: 0,
             },
         );
-        let [c0, c1] = mats.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = self.stage.bind(
             gpu,
             &[
@@ -207,11 +207,11 @@ impl CentroidSampler {
                 ("positions", scene.positions.as_entire_binding()),
                 ("normals", scene.normals.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
-                ("materials", mats.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", mats.textures.as_entire_binding()),
-                ("texels", mats.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("cdf", cdf.as_entire_binding()),
                 ("sites", sites.as_entire_binding()),
             ],

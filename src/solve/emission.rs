@@ -174,16 +174,16 @@ impl SiteEmission {
         mats: &crate::gpu_scene::GpuMaterials,
         sites: &Sites,
     ) -> Result<()> {
-        let [c0, c1] = mats.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = self.stage.bind(
             gpu,
             &[
                 ("material_ids", scene.material_ids.as_entire_binding()),
-                ("materials", mats.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", mats.textures.as_entire_binding()),
-                ("texels", mats.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("sites", sites.buffer.as_entire_binding()),
             ],
         )?;

@@ -61,17 +61,17 @@ impl EmitterSampler {
     pub fn cdf(&self, gpu: &Gpu, scene: &GpuScene, mats: &GpuMaterials) -> Result<EmitterCdf> {
         let n = scene.num_tris;
         let cdf = gpu.storage("emitter power", n.max(1) as u64 * 4)?;
-        let [c0, c1] = mats.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = self.power.0.bind(
             gpu,
             &[
                 ("positions", scene.positions.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
-                ("materials", mats.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", mats.textures.as_entire_binding()),
-                ("texels", mats.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("cdf", cdf.as_entire_binding()),
             ],
         )?;
@@ -120,7 +120,7 @@ impl EmitterSampler {
         );
         let (stage, kernel) = self.nee.for_tree(bvh);
         let [a, b, c, d, e] = bvh.bindings();
-        let [c0, c1] = mats.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = stage.bind(
             gpu,
             &[
@@ -132,11 +132,11 @@ impl EmitterSampler {
                 ("params", params.as_entire_binding()),
                 ("positions", scene.positions.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
-                ("materials", mats.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", mats.textures.as_entire_binding()),
-                ("texels", mats.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("cdf", emitters.cdf.as_entire_binding()),
                 ("pixel_sites", points.buffer.as_entire_binding()),
                 ("irradiance", out.as_entire_binding()),

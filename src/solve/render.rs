@@ -245,16 +245,16 @@ impl Renderer {
             );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
-                let [c0, c1] = solved.materials.corner_bindings();
+                let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
                 let hit_bg = self.hit_sites.0.bind(
                     gpu,
                     &[
                         ("material_ids", gs.material_ids.as_entire_binding()),
-                        ("materials", solved.materials.materials.as_entire_binding()),
-                        c0,
-                        c1,
-                        ("textures", solved.materials.textures.as_entire_binding()),
-                        ("texels", solved.materials.texels.as_entire_binding()),
+                        mat0,
+                        mat1,
+                        mat2,
+                        mat3,
+                        mat4,
                         ("rays", rays.as_entire_binding()),
                         ("hits", hits.as_entire_binding()),
                         ("surfaces", surfaces.as_entire_binding()),

@@ -549,17 +549,17 @@ impl GatherTransfer {
         rows: u32,
         gathered: &wgpu::Buffer,
     ) -> Result<()> {
-        let [c0, c1] = mats.corner_bindings();
+        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = self.emission_stage.bind(
             gpu,
             &[
                 ("params", t.params.as_entire_binding()),
                 ("material_ids", scene.material_ids.as_entire_binding()),
-                ("materials", mats.materials.as_entire_binding()),
-                c0,
-                c1,
-                ("textures", mats.textures.as_entire_binding()),
-                ("texels", mats.texels.as_entire_binding()),
+                mat0,
+                mat1,
+                mat2,
+                mat3,
+                mat4,
                 ("rays", t.rays.as_entire_binding()),
                 ("hits", t.hits.as_entire_binding()),
                 ("surfaces", t.surfaces.as_entire_binding()),
