@@ -522,6 +522,20 @@ struct ValidateArgs {
     seed: u32,
 }
 
+/// The solve settings of `bench solve` and `bench scaling`.
+#[derive(Args, Clone, Copy)]
+struct BenchRunArgs {
+    /// Transfer estimator (default: the solve's default).
+    #[arg(long, value_enum)]
+    transfer: Option<TransferArg>,
+    /// Gather rays per element.
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    rays: u32,
+    /// Image size (square).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    size: u32,
+}
+
 #[derive(Args, Clone)]
 struct LoadArgs {
     /// Scene of the file to load (default: the file's default scene, else scene 0).
@@ -554,15 +568,8 @@ enum Bench {
         /// Centroid counts to run (comma-separated).
         #[arg(long, value_delimiter = ',', default_values_t = [1000u32, 10000])]
         centroids: Vec<u32>,
-        /// Transfer estimator (default: the solve's default for each count).
-        #[arg(long, value_enum)]
-        transfer: Option<TransferArg>,
-        /// Gather rays per element.
-        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
-        rays: u32,
-        /// Image size (square).
-        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
-        size: u32,
+        #[command(flatten)]
+        run: BenchRunArgs,
         /// Also write the results as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
@@ -632,15 +639,8 @@ enum Bench {
         /// Elements of every point of the triangles sweep.
         #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u32).range(11..=10_000_000))]
         triangle_sweep_elements: u32,
-        /// Transfer estimator (default: the solve's default).
-        #[arg(long, value_enum)]
-        transfer: Option<TransferArg>,
-        /// Gather rays per element.
-        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
-        rays: u32,
-        /// Image size (square).
-        #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
-        size: u32,
+        #[command(flatten)]
+        run: BenchRunArgs,
         /// Solves per point (the median is reported).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
         repeats: u32,
@@ -799,21 +799,10 @@ fn run(cli: Cli) -> Result<()> {
             path,
             load,
             centroids,
-            transfer,
-            rays,
-            size,
+            run,
             json,
         }) => {
-            bench_solve(
-                &cli.global,
-                path,
-                &load,
-                &centroids,
-                transfer,
-                rays,
-                size,
-                json,
-            )?;
+            bench_solve(&cli.global, path, &load, &centroids, run, json)?;
         }
         Command::Bench(Bench::Rays {
             path,
@@ -926,18 +915,16 @@ fn run(cli: Cli) -> Result<()> {
             elements,
             triangles,
             triangle_sweep_elements,
-            transfer,
-            rays,
-            size,
+            run,
             repeats,
         }) => {
             let o = gpurad::scaling::ScalingOptions {
                 elements: elements.into_iter().flatten().collect(),
                 triangles: triangles.into_iter().flatten().collect(),
                 triangle_sweep_elements,
-                transfer: transfer.map(Into::into),
-                rays,
-                size,
+                transfer: run.transfer.map(Into::into),
+                rays: run.rays,
+                size: run.size,
                 repeats,
             };
             std::fs::create_dir_all(&out)
@@ -1810,20 +1797,19 @@ fn solve_or_load(
     Ok((solved, opts))
 }
 
-#[allow(
-    clippy::too_many_arguments,
-    reason = "the benchmark's flags, named apart"
-)]
 fn bench_solve(
     g: &Global,
     path: Option<PathBuf>,
     load: &LoadArgs,
     counts: &[u32],
-    transfer: Option<TransferArg>,
-    rays: u32,
-    size: u32,
+    run: BenchRunArgs,
     json: Option<PathBuf>,
 ) -> Result<()> {
+    let BenchRunArgs {
+        transfer,
+        rays,
+        size,
+    } = run;
     use gpurad::solve::pipeline::{Solver, TransferKind};
     let path = path.unwrap_or_else(|| {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf")

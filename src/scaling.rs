@@ -173,10 +173,35 @@ fn sweep_point(
     }
 }
 
+impl ScalingPoint {
+    /// The median wall time of `stage` ("total": the whole solve and render) in ms; None
+    /// for a refused point or a stage it did not run.
+    fn ms(&self, stage: &str) -> Option<f64> {
+        if self.refused.is_some() {
+            None
+        } else if stage == "total" {
+            self.total_ms.as_ref().map(|t| t.median)
+        } else {
+            self.stages_ms.iter().find(|(s, _)| s == stage).map(|x| x.1)
+        }
+    }
+}
+
+/// The (x, ms) points of `stage` that its fit and its plot use (solved, above the floor).
+fn fitted(points: &[ScalingPoint], stage: &str) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .filter_map(|p| {
+            p.ms(stage)
+                .filter(|&ms| ms >= FIT_FLOOR_MS)
+                .map(|ms| (p.x as f64, ms))
+        })
+        .collect()
+}
+
 fn slopes(points: &[ScalingPoint]) -> Vec<Slope> {
-    let solved: Vec<&ScalingPoint> = points.iter().filter(|p| p.refused.is_none()).collect();
     let mut names: Vec<String> = Vec::new();
-    for p in &solved {
+    for p in points.iter().filter(|p| p.refused.is_none()) {
         for (s, _) in &p.stages_ms {
             if !names.contains(s) {
                 names.push(s.clone());
@@ -187,17 +212,7 @@ fn slopes(points: &[ScalingPoint]) -> Vec<Slope> {
     names
         .into_iter()
         .filter_map(|stage| {
-            let pts: Vec<(f64, f64)> = solved
-                .iter()
-                .filter_map(|p| {
-                    let ms = if stage == "total" {
-                        p.total_ms.as_ref().map(|t| t.median)
-                    } else {
-                        p.stages_ms.iter().find(|(s, _)| *s == stage).map(|x| x.1)
-                    }?;
-                    (ms >= FIT_FLOOR_MS).then_some((p.x as f64, ms))
-                })
-                .collect();
+            let pts = fitted(points, &stage);
             log_log_slope(&pts).map(|slope| Slope {
                 stage,
                 slope,
@@ -330,14 +345,7 @@ impl Scaling {
             for stage in rows {
                 md += &format!("| {stage} |");
                 for p in &s.points {
-                    let ms = if p.refused.is_some() {
-                        None
-                    } else if stage == "total" {
-                        p.total_ms.as_ref().map(|t| t.median)
-                    } else {
-                        p.stages_ms.iter().find(|(n, _)| *n == stage).map(|x| x.1)
-                    };
-                    md += &match ms {
+                    md += &match p.ms(&stage) {
                         Some(v) => format!(" {v:.1} |"),
                         None => " - |".into(),
                     };
@@ -401,19 +409,7 @@ impl Scaling {
             let mut rows = stage_names(s);
             rows.push("total".into());
             for (k, stage) in rows.iter().enumerate() {
-                let pts: Vec<(f64, f64)> = s
-                    .points
-                    .iter()
-                    .filter(|p| p.refused.is_none())
-                    .filter_map(|p| {
-                        let ms = if stage == "total" {
-                            p.total_ms.as_ref().map(|t| t.median)
-                        } else {
-                            p.stages_ms.iter().find(|(n, _)| n == stage).map(|x| x.1)
-                        }?;
-                        (ms >= FIT_FLOOR_MS).then_some((p.x as f64, ms))
-                    })
-                    .collect();
+                let pts = fitted(&s.points, stage);
                 if pts.is_empty() {
                     continue;
                 }

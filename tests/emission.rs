@@ -6,7 +6,6 @@
 mod common;
 
 use common::{brute_closest, gpu};
-use gpurad::bvh::{BuildOptions, BvhBuilder};
 use gpurad::gpu_scene::{GpuMaterials, GpuScene, flatten};
 use gpurad::scene::{LightKind, Scene};
 use gpurad::solve::centroids::{CentroidSampler, Site};
@@ -17,15 +16,7 @@ fn uploaded(scene: &Scene) -> (GpuScene, GpuMaterials, gpurad::bvh::Bvh) {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let bvh = common::scene_bvh(&gs);
     (gs, mats, bvh)
 }
 

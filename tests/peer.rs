@@ -10,7 +10,6 @@
 mod common;
 
 use common::{brute_closest, gpu};
-use gpurad::bvh::{BuildOptions, BvhBuilder};
 use gpurad::gpu_scene::{GpuScene, flatten};
 use gpurad::peer::{Agreement, compare};
 use gpurad::trace::{Hit, MISS, Ray, RayCaster, RayGen};
@@ -30,15 +29,7 @@ fn room_and_rays() -> (Vec<f32>, Vec<Ray>, Vec<Hit>) {
         .unwrap();
     g.queue.submit([enc.finish()]);
     let rays: Vec<Ray> = g.read(&rays_buf, n as usize).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build(
-            g,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )
-        .unwrap();
+    let bvh = common::scene_bvh(&gs);
     let hits = RayCaster::new(g).unwrap().closest(g, &bvh, &rays).unwrap();
     (flatten(&scene.positions), rays, hits)
 }

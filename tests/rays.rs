@@ -5,7 +5,6 @@
 mod common;
 
 use common::{Rng, brute_closest, gpu, grazes_an_edge, near_ties, random_soup};
-use gpurad::bvh::{BuildOptions, BvhBuilder};
 use gpurad::gpu_scene::{GpuScene, flatten};
 use gpurad::synth::room_with_spheres;
 use gpurad::trace::{Hit, MISS, Pinhole, Ray, RayCaster, RayGen};
@@ -21,15 +20,7 @@ impl Setup {
     fn upload(&self) -> (GpuScene, gpurad::bvh::Bvh) {
         let g = gpu();
         let gs = GpuScene::upload_raw(g, &self.positions, &self.normals, &self.materials).unwrap();
-        let bvh = BvhBuilder::new(g)
-            .unwrap()
-            .build(
-                g,
-                &gs.positions,
-                gs.num_tris,
-                &BuildOptions::default_preset(),
-            )
-            .unwrap();
+        let bvh = common::scene_bvh(&gs);
         (gs, bvh)
     }
 

@@ -264,6 +264,15 @@ pub struct GatheredEmission {
     pub h: wgpu::Buffer,
 }
 
+/// What H depends on of a scene's materials: their emission (E = pi L_e).
+fn emissive_key(scene: &Scene) -> Vec<[f32; 3]> {
+    scene
+        .materials
+        .iter()
+        .map(|m| m.emissive.to_array())
+        .collect()
+}
+
 /// What the geometry stages made, a solve's or a saved transfer's, before any light.
 struct Unlit {
     scene: GpuScene,
@@ -876,6 +885,18 @@ impl Solver {
             integrals: u.integrals,
             gathered: None,
         };
+        // The gather build's H is for the materials it saw: `scene`'s, which this first
+        // lighting has (a loaded transfer has none).
+        if let StoredTransfer::Sparse(t) = &mut solved.transfer
+            && let Some(h) = t.emission.take()
+        {
+            solved.gathered = Some(GatheredEmission {
+                emissive: emissive_key(scene),
+                rays: t.rays_per_receiver,
+                seed: t.seed,
+                h,
+            });
+        }
         if refresh_emission {
             self.site_emission
                 .refresh(gpu, &solved.scene, &solved.materials, &solved.sites)?;
@@ -929,23 +950,7 @@ impl Solver {
             StoredTransfer::Sparse(t) => (t.rays_per_receiver, t.seed),
             StoredTransfer::Dense(_) => (o.rays.max(1), o.seed),
         };
-        let key: Vec<[f32; 3]> = scene
-            .materials
-            .iter()
-            .map(|m| m.emissive.to_array())
-            .collect();
-        // The build's H is for the materials it saw, which the first lighting has.
-        if let StoredTransfer::Sparse(t) = &mut s.transfer
-            && let Some(h) = t.emission.take()
-            && !warm
-        {
-            s.gathered = Some(GatheredEmission {
-                emissive: key.clone(),
-                rays,
-                seed,
-                h,
-            });
-        }
+        let key = emissive_key(scene);
         let mut emission_rays = 0u64;
         let gathered = if emissive {
             match &s.gathered {

@@ -413,7 +413,7 @@ pub struct SparseTransfer {
     /// The rays' seed: [`GatherTransfer::emission`] traces the same rays again.
     pub seed: u32,
     /// H for the materials the matrix was built with (`GatherTransfer::build` finds it on
-    /// the way), taken by the first lighting; later ones, with other emission, trace again.
+    /// the way); the solve moves it to `SolvedScene::gathered`.
     pub emission: Option<wgpu::Buffer>,
     pub chunks: Vec<SparseChunk>,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).

@@ -10,6 +10,19 @@ use gpurad::bvh::{Aabb, BvhHost, BvhNode, INVALID, LEAF_BIT, TriAccel, union};
 use gpurad::gpu::{BackendChoice, Gpu};
 use std::sync::OnceLock;
 
+/// The scene BVH of an uploaded scene, as the solve builds it (the default preset).
+pub fn scene_bvh(gs: &gpurad::gpu_scene::GpuScene) -> gpurad::bvh::Bvh {
+    gpurad::bvh::BvhBuilder::new(gpu())
+        .unwrap()
+        .build(
+            gpu(),
+            &gs.positions,
+            gs.num_tris,
+            &gpurad::bvh::BuildOptions::default_preset(),
+        )
+        .unwrap()
+}
+
 /// One device per test binary (pipeline compilation on lavapipe is slow enough to share).
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
