@@ -27,19 +27,24 @@ fn euclid2(a: &Site, b: &Site) -> f64 {
         .sum()
 }
 
-fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32) {
+/// `ordered`: through `compute_ordered` (the solve's, whose walk starts from the sites
+/// next in Morton order), else `compute` on the sites in the sampler's order.
+fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool) {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
-    let (sites, _) = CentroidSampler::new(g)
+    let (mut sites, _) = CentroidSampler::new(g)
         .unwrap()
         .sample(g, &gs, &mats, n, 9)
         .unwrap();
     let builder = BvhBuilder::new(g).unwrap();
-    let radii = RadiusFinder::new(g)
-        .unwrap()
-        .compute(g, &builder, &sites, m)
-        .unwrap();
+    let finder = RadiusFinder::new(g).unwrap();
+    let radii = if ordered {
+        finder.compute_ordered(g, &builder, &mut sites, m)
+    } else {
+        finder.compute(g, &builder, &sites, m)
+    }
+    .unwrap();
     let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let got: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
     let mut ties = 0;
@@ -84,7 +89,9 @@ fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32) {
             ties += 1;
         }
     }
-    eprintln!("{name}: {n} sites, m = {m}: radii match brute force ({ties} ties)");
+    eprintln!(
+        "{name}: {n} sites, m = {m}, ordered {ordered}: radii match brute force ({ties} ties)"
+    );
 }
 
 #[test]
@@ -100,13 +107,15 @@ fn radii_match_brute_force_k_nearest() {
             *m = 2;
         }
     }
-    check("room", &room, 3000, 10);
-    check("room m=1", &room, 500, 1);
-    check("room m=32", &room, 800, 32);
+    check("room", &room, 3000, 10, false);
+    check("room", &room, 3000, 10, true);
+    check("room m=1", &room, 500, 1, true);
+    check("room m=32", &room, 800, 32, false);
+    check("room m=32", &room, 800, 32, true);
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let sd =
         gpurad::scene::load(&root.join("scenes/sphere_disk.gltf"), &Default::default()).unwrap();
-    check("sphere_disk", &sd, 2000, 10);
+    check("sphere_disk", &sd, 2000, 10, true);
 }
 
 #[test]

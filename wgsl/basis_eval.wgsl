@@ -85,9 +85,9 @@ fn eval_main(
                     continue;
                 }
                 let k = load_tri(kids[c] & ~LEAF_BIT).id;
-                let e = elements[k];
+                // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
                 let r = radii[k];
-                let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
+                let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
                 if w > 0.0 {
                     if count < params.capacity {
                         entries[base + count] = vec2<u32>(k, bitcast<u32>(w));

@@ -1,19 +1,24 @@
 // Nominal radii (method.md M3; src/solve/radii.rs): for each site, the distance to its m-th
 // nearest other site, both in the normal-sensitive site distance of M2
 // (|p - q| / max(0, n_p . n_q): alpha, for phi_S and phi_G) and in Euclidean distance
-// (alpha-dot, for phi_L), by two walks of the BVH over the sites. The first finds the m
-// nearest in Euclidean distance. The second finds the m nearest in site distance, skipping
-// every box farther than an upper bound on the m-th site distance: the site distances of
-// the m Euclidean neighbours when they all face the same way (else no bound until the list
-// fills), then the list's own m-th entry. Exact, because the site distance is never below
-// the Euclidean one; and fast, because without the first walk's bound the second would
-// search unpruned until it had met m same-facing sites (measured: 8x the node visits).
+// (alpha-dot, for phi_L), in one walk of the BVH over the sites that keeps both lists.
+//
+// The lists start from the sites within WINDOW places of this one in the buffer's order,
+// and the walk skips those. In the solve the sites are in the site tree's Morton order
+// (wgsl/order_sites.wgsl), so the window's sites are near and the walk starts with a tight
+// bound: it skips every box farther than the larger of the two lists' m-th entries, which
+// is exact because the site distance is never below the Euclidean one. In any other order
+// the answer is the same (every other site is still met once), only found more slowly.
+// Measured on lavapipe, 30,000 sites of the Cornell box: the stage took 2.3 s with two
+// walks (Euclidean, then site distance) and no window, 0.5 s like this (of which about
+// 0.25 s builds the site tree).
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
 #include "shared/site.wgsl"
 
 const MAX_NEIGHBORS: u32 = 32u; // keep in sync with src/solve/radii.rs
+const WINDOW: u32 = 64u;
 
 // Keep in sync with src/solve/radii.rs `RadiiParams`.
 struct RadiiParams {
@@ -35,22 +40,6 @@ fn box_dist2(bmin: vec3<f32>, bmax: vec3<f32>, p: vec3<f32>) -> f32 {
     return dot(d, d);
 }
 
-// Insert (v, id) into the ascending list a[0..m] (with ids) if it beats a[m-1].
-fn insert_id(a: ptr<function, array<f32, MAX_NEIGHBORS>>, ids: ptr<function, array<u32, MAX_NEIGHBORS>>,
-             m: u32, v: f32, id: u32) {
-    if v >= (*a)[m - 1u] {
-        return;
-    }
-    var k = m - 1u;
-    while k > 0u && (*a)[k - 1u] > v {
-        (*a)[k] = (*a)[k - 1u];
-        (*ids)[k] = (*ids)[k - 1u];
-        k = k - 1u;
-    }
-    (*a)[k] = v;
-    (*ids)[k] = id;
-}
-
 // Insert v into the ascending list a[0..m] if it beats a[m-1].
 fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v: f32) {
     if v >= (*a)[m - 1u] {
@@ -64,6 +53,19 @@ fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v: f32) {
     (*a)[k] = v;
 }
 
+// Site j into both lists of squared distances: Euclidean and site distance. Field by
+// field: a whole Site would be 20 scalar loads on a CPU adapter.
+fn consider(eu: ptr<function, array<f32, MAX_NEIGHBORS>>, sd: ptr<function, array<f32, MAX_NEIGHBORS>>,
+            m: u32, p: vec3<f32>, normal: vec3<f32>, j: u32) {
+    let e = p - sites[j].position;
+    let e2 = dot(e, e);
+    insert(eu, m, e2);
+    let cosn = dot(normal, sites[j].normal);
+    if cosn > 0.0 {
+        insert(sd, m, e2 / (cosn * cosn));
+    }
+}
+
 @compute @workgroup_size(64)
 fn radii_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -75,71 +77,56 @@ fn radii_main(
         return;
     }
     let m = clamp(params.neighbors, 1u, MAX_NEIGHBORS);
-    let me = sites[i];
+    let p = sites[i].position;
+    let normal = sites[i].normal;
     var eu: array<f32, MAX_NEIGHBORS>; // squared Euclidean distances, ascending
     var sd: array<f32, MAX_NEIGHBORS>; // squared site distances, ascending
     for (var k = 0u; k < MAX_NEIGHBORS; k = k + 1u) {
         eu[k] = F32_MAX;
         sd[k] = F32_MAX;
     }
-    var eu_id: array<u32, MAX_NEIGHBORS>;
+    let window_lo = i - min(i, WINDOW);
+    let window_hi = min(params.count, i + WINDOW + 1u);
+    for (var j = window_lo; j < window_hi; j = j + 1u) {
+        if j != i {
+            consider(&eu, &sd, m, p, normal, j);
+        }
+    }
     var stack: array<u32, STACK_SIZE>;
-    var sd_bound = F32_MAX;
-    for (var walk = 0u; walk < 2u; walk = walk + 1u) {
-        var sp = 0u;
-        var node = 0u;
-        loop {
-            let nd = load_node(node);
-            let bound = select(min(sd_bound, sd[m - 1u]), eu[m - 1u], walk == 0u);
-            var next = array<u32, 2>(INVALID, INVALID);
-            var dist = array<f32, 2>(F32_MAX, F32_MAX);
-            let kids = array<u32, 2>(nd.left, nd.right);
-            let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
-            let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
-            for (var c = 0u; c < 2u; c = c + 1u) {
-                let child = kids[c];
-                if child == INVALID {
-                    continue;
-                }
-                let d2 = box_dist2(lo[c], hi[c], me.position);
-                if d2 > bound {
-                    continue;
-                }
-                if (child & LEAF_BIT) != 0u {
-                    let j = load_tri(child & ~LEAF_BIT).id;
-                    if j != i {
-                        let o = sites[j];
-                        let e = me.position - o.position;
-                        let e2 = dot(e, e);
-                        if walk == 0u {
-                            insert_id(&eu, &eu_id, m, e2, j);
-                        } else {
-                            let cosn = dot(me.normal, o.normal);
-                            if cosn > 0.0 {
-                                insert(&sd, m, e2 / (cosn * cosn));
-                            }
-                        }
-                    }
-                } else {
-                    next[c] = child;
-                    dist[c] = d2;
-                }
+    var sp = 0u;
+    var node = 0u;
+    loop {
+        let nd = load_node(node);
+        let bound = max(eu[m - 1u], sd[m - 1u]);
+        var next = array<u32, 2>(INVALID, INVALID);
+        var dist = array<f32, 2>(F32_MAX, F32_MAX);
+        let kids = array<u32, 2>(nd.left, nd.right);
+        let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
+        let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
+        for (var c = 0u; c < 2u; c = c + 1u) {
+            let child = kids[c];
+            if child == INVALID {
+                continue;
             }
-            let near_first = dist[0] <= dist[1];
-            if !advance(select(next[1], next[0], near_first), select(next[0], next[1], near_first),
-                        &stack, &sp, &node) {
-                break;
+            let d2 = box_dist2(lo[c], hi[c], p);
+            if d2 > bound {
+                continue;
+            }
+            if (child & LEAF_BIT) != 0u {
+                let j = load_tri(child & ~LEAF_BIT).id;
+                // The window's sites are in the lists already.
+                if j < window_lo || j >= window_hi {
+                    consider(&eu, &sd, m, p, normal, j);
+                }
+            } else {
+                next[c] = child;
+                dist[c] = d2;
             }
         }
-        if walk == 0u && eu[m - 1u] < F32_MAX {
-            // The m Euclidean neighbours are m sites at known site distances: if all face
-            // the same way, the m-th site distance is at most their largest.
-            var b = 0.0;
-            for (var k = 0u; k < m; k = k + 1u) {
-                let c = dot(me.normal, sites[eu_id[k]].normal);
-                b = select(F32_MAX, max(b, eu[k] / (c * c)), c > 0.0 && b < F32_MAX);
-            }
-            sd_bound = b;
+        let near_first = dist[0] <= dist[1];
+        if !advance(select(next[1], next[0], near_first), select(next[0], next[1], near_first),
+                    &stack, &sp, &node) {
+            break;
         }
     }
     let alpha = select(F32_MAX, sqrt(sd[m - 1u]), sd[m - 1u] < F32_MAX);
