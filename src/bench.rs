@@ -17,6 +17,7 @@ use crate::gpu_scene::{GpuScene, flatten};
 use crate::peer::{Agreement, RayPeer};
 use crate::scene::Scene;
 use crate::solve::pipeline::{SolveOptions, SolveStats, Solver, TransferKind};
+use crate::solve::transfer::GatherLists;
 use crate::trace::{Hit, Pinhole, Ray, RayCaster, RayGen};
 use bytemuck::Zeroable;
 use serde::Serialize;
@@ -369,13 +370,19 @@ pub fn bench_rays_with_peers(
 /// The solve options of `gpurad bench solve` and `bench all` for `n` centroids: phi_L,
 /// m = 10, tolerance 1e-4, seed 1, `size` x `size` at one sample per pixel, pixel mode
 /// with next-event estimation (4 shadow rays), the estimator `transfer` (None: the
-/// solve's default for n) with `rays` gather rays per element.
-pub fn solve_options(n: u32, transfer: Option<TransferKind>, rays: u32, size: u32) -> SolveOptions {
+/// solve's default for n) with `rays` gather rays per element, keeping `lists` of each.
+pub fn solve_options(
+    n: u32,
+    transfer: Option<TransferKind>,
+    (rays, lists): (u32, GatherLists),
+    size: u32,
+) -> SolveOptions {
     use crate::solve::pipeline::Sampling;
     SolveOptions {
         sampling: Sampling::Count(n),
         transfer,
         rays,
+        gather_lists: lists,
         neighbors: 10,
         basis: crate::solve::bases::Basis::Lehtinen,
         weights: crate::solve::integrals::PairwiseWeights::Integral,
@@ -406,7 +413,7 @@ pub fn solve_warm_up(
             gpu,
             scene,
             &cam,
-            &solve_options(300, Some(t), rays, size),
+            &solve_options(300, Some(t), (rays, GatherLists::Full), size),
             &|_| {},
         )?;
     }
@@ -696,7 +703,12 @@ fn bench_adapter(
     let scene = &suite.solve_scene.1;
     solve_warm_up(gpu, &solver, scene, suite.gather_rays, suite.image_size)?;
     for &n in &suite.solve_centroids {
-        let opts = solve_options(n, None, suite.gather_rays, suite.image_size);
+        let opts = solve_options(
+            n,
+            None,
+            (suite.gather_rays, GatherLists::Full),
+            suite.image_size,
+        );
         let s = bench_solve_runs(gpu, &solver, scene, &opts, suite.repeats)?;
         progress(&format!(
             "{}: solve n = {n} ({:?}): {:.0} ms",

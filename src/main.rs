@@ -102,6 +102,12 @@ struct SolveArgs {
     /// Gather rays per element (--transfer gather).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=4096))]
     rays: u32,
+    /// What the gather estimator keeps at each ray's hit: every element whose basis
+    /// function covers it, with its value (full), or one of them drawn with probability
+    /// equal to its value (sampled: unbiased, R and the iteration about 8x smaller, a
+    /// little noisier).
+    #[arg(long, value_enum, default_value_t = GatherListsArg::Full)]
+    gather_lists: GatherListsArg,
     /// m: the radius of an element reaches its m-th nearest other centroid.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=32))]
     neighbors: u32,
@@ -138,7 +144,7 @@ struct SolveArgs {
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
 /// given.
-const ELEMENT_FLAGS: [&str; 8] = [
+const ELEMENT_FLAGS: [&str; 9] = [
     "centroids",
     "min_separation",
     "seed",
@@ -147,6 +153,7 @@ const ELEMENT_FLAGS: [&str; 8] = [
     "transfer",
     "weights",
     "rays",
+    "gather_lists",
 ];
 
 impl SolveArgs {
@@ -163,6 +170,7 @@ impl SolveArgs {
             },
             transfer: self.transfer.map(Into::into),
             rays: self.rays,
+            gather_lists: self.gather_lists.into(),
             neighbors: self.neighbors,
             basis: match self.basis {
                 BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
@@ -262,6 +270,22 @@ impl From<TransferArg> for gpurad::solve::pipeline::TransferKind {
         match t {
             TransferArg::Pairwise => TransferKind::Pairwise,
             TransferArg::Gather => TransferKind::Gather,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum GatherListsArg {
+    Full,
+    Sampled,
+}
+
+impl From<GatherListsArg> for gpurad::solve::transfer::GatherLists {
+    fn from(l: GatherListsArg) -> gpurad::solve::transfer::GatherLists {
+        use gpurad::solve::transfer::GatherLists;
+        match l {
+            GatherListsArg::Full => GatherLists::Full,
+            GatherListsArg::Sampled => GatherLists::Sampled,
         }
     }
 }
@@ -531,6 +555,9 @@ struct BenchRunArgs {
     /// Gather rays per element.
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=4096))]
     rays: u32,
+    /// What the gather estimator keeps per ray (as the render's --gather-lists).
+    #[arg(long, value_enum, default_value_t = GatherListsArg::Full)]
+    gather_lists: GatherListsArg,
     /// Image size (square).
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
     size: u32,
@@ -924,6 +951,7 @@ fn run(cli: Cli) -> Result<()> {
                 triangle_sweep_elements,
                 transfer: run.transfer.map(Into::into),
                 rays: run.rays,
+                gather_lists: run.gather_lists.into(),
                 size: run.size,
                 repeats,
             };
@@ -1762,6 +1790,11 @@ fn solve_or_load(
                     f.weights
                 },
                 rays: if given("rays") { mine.rays } else { f.rays },
+                lists: if given("gather_lists") {
+                    mine.lists
+                } else {
+                    f.lists
+                },
             };
             loaded.check_key(&asked)?;
             log::info!(
@@ -1774,6 +1807,7 @@ fn solve_or_load(
                 sampling: f.sampling,
                 transfer: Some(f.transfer),
                 rays: f.rays,
+                gather_lists: f.lists,
                 neighbors: f.neighbors,
                 basis: f.basis,
                 weights: f.weights,
@@ -1808,6 +1842,7 @@ fn bench_solve(
     let BenchRunArgs {
         transfer,
         rays,
+        gather_lists,
         size,
     } = run;
     use gpurad::solve::pipeline::{Solver, TransferKind};
@@ -1819,7 +1854,8 @@ fn bench_solve(
     let gpu = open_gpu(g)?;
     let solver = Solver::new(&gpu)?;
     let transfer: Option<TransferKind> = transfer.map(Into::into);
-    let opts = |n: u32| gpurad::bench::solve_options(n, transfer, rays, size);
+    let lists = gather_lists.into();
+    let opts = |n: u32| gpurad::bench::solve_options(n, transfer, (rays, lists), size);
     gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;
     let mut results = Vec::new();
     for &n in counts {

@@ -31,6 +31,8 @@ pub struct ScalingOptions {
     pub transfer: Option<TransferKind>,
     /// Gather rays per element.
     pub rays: u32,
+    /// What the gather estimator keeps per ray.
+    pub gather_lists: crate::solve::transfer::GatherLists,
     /// Image size (square).
     pub size: u32,
     /// Solves per point (the median is reported).
@@ -47,6 +49,7 @@ impl ScalingOptions {
             triangle_sweep_elements: 10_000,
             transfer: None,
             rays: 32,
+            gather_lists: crate::solve::transfer::GatherLists::Full,
             size: 256,
             repeats: 1,
         }
@@ -139,7 +142,7 @@ fn sweep_point(
     n: u32,
     o: &ScalingOptions,
 ) -> ScalingPoint {
-    let opts = solve_options(n, o.transfer, o.rays, o.size);
+    let opts = solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size);
     let triangles = scene.triangle_count() as u64;
     match bench_solve_runs(gpu, solver, scene, &opts, o.repeats) {
         Ok(b) => ScalingPoint {

@@ -320,6 +320,7 @@ fn furnace_solve(centroids: u32) -> SolveOptions {
         sampling: Sampling::Count(centroids),
         transfer: Some(TransferKind::Gather),
         rays: 32,
+        gather_lists: Default::default(),
         neighbors: 10,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,

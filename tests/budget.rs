@@ -45,6 +45,7 @@ fn options(n: u32, transfer: TransferKind) -> SolveOptions {
         sampling: Sampling::Count(n),
         transfer: Some(transfer),
         rays: 32,
+        gather_lists: Default::default(),
         neighbors: 10,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,

@@ -244,6 +244,46 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
 }
 
 #[test]
+fn sampled_gather_lists_keep_one_entry_per_ray() {
+    let dir = std::env::temp_dir().join(format!("gpurad-sampled-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("cornell.png");
+    let stats = dir.join("stats.json");
+    let (code, _, err) = run(gpurad().args([
+        &scene("cornell_box.gltf"),
+        "--out",
+        png.to_str().unwrap(),
+        "--width",
+        "32",
+        "--centroids",
+        "300",
+        "--rays",
+        "8",
+        "--gather-lists",
+        "sampled",
+        "--stats",
+        stats.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 0, "{err}");
+    assert!(png.exists());
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(v["gather_lists"], "Sampled");
+    let nz = v["nonzeros"].as_u64().unwrap();
+    assert!(nz > 0 && nz <= 300 * 8, "{nz} entries for 2,400 rays");
+    let (code, _, err) = run(gpurad().args([
+        &scene("cornell_box.gltf"),
+        "--out",
+        png.to_str().unwrap(),
+        "--gather-lists",
+        "some",
+    ]));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--gather-lists"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn render_refuses_bad_input_without_leaving_a_file() {
     let dir = std::env::temp_dir().join(format!("gpurad-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

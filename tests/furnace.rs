@@ -69,6 +69,7 @@ fn check_with(
         sampling: Sampling::Count(centroids),
         transfer: Some(transfer),
         rays: 32,
+        gather_lists: Default::default(),
         neighbors: 10,
         basis,
         weights: PairwiseWeights::Integral,

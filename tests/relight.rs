@@ -20,6 +20,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         sampling: Sampling::Count(400),
         transfer: Some(transfer),
         rays: 32,
+        gather_lists: Default::default(),
         neighbors: 10,
         basis,
         weights: PairwiseWeights::Integral,

@@ -15,7 +15,8 @@ use gpurad::solve::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMP
 use gpurad::solve::jacobi::{Jacobi, Rhs, Transfer, TransportKernel};
 use gpurad::solve::radii::{Radii, RadiusFinder};
 use gpurad::solve::transfer::{
-    DenseTransfer, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField, PairwiseTransfer,
+    DenseTransfer, GatherLists, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField, PairwiseTransfer,
+    SparseTransfer,
 };
 
 struct Run {
@@ -523,13 +524,8 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
     );
 }
 
-fn gather(
-    scene: &Scene,
-    r: &Run,
-    basis: Basis,
-    rays: u32,
-) -> gpurad::solve::transfer::SparseTransfer {
-    gather_on(gpu(), scene, r, basis, rays)
+fn gather(scene: &Scene, r: &Run, basis: Basis, rays: u32) -> SparseTransfer {
+    gather_on(gpu(), scene, r, basis, (rays, GatherLists::Full))
 }
 
 fn gather_on(
@@ -537,8 +533,8 @@ fn gather_on(
     scene: &Scene,
     r: &Run,
     basis: Basis,
-    rays: u32,
-) -> gpurad::solve::transfer::SparseTransfer {
+    rays: (u32, GatherLists),
+) -> SparseTransfer {
     let gs = GpuScene::upload(g, scene).unwrap();
     let builder = BvhBuilder::new(g).unwrap();
     let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
@@ -586,10 +582,16 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
     // 1/M of the indirect light.
     let room = furnace_box();
     let gp = gpu();
-    // phi_S is global: every hit stores every element, so it gets fewer centroids.
-    for (basis, n) in [(Basis::Lehtinen, 800u32), (Basis::Shepard, 200)] {
+    // phi_S is global: every hit stores every element, so it gets fewer centroids. The
+    // sampled lists keep one element per ray with the weight of the whole list (1 here),
+    // so they are exact in the furnace too.
+    for (basis, n, lists) in [
+        (Basis::Lehtinen, 800u32, GatherLists::Full),
+        (Basis::Shepard, 200, GatherLists::Full),
+        (Basis::Lehtinen, 800, GatherLists::Sampled),
+    ] {
         let r = run(&room, n, basis);
-        let t = gather(&room, &r, basis, 32);
+        let t = gather_on(gp, &room, &r, basis, (32, lists));
         assert_eq!(t.overflows, 0);
         let sol = Jacobi::new(gp)
             .unwrap()
@@ -608,13 +610,20 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
         assert_eq!(t.chunks.len(), 1);
         let counts: Vec<u32> = gp.read(&t.chunks[0].counts, n as usize * 32).unwrap();
         let gaps = counts.iter().filter(|&&c| c == 0).count();
+        if lists == GatherLists::Sampled {
+            assert_eq!(
+                t.nonzeros,
+                (counts.len() - gaps) as u64,
+                "one entry per covered ray"
+            );
+        }
         let worst = lambda
             .iter()
             .map(|l| (l[0] as f64 / b - 1.0).abs())
             .fold(0.0, f64::max);
         let mean = lambda.iter().map(|l| l[0] as f64 / b).sum::<f64>() / n as f64;
         eprintln!(
-            "gather furnace {basis:?}: mean {mean:.5}, worst element off by {worst:.2e}, {gaps} of {} rays in coverage gaps, {} iterations",
+            "gather furnace {basis:?} {lists:?}: mean {mean:.5}, worst element off by {worst:.2e}, {gaps} of {} rays in coverage gaps, {} iterations",
             counts.len(),
             sol.iterations
         );
@@ -647,6 +656,7 @@ fn the_two_estimators_agree_within_their_error() {
     let gp = gpu();
     let r = run(&scene, 1500, Basis::Lehtinen);
     let t = gather(&scene, &r, Basis::Lehtinen, 128);
+    let ts = gather_on(gp, &scene, &r, Basis::Lehtinen, (128, GatherLists::Sampled));
     let jac = Jacobi::new(gp).unwrap();
     let a = jac
         .solve(
@@ -670,8 +680,20 @@ fn the_two_estimators_agree_within_their_error() {
             500,
         )
         .unwrap();
+    let c = jac
+        .solve(
+            gp,
+            &r.sites,
+            Transfer::Sparse(&ts),
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
+            TransportKernel::Physical,
+            1e-6,
+            500,
+        )
+        .unwrap();
     let la: Vec<[f32; 4]> = gp.read(&a.lambda, 1500).unwrap();
     let lb: Vec<[f32; 4]> = gp.read(&b.lambda, 1500).unwrap();
+    let lc: Vec<[f32; 4]> = gp.read(&c.lambda, 1500).unwrap();
     let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 1500).unwrap();
     // Compare the indirect parts (lambda - epsilon), where the estimators differ.
     let ind = |l: &[[f32; 4]]| -> f64 {
@@ -680,15 +702,22 @@ fn the_two_estimators_agree_within_their_error() {
             .map(|(x, e)| (x[0] - e[0]) as f64)
             .sum::<f64>()
     };
-    let (ia, ib) = (ind(&la), ind(&lb));
+    let (ia, ib, ic) = (ind(&la), ind(&lb), ind(&lc));
     eprintln!(
-        "indirect light, summed over elements: pairwise {ia:.2}, gather {ib:.2} (ratio {:.3})",
-        ib / ia
+        "indirect light, summed over elements: pairwise {ia:.2}, gather {ib:.2} (ratio {:.3}), gather with sampled lists {ic:.2} (ratio {:.3}, {} of {} entries)",
+        ib / ia,
+        ic / ia,
+        ts.nonzeros,
+        t.nonzeros
     );
     assert!(ia > 0.0 && ib > 0.0);
     assert!(
         (ib / ia - 1.0).abs() < 0.1,
         "estimators disagree: {ia} vs {ib}"
+    );
+    assert!(
+        (ic / ia - 1.0).abs() < 0.1,
+        "sampled lists disagree: {ia} vs {ic}"
     );
 }
 
@@ -708,35 +737,123 @@ fn gather_rows_split_into_chunks_give_the_same_solution() {
     let r = run(&scene, n, Basis::Lehtinen);
     let row_bytes = rays as u64 * Basis::Lehtinen.capacity(M, n) as u64 * 8;
     let small = gp.with_binding_limit(64 * row_bytes);
-    let whole = gather_on(gp, &scene, &r, Basis::Lehtinen, rays);
-    let split = gather_on(&small, &scene, &r, Basis::Lehtinen, rays);
-    assert_eq!(whole.chunks.len(), 1);
-    assert_eq!(split.chunks.len(), n.div_ceil(64) as usize);
-    assert_eq!(whole.nonzeros, split.nonzeros);
-    let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
-    let jac = Jacobi::new(gp).unwrap();
-    let solve = |t: &gpurad::solve::transfer::SparseTransfer| {
-        let sol = jac
-            .solve(
-                gp,
-                &r.sites,
-                Transfer::Sparse(t),
-                &rhs,
-                TransportKernel::Physical,
-                1e-6,
-                200,
+    for lists in [GatherLists::Full, GatherLists::Sampled] {
+        let whole = gather_on(gp, &scene, &r, Basis::Lehtinen, (rays, lists));
+        let split = gather_on(&small, &scene, &r, Basis::Lehtinen, (rays, lists));
+        assert_eq!(whole.chunks.len(), 1);
+        assert_eq!(split.chunks.len(), n.div_ceil(64) as usize);
+        assert_eq!(whole.nonzeros, split.nonzeros);
+        let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
+        let jac = Jacobi::new(gp).unwrap();
+        let solve = |t: &gpurad::solve::transfer::SparseTransfer| {
+            let sol = jac
+                .solve(
+                    gp,
+                    &r.sites,
+                    Transfer::Sparse(t),
+                    &rhs,
+                    TransportKernel::Physical,
+                    1e-6,
+                    200,
+                )
+                .unwrap();
+            (
+                sol.iterations,
+                gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
             )
-            .unwrap();
-        (
-            sol.iterations,
-            gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
-        )
-    };
-    let (ia, a) = solve(&whole);
-    let (ib, b) = solve(&split);
-    assert_eq!(ia, ib);
-    assert!(a.iter().any(|l| l[0] > 0.0));
-    assert_eq!(a, b, "chunked gather differs");
+        };
+        let (ia, a) = solve(&whole);
+        let (ib, b) = solve(&split);
+        assert_eq!(ia, ib);
+        assert!(a.iter().any(|l| l[0] > 0.0));
+        assert_eq!(a, b, "chunked gather differs ({lists:?})");
+    }
+}
+
+/// One chunk's rows as the host sees them: per ray slot its count, and per row its
+/// entries in order.
+fn host_rows(g: &gpurad::gpu::Gpu, t: &SparseTransfer) -> (Vec<u32>, Vec<Vec<[u32; 2]>>) {
+    assert_eq!(t.chunks.len(), 1);
+    let c = &t.chunks[0];
+    let m = t.rays_per_receiver as usize;
+    let counts: Vec<u32> = g.read(&c.counts, c.rows as usize * m).unwrap();
+    let spans: Vec<[u32; 2]> = g.read(&c.spans, c.rows as usize).unwrap();
+    let entries: Vec<[u32; 2]> = g.read(&c.entries, c.nonzeros as usize).unwrap();
+    let rows = spans
+        .iter()
+        .map(|s| entries[s[0] as usize..(s[0] + s[1]) as usize].to_vec())
+        .collect();
+    (counts, rows)
+}
+
+#[test]
+fn sampled_lists_pick_one_element_per_ray_with_probability_phi() {
+    // The same rays (same seed) with full and with sampled lists: per ray, the sampled
+    // entry must be an element of the full list, weighted by the list's phi sum; and over
+    // all rays the picks must follow phi: the mean of phi_pick / w equals the mean of its
+    // expectation sum_k (phi_k / w)^2 within a few standard errors.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let (n, m) = (600u32, 16u32);
+    let r = run(&scene, n, Basis::Lehtinen);
+    let full = gather_on(gp, &scene, &r, Basis::Lehtinen, (m, GatherLists::Full));
+    let sampled = gather_on(gp, &scene, &r, Basis::Lehtinen, (m, GatherLists::Sampled));
+    let (counts, full_rows) = host_rows(gp, &full);
+    let (counts_s, sampled_rows) = host_rows(gp, &sampled);
+    assert_eq!(counts, counts_s, "the same rays and hits");
+    assert_eq!(sampled.chunks[0].capacity, 1);
+    let (mut got, mut expected, mut var, mut rays) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+    for (row, (fr, sr)) in full_rows.iter().zip(&sampled_rows).enumerate() {
+        let mut at = 0usize;
+        let mut picks = sr.iter();
+        for ray in 0..m as usize {
+            let c = (counts[row * m as usize + ray] as usize).min(full.chunks[0].capacity as usize);
+            let list = &fr[at..at + c];
+            at += c;
+            if c == 0 {
+                continue;
+            }
+            let pick = picks.next().expect("one entry per covered ray");
+            let phi: Vec<f64> = list.iter().map(|e| f32::from_bits(e[1]) as f64).collect();
+            let w: f64 = phi.iter().sum();
+            let wp = f32::from_bits(pick[1]) as f64;
+            assert!(
+                (wp - w).abs() <= 1e-6 * w.max(1.0),
+                "weight {wp} vs list sum {w}"
+            );
+            let k = list
+                .iter()
+                .position(|e| e[0] == pick[0])
+                .expect("the pick is an element of the ray's list");
+            let p: Vec<f64> = phi.iter().map(|x| x / w).collect();
+            let mean: f64 = p.iter().map(|x| x * x).sum();
+            let second: f64 = p.iter().map(|x| x * x * x).sum();
+            got += p[k];
+            expected += mean;
+            var += second - mean * mean;
+            rays += 1;
+        }
+        assert!(
+            picks.next().is_none(),
+            "row {row}: more entries than covered rays"
+        );
+        assert_eq!(at, fr.len());
+    }
+    let sigma = var.sqrt();
+    eprintln!(
+        "{rays} sampled rays: sum of p_pick {got:.1}, expected {expected:.1} +- {sigma:.1}; {} entries against {}",
+        sampled.nonzeros, full.nonzeros
+    );
+    assert!(rays > (n * m) as usize / 2);
+    assert!(
+        (got - expected).abs() < 4.0 * sigma,
+        "{got} vs {expected} +- {sigma}"
+    );
+    assert!(sampled.nonzeros * 4 < full.nonzeros);
 }
 
 #[test]

@@ -11,6 +11,7 @@ use gpurad::solve::integrals::PairwiseWeights;
 use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
 use gpurad::solve::render::DirectMode;
+use gpurad::solve::transfer::GatherLists;
 use gpurad::solve::transfer_file::{self, TransferKey};
 use std::path::{Path, PathBuf};
 
@@ -23,6 +24,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         sampling: Sampling::Count(400),
         transfer: Some(transfer),
         rays: 16,
+        gather_lists: Default::default(),
         neighbors: 10,
         basis,
         weights: PairwiseWeights::Integral,
@@ -47,12 +49,16 @@ fn dir(name: &str) -> PathBuf {
 /// Save a solve of the Cornell box, load it for the box with its light at a third of its
 /// strength, and compare with a full solve of that box.
 fn round_trip(transfer: TransferKind, basis: Basis) {
+    round_trip_with(options(transfer, basis));
+}
+
+fn round_trip_with(o: SolveOptions) {
+    let (transfer, basis) = (o.transfer.unwrap(), o.basis);
     let g = gpu();
     let solver = Solver::new(g).unwrap();
-    let o = options(transfer, basis);
     let scene = common::scene_file("cornell_box.gltf");
     let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
-    let d = dir(&format!("{transfer:?}-{basis:?}"));
+    let d = dir(&format!("{transfer:?}-{basis:?}-{:?}", o.gather_lists));
     let file = d.join("box.gprt");
     let key = TransferKey::of(&o, transfer);
     let bytes = transfer_file::save(g, &file, &solved, &scene, &key).unwrap();
@@ -97,6 +103,38 @@ fn pairwise_transfer_round_trips() {
 #[test]
 fn gather_transfer_round_trips() {
     round_trip(TransferKind::Gather, Basis::Lehtinen);
+}
+
+#[test]
+fn gather_transfer_with_sampled_lists_round_trips() {
+    // One entry per ray: the file keeps them, and says so (a load asking for full lists
+    // is refused with the difference).
+    let o = SolveOptions {
+        gather_lists: GatherLists::Sampled,
+        ..options(TransferKind::Gather, Basis::Lehtinen)
+    };
+    round_trip_with(o.clone());
+    let g = gpu();
+    let scene = common::scene_file("cornell_box.gltf");
+    let solved = Solver::new(g)
+        .unwrap()
+        .solve(g, &scene, &o, &|_| {})
+        .unwrap();
+    let d = dir("sampled-key");
+    let file = d.join("box.gprt");
+    let key = TransferKey::of(&o, TransferKind::Gather);
+    transfer_file::save(g, &file, &solved, &scene, &key).unwrap();
+    let loaded = transfer_file::read(&file).unwrap();
+    let full = TransferKey {
+        lists: GatherLists::Full,
+        ..key
+    };
+    let m = loaded.check_key(&full).unwrap_err().to_string();
+    assert!(
+        m.contains("--gather-lists sampled in the file, --gather-lists full asked"),
+        "{m}"
+    );
+    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]

@@ -26,7 +26,7 @@
 //! | support tree | tree(n) | boxes 36 n, build(n) |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
-//! | transfer, gather | at most: packed entries and counts n m (8 c + 4), row spans 8 n (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10) | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
+//! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
 //! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; pixel mode: pixel sites 80 P, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
@@ -88,6 +88,7 @@ pub struct Work {
     pub sampling: Sampling,
     pub transfer: TransferKind,
     pub rays: u32,
+    pub gather_lists: super::transfer::GatherLists,
     pub neighbors: u32,
     pub basis: Basis,
     pub weights: PairwiseWeights,
@@ -130,6 +131,7 @@ impl Work {
             sampling: o.sampling,
             transfer: o.transfer.unwrap_or(TransferKind::DEFAULT),
             rays: o.rays,
+            gather_lists: o.gather_lists,
             neighbors: o.neighbors,
             basis: o.basis,
             weights: o.weights,
@@ -302,6 +304,7 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
         }
         TransferKind::Gather => {
             let m = w.rays.max(1) as u64;
+            let kept = w.gather_lists.kept_per_ray(cap as u32) as u64;
             let row = m * cap * 8;
             let rows = (w.max_binding / row.max(1) / 64 * 64)
                 .max(64)
@@ -311,8 +314,8 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
                 // The packed rows are only as long as the basis lists at the hits; before
                 // the run their length is bounded by every list being full.
                 kept: vec![need(
-                    format!("the gather transfer of {n} elements x {m} rays x {cap} entries"),
-                    n * m * (8 * cap + 4) + 8 * n,
+                    format!("the gather transfer of {n} elements x {m} rays x {kept} entries"),
+                    n * m * (8 * kept + 4) + 8 * n,
                     "; use fewer --rays or --centroids",
                 )],
                 transient: vec![need(
@@ -511,6 +514,7 @@ pub fn preflight_loaded(
     work.neighbors = key.neighbors;
     work.weights = key.weights;
     work.rays = key.rays;
+    work.gather_lists = key.lists;
     let n = loaded.sites.len() as u64;
     let mut est = estimate_for(&work, n, false);
     // Nothing is sampled or integrated: the integrals are uploaded, not computed.
@@ -568,6 +572,7 @@ mod tests {
             sampling: Sampling::Count(n),
             transfer,
             rays: 64,
+            gather_lists: Default::default(),
             neighbors: 8,
             basis: Basis::Lehtinen,
             weights: PairwiseWeights::Integral,

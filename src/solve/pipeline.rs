@@ -61,6 +61,8 @@ pub struct SolveOptions {
     pub transfer: Option<TransferKind>,
     /// Gather rays per element.
     pub rays: u32,
+    /// What the gather estimator keeps of the basis list at each ray's hit.
+    pub gather_lists: super::transfer::GatherLists,
     pub neighbors: u32,
     pub basis: Basis,
     /// The pairwise estimator's point-source intensities.
@@ -92,6 +94,8 @@ pub struct SolveStats {
     pub neighbors: u32,
     pub basis: Basis,
     pub transfer: TransferKind,
+    /// The gather estimator's lists per ray (None for pairwise).
+    pub gather_lists: Option<super::transfer::GatherLists>,
     pub kernel: TransportKernel,
     pub visibility_rays: u64,
     pub nonzeros: u64,
@@ -595,9 +599,15 @@ impl Solver {
                 (StoredTransfer::Dense(t), n * n.saturating_sub(1), n * n)
             }
             TransferKind::Gather => {
-                let t = self
-                    .gather
-                    .build(gpu, &bvh, &gs, &mats, &elements, o.rays, o.seed)?;
+                let t = self.gather.build(
+                    gpu,
+                    &bvh,
+                    &gs,
+                    &mats,
+                    &elements,
+                    (o.rays, o.gather_lists),
+                    o.seed,
+                )?;
                 laps.lap("transfer (gather)", gpu)?;
                 let nz = t.nonzeros;
                 (StoredTransfer::Sparse(t), n * o.rays as u64, nz)
@@ -847,6 +857,7 @@ impl Solver {
             neighbors: u.neighbors,
             basis: u.basis,
             transfer: u.transfer.kind(),
+            gather_lists: (u.transfer.kind() == TransferKind::Gather).then_some(o.gather_lists),
             kernel: o.kernel,
             visibility_rays: u.visibility_rays,
             nonzeros: u.nonzeros,

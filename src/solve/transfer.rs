@@ -382,7 +382,8 @@ struct GatherParams {
 pub struct SparseChunk {
     pub first_row: u32,
     pub rows: u32,
-    /// Entries kept per ray when the lists were made (`Basis::capacity`).
+    /// Entries kept per ray at most: the lists' `Basis::capacity`, or 1 for
+    /// [`GatherLists::Sampled`] (whose entry weighs the whole list).
     pub capacity: u32,
     /// Elements at each ray's hit, slot q = i * M + r (`u32`; more than `capacity`: the list
     /// was cut to `capacity`). For the statistics and saved transfers.
@@ -395,6 +396,28 @@ pub struct SparseChunk {
     pub nonzeros: u64,
 }
 
+/// What the gather estimator keeps of the basis list at each ray's hit
+/// (`--gather-lists`; wgsl/compact_rows.wgsl).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum GatherLists {
+    /// Every element with phi > 0 there, with its phi (about 8 entries for phi_L, m = 10).
+    #[default]
+    Full,
+    /// One element, drawn with probability phi, with weight sum phi: unbiased, R and the
+    /// Jacobi's reads about 8x smaller, a little more noise (BENCHMARKS.md).
+    Sampled,
+}
+
+impl GatherLists {
+    /// Entries a ray keeps at most, of `capacity` in its list.
+    pub fn kept_per_ray(self, capacity: u32) -> u32 {
+        match self {
+            GatherLists::Full => capacity,
+            GatherLists::Sampled => capacity.min(1),
+        }
+    }
+}
+
 /// Keep in sync with wgsl/compact_rows.wgsl `CompactParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -402,9 +425,12 @@ struct CompactParams {
     rows: u32,
     rays_per_receiver: u32,
     capacity: u32,
-    pad: u32,
+    sampled: u32,
+    first_slot: u32,
+    seed: u32,
+    pad: [u32; 2],
 }
-const _: () = assert!(std::mem::size_of::<CompactParams>() == 16);
+const _: () = assert!(std::mem::size_of::<CompactParams>() == 32);
 
 /// The gather estimator's rows, in chunks that each fit one storage binding.
 pub struct SparseTransfer {
@@ -628,14 +654,15 @@ impl GatherTransfer {
     }
 
     /// Pack one chunk's padded basis lists (`kept` entries in all) into its rows' spans
-    /// (wgsl/compact_rows.wgsl); the padded lists are dropped once the packing has run.
+    /// (wgsl/compact_rows.wgsl), all or one sampled per ray as `lists` says; the padded
+    /// lists are dropped once the packing has run.
     fn compact(
         &self,
         gpu: &Gpu,
         values: super::bases::BasisValues,
-        first: u32,
-        rows: u32,
-        m: u32,
+        (first, rows): (u32, u32),
+        (m, seed): (u32, u32),
+        lists: GatherLists,
         kept: u64,
     ) -> Result<SparseChunk> {
         let entries = gpu.storage("gather rows", kept.max(1) * 8)?;
@@ -647,7 +674,11 @@ impl GatherTransfer {
                 rows,
                 rays_per_receiver: m,
                 capacity: values.capacity,
-                pad: 0,
+                sampled: (lists == GatherLists::Sampled) as u32,
+                first_slot: first * m,
+                // The pick draws from the rays' own streams (number 2 of each).
+                seed: seed ^ GATHER_SEED_SALT,
+                pad: [0; 2],
             },
         );
         let bg = self.compact_stage.bind(
@@ -679,7 +710,7 @@ impl GatherTransfer {
         Ok(SparseChunk {
             first_row: first,
             rows,
-            capacity: values.capacity,
+            capacity: lists.kept_per_ray(values.capacity),
             counts: values.counts,
             entries,
             spans,
@@ -700,7 +731,7 @@ impl GatherTransfer {
         scene: &GpuScene,
         mats: &crate::gpu_scene::GpuMaterials,
         e: &super::bases::Elements<'_>,
-        rays_per_receiver: u32,
+        (rays_per_receiver, lists): (u32, GatherLists),
         seed: u32,
     ) -> Result<SparseTransfer> {
         let (sites, basis) = (e.sites, e.basis);
@@ -754,12 +785,15 @@ impl GatherTransfer {
                 slots as u32,
                 capacity,
             )?;
-            // The counts size the packed rows (one u32 per ray: small beside the entries).
+            // The counts size the packed rows (one u32 per ray: small beside the entries),
+            // and reading them waits for the chunk, so one chunk's padded lists are alive
+            // at a time (the memory preflight counts one).
             let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
             overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
-            let kept = counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
+            let per_ray = lists.kept_per_ray(capacity);
+            let kept = counts.iter().map(|&c| c.min(per_ray) as u64).sum::<u64>();
             nonzeros += kept;
-            chunks.push(self.compact(gpu, values, first, rows, m, kept)?);
+            chunks.push(self.compact(gpu, values, (first, rows), (m, seed), lists, kept)?);
             first += rows;
         }
         if overflows > 0 {

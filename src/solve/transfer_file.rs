@@ -20,6 +20,7 @@ use super::bases::Basis;
 use super::centroids::Site;
 use super::integrals::PairwiseWeights;
 use super::pipeline::{Sampling, SolveOptions, SolvedScene, StoredTransfer, TransferKind};
+use super::transfer::GatherLists;
 use crate::gpu::Gpu;
 use crate::scene::Scene;
 use crate::{Error, Result};
@@ -48,6 +49,9 @@ pub struct TransferKey {
     pub weights: PairwiseWeights,
     /// Gather rays per element (not used by pairwise).
     pub rays: u32,
+    /// Gather: the lists kept per ray (files from before the option hold full lists).
+    #[serde(default)]
+    pub lists: GatherLists,
 }
 
 impl TransferKey {
@@ -60,6 +64,7 @@ impl TransferKey {
             transfer,
             weights: o.weights,
             rays: o.rays,
+            lists: o.gather_lists,
         }
     }
 
@@ -107,7 +112,12 @@ impl TransferKey {
                     format!("{:?}", asked.weights).to_lowercase(),
                 ),
                 TransferKind::Gather => {
-                    cmp("--rays", self.rays.to_string(), asked.rays.to_string())
+                    cmp("--rays", self.rays.to_string(), asked.rays.to_string());
+                    cmp(
+                        "--gather-lists",
+                        format!("{:?}", self.lists).to_lowercase(),
+                        format!("{:?}", asked.lists).to_lowercase(),
+                    );
                 }
             }
         }

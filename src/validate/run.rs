@@ -1170,6 +1170,7 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         sampling: Sampling::MinSeparation(separation),
         transfer: Some(transfer),
         rays: o.rays,
+        gather_lists: crate::solve::transfer::GatherLists::Full,
         neighbors: NEIGHBORS,
         basis,
         weights,
