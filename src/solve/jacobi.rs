@@ -99,8 +99,30 @@ fn rows_per_group(transfer: Transfer<'_>) -> u32 {
     }
 }
 
-/// Iterations between convergence checks (each check reads back one value per workgroup).
+/// Most iterations between convergence checks (each check reads back one value per
+/// workgroup and waits for the queue).
 const CHECK_EVERY: u32 = 4;
+
+/// Iterations to run before the next check: as many as the decay since the last check
+/// predicts are needed to bring the largest relative change `rel` below `tolerance`, from 1
+/// to [`CHECK_EVERY`]; [`CHECK_EVERY`] while there is no decay to go by. The iteration
+/// converges geometrically (the error shrinks by the spectral radius of R each step), so
+/// the prediction is close, and the solve stops within an iteration of the first that
+/// meets the tolerance instead of at the next multiple of [`CHECK_EVERY`].
+fn next_batch(last: Option<(f32, u32)>, (rel, done): (f32, u32), tolerance: f32) -> u32 {
+    match last {
+        Some((before, at)) if rel > 0.0 && rel < before && done > at => {
+            let rate = (rel as f64 / before as f64).powf(1.0 / (done - at) as f64);
+            let needed = ((tolerance as f64 / rel as f64).ln() / rate.ln()).ceil();
+            if needed.is_finite() {
+                needed.clamp(1.0, CHECK_EVERY as f64) as u32
+            } else {
+                CHECK_EVERY
+            }
+        }
+        _ => CHECK_EVERY,
+    }
+}
 
 pub struct Jacobi {
     stage: Arc<Stage>,
@@ -322,8 +344,10 @@ impl Jacobi {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut from = 0usize;
         let mut done = 0u32;
+        let mut batch = CHECK_EVERY;
+        let mut last_check: Option<(f32, u32)> = None;
         loop {
-            let batch = CHECK_EVERY.min(max_iterations.saturating_sub(done)).max(1);
+            let run = batch.min(max_iterations.saturating_sub(done)).max(1);
             let mut enc = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -331,7 +355,7 @@ impl Jacobi {
                 });
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                for _ in 0..batch {
+                for _ in 0..run {
                     for (bg, g) in &groups[from] {
                         step.dispatch(&mut pass, bg, *g, max_dim);
                     }
@@ -339,7 +363,7 @@ impl Jacobi {
                 }
             }
             gpu.queue.submit([enc.finish()]);
-            done += batch;
+            done += run;
             let ch: Vec<[f32; 2]> = gpu.read(&changes, groups_total as usize)?;
             let rel = ch.iter().map(|c| c[0]).fold(0.0f32, f32::max);
             let abs = ch.iter().map(|c| c[1]).fold(0.0f32, f32::max);
@@ -368,6 +392,32 @@ impl Jacobi {
                     residual: abs,
                 });
             }
+            batch = next_batch(last_check, (rel, done), tolerance);
+            last_check = Some((rel, done));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{CHECK_EVERY, next_batch};
+
+    #[test]
+    fn the_next_check_comes_when_the_decay_predicts_convergence() {
+        // No decay measured yet: the longest batch.
+        assert_eq!(next_batch(None, (0.5, 4), 1e-4), CHECK_EVERY);
+        // Halving per iteration from 1.6e-3: 1.6e-3 / 2^4 = 1e-4, so 5 are needed; capped.
+        assert_eq!(
+            next_batch(Some((2.56e-2, 0)), (1.6e-3, 4), 1e-4),
+            CHECK_EVERY
+        );
+        // From 4e-4 at the same rate: two more halvings reach 1e-4, a third passes it.
+        assert_eq!(next_batch(Some((6.4e-3, 4)), (4e-4, 8), 1e-4), 2);
+        assert_eq!(next_batch(Some((6.4e-3, 4)), (3.9e-4, 8), 1e-4), 2);
+        assert_eq!(next_batch(Some((6.4e-3, 4)), (4.1e-4, 8), 1e-4), 3);
+        // Not decaying (or a zero change): the longest batch, never zero iterations.
+        assert_eq!(next_batch(Some((1e-3, 4)), (2e-3, 8), 1e-4), CHECK_EVERY);
+        assert_eq!(next_batch(Some((1e-3, 4)), (0.0, 8), 1e-4), CHECK_EVERY);
+        assert_eq!(next_batch(Some((1e-3, 4)), (1.1e-4, 8), 1e-4), 1);
     }
 }
