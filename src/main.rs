@@ -104,7 +104,7 @@ struct SolveArgs {
     rays: u32,
     /// What the gather estimator keeps at each ray's hit: every element whose basis
     /// function covers it, with its value (full), or one of them drawn with probability
-    /// equal to its value (sampled: unbiased, R and the iteration about 8x smaller, a
+    /// equal to its value (sampled: unbiased, R and the iteration about 9x smaller, a
     /// little noisier).
     #[arg(long, value_enum, default_value_t = GatherListsArg::Full)]
     gather_lists: GatherListsArg,

@@ -8,8 +8,9 @@
 // drawn with probability phi_K / w, w the sum of the list's phi, stored with weight w
 // (1 for the partitions of unity). Its expectation given the hit is sum_k phi_k lambda_k,
 // the full list's, so R stays unbiased; the pick's own variance is small beside the
-// direction's wherever lambda varies little across one support, and R is about 8x smaller.
-// The pick draws number 2 of the ray's stream (wgsl/gather.wgsl draws 0 and 1).
+// direction's wherever lambda varies little across one support, and R is about 9x
+// smaller (9.3x on the Cornell box, 9.8x on the 1M-triangle room, BENCHMARKS.md). The
+// pick draws number 2 of the ray's stream (wgsl/gather.wgsl draws 0 and 1).
 //
 // Rows take their spans in workgroups of 64: a workgroup's rows are contiguous, and the
 // workgroup takes its place with one atomic add, so the workgroups' order in `packed` is

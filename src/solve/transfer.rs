@@ -404,7 +404,7 @@ pub enum GatherLists {
     #[default]
     Full,
     /// One element, drawn with probability phi, with weight sum phi: unbiased, R and the
-    /// Jacobi's reads about 8x smaller, a little more noise (BENCHMARKS.md).
+    /// Jacobi's reads about 9x smaller, a little more noise (BENCHMARKS.md).
     Sampled,
 }
 
