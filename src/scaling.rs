@@ -103,6 +103,7 @@ pub struct Scaling {
     pub adapter: String,
     pub backend: String,
     pub rays: u32,
+    pub gather_lists: crate::solve::transfer::GatherLists,
     pub size: u32,
     pub repeats: u32,
     pub sweeps: Vec<Sweep>,
@@ -303,6 +304,7 @@ pub fn run(
         adapter: gpu.info.name.clone(),
         backend: format!("{:?}", gpu.info.backend),
         rays: o.rays,
+        gather_lists: o.gather_lists,
         size: o.size,
         repeats: o.repeats.max(1),
         sweeps,
@@ -323,12 +325,13 @@ impl Scaling {
     /// memory per point.
     pub fn markdown(&self) -> String {
         let mut md = format!(
-            "Adapter: {} ({}); {} x {} image, {} gather rays per element, median of {} solve{} per point.\n",
+            "Adapter: {} ({}); {} x {} image, {} gather rays per element ({} lists), median of {} solve{} per point.\n",
             self.adapter,
             self.backend,
             self.size,
             self.size,
             self.rays,
+            format!("{:?}", self.gather_lists).to_lowercase(),
             self.repeats,
             if self.repeats == 1 { "" } else { "s" }
         );
