@@ -42,15 +42,22 @@ fn render_args(out: &Path) -> Vec<String> {
 fn the_same_run_twice_gives_a_bit_identical_exr() {
     // Every stage is deterministic: seeded sampling, integer atomics only, a BVH build and
     // iteration that do not depend on thread timing.
+    // The sampled gather lists too: the pick is drawn from each ray's own random stream.
     let d = scratch("twice");
-    let (a, b) = (d.join("a.exr"), d.join("b.exr"));
-    for out in [&a, &b] {
-        let st = gpurad().args(render_args(out)).status().unwrap();
-        assert!(st.success());
+    for extra in [&[][..], &["--gather-lists", "sampled"][..]] {
+        let (a, b) = (d.join("a.exr"), d.join("b.exr"));
+        for out in [&a, &b] {
+            let st = gpurad()
+                .args(render_args(out))
+                .args(extra)
+                .status()
+                .unwrap();
+            assert!(st.success());
+        }
+        let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        assert!(x.len() > 1000);
+        assert!(x == y, "two runs of the same input differ ({extra:?})");
     }
-    let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
-    assert!(x.len() > 1000);
-    assert!(x == y, "two runs of the same input differ");
     let _ = std::fs::remove_dir_all(&d);
 }
 
