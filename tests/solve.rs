@@ -524,6 +524,33 @@ fn closed_white_furnace_box_reaches_e_over_one_minus_rho() {
     );
 }
 
+/// The iteration on `r`'s emission as it is, physical kernel, to a relative change of
+/// 1e-6: its iterations and lambda.
+fn iterate(
+    g: &gpurad::gpu::Gpu,
+    jac: &Jacobi,
+    r: &Run,
+    t: Transfer<'_>,
+    max_iterations: u32,
+) -> (u32, Vec<[f32; 4]>) {
+    let rhs = Rhs::unscaled(g, &r.emission, r.sites.count).unwrap();
+    let sol = jac
+        .solve(
+            g,
+            &r.sites,
+            t,
+            &rhs,
+            TransportKernel::Physical,
+            1e-6,
+            max_iterations,
+        )
+        .unwrap();
+    (
+        sol.iterations,
+        g.read(&sol.lambda, r.sites.count as usize).unwrap(),
+    )
+}
+
 fn gather(scene: &Scene, r: &Run, basis: Basis, rays: u32) -> SparseTransfer {
     gather_on(gpu(), scene, r, basis, (rays, GatherLists::Full))
 }
@@ -658,42 +685,9 @@ fn the_two_estimators_agree_within_their_error() {
     let t = gather(&scene, &r, Basis::Lehtinen, 128);
     let ts = gather_on(gp, &scene, &r, Basis::Lehtinen, (128, GatherLists::Sampled));
     let jac = Jacobi::new(gp).unwrap();
-    let a = jac
-        .solve(
-            gp,
-            &r.sites,
-            Transfer::Dense(&r.transfer),
-            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-            TransportKernel::Physical,
-            1e-6,
-            500,
-        )
-        .unwrap();
-    let b = jac
-        .solve(
-            gp,
-            &r.sites,
-            Transfer::Sparse(&t),
-            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-            TransportKernel::Physical,
-            1e-6,
-            500,
-        )
-        .unwrap();
-    let c = jac
-        .solve(
-            gp,
-            &r.sites,
-            Transfer::Sparse(&ts),
-            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-            TransportKernel::Physical,
-            1e-6,
-            500,
-        )
-        .unwrap();
-    let la: Vec<[f32; 4]> = gp.read(&a.lambda, 1500).unwrap();
-    let lb: Vec<[f32; 4]> = gp.read(&b.lambda, 1500).unwrap();
-    let lc: Vec<[f32; 4]> = gp.read(&c.lambda, 1500).unwrap();
+    let (_, la) = iterate(gp, &jac, &r, Transfer::Dense(&r.transfer), 500);
+    let (_, lb) = iterate(gp, &jac, &r, Transfer::Sparse(&t), 500);
+    let (_, lc) = iterate(gp, &jac, &r, Transfer::Sparse(&ts), 500);
     let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 1500).unwrap();
     // Compare the indirect parts (lambda - epsilon), where the estimators differ.
     let ind = |l: &[[f32; 4]]| -> f64 {
@@ -743,27 +737,9 @@ fn gather_rows_split_into_chunks_give_the_same_solution() {
         assert_eq!(whole.chunks.len(), 1);
         assert_eq!(split.chunks.len(), n.div_ceil(64) as usize);
         assert_eq!(whole.nonzeros, split.nonzeros);
-        let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
         let jac = Jacobi::new(gp).unwrap();
-        let solve = |t: &gpurad::solve::transfer::SparseTransfer| {
-            let sol = jac
-                .solve(
-                    gp,
-                    &r.sites,
-                    Transfer::Sparse(t),
-                    &rhs,
-                    TransportKernel::Physical,
-                    1e-6,
-                    200,
-                )
-                .unwrap();
-            (
-                sol.iterations,
-                gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
-            )
-        };
-        let (ia, a) = solve(&whole);
-        let (ib, b) = solve(&split);
+        let (ia, a) = iterate(gp, &jac, &r, Transfer::Sparse(&whole), 200);
+        let (ib, b) = iterate(gp, &jac, &r, Transfer::Sparse(&split), 200);
         assert_eq!(ia, ib);
         assert!(a.iter().any(|l| l[0] > 0.0));
         assert_eq!(a, b, "chunked gather differs ({lists:?})");
@@ -899,25 +875,8 @@ fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
         r.transfer.download(gp).unwrap(),
         split.download(&small).unwrap()
     );
-    let rhs = Rhs::unscaled(gp, &r.emission, n).unwrap();
     let jac = Jacobi::new(gp).unwrap();
-    let solve = |t: &gpurad::solve::transfer::DenseTransfer| {
-        let sol = jac
-            .solve(
-                gp,
-                &r.sites,
-                Transfer::Dense(t),
-                &rhs,
-                TransportKernel::Physical,
-                1e-6,
-                200,
-            )
-            .unwrap();
-        (
-            sol.iterations,
-            gp.read::<[f32; 4]>(&sol.lambda, n as usize).unwrap(),
-        )
-    };
+    let solve = |t: &DenseTransfer| iterate(gp, &jac, &r, Transfer::Dense(t), 200);
     let (ia, a) = solve(&r.transfer);
     let (ib, b) = solve(&split);
     assert_eq!(ia, ib);
