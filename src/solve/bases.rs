@@ -4,11 +4,11 @@
 
 use super::centroids::Sites;
 use super::radii::Radii;
-use crate::Result;
 use crate::bvh::{BuildOptions, Bvh, BvhBuilder};
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
 use crate::trace::Traversal;
+use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 
@@ -165,6 +165,44 @@ impl BasisEvaluator {
     ) -> Result<BasisValues> {
         let capacity = capacity.max(1);
         let entries = gpu.storage("basis entries", num_queries as u64 * capacity as u64 * 8)?;
+        self.evaluate_into(
+            gpu,
+            basis,
+            tree,
+            sites,
+            radii,
+            (queries, num_queries),
+            capacity,
+            &entries,
+        )
+    }
+
+    /// [`BasisEvaluator::evaluate`] into `entries` (at least `num_queries x capacity`
+    /// slots), a buffer the caller reuses; the counts are new.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the evaluation's inputs, named apart"
+    )]
+    pub fn evaluate_into(
+        &self,
+        gpu: &Gpu,
+        basis: Basis,
+        tree: &Bvh,
+        sites: &Sites,
+        radii: &Radii,
+        (queries, num_queries): (&wgpu::Buffer, u32),
+        capacity: u32,
+        entries: &wgpu::Buffer,
+    ) -> Result<BasisValues> {
+        let capacity = capacity.max(1);
+        let needed = num_queries as u64 * capacity as u64 * 8;
+        if entries.size() < needed {
+            return Err(Error::Gpu(format!(
+                "basis entries: {} bytes for {num_queries} queries x {capacity} entries, which need {needed}",
+                entries.size()
+            )));
+        }
+        let entries = entries.clone();
         let counts = gpu.storage("basis counts", num_queries as u64 * 4)?;
         let params = gpu.uniform(
             "basis eval params",

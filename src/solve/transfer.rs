@@ -462,6 +462,39 @@ pub struct GatherTransfer {
     evaluator: super::bases::BasisEvaluator,
 }
 
+/// The buffers of one chunk of gather rays (`rows` receivers x M rays), made once per
+/// build and filled again by every chunk. The queue runs the chunks in order, so a chunk
+/// needs no wait for the one before it, and one chunk's worth is alive however many
+/// chunks there are (the memory preflight's "a chunk of gather rays").
+struct GatherScratch {
+    rays: wgpu::Buffer,
+    hits: wgpu::Buffer,
+    surfaces: wgpu::Buffer,
+    /// The hits as basis queries (the Site layout), or a placeholder where nothing
+    /// evaluates the basis (`GatherTransfer::emission`).
+    queries: wgpu::Buffer,
+    /// `capacity` basis entries per ray (`GatherTransfer::build`), or none.
+    lists: Option<wgpu::Buffer>,
+}
+
+impl GatherScratch {
+    fn new(gpu: &Gpu, rows: u32, m: u32, capacity: Option<u32>) -> Result<GatherScratch> {
+        let slots = rows as u64 * m as u64;
+        Ok(GatherScratch {
+            rays: gpu.storage("gather rays", slots * 32)?,
+            hits: gpu.storage("gather hits", slots * 16)?,
+            surfaces: gpu.storage("gather surfaces", slots * 16)?,
+            queries: gpu.storage(
+                "gather queries",
+                if capacity.is_some() { slots * 80 } else { 80 },
+            )?,
+            lists: capacity
+                .map(|c| gpu.storage("basis entries", slots * c as u64 * 8))
+                .transpose()?,
+        })
+    }
+}
+
 /// One chunk of receivers' gather rays, traced: the buffers wgsl/gather.wgsl and the
 /// caster filled (slot q = local receiver * M + ray).
 struct TracedChunk {
@@ -502,14 +535,16 @@ impl GatherTransfer {
         scene: &GpuScene,
         material_flags: &wgpu::Buffer,
         sites: &Sites,
-        queries: &wgpu::Buffer,
+        scratch: &GatherScratch,
         (m, seed): (u32, u32),
         (first, rows): (u32, u32),
     ) -> Result<TracedChunk> {
         let slots = rows as u64 * m as u64;
-        let rays = gpu.storage("gather rays", slots * 32)?;
-        let hits = gpu.storage("gather hits", slots * 16)?;
-        let surfaces = gpu.storage("gather surfaces", slots * 16)?;
+        let (rays, hits, surfaces) = (
+            scratch.rays.clone(),
+            scratch.hits.clone(),
+            scratch.surfaces.clone(),
+        );
         let params = gpu.uniform(
             "gather params",
             &GatherParams {
@@ -532,7 +567,7 @@ impl GatherTransfer {
                 ("rays", rays.as_entire_binding()),
                 ("hits", hits.as_entire_binding()),
                 ("surfaces", surfaces.as_entire_binding()),
-                ("queries", queries.as_entire_binding()),
+                ("queries", scratch.queries.as_entire_binding()),
             ],
         )?;
         let groups = (slots as u32).div_ceil(64);
@@ -625,8 +660,7 @@ impl GatherTransfer {
         let m = rays_per_receiver.max(1);
         let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
         let per_chunk = emission_chunk_rows(gpu.max_binding_bytes(), m, n);
-        // rays_main's bind group names the queries buffer it does not write here.
-        let no_queries = gpu.storage("gather queries (unused)", 80)?;
+        let scratch = GatherScratch::new(gpu, per_chunk, m, None)?;
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
@@ -642,7 +676,7 @@ impl GatherTransfer {
                 scene,
                 &mats.flags,
                 sites,
-                &no_queries,
+                &scratch,
                 (m, seed),
                 (first, rows),
             )?;
@@ -743,11 +777,11 @@ impl GatherTransfer {
         let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
+        let scratch = GatherScratch::new(gpu, per_chunk.min(n), m, Some(capacity))?;
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
             let slots = rows as u64 * m as u64;
-            let queries = gpu.storage("gather queries", slots * 80)?;
             let mut enc = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -760,7 +794,7 @@ impl GatherTransfer {
                 scene,
                 &mats.flags,
                 sites,
-                &queries,
+                &scratch,
                 (m, seed),
                 (first, rows),
             )?;
@@ -775,26 +809,43 @@ impl GatherTransfer {
             }
             self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
             gpu.queue.submit([enc.finish()]);
-            let values = self.evaluator.evaluate(
+            let values = self.evaluator.evaluate_into(
                 gpu,
                 basis,
                 e.support_tree,
                 sites,
                 e.radii,
-                &queries,
-                slots as u32,
+                (&scratch.queries, slots as u32),
                 capacity,
+                scratch
+                    .lists
+                    .as_ref()
+                    .expect("the build's scratch has lists"),
             )?;
-            // The counts size the packed rows (one u32 per ray: small beside the entries),
-            // and reading them waits for the chunk, so one chunk's padded lists are alive
-            // at a time (the memory preflight counts one).
-            let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
-            overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
-            let per_ray = lists.kept_per_ray(capacity);
-            let kept = counts.iter().map(|&c| c.min(per_ray) as u64).sum::<u64>();
-            nonzeros += kept;
-            chunks.push(self.compact(gpu, values, (first, rows), (m, seed), lists, kept)?);
+            let room = match lists {
+                // The counts size the packed rows: a readback per chunk (one u32 per ray).
+                GatherLists::Full => {
+                    let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
+                    overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
+                    let kept = counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
+                    nonzeros += kept;
+                    kept
+                }
+                // At most one entry per ray: sized before the chunk runs, and recorded
+                // without waiting for it.
+                GatherLists::Sampled => slots,
+            };
+            chunks.push(self.compact(gpu, values, (first, rows), (m, seed), lists, room)?);
             first += rows;
+        }
+        if lists == GatherLists::Sampled {
+            // The statistics, once every chunk is recorded: entries kept, lists cut.
+            for c in &mut chunks {
+                let counts: Vec<u32> = gpu.read(&c.counts, c.rows as usize * m as usize)?;
+                overflows += counts.iter().filter(|&&k| k > capacity).count() as u64;
+                c.nonzeros = counts.iter().filter(|&&k| k > 0).count() as u64;
+                nonzeros += c.nonzeros;
+            }
         }
         if overflows > 0 {
             log::warn!(
