@@ -41,7 +41,7 @@ struct CompactParams {
 @group(0) @binding(2) var<storage, read> padded: array<vec2<u32>>;
 @group(0) @binding(3) var<storage, read_write> packed: array<vec2<u32>>;
 @group(0) @binding(4) var<storage, read_write> spans: array<vec2<u32>>;
-// Entries placed so far (starts at 0): after the last chunk, its entries.
+// Entries placed so far in this chunk (starts at 0).
 @group(0) @binding(5) var<storage, read_write> placed: array<atomic<u32>, 1>;
 
 var<workgroup> offsets: array<u32, 64>;

@@ -406,7 +406,7 @@ mod tests {
     fn the_next_check_comes_when_the_decay_predicts_convergence() {
         // No decay measured yet: the longest batch.
         assert_eq!(next_batch(None, (0.5, 4), 1e-4), CHECK_EVERY);
-        // Halving per iteration from 1.6e-3: 1.6e-3 / 2^4 = 1e-4, so 5 are needed; capped.
+        // Halving per iteration from 1.6e-3: 4 more reach 1e-4 (1.6e-3 / 2^4), the cap.
         assert_eq!(
             next_batch(Some((2.56e-2, 0)), (1.6e-3, 4), 1e-4),
             CHECK_EVERY
