@@ -473,24 +473,16 @@ struct GatherScratch {
     /// The hits as basis queries (the Site layout), or a placeholder where nothing
     /// evaluates the basis (`GatherTransfer::emission`).
     queries: wgpu::Buffer,
-    /// `capacity` basis entries per ray (`GatherTransfer::build`), or none.
-    lists: Option<wgpu::Buffer>,
 }
 
 impl GatherScratch {
-    fn new(gpu: &Gpu, rows: u32, m: u32, capacity: Option<u32>) -> Result<GatherScratch> {
+    fn new(gpu: &Gpu, rows: u32, m: u32, queries: bool) -> Result<GatherScratch> {
         let slots = rows as u64 * m as u64;
         Ok(GatherScratch {
             rays: gpu.storage("gather rays", slots * 32)?,
             hits: gpu.storage("gather hits", slots * 16)?,
             surfaces: gpu.storage("gather surfaces", slots * 16)?,
-            queries: gpu.storage(
-                "gather queries",
-                if capacity.is_some() { slots * 80 } else { 80 },
-            )?,
-            lists: capacity
-                .map(|c| gpu.storage("basis entries", slots * c as u64 * 8))
-                .transpose()?,
+            queries: gpu.storage("gather queries", if queries { slots * 80 } else { 80 })?,
         })
     }
 }
@@ -660,7 +652,7 @@ impl GatherTransfer {
         let m = rays_per_receiver.max(1);
         let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
         let per_chunk = emission_chunk_rows(gpu.max_binding_bytes(), m, n);
-        let scratch = GatherScratch::new(gpu, per_chunk, m, None)?;
+        let scratch = GatherScratch::new(gpu, per_chunk, m, false)?;
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
@@ -687,9 +679,9 @@ impl GatherTransfer {
         Ok(gathered)
     }
 
-    /// Pack one chunk's padded basis lists (`kept` entries in all) into its rows' spans
-    /// (wgsl/compact_rows.wgsl), all or one sampled per ray as `lists` says; the padded
-    /// lists are dropped once the packing has run.
+    /// Pack one chunk's padded basis lists into its rows' spans (wgsl/compact_rows.wgsl),
+    /// all or one sampled per ray as `lists` says, in room for `kept` entries (the
+    /// chunk's `nonzeros`).
     fn compact(
         &self,
         gpu: &Gpu,
@@ -777,7 +769,20 @@ impl GatherTransfer {
         let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
-        let scratch = GatherScratch::new(gpu, per_chunk.min(n), m, Some(capacity))?;
+        let scratch = GatherScratch::new(gpu, per_chunk.min(n), m, true)?;
+        // `capacity` slots per ray, filled by every chunk's basis evaluation in turn.
+        let padded = gpu.storage(
+            "basis entries",
+            per_chunk.min(n) as u64 * m as u64 * capacity as u64 * 8,
+        )?;
+        let per_ray = lists.kept_per_ray(capacity);
+        // (lists cut at `capacity`, entries kept) of a chunk's counts.
+        let tally = |counts: &[u32]| {
+            (
+                counts.iter().filter(|&&c| c > capacity).count() as u64,
+                counts.iter().map(|&c| c.min(per_ray) as u64).sum::<u64>(),
+            )
+        };
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
@@ -817,17 +822,13 @@ impl GatherTransfer {
                 e.radii,
                 (&scratch.queries, slots as u32),
                 capacity,
-                scratch
-                    .lists
-                    .as_ref()
-                    .expect("the build's scratch has lists"),
+                &padded,
             )?;
             let room = match lists {
                 // The counts size the packed rows: a readback per chunk (one u32 per ray).
                 GatherLists::Full => {
-                    let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
-                    overflows += counts.iter().filter(|&&c| c > capacity).count() as u64;
-                    let kept = counts.iter().map(|&c| c.min(capacity) as u64).sum::<u64>();
+                    let (cut, kept) = tally(&gpu.read(&values.counts, slots as usize)?);
+                    overflows += cut;
                     nonzeros += kept;
                     kept
                 }
@@ -841,10 +842,10 @@ impl GatherTransfer {
         if lists == GatherLists::Sampled {
             // The statistics, once every chunk is recorded: entries kept, lists cut.
             for c in &mut chunks {
-                let counts: Vec<u32> = gpu.read(&c.counts, c.rows as usize * m as usize)?;
-                overflows += counts.iter().filter(|&&k| k > capacity).count() as u64;
-                c.nonzeros = counts.iter().filter(|&&k| k > 0).count() as u64;
-                nonzeros += c.nonzeros;
+                let (cut, kept) = tally(&gpu.read(&c.counts, c.rows as usize * m as usize)?);
+                overflows += cut;
+                c.nonzeros = kept;
+                nonzeros += kept;
             }
         }
         if overflows > 0 {
