@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::cli::{gpurad, run, scene};
+use common::cli::{gpurad, read_json, run, scene, scratch_dir};
 
 #[test]
 fn info_json_has_the_documented_keys() {
@@ -91,8 +91,7 @@ fn adapters_lists_lavapipe_with_its_limits() {
 
 #[test]
 fn bench_all_quick_writes_json_and_markdown() {
-    let dir = std::env::temp_dir().join(format!("gpurad-cli-all-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("cli-all");
     let json = dir.join("all.json");
     let md = dir.join("all.md");
     let (code, out, err) = run(gpurad().args([
@@ -109,8 +108,7 @@ fn bench_all_quick_writes_json_and_markdown() {
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("| cornell_box.gltf | 32 |"), "{out}");
     assert_eq!(std::fs::read_to_string(&md).unwrap(), out);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v = read_json(&json);
     let a = &v["adapters"][0];
     assert!(a["error"].is_null(), "{a}");
     let r = &a["scenes"][0]["gpurad"];
@@ -141,8 +139,7 @@ fn bench_all_quick_writes_json_and_markdown() {
 
 #[test]
 fn bench_rays_writes_json_with_the_documented_keys() {
-    let dir = std::env::temp_dir().join(format!("gpurad-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("cli");
     let json = dir.join("bench.json");
     let (code, out, err) = run(gpurad().args([
         "bench",
@@ -157,8 +154,7 @@ fn bench_rays_writes_json_with_the_documented_keys() {
     ]));
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("Mrays/s"), "{out}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v = read_json(&json);
     for key in [
         "adapter",
         "triangles",
@@ -180,8 +176,7 @@ fn bench_rays_writes_json_with_the_documented_keys() {
 
 #[test]
 fn render_writes_a_png_of_the_asked_size_and_stats() {
-    let dir = std::env::temp_dir().join(format!("gpurad-render-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("render");
     let png = dir.join("cornell.png");
     let stats = dir.join("stats.json");
     let (code, _, err) = run(gpurad().args([
@@ -200,8 +195,7 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
     assert_eq!(code, 0, "{err}");
     let img = image::open(&png).expect("a PNG");
     assert_eq!((img.width(), img.height()), (64, 48));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    let v = read_json(&stats);
     for key in [
         "triangles",
         "centroids",
@@ -245,8 +239,7 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
 
 #[test]
 fn sampled_gather_lists_keep_one_entry_per_ray() {
-    let dir = std::env::temp_dir().join(format!("gpurad-sampled-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("sampled");
     let png = dir.join("cornell.png");
     let stats = dir.join("stats.json");
     let (code, _, err) = run(gpurad().args([
@@ -266,8 +259,7 @@ fn sampled_gather_lists_keep_one_entry_per_ray() {
     ]));
     assert_eq!(code, 0, "{err}");
     assert!(png.exists());
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    let v = read_json(&stats);
     assert_eq!(v["gather_lists"], "Sampled");
     let nz = v["nonzeros"].as_u64().unwrap();
     assert!(nz > 0 && nz <= 300 * 8, "{nz} entries for 2,400 rays");
@@ -285,8 +277,7 @@ fn sampled_gather_lists_keep_one_entry_per_ray() {
 
 #[test]
 fn render_refuses_bad_input_without_leaving_a_file() {
-    let dir = std::env::temp_dir().join(format!("gpurad-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("bad");
     let out = dir.join("x.png");
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
@@ -384,9 +375,7 @@ fn camera_all_renders_every_camera_from_one_solve() {
         eprintln!("skipped: {} is not here", src.display());
         return;
     }
-    let dir = std::env::temp_dir().join(format!("gpurad-cameras-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("cameras");
     let out = dir.join("view.png");
     let (code, _, err) = run(gpurad().args([
         src.to_str().unwrap(),
@@ -423,7 +412,7 @@ fn camera_all_renders_every_camera_from_one_solve() {
 
 #[test]
 fn bench_scaling_writes_tables_plots_and_slopes() {
-    let dir = std::env::temp_dir().join(format!("gpurad-cli-scaling-{}", std::process::id()));
+    let dir = scratch_dir("cli-scaling");
     let (code, out, err) = run(gpurad().args([
         "bench",
         "scaling",
@@ -445,8 +434,7 @@ fn bench_scaling_writes_tables_plots_and_slopes() {
         std::fs::read_to_string(dir.join("scaling.md")).unwrap(),
         out
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("scaling.json")).unwrap()).unwrap();
+    let v = read_json(&dir.join("scaling.json"));
     let sweeps = v["sweeps"].as_array().unwrap();
     assert_eq!(sweeps.len(), 2);
     let e = sweeps[0]["points"].as_array().unwrap();

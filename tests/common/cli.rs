@@ -1,6 +1,7 @@
 //! The command-line tests' helpers: the built binary, what one run of it printed, and the
 //! committed scenes' paths (tests/cli.rs, animate.rs, bake.rs, views.rs, validate.rs).
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The gpurad binary cargo built for these tests.
@@ -21,4 +22,17 @@ pub fn run(cmd: &mut Command) -> (i32, String, String) {
 /// The path of `scenes/NAME`.
 pub fn scene(name: &str) -> String {
     format!("{}/scenes/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// An empty folder of this process's for test `name`'s files.
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gpurad-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The JSON a run wrote to `path`.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
