@@ -1,12 +1,12 @@
 //! The GPU BVH builder on lavapipe: every structural invariant after each build, on ordinary
 //! and degenerate inputs, with both builders (PLOC, the default, and the linear BVH), the
-//! two-binding split, the radix sort against a CPU sort, and the trees' SAH costs against
+//! two-binding split, the quantized nodes traversal reads against their CPU twin, the radix sort against a CPU sort, and the trees' SAH costs against
 //! a CPU binned-SAH build.
 
 mod common;
 
 use common::{Rng, binned_sah_build, gpu, random_soup};
-use gpurad::bvh::{BuildOptions, BvhBuilder, BvhHost, RadixSort};
+use gpurad::bvh::{BuildOptions, BvhBuilder, BvhHost, Grid, QNode, RadixSort};
 use gpurad::gpu_scene::{GpuScene, flatten};
 use gpurad::synth::room_with_spheres;
 
@@ -19,7 +19,43 @@ fn build_host(positions: &[f32], opts: BuildOptions) -> BvhHost {
         .unwrap()
         .build(g, &gs.positions, gs.num_tris, &opts)
         .unwrap();
-    bvh.download(g).unwrap()
+    let host = bvh.download(g).unwrap();
+    check_quantized(&host, &bvh.download_quantized(g).unwrap());
+    host
+}
+
+/// The nodes traversal reads (wgsl/bvh_quantize.wgsl) are exactly the CPU twin's
+/// (`BvhHost::quantize`), and each child's grid box contains its float box and is at most
+/// one grid step wider on each side.
+fn check_quantized(host: &BvhHost, gpu_q: &(Grid, Vec<QNode>)) {
+    let (grid, q) = host.quantize();
+    assert_eq!(gpu_q.0, grid, "grid");
+    assert_eq!(gpu_q.1, q, "quantized nodes");
+    if host.tris.is_empty() {
+        return;
+    }
+    for (n, qn) in host.nodes.iter().zip(&q) {
+        for (child, lo, hi, w) in [
+            (n.left, n.lmin, n.lmax, [qn.a[0], qn.a[1], qn.a[2]]),
+            (n.right, n.rmin, n.rmax, [qn.b[0], qn.b[1], qn.b[2]]),
+        ] {
+            if child == gpurad::bvh::INVALID {
+                continue;
+            }
+            let (qlo, qhi) = grid.dequantize(w);
+            for a in 0..3 {
+                let s = grid.step[a];
+                assert!(
+                    qlo[a] <= lo[a] && qhi[a] >= hi[a],
+                    "grid box {qlo:?}..{qhi:?} does not contain {lo:?}..{hi:?}"
+                );
+                assert!(
+                    lo[a] - qlo[a] <= s && qhi[a] - hi[a] <= s,
+                    "grid box {qlo:?}..{qhi:?} is more than a step {s} wider than {lo:?}..{hi:?}"
+                );
+            }
+        }
+    }
 }
 
 /// Build with both builders, validate both; returns the default (PLOC) tree.
@@ -184,6 +220,11 @@ fn split_bindings_hold_the_same_tree() {
         .unwrap();
     let i = t_split.info;
     assert!(i.node_split < i.num_nodes && i.tri_split < i.num_tris);
+    assert_eq!(
+        t_whole.download_quantized(g).unwrap(),
+        t_split.download_quantized(g).unwrap(),
+        "the quantized nodes split at the same index"
+    );
     let mut r = Rng(5);
     let rays: Vec<gpurad::trace::Ray> = (0..4000)
         .map(|_| gpurad::trace::Ray {

@@ -8,8 +8,9 @@
 //! | 4    | wgsl/bvh_hierarchy.wgsl   | keys                         | children, parents     |
 //! | 5    | wgsl/bvh_refit.wgsl       | positions, values, children, parents | boxes         |
 //! | 6    | wgsl/bvh_pack.wgsl        | positions, values, children, boxes | nodes, tris     |
+//! | 7    | wgsl/bvh_quantize.wgsl    | nodes                        | qnodes, info (grid)   |
 //!
-//! recorded into one command buffer. That is the linear BVH ([`Builder::Lbvh`]); the
+//! recorded into one command buffer (pass 7 into a second). That is the linear BVH ([`Builder::Lbvh`]); the
 //! default [`Builder::Ploc`] replaces passes 4-5 and the node half of pass 6 by the
 //! clustering iterations of wgsl/bvh_ploc.wgsl (`ploc.rs`). The CPU only sizes buffers
 //! and records dispatches.
@@ -17,7 +18,7 @@
 use super::Bvh;
 use super::ploc::Ploc;
 use super::sort::RadixSort;
-use super::types::{BvhInfo, BvhNode, TriAccel};
+use super::types::{BvhInfo, BvhNode, QNode, TriAccel};
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
 use crate::gpu::timer::{GpuTimer, begin_pass};
@@ -104,6 +105,7 @@ pub struct BvhBuilder {
     hierarchy: (Arc<Stage>, Kernel),
     refit: (Arc<Stage>, Kernel),
     pack: (Arc<Stage>, Kernel, Kernel),
+    quantize: (Arc<Stage>, Kernel),
     ploc: Ploc,
 }
 
@@ -132,6 +134,7 @@ impl BvhBuilder {
                 pack.kernel(gpu, "pack_nodes_main"),
                 pack.kernel(gpu, "pack_tris_main"),
             ),
+            quantize: single(gpu, "bvh_quantize.wgsl", "quantize_main")?,
             ploc: Ploc::new(gpu)?,
         })
     }
@@ -185,26 +188,43 @@ impl BvhBuilder {
                 cap as f64 / 1048576.0
             )));
         }
-        let info = BvhInfo {
-            node_split,
-            tri_split,
-            num_tris: n,
-            num_nodes,
-        };
-        let nodes0 = gpu.storage("bvh nodes0", node_split as u64 * node_bytes)?;
-        let nodes1 = gpu.storage("bvh nodes1", nodes_rest.max(1) * node_bytes)?;
-        let tris0 = gpu.storage("bvh tris0", tri_split.max(1) as u64 * tri_bytes)?;
-        let tris1 = gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?;
-        let info_buf = gpu.uniform("bvh info", &info);
-        let bvh = Bvh {
+        let info = BvhInfo::counts(node_split, tri_split, n, num_nodes);
+        let q_bytes = std::mem::size_of::<QNode>() as u64;
+        let bvh = Bvh::from_parts(
             info,
-            nodes: [nodes0, nodes1],
-            tris: [tris0, tris1],
-            info_buf,
-        };
+            [
+                gpu.storage("bvh nodes0", node_split as u64 * node_bytes)?,
+                gpu.storage("bvh nodes1", nodes_rest.max(1) * node_bytes)?,
+            ],
+            [
+                gpu.storage("bvh qnodes0", node_split as u64 * q_bytes)?,
+                gpu.storage("bvh qnodes1", nodes_rest.max(1) * q_bytes)?,
+            ],
+            [
+                gpu.storage("bvh tris0", tri_split.max(1) as u64 * tri_bytes)?,
+                gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?,
+            ],
+            gpu.uniform_writable("bvh info", &info),
+        );
+        let (nodes, qnodes, info_buf) = bvh.build_targets();
         if n == 0 {
+            // An empty root, quantized on the host (traversal reads nothing of it).
             gpu.queue
-                .write_buffer(&bvh.nodes[0], 0, bytemuck::bytes_of(&BvhNode::EMPTY));
+                .write_buffer(&nodes[0], 0, bytemuck::bytes_of(&BvhNode::EMPTY));
+            let (grid, q) = super::BvhHost {
+                nodes: vec![BvhNode::EMPTY],
+                tris: Vec::new(),
+            }
+            .quantize();
+            gpu.queue
+                .write_buffer(&qnodes[0], 0, bytemuck::cast_slice(&q));
+            let with_grid = BvhInfo {
+                grid_base: grid.base,
+                grid_step: grid.step,
+                ..info
+            };
+            gpu.queue
+                .write_buffer(info_buf, 0, bytemuck::bytes_of(&with_grid));
             return Ok(bvh);
         }
 
@@ -286,10 +306,21 @@ impl BvhBuilder {
                 ("values", values.as_entire_binding()),
                 ("children", children.as_entire_binding()),
                 ("boxes", boxes.as_entire_binding()),
-                ("nodes0", bvh.nodes[0].as_entire_binding()),
-                ("nodes1", bvh.nodes[1].as_entire_binding()),
-                ("tris0", bvh.tris[0].as_entire_binding()),
-                ("tris1", bvh.tris[1].as_entire_binding()),
+                ("nodes0", nodes[0].as_entire_binding()),
+                ("nodes1", nodes[1].as_entire_binding()),
+                ("tris0", bvh.tris_buffers()[0].as_entire_binding()),
+                ("tris1", bvh.tris_buffers()[1].as_entire_binding()),
+            ],
+        )?;
+        let b_quantize = self.quantize.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("nodes0", nodes[0].as_entire_binding()),
+                ("nodes1", nodes[1].as_entire_binding()),
+                ("qnodes0", qnodes[0].as_entire_binding()),
+                ("qnodes1", qnodes[1].as_entire_binding()),
+                ("bvh_info", info_buf.as_entire_binding()),
             ],
         )?;
 
@@ -341,10 +372,10 @@ impl BvhBuilder {
                 let (_, height) = self.ploc.build(
                     gpu,
                     enc,
-                    timer,
+                    timer.as_deref_mut(),
                     positions,
                     &values,
-                    [&bvh.nodes[0], &bvh.nodes[1]],
+                    [&nodes[0], &nodes[1]],
                     n,
                     node_split,
                     radius.max(1),
@@ -391,6 +422,18 @@ impl BvhBuilder {
                 gpu.queue.submit([enc.finish()]);
             }
         }
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("bvh quantize"),
+            });
+        self.quantize.1.dispatch(
+            &mut begin_pass(&mut enc, timer.as_deref_mut(), "bvh: quantize nodes"),
+            &b_quantize,
+            num_nodes.div_ceil(WG),
+            max_dim,
+        );
+        gpu.queue.submit([enc.finish()]);
         Ok(bvh)
     }
 }

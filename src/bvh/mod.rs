@@ -9,16 +9,21 @@ pub mod types;
 
 pub use build::{BuildOptions, Builder, BvhBuilder};
 pub use sort::RadixSort;
-pub use types::{BvhInfo, BvhNode, INVALID, LEAF_BIT, TriAccel};
+pub use types::{BvhInfo, BvhNode, INVALID, LEAF_BIT, QNode, TriAccel};
 
 use crate::Result;
 use crate::gpu::Gpu;
 
 /// A BVH on the GPU: nodes and leaf triangles, each split across two bindings (the second
-/// holds a dummy element when everything fits the first).
+/// holds a dummy element when everything fits the first). The float nodes are what the
+/// builder writes and `download` returns; traversal reads their quantized copy
+/// (`QNode`, wgsl/bvh_quantize.wgsl), split at the same node index.
 pub struct Bvh {
+    /// The counts and split; the grid only for uploaded trees (a built tree's grid is
+    /// written on the GPU and stays there).
     pub info: BvhInfo,
     nodes: [wgpu::Buffer; 2],
+    qnodes: [wgpu::Buffer; 2],
     tris: [wgpu::Buffer; 2],
     info_buf: wgpu::Buffer,
 }
@@ -27,30 +32,35 @@ impl Bvh {
     /// The tree's bindings 0-4 of every tracing stage (wgsl/shared/traverse.wgsl), in order.
     pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 5] {
         [
-            ("bvh_nodes0", self.nodes[0].as_entire_binding()),
-            ("bvh_nodes1", self.nodes[1].as_entire_binding()),
+            ("bvh_qnodes0", self.qnodes[0].as_entire_binding()),
+            ("bvh_qnodes1", self.qnodes[1].as_entire_binding()),
             ("bvh_tris0", self.tris[0].as_entire_binding()),
             ("bvh_tris1", self.tris[1].as_entire_binding()),
             ("bvh_info", self.info_buf.as_entire_binding()),
         ]
     }
 
-    /// Upload a tree built elsewhere (tests compare traversal over reference trees). The
-    /// product always builds on the GPU (`BvhBuilder`).
+    /// Upload a tree built elsewhere (tests compare traversal over reference trees), with
+    /// its nodes quantized on the host ([`BvhHost::quantize`], the twin of the GPU pass).
+    /// The product always builds on the GPU (`BvhBuilder`).
     pub fn upload(gpu: &Gpu, host: &BvhHost) -> Result<Bvh> {
         let num_tris = host.tris.len() as u32;
         let num_nodes = host.nodes.len() as u32;
+        let (grid, qnodes) = host.quantize();
         let info = BvhInfo {
-            node_split: num_nodes,
-            tri_split: num_tris,
-            num_tris,
-            num_nodes,
+            grid_base: grid.base,
+            grid_step: grid.step,
+            ..BvhInfo::counts(num_nodes, num_tris, num_tris, num_nodes)
         };
         Ok(Bvh {
             info,
             nodes: [
                 gpu.storage_init("bvh nodes0", &host.nodes)?,
                 gpu.storage("bvh nodes1", 64)?,
+            ],
+            qnodes: [
+                gpu.storage_init("bvh qnodes0", &qnodes)?,
+                gpu.storage("bvh qnodes1", 32)?,
             ],
             tris: [
                 if host.tris.is_empty() {
@@ -64,9 +74,41 @@ impl Bvh {
         })
     }
 
+    /// Assemble a tree from the builder's buffers.
+    pub(crate) fn from_parts(
+        info: BvhInfo,
+        nodes: [wgpu::Buffer; 2],
+        qnodes: [wgpu::Buffer; 2],
+        tris: [wgpu::Buffer; 2],
+        info_buf: wgpu::Buffer,
+    ) -> Bvh {
+        Bvh {
+            info,
+            nodes,
+            qnodes,
+            tris,
+            info_buf,
+        }
+    }
+
+    /// The leaf triangles' two bindings.
+    pub(crate) fn tris_buffers(&self) -> &[wgpu::Buffer; 2] {
+        &self.tris
+    }
+
+    /// The builder's view of the buffers: float nodes, quantized nodes, the info.
+    pub(crate) fn build_targets(&self) -> (&[wgpu::Buffer; 2], &[wgpu::Buffer; 2], &wgpu::Buffer) {
+        (&self.nodes, &self.qnodes, &self.info_buf)
+    }
+
     /// Bytes of GPU memory the tree occupies.
     pub fn bytes(&self) -> u64 {
-        self.nodes.iter().chain(&self.tris).map(|b| b.size()).sum()
+        self.nodes
+            .iter()
+            .chain(&self.qnodes)
+            .chain(&self.tris)
+            .map(|b| b.size())
+            .sum()
     }
 
     /// The leaf triangles and the split, for the one stage that relabels leaves
@@ -87,6 +129,96 @@ impl Bvh {
         let mut tris: Vec<TriAccel> = gpu.read(&self.tris[0], i.tri_split as usize)?;
         tris.extend(gpu.read::<TriAccel>(&self.tris[1], (i.num_tris - i.tri_split) as usize)?);
         Ok(BvhHost { nodes, tris })
+    }
+
+    /// Copy the quantized nodes and the grid back (tests compare them with
+    /// [`BvhHost::quantize`]).
+    pub fn download_quantized(&self, gpu: &Gpu) -> Result<(Grid, Vec<QNode>)> {
+        let i = self.info;
+        let mut q: Vec<QNode> = gpu.read(&self.qnodes[0], i.node_split as usize)?;
+        q.extend(gpu.read::<QNode>(&self.qnodes[1], (i.num_nodes - i.node_split) as usize)?);
+        let info: Vec<BvhInfo> = gpu.read(&self.info_buf, 1)?;
+        Ok((
+            Grid {
+                base: info[0].grid_base,
+                step: info[0].grid_step,
+            },
+            q,
+        ))
+    }
+}
+
+/// The grid of the quantized nodes: a stored coordinate q means (base + q) * step per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Grid {
+    pub base: [i32; 3],
+    pub step: [f32; 3],
+}
+
+/// The smallest power of two at or above `x` (positive, normal), and its inverse; both exact.
+fn pow2_ceil(x: f32) -> (f32, f32) {
+    let bits = x.to_bits();
+    let mut e = bits & 0x7f80_0000;
+    if bits & 0x007f_ffff != 0 {
+        e += 0x0080_0000;
+    }
+    (f32::from_bits(e), f32::from_bits(0x7f00_0000 - e))
+}
+
+impl Grid {
+    /// The grid over a root box (wgsl/bvh_quantize.wgsl has the reasoning): per axis the
+    /// power-of-two step at or above max(extent 2^-16 (1 + 2^-10), max|coord| 2^-23), and
+    /// the base cell of the box's minimum. Every operation is exact or one correctly rounded
+    /// f32 product, so the GPU pass gives the same bits.
+    pub fn over(lo: [f32; 3], hi: [f32; 3]) -> (Grid, [f32; 3]) {
+        let mut g = Grid {
+            base: [0; 3],
+            step: [0.0; 3],
+        };
+        let mut inv = [0.0f32; 3];
+        for a in 0..3 {
+            let extent = hi[a] - lo[a];
+            let big = lo[a].abs().max(hi[a].abs());
+            let want = (extent * (1.000_976_562_5_f32 / 65536.0))
+                .max(big * (1.0 / 8_388_608.0))
+                .max(f32::from_bits(0x0d80_0000)); // 2^-100: a flat axis at 0 still has a step
+            let (step, i) = pow2_ceil(want);
+            g.step[a] = step;
+            inv[a] = i;
+            g.base[a] = (lo[a] * i).floor() as i32;
+        }
+        (g, inv)
+    }
+
+    /// A box as 16-bit grid coordinates, packed as the GPU pass packs them: it contains the
+    /// float box.
+    pub fn quantize(&self, inv: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> [u32; 3] {
+        let q = |v: f32, a: usize, up: bool| -> u32 {
+            let c = if up {
+                (v * inv[a]).ceil()
+            } else {
+                (v * inv[a]).floor()
+            };
+            ((c as i32) - self.base[a]).clamp(0, 65535) as u32
+        };
+        let (l, h) = (
+            [q(lo[0], 0, false), q(lo[1], 1, false), q(lo[2], 2, false)],
+            [q(hi[0], 0, true), q(hi[1], 1, true), q(hi[2], 2, true)],
+        );
+        [
+            l[0] | (l[1] << 16),
+            l[2] | (h[0] << 16),
+            h[1] | (h[2] << 16),
+        ]
+    }
+
+    /// The box that packed coordinates stand for (what traversal tests).
+    pub fn dequantize(&self, w: [u32; 3]) -> ([f32; 3], [f32; 3]) {
+        let c = |q: u32, a: usize| ((self.base[a] + q as i32) as f32) * self.step[a];
+        (
+            [c(w[0] & 0xffff, 0), c(w[0] >> 16, 1), c(w[1] & 0xffff, 2)],
+            [c(w[1] >> 16, 0), c(w[2] & 0xffff, 1), c(w[2] >> 16, 2)],
+        )
     }
 }
 
@@ -131,6 +263,26 @@ pub fn union(a: Aabb, b: Aabb) -> Aabb {
 
 impl BvhHost {
     /// The root's box (the union of its children's).
+    /// The quantized nodes traversal reads, and their grid: the CPU twin of
+    /// wgsl/bvh_quantize.wgsl (`Bvh::upload` uses it; tests compare it with the GPU pass).
+    pub fn quantize(&self) -> (Grid, Vec<QNode>) {
+        let (lo, hi) = self.root_box().unwrap_or(([0.0; 3], [0.0; 3]));
+        let (grid, inv) = Grid::over(lo, hi);
+        let q = self
+            .nodes
+            .iter()
+            .map(|n| {
+                let [l0, l1, l2] = grid.quantize(inv, n.lmin, n.lmax);
+                let [r0, r1, r2] = grid.quantize(inv, n.rmin, n.rmax);
+                QNode {
+                    a: [l0, l1, l2, n.left],
+                    b: [r0, r1, r2, n.right],
+                }
+            })
+            .collect();
+        (grid, q)
+    }
+
     pub fn root_box(&self) -> Option<Aabb> {
         self.nodes
             .first()?

@@ -1,4 +1,5 @@
-//! GPU-visible BVH structs. Keep in sync with wgsl/shared/bvh_types.wgsl.
+//! GPU-visible BVH structs. Keep in sync with wgsl/shared/bvh_types.wgsl (and `QNode` with
+//! wgsl/bvh_quantize.wgsl and wgsl/shared/traverse.wgsl).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -60,13 +61,44 @@ pub struct TriAccel {
 }
 const _: () = assert!(std::mem::size_of::<TriAccel>() == 48);
 
-/// Where the node and triangle arrays split across their two bindings.
+/// A node as traversal reads it (wgsl/bvh_quantize.wgsl, wgsl/shared/traverse.wgsl): both
+/// children's boxes as 16-bit grid coordinates, min xyz then max xyz packed two to a word,
+/// and the child references (32 bytes, half a [`BvhNode`]).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
+pub struct QNode {
+    /// Left box (3 words) and `left`.
+    pub a: [u32; 4],
+    /// Right box (3 words) and `right`.
+    pub b: [u32; 4],
+}
+const _: () = assert!(std::mem::size_of::<QNode>() == 32);
+
+/// Where the node and triangle arrays split across their two bindings, and the grid of the
+/// quantized nodes: a stored coordinate q means (grid_base + q) * grid_step.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct BvhInfo {
     pub node_split: u32,
     pub tri_split: u32,
     pub num_tris: u32,
     pub num_nodes: u32,
+    pub grid_base: [i32; 3],
+    pub pad0: u32,
+    pub grid_step: [f32; 3],
+    pub pad1: u32,
 }
-const _: () = assert!(std::mem::size_of::<BvhInfo>() == 16);
+const _: () = assert!(std::mem::size_of::<BvhInfo>() == 48);
+
+impl BvhInfo {
+    /// The counts, with the grid left to the quantize pass.
+    pub fn counts(node_split: u32, tri_split: u32, num_tris: u32, num_nodes: u32) -> BvhInfo {
+        BvhInfo {
+            node_split,
+            tri_split,
+            num_tris,
+            num_nodes,
+            ..Zeroable::zeroed()
+        }
+    }
+}

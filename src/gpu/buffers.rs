@@ -112,11 +112,30 @@ impl Gpu {
     /// buffer is invalid and mapping it would panic inside wgpu; the loss is then reported
     /// by the next wait.
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.uniform_with(label, value, wgpu::BufferUsages::empty())
+    }
+
+    /// [`uniform`](Self::uniform) that a compute pass may also write as storage and tests
+    /// read back (the BVH's info, whose grid the quantize pass fills in).
+    pub fn uniform_writable<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.uniform_with(
+            label,
+            value,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+        )
+    }
+
+    fn uniform_with<T: bytemuck::Pod>(
+        &self,
+        label: &str,
+        value: &T,
+        extra: wgpu::BufferUsages,
+    ) -> wgpu::Buffer {
         let bytes = bytemuck::bytes_of(value);
         let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: (bytes.len() as u64).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST | extra,
             mapped_at_creation: false,
         });
         if (bytes.len() as u64).is_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT) {

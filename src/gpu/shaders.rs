@@ -49,6 +49,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "bvh_hierarchy.wgsl",
     "bvh_refit.wgsl",
     "bvh_pack.wgsl",
+    "bvh_quantize.wgsl",
     "bvh_ploc.wgsl",
     "bvh_ploc_state.wgsl",
     "trace_closest.wgsl",

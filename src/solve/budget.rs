@@ -13,7 +13,7 @@
 //!
 //! The sizes, with t triangles, n elements, P pixels (width x height), m gather rays, c =
 //! `Basis::capacity`, b the storage-binding limit, and tree(x) = a BVH over x leaves =
-//! 64 (x - 1) nodes + 48 x leaves, build(x) = 92 x (sort keys and values 16 x, PLOC
+//! 96 (x - 1) nodes (64 B and a 32-byte quantized copy) + 48 x leaves, build(x) = 92 x (sort keys and values 16 x, PLOC
 //! clusters, nearest and flags 76 x; the LBVH's arrays, 68 x, are fewer):
 //!
 //! | stage | kept | transient |
@@ -171,9 +171,10 @@ fn need(what: impl Into<String>, bytes: u64, hint: &'static str) -> Need {
     }
 }
 
-/// A BVH over `x` leaves: nodes (64 B) and leaves (48 B), each at least one.
+/// A BVH over `x` leaves: nodes (64 B, and their quantized copy, 32 B) and leaves (48 B),
+/// each at least one.
 fn tree_bytes(x: u64) -> u64 {
-    64 * x.saturating_sub(1).max(1) + 48 * x.max(1)
+    96 * x.saturating_sub(1).max(1) + 48 * x.max(1)
 }
 
 /// The builder's temporaries over `x` leaves (src/bvh/build.rs, src/bvh/ploc.rs).

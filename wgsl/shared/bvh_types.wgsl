@@ -31,9 +31,16 @@ struct TriAccel {
 
 // Where the node and triangle arrays are split across two bindings (a storage binding is
 // limited, 128 MiB on lavapipe): element i lives in the first binding when i < split.
+// The grid of the quantized nodes traversal reads (wgsl/bvh_quantize.wgsl): a stored
+// coordinate q means (grid_base + q) * grid_step, exactly. Written by the quantize pass (or
+// the host, for uploaded trees); the counts by the host.
 struct BvhInfo {
     node_split: u32,
     tri_split: u32,
     num_tris: u32,
     num_nodes: u32,
+    grid_base: vec3<i32>,
+    pad0: u32,
+    grid_step: vec3<f32>,
+    pad1: u32,
 }

@@ -6,11 +6,12 @@
 #include "shared/bvh_types.wgsl"
 #include "shared/ray.wgsl"
 
-// Declared as vec4 arrays (4 per BvhNode, 3 per TriAccel, the same bytes) so each node is
-// four 16-byte loads: CPU adapters such as lavapipe turn a struct load into one gather per
-// scalar member, four times the memory operations.
-@group(0) @binding(0) var<storage, read> bvh_nodes0: array<vec4<f32>>;
-@group(0) @binding(1) var<storage, read> bvh_nodes1: array<vec4<f32>>;
+// Nodes are read quantized (wgsl/bvh_quantize.wgsl: 32 bytes, two 16-byte loads, against
+// 64 bytes of float boxes) and triangles as vec4 arrays (3 per TriAccel, the same bytes):
+// CPU adapters such as lavapipe turn each 32-bit lane of a divergent load into a gather, so
+// bytes loaded per step are what a traversal step costs there.
+@group(0) @binding(0) var<storage, read> bvh_qnodes0: array<vec4<u32>>;
+@group(0) @binding(1) var<storage, read> bvh_qnodes1: array<vec4<u32>>;
 @group(0) @binding(2) var<storage, read> bvh_tris0: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bvh_tris1: array<vec4<f32>>;
 @group(0) @binding(4) var<uniform> bvh_info: BvhInfo;
@@ -26,19 +27,30 @@ const STACK_SIZE: u32 = 64u;
 override BVH_SPLIT: bool = true;
 const F32_MAX: f32 = 3.402823e38;
 
-fn node_from(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) -> BvhNode {
-    return BvhNode(a.xyz, bitcast<u32>(a.w), b.xyz, bitcast<u32>(b.w), c.xyz, 0u, d.xyz, 0u);
+// A grid point: exact, since base + q < 2^24 and the step is a power of two.
+fn grid_point(x: u32, y: u32, z: u32) -> vec3<f32> {
+    return vec3<f32>(vec3<i32>(vec3<u32>(x, y, z)) + bvh_info.grid_base) * bvh_info.grid_step;
+}
+
+// Both children's boxes (each contains the float box it was made from) and references.
+fn node_from(a: vec4<u32>, b: vec4<u32>) -> BvhNode {
+    return BvhNode(
+        grid_point(a.x & 0xffffu, a.x >> 16u, a.y & 0xffffu), a.w,
+        grid_point(a.y >> 16u, a.z & 0xffffu, a.z >> 16u), b.w,
+        grid_point(b.x & 0xffffu, b.x >> 16u, b.y & 0xffffu), 0u,
+        grid_point(b.y >> 16u, b.z & 0xffffu, b.z >> 16u), 0u,
+    );
 }
 
 fn load_node(i: u32) -> BvhNode {
     if BVH_SPLIT {
         if i >= bvh_info.node_split {
-            let k = (i - bvh_info.node_split) * 4u;
-            return node_from(bvh_nodes1[k], bvh_nodes1[k + 1u], bvh_nodes1[k + 2u], bvh_nodes1[k + 3u]);
+            let k = (i - bvh_info.node_split) * 2u;
+            return node_from(bvh_qnodes1[k], bvh_qnodes1[k + 1u]);
         }
     }
-    let k = i * 4u;
-    return node_from(bvh_nodes0[k], bvh_nodes0[k + 1u], bvh_nodes0[k + 2u], bvh_nodes0[k + 3u]);
+    let k = i * 2u;
+    return node_from(bvh_qnodes0[k], bvh_qnodes0[k + 1u]);
 }
 
 fn load_tri(i: u32) -> TriAccel {
