@@ -428,7 +428,7 @@ impl BvhBuilder {
                 label: Some("bvh quantize"),
             });
         self.quantize.1.dispatch(
-            &mut begin_pass(&mut enc, timer.as_deref_mut(), "bvh: quantize nodes"),
+            &mut begin_pass(&mut enc, timer, "bvh: quantize nodes"),
             &b_quantize,
             num_nodes.div_ceil(WG),
             max_dim,

@@ -179,7 +179,7 @@ impl Grid {
         for a in 0..3 {
             let extent = hi[a] - lo[a];
             let big = lo[a].abs().max(hi[a].abs());
-            let want = (extent * (1.000_976_562_5_f32 / 65536.0))
+            let want = (extent * ((1.0 + 1.0 / 1024.0) / 65536.0))
                 .max(big * (1.0 / 8_388_608.0))
                 .max(f32::from_bits(0x0d80_0000)); // 2^-100: a flat axis at 0 still has a step
             let (step, i) = pow2_ceil(want);
