@@ -4,7 +4,7 @@
 // hits into basis-evaluation queries; wgsl/trace_closest.wgsl, wgsl/hit_surface.wgsl and
 // wgsl/basis_eval.wgsl do the rest, and wgsl/jacobi_sparse.wgsl iterates with the result.
 //   rays_main:    ray r of receiver i (index i * M + r), from a self-intersection-free
-//                 origin, cosine-weighted about the site's normal;
+//                 origin, cosine-weighted about the site's normal, stratified over the M;
 //   queries_main: the hit point with its normal turned towards the ray on double-sided
 //                 surfaces; a miss, or the back of a single-sided surface, gives a query
 //                 with a zero normal, where every basis is 0 (no light comes from there).
@@ -44,7 +44,24 @@ fn rays_main(
     if s.face == 1u {
         ng = -ng;
     }
-    let dir = cosine_direction(s.normal, rand01(params.seed, g, 0u), rand01(params.seed, g, 1u));
+    // Stratified over the receiver's M rays: with M >= a b for the grid a = floor(sqrt M),
+    // b = floor(M / a), ray r < a b takes cell r of the a x b grid of (u1, u2) (the square
+    // that cosine_direction maps onto the projected hemisphere in equal areas), jittered in
+    // the cell; the other M - a b rays are uniform. Each cell holds 1/(a b) of the square
+    // and each ray weighs 1/M, so the row stays unbiased while its variance falls (the
+    // basis and the light seen from the receiver are smooth or have edges: about M^0.5 and
+    // M^0.25 times less than independent rays).
+    let m = params.rays_per_receiver;
+    let r = g % m;
+    let a = u32(floor(sqrt(f32(m) + 0.5)));
+    let b = m / max(a, 1u);
+    var u1 = rand01(params.seed, g, 0u);
+    var u2 = rand01(params.seed, g, 1u);
+    if r < a * b {
+        u1 = (f32(r % a) + u1) / f32(a);
+        u2 = (f32(r / a) + u2) / f32(b);
+    }
+    let dir = cosine_direction(s.normal, min(u1, 0.99999994), u2);
     // A direction below the geometric surface (possible where shading and geometric normals
     // differ) would start inside the surface: it gathers nothing.
     let tmax = select(0.0, 3.402823e38, dot(dir, ng) > 0.0);
