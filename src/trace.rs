@@ -61,7 +61,8 @@ struct RayGenParams {
     jitter: u32,
     ortho: u32,
     strata: u32,
-    pad: [u32; 3],
+    strata_b: u32,
+    pad: [u32; 2],
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
@@ -525,7 +526,8 @@ impl RayGen {
             jitter: 0,
             ortho: 0,
             strata: 1,
-            pad: [0; 3],
+            strata_b: 1,
+            pad: [0; 2],
             eye: [0.0; 4],
             forward: [0.0; 4],
             right: [0.0; 4],
@@ -571,9 +573,10 @@ impl RayGen {
     ) -> Result<()> {
         let (f, right, up) = cam.image_plane(width, height);
         let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
-        // Jitter stratified over a side x side grid of the pixel (the rest of the samples
-        // beyond side^2 are plain random).
+        // Correlated multi-jittered over an a x b grid of the pixel, a = floor(sqrt(spp)),
+        // b = floor(spp / a) (the rest of the samples beyond a b are plain random).
         let strata = (samples.max(1) as f64).sqrt().floor() as u32;
+        let strata_b = samples.max(1) / strata.max(1);
         let count = width.checked_mul(height).ok_or_else(|| {
             Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
         })?;
@@ -587,7 +590,8 @@ impl RayGen {
             jitter,
             ortho: cam.ortho.is_some() as u32,
             strata,
-            pad: [0; 3],
+            strata_b,
+            pad: [0; 2],
             eye: cam.eye.extend(0.0).to_array(),
             forward: f.extend(0.0).to_array(),
             right: right.extend(0.0).to_array(),

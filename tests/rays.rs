@@ -340,3 +340,76 @@ fn batches_past_one_binding_and_the_workgroup_limit_are_split_not_truncated() {
     );
     compare_closest("4.2M camera rays", &s, &rs, &hs);
 }
+
+/// The camera samples' sub-pixel positions (wgsl/ray_gen.wgsl, `cmj` in
+/// wgsl/shared/rng.wgsl): for `spp` samples, the first a b (a = floor(sqrt(spp)),
+/// b = floor(spp / a)) of each pixel lie one in each cell of the a x b grid and, in x and in
+/// y alone, one in each of a b strata; the rest anywhere in the pixel. Read back from an
+/// orthographic camera, where a ray's origin is its position on the image plane.
+#[test]
+fn camera_samples_are_multi_jittered_within_each_pixel() {
+    let g = gpu();
+    let tri = [0.0f32, 0.0, -1.0, 1.0, 0.0, -1.0, 0.0, 1.0, -1.0];
+    let gs = GpuScene::upload_raw(g, &tri, &[0.0; 9], &[0]).unwrap();
+    let raygen = RayGen::new(g).unwrap();
+    // Plane coordinates 2 x = px + jx - 2 and 2 y = 2 - py - jy: exact in binary.
+    let cam = Pinhole {
+        eye: glam::Vec3::ZERO,
+        forward: -glam::Vec3::Z,
+        up: glam::Vec3::Y,
+        yfov: 0.0,
+        ortho: Some((2.0, 2.0)),
+    };
+    let (w, h) = (4u32, 4u32);
+    for spp in [16u32, 12, 18, 7] {
+        let a = (spp as f64).sqrt().floor() as u32;
+        let b = spp / a;
+        let mut per_pixel = vec![Vec::new(); (w * h) as usize];
+        for k in 0..spp {
+            let rays_buf = g.storage("test camera rays", (w * h) as u64 * 32).unwrap();
+            let mut enc = g.device.create_command_encoder(&Default::default());
+            raygen
+                .encode_camera_sample(g, &mut enc, &gs, &rays_buf, w, h, &cam, Some((9, k, spp)))
+                .unwrap();
+            g.queue.submit([enc.finish()]);
+            let rays: Vec<Ray> = g.read(&rays_buf, (w * h) as usize).unwrap();
+            for (i, r) in rays.iter().enumerate() {
+                let (px, py) = ((i as u32 % w) as f32, (i as u32 / w) as f32);
+                let jx = r.origin[0] + 2.0 - px;
+                let jy = 2.0 - r.origin[1] - py;
+                assert!(
+                    (0.0..1.0).contains(&jx) && (0.0..1.0).contains(&jy),
+                    "spp {spp}, sample {k}: ({jx}, {jy}) outside pixel {i}"
+                );
+                per_pixel[i].push((jx, jy));
+            }
+        }
+        for (i, s) in per_pixel.iter().enumerate() {
+            let cmj = &s[..(a * b) as usize];
+            let distinct = |f: &dyn Fn(f32, f32) -> u32| {
+                let mut v: Vec<u32> = cmj.iter().map(|&(x, y)| f(x, y)).collect();
+                v.sort();
+                v.dedup();
+                v.len() as u32
+            };
+            let (fa, fb, fn_) = (a as f32, b as f32, (a * b) as f32);
+            assert_eq!(
+                distinct(&|x, y| (x * fa) as u32 + a * (y * fb) as u32),
+                a * b,
+                "spp {spp}, pixel {i}: an {a} x {b} cell holds two samples: {cmj:?}"
+            );
+            assert_eq!(
+                distinct(&|x, _| (x * fn_) as u32),
+                a * b,
+                "spp {spp}, pixel {i}: x strata"
+            );
+            assert_eq!(
+                distinct(&|_, y| (y * fn_) as u32),
+                a * b,
+                "spp {spp}, pixel {i}: y strata"
+            );
+        }
+        // Pixels draw patterns of their own.
+        assert_ne!(per_pixel[0], per_pixel[1], "spp {spp}");
+    }
+}

@@ -21,10 +21,11 @@ struct RayGenParams {
     jitter: u32,
     // Camera rays: 1 for an orthographic camera (right and up are then the half extents).
     ortho: u32,
-    // Camera rays: the jitter of samples 0 .. strata^2 - 1 is stratified on a strata x
-    // strata grid of the pixel, each pixel visiting the cells in its own rotated order.
+    // Camera rays: samples 0 .. strata strata_b - 1 are correlated multi-jittered
+    // (wgsl/shared/rng.wgsl `cmj`) on a strata x strata_b grid, with a pattern of the
+    // pixel's own; the rest are uniform.
     strata: u32,
-    pad0: u32,
+    strata_b: u32,
     pad1: u32,
     pad2: u32,
     // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
@@ -81,14 +82,16 @@ fn camera_main(
     var jx = 0.5;
     var jy = 0.5;
     if params.jitter > 0u {
-        jx = rand01(params.seed, i, 2u * params.jitter);
-        jy = rand01(params.seed, i, 2u * params.jitter + 1u);
         let k = params.jitter - 1u;
-        let s = max(params.strata, 1u);
-        if k < s * s {
-            let cell = (k + pcg_hash(params.seed ^ i)) % (s * s);
-            jx = (f32(cell % s) + jx) / f32(s);
-            jy = (f32(cell / s) + jy) / f32(s);
+        let a = max(params.strata, 1u);
+        let b = max(params.strata_b, 1u);
+        if k < a * b {
+            let j = cmj(k, a, b, pcg_hash(pcg_hash(params.seed) ^ i));
+            jx = j.x;
+            jy = j.y;
+        } else {
+            jx = rand01(params.seed, i, 2u * params.jitter);
+            jy = rand01(params.seed, i, 2u * params.jitter + 1u);
         }
     }
     let x = (f32(i % w) + jx) / f32(w) * 2.0 - 1.0;

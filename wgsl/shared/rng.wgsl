@@ -33,3 +33,67 @@ fn cosine_direction(n: vec3<f32>, u1: f32, u2: f32) -> vec3<f32> {
     let z = sqrt(max(0.0, 1.0 - u1));
     return normalize(t[0] * (r * cos(phi)) + t[1] * (r * sin(phi)) + n * z);
 }
+
+// Correlated multi-jittered sampling (Kensler, "Correlated Multi-Jittered Sampling", Pixar
+// technical memo 13-01, 2013): `permute` is the memo's hash-based permutation of 0 .. l - 1
+// for pattern p, `cmj` sample s of the m x n pattern p. The m n samples are stratified on
+// the m x n grid and, in each axis alone, in m n strata (an edge along either axis is
+// resolved as by m n samples in one dimension); each sample alone is uniform over the
+// square when p is random, so averages over the pattern stay unbiased.
+fn cmj_permute(index: u32, l: u32, p: u32) -> u32 {
+    var w = l - 1u;
+    w = w | (w >> 1u);
+    w = w | (w >> 2u);
+    w = w | (w >> 4u);
+    w = w | (w >> 8u);
+    w = w | (w >> 16u);
+    var i = index;
+    loop {
+        i = i ^ p;
+        i = i * 0xe170893du;
+        i = i ^ (p >> 16u);
+        i = i ^ ((i & w) >> 4u);
+        i = i ^ (p >> 8u);
+        i = i * 0x0929eb3fu;
+        i = i ^ (p >> 23u);
+        i = i ^ ((i & w) >> 1u);
+        i = i * (1u | (p >> 27u));
+        i = i * 0x6935fa69u;
+        i = i ^ ((i & w) >> 11u);
+        i = i * 0x74dcb303u;
+        i = i ^ ((i & w) >> 2u);
+        i = i * 0x9e501cc3u;
+        i = i ^ ((i & w) >> 2u);
+        i = i * 0xc860a3dfu;
+        i = i & w;
+        i = i ^ (i >> 5u);
+        if i < l {
+            break;
+        }
+    }
+    return (i + p) % l;
+}
+
+fn cmj_rand(index: u32, p: u32) -> f32 {
+    var i = index ^ p;
+    i = i ^ (i >> 17u);
+    i = i ^ (i >> 10u);
+    i = i * 0xb36534e5u;
+    i = i ^ (i >> 12u);
+    i = i ^ (i >> 21u);
+    i = i * 0x93fc4795u;
+    i = i ^ 0xdf6e307fu;
+    i = i ^ (i >> 17u);
+    i = i * (1u | (p >> 18u));
+    // The top 24 bits: in [0, 1) exactly, as rand01.
+    return f32(i >> 8u) * (1.0 / 16777216.0);
+}
+
+fn cmj(s: u32, m: u32, n: u32, p: u32) -> vec2<f32> {
+    let sx = cmj_permute(s % m, m, p * 0xa511e9b3u);
+    let sy = cmj_permute(s / m, n, p * 0x63d83595u);
+    let jx = cmj_rand(s, p * 0xa399d265u);
+    let jy = cmj_rand(s, p * 0x711ad6a5u);
+    return vec2<f32>((f32(s % m) + (f32(sy) + jx) / f32(n)) / f32(m),
+                     (f32(s / m) + (f32(sx) + jy) / f32(m)) / f32(n));
+}
