@@ -174,8 +174,22 @@ fn gaussian_furnace_image_converges_near_two() {
     // exactly as the partitions of unity (the lumping reproduces a constant only where
     // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.980.
     for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
-        let (mean, worst, _) = check(Basis::Gaussian, transfer, DirectMode::Basis, 1000);
-        eprintln!("phi_G {transfer:?}: mean {mean:.4}, worst pixel {worst:.3}");
+        let ((mean, worst, _), rel) =
+            check_with(Basis::Gaussian, transfer, DirectMode::Basis, 1000, 0);
+        let mut sorted = rel.clone();
+        sorted.sort_by(f64::total_cmp);
+        let pct = |q: usize| sorted[(sorted.len() - 1) * q / 100];
+        let within = rel.iter().filter(|v| (*v - 1.0).abs() < 0.02).count();
+        eprintln!(
+            "phi_G {transfer:?}: mean {mean:.4}, worst pixel {worst:.3}, percentiles 1/10/50/90/99: \
+             {:.3} {:.3} {:.3} {:.3} {:.3}; {:.1}% of pixels within 2%",
+            pct(1),
+            pct(10),
+            pct(50),
+            pct(90),
+            pct(99),
+            100.0 * within as f64 / rel.len() as f64
+        );
         assert!(mean > 0.8 && mean < 1.15, "{transfer:?}: mean {mean}");
     }
 }
