@@ -172,7 +172,9 @@ fn gaussian_furnace_image_converges_near_two() {
     // phi_G (not a partition of unity) solved for coefficients through the lumping of
     // src/solve/integrals.rs: it converges in the closed box, near radiance 2 but not as
     // exactly as the partitions of unity (the lumping reproduces a constant only where
-    // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.980.
+    // neighbouring elements are alike). Measured at n = 1000: gather 1.069, pairwise 0.980;
+    // 10th-90th percentile of the pixels 0.815-1.249 and 0.742-1.147: the basis's own
+    // oscillations (the paper's finding for phi_G), so no per-pixel bound is asserted.
     for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
         let ((mean, worst, _), rel) =
             check_with(Basis::Gaussian, transfer, DirectMode::Basis, 1000, 0);
