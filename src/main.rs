@@ -52,7 +52,9 @@ struct RenderArgs {
     /// estimation of their direct light); 0 takes it from the basis instead.
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
     nee: u32,
-    /// Jittered samples per pixel.
+    /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's
+    /// indirect term is evaluated at a stratified subset of about 16 of them (weighted to
+    /// stay unbiased), the materials and direct light at every one.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
     /// Camera of the scene to render (default: the first; a scene without one gets an

@@ -337,6 +337,18 @@ impl RayCaster {
     }
 }
 
+/// The grid of a pixel's `spp` camera samples (wgsl/ray_gen.wgsl): a x b = spp with a the
+/// largest divisor of spp at most sqrt(spp) (a prime spp gives 1 x spp, a Latin hypercube).
+/// Sample k lies in cell (k % a, k / a) of the grid (wgsl/shared/rng.wgsl `cmj`).
+pub fn sample_grid(spp: u32) -> (u32, u32) {
+    let n = spp.max(1);
+    let a = (1..=(n as f64).sqrt().floor() as u32)
+        .rev()
+        .find(|a| n.is_multiple_of(*a))
+        .unwrap_or(1);
+    (a, n / a)
+}
+
 /// A pinhole camera for generated primary rays.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pinhole {
@@ -573,10 +585,8 @@ impl RayGen {
     ) -> Result<()> {
         let (f, right, up) = cam.image_plane(width, height);
         let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
-        // Correlated multi-jittered over an a x b grid of the pixel, a = floor(sqrt(spp)),
-        // b = floor(spp / a) (the rest of the samples beyond a b are plain random).
-        let strata = (samples.max(1) as f64).sqrt().floor() as u32;
-        let strata_b = samples.max(1) / strata.max(1);
+        // Correlated multi-jittered over the a x b grid of the pixel (`sample_grid`).
+        let (strata, strata_b) = sample_grid(samples);
         let count = width.checked_mul(height).ok_or_else(|| {
             Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
         })?;

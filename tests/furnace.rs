@@ -51,17 +51,18 @@ fn check(
     direct: DirectMode,
     centroids: u32,
 ) -> (f64, f64, u64) {
-    check_with(basis, transfer, direct, centroids, 0).0
+    check_with(basis, transfer, direct, centroids, 0, 1).0
 }
 
 /// The furnace image's (mean / 2, worst pixel's distance from 2, gap pixels), and its
-/// pixels / 2, with `nee` shadow rays per pixel to the emitters.
+/// pixels / 2, with `nee` shadow rays per sample to the emitters and `spp` samples.
 fn check_with(
     basis: Basis,
     transfer: TransferKind,
     direct: DirectMode,
     centroids: u32,
     nee: u32,
+    spp: u32,
 ) -> ((f64, f64, u64), Vec<f64>) {
     let scene = furnace();
     let cam = Pinhole::from_camera(&scene.cameras[0]);
@@ -79,7 +80,7 @@ fn check_with(
         seed: 1,
         width: 48,
         height: 48,
-        spp: 1,
+        spp,
         direct,
         nee,
     };
@@ -121,6 +122,7 @@ fn next_event_estimation_counts_the_emitters_direct_light_once() {
         DirectMode::Pixel,
         1000,
         16,
+        1,
     );
     let mut sorted = rel.clone();
     sorted.sort_by(f64::total_cmp);
@@ -177,7 +179,7 @@ fn gaussian_furnace_image_converges_near_two() {
     // oscillations (the paper's finding for phi_G), so no per-pixel bound is asserted.
     for transfer in [TransferKind::Gather, TransferKind::Pairwise] {
         let ((mean, worst, _), rel) =
-            check_with(Basis::Gaussian, transfer, DirectMode::Basis, 1000, 0);
+            check_with(Basis::Gaussian, transfer, DirectMode::Basis, 1000, 0, 1);
         let mut sorted = rel.clone();
         sorted.sort_by(f64::total_cmp);
         let pct = |q: usize| sorted[(sorted.len() - 1) * q / 100];
@@ -194,4 +196,23 @@ fn gaussian_furnace_image_converges_near_two() {
         );
         assert!(mean > 0.8 && mean < 1.15, "{transfer:?}: mean {mean}");
     }
+}
+
+#[test]
+fn the_indirect_term_on_a_subset_of_the_samples_keeps_the_furnace_at_two() {
+    // 64 samples: pixel mode evaluates the basis at 16 of them, weighted 4
+    // (src/solve/render.rs `indirect_subset`), the emission at all 64.
+    let ((mean, worst, gaps), _) = check_with(
+        Basis::Lehtinen,
+        TransferKind::Gather,
+        DirectMode::Pixel,
+        1000,
+        0,
+        64,
+    );
+    assert_eq!(gaps, 0);
+    assert!(
+        (mean - 1.0).abs() < 0.005 && worst < 0.02,
+        "mean {mean}, worst {worst}"
+    );
 }

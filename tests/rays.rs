@@ -342,10 +342,10 @@ fn batches_past_one_binding_and_the_workgroup_limit_are_split_not_truncated() {
 }
 
 /// The camera samples' sub-pixel positions (wgsl/ray_gen.wgsl, `cmj` in
-/// wgsl/shared/rng.wgsl): for `spp` samples, the first a b (a = floor(sqrt(spp)),
-/// b = floor(spp / a)) of each pixel lie one in each cell of the a x b grid and, in x and in
-/// y alone, one in each of a b strata; the rest anywhere in the pixel. Read back from an
-/// orthographic camera, where a ray's origin is its position on the image plane.
+/// wgsl/shared/rng.wgsl): the spp samples of each pixel lie one in each cell of the a x b
+/// grid of `sample_grid` (a b = spp), sample k in cell (k % a, k / a), and, in x and in y
+/// alone, one in each of spp strata. Read back from an orthographic camera, where a ray's
+/// origin is its position on the image plane.
 #[test]
 fn camera_samples_are_multi_jittered_within_each_pixel() {
     let g = gpu();
@@ -361,9 +361,9 @@ fn camera_samples_are_multi_jittered_within_each_pixel() {
         ortho: Some((2.0, 2.0)),
     };
     let (w, h) = (4u32, 4u32);
-    for spp in [16u32, 12, 18, 7] {
-        let a = (spp as f64).sqrt().floor() as u32;
-        let b = spp / a;
+    for spp in [16u32, 12, 18, 7, 64] {
+        let (a, b) = gpurad::trace::sample_grid(spp);
+        assert_eq!(a * b, spp);
         let mut per_pixel = vec![Vec::new(); (w * h) as usize];
         for k in 0..spp {
             let rays_buf = g.storage("test camera rays", (w * h) as u64 * 32).unwrap();
@@ -385,7 +385,15 @@ fn camera_samples_are_multi_jittered_within_each_pixel() {
             }
         }
         for (i, s) in per_pixel.iter().enumerate() {
-            let cmj = &s[..(a * b) as usize];
+            let cmj = &s[..];
+            for (k, &(x, y)) in cmj.iter().enumerate() {
+                let k = k as u32;
+                assert_eq!(
+                    ((x * a as f32) as u32, (y * b as f32) as u32),
+                    (k % a, k / a),
+                    "spp {spp}, pixel {i}: sample {k}'s cell"
+                );
+            }
             let distinct = |f: &dyn Fn(f32, f32) -> u32| {
                 let mut v: Vec<u32> = cmj.iter().map(|&(x, y)| f(x, y)).collect();
                 v.sort();

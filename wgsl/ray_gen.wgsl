@@ -23,7 +23,8 @@ struct RayGenParams {
     ortho: u32,
     // Camera rays: samples 0 .. strata strata_b - 1 are correlated multi-jittered
     // (wgsl/shared/rng.wgsl `cmj`) on a strata x strata_b grid, with a pattern of the
-    // pixel's own; the rest are uniform.
+    // pixel's own (src/trace.rs `sample_grid` makes the grid hold every sample; any beyond
+    // it would be uniform).
     strata: u32,
     strata_b: u32,
     pad1: u32,

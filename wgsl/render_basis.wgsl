@@ -31,7 +31,9 @@ struct RenderParams {
     pixel_mode: u32,
     // 1: next-event estimation of the emitters' direct light (pixel mode).
     nee: u32,
-    pad2: u32,
+    // The indirect term's weight relative to `weight` for this sample (pixel mode: the
+    // subset of src/solve/render.rs `indirect_subset`; 0: not evaluated); 1 in basis mode.
+    indirect_scale: f32,
 }
 
 @group(0) @binding(5) var<uniform> params: RenderParams;
@@ -142,11 +144,16 @@ fn render_main(
         }
         if visible_face {
             let p = ray.origin + h.t * ray.dir;
-            let acc = accumulate(p, n);
-            let covered = acc.w > 0.0;
+            // A uniform branch (the same for every pixel of the dispatch).
+            var covered = true;
             var basis_value = vec3<f32>(0.0);
-            if covered {
-                basis_value = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN);
+            if params.indirect_scale > 0.0 {
+                let acc = accumulate(p, n);
+                covered = acc.w > 0.0;
+                if covered {
+                    basis_value = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN)
+                        * params.indirect_scale;
+                }
             }
             var b = basis_value;
             if params.pixel_mode != 0u {
@@ -157,7 +164,8 @@ fn render_main(
                 }
                 b = PI * ps.emission + ps.albedo * (direct + basis_value);
             }
-            value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI, select(1.0, 0.0, covered));
+            value = vec4<f32>(max(b, vec3<f32>(0.0)) / PI,
+                              select(params.indirect_scale, 0.0, covered));
         }
     }
     let add = value * params.weight;

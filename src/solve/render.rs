@@ -25,7 +25,41 @@ struct RenderParams {
     weight: f32,
     pixel_mode: u32,
     nee: u32,
-    pad: u32,
+    /// This sample's weight of the basis's indirect term relative to `weight` (pixel mode:
+    /// [`indirect_scale`]), 0 to skip it; 1 in basis mode.
+    indirect_scale: f32,
+}
+
+/// Pixel mode evaluates the basis (the indirect light, smooth over a pixel) at about this
+/// many of a pixel's camera samples when it has more, and the material, direct light and
+/// next-event estimation at every one: the basis walk is about half a sample's cost.
+pub const INDIRECT_SAMPLES: u32 = 16;
+
+/// Which samples evaluate the indirect term: sample k (in cell (k % a, k / a) of the a x b
+/// grid of `sample_grid`) does when (k % a + k / a) % step == offset, a diagonal pattern
+/// that takes a / step cells of every row and b / step of every column. `step` is the
+/// largest divisor of a that leaves at least [`INDIRECT_SAMPLES`] (1 when spp is smaller:
+/// every sample), and `offset` is drawn from the seed, so each cell is in the subset with
+/// probability 1 / step and the image stays unbiased over seeds with the subset's terms
+/// weighted by step. Returns (step, offset).
+pub fn indirect_subset(spp: u32, seed: u32) -> (u32, u32) {
+    let spp = spp.max(1);
+    let (a, _) = crate::trace::sample_grid(spp);
+    let step = (1..=a)
+        .rev()
+        .find(|d| a.is_multiple_of(*d) && spp / d >= INDIRECT_SAMPLES)
+        .unwrap_or(1);
+    (step, (seed.wrapping_mul(0x9e37_79b9) >> 16) % step)
+}
+
+/// Sample k's weight of the indirect term relative to its own (`step` or 0).
+pub fn indirect_scale(k: u32, spp: u32, (step, offset): (u32, u32)) -> f32 {
+    let (a, _) = crate::trace::sample_grid(spp);
+    if (k % a + k / a) % step == offset {
+        step as f32
+    } else {
+        0.0
+    }
 }
 
 /// How direct light reaches the image (method.md M7).
@@ -211,6 +245,7 @@ impl Renderer {
         let (stage, kernel) = self.shade.for_tree(solved.support_tree);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
+        let subset = indirect_subset(spp, seed);
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -240,7 +275,11 @@ impl Renderer {
                     weight: 1.0 / spp as f32,
                     pixel_mode: pixel as u32,
                     nee: nee.is_some() as u32,
-                    pad: 0,
+                    indirect_scale: if pixel {
+                        indirect_scale(k, spp, subset)
+                    } else {
+                        1.0
+                    },
                 },
             );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
@@ -349,5 +388,37 @@ impl Renderer {
             gap_fraction: px.iter().map(|p| p[3]).collect(),
             radiance: px.iter().map(|p| [p[0], p[1], p[2]]).collect(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_indirect_subset_takes_each_sample_once_over_the_offsets() {
+        for spp in 1..=300u32 {
+            let (step, _) = indirect_subset(spp, 0);
+            let want = (spp / step).max(1);
+            assert!(
+                step == 1 || want >= INDIRECT_SAMPLES,
+                "spp {spp}: step {step}"
+            );
+            let mut times = vec![0u32; spp as usize];
+            for offset in 0..step {
+                let taken: Vec<u32> = (0..spp)
+                    .filter(|&k| indirect_scale(k, spp, (step, offset)) > 0.0)
+                    .collect();
+                assert_eq!(taken.len() as u32, want, "spp {spp}, offset {offset}");
+                for k in taken {
+                    times[k as usize] += 1;
+                    assert_eq!(indirect_scale(k, spp, (step, offset)), step as f32);
+                }
+            }
+            assert!(times.iter().all(|&t| t == 1), "spp {spp}: {times:?}");
+        }
+        // 64 samples on 8 x 8: 16 of them, two in every row and column of the grid.
+        assert_eq!(indirect_subset(64, 5).0, 4);
+        assert_eq!(indirect_subset(16, 5), (1, 0));
     }
 }
