@@ -38,6 +38,10 @@ pub enum Error {
     #[error("GPU: {0}")]
     Gpu(String),
 
+    /// The device could not allocate a buffer (the message names it and its size).
+    #[error("GPU: {0}")]
+    OutOfMemory(String),
+
     /// A peer ray tracer of `gpurad bench all` (Embree, obvhs) failed.
     #[error("peer ray tracer: {0}")]
     Peer(String),
@@ -55,6 +59,9 @@ impl Error {
         match self {
             Error::Device(m) if !m.starts_with(stage) => Error::Device(format!("{stage}: {m}")),
             Error::Gpu(m) if !m.starts_with(stage) => Error::Gpu(format!("{stage}: {m}")),
+            Error::OutOfMemory(m) if !m.starts_with(stage) => {
+                Error::OutOfMemory(format!("{stage}: {m}"))
+            }
             e => e,
         }
     }

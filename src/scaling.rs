@@ -7,7 +7,8 @@
 //! room (`synth::benchmark_room_of`, with a point light) at a fixed n. Per stage, the wall time of every point
 //! and the least-squares slope of log(time) against log(x): about 1 for a stage linear in
 //! x, 2 for the pairwise estimator's n^2. A point the adapter cannot hold (the solve's
-//! memory preflight refuses it) is recorded with the refusal and left out of the fits.
+//! memory preflight refuses it, or an allocation fails for want of memory) is recorded with
+//! the refusal and left out of the fits; any other error ends the study.
 
 use crate::Result;
 use crate::bench::{Spread, bench_solve_runs, solve_options, solve_warm_up};
@@ -135,6 +136,9 @@ pub fn log_log_slope(points: &[(f64, f64)]) -> Option<f64> {
     Some(sxy / sxx)
 }
 
+/// One point of a sweep. A point that does not fit the adapter (the memory preflight's
+/// refusal, or an allocation the device cannot make) is recorded as refused; any other
+/// error (a lost device, a failed stage) ends the study with that error.
 fn sweep_point(
     gpu: &Gpu,
     solver: &Solver,
@@ -142,10 +146,10 @@ fn sweep_point(
     x: Option<u64>,
     n: u32,
     o: &ScalingOptions,
-) -> ScalingPoint {
+) -> Result<ScalingPoint> {
     let opts = solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size);
     let triangles = scene.triangle_count() as u64;
-    match bench_solve_runs(gpu, solver, scene, &opts, o.repeats) {
+    let point = match bench_solve_runs(gpu, solver, scene, &opts, o.repeats) {
         Ok(b) => ScalingPoint {
             x: x.unwrap_or(b.centroids as u64),
             triangles,
@@ -160,7 +164,7 @@ fn sweep_point(
             bvh_bytes: b.bvh_bytes,
             refused: None,
         },
-        Err(e) => ScalingPoint {
+        Err(e @ (crate::Error::Limits(_) | crate::Error::OutOfMemory(_))) => ScalingPoint {
             x: x.unwrap_or(n as u64),
             triangles,
             elements: n,
@@ -174,7 +178,9 @@ fn sweep_point(
             bvh_bytes: 0,
             refused: Some(e.to_string()),
         },
-    }
+        Err(e) => return Err(e),
+    };
+    Ok(point)
 }
 
 impl ScalingPoint {
@@ -258,7 +264,7 @@ pub fn run(
         let mut points = Vec::new();
         for &n in &o.elements {
             progress(&format!("elements sweep: n = {n}"));
-            points.push(sweep_point(gpu, &solver, element_scene, None, n, o));
+            points.push(sweep_point(gpu, &solver, element_scene, None, n, o)?);
         }
         sweeps.push(Sweep {
             name: "elements".into(),
@@ -287,7 +293,7 @@ pub fn run(
                 Some(tris),
                 o.triangle_sweep_elements,
                 o,
-            ));
+            )?);
         }
         sweeps.push(Sweep {
             name: "triangles".into(),

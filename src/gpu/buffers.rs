@@ -64,7 +64,7 @@ impl Gpu {
             mapped_at_creation: contents.is_some(),
         });
         if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Gpu(format!(
+            return Err(Error::OutOfMemory(format!(
                 "allocating {label} ({:.1} MiB): the device is out of memory{}; \
                  use fewer --centroids, --rays or pixels",
                 bytes as f64 / MIB,
