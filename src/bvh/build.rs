@@ -190,23 +190,23 @@ impl BvhBuilder {
         }
         let info = BvhInfo::counts(node_split, tri_split, n, num_nodes);
         let q_bytes = std::mem::size_of::<QNode>() as u64;
-        let bvh = Bvh::from_parts(
+        let bvh = Bvh {
             info,
-            [
+            nodes: [
                 gpu.storage("bvh nodes0", node_split as u64 * node_bytes)?,
                 gpu.storage("bvh nodes1", nodes_rest.max(1) * node_bytes)?,
             ],
-            [
+            qnodes: [
                 gpu.storage("bvh qnodes0", node_split as u64 * q_bytes)?,
                 gpu.storage("bvh qnodes1", nodes_rest.max(1) * q_bytes)?,
             ],
-            [
+            tris: [
                 gpu.storage("bvh tris0", tri_split.max(1) as u64 * tri_bytes)?,
                 gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?,
             ],
-            gpu.uniform_writable("bvh info", &info),
-        );
-        let (nodes, qnodes, info_buf) = bvh.build_targets();
+            info_buf: gpu.uniform_writable("bvh info", &info),
+        };
+        let (nodes, qnodes, info_buf) = (&bvh.nodes, &bvh.qnodes, &bvh.info_buf);
         if n == 0 {
             // An empty root, quantized on the host (traversal reads nothing of it).
             gpu.queue
@@ -308,8 +308,8 @@ impl BvhBuilder {
                 ("boxes", boxes.as_entire_binding()),
                 ("nodes0", nodes[0].as_entire_binding()),
                 ("nodes1", nodes[1].as_entire_binding()),
-                ("tris0", bvh.tris_buffers()[0].as_entire_binding()),
-                ("tris1", bvh.tris_buffers()[1].as_entire_binding()),
+                ("tris0", bvh.tris[0].as_entire_binding()),
+                ("tris1", bvh.tris[1].as_entire_binding()),
             ],
         )?;
         let b_quantize = self.quantize.0.bind(

@@ -74,33 +74,6 @@ impl Bvh {
         })
     }
 
-    /// Assemble a tree from the builder's buffers.
-    pub(crate) fn from_parts(
-        info: BvhInfo,
-        nodes: [wgpu::Buffer; 2],
-        qnodes: [wgpu::Buffer; 2],
-        tris: [wgpu::Buffer; 2],
-        info_buf: wgpu::Buffer,
-    ) -> Bvh {
-        Bvh {
-            info,
-            nodes,
-            qnodes,
-            tris,
-            info_buf,
-        }
-    }
-
-    /// The leaf triangles' two bindings.
-    pub(crate) fn tris_buffers(&self) -> &[wgpu::Buffer; 2] {
-        &self.tris
-    }
-
-    /// The builder's view of the buffers: float nodes, quantized nodes, the info.
-    pub(crate) fn build_targets(&self) -> (&[wgpu::Buffer; 2], &[wgpu::Buffer; 2], &wgpu::Buffer) {
-        (&self.nodes, &self.qnodes, &self.info_buf)
-    }
-
     /// Bytes of GPU memory the tree occupies.
     pub fn bytes(&self) -> u64 {
         self.nodes
