@@ -37,7 +37,7 @@ pub const INDIRECT_SAMPLES: u32 = 16;
 
 /// Which samples evaluate the indirect term: sample k (in cell (k % a, k / a) of the a x b
 /// grid of `sample_grid`) does when (k % a + k / a) % step == offset, a diagonal pattern
-/// that takes a / step cells of every row and b / step of every column. `step` is the
+/// that takes a / step cells of every row and about b / step of every column. `step` is the
 /// largest divisor of a that leaves at least [`INDIRECT_SAMPLES`] (1 when spp is smaller:
 /// every sample), and `offset` is drawn from the seed, so each cell is in the subset with
 /// probability 1 / step and the image stays unbiased over seeds with the subset's terms
