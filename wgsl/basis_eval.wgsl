@@ -67,7 +67,6 @@ fn eval_main(
             }
         }
     } else if bvh_info.num_tris > 0u {
-        var stack: array<u32, STACK_SIZE>;
         var sp = 0u;
         var node = 0u;
         loop {
@@ -96,7 +95,7 @@ fn eval_main(
                     sum = sum + w;
                 }
             }
-            if !advance(next[0], next[1], &stack, &sp, &node) {
+            if !advance(next[0], next[1], &walk_stack, &sp, &node) {
                 break;
             }
         }

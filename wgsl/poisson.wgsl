@@ -55,7 +55,6 @@ fn round_main(
     let r2 = params.separation * params.separation;
     var blocked = false; // a lower undecided neighbour: wait
     var rejected = false; // a lower kept neighbour: out
-    var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -91,7 +90,7 @@ fn round_main(
         if rejected {
             break;
         }
-        if !advance(next[0], next[1], &stack, &sp, &node) {
+        if !advance(next[0], next[1], &walk_stack, &sp, &node) {
             break;
         }
     }

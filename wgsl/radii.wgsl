@@ -92,7 +92,6 @@ fn radii_main(
             consider(&eu, &sd, m, p, normal, j);
         }
     }
-    var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -125,7 +124,7 @@ fn radii_main(
         }
         let near_first = dist[0] <= dist[1];
         if !advance(select(next[1], next[0], near_first), select(next[0], next[1], near_first),
-                    &stack, &sp, &node) {
+                    &walk_stack, &sp, &node) {
             break;
         }
     }

@@ -91,7 +91,6 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
     if bvh_info.num_tris == 0u {
         return acc;
     }
-    var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -114,7 +113,7 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
             acc = acc + vec4<f32>(w * element_value(k), w);
         }
-        if !advance(next[0], next[1], &stack, &sp, &node) {
+        if !advance(next[0], next[1], &walk_stack, &sp, &node) {
             break;
         }
     }

@@ -21,6 +21,12 @@
 // any tree of fewer than 2^32 triangles (BvhHost::validate checks the depth).
 const STACK_SIZE: u32 = 64u;
 
+// The walk's stack, one per invocation for every walk it makes. WGSL zero-fills a variable
+// where it is declared: a function's own stack would be filled anew at each call (each
+// shadow ray of a next-event loop), a private one once per invocation. A walk reads only
+// what it pushed, so what an earlier walk left there does no harm.
+var<private> walk_stack: array<u32, STACK_SIZE>;
+
 // Whether the tree spans two bindings. A pipeline constant (src/trace.rs picks the pipeline
 // per tree), so the unsplit case compiles without the second path: CPU adapters execute
 // both sides of a branch that lanes disagree on.
@@ -110,7 +116,7 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
 // both are children to visit (INVALID: nothing there), go to whichever one is, or pop the
 // stack. Returns false when the walk is over. Every walk in the stages (closest and any hit,
 // k-nearest, support and radius queries) ends its loop body with this.
-fn advance(first: u32, second: u32, stack: ptr<function, array<u32, STACK_SIZE>>,
+fn advance(first: u32, second: u32, stack: ptr<private, array<u32, STACK_SIZE>>,
            sp: ptr<function, u32>, node: ptr<function, u32>) -> bool {
     if first != INVALID && second != INVALID {
         *node = first;
@@ -163,7 +169,6 @@ fn traverse(ray: Ray, any_hit: bool) -> Hit {
         return hit;
     }
     let inv_dir = safe_inverse(ray.dir);
-    var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var node = 0u;
     loop {
@@ -178,7 +183,7 @@ fn traverse(ray: Ray, any_hit: bool) -> Hit {
         // The nearer child first, the farther one on the stack.
         let near_is_left = tl <= tr;
         if !advance(select(next_r, next_l, near_is_left), select(next_l, next_r, near_is_left),
-                    &stack, &sp, &node) {
+                    &walk_stack, &sp, &node) {
             break;
         }
     }
