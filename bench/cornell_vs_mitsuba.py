@@ -48,10 +48,11 @@ DEFAULT_GPURAD = "3000,4,64,;3000,16,64,;8000,16,64,;8000,64,64,;8000,16,256,"
 
 
 def errors(a: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    m = ref.mean()
-    d = ((a - ref) ** 2).mean(axis=2)
-    diffuse = ref.mean(axis=2) < 3 * m
-    return float(np.sqrt(d.mean()) / m), float(np.sqrt(d[diffuse].mean()) / ref[diffuse].mean())
+    """(whole, diffuse): common.rel_rmse, and common.rel_rmse_masked over the pixels whose
+    reference luminance is below 3x the image mean. bench/cornell_rmse.py's "without the
+    light" keeps the same pixels but divides by the whole image's mean instead."""
+    diffuse = ref.mean(axis=2) < 3 * ref.mean()
+    return common.rel_rmse(a, ref), common.rel_rmse_masked(a, ref, diffuse)
 
 
 def run_gpurad(exe: str, n: str, spp: str, rays: str, extra: str, seed: int, tmp: Path) -> dict:
