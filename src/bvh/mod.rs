@@ -128,14 +128,15 @@ pub struct Grid {
     pub step: [f32; 3],
 }
 
-/// The smallest power of two at or above `x` (positive, normal), and its inverse; both exact.
-fn pow2_ceil(x: f32) -> (f32, f32) {
+/// The smallest power of two at or above `x` (positive, normal): exact, and so is its
+/// inverse.
+fn pow2_ceil(x: f32) -> f32 {
     let bits = x.to_bits();
     let mut e = bits & 0x7f80_0000;
     if bits & 0x007f_ffff != 0 {
         e += 0x0080_0000;
     }
-    (f32::from_bits(e), f32::from_bits(0x7f00_0000 - e))
+    f32::from_bits(e)
 }
 
 impl Grid {
@@ -143,34 +144,32 @@ impl Grid {
     /// power-of-two step at or above max(extent 2^-16 (1 + 2^-10), max|coord| 2^-23), and
     /// the base cell of the box's minimum. Every operation is exact or one correctly rounded
     /// f32 product, so the GPU pass gives the same bits.
-    pub fn over(lo: [f32; 3], hi: [f32; 3]) -> (Grid, [f32; 3]) {
+    pub fn over(lo: [f32; 3], hi: [f32; 3]) -> Grid {
         let mut g = Grid {
             base: [0; 3],
             step: [0.0; 3],
         };
-        let mut inv = [0.0f32; 3];
         for a in 0..3 {
             let extent = hi[a] - lo[a];
             let big = lo[a].abs().max(hi[a].abs());
             let want = (extent * ((1.0 + 1.0 / 1024.0) / 65536.0))
                 .max(big * (1.0 / 8_388_608.0))
                 .max(f32::from_bits(0x0d80_0000)); // 2^-100: a flat axis at 0 still has a step
-            let (step, i) = pow2_ceil(want);
-            g.step[a] = step;
-            inv[a] = i;
-            g.base[a] = (lo[a] * i).floor() as i32;
+            g.step[a] = pow2_ceil(want);
+            g.base[a] = (lo[a] / g.step[a]).floor() as i32;
         }
-        (g, inv)
+        g
     }
 
     /// A box as 16-bit grid coordinates, packed as the GPU pass packs them: it contains the
-    /// float box.
-    pub fn quantize(&self, inv: [f32; 3], lo: [f32; 3], hi: [f32; 3]) -> [u32; 3] {
+    /// float box. (Division by the power-of-two step is exact, as the pass's product with
+    /// its inverse.)
+    pub fn quantize(&self, lo: [f32; 3], hi: [f32; 3]) -> [u32; 3] {
         let q = |v: f32, a: usize, up: bool| -> u32 {
             let c = if up {
-                (v * inv[a]).ceil()
+                (v / self.step[a]).ceil()
             } else {
-                (v * inv[a]).floor()
+                (v / self.step[a]).floor()
             };
             ((c as i32) - self.base[a]).clamp(0, 65535) as u32
         };
@@ -240,13 +239,13 @@ impl BvhHost {
     /// wgsl/bvh_quantize.wgsl (`Bvh::upload` uses it; tests compare it with the GPU pass).
     pub fn quantize(&self) -> (Grid, Vec<QNode>) {
         let (lo, hi) = self.root_box().unwrap_or(([0.0; 3], [0.0; 3]));
-        let (grid, inv) = Grid::over(lo, hi);
+        let grid = Grid::over(lo, hi);
         let q = self
             .nodes
             .iter()
             .map(|n| {
-                let [l0, l1, l2] = grid.quantize(inv, n.lmin, n.lmax);
-                let [r0, r1, r2] = grid.quantize(inv, n.rmin, n.rmax);
+                let [l0, l1, l2] = grid.quantize(n.lmin, n.lmax);
+                let [r0, r1, r2] = grid.quantize(n.rmin, n.rmax);
                 QNode {
                     a: [l0, l1, l2, n.left],
                     b: [r0, r1, r2, n.right],
