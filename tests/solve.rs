@@ -313,6 +313,77 @@ fn jacobi_equals_a_dense_lu_solve() {
 }
 
 #[test]
+fn the_gpu_stops_the_iteration_at_the_first_step_under_the_tolerance() {
+    // wgsl/jacobi_gate.wgsl decides on the device where the iteration stops; the host
+    // records batches past it, whose steps must run empty.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let r = run(&scene, 400, Basis::Lehtinen);
+    let jacobi = Jacobi::new(gp).unwrap();
+    let rhs = Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap();
+    let tolerance = 1e-5;
+    let solve = |max_iterations: u32| {
+        jacobi
+            .solve(
+                gp,
+                &r.sites,
+                Transfer::Dense(&r.transfer),
+                &rhs,
+                TransportKernel::Physical,
+                tolerance,
+                max_iterations,
+            )
+            .unwrap()
+    };
+    let read = |b: &wgpu::Buffer| gp.read::<[f32; 4]>(b, 400).unwrap();
+    let sol = solve(1000);
+    let k = sol.iterations;
+    eprintln!(
+        "stopped after {k} iterations, change {:.3e}",
+        sol.relative_change
+    );
+    assert!(k > 4 && k < 1000, "{k} iterations");
+    assert!(sol.relative_change < tolerance);
+    // One step fewer: not converged yet, so the stop is the first step under the tolerance.
+    let before = solve(k - 1);
+    assert_eq!(before.iterations, k - 1);
+    assert!(
+        before.relative_change >= tolerance,
+        "step {} already changed by only {:.3e}",
+        k - 1,
+        before.relative_change
+    );
+    // Capped at the stop: the same lambda to the bit, so the steps recorded after the stop
+    // (up to 1000) changed nothing.
+    let capped = solve(k);
+    assert_eq!(capped.iterations, k);
+    let (last, at_stop) = (read(&capped.lambda), read(&sol.lambda));
+    assert!(
+        last.iter()
+            .flatten()
+            .map(|v| v.to_bits())
+            .eq(at_stop.iter().flatten().map(|v| v.to_bits())),
+        "lambda moved after the stop"
+    );
+    // The gate's change is the largest relative change of the last step (CPU twin).
+    let old = read(&before.lambda);
+    let rel = last
+        .iter()
+        .zip(&old)
+        .flat_map(|(n, o)| (0..3).map(move |c| (n[c] - o[c]).abs() / n[c].abs().max(1e-30)))
+        .fold(0.0f32, f32::max);
+    assert!(
+        (rel - sol.relative_change).abs() <= 1e-3 * rel,
+        "gate {:.6e}, host {rel:.6e}",
+        sol.relative_change
+    );
+}
+
+#[test]
 fn a_diverging_iteration_is_an_error_not_an_image_of_nan() {
     // An albedo above 1 (a Scene built in memory: the loader clamps albedo below 1) makes
     // every row of R sum past 1 in a closed box, so the Neumann series diverges.

@@ -153,39 +153,96 @@ impl Gpu {
         if bytes == 0 {
             return Ok(Vec::new());
         }
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback staging"),
-            size: bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
         let mut enc = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("readback"),
             });
-        enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
-        self.queue.submit([enc.finish()]);
-        let (tx, rx) = flume::bounded(1);
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
+        let staged = self.stage_read(&mut enc, buf, offset, bytes);
+        let index = self.queue.submit([enc.finish()]);
+        staged.map(index).wait(self)
+    }
+
+    /// Record a copy of `bytes` bytes of `buf` from `offset` into `enc`, to read once the
+    /// encoder is submitted ([`StagedRead::map`]): the host can queue more work before it
+    /// waits for this part.
+    pub fn stage_read(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        buf: &wgpu::Buffer,
+        offset: u64,
+        bytes: u64,
+    ) -> StagedRead {
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback staging"),
+            size: bytes.max(wgpu::COPY_BUFFER_ALIGNMENT),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
         });
-        self.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback callback was dropped".into()))?
-            .map_err(|e| Error::Gpu(format!("mapping {:?} for readback: {e}", buf)))?;
-        let data = staging
-            .slice(..)
-            .get_mapped_range()
-            .map_err(|e| Error::Gpu(format!("reading mapped {:?}: {e}", buf)))?
-            .to_vec();
-        staging.unmap();
-        Ok(data)
+        if bytes > 0 {
+            enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
+        }
+        StagedRead {
+            staging,
+            bytes,
+            source: format!("{buf:?}"),
+        }
     }
 
     /// Read `count` elements of `T` from the start of `buf`.
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, count: usize) -> Result<Vec<T>> {
         let bytes = self.read_bytes(buf, 0, (count * std::mem::size_of::<T>()) as u64)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+}
+
+/// A readback recorded by [`Gpu::stage_read`], not yet submitted.
+pub struct StagedRead {
+    staging: wgpu::Buffer,
+    bytes: u64,
+    source: String,
+}
+
+impl StagedRead {
+    /// Ask for the data once `index` (the submission that holds the copy) completes.
+    pub fn map(self, index: wgpu::SubmissionIndex) -> PendingRead {
+        let (tx, rx) = flume::bounded(1);
+        self.staging
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+        PendingRead {
+            staged: self,
+            index,
+            rx,
+        }
+    }
+}
+
+/// A readback whose submission is queued: [`PendingRead::wait`] blocks until that
+/// submission (not the work queued after it) completes.
+pub struct PendingRead {
+    staged: StagedRead,
+    index: wgpu::SubmissionIndex,
+    rx: flume::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>,
+}
+
+impl PendingRead {
+    pub fn wait(self, gpu: &Gpu) -> Result<Vec<u8>> {
+        let s = &self.staged;
+        gpu.wait_for(Some(self.index))?;
+        self.rx
+            .recv()
+            .map_err(|_| Error::Gpu("readback callback was dropped".into()))?
+            .map_err(|e| Error::Gpu(format!("mapping {} for readback: {e}", s.source)))?;
+        let data = s
+            .staging
+            .slice(..s.bytes.max(wgpu::COPY_BUFFER_ALIGNMENT))
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("reading mapped {}: {e}", s.source)))?
+            .to_vec();
+        s.staging.unmap();
+        Ok(data[..s.bytes as usize].to_vec())
     }
 }

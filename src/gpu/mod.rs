@@ -278,11 +278,17 @@ impl Gpu {
     /// instead of blocking; a poll that panics inside wgpu (it does on a lost device's
     /// fence) becomes an error too.
     pub fn wait(&self) -> Result<()> {
+        self.wait_for(None)
+    }
+
+    /// [`Gpu::wait`] for the submission `index` and the work before it only (`None`: all
+    /// submitted work), so work queued after it keeps the device busy meanwhile.
+    pub fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<()> {
         loop {
             self.check_lost()?;
             let polled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 self.device.poll(wgpu::PollType::Wait {
-                    submission_index: None,
+                    submission_index: index.clone(),
                     timeout: Some(std::time::Duration::from_secs(1)),
                 })
             }));

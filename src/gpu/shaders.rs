@@ -72,6 +72,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "gather_emission.wgsl",
     "combine_light.wgsl",
     "jacobi_sparse.wgsl",
+    "jacobi_gate.wgsl",
     "compact_rows.wgsl",
     "hit_sites.wgsl",
     "poisson.wgsl",

@@ -99,43 +99,51 @@ fn rows_per_group(transfer: Transfer<'_>) -> u32 {
     }
 }
 
-/// Most iterations between convergence checks (each check reads back one value per
-/// workgroup and waits for the queue).
-const CHECK_EVERY: u32 = 4;
+/// Iterations recorded per submission. The GPU decides where the iteration stops
+/// (wgsl/jacobi_gate.wgsl), so the batch only bounds a submission's length and how many
+/// empty steps follow the last one run; the host reads each batch's state while the next
+/// runs.
+const BATCH: u32 = 8;
 
-/// Iterations to run before the next check: as many as the decay since the last check
-/// predicts are needed to bring the largest relative change `rel` below `tolerance`, from 1
-/// to [`CHECK_EVERY`]; [`CHECK_EVERY`] while there is no decay to go by. The iteration
-/// converges geometrically (the error shrinks by the spectral radius of R each step), so
-/// the prediction is close, and the solve stops within an iteration of the first that
-/// meets the tolerance instead of at the next multiple of [`CHECK_EVERY`].
-fn next_batch(last: Option<(f32, u32)>, (rel, done): (f32, u32), tolerance: f32) -> u32 {
-    match last {
-        Some((before, at)) if rel > 0.0 && rel < before && done > at => {
-            let rate = (rel as f64 / before as f64).powf(1.0 / (done - at) as f64);
-            let needed = ((tolerance as f64 / rel as f64).ln() / rate.ln()).ceil();
-            if needed.is_finite() {
-                needed.clamp(1.0, CHECK_EVERY as f64) as u32
-            } else {
-                CHECK_EVERY
-            }
-        }
-        _ => CHECK_EVERY,
-    }
+/// Keep in sync with wgsl/jacobi_gate.wgsl `GateParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct GateParams {
+    entries: u32,
+    bands: u32,
+    tolerance: f32,
+    pad: u32,
 }
+
+/// Keep in sync with wgsl/jacobi_gate.wgsl `JacobiState`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
+struct JacobiState {
+    iterations: u32,
+    /// 0 running, 1 converged, 2 a value was not finite.
+    stop: u32,
+    relative_change: f32,
+    residual: f32,
+}
+const _: () = assert!(std::mem::size_of::<JacobiState>() == 16);
 
 pub struct Jacobi {
     stage: Arc<Stage>,
     kernel: kernel::Kernel,
     sparse_stage: Arc<Stage>,
     sparse: kernel::Kernel,
+    gate_stage: Arc<Stage>,
+    gate: kernel::Kernel,
 }
 
 impl Jacobi {
     pub fn new(gpu: &Gpu) -> Result<Jacobi> {
         let stage = Stage::new(gpu, "jacobi.wgsl")?;
         let sparse_stage = Stage::new(gpu, "jacobi_sparse.wgsl")?;
+        let gate_stage = Stage::new(gpu, "jacobi_gate.wgsl")?;
         Ok(Jacobi {
+            gate: gate_stage.kernel(gpu, "gate_main"),
+            gate_stage,
             kernel: stage.kernel(gpu, "jacobi_main"),
             stage,
             sparse: sparse_stage.kernel(gpu, "jacobi_main"),
@@ -342,12 +350,53 @@ impl Jacobi {
         ];
         let step = self.step_kernel(transfer);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        // The steps' dispatch sizes, which the gate zeroes once the iteration stops.
+        let sizes: Vec<[u32; 4]> = groups[0]
+            .iter()
+            .map(|(_, g)| {
+                let [x, y] = kernel::grid(*g, max_dim);
+                [x, y, 1, 0]
+            })
+            .collect();
+        let args = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("jacobi step sizes"),
+            size: sizes.len() as u64 * 16,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::INDIRECT
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        gpu.queue
+            .write_buffer(&args, 0, bytemuck::cast_slice(&sizes));
+        let state = gpu.storage_init("jacobi state", &[JacobiState::default()])?;
+        let gate_params = gpu.uniform(
+            "jacobi gate params",
+            &GateParams {
+                entries: groups_total,
+                bands: sizes.len() as u32,
+                tolerance,
+                pad: 0,
+            },
+        );
+        let gate_bg = self.gate_stage.bind(
+            gpu,
+            &[
+                ("params", gate_params.as_entire_binding()),
+                ("changes", changes.as_entire_binding()),
+                ("state", state.as_entire_binding()),
+                ("args", args.as_entire_binding()),
+            ],
+        )?;
+        let read_state = |pending: crate::gpu::buffers::PendingRead| -> Result<JacobiState> {
+            Ok(bytemuck::pod_read_unaligned(&pending.wait(gpu)?))
+        };
+        // Submit batch after batch, reading each one's state while the next runs: the
+        // device never waits for the host, and the steps recorded past the stop run empty.
+        let mut recorded = 0u32;
         let mut from = 0usize;
-        let mut done = 0u32;
-        let mut batch = CHECK_EVERY;
-        let mut last_check: Option<(f32, u32)> = None;
-        loop {
-            let run = batch.min(max_iterations.saturating_sub(done)).max(1);
+        let mut in_flight = None;
+        let last = loop {
+            let run = BATCH.min(max_iterations.max(1) - recorded);
             let mut enc = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
@@ -356,68 +405,49 @@ impl Jacobi {
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 for _ in 0..run {
-                    for (bg, g) in &groups[from] {
-                        step.dispatch(&mut pass, bg, *g, max_dim);
+                    for (b, (bg, _)) in groups[from].iter().enumerate() {
+                        pass.set_pipeline(&step.pipeline);
+                        pass.set_bind_group(0, bg, &[]);
+                        pass.dispatch_workgroups_indirect(&args, b as u64 * 16);
                     }
+                    self.gate.dispatch(&mut pass, &gate_bg, 1, max_dim);
                     from = 1 - from;
                 }
             }
-            gpu.queue.submit([enc.finish()]);
-            done += run;
-            let ch: Vec<[f32; 2]> = gpu.read(&changes, groups_total as usize)?;
-            let rel = ch.iter().map(|c| c[0]).fold(0.0f32, f32::max);
-            let abs = ch.iter().map(|c| c[1]).fold(0.0f32, f32::max);
-            // A change of NaN (inf x 0 once a row has overflowed) reads as 0 here and in the
-            // shader's max, so a "converged" result is checked for finite values too.
-            let nan = (rel < tolerance || done >= max_iterations)
-                && gpu
-                    .read::<[f32; 4]>(&lambda[from], n as usize)?
-                    .iter()
-                    .flatten()
-                    .any(|v| !v.is_finite());
-            if !rel.is_finite() || !abs.is_finite() || nan {
-                return Err(Error::Gpu(format!(
-                    "the iteration diverged after {done} iterations: the transfer's row sums exceed 1 \
-                     (an albedo at or above 1, or overlapping unnormalised elements such as phi_G \
-                     in a closed scene)"
-                )));
+            recorded += run;
+            let staged = gpu.stage_read(&mut enc, &state, 0, 16);
+            let pending = staged.map(gpu.queue.submit([enc.finish()]));
+            let before = in_flight.replace(pending);
+            let stopped = match before {
+                Some(p) => {
+                    let s = read_state(p)?;
+                    (s.stop != 0).then_some(s)
+                }
+                None => None,
+            };
+            if let Some(s) = stopped {
+                break s;
             }
-            if rel < tolerance || done >= max_iterations {
-                let [a, b] = lambda;
-                let result = if from == 0 { a } else { b };
-                return Ok(Solution {
-                    lambda: result,
-                    iterations: done,
-                    relative_change: rel,
-                    residual: abs,
-                });
+            if recorded >= max_iterations.max(1) {
+                break read_state(in_flight.take().expect("a batch was submitted"))?;
             }
-            batch = next_batch(last_check, (rel, done), tolerance);
-            last_check = Some((rel, done));
+        };
+        let done = last.iterations;
+        if last.stop == 2 {
+            return Err(Error::Gpu(format!(
+                "the iteration diverged after {done} iterations: the transfer's row sums exceed 1 \
+                 (an albedo at or above 1, or overlapping unnormalised elements such as phi_G \
+                 in a closed scene)"
+            )));
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{CHECK_EVERY, next_batch};
-
-    #[test]
-    fn the_next_check_comes_when_the_decay_predicts_convergence() {
-        // No decay measured yet: the longest batch.
-        assert_eq!(next_batch(None, (0.5, 4), 1e-4), CHECK_EVERY);
-        // Halving per iteration from 1.6e-3: 4 more reach 1e-4 (1.6e-3 / 2^4), the cap.
-        assert_eq!(
-            next_batch(Some((2.56e-2, 0)), (1.6e-3, 4), 1e-4),
-            CHECK_EVERY
-        );
-        // From 4e-4 at the same rate: two more halvings reach 1e-4, a third passes it.
-        assert_eq!(next_batch(Some((6.4e-3, 4)), (4e-4, 8), 1e-4), 2);
-        assert_eq!(next_batch(Some((6.4e-3, 4)), (3.9e-4, 8), 1e-4), 2);
-        assert_eq!(next_batch(Some((6.4e-3, 4)), (4.1e-4, 8), 1e-4), 3);
-        // Not decaying (or a zero change): the longest batch, never zero iterations.
-        assert_eq!(next_batch(Some((1e-3, 4)), (2e-3, 8), 1e-4), CHECK_EVERY);
-        assert_eq!(next_batch(Some((1e-3, 4)), (0.0, 8), 1e-4), CHECK_EVERY);
-        assert_eq!(next_batch(Some((1e-3, 4)), (1.1e-4, 8), 1e-4), 1);
+        // Iteration k (from 0) reads lambda[k % 2]: after `done` of them the result is in
+        // lambda[done % 2].
+        let [a, b] = lambda;
+        Ok(Solution {
+            lambda: if done.is_multiple_of(2) { a } else { b },
+            iterations: done,
+            relative_change: last.relative_change,
+            residual: last.residual,
+        })
     }
 }
