@@ -113,6 +113,13 @@ struct SolveArgs {
     /// m: the radius of an element reaches its m-th nearest other centroid.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=32))]
     neighbors: u32,
+    /// Which centroids phi_L's radius counts among the m nearest: those whose normals face
+    /// within 90 degrees of the element's, as the site distance of phi_S and phi_G does
+    /// (facing: no support shrinks for a perpendicular face that phi_L gives no weight,
+    /// which removes most coverage gaps at a box's edges), or all of them (all: the seed
+    /// paper's and `gpurad validate`'s).
+    #[arg(long, value_enum, default_value_t = NeighborSetArg::Facing)]
+    radius_neighbors: NeighborSetArg,
     /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
     #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
     basis: BasisArg,
@@ -146,11 +153,12 @@ struct SolveArgs {
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
 /// given.
-const ELEMENT_FLAGS: [&str; 9] = [
+const ELEMENT_FLAGS: [&str; 10] = [
     "centroids",
     "min_separation",
     "seed",
     "neighbors",
+    "radius_neighbors",
     "basis",
     "transfer",
     "weights",
@@ -174,6 +182,7 @@ impl SolveArgs {
             rays: self.rays,
             gather_lists: self.gather_lists.into(),
             neighbors: self.neighbors,
+            radius_neighbors: self.radius_neighbors.into(),
             basis: match self.basis {
                 BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
                 BasisArg::Gaussian => gpurad::solve::bases::Basis::Gaussian,
@@ -288,6 +297,22 @@ impl From<GatherListsArg> for gpurad::solve::transfer::GatherLists {
         match l {
             GatherListsArg::Full => GatherLists::Full,
             GatherListsArg::Sampled => GatherLists::Sampled,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum NeighborSetArg {
+    Facing,
+    All,
+}
+
+impl From<NeighborSetArg> for gpurad::solve::radii::NeighborSet {
+    fn from(s: NeighborSetArg) -> gpurad::solve::radii::NeighborSet {
+        use gpurad::solve::radii::NeighborSet;
+        match s {
+            NeighborSetArg::Facing => NeighborSet::Facing,
+            NeighborSetArg::All => NeighborSet::All,
         }
     }
 }
@@ -1784,6 +1809,11 @@ fn solve_or_load(
                 } else {
                     f.neighbors
                 },
+                radius_neighbors: if given("radius_neighbors") {
+                    mine.radius_neighbors
+                } else {
+                    f.radius_neighbors
+                },
                 basis: if given("basis") { mine.basis } else { f.basis },
                 transfer: mine.transfer,
                 weights: if given("weights") {
@@ -1811,6 +1841,7 @@ fn solve_or_load(
                 rays: f.rays,
                 gather_lists: f.lists,
                 neighbors: f.neighbors,
+                radius_neighbors: f.radius_neighbors,
                 basis: f.basis,
                 weights: f.weights,
                 seed: f.seed,

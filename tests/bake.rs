@@ -322,6 +322,7 @@ fn furnace_solve(centroids: u32) -> SolveOptions {
         rays: 32,
         gather_lists: Default::default(),
         neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

@@ -10,7 +10,7 @@ use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::scene::Scene;
 use gpurad::solve::bases::{Basis, BasisEvaluator};
 use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
-use gpurad::solve::radii::{Radii, RadiusFinder};
+use gpurad::solve::radii::{NeighborSet, Radii, RadiusFinder};
 
 struct Fixture {
     sites: Sites,
@@ -32,7 +32,7 @@ fn fixture(scene: &Scene, n: u32, nq: u32, queries_are_sites: bool) -> Fixture {
     let builder = BvhBuilder::new(g).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
-        .compute(g, &builder, &sites, 10)
+        .compute(g, &builder, &sites, (10, NeighborSet::DEFAULT))
         .unwrap();
     let (queries, _) = if queries_are_sites {
         sampler.sample(g, &gs, &mats, n, 31).unwrap()

@@ -47,6 +47,7 @@ fn options(n: u32, transfer: TransferKind) -> SolveOptions {
         rays: 32,
         gather_lists: Default::default(),
         neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

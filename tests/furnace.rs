@@ -72,6 +72,7 @@ fn check_with(
         rays: 32,
         gather_lists: Default::default(),
         neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         basis,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

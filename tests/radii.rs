@@ -1,6 +1,7 @@
 //! Nominal radii (method.md M3) on lavapipe against a brute-force k-nearest search in f64:
-//! the m-th nearest distance in site distance and in Euclidean distance, and exactly m
-//! other centroids strictly inside each radius.
+//! the m-th nearest distance in site distance and in Euclidean distance (over every other
+//! centroid, or over those facing within 90 degrees: `NeighborSet`), and exactly m other
+//! centroids strictly inside each radius.
 
 mod common;
 
@@ -9,7 +10,7 @@ use gpurad::bvh::BvhBuilder;
 use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::scene::Material;
 use gpurad::solve::centroids::{CentroidSampler, Site};
-use gpurad::solve::radii::RadiusFinder;
+use gpurad::solve::radii::{NeighborSet, RadiusFinder};
 
 fn site_distance2(a: &Site, b: &Site) -> f64 {
     let e: f64 = (0..3)
@@ -21,6 +22,13 @@ fn site_distance2(a: &Site, b: &Site) -> f64 {
     if c > 0.0 { e / (c * c) } else { f64::INFINITY }
 }
 
+fn facing(a: &Site, b: &Site) -> bool {
+    (0..3)
+        .map(|k| a.normal[k] as f64 * b.normal[k] as f64)
+        .sum::<f64>()
+        > 0.0
+}
+
 fn euclid2(a: &Site, b: &Site) -> f64 {
     (0..3)
         .map(|k| (a.position[k] as f64 - b.position[k] as f64).powi(2))
@@ -29,7 +37,22 @@ fn euclid2(a: &Site, b: &Site) -> f64 {
 
 /// `ordered`: through `compute_ordered` (the solve's, whose walk starts from the sites
 /// next in Morton order), else `compute` on the sites in the sampler's order.
-fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool) {
+/// Both neighbour sets; returns how many sites' alpha-dot the facing set makes larger.
+fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool) -> usize {
+    let all = check_set(name, scene, n, (m, NeighborSet::All), ordered);
+    let facing = check_set(name, scene, n, (m, NeighborSet::Facing), ordered);
+    let grown = facing.iter().zip(&all).filter(|(f, a)| f[1] > a[1]).count();
+    eprintln!("{name}: the facing set grows alpha-dot at {grown} of {n} sites");
+    grown
+}
+
+fn check_set(
+    name: &str,
+    scene: &gpurad::scene::Scene,
+    n: u32,
+    (m, set): (u32, NeighborSet),
+    ordered: bool,
+) -> Vec<[f32; 2]> {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
@@ -40,27 +63,35 @@ fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool
     let builder = BvhBuilder::new(g).unwrap();
     let finder = RadiusFinder::new(g).unwrap();
     let radii = if ordered {
-        finder.compute_ordered(g, &builder, &mut sites, m)
+        finder.compute_ordered(g, &builder, &mut sites, (m, set))
     } else {
-        finder.compute(g, &builder, &sites, m)
+        finder.compute(g, &builder, &sites, (m, set))
     }
     .unwrap();
     let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let got: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
-    let mut ties = 0;
+    let (mut ties, mut shorter) = (0, 0);
     for (i, s) in host.iter().enumerate() {
         let mut sd: Vec<f64> = Vec::new();
         let mut eu: Vec<f64> = Vec::new();
         for (j, o) in host.iter().enumerate() {
             if i != j {
                 sd.push(site_distance2(s, o));
-                eu.push(euclid2(s, o));
+                if set == NeighborSet::All || facing(s, o) {
+                    eu.push(euclid2(s, o));
+                }
             }
         }
         sd.sort_by(f64::total_cmp);
         eu.sort_by(f64::total_cmp);
+        eu.resize(eu.len().max(m as usize + 1), f64::INFINITY);
         let (alpha, alpha_dot) = (sd[m as usize - 1].sqrt(), eu[m as usize - 1].sqrt());
         let [ga, gd] = got[i];
+        if alpha_dot.is_infinite() {
+            assert_eq!(gd, f32::MAX, "{name} site {i}: alpha-dot {gd} vs none");
+            shorter += 1;
+            continue;
+        }
         assert!(
             (gd as f64 - alpha_dot).abs() <= 1e-5 * alpha_dot.max(1e-6),
             "{name} site {i}: alpha-dot {gd} vs {alpha_dot}"
@@ -74,12 +105,15 @@ fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool
             );
         }
         // Exactly m other centroids strictly inside alpha-dot (the m-th lies on it), unless
-        // the m-th and (m+1)-th distances tie.
+        // the m-th distance nearly ties with the one before or after it (within the
+        // margin of the count, 1e-6 of the distance, so 2e-6 of its square, doubled).
         let inside = eu
             .iter()
             .filter(|&&d| d.sqrt() < gd as f64 * (1.0 - 1e-6))
             .count();
-        if eu[m as usize] - eu[m as usize - 1] > 1e-9 * eu[m as usize] {
+        let mi = m as usize;
+        let near = |a: f64, b: f64| b - a <= 4e-6 * b;
+        if !near(eu[mi - 1], eu[mi]) && (mi < 2 || !near(eu[mi - 2], eu[mi - 1])) {
             assert_eq!(
                 inside,
                 m as usize - 1,
@@ -90,8 +124,10 @@ fn check(name: &str, scene: &gpurad::scene::Scene, n: u32, m: u32, ordered: bool
         }
     }
     eprintln!(
-        "{name}: {n} sites, m = {m}, ordered {ordered}: radii match brute force ({ties} ties)"
+        "{name}: {n} sites, m = {m}, {set:?}, ordered {ordered}: radii match brute force \
+         ({ties} ties, {shorter} with fewer than m neighbours)"
     );
+    got
 }
 
 #[test]
@@ -107,15 +143,18 @@ fn radii_match_brute_force_k_nearest() {
             *m = 2;
         }
     }
-    check("room", &room, 3000, 10, false);
-    check("room", &room, 3000, 10, true);
+    // Where faces meet (the room's corners, its double-sided walls) the facing set
+    // leaves out neighbours that phi_L gives no weight, and alpha-dot grows.
+    assert!(check("room", &room, 3000, 10, false) > 0);
+    assert!(check("room", &room, 3000, 10, true) > 0);
     check("room m=1", &room, 500, 1, true);
     check("room m=32", &room, 800, 32, false);
     check("room m=32", &room, 800, 32, true);
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let sd =
         gpurad::scene::load(&root.join("scenes/sphere_disk.gltf"), &Default::default()).unwrap();
-    check("sphere_disk", &sd, 2000, 10, true);
+    // The validation scene has no such neighbours: its radii are the same either way.
+    assert_eq!(check("sphere_disk", &sd, 2000, 10, true), 0);
 }
 
 #[test]
@@ -132,7 +171,7 @@ fn neighbours_out_of_range_are_refused() {
     let finder = RadiusFinder::new(g).unwrap();
     for m in [0, 20, 33] {
         let e = finder
-            .compute(g, &builder, &sites, m)
+            .compute(g, &builder, &sites, (m, NeighborSet::DEFAULT))
             .err()
             .expect("refused")
             .to_string();
@@ -158,7 +197,7 @@ fn ordered_sites_are_a_spatially_coherent_permutation() {
     let builder = BvhBuilder::new(g).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
-        .compute_ordered(g, &builder, &mut sites, 10)
+        .compute_ordered(g, &builder, &mut sites, (10, NeighborSet::All))
         .unwrap();
     let after: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     // A permutation: the same sites, bit for bit.

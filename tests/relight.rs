@@ -22,6 +22,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         rays: 32,
         gather_lists: Default::default(),
         neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         basis,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

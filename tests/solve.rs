@@ -13,7 +13,7 @@ use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
 use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
 use gpurad::solve::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
 use gpurad::solve::jacobi::{Jacobi, Rhs, Transfer, TransportKernel};
-use gpurad::solve::radii::{Radii, RadiusFinder};
+use gpurad::solve::radii::{NeighborSet, Radii, RadiusFinder};
 use gpurad::solve::transfer::{
     DenseTransfer, GatherLists, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField, PairwiseTransfer,
     SparseTransfer,
@@ -75,7 +75,7 @@ fn run_with(
     let (sites, _) = sampler.sample(g, &gs, &mats, n, 3).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
-        .compute(g, &builder, &sites, M)
+        .compute(g, &builder, &sites, (M, NeighborSet::DEFAULT))
         .unwrap();
     let emission = EmissionStage::new(g)
         .unwrap()

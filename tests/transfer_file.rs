@@ -26,6 +26,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         rays: 16,
         gather_lists: Default::default(),
         neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         basis,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

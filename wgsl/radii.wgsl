@@ -2,6 +2,8 @@
 // nearest other site, both in the normal-sensitive site distance of M2
 // (|p - q| / max(0, n_p . n_q): alpha, for phi_S and phi_G) and in Euclidean distance
 // (alpha-dot, for phi_L), in one walk of the BVH over the sites that keeps both lists.
+// alpha-dot counts every other site, or with `facing` only those alpha counts (normals
+// within 90 degrees).
 //
 // The lists start from the sites within WINDOW places of this one in the buffer's order,
 // and the walk skips those. In the solve the sites are in the site tree's Morton order
@@ -24,8 +26,10 @@ const WINDOW: u32 = 64u;
 struct RadiiParams {
     count: u32,
     neighbors: u32,
-    pad0: u32,
-    pad1: u32,
+    // 1: alpha-dot counts only the sites facing within 90 degrees, as alpha does
+    // (src/solve/radii.rs `NeighborSet`); 0: every other site (method.md M3's wording).
+    facing: u32,
+    pad: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: RadiiParams;
@@ -59,8 +63,10 @@ fn consider(eu: ptr<function, array<f32, MAX_NEIGHBORS>>, sd: ptr<function, arra
             m: u32, p: vec3<f32>, normal: vec3<f32>, j: u32) {
     let e = p - sites[j].position;
     let e2 = dot(e, e);
-    insert(eu, m, e2);
     let cosn = dot(normal, sites[j].normal);
+    if cosn > 0.0 || params.facing == 0u {
+        insert(eu, m, e2);
+    }
     if cosn > 0.0 {
         insert(sd, m, e2 / (cosn * cosn));
     }

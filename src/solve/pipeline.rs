@@ -14,7 +14,7 @@ use super::integrals::{
 };
 use super::jacobi::{Jacobi, Transfer, TransportKernel};
 use super::poisson::PoissonSampler;
-use super::radii::RadiusFinder;
+use super::radii::{NeighborSet, RadiusFinder};
 use super::render::{DirectMode, Image, Renderer, Solved};
 use super::transfer::{DenseTransfer, GatherTransfer, PairwiseTransfer, SparseTransfer};
 use crate::bvh::{BuildOptions, BvhBuilder};
@@ -64,6 +64,8 @@ pub struct SolveOptions {
     /// What the gather estimator keeps of the basis list at each ray's hit.
     pub gather_lists: super::transfer::GatherLists,
     pub neighbors: u32,
+    /// Which sites alpha-dot counts (phi_L's radius).
+    pub radius_neighbors: NeighborSet,
     pub basis: Basis,
     /// The pairwise estimator's point-source intensities.
     pub weights: PairwiseWeights,
@@ -92,6 +94,7 @@ pub struct SolveStats {
     pub triangles: u32,
     pub centroids: u32,
     pub neighbors: u32,
+    pub radius_neighbors: NeighborSet,
     pub basis: Basis,
     pub transfer: TransferKind,
     /// The gather estimator's lists per ray (None for pairwise).
@@ -524,9 +527,12 @@ impl Solver {
         };
         laps.lap("centroids", gpu)?;
         super::budget::preflight_elements(gpu, scene, o, sites.count)?;
-        let radii = self
-            .radii
-            .compute_ordered(gpu, builder, &mut sites, o.neighbors)?;
+        let radii = self.radii.compute_ordered(
+            gpu,
+            builder,
+            &mut sites,
+            (o.neighbors, o.radius_neighbors),
+        )?;
         laps.lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
@@ -673,9 +679,12 @@ impl Solver {
         // The site tree comes with the radii; the saved radii then replace the computed
         // ones (equal on the adapter that saved them), so the basis is the one R was
         // made with.
-        let radii = self
-            .radii
-            .compute(gpu, &self.builder, &sites, key.neighbors)?;
+        let radii = self.radii.compute(
+            gpu,
+            &self.builder,
+            &sites,
+            (key.neighbors, key.radius_neighbors),
+        )?;
         gpu.queue
             .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&loaded.radii));
         laps.lap("radii", gpu)?;
@@ -855,6 +864,7 @@ impl Solver {
             triangles: u.scene.num_tris,
             centroids: u.sites.count,
             neighbors: u.neighbors,
+            radius_neighbors: o.radius_neighbors,
             basis: u.basis,
             transfer: u.transfer.kind(),
             gather_lists: (u.transfer.kind() == TransferKind::Gather).then_some(o.gather_lists),

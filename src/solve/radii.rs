@@ -15,13 +15,38 @@ use std::sync::Arc;
 /// The largest `--neighbors` (keep in sync with wgsl/radii.wgsl MAX_NEIGHBORS).
 pub const MAX_NEIGHBORS: u32 = 32;
 
+/// Which other sites count among a site's m nearest for alpha-dot, phi_L's Euclidean radius
+/// (`--radius-neighbors`). alpha, the site-distance radius of phi_S and phi_G, only ever
+/// counts sites whose normals are within 90 degrees: the others are infinitely far in the
+/// site distance (method.md M2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NeighborSet {
+    /// The same sites as alpha: those facing within 90 degrees. A site's support then holds
+    /// m neighbours that phi_L can weigh, where it meets a perpendicular face (a box's
+    /// edges and corners) or the other side of a double-sided surface. This removes most
+    /// coverage gaps (BENCHMARKS.md, "Coverage at edges").
+    Facing,
+    /// Every other site, whatever its normal: method.md M3's wording for alpha-dot, the
+    /// paper's; what transfer files from before the option were made with.
+    #[default]
+    All,
+}
+
+impl NeighborSet {
+    /// The render's default: facing (measured in BENCHMARKS.md, "Coverage at edges").
+    pub const DEFAULT: NeighborSet = NeighborSet::Facing;
+}
+
 /// Keep in sync with wgsl/radii.wgsl `RadiiParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 struct RadiiParams {
     count: u32,
     neighbors: u32,
-    pad: [u32; 2],
+    /// 1: alpha-dot counts only facing sites ([`NeighborSet::Facing`]).
+    facing: u32,
+    pad: u32,
 }
 
 /// Radii on the GPU: (alpha, alpha-dot) per site as `[f32; 2]`; f32::MAX where fewer than
@@ -96,11 +121,11 @@ impl RadiusFinder {
         gpu: &Gpu,
         builder: &BvhBuilder,
         sites: &Sites,
-        neighbors: u32,
+        (neighbors, set): (u32, NeighborSet),
     ) -> Result<Radii> {
         check_neighbors(sites, neighbors)?;
         let site_tree = self.site_tree(gpu, builder, sites)?;
-        self.radii_over(gpu, site_tree, sites, neighbors)
+        self.radii_over(gpu, site_tree, sites, (neighbors, set))
     }
 
     /// [`compute`](Self::compute) for new sites, which are first put in the leaf order of
@@ -112,7 +137,7 @@ impl RadiusFinder {
         gpu: &Gpu,
         builder: &BvhBuilder,
         sites: &mut Sites,
-        neighbors: u32,
+        (neighbors, set): (u32, NeighborSet),
     ) -> Result<Radii> {
         check_neighbors(sites, neighbors)?;
         let site_tree = self.site_tree(gpu, builder, sites)?;
@@ -135,7 +160,7 @@ impl RadiusFinder {
         }
         gpu.queue.submit([enc.finish()]);
         sites.buffer = ordered;
-        self.radii_over(gpu, site_tree, sites, neighbors)
+        self.radii_over(gpu, site_tree, sites, (neighbors, set))
     }
 
     /// The BVH over the sites as points (leaf ids: site indices).
@@ -151,7 +176,7 @@ impl RadiusFinder {
         gpu: &Gpu,
         site_tree: Bvh,
         sites: &Sites,
-        neighbors: u32,
+        (neighbors, set): (u32, NeighborSet),
     ) -> Result<Radii> {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let n = sites.count;
@@ -161,7 +186,8 @@ impl RadiusFinder {
             &RadiiParams {
                 count: n,
                 neighbors,
-                pad: [0; 2],
+                facing: (set == NeighborSet::Facing) as u32,
+                pad: 0,
             },
         );
         let (stage, kernel) = self.radii.for_tree(&site_tree);

@@ -20,6 +20,7 @@ use super::bases::Basis;
 use super::centroids::Site;
 use super::integrals::PairwiseWeights;
 use super::pipeline::{Sampling, SolveOptions, SolvedScene, StoredTransfer, TransferKind};
+use super::radii::NeighborSet;
 use super::transfer::GatherLists;
 use crate::gpu::Gpu;
 use crate::scene::Scene;
@@ -43,6 +44,9 @@ pub struct TransferKey {
     pub sampling: Sampling,
     pub seed: u32,
     pub neighbors: u32,
+    /// Which sites alpha-dot counts (files from before the option counted all).
+    #[serde(default)]
+    pub radius_neighbors: NeighborSet,
     pub basis: Basis,
     pub transfer: TransferKind,
     /// The pairwise estimator's point sources (not used by gather).
@@ -60,6 +64,7 @@ impl TransferKey {
             sampling: o.sampling,
             seed: o.seed,
             neighbors: o.neighbors,
+            radius_neighbors: o.radius_neighbors,
             basis: o.basis,
             transfer,
             weights: o.weights,
@@ -93,6 +98,11 @@ impl TransferKey {
             "--neighbors",
             self.neighbors.to_string(),
             asked.neighbors.to_string(),
+        );
+        cmp(
+            "--radius-neighbors",
+            format!("{:?}", self.radius_neighbors).to_lowercase(),
+            format!("{:?}", asked.radius_neighbors).to_lowercase(),
         );
         cmp(
             "--basis",

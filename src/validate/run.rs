@@ -1172,6 +1172,8 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         rays: o.rays,
         gather_lists: crate::solve::transfer::GatherLists::Full,
         neighbors: NEIGHBORS,
+        // The seed paper's radii (method.md M3): every other centroid counts.
+        radius_neighbors: crate::solve::radii::NeighborSet::All,
         basis,
         weights,
         kernel: o.kernel,
