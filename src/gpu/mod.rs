@@ -284,6 +284,7 @@ impl Gpu {
     /// [`Gpu::wait`] for the submission `index` and the work before it only (`None`: all
     /// submitted work), so work queued after it keeps the device busy meanwhile.
     pub fn wait_for(&self, index: Option<wgpu::SubmissionIndex>) -> Result<()> {
+        let mut index = index;
         loop {
             self.check_lost()?;
             let polled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -295,6 +296,12 @@ impl Gpu {
             match polled {
                 Ok(Ok(_)) => break,
                 Ok(Err(wgpu::PollError::Timeout)) => continue,
+                // A submission that failed (on a lost device) has no index to wait for:
+                // wait for all the work instead, which reports the loss as `wait` does.
+                Ok(Err(wgpu::PollError::WrongSubmissionIndex(..))) if index.is_some() => {
+                    index = None;
+                    continue;
+                }
                 Ok(Err(e)) => return Err(Error::Gpu(format!("waiting for the device: {e}"))),
                 Err(panic) => {
                     let what = panic
