@@ -385,6 +385,7 @@ pub fn solve_options(
         gather_lists: lists,
         neighbors: 10,
         radius_neighbors: crate::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: crate::solve::bases::BasisGroups::DEFAULT,
         basis: crate::solve::bases::Basis::Lehtinen,
         weights: crate::solve::integrals::PairwiseWeights::Integral,
         kernel: crate::solve::jacobi::TransportKernel::Physical,

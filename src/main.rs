@@ -123,6 +123,12 @@ struct SolveArgs {
     /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
     #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
     basis: BasisArg,
+    /// Basis groups: at a point, the elements of its own material where any covers it, else
+    /// all of them (material: a light quad under a ceiling or a rug on a floor keeps its own
+    /// light instead of mixing with the surface its supports reach), or every element
+    /// everywhere (none: the seed paper's basis and `gpurad validate`'s).
+    #[arg(long, value_enum, default_value_t = BasisGroupsArg::Material)]
+    basis_groups: BasisGroupsArg,
     /// Transport kernel: physical (rho/pi) or the seed paper's (rho/(2 pi)).
     #[arg(long, value_enum, default_value_t = KernelArg::Physical)]
     kernel: KernelArg,
@@ -153,12 +159,13 @@ struct SolveArgs {
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
 /// given.
-const ELEMENT_FLAGS: [&str; 10] = [
+const ELEMENT_FLAGS: [&str; 11] = [
     "centroids",
     "min_separation",
     "seed",
     "neighbors",
     "radius_neighbors",
+    "basis_groups",
     "basis",
     "transfer",
     "weights",
@@ -183,6 +190,7 @@ impl SolveArgs {
             gather_lists: self.gather_lists.into(),
             neighbors: self.neighbors,
             radius_neighbors: self.radius_neighbors.into(),
+            basis_groups: self.basis_groups.into(),
             basis: match self.basis {
                 BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
                 BasisArg::Gaussian => gpurad::solve::bases::Basis::Gaussian,
@@ -297,6 +305,22 @@ impl From<GatherListsArg> for gpurad::solve::transfer::GatherLists {
         match l {
             GatherListsArg::Full => GatherLists::Full,
             GatherListsArg::Sampled => GatherLists::Sampled,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BasisGroupsArg {
+    Material,
+    None,
+}
+
+impl From<BasisGroupsArg> for gpurad::solve::bases::BasisGroups {
+    fn from(g: BasisGroupsArg) -> gpurad::solve::bases::BasisGroups {
+        use gpurad::solve::bases::BasisGroups;
+        match g {
+            BasisGroupsArg::Material => BasisGroups::Material,
+            BasisGroupsArg::None => BasisGroups::None,
         }
     }
 }
@@ -1815,6 +1839,11 @@ fn solve_or_load(
                     f.radius_neighbors
                 },
                 basis: if given("basis") { mine.basis } else { f.basis },
+                basis_groups: if given("basis_groups") {
+                    mine.basis_groups
+                } else {
+                    f.basis_groups
+                },
                 transfer: mine.transfer,
                 weights: if given("weights") {
                     mine.weights
@@ -1843,6 +1872,7 @@ fn solve_or_load(
                 neighbors: f.neighbors,
                 radius_neighbors: f.radius_neighbors,
                 basis: f.basis,
+                basis_groups: f.basis_groups,
                 weights: f.weights,
                 seed: f.seed,
                 ..opts

@@ -323,6 +323,7 @@ fn furnace_solve(centroids: u32) -> SolveOptions {
         gather_lists: Default::default(),
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

@@ -91,6 +91,20 @@ fn reference(basis: Basis, f: &Fixture, q: &Site) -> Vec<f64> {
             }
         })
         .collect();
+    // Basis groups (wgsl/shared/basis.wgsl `same_group`): the query's own group's elements
+    // where any covers it, else all the others.
+    let own: Vec<bool> = f
+        .host_sites
+        .iter()
+        .map(|s| q.group == s.group || q.group == 0 || s.group == 0)
+        .collect();
+    if w.iter().zip(&own).any(|(&x, &o)| o && x > 0.0) {
+        w.iter_mut().zip(&own).for_each(|(x, &o)| {
+            if !o {
+                *x = 0.0
+            }
+        });
+    }
     if let Some(k) = w.iter().position(|x| x.is_infinite()) {
         return (0..w.len())
             .map(|j| if j == k { 1.0 } else { 0.0 })
@@ -217,4 +231,91 @@ fn shepard_is_a_partition_of_unity_and_interpolates() {
             );
         }
     }
+}
+
+/// A floor of material 0 and, 1 cm above it and facing the same way, a rug of material 1
+/// (a light quad under a ceiling is the same case upside down).
+fn rug_on_a_floor() -> Scene {
+    let quad = |h: f32, y: f32| {
+        [
+            glam::Vec3::new(-h, y, -h),
+            glam::Vec3::new(-h, y, h),
+            glam::Vec3::new(h, y, h),
+            glam::Vec3::new(-h, y, -h),
+            glam::Vec3::new(h, y, h),
+            glam::Vec3::new(h, y, -h),
+        ]
+    };
+    let positions: Vec<glam::Vec3> = quad(2.0, 0.0).into_iter().chain(quad(1.0, 0.01)).collect();
+    let corners = positions.len();
+    Scene {
+        normals: vec![glam::Vec3::Y; corners],
+        uv_base: vec![glam::Vec2::ZERO; corners],
+        uv_emissive: vec![glam::Vec2::ZERO; corners],
+        colors: vec![glam::Vec4::ONE; corners],
+        positions,
+        material_ids: vec![0, 0, 1, 1],
+        materials: vec![
+            gpurad::scene::Material {
+                name: "floor".into(),
+                ..Default::default()
+            },
+            gpurad::scene::Material {
+                name: "rug".into(),
+                ..Default::default()
+            },
+        ],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn basis_groups_keep_a_layer_to_its_own_elements() {
+    let g = gpu();
+    let mut f = fixture(&rug_on_a_floor(), 600, 2000, false);
+    // Sites and queries carry their material's group (index + 1).
+    for s in f.host_sites.iter().chain(&f.host_queries) {
+        let want = if s.position[1] > 0.005 { 2 } else { 1 };
+        assert_eq!(s.group, want, "a site at {:?}", s.position);
+    }
+    let group_of = |f: &Fixture, k: usize| f.host_sites[k].group;
+    // Grouped: the GPU against the formula with groups, and every rug query the rug's own
+    // elements cover takes no floor element (the floor's supports reach across the 1 cm).
+    let (gaps, sums) = compare("phi_L grouped", Basis::Lehtinen, &f, 64);
+    for s in &sums {
+        assert!((s - 1.0).abs() < 1e-5, "phi_L sums to {s}");
+    }
+    let (lists, _) = evaluate(Basis::Lehtinen, &f, 64);
+    let mut rug_queries = 0;
+    for (q, l) in f.host_queries.iter().zip(&lists) {
+        if q.group == 2 && l.iter().any(|&(k, _)| group_of(&f, k) == 2) {
+            rug_queries += 1;
+            assert!(
+                l.iter().all(|&(k, _)| group_of(&f, k) == 2),
+                "a floor element on the rug"
+            );
+        }
+    }
+    eprintln!("grouped: {rug_queries} rug queries kept to the rug, {gaps} gaps");
+    assert!(rug_queries > 100, "{rug_queries} rug queries");
+    // Ungrouped (`--basis-groups none`): the same queries mix the floor's elements in, so
+    // the groups above did change the basis; the formula still holds.
+    CentroidSampler::new(g)
+        .unwrap()
+        .ungroup(g, &f.sites)
+        .unwrap();
+    f.host_sites = g.read(&f.sites.buffer, f.sites.count as usize).unwrap();
+    assert!(f.host_sites.iter().all(|s| s.group == 0));
+    compare("phi_L ungrouped", Basis::Lehtinen, &f, 64);
+    let (lists, _) = evaluate(Basis::Lehtinen, &f, 64);
+    let mixed = f
+        .host_queries
+        .iter()
+        .zip(&lists)
+        .filter(|(q, l)| {
+            q.position[1] > 0.005 && l.iter().any(|&(k, _)| f.host_sites[k].position[1] < 0.005)
+        })
+        .count();
+    eprintln!("ungrouped: {mixed} rug queries mix in floor elements");
+    assert!(mixed > 100, "{mixed}");
 }

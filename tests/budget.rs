@@ -48,6 +48,7 @@ fn options(n: u32, transfer: TransferKind) -> SolveOptions {
         gather_lists: Default::default(),
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis: Basis::Lehtinen,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

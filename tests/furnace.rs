@@ -73,6 +73,7 @@ fn check_with(
         gather_lists: Default::default(),
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

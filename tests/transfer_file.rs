@@ -27,6 +27,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         gather_lists: Default::default(),
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
         weights: PairwiseWeights::Integral,
         kernel: TransportKernel::Physical,

@@ -4,6 +4,8 @@
 // phi_L and phi_G find their elements through the BVH over supports (bindings 0-4); phi_S
 // visits every element. Up to `capacity` entries per query are stored; the count says how
 // many there were (more than the capacity: the list is cut, the normalisation is not).
+// With basis groups (Site.group), the elements of the query's own group where any of them
+// covers it, else all the others (wgsl/shared/basis.wgsl `same_group`).
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
@@ -32,6 +34,46 @@ fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
     return all(p >= lo) && all(p <= hi);
 }
 
+// What one query has found so far, in two lists (wgsl/shared/basis.wgsl `same_group`): the
+// elements of its own group from the front of its slots, the others from the back while
+// none of its own has turned up (once one has, the others are not needed, and its own may
+// overwrite them).
+struct Found {
+    own: u32,
+    other: u32,
+    own_sum: f32,
+    other_sum: f32,
+    // Shepard: the element whose centroid the query is, in either list.
+    own_exact: u32,
+    other_exact: u32,
+}
+
+fn take(f: ptr<function, Found>, base: u32, k: u32, w: f32, own: bool) {
+    if w <= 0.0 {
+        return;
+    }
+    let cap = params.capacity;
+    if own {
+        if (*f).own < cap {
+            entries[base + (*f).own] = vec2<u32>(k, bitcast<u32>(w));
+        }
+        (*f).own = (*f).own + 1u;
+        (*f).own_sum = (*f).own_sum + w;
+        if w >= INF_DISTANCE {
+            (*f).own_exact = k;
+        }
+    } else {
+        if (*f).own == 0u && (*f).other < cap {
+            entries[base + cap - 1u - (*f).other] = vec2<u32>(k, bitcast<u32>(w));
+        }
+        (*f).other = (*f).other + 1u;
+        (*f).other_sum = (*f).other_sum + w;
+        if w >= INF_DISTANCE {
+            (*f).other_exact = k;
+        }
+    }
+}
+
 @compute @workgroup_size(64)
 fn eval_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -44,10 +86,9 @@ fn eval_main(
     }
     let p = queries[q].position;
     let n = queries[q].normal;
+    let group = queries[q].group;
     let base = q * params.capacity;
-    var count = 0u;
-    var sum = 0.0;
-    var exact = INVALID; // Shepard: the query is a centroid
+    var f = Found(0u, 0u, 0.0, 0.0, INVALID, INVALID);
     if all(n == vec3<f32>(0.0)) {
         // No surface (a gather ray's miss or the back of a single-sided face): every basis
         // is 0 there (raw_weight needs a facing normal), so the walk would find nothing.
@@ -55,16 +96,7 @@ fn eval_main(
         for (var k = 0u; k < params.num_elements; k = k + 1u) {
             let e = elements[k];
             let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);
-            if w >= INF_DISTANCE {
-                exact = k;
-            }
-            if w > 0.0 {
-                if count < params.capacity {
-                    entries[base + count] = vec2<u32>(k, bitcast<u32>(w));
-                }
-                count = count + 1u;
-                sum = sum + w;
-            }
+            take(&f, base, k, w, same_group(group, e.group));
         }
     } else if bvh_info.num_tris > 0u {
         var sp = 0u;
@@ -87,17 +119,27 @@ fn eval_main(
                 // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
                 let r = radii[k];
                 let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
-                if w > 0.0 {
-                    if count < params.capacity {
-                        entries[base + count] = vec2<u32>(k, bitcast<u32>(w));
-                    }
-                    count = count + 1u;
-                    sum = sum + w;
-                }
+                take(&f, base, k, w, same_group(group, elements[k].group));
             }
             if !advance(next[0], next[1], &walk_stack, &sp, &node) {
                 break;
             }
+        }
+    }
+    // The own group's elements where any covers the point, else the others (moved from the
+    // back of the slots to the front, in order: each source slot lies at or after its
+    // destination, so none is overwritten before it is read).
+    var count = f.own;
+    var sum = f.own_sum;
+    var exact = f.own_exact;
+    if f.own == 0u {
+        count = f.other;
+        sum = f.other_sum;
+        exact = f.other_exact;
+        let stored = min(count, params.capacity);
+        let first = params.capacity - stored;
+        for (var j = 0u; j < stored; j = j + 1u) {
+            entries[base + j] = entries[base + first + j];
         }
     }
     counts[q] = count;

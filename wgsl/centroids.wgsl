@@ -86,6 +86,6 @@ fn sample_main(
     if back {
         n = -n;
     }
-    sites[i] = Site(p, t, n, select(0u, 1u, back), eval_albedo(t, w), 0u, eval_emission(t, w), 0u,
-                    w.yz, 0u, 0u);
+    sites[i] = Site(p, t, n, select(0u, 1u, back), eval_albedo(t, w), material_ids[t] + 1u,
+                    eval_emission(t, w), 0u, w.yz, 0u, 0u);
 }

@@ -82,8 +82,10 @@ fn queries_main(
     let ray = rays[q];
     var normal = vec3<f32>(0.0);
     var p = ray.origin;
+    var group = 0u;
     if h.tri != INVALID {
         let sf = surfaces[q];
+        group = sf.material + 1u;
         p = ray.origin + h.t * ray.dir;
         normal = sf.normal;
         if dot(normal, ray.dir) > 0.0 {
@@ -91,5 +93,6 @@ fn queries_main(
             normal = select(vec3<f32>(0.0), -normal, double_sided);
         }
     }
-    queries[q] = Site(p, h.tri, normal, 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec2<f32>(0.0), 0u, 0u);
+    queries[q] = Site(p, h.tri, normal, 0u, vec3<f32>(0.0), group, vec3<f32>(0.0), 0u, vec2<f32>(0.0),
+                      0u, 0u);
 }

@@ -52,6 +52,7 @@ fn hit_sites_main(
         face = 1u;
     }
     let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
-    pixel_sites[i] = Site(ray.origin + h.t * ray.dir, h.tri, n, face, eval_albedo(h.tri, w), 0u,
+    pixel_sites[i] = Site(ray.origin + h.t * ray.dir, h.tri, n, face, eval_albedo(h.tri, w),
+                          material_ids[h.tri] + 1u,
                           eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
 }

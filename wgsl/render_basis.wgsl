@@ -74,9 +74,12 @@ fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
     return all(p >= lo) && all(p <= hi);
 }
 
-// (sum_k lambda_k w_k, sum_k w_k) over the elements covering p, with raw weights w_k.
-fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
-    var acc = vec4<f32>(0.0);
+// (sum_k lambda_k w_k, sum_k w_k) over the elements covering p, with raw weights w_k: those
+// of the point's group where any covers it, else the others (wgsl/shared/basis.wgsl
+// `same_group`, as wgsl/basis_eval.wgsl).
+fn accumulate(p: vec3<f32>, n: vec3<f32>, group: u32) -> vec4<f32> {
+    var own = vec4<f32>(0.0);
+    var other = vec4<f32>(0.0);
     if params.basis == BASIS_SHEPARD {
         for (var k = 0u; k < params.num_elements; k = k + 1u) {
             let e = elements[k];
@@ -84,12 +87,16 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             if w >= INF_DISTANCE {
                 return vec4<f32>(element_value(k), 1.0); // interpolating at a centroid
             }
-            acc = acc + vec4<f32>(w * element_value(k), w);
+            if same_group(group, e.group) {
+                own = own + vec4<f32>(w * element_value(k), w);
+            } else {
+                other = other + vec4<f32>(w * element_value(k), w);
+            }
         }
-        return acc;
+        return select(other, own, own.w > 0.0);
     }
     if bvh_info.num_tris == 0u {
-        return acc;
+        return own;
     }
     var sp = 0u;
     var node = 0u;
@@ -111,13 +118,19 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>) -> vec4<f32> {
             let e = elements[k];
             let r = radii[k];
             let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
-            acc = acc + vec4<f32>(w * element_value(k), w);
+            if w > 0.0 {
+                if same_group(group, e.group) {
+                    own = own + vec4<f32>(w * element_value(k), w);
+                } else {
+                    other = other + vec4<f32>(w * element_value(k), w);
+                }
+            }
         }
         if !advance(next[0], next[1], &walk_stack, &sp, &node) {
             break;
         }
     }
-    return acc;
+    return select(other, own, own.w > 0.0);
 }
 
 @compute @workgroup_size(64)
@@ -147,7 +160,7 @@ fn render_main(
             var covered = true;
             var basis_value = vec3<f32>(0.0);
             if params.indirect_scale > 0.0 {
-                let acc = accumulate(p, n);
+                let acc = accumulate(p, n, s.material + 1u);
                 covered = acc.w > 0.0;
                 if covered {
                     basis_value = select(acc.xyz / acc.w, acc.xyz, params.basis == BASIS_GAUSSIAN)

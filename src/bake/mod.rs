@@ -183,7 +183,7 @@ impl Evaluator {
     ) -> Result<Vec<Option<f32>>> {
         let sites: Vec<Site> = queries
             .iter()
-            .map(|q| query_site(q.position, q.normal, 0, 0, [0.0; 2]))
+            .map(|q| query_site(q.position, q.normal, (0, 0), 0, [0.0; 2]))
             .collect();
         let mut out = Vec::with_capacity(queries.len());
         for batch in sites.chunks(CHUNK) {
@@ -311,15 +311,21 @@ impl Evaluator {
 }
 
 /// A query point in the [`Site`] layout (what wgsl/basis_eval.wgsl reads: position,
-/// normal; tri, face and barycentrics for the material).
-fn query_site(position: Vec3, normal: Vec3, tri: u32, face: u32, bary: [f32; 2]) -> Site {
+/// normal and basis group; tri, face and barycentrics for the material).
+fn query_site(
+    position: Vec3,
+    normal: Vec3,
+    (tri, group): (u32, u32),
+    face: u32,
+    bary: [f32; 2],
+) -> Site {
     Site {
         position: position.to_array(),
         tri,
         normal: normal.to_array(),
         face,
         albedo: [0.0; 3],
-        pad0: 0,
+        group,
         emission: [0.0; 3],
         pad1: 0,
         bary,
@@ -420,7 +426,8 @@ pub fn bake_solved(
                 sites.push(query_site(
                     mesh.positions[v.pid as usize],
                     v.normal * sign,
-                    v.tri,
+                    // The vertex's material's group, as a site there would have.
+                    (v.tri, scene.material_ids[v.tri as usize] + 1),
                     face,
                     v.bary,
                 ));

@@ -58,6 +58,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "ray_gen.wgsl",
     "scan_f32.wgsl",
     "centroids.wgsl",
+    "ungroup_sites.wgsl",
     "site_points.wgsl",
     "radii.wgsl",
     "order_sites.wgsl",

@@ -23,6 +23,29 @@ pub enum Basis {
     Shepard = 2,
 }
 
+/// Whether the basis at a point draws first on the elements of its own material
+/// (`--basis-groups`; wgsl/shared/basis.wgsl `same_group`). Each site and query carries its
+/// material's group (`Site::group`); an element or query of group 0 belongs to every group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BasisGroups {
+    /// At a point, the elements of its own material where any of them covers it, else all
+    /// of them. A layer close to another surface and facing the same way (a light quad
+    /// under a ceiling, a rug on a floor, a picture on a wall) then keeps its own light
+    /// instead of mixing with that surface's, whose supports reach across the gap. Beyond
+    /// method.md M4, whose basis knows no materials (BENCHMARKS.md, "Basis groups").
+    Material,
+    /// Every element at every point: the basis of method.md M4, the seed paper's, and
+    /// `gpurad validate`'s; what transfer files from before the option hold.
+    #[default]
+    None,
+}
+
+impl BasisGroups {
+    /// The render's default (measured in BENCHMARKS.md, "Basis groups").
+    pub const DEFAULT: BasisGroups = BasisGroups::Material;
+}
+
 impl Basis {
     /// Elements to keep per evaluated point. phi_L's support reaches the m-th neighbour, so
     /// about m to 2m elements cover a point; phi_G reaches 4 alpha (G is cut at r = 4), about

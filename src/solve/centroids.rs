@@ -4,7 +4,8 @@
 //! |---|---|---|
 //! | centroids.wgsl `areas_main` | positions, material_ids, materials | cdf (face area per triangle) |
 //! | scan_f32.wgsl (3 entry points) | cdf | cdf (cumulative area), block sums |
-//! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites |
+//! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites (grouped by material) |
+//! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
@@ -22,7 +23,9 @@ pub struct Site {
     pub normal: [f32; 3],
     pub face: u32,
     pub albedo: [f32; 3],
-    pub pad0: u32,
+    /// The basis group: the material's index + 1, or 0 for every group
+    /// (`super::bases::BasisGroups`).
+    pub group: u32,
     pub emission: [f32; 3],
     pub pad1: u32,
     pub bary: [f32; 2],
@@ -115,6 +118,7 @@ pub struct CentroidSampler {
     areas: Kernel,
     sample: Kernel,
     scan: ScanF32,
+    ungroup: (Arc<Stage>, Kernel),
 }
 
 impl CentroidSampler {
@@ -125,7 +129,21 @@ impl CentroidSampler {
             sample: stage.kernel(gpu, "sample_main"),
             stage,
             scan: ScanF32::new(gpu)?,
+            ungroup: {
+                let s = Stage::new(gpu, "ungroup_sites.wgsl")?;
+                (s.clone(), s.kernel(gpu, "ungroup_main"))
+            },
         })
+    }
+
+    /// Put every site in every group (`--basis-groups none`: the basis of method.md M4).
+    pub fn ungroup(&self, gpu: &Gpu, sites: &Sites) -> Result<()> {
+        let bg = self
+            .ungroup
+            .0
+            .bind(gpu, &[("sites", sites.buffer.as_entire_binding())])?;
+        self.ungroup.1.submit(gpu, &bg, sites.count.div_ceil(256));
+        Ok(())
     }
 
     /// `count` sites area-uniform over the scene from `seed`; also returns the cumulative

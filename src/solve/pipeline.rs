@@ -4,7 +4,7 @@
 //! emission vector (M5) and Jacobi (M5); and the render (M7). The solved scene keeps R, so
 //! [`Solver::relight`] runs only the light-dependent stages for new lights.
 
-use super::bases::{Basis, BasisEvaluator};
+use super::bases::{Basis, BasisEvaluator, BasisGroups};
 use super::centroids::CentroidSampler;
 use super::emission::{
     Combination, CombineLight, EmissionStage, LightVectors, SiteEmission, gpu_lights,
@@ -67,6 +67,8 @@ pub struct SolveOptions {
     /// Which sites alpha-dot counts (phi_L's radius).
     pub radius_neighbors: NeighborSet,
     pub basis: Basis,
+    /// Whether the basis draws on a point's own material first.
+    pub basis_groups: BasisGroups,
     /// The pairwise estimator's point-source intensities.
     pub weights: PairwiseWeights,
     pub kernel: TransportKernel,
@@ -96,6 +98,7 @@ pub struct SolveStats {
     pub neighbors: u32,
     pub radius_neighbors: NeighborSet,
     pub basis: Basis,
+    pub basis_groups: BasisGroups,
     pub transfer: TransferKind,
     /// The gather estimator's lists per ray (None for pairwise).
     pub gather_lists: Option<super::transfer::GatherLists>,
@@ -525,6 +528,9 @@ impl Solver {
                 s
             }
         };
+        if o.basis_groups == BasisGroups::None {
+            sampler.ungroup(gpu, &sites)?;
+        }
         laps.lap("centroids", gpu)?;
         super::budget::preflight_elements(gpu, scene, o, sites.count)?;
         let radii = self.radii.compute_ordered(
@@ -866,6 +872,7 @@ impl Solver {
             neighbors: u.neighbors,
             radius_neighbors: o.radius_neighbors,
             basis: u.basis,
+            basis_groups: o.basis_groups,
             transfer: u.transfer.kind(),
             gather_lists: (u.transfer.kind() == TransferKind::Gather).then_some(o.gather_lists),
             kernel: o.kernel,

@@ -16,7 +16,7 @@
 //! | ... | the sections the header lists, in its order: `sites` (80 B each, src/solve/centroids.rs `Site`), `radii` (2 f32 each), `weights` and `row_scale` (f32 each, where the solve made element integrals), then `dense` (n x n f32, row-major) or `counts` (n x M u32: elements at each gather ray's hit) and `entries` (the (element, phi) pairs of every ray, min(count, capacity) each) |
 //! | 8 | FNV-1a 64 of every byte before it |
 
-use super::bases::Basis;
+use super::bases::{Basis, BasisGroups};
 use super::centroids::Site;
 use super::integrals::PairwiseWeights;
 use super::pipeline::{Sampling, SolveOptions, SolvedScene, StoredTransfer, TransferKind};
@@ -48,6 +48,10 @@ pub struct TransferKey {
     #[serde(default)]
     pub radius_neighbors: NeighborSet,
     pub basis: Basis,
+    /// Whether the basis draws on a point's own material first (files from before the
+    /// option hold ungrouped sites).
+    #[serde(default)]
+    pub basis_groups: BasisGroups,
     pub transfer: TransferKind,
     /// The pairwise estimator's point sources (not used by gather).
     pub weights: PairwiseWeights,
@@ -66,6 +70,7 @@ impl TransferKey {
             neighbors: o.neighbors,
             radius_neighbors: o.radius_neighbors,
             basis: o.basis,
+            basis_groups: o.basis_groups,
             transfer,
             weights: o.weights,
             rays: o.rays,
@@ -108,6 +113,11 @@ impl TransferKey {
             "--basis",
             format!("{:?}", self.basis).to_lowercase(),
             format!("{:?}", asked.basis).to_lowercase(),
+        );
+        cmp(
+            "--basis-groups",
+            format!("{:?}", self.basis_groups).to_lowercase(),
+            format!("{:?}", asked.basis_groups).to_lowercase(),
         );
         cmp(
             "--transfer",

@@ -210,7 +210,8 @@ pub fn place(
             normal: normal.as_vec3().to_array(),
             face: 0,
             albedo: [0.0; 3],
-            pad0: 0,
+            // In every group (the validation's basis is ungrouped).
+            group: 0,
             emission: [0.0; 3],
             pad1: 0,
             bary: [h.u, h.v],

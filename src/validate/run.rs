@@ -1174,6 +1174,8 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         neighbors: NEIGHBORS,
         // The seed paper's radii (method.md M3): every other centroid counts.
         radius_neighbors: crate::solve::radii::NeighborSet::All,
+        // The seed paper's basis (method.md M4): no groups.
+        basis_groups: crate::solve::bases::BasisGroups::None,
         basis,
         weights,
         kernel: o.kernel,

@@ -27,6 +27,15 @@ fn site_distance(p: vec3<f32>, np: vec3<f32>, q: vec3<f32>, nq: vec3<f32>) -> f3
     return length(p - q) / c;
 }
 
+// Whether an element of group `element` counts at a point of group `point` in the first
+// place (src/solve/bases.rs `BasisGroups`): the same material, or either ungrouped (0). The
+// basis at a point uses the elements that count where any of them covers it, else all of
+// them, so a layer (a light quad under a ceiling, a rug on a floor) does not mix with the
+// surface beside it, and a point no element of its own covers still gets a value.
+fn same_group(point: u32, element: u32) -> bool {
+    return point == element || point == 0u || element == 0u;
+}
+
 // The raw (unnormalised) weight of element k at point p with normal n:
 // Lehtinen psi_L = K(|p - p_k| / alpha-dot_k) max(0, n . n_k); Gaussian G(||p, p_k|| / alpha_k);
 // Shepard 1 / ||p, p_k||^2 (INF_DISTANCE where p is the centroid itself: the caller handles

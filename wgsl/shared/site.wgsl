@@ -9,7 +9,10 @@ struct Site {
     // 0: the triangle's front face, 1: its back face (double-sided materials).
     face: u32,
     albedo: vec3<f32>,
-    pad0: u32,
+    // The basis group (src/solve/bases.rs `BasisGroups`): the material's index + 1, or 0
+    // for a site that belongs to every group (`--basis-groups none`, a host-built query, a
+    // transfer file from before groups).
+    group: u32,
     // Emitted radiance L_e (E = pi L_e, method.md M1).
     emission: vec3<f32>,
     pad1: u32,
