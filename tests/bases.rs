@@ -8,6 +8,7 @@ use common::gpu;
 use gpurad::bvh::BvhBuilder;
 use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::scene::Scene;
+use gpurad::solve::bases::BasisGroups;
 use gpurad::solve::bases::{Basis, BasisEvaluator};
 use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
 use gpurad::solve::radii::{NeighborSet, Radii, RadiusFinder};
@@ -318,4 +319,87 @@ fn basis_groups_keep_a_layer_to_its_own_elements() {
         .count();
     eprintln!("ungrouped: {mixed} rug queries mix in floor elements");
     assert!(mixed > 100, "{mixed}");
+}
+
+/// The rug emits (radiance 1, albedo 0) and faces up; the floor (albedo 0.5) faces up too,
+/// under an open sky, so nothing lights it: in basis mode the rug's elements hold E and the
+/// floor's 0, and the image must show the rug at radiance 1 wherever its own elements cover
+/// it (wgsl/render_basis.wgsl). Ungrouped, the floor's dark elements reach across the 1 cm
+/// and darken it.
+#[test]
+fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
+    use gpurad::scene::{Camera, Projection};
+    use gpurad::solve::integrals::PairwiseWeights;
+    use gpurad::solve::jacobi::TransportKernel;
+    use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
+    use gpurad::solve::render::DirectMode;
+    let mut scene = rug_on_a_floor();
+    scene.materials[0].base_color = glam::Vec4::new(0.5, 0.5, 0.5, 1.0);
+    scene.materials[1].base_color = glam::Vec4::new(0.0, 0.0, 0.0, 1.0);
+    scene.materials[1].emissive = glam::Vec3::ONE;
+    scene.cameras = vec![Camera {
+        name: "above".into(),
+        projection: Projection::Perspective {
+            yfov: 0.8,
+            aspect_ratio: Some(1.0),
+            znear: 0.01,
+            zfar: None,
+        },
+        world_from_camera: glam::Mat4::look_at_rh(
+            glam::Vec3::new(0.0, 6.0, 0.0),
+            glam::Vec3::ZERO,
+            glam::Vec3::Z,
+        )
+        .inverse(),
+    }];
+    let cam = gpurad::trace::Pinhole::from_camera(&scene.cameras[0]);
+    let size = 40u32;
+    // The middle of the image: the rug (half the floor's width, seen from above).
+    let middle = |img: &gpurad::solve::render::Image| -> Vec<f32> {
+        (0..size * size)
+            .filter(|i| {
+                let (x, y) = (i % size, i / size);
+                (14..26).contains(&x) && (14..26).contains(&y)
+            })
+            .map(|i| img.radiance[i as usize][0])
+            .collect()
+    };
+    let mut run = |groups: BasisGroups| {
+        let o = SolveOptions {
+            sampling: Sampling::Count(1500),
+            transfer: Some(TransferKind::Gather),
+            rays: 16,
+            gather_lists: Default::default(),
+            neighbors: 10,
+            radius_neighbors: NeighborSet::DEFAULT,
+            basis_groups: groups,
+            basis: Basis::Lehtinen,
+            weights: PairwiseWeights::Integral,
+            kernel: TransportKernel::Physical,
+            tolerance: 1e-6,
+            max_iterations: 100,
+            seed: 1,
+            width: size,
+            height: size,
+            spp: 1,
+            direct: DirectMode::Basis,
+            nee: 0,
+        };
+        let (img, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+        middle(&img)
+    };
+    let grouped = run(BasisGroups::Material);
+    let worst = grouped
+        .iter()
+        .map(|v| (v - 1.0).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!(
+        "grouped: the rug's {} middle pixels within {worst:.2e} of 1",
+        grouped.len()
+    );
+    assert!(worst < 1e-4, "a rug pixel {worst} from radiance 1");
+    let ungrouped = run(BasisGroups::None);
+    let mean = ungrouped.iter().sum::<f32>() / ungrouped.len() as f32;
+    eprintln!("ungrouped: the rug's middle pixels average {mean:.3}");
+    assert!(mean < 0.8, "ungrouped rug at {mean}");
 }

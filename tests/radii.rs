@@ -248,3 +248,60 @@ fn ordered_sites_are_a_spatially_coherent_permutation() {
         );
     }
 }
+
+/// The Cornell box at 20,000 sites, seed 2: sites on the tall block's top and its edges
+/// start with a window of perpendicular sites, so their walks run unbounded until they meet
+/// m facing ones. On lavapipe such walks once ran into its limit of 65,535 loop iterations
+/// per invocation and stopped short silently (alpha-dot up to 8x too large, or none at all
+/// with the facing set); every site is checked here against brute force, and none may be
+/// reported cut.
+#[test]
+fn radii_are_exact_where_the_walks_are_long() {
+    let g = gpu();
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let finder = RadiusFinder::new(g).unwrap();
+    let n = 20000usize;
+    for set in [NeighborSet::All, NeighborSet::Facing] {
+        let (mut sites, _) = CentroidSampler::new(g)
+            .unwrap()
+            .sample(g, &gs, &mats, n as u32, 2)
+            .unwrap();
+        let radii = finder
+            .compute_ordered(g, &builder, &mut sites, (10, set))
+            .unwrap();
+        assert_eq!(radii.cut_searches(g).unwrap(), 0, "{set:?}: cut searches");
+        let got: Vec<[f32; 2]> = g.read(&radii.buffer, n).unwrap();
+        let s: Vec<Site> = g.read(&sites.buffer, n).unwrap();
+        let mut wrong = Vec::new();
+        for i in 0..n {
+            let mut eu: Vec<f64> = Vec::new();
+            let mut sd: Vec<f64> = Vec::new();
+            for j in (0..n).filter(|&j| j != i) {
+                sd.push(site_distance2(&s[i], &s[j]));
+                if set == NeighborSet::All || facing(&s[i], &s[j]) {
+                    eu.push(euclid2(&s[i], &s[j]));
+                }
+            }
+            eu.select_nth_unstable_by(9, f64::total_cmp);
+            sd.select_nth_unstable_by(9, f64::total_cmp);
+            let (alpha, alpha_dot) = (sd[9].sqrt(), eu[9].sqrt());
+            let close = |a: f32, b: f64| (a as f64 - b).abs() <= 1e-5 * b.max(1e-6);
+            if !close(got[i][1], alpha_dot) || !close(got[i][0], alpha) {
+                wrong.push((i, got[i], alpha, alpha_dot));
+            }
+        }
+        assert!(
+            wrong.is_empty(),
+            "{set:?}: {} sites differ from brute force, e.g. {:?}",
+            wrong.len(),
+            &wrong[..wrong.len().min(4)]
+        );
+    }
+}

@@ -37,6 +37,8 @@ struct RadiiParams {
 // (alpha, alpha-dot) per site; F32_MAX where fewer than m sites are within a finite site
 // distance (normals all 90 degrees or more away).
 @group(0) @binding(7) var<storage, read_write> radii: array<vec2<f32>>;
+// Walks lavapipe's loop limit cut short (see the walk below): 0 on any other adapter.
+@group(0) @binding(8) var<storage, read_write> cut: atomic<u32>;
 
 // Squared distance from p to the box (0 inside).
 fn box_dist2(bmin: vec3<f32>, bmax: vec3<f32>, p: vec3<f32>) -> f32 {
@@ -49,9 +51,19 @@ fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v: f32) {
     if v >= (*a)[m - 1u] {
         return;
     }
+    // WGSL's && does not keep (*a)[k - 1] from being read at k = 0 (naga emits it as a
+    // plain logical and), and this stage runs without bounds checks (src/gpu/kernel.rs
+    // TRUSTED): so the read comes only after the test.
     var k = m - 1u;
-    while k > 0u && (*a)[k - 1u] > v {
-        (*a)[k] = (*a)[k - 1u];
+    loop {
+        if k == 0u {
+            break;
+        }
+        let before = (*a)[k - 1u];
+        if before <= v {
+            break;
+        }
+        (*a)[k] = before;
         k = k - 1u;
     }
     (*a)[k] = v;
@@ -70,6 +82,30 @@ fn consider(eu: ptr<function, array<f32, MAX_NEIGHBORS>>, sd: ptr<function, arra
     if cosn > 0.0 {
         insert(sd, m, e2 / (cosn * cosn));
     }
+}
+
+// One child of the walk's node: a leaf's site goes into the lists (the window's are there
+// already); an internal child within the bound returns its squared distance to descend,
+// anything else F32_MAX.
+fn radii_child(child: u32, lo: vec3<f32>, hi: vec3<f32>, p: vec3<f32>, normal: vec3<f32>, m: u32,
+               bound: f32, window_lo: u32, window_hi: u32,
+               eu: ptr<function, array<f32, MAX_NEIGHBORS>>,
+               sd: ptr<function, array<f32, MAX_NEIGHBORS>>) -> f32 {
+    if child == INVALID {
+        return F32_MAX;
+    }
+    let d2 = box_dist2(lo, hi, p);
+    if d2 > bound {
+        return F32_MAX;
+    }
+    if (child & LEAF_BIT) == 0u {
+        return d2;
+    }
+    let j = load_tri(child & ~LEAF_BIT).id;
+    if j < window_lo || j >= window_hi {
+        consider(eu, sd, m, p, normal, j);
+    }
+    return F32_MAX;
 }
 
 @compute @workgroup_size(64)
@@ -98,41 +134,35 @@ fn radii_main(
             consider(&eu, &sd, m, p, normal, j);
         }
     }
+    // lavapipe ends every loop of an invocation once all of them together have run 65,535
+    // iterations (llvmpipe's LP_MAX_TGSI_LOOP_ITERATIONS, shared by the invocation's loops),
+    // silently: a walk cut there misses sites. So the walk is one loop iteration per node:
+    // the two children are handled without a loop, and a site that cannot enter a list
+    // costs no iteration of `insert`'s. The counts: about 1.3 iterations per node visited,
+    // so a walk of the whole tree fits below 50,000 sites (tests/radii.rs walks whole trees
+    // of 20,000 through the sites that start with no bound). `finished` says whether the
+    // walk ended by itself; a cut one is counted in `cut` for the host.
     var sp = 0u;
     var node = 0u;
+    var finished = false;
     loop {
         let nd = load_node(node);
         let bound = max(eu[m - 1u], sd[m - 1u]);
-        var next = array<u32, 2>(INVALID, INVALID);
-        var dist = array<f32, 2>(F32_MAX, F32_MAX);
-        let kids = array<u32, 2>(nd.left, nd.right);
-        let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
-        let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
-        for (var c = 0u; c < 2u; c = c + 1u) {
-            let child = kids[c];
-            if child == INVALID {
-                continue;
-            }
-            let d2 = box_dist2(lo[c], hi[c], p);
-            if d2 > bound {
-                continue;
-            }
-            if (child & LEAF_BIT) != 0u {
-                let j = load_tri(child & ~LEAF_BIT).id;
-                // The window's sites are in the lists already.
-                if j < window_lo || j >= window_hi {
-                    consider(&eu, &sd, m, p, normal, j);
-                }
-            } else {
-                next[c] = child;
-                dist[c] = d2;
-            }
-        }
-        let near_first = dist[0] <= dist[1];
-        if !advance(select(next[1], next[0], near_first), select(next[0], next[1], near_first),
+        let d0 = radii_child(nd.left, nd.lmin, nd.lmax, p, normal, m, bound,
+                             window_lo, window_hi, &eu, &sd);
+        let d1 = radii_child(nd.right, nd.rmin, nd.rmax, p, normal, m, bound,
+                             window_lo, window_hi, &eu, &sd);
+        let next0 = select(INVALID, nd.left, d0 < F32_MAX);
+        let next1 = select(INVALID, nd.right, d1 < F32_MAX);
+        let near_first = d0 <= d1;
+        if !advance(select(next1, next0, near_first), select(next0, next1, near_first),
                     &walk_stack, &sp, &node) {
+            finished = true;
             break;
         }
+    }
+    if !finished {
+        atomicAdd(&cut, 1u);
     }
     let alpha = select(F32_MAX, sqrt(sd[m - 1u]), sd[m - 1u] < F32_MAX);
     let alpha_dot = select(F32_MAX, sqrt(eu[m - 1u]), eu[m - 1u] < F32_MAX);

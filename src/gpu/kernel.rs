@@ -22,10 +22,11 @@ pub struct Stage {
 /// indices are safe by construction: node and leaf references come from the BVH builder
 /// (whose trees `BvhHost::validate` checks in tests, on degenerate inputs too), the stack
 /// index is clamped in wgsl/shared/traverse.wgsl, ray and site indices are guarded by
-/// arrayLength or the count, leaf ids of a site tree index the sites it was built from, and
-/// the radius lists are indexed below a neighbour count clamped to their length. Every
-/// other stage keeps the checks.
-const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl", "radii.wgsl"];
+/// arrayLength or the count. Every other stage keeps the checks. wgsl/radii.wgsl was in
+/// this list until its radii, compiled unchecked, came out wrong at 366 of 20,000 Cornell
+/// sites (smaller than brute force) while the checked build was exact
+/// (`tests/radii.rs` `radii_are_exact_where_the_walks_are_long`); the cause was not found.
+const TRUSTED: &[&str] = &["trace_closest.wgsl", "trace_any.wgsl"];
 
 impl Stage {
     pub fn new(gpu: &Gpu, name: &'static str) -> Result<Arc<Stage>> {

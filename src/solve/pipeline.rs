@@ -540,6 +540,14 @@ impl Solver {
             (o.neighbors, o.radius_neighbors),
         )?;
         laps.lap("radii", gpu)?;
+        let cut = radii.cut_searches(gpu)?;
+        if cut > 0 {
+            log::warn!(
+                "radii: lavapipe's loop limit (65,535 iterations per invocation) cut {cut} of {} \
+                 nearest-neighbour searches short; those elements' radii are too large",
+                sites.count
+            );
+        }
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;

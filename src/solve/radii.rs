@@ -55,6 +55,22 @@ pub struct Radii {
     pub buffer: wgpu::Buffer,
     /// The BVH over the sites (leaf ids are site indices).
     pub site_tree: Bvh,
+    /// One u32: the searches lavapipe's loop limit cut short (wgsl/radii.wgsl); see
+    /// [`Radii::cut_searches`].
+    cut: wgpu::Buffer,
+}
+
+impl Radii {
+    /// How many sites' searches lavapipe's loop limit (65,535 loop iterations per
+    /// invocation, llvmpipe's LP_MAX_TGSI_LOOP_ITERATIONS) ended before they were done:
+    /// their radii are too large. Read back only on CPU adapters, where the limit exists
+    /// (0 elsewhere, without a wait).
+    pub fn cut_searches(&self, gpu: &Gpu) -> Result<u32> {
+        if gpu.info.device_type != wgpu::DeviceType::Cpu {
+            return Ok(0);
+        }
+        Ok(gpu.read::<u32>(&self.cut, 1)?[0])
+    }
 }
 
 /// Sites as degenerate triangles (9 floats each) for the BVH builder
@@ -181,6 +197,7 @@ impl RadiusFinder {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let n = sites.count;
         let radii = gpu.storage("radii", n as u64 * 8)?;
+        let cut = gpu.storage_init("radii cut searches", &[0u32])?;
         let params = gpu.uniform(
             "radii params",
             &RadiiParams {
@@ -203,6 +220,7 @@ impl RadiusFinder {
                 ("params", params.as_entire_binding()),
                 ("sites", sites.buffer.as_entire_binding()),
                 ("radii", radii.as_entire_binding()),
+                ("cut", cut.as_entire_binding()),
             ],
         )?;
         let mut enc = gpu
@@ -218,6 +236,7 @@ impl RadiusFinder {
         Ok(Radii {
             buffer: radii,
             site_tree,
+            cut,
         })
     }
 }
