@@ -364,7 +364,7 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
             .map(|i| img.radiance[i as usize][0])
             .collect()
     };
-    let mut run = |groups: BasisGroups| {
+    let run = |groups: BasisGroups| {
         let o = SolveOptions {
             sampling: Sampling::Count(1500),
             transfer: Some(TransferKind::Gather),
