@@ -5,7 +5,7 @@
 // value at centroid i into a coefficient (1 but for phi_G; epsilon comes already scaled:
 // src/solve/integrals.rs). Eight invocations per row of the band bound as `g`, eight rows
 // per workgroup; each workgroup also writes the largest relative and absolute change of
-// its rows, which the host reads to decide convergence.
+// its rows, which wgsl/jacobi_gate.wgsl reduces to decide convergence.
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"

@@ -1,6 +1,8 @@
 //! The Jacobi / Neumann iteration lambda <- epsilon + R lambda (method.md M5):
 //! wgsl/jacobi.wgsl over the bands of the dense transfer matrix, from lambda = epsilon,
-//! until the largest relative change is below the tolerance or the iteration limit.
+//! until the largest relative change is below the tolerance or the iteration limit. The
+//! stop is decided on the GPU (wgsl/jacobi_gate.wgsl after every step), so the host never
+//! waits between iterations: it reads each batch's state while the next batch runs.
 
 use super::centroids::Sites;
 use super::emission::EmissionVector;
