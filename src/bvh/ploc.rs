@@ -5,7 +5,7 @@
 //! the globally closest pair, and in practice about a third of the clusters).
 
 use crate::gpu::Gpu;
-use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::kernel::{Kernel, Stage, indirect_size};
 use crate::gpu::timer::{GpuTimer, begin_pass};
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
@@ -60,11 +60,6 @@ pub struct Ploc {
     scan_sums: Kernel,
     compact: Kernel,
     state: Kernel,
-}
-
-fn fold(groups: u32, max: u32) -> [u32; 3] {
-    let [x, y] = crate::gpu::kernel::grid(groups, max);
-    [x, y, 1]
 }
 
 impl Ploc {
@@ -133,22 +128,15 @@ impl Ploc {
                 pad: [0; 3],
             }],
         )?;
-        let args = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("ploc dispatch sizes"),
-            size: 32,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::INDIRECT
-                | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let first_args = PlocArgs {
-            clusters: fold(n.div_ceil(WG), max_dim),
-            pad0: 0,
-            blocks: fold(n.div_ceil(BLOCK), max_dim),
-            pad1: 0,
-        };
-        gpu.queue
-            .write_buffer(&args, 0, bytemuck::bytes_of(&first_args));
+        let args = gpu.indirect_init(
+            "ploc dispatch sizes",
+            &[PlocArgs {
+                clusters: indirect_size(n.div_ceil(WG), max_dim),
+                pad0: 0,
+                blocks: indirect_size(n.div_ceil(BLOCK), max_dim),
+                pad1: 0,
+            }],
+        );
         // Bind groups for both ping-pong directions: [a -> b, b -> a].
         let bind = |from: usize| {
             self.stage.bind(

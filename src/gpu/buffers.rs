@@ -107,6 +107,22 @@ impl Gpu {
         self.allocating(label, bytes.len() as u64, Some(bytes))
     }
 
+    /// A buffer of indirect dispatch sizes holding `data`, which compute passes may also
+    /// write as storage (to zero or resize the dispatches they gate).
+    pub fn indirect_init<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        let buffer = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: (bytes.len() as u64).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT),
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::INDIRECT
+                | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.queue.write_buffer(&buffer, 0, bytes);
+        buffer
+    }
+
     /// A uniform buffer holding one `T`.
     /// Written through the queue rather than mapped at creation: on a lost device the
     /// buffer is invalid and mapping it would panic inside wgpu; the loss is then reported

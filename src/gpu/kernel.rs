@@ -196,6 +196,13 @@ impl Kernel {
     }
 }
 
+/// [`grid`] as the `(x, y, z)` of an indirect dispatch, which a shader that counts
+/// workgroups on the GPU writes in the same fold (wgsl/bvh_ploc_state.wgsl `fold`).
+pub fn indirect_size(groups: u32, max_per_dim: u32) -> [u32; 3] {
+    let [x, y] = grid(groups, max_per_dim);
+    [x, y, 1]
+}
+
 /// Fold `groups` into `[x, y]` with `x <= max_per_dim` and `x * y >= groups`.
 pub fn grid(groups: u32, max_per_dim: u32) -> [u32; 2] {
     let max = max_per_dim.max(1);

@@ -356,20 +356,11 @@ impl Jacobi {
         let sizes: Vec<[u32; 4]> = groups[0]
             .iter()
             .map(|(_, g)| {
-                let [x, y] = kernel::grid(*g, max_dim);
-                [x, y, 1, 0]
+                let [x, y, z] = kernel::indirect_size(*g, max_dim);
+                [x, y, z, 0]
             })
             .collect();
-        let args = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("jacobi step sizes"),
-            size: sizes.len() as u64 * 16,
-            usage: wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::INDIRECT
-                | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        gpu.queue
-            .write_buffer(&args, 0, bytemuck::cast_slice(&sizes));
+        let args = gpu.indirect_init("jacobi step sizes", &sizes);
         let state = gpu.storage_init("jacobi state", &[JacobiState::default()])?;
         let gate_params = gpu.uniform(
             "jacobi gate params",
