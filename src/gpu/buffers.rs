@@ -254,11 +254,12 @@ impl PendingRead {
             .map_err(|e| Error::Gpu(format!("mapping {} for readback: {e}", s.source)))?;
         let data = s
             .staging
-            .slice(..s.bytes.max(wgpu::COPY_BUFFER_ALIGNMENT))
+            .slice(..)
             .get_mapped_range()
             .map_err(|e| Error::Gpu(format!("reading mapped {}: {e}", s.source)))?
+            [..s.bytes as usize]
             .to_vec();
         s.staging.unmap();
-        Ok(data[..s.bytes as usize].to_vec())
+        Ok(data)
     }
 }
