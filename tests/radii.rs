@@ -35,6 +35,23 @@ fn euclid2(a: &Site, b: &Site) -> f64 {
         .sum()
 }
 
+/// Squared (site distances, Euclidean distances) from site `i` to every other site, the
+/// Euclidean ones over the sites `set` counts (brute force, f64; unsorted).
+fn distances(host: &[Site], i: usize, set: NeighborSet) -> (Vec<f64>, Vec<f64>) {
+    let s = &host[i];
+    let others = host
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| j != i)
+        .map(|(_, o)| o);
+    let sd = others.clone().map(|o| site_distance2(s, o)).collect();
+    let eu = others
+        .filter(|o| set == NeighborSet::All || facing(s, o))
+        .map(|o| euclid2(s, o))
+        .collect();
+    (sd, eu)
+}
+
 /// `ordered`: through `compute_ordered` (the solve's, whose walk starts from the sites
 /// next in Morton order), else `compute` on the sites in the sampler's order.
 /// Both neighbour sets; returns how many sites' alpha-dot the facing set makes larger.
@@ -71,22 +88,12 @@ fn check_set(
     let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let got: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
     let (mut ties, mut shorter) = (0, 0);
-    for (i, s) in host.iter().enumerate() {
-        let mut sd: Vec<f64> = Vec::new();
-        let mut eu: Vec<f64> = Vec::new();
-        for (j, o) in host.iter().enumerate() {
-            if i != j {
-                sd.push(site_distance2(s, o));
-                if set == NeighborSet::All || facing(s, o) {
-                    eu.push(euclid2(s, o));
-                }
-            }
-        }
+    for (i, &[ga, gd]) in got.iter().enumerate() {
+        let (mut sd, mut eu) = distances(&host, i, set);
         sd.sort_by(f64::total_cmp);
         eu.sort_by(f64::total_cmp);
         eu.resize(eu.len().max(m as usize + 1), f64::INFINITY);
         let (alpha, alpha_dot) = (sd[m as usize - 1].sqrt(), eu[m as usize - 1].sqrt());
-        let [ga, gd] = got[i];
         if alpha_dot.is_infinite() {
             assert_eq!(gd, f32::MAX, "{name} site {i}: alpha-dot {gd} vs none");
             shorter += 1;
@@ -280,21 +287,14 @@ fn radii_are_exact_where_the_walks_are_long() {
         let got: Vec<[f32; 2]> = g.read(&radii.buffer, n).unwrap();
         let s: Vec<Site> = g.read(&sites.buffer, n).unwrap();
         let mut wrong = Vec::new();
-        for i in 0..n {
-            let mut eu: Vec<f64> = Vec::new();
-            let mut sd: Vec<f64> = Vec::new();
-            for j in (0..n).filter(|&j| j != i) {
-                sd.push(site_distance2(&s[i], &s[j]));
-                if set == NeighborSet::All || facing(&s[i], &s[j]) {
-                    eu.push(euclid2(&s[i], &s[j]));
-                }
-            }
+        for (i, &r) in got.iter().enumerate() {
+            let (mut sd, mut eu) = distances(&s, i, set);
             eu.select_nth_unstable_by(9, f64::total_cmp);
             sd.select_nth_unstable_by(9, f64::total_cmp);
             let (alpha, alpha_dot) = (sd[9].sqrt(), eu[9].sqrt());
             let close = |a: f32, b: f64| (a as f64 - b).abs() <= 1e-5 * b.max(1e-6);
-            if !close(got[i][1], alpha_dot) || !close(got[i][0], alpha) {
-                wrong.push((i, got[i], alpha, alpha_dot));
+            if !close(r[1], alpha_dot) || !close(r[0], alpha) {
+                wrong.push((i, r, alpha, alpha_dot));
             }
         }
         assert!(
