@@ -118,7 +118,7 @@ struct SolveArgs {
     /// (facing: no support shrinks for a perpendicular face that phi_L gives no weight,
     /// which removes most coverage gaps at a box's edges), or all of them (all: the seed
     /// paper's and `gpurad validate`'s).
-    #[arg(long, value_enum, default_value_t = NeighborSetArg::Facing)]
+    #[arg(long, value_enum, default_value_t = NeighborSetArg::DEFAULT)]
     radius_neighbors: NeighborSetArg,
     /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
     #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
@@ -127,7 +127,7 @@ struct SolveArgs {
     /// all of them (material: a light quad under a ceiling or a rug on a floor keeps its own
     /// light instead of mixing with the surface its supports reach), or every element
     /// everywhere (none: the seed paper's basis and `gpurad validate`'s).
-    #[arg(long, value_enum, default_value_t = BasisGroupsArg::Material)]
+    #[arg(long, value_enum, default_value_t = BasisGroupsArg::DEFAULT)]
     basis_groups: BasisGroupsArg,
     /// Transport kernel: physical (rho/pi) or the seed paper's (rho/(2 pi)).
     #[arg(long, value_enum, default_value_t = KernelArg::Physical)]
@@ -315,6 +315,14 @@ enum BasisGroupsArg {
     None,
 }
 
+impl BasisGroupsArg {
+    /// The library's default, so the flag and the library cannot disagree.
+    const DEFAULT: BasisGroupsArg = match gpurad::solve::bases::BasisGroups::DEFAULT {
+        gpurad::solve::bases::BasisGroups::Material => BasisGroupsArg::Material,
+        gpurad::solve::bases::BasisGroups::None => BasisGroupsArg::None,
+    };
+}
+
 impl From<BasisGroupsArg> for gpurad::solve::bases::BasisGroups {
     fn from(g: BasisGroupsArg) -> gpurad::solve::bases::BasisGroups {
         use gpurad::solve::bases::BasisGroups;
@@ -329,6 +337,14 @@ impl From<BasisGroupsArg> for gpurad::solve::bases::BasisGroups {
 enum NeighborSetArg {
     Facing,
     All,
+}
+
+impl NeighborSetArg {
+    /// The library's default, so the flag and the library cannot disagree.
+    const DEFAULT: NeighborSetArg = match gpurad::solve::radii::NeighborSet::DEFAULT {
+        gpurad::solve::radii::NeighborSet::Facing => NeighborSetArg::Facing,
+        gpurad::solve::radii::NeighborSet::All => NeighborSetArg::All,
+    };
 }
 
 impl From<NeighborSetArg> for gpurad::solve::radii::NeighborSet {
