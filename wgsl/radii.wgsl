@@ -51,9 +51,8 @@ fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v: f32) {
     if v >= (*a)[m - 1u] {
         return;
     }
-    // WGSL's && does not keep (*a)[k - 1] from being read at k = 0 (naga emits it as a
-    // plain logical and), and this stage runs without bounds checks (src/gpu/kernel.rs
-    // TRUSTED): so the read comes only after the test.
+    // The read of (*a)[k - 1] comes only after the test k > 0, in its own statement, so no
+    // lowering of a combined condition can read (*a)[-1].
     var k = m - 1u;
     loop {
         if k == 0u {
@@ -136,12 +135,13 @@ fn radii_main(
     }
     // lavapipe ends every loop of an invocation once all of them together have run 65,535
     // iterations (llvmpipe's LP_MAX_TGSI_LOOP_ITERATIONS, shared by the invocation's loops),
-    // silently: a walk cut there misses sites. So the walk is one loop iteration per node:
-    // the two children are handled without a loop, and a site that cannot enter a list
-    // costs no iteration of `insert`'s. The counts: about 1.3 iterations per node visited,
-    // so a walk of the whole tree fits below 50,000 sites (tests/radii.rs walks whole trees
-    // of 20,000 through the sites that start with no bound). `finished` says whether the
-    // walk ended by itself; a cut one is counted in `cut` for the host.
+    // silently: a walk cut there misses sites. So the walk is one loop iteration per node
+    // (the two children without a loop; `insert` loops only to shift a site in). Measured
+    // with pruning switched off (a scratch change, Cornell box): walks of the whole tree
+    // finished at 10,000 sites and were cut at 14,000, against about 6,400 nodes before.
+    // Real walks tighten their bound as the lists fill; `finished` says whether the walk
+    // ended by itself, and a cut one is counted in `cut` for the host (tests/radii.rs
+    // `radii_are_exact_where_the_walks_are_long` requires none).
     var sp = 0u;
     var node = 0u;
     var finished = false;
