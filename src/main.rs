@@ -48,13 +48,16 @@ struct RenderArgs {
     /// indirect light from the basis) or, as the seed paper, everything from the basis.
     #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
     direct: DirectArg,
-    /// Pixel mode: shadow rays per pixel sample to the emissive surfaces (next-event
-    /// estimation of their direct light); 0 takes it from the basis instead.
+    /// Pixel mode: shadow rays per shaded sample to the emissive surfaces (next-event
+    /// estimation of their direct light); 0 takes it from the basis instead. Past 16 spp
+    /// about 16 of a pixel's samples are shaded (see --spp), so a pixel gets at most about
+    /// 16 N shadow rays.
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
     nee: u32,
     /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's
-    /// indirect term is evaluated at a stratified subset of about 16 of them (weighted to
-    /// stay unbiased), the materials and direct light at every one.
+    /// indirect term and the emitters' next-event estimate are evaluated at a stratified
+    /// subset of about 16 of them (weighted to stay unbiased), the emitted radiance,
+    /// materials and punctual lights' direct light at every one.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
     /// Camera of the scene to render (default: the first; a scene without one gets an

@@ -138,6 +138,29 @@ fn next_event_estimation_counts_the_emitters_direct_light_once() {
 }
 
 #[test]
+fn next_event_estimation_on_the_shaded_subset_stays_unbiased() {
+    // Past 16 spp the shadow rays are cast from about 16 of a pixel's samples only (the
+    // subset that also walks the basis: src/solve/render.rs `indirect_subset`) and weighted
+    // by the subset's step, 4 at 64 spp. The furnace's radiance 2 is the emission 1, the
+    // emitters' direct light reflected 0.5 and the rest 0.5: weighted 1 instead of 4, the
+    // image would be 1.625 (0.81 of 2), cast and weighted 4 at every sample 3.5.
+    let ((mean, _, _), rel) = check_with(
+        Basis::Lehtinen,
+        TransferKind::Gather,
+        DirectMode::Pixel,
+        1000,
+        16,
+        64,
+    );
+    let mut sorted = rel.clone();
+    sorted.sort_by(f64::total_cmp);
+    let (p10, p90) = (sorted[sorted.len() / 10], sorted[sorted.len() * 9 / 10]);
+    eprintln!("furnace with nee 16 on 16 of 64 spp: mean {mean:.4}, 10th-90th {p10:.3}-{p90:.3}");
+    assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
+    assert!(p10 > 0.9 && p90 < 1.1, "spread {p10}-{p90}");
+}
+
+#[test]
 fn gather_furnace_image_is_two_within_two_percent() {
     for basis in [Basis::Lehtinen, Basis::Shepard] {
         let n = if basis == Basis::Shepard { 200 } else { 1000 };

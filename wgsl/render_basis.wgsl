@@ -34,6 +34,12 @@ struct RenderParams {
     // The indirect term's weight relative to `weight` for this sample (pixel mode: the
     // subset of src/solve/render.rs `indirect_subset`; 0: not evaluated); 1 in basis mode.
     indirect_scale: f32,
+    // The next-event estimate's weight at this sample (the same subset; 0: none cast).
+    nee_scale: f32,
+    // 1: the scene has punctual lights and `pixel_direct` holds their direct light.
+    punctual: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: RenderParams;
@@ -45,8 +51,9 @@ struct RenderParams {
 @group(0) @binding(10) var<storage, read> elements: array<Site>;
 @group(0) @binding(11) var<storage, read> radii: array<vec2<f32>>;
 @group(0) @binding(12) var<storage, read> lambda: array<vec4<f32>>;
-// Pixel mode: epsilon per element, and per pixel its site (wgsl/hit_sites.wgsl) and direct
-// irradiance (wgsl/emission.wgsl). Placeholders in basis mode.
+// Pixel mode: epsilon per element, and per pixel its site (wgsl/hit_sites.wgsl) and the
+// punctual lights' direct irradiance (wgsl/emission.wgsl). Placeholders in basis mode (and
+// the direct light without punctual lights).
 @group(0) @binding(13) var<storage, read> epsilon: array<vec4<f32>>;
 @group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
 @group(0) @binding(15) var<storage, read> pixel_direct: array<vec4<f32>>;
@@ -170,9 +177,12 @@ fn render_main(
             var b = basis_value;
             if params.pixel_mode != 0u {
                 let ps = pixel_sites[i];
-                var direct = pixel_direct[i].xyz;
-                if params.nee != 0u {
-                    direct = direct + pixel_emitted[i].xyz;
+                var direct = vec3<f32>(0.0);
+                if params.punctual != 0u {
+                    direct = pixel_direct[i].xyz;
+                }
+                if params.nee_scale > 0.0 {
+                    direct = direct + pixel_emitted[i].xyz * params.nee_scale;
                 }
                 b = PI * ps.emission + ps.albedo * (direct + basis_value);
             }

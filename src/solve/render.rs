@@ -24,15 +24,29 @@ struct RenderParams {
     first: u32,
     weight: f32,
     pixel_mode: u32,
+    /// 1: next-event estimation is on, so the basis's indirect term leaves the emitters'
+    /// once-scattered light out (it comes from `pixel_emitted` at the shaded samples).
     nee: u32,
     /// This sample's weight of the basis's indirect term relative to `weight` (pixel mode:
     /// [`indirect_scale`]), 0 to skip it; 1 in basis mode.
     indirect_scale: f32,
+    /// The weight of this sample's next-event estimate relative to `weight` (pixel mode:
+    /// [`indirect_scale`] as well), 0 where none was cast.
+    nee_scale: f32,
+    /// 1: the scene has punctual lights, whose direct light `pixel_direct` holds.
+    punctual: u32,
+    pad0: u32,
+    pad1: u32,
 }
+const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
-/// Pixel mode evaluates the basis (the indirect light, smooth over a pixel) at about this
-/// many of a pixel's camera samples when it has more, and the material, direct light and
-/// next-event estimation at every one: the basis walk is about half a sample's cost.
+/// Pixel mode shades about this many of a pixel's camera samples when it has more: the
+/// basis's indirect light (smooth over a pixel) and the next-event estimate of the
+/// emitters' light are evaluated there, weighted to stay unbiased, while every sample
+/// traces its camera ray and takes the emitted radiance and the punctual lights' direct
+/// light (sharp shadows and the light's edge, which only more camera samples resolve).
+/// On lavapipe the walk and four shadow rays cost about 5x the rest of a sample
+/// (BENCHMARKS.md, "The shaded subset").
 pub const INDIRECT_SAMPLES: u32 = 16;
 
 /// Which samples evaluate the indirect term: sample k (in cell (k % a, k / a) of the a x b
@@ -265,23 +279,6 @@ impl Renderer {
                 }
                 Ok(())
             };
-            let params = gpu.uniform(
-                "render params",
-                &RenderParams {
-                    pixels: pixels as u32,
-                    num_elements: solved.sites.count,
-                    basis: solved.basis as u32,
-                    first: (k == 0) as u32,
-                    weight: 1.0 / spp as f32,
-                    pixel_mode: pixel as u32,
-                    nee: nee.is_some() as u32,
-                    indirect_scale: if pixel {
-                        indirect_scale(k, spp, subset)
-                    } else {
-                        1.0
-                    },
-                },
-            );
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
                 let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
@@ -312,19 +309,29 @@ impl Renderer {
                     );
                 }
                 gpu.queue.submit([enc.finish()]);
-                Some(
-                    self.emission
-                        .compute(gpu, bvh, gs, solved.lights, &pixel_site_set)?,
-                )
+                if solved.lights.is_empty() {
+                    None
+                } else {
+                    Some(
+                        self.emission
+                            .compute(gpu, bvh, gs, solved.lights, &pixel_site_set)?,
+                    )
+                }
             } else {
                 None
             };
             let placeholder = gpu.storage("no pixel direct light", 16)?;
+            // The indirect term's and the next-event estimate's weight at this sample.
+            let shade_scale = if pixel {
+                indirect_scale(k, spp, subset)
+            } else {
+                1.0
+            };
             let direct_buf = direct
                 .as_ref()
                 .map_or(&placeholder, |d| &d.direct_irradiance);
             // The emitters' direct light at the same pixel sites, its own stream per sample.
-            let emitted = match nee {
+            let emitted = match nee.filter(|_| shade_scale > 0.0) {
                 Some(x) => Some(self.emitters.irradiance(
                     gpu,
                     bvh,
@@ -337,6 +344,23 @@ impl Renderer {
                 )?),
                 None => None,
             };
+            let params = gpu.uniform(
+                "render params",
+                &RenderParams {
+                    pixels: pixels as u32,
+                    num_elements: solved.sites.count,
+                    basis: solved.basis as u32,
+                    first: (k == 0) as u32,
+                    weight: 1.0 / spp as f32,
+                    pixel_mode: pixel as u32,
+                    nee: nee.is_some() as u32,
+                    indirect_scale: shade_scale,
+                    nee_scale: if emitted.is_some() { shade_scale } else { 0.0 },
+                    punctual: direct.is_some() as u32,
+                    pad0: 0,
+                    pad1: 0,
+                },
+            );
             let no_emitted = gpu.storage("no emitter light", 16)?;
             let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
             let once_buf = nee.map_or(&no_emitted, |x| x.emitted_once);
