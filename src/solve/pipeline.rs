@@ -542,9 +542,13 @@ impl Solver {
         laps.lap("radii", gpu)?;
         let cut = radii.cut_searches(gpu)?;
         if cut > 0 {
+            // Counted on CPU adapters only: llvmpipe (lavapipe) stops an invocation's loops
+            // after 65,535 iterations in all; other CPU drivers may have such a limit too.
             log::warn!(
-                "radii: lavapipe's loop limit (65,535 iterations per invocation) cut {cut} of {} \
-                 nearest-neighbour searches short; those elements' radii are too large",
+                "radii: the CPU adapter's loop limit ({}; lavapipe's is 65,535 iterations per \
+                 invocation) cut {cut} of {} nearest-neighbour searches short; those elements' \
+                 radii are too large",
+                gpu.info.name,
                 sites.count
             );
         }

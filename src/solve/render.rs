@@ -110,8 +110,11 @@ pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
     shade: Traversal,
+    /// wgsl/hit_sites.wgsl: the stage, its whole sites, and the emission-only sites of the
+    /// samples that take nothing else.
     hit_sites: (
         std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
         crate::gpu::kernel::Kernel,
     ),
     emission: super::emission::EmissionStage,
@@ -151,7 +154,11 @@ impl Renderer {
             shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
             hit_sites: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
-                (s.clone(), s.kernel(gpu, "hit_sites_main"))
+                (
+                    s.clone(),
+                    s.kernel(gpu, "hit_sites_main"),
+                    s.kernel(gpu, "hit_emission_main"),
+                )
             },
             emission: super::emission::EmissionStage::new(gpu)?,
             emitters: super::nee::EmitterSampler::new(gpu)?,
@@ -279,6 +286,15 @@ impl Renderer {
                 }
                 Ok(())
             };
+            // The indirect term's and the next-event estimate's weight at this sample.
+            let shade_scale = if pixel {
+                indirect_scale(k, spp, subset)
+            } else {
+                1.0
+            };
+            // A sample outside the shaded subset, in a scene without punctual lights, takes
+            // only the emitted radiance: its sites skip the albedo.
+            let emitted_only = shade_scale == 0.0 && solved.lights.is_empty();
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
                 let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
@@ -301,7 +317,12 @@ impl Renderer {
                 trace(&mut enc)?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
-                    self.hit_sites.1.dispatch(
+                    let sites_kernel = if emitted_only {
+                        &self.hit_sites.2
+                    } else {
+                        &self.hit_sites.1
+                    };
+                    sites_kernel.dispatch(
                         &mut pass,
                         &hit_bg,
                         (pixels as u32).div_ceil(64),
@@ -321,12 +342,6 @@ impl Renderer {
                 None
             };
             let placeholder = gpu.storage("no pixel direct light", 16)?;
-            // The indirect term's and the next-event estimate's weight at this sample.
-            let shade_scale = if pixel {
-                indirect_scale(k, spp, subset)
-            } else {
-                1.0
-            };
             let direct_buf = direct
                 .as_ref()
                 .map_or(&placeholder, |d| &d.direct_irradiance);
