@@ -23,35 +23,6 @@
 @group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
 @group(0) @binding(9) var<storage, read_write> pixel_sites: array<Site>;
 
-// The site of camera sample i; `shaded` = false leaves the albedo 0 (its material's colour,
-// vertex colours and base texture unread): a sample the render takes only the emitted
-// radiance of (src/solve/render.rs `indirect_subset`; in a scene without punctual lights).
-fn hit_site(i: u32, shaded: bool) -> Site {
-    let h = hits[i];
-    let ray = rays[i];
-    let none = Site(ray.origin, INVALID, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
-                    vec2<f32>(0.0), 0u, 0u);
-    if h.tri == INVALID {
-        return none;
-    }
-    var n = surfaces[i].normal;
-    var face = 0u;
-    if dot(n, ray.dir) > 0.0 {
-        if !is_double_sided(h.tri) {
-            return none;
-        }
-        n = -n;
-        face = 1u;
-    }
-    let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
-    var albedo = vec3<f32>(0.0);
-    if shaded {
-        albedo = eval_albedo(h.tri, w);
-    }
-    return Site(ray.origin + h.t * ray.dir, h.tri, n, face, albedo, material_ids[h.tri] + 1u,
-                eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
-}
-
 @compute @workgroup_size(64)
 fn hit_sites_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -59,19 +30,29 @@ fn hit_sites_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let i = linear_workgroup(wid, nwg) * 64u + lid;
-    if i < arrayLength(&pixel_sites) {
-        pixel_sites[i] = hit_site(i, true);
+    if i >= arrayLength(&pixel_sites) {
+        return;
     }
-}
-
-@compute @workgroup_size(64)
-fn hit_emission_main(
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
-    if i < arrayLength(&pixel_sites) {
-        pixel_sites[i] = hit_site(i, false);
+    let h = hits[i];
+    let ray = rays[i];
+    let none = Site(ray.origin, INVALID, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
+                    vec2<f32>(0.0), 0u, 0u);
+    if h.tri == INVALID {
+        pixel_sites[i] = none;
+        return;
     }
+    var n = surfaces[i].normal;
+    var face = 0u;
+    if dot(n, ray.dir) > 0.0 {
+        if !is_double_sided(h.tri) {
+            pixel_sites[i] = none;
+            return;
+        }
+        n = -n;
+        face = 1u;
+    }
+    let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
+    pixel_sites[i] = Site(ray.origin + h.t * ray.dir, h.tri, n, face, eval_albedo(h.tri, w),
+                          material_ids[h.tri] + 1u,
+                          eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
 }

@@ -4,6 +4,7 @@
 #include "shared/dispatch.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/ray.wgsl"
+#include "shared/surface.wgsl"
 
 @group(0) @binding(0) var<storage, read> hits: array<Hit>;
 // 9 floats per triangle: the shading normals of corners 0, 1, 2 (scene order).
@@ -26,11 +27,5 @@ fn surface_main(
         surfaces[i] = Surface(vec3<f32>(0.0), INVALID);
         return;
     }
-    let b = h.tri * 9u;
-    let n0 = vec3<f32>(normals[b], normals[b + 1u], normals[b + 2u]);
-    let n1 = vec3<f32>(normals[b + 3u], normals[b + 4u], normals[b + 5u]);
-    let n2 = vec3<f32>(normals[b + 6u], normals[b + 7u], normals[b + 8u]);
-    let n = n0 * (1.0 - h.u - h.v) + n1 * h.u + n2 * h.v;
-    let len = length(n);
-    surfaces[i] = Surface(select(n0, n / len, len > 0.0), material_ids[h.tri]);
+    surfaces[i] = Surface(shading_normal(h), material_ids[h.tri]);
 }

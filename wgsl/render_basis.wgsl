@@ -15,6 +15,7 @@
 #include "shared/traverse.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
+#include "shared/image.wgsl"
 
 const PI: f32 = 3.141592653589793;
 
@@ -190,10 +191,5 @@ fn render_main(
                               select(params.indirect_scale, 0.0, covered));
         }
     }
-    let add = value * params.weight;
-    if params.first != 0u {
-        image[i] = add;
-    } else {
-        image[i] = image[i] + add;
-    }
+    add_sample(i, value, params.weight, params.first);
 }

@@ -1,6 +1,8 @@
 //! The final render in `pixel` or `basis` mode (method.md M7): camera rays (wgsl/ray_gen.wgsl, jittered
 //! per sample), closest hits and surfaces (wgsl/trace_closest.wgsl, wgsl/hit_surface.wgsl)
-//! through the scene's BVH, then wgsl/render_basis.wgsl through the BVH over supports.
+//! through the scene's BVH, then wgsl/render_basis.wgsl through the BVH over supports (or,
+//! for a pixel-mode sample outside the shaded subset in a scene without punctual lights,
+//! wgsl/emission_sample.wgsl after the closest hits: the emitted radiance alone).
 //! The image holds linear radiance L = B / pi per pixel.
 
 use super::bases::Basis;
@@ -13,6 +15,17 @@ use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
 use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
+
+/// Keep in sync with wgsl/emission_sample.wgsl `EmissionSampleParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct EmissionSampleParams {
+    pixels: u32,
+    first: u32,
+    weight: f32,
+    pad: u32,
+}
+const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 16);
 
 /// Keep in sync with wgsl/render_basis.wgsl `RenderParams`.
 #[repr(C)]
@@ -110,15 +123,17 @@ pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
     shade: Traversal,
-    /// wgsl/hit_sites.wgsl: the stage, its whole sites, and the emission-only sites of the
-    /// samples that take nothing else.
     hit_sites: (
         std::sync::Arc<crate::gpu::kernel::Stage>,
-        crate::gpu::kernel::Kernel,
         crate::gpu::kernel::Kernel,
     ),
     emission: super::emission::EmissionStage,
     emitters: super::nee::EmitterSampler,
+    /// wgsl/emission_sample.wgsl: a sample that takes only the emitted radiance.
+    emission_sample: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
 }
 
 /// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
@@ -154,14 +169,14 @@ impl Renderer {
             shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
             hit_sites: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
-                (
-                    s.clone(),
-                    s.kernel(gpu, "hit_sites_main"),
-                    s.kernel(gpu, "hit_emission_main"),
-                )
+                (s.clone(), s.kernel(gpu, "hit_sites_main"))
             },
             emission: super::emission::EmissionStage::new(gpu)?,
             emitters: super::nee::EmitterSampler::new(gpu)?,
+            emission_sample: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "emission_sample.wgsl")?;
+                (s.clone(), s.kernel(gpu, "emission_sample_main"))
+            },
         })
     }
 
@@ -273,16 +288,18 @@ impl Renderer {
                 (None, Some(p)) => &p.samples[k as usize],
                 (None, None) => unreachable!("traced exists without kept hits"),
             };
-            // This sample's camera rays, unless kept.
-            let trace = |enc: &mut wgpu::CommandEncoder| -> Result<()> {
+            // This sample's camera rays and hits (and their surfaces), unless kept.
+            let trace = |enc: &mut wgpu::CommandEncoder, surface: bool| -> Result<()> {
                 if traced.is_some() {
                     let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
                     self.raygen
                         .encode_camera_sample(gpu, enc, gs, rays, width, height, cam, sample)?;
                     self.caster
                         .encode_closest(gpu, enc, bvh, rays, hits, pixels)?;
-                    self.caster
-                        .encode_surface(gpu, enc, gs, hits, surfaces, pixels)?;
+                    if surface {
+                        self.caster
+                            .encode_surface(gpu, enc, gs, hits, surfaces, pixels)?;
+                    }
                 }
                 Ok(())
             };
@@ -293,8 +310,52 @@ impl Renderer {
                 1.0
             };
             // A sample outside the shaded subset, in a scene without punctual lights, takes
-            // only the emitted radiance: its sites skip the albedo.
-            let emitted_only = shade_scale == 0.0 && solved.lights.is_empty();
+            // only the emitted radiance at its hit: one pass after the closest hits.
+            if shade_scale == 0.0 && solved.lights.is_empty() {
+                let params = gpu.uniform(
+                    "emission sample params",
+                    &EmissionSampleParams {
+                        pixels: pixels as u32,
+                        first: (k == 0) as u32,
+                        weight: 1.0 / spp as f32,
+                        pad: 0,
+                    },
+                );
+                let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                let bg = self.emission_sample.0.bind(
+                    gpu,
+                    &[
+                        ("params", params.as_entire_binding()),
+                        ("material_ids", gs.material_ids.as_entire_binding()),
+                        mat0,
+                        mat1,
+                        mat2,
+                        mat3,
+                        mat4,
+                        ("normals", gs.normals.as_entire_binding()),
+                        ("rays", rays.as_entire_binding()),
+                        ("hits", hits.as_entire_binding()),
+                        ("image", image.as_entire_binding()),
+                    ],
+                )?;
+                let mut enc = gpu
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("emission sample"),
+                    });
+                trace(&mut enc, false)?;
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    self.emission_sample.1.dispatch(
+                        &mut pass,
+                        &bg,
+                        (pixels as u32).div_ceil(64),
+                        max_dim,
+                    );
+                }
+                gpu.queue.submit([enc.finish()]);
+                continue;
+            }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
                 let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
@@ -314,15 +375,10 @@ impl Renderer {
                     ],
                 )?;
                 let mut enc = gpu.device.create_command_encoder(&Default::default());
-                trace(&mut enc)?;
+                trace(&mut enc, true)?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
-                    let sites_kernel = if emitted_only {
-                        &self.hit_sites.2
-                    } else {
-                        &self.hit_sites.1
-                    };
-                    sites_kernel.dispatch(
+                    self.hit_sites.1.dispatch(
                         &mut pass,
                         &hit_bg,
                         (pixels as u32).div_ceil(64),
@@ -411,7 +467,7 @@ impl Renderer {
                 });
             // Pixel mode traced this sample's camera rays above, for the pixel sites.
             if !pixel {
-                trace(&mut enc)?;
+                trace(&mut enc, true)?;
             }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());

@@ -1,0 +1,62 @@
+// A camera sample that takes only the emitted radiance at its closest hit (src/solve/render.rs,
+// pixel mode): the samples outside the shaded subset (`indirect_subset`) in a scene without
+// punctual lights, where wgsl/render_basis.wgsl would add rho (direct + indirect) = 0. One pass
+// instead of wgsl/hit_surface.wgsl, wgsl/hit_sites.wgsl and wgsl/render_basis.wgsl, with the
+// same visible-face rule and the same arithmetic, so the image is the same bit for bit: the
+// radiance max(pi L_e, 0) / pi of the hit's material where its visible face is hit, 0 on a
+// miss or on the back of a single-sided surface, added with the sample's weight.
+
+#include "shared/dispatch.wgsl"
+#include "shared/ray.wgsl"
+#include "shared/bvh_types.wgsl"
+#include "shared/material.wgsl"
+#include "shared/surface.wgsl"
+#include "shared/image.wgsl"
+
+const PI: f32 = 3.141592653589793;
+
+// Keep in sync with src/solve/render.rs `EmissionSampleParams`.
+struct EmissionSampleParams {
+    pixels: u32,
+    // 1 for the first sample (the image is overwritten), else 0 (added).
+    first: u32,
+    // 1 / samples per pixel.
+    weight: f32,
+    pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> params: EmissionSampleParams;
+@group(0) @binding(1) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(2) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(3) var<storage, read> corner_attrs0: array<f32>;
+// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
+@group(0) @binding(4) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(5) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(6) var<storage, read> texels: array<u32>;
+@group(0) @binding(7) var<storage, read> normals: array<f32>;
+@group(0) @binding(8) var<storage, read> rays: array<Ray>;
+@group(0) @binding(9) var<storage, read> hits: array<Hit>;
+// Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w: none here).
+@group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn emission_sample_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.pixels {
+        return;
+    }
+    var value = vec4<f32>(0.0);
+    let h = hits[i];
+    if h.tri != INVALID {
+        let ray = rays[i];
+        if dot(shading_normal(h), ray.dir) <= 0.0 || is_double_sided(h.tri) {
+            let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
+            value = vec4<f32>(max(PI * eval_emission(h.tri, w), vec3<f32>(0.0)) / PI, 0.0);
+        }
+    }
+    add_sample(i, value, params.weight, params.first);
+}
