@@ -112,24 +112,28 @@ fn check_with(
     ((mean, worst, stats.coverage_gap_pixels), rel)
 }
 
+/// The phi_L gather furnace in pixel mode with 16 shadow rays per shaded sample at `spp`:
+/// (mean / 2, 10th and 90th percentile of the pixels / 2).
+fn nee_furnace(spp: u32) -> (f64, f64, f64) {
+    let ((mean, _, _), mut rel) = check_with(
+        Basis::Lehtinen,
+        TransferKind::Gather,
+        DirectMode::Pixel,
+        1000,
+        16,
+        spp,
+    );
+    rel.sort_by(f64::total_cmp);
+    (mean, rel[rel.len() / 10], rel[rel.len() * 9 / 10])
+}
+
 #[test]
 fn next_event_estimation_counts_the_emitters_direct_light_once() {
     // Every wall of the furnace box emits: the emitters' direct irradiance at any point is
     // pi (the whole hemisphere at radiance 1). With next-event estimation the render adds
     // it per pixel and takes the basis's own estimate of it out of the indirect term; the
     // image must still be radiance 2 (counted twice it would be 2.5, not at all 1.5).
-    let ((mean, _, _), rel) = check_with(
-        Basis::Lehtinen,
-        TransferKind::Gather,
-        DirectMode::Pixel,
-        1000,
-        16,
-        1,
-    );
-    let mut sorted = rel.clone();
-    sorted.sort_by(f64::total_cmp);
-    let p90 = sorted[sorted.len() * 9 / 10];
-    let p10 = sorted[sorted.len() / 10];
+    let (mean, p10, p90) = nee_furnace(1);
     eprintln!("furnace with nee 16: mean {mean:.4}, 10th-90th percentile {p10:.3}-{p90:.3}");
     // Measured: mean 0.995, 10th-90th percentile 0.898-1.079 (16 area samples per pixel
     // over the six walls: the noise of next-event estimation, worst in a closed box).
@@ -144,18 +148,9 @@ fn next_event_estimation_on_the_shaded_subset_stays_unbiased() {
     // by the subset's step, 4 at 64 spp. The furnace's radiance 2 is the emission 1, the
     // emitters' direct light reflected 0.5 and the rest 0.5: weighted 1 instead of 4, the
     // image would be 1.625 (0.81 of 2), cast and weighted 4 at every sample 3.5.
-    let ((mean, _, _), rel) = check_with(
-        Basis::Lehtinen,
-        TransferKind::Gather,
-        DirectMode::Pixel,
-        1000,
-        16,
-        64,
-    );
-    let mut sorted = rel.clone();
-    sorted.sort_by(f64::total_cmp);
-    let (p10, p90) = (sorted[sorted.len() / 10], sorted[sorted.len() * 9 / 10]);
+    let (mean, p10, p90) = nee_furnace(64);
     eprintln!("furnace with nee 16 on 16 of 64 spp: mean {mean:.4}, 10th-90th {p10:.3}-{p90:.3}");
+    // Measured: mean 1.0000, 10th-90th percentile 0.961-1.024.
     assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
     assert!(p10 > 0.9 && p90 < 1.1, "spread {p10}-{p90}");
 }
