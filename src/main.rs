@@ -50,14 +50,16 @@ struct RenderArgs {
     direct: DirectArg,
     /// Pixel mode: shadow rays per shaded sample to the emissive surfaces (next-event
     /// estimation of their direct light); 0 takes it from the basis instead. Past 16 spp
-    /// about 16 of a pixel's samples are shaded (see --spp), so a pixel gets at most about
-    /// 16 N shadow rays.
+    /// only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a pixel
+    /// at 32, 64, 128 or 256 spp.
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
     nee: u32,
     /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's
     /// indirect term and the emitters' next-event estimate are evaluated at a stratified
-    /// subset of about 16 of them (weighted to stay unbiased), the emitted radiance,
-    /// materials and punctual lights' direct light at every one.
+    /// subset of them (weighted to stay unbiased), the emitted radiance, materials and
+    /// punctual lights' direct light at every one. The subset holds at least 16 samples: 16
+    /// at 32, 64, 128 or 256 spp, 20 at 100, 40 at 1000, and all of them when the samples'
+    /// grid has no divisor that leaves 16 (17 to 31, or a prime spp).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
     /// Camera of the scene to render (default: the first; a scene without one gets an

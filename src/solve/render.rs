@@ -53,7 +53,9 @@ struct RenderParams {
 }
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
-/// Pixel mode shades about this many of a pixel's camera samples when it has more: the
+/// Pixel mode shades at least this many of a pixel's camera samples when it has more (exactly
+/// this many at 32, 64, 128 or 256 spp; how many otherwise depends on how spp factors, see
+/// [`indirect_subset`], up to all of them for a prime spp): the
 /// basis's indirect light (smooth over a pixel) and the next-event estimate of the
 /// emitters' light are evaluated there, weighted to stay unbiased, while every sample
 /// traces its camera ray and takes the emitted radiance and the punctual lights' direct
@@ -515,5 +517,23 @@ mod tests {
         // 64 samples on 8 x 8: 16 of them, two in every row and column of the grid.
         assert_eq!(indirect_subset(64, 5).0, 4);
         assert_eq!(indirect_subset(16, 5), (1, 0));
+        // The subset sizes the --spp help and README quote.
+        for (spp, shaded) in [
+            (32, 16),
+            (64, 16),
+            (128, 16),
+            (256, 16),
+            (100, 20),
+            (1000, 40),
+        ] {
+            assert_eq!(spp / indirect_subset(spp, 0).0, shaded, "spp {spp}");
+        }
+        for spp in [17, 31, 1021] {
+            assert_eq!(
+                indirect_subset(spp, 0).0,
+                1,
+                "spp {spp}: every sample shaded"
+            );
+        }
     }
 }
