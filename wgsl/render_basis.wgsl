@@ -35,12 +35,11 @@ struct RenderParams {
     // The indirect term's weight relative to `weight` for this sample (pixel mode: the
     // subset of src/solve/render.rs `indirect_subset`; 0: not evaluated); 1 in basis mode.
     indirect_scale: f32,
-    // The next-event estimate's weight at this sample (the same subset; 0: none cast).
-    nee_scale: f32,
     // 1: the scene has punctual lights and `pixel_direct` holds their direct light.
     punctual: u32,
     pad0: u32,
     pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: RenderParams;
@@ -182,8 +181,10 @@ fn render_main(
                 if params.punctual != 0u {
                     direct = pixel_direct[i].xyz;
                 }
-                if params.nee_scale > 0.0 {
-                    direct = direct + pixel_emitted[i].xyz * params.nee_scale;
+                // Next-event estimates are cast at the shaded samples only (src/solve/render.rs
+                // `indirect_subset`), with the indirect term's weight.
+                if params.nee != 0u && params.indirect_scale > 0.0 {
+                    direct = direct + pixel_emitted[i].xyz * params.indirect_scale;
                 }
                 b = PI * ps.emission + ps.albedo * (direct + basis_value);
             }

@@ -37,19 +37,18 @@ struct RenderParams {
     first: u32,
     weight: f32,
     pixel_mode: u32,
-    /// 1: next-event estimation is on, so the basis's indirect term leaves the emitters'
-    /// once-scattered light out (it comes from `pixel_emitted` at the shaded samples).
+    /// 1: next-event estimation is on: the basis's indirect term leaves the emitters'
+    /// once-scattered light out, and the shaded samples (`indirect_scale` > 0) add
+    /// `pixel_emitted` instead, with the same weight.
     nee: u32,
     /// This sample's weight of the basis's indirect term relative to `weight` (pixel mode:
     /// [`indirect_scale`]), 0 to skip it; 1 in basis mode.
     indirect_scale: f32,
-    /// The weight of this sample's next-event estimate relative to `weight` (pixel mode:
-    /// [`indirect_scale`] as well), 0 where none was cast.
-    nee_scale: f32,
     /// 1: the scene has punctual lights, whose direct light `pixel_direct` holds.
     punctual: u32,
     pad0: u32,
     pad1: u32,
+    pad2: u32,
 }
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
@@ -428,10 +427,10 @@ impl Renderer {
                     pixel_mode: pixel as u32,
                     nee: nee.is_some() as u32,
                     indirect_scale: shade_scale,
-                    nee_scale: if emitted.is_some() { shade_scale } else { 0.0 },
                     punctual: direct.is_some() as u32,
                     pad0: 0,
                     pad1: 0,
+                    pad2: 0,
                 },
             );
             let no_emitted = gpu.storage("no emitter light", 16)?;
