@@ -62,7 +62,8 @@ struct RayGenParams {
     ortho: u32,
     strata: u32,
     strata_b: u32,
-    pad: [u32; 2],
+    tile: u32,
+    tile_stride: u32,
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
@@ -457,11 +458,27 @@ impl Pinhole {
     }
 }
 
+/// Per screen tile of a view, how many emissive triangles' screen rectangles cover it
+/// (src/solve/emitter_tiles.rs): camera rays of pixels in a tile with none are generated with
+/// no query ([`RayGen::encode_camera_sample`]), for samples that take only emitted radiance.
+pub struct CameraTiles {
+    /// i32 per tile, row-major with `stride` entries a row.
+    pub buffer: wgpu::Buffer,
+    /// Pixels per tile side.
+    pub tile: u32,
+    pub stride: u32,
+    /// Tiles across and down the image.
+    pub tiles_x: u32,
+    pub tiles_y: u32,
+}
+
 /// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
 pub struct RayGen {
     stage: Arc<Stage>,
     incoherent: Kernel,
     camera: Kernel,
+    /// Bound as `emitter_tiles` where a batch has none (never read then).
+    no_tiles: wgpu::Buffer,
 }
 
 impl RayGen {
@@ -471,6 +488,7 @@ impl RayGen {
             incoherent: stage.kernel(gpu, "incoherent_main"),
             camera: stage.kernel(gpu, "camera_main"),
             stage,
+            no_tiles: gpu.storage("no emitter tiles", 16)?,
         })
     }
 
@@ -480,10 +498,11 @@ impl RayGen {
         enc: &mut wgpu::CommandEncoder,
         kernel: &Kernel,
         params: RayGenParams,
-        positions: &wgpu::Buffer,
-        rays: &wgpu::Buffer,
+        // What the batch reads (the scene's positions, the camera's tiles) and writes.
+        (positions, tiles, rays): (&wgpu::Buffer, Option<&CameraTiles>, &wgpu::Buffer),
     ) -> Result<()> {
         check_len("rays", rays, params.count as u64, 32)?;
+        let tiles = tiles.map_or(&self.no_tiles, |t| &t.buffer);
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, params.count as u64, &[32]) {
             let p = RayGenParams {
@@ -498,6 +517,7 @@ impl RayGen {
                     ("params", pb.as_entire_binding()),
                     ("positions", positions.as_entire_binding()),
                     ("rays", range(rays, first, len, 32)),
+                    ("emitter_tiles", tiles.as_entire_binding()),
                 ],
             )?;
             groups.push((bg, (len as u32).div_ceil(64)));
@@ -539,13 +559,20 @@ impl RayGen {
             ortho: 0,
             strata: 1,
             strata_b: 1,
-            pad: [0; 2],
+            tile: 0,
+            tile_stride: 0,
             eye: [0.0; 4],
             forward: [0.0; 4],
             right: [0.0; 4],
             up: [0.0; 4],
         };
-        self.encode(gpu, enc, &self.incoherent, params, &scene.positions, rays)
+        self.encode(
+            gpu,
+            enc,
+            &self.incoherent,
+            params,
+            (&scene.positions, None, rays),
+        )
     }
 
     /// One primary ray per pixel centre of a `width` x `height` image, row-major from the top.
@@ -563,11 +590,14 @@ impl RayGen {
         height: u32,
         cam: &Pinhole,
     ) -> Result<()> {
-        self.encode_camera_sample(gpu, enc, scene, rays, width, height, cam, None)
+        self.encode_camera_sample(gpu, enc, scene, rays, width, height, cam, None, None)
     }
 
     /// Primary rays jittered within each pixel for sample `k` of `seed` (`sample` =
-    /// Some((seed, k))), or through pixel centres (None).
+    /// Some((seed, k))), or through pixel centres (None). With `tiles`, a pixel whose tile
+    /// no emitter's screen rectangle covers gets a ray with no query (tmax -1), whose closest
+    /// hit is a miss: for a sample that takes only the emitted radiance at its hit (the same
+    /// image, as no such ray could hit an emitter).
     #[allow(
         clippy::too_many_arguments,
         reason = "image size and camera are separate inputs"
@@ -582,6 +612,7 @@ impl RayGen {
         height: u32,
         cam: &Pinhole,
         sample: Option<(u32, u32, u32)>,
+        tiles: Option<&CameraTiles>,
     ) -> Result<()> {
         let (f, right, up) = cam.image_plane(width, height);
         let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
@@ -601,12 +632,19 @@ impl RayGen {
             ortho: cam.ortho.is_some() as u32,
             strata,
             strata_b,
-            pad: [0; 2],
+            tile: tiles.map_or(0, |t| t.tile),
+            tile_stride: tiles.map_or(0, |t| t.stride),
             eye: cam.eye.extend(0.0).to_array(),
             forward: f.extend(0.0).to_array(),
             right: right.extend(0.0).to_array(),
             up: up.extend(0.0).to_array(),
         };
-        self.encode(gpu, enc, &self.camera, params, &scene.positions, rays)
+        self.encode(
+            gpu,
+            enc,
+            &self.camera,
+            params,
+            (&scene.positions, tiles, rays),
+        )
     }
 }

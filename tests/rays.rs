@@ -369,7 +369,17 @@ fn camera_samples_are_multi_jittered_within_each_pixel() {
             let rays_buf = g.storage("test camera rays", (w * h) as u64 * 32).unwrap();
             let mut enc = g.device.create_command_encoder(&Default::default());
             raygen
-                .encode_camera_sample(g, &mut enc, &gs, &rays_buf, w, h, &cam, Some((9, k, spp)))
+                .encode_camera_sample(
+                    g,
+                    &mut enc,
+                    &gs,
+                    &rays_buf,
+                    w,
+                    h,
+                    &cam,
+                    Some((9, k, spp)),
+                    None,
+                )
                 .unwrap();
             g.queue.submit([enc.finish()]);
             let rays: Vec<Ray> = g.read(&rays_buf, (w * h) as usize).unwrap();

@@ -1,7 +1,8 @@
 // Benchmark and test ray batches (src/trace.rs `RayGen`), generated on the GPU:
 //   incoherent_main: from random points on random triangles, cosine-weighted around the
 //     geometric normal: the ray distribution of transfer-matrix construction (method.md M5);
-//   camera_main: one pinhole primary ray per pixel centre.
+//   camera_main: one pinhole primary ray per pixel centre (or jittered sample), with no
+//     query where wgsl/emitter_tiles.wgsl's tiles say no emitter can be seen.
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
@@ -27,8 +28,10 @@ struct RayGenParams {
     // it would be uniform).
     strata: u32,
     strata_b: u32,
-    pad1: u32,
-    pad2: u32,
+    // Camera rays: pixels per side of the tiles of `emitter_tiles` (0: no tiles), and that
+    // array's row stride.
+    tile: u32,
+    tile_stride: u32,
     // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
     eye: vec4<f32>,
     forward: vec4<f32>,
@@ -39,6 +42,11 @@ struct RayGenParams {
 @group(0) @binding(0) var<uniform> params: RayGenParams;
 @group(0) @binding(1) var<storage, read> positions: array<f32>;
 @group(0) @binding(2) var<storage, read_write> rays: array<Ray>;
+// Camera rays with `tile` > 0: how many emissive triangles' screen rectangles cover each tile
+// (wgsl/emitter_tiles.wgsl). A pixel of a tile with none gets a ray with no query (tmax -1 <
+// tmin: traversal misses the root's boxes, and the hit is a miss): its sample takes only
+// emitted radiance, which no ray of that pixel can find.
+@group(0) @binding(3) var<storage, read> emitter_tiles: array<i32>;
 
 const FAR: f32 = 3.402823e38;
 
@@ -97,11 +105,16 @@ fn camera_main(
     }
     let x = (f32(i % w) + jx) / f32(w) * 2.0 - 1.0;
     let y = 1.0 - (f32(i / w) + jy) / f32(h) * 2.0;
+    var tmax = FAR;
+    if params.tile > 0u
+        && emitter_tiles[(i / w) / params.tile * params.tile_stride + (i % w) / params.tile] <= 0 {
+        tmax = -1.0;
+    }
     if params.ortho != 0u {
         let o = params.eye.xyz + x * params.right.xyz + y * params.up.xyz;
-        rays[local] = Ray(o, 0.0, normalize(params.forward.xyz), FAR);
+        rays[local] = Ray(o, 0.0, normalize(params.forward.xyz), tmax);
         return;
     }
     let dir = normalize(params.forward.xyz + x * params.right.xyz + y * params.up.xyz);
-    rays[local] = Ray(params.eye.xyz, 0.0, dir, FAR);
+    rays[local] = Ray(params.eye.xyz, 0.0, dir, tmax);
 }

@@ -79,6 +79,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "compact_rows.wgsl",
     "hit_sites.wgsl",
     "emission_sample.wgsl",
+    "emitter_tiles.wgsl",
     "poisson.wgsl",
     "element_sums.wgsl",
     "scale_rows.wgsl",

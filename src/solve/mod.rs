@@ -1,13 +1,15 @@
 //! The meshless radiosity solve (method.md M2-M7), stage by stage on the GPU. Each stage
 //! is a compute shader in `wgsl/`; this module records its dispatches.
 //!
-//! Built so far: centroid sampling (M3). Radii, bases, transfer, iteration and render are
-//! the rest of the solve issue.
+//! The stages in order: centroids (M3), radii, bases (M4), emission (M5), the transfer and
+//! the Jacobi iteration (M5), the render (M7); `pipeline.rs` runs them (ARCHITECTURE.md,
+//! "Stage flow").
 
 pub mod bases;
 pub mod budget;
 pub mod centroids;
 pub mod emission;
+pub mod emitter_tiles;
 pub mod integrals;
 pub mod jacobi;
 pub mod nee;

@@ -409,6 +409,13 @@ impl Solver {
         Ok(Some(p))
     }
 
+    /// [`Renderer::set_skip_dark_rays`](super::render::Renderer::set_skip_dark_rays): whether
+    /// renders trace the emission-only samples' camera rays only where an emitter can be seen
+    /// (the default). The same image either way.
+    pub fn set_skip_dark_rays(&mut self, on: bool) {
+        self.renderer.set_skip_dark_rays(on);
+    }
+
     /// The emitters' power distribution for the materials now in `solved`, what
     /// next-event estimation samples.
     pub fn emitter_cdf(

@@ -2,7 +2,9 @@
 //! per sample), closest hits and surfaces (wgsl/trace_closest.wgsl, wgsl/hit_surface.wgsl)
 //! through the scene's BVH, then wgsl/render_basis.wgsl through the BVH over supports (or,
 //! for a pixel-mode sample outside the shaded subset in a scene without punctual lights,
-//! wgsl/emission_sample.wgsl after the closest hits: the emitted radiance alone).
+//! wgsl/emission_sample.wgsl after the closest hits: the emitted radiance alone, with camera
+//! rays traced only in the screen tiles where an emitter can be seen,
+//! src/solve/emitter_tiles.rs).
 //! The image holds linear radiance L = B / pi per pixel.
 
 use super::bases::Basis;
@@ -13,7 +15,7 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-use crate::trace::{Pinhole, RayCaster, RayGen, Traversal};
+use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
 
 /// Keep in sync with wgsl/emission_sample.wgsl `EmissionSampleParams`.
@@ -135,6 +137,10 @@ pub struct Renderer {
         std::sync::Arc<crate::gpu::kernel::Stage>,
         crate::gpu::kernel::Kernel,
     ),
+    emitter_tiles: super::emitter_tiles::EmitterTiles,
+    /// Whether the emission-only samples skip the camera rays that cannot reach an emitter
+    /// (src/solve/emitter_tiles.rs; on unless a test or an A/B measurement turns it off).
+    skip_dark_rays: bool,
 }
 
 /// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
@@ -178,7 +184,16 @@ impl Renderer {
                 let s = crate::gpu::kernel::Stage::new(gpu, "emission_sample.wgsl")?;
                 (s.clone(), s.kernel(gpu, "emission_sample_main"))
             },
+            emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
+            skip_dark_rays: true,
         })
+    }
+
+    /// Whether the samples that take only emitted radiance trace their camera rays only
+    /// where an emitter can be seen (the default) or everywhere. The image is the same
+    /// either way; off is for tests and measurements.
+    pub fn set_skip_dark_rays(&mut self, on: bool) {
+        self.skip_dark_rays = on;
     }
 
     /// The emitters' cumulative power, for next-event estimation.
@@ -216,7 +231,7 @@ impl Renderer {
             let mut enc = gpu.device.create_command_encoder(&Default::default());
             let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
             self.raygen
-                .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample)?;
+                .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample, None)?;
             self.caster
                 .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
             self.caster
@@ -283,6 +298,19 @@ impl Renderer {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let subset = indirect_subset(spp, seed);
+        // Where the emission-only samples (below) can find an emitter at all: their camera
+        // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
+        // already) and when some sample is outside the shaded subset.
+        let emission_only = pixel && solved.lights.is_empty() && subset.0 > 1;
+        let emitter_tiles = match traced.is_some() && emission_only && self.skip_dark_rays {
+            true => {
+                Some(
+                    self.emitter_tiles
+                        .tiles(gpu, gs, solved.materials, cam, (width, height))?,
+                )
+            }
+            false => None,
+        };
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -290,11 +318,15 @@ impl Renderer {
                 (None, None) => unreachable!("traced exists without kept hits"),
             };
             // This sample's camera rays and hits (and their surfaces), unless kept.
-            let trace = |enc: &mut wgpu::CommandEncoder, surface: bool| -> Result<()> {
+            let trace = |enc: &mut wgpu::CommandEncoder,
+                         surface: bool,
+                         tiles: Option<&CameraTiles>|
+             -> Result<()> {
                 if traced.is_some() {
                     let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-                    self.raygen
-                        .encode_camera_sample(gpu, enc, gs, rays, width, height, cam, sample)?;
+                    self.raygen.encode_camera_sample(
+                        gpu, enc, gs, rays, width, height, cam, sample, tiles,
+                    )?;
                     self.caster
                         .encode_closest(gpu, enc, bvh, rays, hits, pixels)?;
                     if surface {
@@ -344,7 +376,7 @@ impl Renderer {
                     .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                         label: Some("emission sample"),
                     });
-                trace(&mut enc, false)?;
+                trace(&mut enc, false, emitter_tiles.as_ref())?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     self.emission_sample.1.dispatch(
@@ -376,7 +408,7 @@ impl Renderer {
                     ],
                 )?;
                 let mut enc = gpu.device.create_command_encoder(&Default::default());
-                trace(&mut enc, true)?;
+                trace(&mut enc, true, None)?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     self.hit_sites.1.dispatch(
@@ -468,7 +500,7 @@ impl Renderer {
                 });
             // Pixel mode traced this sample's camera rays above, for the pixel sites.
             if !pixel {
-                trace(&mut enc, true)?;
+                trace(&mut enc, true, None)?;
             }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());

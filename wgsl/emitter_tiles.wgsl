@@ -1,0 +1,176 @@
+// Which screen tiles a camera ray can see an emitter from (src/solve/emitter_tiles.rs): the
+// union of the screen rectangles of the emissive triangles, as a count of rectangles per
+// tile. A camera sample that takes only the emitted radiance at its hit
+// (wgsl/emission_sample.wgsl) adds 0 wherever no emitter can be hit, so wgsl/ray_gen.wgsl
+// gives those pixels a ray with no query (tmax < tmin) and the sample's closest hits cost one
+// node step there: the same image, bit for bit, for a fraction of the rays.
+//
+// Three passes over one (tiles_x + 1) x (tiles_y + 1) array of i32, row-major:
+//   mark_main       per triangle: an emissive triangle's tile rectangle [x0, x1] x [y0, y1]
+//                   as a 2-D difference array: +1 at (x0, y0) and (x1 + 1, y1 + 1), -1 at
+//                   (x1 + 1, y0) and (x0, y1 + 1); four atomics, whatever its size;
+//   scan_rows_main  per tile row: the prefix sum along it;
+//   scan_cols_main  per tile column: the prefix sum down it. Tile (x, y) then holds how many
+//                   rectangles cover it.
+// Each invocation's loop runs at most tiles_x or tiles_y times (the host keeps both at most
+// 4,096), far below llvmpipe's 65,535 loop iterations per invocation.
+//
+// The rectangle is conservative. Every camera ray starts at the eye (or on the camera plane,
+// orthographic) and goes forward (dot(dir, forward) > 0; hits need t > 0), so a triangle with
+// no corner in front of the camera plane is never hit and is skipped. Otherwise, a
+// perspective triangle with a corner at or behind the plane (or within 1e-6 of its distance
+// from the eye) may project anywhere: it marks every tile. A triangle wholly in front
+// projects inside the hull of its corners' projections (perspective projection maps
+// segments in front of the eye to segments; orthographic projection is affine, so there any
+// triangle does), and the rectangle is that hull's pixel bounds widened by one pixel for
+// rounding. Emissive means a positive emissive factor x strength in some channel: the
+// emission sample adds max(emission, 0), and a texture only scales the factor by values in
+// [0, 1].
+
+#include "shared/dispatch.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/material.wgsl"
+
+// Keep in sync with src/solve/emitter_tiles.rs `TileParams`.
+struct TileParams {
+    num_tris: u32,
+    width: u32,
+    height: u32,
+    // Pixels per tile side.
+    tile: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    // 1: orthographic (rays along `forward` from the camera plane).
+    ortho: u32,
+    pad: u32,
+    // The camera as wgsl/ray_gen.wgsl's `RayGenParams` holds it: the eye, then the image
+    // plane's orthogonal axes pre-scaled by tan(fov / 2) (and the aspect), or the half extents.
+    eye: vec4<f32>,
+    forward: vec4<f32>,
+    right: vec4<f32>,
+    up: vec4<f32>,
+}
+
+@group(0) @binding(0) var<uniform> params: TileParams;
+@group(0) @binding(1) var<storage, read> positions: array<f32>;
+@group(0) @binding(2) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(3) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(4) var<storage, read> corner_attrs0: array<f32>;
+// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
+@group(0) @binding(5) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(6) var<storage, read> textures: array<GpuTexture>;
+@group(0) @binding(7) var<storage, read> texels: array<u32>;
+// (tiles_x + 1) x (tiles_y + 1): the difference array, then the count per tile. Zeroed by
+// the host before mark_main.
+@group(0) @binding(8) var<storage, read_write> tiles: array<atomic<i32>>;
+
+fn cell(x: u32, y: u32) -> u32 {
+    return y * (params.tiles_x + 1u) + x;
+}
+
+@compute @workgroup_size(64)
+fn mark_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let t = linear_workgroup(wid, nwg) * 64u + lid;
+    if t >= params.num_tris {
+        return;
+    }
+    if !any(materials[material_ids[t]].emissive > vec3<f32>(0.0)) {
+        return;
+    }
+    let v = tri_corners(t);
+    let f = params.forward.xyz;
+    let r = params.right.xyz;
+    let u = params.up.xyz;
+    let w = f32(params.width);
+    let h = f32(params.height);
+    var lo = vec2<f32>(3.402823e38);
+    var hi = vec2<f32>(-3.402823e38);
+    var in_front = 0u;
+    var whole = false;
+    for (var j = 0u; j < 3u; j++) {
+        let d = v[j] - params.eye.xyz;
+        let z = dot(d, f);
+        if z > 0.0 {
+            in_front += 1u;
+        }
+        var depth = 1.0;
+        if params.ortho == 0u {
+            if z <= 1e-6 * length(d) {
+                whole = true;
+                continue;
+            }
+            depth = z;
+        }
+        let x = dot(d, r) / (depth * dot(r, r));
+        let y = dot(d, u) / (depth * dot(u, u));
+        let p = vec2<f32>((x + 1.0) * 0.5 * w, (1.0 - y) * 0.5 * h);
+        lo = min(lo, p);
+        hi = max(hi, p);
+    }
+    if in_front == 0u {
+        return;
+    }
+    var x0 = 0u;
+    var y0 = 0u;
+    var x1 = params.width - 1u;
+    var y1 = params.height - 1u;
+    if !whole {
+        // Pixel bounds widened by one pixel, clamped in float first (no overflow in the
+        // conversion); a rectangle wholly off the image marks nothing.
+        let a = floor(clamp(lo, vec2<f32>(-2.0), vec2<f32>(w + 2.0, h + 2.0))) - 1.0;
+        let b = floor(clamp(hi, vec2<f32>(-2.0), vec2<f32>(w + 2.0, h + 2.0))) + 1.0;
+        if b.x < 0.0 || b.y < 0.0 || a.x > w - 1.0 || a.y > h - 1.0 {
+            return;
+        }
+        x0 = u32(max(a.x, 0.0));
+        y0 = u32(max(a.y, 0.0));
+        x1 = u32(min(b.x, w - 1.0));
+        y1 = u32(min(b.y, h - 1.0));
+    }
+    let tx0 = x0 / params.tile;
+    let ty0 = y0 / params.tile;
+    let tx1 = x1 / params.tile + 1u;
+    let ty1 = y1 / params.tile + 1u;
+    atomicAdd(&tiles[cell(tx0, ty0)], 1);
+    atomicAdd(&tiles[cell(tx1, ty0)], -1);
+    atomicAdd(&tiles[cell(tx0, ty1)], -1);
+    atomicAdd(&tiles[cell(tx1, ty1)], 1);
+}
+
+@compute @workgroup_size(64)
+fn scan_rows_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let y = linear_workgroup(wid, nwg) * 64u + lid;
+    if y >= params.tiles_y {
+        return;
+    }
+    var sum = 0;
+    for (var x = 0u; x < params.tiles_x; x++) {
+        sum += atomicLoad(&tiles[cell(x, y)]);
+        atomicStore(&tiles[cell(x, y)], sum);
+    }
+}
+
+@compute @workgroup_size(64)
+fn scan_cols_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let x = linear_workgroup(wid, nwg) * 64u + lid;
+    if x >= params.tiles_x {
+        return;
+    }
+    var sum = 0;
+    for (var y = 0u; y < params.tiles_y; y++) {
+        sum += atomicLoad(&tiles[cell(x, y)]);
+        atomicStore(&tiles[cell(x, y)], sum);
+    }
+}
