@@ -47,6 +47,9 @@ const MAX_TILES_PER_SIDE: u32 = 4096;
 /// The most tiles in all (256 KiB of counts).
 const MAX_TILES: u64 = 1 << 16;
 
+/// The most bytes a view's tiles take: (tiles across + 1) x (tiles down + 1) i32.
+pub const MAX_BYTES: u64 = (MAX_TILES + 2 * MAX_TILES_PER_SIDE as u64 + 1) * 4;
+
 /// The tile side for a `width` x `height` image: 8 pixels, doubled until the grid fits
 /// [`MAX_TILES`] and [`MAX_TILES_PER_SIDE`].
 pub const fn tile_side(width: u32, height: u32) -> u32 {
