@@ -5,7 +5,8 @@
 //     full texture detail) and h_k = (R lambda)_k / rho_k = (lambda_k - epsilon_k) / rho_k,
 //     element k's indirect irradiance; with next-event estimation (nee = 1) the emitters'
 //     direct irradiance at the pixel (wgsl/nee.wgsl) is added and the basis's estimate of
-//     it, (k c rho H)_k / rho_k (src/solve/pipeline.rs `Solver::light`), taken out of h_k, so it is counted once;
+//     it, (k c rho H)_k / rho_k (src/solve/pipeline.rs `Solver::light`), taken out of h_k
+//     (wgsl/element_values.wgsl makes h_k), so it is counted once;
 // with the elements found through the BVH over their supports (bindings 0-4; phi_S visits
 // every element), as radiance L = B / pi added into the image. The hit's normal faces the camera on
 // double-sided surfaces; the back of a single-sided surface is black. A point no element
@@ -50,31 +51,22 @@ struct RenderParams {
 @group(0) @binding(9) var<storage, read> material_flags: array<u32>;
 @group(0) @binding(10) var<storage, read> elements: array<Site>;
 @group(0) @binding(11) var<storage, read> radii: array<vec2<f32>>;
-@group(0) @binding(12) var<storage, read> lambda: array<vec4<f32>>;
-// Pixel mode: epsilon per element, and per pixel its site (wgsl/hit_sites.wgsl) and the
-// punctual lights' direct irradiance (wgsl/emission.wgsl). Placeholders in basis mode (and
-// the direct light without punctual lights).
-@group(0) @binding(13) var<storage, read> epsilon: array<vec4<f32>>;
-@group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
-@group(0) @binding(15) var<storage, read> pixel_direct: array<vec4<f32>>;
-// With nee: per pixel the emitters' sampled direct irradiance, per element the basis's own
-// estimate of it as coefficients (k c rho H). Placeholders otherwise.
-@group(0) @binding(16) var<storage, read> pixel_emitted: array<vec4<f32>>;
-@group(0) @binding(17) var<storage, read> emitted_once: array<vec4<f32>>;
+// What each element carries (element_value): lambda (basis mode) or its indirect
+// irradiance h_k (pixel mode, made by wgsl/element_values.wgsl once per render).
+@group(0) @binding(12) var<storage, read> values: array<vec4<f32>>;
+// Pixel mode: per pixel its site (wgsl/hit_sites.wgsl) and the punctual lights' direct
+// irradiance (wgsl/emission.wgsl). Placeholders in basis mode (and the direct light without
+// punctual lights).
+@group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
+@group(0) @binding(14) var<storage, read> pixel_direct: array<vec4<f32>>;
+// With nee: per pixel the emitters' sampled direct irradiance (a placeholder otherwise).
+@group(0) @binding(15) var<storage, read> pixel_emitted: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
-@group(0) @binding(18) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(16) var<storage, read_write> image: array<vec4<f32>>;
 
 // What element k contributes: lambda_k (basis mode) or its indirect irradiance h_k.
 fn element_value(k: u32) -> vec3<f32> {
-    if params.pixel_mode == 0u {
-        return lambda[k].xyz;
-    }
-    let rho = elements[k].albedo;
-    var scattered = lambda[k].xyz - epsilon[k].xyz;
-    if params.nee != 0u {
-        scattered = scattered - emitted_once[k].xyz;
-    }
-    return select(vec3<f32>(0.0), scattered / rho, rho > vec3<f32>(0.0));
+    return values[k].xyz;
 }
 
 fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {

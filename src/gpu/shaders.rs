@@ -80,6 +80,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "hit_sites.wgsl",
     "emission_sample.wgsl",
     "emitter_tiles.wgsl",
+    "element_values.wgsl",
     "poisson.wgsl",
     "element_sums.wgsl",
     "scale_rows.wgsl",

@@ -18,6 +18,17 @@ use crate::gpu_scene::GpuScene;
 use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, Traversal};
 use bytemuck::{Pod, Zeroable};
 
+/// Keep in sync with wgsl/element_values.wgsl `ValueParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ValueParams {
+    count: u32,
+    nee: u32,
+    pad0: u32,
+    pad1: u32,
+}
+const _: () = assert!(std::mem::size_of::<ValueParams>() == 16);
+
 /// Keep in sync with wgsl/emission_sample.wgsl `EmissionSampleParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -138,6 +149,11 @@ pub struct Renderer {
         crate::gpu::kernel::Kernel,
     ),
     emitter_tiles: super::emitter_tiles::EmitterTiles,
+    /// wgsl/element_values.wgsl: what each element carries into a pixel-mode render.
+    values: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
     /// Whether the emission-only samples skip the camera rays that cannot reach an emitter
     /// (src/solve/emitter_tiles.rs; on unless a test or an A/B measurement turns it off).
     skip_dark_rays: bool,
@@ -185,6 +201,10 @@ impl Renderer {
                 (s.clone(), s.kernel(gpu, "emission_sample_main"))
             },
             emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
+            values: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "element_values.wgsl")?;
+                (s.clone(), s.kernel(gpu, "values_main"))
+            },
             skip_dark_rays: true,
         })
     }
@@ -244,6 +264,55 @@ impl Renderer {
             height,
             samples,
         })
+    }
+
+    /// Record and submit wgsl/element_values.wgsl: per element, the indirect irradiance
+    /// h_k its basis function carries into a pixel-mode image.
+    fn element_values(&self, gpu: &Gpu, solved: &Solved<'_>, nee: bool) -> Result<wgpu::Buffer> {
+        let n = solved.sites.count;
+        let values = gpu.storage("element values", n.max(1) as u64 * 16)?;
+        let params = gpu.uniform(
+            "element value params",
+            &ValueParams {
+                count: n,
+                nee: nee as u32,
+                pad0: 0,
+                pad1: 0,
+            },
+        );
+        let placeholder = gpu.storage("no emitter light", 16)?;
+        let once = solved
+            .nee
+            .as_ref()
+            .filter(|_| nee)
+            .map_or(&placeholder, |x| x.emitted_once);
+        let bg = self.values.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("elements", solved.sites.buffer.as_entire_binding()),
+                ("lambda", solved.lambda.as_entire_binding()),
+                ("epsilon", solved.epsilon.as_entire_binding()),
+                ("emitted_once", once.as_entire_binding()),
+                ("values", values.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("element values"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.values.1.dispatch(
+                &mut pass,
+                &bg,
+                n.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.queue.submit([enc.finish()]);
+        Ok(values)
     }
 
     /// The bytes [`Renderer::primary`] keeps per pixel sample (ray, hit, surface).
@@ -311,6 +380,13 @@ impl Renderer {
             }
             false => None,
         };
+        // What each element carries into the image: lambda (basis mode) or its indirect
+        // irradiance h_k, made once here (pixel mode).
+        let values = match pixel {
+            true => Some(self.element_values(gpu, solved, nee.is_some())?),
+            false => None,
+        };
+        let values = values.as_ref().unwrap_or(solved.lambda);
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -467,7 +543,6 @@ impl Renderer {
             );
             let no_emitted = gpu.storage("no emitter light", 16)?;
             let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
-            let once_buf = nee.map_or(&no_emitted, |x| x.emitted_once);
             let [a, b, c, d, e] = solved.support_tree.bindings();
             let bg = stage.bind(
                 gpu,
@@ -484,12 +559,10 @@ impl Renderer {
                     ("material_flags", solved.materials.flags.as_entire_binding()),
                     ("elements", solved.sites.buffer.as_entire_binding()),
                     ("radii", solved.radii.buffer.as_entire_binding()),
-                    ("lambda", solved.lambda.as_entire_binding()),
-                    ("epsilon", solved.epsilon.as_entire_binding()),
+                    ("values", values.as_entire_binding()),
                     ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
                     ("pixel_direct", direct_buf.as_entire_binding()),
                     ("pixel_emitted", emitted_buf.as_entire_binding()),
-                    ("emitted_once", once_buf.as_entire_binding()),
                     ("image", image.as_entire_binding()),
                 ],
             )?;
