@@ -243,6 +243,42 @@ impl RayCaster {
         )
     }
 
+    /// [`RayCaster::encode_closest`] for the rays of a pixel span (`tiles.span`, made by
+    /// [`RayGen::encode_camera_span`]): one indirect dispatch of the span's size, `rays`
+    /// and `hits` bound whole (within one binding). Invocations of the last workgroup past
+    /// the span trace whatever rays the buffer holds there; nothing reads their hits.
+    pub fn encode_closest_span(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        (rays, hits): (&wgpu::Buffer, &wgpu::Buffer),
+        tiles: &CameraTiles,
+    ) -> Result<()> {
+        let (stage, kernel) = self.closest.for_tree(bvh);
+        let [a, b, c, d, e] = bvh.bindings();
+        let bg = stage.bind(
+            gpu,
+            &[
+                a,
+                b,
+                c,
+                d,
+                e,
+                ("rays", rays.as_entire_binding()),
+                ("hits", hits.as_entire_binding()),
+            ],
+        )?;
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("closest hits (span)"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&kernel.pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups_indirect(&tiles.span_groups, 0);
+        Ok(())
+    }
+
     /// Record any-hit queries: `occluded[i]` (u32 0 or 1) for `rays[i]`.
     pub fn encode_any(
         &self,
@@ -470,6 +506,11 @@ pub struct CameraTiles {
     /// Tiles across and down the image.
     pub tiles_x: u32,
     pub tiles_y: u32,
+    /// 4 u32: the covered tile rows (as wgsl/emitter_tiles.wgsl keeps them), then the pixel
+    /// span they make, first pixel and count.
+    pub span: wgpu::Buffer,
+    /// The indirect dispatch size of 64-invocation workgroups over the span (2-D folded).
+    pub span_groups: wgpu::Buffer,
 }
 
 /// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
@@ -477,7 +518,8 @@ pub struct RayGen {
     stage: Arc<Stage>,
     incoherent: Kernel,
     camera: Kernel,
-    /// Bound as `emitter_tiles` where a batch has none (never read then).
+    camera_span: Kernel,
+    /// Bound as `emitter_tiles` and `emitter_span` where a batch has none (never read then).
     no_tiles: wgpu::Buffer,
 }
 
@@ -487,6 +529,7 @@ impl RayGen {
         Ok(RayGen {
             incoherent: stage.kernel(gpu, "incoherent_main"),
             camera: stage.kernel(gpu, "camera_main"),
+            camera_span: stage.kernel(gpu, "camera_span_main"),
             stage,
             no_tiles: gpu.storage("no emitter tiles", 16)?,
         })
@@ -502,7 +545,8 @@ impl RayGen {
         (positions, tiles, rays): (&wgpu::Buffer, Option<&CameraTiles>, &wgpu::Buffer),
     ) -> Result<()> {
         check_len("rays", rays, params.count as u64, 32)?;
-        let tiles = tiles.map_or(&self.no_tiles, |t| &t.buffer);
+        let (tiles, span) =
+            tiles.map_or((&self.no_tiles, &self.no_tiles), |t| (&t.buffer, &t.span));
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, params.count as u64, &[32]) {
             let p = RayGenParams {
@@ -518,6 +562,7 @@ impl RayGen {
                     ("positions", positions.as_entire_binding()),
                     ("rays", range(rays, first, len, 32)),
                     ("emitter_tiles", tiles.as_entire_binding()),
+                    ("emitter_span", span.as_entire_binding()),
                 ],
             )?;
             groups.push((bg, (len as u32).div_ceil(64)));
@@ -614,31 +659,7 @@ impl RayGen {
         sample: Option<(u32, u32, u32)>,
         tiles: Option<&CameraTiles>,
     ) -> Result<()> {
-        let (f, right, up) = cam.image_plane(width, height);
-        let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
-        // Correlated multi-jittered over the a x b grid of the pixel (`sample_grid`).
-        let (strata, strata_b) = sample_grid(samples);
-        let count = width.checked_mul(height).ok_or_else(|| {
-            Error::Limits(format!("{width} x {height} camera rays: more than 2^32"))
-        })?;
-        let params = RayGenParams {
-            count,
-            first: 0,
-            seed,
-            num_tris: scene.num_tris,
-            width,
-            height,
-            jitter,
-            ortho: cam.ortho.is_some() as u32,
-            strata,
-            strata_b,
-            tile: tiles.map_or(0, |t| t.tile),
-            tile_stride: tiles.map_or(0, |t| t.stride),
-            eye: cam.eye.extend(0.0).to_array(),
-            forward: f.extend(0.0).to_array(),
-            right: right.extend(0.0).to_array(),
-            up: up.extend(0.0).to_array(),
-        };
+        let params = camera_params(scene, width, height, cam, sample, tiles)?;
         self.encode(
             gpu,
             enc,
@@ -647,4 +668,93 @@ impl RayGen {
             (&scene.positions, tiles, rays),
         )
     }
+
+    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of their row span alone
+    /// (`CameraTiles::span`): ray j is the span's pixel j's, in one indirect dispatch of the
+    /// span's size. `rays` must fit one binding ([`RayGen::span_fits`]).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "image size and camera are separate inputs"
+    )]
+    pub fn encode_camera_span(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        rays: &wgpu::Buffer,
+        (width, height): (u32, u32),
+        cam: &Pinhole,
+        sample: Option<(u32, u32, u32)>,
+        tiles: &CameraTiles,
+    ) -> Result<()> {
+        let params = camera_params(scene, width, height, cam, sample, Some(tiles))?;
+        if !Self::span_fits(gpu, params.count) {
+            return Err(Error::Limits(format!(
+                "{} camera rays do not fit one binding",
+                params.count
+            )));
+        }
+        check_len("rays", rays, params.count as u64, 32)?;
+        let pb = gpu.uniform("ray gen params", &params);
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", pb.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("rays", rays.as_entire_binding()),
+                ("emitter_tiles", tiles.buffer.as_entire_binding()),
+                ("emitter_span", tiles.span.as_entire_binding()),
+            ],
+        )?;
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("ray gen (span)"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.camera_span.pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups_indirect(&tiles.span_groups, 0);
+        Ok(())
+    }
+
+    /// Whether `count` camera rays (and their 16-byte hits) fit one binding, as
+    /// [`RayGen::encode_camera_span`] and [`RayCaster::encode_closest_span`] bind them.
+    pub fn span_fits(gpu: &Gpu, count: u32) -> bool {
+        count as u64 * 32 <= gpu.max_binding_bytes()
+    }
+}
+
+/// The parameters of a batch of camera rays (wgsl/ray_gen.wgsl `camera_main`).
+fn camera_params(
+    scene: &GpuScene,
+    width: u32,
+    height: u32,
+    cam: &Pinhole,
+    sample: Option<(u32, u32, u32)>,
+    tiles: Option<&CameraTiles>,
+) -> Result<RayGenParams> {
+    let (f, right, up) = cam.image_plane(width, height);
+    let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
+    // Correlated multi-jittered over the a x b grid of the pixel (`sample_grid`).
+    let (strata, strata_b) = sample_grid(samples);
+    let count = width
+        .checked_mul(height)
+        .ok_or_else(|| Error::Limits(format!("{width} x {height} camera rays: more than 2^32")))?;
+    Ok(RayGenParams {
+        count,
+        first: 0,
+        seed,
+        num_tris: scene.num_tris,
+        width,
+        height,
+        jitter,
+        ortho: cam.ortho.is_some() as u32,
+        strata,
+        strata_b,
+        tile: tiles.map_or(0, |t| t.tile),
+        tile_stride: tiles.map_or(0, |t| t.stride),
+        eye: cam.eye.extend(0.0).to_array(),
+        forward: f.extend(0.0).to_array(),
+        right: right.extend(0.0).to_array(),
+        up: up.extend(0.0).to_array(),
+    })
 }

@@ -106,6 +106,30 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             let (tile, want) = tiles_reference(&positions, &emissive, &cam, size);
             assert_eq!(tile, t.tile, "{name} {size:?}");
             assert_eq!(got, want, "{name} {size:?}: tile counts");
+            // The span of the covered tile rows, and its dispatch size.
+            let rows: Vec<u32> = (0..t.tiles_y)
+                .filter(|&y| {
+                    want[(y * t.tiles_x) as usize..][..t.tiles_x as usize]
+                        .iter()
+                        .any(|&c| c > 0)
+                })
+                .collect();
+            let (first, count) = match (rows.first(), rows.last()) {
+                (Some(&y0), Some(&y1)) => {
+                    let (a, b) = (y0 * tile, ((y1 + 1) * tile).min(size.1));
+                    (a * size.0, (b - a) * size.0)
+                }
+                _ => (0, 0),
+            };
+            let span: Vec<u32> = g.read(&t.span, 4).unwrap();
+            assert_eq!(&span[2..], &[first, count], "{name} {size:?}: span");
+            let groups: Vec<u32> = g.read(&t.span_groups, 3).unwrap();
+            let folded = gpurad::gpu::kernel::indirect_size(
+                count.div_ceil(64),
+                g.limits.max_compute_workgroups_per_dimension,
+            );
+            let want_groups = if count == 0 { [0, 1, 1] } else { folded };
+            assert_eq!(groups, want_groups, "{name} {size:?}: span groups");
             let covered = want.iter().filter(|&&c| c > 0).count();
             seen[match covered {
                 0 => 0,

@@ -22,7 +22,10 @@ struct EmissionSampleParams {
     first: u32,
     // 1 / samples per pixel.
     weight: f32,
-    pad: u32,
+    // 1: the rays and hits are those of the pixel span of wgsl/emitter_tiles.wgsl alone
+    // (ray j is pixel span[2] + j's; an indirect dispatch of the span's size), and pixels
+    // outside it are left as they are (they add 0: no emitter can be seen there).
+    in_span: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: EmissionSampleParams;
@@ -38,6 +41,8 @@ struct EmissionSampleParams {
 @group(0) @binding(9) var<storage, read> hits: array<Hit>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w: none here).
 @group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
+// With in_span: the span (wgsl/emitter_tiles.wgsl `span`; a placeholder otherwise).
+@group(0) @binding(11) var<storage, read> span: array<u32, 4>;
 
 @compute @workgroup_size(64)
 fn emission_sample_main(
@@ -45,14 +50,20 @@ fn emission_sample_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
-    if i >= params.pixels {
+    let j = linear_workgroup(wid, nwg) * 64u + lid;
+    var i = j;
+    if params.in_span != 0u {
+        if j >= span[3] {
+            return;
+        }
+        i = span[2] + j;
+    } else if i >= params.pixels {
         return;
     }
     var value = vec4<f32>(0.0);
-    let h = hits[i];
+    let h = hits[j];
     if h.tri != INVALID {
-        let ray = rays[i];
+        let ray = rays[j];
         if dot(shading_normal(h), ray.dir) <= 0.0 || is_double_sided(h.tri) {
             let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
             value = vec4<f32>(max(PI * eval_emission(h.tri, w), vec3<f32>(0.0)) / PI, 0.0);

@@ -12,6 +12,9 @@
 //   scan_rows_main  per tile row: the prefix sum along it;
 //   scan_cols_main  per tile column: the prefix sum down it. Tile (x, y) then holds how many
 //                   rectangles cover it.
+//   span_main       one invocation: the covered tile rows' pixel span, first pixel and count
+//                   (scan_cols_main widens the rows with atomics), and the indirect dispatch
+//                   size of the per-sample passes that run over that span alone.
 // Each invocation's loop runs at most tiles_x or tiles_y times (the host keeps both at most
 // 4,096), far below llvmpipe's 65,535 loop iterations per invocation.
 //
@@ -42,7 +45,8 @@ struct TileParams {
     tiles_y: u32,
     // 1: orthographic (rays along `forward` from the camera plane).
     ortho: u32,
-    pad: u32,
+    // The most workgroups along one dimension (span_main's fold, as src/gpu/kernel.rs `grid`).
+    max_groups_per_dim: u32,
     // The camera as wgsl/ray_gen.wgsl's `RayGenParams` holds it: the eye, then the image
     // plane's orthogonal axes pre-scaled by tan(fov / 2) (and the aspect), or the half extents.
     eye: vec4<f32>,
@@ -63,6 +67,12 @@ struct TileParams {
 // (tiles_x + 1) x (tiles_y + 1): the difference array, then the count per tile. Zeroed by
 // the host before mark_main.
 @group(0) @binding(8) var<storage, read_write> tiles: array<atomic<i32>>;
+// Keep in sync with src/trace.rs `CameraTiles::span` (zeroed at creation):
+//   [0] tiles_y - the first covered tile row, [1] the last covered tile row + 1 (0, 0: none);
+//   [2] the span's first pixel, [3] its pixel count (span_main).
+@group(0) @binding(9) var<storage, read_write> span: array<atomic<u32>, 4>;
+// The indirect dispatch size of 64-invocation workgroups over the span (span_main).
+@group(0) @binding(10) var<storage, read_write> span_groups: array<u32, 3>;
 
 fn cell(x: u32, y: u32) -> u32 {
     return y * (params.tiles_x + 1u) + x;
@@ -172,5 +182,35 @@ fn scan_cols_main(
     for (var y = 0u; y < params.tiles_y; y++) {
         sum += atomicLoad(&tiles[cell(x, y)]);
         atomicStore(&tiles[cell(x, y)], sum);
+        if sum > 0 {
+            atomicMax(&span[0], params.tiles_y - y);
+            atomicMax(&span[1], y + 1u);
+        }
+    }
+}
+
+@compute @workgroup_size(1)
+fn span_main() {
+    let top = atomicLoad(&span[0]);
+    let bottom = atomicLoad(&span[1]);
+    var first = 0u;
+    var count = 0u;
+    if bottom > 0u {
+        let y0 = (params.tiles_y - top) * params.tile;
+        let y1 = min(bottom * params.tile, params.height);
+        first = y0 * params.width;
+        count = (y1 - y0) * params.width;
+    }
+    atomicStore(&span[2], first);
+    atomicStore(&span[3], count);
+    let groups = (count + 63u) / 64u;
+    let m = max(params.max_groups_per_dim, 1u);
+    if groups == 0u {
+        span_groups = array<u32, 3>(0u, 1u, 1u);
+    } else if groups <= m {
+        span_groups = array<u32, 3>(groups, 1u, 1u);
+    } else {
+        let y = (groups + m - 1u) / m;
+        span_groups = array<u32, 3>((groups + y - 1u) / y, y, 1u);
     }
 }

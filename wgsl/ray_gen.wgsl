@@ -2,7 +2,8 @@
 //   incoherent_main: from random points on random triangles, cosine-weighted around the
 //     geometric normal: the ray distribution of transfer-matrix construction (method.md M5);
 //   camera_main: one pinhole primary ray per pixel centre (or jittered sample), with no
-//     query where wgsl/emitter_tiles.wgsl's tiles say no emitter can be seen.
+//     query where wgsl/emitter_tiles.wgsl's tiles say no emitter can be seen;
+//   camera_span_main: the same for the pixels of the tiles' row span alone.
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
@@ -47,6 +48,8 @@ struct RayGenParams {
 // tmin: traversal misses the root's boxes, and the hit is a miss): its sample takes only
 // emitted radiance, which no ray of that pixel can find.
 @group(0) @binding(3) var<storage, read> emitter_tiles: array<i32>;
+// camera_span_main: the span of the covered tile rows (wgsl/emitter_tiles.wgsl `span`).
+@group(0) @binding(4) var<storage, read> emitter_span: array<u32, 4>;
 
 const FAR: f32 = 3.402823e38;
 
@@ -75,17 +78,8 @@ fn incoherent_main(
     rays[local] = Ray(offset_ray_origin(p, ng), 0.0, dir, FAR);
 }
 
-@compute @workgroup_size(64)
-fn camera_main(
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-) {
-    let local = linear_workgroup(wid, nwg) * 64u + lid;
-    if local >= params.count {
-        return;
-    }
-    let i = params.first + local;
+// The camera ray of pixel i for this batch's sample.
+fn camera_ray(i: u32) -> Ray {
     let w = max(params.width, 1u);
     let h = max(params.height, 1u);
     var jx = 0.5;
@@ -112,9 +106,36 @@ fn camera_main(
     }
     if params.ortho != 0u {
         let o = params.eye.xyz + x * params.right.xyz + y * params.up.xyz;
-        rays[local] = Ray(o, 0.0, normalize(params.forward.xyz), tmax);
-        return;
+        return Ray(o, 0.0, normalize(params.forward.xyz), tmax);
     }
     let dir = normalize(params.forward.xyz + x * params.right.xyz + y * params.up.xyz);
-    rays[local] = Ray(params.eye.xyz, 0.0, dir, tmax);
+    return Ray(params.eye.xyz, 0.0, dir, tmax);
+}
+
+@compute @workgroup_size(64)
+fn camera_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let local = linear_workgroup(wid, nwg) * 64u + lid;
+    if local >= params.count {
+        return;
+    }
+    rays[local] = camera_ray(params.first + local);
+}
+
+// The camera rays of the pixel span of wgsl/emitter_tiles.wgsl `span_main` alone (an
+// indirect dispatch of its size): ray j is pixel emitter_span[2] + j's, j < emitter_span[3].
+@compute @workgroup_size(64)
+fn camera_span_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let local = linear_workgroup(wid, nwg) * 64u + lid;
+    if local >= emitter_span[3] {
+        return;
+    }
+    rays[local] = camera_ray(emitter_span[2] + local);
 }

@@ -3,14 +3,17 @@
 //! that take only the emitted radiance at their hit (src/solve/render.rs, pixel mode without
 //! punctual lights, outside the shaded subset) add 0 at any pixel whose rays cannot reach an
 //! emitter, so their camera rays there are generated with no query (src/trace.rs
-//! `RayGen::encode_camera_sample`): the same image, bit for bit, with closest hits traced
-//! only near the emitters (the Cornell box's light covers about 1% of its image).
+//! `RayGen::encode_camera_sample`), and where the image's rays fit one binding the sample's
+//! passes run over the covered tile rows alone (`RayGen::encode_camera_span`, an indirect
+//! dispatch): the same image, bit for bit, with closest hits traced only near the emitters
+//! (the Cornell box's light covers about 1% of its image, its tile rows 6%).
 //!
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | `mark_main` (per triangle) | positions, materials, the camera | tiles (a 2-D difference array of the emissive triangles' tile rectangles) |
 //! | `scan_rows_main` (per tile row) | tiles | tiles (prefix sums along rows) |
-//! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile) |
+//! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile), span (the covered tile rows) |
+//! | `span_main` (one invocation) | span | span (the rows' first pixel and pixel count), span groups (the indirect dispatch size over them) |
 //!
 //! [`tiles_reference`] is the CPU twin the tests compare with.
 
@@ -33,7 +36,7 @@ struct TileParams {
     tiles_x: u32,
     tiles_y: u32,
     ortho: u32,
-    pad: u32,
+    max_groups_per_dim: u32,
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
@@ -71,6 +74,7 @@ pub struct EmitterTiles {
     mark: Kernel,
     scan_rows: Kernel,
     scan_cols: Kernel,
+    span: Kernel,
     stage: Arc<Stage>,
 }
 
@@ -81,6 +85,7 @@ impl EmitterTiles {
             mark: stage.kernel(gpu, "mark_main"),
             scan_rows: stage.kernel(gpu, "scan_rows_main"),
             scan_cols: stage.kernel(gpu, "scan_cols_main"),
+            span: stage.kernel(gpu, "span_main"),
             stage,
         })
     }
@@ -100,6 +105,8 @@ impl EmitterTiles {
         let stride = tiles_x + 1;
         // Zero-filled at creation (wgpu clears new buffers): the difference array's start.
         let buffer = gpu.storage("emitter tiles", stride as u64 * (tiles_y as u64 + 1) * 4)?;
+        let span = gpu.storage("emitter tile span", 16)?;
+        let span_groups = gpu.indirect_init("emitter tile span groups", &[0u32, 1, 1]);
         let (f, right, up) = cam.image_plane(width, height);
         let params = gpu.uniform(
             "emitter tile params",
@@ -111,7 +118,7 @@ impl EmitterTiles {
                 tiles_x,
                 tiles_y,
                 ortho: cam.ortho.is_some() as u32,
-                pad: 0,
+                max_groups_per_dim: gpu.limits.max_compute_workgroups_per_dimension,
                 eye: cam.eye.extend(0.0).to_array(),
                 forward: f.extend(0.0).to_array(),
                 right: right.extend(0.0).to_array(),
@@ -131,6 +138,8 @@ impl EmitterTiles {
                 mat3,
                 mat4,
                 ("tiles", buffer.as_entire_binding()),
+                ("span", span.as_entire_binding()),
+                ("span_groups", span_groups.as_entire_binding()),
             ],
         )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -139,17 +148,18 @@ impl EmitterTiles {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("emitter tiles"),
             });
-        // Three passes: each scan reads what the pass before it wrote.
-        for (kernel, count) in [
-            (&self.mark, scene.num_tris),
-            (&self.scan_rows, tiles_y),
-            (&self.scan_cols, tiles_x),
+        // Four passes, each reading what the pass before it wrote.
+        for (kernel, groups) in [
+            (&self.mark, scene.num_tris.div_ceil(64)),
+            (&self.scan_rows, tiles_y.div_ceil(64)),
+            (&self.scan_cols, tiles_x.div_ceil(64)),
+            (&self.span, 1),
         ] {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(kernel.entry),
                 timestamp_writes: None,
             });
-            kernel.dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+            kernel.dispatch(&mut pass, &bg, groups, max_dim);
         }
         gpu.queue.submit([enc.finish()]);
         Ok(CameraTiles {
@@ -158,6 +168,8 @@ impl EmitterTiles {
             stride,
             tiles_x,
             tiles_y,
+            span,
+            span_groups,
         })
     }
 }

@@ -36,7 +36,7 @@ struct EmissionSampleParams {
     pixels: u32,
     first: u32,
     weight: f32,
-    pad: u32,
+    in_span: u32,
 }
 const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 16);
 
@@ -421,16 +421,23 @@ impl Renderer {
             // A sample outside the shaded subset, in a scene without punctual lights, takes
             // only the emitted radiance at its hit: one pass after the closest hits.
             if shade_scale == 0.0 && solved.lights.is_empty() {
+                // Past the first sample (which writes every pixel), and where the image's
+                // rays fit one binding, the sample runs over the emitters' tile rows alone:
+                // every other pixel would add 0.
+                let span = emitter_tiles
+                    .as_ref()
+                    .filter(|_| k > 0 && RayGen::span_fits(gpu, pixels as u32));
                 let params = gpu.uniform(
                     "emission sample params",
                     &EmissionSampleParams {
                         pixels: pixels as u32,
                         first: (k == 0) as u32,
                         weight: 1.0 / spp as f32,
-                        pad: 0,
+                        in_span: span.is_some() as u32,
                     },
                 );
                 let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                let no_span = gpu.storage("no emitter span", 16)?;
                 let bg = self.emission_sample.0.bind(
                     gpu,
                     &[
@@ -445,6 +452,10 @@ impl Renderer {
                         ("rays", rays.as_entire_binding()),
                         ("hits", hits.as_entire_binding()),
                         ("image", image.as_entire_binding()),
+                        (
+                            "span",
+                            span.map_or(&no_span, |t| &t.span).as_entire_binding(),
+                        ),
                     ],
                 )?;
                 let mut enc = gpu
@@ -452,15 +463,36 @@ impl Renderer {
                     .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                         label: Some("emission sample"),
                     });
-                trace(&mut enc, false, emitter_tiles.as_ref())?;
-                {
-                    let mut pass = enc.begin_compute_pass(&Default::default());
-                    self.emission_sample.1.dispatch(
-                        &mut pass,
-                        &bg,
-                        (pixels as u32).div_ceil(64),
-                        max_dim,
-                    );
+                match span {
+                    Some(t) => {
+                        let sample = Some((seed, k, spp));
+                        self.raygen.encode_camera_span(
+                            gpu,
+                            &mut enc,
+                            gs,
+                            rays,
+                            (width, height),
+                            cam,
+                            sample,
+                            t,
+                        )?;
+                        self.caster
+                            .encode_closest_span(gpu, &mut enc, bvh, (rays, hits), t)?;
+                        let mut pass = enc.begin_compute_pass(&Default::default());
+                        pass.set_pipeline(&self.emission_sample.1.pipeline);
+                        pass.set_bind_group(0, &bg, &[]);
+                        pass.dispatch_workgroups_indirect(&t.span_groups, 0);
+                    }
+                    None => {
+                        trace(&mut enc, false, emitter_tiles.as_ref())?;
+                        let mut pass = enc.begin_compute_pass(&Default::default());
+                        self.emission_sample.1.dispatch(
+                            &mut pass,
+                            &bg,
+                            (pixels as u32).div_ceil(64),
+                            max_dim,
+                        );
+                    }
                 }
                 gpu.queue.submit([enc.finish()]);
                 continue;
