@@ -387,6 +387,8 @@ impl Renderer {
             false => None,
         };
         let values = values.as_ref().unwrap_or(solved.lambda);
+        // Bound as the emission sample's span where it has none (never read then).
+        let no_span = gpu.storage("no emitter span", 16)?;
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -437,7 +439,6 @@ impl Renderer {
                     },
                 );
                 let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
-                let no_span = gpu.storage("no emitter span", 16)?;
                 let bg = self.emission_sample.0.bind(
                     gpu,
                     &[
