@@ -273,9 +273,7 @@ impl RayCaster {
             label: Some("closest hits (span)"),
             timestamp_writes: None,
         });
-        pass.set_pipeline(&kernel.pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups_indirect(&tiles.span_groups, 0);
+        kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 0);
         Ok(())
     }
 
@@ -710,9 +708,8 @@ impl RayGen {
             label: Some("ray gen (span)"),
             timestamp_writes: None,
         });
-        pass.set_pipeline(&self.camera_span.pipeline);
-        pass.set_bind_group(0, &bg, &[]);
-        pass.dispatch_workgroups_indirect(&tiles.span_groups, 0);
+        self.camera_span
+            .dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 0);
         Ok(())
     }
 

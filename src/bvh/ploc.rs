@@ -179,14 +179,10 @@ impl Ploc {
                 for _ in 0..BATCH {
                     let bg = &groups[from];
                     for (k, offset) in [(&self.nn, 0), (&self.flags, 0), (&self.scan_blocks, 16)] {
-                        pass.set_pipeline(&k.pipeline);
-                        pass.set_bind_group(0, bg, &[]);
-                        pass.dispatch_workgroups_indirect(&args, offset);
+                        k.dispatch_indirect(&mut pass, bg, &args, offset);
                     }
                     self.scan_sums.dispatch(&mut pass, bg, 1, max_dim);
-                    pass.set_pipeline(&self.compact.pipeline);
-                    pass.set_bind_group(0, bg, &[]);
-                    pass.dispatch_workgroups_indirect(&args, 0);
+                    self.compact.dispatch_indirect(&mut pass, bg, &args, 0);
                     self.state.dispatch(&mut pass, &state_bg, 1, max_dim);
                     from = 1 - from;
                 }

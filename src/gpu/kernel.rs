@@ -173,6 +173,20 @@ impl Kernel {
         pass.dispatch_workgroups(x, y, 1);
     }
 
+    /// Record a dispatch whose size a GPU pass wrote into `args` (x, y, z at byte `offset`,
+    /// folded as [`indirect_size`] folds).
+    pub fn dispatch_indirect(
+        &self,
+        pass: &mut wgpu::ComputePass<'_>,
+        bind_group: &wgpu::BindGroup,
+        args: &wgpu::Buffer,
+        offset: u64,
+    ) {
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups_indirect(args, offset);
+    }
+
     /// One dispatch in a pass of its own, submitted now (for a stage's single steps).
     pub fn submit(&self, gpu: &Gpu, bind_group: &wgpu::BindGroup, groups: u32) {
         let mut enc = gpu

@@ -399,9 +399,7 @@ impl Jacobi {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 for _ in 0..run {
                     for (b, (bg, _)) in groups[from].iter().enumerate() {
-                        pass.set_pipeline(&step.pipeline);
-                        pass.set_bind_group(0, bg, &[]);
-                        pass.dispatch_workgroups_indirect(&args, b as u64 * 16);
+                        step.dispatch_indirect(&mut pass, bg, &args, b as u64 * 16);
                     }
                     self.gate.dispatch(&mut pass, &gate_bg, 1, max_dim);
                     from = 1 - from;

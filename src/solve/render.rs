@@ -267,25 +267,22 @@ impl Renderer {
     }
 
     /// Record and submit wgsl/element_values.wgsl: per element, the indirect irradiance
-    /// h_k its basis function carries into a pixel-mode image.
-    fn element_values(&self, gpu: &Gpu, solved: &Solved<'_>, nee: bool) -> Result<wgpu::Buffer> {
+    /// h_k its basis function carries into a pixel-mode image (less the basis's estimate of
+    /// the emitters' direct light where `solved.nee` samples it per pixel).
+    fn element_values(&self, gpu: &Gpu, solved: &Solved<'_>) -> Result<wgpu::Buffer> {
         let n = solved.sites.count;
         let values = gpu.storage("element values", n.max(1) as u64 * 16)?;
         let params = gpu.uniform(
             "element value params",
             &ValueParams {
                 count: n,
-                nee: nee as u32,
+                nee: solved.nee.is_some() as u32,
                 pad0: 0,
                 pad1: 0,
             },
         );
         let placeholder = gpu.storage("no emitter light", 16)?;
-        let once = solved
-            .nee
-            .as_ref()
-            .filter(|_| nee)
-            .map_or(&placeholder, |x| x.emitted_once);
+        let once = solved.nee.as_ref().map_or(&placeholder, |x| x.emitted_once);
         let bg = self.values.0.bind(
             gpu,
             &[
@@ -383,7 +380,7 @@ impl Renderer {
         // What each element carries into the image: lambda (basis mode) or its indirect
         // irradiance h_k, made once here (pixel mode).
         let values = match pixel {
-            true => Some(self.element_values(gpu, solved, nee.is_some())?),
+            true => Some(self.element_values(gpu, solved)?),
             false => None,
         };
         let values = values.as_ref().unwrap_or(solved.lambda);
@@ -480,9 +477,9 @@ impl Renderer {
                         self.caster
                             .encode_closest_span(gpu, &mut enc, bvh, (rays, hits), t)?;
                         let mut pass = enc.begin_compute_pass(&Default::default());
-                        pass.set_pipeline(&self.emission_sample.1.pipeline);
-                        pass.set_bind_group(0, &bg, &[]);
-                        pass.dispatch_workgroups_indirect(&t.span_groups, 0);
+                        self.emission_sample
+                            .1
+                            .dispatch_indirect(&mut pass, &bg, &t.span_groups, 0);
                     }
                     None => {
                         trace(&mut enc, false, emitter_tiles.as_ref())?;
