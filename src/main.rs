@@ -51,7 +51,8 @@ struct RenderArgs {
     /// Pixel mode: shadow rays per shaded sample to the emissive surfaces (next-event
     /// estimation of their direct light); 0 takes it from the basis instead. Past 16 spp
     /// only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a pixel
-    /// at 32, 64, 128 or 256 spp.
+    /// at 32, 64, 128 or 256 spp. A pixel's shadow rays are stratified together over the
+    /// emitters (one correlated multi-jittered pattern).
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
     nee: u32,
     /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's

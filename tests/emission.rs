@@ -203,11 +203,41 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
     let samples = 2048u32;
     let got: Vec<[f32; 4]> = g
         .read(
-            &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, samples, 7)
+            &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, samples, 7, (0, 1))
                 .unwrap(),
             n as usize,
         )
         .unwrap();
+    // A pixel's shaded samples share one pattern: 16 calls of 128 rays, slots 0 to 15, draw
+    // exactly the 2,048 points of the one call above, so their mean is its estimate up to
+    // the order of the float sums.
+    let mut split = vec![[0.0f64; 3]; n as usize];
+    for slot in 0..16 {
+        let part: Vec<[f32; 4]> = g
+            .read(
+                &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, 128, 7, (slot, 16))
+                    .unwrap(),
+                n as usize,
+            )
+            .unwrap();
+        for (acc, p) in split.iter_mut().zip(&part) {
+            for c in 0..3 {
+                acc[c] += p[c] as f64 / 16.0;
+            }
+        }
+    }
+    let peak = got
+        .iter()
+        .map(|e| e[0].max(e[1]).max(e[2]))
+        .fold(0.0f32, f32::max) as f64;
+    for (a, b) in split.iter().zip(&got) {
+        for c in 0..3 {
+            assert!(
+                (a[c] - b[c] as f64).abs() <= 1e-5 * peak,
+                "16 slots of 128 rays give {a:?}, one call of 2048 {b:?}"
+            );
+        }
+    }
     let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let positions = flatten(&scene.positions);
     let tri =

@@ -1,9 +1,13 @@
 // Next-event estimation of the direct light from emissive surfaces at the camera hits
 // (method.md M7, pixel mode; src/solve/nee.rs). Per pixel site x, S shadow rays to points y
 // drawn on the emitters with density pdf(y) = lum(L_e,t) / P (triangle t by its power in
-// the cumulative `cdf`, P = the total; y uniform on t), stratified over the S draws of the
-// triangle choice:
+// the cumulative `cdf`, P = the total; y uniform on t):
 //   E_d(x) = (1/S) sum L_e(y) cos_x cos_y V(x, y) / (|x - y|^2 pdf(y)).
+// The draws of all a pixel's shaded samples (`slots` calls of S rays) are one correlated
+// multi-jittered pattern of slots x S points, scrambled per pixel: each point alone is
+// uniform over the square, so each ray keeps that density, and together they are stratified
+// over the emitters' power and each triangle's area (Cornell box, 256 spp, 4 rays a shaded
+// sample: the diffuse pixels' error 5.3% -> 4.6%, BENCHMARKS.md).
 // The render adds rho(x) E_d(x) and takes the once-scattered emission out of the basis's
 // indirect term, so the emitters' direct light is counted once (src/solve/render.rs).
 
@@ -20,7 +24,15 @@ struct NeeParams {
     count: u32,
     num_tris: u32,
     samples: u32,
+    // The render's pattern seed: the same for every shaded sample of a pixel.
     seed: u32,
+    // This call's place among the pixel's shaded samples, and how many there are: its rays
+    // are samples slot x samples .. of the pixel's slots x samples, one correlated
+    // multi-jittered pattern (wgsl/shared/rng.wgsl `cmj`) on the grid_a x grid_b grid.
+    slot: u32,
+    slots: u32,
+    grid_a: u32,
+    grid_b: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: NeeParams;
@@ -66,17 +78,27 @@ fn nee_main(
     let origin = offset_ray_origin(s.position, ngx);
     var e = vec3<f32>(0.0);
     let count = max(params.samples, 1u);
+    // The pixel's pattern: its own scramble, the same for all its shaded samples.
+    let pattern = pcg_hash(pcg_hash(params.seed ^ 0x5eed11u) ^ i);
     for (var k = 0u; k < count; k = k + 1u) {
-        // Stratified over the S draws: sample k's choice lies in [k, k + 1) / S.
-        let u0 = (f32(k) + rand01(params.seed, i, 3u * k)) / f32(count);
-        let t = cdf_find(min(u0, 0.99999994) * total, params.num_tris);
+        // One point of the pattern, uniform over the square on its own: its x picks the
+        // triangle by power and, rescaled within that triangle's share, the first
+        // coordinate on it; its y the second. So the pixel's rays are stratified over the
+        // emitters' power and over each triangle's area, and each stays distributed as before.
+        let g = cmj(params.slot * count + k, params.grid_a, params.grid_b, pattern);
+        let x = min(g.x, 0.99999994) * total;
+        let t = cdf_find(x, params.num_tris);
         let m = materials[material_ids[t]];
         let lum = luminance(m.emissive);
         if lum <= 0.0 {
             continue;
         }
-        let r1 = sqrt(rand01(params.seed, i, 3u * k + 1u));
-        let r2 = rand01(params.seed, i, 3u * k + 2u);
+        var below = 0.0;
+        if t > 0u {
+            below = cdf[t - 1u];
+        }
+        let r1 = sqrt(clamp((x - below) / (cdf[t] - below), 0.0, 0.99999994));
+        let r2 = min(g.y, 0.99999994);
         let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
         let v = tri_corners(t);
         let y = v[0] * w.x + v[1] * w.y + v[2] * w.z;

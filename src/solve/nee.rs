@@ -31,8 +31,12 @@ struct NeeParams {
     num_tris: u32,
     samples: u32,
     seed: u32,
+    slot: u32,
+    slots: u32,
+    grid_a: u32,
+    grid_b: u32,
 }
-const _: () = assert!(std::mem::size_of::<NeeParams>() == 16);
+const _: () = assert!(std::mem::size_of::<NeeParams>() == 32);
 
 pub struct EmitterSampler {
     power: (Arc<Stage>, Kernel),
@@ -95,7 +99,9 @@ impl EmitterSampler {
     }
 
     /// Record and submit the emitters' direct irradiance at `points` (pixel sites), with
-    /// `samples` shadow rays each from `seed`; `[f32; 4]` per point.
+    /// `samples` shadow rays each; `[f32; 4]` per point. `(slot, slots)`: this is the
+    /// slot-th of the `slots` calls that shade a pixel (its shaded samples), whose rays are
+    /// one stratified pattern drawn from `seed` (the same seed for all of them).
     #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
     pub fn irradiance(
         &self,
@@ -107,8 +113,10 @@ impl EmitterSampler {
         points: &Sites,
         samples: u32,
         seed: u32,
+        (slot, slots): (u32, u32),
     ) -> Result<wgpu::Buffer> {
         let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
+        let (grid_a, grid_b) = crate::trace::sample_grid(slots.max(1) * samples.max(1));
         let params = gpu.uniform(
             "nee params",
             &NeeParams {
@@ -116,6 +124,10 @@ impl EmitterSampler {
                 num_tris: emitters.num_tris,
                 samples,
                 seed,
+                slot,
+                slots,
+                grid_a,
+                grid_b,
             },
         );
         let (stage, kernel) = self.nee.for_tree(bvh);

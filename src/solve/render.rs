@@ -384,6 +384,17 @@ impl Renderer {
             false => None,
         };
         let values = values.as_ref().unwrap_or(solved.lambda);
+        // The shaded samples (pixel mode: the subset), and how many come before sample k: the
+        // next-event rays of a pixel's shaded samples are one stratified pattern.
+        let shade_of = |k: u32| {
+            if pixel {
+                indirect_scale(k, spp, subset)
+            } else {
+                1.0
+            }
+        };
+        let shaded = (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32;
+        let shaded_before = |k: u32| (0..k).filter(|&j| shade_of(j) > 0.0).count() as u32;
         // Bound as the emission sample's span where it has none (never read then).
         let no_span = gpu.storage("no emitter span", 16)?;
         for k in 0..spp {
@@ -540,7 +551,8 @@ impl Renderer {
             let direct_buf = direct
                 .as_ref()
                 .map_or(&placeholder, |d| &d.direct_irradiance);
-            // The emitters' direct light at the same pixel sites, its own stream per sample.
+            // The emitters' direct light at the same pixel sites: this shaded sample's share of
+            // the pixel's stratified pattern of shadow rays.
             let emitted = match nee.filter(|_| shade_scale > 0.0) {
                 Some(x) => Some(self.emitters.irradiance(
                     gpu,
@@ -550,7 +562,8 @@ impl Renderer {
                     x.emitters,
                     &pixel_site_set,
                     x.samples,
-                    seed.wrapping_mul(0x9e37_79b9) ^ k,
+                    seed.wrapping_mul(0x9e37_79b9),
+                    (shaded_before(k), shaded),
                 )?),
                 None => None,
             };
