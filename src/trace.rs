@@ -448,6 +448,13 @@ impl Pinhole {
         (f, right * sx, up * sy)
     }
 
+    /// The camera as the GPU passes take it (wgsl/ray_gen.wgsl `RayGenParams`,
+    /// wgsl/emitter_tiles.wgsl `TileParams`): the eye, then [`Pinhole::image_plane`]'s axes.
+    pub fn gpu_axes(&self, width: u32, height: u32) -> [[f32; 4]; 4] {
+        let (f, right, up) = self.image_plane(width, height);
+        [self.eye, f, right, up].map(|v| v.extend(0.0).to_array())
+    }
+
     /// The pixel of a `width` x `height` image that the world point `p` projects to: None
     /// behind the camera (or its plane, orthographic) and outside the image.
     pub fn project(&self, width: u32, height: u32, p: glam::Vec3) -> Option<(u32, u32)> {
@@ -729,7 +736,7 @@ fn camera_params(
     sample: Option<(u32, u32, u32)>,
     tiles: Option<&CameraTiles>,
 ) -> Result<RayGenParams> {
-    let (f, right, up) = cam.image_plane(width, height);
+    let [eye, forward, right, up] = cam.gpu_axes(width, height);
     let (seed, jitter, samples) = sample.map_or((0, 0, 1), |(seed, k, n)| (seed, k + 1, n));
     // Correlated multi-jittered over the a x b grid of the pixel (`sample_grid`).
     let (strata, strata_b) = sample_grid(samples);
@@ -749,9 +756,9 @@ fn camera_params(
         strata_b,
         tile: tiles.map_or(0, |t| t.tile),
         tile_stride: tiles.map_or(0, |t| t.stride),
-        eye: cam.eye.extend(0.0).to_array(),
-        forward: f.extend(0.0).to_array(),
-        right: right.extend(0.0).to_array(),
-        up: up.extend(0.0).to_array(),
+        eye,
+        forward,
+        right,
+        up,
     })
 }

@@ -107,7 +107,7 @@ impl EmitterTiles {
         let buffer = gpu.storage("emitter tiles", stride as u64 * (tiles_y as u64 + 1) * 4)?;
         let span = gpu.storage("emitter tile span", 16)?;
         let span_groups = gpu.indirect_init("emitter tile span groups", &[0u32, 1, 1]);
-        let (f, right, up) = cam.image_plane(width, height);
+        let [eye, forward, right, up] = cam.gpu_axes(width, height);
         let params = gpu.uniform(
             "emitter tile params",
             &TileParams {
@@ -119,10 +119,10 @@ impl EmitterTiles {
                 tiles_y,
                 ortho: cam.ortho.is_some() as u32,
                 max_groups_per_dim: gpu.limits.max_compute_workgroups_per_dimension,
-                eye: cam.eye.extend(0.0).to_array(),
-                forward: f.extend(0.0).to_array(),
-                right: right.extend(0.0).to_array(),
-                up: up.extend(0.0).to_array(),
+                eye,
+                forward,
+                right,
+                up,
             },
         );
         let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();

@@ -384,8 +384,8 @@ impl Renderer {
             false => None,
         };
         let values = values.as_ref().unwrap_or(solved.lambda);
-        // The shaded samples (pixel mode: the subset), and how many come before sample k: the
-        // next-event rays of a pixel's shaded samples are one stratified pattern.
+        // The indirect term's and the next-event estimate's weight at sample k (pixel mode:
+        // the shaded subset's step, or 0 outside it).
         let shade_of = |k: u32| {
             if pixel {
                 indirect_scale(k, spp, subset)
@@ -393,8 +393,10 @@ impl Renderer {
                 1.0
             }
         };
+        // The next-event rays of a pixel's shaded samples are one stratified pattern: each
+        // shaded sample takes its slot of it, in order.
         let shaded = (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32;
-        let shaded_before = |k: u32| (0..k).filter(|&j| shade_of(j) > 0.0).count() as u32;
+        let mut slot = 0u32;
         // Bound as the emission sample's span where it has none (never read then).
         let no_span = gpu.storage("no emitter span", 16)?;
         for k in 0..spp {
@@ -422,12 +424,11 @@ impl Renderer {
                 }
                 Ok(())
             };
-            // The indirect term's and the next-event estimate's weight at this sample.
-            let shade_scale = if pixel {
-                indirect_scale(k, spp, subset)
-            } else {
-                1.0
-            };
+            let shade_scale = shade_of(k);
+            let shade_slot = slot;
+            if shade_scale > 0.0 {
+                slot += 1;
+            }
             // A sample outside the shaded subset, in a scene without punctual lights, takes
             // only the emitted radiance at its hit: one pass after the closest hits.
             if shade_scale == 0.0 && solved.lights.is_empty() {
@@ -563,7 +564,7 @@ impl Renderer {
                     &pixel_site_set,
                     x.samples,
                     seed.wrapping_mul(0x9e37_79b9),
-                    (shaded_before(k), shaded),
+                    (shade_slot, shaded),
                 )?),
                 None => None,
             };
