@@ -693,7 +693,7 @@ impl RayGen {
         tiles: &CameraTiles,
     ) -> Result<()> {
         let params = camera_params(scene, width, height, cam, sample, Some(tiles))?;
-        if !Self::span_fits(gpu, params.count) {
+        if !Self::span_fits(gpu, params.count as u64) {
             return Err(Error::Limits(format!(
                 "{} camera rays do not fit one binding",
                 params.count
@@ -722,8 +722,8 @@ impl RayGen {
 
     /// Whether `count` camera rays (and their 16-byte hits) fit one binding, as
     /// [`RayGen::encode_camera_span`] and [`RayCaster::encode_closest_span`] bind them.
-    pub fn span_fits(gpu: &Gpu, count: u32) -> bool {
-        count as u64 * 32 <= gpu.max_binding_bytes()
+    pub fn span_fits(gpu: &Gpu, count: u64) -> bool {
+        count * 32 <= gpu.max_binding_bytes()
     }
 }
 

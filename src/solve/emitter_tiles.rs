@@ -6,7 +6,7 @@
 //! `RayGen::encode_camera_sample`), and where the image's rays fit one binding the sample's
 //! passes run over the covered tile rows alone (`RayGen::encode_camera_span`, an indirect
 //! dispatch): the same image, bit for bit, with closest hits traced only near the emitters
-//! (the Cornell box's light covers about 1% of its image, its tile rows 6%).
+//! (the Cornell box's light at 256 x 256: 18 of its 1,024 tiles, in 24 of its 256 rows).
 //!
 //! | pass | reads | writes |
 //! |---|---|---|

@@ -437,7 +437,7 @@ impl Renderer {
                 // every other pixel would add 0.
                 let span = emitter_tiles
                     .as_ref()
-                    .filter(|_| k > 0 && RayGen::span_fits(gpu, pixels as u32));
+                    .filter(|_| k > 0 && RayGen::span_fits(gpu, pixels));
                 let params = gpu.uniform(
                     "emission sample params",
                     &EmissionSampleParams {
