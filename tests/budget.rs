@@ -3,7 +3,9 @@
 //! estimate against what wgpu's allocator really holds, and clear errors with no hang when
 //! the device goes away mid-run.
 
-use gpurad::gpu::{BackendChoice, Gpu};
+mod common;
+
+use gpurad::gpu::Gpu;
 use gpurad::scene::Scene;
 use gpurad::solve::bases::Basis;
 use gpurad::solve::budget::{Work, estimate};
@@ -23,9 +25,22 @@ static SERIAL: Mutex<()> = Mutex::new(());
 fn open() -> Gpu {
     Gpu::open(
         std::env::var("GPURAD_TEST_ADAPTER").ok().as_deref(),
-        BackendChoice::Vulkan,
+        common::test_backends(),
     )
     .expect("tests need a Vulkan adapter: apt-get install mesa-vulkan-drivers (lavapipe)")
+}
+
+/// The Vulkan-only checks (its memory heaps, wgpu's allocator report) on another backend
+/// (`GPURAD_TEST_BACKEND=all`): say so and skip.
+fn vulkan_only(gpu: &Gpu, test: &str) -> bool {
+    let other = gpu.info.backend != wgpu::Backend::Vulkan;
+    if other {
+        eprintln!(
+            "{test}: SKIPPED on {:?} (a Vulkan-only check)",
+            gpu.info.backend
+        );
+    }
+    other
 }
 
 fn scene_path(name: &str) -> String {
@@ -207,6 +222,9 @@ fn the_estimate_matches_what_the_allocator_holds() {
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     for (n, transfer) in [(1500, TransferKind::Pairwise), (1500, TransferKind::Gather)] {
         let gpu = open();
+        if vulkan_only(&gpu, "the_estimate_matches_what_the_allocator_holds") {
+            return;
+        }
         let solver = Solver::new(&gpu).unwrap();
         let o = options(n, transfer);
         let est = estimate(&Work::of(&gpu, &scene, &o));
@@ -427,6 +445,9 @@ fn device_loss_while_waiting_ends_the_wait() {
 fn the_adapter_memory_is_read() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let gpu = open();
+    if vulkan_only(&gpu, "the_adapter_memory_is_read") {
+        return;
+    }
     let heaps = gpurad::gpu::memory::vulkan_device_local_bytes(&gpu);
     let mem = gpurad::gpu::memory::device_memory(&gpu);
     eprintln!(

@@ -46,26 +46,23 @@ fn box_dist2(bmin: vec3<f32>, bmax: vec3<f32>, p: vec3<f32>) -> f32 {
     return dot(d, d);
 }
 
-// Insert v into the ascending list a[0..m] if it beats a[m-1].
-fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v: f32) {
-    if v >= (*a)[m - 1u] {
+// Insert v into the ascending list a[0..m] if it beats a[m-1]: a compare-and-swap down the
+// whole list, m steps with no early exit. A loop that shifts the larger entries up and
+// breaks at v's place (an insertion sort's step) gave wrong lists on llvmpipe through GL
+// (Mesa 22.3.6; tests/radii.rs with GPURAD_TEST_BACKEND=all GPURAD_TEST_ADAPTER=1) and
+// right ones through Vulkan; this form is right on both.
+fn insert(a: ptr<function, array<f32, MAX_NEIGHBORS>>, m: u32, v_in: f32) {
+    if v_in >= (*a)[m - 1u] {
         return;
     }
-    // The read of (*a)[k - 1] comes only after the test k > 0, in its own statement, so no
-    // lowering of a combined condition can read (*a)[-1].
-    var k = m - 1u;
-    loop {
-        if k == 0u {
-            break;
+    var v = v_in;
+    for (var k = 0u; k < m; k = k + 1u) {
+        let x = (*a)[k];
+        if v < x {
+            (*a)[k] = v;
+            v = x;
         }
-        let before = (*a)[k - 1u];
-        if before <= v {
-            break;
-        }
-        (*a)[k] = before;
-        k = k - 1u;
     }
-    (*a)[k] = v;
 }
 
 // Site j into both lists of squared distances: Euclidean and site distance. Field by

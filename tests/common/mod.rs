@@ -29,10 +29,21 @@ pub fn gpu() -> &'static Gpu {
     GPU.get_or_init(|| {
         Gpu::open(
             std::env::var("GPURAD_TEST_ADAPTER").ok().as_deref(),
-            BackendChoice::Vulkan,
+            test_backends(),
         )
         .expect("tests need a Vulkan adapter: apt-get install mesa-vulkan-drivers (lavapipe)")
     })
+}
+
+/// The backends the tests enumerate: Vulkan, or every backend with `GPURAD_TEST_BACKEND=all`
+/// (so `GPURAD_TEST_BACKEND=all GPURAD_TEST_ADAPTER=1` runs a test binary on the GL adapter:
+/// RELIABILITY.md "Across adapters").
+pub fn test_backends() -> BackendChoice {
+    match std::env::var("GPURAD_TEST_BACKEND").as_deref() {
+        Ok("all") => BackendChoice::All,
+        Ok("vulkan") | Err(_) => BackendChoice::Vulkan,
+        Ok(other) => panic!("GPURAD_TEST_BACKEND={other}: expected vulkan or all"),
+    }
 }
 
 /// Small deterministic RNG (SplitMix64) so tests need no crate and repeat exactly.
