@@ -252,9 +252,9 @@ pub fn bench_rays_with_peers(
     let ray_buf = gpu.storage_unbound("bench rays", rays as u64 * 32)?;
     let hit_buf = gpu.storage_unbound("bench hits", rays as u64 * 16)?;
     let trace = |count: u32, t: Option<&mut GpuTimer>| -> Result<()> {
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("bench trace");
         caster.encode_closest_timed(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, count as u64, t)?;
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(())
     };
     let (lo, hi) = scene.bounds();
@@ -306,18 +306,18 @@ pub fn bench_rays_with_peers(
         Ok((wall, on_gpu, hit_fraction))
     };
 
-    let mut enc = gpu.device.create_command_encoder(&Default::default());
+    let mut enc = gpu.encoder("bench incoherent rays");
     raygen.encode_incoherent(gpu, &mut enc, &gs, &ray_buf, rays, 0x5eed)?;
-    gpu.queue.submit([enc.finish()]);
+    gpu.submit(enc);
     let (inc, inc_gpu, hit_fraction) = batch(rays, peers, &mut runs, true)?;
 
     let cam = bench_camera(scene);
     let width = 1024.min(rays.max(1));
     let height = (rays / width).max(1);
     let cam_rays = width * height;
-    let mut enc = gpu.device.create_command_encoder(&Default::default());
+    let mut enc = gpu.encoder("bench camera rays");
     raygen.encode_camera(gpu, &mut enc, &gs, &ray_buf, width, height, &cam)?;
-    gpu.queue.submit([enc.finish()]);
+    gpu.submit(enc);
     let (cam_t, cam_gpu, _) = batch(cam_rays, peers, &mut runs, false)?;
 
     let build = ms(&build_s);

@@ -384,6 +384,11 @@ struct Global {
     /// Only errors.
     #[arg(short, long, global = true)]
     quiet: bool,
+    /// Wait for every GPU submission and time it (slower: host and device take turns),
+    /// to find submissions long enough for a display GPU's watchdog to reset the device.
+    /// The longest per label go to the log at the end and into `--stats` as `submissions`.
+    #[arg(long, global = true)]
+    time_submissions: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -822,6 +827,9 @@ fn main() {
 
 fn open_gpu(g: &Global) -> Result<Gpu> {
     let gpu = Gpu::open(g.adapter.as_deref(), g.backend.into())?;
+    if g.time_submissions {
+        gpu.time_submissions();
+    }
     if !g.quiet {
         eprintln!(
             "gpurad: adapter {} ({:?}, {:?})",
@@ -1375,10 +1383,27 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             stats.coverage_gap_pixels
         );
     }
+    if !g.quiet
+        && let Some(times) = &stats.submissions
+    {
+        report_submission_times(times);
+    }
     if let Some(p) = &a.stats {
         gpurad::output::write_atomic(p, serde_json::to_string_pretty(&stats)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// `--time-submissions`: the labels with the longest submissions, on stderr.
+fn report_submission_times(times: &[gpurad::gpu::submit::SubmissionStat]) {
+    let count: u32 = times.iter().map(|s| s.count).sum();
+    eprintln!("gpurad: {count} submissions timed; the longest by label (--stats has them all):");
+    for s in times.iter().take(8) {
+        eprintln!(
+            "  {:>9.1} ms  {} (x{}, {:.1} ms in all)",
+            s.max_ms, s.label, s.count, s.total_ms
+        );
+    }
 }
 
 /// `pattern` with its frame-number field (`%d`, or `%0Nd` zero-padded to N digits)

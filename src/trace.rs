@@ -332,9 +332,9 @@ impl RayCaster {
     pub fn closest(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<Hit>> {
         let rb = gpu.storage_init("rays", rays)?;
         let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("closest hits");
         self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         gpu.read(&hb, rays.len())
     }
 
@@ -350,10 +350,10 @@ impl RayCaster {
         let rb = gpu.storage_init("rays", rays)?;
         let hb = gpu.storage("hits", n * 16)?;
         let sb = gpu.storage("surfaces", n * 16)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("closest hits and surfaces");
         self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, n)?;
         self.encode_surface(gpu, &mut enc, scene, &hb, &sb, n)?;
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok((gpu.read(&hb, rays.len())?, gpu.read(&sb, rays.len())?))
     }
 
@@ -361,9 +361,9 @@ impl RayCaster {
     pub fn any(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<bool>> {
         let rb = gpu.storage_init("rays", rays)?;
         let ob = gpu.storage("occluded", rays.len() as u64 * 4)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("any hits");
         self.encode_any(gpu, &mut enc, bvh, &rb, &ob, rays.len() as u64)?;
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(gpu
             .read::<u32>(&ob, rays.len())?
             .into_iter()

@@ -290,14 +290,14 @@ impl Views {
             )?;
             groups.push((bg, (len as u32).div_ceil(64)));
         }
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("site distance view");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for (bg, g) in &groups {
                 kernel.dispatch(&mut pass, bg, *g, max_dim);
             }
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         let px: Vec<[f32; 4]> = gpu.read(&out, pixels as usize)?;
         let pick = |p: &[f32; 4], v: f32| match (p[2] > 0.0, v >= 0.0) {
             (false, _) => f32::NAN,
@@ -325,14 +325,14 @@ impl Views {
         let rays = gpu.storage_unbound("view rays", pixels * 32)?;
         let hits = gpu.storage_unbound("view hits", pixels * 16)?;
         let surfaces = gpu.storage_unbound("view surfaces", pixels * 16)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("view primary rays");
         self.raygen
             .encode_camera(gpu, &mut enc, &solved.scene, &rays, width, height, cam)?;
         self.caster
             .encode_closest(gpu, &mut enc, &solved.bvh, &rays, &hits, pixels)?;
         self.caster
             .encode_surface(gpu, &mut enc, &solved.scene, &hits, &surfaces, pixels)?;
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok((rays, hits, surfaces))
     }
 

@@ -33,6 +33,11 @@ struct NeeParams {
     slots: u32,
     grid_a: u32,
     grid_b: u32,
+    // The first point of this dispatch (src/solve/nee.rs splits the points into ranges).
+    first: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: NeeParams;
@@ -60,7 +65,7 @@ fn nee_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * 64u + lid;
     if i >= params.count {
         return;
     }

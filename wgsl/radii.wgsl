@@ -29,7 +29,8 @@ struct RadiiParams {
     // 1: alpha-dot counts only the sites facing within 90 degrees, as alpha does
     // (src/solve/radii.rs `NeighborSet`); 0: every other site (method.md M3's wording).
     facing: u32,
-    pad: u32,
+    // The first site of this dispatch (src/solve/radii.rs splits the sites into ranges).
+    first: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: RadiiParams;
@@ -110,7 +111,7 @@ fn radii_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * 64u + lid;
     if i >= params.count {
         return;
     }

@@ -38,7 +38,8 @@ struct RenderParams {
     indirect_scale: f32,
     // 1: the scene has punctual lights and `pixel_direct` holds their direct light.
     punctual: u32,
-    pad0: u32,
+    // The first pixel of this dispatch (src/solve/render.rs splits the pixels into ranges).
+    first_pixel: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -138,7 +139,7 @@ fn render_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    let i = params.first_pixel + linear_workgroup(wid, nwg) * 64u + lid;
     if i >= params.pixels {
         return;
     }

@@ -326,11 +326,7 @@ impl BvhBuilder {
 
         let groups = n.div_ceil(WG);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("bvh build"),
-            });
+        let mut enc = gpu.encoder("bvh build");
         // One compute pass per build pass, so each can be timed.
         let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| {
             begin_pass(enc, timer.as_deref_mut(), name)
@@ -419,21 +415,17 @@ impl BvhBuilder {
                     num_nodes.div_ceil(WG),
                     max_dim,
                 );
-                gpu.queue.submit([enc.finish()]);
+                gpu.submit(enc);
             }
         }
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("bvh quantize"),
-            });
+        let mut enc = gpu.encoder("bvh quantize");
         self.quantize.1.dispatch(
             &mut begin_pass(&mut enc, timer, "bvh: quantize nodes"),
             &b_quantize,
             num_nodes.div_ceil(WG),
             max_dim,
         );
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(bvh)
     }
 }

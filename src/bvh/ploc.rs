@@ -90,7 +90,7 @@ impl Ploc {
     pub fn build(
         &self,
         gpu: &Gpu,
-        mut enc: wgpu::CommandEncoder,
+        mut enc: crate::gpu::submit::Encoder,
         mut timer: Option<&mut GpuTimer>,
         positions: &wgpu::Buffer,
         values: &wgpu::Buffer,
@@ -187,7 +187,7 @@ impl Ploc {
                     from = 1 - from;
                 }
             }
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             iterations += BATCH;
             let s: Vec<PlocState> = gpu.read(&state, 1)?;
             if s[0].count <= 1 {
@@ -205,11 +205,7 @@ impl Ploc {
                     s[0].count
                 )));
             }
-            enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("ploc"),
-                });
+            enc = gpu.encoder("ploc");
         }
     }
 }

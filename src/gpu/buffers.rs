@@ -171,13 +171,9 @@ impl Gpu {
         if bytes == 0 {
             return Ok(Vec::new());
         }
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("readback"),
-            });
+        let mut enc = self.encoder("readback");
         let staged = self.stage_read(&mut enc, buf, offset, bytes);
-        let index = self.queue.submit([enc.finish()]);
+        let index = self.submit(enc);
         staged.map(index).wait(self)
     }
 

@@ -189,11 +189,7 @@ impl Kernel {
 
     /// One dispatch in a pass of its own, submitted now (for a stage's single steps).
     pub fn submit(&self, gpu: &Gpu, bind_group: &wgpu::BindGroup, groups: u32) {
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some(self.entry),
-            });
+        let mut enc = gpu.encoder(self.entry);
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(self.entry),
@@ -206,7 +202,7 @@ impl Kernel {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
     }
 }
 

@@ -9,6 +9,7 @@ pub mod buffers;
 pub mod kernel;
 pub mod memory;
 pub mod shaders;
+pub mod submit;
 pub mod timer;
 
 use crate::{Error, Result};
@@ -32,6 +33,10 @@ pub struct Gpu {
     lost: std::sync::Arc<std::sync::Mutex<Option<String>>>,
     /// The last stage [`Gpu::finished`] saw complete, for messages about a loss.
     stage: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+    /// Submission times, when measured (src/gpu/submit.rs).
+    submissions: submit::SubmissionLog,
+    /// How much work a stage puts in one submission (src/gpu/submit.rs).
+    pub caps: submit::SubmissionCaps,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -227,6 +232,8 @@ impl Gpu {
             errors,
             lost,
             stage: Default::default(),
+            submissions: Default::default(),
+            caps: Default::default(),
         })
     }
 
@@ -259,6 +266,17 @@ impl Gpu {
             errors: self.errors.clone(),
             lost: self.lost.clone(),
             stage: self.stage.clone(),
+            submissions: self.submissions.clone(),
+            caps: self.caps,
+        }
+    }
+
+    /// The same device and queue with other [`submit::SubmissionCaps`] (tests of the
+    /// splitting).
+    pub fn with_submission_caps(&self, caps: submit::SubmissionCaps) -> Gpu {
+        Gpu {
+            caps,
+            ..self.clone()
         }
     }
 

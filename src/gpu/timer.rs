@@ -106,9 +106,9 @@ impl GpuTimer {
             usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("timestamp resolve");
         enc.resolve_query_set(qs, 0..2 * n, &resolve, 0);
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(Some(gpu.read(&resolve, 2 * n as usize)?))
     }
 }

@@ -151,11 +151,7 @@ impl BasisEvaluator {
                 ("boxes", boxes.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("supports"),
-            });
+        let mut enc = gpu.encoder("supports");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             self.supports.1.dispatch(
@@ -165,7 +161,7 @@ impl BasisEvaluator {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         builder.build(gpu, &boxes, n, &opts)
     }
 
@@ -254,11 +250,7 @@ impl BasisEvaluator {
                 ("counts", counts.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("basis eval"),
-            });
+        let mut enc = gpu.encoder("basis eval");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             kernel.dispatch(
@@ -268,7 +260,7 @@ impl BasisEvaluator {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(BasisValues {
             capacity,
             entries,

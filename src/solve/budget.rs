@@ -306,10 +306,14 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
         TransferKind::Gather => {
             let m = w.rays.max(1) as u64;
             let kept = w.gather_lists.kept_per_ray(cap as u32) as u64;
-            let row = m * cap * 8;
-            let rows = (w.max_binding / row.max(1) / 64 * 64)
-                .max(64)
-                .min(n.next_multiple_of(64));
+            let rows = super::transfer::gather_chunk_rows(
+                w.max_binding,
+                u64::MAX,
+                n as u32,
+                m as u32,
+                cap as u32,
+            )
+            .map_or(64, u64::from);
             stages.push(Stage {
                 name: "transfer",
                 // The packed rows are only as long as the basis lists at the hits; before

@@ -235,11 +235,7 @@ impl CentroidSampler {
             ],
         )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("centroids"),
-            });
+        let mut enc = gpu.encoder("centroids");
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("centroids"),
@@ -253,7 +249,7 @@ impl CentroidSampler {
             self.sample
                 .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(Sites {
             count,
             buffer: sites,

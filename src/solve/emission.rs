@@ -127,11 +127,7 @@ impl EmissionStage {
                 ("emitted", emitted.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("emission"),
-            });
+        let mut enc = gpu.encoder("emission");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             kernel.dispatch(
@@ -141,7 +137,7 @@ impl EmissionStage {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(EmissionVector {
             epsilon,
             direct_irradiance: direct,

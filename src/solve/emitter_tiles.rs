@@ -143,11 +143,7 @@ impl EmitterTiles {
             ],
         )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("emitter tiles"),
-            });
+        let mut enc = gpu.encoder("emitter tiles");
         // Four passes, each reading what the pass before it wrote.
         for (kernel, groups) in [
             (&self.mark, scene.num_tris.div_ceil(64)),
@@ -161,7 +157,7 @@ impl EmitterTiles {
             });
             kernel.dispatch(&mut pass, &bg, groups, max_dim);
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(CameraTiles {
             buffer,
             tile,

@@ -107,6 +107,19 @@ fn rows_per_group(transfer: Transfer<'_>) -> u32 {
 /// runs.
 const BATCH: u32 = 8;
 
+/// The bytes of R each band's step reads (one dispatch of the iteration per band, in
+/// `step_groups`' order).
+fn band_bytes(transfer: Transfer<'_>) -> Vec<u64> {
+    match transfer {
+        Transfer::Dense(t) => t.bands.iter().map(|b| b.buffer.size()).collect(),
+        Transfer::Sparse(t) => t
+            .chunks
+            .iter()
+            .map(|c| c.entries.size() + c.spans.size())
+            .collect(),
+    }
+}
+
 /// Keep in sync with wgsl/jacobi_gate.wgsl `GateParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -261,11 +274,7 @@ impl Jacobi {
         )?;
         let groups = self.step_groups(gpu, sites, transfer, &zero, kernel, x, &y, &changes)?;
         let step = self.step_kernel(transfer);
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("apply transfer"),
-            });
+        let mut enc = gpu.encoder("apply transfer");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for (bg, count) in &groups {
@@ -277,7 +286,7 @@ impl Jacobi {
                 );
             }
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(y)
     }
 
@@ -332,7 +341,7 @@ impl Jacobi {
             gpu.storage("lambda b", n as u64 * 16)?,
         ];
         let changes = gpu.storage("iteration changes", groups_total as u64 * 8)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("jacobi start");
         enc.copy_buffer_to_buffer(
             start.unwrap_or(&rhs.epsilon),
             0,
@@ -340,7 +349,7 @@ impl Jacobi {
             0,
             n as u64 * 16,
         );
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         // Bind groups per band and direction: [from a, from b].
         let groups = [
             self.step_groups(
@@ -385,29 +394,49 @@ impl Jacobi {
         };
         // Submit batch after batch, reading each one's state while the next runs: the
         // device never waits for the host, and the steps recorded past the stop run empty.
+        // A batch holds at most BATCH iterations and, past its first band step, no more
+        // than `gpu.caps.transfer_bytes` of R (src/gpu/submit.rs: a watchdog-sized
+        // submission), so a large R is iterated a band or a few at a time.
+        let band_bytes = band_bytes(transfer);
+        let bands = band_bytes.len();
+        if bands == 0 {
+            return Err(Error::Gpu("jacobi: the transfer has no rows".into()));
+        }
         let mut recorded = 0u32;
+        let mut band = 0usize;
         let mut from = 0usize;
         let mut in_flight = None;
         let last = loop {
-            let run = BATCH.min(max_iterations.max(1) - recorded);
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("jacobi"),
-                });
+            let mut enc = gpu.encoder("jacobi");
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                for _ in 0..run {
-                    for (b, (bg, _)) in groups[from].iter().enumerate() {
-                        step.dispatch_indirect(&mut pass, bg, &args, b as u64 * 16);
+                let (mut bytes, mut iterations) = (0u64, 0u32);
+                loop {
+                    if bytes > 0 && bytes + band_bytes[band] > gpu.caps.transfer_bytes {
+                        break;
                     }
-                    self.gate.dispatch(&mut pass, &gate_bg, 1, max_dim);
-                    from = 1 - from;
+                    bytes += band_bytes[band];
+                    step.dispatch_indirect(
+                        &mut pass,
+                        &groups[from][band].0,
+                        &args,
+                        band as u64 * 16,
+                    );
+                    band += 1;
+                    if band == bands {
+                        self.gate.dispatch(&mut pass, &gate_bg, 1, max_dim);
+                        from = 1 - from;
+                        band = 0;
+                        recorded += 1;
+                        iterations += 1;
+                        if recorded >= max_iterations.max(1) || iterations == BATCH {
+                            break;
+                        }
+                    }
                 }
             }
-            recorded += run;
             let staged = gpu.stage_read(&mut enc, &state, 0, 16);
-            let pending = staged.map(gpu.queue.submit([enc.finish()]));
+            let pending = staged.map(gpu.submit(enc));
             let before = in_flight.replace(pending);
             let stopped = match before {
                 Some(p) => {
@@ -419,7 +448,7 @@ impl Jacobi {
             if let Some(s) = stopped {
                 break s;
             }
-            if recorded >= max_iterations.max(1) {
+            if recorded >= max_iterations.max(1) && band == 0 {
                 break read_state(in_flight.take().expect("a batch was submitted"))?;
             }
         };

@@ -35,8 +35,11 @@ struct NeeParams {
     slots: u32,
     grid_a: u32,
     grid_b: u32,
+    /// The first point of this dispatch (a range of the points, src/gpu/submit.rs).
+    first: u32,
+    pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<NeeParams>() == 32);
+const _: () = assert!(std::mem::size_of::<NeeParams>() == 48);
 
 pub struct EmitterSampler {
     power: (Arc<Stage>, Kernel),
@@ -79,11 +82,7 @@ impl EmitterSampler {
                 ("cdf", cdf.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("emitter power"),
-            });
+        let mut enc = gpu.encoder("emitter power");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             self.power.1.dispatch(
@@ -94,7 +93,7 @@ impl EmitterSampler {
             );
             self.scan.encode(gpu, &mut pass, &cdf, n)?;
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(EmitterCdf { cdf, num_tris: n })
     }
 
@@ -117,44 +116,56 @@ impl EmitterSampler {
     ) -> Result<wgpu::Buffer> {
         let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
         let (grid_a, grid_b) = crate::trace::sample_grid(slots.max(1) * samples.max(1));
-        let params = gpu.uniform(
-            "nee params",
-            &NeeParams {
-                count: points.count,
-                num_tris: emitters.num_tris,
-                samples,
-                seed,
-                slot,
-                slots,
-                grid_a,
-                grid_b,
-            },
-        );
         let (stage, kernel) = self.nee.for_tree(bvh);
-        let [a, b, c, d, e] = bvh.bindings();
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
-        let bg = stage.bind(
-            gpu,
-            &[
-                a,
-                b,
-                c,
-                d,
-                e,
-                ("params", params.as_entire_binding()),
-                ("positions", scene.positions.as_entire_binding()),
-                ("material_ids", scene.material_ids.as_entire_binding()),
-                mat0,
-                mat1,
-                mat2,
-                mat3,
-                mat4,
-                ("cdf", emitters.cdf.as_entire_binding()),
-                ("pixel_sites", points.buffer.as_entire_binding()),
-                ("irradiance", out.as_entire_binding()),
-            ],
-        )?;
-        kernel.submit(gpu, &bg, points.count.div_ceil(64));
+        // A submission per range of points, at most `gpu.caps.shadow_rays` rays each
+        // (src/gpu/submit.rs); every point's rays are its own, so the ranges change nothing
+        // but the submissions.
+        let step =
+            ((gpu.caps.shadow_rays / samples.max(1) as u64).clamp(64, 1 << 30) as u32) / 64 * 64;
+        let mut first = 0u32;
+        while first < points.count {
+            let here = step.min(points.count - first);
+            let params = gpu.uniform(
+                "nee params",
+                &NeeParams {
+                    count: points.count,
+                    num_tris: emitters.num_tris,
+                    samples,
+                    seed,
+                    slot,
+                    slots,
+                    grid_a,
+                    grid_b,
+                    first,
+                    pad: [0; 3],
+                },
+            );
+            let [a, b, c, d, e] = bvh.bindings();
+            let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("positions", scene.positions.as_entire_binding()),
+                    ("material_ids", scene.material_ids.as_entire_binding()),
+                    mat0,
+                    mat1,
+                    mat2,
+                    mat3,
+                    mat4,
+                    ("cdf", emitters.cdf.as_entire_binding()),
+                    ("pixel_sites", points.buffer.as_entire_binding()),
+                    ("irradiance", out.as_entire_binding()),
+                ],
+            )?;
+            kernel.submit(gpu, &bg, here.div_ceil(64));
+            first += here;
+        }
         Ok(out)
     }
 }

@@ -119,6 +119,9 @@ pub struct SolveStats {
     /// GPU memory of the scene's BVH (nodes and leaf triangles), in bytes.
     pub bvh_bytes: u64,
     pub stages: Vec<StageTime>,
+    /// Per-label submission times, with `--time-submissions` (src/gpu/submit.rs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub submissions: Option<Vec<crate::gpu::submit::SubmissionStat>>,
 }
 
 /// Every stage's compiled pipelines, made once: a run reuses them, so repeated solves
@@ -483,6 +486,7 @@ impl Solver {
         stats.spp = o.spp;
         stats.direct = o.direct;
         stats.coverage_gap_pixels = image.gap_pixels;
+        stats.submissions = gpu.submission_times();
         Ok((image, stats))
     }
 
@@ -915,6 +919,7 @@ impl Solver {
             transfer_bytes: u.transfer.bytes(),
             bvh_bytes: u.bvh.bytes(),
             stages: laps.stages,
+            submissions: gpu.submission_times(),
         };
         let mut solved = SolvedScene {
             // Until `light` below: no light, lambda = epsilon = 0.

@@ -131,11 +131,7 @@ impl PoissonSampler {
         let mut from = 0usize;
         let mut rounds = 0u32;
         loop {
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("dart throwing"),
-                });
+            let mut enc = gpu.encoder("dart throwing");
             for _ in 0..ROUNDS_PER_CHECK {
                 enc.clear_buffer(&undecided, 0, None);
                 let mut pass = enc.begin_compute_pass(&Default::default());
@@ -143,7 +139,7 @@ impl PoissonSampler {
                 drop(pass);
                 from = 1 - from;
             }
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             rounds += ROUNDS_PER_CHECK;
             let left: Vec<u32> = gpu.read(&undecided, 1)?;
             if left[0] == 0 {
@@ -171,11 +167,7 @@ impl PoissonSampler {
                 ("sites", sites_max.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("compact sites"),
-            });
+        let mut enc = gpu.encoder("compact sites");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             self.compact
@@ -193,7 +185,7 @@ impl PoissonSampler {
                 .2
                 .dispatch(&mut pass, &bg, k.div_ceil(256), max_dim);
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         let last = gpu.read_bytes(&offsets, (k as u64 - 1) * 4, 4)?;
         let kept = f32::from_le_bytes([last[0], last[1], last[2], last[3]]) as u32;
         if kept < 2 {
@@ -203,9 +195,9 @@ impl PoissonSampler {
         }
         // Copy to a buffer of exactly `kept` sites (later stages size by arrayLength).
         let sites = gpu.storage("sites", kept as u64 * 80)?;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        let mut enc = gpu.encoder("poisson sites copy");
         enc.copy_buffer_to_buffer(&sites_max, 0, &sites, 0, kept as u64 * 80);
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok((
             Sites {
                 count: kept,

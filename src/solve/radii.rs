@@ -46,7 +46,8 @@ struct RadiiParams {
     neighbors: u32,
     /// 1: alpha-dot counts only facing sites ([`NeighborSet::Facing`]).
     facing: u32,
-    pad: u32,
+    /// The first site of this dispatch (a range of at most `gpu.caps.sites`).
+    first: u32,
 }
 
 /// Radii on the GPU: (alpha, alpha-dot) per site as `[f32; 2]`; f32::MAX where fewer than
@@ -98,18 +99,14 @@ impl SitePoints {
                 ("points", points.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("site points"),
-            });
+        let mut enc = gpu.encoder("site points");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
             self.kernel
                 .dispatch(&mut pass, &bg, sites.count.div_ceil(256), max_dim);
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(())
     }
 }
@@ -162,11 +159,7 @@ impl RadiusFinder {
         resources.push(("sites_in", sites.buffer.as_entire_binding()));
         resources.push(("sites_out", ordered.as_entire_binding()));
         let bg = self.order.0.bind(gpu, &resources)?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("order sites"),
-            });
+        let mut enc = gpu.encoder("order sites");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -174,7 +167,7 @@ impl RadiusFinder {
                 .1
                 .dispatch(&mut pass, &bg, sites.count.div_ceil(256), max_dim);
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         sites.buffer = ordered;
         self.radii_over(gpu, site_tree, sites, (neighbors, set))
     }
@@ -198,41 +191,45 @@ impl RadiusFinder {
         let n = sites.count;
         let radii = gpu.storage("radii", n as u64 * 8)?;
         let cut = gpu.storage_init("radii cut searches", &[0u32])?;
-        let params = gpu.uniform(
-            "radii params",
-            &RadiiParams {
-                count: n,
-                neighbors,
-                facing: (set == NeighborSet::Facing) as u32,
-                pad: 0,
-            },
-        );
         let (stage, kernel) = self.radii.for_tree(&site_tree);
-        let [a, b, c, d, e] = site_tree.bindings();
-        let bg = stage.bind(
-            gpu,
-            &[
-                a,
-                b,
-                c,
-                d,
-                e,
-                ("params", params.as_entire_binding()),
-                ("sites", sites.buffer.as_entire_binding()),
-                ("radii", radii.as_entire_binding()),
-                ("cut", cut.as_entire_binding()),
-            ],
-        )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("radii"),
-            });
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            kernel.dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
+        // One submission per range of `gpu.caps.sites` sites (src/gpu/submit.rs): each
+        // site's search is its own, so the ranges change nothing but the submissions.
+        let step = gpu.caps.sites.max(64) / 64 * 64;
+        let mut first = 0u32;
+        while first < n {
+            let params = gpu.uniform(
+                "radii params",
+                &RadiiParams {
+                    count: n,
+                    neighbors,
+                    facing: (set == NeighborSet::Facing) as u32,
+                    first,
+                },
+            );
+            let [a, b, c, d, e] = site_tree.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("sites", sites.buffer.as_entire_binding()),
+                    ("radii", radii.as_entire_binding()),
+                    ("cut", cut.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu.encoder("radii");
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                let sites_here = step.min(n - first);
+                kernel.dispatch(&mut pass, &bg, sites_here.div_ceil(64), max_dim);
+            }
+            gpu.submit(enc);
+            first += step.min(n - first);
         }
-        gpu.queue.submit([enc.finish()]);
         Ok(Radii {
             buffer: radii,
             site_tree,

@@ -59,7 +59,9 @@ struct RenderParams {
     indirect_scale: f32,
     /// 1: the scene has punctual lights, whose direct light `pixel_direct` holds.
     punctual: u32,
-    pad0: u32,
+    /// The first pixel of this dispatch: the walk runs over ranges of at most
+    /// `gpu.caps.pixels` pixels, a submission each (src/gpu/submit.rs).
+    first_pixel: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -248,7 +250,7 @@ impl Renderer {
             let rays = gpu.storage_unbound("camera rays (kept)", pixels * 32)?;
             let hits = gpu.storage_unbound("camera hits (kept)", pixels * 16)?;
             let surfaces = gpu.storage_unbound("camera surfaces (kept)", pixels * 16)?;
-            let mut enc = gpu.device.create_command_encoder(&Default::default());
+            let mut enc = gpu.encoder("kept camera sample");
             let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
             self.raygen
                 .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample, None)?;
@@ -256,7 +258,7 @@ impl Renderer {
                 .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
             self.caster
                 .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             samples.push([rays, hits, surfaces]);
         }
         Ok(PrimaryHits {
@@ -294,11 +296,7 @@ impl Renderer {
                 ("values", values.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("element values"),
-            });
+        let mut enc = gpu.encoder("element values");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             self.values.1.dispatch(
@@ -308,7 +306,7 @@ impl Renderer {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(values)
     }
 
@@ -468,11 +466,7 @@ impl Renderer {
                         ),
                     ],
                 )?;
-                let mut enc = gpu
-                    .device
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                        label: Some("emission sample"),
-                    });
+                let mut enc = gpu.encoder("emission sample");
                 match span {
                     Some(t) => {
                         let sample = Some((seed, k, spp));
@@ -504,7 +498,7 @@ impl Renderer {
                         );
                     }
                 }
-                gpu.queue.submit([enc.finish()]);
+                gpu.submit(enc);
                 continue;
             }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
@@ -525,7 +519,7 @@ impl Renderer {
                         ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
                     ],
                 )?;
-                let mut enc = gpu.device.create_command_encoder(&Default::default());
+                let mut enc = gpu.encoder("primary sites");
                 trace(&mut enc, true, None)?;
                 {
                     let mut pass = enc.begin_compute_pass(&Default::default());
@@ -536,7 +530,7 @@ impl Renderer {
                         max_dim,
                     );
                 }
-                gpu.queue.submit([enc.finish()]);
+                gpu.submit(enc);
                 if solved.lights.is_empty() {
                     None
                 } else {
@@ -568,62 +562,66 @@ impl Renderer {
                 )?),
                 None => None,
             };
-            let params = gpu.uniform(
-                "render params",
-                &RenderParams {
-                    pixels: pixels as u32,
-                    num_elements: solved.sites.count,
-                    basis: solved.basis as u32,
-                    first: (k == 0) as u32,
-                    weight: 1.0 / spp as f32,
-                    pixel_mode: pixel as u32,
-                    nee: nee.is_some() as u32,
-                    indirect_scale: shade_scale,
-                    punctual: direct.is_some() as u32,
-                    pad0: 0,
-                    pad1: 0,
-                    pad2: 0,
-                },
-            );
-            let no_emitted = gpu.storage("no emitter light", 16)?;
-            let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
-            let [a, b, c, d, e] = solved.support_tree.bindings();
-            let bg = stage.bind(
-                gpu,
-                &[
-                    a,
-                    b,
-                    c,
-                    d,
-                    e,
-                    ("params", params.as_entire_binding()),
-                    ("rays", rays.as_entire_binding()),
-                    ("hits", hits.as_entire_binding()),
-                    ("surfaces", surfaces.as_entire_binding()),
-                    ("material_flags", solved.materials.flags.as_entire_binding()),
-                    ("elements", solved.sites.buffer.as_entire_binding()),
-                    ("radii", solved.radii.buffer.as_entire_binding()),
-                    ("values", values.as_entire_binding()),
-                    ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
-                    ("pixel_direct", direct_buf.as_entire_binding()),
-                    ("pixel_emitted", emitted_buf.as_entire_binding()),
-                    ("image", image.as_entire_binding()),
-                ],
-            )?;
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("render"),
-                });
             // Pixel mode traced this sample's camera rays above, for the pixel sites.
             if !pixel {
+                let mut enc = gpu.encoder("camera rays");
                 trace(&mut enc, true, None)?;
+                gpu.submit(enc);
             }
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                kernel.dispatch(&mut pass, &bg, (pixels as u32).div_ceil(64), max_dim);
+            let no_emitted = gpu.storage("no emitter light", 16)?;
+            let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
+            let step = gpu.caps.pixels.max(64) / 64 * 64;
+            let mut first_pixel = 0u32;
+            while first_pixel < pixels as u32 {
+                let here = step.min(pixels as u32 - first_pixel);
+                let params = gpu.uniform(
+                    "render params",
+                    &RenderParams {
+                        pixels: pixels as u32,
+                        num_elements: solved.sites.count,
+                        basis: solved.basis as u32,
+                        first: (k == 0) as u32,
+                        weight: 1.0 / spp as f32,
+                        pixel_mode: pixel as u32,
+                        nee: nee.is_some() as u32,
+                        indirect_scale: shade_scale,
+                        punctual: direct.is_some() as u32,
+                        first_pixel,
+                        pad1: 0,
+                        pad2: 0,
+                    },
+                );
+                let [a, b, c, d, e] = solved.support_tree.bindings();
+                let bg = stage.bind(
+                    gpu,
+                    &[
+                        a,
+                        b,
+                        c,
+                        d,
+                        e,
+                        ("params", params.as_entire_binding()),
+                        ("rays", rays.as_entire_binding()),
+                        ("hits", hits.as_entire_binding()),
+                        ("surfaces", surfaces.as_entire_binding()),
+                        ("material_flags", solved.materials.flags.as_entire_binding()),
+                        ("elements", solved.sites.buffer.as_entire_binding()),
+                        ("radii", solved.radii.buffer.as_entire_binding()),
+                        ("values", values.as_entire_binding()),
+                        ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
+                        ("pixel_direct", direct_buf.as_entire_binding()),
+                        ("pixel_emitted", emitted_buf.as_entire_binding()),
+                        ("image", image.as_entire_binding()),
+                    ],
+                )?;
+                let mut enc = gpu.encoder("render");
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    kernel.dispatch(&mut pass, &bg, here.div_ceil(64), max_dim);
+                }
+                gpu.submit(enc);
+                first_pixel += here;
             }
-            gpu.queue.submit([enc.finish()]);
         }
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
         Ok(Image {

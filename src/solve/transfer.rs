@@ -177,8 +177,13 @@ pub fn band_rows(gpu: &Gpu, n: u32) -> Result<u32> {
 /// workgroup, so chunks index its change buffer apart).
 pub fn chunk_rows(gpu: &Gpu, n: u32, m: u32, capacity: u32, basis: Basis) -> Result<u32> {
     let row_bytes = m as u64 * capacity as u64 * 8;
-    let fit = gpu.max_binding_bytes() / row_bytes / 64 * 64;
-    if fit == 0 {
+    let Some(rows) = gather_chunk_rows(
+        gpu.max_binding_bytes(),
+        gpu.caps.gather_rays,
+        n,
+        m,
+        capacity,
+    ) else {
         return Err(Error::Limits(format!(
             "gather transfer: 64 rows of {m} rays x {capacity} entries need {:.1} MiB, \
              the adapter allows {:.1} MiB per binding; use fewer --rays{}",
@@ -190,8 +195,28 @@ pub fn chunk_rows(gpu: &Gpu, n: u32, m: u32, capacity: u32, basis: Basis) -> Res
                 ""
             }
         )));
+    };
+    Ok(rows)
+}
+
+/// [`chunk_rows`] from the numbers alone: the rows whose entries fit `max_binding`, and at
+/// most `max_rays` rays (a watchdog-sized submission, src/gpu/submit.rs), in multiples of
+/// 64 rows; None when 64 rows do not fit one binding. src/solve/budget.rs sizes its chunk
+/// with this too (with no ray cap, so its figure bounds every cap).
+pub fn gather_chunk_rows(
+    max_binding: u64,
+    max_rays: u64,
+    n: u32,
+    m: u32,
+    capacity: u32,
+) -> Option<u32> {
+    let m = m.max(1) as u64;
+    let fit = max_binding / (m * capacity.max(1) as u64 * 8) / 64 * 64;
+    if fit == 0 {
+        return None;
     }
-    Ok(fit.min(n.next_multiple_of(64) as u64) as u32)
+    let by_rays = (max_rays / m / 64 * 64).max(64);
+    Some(fit.min(by_rays).min(n.next_multiple_of(64) as u64) as u32)
 }
 
 pub struct PairwiseTransfer {
@@ -316,11 +341,7 @@ impl PairwiseTransfer {
                     first_point += step;
                 }
             }
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("pairwise transfer"),
-                });
+            let mut enc = gpu.encoder("pairwise transfer");
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 let groups = (rows as u64 * n as u64).div_ceil(64) as u32;
@@ -342,7 +363,7 @@ impl PairwiseTransfer {
                     gpu.limits.max_compute_workgroups_per_dimension,
                 );
             }
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             bands.push(Band {
                 first_row: first,
                 rows,
@@ -656,11 +677,7 @@ impl GatherTransfer {
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("gathered emission"),
-                });
+            let mut enc = gpu.encoder("gathered emission");
             let t = self.trace_chunk(
                 gpu,
                 &mut enc,
@@ -673,7 +690,7 @@ impl GatherTransfer {
                 (first, rows),
             )?;
             self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             first += rows;
         }
         Ok(gathered)
@@ -718,11 +735,7 @@ impl GatherTransfer {
                 ("placed", placed.as_entire_binding()),
             ],
         )?;
-        let mut enc = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("compact rows"),
-            });
+        let mut enc = gpu.encoder("compact rows");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             self.compact.dispatch(
@@ -732,7 +745,7 @@ impl GatherTransfer {
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
-        gpu.queue.submit([enc.finish()]);
+        gpu.submit(enc);
         Ok(SparseChunk {
             first_row: first,
             rows,
@@ -787,11 +800,7 @@ impl GatherTransfer {
         while first < n {
             let rows = per_chunk.min(n - first);
             let slots = rows as u64 * m as u64;
-            let mut enc = gpu
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("gather"),
-                });
+            let mut enc = gpu.encoder("gather");
             let t = self.trace_chunk(
                 gpu,
                 &mut enc,
@@ -813,7 +822,7 @@ impl GatherTransfer {
                 );
             }
             self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
-            gpu.queue.submit([enc.finish()]);
+            gpu.submit(enc);
             let values = self.evaluator.evaluate_into(
                 gpu,
                 basis,

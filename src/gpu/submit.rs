@@ -1,0 +1,197 @@
+//! Recording and submitting command buffers: every submission of gpurad goes through
+//! [`Gpu::encoder`] and [`Gpu::submit`], so each has a label and can be timed.
+//!
+//! Why time submissions: a display GPU's watchdog resets the device when one submission
+//! runs for more than a second or two (Windows' TDR default is 2 s), so no single submission
+//! may be long (RELIABILITY.md "Watchdog-sized submissions"). With
+//! [`Gpu::time_submissions`] on, [`Gpu::submit`] waits for each submission before returning
+//! and records how long it took, with the queue otherwise idle; `gpurad --time-submissions`
+//! reports the longest per label. The waits serialise host and device, so this is a
+//! measuring mode, off by default.
+
+use super::Gpu;
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// How much work one submission may carry, per kind of work (more only where a single
+/// indivisible piece is larger: one band of R, 64 rows of gather rays). The defaults are
+/// sized so that lavapipe on 2 cores finishes each piece in well under a second
+/// (RELIABILITY.md "Watchdog-sized submissions" has the measured times); any GPU is many
+/// times faster, so a display GPU's watchdog never sees a long submission. Results do not
+/// depend on the caps: each piece is work the GPU would do the same way in one submission
+/// (tests/reliability.rs `tiny_submissions_give_the_same_image` runs with tiny caps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SubmissionCaps {
+    /// Bytes of stored transfer R the iteration reads (src/solve/jacobi.rs); lavapipe reads
+    /// about 350 MB/s, so 128 MiB is about 0.4 s.
+    pub transfer_bytes: u64,
+    /// Gather rays traced and evaluated in the basis (src/solve/transfer.rs); lavapipe
+    /// evaluates about 300,000 a second at 50,000 elements.
+    pub gather_rays: u64,
+    /// Sites whose radii one dispatch searches for (src/solve/radii.rs).
+    pub sites: u32,
+    /// Pixels of one render sample per submission of the basis walk (src/solve/render.rs).
+    pub pixels: u32,
+    /// Shadow rays to the emitters (src/solve/nee.rs); lavapipe traces about 1.8 million a
+    /// second into the Cornell box.
+    pub shadow_rays: u64,
+}
+
+impl SubmissionCaps {
+    pub const fn default_caps() -> SubmissionCaps {
+        SubmissionCaps {
+            transfer_bytes: 128 << 20,
+            gather_rays: 1 << 18,
+            sites: 1 << 16,
+            pixels: 1 << 17,
+            shadow_rays: 1 << 19,
+        }
+    }
+
+    /// The smallest pieces each stage can split into, for tests of the splitting.
+    pub const fn tiny() -> SubmissionCaps {
+        SubmissionCaps {
+            transfer_bytes: 1,
+            gather_rays: 1,
+            sites: 64,
+            pixels: 64,
+            shadow_rays: 1,
+        }
+    }
+}
+
+impl Default for SubmissionCaps {
+    fn default() -> Self {
+        SubmissionCaps::default_caps()
+    }
+}
+
+/// A command encoder with the label it was made with, which [`Gpu::submit`] files its
+/// time under. Derefs to the wgpu encoder, so passes and copies are recorded as usual.
+pub struct Encoder {
+    inner: wgpu::CommandEncoder,
+    label: String,
+}
+
+impl std::ops::Deref for Encoder {
+    type Target = wgpu::CommandEncoder;
+    fn deref(&self) -> &wgpu::CommandEncoder {
+        &self.inner
+    }
+}
+
+impl std::ops::DerefMut for Encoder {
+    fn deref_mut(&mut self) -> &mut wgpu::CommandEncoder {
+        &mut self.inner
+    }
+}
+
+/// The timed submissions of one label.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct SubmissionStat {
+    pub label: String,
+    pub count: u32,
+    /// The longest one, in ms.
+    pub max_ms: f64,
+    pub total_ms: f64,
+}
+
+/// Every submission timed so far, in order: (label, ms).
+pub(super) type SubmissionLog = std::sync::Arc<std::sync::Mutex<Option<Vec<(String, f64)>>>>;
+
+impl Gpu {
+    /// A labelled encoder (the label names it in wgpu's errors and in submission times).
+    pub fn encoder(&self, label: &str) -> Encoder {
+        Encoder {
+            inner: self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) }),
+            label: label.to_string(),
+        }
+    }
+
+    /// Submit what `enc` recorded. When submissions are timed, wait for it and record its
+    /// time (a failed wait is left for the caller's next [`Gpu::wait`] to report).
+    pub fn submit(&self, enc: Encoder) -> wgpu::SubmissionIndex {
+        let Encoder { inner, label } = enc;
+        let timing = self.submissions.lock().is_ok_and(|s| s.is_some());
+        let start = Instant::now();
+        let index = self.queue.submit([inner.finish()]);
+        if timing {
+            // A raw poll, not `wait_for`: that takes the pending wgpu error, which must stay
+            // for the caller's own wait to report.
+            let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.device.poll(wgpu::PollType::Wait {
+                    submission_index: Some(index.clone()),
+                    timeout: Some(Duration::from_secs(60)),
+                })
+            }));
+            let ms = start.elapsed().as_secs_f64() * 1e3;
+            if let Ok(mut log) = self.submissions.lock()
+                && let Some(log) = log.as_mut()
+            {
+                log.push((label, ms));
+            }
+        }
+        index
+    }
+
+    /// From now on, time every submission (see the module comment); clears earlier times.
+    pub fn time_submissions(&self) {
+        if let Ok(mut log) = self.submissions.lock() {
+            *log = Some(Vec::new());
+        }
+    }
+
+    /// The submissions timed since [`Gpu::time_submissions`], summed per label, the longest
+    /// first; None when they are not timed.
+    pub fn submission_times(&self) -> Option<Vec<SubmissionStat>> {
+        let log = self.submissions.lock().ok()?;
+        Some(summarize(log.as_ref()?))
+    }
+}
+
+/// Per-label count, longest and total of `log`, sorted by the longest (then by label).
+pub fn summarize(log: &[(String, f64)]) -> Vec<SubmissionStat> {
+    let mut stats: Vec<SubmissionStat> = Vec::new();
+    for (label, ms) in log {
+        match stats.iter_mut().find(|s| &s.label == label) {
+            Some(s) => {
+                s.count += 1;
+                s.max_ms = s.max_ms.max(*ms);
+                s.total_ms += ms;
+            }
+            None => stats.push(SubmissionStat {
+                label: label.clone(),
+                count: 1,
+                max_ms: *ms,
+                total_ms: *ms,
+            }),
+        }
+    }
+    stats.sort_by(|a, b| b.max_ms.total_cmp(&a.max_ms).then(a.label.cmp(&b.label)));
+    stats
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summarize_counts_sums_and_orders_by_the_longest() {
+        let log: Vec<(String, f64)> = [("a", 1.0), ("b", 5.0), ("a", 3.0), ("c", 5.0)]
+            .iter()
+            .map(|(l, t)| (l.to_string(), *t))
+            .collect();
+        let s = summarize(&log);
+        let got: Vec<(&str, u32, f64, f64)> = s
+            .iter()
+            .map(|s| (s.label.as_str(), s.count, s.max_ms, s.total_ms))
+            .collect();
+        assert_eq!(
+            got,
+            [("b", 1, 5.0, 5.0), ("c", 1, 5.0, 5.0), ("a", 2, 3.0, 4.0)]
+        );
+        assert!(summarize(&[]).is_empty());
+    }
+}

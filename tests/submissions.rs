@@ -1,0 +1,89 @@
+//! Watchdog-sized submissions (src/gpu/submit.rs; issue: reliability): the stages that split
+//! their work into submissions by `Gpu::caps` give the same image with the smallest caps as
+//! with the defaults, and split exactly as the caps say (counted with the submission log).
+//! Its own test binary, since the log is shared by every user of the device.
+
+mod common;
+
+use common::gpu;
+use gpurad::gpu::submit::{SubmissionCaps, SubmissionStat};
+use gpurad::solve::bases::Basis;
+use gpurad::solve::integrals::PairwiseWeights;
+use gpurad::solve::jacobi::TransportKernel;
+use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
+use gpurad::solve::render::DirectMode;
+use gpurad::trace::Pinhole;
+
+fn options(direct: DirectMode) -> SolveOptions {
+    SolveOptions {
+        sampling: Sampling::Count(600),
+        transfer: Some(TransferKind::Gather),
+        rays: 16,
+        gather_lists: Default::default(),
+        neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
+        basis: Basis::Lehtinen,
+        weights: PairwiseWeights::Integral,
+        kernel: TransportKernel::Physical,
+        tolerance: 1e-4,
+        max_iterations: 200,
+        seed: 3,
+        width: 32,
+        height: 32,
+        spp: 2,
+        direct,
+        nee: 2,
+    }
+}
+
+fn count(times: &[SubmissionStat], label: &str) -> u32 {
+    times
+        .iter()
+        .find(|s| s.label == label)
+        .map_or(0, |s| s.count)
+}
+
+#[test]
+fn the_smallest_caps_split_every_stage_and_give_the_same_image() {
+    let scene = common::scene_file("cornell_box.gltf");
+    let cam = Pinhole::from_camera(&scene.cameras[0]);
+    assert_eq!(gpu().submission_times(), None, "not timed until asked");
+    for direct in [DirectMode::Pixel, DirectMode::Basis] {
+        let o = options(direct);
+        let (usual, usual_stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+        let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
+        tiny.time_submissions();
+        let (split, split_stats) = solve_and_render(&tiny, &scene, &cam, &o).unwrap();
+        let times = tiny.submission_times().expect("timed");
+        assert_eq!(usual_stats.iterations, split_stats.iterations);
+        assert_eq!(usual_stats.nonzeros, split_stats.nonzeros);
+        assert!(
+            usual.radiance == split.radiance,
+            "{direct:?}: the image changed with the caps"
+        );
+        assert!(usual.radiance.iter().flatten().any(|&v| v > 0.0));
+        // 600 sites in ranges of 64; gather chunks of 64 rows (at least one piece each).
+        assert_eq!(count(&times, "radii"), 10, "{times:?}");
+        assert_eq!(count(&times, "gather"), 10, "{times:?}");
+        assert_eq!(count(&times, "basis eval"), 10, "{times:?}");
+        // Each of the 10 bands of R a submission of its own, for every iteration recorded.
+        let iterations = split_stats.iterations;
+        assert!(
+            count(&times, "jacobi") >= 10 * iterations,
+            "{} jacobi submissions for {iterations} iterations of 10 bands",
+            count(&times, "jacobi")
+        );
+        // 1,024 pixels in ranges of 64, in both samples.
+        assert_eq!(count(&times, "render"), 2 * 16, "{times:?}");
+        match direct {
+            // Both samples shaded, each with its shadow rays in ranges of 64 points.
+            DirectMode::Pixel => assert_eq!(count(&times, "nee_main"), 2 * 16, "{times:?}"),
+            DirectMode::Basis => assert_eq!(count(&times, "nee_main"), 0, "{times:?}"),
+        }
+        eprintln!(
+            "{direct:?}: {} submissions with the smallest caps, the image bit-identical",
+            times.iter().map(|s| s.count).sum::<u32>()
+        );
+    }
+}
