@@ -132,3 +132,98 @@ fn a_run_killed_at_any_moment_leaves_the_old_output_or_a_complete_new_one() {
     assert!(kept_old > 0, "some kills must land before the write");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Linear radiance of an EXR gpurad wrote.
+fn read_exr(path: &Path) -> Vec<f32> {
+    image::open(path).unwrap().to_rgb32f().into_raw()
+}
+
+/// The same render on every other adapter wgpu offers (`--backend all`: here llvmpipe
+/// through GL beside lavapipe through Vulkan, two shader compilers of the same rasterizer;
+/// on a GPU machine, the GPU beside lavapipe) against the Vulkan default. Differences come
+/// from floating-point rounding (each compiler contracts and orders operations its own way),
+/// which moves the odd gather ray across a support's edge and so the solve a little: the
+/// stated tolerance (RELIABILITY.md "Across adapters") is 5e-5 of the peak at any pixel and
+/// 5e-6 of it in RMS, 4x and 6x what llvmpipe's two paths differ by, and tight enough to
+/// catch the radii that GL once got wrong (1.1e-4 and 6.3e-6 then). Skipped, with a line
+/// that says so, where there is no other adapter.
+#[test]
+fn another_adapter_gives_the_same_image_within_the_tolerance() {
+    let listed = Command::new(env!("CARGO_BIN_EXE_gpurad"))
+        .args(["adapters", "--backend", "all", "--json"])
+        .output()
+        .unwrap();
+    assert!(listed.status.success());
+    let adapters: Vec<serde_json::Value> = serde_json::from_slice(&listed.stdout).unwrap();
+    let others: Vec<(u64, String)> = adapters
+        .iter()
+        .filter(|a| a["backend"] != "Vulkan")
+        .map(|a| {
+            let name = format!(
+                "{} ({})",
+                a["name"].as_str().unwrap(),
+                a["backend"].as_str().unwrap()
+            );
+            (a["index"].as_u64().unwrap(), name)
+        })
+        .collect();
+    if others.is_empty() {
+        eprintln!("SKIPPED: no adapter beside the Vulkan ones (`gpurad adapters --backend all`)");
+        return;
+    }
+    let d = scratch("adapters");
+    for scene_name in ["cornell_box.gltf", "textured_room.gltf"] {
+        let args = |out: &Path| -> Vec<String> {
+            [
+                scene(scene_name),
+                "--out".into(),
+                out.display().to_string(),
+                "--centroids".into(),
+                "500".into(),
+                "--width".into(),
+                "64".into(),
+                "--height".into(),
+                "64".into(),
+                "--spp".into(),
+                "4".into(),
+            ]
+            .into()
+        };
+        let reference = d.join("vulkan.exr");
+        assert!(gpurad().args(args(&reference)).status().unwrap().success());
+        let want = read_exr(&reference);
+        let peak = want.iter().fold(0.0f32, |a, &b| a.max(b)) as f64;
+        assert!(peak > 0.0);
+        for (index, name) in &others {
+            let out = d.join(format!("adapter{index}.exr"));
+            let run = gpurad()
+                .args(args(&out))
+                .args(["--backend", "all", "--adapter", &index.to_string()])
+                .output()
+                .unwrap();
+            assert!(
+                run.status.success(),
+                "{scene_name} on {name}: {}",
+                String::from_utf8_lossy(&run.stderr)
+            );
+            let got = read_exr(&out);
+            assert_eq!(got.len(), want.len());
+            let diffs: Vec<f64> = want
+                .iter()
+                .zip(&got)
+                .map(|(a, b)| (*a as f64 - *b as f64).abs())
+                .collect();
+            let max = diffs.iter().fold(0.0f64, |a, &b| a.max(b)) / peak;
+            let rms = (diffs.iter().map(|d| d * d).sum::<f64>() / diffs.len() as f64).sqrt() / peak;
+            eprintln!(
+                "{scene_name} on {name} against Vulkan: largest difference {max:.2e} of the peak, \
+                 RMS {rms:.2e}"
+            );
+            assert!(
+                max <= 5e-5 && rms <= 5e-6,
+                "{scene_name} on {name}: {max:.2e}, {rms:.2e}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
