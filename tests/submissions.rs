@@ -14,6 +14,9 @@ use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_re
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
+/// The submission log is the device's: one test at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn options(direct: DirectMode) -> SolveOptions {
     SolveOptions {
         sampling: Sampling::Count(600),
@@ -46,9 +49,9 @@ fn count(times: &[SubmissionStat], label: &str) -> u32 {
 
 #[test]
 fn the_smallest_caps_split_every_stage_and_give_the_same_image() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = common::scene_file("cornell_box.gltf");
     let cam = Pinhole::from_camera(&scene.cameras[0]);
-    assert_eq!(gpu().submission_times(), None, "not timed until asked");
     for direct in [DirectMode::Pixel, DirectMode::Basis] {
         let o = options(direct);
         let (usual, usual_stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
@@ -86,4 +89,24 @@ fn the_smallest_caps_split_every_stage_and_give_the_same_image() {
             times.iter().map(|s| s.count).sum::<u32>()
         );
     }
+}
+
+#[test]
+fn punctual_lights_split_their_shadow_rays_and_give_the_same_image() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // The textured room: a point and a spot light, one shadow ray each per site and pixel.
+    let scene = common::scene_file("textured_room.gltf");
+    let cam = Pinhole::from_camera(&scene.cameras[0]);
+    let o = options(DirectMode::Pixel);
+    let (usual, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+    let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
+    tiny.time_submissions();
+    let (split, _) = solve_and_render(&tiny, &scene, &cam, &o).unwrap();
+    let times = tiny.submission_times().expect("timed");
+    assert!(
+        usual.radiance == split.radiance,
+        "the image changed with the caps"
+    );
+    // The 600 sites' epsilon, then both samples' 1,024 pixel sites, in ranges of 64.
+    assert_eq!(count(&times, "emission"), 10 + 2 * 16, "{times:?}");
 }

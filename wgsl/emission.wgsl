@@ -14,7 +14,8 @@ const PI: f32 = 3.141592653589793;
 struct EmissionParams {
     count: u32,
     num_lights: u32,
-    pad0: u32,
+    // The first site of this dispatch (src/solve/emission.rs splits the sites into ranges).
+    first: u32,
     pad1: u32,
 }
 
@@ -35,7 +36,7 @@ fn emission_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * 64u + lid;
     if i >= params.count {
         return;
     }

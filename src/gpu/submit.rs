@@ -15,18 +15,19 @@ use std::time::{Duration, Instant};
 
 /// How much work one submission may carry, per kind of work (more only where a single
 /// indivisible piece is larger: one band of R, 64 rows of gather rays). The defaults are
-/// sized so that lavapipe on 2 cores finishes each piece in well under a second
-/// (RELIABILITY.md "Watchdog-sized submissions" has the measured times); any GPU is many
-/// times faster, so a display GPU's watchdog never sees a long submission. Results do not
-/// depend on the caps: each piece is work the GPU would do the same way in one submission
-/// (tests/reliability.rs `tiny_submissions_give_the_same_image` runs with tiny caps).
+/// sized so that lavapipe on 2 cores finishes each piece in about a second at most
+/// (RELIABILITY.md "Watchdog-sized submissions" has the measured times). A GPU should be
+/// many times faster, so its watchdog never sees a long submission; that is not measured
+/// here (no GPU was available). What the caps guarantee is that no submission grows with
+/// the scene. Results do not depend on the caps: each piece is work the GPU would do the
+/// same way in one submission (tests/submissions.rs runs with the smallest caps).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SubmissionCaps {
     /// Bytes of stored transfer R the iteration reads (src/solve/jacobi.rs); lavapipe reads
     /// about 350 MB/s, so 128 MiB is about 0.4 s.
     pub transfer_bytes: u64,
     /// Gather rays traced and evaluated in the basis (src/solve/transfer.rs); lavapipe
-    /// evaluates about 300,000 a second at 50,000 elements.
+    /// evaluates about 250,000 a second at 50,000 elements.
     pub gather_rays: u64,
     /// Sites whose radii one dispatch searches for (src/solve/radii.rs).
     pub sites: u32,
@@ -151,6 +152,17 @@ impl Gpu {
     }
 }
 
+/// `0..count` in consecutive ranges `(first, len)` of at most `cap` (rounded down to a
+/// multiple of the 64-wide workgroups, and at least 64), for a stage that dispatches a
+/// range per submission; none when `count` is 0.
+pub fn ranges(count: u32, cap: u64) -> impl Iterator<Item = (u32, u32)> {
+    let step = (cap.clamp(64, 1 << 31) as u32) / 64 * 64;
+    (0..count.div_ceil(step)).map(move |k| {
+        let first = k * step;
+        (first, step.min(count - first))
+    })
+}
+
 /// Per-label count, longest and total of `log`, sorted by the longest (then by label).
 pub fn summarize(log: &[(String, f64)]) -> Vec<SubmissionStat> {
     let mut stats: Vec<SubmissionStat> = Vec::new();
@@ -176,6 +188,21 @@ pub fn summarize(log: &[(String, f64)]) -> Vec<SubmissionStat> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ranges_cover_the_count_in_workgroup_multiples() {
+        let r: Vec<(u32, u32)> = ranges(300, 100).collect();
+        assert_eq!(r, [(0, 64), (64, 64), (128, 64), (192, 64), (256, 44)]);
+        assert_eq!(ranges(300, 1000).collect::<Vec<_>>(), [(0, 300)]);
+        assert_eq!(ranges(128, 1).collect::<Vec<_>>(), [(0, 64), (64, 64)]);
+        assert_eq!(ranges(0, 64).count(), 0);
+        assert_eq!(
+            ranges(u32::MAX, u64::MAX)
+                .map(|(_, n)| n as u64)
+                .sum::<u64>(),
+            u32::MAX as u64
+        );
+    }
 
     #[test]
     fn summarize_counts_sums_and_orders_by_the_longest() {

@@ -59,7 +59,10 @@ pub fn gpu_lights(scene: &Scene) -> Vec<GpuLight> {
 struct EmissionParams {
     count: u32,
     num_lights: u32,
-    pad: [u32; 2],
+    /// The first site of this dispatch: ranges of at most `gpu.caps.shadow_rays` rays (a
+    /// site casts one per light), a submission each (src/gpu/submit.rs).
+    first: u32,
+    pad: u32,
 }
 
 /// epsilon, the direct irradiance and the emission alone (pi L_e) per site, each
@@ -100,44 +103,48 @@ impl EmissionStage {
         } else {
             gpu.storage_init("lights", lights)?
         };
-        let params = gpu.uniform(
-            "emission params",
-            &EmissionParams {
-                count: n,
-                num_lights: lights.len() as u32,
-                pad: [0; 2],
-            },
-        );
         let (stage, kernel) = self.kernel.for_tree(bvh);
-        let [a, b, c, d, e] = bvh.bindings();
-        let bg = stage.bind(
-            gpu,
-            &[
-                a,
-                b,
-                c,
-                d,
-                e,
-                ("params", params.as_entire_binding()),
-                ("positions", scene.positions.as_entire_binding()),
-                ("sites", sites.buffer.as_entire_binding()),
-                ("lights", light_buf.as_entire_binding()),
-                ("epsilon", epsilon.as_entire_binding()),
-                ("direct_irradiance", direct.as_entire_binding()),
-                ("emitted", emitted.as_entire_binding()),
-            ],
-        )?;
-        let mut enc = gpu.encoder("emission");
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            kernel.dispatch(
-                &mut pass,
-                &bg,
-                n.div_ceil(64),
-                gpu.limits.max_compute_workgroups_per_dimension,
+        let cap = gpu.caps.shadow_rays / lights.len().max(1) as u64;
+        for (first, here) in crate::gpu::submit::ranges(n, cap) {
+            let params = gpu.uniform(
+                "emission params",
+                &EmissionParams {
+                    count: n,
+                    num_lights: lights.len() as u32,
+                    first,
+                    pad: 0,
+                },
             );
+            let [a, b, c, d, e] = bvh.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("positions", scene.positions.as_entire_binding()),
+                    ("sites", sites.buffer.as_entire_binding()),
+                    ("lights", light_buf.as_entire_binding()),
+                    ("epsilon", epsilon.as_entire_binding()),
+                    ("direct_irradiance", direct.as_entire_binding()),
+                    ("emitted", emitted.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu.encoder("emission");
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                kernel.dispatch(
+                    &mut pass,
+                    &bg,
+                    here.div_ceil(64),
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+            gpu.submit(enc);
         }
-        gpu.submit(enc);
         Ok(EmissionVector {
             epsilon,
             direct_irradiance: direct,

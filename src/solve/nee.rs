@@ -120,11 +120,8 @@ impl EmitterSampler {
         // A submission per range of points, at most `gpu.caps.shadow_rays` rays each
         // (src/gpu/submit.rs); every point's rays are its own, so the ranges change nothing
         // but the submissions.
-        let step =
-            ((gpu.caps.shadow_rays / samples.max(1) as u64).clamp(64, 1 << 30) as u32) / 64 * 64;
-        let mut first = 0u32;
-        while first < points.count {
-            let here = step.min(points.count - first);
+        let cap = gpu.caps.shadow_rays / samples.max(1) as u64;
+        for (first, here) in crate::gpu::submit::ranges(points.count, cap) {
             let params = gpu.uniform(
                 "nee params",
                 &NeeParams {
@@ -164,7 +161,6 @@ impl EmitterSampler {
                 ],
             )?;
             kernel.submit(gpu, &bg, here.div_ceil(64));
-            first += here;
         }
         Ok(out)
     }

@@ -194,9 +194,7 @@ impl RadiusFinder {
         let (stage, kernel) = self.radii.for_tree(&site_tree);
         // One submission per range of `gpu.caps.sites` sites (src/gpu/submit.rs): each
         // site's search is its own, so the ranges change nothing but the submissions.
-        let step = gpu.caps.sites.max(64) / 64 * 64;
-        let mut first = 0u32;
-        while first < n {
+        for (first, here) in crate::gpu::submit::ranges(n, gpu.caps.sites as u64) {
             let params = gpu.uniform(
                 "radii params",
                 &RadiiParams {
@@ -224,11 +222,9 @@ impl RadiusFinder {
             let mut enc = gpu.encoder("radii");
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                let sites_here = step.min(n - first);
-                kernel.dispatch(&mut pass, &bg, sites_here.div_ceil(64), max_dim);
+                kernel.dispatch(&mut pass, &bg, here.div_ceil(64), max_dim);
             }
             gpu.submit(enc);
-            first += step.min(n - first);
         }
         Ok(Radii {
             buffer: radii,

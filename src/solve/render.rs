@@ -570,10 +570,8 @@ impl Renderer {
             }
             let no_emitted = gpu.storage("no emitter light", 16)?;
             let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
-            let step = gpu.caps.pixels.max(64) / 64 * 64;
-            let mut first_pixel = 0u32;
-            while first_pixel < pixels as u32 {
-                let here = step.min(pixels as u32 - first_pixel);
+            let pieces = crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
+            for (first_pixel, here) in pieces {
                 let params = gpu.uniform(
                     "render params",
                     &RenderParams {
@@ -620,7 +618,6 @@ impl Renderer {
                     kernel.dispatch(&mut pass, &bg, here.div_ceil(64), max_dim);
                 }
                 gpu.submit(enc);
-                first_pixel += here;
             }
         }
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
