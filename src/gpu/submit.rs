@@ -42,7 +42,7 @@ impl SubmissionCaps {
     pub const fn default_caps() -> SubmissionCaps {
         SubmissionCaps {
             transfer_bytes: 128 << 20,
-            gather_rays: 1 << 18,
+            gather_rays: 1 << 19,
             sites: 1 << 16,
             pixels: 1 << 17,
             shadow_rays: 1 << 19,
