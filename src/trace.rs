@@ -170,15 +170,16 @@ impl RayCaster {
         bvh: &Bvh,
         rays: &wgpu::Buffer,
         out: &wgpu::Buffer,
-        count: u64,
+        (start, count): (u64, u64),
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
-        check_len("rays", rays, count, 32)?;
-        check_len(out_name, out, count, out_elem)?;
+        check_len("rays", rays, start + count, 32)?;
+        check_len(out_name, out, start + count, out_elem)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let (stage, kernel) = which.for_tree(bvh);
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, count, &[32, out_elem]) {
+            let first = start + first;
             let [a, b, c, d, e] = bvh.bindings();
             let bg = stage.bind(
                 gpu,
@@ -238,8 +239,38 @@ impl RayCaster {
             bvh,
             rays,
             hits,
-            count,
+            (0, count),
             timer,
+        )
+    }
+
+    /// [`RayCaster::encode_closest`] for rays `first .. first + count` alone (`first` a
+    /// multiple of 16, so the ranges' bindings stay aligned): a pass over part of a batch,
+    /// for a submission of its own (src/gpu/submit.rs).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "encode_closest's buffers and the range, named apart"
+    )]
+    pub fn encode_closest_range(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        hits: &wgpu::Buffer,
+        (first, count): (u64, u64),
+    ) -> Result<()> {
+        self.encode_query(
+            &self.closest,
+            "hits",
+            16,
+            gpu,
+            enc,
+            bvh,
+            rays,
+            hits,
+            (first, count),
+            None,
         )
     }
 
@@ -288,7 +319,16 @@ impl RayCaster {
         count: u64,
     ) -> Result<()> {
         self.encode_query(
-            &self.any, "occluded", 4, gpu, enc, bvh, rays, occluded, count, None,
+            &self.any,
+            "occluded",
+            4,
+            gpu,
+            enc,
+            bvh,
+            rays,
+            occluded,
+            (0, count),
+            None,
         )
     }
 
@@ -302,11 +342,26 @@ impl RayCaster {
         surfaces: &wgpu::Buffer,
         count: u64,
     ) -> Result<()> {
-        check_len("hits", hits, count, 16)?;
-        check_len("surfaces", surfaces, count, 16)?;
+        self.encode_surface_range(gpu, enc, scene, hits, surfaces, (0, count))
+    }
+
+    /// [`RayCaster::encode_surface`] for hits `first .. first + count` alone (`first` a
+    /// multiple of 16).
+    pub fn encode_surface_range(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        hits: &wgpu::Buffer,
+        surfaces: &wgpu::Buffer,
+        (start, count): (u64, u64),
+    ) -> Result<()> {
+        check_len("hits", hits, start + count, 16)?;
+        check_len("surfaces", surfaces, start + count, 16)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, count, &[16]) {
+            let first = start + first;
             let bg = self.surface.0.bind(
                 gpu,
                 &[

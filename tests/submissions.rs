@@ -80,9 +80,16 @@ fn the_smallest_caps_split_every_stage_and_give_the_same_image() {
         // 1,024 pixels in ranges of 64, in both samples.
         assert_eq!(count(&times, "render"), 2 * 16, "{times:?}");
         match direct {
-            // Both samples shaded, each with its shadow rays in ranges of 64 points.
-            DirectMode::Pixel => assert_eq!(count(&times, "nee_main"), 2 * 16, "{times:?}"),
-            DirectMode::Basis => assert_eq!(count(&times, "nee_main"), 0, "{times:?}"),
+            // Both samples shaded, each with its shadow rays in ranges of 64 points, and
+            // its camera hits and pixel sites in ranges of 64 pixels.
+            DirectMode::Pixel => {
+                assert_eq!(count(&times, "nee_main"), 2 * 16, "{times:?}");
+                assert_eq!(count(&times, "primary sites"), 2 * 16, "{times:?}");
+            }
+            DirectMode::Basis => {
+                assert_eq!(count(&times, "nee_main"), 0, "{times:?}");
+                assert_eq!(count(&times, "camera rays"), 2 * 16, "{times:?}");
+            }
         }
         eprintln!(
             "{direct:?}: {} submissions with the smallest caps, the image bit-identical",

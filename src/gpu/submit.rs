@@ -31,7 +31,8 @@ pub struct SubmissionCaps {
     pub gather_rays: u64,
     /// Sites whose radii one dispatch searches for (src/solve/radii.rs).
     pub sites: u32,
-    /// Pixels of one render sample per submission of the basis walk (src/solve/render.rs).
+    /// Pixels of one render sample per submission of its camera hits and pixel sites, and
+    /// of its basis walk (src/solve/render.rs).
     pub pixels: u32,
     /// Shadow rays to the emitters (src/solve/nee.rs); lavapipe traces about 1.8 million a
     /// second into the Cornell box.

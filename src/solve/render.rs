@@ -403,25 +403,33 @@ impl Renderer {
                 (None, Some(p)) => &p.samples[k as usize],
                 (None, None) => unreachable!("traced exists without kept hits"),
             };
-            // This sample's camera rays and hits (and their surfaces), unless kept.
+            // This sample's camera rays (every pixel's, with the first range) and the hits
+            // of pixels `first .. first + len` (and their surfaces), unless kept.
             let trace = |enc: &mut wgpu::CommandEncoder,
                          surface: bool,
-                         tiles: Option<&CameraTiles>|
+                         tiles: Option<&CameraTiles>,
+                         (first, len): (u32, u32)|
              -> Result<()> {
                 if traced.is_some() {
-                    let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-                    self.raygen.encode_camera_sample(
-                        gpu, enc, gs, rays, width, height, cam, sample, tiles,
-                    )?;
+                    if first == 0 {
+                        let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
+                        self.raygen.encode_camera_sample(
+                            gpu, enc, gs, rays, width, height, cam, sample, tiles,
+                        )?;
+                    }
+                    let range = (first as u64, len as u64);
                     self.caster
-                        .encode_closest(gpu, enc, bvh, rays, hits, pixels)?;
+                        .encode_closest_range(gpu, enc, bvh, rays, hits, range)?;
                     if surface {
                         self.caster
-                            .encode_surface(gpu, enc, gs, hits, surfaces, pixels)?;
+                            .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;
                     }
                 }
                 Ok(())
             };
+            // The per-pixel passes in ranges of at most `gpu.caps.pixels`, a submission each
+            // (src/gpu/submit.rs).
+            let pieces = || crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
             let shade_scale = shade_of(k);
             let shade_slot = slot;
             if shade_scale > 0.0 {
@@ -488,7 +496,7 @@ impl Renderer {
                             .dispatch_indirect(&mut pass, &bg, &t.span_groups, 0);
                     }
                     None => {
-                        trace(&mut enc, false, emitter_tiles.as_ref())?;
+                        trace(&mut enc, false, emitter_tiles.as_ref(), (0, pixels as u32))?;
                         let mut pass = enc.begin_compute_pass(&Default::default());
                         self.emission_sample.1.dispatch(
                             &mut pass,
@@ -503,34 +511,38 @@ impl Renderer {
             }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
-                let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
-                let hit_bg = self.hit_sites.0.bind(
-                    gpu,
-                    &[
-                        ("material_ids", gs.material_ids.as_entire_binding()),
-                        mat0,
-                        mat1,
-                        mat2,
-                        mat3,
-                        mat4,
-                        ("rays", rays.as_entire_binding()),
-                        ("hits", hits.as_entire_binding()),
-                        ("surfaces", surfaces.as_entire_binding()),
-                        ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
-                    ],
-                )?;
-                let mut enc = gpu.encoder("primary sites");
-                trace(&mut enc, true, None)?;
-                {
-                    let mut pass = enc.begin_compute_pass(&Default::default());
-                    self.hit_sites.1.dispatch(
-                        &mut pass,
-                        &hit_bg,
-                        (pixels as u32).div_ceil(64),
-                        max_dim,
-                    );
+                for (first, len) in pieces() {
+                    // wgsl/hit_sites.wgsl works per index, so it takes the range as bindings.
+                    let (f, n) = (first as u64, len as u64);
+                    let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                    let hit_bg = self.hit_sites.0.bind(
+                        gpu,
+                        &[
+                            ("material_ids", gs.material_ids.as_entire_binding()),
+                            mat0,
+                            mat1,
+                            mat2,
+                            mat3,
+                            mat4,
+                            ("rays", crate::trace::range(rays, f, n, 32)),
+                            ("hits", crate::trace::range(hits, f, n, 16)),
+                            ("surfaces", crate::trace::range(surfaces, f, n, 16)),
+                            (
+                                "pixel_sites",
+                                crate::trace::range(&pixel_site_set.buffer, f, n, 80),
+                            ),
+                        ],
+                    )?;
+                    let mut enc = gpu.encoder("primary sites");
+                    trace(&mut enc, true, None, (first, len))?;
+                    {
+                        let mut pass = enc.begin_compute_pass(&Default::default());
+                        self.hit_sites
+                            .1
+                            .dispatch(&mut pass, &hit_bg, len.div_ceil(64), max_dim);
+                    }
+                    gpu.submit(enc);
                 }
-                gpu.submit(enc);
                 if solved.lights.is_empty() {
                     None
                 } else {
@@ -564,14 +576,15 @@ impl Renderer {
             };
             // Pixel mode traced this sample's camera rays above, for the pixel sites.
             if !pixel {
-                let mut enc = gpu.encoder("camera rays");
-                trace(&mut enc, true, None)?;
-                gpu.submit(enc);
+                for piece in pieces() {
+                    let mut enc = gpu.encoder("camera rays");
+                    trace(&mut enc, true, None, piece)?;
+                    gpu.submit(enc);
+                }
             }
             let no_emitted = gpu.storage("no emitter light", 16)?;
             let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
-            let pieces = crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
-            for (first_pixel, here) in pieces {
+            for (first_pixel, here) in pieces() {
                 let params = gpu.uniform(
                     "render params",
                     &RenderParams {
