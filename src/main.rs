@@ -386,7 +386,8 @@ struct Global {
     quiet: bool,
     /// Wait for every GPU submission and time it (slower: host and device take turns),
     /// to find submissions long enough for a display GPU's watchdog to reset the device.
-    /// The longest per label go to the log at the end and into `--stats` as `submissions`.
+    /// A render prints the longest per label at the end; `--stats` files hold them as
+    /// `submissions`.
     #[arg(long, global = true)]
     time_submissions: bool,
 }
