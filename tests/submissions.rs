@@ -10,7 +10,7 @@ use gpurad::gpu::submit::{SubmissionCaps, SubmissionStat};
 use gpurad::solve::bases::Basis;
 use gpurad::solve::integrals::PairwiseWeights;
 use gpurad::solve::jacobi::TransportKernel;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
+use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind, solve_and_render};
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
@@ -116,4 +116,32 @@ fn punctual_lights_split_their_shadow_rays_and_give_the_same_image() {
     );
     // The 600 sites' epsilon, then both samples' 1,024 pixel sites, in ranges of 64.
     assert_eq!(count(&times, "emission"), 10 + 2 * 16, "{times:?}");
+}
+
+#[test]
+fn emission_only_samples_split_over_the_image_and_give_the_same_image() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // 32 spp: 16 shaded samples, 16 that add only the emitted radiance at their hits. With
+    // dark rays traced (no emitter tiles) those run over the whole image, in pieces.
+    let scene = common::scene_file("cornell_box.gltf");
+    let cam = Pinhole::from_camera(&scene.cameras[0]);
+    let o = SolveOptions {
+        spp: 32,
+        ..options(DirectMode::Pixel)
+    };
+    let mut solver = Solver::new(gpu()).unwrap();
+    solver.set_skip_dark_rays(false);
+    let solved = solver.solve(gpu(), &scene, &o, &|_| {}).unwrap();
+    let (usual, _) = solver.render(gpu(), &solved, &cam, &o, &|_| {}).unwrap();
+    let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
+    tiny.time_submissions();
+    let (split, _) = solver.render(&tiny, &solved, &cam, &o, &|_| {}).unwrap();
+    let times = tiny.submission_times().expect("timed");
+    assert!(
+        usual.radiance == split.radiance,
+        "the image changed with the caps"
+    );
+    // 16 emission-only samples of 1,024 pixels in ranges of 64; 16 shaded ones.
+    assert_eq!(count(&times, "emission sample"), 16 * 16, "{times:?}");
+    assert_eq!(count(&times, "primary sites"), 16 * 16, "{times:?}");
 }

@@ -274,19 +274,31 @@ impl Jacobi {
         )?;
         let groups = self.step_groups(gpu, sites, transfer, &zero, kernel, x, &y, &changes)?;
         let step = self.step_kernel(transfer);
-        let mut enc = gpu.encoder("apply transfer");
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            for (bg, count) in &groups {
-                step.dispatch(
-                    &mut pass,
-                    bg,
-                    *count,
-                    gpu.limits.max_compute_workgroups_per_dimension,
-                );
+        // Bands packed into submissions of at most `gpu.caps.transfer_bytes` of R (at least
+        // one band each), as the iteration packs them.
+        let band_bytes = band_bytes(transfer);
+        let mut next = 0;
+        while next < groups.len() {
+            let mut enc = gpu.encoder("apply transfer");
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                let mut bytes = 0u64;
+                while next < groups.len()
+                    && (bytes == 0 || bytes + band_bytes[next] <= gpu.caps.transfer_bytes)
+                {
+                    bytes += band_bytes[next];
+                    let (bg, count) = &groups[next];
+                    step.dispatch(
+                        &mut pass,
+                        bg,
+                        *count,
+                        gpu.limits.max_compute_workgroups_per_dimension,
+                    );
+                    next += 1;
+                }
             }
+            gpu.submit(enc);
         }
-        gpu.submit(enc);
         Ok(y)
     }
 

@@ -444,39 +444,41 @@ impl Renderer {
                 let span = emitter_tiles
                     .as_ref()
                     .filter(|_| k > 0 && RayGen::span_fits(gpu, pixels));
-                let params = gpu.uniform(
-                    "emission sample params",
-                    &EmissionSampleParams {
-                        pixels: pixels as u32,
-                        first: (k == 0) as u32,
-                        weight: 1.0 / spp as f32,
-                        in_span: span.is_some() as u32,
-                    },
-                );
-                let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
-                let bg = self.emission_sample.0.bind(
-                    gpu,
-                    &[
-                        ("params", params.as_entire_binding()),
-                        ("material_ids", gs.material_ids.as_entire_binding()),
-                        mat0,
-                        mat1,
-                        mat2,
-                        mat3,
-                        mat4,
-                        ("normals", gs.normals.as_entire_binding()),
-                        ("rays", rays.as_entire_binding()),
-                        ("hits", hits.as_entire_binding()),
-                        ("image", image.as_entire_binding()),
-                        (
-                            "span",
-                            span.map_or(&no_span, |t| &t.span).as_entire_binding(),
-                        ),
-                    ],
-                )?;
-                let mut enc = gpu.encoder("emission sample");
+                // Pixels `f .. f + n` (rays, hits and image bound as that range, so the
+                // shader's pixel count is the range's).
+                let bind = |(f, n): (u64, u64), span_buf: &wgpu::Buffer| {
+                    let params = gpu.uniform(
+                        "emission sample params",
+                        &EmissionSampleParams {
+                            pixels: n as u32,
+                            first: (k == 0) as u32,
+                            weight: 1.0 / spp as f32,
+                            in_span: span.is_some() as u32,
+                        },
+                    );
+                    let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                    self.emission_sample.0.bind(
+                        gpu,
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("material_ids", gs.material_ids.as_entire_binding()),
+                            mat0,
+                            mat1,
+                            mat2,
+                            mat3,
+                            mat4,
+                            ("normals", gs.normals.as_entire_binding()),
+                            ("rays", crate::trace::range(rays, f, n, 32)),
+                            ("hits", crate::trace::range(hits, f, n, 16)),
+                            ("image", crate::trace::range(&image, f, n, 16)),
+                            ("span", span_buf.as_entire_binding()),
+                        ],
+                    )
+                };
                 match span {
                     Some(t) => {
+                        let bg = bind((0, pixels), &t.span)?;
+                        let mut enc = gpu.encoder("emission sample");
                         let sample = Some((seed, k, spp));
                         self.raygen.encode_camera_span(
                             gpu,
@@ -490,23 +492,35 @@ impl Renderer {
                         )?;
                         self.caster
                             .encode_closest_span(gpu, &mut enc, bvh, (rays, hits), t)?;
-                        let mut pass = enc.begin_compute_pass(&Default::default());
-                        self.emission_sample
-                            .1
-                            .dispatch_indirect(&mut pass, &bg, &t.span_groups, 0);
+                        {
+                            let mut pass = enc.begin_compute_pass(&Default::default());
+                            self.emission_sample.1.dispatch_indirect(
+                                &mut pass,
+                                &bg,
+                                &t.span_groups,
+                                0,
+                            );
+                        }
+                        gpu.submit(enc);
                     }
                     None => {
-                        trace(&mut enc, false, emitter_tiles.as_ref(), (0, pixels as u32))?;
-                        let mut pass = enc.begin_compute_pass(&Default::default());
-                        self.emission_sample.1.dispatch(
-                            &mut pass,
-                            &bg,
-                            (pixels as u32).div_ceil(64),
-                            max_dim,
-                        );
+                        for (first, len) in pieces() {
+                            let bg = bind((first as u64, len as u64), &no_span)?;
+                            let mut enc = gpu.encoder("emission sample");
+                            trace(&mut enc, false, emitter_tiles.as_ref(), (first, len))?;
+                            {
+                                let mut pass = enc.begin_compute_pass(&Default::default());
+                                self.emission_sample.1.dispatch(
+                                    &mut pass,
+                                    &bg,
+                                    len.div_ceil(64),
+                                    max_dim,
+                                );
+                            }
+                            gpu.submit(enc);
+                        }
                     }
                 }
-                gpu.submit(enc);
                 continue;
             }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
