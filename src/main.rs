@@ -938,6 +938,9 @@ fn run(cli: Cli) -> Result<()> {
             for gpu in &gpus {
                 let r = gpurad::bench::bench_rays(gpu, &scene, rays, repeats)
                     .with_context(|| format!("benchmark on {}", gpu.info.name))?;
+                if let Some(times) = gpu.submission_times() {
+                    report_submission_times(&times);
+                }
                 println!(
                     "{} ({}): {} triangles, build {:.2} ms ({:.1} ms/Mtri, {:.2}..{:.2}), SAH {:.1}, depth {}\n  \
                      incoherent {:.2} Mrays/s ({:.2}..{:.2}, {:.0}% hit), camera {:.2} Mrays/s ({:.2}..{:.2}), {} rays, median of {}",
@@ -1075,10 +1078,14 @@ fn bench_gpus(g: &Global, all: bool) -> Result<Vec<Gpu>> {
                 "no adapter found; on Debian `apt-get install mesa-vulkan-drivers`".into()
             ));
         }
-        Ok(adapters
+        let gpus: Vec<Gpu> = adapters
             .iter()
             .map(Gpu::from_adapter)
-            .collect::<Result<_, _>>()?)
+            .collect::<Result<_, _>>()?;
+        if g.time_submissions {
+            gpus.iter().for_each(Gpu::time_submissions);
+        }
+        Ok(gpus)
     } else {
         Ok(vec![open_gpu(g)?])
     }

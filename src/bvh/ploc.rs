@@ -81,7 +81,7 @@ impl Ploc {
 
     /// Build the internal nodes of a tree over `n >= 2` triangles sorted by Morton code
     /// (`values`: triangle index per sorted position) into `nodes` (split at `node_split`).
-    /// Submits `enc` (the sort before it) with the first batch. Returns the iterations run
+    /// Submits `enc` (the sort before it) with the passes that start the clustering. Returns the iterations run
     /// and the tree's height.
     #[allow(
         clippy::too_many_arguments,
@@ -171,12 +171,21 @@ impl Ploc {
             self.init
                 .dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
         }
+        // The passes before the iterations in a submission of their own, then batches of
+        // iterations of at most `gpu.caps.bvh_clusters` clusters in all (src/gpu/submit.rs),
+        // sized from the count the last batch left: the first iterations, over every
+        // triangle, one or a few a submission; the later ones, on few clusters, BATCH.
+        gpu.submit(enc);
+        let mut enc = gpu.encoder("ploc");
+        let mut clusters = n;
         let mut iterations = 0;
         let mut from = 0usize;
         loop {
+            let batch =
+                (gpu.caps.bvh_clusters / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
             {
                 let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
-                for _ in 0..BATCH {
+                for _ in 0..batch {
                     let bg = &groups[from];
                     for (k, offset) in [(&self.nn, 0), (&self.flags, 0), (&self.scan_blocks, 16)] {
                         k.dispatch_indirect(&mut pass, bg, &args, offset);
@@ -188,8 +197,9 @@ impl Ploc {
                 }
             }
             gpu.submit(enc);
-            iterations += BATCH;
+            iterations += batch;
             let s: Vec<PlocState> = gpu.read(&state, 1)?;
+            clusters = s[0].count;
             if s[0].count <= 1 {
                 if s[0].merged + 1 != n {
                     return Err(Error::Gpu(format!(

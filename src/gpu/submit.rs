@@ -37,6 +37,9 @@ pub struct SubmissionCaps {
     /// Shadow rays to the emitters (src/solve/nee.rs); lavapipe traces about 1.8 million a
     /// second into the Cornell box.
     pub shadow_rays: u64,
+    /// Clusters the BVH builder's PLOC iterations visit, summed over the iterations of one
+    /// submission (src/bvh/ploc.rs; at least one iteration).
+    pub bvh_clusters: u64,
 }
 
 impl SubmissionCaps {
@@ -47,6 +50,7 @@ impl SubmissionCaps {
             sites: 1 << 16,
             pixels: 1 << 17,
             shadow_rays: 1 << 19,
+            bvh_clusters: 1 << 21,
         }
     }
 
@@ -58,6 +62,7 @@ impl SubmissionCaps {
             sites: 64,
             pixels: 64,
             shadow_rays: 1,
+            bvh_clusters: 1,
         }
     }
 }
