@@ -271,10 +271,13 @@ fn radix_sort_matches_a_stable_cpu_sort() {
         let vb = g.storage_init("v", &values).unwrap();
         let tk = g.storage("tk", n as u64 * 4).unwrap();
         let tv = g.storage("tv", n as u64 * 4).unwrap();
-        let mut enc = g.device.create_command_encoder(&Default::default());
+        // The larger sorts with the smallest submission caps too: a submission per digit.
+        let tiny = g.with_submission_caps(gpurad::gpu::submit::SubmissionCaps::tiny());
+        let g = if n > 4000 { &tiny } else { g };
+        let mut enc = g.encoder("radix sort test");
         sort.encode(g, &mut enc, None, &kb, &vb, &tk, &tv, n as u32, bits)
             .unwrap();
-        g.queue.submit([enc.finish()]);
+        g.submit(enc);
         let got_k: Vec<u32> = g.read(&kb, n).unwrap();
         let got_v: Vec<u32> = g.read(&vb, n).unwrap();
         let mut expect: Vec<(u32, u32)> = keys.iter().copied().zip(values).collect();

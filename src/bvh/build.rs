@@ -327,16 +327,22 @@ impl BvhBuilder {
         let groups = n.div_ceil(WG);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut enc = gpu.encoder("bvh build");
-        // One compute pass per build pass, so each can be timed.
+        // One compute pass per build pass, so each can be timed. Each visits every
+        // triangle: a big scene's build takes a submission or more per pass
+        // (src/gpu/submit.rs).
+        let cap = gpu.caps.bvh_items;
+        let items = n as u64;
         let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| {
             begin_pass(enc, timer.as_deref_mut(), name)
         };
+        gpu.make_room(&mut enc, items, cap);
         self.bounds.1.dispatch(
             &mut begin(&mut enc, "bvh: centroid bounds"),
             &b_bounds,
             groups,
             max_dim,
         );
+        gpu.make_room(&mut enc, items, cap);
         self.morton.1.dispatch(
             &mut begin(&mut enc, "bvh: morton codes"),
             &b_morton,
@@ -357,6 +363,7 @@ impl BvhBuilder {
         let mut begin = |enc: &mut wgpu::CommandEncoder, name: &str| {
             begin_pass(enc, timer.as_deref_mut(), name)
         };
+        gpu.make_room(&mut enc, items, cap);
         self.pack.2.dispatch(
             &mut begin(&mut enc, "bvh: pack triangles"),
             &b_pack,
@@ -396,6 +403,7 @@ impl BvhBuilder {
                 }
             }
             _ => {
+                gpu.make_room(&mut enc, items, cap);
                 enc.clear_buffer(&arrivals, 0, None);
                 self.hierarchy.1.dispatch(
                     &mut begin(&mut enc, "bvh: hierarchy"),
@@ -403,12 +411,14 @@ impl BvhBuilder {
                     groups,
                     max_dim,
                 );
+                gpu.make_room(&mut enc, items, cap);
                 self.refit.1.dispatch(
                     &mut begin(&mut enc, "bvh: refit"),
                     &b_refit,
                     groups,
                     max_dim,
                 );
+                gpu.make_room(&mut enc, items, cap);
                 self.pack.1.dispatch(
                     &mut begin(&mut enc, "bvh: pack nodes"),
                     &b_pack,

@@ -166,13 +166,14 @@ impl Ploc {
                 ("args", args.as_entire_binding()),
             ],
         )?;
+        gpu.make_room(&mut enc, n as u64, gpu.caps.bvh_items);
         {
             let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc init");
             self.init
                 .dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
         }
         // The passes before the iterations in a submission of their own, then batches of
-        // iterations of at most `gpu.caps.bvh_clusters` clusters in all (src/gpu/submit.rs),
+        // iterations of at most `gpu.caps.bvh_items` clusters in all (src/gpu/submit.rs),
         // sized from the count the last batch left: the first iterations, over every
         // triangle, one or a few a submission; the later ones, on few clusters, BATCH.
         gpu.submit(enc);
@@ -181,8 +182,7 @@ impl Ploc {
         let mut iterations = 0;
         let mut from = 0usize;
         loop {
-            let batch =
-                (gpu.caps.bvh_clusters / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
+            let batch = (gpu.caps.bvh_items / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
             {
                 let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
                 for _ in 0..batch {

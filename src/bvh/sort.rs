@@ -49,7 +49,7 @@ impl RadixSort {
     pub fn encode(
         &self,
         gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
+        enc: &mut crate::gpu::submit::Encoder,
         mut timer: Option<&mut GpuTimer>,
         keys: &wgpu::Buffer,
         values: &wgpu::Buffer,
@@ -66,6 +66,9 @@ impl RadixSort {
         let passes = key_bits.div_ceil(BITS_PER_PASS).next_multiple_of(2);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         for p in 0..passes {
+            // A digit's passes visit the keys three times; big sorts take a submission or
+            // more per digit (src/gpu/submit.rs).
+            gpu.make_room(enc, 3 * count as u64, gpu.caps.bvh_items);
             let params = gpu.uniform(
                 "radix params",
                 &SortParams {

@@ -37,9 +37,9 @@ pub struct SubmissionCaps {
     /// Shadow rays to the emitters (src/solve/nee.rs); lavapipe traces about 1.8 million a
     /// second into the Cornell box.
     pub shadow_rays: u64,
-    /// Clusters the BVH builder's PLOC iterations visit, summed over the iterations of one
-    /// submission (src/bvh/ploc.rs; at least one iteration).
-    pub bvh_clusters: u64,
+    /// Triangles or clusters the BVH builder's passes visit, summed over one submission's
+    /// passes (src/bvh/build.rs, sort.rs and ploc.rs; at least one pass).
+    pub bvh_items: u64,
 }
 
 impl SubmissionCaps {
@@ -50,7 +50,7 @@ impl SubmissionCaps {
             sites: 1 << 16,
             pixels: 1 << 17,
             shadow_rays: 1 << 19,
-            bvh_clusters: 1 << 21,
+            bvh_items: 1 << 21,
         }
     }
 
@@ -62,7 +62,7 @@ impl SubmissionCaps {
             sites: 64,
             pixels: 64,
             shadow_rays: 1,
-            bvh_clusters: 1,
+            bvh_items: 1,
         }
     }
 }
@@ -78,6 +78,8 @@ impl Default for SubmissionCaps {
 pub struct Encoder {
     inner: wgpu::CommandEncoder,
     label: String,
+    /// The work recorded so far, in the unit of [`Gpu::make_room`]'s caller.
+    work: u64,
 }
 
 impl std::ops::Deref for Encoder {
@@ -114,13 +116,26 @@ impl Gpu {
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) }),
             label: label.to_string(),
+            work: 0,
         }
+    }
+
+    /// Before recording `work` more into `enc` (items a pass visits): if what `enc` holds
+    /// already and `work` together pass `cap`, submit what it holds and go on in a fresh
+    /// encoder of the same label. A pass larger than `cap` alone still gets a submission of
+    /// its own.
+    pub fn make_room(&self, enc: &mut Encoder, work: u64, cap: u64) {
+        if enc.work > 0 && enc.work.saturating_add(work) > cap {
+            let fresh = self.encoder(&enc.label);
+            self.submit(std::mem::replace(enc, fresh));
+        }
+        enc.work = enc.work.saturating_add(work);
     }
 
     /// Submit what `enc` recorded. When submissions are timed, wait for it and record its
     /// time (a failed wait is left for the caller's next [`Gpu::wait`] to report).
     pub fn submit(&self, enc: Encoder) -> wgpu::SubmissionIndex {
-        let Encoder { inner, label } = enc;
+        let Encoder { inner, label, .. } = enc;
         let timing = self.submissions.lock().is_ok_and(|s| s.is_some());
         let start = Instant::now();
         let index = self.queue.submit([inner.finish()]);
