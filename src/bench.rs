@@ -253,7 +253,15 @@ pub fn bench_rays_with_peers(
     let hit_buf = gpu.storage_unbound("bench hits", rays as u64 * 16)?;
     let trace = |count: u32, t: Option<&mut GpuTimer>| -> Result<()> {
         let mut enc = gpu.encoder("bench trace");
-        caster.encode_closest_timed(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, count as u64, t)?;
+        caster.encode_closest_in(
+            gpu,
+            &mut enc,
+            &bvh,
+            &ray_buf,
+            &hit_buf,
+            (0, count as u64),
+            t,
+        )?;
         gpu.submit(enc);
         Ok(())
     };

@@ -212,22 +212,25 @@ impl RayCaster {
         hits: &wgpu::Buffer,
         count: u64,
     ) -> Result<()> {
-        self.encode_closest_timed(gpu, enc, bvh, rays, hits, count, None)
+        self.encode_closest_in(gpu, enc, bvh, rays, hits, (0, count), None)
     }
 
-    /// [`RayCaster::encode_closest`] in one pass timed by `timer` (benchmarks).
+    /// [`RayCaster::encode_closest`] for rays `first .. first + count` alone (`first` a
+    /// multiple of 16, so the ranges' bindings stay aligned: a pass over part of a batch,
+    /// for a submission of its own, src/gpu/submit.rs), in one pass timed by `timer`
+    /// where given (benchmarks).
     #[allow(
         clippy::too_many_arguments,
-        reason = "encode_closest's buffers and the timer, named apart"
+        reason = "encode_closest's buffers, the range and the timer, named apart"
     )]
-    pub fn encode_closest_timed(
+    pub fn encode_closest_in(
         &self,
         gpu: &Gpu,
         enc: &mut wgpu::CommandEncoder,
         bvh: &Bvh,
         rays: &wgpu::Buffer,
         hits: &wgpu::Buffer,
-        count: u64,
+        range: (u64, u64),
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
         self.encode_query(
@@ -239,38 +242,8 @@ impl RayCaster {
             bvh,
             rays,
             hits,
-            (0, count),
+            range,
             timer,
-        )
-    }
-
-    /// [`RayCaster::encode_closest`] for rays `first .. first + count` alone (`first` a
-    /// multiple of 16, so the ranges' bindings stay aligned): a pass over part of a batch,
-    /// for a submission of its own (src/gpu/submit.rs).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "encode_closest's buffers and the range, named apart"
-    )]
-    pub fn encode_closest_range(
-        &self,
-        gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
-        bvh: &Bvh,
-        rays: &wgpu::Buffer,
-        hits: &wgpu::Buffer,
-        (first, count): (u64, u64),
-    ) -> Result<()> {
-        self.encode_query(
-            &self.closest,
-            "hits",
-            16,
-            gpu,
-            enc,
-            bvh,
-            rays,
-            hits,
-            (first, count),
-            None,
         )
     }
 

@@ -258,16 +258,8 @@ impl Gpu {
         let mut limits = self.limits.clone();
         limits.max_storage_buffer_binding_size = limits.max_storage_buffer_binding_size.min(bytes);
         Gpu {
-            device: self.device.clone(),
-            queue: self.queue.clone(),
-            info: self.info.clone(),
             limits,
-            timestamps: self.timestamps,
-            errors: self.errors.clone(),
-            lost: self.lost.clone(),
-            stage: self.stage.clone(),
-            submissions: self.submissions.clone(),
-            caps: self.caps,
+            ..self.clone()
         }
     }
 

@@ -120,6 +120,12 @@ fn band_bytes(transfer: Transfer<'_>) -> Vec<u64> {
     }
 }
 
+/// Whether a submission holding `bytes` of R takes a band of `band` more under `cap`:
+/// always its first band, however large.
+fn has_room(bytes: u64, band: u64, cap: u64) -> bool {
+    bytes == 0 || bytes + band <= cap
+}
+
 /// Keep in sync with wgsl/jacobi_gate.wgsl `GateParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -284,7 +290,7 @@ impl Jacobi {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 let mut bytes = 0u64;
                 while next < groups.len()
-                    && (bytes == 0 || bytes + band_bytes[next] <= gpu.caps.transfer_bytes)
+                    && has_room(bytes, band_bytes[next], gpu.caps.transfer_bytes)
                 {
                     bytes += band_bytes[next];
                     let (bg, count) = &groups[next];
@@ -424,7 +430,7 @@ impl Jacobi {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 let (mut bytes, mut iterations) = (0u64, 0u32);
                 loop {
-                    if bytes > 0 && bytes + band_bytes[band] > gpu.caps.transfer_bytes {
+                    if !has_room(bytes, band_bytes[band], gpu.caps.transfer_bytes) {
                         break;
                     }
                     bytes += band_bytes[band];

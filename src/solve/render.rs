@@ -419,7 +419,7 @@ impl Renderer {
                     }
                     let range = (first as u64, len as u64);
                     self.caster
-                        .encode_closest_range(gpu, enc, bvh, rays, hits, range)?;
+                        .encode_closest_in(gpu, enc, bvh, rays, hits, range, None)?;
                     if surface {
                         self.caster
                             .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;
