@@ -63,6 +63,13 @@ struct RenderArgs {
     /// grid has no divisor that leaves 16 (17 to 31, or a prime spp).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
+    /// Where the shaded samples take the basis's value: `on` evaluates it once per pixel at
+    /// the hit of the ray through the pixel centre, and a shaded sample on the same surface
+    /// within 0.15 of the smallest support there takes that value, corrected by its
+    /// gradient; the others (across an edge) walk the support tree themselves. `off`: every
+    /// shaded sample walks. Only with more than one shaded sample a pixel.
+    #[arg(long, value_enum, default_value_t = OnOff::On)]
+    basis_reuse: OnOff,
     /// Camera of the scene to render (default: the first; a scene without one gets an
     /// automatic camera that frames its bounds).
     /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
@@ -275,6 +282,12 @@ enum BasisArg {
 enum WeightsArg {
     Integral,
     Radius,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum OnOff {
+    On,
+    Off,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -1289,7 +1302,8 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             b.set_message(next.copied().unwrap_or("done"));
         }
     };
-    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    solver.set_basis_reuse(a.basis_reuse == OnOff::On);
     let result = solve_or_load(&gpu, &solver, &scene, &a.solve, opts, &progress);
     let (solved, opts) = match result {
         Ok(s) => s,
@@ -1572,7 +1586,8 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         nee: r.nee,
         ..r.solve.options()
     };
-    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    solver.set_basis_reuse(r.basis_reuse == OnOff::On);
     let clock = std::time::Instant::now();
     let (mut solved, opts) = solve_or_load(&gpu, &solver, &scene, &r.solve, opts, &|_| {})?;
     let solve_ms = clock.elapsed().as_secs_f64() * 1e3;

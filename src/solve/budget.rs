@@ -28,7 +28,7 @@
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
 //! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
-//! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
+//! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; past 1 spp the basis at the pixel centres 96 P (and their rays, hits and surfaces 64 P with kept hits); pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
 //! The sizes come from the stages' own buffer sizes (`tests/budget.rs` compares them with
 //! the allocations wgpu's allocator reports for a small run). `n` with `--min-separation` is
@@ -370,6 +370,16 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             PIXELS,
         ));
         render_tmp.push(need("the elements' values for the render", 16 * n, FEWER));
+    }
+    if w.spp > 1 {
+        // The basis at the pixel centres' hits (src/solve/render.rs, `--basis-reuse`), with
+        // the centre rays' own buffers where the samples' hits are kept.
+        let centre_rays = if w.keep_primary { 64 } else { 0 };
+        render_tmp.push(need(
+            "the basis at the pixel centres",
+            (96 + centre_rays) * p,
+            PIXELS,
+        ));
     }
     let kept = if w.keep_primary {
         vec![need(

@@ -113,6 +113,9 @@ pub struct SolveStats {
     pub spp: u32,
     pub direct: DirectMode,
     pub coverage_gap_pixels: u64,
+    /// Whether shaded samples took their pixel centre's basis value where they could
+    /// (`--basis-reuse`, [`Solver::set_basis_reuse`]); false before a render.
+    pub basis_reuse: bool,
     /// GPU memory of the stored transfer R as allocated (dense bands, or the gather rows'
     /// entry slots of `capacity` each and their counts), in bytes.
     pub transfer_bytes: u64,
@@ -419,6 +422,13 @@ impl Solver {
         self.renderer.set_skip_dark_rays(on);
     }
 
+    /// [`Renderer::set_basis_reuse`](super::render::Renderer::set_basis_reuse): whether
+    /// shaded samples near their pixel centre's hit take the basis value there (the
+    /// default) or each walk the support tree (`--basis-reuse off`).
+    pub fn set_basis_reuse(&mut self, on: bool) {
+        self.renderer.set_basis_reuse(on);
+    }
+
     /// The emitters' power distribution for the materials now in `solved`, what
     /// next-event estimation samples.
     pub fn emitter_cdf(
@@ -486,6 +496,7 @@ impl Solver {
         stats.spp = o.spp;
         stats.direct = o.direct;
         stats.coverage_gap_pixels = image.gap_pixels;
+        stats.basis_reuse = self.renderer.basis_reuse();
         stats.submissions = gpu.submission_times();
         Ok((image, stats))
     }
@@ -916,6 +927,7 @@ impl Solver {
             spp: 0,
             direct: o.direct,
             coverage_gap_pixels: 0,
+            basis_reuse: false,
             transfer_bytes: u.transfer.bytes(),
             bvh_bytes: u.bvh.bytes(),
             stages: laps.stages,

@@ -62,7 +62,9 @@ struct RenderParams {
     /// The first pixel of this dispatch: the walk runs over ranges of at most
     /// `gpu.caps.pixels` pixels, a submission each (src/gpu/submit.rs).
     first_pixel: u32,
-    pad1: u32,
+    /// 1: a shaded sample near its pixel centre's hit takes the basis value there
+    /// (`cache`, [`Renderer::set_basis_reuse`]).
+    reuse: u32,
     pad2: u32,
 }
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
@@ -139,6 +141,8 @@ pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
     shade: Traversal,
+    /// wgsl/render_basis.wgsl `cache_main`: the basis once per pixel at its centre's hit.
+    centre_basis: Traversal,
     hit_sites: (
         std::sync::Arc<crate::gpu::kernel::Stage>,
         crate::gpu::kernel::Kernel,
@@ -159,6 +163,9 @@ pub struct Renderer {
     /// Whether the emission-only samples skip the camera rays that cannot reach an emitter
     /// (src/solve/emitter_tiles.rs; on unless a test or an A/B measurement turns it off).
     skip_dark_rays: bool,
+    /// Whether shaded samples near their pixel centre's hit take the basis value there
+    /// instead of walking the support tree each (on unless `--basis-reuse off`).
+    basis_reuse: bool,
 }
 
 /// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
@@ -192,6 +199,7 @@ impl Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
             shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
+            centre_basis: Traversal::new(gpu, "render_basis.wgsl", "cache_main")?,
             hit_sites: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
                 (s.clone(), s.kernel(gpu, "hit_sites_main"))
@@ -208,7 +216,22 @@ impl Renderer {
                 (s.clone(), s.kernel(gpu, "values_main"))
             },
             skip_dark_rays: true,
+            basis_reuse: true,
         })
+    }
+
+    /// Whether a shaded sample close to its pixel centre's hit, on the same surface, takes
+    /// the basis value evaluated there once per pixel (wgsl/render_basis.wgsl `reuses`), or
+    /// every shaded sample walks the support tree. On by default; the image differs by the
+    /// basis's change across a fraction of a pixel (BENCHMARKS.md "The basis once per
+    /// pixel").
+    pub fn set_basis_reuse(&mut self, on: bool) {
+        self.basis_reuse = on;
+    }
+
+    /// See [`Renderer::set_basis_reuse`].
+    pub fn basis_reuse(&self) -> bool {
+        self.basis_reuse
     }
 
     /// Whether the samples that take only emitted radiance trace their camera rays only
@@ -358,7 +381,7 @@ impl Renderer {
             count: pixels as u32,
             buffer: pixel_sites,
         };
-        let (stage, kernel) = self.shade.for_tree(solved.support_tree);
+        let shade_kernel = self.shade.for_tree(solved.support_tree);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let subset = indirect_subset(spp, seed);
@@ -394,9 +417,133 @@ impl Renderer {
         // The next-event rays of a pixel's shaded samples are one stratified pattern: each
         // shaded sample takes its slot of it, in order.
         let shaded = (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32;
+        // The basis once per pixel where more than one sample would walk for it.
+        let reuse = self.basis_reuse && shaded > 1;
+        let cache = gpu.storage(
+            "basis at pixel centres",
+            if reuse { pixels * 96 } else { 96 },
+        )?;
         let mut slot = 0u32;
         // Bound as the emission sample's span where it has none (never read then).
         let no_span = gpu.storage("no emitter span", 16)?;
+        // Camera rays of one sample (None: through the pixel centres) into `buffers`, and the
+        // hits of pixels `first .. first + len` (and their surfaces); the rays of every pixel
+        // with the first range.
+        let trace_into = |enc: &mut wgpu::CommandEncoder,
+                          [rays, hits, surfaces]: [&wgpu::Buffer; 3],
+                          sample: Option<(u32, u32, u32)>,
+                          surface: bool,
+                          tiles: Option<&CameraTiles>,
+                          (first, len): (u32, u32)|
+         -> Result<()> {
+            if first == 0 {
+                self.raygen
+                    .encode_camera_sample(gpu, enc, gs, rays, width, height, cam, sample, tiles)?;
+            }
+            let range = (first as u64, len as u64);
+            self.caster
+                .encode_closest_in(gpu, enc, bvh, rays, hits, range, None)?;
+            if surface {
+                self.caster
+                    .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;
+            }
+            Ok(())
+        };
+        // The per-pixel passes in ranges of at most `gpu.caps.pixels`, a submission each
+        // (src/gpu/submit.rs).
+        let pieces = || crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
+        // The render's pass over the support tree (`kernel` of `stage`: the samples, or the
+        // pixel centres) for pixels `first_pixel ..` of `here`, rays, hits and surfaces bound.
+        let walk = |label: &str,
+                    (stage, kernel): &(
+            std::sync::Arc<crate::gpu::kernel::Stage>,
+            crate::gpu::kernel::Kernel,
+        ),
+                    params: &RenderParams,
+                    [rays, hits, surfaces]: [&wgpu::Buffer; 3],
+                    [direct_buf, emitted_buf]: [&wgpu::Buffer; 2],
+                    here: u32|
+         -> Result<()> {
+            let params = gpu.uniform("render params", params);
+            let [a, b, c, d, e] = solved.support_tree.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    d,
+                    e,
+                    ("params", params.as_entire_binding()),
+                    ("rays", rays.as_entire_binding()),
+                    ("hits", hits.as_entire_binding()),
+                    ("surfaces", surfaces.as_entire_binding()),
+                    ("material_flags", solved.materials.flags.as_entire_binding()),
+                    ("elements", solved.sites.buffer.as_entire_binding()),
+                    ("radii", solved.radii.buffer.as_entire_binding()),
+                    ("values", values.as_entire_binding()),
+                    ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
+                    ("pixel_direct", direct_buf.as_entire_binding()),
+                    ("pixel_emitted", emitted_buf.as_entire_binding()),
+                    ("image", image.as_entire_binding()),
+                    ("cache", cache.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu.encoder(label);
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                kernel.dispatch(&mut pass, &bg, here.div_ceil(64), max_dim);
+            }
+            gpu.submit(enc);
+            Ok(())
+        };
+        let params_for =
+            |k: u32, first_pixel: u32, indirect_scale: f32, punctual: bool| RenderParams {
+                pixels: pixels as u32,
+                num_elements: solved.sites.count,
+                basis: solved.basis as u32,
+                first: (k == 0) as u32,
+                weight: 1.0 / spp as f32,
+                pixel_mode: pixel as u32,
+                nee: nee.is_some() as u32,
+                indirect_scale,
+                punctual: punctual as u32,
+                first_pixel,
+                reuse: reuse as u32,
+                pad2: 0,
+            };
+        let unbound = gpu.storage("no pixel light", 16)?;
+        // The basis at the pixel centres' hits, once, for the shaded samples to reuse
+        // (wgsl/render_basis.wgsl `cache_main`): in the sample buffers, which sample 0
+        // overwrites, or in buffers of its own when the samples' hits are kept.
+        if reuse {
+            let own;
+            let centre: [&wgpu::Buffer; 3] = match &traced {
+                Some([r, h, s]) => [r, h, s],
+                None => {
+                    own = [
+                        gpu.storage_unbound("centre rays", pixels * 32)?,
+                        gpu.storage_unbound("centre hits", pixels * 16)?,
+                        gpu.storage_unbound("centre surfaces", pixels * 16)?,
+                    ];
+                    [&own[0], &own[1], &own[2]]
+                }
+            };
+            let centre_kernel = self.centre_basis.for_tree(solved.support_tree);
+            for (first, len) in pieces() {
+                let mut enc = gpu.encoder("centre rays");
+                trace_into(&mut enc, centre, None, true, None, (first, len))?;
+                gpu.submit(enc);
+                walk(
+                    "centre basis",
+                    centre_kernel,
+                    &params_for(1, first, 1.0, false),
+                    centre,
+                    [&unbound, &unbound],
+                    len,
+                )?;
+            }
+        }
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -408,28 +555,14 @@ impl Renderer {
             let trace = |enc: &mut wgpu::CommandEncoder,
                          surface: bool,
                          tiles: Option<&CameraTiles>,
-                         (first, len): (u32, u32)|
+                         range: (u32, u32)|
              -> Result<()> {
                 if traced.is_some() {
-                    if first == 0 {
-                        let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
-                        self.raygen.encode_camera_sample(
-                            gpu, enc, gs, rays, width, height, cam, sample, tiles,
-                        )?;
-                    }
-                    let range = (first as u64, len as u64);
-                    self.caster
-                        .encode_closest_in(gpu, enc, bvh, rays, hits, range, None)?;
-                    if surface {
-                        self.caster
-                            .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;
-                    }
+                    let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
+                    trace_into(enc, [rays, hits, surfaces], sample, surface, tiles, range)?;
                 }
                 Ok(())
             };
-            // The per-pixel passes in ranges of at most `gpu.caps.pixels`, a submission each
-            // (src/gpu/submit.rs).
-            let pieces = || crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
             let shade_scale = shade_of(k);
             let shade_slot = slot;
             if shade_scale > 0.0 {
@@ -599,52 +732,14 @@ impl Renderer {
             let no_emitted = gpu.storage("no emitter light", 16)?;
             let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
             for (first_pixel, here) in pieces() {
-                let params = gpu.uniform(
-                    "render params",
-                    &RenderParams {
-                        pixels: pixels as u32,
-                        num_elements: solved.sites.count,
-                        basis: solved.basis as u32,
-                        first: (k == 0) as u32,
-                        weight: 1.0 / spp as f32,
-                        pixel_mode: pixel as u32,
-                        nee: nee.is_some() as u32,
-                        indirect_scale: shade_scale,
-                        punctual: direct.is_some() as u32,
-                        first_pixel,
-                        pad1: 0,
-                        pad2: 0,
-                    },
-                );
-                let [a, b, c, d, e] = solved.support_tree.bindings();
-                let bg = stage.bind(
-                    gpu,
-                    &[
-                        a,
-                        b,
-                        c,
-                        d,
-                        e,
-                        ("params", params.as_entire_binding()),
-                        ("rays", rays.as_entire_binding()),
-                        ("hits", hits.as_entire_binding()),
-                        ("surfaces", surfaces.as_entire_binding()),
-                        ("material_flags", solved.materials.flags.as_entire_binding()),
-                        ("elements", solved.sites.buffer.as_entire_binding()),
-                        ("radii", solved.radii.buffer.as_entire_binding()),
-                        ("values", values.as_entire_binding()),
-                        ("pixel_sites", pixel_site_set.buffer.as_entire_binding()),
-                        ("pixel_direct", direct_buf.as_entire_binding()),
-                        ("pixel_emitted", emitted_buf.as_entire_binding()),
-                        ("image", image.as_entire_binding()),
-                    ],
+                walk(
+                    "render",
+                    shade_kernel,
+                    &params_for(k, first_pixel, shade_scale, direct.is_some()),
+                    [rays, hits, surfaces],
+                    [direct_buf, emitted_buf],
+                    here,
                 )?;
-                let mut enc = gpu.encoder("render");
-                {
-                    let mut pass = enc.begin_compute_pass(&Default::default());
-                    kernel.dispatch(&mut pass, &bg, here.div_ceil(64), max_dim);
-                }
-                gpu.submit(enc);
             }
         }
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
