@@ -419,3 +419,223 @@ fn gathered_emission_is_the_form_factor_to_the_emitter() {
     assert!(worst_sigma < 5.0, "a site is {worst_sigma} sigma off");
     assert!(bias_sigmas.abs() < 4.0, "biased: {bias_sigmas} sigma");
 }
+
+/// CPU twin of wgsl/nee.wgsl `projected_solid_angle`, in f64: the triangle `v` clipped to the
+/// half-space above x's tangent plane, then Lambert's polygon formula.
+fn projected_solid_angle(x: glam::DVec3, n: glam::DVec3, v: [glam::DVec3; 3]) -> f64 {
+    let mut p = Vec::new();
+    for i in 0..3 {
+        let (a, b) = (v[i] - x, v[(i + 1) % 3] - x);
+        let (da, db) = (a.dot(n), b.dot(n));
+        if da > 0.0 {
+            p.push(a);
+        }
+        if (da > 0.0) != (db > 0.0) {
+            p.push(a + (b - a) * (da / (da - db)));
+        }
+    }
+    if p.len() < 3 {
+        return 0.0;
+    }
+    let mut sum = 0.0;
+    for i in 0..p.len() {
+        let (a, b) = (p[i].normalize(), p[(i + 1) % p.len()].normalize());
+        let c = a.cross(b);
+        let s = c.length();
+        if s > 0.0 {
+            sum += s.atan2(a.dot(b)) * c.dot(n) / s;
+        }
+    }
+    0.5 * sum.abs()
+}
+
+/// The same integral by brute force: the midpoint rule over a k x k area-preserving grid of
+/// the triangle, of max(0, n . w) |cos_y| / d^2 dA.
+fn projected_solid_angle_quadrature(
+    x: glam::DVec3,
+    n: glam::DVec3,
+    v: [glam::DVec3; 3],
+    k: usize,
+) -> f64 {
+    let [a, b, c] = v;
+    let ng = (b - a).cross(c - a);
+    let (area, ny) = (0.5 * ng.length(), ng.normalize());
+    let mut sum = 0.0;
+    for i in 0..k {
+        for j in 0..k {
+            let r1 = ((i as f64 + 0.5) / k as f64).sqrt();
+            let r2 = (j as f64 + 0.5) / k as f64;
+            let y = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+            let d = y - x;
+            let d2 = d.length_squared();
+            let w = d / d2.sqrt();
+            sum += n.dot(w).max(0.0) * ny.dot(w).abs() / d2;
+        }
+    }
+    sum * area / (k * k) as f64
+}
+
+/// A floor and a double-sided emissive triangle standing through it (its lower part under
+/// the floor, below every floor site's horizon), nothing else; radiance (2, 1, 0.5), times
+/// an emissive texture of sRGB 128 grey with `textured`.
+fn standing_emitter(textured: bool) -> (Scene, [glam::Vec3; 3]) {
+    use glam::Vec3;
+    let mut scene = load("cornell_box.gltf");
+    let floor = [
+        Vec3::new(-10.0, 0.0, -10.0),
+        Vec3::new(-10.0, 0.0, 10.0),
+        Vec3::new(10.0, 0.0, 10.0),
+        Vec3::new(-10.0, 0.0, -10.0),
+        Vec3::new(10.0, 0.0, 10.0),
+        Vec3::new(10.0, 0.0, -10.0),
+    ];
+    let light = [
+        Vec3::new(-2.0, -1.0, 0.5),
+        Vec3::new(2.5, -1.0, -0.5),
+        Vec3::new(0.3, 3.0, 0.2),
+    ];
+    scene.positions = floor.iter().chain(&light).copied().collect();
+    scene.normals = vec![Vec3::Y; 6];
+    let ln = (light[1] - light[0]).cross(light[2] - light[0]).normalize();
+    scene.normals.extend([ln; 3]);
+    scene.uv_base = vec![glam::Vec2::ZERO; 9];
+    scene.uv_emissive = vec![glam::Vec2::splat(0.5); 9];
+    scene.colors = vec![glam::Vec4::ONE; 9];
+    scene.material_ids = vec![0, 0, 1];
+    scene.textures = vec![gpurad::scene::Texture {
+        name: "grey".into(),
+        width: 1,
+        height: 1,
+        rgba8: vec![128, 128, 128, 255],
+        wrap_s: Default::default(),
+        wrap_t: Default::default(),
+        nearest: true,
+    }];
+    scene.materials = vec![
+        gpurad::scene::Material::default(),
+        gpurad::scene::Material {
+            emissive: Vec3::new(2.0, 1.0, 0.5),
+            emissive_texture: textured.then_some(gpurad::scene::TextureRef {
+                texture: 0,
+                transform: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            }),
+            double_sided: true,
+            ..Default::default()
+        },
+    ];
+    scene.lights.clear();
+    (scene, light)
+}
+
+/// The standing emitter's sites (400, on the floor and the emitter) and the next-event
+/// estimate there with `rays` shadow rays each.
+fn standing_emitter_nee(scene: &Scene, rays: &[u32]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
+    let g = gpu();
+    let (gs, mats, bvh) = uploaded(scene);
+    let n = 400u32;
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, 9)
+        .unwrap();
+    let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
+    let cdf = nee.cdf(g, &gs, &mats).unwrap();
+    let estimates = rays
+        .iter()
+        .map(|&r| {
+            g.read(
+                &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, r, 3, (0, 1))
+                    .unwrap(),
+                n as usize,
+            )
+            .unwrap()
+        })
+        .collect();
+    (g.read(&sites.buffer, n as usize).unwrap(), estimates)
+}
+
+#[test]
+fn next_event_estimation_is_exact_where_nothing_shadows_the_emitter() {
+    // Every shadow ray that can reach the standing emitter does, so the control variate's
+    // estimate (wgsl/nee.wgsl) is the closed-form unshadowed irradiance whatever the rays,
+    // even with one a site, while the plain estimate with one ray is off by tens of per
+    // cent (it fails this test: checked by turning the control variate off).
+    use glam::DVec3;
+    let (scene, light) = standing_emitter(false);
+    let (host, estimates) = standing_emitter_nee(&scene, &[1, 4]);
+    let v = light.map(|p| p.as_dvec3());
+    let (mut checked, mut clipped, mut worst_formula, mut worst_gpu) = (0, 0, 0.0f64, 0.0f64);
+    for (&rays, got) in [1u32, 4].iter().zip(&estimates) {
+        for (s, e) in host.iter().zip(got) {
+            if s.tri == 2 {
+                continue; // on the emitter itself
+            }
+            let x = glam::Vec3::from(s.position).as_dvec3();
+            let nx = glam::Vec3::from(s.normal).as_dvec3();
+            let psa = projected_solid_angle(x, nx, v);
+            let expected = DVec3::new(2.0, 1.0, 0.5) * psa;
+            let got = DVec3::new(e[0] as f64, e[1] as f64, e[2] as f64);
+            // f32 against f64: the formula's edge terms cancel for a far, small emitter.
+            let err = (got - expected).abs().max_element() / expected.max_element();
+            worst_gpu = worst_gpu.max(err);
+            assert!(
+                err <= 2e-3,
+                "{rays} rays at {x:?}: {got} against {expected}"
+            );
+            if rays == 1 {
+                checked += 1;
+                clipped += v.iter().any(|c| (*c - x).dot(nx) <= 0.0) as usize;
+                // The formula against brute force, at a tenth of the sites.
+                if checked % 10 == 0 {
+                    let q = projected_solid_angle_quadrature(x, nx, v, 400);
+                    worst_formula = worst_formula.max((psa - q).abs() / q.max(1e-9));
+                }
+            }
+        }
+    }
+    println!(
+        "{checked} floor sites, {clipped} with the emitter clipped by their horizon; GPU against \
+         the f64 closed form {worst_gpu:.2e} at worst, the closed form against quadrature \
+         {worst_formula:.2e}"
+    );
+    assert!(
+        checked > 300 && clipped == checked,
+        "{checked} sites, {clipped} clipped"
+    );
+    assert!(
+        worst_formula < 2e-3,
+        "closed form against quadrature: {worst_formula:e}"
+    );
+}
+
+#[test]
+fn next_event_estimation_with_a_textured_emitter_samples_without_the_closed_form() {
+    // The closed form takes an emitter's radiance as its material's factor: with an emissive
+    // texture the estimate must not use it (wgsl/emitter_power.wgsl flags the texture). The
+    // texture here is sRGB 128 grey, 0.2159 of the factor: the closed form used by mistake
+    // would give 4.6x the light, as exactly as in the test above.
+    let (scene, light) = standing_emitter(true);
+    let (host, estimates) = standing_emitter_nee(&scene, &[4096]);
+    let v = light.map(|p| p.as_dvec3());
+    let grey = ((128.0 / 255.0 + 0.055) / 1.055f64).powf(2.4);
+    let (mut sum_got, mut sum_expected, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+    for (s, e) in host.iter().zip(&estimates[0]) {
+        if s.tri == 2 {
+            continue;
+        }
+        let x = glam::Vec3::from(s.position).as_dvec3();
+        let nx = glam::Vec3::from(s.normal).as_dvec3();
+        let expected = 2.0 * grey * projected_solid_angle(x, nx, v);
+        sum_got += e[0] as f64;
+        sum_expected += expected;
+        worst = worst.max((e[0] as f64 - expected).abs() / expected);
+    }
+    println!(
+        "textured emitter: summed estimate / closed form {:.4}, worst site {worst:.2e}",
+        sum_got / sum_expected
+    );
+    assert!(
+        (sum_got / sum_expected - 1.0).abs() < 0.01,
+        "{sum_got} against {sum_expected}"
+    );
+    assert!(worst < 0.05, "a site {worst:e} off");
+}

@@ -1,7 +1,9 @@
 // The emitters' power per triangle (src/solve/nee.rs), for next-event estimation: area x
 // luminance of the material's emitted radiance (emissive factor x strength; a texture only
 // modulates it, so the pdf stays positive wherever light can come from). wgsl/scan_f32.wgsl
-// turns it into the cumulative distribution that wgsl/nee.wgsl samples.
+// turns it into the cumulative distribution that wgsl/nee.wgsl samples. The same pass lists
+// the emitting triangles (up to EMITTER_LIST_MAX, `list_sort_main` puts them in triangle
+// order), and whether any has an emissive texture, for wgsl/nee.wgsl's analytic term.
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
@@ -16,6 +18,19 @@
 @group(0) @binding(5) var<storage, read> textures: array<GpuTexture>;
 @group(0) @binding(6) var<storage, read> texels: array<u32>;
 @group(0) @binding(7) var<storage, read_write> cdf: array<f32>;
+
+// Keep in sync with wgsl/nee.wgsl `EmitterList` and src/solve/nee.rs `EMITTER_LIST_BYTES`.
+const EMITTER_LIST_MAX: u32 = 64u;
+struct EmitterListBuild {
+    // Every emitting triangle counts, past EMITTER_LIST_MAX too (then the list is not used).
+    count: atomic<u32>,
+    // Bit 0: some emitting triangle's material has an emissive texture.
+    flags: atomic<u32>,
+    pad0: u32,
+    pad1: u32,
+    tris: array<u32, 64>,
+}
+@group(0) @binding(8) var<storage, read_write> list: EmitterListBuild;
 
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
@@ -33,5 +48,32 @@ fn power_main(
     }
     let v = tri_corners(t);
     let area = 0.5 * length(cross(v[1] - v[0], v[2] - v[0]));
-    cdf[t] = area * luminance(materials[material_ids[t]].emissive);
+    let m = materials[material_ids[t]];
+    let power = area * luminance(m.emissive);
+    cdf[t] = power;
+    if power > 0.0 {
+        let k = atomicAdd(&list.count, 1u);
+        if k < EMITTER_LIST_MAX {
+            list.tris[k] = t;
+        }
+        if m.emissive_texture != NO_TEXTURE {
+            atomicOr(&list.flags, 1u);
+        }
+    }
+}
+
+// The listed triangles in increasing order (the appends above come in any order), so the
+// analytic sum is the same in every run. One invocation: at most EMITTER_LIST_MAX entries.
+@compute @workgroup_size(1)
+fn list_sort_main() {
+    let n = min(atomicLoad(&list.count), EMITTER_LIST_MAX);
+    for (var i = 1u; i < n; i = i + 1u) {
+        let v = list.tris[i];
+        var j = i;
+        while j > 0u && list.tris[j - 1u] > v {
+            list.tris[j] = list.tris[j - 1u];
+            j = j - 1u;
+        }
+        list.tris[j] = v;
+    }
 }

@@ -10,6 +10,16 @@
 // sample: the diffuse pixels' error 5.3% -> 4.6%, BENCHMARKS.md).
 // The render adds rho(x) E_d(x) and takes the once-scattered emission out of the basis's
 // indirect term, so the emitters' direct light is counted once (src/solve/render.rs).
+//
+// Where the emitters are at most EMITTER_LIST_MAX untextured triangles (wgsl/emitter_power.wgsl
+// lists them), the estimate has a control variate: the unshadowed irradiance E_u(x), in
+// closed form (each triangle's projected solid angle above x's horizon, Lambert's polygon
+// formula), minus its estimate from the same rays:
+//   E_d(x) = E_u(x) + (1/S) sum [L_e(y) cos_x cos_y (V(x, y) - 1) / (|x - y|^2 pdf(y))].
+// Unbiased (the two unshadowed terms have the same mean), and exact wherever every ray
+// reaches the emitters: the noise is left to the penumbrae and, a little, the umbrae, where
+// the estimate can come out negative. The render clamps it at 0 per sample (a small positive
+// bias there, and each light group's term on its own: src/solve/superpose.rs).
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
@@ -55,6 +65,70 @@ struct NeeParams {
 // Per pixel: the direct irradiance from emitters (rgb, 0).
 @group(0) @binding(15) var<storage, read_write> irradiance: array<vec4<f32>>;
 
+// Keep in sync with wgsl/emitter_power.wgsl `EmitterListBuild`.
+const EMITTER_LIST_MAX: u32 = 64u;
+struct EmitterList {
+    count: u32,
+    flags: u32,
+    pad0: u32,
+    pad1: u32,
+    tris: array<u32, 64>,
+}
+@group(0) @binding(16) var<storage, read> emitter_list: EmitterList;
+
+// The projected solid angle (integral of max(0, n . w) dw) of triangle v seen from x, the part
+// above x's tangent plane: the triangle clipped to n . (y - x) > 0 (at most four corners),
+// then Lambert's formula, half the sum over the edges of the angle they subtend times n .
+// their plane's unit normal.
+fn projected_solid_angle(x: vec3<f32>, n: vec3<f32>, v: array<vec3<f32>, 3>) -> f32 {
+    var p: array<vec3<f32>, 4>;
+    var m = 0u;
+    for (var i = 0u; i < 3u; i = i + 1u) {
+        let a = v[i] - x;
+        let b = v[(i + 1u) % 3u] - x;
+        let da = dot(a, n);
+        let db = dot(b, n);
+        if da > 0.0 {
+            p[m] = a;
+            m = m + 1u;
+        }
+        if (da > 0.0) != (db > 0.0) {
+            p[m] = a + (da / (da - db)) * (b - a);
+            m = m + 1u;
+        }
+    }
+    if m < 3u {
+        return 0.0;
+    }
+    var sum = 0.0;
+    for (var i = 0u; i < m; i = i + 1u) {
+        let a = normalize(p[i]);
+        let b = normalize(p[(i + 1u) % m]);
+        let c = cross(a, b);
+        let s = length(c);
+        if s > 0.0 {
+            sum = sum + atan2(s, dot(a, b)) * dot(c, n) / s;
+        }
+    }
+    return 0.5 * abs(sum);
+}
+
+// E_u(x): the listed emitters' irradiance at x (normal n) with no occluder, each triangle
+// from the side it emits to (both for a double-sided material).
+fn unshadowed_irradiance(x: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    var e = vec3<f32>(0.0);
+    for (var k = 0u; k < emitter_list.count; k = k + 1u) {
+        let t = emitter_list.tris[k];
+        let m = materials[material_ids[t]];
+        let v = tri_corners(t);
+        let front = dot(cross(v[1] - v[0], v[2] - v[0]), x - v[0]) > 0.0;
+        if front || (m.flags & MATERIAL_DOUBLE_SIDED) != 0u {
+            e = e + m.emissive * projected_solid_angle(x, n, v);
+        }
+    }
+    return e;
+}
+
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
 }
@@ -82,6 +156,9 @@ fn nee_main(
     }
     let origin = offset_ray_origin(s.position, ngx);
     var e = vec3<f32>(0.0);
+    // The same rays' estimate of E_u (occluders ignored), for the control variate.
+    var e_free = vec3<f32>(0.0);
+    let analytic = emitter_list.count <= EMITTER_LIST_MAX && emitter_list.flags == 0u;
     let count = max(params.samples, 1u);
     // The pixel's pattern: its own scramble, the same for all its shaded samples.
     let pattern = pcg_hash(pcg_hash(params.seed ^ 0x5eed11u) ^ i);
@@ -123,7 +200,14 @@ fn nee_main(
             cos_y = -cos_y;
             ny = -ny;
         }
-        if cos_x <= 0.0 || cos_y <= 0.0 || dot(ngx, dir) <= 0.0 {
+        if cos_x <= 0.0 || cos_y <= 0.0 {
+            continue;
+        }
+        // pdf(y) = lum / total (per unit area).
+        let term = eval_emission(t, w) * (cos_x * cos_y / d2) * (total / lum);
+        e_free = e_free + term;
+        // The geometric side counts as an occluder: the ray would leave through the surface.
+        if dot(ngx, dir) <= 0.0 {
             continue;
         }
         let target_point = offset_ray_origin(y, ny);
@@ -132,8 +216,13 @@ fn nee_main(
         if trace_any(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5))) {
             continue;
         }
-        // pdf(y) = lum / total (per unit area).
-        e = e + eval_emission(t, w) * (cos_x * cos_y / d2) * (total / lum);
+        e = e + term;
     }
-    irradiance[i] = vec4<f32>(e / f32(count), 0.0);
+    var estimate = e / f32(count);
+    if analytic {
+        // Below 0 where the rays find the emitters hidden but E_u came out below their
+        // unshadowed estimate (an umbra); wgsl/render_basis.wgsl clamps the term per sample.
+        estimate = unshadowed_irradiance(s.position, s.normal) + (e - e_free) / f32(count);
+    }
+    irradiance[i] = vec4<f32>(estimate, 0.0);
 }

@@ -358,7 +358,9 @@ fn render_main(
             // Next-event estimates are cast at the shaded samples only (src/solve/render.rs
             // `indirect_subset`), with the indirect term's weight.
             if params.nee != 0u && params.indirect_scale > 0.0 {
-                direct = direct + pixel_emitted[i].xyz * params.indirect_scale;
+                // At 0 or above: the estimate's control variate (wgsl/nee.wgsl) can leave it
+                // below in an umbra.
+                direct = direct + max(pixel_emitted[i].xyz, vec3<f32>(0.0)) * params.indirect_scale;
             }
             b = PI * ps.emission + ps.albedo * (direct + basis_value);
         }

@@ -3,9 +3,10 @@
 //!
 //! | pass | reads | writes |
 //! |---|---|---|
-//! | emitter_power.wgsl `power_main` | positions, materials | cdf (power per triangle) |
+//! | emitter_power.wgsl `power_main` | positions, materials | cdf (power per triangle), the emitting triangles' list (count, textured flag, up to 64) |
+//! | emitter_power.wgsl `list_sort_main` | the list | the list in triangle order |
 //! | scan_f32.wgsl | cdf | cdf (cumulative power) |
-//! | nee.wgsl `nee_main` | scene BVH, materials, cdf, pixel sites | direct irradiance per pixel |
+//! | nee.wgsl `nee_main` | scene BVH, materials, cdf, pixel sites, the list | direct irradiance per pixel (with the list's closed-form unshadowed irradiance as a control variate where it applies) |
 //!
 //! Without it, the emitters' direct light reaches a pixel through the basis (their emission
 //! is in epsilon, its transport in R): smooth, but only as sharp as the elements. With it,
@@ -41,17 +42,26 @@ struct NeeParams {
 }
 const _: () = assert!(std::mem::size_of::<NeeParams>() == 48);
 
+/// The bytes of the emitting triangles' list (wgsl/emitter_power.wgsl `EmitterListBuild`:
+/// count, flags, two pads, 64 triangle indices).
+const EMITTER_LIST_BYTES: u64 = 16 + 64 * 4;
+
 pub struct EmitterSampler {
     power: (Arc<Stage>, Kernel),
+    /// wgsl/emitter_power.wgsl `list_sort_main`.
+    list_sort: Kernel,
     scan: ScanF32,
     nee: Traversal,
 }
 
-/// The emitters' cumulative power per triangle: what [`EmitterSampler::irradiance`] samples.
+/// The emitters' cumulative power per triangle: what [`EmitterSampler::irradiance`] samples;
+/// and the emitting triangles in order where there are at most 64 (the analytic
+/// unshadowed irradiance of wgsl/nee.wgsl's control variate).
 #[derive(Clone)]
 pub struct EmitterCdf {
     pub cdf: wgpu::Buffer,
     pub num_tris: u32,
+    pub list: wgpu::Buffer,
 }
 
 impl EmitterSampler {
@@ -59,6 +69,7 @@ impl EmitterSampler {
         let s = Stage::new(gpu, "emitter_power.wgsl")?;
         Ok(EmitterSampler {
             power: (s.clone(), s.kernel(gpu, "power_main")),
+            list_sort: s.kernel(gpu, "list_sort_main"),
             scan: ScanF32::new(gpu)?,
             nee: Traversal::new(gpu, "nee.wgsl", "nee_main")?,
         })
@@ -68,6 +79,7 @@ impl EmitterSampler {
     pub fn cdf(&self, gpu: &Gpu, scene: &GpuScene, mats: &GpuMaterials) -> Result<EmitterCdf> {
         let n = scene.num_tris;
         let cdf = gpu.storage("emitter power", n.max(1) as u64 * 4)?;
+        let list = gpu.storage("emitter list", EMITTER_LIST_BYTES)?;
         let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
         let bg = self.power.0.bind(
             gpu,
@@ -80,21 +92,26 @@ impl EmitterSampler {
                 mat3,
                 mat4,
                 ("cdf", cdf.as_entire_binding()),
+                ("list", list.as_entire_binding()),
             ],
         )?;
         let mut enc = gpu.encoder("emitter power");
+        enc.clear_buffer(&list, 0, None);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            self.power.1.dispatch(
-                &mut pass,
-                &bg,
-                n.div_ceil(256),
-                gpu.limits.max_compute_workgroups_per_dimension,
-            );
+            let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+            self.power
+                .1
+                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+            self.list_sort.dispatch(&mut pass, &bg, 1, max_dim);
             self.scan.encode(gpu, &mut pass, &cdf, n)?;
         }
         gpu.submit(enc);
-        Ok(EmitterCdf { cdf, num_tris: n })
+        Ok(EmitterCdf {
+            cdf,
+            num_tris: n,
+            list,
+        })
     }
 
     /// Record and submit the emitters' direct irradiance at `points` (pixel sites), with
@@ -158,6 +175,7 @@ impl EmitterSampler {
                     ("cdf", emitters.cdf.as_entire_binding()),
                     ("pixel_sites", points.buffer.as_entire_binding()),
                     ("irradiance", out.as_entire_binding()),
+                    ("emitter_list", emitters.list.as_entire_binding()),
                 ],
             )?;
             kernel.submit(gpu, &bg, here.div_ceil(64));
