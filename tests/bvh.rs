@@ -380,3 +380,41 @@ fn traversal_speed_follows_sah_cost() {
         tl / tp
     );
 }
+
+#[test]
+fn the_smallest_submission_caps_build_the_same_tree() {
+    // With `bvh_items` below the cluster count, each PLOC iteration runs in ranges of whole
+    // scan blocks (4,096 clusters), a submission per range and pass, and the quantize pass
+    // in ranges of 64 nodes (src/bvh/ploc.rs, src/bvh/build.rs): the tree, its leaves and
+    // its quantized nodes are the same as from the default caps, bit for bit.
+    let g = gpu();
+    let positions = random_soup(20_000, 100.0, -50.0, 77);
+    let normals = vec![0.0f32; positions.len()];
+    let ids = vec![0u32; positions.len() / 9];
+    let gs = GpuScene::upload_raw(g, &positions, &normals, &ids).unwrap();
+    let tiny = g.with_submission_caps(gpurad::gpu::submit::SubmissionCaps::tiny());
+    let some = g.with_submission_caps(gpurad::gpu::submit::SubmissionCaps {
+        bvh_items: 9_000,
+        ..Default::default()
+    });
+    let mut trees = Vec::new();
+    for gpu in [g, &tiny, &some] {
+        let bvh = BvhBuilder::new(gpu)
+            .unwrap()
+            .build(
+                gpu,
+                &gs.positions,
+                gs.num_tris,
+                &BuildOptions::default_preset(),
+            )
+            .unwrap();
+        let host = bvh.download(gpu).unwrap();
+        host.validate(&positions).unwrap();
+        trees.push((host, bvh.download_quantized(gpu).unwrap()));
+    }
+    for (k, (host, q)) in trees.iter().enumerate().skip(1) {
+        assert_eq!(host.nodes, trees[0].0.nodes, "caps {k}: nodes");
+        assert_eq!(host.tris, trees[0].0.tris, "caps {k}: leaves");
+        assert_eq!(q, &trees[0].1, "caps {k}: quantized nodes");
+    }
+}

@@ -80,7 +80,7 @@ fn nn_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * WG + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * WG + lid;
     let count = state.count;
     if i >= count {
         return;
@@ -113,7 +113,7 @@ fn flags_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * WG + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * WG + lid;
     if i >= state.count {
         return;
     }
@@ -144,7 +144,7 @@ fn scan_blocks_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let g = linear_workgroup(wid, nwg);
+    let g = params.first / BLOCK + linear_workgroup(wid, nwg);
     let count = state.count;
     let first = g * BLOCK + lid * KPT;
     var mine = vec2<u32>(0u);
@@ -210,7 +210,7 @@ fn compact_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * WG + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * WG + lid;
     if i >= state.count {
         return;
     }

@@ -57,7 +57,7 @@ fn quantize_main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
 ) {
-    let i = linear_workgroup(wid, nwg) * 256u + lid;
+    let i = params.first + linear_workgroup(wid, nwg) * 256u + lid;
     let num_nodes = max(params.num_tris, 2u) - 1u;
     if i >= num_nodes {
         return;

@@ -33,7 +33,8 @@ struct BuildParams {
     num_tris: u32,
     node_split: u32,
     tri_split: u32,
-    pad: u32,
+    /// The first node of a quantize dispatch (a range of the nodes); 0 for the other passes.
+    first: u32,
 }
 const _: () = assert!(std::mem::size_of::<BuildParams>() == 16);
 
@@ -235,7 +236,7 @@ impl BvhBuilder {
                 num_tris: n,
                 node_split,
                 tri_split,
-                pad: 0,
+                first: 0,
             },
         );
         let centroid_bounds = gpu.storage("bvh centroid bounds", 24)?;
@@ -312,17 +313,29 @@ impl BvhBuilder {
                 ("tris1", bvh.tris[1].as_entire_binding()),
             ],
         )?;
-        let b_quantize = self.quantize.0.bind(
-            gpu,
-            &[
-                ("params", params.as_entire_binding()),
-                ("nodes0", nodes[0].as_entire_binding()),
-                ("nodes1", nodes[1].as_entire_binding()),
-                ("qnodes0", qnodes[0].as_entire_binding()),
-                ("qnodes1", qnodes[1].as_entire_binding()),
-                ("bvh_info", info_buf.as_entire_binding()),
-            ],
-        )?;
+        // The quantize pass over the nodes `first ..` (its own params, the range's start).
+        let b_quantize = |first: u32| {
+            let params = gpu.uniform(
+                "bvh quantize params",
+                &BuildParams {
+                    num_tris: n,
+                    node_split,
+                    tri_split,
+                    first,
+                },
+            );
+            self.quantize.0.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("nodes0", nodes[0].as_entire_binding()),
+                    ("nodes1", nodes[1].as_entire_binding()),
+                    ("qnodes0", qnodes[0].as_entire_binding()),
+                    ("qnodes1", qnodes[1].as_entire_binding()),
+                    ("bvh_info", info_buf.as_entire_binding()),
+                ],
+            )
+        };
 
         let groups = n.div_ceil(WG);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -428,14 +441,19 @@ impl BvhBuilder {
                 gpu.submit(enc);
             }
         }
-        let mut enc = gpu.encoder("bvh quantize");
-        self.quantize.1.dispatch(
-            &mut begin_pass(&mut enc, timer, "bvh: quantize nodes"),
-            &b_quantize,
-            num_nodes.div_ceil(WG),
-            max_dim,
-        );
-        gpu.submit(enc);
+        // In ranges of at most `gpu.caps.bvh_items` nodes, a submission each
+        // (src/gpu/submit.rs): at 2.3M triangles one pass took 0.27 s on lavapipe.
+        for (first, len) in crate::gpu::submit::ranges(num_nodes, gpu.caps.bvh_items) {
+            let bg = b_quantize(first)?;
+            let mut enc = gpu.encoder("bvh quantize");
+            self.quantize.1.dispatch(
+                &mut begin_pass(&mut enc, timer.as_deref_mut(), "bvh: quantize nodes"),
+                &bg,
+                len.div_ceil(WG),
+                max_dim,
+            );
+            gpu.submit(enc);
+        }
         Ok(bvh)
     }
 }

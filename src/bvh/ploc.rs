@@ -19,7 +19,12 @@ struct PlocParams {
     node_split: u32,
     radius: u32,
     max_groups_per_dim: u32,
+    /// The first cluster of the dispatch: 0, or a range's start (a multiple of BLOCK) when
+    /// an iteration runs in ranges.
+    first: u32,
+    pad: [u32; 3],
 }
+const _: () = assert!(std::mem::size_of::<PlocParams>() == 32);
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -49,6 +54,10 @@ const BATCH: u32 = 40;
 const MAX_ITERATIONS: u32 = 4000;
 const WG: u32 = 256;
 const BLOCK: u32 = 4096;
+
+/// The items of `gpu.caps.bvh_items` one cluster of one iteration counts for (see
+/// [`Ploc::build`]).
+const PLOC_WEIGHT: u64 = 4;
 
 pub struct Ploc {
     stage: Arc<Stage>,
@@ -100,15 +109,20 @@ impl Ploc {
         radius: u32,
     ) -> Result<(u32, u32)> {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let params = gpu.uniform(
-            "ploc params",
-            &PlocParams {
-                num_tris: n,
-                node_split,
-                radius,
-                max_groups_per_dim: max_dim,
-            },
-        );
+        let params_from = |first: u32| {
+            gpu.uniform(
+                "ploc params",
+                &PlocParams {
+                    num_tris: n,
+                    node_split,
+                    radius,
+                    max_groups_per_dim: max_dim,
+                    first,
+                    pad: [0; 3],
+                },
+            )
+        };
+        let params = params_from(0);
         let nn64 = n as u64;
         let clusters = [
             gpu.storage("ploc clusters a", nn64 * 32)?,
@@ -137,8 +151,8 @@ impl Ploc {
                 pad1: 0,
             }],
         );
-        // Bind groups for both ping-pong directions: [a -> b, b -> a].
-        let bind = |from: usize| {
+        // Bind groups for both ping-pong directions: [a -> b, b -> a], with `params`.
+        let bind_with = |from: usize, params: &wgpu::Buffer| {
             self.stage.bind(
                 gpu,
                 &[
@@ -156,6 +170,7 @@ impl Ploc {
                 ],
             )
         };
+        let bind = |from: usize| bind_with(from, &params);
         // Init writes clusters_out, so it runs with the b -> a group: clusters start in a.
         let groups = [bind(0)?, bind(1)?];
         let state_bg = self.state_stage.bind(
@@ -173,31 +188,79 @@ impl Ploc {
                 .dispatch(&mut pass, &groups[1], n.div_ceil(WG), max_dim);
         }
         // The passes before the iterations in a submission of their own, then batches of
-        // iterations of at most `gpu.caps.bvh_items` clusters in all (src/gpu/submit.rs),
-        // sized from the count the last batch left: the first iterations, over every
-        // triangle, one or a few a submission; the later ones, on few clusters, BATCH.
+        // iterations of at most `gpu.caps.bvh_items / PLOC_WEIGHT` clusters in all
+        // (src/gpu/submit.rs), sized from the count the last batch left: the first
+        // iterations, over every triangle, one a submission or, past that many clusters, one
+        // in several (ranges); the later ones, on few clusters, BATCH.
         gpu.submit(enc);
         let mut enc = gpu.encoder("ploc");
         let mut clusters = n;
         let mut iterations = 0;
         let mut from = 0usize;
         loop {
-            let batch = (gpu.caps.bvh_items / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
-            {
-                let mut pass = begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
-                for _ in 0..batch {
-                    let bg = &groups[from];
-                    for (k, offset) in [(&self.nn, 0), (&self.flags, 0), (&self.scan_blocks, 16)] {
-                        k.dispatch_indirect(&mut pass, bg, &args, offset);
+            // A cluster's share of an iteration (the window search, the flags, the scans and
+            // the move) costs about three times an item of the other build passes (lavapipe,
+            // 2.3M triangles: 1.2 s for one iteration against 0.39 s for a pass over 2^21
+            // items), so it counts as PLOC_WEIGHT items of `gpu.caps.bvh_items`.
+            let room = (gpu.caps.bvh_items / PLOC_WEIGHT).max(1);
+            if clusters as u64 > room {
+                // One iteration over more clusters than a submission may hold: its passes in
+                // ranges of whole scan blocks, a submission each, in the order the passes
+                // need (every nearest neighbour before any flag, every block's scan before
+                // the totals, the totals before any move).
+                drop(enc);
+                let step = (room.min(u32::MAX as u64) as u32).div_ceil(BLOCK).max(1) * BLOCK;
+                let ranged = (0..clusters.div_ceil(step))
+                    .map(|k| {
+                        let (first, len) = (k * step, step.min(clusters - k * step));
+                        Ok((bind_with(from, &params_from(first))?, len))
+                    })
+                    .collect::<Result<Vec<(wgpu::BindGroup, u32)>>>()?;
+                let mut run = |passes: &[(&Kernel, u32)], whole: Option<&wgpu::BindGroup>| {
+                    let each: Vec<(&wgpu::BindGroup, u32)> = match whole {
+                        Some(bg) => vec![(bg, 1)],
+                        None => ranged.iter().map(|(bg, len)| (bg, *len)).collect(),
+                    };
+                    for (bg, len) in each {
+                        let mut enc = gpu.encoder("ploc");
+                        {
+                            let mut pass =
+                                begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
+                            for &(k, per_group) in passes {
+                                k.dispatch(&mut pass, bg, len.div_ceil(per_group), max_dim);
+                            }
+                        }
+                        gpu.submit(enc);
                     }
-                    self.scan_sums.dispatch(&mut pass, bg, 1, max_dim);
-                    self.compact.dispatch_indirect(&mut pass, bg, &args, 0);
-                    self.state.dispatch(&mut pass, &state_bg, 1, max_dim);
-                    from = 1 - from;
+                };
+                run(&[(&self.nn, WG)], None);
+                run(&[(&self.flags, WG), (&self.scan_blocks, BLOCK)], None);
+                run(&[(&self.scan_sums, 1)], Some(&groups[from]));
+                run(&[(&self.compact, WG)], None);
+                run(&[(&self.state, 1)], Some(&state_bg));
+                from = 1 - from;
+                iterations += 1;
+            } else {
+                let batch = (room / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
+                {
+                    let mut pass =
+                        begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
+                    for _ in 0..batch {
+                        let bg = &groups[from];
+                        for (k, offset) in
+                            [(&self.nn, 0), (&self.flags, 0), (&self.scan_blocks, 16)]
+                        {
+                            k.dispatch_indirect(&mut pass, bg, &args, offset);
+                        }
+                        self.scan_sums.dispatch(&mut pass, bg, 1, max_dim);
+                        self.compact.dispatch_indirect(&mut pass, bg, &args, 0);
+                        self.state.dispatch(&mut pass, &state_bg, 1, max_dim);
+                        from = 1 - from;
+                    }
                 }
+                gpu.submit(enc);
+                iterations += batch;
             }
-            gpu.submit(enc);
-            iterations += batch;
             let s: Vec<PlocState> = gpu.read(&state, 1)?;
             clusters = s[0].count;
             if s[0].count <= 1 {

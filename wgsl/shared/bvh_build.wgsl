@@ -4,5 +4,7 @@ struct BuildParams {
     num_tris: u32,
     node_split: u32,
     tri_split: u32,
-    pad: u32,
+    // The first node of a wgsl/bvh_quantize.wgsl dispatch (the pass runs in ranges of at
+    // most `gpu.caps.bvh_items` nodes, src/bvh/build.rs); 0 for every other pass.
+    first: u32,
 }

@@ -6,6 +6,13 @@ struct PlocParams {
     node_split: u32,
     radius: u32,
     max_groups_per_dim: u32,
+    // The first cluster of this dispatch (a multiple of BLOCK): 0 for an iteration in one
+    // indirect dispatch per pass, the range's start when an iteration over more clusters
+    // than one submission may hold runs in ranges (src/bvh/ploc.rs).
+    first: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 // A cluster: a subtree's box, its node reference (internal index or LEAF_BIT | leaf) and
