@@ -246,7 +246,7 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
         .filter(|&t| scene.materials[scene.material_ids[t] as usize].emissive != glam::Vec3::ZERO)
         .collect();
     assert!(!emitters.is_empty());
-    let k = 48;
+    let k = 10;
     let (mut sum_gpu, mut sum_cpu, mut errs) = (0.0f64, 0.0f64, Vec::new());
     for (s, e) in host.iter().zip(&got) {
         let x = glam::Vec3::from(s.position).as_dvec3();
@@ -528,8 +528,11 @@ fn standing_emitter(textured: bool) -> (Scene, [glam::Vec3; 3]) {
 }
 
 /// The standing emitter's sites (400, on the floor and the emitter) and the next-event
-/// estimate there with `rays` shadow rays each.
-fn standing_emitter_nee(scene: &Scene, rays: &[u32]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
+/// estimate there for each `(rays, slots)`: the mean of `slots` calls of `rays` shadow rays
+/// each, the slots of one stratified pattern. Calls stay at 256 rays or fewer: lavapipe
+/// caps the iterations of a loop nest (about 65,536), which one call of 4,096 rays through
+/// a tree of 100 triangles passes, cutting its loops short.
+fn standing_emitter_nee(scene: &Scene, calls: &[(u32, u32)]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
     let g = gpu();
     let (gs, mats, bvh) = uploaded(scene);
     let n = 400u32;
@@ -539,15 +542,25 @@ fn standing_emitter_nee(scene: &Scene, rays: &[u32]) -> (Vec<Site>, Vec<Vec<[f32
         .unwrap();
     let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
     let cdf = nee.cdf(g, &gs, &mats).unwrap();
-    let estimates = rays
+    let estimates = calls
         .iter()
-        .map(|&r| {
-            g.read(
-                &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, r, 3, (0, 1))
-                    .unwrap(),
-                n as usize,
-            )
-            .unwrap()
+        .map(|&(rays, slots)| {
+            let mut mean = vec![[0.0f32; 4]; n as usize];
+            for slot in 0..slots {
+                let part: Vec<[f32; 4]> = g
+                    .read(
+                        &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, rays, 3, (slot, slots))
+                            .unwrap(),
+                        n as usize,
+                    )
+                    .unwrap();
+                for (m, p) in mean.iter_mut().zip(&part) {
+                    for c in 0..4 {
+                        m[c] += p[c] / slots as f32;
+                    }
+                }
+            }
+            mean
         })
         .collect();
     (g.read(&sites.buffer, n as usize).unwrap(), estimates)
@@ -561,7 +574,7 @@ fn next_event_estimation_is_exact_where_nothing_shadows_the_emitter() {
     // cent (it fails this test: checked by turning the control variate off).
     use glam::DVec3;
     let (scene, light) = standing_emitter(false);
-    let (host, estimates) = standing_emitter_nee(&scene, &[1, 4]);
+    let (host, estimates) = standing_emitter_nee(&scene, &[(1, 1), (4, 1)]);
     let v = light.map(|p| p.as_dvec3());
     let (mut checked, mut clipped, mut worst_formula, mut worst_gpu) = (0, 0, 0.0f64, 0.0f64);
     for (&rays, got) in [1u32, 4].iter().zip(&estimates) {
@@ -612,9 +625,10 @@ fn next_event_estimation_with_a_textured_emitter_samples_without_the_closed_form
     // The closed form takes an emitter's radiance as its material's factor: with an emissive
     // texture the estimate must not use it (wgsl/emitter_power.wgsl flags the texture). The
     // texture here is sRGB 128 grey, 0.2159 of the factor: the closed form used by mistake
-    // would give 4.6x the light, as exactly as in the test above.
+    // would give 4.6x the light, as exactly as in the test above. 4,096 rays a site, in 16
+    // calls of 256.
     let (scene, light) = standing_emitter(true);
-    let (host, estimates) = standing_emitter_nee(&scene, &[4096]);
+    let (host, estimates) = standing_emitter_nee(&scene, &[(256, 16)]);
     let v = light.map(|p| p.as_dvec3());
     let grey = ((128.0 / 255.0 + 0.055) / 1.055f64).powf(2.4);
     let (mut sum_got, mut sum_expected, mut worst) = (0.0f64, 0.0f64, 0.0f64);
@@ -638,4 +652,59 @@ fn next_event_estimation_with_a_textured_emitter_samples_without_the_closed_form
         "{sum_got} against {sum_expected}"
     );
     assert!(worst < 0.05, "a site {worst:e} off");
+}
+
+#[test]
+fn next_event_estimation_past_the_listed_emitters_samples_without_the_closed_form() {
+    // The standing emitter cut into 100 triangles, more than the 64 the closed form lists
+    // (wgsl/emitter_power.wgsl): the estimate is the plain one, whose mean over 4,096 rays
+    // (16 calls of 256) matches the closed form of all 100; the control variate with the
+    // first 64 alone would give about 0.64 of it in this unshadowed scene.
+    let (mut scene, light) = standing_emitter(false);
+    let [a, b, c] = light;
+    let k = 10;
+    let at =
+        |i: usize, j: usize| a + (b - a) * (i as f32 / k as f32) + (c - a) * (j as f32 / k as f32);
+    let mut parts = Vec::new();
+    for i in 0..k {
+        for j in 0..k - i {
+            parts.push([at(i, j), at(i + 1, j), at(i, j + 1)]);
+            if j + 1 < k - i {
+                parts.push([at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+    }
+    assert_eq!(parts.len(), k * k);
+    scene.positions.truncate(6);
+    scene.normals.truncate(6);
+    let ln = (b - a).cross(c - a).normalize();
+    for p in &parts {
+        scene.positions.extend(p);
+        scene.normals.extend([ln; 3]);
+    }
+    let tris = scene.positions.len() / 3;
+    scene.uv_base = vec![glam::Vec2::ZERO; 3 * tris];
+    scene.uv_emissive = vec![glam::Vec2::splat(0.5); 3 * tris];
+    scene.colors = vec![glam::Vec4::ONE; 3 * tris];
+    scene.material_ids = (0..tris).map(|t| (t >= 2) as u32).collect();
+    let (host, estimates) = standing_emitter_nee(&scene, &[(256, 16)]);
+    let v = light.map(|p| p.as_dvec3());
+    let (mut sum_got, mut sum_expected) = (0.0f64, 0.0f64);
+    for (s, e) in host.iter().zip(&estimates[0]) {
+        if s.tri >= 2 {
+            continue;
+        }
+        let x = glam::Vec3::from(s.position).as_dvec3();
+        let nx = glam::Vec3::from(s.normal).as_dvec3();
+        sum_got += e[0] as f64;
+        sum_expected += 2.0 * projected_solid_angle(x, nx, v);
+    }
+    println!(
+        "100 emitting triangles: summed estimate / closed form {:.4}",
+        sum_got / sum_expected
+    );
+    assert!(
+        (sum_got / sum_expected - 1.0).abs() < 0.01,
+        "{sum_got} against {sum_expected}"
+    );
 }

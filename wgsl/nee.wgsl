@@ -159,6 +159,13 @@ fn nee_main(
     // The same rays' estimate of E_u (occluders ignored), for the control variate.
     var e_free = vec3<f32>(0.0);
     let analytic = emitter_list.count <= EMITTER_LIST_MAX && emitter_list.flags == 0u;
+    // The closed form before the rays: llvmpipe stops all of an invocation's loops once
+    // they have run 65,535 iterations together (RELIABILITY.md "lavapipe's loop limit"), and
+    // this short loop must not be the one cut.
+    var unshadowed = vec3<f32>(0.0);
+    if analytic {
+        unshadowed = unshadowed_irradiance(s.position, s.normal);
+    }
     let count = max(params.samples, 1u);
     // The pixel's pattern: its own scramble, the same for all its shaded samples.
     let pattern = pcg_hash(pcg_hash(params.seed ^ 0x5eed11u) ^ i);
@@ -222,7 +229,7 @@ fn nee_main(
     if analytic {
         // Below 0 where the rays find the emitters hidden but E_u came out below their
         // unshadowed estimate (an umbra); wgsl/render_basis.wgsl clamps the term per sample.
-        estimate = unshadowed_irradiance(s.position, s.normal) + (e - e_free) / f32(count);
+        estimate = unshadowed + (e - e_free) / f32(count);
     }
     irradiance[i] = vec4<f32>(estimate, 0.0);
 }
