@@ -254,36 +254,30 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
         let o = x + nx * 1e-4;
         let mut reference = 0.0f64;
         for &t in &emitters {
-            let [a, b, c] = tri(t);
-            let ng = (b - a).cross(c - a);
-            let area = 0.5 * ng.length();
+            let v = tri(t);
+            let ng = (v[1] - v[0]).cross(v[2] - v[0]);
             let ny = ng.normalize();
             let le = scene.materials[scene.material_ids[t] as usize].emissive.x as f64;
-            for i in 0..k {
-                for j in 0..k {
-                    let r1 = ((i as f64 + 0.5) / k as f64).sqrt();
-                    let r2 = (j as f64 + 0.5) / k as f64;
-                    let y = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
-                    let v = y - x;
-                    let d2 = v.length_squared();
-                    let dir = v / d2.sqrt();
-                    let (cx, cy) = (nx.dot(dir), -ny.dot(dir));
-                    if cx <= 0.0 || cy <= 0.0 {
-                        continue;
-                    }
-                    let to = y + ny * 1e-4;
-                    let span = to - o;
-                    let blocked = brute_closest(
-                        &positions,
-                        o.to_array(),
-                        span.normalize().to_array(),
-                        0.0,
-                        span.length() * (1.0 - 1e-6),
-                    )
-                    .is_some();
-                    if !blocked {
-                        reference += le * cx * cy / d2 * area / (k * k) as f64;
-                    }
+            for (y, da) in midpoint_grid(v, k) {
+                let d = y - x;
+                let d2 = d.length_squared();
+                let dir = d / d2.sqrt();
+                let (cx, cy) = (nx.dot(dir), -ny.dot(dir));
+                if cx <= 0.0 || cy <= 0.0 {
+                    continue;
+                }
+                let to = y + ny * 1e-4;
+                let span = to - o;
+                let blocked = brute_closest(
+                    &positions,
+                    o.to_array(),
+                    span.normalize().to_array(),
+                    0.0,
+                    span.length() * (1.0 - 1e-6),
+                )
+                .is_some();
+                if !blocked {
+                    reference += le * cx * cy / d2 * da;
                 }
             }
         }
@@ -449,30 +443,36 @@ fn projected_solid_angle(x: glam::DVec3, n: glam::DVec3, v: [glam::DVec3; 3]) ->
     0.5 * sum.abs()
 }
 
-/// The same integral by brute force: the midpoint rule over a k x k area-preserving grid of
-/// the triangle, of max(0, n . w) |cos_y| / d^2 dA.
+/// The midpoints of a k x k area-preserving grid of triangle `v` (r1 = sqrt of the first
+/// coordinate), each with its cell's area: the midpoint rule over the triangle.
+fn midpoint_grid(v: [glam::DVec3; 3], k: usize) -> impl Iterator<Item = (glam::DVec3, f64)> {
+    let [a, b, c] = v;
+    let cell = 0.5 * (b - a).cross(c - a).length() / (k * k) as f64;
+    (0..k * k).map(move |ij| {
+        let (i, j) = (ij / k, ij % k);
+        let r1 = ((i as f64 + 0.5) / k as f64).sqrt();
+        let r2 = (j as f64 + 0.5) / k as f64;
+        (a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2), cell)
+    })
+}
+
+/// The same integral by brute force: the midpoint rule (`midpoint_grid`) of
+/// max(0, n . w) |cos_y| / d^2 dA.
 fn projected_solid_angle_quadrature(
     x: glam::DVec3,
     n: glam::DVec3,
     v: [glam::DVec3; 3],
     k: usize,
 ) -> f64 {
-    let [a, b, c] = v;
-    let ng = (b - a).cross(c - a);
-    let (area, ny) = (0.5 * ng.length(), ng.normalize());
-    let mut sum = 0.0;
-    for i in 0..k {
-        for j in 0..k {
-            let r1 = ((i as f64 + 0.5) / k as f64).sqrt();
-            let r2 = (j as f64 + 0.5) / k as f64;
-            let y = a * (1.0 - r1) + b * (r1 * (1.0 - r2)) + c * (r1 * r2);
+    let ny = (v[1] - v[0]).cross(v[2] - v[0]).normalize();
+    midpoint_grid(v, k)
+        .map(|(y, da)| {
             let d = y - x;
             let d2 = d.length_squared();
             let w = d / d2.sqrt();
-            sum += n.dot(w).max(0.0) * ny.dot(w).abs() / d2;
-        }
-    }
-    sum * area / (k * k) as f64
+            n.dot(w).max(0.0) * ny.dot(w).abs() / d2 * da
+        })
+        .sum()
 }
 
 /// A floor and a double-sided emissive triangle standing through it (its lower part under
@@ -659,7 +659,7 @@ fn next_event_estimation_past_the_listed_emitters_samples_without_the_closed_for
     // The standing emitter cut into 100 triangles, more than the 64 the closed form lists
     // (wgsl/emitter_power.wgsl): the estimate is the plain one, whose mean over 4,096 rays
     // (16 calls of 256) matches the closed form of all 100; the control variate with the
-    // first 64 alone would give about 0.64 of it in this unshadowed scene.
+    // first 64 alone would leave out the other 36 triangles' light in this unshadowed scene.
     let (mut scene, light) = standing_emitter(false);
     let [a, b, c] = light;
     let k = 10;

@@ -209,12 +209,8 @@ impl Ploc {
                 // need (every nearest neighbour before any flag, every block's scan before
                 // the totals, the totals before any move).
                 drop(enc);
-                let step = (room.min(u32::MAX as u64) as u32).div_ceil(BLOCK).max(1) * BLOCK;
-                let ranged = (0..clusters.div_ceil(step))
-                    .map(|k| {
-                        let (first, len) = (k * step, step.min(clusters - k * step));
-                        Ok((bind_with(from, &params_from(first))?, len))
-                    })
+                let ranged = crate::gpu::submit::ranges_aligned(clusters, room, BLOCK)
+                    .map(|(first, len)| Ok((bind_with(from, &params_from(first))?, len)))
                     .collect::<Result<Vec<(wgpu::BindGroup, u32)>>>()?;
                 let mut run = |passes: &[(&Kernel, u32)], whole: Option<&wgpu::BindGroup>| {
                     let each: Vec<(&wgpu::BindGroup, u32)> = match whole {

@@ -177,7 +177,14 @@ impl Gpu {
 /// multiple of the 64-wide workgroups, and at least 64), for a stage that dispatches a
 /// range per submission; none when `count` is 0.
 pub fn ranges(count: u32, cap: u64) -> impl Iterator<Item = (u32, u32)> {
-    let step = (cap.clamp(64, 1 << 31) as u32) / 64 * 64;
+    ranges_aligned(count, cap, 64)
+}
+
+/// [`ranges`] with every range starting at a multiple of `align` > 0 (the cap rounded down
+/// to a multiple of it, and at least `align`), for passes that work in blocks (the PLOC
+/// scans' 4,096 clusters).
+pub fn ranges_aligned(count: u32, cap: u64, align: u32) -> impl Iterator<Item = (u32, u32)> {
+    let step = (cap.clamp(align as u64, 1 << 31) as u32) / align * align;
     (0..count.div_ceil(step)).map(move |k| {
         let first = k * step;
         (first, step.min(count - first))
@@ -214,6 +221,10 @@ mod tests {
     fn ranges_cover_the_count_in_workgroup_multiples() {
         let r: Vec<(u32, u32)> = ranges(300, 100).collect();
         assert_eq!(r, [(0, 64), (64, 64), (128, 64), (192, 64), (256, 44)]);
+        let r: Vec<(u32, u32)> = ranges_aligned(10_000, 9_000, 4096).collect();
+        assert_eq!(r, [(0, 8192), (8192, 1808)]);
+        let r: Vec<(u32, u32)> = ranges_aligned(5000, 1, 4096).collect();
+        assert_eq!(r, [(0, 4096), (4096, 904)]);
         assert_eq!(ranges(300, 1000).collect::<Vec<_>>(), [(0, 300)]);
         assert_eq!(ranges(128, 1).collect::<Vec<_>>(), [(0, 64), (64, 64)]);
         assert_eq!(ranges(0, 64).count(), 0);

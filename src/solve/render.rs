@@ -497,21 +497,26 @@ impl Renderer {
             gpu.submit(enc);
             Ok(())
         };
-        let params_for =
-            |k: u32, first_pixel: u32, indirect_scale: f32, punctual: bool| RenderParams {
-                pixels: pixels as u32,
-                num_elements: solved.sites.count,
-                basis: solved.basis as u32,
-                first: (k == 0) as u32,
-                weight: 1.0 / spp as f32,
-                pixel_mode: pixel as u32,
-                nee: nee.is_some() as u32,
-                indirect_scale,
-                punctual: punctual as u32,
-                first_pixel,
-                reuse: reuse as u32,
-                pad2: 0,
-            };
+        // `first_sample`: this pass writes the image rather than adding to it.
+        let params_for = |first_sample: bool,
+                          first_pixel: u32,
+                          indirect_scale: f32,
+                          punctual: bool| RenderParams {
+            pixels: pixels as u32,
+            num_elements: solved.sites.count,
+            basis: solved.basis as u32,
+            first: first_sample as u32,
+            weight: 1.0 / spp as f32,
+            pixel_mode: pixel as u32,
+            nee: nee.is_some() as u32,
+            indirect_scale,
+            punctual: punctual as u32,
+            first_pixel,
+            reuse: reuse as u32,
+            pad2: 0,
+        };
+        // Bound where a pass has no pixel light of that kind (never read then): one for the
+        // whole render.
         let unbound = gpu.storage("no pixel light", 16)?;
         // The basis at the pixel centres' hits, once, for the shaded samples to reuse
         // (wgsl/render_basis.wgsl `cache_main`): in the sample buffers, which sample 0
@@ -537,7 +542,8 @@ impl Renderer {
                 walk(
                     "centre basis",
                     centre_kernel,
-                    &params_for(1, first, 1.0, false),
+                    // The centre pass writes the cache, not the image.
+                    &params_for(false, first, 1.0, false),
                     centre,
                     [&unbound, &unbound],
                     len,
@@ -701,10 +707,7 @@ impl Renderer {
             } else {
                 None
             };
-            let placeholder = gpu.storage("no pixel direct light", 16)?;
-            let direct_buf = direct
-                .as_ref()
-                .map_or(&placeholder, |d| &d.direct_irradiance);
+            let direct_buf = direct.as_ref().map_or(&unbound, |d| &d.direct_irradiance);
             // The emitters' direct light at the same pixel sites: this shaded sample's share of
             // the pixel's stratified pattern of shadow rays.
             let emitted = match nee.filter(|_| shade_scale > 0.0) {
@@ -729,13 +732,12 @@ impl Renderer {
                     gpu.submit(enc);
                 }
             }
-            let no_emitted = gpu.storage("no emitter light", 16)?;
-            let emitted_buf = emitted.as_ref().unwrap_or(&no_emitted);
+            let emitted_buf = emitted.as_ref().unwrap_or(&unbound);
             for (first_pixel, here) in pieces() {
                 walk(
                     "render",
                     shade_kernel,
-                    &params_for(k, first_pixel, shade_scale, direct.is_some()),
+                    &params_for(k == 0, first_pixel, shade_scale, direct.is_some()),
                     [rays, hits, surfaces],
                     [direct_buf, emitted_buf],
                     here,
