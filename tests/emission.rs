@@ -708,3 +708,89 @@ fn next_event_estimation_past_the_listed_emitters_samples_without_the_closed_for
         "{sum_got} against {sum_expected}"
     );
 }
+
+#[test]
+fn pixel_sites_seen_from_afar_keep_their_direct_light() {
+    // The standing emitter's floor seen from about 1,800 units away through a narrow view:
+    // origin + t dir would carry an ULP of the camera's distance (about 1e-4), far more than
+    // the few ULPs offset_ray_origin moves a point near the world's origin off its surface,
+    // and every shadow ray would start under the floor and hit it. wgsl/hit_sites.wgsl takes
+    // the point from its barycentrics, so each floor pixel keeps its direct light: with
+    // nothing shadowing the emitter, the next-event estimate is the closed form E_u
+    // (`next_event_estimation_is_exact_where_nothing_shadows_the_emitter`), and a pixel is at
+    // least albedo E_u / pi (the basis's indirect light adds to it). With origin + t dir,
+    // 212 of the 2,304 floor pixels had lost it, down to 0 (checked). The Cornell box's
+    // default render showed the same as five dark dots on the tall block.
+    use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
+    use gpurad::solve::render::DirectMode;
+    let g = gpu();
+    let (scene, light) = standing_emitter(false);
+    let options = SolveOptions {
+        sampling: Sampling::Count(400),
+        transfer: Some(TransferKind::Gather),
+        rays: 16,
+        gather_lists: Default::default(),
+        neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
+        basis: gpurad::solve::bases::Basis::Lehtinen,
+        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
+        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
+        tolerance: 1e-4,
+        max_iterations: 200,
+        seed: 5,
+        width: 48,
+        height: 48,
+        spp: 1,
+        direct: DirectMode::Pixel,
+        nee: 1,
+    };
+    let target = glam::Vec3::new(0.4, 0.0, 2.5);
+    let eye = glam::Vec3::new(900.0, 1200.0, 1000.0);
+    let cam = gpurad::trace::Pinhole {
+        eye,
+        forward: (target - eye).normalize(),
+        up: glam::Vec3::Y,
+        yfov: 2.0 * (2.0f32 / (target - eye).length()).atan(),
+        ortho: None,
+    };
+    let solver = Solver::new(g).unwrap();
+    let solved = solver.solve(g, &scene, &options, &|_| {}).unwrap();
+    let (image, _) = solver.render(g, &solved, &cam, &options, &|_| {}).unwrap();
+    let albedo = scene.materials[0].base_color.truncate().as_dvec3();
+    let v = light.map(|p| p.as_dvec3());
+    let (f, r, u) = cam.image_plane(options.width, options.height);
+    let (mut floor, mut dark, mut lowest) = (0, 0, f64::INFINITY);
+    for (i, px) in image.radiance.iter().enumerate() {
+        let (x, y) = (
+            (i as u32 % options.width) as f32,
+            (i as u32 / options.width) as f32,
+        );
+        let sx = 2.0 * (x + 0.5) / options.width as f32 - 1.0;
+        let sy = 1.0 - 2.0 * (y + 0.5) / options.height as f32;
+        let d = (f + r * sx + u * sy).as_dvec3();
+        let p = eye.as_dvec3() - d * (eye.y as f64 / d.y);
+        // Away from the emitter's foot, where E_u changes within a pixel's jitter.
+        if p.x.abs() > 10.0
+            || p.z.abs() > 10.0
+            || (p - v[0]).length().min((p - v[1]).length()) < 0.3
+        {
+            continue;
+        }
+        let expected =
+            albedo * glam::DVec3::new(2.0, 1.0, 0.5) * projected_solid_angle(p, glam::DVec3::Y, v)
+                / std::f64::consts::PI;
+        let ratio = px[0] as f64 / expected.x;
+        floor += 1;
+        lowest = lowest.min(ratio);
+        dark += (ratio < 0.9) as usize;
+    }
+    println!(
+        "{floor} floor pixels, {dark} below 0.9 of albedo E_u / pi, the lowest at {lowest:.3}"
+    );
+    assert!(floor > 1500, "{floor} floor pixels");
+    assert_eq!(
+        dark, 0,
+        "{dark} of {floor} floor pixels lost their direct light"
+    );
+}

@@ -1,15 +1,17 @@
 // Camera hits as surface sites, for `pixel` mode (method.md M7; src/solve/render.rs): the
-// hit point, its normal turned towards the camera on double-sided surfaces (face = 1 when
-// that is the triangle's back), and the material evaluated there at full texture
-// resolution. A miss, or the back of a single-sided surface, gets tri = INVALID and a zero
-// normal. wgsl/emission.wgsl then gives the direct light at these sites. `gpurad bake`
-// (src/bake/mod.rs) passes its vertices as hits at distance 0 along a ray onto their face.
+// hit point (from its barycentrics), its normal turned towards the camera on double-sided
+// surfaces (face = 1 when that is the triangle's back), and the material evaluated there at
+// full texture resolution. A miss, or the back of a single-sided surface, gets tri = INVALID
+// and a zero normal. wgsl/emission.wgsl then gives the direct light at these sites.
+// `gpurad bake` (src/bake/mod.rs) passes its vertices as hits at distance 0 along a ray onto
+// their face.
 
 #include "shared/dispatch.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/site.wgsl"
 #include "shared/material.wgsl"
+#include "shared/triangles.wgsl"
 
 @group(0) @binding(0) var<storage, read> material_ids: array<u32>;
 @group(0) @binding(1) var<storage, read> materials: array<GpuMaterial>;
@@ -18,10 +20,11 @@
 @group(0) @binding(3) var<storage, read> corner_attrs1: array<f32>;
 @group(0) @binding(4) var<storage, read> textures: array<GpuTexture>;
 @group(0) @binding(5) var<storage, read> texels: array<u32>;
-@group(0) @binding(6) var<storage, read> rays: array<Ray>;
-@group(0) @binding(7) var<storage, read> hits: array<Hit>;
-@group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
-@group(0) @binding(9) var<storage, read_write> pixel_sites: array<Site>;
+@group(0) @binding(6) var<storage, read> positions: array<f32>;
+@group(0) @binding(7) var<storage, read> rays: array<Ray>;
+@group(0) @binding(8) var<storage, read> hits: array<Hit>;
+@group(0) @binding(9) var<storage, read> surfaces: array<Surface>;
+@group(0) @binding(10) var<storage, read_write> pixel_sites: array<Site>;
 
 @compute @workgroup_size(64)
 fn hit_sites_main(
@@ -52,7 +55,15 @@ fn hit_sites_main(
         face = 1u;
     }
     let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
-    pixel_sites[i] = Site(ray.origin + h.t * ray.dir, h.tri, n, face, eval_albedo(h.tri, w),
+    // The point from its barycentrics, as wgsl/centroids.wgsl places a site, not as
+    // origin + t dir: that carries the rounding of the ray's length (about an ULP of the
+    // camera's distance), which near the world's axes exceeds the few ULPs of the point
+    // itself that offset_ray_origin (wgsl/shared/ray.wgsl) moves it off its surface by, and
+    // its shadow rays then start behind the surface and hit it. Wachter and Binder
+    // (Ray Tracing Gems, ch. 6) ask for the barycentric point for this reason.
+    let v = tri_corners(h.tri);
+    let p = v[0] * w.x + v[1] * w.y + v[2] * w.z;
+    pixel_sites[i] = Site(p, h.tri, n, face, eval_albedo(h.tri, w),
                           material_ids[h.tri] + 1u,
                           eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
 }

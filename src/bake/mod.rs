@@ -290,6 +290,7 @@ impl Evaluator {
                 mat2,
                 mat3,
                 mat4,
+                ("positions", solved.scene.positions.as_entire_binding()),
                 ("rays", rays.as_entire_binding()),
                 ("hits", hits.as_entire_binding()),
                 ("surfaces", surfaces.as_entire_binding()),

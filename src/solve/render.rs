@@ -677,6 +677,7 @@ impl Renderer {
                             mat2,
                             mat3,
                             mat4,
+                            ("positions", gs.positions.as_entire_binding()),
                             ("rays", crate::trace::range(rays, f, n, 32)),
                             ("hits", crate::trace::range(hits, f, n, 16)),
                             ("surfaces", crate::trace::range(surfaces, f, n, 16)),
