@@ -529,9 +529,7 @@ fn standing_emitter(textured: bool) -> (Scene, [glam::Vec3; 3]) {
 
 /// The standing emitter's sites (400, on the floor and the emitter) and the next-event
 /// estimate there for each `(rays, slots)`: the mean of `slots` calls of `rays` shadow rays
-/// each, the slots of one stratified pattern. Calls stay at 256 rays or fewer: lavapipe
-/// caps the iterations of a loop nest (about 65,536), which one call of 4,096 rays through
-/// a tree of 100 triangles passes, cutting its loops short.
+/// each, the slots of one stratified pattern.
 fn standing_emitter_nee(scene: &Scene, calls: &[(u32, u32)]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
     let g = gpu();
     let (gs, mats, bvh) = uploaded(scene);
@@ -658,8 +656,11 @@ fn next_event_estimation_with_a_textured_emitter_samples_without_the_closed_form
 fn next_event_estimation_past_the_listed_emitters_samples_without_the_closed_form() {
     // The standing emitter cut into 100 triangles, more than the 64 the closed form lists
     // (wgsl/emitter_power.wgsl): the estimate is the plain one, whose mean over 4,096 rays
-    // (16 calls of 256) matches the closed form of all 100; the control variate with the
-    // first 64 alone would leave out the other 36 triangles' light in this unshadowed scene.
+    // matches the closed form of all 100; the control variate with the first 64 alone would
+    // leave out the other 36 triangles' light in this unshadowed scene. The 4,096 rays run as
+    // 16 calls of 256 and as one call: in one invocation they would pass lavapipe's loop
+    // limit (65,535 iterations; it gave 0.82 of the light before src/solve/nee.rs split a
+    // call's rays into dispatches of NEE_RAYS_PER_DISPATCH).
     let (mut scene, light) = standing_emitter(false);
     let [a, b, c] = light;
     let k = 10;
@@ -687,26 +688,30 @@ fn next_event_estimation_past_the_listed_emitters_samples_without_the_closed_for
     scene.uv_emissive = vec![glam::Vec2::splat(0.5); 3 * tris];
     scene.colors = vec![glam::Vec4::ONE; 3 * tris];
     scene.material_ids = (0..tris).map(|t| (t >= 2) as u32).collect();
-    let (host, estimates) = standing_emitter_nee(&scene, &[(256, 16)]);
+    let calls = [(256, 16), (4096, 1)];
+    let (host, estimates) = standing_emitter_nee(&scene, &calls);
     let v = light.map(|p| p.as_dvec3());
-    let (mut sum_got, mut sum_expected) = (0.0f64, 0.0f64);
-    for (s, e) in host.iter().zip(&estimates[0]) {
-        if s.tri >= 2 {
-            continue;
+    for ((rays, slots), estimate) in calls.iter().zip(&estimates) {
+        let (mut sum_got, mut sum_expected) = (0.0f64, 0.0f64);
+        for (s, e) in host.iter().zip(estimate) {
+            if s.tri >= 2 {
+                continue;
+            }
+            let x = glam::Vec3::from(s.position).as_dvec3();
+            let nx = glam::Vec3::from(s.normal).as_dvec3();
+            sum_got += e[0] as f64;
+            sum_expected += 2.0 * projected_solid_angle(x, nx, v);
         }
-        let x = glam::Vec3::from(s.position).as_dvec3();
-        let nx = glam::Vec3::from(s.normal).as_dvec3();
-        sum_got += e[0] as f64;
-        sum_expected += 2.0 * projected_solid_angle(x, nx, v);
+        println!(
+            "100 emitting triangles, {slots} calls of {rays} rays: summed estimate / closed \
+             form {:.4}",
+            sum_got / sum_expected
+        );
+        assert!(
+            (sum_got / sum_expected - 1.0).abs() < 0.01,
+            "{slots} x {rays} rays: {sum_got} against {sum_expected}"
+        );
     }
-    println!(
-        "100 emitting triangles: summed estimate / closed form {:.4}",
-        sum_got / sum_expected
-    );
-    assert!(
-        (sum_got / sum_expected - 1.0).abs() < 0.01,
-        "{sum_got} against {sum_expected}"
-    );
 }
 
 #[test]

@@ -45,9 +45,14 @@ struct NeeParams {
     grid_b: u32,
     // The first point of this dispatch (src/solve/nee.rs splits the points into ranges).
     first: u32,
-    pad0: u32,
-    pad1: u32,
-    pad2: u32,
+    // This dispatch's rays of each point: ray_first .. ray_first + ray_count of its
+    // `samples`. src/solve/nee.rs splits a call's rays into dispatches of at most
+    // NEE_RAYS_PER_DISPATCH, so that no invocation runs into llvmpipe's loop limit
+    // (RELIABILITY.md "lavapipe's loop limit"); the first dispatch writes the estimate and
+    // the others add to it.
+    ray_first: u32,
+    ray_count: u32,
+    pad: u32,
 }
 
 @group(0) @binding(5) var<uniform> params: NeeParams;
@@ -163,13 +168,14 @@ fn nee_main(
     // they have run 65,535 iterations together (RELIABILITY.md "lavapipe's loop limit"), and
     // this short loop must not be the one cut.
     var unshadowed = vec3<f32>(0.0);
-    if analytic {
+    if analytic && params.ray_first == 0u {
         unshadowed = unshadowed_irradiance(s.position, s.normal);
     }
     let count = max(params.samples, 1u);
+    let rays_end = min(params.ray_first + params.ray_count, count);
     // The pixel's pattern: its own scramble, the same for all its shaded samples.
     let pattern = pcg_hash(pcg_hash(params.seed ^ 0x5eed11u) ^ i);
-    for (var k = 0u; k < count; k = k + 1u) {
+    for (var k = params.ray_first; k < rays_end; k = k + 1u) {
         // One point of the pattern, uniform over the square on its own: its x picks the
         // triangle by power and, rescaled within that triangle's share, the first
         // coordinate on it; its y the second. So the pixel's rays are stratified over the
@@ -230,6 +236,9 @@ fn nee_main(
         // Below 0 where the rays find the emitters hidden but E_u came out below their
         // unshadowed estimate (an umbra); wgsl/render_basis.wgsl clamps the term per sample.
         estimate = unshadowed + (e - e_free) / f32(count);
+    }
+    if params.ray_first > 0u {
+        estimate = estimate + irradiance[i].xyz;
     }
     irradiance[i] = vec4<f32>(estimate, 0.0);
 }

@@ -38,9 +38,20 @@ struct NeeParams {
     grid_b: u32,
     /// The first point of this dispatch (a range of the points, src/gpu/submit.rs).
     first: u32,
-    pad: [u32; 3],
+    /// This dispatch's rays of each point: `ray_first .. ray_first + ray_count` of
+    /// `samples` ([`NEE_RAYS_PER_DISPATCH`] at most).
+    ray_first: u32,
+    ray_count: u32,
+    pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<NeeParams>() == 48);
+
+/// The most shadow rays of one point in one dispatch. llvmpipe stops all of an invocation's
+/// loops once they have run 65,535 iterations together, silently (RELIABILITY.md
+/// "lavapipe's loop limit"); at 16 rays an invocation, a ray's traversal and emitter search
+/// may take 4,000 steps before the cut, where a call of 256 rays allowed about 250. A call of
+/// more rays runs as several dispatches, each adding its rays' share to the estimate.
+pub const NEE_RAYS_PER_DISPATCH: u32 = 16;
 
 /// The bytes of the emitting triangles' list (wgsl/emitter_power.wgsl `EmitterListBuild`:
 /// count, flags, two pads, 64 triangle indices).
@@ -134,51 +145,60 @@ impl EmitterSampler {
         let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
         let (grid_a, grid_b) = crate::trace::sample_grid(slots.max(1) * samples.max(1));
         let (stage, kernel) = self.nee.for_tree(bvh);
-        // A submission per range of points, at most `gpu.caps.shadow_rays` rays each
-        // (src/gpu/submit.rs); every point's rays are its own, so the ranges change nothing
-        // but the submissions.
-        let cap = gpu.caps.shadow_rays / samples.max(1) as u64;
+        // A submission per range of points and piece of their rays, at most
+        // `gpu.caps.shadow_rays` rays each (src/gpu/submit.rs); every point's rays are its
+        // own, so the ranges change nothing but the submissions. The pieces run in order:
+        // the first writes each point's estimate, the others add to it.
+        let samples_run = samples.max(1);
+        let piece = samples_run.min(NEE_RAYS_PER_DISPATCH);
+        let cap = gpu.caps.shadow_rays / piece as u64;
+        let pieces: Vec<(u32, u32)> =
+            crate::gpu::submit::ranges_aligned(samples_run, piece as u64, 1).collect();
         for (first, here) in crate::gpu::submit::ranges(points.count, cap) {
-            let params = gpu.uniform(
-                "nee params",
-                &NeeParams {
-                    count: points.count,
-                    num_tris: emitters.num_tris,
-                    samples,
-                    seed,
-                    slot,
-                    slots,
-                    grid_a,
-                    grid_b,
-                    first,
-                    pad: [0; 3],
-                },
-            );
-            let [a, b, c, d, e] = bvh.bindings();
-            let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
-            let bg = stage.bind(
-                gpu,
-                &[
-                    a,
-                    b,
-                    c,
-                    d,
-                    e,
-                    ("params", params.as_entire_binding()),
-                    ("positions", scene.positions.as_entire_binding()),
-                    ("material_ids", scene.material_ids.as_entire_binding()),
-                    mat0,
-                    mat1,
-                    mat2,
-                    mat3,
-                    mat4,
-                    ("cdf", emitters.cdf.as_entire_binding()),
-                    ("pixel_sites", points.buffer.as_entire_binding()),
-                    ("irradiance", out.as_entire_binding()),
-                    ("emitter_list", emitters.list.as_entire_binding()),
-                ],
-            )?;
-            kernel.submit(gpu, &bg, here.div_ceil(64));
+            for &(ray_first, ray_count) in &pieces {
+                let params = gpu.uniform(
+                    "nee params",
+                    &NeeParams {
+                        count: points.count,
+                        num_tris: emitters.num_tris,
+                        samples,
+                        seed,
+                        slot,
+                        slots,
+                        grid_a,
+                        grid_b,
+                        first,
+                        ray_first,
+                        ray_count,
+                        pad: 0,
+                    },
+                );
+                let [a, b, c, d, e] = bvh.bindings();
+                let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+                let bg = stage.bind(
+                    gpu,
+                    &[
+                        a,
+                        b,
+                        c,
+                        d,
+                        e,
+                        ("params", params.as_entire_binding()),
+                        ("positions", scene.positions.as_entire_binding()),
+                        ("material_ids", scene.material_ids.as_entire_binding()),
+                        mat0,
+                        mat1,
+                        mat2,
+                        mat3,
+                        mat4,
+                        ("cdf", emitters.cdf.as_entire_binding()),
+                        ("pixel_sites", points.buffer.as_entire_binding()),
+                        ("irradiance", out.as_entire_binding()),
+                        ("emitter_list", emitters.list.as_entire_binding()),
+                    ],
+                )?;
+                kernel.submit(gpu, &bg, here.div_ceil(64));
+            }
         }
         Ok(out)
     }
