@@ -10,10 +10,7 @@ use common::cli::{gpurad, run, scene};
 
 use gpurad::bake::{BakeDirect, BakeOptions};
 use gpurad::scene::Material;
-use gpurad::solve::bases::Basis;
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind};
+use gpurad::solve::pipeline::{Sampling, SolveOptions};
 use gpurad::solve::render::DirectMode;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -318,23 +315,15 @@ fn furnace(double_sided: bool) -> gpurad::scene::Scene {
 fn furnace_solve(centroids: u32) -> SolveOptions {
     SolveOptions {
         sampling: Sampling::Count(centroids),
-        transfer: Some(TransferKind::Gather),
         rays: 32,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
-        basis: Basis::Lehtinen,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
         tolerance: 1e-6,
         max_iterations: 500,
         seed: 1,
         width: 1,
         height: 1,
-        spp: 1,
         direct: DirectMode::Basis,
         nee: 0,
+        ..common::small_solve()
     }
 }
 

@@ -329,9 +329,8 @@ fn basis_groups_keep_a_layer_to_its_own_elements() {
 #[test]
 fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
     use gpurad::scene::{Camera, Projection};
-    use gpurad::solve::integrals::PairwiseWeights;
-    use gpurad::solve::jacobi::TransportKernel;
-    use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
+
+    use gpurad::solve::pipeline::{Sampling, SolveOptions, solve_and_render};
     use gpurad::solve::render::DirectMode;
     let mut scene = rug_on_a_floor();
     scene.materials[0].base_color = glam::Vec4::new(0.5, 0.5, 0.5, 1.0);
@@ -367,23 +366,15 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
     let run = |groups: BasisGroups| {
         let o = SolveOptions {
             sampling: Sampling::Count(1500),
-            transfer: Some(TransferKind::Gather),
-            rays: 16,
-            gather_lists: Default::default(),
-            neighbors: 10,
-            radius_neighbors: NeighborSet::DEFAULT,
             basis_groups: groups,
-            basis: Basis::Lehtinen,
-            weights: PairwiseWeights::Integral,
-            kernel: TransportKernel::Physical,
             tolerance: 1e-6,
             max_iterations: 100,
             seed: 1,
             width: size,
             height: size,
-            spp: 1,
             direct: DirectMode::Basis,
             nee: 0,
+            ..common::small_solve()
         };
         let (img, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
         middle(&img)

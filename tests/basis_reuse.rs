@@ -8,30 +8,18 @@ mod common;
 
 use common::gpu;
 use gpurad::solve::bases::Basis;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
+use gpurad::solve::pipeline::{SolveOptions, Solver};
 use gpurad::solve::render::{DirectMode, Image};
 use gpurad::trace::Pinhole;
 
 fn options(basis: Basis, direct: DirectMode) -> SolveOptions {
     SolveOptions {
-        sampling: Sampling::Count(600),
-        transfer: Some(TransferKind::Gather),
-        rays: 16,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
-        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
-        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
-        tolerance: 1e-4,
-        max_iterations: 200,
-        seed: 3,
         width: 96,
         height: 96,
         spp: 16,
         direct,
-        nee: 1,
+        ..common::small_solve()
     }
 }
 

@@ -7,12 +7,8 @@ mod common;
 
 use gpurad::gpu::Gpu;
 use gpurad::scene::Scene;
-use gpurad::solve::bases::Basis;
 use gpurad::solve::budget::{Work, estimate};
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{STAGES, Sampling, SolveOptions, Solver, TransferKind};
-use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 use std::process::Command;
 use std::sync::Mutex;
@@ -60,21 +56,11 @@ fn options(n: u32, transfer: TransferKind) -> SolveOptions {
         sampling: Sampling::Count(n),
         transfer: Some(transfer),
         rays: 32,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
-        basis: Basis::Lehtinen,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
-        tolerance: 1e-4,
         max_iterations: 500,
         seed: 7,
         width: 96,
         height: 72,
-        spp: 1,
-        direct: DirectMode::Pixel,
-        nee: 1,
+        ..common::small_solve()
     }
 }
 

@@ -726,29 +726,16 @@ fn pixel_sites_seen_from_afar_keep_their_direct_light() {
     // least albedo E_u / pi (the basis's indirect light adds to it). With origin + t dir,
     // 212 of the 2,304 floor pixels had lost it, down to 0 (checked). The Cornell box's
     // default render showed the same as five dark dots on the tall block.
-    use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
-    use gpurad::solve::render::DirectMode;
+    use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver};
+
     let g = gpu();
     let (scene, light) = standing_emitter(false);
     let options = SolveOptions {
         sampling: Sampling::Count(400),
-        transfer: Some(TransferKind::Gather),
-        rays: 16,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
-        basis: gpurad::solve::bases::Basis::Lehtinen,
-        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
-        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
-        tolerance: 1e-4,
-        max_iterations: 200,
         seed: 5,
         width: 48,
         height: 48,
-        spp: 1,
-        direct: DirectMode::Pixel,
-        nee: 1,
+        ..common::small_solve()
     };
     let target = glam::Vec3::new(0.4, 0.0, 2.5);
     let eye = glam::Vec3::new(900.0, 1200.0, 1000.0);

@@ -9,8 +9,7 @@ use glam::Vec3;
 use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::scene::Scene;
 use gpurad::solve::emitter_tiles::{EmitterTiles, tiles_reference};
-use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
-use gpurad::solve::render::DirectMode;
+use gpurad::solve::pipeline::{SolveOptions, Solver};
 use gpurad::trace::Pinhole;
 
 fn cornell() -> Scene {
@@ -207,24 +206,10 @@ fn the_tiles_hold_every_pixel_whose_rays_hit_an_emitter() {
 
 fn options(spp: u32) -> SolveOptions {
     SolveOptions {
-        sampling: Sampling::Count(600),
-        transfer: Some(TransferKind::Gather),
-        rays: 16,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
-        basis: gpurad::solve::bases::Basis::Lehtinen,
-        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
-        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
-        tolerance: 1e-4,
-        max_iterations: 200,
-        seed: 3,
         width: 40,
         height: 32,
         spp,
-        direct: DirectMode::Pixel,
-        nee: 1,
+        ..common::small_solve()
     }
 }
 

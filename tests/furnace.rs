@@ -6,8 +6,6 @@ mod common;
 use common::gpu;
 use gpurad::scene::{Camera, Material, Projection, Scene};
 use gpurad::solve::bases::Basis;
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
@@ -70,13 +68,7 @@ fn check_with(
         sampling: Sampling::Count(centroids),
         transfer: Some(transfer),
         rays: 32,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
         tolerance: 1e-6,
         max_iterations: 500,
         seed: 1,
@@ -85,6 +77,7 @@ fn check_with(
         spp,
         direct,
         nee,
+        ..common::small_solve()
     };
     let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
     let vals: Vec<f64> = img

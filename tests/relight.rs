@@ -7,10 +7,7 @@ use common::{gpu, lambda, max_rel_diff};
 use glam::Vec3;
 use gpurad::scene::{Light, LightKind, Scene};
 use gpurad::solve::bases::Basis;
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
-use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
 const TOLERANCE: f32 = 1e-6;
@@ -20,21 +17,14 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         sampling: Sampling::Count(400),
         transfer: Some(transfer),
         rays: 32,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
         tolerance: TOLERANCE,
         max_iterations: 2000,
         seed: 7,
         width: 40,
         height: 40,
-        spp: 1,
-        direct: DirectMode::Pixel,
         nee: 2,
+        ..common::small_solve()
     }
 }
 

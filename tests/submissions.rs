@@ -7,10 +7,7 @@ mod common;
 
 use common::gpu;
 use gpurad::gpu::submit::{SubmissionCaps, SubmissionStat};
-use gpurad::solve::bases::Basis;
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind, solve_and_render};
+use gpurad::solve::pipeline::{SolveOptions, Solver, solve_and_render};
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
@@ -19,24 +16,10 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn options(direct: DirectMode) -> SolveOptions {
     SolveOptions {
-        sampling: Sampling::Count(600),
-        transfer: Some(TransferKind::Gather),
-        rays: 16,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
-        basis: Basis::Lehtinen,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
-        tolerance: 1e-4,
-        max_iterations: 200,
-        seed: 3,
-        width: 32,
-        height: 32,
         spp: 2,
         direct,
         nee: 2,
+        ..common::small_solve()
     }
 }
 

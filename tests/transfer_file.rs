@@ -7,10 +7,7 @@ mod common;
 use common::{gpu, lambda, max_rel_diff};
 use gpurad::scene::Scene;
 use gpurad::solve::bases::Basis;
-use gpurad::solve::integrals::PairwiseWeights;
-use gpurad::solve::jacobi::TransportKernel;
 use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
-use gpurad::solve::render::DirectMode;
 use gpurad::solve::transfer::GatherLists;
 use gpurad::solve::transfer_file::{self, TransferKey};
 use std::path::{Path, PathBuf};
@@ -19,26 +16,13 @@ const TOLERANCE: f32 = 1e-6;
 
 fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
     SolveOptions {
-        // Enough centroids that some lie on the ceiling light (with 300 and seed 3 none
-        // does, and lambda is 0).
         sampling: Sampling::Count(400),
         transfer: Some(transfer),
-        rays: 16,
-        gather_lists: Default::default(),
-        neighbors: 10,
-        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
-        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis,
-        weights: PairwiseWeights::Integral,
-        kernel: TransportKernel::Physical,
         tolerance: TOLERANCE,
         max_iterations: 2000,
         seed: 7,
-        width: 32,
-        height: 32,
-        spp: 1,
-        direct: DirectMode::Pixel,
-        nee: 1,
+        ..common::small_solve()
     }
 }
 

@@ -475,3 +475,31 @@ pub fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
         .fold(0.0, f64::max)
         / peak
 }
+
+/// A small solve and render for tests: 600 elements, the gather with 16 rays a element and
+/// full lists, phi_L with the physical kernel and the solve's default radii and groups, a
+/// tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32 image at 1 spp in pixel
+/// mode with one NEE ray. Each test states what it changes (`SolveOptions { rays: 32,
+/// ..common::small_solve() }`).
+pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
+    gpurad::solve::pipeline::SolveOptions {
+        sampling: gpurad::solve::pipeline::Sampling::Count(600),
+        transfer: Some(gpurad::solve::pipeline::TransferKind::Gather),
+        rays: 16,
+        gather_lists: Default::default(),
+        neighbors: 10,
+        radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
+        basis: gpurad::solve::bases::Basis::Lehtinen,
+        weights: gpurad::solve::integrals::PairwiseWeights::Integral,
+        kernel: gpurad::solve::jacobi::TransportKernel::Physical,
+        tolerance: 1e-4,
+        max_iterations: 200,
+        seed: 3,
+        width: 32,
+        height: 32,
+        spp: 1,
+        direct: gpurad::solve::render::DirectMode::Pixel,
+        nee: 1,
+    }
+}
