@@ -247,10 +247,11 @@ impl RayCaster {
         )
     }
 
-    /// [`RayCaster::encode_closest`] for the rays of a pixel span (`tiles.span`, made by
-    /// [`RayGen::encode_camera_span`]): one indirect dispatch of the span's size, `rays`
-    /// and `hits` bound whole (within one binding). Invocations of the last workgroup past
-    /// the span trace whatever rays the buffer holds there; nothing reads their hits.
+    /// [`RayCaster::encode_closest`] for the rays of piece `piece` of a pixel span
+    /// (`tiles.span`, made by [`RayGen::encode_camera_span`]): one indirect dispatch of the
+    /// piece's size, `rays` and `hits` bound as the piece's range
+    /// ([`CameraTiles::pieces`]). Invocations of the piece's last workgroup past the span
+    /// trace whatever rays the buffer holds there; nothing reads their hits.
     pub fn encode_closest_span(
         &self,
         gpu: &Gpu,
@@ -258,7 +259,9 @@ impl RayCaster {
         bvh: &Bvh,
         (rays, hits): (&wgpu::Buffer, &wgpu::Buffer),
         tiles: &CameraTiles,
+        piece: usize,
     ) -> Result<()> {
+        let (first, len) = tiles.pieces[piece];
         let (stage, kernel) = self.closest.for_tree(bvh);
         let [a, b, c, d, e] = bvh.bindings();
         let bg = stage.bind(
@@ -269,15 +272,15 @@ impl RayCaster {
                 c,
                 d,
                 e,
-                ("rays", rays.as_entire_binding()),
-                ("hits", hits.as_entire_binding()),
+                ("rays", range(rays, first as u64, len as u64, 32)),
+                ("hits", range(hits, first as u64, len as u64, 16)),
             ],
         )?;
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("closest hits (span)"),
             timestamp_writes: None,
         });
-        kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 0);
+        kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 12 * piece as u64);
         Ok(())
     }
 
@@ -542,8 +545,13 @@ pub struct CameraTiles {
     /// 4 u32: the covered tile rows (as wgsl/emitter_tiles.wgsl keeps them), then the pixel
     /// span they make, first pixel and count.
     pub span: wgpu::Buffer,
-    /// The indirect dispatch size of 64-invocation workgroups over the span (2-D folded).
+    /// Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
+    /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end).
     pub span_groups: wgpu::Buffer,
+    /// The span's pieces, as `(first, len)` pixels of the span: the image's pixel ranges of
+    /// `src/gpu/submit.rs` (`ranges(width * height, caps.pixels)`), the span being at most
+    /// the whole image. Piece k's rays and hits are that range of the span's buffers.
+    pub pieces: Vec<(u32, u32)>,
 }
 
 /// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
@@ -702,9 +710,10 @@ impl RayGen {
         )
     }
 
-    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of their row span alone
-    /// (`CameraTiles::span`): ray j is the span's pixel j's, in one indirect dispatch of the
-    /// span's size. `rays` must fit one binding ([`RayGen::span_fits`]).
+    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of piece `piece` of their
+    /// row span alone (`CameraTiles::span`, [`CameraTiles::pieces`]): ray j of the piece's
+    /// range of `rays` is the span's pixel first + j's, in one indirect dispatch of the
+    /// piece's size.
     #[allow(
         clippy::too_many_arguments,
         reason = "image size and camera are separate inputs"
@@ -718,23 +727,19 @@ impl RayGen {
         (width, height): (u32, u32),
         cam: &Pinhole,
         sample: Option<(u32, u32, u32)>,
-        tiles: &CameraTiles,
+        (tiles, piece): (&CameraTiles, usize),
     ) -> Result<()> {
-        let params = camera_params(scene, width, height, cam, sample, Some(tiles))?;
-        if !Self::span_fits(gpu, params.count as u64) {
-            return Err(Error::Limits(format!(
-                "{} camera rays do not fit one binding",
-                params.count
-            )));
-        }
+        let mut params = camera_params(scene, width, height, cam, sample, Some(tiles))?;
         check_len("rays", rays, params.count as u64, 32)?;
+        let (first, len) = tiles.pieces[piece];
+        (params.first, params.count) = (first, len);
         let pb = gpu.uniform("ray gen params", &params);
         let bg = self.stage.bind(
             gpu,
             &[
                 ("params", pb.as_entire_binding()),
                 ("positions", scene.positions.as_entire_binding()),
-                ("rays", rays.as_entire_binding()),
+                ("rays", range(rays, first as u64, len as u64, 32)),
                 ("emitter_tiles", tiles.buffer.as_entire_binding()),
                 ("emitter_span", tiles.span.as_entire_binding()),
             ],
@@ -744,14 +749,8 @@ impl RayGen {
             timestamp_writes: None,
         });
         self.camera_span
-            .dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 0);
+            .dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 12 * piece as u64);
         Ok(())
-    }
-
-    /// Whether `count` camera rays (and their 16-byte hits) fit one binding, as
-    /// [`RayGen::encode_camera_span`] and [`RayCaster::encode_closest_span`] bind them.
-    pub fn span_fits(gpu: &Gpu, count: u64) -> bool {
-        count * 32 <= gpu.max_binding_bytes()
     }
 }
 

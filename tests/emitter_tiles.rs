@@ -122,13 +122,25 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             };
             let span: Vec<u32> = g.read(&t.span, 4).unwrap();
             assert_eq!(&span[2..], &[first, count], "{name} {size:?}: span");
-            let groups: Vec<u32> = g.read(&t.span_groups, 3).unwrap();
-            let folded = gpurad::gpu::kernel::indirect_size(
-                count.div_ceil(64),
-                g.limits.max_compute_workgroups_per_dimension,
-            );
-            let want_groups = if count == 0 { [0, 1, 1] } else { folded };
-            assert_eq!(groups, want_groups, "{name} {size:?}: span groups");
+            // Per piece of the span (the image's pixel ranges), the dispatch size over the
+            // span's pixels in it: none for the pieces past its end.
+            let pieces: Vec<(u32, u32)> =
+                gpurad::gpu::submit::ranges(size.0 * size.1, g.caps.pixels as u64).collect();
+            assert_eq!(t.pieces, pieces, "{name} {size:?}: pieces");
+            let groups: Vec<u32> = g.read(&t.span_groups, 3 * pieces.len()).unwrap();
+            for (k, &(first, len)) in pieces.iter().enumerate() {
+                let here = count.saturating_sub(first).min(len);
+                let folded = gpurad::gpu::kernel::indirect_size(
+                    here.div_ceil(64),
+                    g.limits.max_compute_workgroups_per_dimension,
+                );
+                let want_groups = if here == 0 { [0, 1, 1] } else { folded };
+                assert_eq!(
+                    groups[3 * k..3 * k + 3],
+                    want_groups,
+                    "{name} {size:?}: span groups of piece {k}"
+                );
+            }
             let covered = want.iter().filter(|&&c| c > 0).count();
             seen[match covered {
                 0 => 0,

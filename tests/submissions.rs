@@ -105,7 +105,9 @@ fn punctual_lights_split_their_shadow_rays_and_give_the_same_image() {
 fn emission_only_samples_split_over_the_image_and_give_the_same_image() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // 32 spp: 16 shaded samples, 16 that add only the emitted radiance at their hits. With
-    // dark rays traced (no emitter tiles) those run over the whole image, in pieces.
+    // dark rays traced (no emitter tiles) those run over the whole image, in pieces; with
+    // them skipped, over the span of the tile rows that see the light (the ceiling's, at the
+    // top), in the same pieces of that span, those past its end dispatching nothing.
     let scene = common::scene_file("cornell_box.gltf");
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     let o = SolveOptions {
@@ -113,18 +115,26 @@ fn emission_only_samples_split_over_the_image_and_give_the_same_image() {
         ..options(DirectMode::Pixel)
     };
     let mut solver = Solver::new(gpu()).unwrap();
-    solver.set_skip_dark_rays(false);
     let solved = solver.solve(gpu(), &scene, &o, &|_| {}).unwrap();
-    let (usual, _) = solver.render(gpu(), &solved, &cam, &o, &|_| {}).unwrap();
-    let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
-    tiny.time_submissions();
-    let (split, _) = solver.render(&tiny, &solved, &cam, &o, &|_| {}).unwrap();
-    let times = tiny.submission_times().expect("timed");
+    let mut images = Vec::new();
+    for skip_dark_rays in [false, true] {
+        solver.set_skip_dark_rays(skip_dark_rays);
+        let (usual, _) = solver.render(gpu(), &solved, &cam, &o, &|_| {}).unwrap();
+        let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
+        tiny.time_submissions();
+        let (split, _) = solver.render(&tiny, &solved, &cam, &o, &|_| {}).unwrap();
+        let times = tiny.submission_times().expect("timed");
+        assert!(
+            usual.radiance == split.radiance,
+            "skip_dark_rays {skip_dark_rays}: the image changed with the caps"
+        );
+        // 16 emission-only samples of 1,024 pixels in ranges of 64; 16 shaded ones.
+        assert_eq!(count(&times, "emission sample"), 16 * 16, "{times:?}");
+        assert_eq!(count(&times, "primary sites"), 16 * 16, "{times:?}");
+        images.push(split.radiance);
+    }
     assert!(
-        usual.radiance == split.radiance,
-        "the image changed with the caps"
+        images[0] == images[1],
+        "skipping the dark rays changed the split image"
     );
-    // 16 emission-only samples of 1,024 pixels in ranges of 64; 16 shaded ones.
-    assert_eq!(count(&times, "emission sample"), 16 * 16, "{times:?}");
-    assert_eq!(count(&times, "primary sites"), 16 * 16, "{times:?}");
 }

@@ -22,10 +22,16 @@ struct EmissionSampleParams {
     first: u32,
     // 1 / samples per pixel.
     weight: f32,
-    // 1: the rays and hits are those of the pixel span of wgsl/emitter_tiles.wgsl alone
-    // (ray j is pixel span[2] + j's; an indirect dispatch of the span's size), and pixels
-    // outside it are left as they are (they add 0: no emitter can be seen there).
+    // 1: the rays and hits are those of one piece of the pixel span of
+    // wgsl/emitter_tiles.wgsl alone (bound from the piece's first ray, span_first of the
+    // span: ray j is image pixel span[2] + span_first + j's; an indirect dispatch of the
+    // piece's size), and pixels outside the span are left as they are (they add 0: no
+    // emitter can be seen there).
     in_span: u32,
+    span_first: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: EmissionSampleParams;
@@ -53,10 +59,10 @@ fn emission_sample_main(
     let j = linear_workgroup(wid, nwg) * 64u + lid;
     var i = j;
     if params.in_span != 0u {
-        if j >= span[3] {
+        if j >= params.pixels || params.span_first + j >= span[3] {
             return;
         }
-        i = span[2] + j;
+        i = span[2] + params.span_first + j;
     } else if i >= params.pixels {
         return;
     }

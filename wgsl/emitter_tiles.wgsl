@@ -12,9 +12,12 @@
 //   scan_rows_main  per tile row: the prefix sum along it;
 //   scan_cols_main  per tile column: the prefix sum down it. Tile (x, y) then holds how many
 //                   rectangles cover it.
-//   span_main       one invocation: the covered tile rows' pixel span, first pixel and count
-//                   (scan_cols_main widens the rows with atomics), and the indirect dispatch
-//                   size of the per-sample passes that run over that span alone.
+//   span_main       per piece of the span: the covered tile rows' pixel span, first pixel
+//                   and count (scan_cols_main widens the rows with atomics; invocation 0
+//                   stores it), and the indirect dispatch size of this piece of the
+//                   per-sample passes that run over that span alone. A piece is `piece`
+//                   pixels of the span (the render's pixel ranges, src/gpu/submit.rs), so no
+//                   submission grows with the span; pieces past the span's end get 0.
 // Each invocation's loop runs at most tiles_x or tiles_y times (the host keeps both at most
 // 4,096), far below llvmpipe's 65,535 loop iterations per invocation.
 //
@@ -47,6 +50,12 @@ struct TileParams {
     ortho: u32,
     // The most workgroups along one dimension (span_main's fold, as src/gpu/kernel.rs `grid`).
     max_groups_per_dim: u32,
+    // The span's pieces: `pieces` of `piece` pixels (a multiple of 64 where there are
+    // several), as src/trace.rs `CameraTiles::pieces` lists them.
+    piece: u32,
+    pieces: u32,
+    pad0: u32,
+    pad1: u32,
     // The camera as wgsl/ray_gen.wgsl's `RayGenParams` holds it: the eye, then the image
     // plane's orthogonal axes pre-scaled by tan(fov / 2) (and the aspect), or the half extents.
     eye: vec4<f32>,
@@ -71,8 +80,9 @@ struct TileParams {
 //   [0] tiles_y - the first covered tile row, [1] the last covered tile row + 1 (0, 0: none);
 //   [2] the span's first pixel, [3] its pixel count (span_main).
 @group(0) @binding(9) var<storage, read_write> span: array<atomic<u32>, 4>;
-// The indirect dispatch size of 64-invocation workgroups over the span (span_main).
-@group(0) @binding(10) var<storage, read_write> span_groups: array<u32, 3>;
+// Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
+// (span_main): 3 u32 a piece.
+@group(0) @binding(10) var<storage, read_write> span_groups: array<u32>;
 
 fn cell(x: u32, y: u32) -> u32 {
     return y * (params.tiles_x + 1u) + x;
@@ -189,8 +199,16 @@ fn scan_cols_main(
     }
 }
 
-@compute @workgroup_size(1)
-fn span_main() {
+@compute @workgroup_size(64)
+fn span_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let k = linear_workgroup(wid, nwg) * 64u + lid;
+    if k >= params.pieces {
+        return;
+    }
     let top = atomicLoad(&span[0]);
     let bottom = atomicLoad(&span[1]);
     var first = 0u;
@@ -201,16 +219,23 @@ fn span_main() {
         first = y0 * params.width;
         count = (y1 - y0) * params.width;
     }
-    atomicStore(&span[2], first);
-    atomicStore(&span[3], count);
-    let groups = (count + 63u) / 64u;
-    let m = max(params.max_groups_per_dim, 1u);
-    if groups == 0u {
-        span_groups = array<u32, 3>(0u, 1u, 1u);
-    } else if groups <= m {
-        span_groups = array<u32, 3>(groups, 1u, 1u);
-    } else {
-        let y = (groups + m - 1u) / m;
-        span_groups = array<u32, 3>((groups + y - 1u) / y, y, 1u);
+    if k == 0u {
+        atomicStore(&span[2], first);
+        atomicStore(&span[3], count);
     }
+    // This piece's pixels of the span: piece k covers span pixels k piece .. (k + 1) piece.
+    var here = 0u;
+    if count > k * params.piece {
+        here = min(count - k * params.piece, params.piece);
+    }
+    let groups = (here + 63u) / 64u;
+    let m = max(params.max_groups_per_dim, 1u);
+    var size = vec3<u32>(groups, 1u, 1u);
+    if groups > m {
+        let y = (groups + m - 1u) / m;
+        size = vec3<u32>((groups + y - 1u) / y, y, 1u);
+    }
+    span_groups[3u * k] = size.x;
+    span_groups[3u * k + 1u] = size.y;
+    span_groups[3u * k + 2u] = size.z;
 }

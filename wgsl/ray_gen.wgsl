@@ -125,8 +125,10 @@ fn camera_main(
     rays[local] = camera_ray(params.first + local);
 }
 
-// The camera rays of the pixel span of wgsl/emitter_tiles.wgsl `span_main` alone (an
-// indirect dispatch of its size): ray j is pixel emitter_span[2] + j's, j < emitter_span[3].
+// The camera rays of one piece of the pixel span of wgsl/emitter_tiles.wgsl `span_main`
+// alone (an indirect dispatch of the piece's size; `rays` bound from the piece's first ray,
+// params.first of the span): ray j is the span's pixel params.first + j's, that is image pixel
+// emitter_span[2] + params.first + j, while params.first + j < emitter_span[3].
 @compute @workgroup_size(64)
 fn camera_span_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -134,8 +136,9 @@ fn camera_span_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let local = linear_workgroup(wid, nwg) * 64u + lid;
-    if local >= emitter_span[3] {
+    let j = params.first + local;
+    if local >= params.count || j >= emitter_span[3] {
         return;
     }
-    rays[local] = camera_ray(emitter_span[2] + local);
+    rays[local] = camera_ray(emitter_span[2] + j);
 }

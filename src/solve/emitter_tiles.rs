@@ -3,17 +3,18 @@
 //! that take only the emitted radiance at their hit (src/solve/render.rs, pixel mode without
 //! punctual lights, outside the shaded subset) add 0 at any pixel whose rays cannot reach an
 //! emitter, so their camera rays there are generated with no query (src/trace.rs
-//! `RayGen::encode_camera_sample`), and where the image's rays fit one binding the sample's
-//! passes run over the covered tile rows alone (`RayGen::encode_camera_span`, an indirect
-//! dispatch): the same image, bit for bit, with closest hits traced only near the emitters
-//! (the Cornell box's light at 256 x 256: 18 of its 1,024 tiles, in 24 of its 256 rows).
+//! `RayGen::encode_camera_sample`), and past the first sample the sample's passes run over
+//! the covered tile rows alone (`RayGen::encode_camera_span`, indirect dispatches, one
+//! submission per piece of the span: `CameraTiles::pieces`): the same image, bit for bit,
+//! with closest hits traced only near the emitters (the Cornell box's light at 256 x 256:
+//! 18 of its 1,024 tiles, in 24 of its 256 rows).
 //!
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | `mark_main` (per triangle) | positions, materials, the camera | tiles (a 2-D difference array of the emissive triangles' tile rectangles) |
 //! | `scan_rows_main` (per tile row) | tiles | tiles (prefix sums along rows) |
 //! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile), span (the covered tile rows) |
-//! | `span_main` (one invocation) | span | span (the rows' first pixel and pixel count), span groups (the indirect dispatch size over them) |
+//! | `span_main` (per piece of the span) | span | span (the rows' first pixel and pixel count), span groups (per piece, the indirect dispatch size over the span's pixels in it) |
 //!
 //! [`tiles_reference`] is the CPU twin the tests compare with.
 
@@ -37,12 +38,16 @@ struct TileParams {
     tiles_y: u32,
     ortho: u32,
     max_groups_per_dim: u32,
+    /// The span's pieces ([`CameraTiles::pieces`]): `pieces` of `piece` pixels.
+    piece: u32,
+    pieces: u32,
+    pad: [u32; 2],
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
     up: [f32; 4],
 }
-const _: () = assert!(std::mem::size_of::<TileParams>() == 96);
+const _: () = assert!(std::mem::size_of::<TileParams>() == 112);
 
 /// The most tiles along either side: each scan invocation loops over one row or column, and
 /// llvmpipe ends an invocation's loops silently after 65,535 iterations.
@@ -106,7 +111,16 @@ impl EmitterTiles {
         // Zero-filled at creation (wgpu clears new buffers): the difference array's start.
         let buffer = gpu.storage("emitter tiles", stride as u64 * (tiles_y as u64 + 1) * 4)?;
         let span = gpu.storage("emitter tile span", 16)?;
-        let span_groups = gpu.indirect_init("emitter tile span groups", &[0u32, 1, 1]);
+        // The span in the render's pixel ranges (src/solve/render.rs `pieces`): piece k is
+        // pixels k step .. of the span, whatever its first pixel, so no submission over it
+        // grows past the cap.
+        let pieces: Vec<(u32, u32)> =
+            crate::gpu::submit::ranges(width * height, gpu.caps.pixels as u64).collect();
+        let piece = pieces.first().map_or(0, |&(_, len)| len);
+        let span_groups = gpu.indirect_init(
+            "emitter tile span groups",
+            &[0u32, 1, 1].repeat(pieces.len()),
+        );
         let [eye, forward, right, up] = cam.gpu_axes(width, height);
         let params = gpu.uniform(
             "emitter tile params",
@@ -119,6 +133,9 @@ impl EmitterTiles {
                 tiles_y,
                 ortho: cam.ortho.is_some() as u32,
                 max_groups_per_dim: gpu.limits.max_compute_workgroups_per_dimension,
+                piece,
+                pieces: pieces.len() as u32,
+                pad: [0; 2],
                 eye,
                 forward,
                 right,
@@ -149,7 +166,7 @@ impl EmitterTiles {
             (&self.mark, scene.num_tris.div_ceil(64)),
             (&self.scan_rows, tiles_y.div_ceil(64)),
             (&self.scan_cols, tiles_x.div_ceil(64)),
-            (&self.span, 1),
+            (&self.span, (pieces.len() as u32).div_ceil(64)),
         ] {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(kernel.entry),
@@ -166,6 +183,7 @@ impl EmitterTiles {
             tiles_y,
             span,
             span_groups,
+            pieces,
         })
     }
 }

@@ -37,8 +37,11 @@ struct EmissionSampleParams {
     first: u32,
     weight: f32,
     in_span: u32,
+    /// With `in_span`: the piece's first pixel of the span.
+    span_first: u32,
+    pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 16);
+const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 32);
 
 /// Keep in sync with wgsl/render_basis.wgsl `RenderParams`.
 #[repr(C)]
@@ -577,14 +580,12 @@ impl Renderer {
             // A sample outside the shaded subset, in a scene without punctual lights, takes
             // only the emitted radiance at its hit: one pass after the closest hits.
             if shade_scale == 0.0 && solved.lights.is_empty() {
-                // Past the first sample (which writes every pixel), and where the image's
-                // rays fit one binding, the sample runs over the emitters' tile rows alone:
-                // every other pixel would add 0.
-                let span = emitter_tiles
-                    .as_ref()
-                    .filter(|_| k > 0 && RayGen::span_fits(gpu, pixels));
+                // Past the first sample (which writes every pixel), the sample runs over the
+                // emitters' tile rows alone: every other pixel would add 0.
+                let span = emitter_tiles.as_ref().filter(|_| k > 0);
                 // Pixels `f .. f + n` (rays, hits and image bound as that range, so the
-                // shader's pixel count is the range's).
+                // shader's pixel count is the range's); in the span, piece `f .. f + n` of
+                // its pixels, rays and hits bound as that range and the image whole.
                 let bind = |(f, n): (u64, u64), span_buf: &wgpu::Buffer| {
                     let params = gpu.uniform(
                         "emission sample params",
@@ -593,6 +594,8 @@ impl Renderer {
                             first: (k == 0) as u32,
                             weight: 1.0 / spp as f32,
                             in_span: span.is_some() as u32,
+                            span_first: if span.is_some() { f as u32 } else { 0 },
+                            pad: [0; 3],
                         },
                     );
                     let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
@@ -609,38 +612,55 @@ impl Renderer {
                             ("normals", gs.normals.as_entire_binding()),
                             ("rays", crate::trace::range(rays, f, n, 32)),
                             ("hits", crate::trace::range(hits, f, n, 16)),
-                            ("image", crate::trace::range(&image, f, n, 16)),
+                            (
+                                "image",
+                                match span {
+                                    Some(_) => image.as_entire_binding(),
+                                    None => crate::trace::range(&image, f, n, 16),
+                                },
+                            ),
                             ("span", span_buf.as_entire_binding()),
                         ],
                     )
                 };
                 match span {
                     Some(t) => {
-                        let bg = bind((0, pixels), &t.span)?;
-                        let mut enc = gpu.encoder("emission sample");
-                        let sample = Some((seed, k, spp));
-                        self.raygen.encode_camera_span(
-                            gpu,
-                            &mut enc,
-                            gs,
-                            rays,
-                            (width, height),
-                            cam,
-                            sample,
-                            t,
-                        )?;
-                        self.caster
-                            .encode_closest_span(gpu, &mut enc, bvh, (rays, hits), t)?;
-                        {
-                            let mut pass = enc.begin_compute_pass(&Default::default());
-                            self.emission_sample.1.dispatch_indirect(
-                                &mut pass,
-                                &bg,
-                                &t.span_groups,
-                                0,
-                            );
+                        // A submission per piece of the span, each an indirect dispatch of
+                        // the piece's size (0 workgroups past the span's end): no
+                        // submission grows with the span (src/gpu/submit.rs).
+                        for (piece, &(first, len)) in t.pieces.iter().enumerate() {
+                            let bg = bind((first as u64, len as u64), &t.span)?;
+                            let mut enc = gpu.encoder("emission sample");
+                            let sample = Some((seed, k, spp));
+                            self.raygen.encode_camera_span(
+                                gpu,
+                                &mut enc,
+                                gs,
+                                rays,
+                                (width, height),
+                                cam,
+                                sample,
+                                (t, piece),
+                            )?;
+                            self.caster.encode_closest_span(
+                                gpu,
+                                &mut enc,
+                                bvh,
+                                (rays, hits),
+                                t,
+                                piece,
+                            )?;
+                            {
+                                let mut pass = enc.begin_compute_pass(&Default::default());
+                                self.emission_sample.1.dispatch_indirect(
+                                    &mut pass,
+                                    &bg,
+                                    &t.span_groups,
+                                    12 * piece as u64,
+                                );
+                            }
+                            gpu.submit(enc);
                         }
-                        gpu.submit(enc);
                     }
                     None => {
                         for (first, len) in pieces() {
