@@ -697,6 +697,43 @@ fn required_draco_refused() {
 }
 
 #[test]
+fn alpha_mask_and_blend_load_opaque_and_are_listed() {
+    // gpurad's rays and sites do not read alpha: a MASK or BLEND material loads opaque, and
+    // says so (an Unsupported entry each, which `gpurad info` prints); OPAQUE says nothing.
+    let dir = tmpdir("alpha");
+    let mut b = Builder::default();
+    let mut prims = Vec::new();
+    for m in 0..3 {
+        let mut prim = triangle(&mut b);
+        prim["material"] = json!(m);
+        prims.push(prim);
+    }
+    let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
+    extra["meshes"] = json!([{ "primitives": prims }]);
+    extra["materials"] = json!([
+        {"name": "cutout", "alphaMode": "MASK", "alphaCutoff": 0.3},
+        {"name": "glass", "alphaMode": "BLEND"},
+        {"name": "plain", "alphaMode": "OPAQUE"},
+    ]);
+    let doc = b.document(Some(&b.data_uri()), extra);
+    let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
+    assert_eq!(s.triangle_count(), 3);
+    let names: Vec<&str> = s
+        .stats
+        .unsupported
+        .iter()
+        .map(|u| u.what.as_str())
+        .collect();
+    assert_eq!(
+        names,
+        vec![
+            "materials[0] \"cutout\": alphaMode MASK",
+            "materials[1] \"glass\": alphaMode BLEND"
+        ]
+    );
+}
+
+#[test]
 fn unknown_optional_extension_loads() {
     let dir = tmpdir("optional");
     let mut b = Builder::default();

@@ -1656,6 +1656,7 @@ impl Loader<'_> {
             ));
         }
         let label = material_label(mi, m.name.as_deref());
+        self.note_alpha_mode(&label, &m.alpha_mode);
         let base_color = self.usable_base_color(&label, base_color);
         let emissive = self.usable_emission(&label, emissive);
         let (base_tex, base_set) = match &pbr.base_color_texture {
@@ -1675,6 +1676,27 @@ impl Loader<'_> {
             double_sided: m.double_sided,
         };
         Ok((material, base_set, emissive_set))
+    }
+
+    /// gpurad draws every surface opaque: its rays and sites do not read alpha. A material
+    /// that asks for cut-outs (MASK) or transparency (BLEND) loads as opaque, with a warning
+    /// and an Unsupported entry (`gpurad info` lists it), so the image's difference from the
+    /// file's intent is said, not silent.
+    fn note_alpha_mode(&mut self, label: &str, mode: &Checked<json::material::AlphaMode>) {
+        use json::material::AlphaMode;
+        let name = match mode {
+            Checked::Valid(AlphaMode::Mask) => "MASK",
+            Checked::Valid(AlphaMode::Blend) => "BLEND",
+            _ => return,
+        };
+        log::warn!(
+            "{}: {label}: alphaMode {name} is not supported; drawn opaque",
+            self.path.display()
+        );
+        self.unsupported(
+            format!("{label}: alphaMode {name}"),
+            "not supported: gpurad draws every surface opaque (no cut-outs or transparency)",
+        );
     }
 
     /// `base_color` with its RGB capped to [0, MAX_ALBEDO] and alpha to [0, 1]. glTF allows
