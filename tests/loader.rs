@@ -148,6 +148,15 @@ fn glb_bytes(doc: &Value, bin: &[u8]) -> Vec<u8> {
     out
 }
 
+/// What the loader skipped (`Unsupported::what`), in its order.
+fn skipped(s: &Scene) -> Vec<&str> {
+    s.stats
+        .unsupported
+        .iter()
+        .map(|u| u.what.as_str())
+        .collect()
+}
+
 fn load_ok(path: &Path) -> Scene {
     load(path, &LoadOptions::default()).unwrap_or_else(|e| panic!("{e}"))
 }
@@ -718,14 +727,8 @@ fn alpha_mask_and_blend_load_opaque_and_are_listed() {
     let doc = b.document(Some(&b.data_uri()), extra);
     let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
     assert_eq!(s.triangle_count(), 3);
-    let names: Vec<&str> = s
-        .stats
-        .unsupported
-        .iter()
-        .map(|u| u.what.as_str())
-        .collect();
     assert_eq!(
-        names,
+        skipped(&s),
         vec![
             "materials[0] \"cutout\": alphaMode MASK",
             "materials[1] \"glass\": alphaMode BLEND"
@@ -744,13 +747,10 @@ fn unknown_optional_extension_loads() {
     let doc = b.document(Some(&b.data_uri()), extra);
     let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
     assert_eq!(s.triangle_count(), 1);
-    let names: Vec<&str> = s
-        .stats
-        .unsupported
-        .iter()
-        .map(|u| u.what.as_str())
-        .collect();
-    assert_eq!(names, vec!["EXT_totally_unknown", "KHR_materials_sheen"]);
+    assert_eq!(
+        skipped(&s),
+        vec!["EXT_totally_unknown", "KHR_materials_sheen"]
+    );
 }
 
 #[test]
