@@ -258,8 +258,7 @@ impl RayCaster {
         enc: &mut wgpu::CommandEncoder,
         bvh: &Bvh,
         (rays, hits): (&wgpu::Buffer, &wgpu::Buffer),
-        tiles: &CameraTiles,
-        piece: usize,
+        (tiles, piece): (&CameraTiles, usize),
     ) -> Result<()> {
         let (first, len) = tiles.pieces[piece];
         let (stage, kernel) = self.closest.for_tree(bvh);
@@ -549,7 +548,7 @@ pub struct CameraTiles {
     /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end).
     pub span_groups: wgpu::Buffer,
     /// The span's pieces, as `(first, len)` pixels of the span: the image's pixel ranges of
-    /// `src/gpu/submit.rs` (`ranges(width * height, caps.pixels)`), the span being at most
+    /// `src/gpu/submit.rs` (`SubmissionCaps::pixel_ranges(width * height)`), the span being at most
     /// the whole image. Piece k's rays and hits are that range of the span's buffers.
     pub pieces: Vec<(u32, u32)>,
 }

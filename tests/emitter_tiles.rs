@@ -124,8 +124,7 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             assert_eq!(&span[2..], &[first, count], "{name} {size:?}: span");
             // Per piece of the span (the image's pixel ranges), the dispatch size over the
             // span's pixels in it: none for the pieces past its end.
-            let pieces: Vec<(u32, u32)> =
-                gpurad::gpu::submit::ranges(size.0 * size.1, g.caps.pixels as u64).collect();
+            let pieces: Vec<(u32, u32)> = g.caps.pixel_ranges(size.0 * size.1).collect();
             assert_eq!(t.pieces, pieces, "{name} {size:?}: pieces");
             let groups: Vec<u32> = g.read(&t.span_groups, 3 * pieces.len()).unwrap();
             for (k, &(first, len)) in pieces.iter().enumerate() {

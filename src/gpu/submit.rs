@@ -55,6 +55,13 @@ impl SubmissionCaps {
     }
 
     /// The smallest pieces each stage can split into, for tests of the splitting.
+    /// The ranges of an image's `pixels` that one submission of a render's per-pixel passes
+    /// covers, `pixels` of these caps each: the render's pieces (src/solve/render.rs) and
+    /// the emitters' span's (src/trace.rs `CameraTiles::pieces`), which must be the same.
+    pub fn pixel_ranges(&self, pixels: u32) -> impl Iterator<Item = (u32, u32)> + use<> {
+        ranges(pixels, self.pixels as u64)
+    }
+
     pub const fn tiny() -> SubmissionCaps {
         SubmissionCaps {
             transfer_bytes: 1,

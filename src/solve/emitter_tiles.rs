@@ -114,8 +114,7 @@ impl EmitterTiles {
         // The span in the render's pixel ranges (src/solve/render.rs `pieces`): piece k is
         // pixels k step .. of the span, whatever its first pixel, so no submission over it
         // grows past the cap.
-        let pieces: Vec<(u32, u32)> =
-            crate::gpu::submit::ranges(width * height, gpu.caps.pixels as u64).collect();
+        let pieces: Vec<(u32, u32)> = gpu.caps.pixel_ranges(width * height).collect();
         let piece = pieces.first().map_or(0, |&(_, len)| len);
         let span_groups = gpu.indirect_init(
             "emitter tile span groups",

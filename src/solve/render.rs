@@ -454,7 +454,7 @@ impl Renderer {
         };
         // The per-pixel passes in ranges of at most `gpu.caps.pixels`, a submission each
         // (src/gpu/submit.rs).
-        let pieces = || crate::gpu::submit::ranges(pixels as u32, gpu.caps.pixels as u64);
+        let pieces = || gpu.caps.pixel_ranges(pixels as u32);
         // The render's pass over the support tree (`kernel` of `stage`: the samples, or the
         // pixel centres) for pixels `first_pixel ..` of `here`, rays, hits and surfaces bound.
         let walk = |label: &str,
@@ -647,8 +647,7 @@ impl Renderer {
                                 &mut enc,
                                 bvh,
                                 (rays, hits),
-                                t,
-                                piece,
+                                (t, piece),
                             )?;
                             {
                                 let mut pass = enc.begin_compute_pass(&Default::default());

@@ -476,7 +476,7 @@ pub fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
         / peak
 }
 
-/// A small solve and render for tests: 600 elements, the gather with 16 rays a element and
+/// A small solve and render for tests: 600 elements, the gather with 16 rays an element and
 /// full lists, phi_L with the physical kernel and the solve's default radii and groups, a
 /// tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32 image at 1 spp in pixel
 /// mode with one NEE ray. Each test states what it changes (`SolveOptions { rays: 32,

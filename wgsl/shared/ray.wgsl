@@ -29,7 +29,9 @@ struct Surface {
 // the new ray leaves from) by a few ULPs of the position, so the new ray cannot hit the
 // surface it starts on. Wachter and Binder, "A Fast and Robust Method for Avoiding
 // Self-Intersection", Ray Tracing Gems (2019), ch. 6: integer ULP offsets far from the origin,
-// a small float offset near it.
+// a small float offset near it. The offset is a few ULPs of p itself, so p must carry no
+// more error than that: take it from the hit's barycentrics (as wgsl/centroids.wgsl and
+// wgsl/hit_sites.wgsl do), not as origin + t dir, whose error is an ULP of the ray's length.
 fn offset_ray_origin(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     let origin = 1.0 / 32.0;
     let float_scale = 1.0 / 65536.0;
