@@ -54,7 +54,9 @@ pub struct GpuMaterial {
     pub flags: u32,
     pub base_texture: u32,
     pub emissive_texture: u32,
-    pub pad: [u32; 2],
+    /// The MASK material's alphaCutoff (read where `flags` has MATERIAL_ALPHA_MASK).
+    pub alpha_cutoff: f32,
+    pub pad: u32,
     pub base_xf: [[f32; 4]; 2],
     pub emissive_xf: [[f32; 4]; 2],
 }
@@ -74,6 +76,8 @@ const _: () = assert!(std::mem::size_of::<GpuTexture>() == 16);
 
 pub const NO_TEXTURE: u32 = u32::MAX;
 pub const MATERIAL_DOUBLE_SIDED: u32 = 1;
+/// alphaMode MASK: cut out where alpha < alpha_cutoff (wgsl/shared/traverse.wgsl `cut_out`).
+pub const MATERIAL_ALPHA_MASK: u32 = 2;
 
 fn wrap_bits(w: crate::scene::Wrap) -> u32 {
     match w {
@@ -111,10 +115,15 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
                     MATERIAL_DOUBLE_SIDED
                 } else {
                     0
+                } | if m.alpha_cutoff.is_some() {
+                    MATERIAL_ALPHA_MASK
+                } else {
+                    0
                 },
                 base_texture: bt,
                 emissive_texture: et,
-                pad: [0; 2],
+                alpha_cutoff: m.alpha_cutoff.unwrap_or(0.0),
+                pad: 0,
                 base_xf: bx,
                 emissive_xf: ex,
             }
@@ -122,14 +131,16 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
         .collect()
 }
 
-/// Texture table and texels (one packed RGBA8 u32 per texel, little-endian as
-/// `unpack4x8unorm` reads it).
-pub fn gpu_textures(scene: &Scene) -> (Vec<GpuTexture>, Vec<u32>) {
+/// The texture table and the texels in one array, as wgsl/shared/material.wgsl reads them:
+/// a `GpuTexture` (4 u32) per texture, then each texture's texels (one packed RGBA8 u32 per
+/// texel, little-endian as `unpack4x8unorm` reads it), its `offset` counted from the start.
+pub fn gpu_textures(scene: &Scene) -> Vec<u32> {
     let mut table = Vec::with_capacity(scene.textures.len());
     let mut texels: Vec<u32> = Vec::new();
+    let table_words = 4 * scene.textures.len() as u32;
     for t in &scene.textures {
         table.push(GpuTexture {
-            offset: texels.len() as u32,
+            offset: table_words + texels.len() as u32,
             width: t.width,
             height: t.height,
             mode: wrap_bits(t.wrap_s) | (wrap_bits(t.wrap_t) << 2) | if t.nearest { 16 } else { 0 },
@@ -140,7 +151,9 @@ pub fn gpu_textures(scene: &Scene) -> (Vec<GpuTexture>, Vec<u32>) {
                 .map(|p| u32::from_le_bytes([p[0], p[1], p[2], p[3]])),
         );
     }
-    (table, texels)
+    let mut out: Vec<u32> = bytemuck::cast_slice(&table).to_vec();
+    out.extend(texels);
+    out
 }
 
 /// Per-corner attributes: uv_base (2), uv_emissive (2), colour (4); 24 floats a triangle.
@@ -159,28 +172,42 @@ pub fn corner_attributes(scene: &Scene) -> Vec<f32> {
 /// What material evaluation on the GPU reads (wgsl/shared/material.wgsl).
 pub struct GpuMaterials {
     pub materials: wgpu::Buffer,
-    /// One u32 per material, bit 0 double-sided: what the stages that only orient faces
-    /// read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole material.
+    /// One u32 per material, bit 0 double-sided, bit 1 alpha mask: what the stages that only
+    /// orient faces read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole
+    /// material.
     pub flags: wgpu::Buffer,
+    /// Whether any material is alphaMode MASK: traversals test their hits' alpha only then.
+    pub alpha_mask: bool,
     /// The per-corner attributes in two bindings (wgsl/shared/material.wgsl
     /// `corner_attr`): whole triangles within the first, the rest in the second (a
     /// placeholder when all fit); bind them with [`GpuMaterials::bindings`].
     pub corner_attrs: [wgpu::Buffer; 2],
-    pub textures: wgpu::Buffer,
+    /// The texture table, then the texels (`gpu_textures`).
     pub texels: wgpu::Buffer,
 }
 
 impl GpuMaterials {
     /// The bindings of every stage that evaluates materials (wgsl/shared/material.wgsl),
     /// in the order each declares them: the materials, the corner attributes' two
-    /// bindings, the texture table and the texels.
-    pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 5] {
+    /// bindings, and the texture table with the texels.
+    pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 4] {
         [
             ("materials", self.materials.as_entire_binding()),
             ("corner_attrs0", self.corner_attrs[0].as_entire_binding()),
             ("corner_attrs1", self.corner_attrs[1].as_entire_binding()),
-            ("textures", self.textures.as_entire_binding()),
             ("texels", self.texels.as_entire_binding()),
+        ]
+    }
+
+    /// What wgsl/shared/traverse.wgsl's alpha test reads, in its binding order
+    /// (`crate::bvh::SURFACE_BINDINGS`): `scene`'s material ids, then the materials.
+    pub fn surface_buffers(&self, scene: &GpuScene) -> [wgpu::Buffer; 5] {
+        [
+            scene.material_ids.clone(),
+            self.materials.clone(),
+            self.corner_attrs[0].clone(),
+            self.corner_attrs[1].clone(),
+            self.texels.clone(),
         ]
     }
 
@@ -204,7 +231,7 @@ impl GpuMaterials {
     }
 
     pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuMaterials> {
-        let (table, texels) = gpu_textures(scene);
+        let texels = gpu_textures(scene);
         let mut mats = gpu_materials(scene);
         if mats.is_empty() {
             // Always one entry so the binding is valid (no triangle refers to it).
@@ -231,8 +258,12 @@ impl GpuMaterials {
                     gpu.storage_init("corner attributes (rest)", rest)?
                 },
             ],
-            textures: gpu.storage_init("texture table", &table)?,
-            texels: gpu.storage_init("texels", &texels)?,
+            texels: if texels.is_empty() {
+                gpu.storage("no textures", 16)?
+            } else {
+                gpu.storage_init("texture table and texels", &texels)?
+            },
+            alpha_mask: scene.materials.iter().any(|m| m.alpha_cutoff.is_some()),
         })
     }
 }

@@ -108,34 +108,78 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
     Ok(())
 }
 
-/// A kernel of a stage that traverses a BVH (includes wgsl/shared/traverse.wgsl), in two
-/// variants: for trees in one binding and split across two (its `BVH_SPLIT` constant).
+/// A kernel of a stage that walks a BVH (wgsl/shared/bvh_walk.wgsl), in two variants: for
+/// trees in one binding and split across two (its `BVH_SPLIT` constant). A stage that traces
+/// rays through the scene (wgsl/shared/traverse.wgsl, [`Traversal::tracing`]) has two more,
+/// with the alpha test of alphaMode MASK (its `ALPHA_TEST` constant), compiled the first
+/// time a tree with masked materials asks for them.
 pub struct Traversal {
     whole: (Arc<Stage>, Kernel),
     split: (Arc<Stage>, Kernel),
+    /// For tracing stages: (file, entry) and the variants with the alpha test, whole and
+    /// split, once compiled.
+    masked: Option<MaskedVariants>,
+}
+
+struct MaskedVariants {
+    file: &'static str,
+    entry: &'static str,
+    kernels: std::sync::OnceLock<[(Arc<Stage>, Kernel); 2]>,
+}
+
+fn variant(
+    gpu: &Gpu,
+    file: &'static str,
+    entry: &'static str,
+    consts: &[(&str, &str)],
+) -> Result<(Arc<Stage>, Kernel)> {
+    let s = Stage::variant(gpu, file, consts)?;
+    let k = s.kernel(gpu, entry);
+    Ok((s, k))
 }
 
 impl Traversal {
+    /// A stage that walks point or support trees (no alpha test).
     pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
-        let mk = |split: &str| -> Result<(Arc<Stage>, Kernel)> {
-            let s = Stage::variant(gpu, file, &[("BVH_SPLIT", split)])?;
-            let k = s.kernel(gpu, entry);
-            Ok((s, k))
-        };
         Ok(Traversal {
-            whole: mk("false")?,
-            split: mk("true")?,
+            whole: variant(gpu, file, entry, &[("BVH_SPLIT", "false")])?,
+            split: variant(gpu, file, entry, &[("BVH_SPLIT", "true")])?,
+            masked: None,
+        })
+    }
+
+    /// A stage that traces rays through the scene tree (wgsl/shared/traverse.wgsl).
+    pub fn tracing(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
+        let opaque = |split| [("BVH_SPLIT", split), ("ALPHA_TEST", "false")];
+        Ok(Traversal {
+            whole: variant(gpu, file, entry, &opaque("false"))?,
+            split: variant(gpu, file, entry, &opaque("true"))?,
+            masked: Some(MaskedVariants {
+                file,
+                entry,
+                kernels: std::sync::OnceLock::new(),
+            }),
         })
     }
 
     /// The variant for `bvh`, with its stage (for binding).
-    pub fn for_tree(&self, bvh: &Bvh) -> &(Arc<Stage>, Kernel) {
+    pub fn for_tree(&self, gpu: &Gpu, bvh: &Bvh) -> Result<&(Arc<Stage>, Kernel)> {
         let i = bvh.info;
-        if i.node_split < i.num_nodes || i.tri_split < i.num_tris {
-            &self.split
-        } else {
-            &self.whole
+        let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
+        if let (Some(m), true) = (&self.masked, i.alpha_test != 0) {
+            if m.kernels.get().is_none() {
+                let masked = |split| [("BVH_SPLIT", split), ("ALPHA_TEST", "true")];
+                let made = [
+                    variant(gpu, m.file, m.entry, &masked("false"))?,
+                    variant(gpu, m.file, m.entry, &masked("true"))?,
+                ];
+                // Another thread may have made them first: either set is the same.
+                let _ = m.kernels.set(made);
+            }
+            let k = m.kernels.get().expect("set above");
+            return Ok(&k[split as usize]);
         }
+        Ok(if split { &self.split } else { &self.whole })
     }
 }
 
@@ -150,8 +194,8 @@ impl RayCaster {
     pub fn new(gpu: &Gpu) -> Result<RayCaster> {
         let surface = Stage::new(gpu, "hit_surface.wgsl")?;
         Ok(RayCaster {
-            closest: Traversal::new(gpu, "trace_closest.wgsl", "closest_main")?,
-            any: Traversal::new(gpu, "trace_any.wgsl", "any_main")?,
+            closest: Traversal::tracing(gpu, "trace_closest.wgsl", "closest_main")?,
+            any: Traversal::tracing(gpu, "trace_any.wgsl", "any_main")?,
             surface: (surface.clone(), surface.kernel(gpu, "surface_main")),
         })
     }
@@ -176,22 +220,20 @@ impl RayCaster {
         check_len("rays", rays, start + count, 32)?;
         check_len(out_name, out, start + count, out_elem)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let (stage, kernel) = which.for_tree(bvh);
+        let (stage, kernel) = which.for_tree(gpu, bvh)?;
         let mut groups = Vec::new();
         for (first, len) in chunks(gpu, count, &[32, out_elem]) {
             let first = start + first;
-            let [a, b, c, d, e] = bvh.bindings();
             let bg = stage.bind(
                 gpu,
                 &[
-                    a,
-                    b,
-                    c,
-                    d,
-                    e,
-                    ("rays", range(rays, first, len, 32)),
-                    (out_name, range(out, first, len, out_elem)),
-                ],
+                    &bvh.trace_bindings()[..],
+                    &[
+                        ("rays", range(rays, first, len, 32)),
+                        (out_name, range(out, first, len, out_elem)),
+                    ],
+                ]
+                .concat(),
             )?;
             groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
         }
@@ -261,19 +303,17 @@ impl RayCaster {
         (tiles, piece): (&CameraTiles, usize),
     ) -> Result<()> {
         let (first, len) = tiles.pieces[piece];
-        let (stage, kernel) = self.closest.for_tree(bvh);
-        let [a, b, c, d, e] = bvh.bindings();
+        let (stage, kernel) = self.closest.for_tree(gpu, bvh)?;
         let bg = stage.bind(
             gpu,
             &[
-                a,
-                b,
-                c,
-                d,
-                e,
-                ("rays", range(rays, first as u64, len as u64, 32)),
-                ("hits", range(hits, first as u64, len as u64, 16)),
-            ],
+                &bvh.trace_bindings()[..],
+                &[
+                    ("rays", range(rays, first as u64, len as u64, 32)),
+                    ("hits", range(hits, first as u64, len as u64, 16)),
+                ],
+            ]
+            .concat(),
         )?;
         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("closest hits (span)"),

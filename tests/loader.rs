@@ -706,33 +706,49 @@ fn required_draco_refused() {
 }
 
 #[test]
-fn alpha_mask_and_blend_load_opaque_and_are_listed() {
-    // gpurad's rays and sites do not read alpha: a MASK or BLEND material loads opaque, and
-    // says so (an Unsupported entry each, which `gpurad info` prints); OPAQUE says nothing.
+fn alpha_mask_loads_its_cutoff_and_blend_loads_opaque_and_is_listed() {
+    // MASK is drawn with cut-outs (tests/alpha_mask.rs): its cutoff loads, 0.5 by default.
+    // BLEND is not drawn: it loads opaque and says so (an Unsupported entry, which `gpurad
+    // info` prints). OPAQUE says nothing; a negative cutoff is refused by name.
     let dir = tmpdir("alpha");
-    let mut b = Builder::default();
-    let mut prims = Vec::new();
-    for m in 0..3 {
-        let mut prim = triangle(&mut b);
-        prim["material"] = json!(m);
-        prims.push(prim);
-    }
-    let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
-    extra["meshes"] = json!([{ "primitives": prims }]);
-    extra["materials"] = json!([
-        {"name": "cutout", "alphaMode": "MASK", "alphaCutoff": 0.3},
-        {"name": "glass", "alphaMode": "BLEND"},
-        {"name": "plain", "alphaMode": "OPAQUE"},
-    ]);
-    let doc = b.document(Some(&b.data_uri()), extra);
-    let s = load_ok(&write_gltf(&dir, "t.gltf", &doc));
-    assert_eq!(s.triangle_count(), 3);
-    assert_eq!(
-        skipped(&s),
-        vec![
-            "materials[0] \"cutout\": alphaMode MASK",
-            "materials[1] \"glass\": alphaMode BLEND"
-        ]
+    let doc = |materials: serde_json::Value| {
+        let mut b = Builder::default();
+        let mut prims = Vec::new();
+        for m in 0..materials.as_array().unwrap().len() {
+            let mut prim = triangle(&mut b);
+            prim["material"] = json!(m);
+            prims.push(prim);
+        }
+        let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
+        extra["meshes"] = json!([{ "primitives": prims }]);
+        extra["materials"] = materials;
+        b.document(Some(&b.data_uri()), extra)
+    };
+    let s = load_ok(&write_gltf(
+        &dir,
+        "t.gltf",
+        &doc(json!([
+            {"name": "cutout", "alphaMode": "MASK", "alphaCutoff": 0.3},
+            {"name": "glass", "alphaMode": "BLEND"},
+            {"name": "plain", "alphaMode": "OPAQUE"},
+            {"name": "leaf", "alphaMode": "MASK"},
+        ])),
+    ));
+    assert_eq!(s.triangle_count(), 4);
+    let cutoffs: Vec<Option<f32>> = s.materials.iter().map(|m| m.alpha_cutoff).collect();
+    assert_eq!(cutoffs, vec![Some(0.3), None, None, Some(0.5)]);
+    assert_eq!(skipped(&s), vec!["materials[1] \"glass\": alphaMode BLEND"]);
+    let e = load_err(
+        &write_gltf(
+            &dir,
+            "bad.gltf",
+            &doc(json!([{"name": "odd", "alphaMode": "MASK", "alphaCutoff": -1.0}])),
+        ),
+        &LoadOptions::default(),
+    );
+    assert!(
+        e.contains("materials[0] \"odd\": alphaCutoff -1 is not a finite number >= 0"),
+        "{e}"
     );
 }
 

@@ -2001,6 +2001,11 @@ fn scene_problem(s: &Scene) -> Option<String> {
         if !(0.0..=1.0).contains(&m.base_color.w) {
             return Some(format!("material {:?}: alpha {}", m.name, m.base_color.w));
         }
+        if let Some(c) = m.alpha_cutoff
+            && !(c.is_finite() && c >= 0.0)
+        {
+            return Some(format!("material {:?}: alphaCutoff {c}", m.name));
+        }
         if !m.emissive.is_finite() || m.emissive.min_element() < 0.0 {
             return Some(format!("material {:?}: emission {}", m.name, m.emissive));
         }

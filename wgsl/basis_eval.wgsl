@@ -8,7 +8,7 @@
 // covers it, else all the others (wgsl/shared/basis.wgsl `same_group`).
 
 #include "shared/dispatch.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
 

@@ -1,10 +1,15 @@
 // Centroid sampling (method.md M3; src/solve/centroids.rs): n sites area-uniform over the
 // whole surface, hidden parts included. A double-sided triangle counts twice (a face each
-// way), so it gets sites on both faces with opposite normals.
-//   areas_main:  the sampled area of each triangle (x2 when double-sided) into `cdf`, which
-//                wgsl/scan_f32.wgsl then turns into the cumulative area;
+// way), so it gets sites on both faces with opposite normals. Where an alphaMode MASK
+// material cuts the surface out (wgsl/shared/traverse.wgsl `cut_out`) there is no surface,
+// so no site: a masked triangle's area counts by the share of it that stays.
+//   areas_main:  the sampled area of each triangle (x2 when double-sided; x the share of
+//                CUT_OUT_PROBES fixed points that are not cut out, for a masked one) into
+//                `cdf`, which wgsl/scan_f32.wgsl then turns into the cumulative area;
 //   sample_main: site i inverts the cumulative area at a uniform draw (binary search), takes
-//                a uniform point of that triangle, and evaluates the material there.
+//                a uniform point of that triangle, and evaluates the material there; on a
+//                masked triangle it draws again where the point is cut out (up to
+//                CUT_OUT_TRIES points, then the first probe that is not).
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
@@ -29,13 +34,50 @@ struct CentroidParams {
 @group(0) @binding(5) var<storage, read> corner_attrs0: array<f32>;
 // The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
 @group(0) @binding(6) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(7) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(8) var<storage, read> texels: array<u32>;
-@group(0) @binding(9) var<storage, read_write> cdf: array<f32>;
-@group(0) @binding(10) var<storage, read_write> sites: array<Site>;
+@group(0) @binding(7) var<storage, read> texels: array<u32>;
+@group(0) @binding(8) var<storage, read_write> cdf: array<f32>;
+@group(0) @binding(9) var<storage, read_write> sites: array<Site>;
 
 fn face_count(tri: u32) -> f32 {
     return select(1.0, 2.0, is_double_sided(tri));
+}
+
+// Fixed points per triangle that estimate the share of a masked triangle that is not cut
+// out, and draws a site makes before it takes the first of them that is not.
+const CUT_OUT_PROBES: u32 = 64u;
+const CUT_OUT_TRIES: u32 = 32u;
+
+fn is_masked(tri: u32) -> bool {
+    return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_MASK) != 0u;
+}
+
+// The test of wgsl/shared/traverse.wgsl `cut_out`, at barycentrics w.
+fn is_cut_out(tri: u32, w: vec3<f32>) -> bool {
+    return is_masked(tri) && eval_alpha(tri, w) < materials[material_ids[tri]].alpha_cutoff;
+}
+
+// Barycentrics of a uniform point of a triangle from (r1, r2) in [0, 1)^2 (Turk's
+// square-root parameterisation).
+fn uniform_point(r1: f32, r2: f32) -> vec3<f32> {
+    let s = sqrt(r1);
+    return vec3<f32>(1.0 - s, s * (1.0 - r2), s * r2);
+}
+
+// Probe j: stratified in r1, a golden-ratio sequence in r2.
+fn probe(j: u32) -> vec3<f32> {
+    return uniform_point((f32(j) + 0.5) / f32(CUT_OUT_PROBES), fract(f32(j) * 0.618034));
+}
+
+// The share of triangle tri that is not cut out (1 unless masked), by its probes.
+fn kept_share(tri: u32) -> f32 {
+    if !is_masked(tri) {
+        return 1.0;
+    }
+    var kept = 0u;
+    for (var j = 0u; j < CUT_OUT_PROBES; j = j + 1u) {
+        kept = kept + select(0u, 1u, !is_cut_out(tri, probe(j)));
+    }
+    return f32(kept) / f32(CUT_OUT_PROBES);
 }
 
 @compute @workgroup_size(256)
@@ -49,7 +91,7 @@ fn areas_main(
         return;
     }
     let v = tri_corners(t);
-    cdf[t] = 0.5 * length(cross(v[1] - v[0], v[2] - v[0])) * face_count(t);
+    cdf[t] = 0.5 * length(cross(v[1] - v[0], v[2] - v[0])) * face_count(t) * kept_share(t);
 }
 
 @compute @workgroup_size(64)
@@ -70,10 +112,21 @@ fn sample_main(
     let faces = face_count(t);
     // Which face: the half of the triangle's interval the draw fell in.
     let back = faces > 1.0 && (u - before) * 2.0 > (cdf[t] - before);
-    // Uniform point of the triangle (Turk's square-root parameterisation).
-    let r1 = sqrt(rand01(params.seed, i, 1u));
-    let r2 = rand01(params.seed, i, 2u);
-    let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
+    // Uniform point of the triangle, drawn again (numbers 3, 4, ... of the site's stream)
+    // while it is cut out: uniform over what stays. A triangle has sites only if one of its
+    // probes stays (kept_share > 0), so the fall-back to that probe always finds one.
+    var w = uniform_point(rand01(params.seed, i, 1u), rand01(params.seed, i, 2u));
+    if is_cut_out(t, w) {
+        var found = false;
+        for (var k = 0u; k < CUT_OUT_TRIES && !found; k = k + 1u) {
+            w = uniform_point(rand01(params.seed, i, 3u + 2u * k), rand01(params.seed, i, 4u + 2u * k));
+            found = !is_cut_out(t, w);
+        }
+        for (var j = 0u; j < CUT_OUT_PROBES && !found; j = j + 1u) {
+            w = probe(j);
+            found = !is_cut_out(t, w);
+        }
+    }
     let v = tri_corners(t);
     let p = v[0] * w.x + v[1] * w.y + v[2] * w.z;
     let b = t * 9u;

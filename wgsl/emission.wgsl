@@ -19,16 +19,16 @@ struct EmissionParams {
     pad1: u32,
 }
 
-@group(0) @binding(5) var<uniform> params: EmissionParams;
-@group(0) @binding(6) var<storage, read> positions: array<f32>;
-@group(0) @binding(7) var<storage, read> sites: array<Site>;
-@group(0) @binding(8) var<storage, read> lights: array<GpuLight>;
+@group(0) @binding(10) var<uniform> params: EmissionParams;
+@group(0) @binding(11) var<storage, read> positions: array<f32>;
+@group(0) @binding(12) var<storage, read> sites: array<Site>;
+@group(0) @binding(13) var<storage, read> lights: array<GpuLight>;
 // Per site: (epsilon.rgb, 0) and the direct irradiance (rgb, 0) on its own.
-@group(0) @binding(9) var<storage, read_write> epsilon: array<vec4<f32>>;
-@group(0) @binding(10) var<storage, read_write> direct_irradiance: array<vec4<f32>>;
+@group(0) @binding(14) var<storage, read_write> epsilon: array<vec4<f32>>;
+@group(0) @binding(15) var<storage, read_write> direct_irradiance: array<vec4<f32>>;
 // Per site: the emission alone, E = pi L_e (rgb, 0): what next-event estimation takes out
 // of the basis's indirect term (wgsl/nee.wgsl).
-@group(0) @binding(11) var<storage, read_write> emitted: array<vec4<f32>>;
+@group(0) @binding(16) var<storage, read_write> emitted: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
 fn emission_main(

@@ -40,15 +40,14 @@ struct EmissionSampleParams {
 @group(0) @binding(3) var<storage, read> corner_attrs0: array<f32>;
 // The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
 @group(0) @binding(4) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(5) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(6) var<storage, read> texels: array<u32>;
-@group(0) @binding(7) var<storage, read> normals: array<f32>;
-@group(0) @binding(8) var<storage, read> rays: array<Ray>;
-@group(0) @binding(9) var<storage, read> hits: array<Hit>;
+@group(0) @binding(5) var<storage, read> texels: array<u32>;
+@group(0) @binding(6) var<storage, read> normals: array<f32>;
+@group(0) @binding(7) var<storage, read> rays: array<Ray>;
+@group(0) @binding(8) var<storage, read> hits: array<Hit>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w: none here).
-@group(0) @binding(10) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> image: array<vec4<f32>>;
 // With in_span: the span (wgsl/emitter_tiles.wgsl `span`; a placeholder otherwise).
-@group(0) @binding(11) var<storage, read> span: array<u32, 4>;
+@group(0) @binding(10) var<storage, read> span: array<u32, 4>;
 
 @compute @workgroup_size(64)
 fn emission_sample_main(

@@ -3,7 +3,8 @@
 // modulates it, so the pdf stays positive wherever light can come from). wgsl/scan_f32.wgsl
 // turns it into the cumulative distribution that wgsl/nee.wgsl samples. The same pass lists
 // the emitting triangles (up to EMITTER_LIST_MAX, `list_sort_main` puts them in triangle
-// order), and whether any has an emissive texture, for wgsl/nee.wgsl's analytic term.
+// order), and whether any has an emissive texture or cut-outs, for wgsl/nee.wgsl's analytic
+// term.
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
@@ -15,22 +16,22 @@
 @group(0) @binding(3) var<storage, read> corner_attrs0: array<f32>;
 // The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
 @group(0) @binding(4) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(5) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(6) var<storage, read> texels: array<u32>;
-@group(0) @binding(7) var<storage, read_write> cdf: array<f32>;
+@group(0) @binding(5) var<storage, read> texels: array<u32>;
+@group(0) @binding(6) var<storage, read_write> cdf: array<f32>;
 
 // Keep in sync with wgsl/nee.wgsl `EmitterList` and src/solve/nee.rs `EMITTER_LIST_BYTES`.
 const EMITTER_LIST_MAX: u32 = 64u;
 struct EmitterListBuild {
     // Every emitting triangle counts, past EMITTER_LIST_MAX too (then the list is not used).
     count: atomic<u32>,
-    // Bit 0: some emitting triangle's material has an emissive texture.
+    // Bit 0: some emitting triangle's material has an emissive texture or cut-outs
+    // (alphaMode MASK): its light is not the closed form's uniform triangle.
     flags: atomic<u32>,
     pad0: u32,
     pad1: u32,
     tris: array<u32, 64>,
 }
-@group(0) @binding(8) var<storage, read_write> list: EmitterListBuild;
+@group(0) @binding(7) var<storage, read_write> list: EmitterListBuild;
 
 fn luminance(c: vec3<f32>) -> f32 {
     return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
@@ -56,7 +57,7 @@ fn power_main(
         if k < EMITTER_LIST_MAX {
             list.tris[k] = t;
         }
-        if m.emissive_texture != NO_TEXTURE {
+        if m.emissive_texture != NO_TEXTURE || (m.flags & MATERIAL_ALPHA_MASK) != 0u {
             atomicOr(&list.flags, 1u);
         }
     }

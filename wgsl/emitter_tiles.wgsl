@@ -71,18 +71,17 @@ struct TileParams {
 @group(0) @binding(4) var<storage, read> corner_attrs0: array<f32>;
 // The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
 @group(0) @binding(5) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(6) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(7) var<storage, read> texels: array<u32>;
+@group(0) @binding(6) var<storage, read> texels: array<u32>;
 // (tiles_x + 1) x (tiles_y + 1): the difference array, then the count per tile. Zeroed by
 // the host before mark_main.
-@group(0) @binding(8) var<storage, read_write> tiles: array<atomic<i32>>;
+@group(0) @binding(7) var<storage, read_write> tiles: array<atomic<i32>>;
 // Keep in sync with src/trace.rs `CameraTiles::span` (zeroed at creation):
 //   [0] tiles_y - the first covered tile row, [1] the last covered tile row + 1 (0, 0: none);
 //   [2] the span's first pixel, [3] its pixel count (span_main).
-@group(0) @binding(9) var<storage, read_write> span: array<atomic<u32>, 4>;
+@group(0) @binding(8) var<storage, read_write> span: array<atomic<u32>, 4>;
 // Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
 // (span_main): 3 u32 a piece.
-@group(0) @binding(10) var<storage, read_write> span_groups: array<u32>;
+@group(0) @binding(9) var<storage, read_write> span_groups: array<u32>;
 
 fn cell(x: u32, y: u32) -> u32 {
     return y * (params.tiles_x + 1u) + x;

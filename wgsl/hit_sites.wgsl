@@ -18,13 +18,12 @@
 @group(0) @binding(2) var<storage, read> corner_attrs0: array<f32>;
 // The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
 @group(0) @binding(3) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(4) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(5) var<storage, read> texels: array<u32>;
-@group(0) @binding(6) var<storage, read> positions: array<f32>;
-@group(0) @binding(7) var<storage, read> rays: array<Ray>;
-@group(0) @binding(8) var<storage, read> hits: array<Hit>;
-@group(0) @binding(9) var<storage, read> surfaces: array<Surface>;
-@group(0) @binding(10) var<storage, read_write> pixel_sites: array<Site>;
+@group(0) @binding(4) var<storage, read> texels: array<u32>;
+@group(0) @binding(5) var<storage, read> positions: array<f32>;
+@group(0) @binding(6) var<storage, read> rays: array<Ray>;
+@group(0) @binding(7) var<storage, read> hits: array<Hit>;
+@group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
+@group(0) @binding(9) var<storage, read_write> pixel_sites: array<Site>;
 
 @compute @workgroup_size(64)
 fn hit_sites_main(

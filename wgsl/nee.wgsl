@@ -11,7 +11,7 @@
 // The render adds rho(x) E_d(x) and takes the once-scattered emission out of the basis's
 // indirect term, so the emitters' direct light is counted once (src/solve/render.rs).
 //
-// Where the emitters are at most EMITTER_LIST_MAX untextured triangles (wgsl/emitter_power.wgsl
+// Where the emitters are at most EMITTER_LIST_MAX untextured triangles without cut-outs (wgsl/emitter_power.wgsl
 // lists them), the estimate has a control variate: the unshadowed irradiance E_u(x), in
 // closed form (each triangle's projected solid angle above x's horizon, Lambert's polygon
 // formula), minus its estimate from the same rays:
@@ -55,20 +55,13 @@ struct NeeParams {
     pad: u32,
 }
 
-@group(0) @binding(5) var<uniform> params: NeeParams;
-@group(0) @binding(6) var<storage, read> positions: array<f32>;
-@group(0) @binding(7) var<storage, read> material_ids: array<u32>;
-@group(0) @binding(8) var<storage, read> materials: array<GpuMaterial>;
-@group(0) @binding(9) var<storage, read> corner_attrs0: array<f32>;
-// The rest of the corner attributes, past the first binding (wgsl/shared/material.wgsl).
-@group(0) @binding(10) var<storage, read> corner_attrs1: array<f32>;
-@group(0) @binding(11) var<storage, read> textures: array<GpuTexture>;
-@group(0) @binding(12) var<storage, read> texels: array<u32>;
+@group(0) @binding(10) var<uniform> params: NeeParams;
+@group(0) @binding(11) var<storage, read> positions: array<f32>;
 // Cumulative emitter power per triangle (wgsl/emitter_power.wgsl, scanned).
-@group(0) @binding(13) var<storage, read> cdf: array<f32>;
-@group(0) @binding(14) var<storage, read> pixel_sites: array<Site>;
+@group(0) @binding(12) var<storage, read> cdf: array<f32>;
+@group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
 // Per pixel: the direct irradiance from emitters (rgb, 0).
-@group(0) @binding(15) var<storage, read_write> irradiance: array<vec4<f32>>;
+@group(0) @binding(14) var<storage, read_write> irradiance: array<vec4<f32>>;
 
 // Keep in sync with wgsl/emitter_power.wgsl `EmitterListBuild`.
 const EMITTER_LIST_MAX: u32 = 64u;
@@ -79,7 +72,7 @@ struct EmitterList {
     pad1: u32,
     tris: array<u32, 64>,
 }
-@group(0) @binding(16) var<storage, read> emitter_list: EmitterList;
+@group(0) @binding(15) var<storage, read> emitter_list: EmitterList;
 
 // The projected solid angle (integral of max(0, n . w) dw) of triangle v seen from x, the part
 // above x's tangent plane: the triangle clipped to n . (y - x) > 0 (at most four corners),
@@ -195,6 +188,12 @@ fn nee_main(
         let r1 = sqrt(clamp((x - below) / (cdf[t] - below), 0.0, 0.99999994));
         let r2 = min(g.y, 0.99999994);
         let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
+        // A cut-out point of a masked emitter is no surface: it emits nothing (the power
+        // counts the whole triangle, so the estimate stays unbiased; emitter_power.wgsl
+        // then leaves out the closed form, which would count the whole triangle).
+        if cut_out(t, w.y, w.z) {
+            continue;
+        }
         let v = tri_corners(t);
         let y = v[0] * w.x + v[1] * w.y + v[2] * w.z;
         var ny = normalize(cross(v[1] - v[0], v[2] - v[0]));

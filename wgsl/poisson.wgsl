@@ -9,7 +9,7 @@
 // never conflict: they lie on different surfaces.
 
 #include "shared/dispatch.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
 
 const UNDECIDED: u32 = 0u;

@@ -16,7 +16,7 @@
 // 0.25 s builds the site tree).
 
 #include "shared/dispatch.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
 
 const MAX_NEIGHBORS: u32 = 32u; // keep in sync with src/solve/radii.rs

@@ -18,7 +18,8 @@
 // covers is a coverage gap: counted in .w and shown magenta by the host, never NaN.
 
 #include "shared/dispatch.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/bvh_walk.wgsl"
+#include "shared/ray.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
 #include "shared/image.wgsl"

@@ -5,8 +5,8 @@
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
 
-@group(0) @binding(5) var<storage, read> rays: array<Ray>;
-@group(0) @binding(6) var<storage, read_write> hits: array<Hit>;
+@group(0) @binding(10) var<storage, read> rays: array<Ray>;
+@group(0) @binding(11) var<storage, read_write> hits: array<Hit>;
 
 @compute @workgroup_size(64)
 fn closest_main(

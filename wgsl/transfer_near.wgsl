@@ -45,18 +45,18 @@ struct NearParams {
     first_point: u32,
 }
 
-@group(0) @binding(5) var<uniform> params: NearParams;
-@group(0) @binding(6) var<storage, read> positions: array<f32>;
-@group(0) @binding(7) var<storage, read> sites: array<Site>;
+@group(0) @binding(10) var<uniform> params: NearParams;
+@group(0) @binding(11) var<storage, read> positions: array<f32>;
+@group(0) @binding(12) var<storage, read> sites: array<Site>;
 // (alpha, alpha-dot) per element (wgsl/radii.wgsl).
-@group(0) @binding(8) var<storage, read> radii: array<vec2<f32>>;
+@group(0) @binding(13) var<storage, read> radii: array<vec2<f32>>;
 // Area-uniform quadrature points (the Site layout) and the basis at them
 // (wgsl/basis_eval.wgsl: capacity (element, bitcast phi) entries per point, and counts).
-@group(0) @binding(9) var<storage, read> points: array<Site>;
-@group(0) @binding(10) var<storage, read> entries: array<vec2<u32>>;
-@group(0) @binding(11) var<storage, read> counts: array<u32>;
+@group(0) @binding(14) var<storage, read> points: array<Site>;
+@group(0) @binding(15) var<storage, read> entries: array<vec2<u32>>;
+@group(0) @binding(16) var<storage, read> counts: array<u32>;
 // rows x count, row-major, for rows first_row .. first_row + rows.
-@group(0) @binding(12) var<storage, read_write> g: array<f32>;
+@group(0) @binding(17) var<storage, read_write> g: array<f32>;
 
 const PI: f32 = 3.141592653589793;
 

@@ -24,16 +24,16 @@ struct PairwiseParams {
     reach: f32,
 }
 
-@group(0) @binding(5) var<uniform> params: PairwiseParams;
-@group(0) @binding(6) var<storage, read> positions: array<f32>;
-@group(0) @binding(7) var<storage, read> sites: array<Site>;
+@group(0) @binding(10) var<uniform> params: PairwiseParams;
+@group(0) @binding(11) var<storage, read> positions: array<f32>;
+@group(0) @binding(12) var<storage, read> sites: array<Site>;
 // w_j per element: the point source's intensity, the integral of phi_j over the surface
 // or the paper's estimate from the radius (wgsl/element_sums.wgsl).
-@group(0) @binding(8) var<storage, read> weights: array<f32>;
+@group(0) @binding(13) var<storage, read> weights: array<f32>;
 // rows x count, row-major, for rows first_row .. first_row + rows.
-@group(0) @binding(9) var<storage, read_write> g: array<f32>;
+@group(0) @binding(14) var<storage, read_write> g: array<f32>;
 // (alpha, alpha-dot) per element (wgsl/radii.wgsl), for the near-field test.
-@group(0) @binding(10) var<storage, read> radii: array<vec2<f32>>;
+@group(0) @binding(15) var<storage, read> radii: array<vec2<f32>>;
 
 const PI: f32 = 3.141592653589793;
 

@@ -277,7 +277,7 @@ impl Evaluator {
         let surfaces = gpu.storage_init("bake surfaces", &surfaces)?;
         let sites = gpu.storage("bake sites", n as u64 * 80)?;
         let m = &solved.materials;
-        let [mat0, mat1, mat2, mat3, mat4] = m.bindings();
+        let [mat0, mat1, mat2, mat3] = m.bindings();
         let bg = self.hit_sites.0.bind(
             gpu,
             &[
@@ -289,7 +289,6 @@ impl Evaluator {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("positions", solved.scene.positions.as_entire_binding()),
                 ("rays", rays.as_entire_binding()),
                 ("hits", hits.as_entire_binding()),

@@ -140,6 +140,25 @@ impl BvhBuilder {
         })
     }
 
+    /// The scene's tree as every stage that traces the scene reads it: built over its
+    /// triangles with the default preset, and its materials attached for the alpha test of
+    /// alphaMode MASK (`Bvh::attach_materials`).
+    pub fn build_scene(
+        &self,
+        gpu: &Gpu,
+        scene: &crate::gpu_scene::GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+    ) -> Result<Bvh> {
+        let mut bvh = self.build(
+            gpu,
+            &scene.positions,
+            scene.num_tris,
+            &BuildOptions::default_preset(),
+        )?;
+        bvh.attach_materials(gpu, scene, mats);
+        Ok(bvh)
+    }
+
     /// Record and submit the build over `num_tris` triangles whose corners are in
     /// `positions` (9 f32 per triangle). Returns without waiting; the tree is ready for any
     /// later submission on the same queue.
@@ -206,6 +225,8 @@ impl BvhBuilder {
                 gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?,
             ],
             info_buf: gpu.uniform_writable("bvh info", &info),
+            surface: None,
+            placeholder: super::surface_placeholder(gpu)?,
         };
         let (nodes, qnodes, info_buf) = (&bvh.nodes, &bvh.qnodes, &bvh.info_buf);
         if n == 0 {

@@ -14,6 +14,13 @@ pub use types::{BvhInfo, BvhNode, INVALID, LEAF_BIT, QNode, TriAccel};
 use crate::Result;
 use crate::gpu::Gpu;
 
+/// What a tree without [`Bvh::attach_materials`] binds in place of the materials: its
+/// `alpha_test` is 0, so nothing reads it, but every binding needs room for one element
+/// (a `GpuMaterial` is the largest, 112 bytes).
+fn surface_placeholder(gpu: &Gpu) -> Result<wgpu::Buffer> {
+    gpu.storage("no alpha test", 128)
+}
+
 /// A BVH on the GPU: nodes and leaf triangles, each split across two bindings (the second
 /// holds a dummy element when everything fits the first). The float nodes are what the
 /// builder writes and `download` returns; traversal reads their quantized copy
@@ -26,10 +33,26 @@ pub struct Bvh {
     qnodes: [wgpu::Buffer; 2],
     tris: [wgpu::Buffer; 2],
     info_buf: wgpu::Buffer,
+    /// What the alpha test of wgsl/shared/traverse.wgsl reads, in its binding order
+    /// (material ids, materials, corner attributes x 2, texture table and texels): the scene's, once [`Bvh::attach_materials`] has run; else `placeholder`.
+    surface: Option<[wgpu::Buffer; 5]>,
+    placeholder: wgpu::Buffer,
 }
 
+/// The names of wgsl/shared/traverse.wgsl's bindings 5-9 (the alpha test's inputs).
+pub const SURFACE_BINDINGS: [&str; 5] = [
+    "material_ids",
+    "materials",
+    "corner_attrs0",
+    "corner_attrs1",
+    "texels",
+];
+
+/// Where `BvhInfo::alpha_test` lies in the tree's info buffer.
+const ALPHA_TEST_OFFSET: u64 = std::mem::offset_of!(BvhInfo, alpha_test) as u64;
+
 impl Bvh {
-    /// The tree's bindings 0-4 of every tracing stage (wgsl/shared/traverse.wgsl), in order.
+    /// The tree's bindings 0-4 (wgsl/shared/bvh_walk.wgsl), in order: every walk's.
     pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 5] {
         [
             ("bvh_qnodes0", self.qnodes[0].as_entire_binding()),
@@ -38,6 +61,48 @@ impl Bvh {
             ("bvh_tris1", self.tris[1].as_entire_binding()),
             ("bvh_info", self.info_buf.as_entire_binding()),
         ]
+    }
+
+    /// Bindings 0-9 of every stage that traces rays (wgsl/shared/traverse.wgsl), in order:
+    /// the tree, then what its alpha test reads (the attached materials, or placeholders).
+    pub fn trace_bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 10] {
+        match &self.surface {
+            Some(surface) => self.trace_bindings_with(surface),
+            None => self.trace_bindings_with(std::array::from_ref(&self.placeholder)),
+        }
+    }
+
+    /// [`Bvh::trace_bindings`] with `surface` in place of the attached materials: the
+    /// buffers of `GpuMaterials::surface_buffers`, or one buffer for all five.
+    pub fn trace_bindings_with<'a>(
+        &'a self,
+        surface: &'a [wgpu::Buffer],
+    ) -> [(&'static str, wgpu::BindingResource<'a>); 10] {
+        let [a, b, c, d, e] = self.bindings();
+        let s = |i: usize| {
+            let buf = &surface[i.min(surface.len() - 1)];
+            (SURFACE_BINDINGS[i], buf.as_entire_binding())
+        };
+        [a, b, c, d, e, s(0), s(1), s(2), s(3), s(4)]
+    }
+
+    /// Let rays through the tree pass where its triangles are cut out (alphaMode MASK,
+    /// wgsl/shared/traverse.wgsl `cut_out`): the scene's materials, for a tree built over
+    /// `scene`'s triangles in their order. Traversal reads them only when some material is
+    /// masked (`GpuMaterials::alpha_mask`), so an opaque scene's rays cost what they did.
+    pub fn attach_materials(
+        &mut self,
+        gpu: &Gpu,
+        scene: &crate::gpu_scene::GpuScene,
+        mats: &crate::gpu_scene::GpuMaterials,
+    ) {
+        self.surface = Some(mats.surface_buffers(scene));
+        self.info.alpha_test = mats.alpha_mask as u32;
+        gpu.queue.write_buffer(
+            &self.info_buf,
+            ALPHA_TEST_OFFSET,
+            bytemuck::bytes_of(&self.info.alpha_test),
+        );
     }
 
     /// Upload a tree built elsewhere (tests compare traversal over reference trees), with
@@ -70,7 +135,9 @@ impl Bvh {
                 },
                 gpu.storage("bvh tris1", 48)?,
             ],
-            info_buf: gpu.uniform("bvh info", &info),
+            info_buf: gpu.uniform_writable("bvh info", &info),
+            surface: None,
+            placeholder: surface_placeholder(gpu)?,
         })
     }
 

@@ -84,7 +84,9 @@ pub struct BvhInfo {
     pub num_tris: u32,
     pub num_nodes: u32,
     pub grid_base: [i32; 3],
-    pub pad0: u32,
+    /// 1: traversal tests its hits' alpha (wgsl/shared/traverse.wgsl `cut_out`); set by
+    /// `Bvh::attach_materials` for a scene with alphaMode MASK materials.
+    pub alpha_test: u32,
     pub grid_step: [f32; 3],
     pub pad1: u32,
 }

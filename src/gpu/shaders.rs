@@ -29,6 +29,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/dispatch.wgsl",
     "shared/bvh_types.wgsl",
     "shared/ray.wgsl",
+    "shared/bvh_walk.wgsl",
     "shared/traverse.wgsl",
     "shared/rng.wgsl",
     "shared/bvh_build.wgsl",
@@ -271,6 +272,26 @@ mod tests {
             "shader failures:\n{}",
             failures.join("\n\n")
         );
+    }
+
+    /// The GL backend allows 16 storage buffers per shader stage, and so do many devices
+    /// (Vulkan guarantees only 4; desktop GPUs and lavapipe allow far more). Every stage
+    /// keeps within 16, so gpurad runs wherever that many are offered.
+    #[test]
+    fn every_stage_binds_at_most_16_storage_buffers() {
+        let mut over = Vec::new();
+        for f in stages() {
+            let m = validate(f.path).unwrap();
+            let n = reflect_bindings(f.path, &m)
+                .unwrap()
+                .iter()
+                .filter(|b| b.kind != BindingKind::Uniform)
+                .count();
+            if n > 16 {
+                over.push(format!("{}: {n}", f.path));
+            }
+        }
+        assert!(over.is_empty(), "storage buffers over 16: {over:?}");
     }
 
     #[test]

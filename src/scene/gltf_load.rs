@@ -1656,7 +1656,7 @@ impl Loader<'_> {
             ));
         }
         let label = material_label(mi, m.name.as_deref());
-        self.note_alpha_mode(&label, &m.alpha_mode);
+        let alpha_cutoff = self.alpha_cutoff(&label, m)?;
         let base_color = self.usable_base_color(&label, base_color);
         let emissive = self.usable_emission(&label, emissive);
         let (base_tex, base_set) = match &pbr.base_color_texture {
@@ -1674,29 +1674,47 @@ impl Loader<'_> {
             emissive,
             emissive_texture: emissive_tex,
             double_sided: m.double_sided,
+            alpha_cutoff,
         };
         Ok((material, base_set, emissive_set))
     }
 
-    /// gpurad draws every surface opaque: its rays and sites do not read alpha. A material
-    /// that asks for cut-outs (MASK) or transparency (BLEND) loads as opaque, with a warning
-    /// and an Unsupported entry (`gpurad info` lists it), so the image's difference from the
-    /// file's intent is said, not silent.
-    fn note_alpha_mode(&mut self, label: &str, mode: &Checked<json::material::AlphaMode>) {
+    /// The cut-out threshold of a MASK material (glTF 2.0, 3.9.4 "Alpha Coverage": the
+    /// surface is opaque where alpha >= alphaCutoff, default 0.5, and absent elsewhere).
+    /// BLEND asks for transparency, which gpurad does not draw: it loads as opaque, with a
+    /// warning and an Unsupported entry (`gpurad info` lists it), so the image's difference
+    /// from the file's intent is said, not silent.
+    fn alpha_cutoff(
+        &mut self,
+        label: &str,
+        m: &json::Material,
+    ) -> std::result::Result<Option<f32>, String> {
         use json::material::AlphaMode;
-        let name = match mode {
-            Checked::Valid(AlphaMode::Mask) => "MASK",
-            Checked::Valid(AlphaMode::Blend) => "BLEND",
-            _ => return,
-        };
-        log::warn!(
-            "{}: {label}: alphaMode {name} is not supported; drawn opaque",
-            self.path.display()
-        );
-        self.unsupported(
-            format!("{label}: alphaMode {name}"),
-            "not supported: gpurad draws every surface opaque (no cut-outs or transparency)",
-        );
+        match &m.alpha_mode {
+            Checked::Valid(AlphaMode::Mask) => {
+                let cutoff = m.alpha_cutoff.map_or(0.5, |c| c.0);
+                // The schema's minimum is 0; a cutoff of NaN or infinity would make every
+                // point of the surface vanish or stay for no reason the file states.
+                if !cutoff.is_finite() || cutoff < 0.0 {
+                    return Err(format!(
+                        "{label}: alphaCutoff {cutoff} is not a finite number >= 0"
+                    ));
+                }
+                Ok(Some(cutoff))
+            }
+            Checked::Valid(AlphaMode::Blend) => {
+                log::warn!(
+                    "{}: {label}: alphaMode BLEND is not supported; drawn opaque",
+                    self.path.display()
+                );
+                self.unsupported(
+                    format!("{label}: alphaMode BLEND"),
+                    "not supported: gpurad draws blended surfaces opaque (no transparency)",
+                );
+                Ok(None)
+            }
+            _ => Ok(None),
+        }
     }
 
     /// `base_color` with its RGB capped to [0, MAX_ALBEDO] and alpha to [0, 1]. glTF allows

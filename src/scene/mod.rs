@@ -80,6 +80,11 @@ pub struct Material {
     pub emissive: Vec3,
     pub emissive_texture: Option<TextureRef>,
     pub double_sided: bool,
+    /// glTF `alphaMode` MASK with its `alphaCutoff`: the surface is there only where its
+    /// alpha (baseColorFactor x base-colour texture x vertex colour) is at least the cutoff,
+    /// and rays, sites and light samples pass through the rest (wgsl/shared/traverse.wgsl
+    /// `cut_out`). None: opaque (OPAQUE, and BLEND, which gpurad draws opaque).
+    pub alpha_cutoff: Option<f32>,
 }
 
 impl Default for Material {
@@ -93,6 +98,7 @@ impl Default for Material {
             emissive: Vec3::ZERO,
             emissive_texture: None,
             double_sided: false,
+            alpha_cutoff: None,
         }
     }
 }

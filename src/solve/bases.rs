@@ -232,7 +232,7 @@ impl BasisEvaluator {
                 capacity,
             },
         );
-        let (stage, kernel) = self.eval.for_tree(tree);
+        let (stage, kernel) = self.eval.for_tree(gpu, tree)?;
         let [a, b, c, d, e] = tree.bindings();
         let bg = stage.bind(
             gpu,

@@ -217,7 +217,7 @@ impl CentroidSampler {
                 pad: 0,
             },
         );
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+        let [mat0, mat1, mat2, mat3] = mats.bindings();
         let bg = self.stage.bind(
             gpu,
             &[
@@ -229,7 +229,6 @@ impl CentroidSampler {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("cdf", cdf.as_entire_binding()),
                 ("sites", sites.as_entire_binding()),
             ],

@@ -80,7 +80,7 @@ pub struct EmissionStage {
 impl EmissionStage {
     pub fn new(gpu: &Gpu) -> Result<EmissionStage> {
         Ok(EmissionStage {
-            kernel: Traversal::new(gpu, "emission.wgsl", "emission_main")?,
+            kernel: Traversal::tracing(gpu, "emission.wgsl", "emission_main")?,
         })
     }
 
@@ -103,7 +103,7 @@ impl EmissionStage {
         } else {
             gpu.storage_init("lights", lights)?
         };
-        let (stage, kernel) = self.kernel.for_tree(bvh);
+        let (stage, kernel) = self.kernel.for_tree(gpu, bvh)?;
         let cap = gpu.caps.shadow_rays / lights.len().max(1) as u64;
         for (first, here) in crate::gpu::submit::ranges(n, cap) {
             let params = gpu.uniform(
@@ -115,23 +115,21 @@ impl EmissionStage {
                     pad: 0,
                 },
             );
-            let [a, b, c, d, e] = bvh.bindings();
             let bg = stage.bind(
                 gpu,
                 &[
-                    a,
-                    b,
-                    c,
-                    d,
-                    e,
-                    ("params", params.as_entire_binding()),
-                    ("positions", scene.positions.as_entire_binding()),
-                    ("sites", sites.buffer.as_entire_binding()),
-                    ("lights", light_buf.as_entire_binding()),
-                    ("epsilon", epsilon.as_entire_binding()),
-                    ("direct_irradiance", direct.as_entire_binding()),
-                    ("emitted", emitted.as_entire_binding()),
-                ],
+                    &bvh.trace_bindings()[..],
+                    &[
+                        ("params", params.as_entire_binding()),
+                        ("positions", scene.positions.as_entire_binding()),
+                        ("sites", sites.buffer.as_entire_binding()),
+                        ("lights", light_buf.as_entire_binding()),
+                        ("epsilon", epsilon.as_entire_binding()),
+                        ("direct_irradiance", direct.as_entire_binding()),
+                        ("emitted", emitted.as_entire_binding()),
+                    ],
+                ]
+                .concat(),
             )?;
             let mut enc = gpu.encoder("emission");
             {
@@ -177,7 +175,7 @@ impl SiteEmission {
         mats: &crate::gpu_scene::GpuMaterials,
         sites: &Sites,
     ) -> Result<()> {
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+        let [mat0, mat1, mat2, mat3] = mats.bindings();
         let bg = self.stage.bind(
             gpu,
             &[
@@ -186,7 +184,6 @@ impl SiteEmission {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("sites", sites.buffer.as_entire_binding()),
             ],
         )?;

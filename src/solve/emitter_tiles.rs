@@ -141,7 +141,7 @@ impl EmitterTiles {
                 up,
             },
         );
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+        let [mat0, mat1, mat2, mat3] = mats.bindings();
         let bg = self.stage.bind(
             gpu,
             &[
@@ -152,7 +152,6 @@ impl EmitterTiles {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("tiles", buffer.as_entire_binding()),
                 ("span", span.as_entire_binding()),
                 ("span_groups", span_groups.as_entire_binding()),

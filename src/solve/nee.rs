@@ -82,7 +82,7 @@ impl EmitterSampler {
             power: (s.clone(), s.kernel(gpu, "power_main")),
             list_sort: s.kernel(gpu, "list_sort_main"),
             scan: ScanF32::new(gpu)?,
-            nee: Traversal::new(gpu, "nee.wgsl", "nee_main")?,
+            nee: Traversal::tracing(gpu, "nee.wgsl", "nee_main")?,
         })
     }
 
@@ -91,7 +91,7 @@ impl EmitterSampler {
         let n = scene.num_tris;
         let cdf = gpu.storage("emitter power", n.max(1) as u64 * 4)?;
         let list = gpu.storage("emitter list", EMITTER_LIST_BYTES)?;
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+        let [mat0, mat1, mat2, mat3] = mats.bindings();
         let bg = self.power.0.bind(
             gpu,
             &[
@@ -101,7 +101,6 @@ impl EmitterSampler {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("cdf", cdf.as_entire_binding()),
                 ("list", list.as_entire_binding()),
             ],
@@ -144,7 +143,7 @@ impl EmitterSampler {
     ) -> Result<wgpu::Buffer> {
         let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
         let (grid_a, grid_b) = crate::trace::sample_grid(slots.max(1) * samples.max(1));
-        let (stage, kernel) = self.nee.for_tree(bvh);
+        let (stage, kernel) = self.nee.for_tree(gpu, bvh)?;
         // A submission per range of points and piece of their rays, at most
         // `gpu.caps.shadow_rays` rays each (src/gpu/submit.rs); every point's rays are its
         // own, so the ranges change nothing but the submissions. The pieces run in order:
@@ -173,29 +172,23 @@ impl EmitterSampler {
                         pad: 0,
                     },
                 );
-                let [a, b, c, d, e] = bvh.bindings();
-                let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+                // This call's materials (the emitters' emission is evaluated from them),
+                // whatever the tree has attached.
+                let surface = mats.surface_buffers(scene);
                 let bg = stage.bind(
                     gpu,
                     &[
-                        a,
-                        b,
-                        c,
-                        d,
-                        e,
-                        ("params", params.as_entire_binding()),
-                        ("positions", scene.positions.as_entire_binding()),
-                        ("material_ids", scene.material_ids.as_entire_binding()),
-                        mat0,
-                        mat1,
-                        mat2,
-                        mat3,
-                        mat4,
-                        ("cdf", emitters.cdf.as_entire_binding()),
-                        ("pixel_sites", points.buffer.as_entire_binding()),
-                        ("irradiance", out.as_entire_binding()),
-                        ("emitter_list", emitters.list.as_entire_binding()),
-                    ],
+                        &bvh.trace_bindings_with(&surface)[..],
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("positions", scene.positions.as_entire_binding()),
+                            ("cdf", emitters.cdf.as_entire_binding()),
+                            ("pixel_sites", points.buffer.as_entire_binding()),
+                            ("irradiance", out.as_entire_binding()),
+                            ("emitter_list", emitters.list.as_entire_binding()),
+                        ],
+                    ]
+                    .concat(),
                 )?;
                 kernel.submit(gpu, &bg, here.div_ceil(64));
             }

@@ -17,7 +17,7 @@ use super::poisson::PoissonSampler;
 use super::radii::{NeighborSet, RadiusFinder};
 use super::render::{DirectMode, Image, Renderer, Solved};
 use super::transfer::{DenseTransfer, GatherTransfer, PairwiseTransfer, SparseTransfer};
-use crate::bvh::{BuildOptions, BvhBuilder};
+use crate::bvh::BvhBuilder;
 use crate::gpu::Gpu;
 use crate::gpu_scene::{GpuMaterials, GpuScene};
 use crate::scene::Scene;
@@ -532,12 +532,7 @@ impl Solver {
         let gs = GpuScene::upload(gpu, scene)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
         let builder = &self.builder;
-        let bvh = builder.build(
-            gpu,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )?;
+        let bvh = builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
         let sampler = &self.sampler;
         let mut sites = match o.sampling {
@@ -709,12 +704,7 @@ impl Solver {
         let mut laps = Laps::new(progress, false);
         let gs = GpuScene::upload(gpu, scene)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
-        let bvh = self.builder.build(
-            gpu,
-            &gs.positions,
-            gs.num_tris,
-            &BuildOptions::default_preset(),
-        )?;
+        let bvh = self.builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
         let n = loaded.sites.len() as u32;
         let sites = super::centroids::Sites {

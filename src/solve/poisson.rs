@@ -107,7 +107,7 @@ impl PoissonSampler {
                 pad1: 0,
             },
         );
-        let (stage, kernel) = self.round.for_tree(&tree);
+        let (stage, kernel) = self.round.for_tree(gpu, &tree)?;
         let mut groups = Vec::new();
         for from in 0..2 {
             let [a, b, c, d, e] = tree.bindings();

@@ -191,7 +191,7 @@ impl RadiusFinder {
         let n = sites.count;
         let radii = gpu.storage("radii", n as u64 * 8)?;
         let cut = gpu.storage_init("radii cut searches", &[0u32])?;
-        let (stage, kernel) = self.radii.for_tree(&site_tree);
+        let (stage, kernel) = self.radii.for_tree(gpu, &site_tree)?;
         // One submission per range of `gpu.caps.sites` sites (src/gpu/submit.rs): each
         // site's search is its own, so the ranges change nothing but the submissions.
         for (first, here) in crate::gpu::submit::ranges(n, gpu.caps.sites as u64) {

@@ -384,7 +384,7 @@ impl Renderer {
             count: pixels as u32,
             buffer: pixel_sites,
         };
-        let shade_kernel = self.shade.for_tree(solved.support_tree);
+        let shade_kernel = self.shade.for_tree(gpu, solved.support_tree)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let subset = indirect_subset(spp, seed);
@@ -537,7 +537,7 @@ impl Renderer {
                     [&own[0], &own[1], &own[2]]
                 }
             };
-            let centre_kernel = self.centre_basis.for_tree(solved.support_tree);
+            let centre_kernel = self.centre_basis.for_tree(gpu, solved.support_tree)?;
             for (first, len) in pieces() {
                 let mut enc = gpu.encoder("centre rays");
                 trace_into(&mut enc, centre, None, true, None, (first, len))?;
@@ -598,7 +598,7 @@ impl Renderer {
                             pad: [0; 3],
                         },
                     );
-                    let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                    let [mat0, mat1, mat2, mat3] = solved.materials.bindings();
                     self.emission_sample.0.bind(
                         gpu,
                         &[
@@ -608,7 +608,6 @@ impl Renderer {
                             mat1,
                             mat2,
                             mat3,
-                            mat4,
                             ("normals", gs.normals.as_entire_binding()),
                             ("rays", crate::trace::range(rays, f, n, 32)),
                             ("hits", crate::trace::range(hits, f, n, 16)),
@@ -686,7 +685,7 @@ impl Renderer {
                 for (first, len) in pieces() {
                     // wgsl/hit_sites.wgsl works per index, so it takes the range as bindings.
                     let (f, n) = (first as u64, len as u64);
-                    let [mat0, mat1, mat2, mat3, mat4] = solved.materials.bindings();
+                    let [mat0, mat1, mat2, mat3] = solved.materials.bindings();
                     let hit_bg = self.hit_sites.0.bind(
                         gpu,
                         &[
@@ -695,7 +694,6 @@ impl Renderer {
                             mat1,
                             mat2,
                             mat3,
-                            mat4,
                             ("positions", gs.positions.as_entire_binding()),
                             ("rays", crate::trace::range(rays, f, n, 32)),
                             ("hits", crate::trace::range(hits, f, n, 16)),

@@ -227,8 +227,8 @@ pub struct PairwiseTransfer {
 impl PairwiseTransfer {
     pub fn new(gpu: &Gpu) -> Result<PairwiseTransfer> {
         Ok(PairwiseTransfer {
-            kernel: Traversal::new(gpu, "transfer_pairwise.wgsl", "pairwise_main")?,
-            near: Traversal::new(gpu, "transfer_near.wgsl", "near_main")?,
+            kernel: Traversal::tracing(gpu, "transfer_pairwise.wgsl", "pairwise_main")?,
+            near: Traversal::tracing(gpu, "transfer_near.wgsl", "near_main")?,
         })
     }
 
@@ -259,8 +259,8 @@ impl PairwiseTransfer {
         let n = sites.count;
         let row_bytes = n as u64 * 4;
         let per_band = band_rows(gpu, n)?;
-        let (stage, kernel) = self.kernel.for_tree(bvh);
-        let (near_stage, near_kernel) = self.near.for_tree(bvh);
+        let (stage, kernel) = self.kernel.for_tree(gpu, bvh)?;
+        let (near_stage, near_kernel) = self.near.for_tree(gpu, bvh)?;
         let no_radii;
         let radii = match near {
             Some(f) => &f.radii.buffer,
@@ -284,22 +284,20 @@ impl PairwiseTransfer {
                     reach,
                 },
             );
-            let [a, b, c, d, e] = bvh.bindings();
             let bg = stage.bind(
                 gpu,
                 &[
-                    a,
-                    b,
-                    c,
-                    d,
-                    e,
-                    ("params", params.as_entire_binding()),
-                    ("positions", scene.positions.as_entire_binding()),
-                    ("sites", sites.buffer.as_entire_binding()),
-                    ("weights", weights.as_entire_binding()),
-                    ("g", buffer.as_entire_binding()),
-                    ("radii", radii.as_entire_binding()),
-                ],
+                    &bvh.trace_bindings()[..],
+                    &[
+                        ("params", params.as_entire_binding()),
+                        ("positions", scene.positions.as_entire_binding()),
+                        ("sites", sites.buffer.as_entire_binding()),
+                        ("weights", weights.as_entire_binding()),
+                        ("g", buffer.as_entire_binding()),
+                        ("radii", radii.as_entire_binding()),
+                    ],
+                ]
+                .concat(),
             )?;
             let mut near_bgs = Vec::new();
             if let Some(f) = near {
@@ -319,25 +317,25 @@ impl PairwiseTransfer {
                             first_point,
                         },
                     );
-                    let [a, b, c, d, e] = bvh.bindings();
-                    near_bgs.push(near_stage.bind(
-                        gpu,
-                        &[
-                            a,
-                            b,
-                            c,
-                            d,
-                            e,
-                            ("params", params.as_entire_binding()),
-                            ("positions", scene.positions.as_entire_binding()),
-                            ("sites", sites.buffer.as_entire_binding()),
-                            ("radii", f.radii.buffer.as_entire_binding()),
-                            ("points", f.points.buffer.as_entire_binding()),
-                            ("entries", f.values.entries.as_entire_binding()),
-                            ("counts", f.values.counts.as_entire_binding()),
-                            ("g", buffer.as_entire_binding()),
-                        ],
-                    )?);
+                    near_bgs.push(
+                        near_stage.bind(
+                            gpu,
+                            &[
+                                &bvh.trace_bindings()[..],
+                                &[
+                                    ("params", params.as_entire_binding()),
+                                    ("positions", scene.positions.as_entire_binding()),
+                                    ("sites", sites.buffer.as_entire_binding()),
+                                    ("radii", f.radii.buffer.as_entire_binding()),
+                                    ("points", f.points.buffer.as_entire_binding()),
+                                    ("entries", f.values.entries.as_entire_binding()),
+                                    ("counts", f.values.counts.as_entire_binding()),
+                                    ("g", buffer.as_entire_binding()),
+                                ],
+                            ]
+                            .concat(),
+                        )?,
+                    );
                     first_point += step;
                 }
             }
@@ -623,7 +621,7 @@ impl GatherTransfer {
         rows: u32,
         gathered: &wgpu::Buffer,
     ) -> Result<()> {
-        let [mat0, mat1, mat2, mat3, mat4] = mats.bindings();
+        let [mat0, mat1, mat2, mat3] = mats.bindings();
         let bg = self.emission_stage.bind(
             gpu,
             &[
@@ -633,7 +631,6 @@ impl GatherTransfer {
                 mat1,
                 mat2,
                 mat3,
-                mat4,
                 ("rays", t.rays.as_entire_binding()),
                 ("hits", t.hits.as_entire_binding()),
                 ("surfaces", t.surfaces.as_entire_binding()),

@@ -171,7 +171,8 @@ impl Fnv64 {
 
 /// What of the scene R depends on: the triangles (positions, shading normals, which
 /// material) and the albedo (base colour factors and textures, their coordinates, vertex
-/// colours, double-sidedness). Emission is left out on purpose.
+/// colours, double-sidedness, alpha cut-outs: what rays and sites see). Emission is left out
+/// on purpose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SceneKey {
     pub triangles: u64,
@@ -190,6 +191,12 @@ impl SceneKey {
         for m in &scene.materials {
             a.update(bytemuck::cast_slice(&m.base_color.to_array()));
             a.update(&[m.double_sided as u8]);
+            // A mask moves sites and lets rays through: R changes with it. Opaque
+            // materials add nothing, so keys of files from before cut-outs still match.
+            if let Some(cutoff) = m.alpha_cutoff {
+                a.update(b"mask");
+                a.update(&cutoff.to_le_bytes());
+            }
             match &m.base_color_texture {
                 Some(t) => {
                     a.update(&[1]);

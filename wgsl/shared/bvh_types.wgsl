@@ -40,7 +40,9 @@ struct BvhInfo {
     num_tris: u32,
     num_nodes: u32,
     grid_base: vec3<i32>,
-    pad0: u32,
+    // 1: test the alpha of every hit (wgsl/shared/traverse.wgsl `cut_out`); only a scene
+    // tree whose materials include alphaMode MASK sets it (src/bvh/mod.rs).
+    alpha_test: u32,
     grid_step: vec3<f32>,
     pad1: u32,
 }

@@ -3,13 +3,18 @@
 // inputs of method.md M1. Textures are sRGB-encoded RGBA8 texels, decoded here after
 // bilinear filtering of the decoded values (glTF's sRGB textures filter in linear space).
 //
-// A stage that includes this file declares, itself: `materials: array<GpuMaterial>`,
-// `material_ids: array<u32>`, `corner_attrs: array<f32>` (24 floats per triangle),
-// `textures: array<GpuTexture>` and `texels: array<u32>`.
+// A stage that includes this file declares, itself (or through wgsl/shared/traverse.wgsl,
+// which declares them for every stage that traces the scene): `materials:
+// array<GpuMaterial>`, `material_ids: array<u32>`, `corner_attrs0` and `corner_attrs1:
+// array<f32>` (24 floats per triangle) and `texels: array<u32>` (the texture table, a
+// GpuTexture of 4 u32 per texture, then every texture's texels: one binding for both, as
+// stages are held to 16 storage bindings).
 // Keep the structs in sync with src/gpu_scene.rs (`GpuMaterial`, `GpuTexture`).
 
 const NO_TEXTURE: u32 = 0xffffffffu;
 const MATERIAL_DOUBLE_SIDED: u32 = 1u;
+// alphaMode MASK (wgsl/shared/traverse.wgsl `cut_out`).
+const MATERIAL_ALPHA_MASK: u32 = 2u;
 
 struct GpuMaterial {
     base_color: vec4<f32>,
@@ -17,8 +22,9 @@ struct GpuMaterial {
     flags: u32,
     base_texture: u32,
     emissive_texture: u32,
+    // alphaMode MASK's alphaCutoff (flags has MATERIAL_ALPHA_MASK).
+    alpha_cutoff: f32,
     pad0: u32,
-    pad1: u32,
     // KHR_texture_transform rows (a, b, c) and (d, e, f): uv' = (a u + b v + c, d u + e v + f).
     base_xf0: vec4<f32>,
     base_xf1: vec4<f32>,
@@ -90,6 +96,12 @@ fn wrap_coord(i: i32, n: i32, mode: u32) -> i32 {
     return m;
 }
 
+// Texture `index` of the table at the front of `texels` (its offset counts from the start).
+fn texture_info(index: u32) -> GpuTexture {
+    let b = 4u * index;
+    return GpuTexture(texels[b], texels[b + 1u], texels[b + 2u], texels[b + 3u]);
+}
+
 fn texel(t: GpuTexture, x: i32, y: i32) -> vec4<f32> {
     let xx = wrap_coord(x, i32(t.width), t.mode & 3u);
     let yy = wrap_coord(y, i32(t.height), (t.mode >> 2u) & 3u);
@@ -100,7 +112,7 @@ fn texel(t: GpuTexture, x: i32, y: i32) -> vec4<f32> {
 
 // Sample texture `index` at uv (glTF: (0, 0) is the top-left of the image).
 fn sample_texture(index: u32, uv: vec2<f32>) -> vec4<f32> {
-    let t = textures[index];
+    let t = texture_info(index);
     if t.width == 0u || t.height == 0u {
         return vec4<f32>(1.0);
     }
@@ -131,6 +143,17 @@ fn eval_albedo(tri: u32, w: vec3<f32>) -> vec3<f32> {
         c = c * sample_texture(m.base_texture, transform_uv(interp2(tri, 0u, w), m.base_xf0, m.base_xf1));
     }
     return c.xyz;
+}
+
+// Alpha at barycentrics w of triangle tri: baseColorFactor x base-colour texture x vertex
+// colour (glTF 2.0, 3.9.2; the texture's alpha channel is linear).
+fn eval_alpha(tri: u32, w: vec3<f32>) -> f32 {
+    let m = materials[material_ids[tri]];
+    var a = m.base_color.w * vertex_color(tri, w).w;
+    if m.base_texture != NO_TEXTURE {
+        a = a * sample_texture(m.base_texture, transform_uv(interp2(tri, 0u, w), m.base_xf0, m.base_xf1)).w;
+    }
+    return a;
 }
 
 // Linear emitted radiance L_e at barycentrics w of triangle tri.

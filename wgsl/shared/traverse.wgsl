@@ -1,75 +1,47 @@
-// Closest-hit and any-hit traversal of the scene BVH (built by bvh_*.wgsl).
+// Closest-hit and any-hit traversal of the scene BVH (built by bvh_*.wgsl), with glTF's
+// alpha cut-outs (alphaMode MASK).
 //
-// Every stage that traces rays includes this file, which owns bindings 0-4 (the tree); the
-// stage's own bindings start at 5. Host side: src/bvh/mod.rs `Bvh::bindings`.
+// Every stage that traces rays through the scene includes this file. It owns bindings 0-9:
+// the tree (0-4, wgsl/shared/bvh_walk.wgsl) and what the alpha test reads (5-9); the
+// stage's own bindings start at 10. Host side: src/bvh/mod.rs `Bvh::trace_bindings`.
 
-#include "shared/bvh_types.wgsl"
+#include "shared/bvh_walk.wgsl"
 #include "shared/ray.wgsl"
 
-// Nodes are read quantized (wgsl/bvh_quantize.wgsl: 32 bytes, two 16-byte loads, against
-// 64 bytes of float boxes) and triangles as vec4 arrays (3 per TriAccel, the same bytes):
-// CPU adapters such as lavapipe turn each 32-bit lane of a divergent load into a gather, so
-// bytes loaded per step are what a traversal step costs there.
-@group(0) @binding(0) var<storage, read> bvh_qnodes0: array<vec4<u32>>;
-@group(0) @binding(1) var<storage, read> bvh_qnodes1: array<vec4<u32>>;
-@group(0) @binding(2) var<storage, read> bvh_tris0: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> bvh_tris1: array<vec4<f32>>;
-@group(0) @binding(4) var<uniform> bvh_info: BvhInfo;
+// The scene's materials (wgsl/shared/material.wgsl), read only where bvh_info.alpha_test is
+// set: the tree's triangles have an alphaMode MASK material (src/bvh/mod.rs
+// `Bvh::attach_materials`). Other trees bind placeholders.
+// Five storage bindings, so that with the tree's four and a stage's own (seven at most) they
+// stay within 16, the GL backend's limit per stage and many devices' (a unit test in
+// src/gpu/shaders.rs holds every stage to it): hence no array of material flags apart.
+@group(0) @binding(5) var<storage, read> material_ids: array<u32>;
+@group(0) @binding(6) var<storage, read> materials: array<GpuMaterial>;
+@group(0) @binding(7) var<storage, read> corner_attrs0: array<f32>;
+@group(0) @binding(8) var<storage, read> corner_attrs1: array<f32>;
+@group(0) @binding(9) var<storage, read> texels: array<u32>;
 
-// The depth of an LBVH over 30-bit Morton codes with index tie-breaks is at most
-// 30 + ceil(log2 n) + 1, and traversal pushes at most one node per level, so 64 entries hold
-// any tree of fewer than 2^32 triangles (BvhHost::validate checks the depth).
-const STACK_SIZE: u32 = 64u;
+#include "shared/material.wgsl"
 
-// The walk's stack, one per invocation for every walk it makes. WGSL zero-fills a variable
-// where it is declared: a function's own stack would be filled anew at each call (each
-// shadow ray of a next-event loop), a private one once per invocation. A walk reads only
-// what it pushed, so what an earlier walk left there does no harm.
-var<private> walk_stack: array<u32, STACK_SIZE>;
+// Whether this variant tests alpha at all. A pipeline constant (src/trace.rs `Traversal`
+// picks the variant per tree, compiling the one with the test only for a tree whose scene
+// has masked materials): the test's texture fetch, even never taken, slowed every ray of
+// an opaque scene by 5-15 % on lavapipe (`gpurad bench rays`), as its code shares the
+// walk's registers.
+override ALPHA_TEST: bool = true;
 
-// Whether the tree spans two bindings. A pipeline constant (src/trace.rs picks the pipeline
-// per tree), so the unsplit case compiles without the second path: CPU adapters execute
-// both sides of a branch that lanes disagree on.
-override BVH_SPLIT: bool = true;
-const F32_MAX: f32 = 3.402823e38;
-
-// A grid point: exact, since base + q < 2^24 and the step is a power of two.
-fn grid_point(x: u32, y: u32, z: u32) -> vec3<f32> {
-    return vec3<f32>(vec3<i32>(vec3<u32>(x, y, z)) + bvh_info.grid_base) * bvh_info.grid_step;
-}
-
-// Both children's boxes (each contains the float box it was made from) and references.
-fn node_from(a: vec4<u32>, b: vec4<u32>) -> BvhNode {
-    return BvhNode(
-        grid_point(a.x & 0xffffu, a.x >> 16u, a.y & 0xffffu), a.w,
-        grid_point(a.y >> 16u, a.z & 0xffffu, a.z >> 16u), b.w,
-        grid_point(b.x & 0xffffu, b.x >> 16u, b.y & 0xffffu), 0u,
-        grid_point(b.y >> 16u, b.z & 0xffffu, b.z >> 16u), 0u,
-    );
-}
-
-fn load_node(i: u32) -> BvhNode {
-    if BVH_SPLIT {
-        if i >= bvh_info.node_split {
-            let k = (i - bvh_info.node_split) * 2u;
-            return node_from(bvh_qnodes1[k], bvh_qnodes1[k + 1u]);
-        }
+// Whether the point (u, v) of triangle tri is cut out of its surface: glTF 2.0, 3.9.4
+// "Alpha Coverage", alphaMode MASK renders a point only where its alpha is at least
+// alphaCutoff. A cut-out point is no surface at all, for every ray gpurad casts (camera,
+// shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl).
+fn cut_out(tri: u32, u: f32, v: f32) -> bool {
+    if !ALPHA_TEST || bvh_info.alpha_test == 0u {
+        return false;
     }
-    let k = i * 2u;
-    return node_from(bvh_qnodes0[k], bvh_qnodes0[k + 1u]);
-}
-
-fn load_tri(i: u32) -> TriAccel {
-    if BVH_SPLIT {
-        if i >= bvh_info.tri_split {
-            let k = (i - bvh_info.tri_split) * 3u;
-            let a = bvh_tris1[k];
-            return TriAccel(a.xyz, bitcast<u32>(a.w), bvh_tris1[k + 1u].xyz, 0u, bvh_tris1[k + 2u].xyz, 0u);
-        }
+    let m = materials[material_ids[tri]];
+    if (m.flags & MATERIAL_ALPHA_MASK) == 0u {
+        return false;
     }
-    let k = i * 3u;
-    let a = bvh_tris0[k];
-    return TriAccel(a.xyz, bitcast<u32>(a.w), bvh_tris0[k + 1u].xyz, 0u, bvh_tris0[k + 2u].xyz, 0u);
+    return eval_alpha(tri, vec3<f32>(1.0 - u - v, u, v)) < m.alpha_cutoff;
 }
 
 // Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond
@@ -112,30 +84,6 @@ fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
     return 1.0 / dd;
 }
 
-// One step of a stack walk over the tree: go to `first` and keep `second` for later when
-// both are children to visit (INVALID: nothing there), go to whichever one is, or pop the
-// stack. Returns false when the walk is over. Every walk in the stages (closest and any hit,
-// k-nearest, support and radius queries) ends its loop body with this.
-fn advance(first: u32, second: u32, stack: ptr<private, array<u32, STACK_SIZE>>,
-           sp: ptr<function, u32>, node: ptr<function, u32>) -> bool {
-    if first != INVALID && second != INVALID {
-        *node = first;
-        (*stack)[min(*sp, STACK_SIZE - 1u)] = second;
-        *sp = *sp + 1u;
-    } else if first != INVALID {
-        *node = first;
-    } else if second != INVALID {
-        *node = second;
-    } else {
-        if *sp == 0u {
-            return false;
-        }
-        *sp = *sp - 1u;
-        *node = (*stack)[min(*sp, STACK_SIZE - 1u)];
-    }
-    return true;
-}
-
 // Test a child of the current node: a box hit either yields a triangle test (leaves) or
 // the child to visit (returned; INVALID when missed or a leaf). Updates `hit`.
 fn visit_child(child: u32, bmin: vec3<f32>, bmax: vec3<f32>, ray: Ray, inv_dir: vec3<f32>,
@@ -162,8 +110,9 @@ fn visit_child(child: u32, bmin: vec3<f32>, bmax: vec3<f32>, ray: Ray, inv_dir: 
 
 // Ordered traversal: the nearer child first, the farther one on the stack. With `any_hit`
 // it stops at the first hit found (shadow rays); otherwise it returns the closest hit with
-// tmin < t < tmax. Callers pass a constant, so each entry point compiles one variant.
-fn traverse(ray: Ray, any_hit: bool) -> Hit {
+// tmin < t < tmax. Every triangle counts as opaque here. Callers pass a constant, so each
+// entry point compiles one variant.
+fn traverse_opaque(ray: Ray, any_hit: bool) -> Hit {
     var hit = Hit(ray.tmax, INVALID, 0.0, 0.0);
     if bvh_info.num_tris == 0u {
         return hit;
@@ -186,6 +135,32 @@ fn traverse(ray: Ray, any_hit: bool) -> Hit {
                     &walk_stack, &sp, &node) {
             break;
         }
+    }
+    return hit;
+}
+
+// Cut-out layers a ray passes before its next hit counts whatever its alpha (a bound on the
+// loop below; a real scene's rays cross a few).
+const MAX_CUT_OUT_LAYERS: u32 = 256u;
+
+// traverse_opaque with alphaMode MASK: a hit on a cut-out point is no hit, and the ray goes
+// on past it (tmin = its t; the same triangle's t is the same, so it is not found again).
+// The alpha test runs outside the walk, not at each triangle inside it: inside, the texture
+// fetch made the walk's loop too big for lavapipe to keep in registers (rays 4x slower).
+// Moving tmin past a first hit is right only for the nearest one, so with cut-outs a shadow
+// ray walks as a closest-hit ray.
+fn traverse(ray: Ray, any_hit: bool) -> Hit {
+    if !ALPHA_TEST || bvh_info.alpha_test == 0u {
+        return traverse_opaque(ray, any_hit);
+    }
+    var r = ray;
+    var hit: Hit;
+    for (var layer = 0u; layer <= MAX_CUT_OUT_LAYERS; layer = layer + 1u) {
+        hit = traverse_opaque(r, false);
+        if hit.tri == INVALID || !cut_out(hit.tri, hit.u, hit.v) {
+            break;
+        }
+        r.tmin = hit.t;
     }
     return hit;
 }
