@@ -275,40 +275,18 @@ fn next_event_estimation_takes_no_light_from_cut_outs() {
     // (4,096 shadow rays each, 16 calls of 256) must match the light of its staying texels
     // alone: half the quad's. wgsl/emitter_power.wgsl gives a masked emitter no closed form,
     // which would count the whole triangle; ignoring the mask would double the light.
-    let g = gpu();
     for masked in [true, false] {
         let scene = checker_scene(masked, Vec3::splat(2.0));
         let (gs, mats, bvh) = uploaded(&scene);
-        let n = 300u32;
-        let (sites, _) = CentroidSampler::new(g)
-            .unwrap()
-            .sample(g, &gs, &mats, n, 9)
-            .unwrap();
-        let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
-        let cdf = nee.cdf(g, &gs, &mats).unwrap();
-        let slots = 16u32;
-        let mut mean = vec![0.0f64; n as usize];
-        for slot in 0..slots {
-            let part: Vec<[f32; 4]> = g
-                .read(
-                    &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, 256, 3, (slot, slots))
-                        .unwrap(),
-                    n as usize,
-                )
-                .unwrap();
-            for (m, p) in mean.iter_mut().zip(&part) {
-                *m += p[0] as f64 / slots as f64;
-            }
-        }
-        let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+        let (host, mean) = common::nee_at_sites((&gs, &mats, &bvh), 300, 9, &[(256, 16)]);
         let (mut got, mut expected, mut count) = (0.0, 0.0, 0);
-        for (s, e) in host.iter().zip(&mean) {
+        for (s, e) in host.iter().zip(&mean[0]) {
             // Floor sites in the quad's light (well inside, so the sum is of many sites).
             let x = Vec3::from(s.position).as_dvec3();
             if s.tri >= 2 || x.x.abs() > 2.0 || x.z.abs() > 2.0 {
                 continue;
             }
-            got += e;
+            got += e[0] as f64;
             expected += quad_irradiance(x, 2.0, masked);
             count += 1;
         }

@@ -531,37 +531,8 @@ fn standing_emitter(textured: bool) -> (Scene, [glam::Vec3; 3]) {
 /// estimate there for each `(rays, slots)`: the mean of `slots` calls of `rays` shadow rays
 /// each, the slots of one stratified pattern.
 fn standing_emitter_nee(scene: &Scene, calls: &[(u32, u32)]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
-    let g = gpu();
     let (gs, mats, bvh) = uploaded(scene);
-    let n = 400u32;
-    let (sites, _) = CentroidSampler::new(g)
-        .unwrap()
-        .sample(g, &gs, &mats, n, 9)
-        .unwrap();
-    let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
-    let cdf = nee.cdf(g, &gs, &mats).unwrap();
-    let estimates = calls
-        .iter()
-        .map(|&(rays, slots)| {
-            let mut mean = vec![[0.0f32; 4]; n as usize];
-            for slot in 0..slots {
-                let part: Vec<[f32; 4]> = g
-                    .read(
-                        &nee.irradiance(g, &bvh, &gs, &mats, &cdf, &sites, rays, 3, (slot, slots))
-                            .unwrap(),
-                        n as usize,
-                    )
-                    .unwrap();
-                for (m, p) in mean.iter_mut().zip(&part) {
-                    for c in 0..4 {
-                        m[c] += p[c] / slots as f32;
-                    }
-                }
-            }
-            mean
-        })
-        .collect();
-    (g.read(&sites.buffer, n as usize).unwrap(), estimates)
+    common::nee_at_sites((&gs, &mats, &bvh), 400, 9, calls)
 }
 
 #[test]

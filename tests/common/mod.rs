@@ -23,6 +23,50 @@ pub fn scene_bvh(gs: &gpurad::gpu_scene::GpuScene) -> gpurad::bvh::Bvh {
         .unwrap()
 }
 
+/// `n` sites of an uploaded scene (seed `site_seed`) and the next-event estimate of the
+/// emitters' direct irradiance there for each `(rays, slots)` of `calls`: the mean of
+/// `slots` calls of `rays` shadow rays each, the slots of one stratified pattern.
+pub fn nee_at_sites(
+    (gs, mats, bvh): (
+        &gpurad::gpu_scene::GpuScene,
+        &gpurad::gpu_scene::GpuMaterials,
+        &gpurad::bvh::Bvh,
+    ),
+    n: u32,
+    site_seed: u32,
+    calls: &[(u32, u32)],
+) -> (Vec<gpurad::solve::centroids::Site>, Vec<Vec<[f32; 4]>>) {
+    let g = gpu();
+    let (sites, _) = gpurad::solve::centroids::CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, gs, mats, n, site_seed)
+        .unwrap();
+    let nee = gpurad::solve::nee::EmitterSampler::new(g).unwrap();
+    let cdf = nee.cdf(g, gs, mats).unwrap();
+    let estimates = calls
+        .iter()
+        .map(|&(rays, slots)| {
+            let mut mean = vec![[0.0f32; 4]; n as usize];
+            for slot in 0..slots {
+                let part: Vec<[f32; 4]> = g
+                    .read(
+                        &nee.irradiance(g, bvh, gs, mats, &cdf, &sites, rays, 3, (slot, slots))
+                            .unwrap(),
+                        n as usize,
+                    )
+                    .unwrap();
+                for (m, p) in mean.iter_mut().zip(&part) {
+                    for c in 0..4 {
+                        m[c] += p[c] / slots as f32;
+                    }
+                }
+            }
+            mean
+        })
+        .collect();
+    (g.read(&sites.buffer, n as usize).unwrap(), estimates)
+}
+
 /// One device per test binary (pipeline compilation on lavapipe is slow enough to share).
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
