@@ -51,11 +51,6 @@ fn is_masked(tri: u32) -> bool {
     return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_MASK) != 0u;
 }
 
-// The test of wgsl/shared/traverse.wgsl `cut_out`, at barycentrics w.
-fn is_cut_out(tri: u32, w: vec3<f32>) -> bool {
-    return is_masked(tri) && eval_alpha(tri, w) < materials[material_ids[tri]].alpha_cutoff;
-}
-
 // Barycentrics of a uniform point of a triangle from (r1, r2) in [0, 1)^2 (Turk's
 // square-root parameterisation).
 fn uniform_point(r1: f32, r2: f32) -> vec3<f32> {
@@ -75,7 +70,7 @@ fn kept_share(tri: u32) -> f32 {
     }
     var kept = 0u;
     for (var j = 0u; j < CUT_OUT_PROBES; j = j + 1u) {
-        kept = kept + select(0u, 1u, !is_cut_out(tri, probe(j)));
+        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j)));
     }
     return f32(kept) / f32(CUT_OUT_PROBES);
 }
@@ -116,15 +111,16 @@ fn sample_main(
     // while it is cut out: uniform over what stays. A triangle has sites only if one of its
     // probes stays (kept_share > 0), so the fall-back to that probe always finds one.
     var w = uniform_point(rand01(params.seed, i, 1u), rand01(params.seed, i, 2u));
-    if is_cut_out(t, w) {
+    if alpha_cut_out(t, w) {
         var found = false;
         for (var k = 0u; k < CUT_OUT_TRIES && !found; k = k + 1u) {
-            w = uniform_point(rand01(params.seed, i, 3u + 2u * k), rand01(params.seed, i, 4u + 2u * k));
-            found = !is_cut_out(t, w);
+            let d = 3u + 2u * k;
+            w = uniform_point(rand01(params.seed, i, d), rand01(params.seed, i, d + 1u));
+            found = !alpha_cut_out(t, w);
         }
         for (var j = 0u; j < CUT_OUT_PROBES && !found; j = j + 1u) {
             w = probe(j);
-            found = !is_cut_out(t, w);
+            found = !alpha_cut_out(t, w);
         }
     }
     let v = tri_corners(t);

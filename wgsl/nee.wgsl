@@ -11,10 +11,10 @@
 // The render adds rho(x) E_d(x) and takes the once-scattered emission out of the basis's
 // indirect term, so the emitters' direct light is counted once (src/solve/render.rs).
 //
-// Where the emitters are at most EMITTER_LIST_MAX untextured triangles without cut-outs (wgsl/emitter_power.wgsl
-// lists them), the estimate has a control variate: the unshadowed irradiance E_u(x), in
-// closed form (each triangle's projected solid angle above x's horizon, Lambert's polygon
-// formula), minus its estimate from the same rays:
+// Where the emitters are at most EMITTER_LIST_MAX untextured triangles without cut-outs
+// (wgsl/emitter_power.wgsl lists them), the estimate has a control variate: the unshadowed
+// irradiance E_u(x), in closed form (each triangle's projected solid angle above x's
+// horizon, Lambert's polygon formula), minus its estimate from the same rays:
 //   E_d(x) = E_u(x) + (1/S) sum [L_e(y) cos_x cos_y (V(x, y) - 1) / (|x - y|^2 pdf(y))].
 // Unbiased (the two unshadowed terms have the same mean), and exact wherever every ray
 // reaches the emitters: the noise is left to the penumbrae and, a little, the umbrae, where

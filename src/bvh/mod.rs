@@ -34,7 +34,8 @@ pub struct Bvh {
     tris: [wgpu::Buffer; 2],
     info_buf: wgpu::Buffer,
     /// What the alpha test of wgsl/shared/traverse.wgsl reads, in its binding order
-    /// (material ids, materials, corner attributes x 2, texture table and texels): the scene's, once [`Bvh::attach_materials`] has run; else `placeholder`.
+    /// (material ids, materials, corner attributes x 2, texture table and texels): the
+    /// scene's, once [`Bvh::attach_materials`] has run; else `placeholder`.
     surface: Option<[wgpu::Buffer; 5]>,
     placeholder: wgpu::Buffer,
 }

@@ -156,6 +156,15 @@ fn eval_alpha(tri: u32, w: vec3<f32>) -> f32 {
     return a;
 }
 
+// Whether the point at barycentrics w of triangle tri is cut out of its surface: glTF 2.0,
+// 3.9.4 "Alpha Coverage", alphaMode MASK renders a point only where its alpha is at least
+// alphaCutoff. The one test for rays (wgsl/shared/traverse.wgsl `cut_out`) and sites
+// (wgsl/centroids.wgsl).
+fn alpha_cut_out(tri: u32, w: vec3<f32>) -> bool {
+    let m = materials[material_ids[tri]];
+    return (m.flags & MATERIAL_ALPHA_MASK) != 0u && eval_alpha(tri, w) < m.alpha_cutoff;
+}
+
 // Linear emitted radiance L_e at barycentrics w of triangle tri.
 fn eval_emission(tri: u32, w: vec3<f32>) -> vec3<f32> {
     let m = materials[material_ids[tri]];

@@ -29,19 +29,14 @@
 // walk's registers.
 override ALPHA_TEST: bool = true;
 
-// Whether the point (u, v) of triangle tri is cut out of its surface: glTF 2.0, 3.9.4
-// "Alpha Coverage", alphaMode MASK renders a point only where its alpha is at least
-// alphaCutoff. A cut-out point is no surface at all, for every ray gpurad casts (camera,
-// shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl).
+// Whether the point (u, v) of triangle tri is cut out of its surface
+// (wgsl/shared/material.wgsl `alpha_cut_out`). A cut-out point is no surface at all, for every ray gpurad casts
+// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl).
 fn cut_out(tri: u32, u: f32, v: f32) -> bool {
     if !ALPHA_TEST || bvh_info.alpha_test == 0u {
         return false;
     }
-    let m = materials[material_ids[tri]];
-    if (m.flags & MATERIAL_ALPHA_MASK) == 0u {
-        return false;
-    }
-    return eval_alpha(tri, vec3<f32>(1.0 - u - v, u, v)) < m.alpha_cutoff;
+    return alpha_cut_out(tri, vec3<f32>(1.0 - u - v, u, v));
 }
 
 // Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond
