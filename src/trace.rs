@@ -124,7 +124,8 @@ pub struct Traversal {
 struct MaskedVariants {
     file: &'static str,
     entry: &'static str,
-    kernels: std::sync::OnceLock<[(Arc<Stage>, Kernel); 2]>,
+    /// Whole and split, each compiled when a tree first needs it.
+    kernels: [std::sync::OnceLock<(Arc<Stage>, Kernel)>; 2],
 }
 
 fn variant(
@@ -157,7 +158,7 @@ impl Traversal {
             masked: Some(MaskedVariants {
                 file,
                 entry,
-                kernels: std::sync::OnceLock::new(),
+                kernels: Default::default(),
             }),
         })
     }
@@ -167,17 +168,16 @@ impl Traversal {
         let i = bvh.info;
         let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
         if let (Some(m), true) = (&self.masked, i.alpha_test != 0) {
-            if m.kernels.get().is_none() {
-                let masked = |split| [("BVH_SPLIT", split), ("ALPHA_TEST", "true")];
-                let made = [
-                    variant(gpu, m.file, m.entry, &masked("false"))?,
-                    variant(gpu, m.file, m.entry, &masked("true"))?,
+            let cell = &m.kernels[split as usize];
+            if cell.get().is_none() {
+                let consts = [
+                    ("BVH_SPLIT", if split { "true" } else { "false" }),
+                    ("ALPHA_TEST", "true"),
                 ];
-                // Another thread may have made them first: either set is the same.
-                let _ = m.kernels.set(made);
+                // Another thread may have made it first: either is the same.
+                let _ = cell.set(variant(gpu, m.file, m.entry, &consts)?);
             }
-            let k = m.kernels.get().expect("set above");
-            return Ok(&k[split as usize]);
+            return Ok(cell.get().expect("set above"));
         }
         Ok(if split { &self.split } else { &self.whole })
     }
