@@ -76,7 +76,8 @@ const _: () = assert!(std::mem::size_of::<GpuTexture>() == 16);
 
 pub const NO_TEXTURE: u32 = u32::MAX;
 pub const MATERIAL_DOUBLE_SIDED: u32 = 1;
-/// alphaMode MASK: cut out where alpha < alpha_cutoff (wgsl/shared/traverse.wgsl `cut_out`).
+/// alphaMode MASK: cut out where alpha < alpha_cutoff (wgsl/shared/material.wgsl
+/// `alpha_cut_out`).
 pub const MATERIAL_ALPHA_MASK: u32 = 2;
 
 fn wrap_bits(w: crate::scene::Wrap) -> u32 {
@@ -258,11 +259,7 @@ impl GpuMaterials {
                     gpu.storage_init("corner attributes (rest)", rest)?
                 },
             ],
-            texels: if texels.is_empty() {
-                gpu.storage("no textures", 16)?
-            } else {
-                gpu.storage_init("texture table and texels", &texels)?
-            },
+            texels: gpu.storage_init("texture table and texels", &texels)?,
             alpha_mask: scene.materials.iter().any(|m| m.alpha_cutoff.is_some()),
         })
     }

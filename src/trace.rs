@@ -111,8 +111,8 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
 /// A kernel of a stage that walks a BVH (wgsl/shared/bvh_walk.wgsl), in two variants: for
 /// trees in one binding and split across two (its `BVH_SPLIT` constant). A stage that traces
 /// rays through the scene (wgsl/shared/traverse.wgsl, [`Traversal::tracing`]) has two more,
-/// with the alpha test of alphaMode MASK (its `ALPHA_TEST` constant), compiled the first
-/// time a tree with masked materials asks for them.
+/// with the alpha test of alphaMode MASK (its `ALPHA_TEST` constant), each compiled the
+/// first time a tree with masked materials asks for it.
 pub struct Traversal {
     whole: (Arc<Stage>, Kernel),
     split: (Arc<Stage>, Kernel),

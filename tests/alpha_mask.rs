@@ -9,8 +9,6 @@ mod common;
 
 use common::{Rng, gpu};
 use glam::{DVec3, Vec2, Vec3, Vec4};
-use gpurad::bvh::{Bvh, BvhBuilder};
-use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::scene::{Material, Scene, Texture, TextureRef, Wrap};
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::trace::{MISS, Ray, RayCaster};
@@ -93,18 +91,6 @@ fn stays(x: f64, z: f64) -> Option<bool> {
     Some((cell(x)? + cell(z)?) % 2 == 0)
 }
 
-/// The scene on the GPU with its tree built as the solve builds it (materials attached).
-fn uploaded(scene: &Scene) -> (GpuScene, GpuMaterials, Bvh) {
-    let g = gpu();
-    let gs = GpuScene::upload(g, scene).unwrap();
-    let mats = GpuMaterials::upload(g, scene).unwrap();
-    let bvh = BvhBuilder::new(g)
-        .unwrap()
-        .build_scene(g, &gs, &mats)
-        .unwrap();
-    (gs, mats, bvh)
-}
-
 #[test]
 fn rays_pass_through_cut_outs_and_stop_at_the_rest() {
     let g = gpu();
@@ -134,7 +120,7 @@ fn rays_pass_through_cut_outs_and_stop_at_the_rest() {
         crossing.push((on_quad, stay, (QUAD_Y as f64 - o.y) / d.y));
     }
     for masked in [true, false] {
-        let (_, _, bvh) = uploaded(&checker_scene(masked, Vec3::ZERO));
+        let (_, _, bvh) = common::uploaded(&checker_scene(masked, Vec3::ZERO));
         let hits = caster.closest(g, &bvh, &rays).unwrap();
         // Shadow rays that end halfway between the quad and the floor.
         let short: Vec<Ray> = rays
@@ -181,7 +167,7 @@ fn rays_pass_through_cut_outs_and_stop_at_the_rest() {
 
 fn sample_sites(scene: &Scene, n: u32) -> (Vec<Site>, Vec<f32>) {
     let g = gpu();
-    let (gs, mats, _) = uploaded(scene);
+    let (gs, mats, _) = common::uploaded(scene);
     let (sites, cdf) = CentroidSampler::new(g)
         .unwrap()
         .sample(g, &gs, &mats, n, 5)
@@ -277,7 +263,7 @@ fn next_event_estimation_takes_no_light_from_cut_outs() {
     // which would count the whole triangle; ignoring the mask would double the light.
     for masked in [true, false] {
         let scene = checker_scene(masked, Vec3::splat(2.0));
-        let (gs, mats, bvh) = uploaded(&scene);
+        let (gs, mats, bvh) = common::uploaded(&scene);
         let (host, mean) = common::nee_at_sites((&gs, &mats, &bvh), 300, 9, &[(256, 16)]);
         let (mut got, mut expected, mut count) = (0.0, 0.0, 0);
         for (s, e) in host.iter().zip(&mean[0]) {

@@ -6,23 +6,14 @@
 mod common;
 
 use common::{brute_closest, gpu};
-use gpurad::gpu_scene::{GpuMaterials, GpuScene, flatten};
+use gpurad::gpu_scene::flatten;
 use gpurad::scene::{LightKind, Scene};
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::solve::emission::{EmissionStage, gpu_lights};
 
-/// `scene` on the GPU: its triangles, materials and BVH.
-fn uploaded(scene: &Scene) -> (GpuScene, GpuMaterials, gpurad::bvh::Bvh) {
-    let g = gpu();
-    let gs = GpuScene::upload(g, scene).unwrap();
-    let mats = GpuMaterials::upload(g, scene).unwrap();
-    let bvh = common::scene_bvh(&gs);
-    (gs, mats, bvh)
-}
-
 fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
     let g = gpu();
-    let (gs, mats, bvh) = uploaded(scene);
+    let (gs, mats, bvh) = common::uploaded(scene);
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()
         .sample(g, &gs, &mats, n, 21)
@@ -192,7 +183,7 @@ fn next_event_estimation_matches_a_quadrature_of_the_emitters() {
     // grid of 48 x 48 cells each) with brute-force visibility.
     let scene = load("cornell_box.gltf");
     let g = gpu();
-    let (gs, mats, bvh) = uploaded(&scene);
+    let (gs, mats, bvh) = common::uploaded(&scene);
     let n = 160u32;
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()
@@ -369,7 +360,7 @@ fn gathered_emission_is_the_form_factor_to_the_emitter() {
         ..Default::default()
     };
     let g = gpu();
-    let (gs, mats, bvh) = uploaded(&scene);
+    let (gs, mats, bvh) = common::uploaded(&scene);
     let n = 400;
     let (sites, _) = CentroidSampler::new(g)
         .unwrap()
@@ -531,7 +522,7 @@ fn standing_emitter(textured: bool) -> (Scene, [glam::Vec3; 3]) {
 /// estimate there for each `(rays, slots)`: the mean of `slots` calls of `rays` shadow rays
 /// each, the slots of one stratified pattern.
 fn standing_emitter_nee(scene: &Scene, calls: &[(u32, u32)]) -> (Vec<Site>, Vec<Vec<[f32; 4]>>) {
-    let (gs, mats, bvh) = uploaded(scene);
+    let (gs, mats, bvh) = common::uploaded(scene);
     common::nee_at_sites((&gs, &mats, &bvh), 400, 9, calls)
 }
 

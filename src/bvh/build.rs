@@ -225,8 +225,7 @@ impl BvhBuilder {
                 gpu.storage("bvh tris1", tris_rest.max(1) * tri_bytes)?,
             ],
             info_buf: gpu.uniform_writable("bvh info", &info),
-            surface: None,
-            placeholder: super::surface_placeholder(gpu)?,
+            surface: super::surface_placeholder(gpu)?,
         };
         let (nodes, qnodes, info_buf) = (&bvh.nodes, &bvh.qnodes, &bvh.info_buf);
         if n == 0 {

@@ -14,11 +14,12 @@ pub use types::{BvhInfo, BvhNode, INVALID, LEAF_BIT, QNode, TriAccel};
 use crate::Result;
 use crate::gpu::Gpu;
 
-/// What a tree without [`Bvh::attach_materials`] binds in place of the materials: its
-/// `alpha_test` is 0, so nothing reads it, but every binding needs room for one element
-/// (a `GpuMaterial` is the largest, 112 bytes).
-fn surface_placeholder(gpu: &Gpu) -> Result<wgpu::Buffer> {
-    gpu.storage("no alpha test", 128)
+/// What a tree without [`Bvh::attach_materials`] binds in place of the materials, one
+/// buffer in all five bindings: its `alpha_test` is 0, so nothing reads it, but every
+/// binding needs room for one element (a `GpuMaterial` is the largest, 112 bytes).
+fn surface_placeholder(gpu: &Gpu) -> Result<[wgpu::Buffer; 5]> {
+    let b = gpu.storage("no alpha test", 128)?;
+    Ok(std::array::from_fn(|_| b.clone()))
 }
 
 /// A BVH on the GPU: nodes and leaf triangles, each split across two bindings (the second
@@ -35,9 +36,8 @@ pub struct Bvh {
     info_buf: wgpu::Buffer,
     /// What the alpha test of wgsl/shared/traverse.wgsl reads, in its binding order
     /// (material ids, materials, corner attributes x 2, texture table and texels): the
-    /// scene's, once [`Bvh::attach_materials`] has run; else `placeholder`.
-    surface: Option<[wgpu::Buffer; 5]>,
-    placeholder: wgpu::Buffer,
+    /// scene's, once [`Bvh::attach_materials`] has run; else placeholders.
+    surface: [wgpu::Buffer; 5],
 }
 
 /// The names of wgsl/shared/traverse.wgsl's bindings 5-9 (the alpha test's inputs).
@@ -67,23 +67,17 @@ impl Bvh {
     /// Bindings 0-9 of every stage that traces rays (wgsl/shared/traverse.wgsl), in order:
     /// the tree, then what its alpha test reads (the attached materials, or placeholders).
     pub fn trace_bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 10] {
-        match &self.surface {
-            Some(surface) => self.trace_bindings_with(surface),
-            None => self.trace_bindings_with(std::array::from_ref(&self.placeholder)),
-        }
+        self.trace_bindings_with(&self.surface)
     }
 
-    /// [`Bvh::trace_bindings`] with `surface` in place of the attached materials: the
-    /// buffers of `GpuMaterials::surface_buffers`, or one buffer for all five.
+    /// [`Bvh::trace_bindings`] with `surface` (`GpuMaterials::surface_buffers`) in place of
+    /// the attached materials.
     pub fn trace_bindings_with<'a>(
         &'a self,
-        surface: &'a [wgpu::Buffer],
+        surface: &'a [wgpu::Buffer; 5],
     ) -> [(&'static str, wgpu::BindingResource<'a>); 10] {
         let [a, b, c, d, e] = self.bindings();
-        let s = |i: usize| {
-            let buf = &surface[i.min(surface.len() - 1)];
-            (SURFACE_BINDINGS[i], buf.as_entire_binding())
-        };
+        let s = |i: usize| (SURFACE_BINDINGS[i], surface[i].as_entire_binding());
         [a, b, c, d, e, s(0), s(1), s(2), s(3), s(4)]
     }
 
@@ -97,7 +91,7 @@ impl Bvh {
         scene: &crate::gpu_scene::GpuScene,
         mats: &crate::gpu_scene::GpuMaterials,
     ) {
-        self.surface = Some(mats.surface_buffers(scene));
+        self.surface = mats.surface_buffers(scene);
         self.info.alpha_test = mats.alpha_mask as u32;
         gpu.queue.write_buffer(
             &self.info_buf,
@@ -137,8 +131,7 @@ impl Bvh {
                 gpu.storage("bvh tris1", 48)?,
             ],
             info_buf: gpu.uniform_writable("bvh info", &info),
-            surface: None,
-            placeholder: surface_placeholder(gpu)?,
+            surface: surface_placeholder(gpu)?,
         })
     }
 

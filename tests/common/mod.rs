@@ -23,6 +23,25 @@ pub fn scene_bvh(gs: &gpurad::gpu_scene::GpuScene) -> gpurad::bvh::Bvh {
         .unwrap()
 }
 
+/// `scene` on the GPU: its triangles, its materials and its tree, built as the solve builds
+/// it (`BvhBuilder::build_scene`: the default preset, materials attached for the alpha test).
+pub fn uploaded(
+    scene: &gpurad::scene::Scene,
+) -> (
+    gpurad::gpu_scene::GpuScene,
+    gpurad::gpu_scene::GpuMaterials,
+    gpurad::bvh::Bvh,
+) {
+    let g = gpu();
+    let gs = gpurad::gpu_scene::GpuScene::upload(g, scene).unwrap();
+    let mats = gpurad::gpu_scene::GpuMaterials::upload(g, scene).unwrap();
+    let bvh = gpurad::bvh::BvhBuilder::new(g)
+        .unwrap()
+        .build_scene(g, &gs, &mats)
+        .unwrap();
+    (gs, mats, bvh)
+}
+
 /// `n` sites of an uploaded scene (seed `site_seed`) and the next-event estimate of the
 /// emitters' direct irradiance there for each `(rays, slots)` of `calls`: the mean of
 /// `slots` calls of `rays` shadow rays each, the slots of one stratified pattern.

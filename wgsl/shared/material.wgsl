@@ -13,7 +13,7 @@
 
 const NO_TEXTURE: u32 = 0xffffffffu;
 const MATERIAL_DOUBLE_SIDED: u32 = 1u;
-// alphaMode MASK (wgsl/shared/traverse.wgsl `cut_out`).
+// alphaMode MASK (`alpha_cut_out` below).
 const MATERIAL_ALPHA_MASK: u32 = 2u;
 
 struct GpuMaterial {
