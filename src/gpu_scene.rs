@@ -3,7 +3,7 @@
 
 use crate::Result;
 use crate::gpu::Gpu;
-use crate::scene::Scene;
+use crate::scene::{AlphaMode, Scene};
 
 pub struct GpuScene {
     pub num_tris: u32,
@@ -77,8 +77,11 @@ const _: () = assert!(std::mem::size_of::<GpuTexture>() == 16);
 pub const NO_TEXTURE: u32 = u32::MAX;
 pub const MATERIAL_DOUBLE_SIDED: u32 = 1;
 /// alphaMode MASK: cut out where alpha < alpha_cutoff (wgsl/shared/material.wgsl
-/// `alpha_cut_out`).
+/// `alpha_coverage`).
 pub const MATERIAL_ALPHA_MASK: u32 = 2;
+/// alphaMode BLEND: alpha is the surface's coverage (wgsl/shared/material.wgsl
+/// `alpha_coverage`).
+pub const MATERIAL_ALPHA_BLEND: u32 = 4;
 
 fn wrap_bits(w: crate::scene::Wrap) -> u32 {
     match w {
@@ -116,14 +119,17 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
                     MATERIAL_DOUBLE_SIDED
                 } else {
                     0
-                } | if m.alpha_cutoff.is_some() {
-                    MATERIAL_ALPHA_MASK
-                } else {
-                    0
+                } | match m.alpha_mode {
+                    AlphaMode::Opaque => 0,
+                    AlphaMode::Mask { .. } => MATERIAL_ALPHA_MASK,
+                    AlphaMode::Blend => MATERIAL_ALPHA_BLEND,
                 },
                 base_texture: bt,
                 emissive_texture: et,
-                alpha_cutoff: m.alpha_cutoff.unwrap_or(0.0),
+                alpha_cutoff: match m.alpha_mode {
+                    AlphaMode::Mask { cutoff } => cutoff,
+                    _ => 0.0,
+                },
                 pad: 0,
                 base_xf: bx,
                 emissive_xf: ex,
@@ -173,12 +179,14 @@ pub fn corner_attributes(scene: &Scene) -> Vec<f32> {
 /// What material evaluation on the GPU reads (wgsl/shared/material.wgsl).
 pub struct GpuMaterials {
     pub materials: wgpu::Buffer,
-    /// One u32 per material, bit 0 double-sided, bit 1 alpha mask: what the stages that only
+    /// One u32 per material, bit 0 double-sided, bit 1 alpha mask, bit 2 alpha blend: what
+    /// the stages that only
     /// orient faces read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole
     /// material.
     pub flags: wgpu::Buffer,
-    /// Whether any material is alphaMode MASK: traversals test their hits' alpha only then.
-    pub alpha_mask: bool,
+    /// Whether any material is alphaMode MASK or BLEND: traversals test their hits' alpha
+    /// only then.
+    pub alpha_test: bool,
     /// The per-corner attributes in two bindings (wgsl/shared/material.wgsl
     /// `corner_attr`): whole triangles within the first, the rest in the second (a
     /// placeholder when all fit); bind them with [`GpuMaterials::bindings`].
@@ -260,7 +268,7 @@ impl GpuMaterials {
                 },
             ],
             texels: gpu.storage_init("texture table and texels", &texels)?,
-            alpha_mask: scene.materials.iter().any(|m| m.alpha_cutoff.is_some()),
+            alpha_test: scene.materials.iter().any(|m| m.alpha_mode.tests_alpha()),
         })
     }
 }

@@ -1,15 +1,18 @@
-//! glTF alphaMode MASK on lavapipe (wgsl/shared/traverse.wgsl `cut_out`): rays pass through
-//! the cut-out texels of a masked quad and stop at the rest (closest and any hit, against a
-//! CPU twin of its checker texture), sites avoid the cut-outs (wgsl/centroids.wgsl), and
-//! next-event estimation takes no light from the cut-out part of a masked emitter
-//! (wgsl/nee.wgsl). Each test also runs the same scene unmasked, where the answer differs,
-//! so a mask that is ignored fails it.
+//! glTF alphaMode MASK and BLEND on lavapipe (wgsl/shared/traverse.wgsl `cut_out`): rays pass
+//! through the cut-out texels of a masked quad and stop at the rest, and pass a blended
+//! quad's translucent texels by chance (closest and any hit, against a CPU twin of its
+//! checker texture and of the rays' draws); sites avoid the cut-outs (wgsl/centroids.wgsl);
+//! next-event estimation takes no light from the cut-out part of a masked emitter and its
+//! coverage's share from a blended one (wgsl/nee.wgsl); a blended pane renders as glTF's
+//! "over" blend and passes its coverage's share of light to both transfer estimators. Each
+//! test also runs the same scene opaque, where the answer differs, so alpha that is ignored
+//! fails it.
 
 mod common;
 
 use common::{Rng, gpu};
 use glam::{DVec3, Vec2, Vec3, Vec4};
-use gpurad::scene::{Material, Scene, Texture, TextureRef, Wrap};
+use gpurad::scene::{AlphaMode, Material, Scene, Texture, TextureRef, Wrap};
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::trace::{MISS, Ray, RayCaster};
 
@@ -19,11 +22,26 @@ const CELLS: usize = 8;
 const QUAD_Y: f32 = 1.5;
 const HALF: f32 = 1.0;
 
+/// How the checker quad's alpha is drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Opaque,
+    /// alphaMode MASK at the default cutoff: the clear texels (alpha 0) are cut out.
+    Mask,
+    /// alphaMode BLEND: the clear texels have alpha BLEND_ALPHA / 255.
+    Blend,
+}
+
+/// The clear texels' alpha under BLEND (0 otherwise), and the coverage it decodes to on the
+/// GPU (unpack4x8unorm).
+const BLEND_ALPHA: u8 = 64;
+const BLEND_COVERAGE: f32 = BLEND_ALPHA as f32 / 255.0;
+
 /// A 6 x 6 floor at y = 0 (triangles 0, 1) and above it a 2 x 2 double-sided quad at
 /// y = QUAD_Y (triangles 2, 3) whose base-colour texture is an 8 x 8 checker of alpha 1 and
-/// 0 (nearest, clamped; u along x, v along z), with alphaMode MASK at the default cutoff
-/// when `masked`, and emitting `emission`.
-fn checker_scene(masked: bool, emission: Vec3) -> Scene {
+/// clear texels (nearest, clamped; u along x, v along z), drawn as `mode` says, and
+/// emitting `emission`.
+fn checker_scene(mode: Mode, emission: Vec3) -> Scene {
     let quad = |y: f32, h: f32| {
         let c = [
             Vec3::new(-h, y, -h),
@@ -50,7 +68,8 @@ fn checker_scene(masked: bool, emission: Vec3) -> Scene {
     let mut rgba8 = Vec::new();
     for y in 0..CELLS {
         for x in 0..CELLS {
-            rgba8.extend([200, 60, 60, if (x + y) % 2 == 0 { 255 } else { 0 }]);
+            let clear = if mode == Mode::Blend { BLEND_ALPHA } else { 0 };
+            rgba8.extend([200, 60, 60, if (x + y) % 2 == 0 { 255 } else { clear }]);
         }
     }
     s.textures = vec![Texture {
@@ -73,7 +92,11 @@ fn checker_scene(masked: bool, emission: Vec3) -> Scene {
             }),
             emissive: emission,
             double_sided: true,
-            alpha_cutoff: masked.then_some(0.5),
+            alpha_mode: match mode {
+                Mode::Opaque => AlphaMode::Opaque,
+                Mode::Mask => AlphaMode::Mask { cutoff: 0.5 },
+                Mode::Blend => AlphaMode::Blend,
+            },
             ..Default::default()
         },
     ];
@@ -91,13 +114,38 @@ fn stays(x: f64, z: f64) -> Option<bool> {
     Some((cell(x)? + cell(z)?) % 2 == 0)
 }
 
+/// The CPU twin of wgsl/shared/rng.wgsl `pcg_hash`.
+fn pcg_hash(x: u32) -> u32 {
+    let state = x.wrapping_mul(747796405).wrapping_add(2891336453);
+    let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277803737);
+    (word >> 22) ^ word
+}
+
+/// The CPU twin of wgsl/shared/traverse.wgsl `blend_draw`: the draw that decides whether
+/// `ray` meets a blended point of triangle `tri` (it does where the draw is below the
+/// point's coverage).
+fn blend_draw(ray: &Ray, tri: u32) -> f32 {
+    let mut h = pcg_hash(tri ^ 0xb1e4d5);
+    for x in ray.origin.iter().chain(&ray.dir) {
+        h = pcg_hash(h ^ x.to_bits());
+    }
+    (h >> 8) as f32 * (1.0 / 16777216.0)
+}
+
+/// The quad's triangle under (x, z): 2 (corners (-h, -h), (-h, h), (h, h)) where z > x, 3
+/// where z < x; None within 1e-3 of the diagonal.
+fn quad_triangle(x: f64, z: f64) -> Option<u32> {
+    ((z - x).abs() > 1e-3).then_some(if z > x { 2 } else { 3 })
+}
+
 #[test]
-fn rays_pass_through_cut_outs_and_stop_at_the_rest() {
+fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
     let g = gpu();
     let caster = RayCaster::new(g).unwrap();
     let mut rng = Rng(11);
     // Oblique rays from above the quad to the floor; where each crosses the quad's plane
-    // decides what it must hit.
+    // decides what it must hit: (on the quad, on a texel of alpha 1, the quad's triangle
+    // there, t at the plane).
     let mut rays = Vec::new();
     let mut crossing = Vec::new();
     while rays.len() < 4000 {
@@ -105,62 +153,93 @@ fn rays_pass_through_cut_outs_and_stop_at_the_rest() {
         let t = DVec3::new(rng.range(-2.5, 2.5), 0.0, rng.range(-2.5, 2.5));
         let d = (t - o).normalize();
         let at = o + d * ((QUAD_Y as f64 - o.y) / d.y);
-        let Some(stay) = stays(at.x, at.z).or_else(|| {
-            (at.x.abs() > HALF as f64 + 1e-3 || at.z.abs() > HALF as f64 + 1e-3).then_some(false)
-        }) else {
+        let off = at.x.abs() > HALF as f64 + 1e-3 || at.z.abs() > HALF as f64 + 1e-3;
+        let (Some(stay), Some(tri)) = (
+            stays(at.x, at.z).or_else(|| off.then_some(false)),
+            quad_triangle(at.x, at.z).or_else(|| off.then_some(2)),
+        ) else {
             continue;
         };
         let on_quad = at.x.abs() < HALF as f64 && at.z.abs() < HALF as f64;
-        rays.push(Ray {
+        let ray = Ray {
             origin: o.as_vec3().to_array(),
             tmin: 0.0,
             dir: d.as_vec3().to_array(),
             tmax: 100.0,
-        });
-        crossing.push((on_quad, stay, (QUAD_Y as f64 - o.y) / d.y));
+        };
+        // Draws within rounding of the coverage may go either way.
+        if (blend_draw(&ray, tri) - BLEND_COVERAGE).abs() < 1e-5 {
+            continue;
+        }
+        rays.push(ray);
+        crossing.push((on_quad, stay, tri, (QUAD_Y as f64 - o.y) / d.y));
     }
-    for masked in [true, false] {
-        let (_, _, bvh) = common::uploaded(&checker_scene(masked, Vec3::ZERO));
+    for mode in [Mode::Mask, Mode::Blend, Mode::Opaque] {
+        let (_, _, bvh) = common::uploaded(&checker_scene(mode, Vec3::ZERO));
         let hits = caster.closest(g, &bvh, &rays).unwrap();
-        // Shadow rays that end halfway between the quad and the floor.
+        // Shadow rays that end halfway between the quad and the floor: the same origins and
+        // directions, so the same draws.
         let short: Vec<Ray> = rays
             .iter()
             .zip(&crossing)
             .map(|(r, c)| Ray {
-                tmax: (c.2 * 1.2) as f32,
+                tmax: (c.3 * 1.2) as f32,
                 ..*r
             })
             .collect();
         let blocked = caster.any(g, &bvh, &short).unwrap();
-        let (mut through, mut stopped) = (0, 0);
-        for (i, (h, &(on_quad, stay, _))) in hits.iter().zip(&crossing).enumerate() {
-            let expect_quad = on_quad && (stay || !masked);
+        let (mut through, mut stopped) = ([0u32; 2], [0u32; 2]);
+        for (i, (h, &(on_quad, stay, tri, _))) in hits.iter().zip(&crossing).enumerate() {
+            let meets = match mode {
+                Mode::Opaque => true,
+                Mode::Mask => stay,
+                Mode::Blend => stay || blend_draw(&rays[i], tri) < BLEND_COVERAGE,
+            };
+            let expect_quad = on_quad && meets;
             assert_ne!(h.tri, MISS, "ray {i} missed the floor");
             assert_eq!(
                 h.tri >= 2,
                 expect_quad,
-                "ray {i} (masked {masked}): hit triangle {} where the quad {}",
+                "ray {i} ({mode:?}): hit triangle {} where the quad {}",
                 h.tri,
                 if expect_quad {
-                    "stays"
+                    "is met"
                 } else {
-                    "is cut out or absent"
+                    "is passed or absent"
                 }
             );
-            assert_eq!(blocked[i], expect_quad, "shadow ray {i} (masked {masked})");
+            assert_eq!(blocked[i], expect_quad, "shadow ray {i} ({mode:?})");
             if on_quad {
+                let k = stay as usize;
                 if expect_quad {
-                    stopped += 1;
+                    stopped[k] += 1;
                 } else {
-                    through += 1;
+                    through[k] += 1;
                 }
             }
         }
-        println!("masked {masked}: {stopped} rays stopped at the quad, {through} went through");
-        if masked {
-            assert!(stopped > 300 && through > 300, "{stopped} / {through}");
-        } else {
-            assert_eq!(through, 0);
+        println!(
+            "{mode:?}: at texels of alpha 1, {} rays stopped and {} went through; at clear \
+             texels {} stopped and {} went through",
+            stopped[1], through[1], stopped[0], through[0]
+        );
+        assert!(stopped[1] > 300 && stopped[0] + through[0] > 300);
+        match mode {
+            Mode::Opaque => assert_eq!(through, [0, 0]),
+            Mode::Mask => assert_eq!((through[1], stopped[0]), (0, 0)),
+            Mode::Blend => {
+                // The draws are uniform: the share stopped at clear texels is their coverage,
+                // within 5 standard deviations of the binomial.
+                let n = (stopped[0] + through[0]) as f64;
+                let p = BLEND_COVERAGE as f64;
+                let sigma = (n * p * (1.0 - p)).sqrt();
+                assert_eq!(through[1], 0);
+                assert!(
+                    (stopped[0] as f64 - n * p).abs() < 5.0 * sigma,
+                    "{} of {n} rays met clear texels of coverage {p}",
+                    stopped[0]
+                );
+            }
         }
     }
 }
@@ -181,7 +260,7 @@ fn sample_sites(scene: &Scene, n: u32) -> (Vec<Site>, Vec<f32>) {
 #[test]
 fn sites_avoid_cut_outs() {
     let n = 20_000u32;
-    let (sites, cdf) = sample_sites(&checker_scene(true, Vec3::ZERO), n);
+    let (sites, cdf) = sample_sites(&checker_scene(Mode::Mask, Vec3::ZERO), n);
     // A masked triangle weighs its area (x2: double-sided) by the share of 64 probes that
     // stay: about half on the checker.
     let quad_area = 2.0 * (HALF as f64 * 2.0).powi(2);
@@ -212,31 +291,38 @@ fn sites_avoid_cut_outs() {
          the quad's probes keep {share:.3} of it)"
     );
     assert!((on_quad as f64 - expected).abs() < 5.0 * sigma);
-    // Unmasked, the quad takes its whole area and sites fall on every texel.
-    let (sites, cdf) = sample_sites(&checker_scene(false, Vec3::ZERO), n);
-    assert!(((cdf[3] - cdf[1]) as f64 - quad_area).abs() < 1e-4);
-    let on_cut_out = sites
-        .iter()
-        .filter(|s| s.tri >= 2 && stays(s.position[0] as f64, s.position[2] as f64) == Some(false))
-        .count();
-    assert!(
-        on_cut_out > 500,
-        "{on_cut_out} unmasked sites on the checker's clear texels"
-    );
+    // Opaque, and blended (the clear texels' alpha is above 0, so rays meet them), the quad
+    // takes its whole area and sites fall on every texel.
+    for mode in [Mode::Opaque, Mode::Blend] {
+        let (sites, cdf) = sample_sites(&checker_scene(mode, Vec3::ZERO), n);
+        assert!(
+            ((cdf[3] - cdf[1]) as f64 - quad_area).abs() < 1e-4,
+            "{mode:?}"
+        );
+        let on_clear = sites
+            .iter()
+            .filter(|s| {
+                s.tri >= 2 && stays(s.position[0] as f64, s.position[2] as f64) == Some(false)
+            })
+            .count();
+        assert!(
+            on_clear > 500,
+            "{on_clear} sites on the checker's clear texels ({mode:?})"
+        );
+    }
 }
 
-/// The irradiance at x (normal +y) from the quad's underside emitting `l`, over the texels
-/// that stay (all of them when not `masked`): a 16 x 16 midpoint rule per texel.
-fn quad_irradiance(x: DVec3, l: f64, masked: bool) -> f64 {
+/// The irradiance at x (normal +y) from the quad's underside emitting `l`, its clear texels'
+/// light weighted by `clear` (their coverage: 0 cut out, 1 opaque): a 16 x 16 midpoint rule
+/// per texel.
+fn quad_irradiance(x: DVec3, l: f64, clear: f64) -> f64 {
     let k = 16;
     let side = 2.0 * HALF as f64 / CELLS as f64;
     let h = side / k as f64;
     let mut e = 0.0;
     for cy in 0..CELLS {
         for cx in 0..CELLS {
-            if masked && (cx + cy) % 2 == 1 {
-                continue;
-            }
+            let weight = if (cx + cy) % 2 == 1 { clear } else { 1.0 };
             for j in 0..k {
                 for i in 0..k {
                     let y = DVec3::new(
@@ -247,7 +333,7 @@ fn quad_irradiance(x: DVec3, l: f64, masked: bool) -> f64 {
                     let d = y - x;
                     let d2 = d.length_squared();
                     let c = d.y / d2.sqrt(); // cos at x (normal +y) = cos at y (normal -y)
-                    e += l * c * c / d2 * h * h;
+                    e += weight * l * c * c / d2 * h * h;
                 }
             }
         }
@@ -256,13 +342,18 @@ fn quad_irradiance(x: DVec3, l: f64, masked: bool) -> f64 {
 }
 
 #[test]
-fn next_event_estimation_takes_no_light_from_cut_outs() {
+fn next_event_estimation_takes_no_light_from_cut_outs_and_its_share_from_blends() {
     // The checker quad emits L = 2 from both faces; the floor sites' next-event estimate
-    // (4,096 shadow rays each, 16 calls of 256) must match the light of its staying texels
-    // alone: half the quad's. wgsl/emitter_power.wgsl gives a masked emitter no closed form,
-    // which would count the whole triangle; ignoring the mask would double the light.
-    for masked in [true, false] {
-        let scene = checker_scene(masked, Vec3::splat(2.0));
+    // (4,096 shadow rays each, 16 calls of 256) must match the light of its texels weighted
+    // by their coverage: masked, the staying texels' alone (half the quad's); blended, the
+    // clear texels' at 64/255. wgsl/emitter_power.wgsl gives such an emitter no closed form,
+    // which would count the whole triangle; ignoring alpha would give the whole quad's.
+    for (mode, clear) in [
+        (Mode::Mask, 0.0),
+        (Mode::Blend, BLEND_COVERAGE as f64),
+        (Mode::Opaque, 1.0),
+    ] {
+        let scene = checker_scene(mode, Vec3::splat(2.0));
         let (gs, mats, bvh) = common::uploaded(&scene);
         let (host, mean) = common::nee_at_sites((&gs, &mats, &bvh), 300, 9, &[(256, 16)]);
         let (mut got, mut expected, mut count) = (0.0, 0.0, 0);
@@ -273,17 +364,150 @@ fn next_event_estimation_takes_no_light_from_cut_outs() {
                 continue;
             }
             got += e[0] as f64;
-            expected += quad_irradiance(x, 2.0, masked);
+            expected += quad_irradiance(x, 2.0, clear);
             count += 1;
         }
         println!(
-            "masked {masked}: {count} floor sites, summed estimate / expected {:.4}",
+            "{mode:?}: {count} floor sites, summed estimate / expected {:.4}",
             got / expected
         );
         assert!(count > 50, "{count} floor sites under the quad");
         assert!(
             (got / expected - 1.0).abs() < 0.02,
-            "masked {masked}: {got} against {expected}"
+            "{mode:?}: {got} against {expected}"
         );
     }
+}
+
+/// The checker scene with plain materials: the floor of albedo `floor_albedo` emitting
+/// `floor_emission`, the quad black (albedo 0), of uniform alpha `alpha` drawn as `mode`,
+/// emitting `quad_emission` from both faces.
+fn pane_scene(mode: Mode, alpha: f32, floor: (f32, Vec3), quad_emission: Vec3) -> Scene {
+    let mut s = checker_scene(mode, Vec3::ZERO);
+    s.materials[0] = Material {
+        name: "floor".into(),
+        base_color: Vec3::splat(floor.0).extend(1.0),
+        emissive: floor.1,
+        ..Default::default()
+    };
+    s.materials[1].base_color = Vec4::new(0.0, 0.0, 0.0, alpha);
+    s.materials[1].base_color_texture = None;
+    s.materials[1].emissive = quad_emission;
+    s
+}
+
+#[test]
+fn a_blended_pane_renders_as_the_over_blend_of_its_emission_on_the_floor() {
+    // Looking straight down through a black pane of alpha 0.25 emitting red (L = 1) onto a
+    // black floor emitting green (L = 1): glTF's "over" blend is 0.25 red + 0.75 green in
+    // every pixel seen through the pane. Each of a pixel's 64 jittered camera rays meets the
+    // pane by its own draw, so the pixels' mean is that blend; opaque, the pane is all red.
+    use gpurad::solve::pipeline::{SolveOptions, Solver};
+    let g = gpu();
+    let options = SolveOptions {
+        width: 32,
+        height: 32,
+        spp: 64,
+        ..common::small_solve()
+    };
+    let eye = Vec3::new(0.0, 5.0, 0.0);
+    let cam = gpurad::trace::Pinhole {
+        eye,
+        forward: -Vec3::Y,
+        up: Vec3::Z,
+        yfov: 2.0 * (2.0f32 / 5.0).atan(),
+        ortho: None,
+    };
+    let solver = Solver::new(g).unwrap();
+    for (mode, red) in [(Mode::Blend, 0.25), (Mode::Opaque, 1.0)] {
+        let scene = pane_scene(mode, 0.25, (0.0, Vec3::Y), Vec3::X);
+        let solved = solver.solve(g, &scene, &options, &|_| {}).unwrap();
+        let (image, _) = solver.render(g, &solved, &cam, &options, &|_| {}).unwrap();
+        let (f, r, u) = cam.image_plane(options.width, options.height);
+        let (mut sum, mut count) = (DVec3::ZERO, 0);
+        for (i, px) in image.radiance.iter().enumerate() {
+            let (x, y) = (
+                (i as u32 % options.width) as f32,
+                (i as u32 / options.width) as f32,
+            );
+            let sx = 2.0 * (x + 0.5) / options.width as f32 - 1.0;
+            let sy = 1.0 - 2.0 * (y + 0.5) / options.height as f32;
+            let d = (f + r * sx + u * sy).as_dvec3();
+            let at = eye.as_dvec3() + d * ((QUAD_Y - eye.y) as f64 / d.y);
+            // Pixels whose whole footprint crosses the pane.
+            if at.x.abs() > 0.85 || at.z.abs() > 0.85 {
+                continue;
+            }
+            sum += DVec3::new(px[0] as f64, px[1] as f64, px[2] as f64);
+            count += 1;
+        }
+        let mean = sum / count as f64;
+        println!("{mode:?}: {count} pixels through the pane, mean radiance {mean:.4}");
+        assert!(count > 300, "{count} pixels through the pane");
+        // 64 x 300 or more draws: one standard deviation of the share is below 0.0032.
+        assert!(
+            (mean.x - red).abs() < 0.02 && (mean.y - (1.0 - red)).abs() < 0.02,
+            "{mode:?}: mean radiance {mean} through the pane, {red} red expected"
+        );
+        assert!(mean.z.abs() < 1e-6, "{mean}");
+    }
+}
+
+#[test]
+fn both_estimators_pass_a_blended_reflector_share_of_light() {
+    // A grey pane (albedo 0.8) of alpha 0.25 above a floor of albedo 0.5 emitting L = 1: the
+    // pane's underside reflects the floor's light back, and the floor receives a quarter of
+    // what the pane would give opaque. That reflected light goes through the transfer
+    // matrix (the emitters' direct light does not: it is gathered by rays at the sites), so
+    // the two estimators must agree on it: the gather's rays meet the pane by their draws,
+    // the pairwise estimator's point sources on it stand for their coverage's share
+    // (wgsl/transfer_pairwise.wgsl, wgsl/transfer_near.wgsl). Without that share the
+    // pairwise estimator gave the floor 4.1 times the gather's light (checked); opaque, they
+    // agree, and the pane returns about four times as much.
+    use gpurad::solve::pipeline::{Solver, TransferKind};
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let mut floor_light = Vec::new();
+    for mode in [Mode::Blend, Mode::Opaque] {
+        let mut scene = pane_scene(mode, 0.25, (0.5, Vec3::ONE), Vec3::ZERO);
+        scene.materials[1].base_color = Vec4::new(0.8, 0.8, 0.8, 0.25);
+        let mut by_estimator = Vec::new();
+        for transfer in [TransferKind::Pairwise, TransferKind::Gather] {
+            let options = gpurad::solve::pipeline::SolveOptions {
+                transfer: Some(transfer),
+                rays: 64,
+                ..common::small_solve()
+            };
+            let solved = solver.solve(g, &scene, &options, &|_| {}).unwrap();
+            let n = solved.sites.count as usize;
+            let lambda = common::lambda(&solved);
+            let epsilon: Vec<[f32; 4]> = g.read(&solved.rhs.epsilon, n).unwrap();
+            let sites: Vec<Site> = g.read(&solved.sites.buffer, n).unwrap();
+            // The floor's reflected light under the pane, summed over its sites there.
+            let reflected: f64 = sites
+                .iter()
+                .zip(lambda.iter().zip(&epsilon))
+                .filter(|(s, _)| {
+                    s.tri < 2 && s.position[0].abs() < 1.0 && s.position[2].abs() < 1.0
+                })
+                .map(|(_, (l, e))| (l[0] - e[0]) as f64)
+                .sum();
+            println!(
+                "{mode:?}, {transfer:?}: the floor's reflected light under the pane {reflected:.3}"
+            );
+            by_estimator.push(reflected);
+        }
+        let ratio = by_estimator[0] / by_estimator[1];
+        assert!(by_estimator[1] > 0.0);
+        assert!(
+            (ratio - 1.0).abs() < 0.1,
+            "{mode:?}: pairwise / gather {ratio:.3}"
+        );
+        floor_light.push(by_estimator[1]);
+    }
+    // The floor's reflected light includes its own, which the pane does not change (its
+    // sites under the pane see the rest of the floor at grazing angles only).
+    let share = floor_light[0] / floor_light[1];
+    println!("blended / opaque pane: {share:.3}");
+    assert!((0.2..0.4).contains(&share), "blended / opaque {share:.3}");
 }

@@ -4,7 +4,7 @@
 
 use base64::Engine as _;
 use glam::{Mat4, Quat, Vec2, Vec3};
-use gpurad::scene::{LoadOptions, Scene, SceneInfo, load};
+use gpurad::scene::{AlphaMode, LoadOptions, Scene, SceneInfo, load};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -706,10 +706,10 @@ fn required_draco_refused() {
 }
 
 #[test]
-fn alpha_mask_loads_its_cutoff_and_blend_loads_opaque_and_is_listed() {
-    // MASK is drawn with cut-outs (tests/alpha_mask.rs): its cutoff loads, 0.5 by default.
-    // BLEND is not drawn: it loads opaque and says so (an Unsupported entry, which `gpurad
-    // info` prints). OPAQUE says nothing; a negative cutoff is refused by name.
+fn alpha_modes_load_mask_with_its_cutoff_and_blend() {
+    // MASK is drawn with cut-outs, BLEND as stochastic transparency (tests/alpha_mask.rs):
+    // MASK's cutoff loads, 0.5 by default; neither is listed as unsupported. A negative
+    // cutoff is refused by name.
     let dir = tmpdir("alpha");
     let doc = |materials: serde_json::Value| {
         let mut b = Builder::default();
@@ -735,9 +735,17 @@ fn alpha_mask_loads_its_cutoff_and_blend_loads_opaque_and_is_listed() {
         ])),
     ));
     assert_eq!(s.triangle_count(), 4);
-    let cutoffs: Vec<Option<f32>> = s.materials.iter().map(|m| m.alpha_cutoff).collect();
-    assert_eq!(cutoffs, vec![Some(0.3), None, None, Some(0.5)]);
-    assert_eq!(skipped(&s), vec!["materials[1] \"glass\": alphaMode BLEND"]);
+    let modes: Vec<AlphaMode> = s.materials.iter().map(|m| m.alpha_mode).collect();
+    assert_eq!(
+        modes,
+        vec![
+            AlphaMode::Mask { cutoff: 0.3 },
+            AlphaMode::Blend,
+            AlphaMode::Opaque,
+            AlphaMode::Mask { cutoff: 0.5 }
+        ]
+    );
+    assert!(skipped(&s).is_empty(), "{:?}", skipped(&s));
     let e = load_err(
         &write_gltf(
             &dir,

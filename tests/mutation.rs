@@ -2001,7 +2001,7 @@ fn scene_problem(s: &Scene) -> Option<String> {
         if !(0.0..=1.0).contains(&m.base_color.w) {
             return Some(format!("material {:?}: alpha {}", m.name, m.base_color.w));
         }
-        if let Some(c) = m.alpha_cutoff
+        if let gpurad::scene::AlphaMode::Mask { cutoff: c } = m.alpha_mode
             && !(c.is_finite() && c >= 0.0)
         {
             return Some(format!("material {:?}: alphaCutoff {c}", m.name));

@@ -47,8 +47,9 @@ fn face_count(tri: u32) -> f32 {
 const CUT_OUT_PROBES: u32 = 64u;
 const CUT_OUT_TRIES: u32 = 32u;
 
+// MASK or BLEND: sites keep to the points of coverage > 0 (`alpha_cut_out` with u = 0).
 fn is_masked(tri: u32) -> bool {
-    return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_MASK) != 0u;
+    return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_TESTED) != 0u;
 }
 
 // Barycentrics of a uniform point of a triangle from (r1, r2) in [0, 1)^2 (Turk's
@@ -70,7 +71,7 @@ fn kept_share(tri: u32) -> f32 {
     }
     var kept = 0u;
     for (var j = 0u; j < CUT_OUT_PROBES; j = j + 1u) {
-        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j)));
+        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j), 0.0));
     }
     return f32(kept) / f32(CUT_OUT_PROBES);
 }
@@ -111,16 +112,16 @@ fn sample_main(
     // while it is cut out: uniform over what stays. A triangle has sites only if one of its
     // probes stays (kept_share > 0), so the fall-back to that probe always finds one.
     var w = uniform_point(rand01(params.seed, i, 1u), rand01(params.seed, i, 2u));
-    if alpha_cut_out(t, w) {
+    if alpha_cut_out(t, w, 0.0) {
         var found = false;
         for (var k = 0u; k < CUT_OUT_TRIES && !found; k = k + 1u) {
             let d = 3u + 2u * k;
             w = uniform_point(rand01(params.seed, i, d), rand01(params.seed, i, d + 1u));
-            found = !alpha_cut_out(t, w);
+            found = !alpha_cut_out(t, w, 0.0);
         }
         for (var j = 0u; j < CUT_OUT_PROBES && !found; j = j + 1u) {
             w = probe(j);
-            found = !alpha_cut_out(t, w);
+            found = !alpha_cut_out(t, w, 0.0);
         }
     }
     let v = tri_corners(t);

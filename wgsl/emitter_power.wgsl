@@ -57,7 +57,7 @@ fn power_main(
         if k < EMITTER_LIST_MAX {
             list.tris[k] = t;
         }
-        if m.emissive_texture != NO_TEXTURE || (m.flags & MATERIAL_ALPHA_MASK) != 0u {
+        if m.emissive_texture != NO_TEXTURE || (m.flags & MATERIAL_ALPHA_TESTED) != 0u {
             atomicOr(&list.flags, 1u);
         }
     }

@@ -188,10 +188,13 @@ fn nee_main(
         let r1 = sqrt(clamp((x - below) / (cdf[t] - below), 0.0, 0.99999994));
         let r2 = min(g.y, 0.99999994);
         let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
-        // A cut-out point of a masked emitter is no surface: it emits nothing (the power
-        // counts the whole triangle, so the estimate stays unbiased; emitter_power.wgsl
-        // then leaves out the closed form, which would count the whole triangle).
-        if cut_out(t, w.y, w.z) {
+        // A cut-out point of a masked emitter is no surface: it emits nothing; a blended
+        // one is met by a ray with probability alpha, so its light counts that share (the
+        // expectation of the ray's draw, with no variance added). The power counts the whole
+        // triangle, so the estimate stays unbiased; emitter_power.wgsl then leaves out the
+        // closed form, which would count the whole triangle.
+        let coverage = surface_coverage(t, w);
+        if coverage <= 0.0 {
             continue;
         }
         let v = tri_corners(t);
@@ -216,7 +219,7 @@ fn nee_main(
             continue;
         }
         // pdf(y) = lum / total (per unit area).
-        let term = eval_emission(t, w) * (cos_x * cos_y / d2) * (total / lum);
+        let term = eval_emission(t, w) * (coverage * cos_x * cos_y / d2) * (total / lum);
         e_free = e_free + term;
         // The geometric side counts as an occluder: the ray would leave through the surface.
         if dot(ngx, dir) <= 0.0 {

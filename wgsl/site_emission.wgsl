@@ -31,6 +31,5 @@ fn site_emission_main(
     if s.tri == INVALID {
         return;
     }
-    let w = vec3<f32>(1.0 - s.bary.x - s.bary.y, s.bary.x, s.bary.y);
-    sites[i].emission = eval_emission(s.tri, w);
+    sites[i].emission = eval_emission(s.tri, site_barycentrics(s));
 }

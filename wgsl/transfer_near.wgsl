@@ -102,7 +102,9 @@ fn near_main(
         if trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6))) {
             continue;
         }
-        let k = a * ci * cq / (PI * d2 + a);
+        // The point stands for its area's covered share (alphaMode BLEND; 1 elsewhere).
+        let aq = a * surface_coverage(sq.tri, site_barycentrics(sq));
+        let k = aq * ci * cq / (PI * d2 + aq);
         let c = min(counts[q], params.capacity);
         for (var e = 0u; e < c; e = e + 1u) {
             let en = entries[q * params.capacity + e];

@@ -79,6 +79,8 @@ fn pairwise_main(
     let span = target_point - o;
     let len = length(span);
     let visible = !trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
-    let w = weights[j];
+    // A blended source (alphaMode BLEND) is met by a ray with probability its alpha: the
+    // point source stands for that share of its area (1 elsewhere).
+    let w = weights[j] * surface_coverage(sj.tri, site_barycentrics(sj));
     g[idx] = select(0.0, w * ci * cj / (PI * d2 + w), visible);
 }

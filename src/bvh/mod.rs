@@ -81,10 +81,11 @@ impl Bvh {
         [a, b, c, d, e, s(0), s(1), s(2), s(3), s(4)]
     }
 
-    /// Let rays through the tree pass where its triangles are cut out (alphaMode MASK,
-    /// wgsl/shared/traverse.wgsl `cut_out`): the scene's materials, for a tree built over
-    /// `scene`'s triangles in their order. Traversal reads them only when some material is
-    /// masked (`GpuMaterials::alpha_mask`), so an opaque scene's rays cost what they did.
+    /// Let rays through the tree pass where its triangles are cut out or, by chance, where
+    /// they are blended (alphaMode MASK and BLEND, wgsl/shared/traverse.wgsl `cut_out`):
+    /// the scene's materials, for a tree built over `scene`'s triangles in their order.
+    /// Traversal reads them only when some material is (`GpuMaterials::alpha_test`), so an
+    /// opaque scene's rays cost what they did.
     pub fn attach_materials(
         &mut self,
         gpu: &Gpu,
@@ -92,7 +93,7 @@ impl Bvh {
         mats: &crate::gpu_scene::GpuMaterials,
     ) {
         self.surface = mats.surface_buffers(scene);
-        self.info.alpha_test = mats.alpha_mask as u32;
+        self.info.alpha_test = mats.alpha_test as u32;
         gpu.queue.write_buffer(
             &self.info_buf,
             ALPHA_TEST_OFFSET,

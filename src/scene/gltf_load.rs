@@ -25,8 +25,8 @@
 use super::accessor::{self, BufferSource, Floats};
 use super::texture::{self, ImageProblem};
 use super::{
-    Camera, Light, LightKind, MAX_ALBEDO, Material, Projection, Scene, Texture, TextureRef,
-    Unsupported,
+    AlphaMode, Camera, Light, LightKind, MAX_ALBEDO, Material, Projection, Scene, Texture,
+    TextureRef, Unsupported,
 };
 use base64::Engine as _;
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3, Vec4};
@@ -1108,6 +1108,28 @@ fn emit(scene: &mut Scene, prim: &LocalPrim, world: &Mat4, node: usize) -> Resul
     Ok(())
 }
 
+/// A material's alphaMode (glTF 2.0, 3.9.4 "Alpha Coverage"): MASK with its alphaCutoff
+/// (0.5 by default; the surface is there where alpha >= alphaCutoff), BLEND (alpha as
+/// coverage: `AlphaMode::Blend`), or OPAQUE.
+fn alpha_mode(label: &str, m: &json::Material) -> std::result::Result<AlphaMode, String> {
+    use json::material::AlphaMode as Json;
+    match &m.alpha_mode {
+        Checked::Valid(Json::Mask) => {
+            let cutoff = m.alpha_cutoff.map_or(0.5, |c| c.0);
+            // The schema's minimum is 0; a cutoff of NaN or infinity would make every
+            // point of the surface vanish or stay for no reason the file states.
+            if !cutoff.is_finite() || cutoff < 0.0 {
+                return Err(format!(
+                    "{label}: alphaCutoff {cutoff} is not a finite number >= 0"
+                ));
+            }
+            Ok(AlphaMode::Mask { cutoff })
+        }
+        Checked::Valid(Json::Blend) => Ok(AlphaMode::Blend),
+        _ => Ok(AlphaMode::Opaque),
+    }
+}
+
 /// `materials[3] "Wood"`: how warnings name a material (index and, if any, the name).
 fn material_label(mi: usize, name: Option<&str>) -> String {
     match name {
@@ -1656,7 +1678,7 @@ impl Loader<'_> {
             ));
         }
         let label = material_label(mi, m.name.as_deref());
-        let alpha_cutoff = self.alpha_cutoff(&label, m)?;
+        let alpha_mode = alpha_mode(&label, m)?;
         let base_color = self.usable_base_color(&label, base_color);
         let emissive = self.usable_emission(&label, emissive);
         let (base_tex, base_set) = match &pbr.base_color_texture {
@@ -1674,47 +1696,9 @@ impl Loader<'_> {
             emissive,
             emissive_texture: emissive_tex,
             double_sided: m.double_sided,
-            alpha_cutoff,
+            alpha_mode,
         };
         Ok((material, base_set, emissive_set))
-    }
-
-    /// The cut-out threshold of a MASK material (glTF 2.0, 3.9.4 "Alpha Coverage": the
-    /// surface is opaque where alpha >= alphaCutoff, default 0.5, and absent elsewhere).
-    /// BLEND asks for transparency, which gpurad does not draw: it loads as opaque, with a
-    /// warning and an Unsupported entry (`gpurad info` lists it), so the image's difference
-    /// from the file's intent is said, not silent.
-    fn alpha_cutoff(
-        &mut self,
-        label: &str,
-        m: &json::Material,
-    ) -> std::result::Result<Option<f32>, String> {
-        use json::material::AlphaMode;
-        match &m.alpha_mode {
-            Checked::Valid(AlphaMode::Mask) => {
-                let cutoff = m.alpha_cutoff.map_or(0.5, |c| c.0);
-                // The schema's minimum is 0; a cutoff of NaN or infinity would make every
-                // point of the surface vanish or stay for no reason the file states.
-                if !cutoff.is_finite() || cutoff < 0.0 {
-                    return Err(format!(
-                        "{label}: alphaCutoff {cutoff} is not a finite number >= 0"
-                    ));
-                }
-                Ok(Some(cutoff))
-            }
-            Checked::Valid(AlphaMode::Blend) => {
-                log::warn!(
-                    "{}: {label}: alphaMode BLEND is not supported; drawn opaque",
-                    self.path.display()
-                );
-                self.unsupported(
-                    format!("{label}: alphaMode BLEND"),
-                    "not supported: gpurad draws blended surfaces opaque (no transparency)",
-                );
-                Ok(None)
-            }
-            _ => Ok(None),
-        }
     }
 
     /// `base_color` with its RGB capped to [0, MAX_ALBEDO] and alpha to [0, 1]. glTF allows

@@ -80,11 +80,35 @@ pub struct Material {
     pub emissive: Vec3,
     pub emissive_texture: Option<TextureRef>,
     pub double_sided: bool,
-    /// glTF `alphaMode` MASK with its `alphaCutoff`: the surface is there only where its
-    /// alpha (baseColorFactor x base-colour texture x vertex colour) is at least the cutoff,
-    /// and rays, sites and light samples pass through the rest (wgsl/shared/traverse.wgsl
-    /// `cut_out`). None: opaque (OPAQUE, and BLEND, which gpurad draws opaque).
-    pub alpha_cutoff: Option<f32>,
+    /// glTF `alphaMode`: how the alpha (baseColorFactor x base-colour texture x vertex
+    /// colour) shapes the surface for rays, sites and light samples
+    /// (wgsl/shared/material.wgsl `alpha_coverage`).
+    pub alpha_mode: AlphaMode,
+}
+
+/// glTF 2.0 `alphaMode` (3.9.4 "Alpha Coverage"), as gpurad's rays see it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum AlphaMode {
+    /// Alpha is ignored: the surface is everywhere.
+    #[default]
+    Opaque,
+    /// The surface is there only where alpha is at least `cutoff` (glTF's alphaCutoff,
+    /// finite and not negative); rays, sites and light samples pass through the rest.
+    Mask { cutoff: f32 },
+    /// Alpha is the surface's coverage: each ray meets a point with probability alpha and
+    /// passes it otherwise (stochastic transparency, Enderton et al., "Stochastic
+    /// Transparency", I3D 2010), which averages to glTF's "over" blending of the surface
+    /// on what lies behind it. Light falling on it is reflected with that probability and
+    /// passes straight through otherwise (no refraction, no tint); sites sample every
+    /// point of alpha > 0.
+    Blend,
+}
+
+impl AlphaMode {
+    /// Whether alpha shapes the surface (MASK or BLEND): only then do traversals read it.
+    pub fn tests_alpha(self) -> bool {
+        self != AlphaMode::Opaque
+    }
 }
 
 impl Default for Material {
@@ -98,7 +122,7 @@ impl Default for Material {
             emissive: Vec3::ZERO,
             emissive_texture: None,
             double_sided: false,
-            alpha_cutoff: None,
+            alpha_mode: AlphaMode::Opaque,
         }
     }
 }

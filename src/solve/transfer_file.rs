@@ -23,7 +23,7 @@ use super::pipeline::{Sampling, SolveOptions, SolvedScene, StoredTransfer, Trans
 use super::radii::NeighborSet;
 use super::transfer::GatherLists;
 use crate::gpu::Gpu;
-use crate::scene::Scene;
+use crate::scene::{AlphaMode, Scene};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
@@ -171,7 +171,7 @@ impl Fnv64 {
 
 /// What of the scene R depends on: the triangles (positions, shading normals, which
 /// material) and the albedo (base colour factors and textures, their coordinates, vertex
-/// colours, double-sidedness, alpha cut-outs: what rays and sites see). Emission is left out
+/// colours, double-sidedness, alpha cut-outs and blending: what rays and sites see). Emission is left out
 /// on purpose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SceneKey {
@@ -191,11 +191,16 @@ impl SceneKey {
         for m in &scene.materials {
             a.update(bytemuck::cast_slice(&m.base_color.to_array()));
             a.update(&[m.double_sided as u8]);
-            // A mask moves sites and lets rays through: R changes with it. Opaque
-            // materials add nothing, so keys of files from before cut-outs still match.
-            if let Some(cutoff) = m.alpha_cutoff {
-                a.update(b"mask");
-                a.update(&cutoff.to_le_bytes());
+            // A mask or blend moves sites and lets rays through: R changes with it.
+            // Opaque materials add nothing, so keys of files from before cut-outs still
+            // match.
+            match m.alpha_mode {
+                AlphaMode::Opaque => {}
+                AlphaMode::Mask { cutoff } => {
+                    a.update(b"mask");
+                    a.update(&cutoff.to_le_bytes());
+                }
+                AlphaMode::Blend => a.update(b"blend"),
             }
             match &m.base_color_texture {
                 Some(t) => {

@@ -13,8 +13,10 @@
 
 const NO_TEXTURE: u32 = 0xffffffffu;
 const MATERIAL_DOUBLE_SIDED: u32 = 1u;
-// alphaMode MASK (`alpha_cut_out` below).
+// alphaMode MASK and BLEND (`alpha_coverage` below).
 const MATERIAL_ALPHA_MASK: u32 = 2u;
+const MATERIAL_ALPHA_BLEND: u32 = 4u;
+const MATERIAL_ALPHA_TESTED: u32 = 6u;
 
 struct GpuMaterial {
     base_color: vec4<f32>,
@@ -156,13 +158,28 @@ fn eval_alpha(tri: u32, w: vec3<f32>) -> f32 {
     return a;
 }
 
-// Whether the point at barycentrics w of triangle tri is cut out of its surface: glTF 2.0,
-// 3.9.4 "Alpha Coverage", alphaMode MASK renders a point only where its alpha is at least
-// alphaCutoff. The one test for rays (wgsl/shared/traverse.wgsl `cut_out`) and sites
-// (wgsl/centroids.wgsl).
-fn alpha_cut_out(tri: u32, w: vec3<f32>) -> bool {
+// The share of the surface that is there at barycentrics w of triangle tri (glTF 2.0, 3.9.4
+// "Alpha Coverage"): 1 for OPAQUE; for MASK 1 where alpha >= alphaCutoff and 0 elsewhere (a
+// cut-out); for BLEND alpha itself, the probability that a ray meets the point
+// (stochastic transparency, src/scene/mod.rs `AlphaMode::Blend`).
+fn alpha_coverage(tri: u32, w: vec3<f32>) -> f32 {
     let m = materials[material_ids[tri]];
-    return (m.flags & MATERIAL_ALPHA_MASK) != 0u && eval_alpha(tri, w) < m.alpha_cutoff;
+    if (m.flags & MATERIAL_ALPHA_TESTED) == 0u {
+        return 1.0;
+    }
+    let a = eval_alpha(tri, w);
+    if (m.flags & MATERIAL_ALPHA_MASK) != 0u {
+        return select(0.0, 1.0, a >= m.alpha_cutoff);
+    }
+    return clamp(a, 0.0, 1.0);
+}
+
+// Whether the point at barycentrics w of triangle tri is no surface for a draw u uniform in
+// [0, 1): it stays with probability alpha_coverage. The one test for rays
+// (wgsl/shared/traverse.wgsl `cut_out`, u drawn per ray and triangle) and sites
+// (wgsl/centroids.wgsl, u = 0: every point that any ray can meet).
+fn alpha_cut_out(tri: u32, w: vec3<f32>, u: f32) -> bool {
+    return alpha_coverage(tri, w) <= u;
 }
 
 // Linear emitted radiance L_e at barycentrics w of triangle tri.

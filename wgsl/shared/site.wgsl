@@ -21,3 +21,8 @@ struct Site {
     pad2: u32,
     pad3: u32,
 }
+
+// The site's barycentrics on its triangle, all three.
+fn site_barycentrics(s: Site) -> vec3<f32> {
+    return vec3<f32>(1.0 - s.bary.x - s.bary.y, s.bary.x, s.bary.y);
+}

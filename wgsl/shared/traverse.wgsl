@@ -1,5 +1,5 @@
 // Closest-hit and any-hit traversal of the scene BVH (built by bvh_*.wgsl), with glTF's
-// alpha cut-outs (alphaMode MASK).
+// alpha cut-outs (alphaMode MASK) and blending (BLEND, as stochastic transparency).
 //
 // Every stage that traces rays through the scene includes this file. It owns bindings 0-9:
 // the tree (0-4, wgsl/shared/bvh_walk.wgsl) and what the alpha test reads (5-9); the
@@ -7,9 +7,10 @@
 
 #include "shared/bvh_walk.wgsl"
 #include "shared/ray.wgsl"
+#include "shared/rng.wgsl"
 
 // The scene's materials (wgsl/shared/material.wgsl), read only where bvh_info.alpha_test is
-// set: the tree's triangles have an alphaMode MASK material (src/bvh/mod.rs
+// set: the tree's triangles have an alphaMode MASK or BLEND material (src/bvh/mod.rs
 // `Bvh::attach_materials`). Other trees bind placeholders.
 // Five storage bindings, so that with the tree's four and a stage's own (seven at most) they
 // stay within 16, the GL backend's limit per stage and many devices' (a unit test in
@@ -29,14 +30,53 @@
 // walk's registers.
 override ALPHA_TEST: bool = true;
 
-// Whether the point (u, v) of triangle tri is cut out of its surface
-// (wgsl/shared/material.wgsl `alpha_cut_out`). A cut-out point is no surface at all, for every ray gpurad casts
-// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl).
-fn cut_out(tri: u32, u: f32, v: f32) -> bool {
-    if !ALPHA_TEST || bvh_info.alpha_test == 0u {
+// Whether the traversal reads the materials at all (the scene has MASK or BLEND materials).
+fn tests_alpha() -> bool {
+    return ALPHA_TEST && bvh_info.alpha_test != 0u;
+}
+
+// The draw that decides whether `ray` meets a blended point of triangle tri: uniform in
+// [0, 1), a hash of the ray's origin, direction and the triangle. So the same ray makes the
+// same decisions in every run and for a closest-hit and an any-hit query alike (the tests'
+// CPU twin, tests/alpha_mask.rs `blend_draw`, repeats it), and rays of different origins
+// or directions decide independently: a pixel's jittered samples average to the surface's
+// "over" blend, and one shadow ray's chance of passing is its transmittance.
+fn blend_draw(ray: Ray, tri: u32) -> f32 {
+    var h = pcg_hash(tri ^ 0xb1e4d5u);
+    h = pcg_hash(h ^ bitcast<u32>(ray.origin.x));
+    h = pcg_hash(h ^ bitcast<u32>(ray.origin.y));
+    h = pcg_hash(h ^ bitcast<u32>(ray.origin.z));
+    h = pcg_hash(h ^ bitcast<u32>(ray.dir.x));
+    h = pcg_hash(h ^ bitcast<u32>(ray.dir.y));
+    h = pcg_hash(h ^ bitcast<u32>(ray.dir.z));
+    return f32(h >> 8u) * (1.0 / 16777216.0);
+}
+
+// Whether `ray` passes the point (u, v) of triangle tri (wgsl/shared/material.wgsl
+// `alpha_cut_out`). A cut-out point is no surface at all, for every ray gpurad casts
+// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl); a blended
+// one is passed by chance, by the share its alpha leaves.
+fn cut_out(tri: u32, u: f32, v: f32, ray: Ray) -> bool {
+    if !tests_alpha() {
         return false;
     }
-    return alpha_cut_out(tri, vec3<f32>(1.0 - u - v, u, v));
+    let m = materials[material_ids[tri]];
+    var draw = 0.0;
+    if (m.flags & MATERIAL_ALPHA_BLEND) != 0u {
+        draw = blend_draw(ray, tri);
+    }
+    return alpha_cut_out(tri, vec3<f32>(1.0 - u - v, u, v), draw);
+}
+
+// The coverage of a point that a light sample or a quadrature point stands for, where no
+// ray meets it (next-event estimation's emitter points, the pairwise estimator's point
+// sources): 1 unless the scene tests alpha (wgsl/shared/material.wgsl `alpha_coverage`), or
+// for a point on no triangle (INVALID: a host-built site).
+fn surface_coverage(tri: u32, w: vec3<f32>) -> f32 {
+    if !tests_alpha() || tri == INVALID {
+        return 1.0;
+    }
+    return alpha_coverage(tri, w);
 }
 
 // Slab test; returns the entry distance, or F32_MAX when the box is missed or lies beyond
@@ -134,25 +174,26 @@ fn traverse_opaque(ray: Ray, any_hit: bool) -> Hit {
     return hit;
 }
 
-// Cut-out layers a ray passes before its next hit counts whatever its alpha (a bound on the
-// loop below; a real scene's rays cross a few).
+// Cut-out or passed layers a ray goes through before its next hit counts whatever its
+// alpha (a bound on the loop below; a real scene's rays cross a few).
 const MAX_CUT_OUT_LAYERS: u32 = 256u;
 
-// traverse_opaque with alphaMode MASK: a hit on a cut-out point is no hit, and the ray goes
-// on past it (tmin = its t; the same triangle's t is the same, so it is not found again).
+// traverse_opaque with alphaMode MASK and BLEND: a hit on a cut-out point, or on a blended
+// one the ray's draw passes, is no hit, and the ray goes on past it (tmin = its t; the same
+// triangle's t is the same, so it is not found again).
 // The alpha test runs outside the walk, not at each triangle inside it: inside, the texture
 // fetch made the walk's loop too big for lavapipe to keep in registers (rays 4x slower).
 // Moving tmin past a first hit is right only for the nearest one, so with cut-outs a shadow
 // ray walks as a closest-hit ray.
 fn traverse(ray: Ray, any_hit: bool) -> Hit {
-    if !ALPHA_TEST || bvh_info.alpha_test == 0u {
+    if !tests_alpha() {
         return traverse_opaque(ray, any_hit);
     }
     var r = ray;
     var hit: Hit;
     for (var layer = 0u; layer <= MAX_CUT_OUT_LAYERS; layer = layer + 1u) {
         hit = traverse_opaque(r, false);
-        if hit.tri == INVALID || !cut_out(hit.tri, hit.u, hit.v) {
+        if hit.tri == INVALID || !cut_out(hit.tri, hit.u, hit.v, ray) {
             break;
         }
         r.tmin = hit.t;
