@@ -312,6 +312,64 @@ fn sites_avoid_cut_outs() {
     }
 }
 
+#[test]
+fn thin_opaque_lines_of_a_masked_triangle_get_sites() {
+    // One opaque texel column of 256 (a frame's line): 1/256 of the quad's two triangles,
+    // which the 64 coarse probes of wgsl/centroids.wgsl can miss (checked without the fine
+    // probes: triangle 2 weighed 0 and got no sites, so rays that hit its part of the line
+    // would find no element there).
+    // The fine probes find it: both triangles weigh about their line's share, and the
+    // quad's sites all lie on the line.
+    const COLUMN: usize = 100;
+    const WIDTH: usize = 256;
+    let mut scene = checker_scene(Mode::Mask, Vec3::ZERO);
+    let mut rgba8 = Vec::new();
+    for _ in 0..4 {
+        for x in 0..WIDTH {
+            rgba8.extend([20, 20, 20, if x == COLUMN { 255 } else { 0 }]);
+        }
+    }
+    scene.textures[0] = Texture {
+        name: "line".into(),
+        width: WIDTH as u32,
+        height: 4,
+        rgba8,
+        wrap_s: Wrap::ClampToEdge,
+        wrap_t: Wrap::ClampToEdge,
+        nearest: true,
+    };
+    let n = 20_000u32;
+    let (sites, cdf) = sample_sites(&scene, n);
+    let x0 = -(HALF as f64) + 2.0 * HALF as f64 * COLUMN as f64 / WIDTH as f64;
+    let x1 = x0 + 2.0 * HALF as f64 / WIDTH as f64;
+    // The line's area on each triangle, both faces: its width times its length on either
+    // side of the diagonal x = z (triangle 2 where z > x).
+    let mid = 0.5 * (x0 + x1);
+    for (t, length) in [(2, HALF as f64 - mid), (3, mid + HALF as f64)] {
+        let line = 2.0 * (x1 - x0) * length;
+        let weight = (cdf[t] - cdf[t - 1]) as f64;
+        println!("triangle {t} weighs {weight:.4} (its line {line:.4})");
+        // The fine probes' estimate: 1024 points, a few of them on the line.
+        assert!(
+            weight > 0.5 * line && weight < 2.0 * line,
+            "triangle {t} weighs {weight}, its line {line}"
+        );
+    }
+    let on_quad: Vec<&Site> = sites.iter().filter(|s| s.tri >= 2).collect();
+    println!(
+        "{} of {n} sites on the quad's line, x in [{x0}, {x1}]",
+        on_quad.len()
+    );
+    assert!(!on_quad.is_empty());
+    for s in on_quad {
+        let x = s.position[0] as f64;
+        assert!(
+            x > x0 - 1e-3 && x < x1 + 1e-3,
+            "a site at x = {x} lies off the line"
+        );
+    }
+}
+
 /// The irradiance at x (normal +y) from the quad's underside emitting `l`, its clear texels'
 /// light weighted by `clear` (their coverage: 0 cut out, 1 opaque): a 16 x 16 midpoint rule
 /// per texel.

@@ -43,8 +43,13 @@ fn face_count(tri: u32) -> f32 {
 }
 
 // Fixed points per triangle that estimate the share of a masked triangle that is not cut
-// out, and draws a site makes before it takes the first of them that is not.
+// out, and draws a site makes before it takes the first of them that is not. Where none of
+// the CUT_OUT_PROBES stays, FINE_PROBES more look again: a thin opaque feature (a frame's
+// line, a twig) may cover a share of its triangle that 64 probes miss, and a triangle of
+// weight 0 gets no sites, so rays that hit the feature would find no element there (a
+// coverage gap; tests/alpha_mask.rs `thin_opaque_lines_of_a_masked_triangle_get_sites`).
 const CUT_OUT_PROBES: u32 = 64u;
+const FINE_PROBES: u32 = 1024u;
 const CUT_OUT_TRIES: u32 = 32u;
 
 // MASK or BLEND: sites keep to the points of coverage > 0 (`alpha_cut_out` with u = 0).
@@ -59,21 +64,31 @@ fn uniform_point(r1: f32, r2: f32) -> vec3<f32> {
     return vec3<f32>(1.0 - s, s * (1.0 - r2), s * r2);
 }
 
-// Probe j: stratified in r1, a golden-ratio sequence in r2.
-fn probe(j: u32) -> vec3<f32> {
-    return uniform_point((f32(j) + 0.5) / f32(CUT_OUT_PROBES), fract(f32(j) * 0.618034));
+// Probe j of a set of `count`: stratified in r1, a golden-ratio sequence in r2.
+fn probe(j: u32, count: u32) -> vec3<f32> {
+    return uniform_point((f32(j) + 0.5) / f32(count), fract(f32(j) * 0.618034));
 }
 
-// The share of triangle tri that is not cut out (1 unless masked), by its probes.
+// How many of the `count` probes of triangle tri stay.
+fn probes_kept(tri: u32, count: u32) -> u32 {
+    var kept = 0u;
+    for (var j = 0u; j < count; j = j + 1u) {
+        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j, count), 0.0));
+    }
+    return kept;
+}
+
+// The share of triangle tri that is not cut out (1 unless masked), by its probes: the
+// coarse set's, or the fine set's where none of the coarse stays.
 fn kept_share(tri: u32) -> f32 {
     if !is_masked(tri) {
         return 1.0;
     }
-    var kept = 0u;
-    for (var j = 0u; j < CUT_OUT_PROBES; j = j + 1u) {
-        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j), 0.0));
+    let kept = probes_kept(tri, CUT_OUT_PROBES);
+    if kept > 0u {
+        return f32(kept) / f32(CUT_OUT_PROBES);
     }
-    return f32(kept) / f32(CUT_OUT_PROBES);
+    return f32(probes_kept(tri, FINE_PROBES)) / f32(FINE_PROBES);
 }
 
 @compute @workgroup_size(256)
@@ -110,7 +125,7 @@ fn sample_main(
     let back = faces > 1.0 && (u - before) * 2.0 > (cdf[t] - before);
     // Uniform point of the triangle, drawn again (numbers 3, 4, ... of the site's stream)
     // while it is cut out: uniform over what stays. A triangle has sites only if one of its
-    // probes stays (kept_share > 0), so the fall-back to that probe always finds one.
+    // probes stays (kept_share > 0), so the fall-back to the probes always finds one.
     var w = uniform_point(rand01(params.seed, i, 1u), rand01(params.seed, i, 2u));
     if alpha_cut_out(t, w, 0.0) {
         var found = false;
@@ -120,7 +135,11 @@ fn sample_main(
             found = !alpha_cut_out(t, w, 0.0);
         }
         for (var j = 0u; j < CUT_OUT_PROBES && !found; j = j + 1u) {
-            w = probe(j);
+            w = probe(j, CUT_OUT_PROBES);
+            found = !alpha_cut_out(t, w, 0.0);
+        }
+        for (var j = 0u; j < FINE_PROBES && !found; j = j + 1u) {
+            w = probe(j, FINE_PROBES);
             found = !alpha_cut_out(t, w, 0.0);
         }
     }
