@@ -1,10 +1,13 @@
 #!/usr/bin/env python3
-"""Write a small alphaMode MASK scene and its opaque twin (BENCHMARKS.md, "Alpha cut-outs").
+"""Write a small alphaMode MASK scene, its BLEND and opaque twins (BENCHMARKS.md, "Alpha
+cut-outs").
 
 A 6 x 6 grey floor, above it a 2 x 2 double-sided quad whose base-colour texture is an 8 x 8
-checker of alpha 1 and 0 (nearest, clamped; the scene of tests/alpha_mask.rs), a point light
-above and a camera looking down at it. `cutout.gltf` masks the quad (default cutoff 0.5), so
-half its cells are holes; `cutout_opaque.gltf` is the same file without the mask.
+checker of alpha 1 and clear cells (nearest, clamped; the scene of tests/alpha_mask.rs), a
+point light above and a camera looking down at it. `cutout.gltf` masks the quad (default
+cutoff 0.5; clear cells alpha 0), so half its cells are holes; `cutout_blend.gltf` blends it
+(clear cells alpha 64/255, a quarter coverage); `cutout_opaque.gltf` is the masked file's
+texture drawn opaque.
 
     python3 bench/cutout_scene.py /tmp/cutout
     target/release/gpurad /tmp/cutout/cutout.gltf --out cutout.png
@@ -41,8 +44,9 @@ def quad(y, h):
     return corners, uv
 
 
-def scene(masked: bool) -> dict:
-    checker = png_rgba(8, 8, lambda x, y: (200, 60, 60, 255 if (x + y) % 2 == 0 else 0))
+def scene(mode: str) -> dict:
+    clear = 64 if mode == "BLEND" else 0
+    checker = png_rgba(8, 8, lambda x, y: (200, 60, 60, 255 if (x + y) % 2 == 0 else clear))
     floor, floor_uv = quad(0.0, 3.0)
     top, top_uv = quad(1.5, 1.0)
     blob = b""
@@ -78,8 +82,8 @@ def scene(masked: bool) -> dict:
                                                  "baseColorTexture": {"index": 0},
                                                  "metallicFactor": 0.0},
                         "doubleSided": True}
-    if masked:
-        checker_material["alphaMode"] = "MASK"
+    if mode != "OPAQUE":
+        checker_material["alphaMode"] = mode
     return {
         "asset": {"version": "2.0", "generator": "gpurad bench/cutout_scene.py"},
         "scene": 0,
@@ -114,8 +118,9 @@ def main() -> None:
         sys.exit("usage: cutout_scene.py OUT_DIR")
     out = Path(sys.argv[1])
     out.mkdir(parents=True, exist_ok=True)
-    for name, masked in (("cutout.gltf", True), ("cutout_opaque.gltf", False)):
-        (out / name).write_text(json.dumps(scene(masked), indent=1) + "\n")
+    for name, mode in (("cutout.gltf", "MASK"), ("cutout_blend.gltf", "BLEND"),
+                       ("cutout_opaque.gltf", "OPAQUE")):
+        (out / name).write_text(json.dumps(scene(mode), indent=1) + "\n")
         print(out / name)
 
 

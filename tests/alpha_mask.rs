@@ -370,6 +370,79 @@ fn thin_opaque_lines_of_a_masked_triangle_get_sites() {
     }
 }
 
+#[test]
+fn shadow_rays_pass_the_share_that_alpha_leaves() {
+    // A point light above the checker quad: each floor site's direct irradiance
+    // (wgsl/emission.wgsl, one shadow ray) is I cos / d^2 times what passes where its ray
+    // crosses the quad's plane (wgsl/shared/traverse.wgsl `transmittance`): 0 at a texel of
+    // alpha 1, 1 at a cut-out one, 1 - 64/255 at a blended one (the expectation of the
+    // rays' draws, exactly, with no noise), 1 off the quad.
+    use gpurad::scene::{Light, LightKind};
+    use gpurad::solve::emission::{EmissionStage, gpu_lights};
+    let g = gpu();
+    let light = Vec3::new(0.3, 3.0, 0.2);
+    for mode in [Mode::Blend, Mode::Mask, Mode::Opaque] {
+        let mut scene = checker_scene(mode, Vec3::ZERO);
+        scene.lights = vec![Light {
+            name: "bulb".into(),
+            kind: LightKind::Point,
+            color: Vec3::ONE,
+            intensity: 10.0,
+            range: None,
+            position: light,
+            direction: -Vec3::Y,
+        }];
+        let (gs, mats, bvh) = common::uploaded(&scene);
+        let n = 3000u32;
+        let (sites, _) = CentroidSampler::new(g)
+            .unwrap()
+            .sample(g, &gs, &mats, n, 13)
+            .unwrap();
+        let ev = EmissionStage::new(g)
+            .unwrap()
+            .compute(g, &bvh, &gs, &gpu_lights(&scene), &sites)
+            .unwrap();
+        let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
+        let direct: Vec<[f32; 4]> = g.read(&ev.direct_irradiance, n as usize).unwrap();
+        let (mut checked, mut partial) = (0, 0);
+        for (s, d) in host.iter().zip(&direct) {
+            if s.tri >= 2 {
+                continue;
+            }
+            let p = Vec3::from(s.position).as_dvec3();
+            let l = light.as_dvec3();
+            let at = p + (l - p) * ((QUAD_Y as f64 - p.y) / (l.y - p.y));
+            let on_quad = at.x.abs() < HALF as f64 && at.z.abs() < HALF as f64;
+            let off = at.x.abs() > HALF as f64 + 1e-3 || at.z.abs() > HALF as f64 + 1e-3;
+            let Some(stay) = stays(at.x, at.z).or_else(|| off.then_some(false)) else {
+                continue;
+            };
+            let passed = match (on_quad, stay, mode) {
+                (false, _, _) => 1.0,
+                (true, true, _) | (true, false, Mode::Opaque) => 0.0,
+                (true, false, Mode::Mask) => 1.0,
+                (true, false, Mode::Blend) => 1.0 - BLEND_COVERAGE as f64,
+            };
+            let d2 = (l - p).length_squared();
+            let expected = 10.0 * (l.y - p.y) / d2.sqrt() / d2 * passed;
+            assert!(
+                (d[0] as f64 - expected).abs() <= 1e-4 * (1.0 + expected),
+                "{mode:?}: site at {p:?} has {} of direct light, {expected} expected",
+                d[0]
+            );
+            checked += 1;
+            partial += (passed > 0.0 && passed < 1.0) as usize;
+        }
+        println!("{mode:?}: {checked} floor sites, {partial} in a partial shadow");
+        assert!(checked > 1000);
+        assert_eq!(
+            partial > 100,
+            mode == Mode::Blend,
+            "{mode:?}: {partial} partial"
+        );
+    }
+}
+
 /// The irradiance at x (normal +y) from the quad's underside emitting `l`, its clear texels'
 /// light weighted by `clear` (their coverage: 0 cut out, 1 opaque): a 16 x 16 midpoint rule
 /// per texel.

@@ -63,8 +63,9 @@ fn emission_main(
             continue;
         }
         let shadow = Ray(origin, 0.0, ls.dir, ls.dist * (1.0 - 1e-5));
-        if !trace_any(shadow) {
-            irradiance = irradiance + ls.irradiance * cosine;
+        let passed = transmittance(shadow);
+        if passed > 0.0 {
+            irradiance = irradiance + ls.irradiance * (cosine * passed);
         }
     }
     direct_irradiance[i] = vec4<f32>(irradiance, 0.0);

@@ -228,10 +228,11 @@ fn nee_main(
         let target_point = offset_ray_origin(y, ny);
         let seg = target_point - origin;
         let len = length(seg);
-        if trace_any(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5))) {
+        let passed = transmittance(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5)));
+        if passed <= 0.0 {
             continue;
         }
-        e = e + term;
+        e = e + term * passed;
     }
     var estimate = e / f32(count);
     if analytic {

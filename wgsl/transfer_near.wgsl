@@ -99,12 +99,13 @@ fn near_main(
         let target_point = offset_ray_origin(sq.position, ngq);
         let span = target_point - o;
         let len = length(span);
-        if trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6))) {
+        let passed = transmittance(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
+        if passed <= 0.0 {
             continue;
         }
         // The point stands for its area's covered share (alphaMode BLEND; 1 elsewhere).
         let aq = a * surface_coverage(sq.tri, site_barycentrics(sq));
-        let k = aq * ci * cq / (PI * d2 + aq);
+        let k = aq * ci * cq / (PI * d2 + aq) * passed;
         let c = min(counts[q], params.capacity);
         for (var e = 0u; e < c; e = e + 1u) {
             let en = entries[q * params.capacity + e];

@@ -1,7 +1,8 @@
 // The pairwise transfer estimator (method.md M5; src/solve/transfer.rs), the seed paper's:
 // element j as a point source of weight w_j at p_j, one visibility ray per pair, with the
 // disk form-factor regularisation of Wallace et al. 1989:
-//   G_ij = w_j cos_i cos_j V(p_i, p_j) / (pi d^2 + w_j),    R_ij = rho_i G_ij.
+//   G_ij = w_j cos_i cos_j V(p_i, p_j) / (pi d^2 + w_j),    R_ij = rho_i G_ij,
+// V the share of light that passes between them (wgsl/shared/traverse.wgsl `transmittance`).
 // The albedo is applied by the iteration (wgsl/jacobi.wgsl), so one scalar matrix serves
 // all three channels. Rows are stored densely, a band of rows per dispatch (`first_row`),
 // so the matrix can span several buffers within the binding limit. With `reach` > 0 the
@@ -78,9 +79,9 @@ fn pairwise_main(
     let target_point = offset_ray_origin(sj.position, ngj);
     let span = target_point - o;
     let len = length(span);
-    let visible = !trace_any(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
+    let passed = transmittance(Ray(o, 0.0, span / len, len * (1.0 - 1e-6)));
     // A blended source (alphaMode BLEND) is met by a ray with probability its alpha: the
     // point source stands for that share of its area (1 elsewhere).
     let w = weights[j] * surface_coverage(sj.tri, site_barycentrics(sj));
-    g[idx] = select(0.0, w * ci * cj / (PI * d2 + w), visible);
+    g[idx] = select(0.0, w * ci * cj / (PI * d2 + w) * passed, passed > 0.0);
 }

@@ -206,7 +206,34 @@ fn trace_closest(ray: Ray) -> Hit {
     return traverse(ray, false);
 }
 
-// Whether anything is hit with tmin < t < tmax (shadow rays); stops at the first hit.
+// Whether anything is hit with tmin < t < tmax; stops at the first hit. A blended point is
+// hit by the ray's draw, as in trace_closest.
 fn trace_any(ray: Ray) -> bool {
     return traverse(ray, true).tri != INVALID;
+}
+
+// The share of light that passes along the ray from tmin to tmax (shadow and visibility
+// rays): 0 or 1 in an opaque scene, as trace_any. Where alpha is tested, the product of
+// 1 - coverage over the points the ray crosses (0 at an opaque one, 1 at a cut-out one,
+// 1 - alpha at a blended one): the expectation of trace_any's pass over the draws, with
+// none of their noise, so a shadow through a blended pane is smooth at one ray a light.
+// Past MAX_CUT_OUT_LAYERS layers the ray counts as blocked, as traverse's last hit counts.
+fn transmittance(ray: Ray) -> f32 {
+    if !tests_alpha() {
+        return select(1.0, 0.0, traverse_opaque(ray, true).tri != INVALID);
+    }
+    var r = ray;
+    var passed = 1.0;
+    for (var layer = 0u; layer <= MAX_CUT_OUT_LAYERS; layer = layer + 1u) {
+        let hit = traverse_opaque(r, false);
+        if hit.tri == INVALID {
+            return passed;
+        }
+        passed = passed * (1.0 - alpha_coverage(hit.tri, vec3<f32>(1.0 - hit.u - hit.v, hit.u, hit.v)));
+        if passed <= 0.0 {
+            return 0.0;
+        }
+        r.tmin = hit.t;
+    }
+    return 0.0;
 }
