@@ -3,7 +3,7 @@
 
 use crate::Result;
 use crate::gpu::Gpu;
-use crate::scene::{AlphaMode, Scene};
+use crate::scene::{AlphaMode, Scene, UvSet};
 
 pub struct GpuScene {
     pub num_tris: u32,
@@ -45,7 +45,7 @@ impl GpuScene {
     }
 }
 
-/// Keep in sync with wgsl/shared/material.wgsl `GpuMaterial` (112 bytes).
+/// Keep in sync with wgsl/shared/material.wgsl `GpuMaterial` (160 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct GpuMaterial {
@@ -56,11 +56,18 @@ pub struct GpuMaterial {
     pub emissive_texture: u32,
     /// The MASK material's alphaCutoff (read where `flags` has MATERIAL_ALPHA_MASK).
     pub alpha_cutoff: f32,
-    pub pad: u32,
+    /// transmissionFactor (read where `flags` has MATERIAL_TRANSMISSION).
+    pub transmission: f32,
     pub base_xf: [[f32; 4]; 2],
     pub emissive_xf: [[f32; 4]; 2],
+    pub transmission_texture: u32,
+    /// The corner attribute the transmission texture's UV starts at: 0 the base set, 2 the
+    /// emissive set (wgsl/shared/material.wgsl `corner_attr`).
+    pub transmission_uv: u32,
+    pub pad: [u32; 2],
+    pub transmission_xf: [[f32; 4]; 2],
 }
-const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 112);
+const _: () = assert!(std::mem::size_of::<GpuMaterial>() == 160);
 
 /// Keep in sync with wgsl/shared/material.wgsl `GpuTexture`.
 #[repr(C)]
@@ -82,6 +89,9 @@ pub const MATERIAL_ALPHA_MASK: u32 = 2;
 /// alphaMode BLEND: alpha is the surface's coverage (wgsl/shared/material.wgsl
 /// `alpha_coverage`).
 pub const MATERIAL_ALPHA_BLEND: u32 = 4;
+/// KHR_materials_transmission: 1 - transmission multiplies the coverage
+/// (wgsl/shared/material.wgsl `alpha_coverage`).
+pub const MATERIAL_TRANSMISSION: u32 = 8;
 
 fn wrap_bits(w: crate::scene::Wrap) -> u32 {
     match w {
@@ -112,6 +122,8 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
         .map(|m| {
             let (bt, bx) = xf(&m.base_color_texture);
             let (et, ex) = xf(&m.emissive_texture);
+            let t = m.transmission.as_ref();
+            let (tt, tx) = xf(&t.and_then(|t| t.texture.clone()));
             GpuMaterial {
                 base_color: m.base_color.to_array(),
                 emissive: m.emissive.to_array(),
@@ -123,6 +135,10 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
                     AlphaMode::Opaque => 0,
                     AlphaMode::Mask { .. } => MATERIAL_ALPHA_MASK,
                     AlphaMode::Blend => MATERIAL_ALPHA_BLEND,
+                } | if t.is_some() {
+                    MATERIAL_TRANSMISSION
+                } else {
+                    0
                 },
                 base_texture: bt,
                 emissive_texture: et,
@@ -130,9 +146,16 @@ pub fn gpu_materials(scene: &Scene) -> Vec<GpuMaterial> {
                     AlphaMode::Mask { cutoff } => cutoff,
                     _ => 0.0,
                 },
-                pad: 0,
+                transmission: t.map_or(0.0, |t| t.factor),
                 base_xf: bx,
                 emissive_xf: ex,
+                transmission_texture: tt,
+                transmission_uv: match t.map(|t| t.uv) {
+                    Some(UvSet::Emissive) => 2,
+                    _ => 0,
+                },
+                pad: [0; 2],
+                transmission_xf: tx,
             }
         })
         .collect()
@@ -179,13 +202,13 @@ pub fn corner_attributes(scene: &Scene) -> Vec<f32> {
 /// What material evaluation on the GPU reads (wgsl/shared/material.wgsl).
 pub struct GpuMaterials {
     pub materials: wgpu::Buffer,
-    /// One u32 per material, bit 0 double-sided, bit 1 alpha mask, bit 2 alpha blend: what
-    /// the stages that only
+    /// One u32 per material, bit 0 double-sided, bit 1 alpha mask, bit 2 alpha blend, bit 3
+    /// transmission: what the stages that only
     /// orient faces read (wgsl/gather.wgsl, wgsl/render_basis.wgsl) instead of the whole
     /// material.
     pub flags: wgpu::Buffer,
-    /// Whether any material is alphaMode MASK or BLEND: traversals test their hits' alpha
-    /// only then.
+    /// Whether any material is alphaMode MASK or BLEND or transmits: traversals test their
+    /// hits' coverage only then.
     pub alpha_test: bool,
     /// The per-corner attributes in two bindings (wgsl/shared/material.wgsl
     /// `corner_attr`): whole triangles within the first, the rest in the second (a
@@ -268,7 +291,7 @@ impl GpuMaterials {
                 },
             ],
             texels: gpu.storage_init("texture table and texels", &texels)?,
-            alpha_test: scene.materials.iter().any(|m| m.alpha_mode.tests_alpha()),
+            alpha_test: scene.materials.iter().any(|m| m.partly_covers()),
         })
     }
 }

@@ -1,18 +1,21 @@
-//! glTF alphaMode MASK and BLEND on lavapipe (wgsl/shared/traverse.wgsl `cut_out`): rays pass
-//! through the cut-out texels of a masked quad and stop at the rest, and pass a blended
-//! quad's translucent texels by chance (closest and any hit, against a CPU twin of its
-//! checker texture and of the rays' draws); sites avoid the cut-outs (wgsl/centroids.wgsl);
-//! next-event estimation takes no light from the cut-out part of a masked emitter and its
-//! coverage's share from a blended one (wgsl/nee.wgsl); a blended pane renders as glTF's
-//! "over" blend and passes its coverage's share of light to both transfer estimators. Each
-//! test also runs the same scene opaque, where the answer differs, so alpha that is ignored
-//! fails it.
+//! glTF alphaMode MASK and BLEND, and KHR_materials_transmission, on lavapipe
+//! (wgsl/shared/traverse.wgsl `cut_out`, wgsl/shared/material.wgsl `alpha_coverage`): rays
+//! pass through the cut-out texels of a masked quad and stop at the rest, and pass a blended
+//! or transmitting quad's translucent texels by chance (closest and any hit, against a CPU
+//! twin of its checker texture and of the rays' draws); shadow rays carry the share that
+//! passes; sites avoid the cut-outs (wgsl/centroids.wgsl); next-event estimation takes no
+//! light from the cut-out part of a masked emitter and its coverage's share from a blended
+//! one (wgsl/nee.wgsl); a blended pane renders as glTF's "over" blend and passes its
+//! coverage's share of light to both transfer estimators. Transmission is set up to give the
+//! blend's coverage through a texture on the other UV set, so it meets the same numbers.
+//! Each test also runs the same scene opaque, where the answer differs, so alpha or
+//! transmission that is ignored fails it.
 
 mod common;
 
 use common::{Rng, gpu};
 use glam::{DVec3, Vec2, Vec3, Vec4};
-use gpurad::scene::{AlphaMode, Material, Scene, Texture, TextureRef, Wrap};
+use gpurad::scene::{AlphaMode, Material, Scene, Texture, TextureRef, Transmission, UvSet, Wrap};
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::trace::{MISS, Ray, RayCaster};
 
@@ -30,6 +33,10 @@ enum Mode {
     Mask,
     /// alphaMode BLEND: the clear texels have alpha BLEND_ALPHA / 255.
     Blend,
+    /// Opaque, with KHR_materials_transmission: a transmission texture (on the emissive UV
+    /// set, mirrored) of 0 at the checker's alpha-1 texels and 1 - BLEND_ALPHA / 255 at its
+    /// clear ones, so the coverage is the blend's and every expectation is the same.
+    Transmission,
 }
 
 /// The clear texels' alpha under BLEND (0 otherwise), and the coverage it decodes to on the
@@ -62,7 +69,13 @@ fn checker_scene(mode: Mode, emission: Vec3) -> Scene {
         .iter()
         .map(|p| Vec2::new((p.x + HALF) / (2.0 * HALF), (p.z + HALF) / (2.0 * HALF)))
         .collect();
-    s.uv_emissive = vec![Vec2::ZERO; 12];
+    // The emissive set mirrored in u, so a transmission texture read through the base set
+    // would show its pattern inverted (8 cells: mirroring flips the checker's parity).
+    s.uv_emissive = s
+        .uv_base
+        .iter()
+        .map(|t| Vec2::new(1.0 - t.x, t.y))
+        .collect();
     s.colors = vec![Vec4::ONE; 12];
     s.material_ids = vec![0, 0, 1, 1];
     let mut rgba8 = Vec::new();
@@ -72,15 +85,30 @@ fn checker_scene(mode: Mode, emission: Vec3) -> Scene {
             rgba8.extend([200, 60, 60, if (x + y) % 2 == 0 { 255 } else { clear }]);
         }
     }
-    s.textures = vec![Texture {
-        name: "checker".into(),
+    let checker = |name: &str, rgba8| Texture {
+        name: name.into(),
         width: CELLS as u32,
         height: CELLS as u32,
         rgba8,
         wrap_s: Wrap::ClampToEdge,
         wrap_t: Wrap::ClampToEdge,
         nearest: true,
-    }];
+    };
+    let mut transmitted = Vec::new();
+    for y in 0..CELLS {
+        for x in 0..CELLS {
+            let t = if (CELLS - 1 - x + y).is_multiple_of(2) {
+                0
+            } else {
+                255 - BLEND_ALPHA
+            };
+            transmitted.extend([t, 0, 0, 255]);
+        }
+    }
+    s.textures = vec![
+        checker("checker", rgba8),
+        checker("transmission", transmitted),
+    ];
     s.materials = vec![
         Material::default(),
         Material {
@@ -96,7 +124,16 @@ fn checker_scene(mode: Mode, emission: Vec3) -> Scene {
                 Mode::Opaque => AlphaMode::Opaque,
                 Mode::Mask => AlphaMode::Mask { cutoff: 0.5 },
                 Mode::Blend => AlphaMode::Blend,
+                Mode::Transmission => AlphaMode::Opaque,
             },
+            transmission: (mode == Mode::Transmission).then_some(Transmission {
+                factor: 1.0,
+                texture: Some(TextureRef {
+                    texture: 1,
+                    transform: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+                }),
+                uv: UvSet::Emissive,
+            }),
             ..Default::default()
         },
     ];
@@ -174,7 +211,7 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
         rays.push(ray);
         crossing.push((on_quad, stay, tri, (QUAD_Y as f64 - o.y) / d.y));
     }
-    for mode in [Mode::Mask, Mode::Blend, Mode::Opaque] {
+    for mode in [Mode::Mask, Mode::Blend, Mode::Transmission, Mode::Opaque] {
         let (_, _, bvh) = common::uploaded(&checker_scene(mode, Vec3::ZERO));
         let hits = caster.closest(g, &bvh, &rays).unwrap();
         // Shadow rays that end halfway between the quad and the floor: the same origins and
@@ -193,7 +230,9 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
             let meets = match mode {
                 Mode::Opaque => true,
                 Mode::Mask => stay,
-                Mode::Blend => stay || blend_draw(&rays[i], tri) < BLEND_COVERAGE,
+                Mode::Blend | Mode::Transmission => {
+                    stay || blend_draw(&rays[i], tri) < BLEND_COVERAGE
+                }
             };
             let expect_quad = on_quad && meets;
             assert_ne!(h.tri, MISS, "ray {i} missed the floor");
@@ -227,7 +266,7 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
         match mode {
             Mode::Opaque => assert_eq!(through, [0, 0]),
             Mode::Mask => assert_eq!((through[1], stopped[0]), (0, 0)),
-            Mode::Blend => {
+            Mode::Blend | Mode::Transmission => {
                 // The draws are uniform: the share stopped at clear texels is their coverage,
                 // within 5 standard deviations of the binomial.
                 let n = (stopped[0] + through[0]) as f64;
@@ -293,7 +332,7 @@ fn sites_avoid_cut_outs() {
     assert!((on_quad as f64 - expected).abs() < 5.0 * sigma);
     // Opaque, and blended (the clear texels' alpha is above 0, so rays meet them), the quad
     // takes its whole area and sites fall on every texel.
-    for mode in [Mode::Opaque, Mode::Blend] {
+    for mode in [Mode::Opaque, Mode::Blend, Mode::Transmission] {
         let (sites, cdf) = sample_sites(&checker_scene(mode, Vec3::ZERO), n);
         assert!(
             ((cdf[3] - cdf[1]) as f64 - quad_area).abs() < 1e-4,
@@ -381,7 +420,7 @@ fn shadow_rays_pass_the_share_that_alpha_leaves() {
     use gpurad::solve::emission::{EmissionStage, gpu_lights};
     let g = gpu();
     let light = Vec3::new(0.3, 3.0, 0.2);
-    for mode in [Mode::Blend, Mode::Mask, Mode::Opaque] {
+    for mode in [Mode::Blend, Mode::Transmission, Mode::Mask, Mode::Opaque] {
         let mut scene = checker_scene(mode, Vec3::ZERO);
         scene.lights = vec![Light {
             name: "bulb".into(),
@@ -421,7 +460,7 @@ fn shadow_rays_pass_the_share_that_alpha_leaves() {
                 (false, _, _) => 1.0,
                 (true, true, _) | (true, false, Mode::Opaque) => 0.0,
                 (true, false, Mode::Mask) => 1.0,
-                (true, false, Mode::Blend) => 1.0 - BLEND_COVERAGE as f64,
+                (true, false, Mode::Blend | Mode::Transmission) => 1.0 - BLEND_COVERAGE as f64,
             };
             let d2 = (l - p).length_squared();
             let expected = 10.0 * (l.y - p.y) / d2.sqrt() / d2 * passed;
@@ -437,7 +476,7 @@ fn shadow_rays_pass_the_share_that_alpha_leaves() {
         assert!(checked > 1000);
         assert_eq!(
             partial > 100,
-            mode == Mode::Blend,
+            matches!(mode, Mode::Blend | Mode::Transmission),
             "{mode:?}: {partial} partial"
         );
     }
@@ -482,6 +521,7 @@ fn next_event_estimation_takes_no_light_from_cut_outs_and_its_share_from_blends(
     for (mode, clear) in [
         (Mode::Mask, 0.0),
         (Mode::Blend, BLEND_COVERAGE as f64),
+        (Mode::Transmission, BLEND_COVERAGE as f64),
         (Mode::Opaque, 1.0),
     ] {
         let scene = checker_scene(mode, Vec3::splat(2.0));
@@ -524,6 +564,15 @@ fn pane_scene(mode: Mode, alpha: f32, floor: (f32, Vec3), quad_emission: Vec3) -
     s.materials[1].base_color = Vec4::new(0.0, 0.0, 0.0, alpha);
     s.materials[1].base_color_texture = None;
     s.materials[1].emissive = quad_emission;
+    if mode == Mode::Transmission {
+        // The same coverage through transmission alone.
+        s.materials[1].base_color.w = 1.0;
+        s.materials[1].transmission = Some(Transmission {
+            factor: 1.0 - alpha,
+            texture: None,
+            uv: UvSet::Base,
+        });
+    }
     s
 }
 
@@ -550,7 +599,11 @@ fn a_blended_pane_renders_as_the_over_blend_of_its_emission_on_the_floor() {
         ortho: None,
     };
     let solver = Solver::new(g).unwrap();
-    for (mode, red) in [(Mode::Blend, 0.25), (Mode::Opaque, 1.0)] {
+    for (mode, red) in [
+        (Mode::Blend, 0.25),
+        (Mode::Transmission, 0.25),
+        (Mode::Opaque, 1.0),
+    ] {
         let scene = pane_scene(mode, 0.25, (0.0, Vec3::Y), Vec3::X);
         let solved = solver.solve(g, &scene, &options, &|_| {}).unwrap();
         let (image, _) = solver.render(g, &solved, &cam, &options, &|_| {}).unwrap();
@@ -599,7 +652,7 @@ fn both_estimators_pass_a_blended_reflector_share_of_light() {
     let g = gpu();
     let solver = Solver::new(g).unwrap();
     let mut floor_light = Vec::new();
-    for mode in [Mode::Blend, Mode::Opaque] {
+    for mode in [Mode::Blend, Mode::Transmission, Mode::Opaque] {
         let mut scene = pane_scene(mode, 0.25, (0.5, Vec3::ONE), Vec3::ZERO);
         scene.materials[1].base_color = Vec4::new(0.8, 0.8, 0.8, 0.25);
         let mut by_estimator = Vec::new();
@@ -638,7 +691,9 @@ fn both_estimators_pass_a_blended_reflector_share_of_light() {
     }
     // The floor's reflected light includes its own, which the pane does not change (its
     // sites under the pane see the rest of the floor at grazing angles only).
-    let share = floor_light[0] / floor_light[1];
-    println!("blended / opaque pane: {share:.3}");
-    assert!((0.2..0.4).contains(&share), "blended / opaque {share:.3}");
+    for (k, what) in [(0, "blended"), (1, "transmitting")] {
+        let share = floor_light[k] / floor_light[2];
+        println!("{what} / opaque pane: {share:.3}");
+        assert!((0.2..0.4).contains(&share), "{what} / opaque {share:.3}");
+    }
 }

@@ -4,7 +4,7 @@
 
 use base64::Engine as _;
 use glam::{Mat4, Quat, Vec2, Vec3};
-use gpurad::scene::{AlphaMode, LoadOptions, Scene, SceneInfo, load};
+use gpurad::scene::{AlphaMode, LoadOptions, Scene, SceneInfo, UvSet, load};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -756,6 +756,103 @@ fn alpha_modes_load_mask_with_its_cutoff_and_blend() {
     );
     assert!(
         e.contains("materials[0] \"odd\": alphaCutoff -1 is not a finite number >= 0"),
+        "{e}"
+    );
+}
+
+#[test]
+fn transmission_loads_its_factor_and_texture_on_a_uv_set_the_scene_keeps() {
+    // KHR_materials_transmission (thin-walled, straight through: tests/alpha_mask.rs): the
+    // factor, clamped to [0, 1]; the texture on the set it names, which becomes the base set
+    // where no base-colour texture uses one, or else the emissive set; on a third set, the
+    // factor alone with an Unsupported entry. A factor of 0 (the default) is no transmission,
+    // and a non-finite one is refused by name.
+    let dir = tmpdir("transmission");
+    let doc = |materials: Value| {
+        let mut b = Builder::default();
+        let mut prims = Vec::new();
+        for m in 0..materials.as_array().unwrap().len() {
+            let mut prim = triangle(&mut b);
+            let uv1 = b.floats(&[0.5, 0.5, 0.75, 0.5, 0.5, 0.75], "VEC2");
+            let uv2 = b.floats(&[0.1, 0.1, 0.2, 0.1, 0.1, 0.2], "VEC2");
+            prim["attributes"]["TEXCOORD_1"] = json!(uv1);
+            prim["attributes"]["TEXCOORD_2"] = json!(uv2);
+            prim["material"] = json!(m);
+            prims.push(prim);
+        }
+        let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
+        extra["meshes"] = json!([{ "primitives": prims }]);
+        extra["extensionsUsed"] = json!(["KHR_materials_transmission"]);
+        extra["extensionsRequired"] = json!(["KHR_materials_transmission"]);
+        extra["images"] = json!([{"uri": png_data_uri(2, 2)}]);
+        extra["textures"] = json!([{"source": 0}]);
+        extra["materials"] = materials;
+        b.document(Some(&b.data_uri()), extra)
+    };
+    let ext = |v: Value| json!({"KHR_materials_transmission": v});
+    let s = load_ok(&write_gltf(
+        &dir,
+        "t.gltf",
+        &doc(json!([
+            {"name": "glass", "extensions": ext(json!({"transmissionFactor": 0.8}))},
+            {"name": "frosted", "extensions": ext(json!({"transmissionFactor": 1.0,
+                "transmissionTexture": {"index": 0, "texCoord": 1}}))},
+            {"name": "beside", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}},
+             "extensions": ext(json!({"transmissionFactor": 0.5,
+                "transmissionTexture": {"index": 0, "texCoord": 1}}))},
+            {"name": "third", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}},
+             "emissiveFactor": [1.0, 1.0, 1.0],
+             "emissiveTexture": {"index": 0, "texCoord": 1},
+             "extensions": ext(json!({"transmissionFactor": 0.5,
+                "transmissionTexture": {"index": 0, "texCoord": 2}}))},
+            {"name": "none", "extensions": ext(json!({}))},
+            {"name": "over", "extensions": ext(json!({"transmissionFactor": 1.5}))},
+        ])),
+    ));
+    let t: Vec<Option<(f32, bool, UvSet)>> = s
+        .materials
+        .iter()
+        .map(|m| {
+            m.transmission
+                .as_ref()
+                .map(|t| (t.factor, t.texture.is_some(), t.uv))
+        })
+        .collect();
+    assert_eq!(
+        t,
+        vec![
+            Some((0.8, false, UvSet::Base)),
+            Some((1.0, true, UvSet::Base)),
+            Some((0.5, true, UvSet::Emissive)),
+            Some((0.5, false, UvSet::Base)),
+            None,
+            Some((1.0, false, UvSet::Base)),
+        ]
+    );
+    // Triangle 1's base set is its TEXCOORD_1 (no base-colour texture); triangle 2's emissive
+    // set is (its base-colour texture reads TEXCOORD_0).
+    let uv1 = [
+        Vec2::new(0.5, 0.5),
+        Vec2::new(0.75, 0.5),
+        Vec2::new(0.5, 0.75),
+    ];
+    assert_eq!(&s.uv_base[3..6], &uv1);
+    assert_eq!(&s.uv_base[6..9], &[Vec2::ZERO, Vec2::X, Vec2::Y]);
+    assert_eq!(&s.uv_emissive[6..9], &uv1);
+    assert_eq!(
+        skipped(&s),
+        vec!["materials[3] \"third\": KHR_materials_transmission.transmissionTexture"]
+    );
+    let e = load_err(
+        &write_gltf(
+            &dir,
+            "bad.gltf",
+            &doc(json!([{"name": "odd", "extensions": ext(json!({"transmissionFactor": "x"}))}])),
+        ),
+        &LoadOptions::default(),
+    );
+    assert!(
+        e.contains("materials[0] \"odd\": KHR_materials_transmission: transmissionFactor \"x\" is not a finite number"),
         "{e}"
     );
 }

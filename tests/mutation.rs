@@ -2006,12 +2006,21 @@ fn scene_problem(s: &Scene) -> Option<String> {
         {
             return Some(format!("material {:?}: alphaCutoff {c}", m.name));
         }
+        if let Some(t) = &m.transmission
+            && !(t.factor > 0.0 && t.factor <= 1.0)
+        {
+            return Some(format!("material {:?}: transmission {}", m.name, t.factor));
+        }
         if !m.emissive.is_finite() || m.emissive.min_element() < 0.0 {
             return Some(format!("material {:?}: emission {}", m.name, m.emissive));
         }
-        for t in [&m.base_color_texture, &m.emissive_texture]
-            .into_iter()
-            .flatten()
+        for t in [
+            &m.base_color_texture,
+            &m.emissive_texture,
+            &m.transmission.as_ref().and_then(|t| t.texture.clone()),
+        ]
+        .into_iter()
+        .flatten()
         {
             if t.texture as usize >= s.textures.len()
                 || t.transform.iter().flatten().any(|x| !x.is_finite())

@@ -52,7 +52,8 @@ const CUT_OUT_PROBES: u32 = 64u;
 const FINE_PROBES: u32 = 1024u;
 const CUT_OUT_TRIES: u32 = 32u;
 
-// MASK or BLEND: sites keep to the points of coverage > 0 (`alpha_cut_out` with u = 0).
+// MASK, BLEND or transmission: sites keep to the points of coverage > 0 (`alpha_cut_out`
+// with u = 0).
 fn is_masked(tri: u32) -> bool {
     return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_TESTED) != 0u;
 }

@@ -26,7 +26,7 @@ use super::accessor::{self, BufferSource, Floats};
 use super::texture::{self, ImageProblem};
 use super::{
     AlphaMode, Camera, Light, LightKind, MAX_ALBEDO, Material, Projection, Scene, Texture,
-    TextureRef, Unsupported,
+    TextureRef, Transmission, Unsupported, UvSet,
 };
 use base64::Engine as _;
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3, Vec4};
@@ -57,6 +57,7 @@ pub(crate) const SUPPORTED_EXTENSIONS: &[&str] = &[
     "KHR_texture_transform",
     "KHR_mesh_quantization",
     "EXT_mesh_gpu_instancing",
+    "KHR_materials_transmission",
 ];
 
 /// Largest buffer or external image file accepted.
@@ -1685,9 +1686,24 @@ impl Loader<'_> {
             Some(info) => self.texture_ref(info)?,
             None => (None, 0),
         };
-        let (emissive_tex, emissive_set) = match &m.emissive_texture {
+        let (emissive_tex, mut emissive_set) = match &m.emissive_texture {
             Some(info) => self.texture_ref(info)?,
             None => (None, 0),
+        };
+        let mut base_set = base_set;
+        let transmission = match m
+            .extensions
+            .as_ref()
+            .and_then(|e| e.others.get("KHR_materials_transmission"))
+        {
+            Some(ext) => {
+                let used = (
+                    pbr.base_color_texture.is_some(),
+                    m.emissive_texture.is_some(),
+                );
+                self.transmission(&label, ext, used, (&mut base_set, &mut emissive_set))?
+            }
+            None => None,
         };
         let material = Material {
             name: m.name.clone().unwrap_or_else(|| format!("materials[{mi}]")),
@@ -1697,8 +1713,87 @@ impl Loader<'_> {
             emissive_texture: emissive_tex,
             double_sided: m.double_sided,
             alpha_mode,
+            transmission,
         };
         Ok((material, base_set, emissive_set))
+    }
+
+    /// A material's KHR_materials_transmission (`ext`, its JSON object): the factor (0 by
+    /// default; clamped to [0, 1] with a warning, refused when not a finite number) and the
+    /// texture. The scene keeps two UV sets per corner (`UvSet`): the texture reads whichever
+    /// of them holds its TEXCOORD set, or takes one that no texture of the material uses
+    /// (`used`: whether the base-colour and the emissive texture are there; `sets` updated
+    /// to match); where both hold other sets, the factor alone is used, with a warning and an
+    /// Unsupported entry. None where the factor is 0: nothing passes.
+    fn transmission(
+        &mut self,
+        label: &str,
+        ext: &serde_json::Value,
+        used: (bool, bool),
+        sets: (&mut u32, &mut u32),
+    ) -> Result<Option<Transmission>, String> {
+        let what = format!("{label}: KHR_materials_transmission");
+        let factor = match ext.get("transmissionFactor") {
+            None => 0.0,
+            Some(v) => match v.as_f64() {
+                Some(f) if f.is_finite() => f as f32,
+                _ => {
+                    return Err(format!(
+                        "{what}: transmissionFactor {v} is not a finite number"
+                    ));
+                }
+            },
+        };
+        let clamped = factor.clamp(0.0, 1.0);
+        if clamped != factor {
+            log::warn!(
+                "{}: {what}: transmissionFactor {factor} is outside [0, 1]; clamped to {clamped}",
+                self.path.display()
+            );
+        }
+        if clamped == 0.0 {
+            return Ok(None);
+        }
+        let mut texture = None;
+        let mut uv = UvSet::Base;
+        if let Some(t) = ext.get("transmissionTexture") {
+            let info: json::texture::Info = serde_json::from_value(t.clone()).map_err(|e| {
+                format!("{what}: transmissionTexture: {}", one_line(&e.to_string()))
+            })?;
+            let (tex, set) = self.texture_ref(&info)?;
+            let (base_set, emissive_set) = sets;
+            let slot = if set == *base_set || !used.0 {
+                *base_set = set;
+                Some(UvSet::Base)
+            } else if set == *emissive_set || !used.1 {
+                *emissive_set = set;
+                Some(UvSet::Emissive)
+            } else {
+                None
+            };
+            match slot {
+                Some(s) => {
+                    texture = tex;
+                    uv = s;
+                }
+                None => {
+                    log::warn!(
+                        "{}: {what}: transmissionTexture reads TEXCOORD_{set}, beside the base \
+                         colour's and the emissive texture's own sets; the factor alone is used",
+                        self.path.display()
+                    );
+                    self.unsupported(
+                        format!("{what}.transmissionTexture"),
+                        format!("a third UV set (TEXCOORD_{set}); the factor alone is used"),
+                    );
+                }
+            }
+        }
+        Ok(Some(Transmission {
+            factor: clamped,
+            texture,
+            uv,
+        }))
     }
 
     /// `base_color` with its RGB capped to [0, MAX_ALBEDO] and alpha to [0, 1]. glTF allows

@@ -84,6 +84,40 @@ pub struct Material {
     /// colour) shapes the surface for rays, sites and light samples
     /// (wgsl/shared/material.wgsl `alpha_coverage`).
     pub alpha_mode: AlphaMode,
+    /// KHR_materials_transmission, thin-walled (None: no transmission).
+    pub transmission: Option<Transmission>,
+}
+
+/// KHR_materials_transmission as gpurad draws it: the transmitted share of light passes the
+/// surface straight through (thin-walled: no refraction, as without KHR_materials_volume),
+/// untinted, and the rest meets the surface and reflects diffusely. So the share is one
+/// minus the surface's coverage, as alpha under BLEND (`AlphaMode::Blend`), and both
+/// multiply: a ray meets a point with probability alpha x (1 - transmission). What the
+/// extension's specular transmission tints by the base colour passes here white.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transmission {
+    /// transmissionFactor, in [0, 1].
+    pub factor: f32,
+    /// transmissionTexture (its R channel, linear, multiplies the factor).
+    pub texture: Option<TextureRef>,
+    /// Which of the scene's two UV sets the texture reads.
+    pub uv: UvSet,
+}
+
+/// The scene's per-corner UV sets (`Scene::uv_base`, `Scene::uv_emissive`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum UvSet {
+    #[default]
+    Base,
+    Emissive,
+}
+
+impl Material {
+    /// Whether some point of the surface may be passed by a ray (alpha MASK or BLEND, or
+    /// transmission): only then do traversals read materials.
+    pub fn partly_covers(&self) -> bool {
+        self.alpha_mode.tests_alpha() || self.transmission.is_some()
+    }
 }
 
 /// glTF 2.0 `alphaMode` (3.9.4 "Alpha Coverage"), as gpurad's rays see it.
@@ -123,6 +157,7 @@ impl Default for Material {
             emissive_texture: None,
             double_sided: false,
             alpha_mode: AlphaMode::Opaque,
+            transmission: None,
         }
     }
 }

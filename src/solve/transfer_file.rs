@@ -23,7 +23,7 @@ use super::pipeline::{Sampling, SolveOptions, SolvedScene, StoredTransfer, Trans
 use super::radii::NeighborSet;
 use super::transfer::GatherLists;
 use crate::gpu::Gpu;
-use crate::scene::{AlphaMode, Scene};
+use crate::scene::{AlphaMode, Scene, UvSet};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Write};
@@ -181,6 +181,25 @@ pub struct SceneKey {
     pub albedo: String,
 }
 
+/// A material's use of a texture in a scene key: its transform, size, sampler and texels.
+fn texture_key(a: &mut Fnv64, scene: &Scene, t: &Option<crate::scene::TextureRef>) {
+    match t {
+        Some(t) => {
+            a.update(&[1]);
+            a.update(bytemuck::cast_slice(&t.transform));
+            match scene.textures.get(t.texture as usize) {
+                Some(tex) => {
+                    a.update(bytemuck::cast_slice(&[tex.width, tex.height]));
+                    a.update(format!("{:?}{:?}{}", tex.wrap_s, tex.wrap_t, tex.nearest).as_bytes());
+                    a.update(&tex.rgba8);
+                }
+                None => a.update(&[0]),
+            }
+        }
+        None => a.update(&[0]),
+    }
+}
+
 impl SceneKey {
     pub fn of(scene: &Scene) -> SceneKey {
         let mut g = Fnv64::default();
@@ -202,26 +221,24 @@ impl SceneKey {
                 }
                 AlphaMode::Blend => a.update(b"blend"),
             }
-            match &m.base_color_texture {
-                Some(t) => {
-                    a.update(&[1]);
-                    a.update(bytemuck::cast_slice(&t.transform));
-                    match scene.textures.get(t.texture as usize) {
-                        Some(tex) => {
-                            a.update(bytemuck::cast_slice(&[tex.width, tex.height]));
-                            a.update(
-                                format!("{:?}{:?}{}", tex.wrap_s, tex.wrap_t, tex.nearest)
-                                    .as_bytes(),
-                            );
-                            a.update(&tex.rgba8);
-                        }
-                        None => a.update(&[0]),
-                    }
-                }
-                None => a.update(&[0]),
+            // Transmission lets rays through as a blend does (nothing for materials
+            // without it, as above).
+            if let Some(t) = &m.transmission {
+                a.update(b"transmission");
+                a.update(&t.factor.to_le_bytes());
+                a.update(&[t.uv as u8]);
+                texture_key(&mut a, scene, &t.texture);
             }
+            texture_key(&mut a, scene, &m.base_color_texture);
         }
         a.update(bytemuck::cast_slice(&scene.uv_base));
+        if scene.materials.iter().any(|m| {
+            m.transmission
+                .as_ref()
+                .is_some_and(|t| t.texture.is_some() && t.uv == UvSet::Emissive)
+        }) {
+            a.update(bytemuck::cast_slice(&scene.uv_emissive));
+        }
         a.update(bytemuck::cast_slice(&scene.colors));
         SceneKey {
             triangles: scene.triangle_count() as u64,

@@ -13,10 +13,14 @@
 
 const NO_TEXTURE: u32 = 0xffffffffu;
 const MATERIAL_DOUBLE_SIDED: u32 = 1u;
-// alphaMode MASK and BLEND (`alpha_coverage` below).
+// alphaMode MASK and BLEND, and KHR_materials_transmission (`alpha_coverage` below).
 const MATERIAL_ALPHA_MASK: u32 = 2u;
 const MATERIAL_ALPHA_BLEND: u32 = 4u;
-const MATERIAL_ALPHA_TESTED: u32 = 6u;
+const MATERIAL_TRANSMISSION: u32 = 8u;
+// Coverage below 1 anywhere: what the alpha test reads.
+const MATERIAL_ALPHA_TESTED: u32 = 14u;
+// Coverage between 0 and 1: what a ray's draw decides.
+const MATERIAL_PARTIAL: u32 = 12u;
 
 struct GpuMaterial {
     base_color: vec4<f32>,
@@ -26,12 +30,20 @@ struct GpuMaterial {
     emissive_texture: u32,
     // alphaMode MASK's alphaCutoff (flags has MATERIAL_ALPHA_MASK).
     alpha_cutoff: f32,
-    pad0: u32,
+    // transmissionFactor (flags has MATERIAL_TRANSMISSION).
+    transmission: f32,
     // KHR_texture_transform rows (a, b, c) and (d, e, f): uv' = (a u + b v + c, d u + e v + f).
     base_xf0: vec4<f32>,
     base_xf1: vec4<f32>,
     emissive_xf0: vec4<f32>,
     emissive_xf1: vec4<f32>,
+    transmission_texture: u32,
+    // The corner attribute its UV starts at: 0 the base set, 2 the emissive set.
+    transmission_uv: u32,
+    pad0: u32,
+    pad1: u32,
+    transmission_xf0: vec4<f32>,
+    transmission_xf1: vec4<f32>,
 }
 
 // wrap: bits 0-1 wrap_s, bits 2-3 wrap_t (0 repeat, 1 mirrored repeat, 2 clamp), bit 4 nearest.
@@ -104,16 +116,22 @@ fn texture_info(index: u32) -> GpuTexture {
     return GpuTexture(texels[b], texels[b + 1u], texels[b + 2u], texels[b + 3u]);
 }
 
-fn texel(t: GpuTexture, x: i32, y: i32) -> vec4<f32> {
+// Texel (x, y), its RGB decoded from sRGB where `srgb` (colour textures) and left as stored
+// otherwise (data textures: transmission); alpha is always linear.
+fn texel(t: GpuTexture, x: i32, y: i32, srgb: bool) -> vec4<f32> {
     let xx = wrap_coord(x, i32(t.width), t.mode & 3u);
     let yy = wrap_coord(y, i32(t.height), (t.mode >> 2u) & 3u);
     let p = texels[t.offset + u32(yy) * t.width + u32(xx)];
     let c = unpack4x8unorm(p);
+    if !srgb {
+        return c;
+    }
     return vec4<f32>(srgb_to_linear(c.x), srgb_to_linear(c.y), srgb_to_linear(c.z), c.w);
 }
 
-// Sample texture `index` at uv (glTF: (0, 0) is the top-left of the image).
-fn sample_texture(index: u32, uv: vec2<f32>) -> vec4<f32> {
+// Sample texture `index` at uv (glTF: (0, 0) is the top-left of the image), filtering the
+// decoded values.
+fn sample_texture_as(index: u32, uv: vec2<f32>, srgb: bool) -> vec4<f32> {
     let t = texture_info(index);
     if t.width == 0u || t.height == 0u {
         return vec4<f32>(1.0);
@@ -123,14 +141,24 @@ fn sample_texture(index: u32, uv: vec2<f32>) -> vec4<f32> {
     let pc = clamp(p, vec2<f32>(-1e7), vec2<f32>(1e7));
     if (t.mode & 16u) != 0u {
         let q = vec2<i32>(floor(pc + 0.5));
-        return texel(t, q.x, q.y);
+        return texel(t, q.x, q.y, srgb);
     }
     let f = floor(pc);
     let a = pc - f;
     let q = vec2<i32>(f);
-    let top = mix(texel(t, q.x, q.y), texel(t, q.x + 1, q.y), a.x);
-    let bottom = mix(texel(t, q.x, q.y + 1), texel(t, q.x + 1, q.y + 1), a.x);
+    let top = mix(texel(t, q.x, q.y, srgb), texel(t, q.x + 1, q.y, srgb), a.x);
+    let bottom = mix(texel(t, q.x, q.y + 1, srgb), texel(t, q.x + 1, q.y + 1, srgb), a.x);
     return mix(top, bottom, a.y);
+}
+
+// A colour texture (base colour, emissive: sRGB).
+fn sample_texture(index: u32, uv: vec2<f32>) -> vec4<f32> {
+    return sample_texture_as(index, uv, true);
+}
+
+// A data texture (transmission: linear).
+fn sample_texture_linear(index: u32, uv: vec2<f32>) -> vec4<f32> {
+    return sample_texture_as(index, uv, false);
 }
 
 fn transform_uv(uv: vec2<f32>, r0: vec4<f32>, r1: vec4<f32>) -> vec2<f32> {
@@ -158,20 +186,36 @@ fn eval_alpha(tri: u32, w: vec3<f32>) -> f32 {
     return a;
 }
 
-// The share of the surface that is there at barycentrics w of triangle tri (glTF 2.0, 3.9.4
-// "Alpha Coverage"): 1 for OPAQUE; for MASK 1 where alpha >= alphaCutoff and 0 elsewhere (a
-// cut-out); for BLEND alpha itself, the probability that a ray meets the point
-// (stochastic transparency, src/scene/mod.rs `AlphaMode::Blend`).
+// The share of the surface that is there at barycentrics w of triangle tri, the probability
+// that a ray meets the point: by alpha (glTF 2.0, 3.9.4 "Alpha Coverage"), 1 for OPAQUE, for
+// MASK 1 where alpha >= alphaCutoff and 0 elsewhere (a cut-out), for BLEND alpha itself
+// (stochastic transparency, src/scene/mod.rs `AlphaMode::Blend`); times 1 - transmission
+// (KHR_materials_transmission: factor x the texture's R channel, src/scene/mod.rs
+// `Transmission`).
 fn alpha_coverage(tri: u32, w: vec3<f32>) -> f32 {
     let m = materials[material_ids[tri]];
     if (m.flags & MATERIAL_ALPHA_TESTED) == 0u {
         return 1.0;
     }
-    let a = eval_alpha(tri, w);
-    if (m.flags & MATERIAL_ALPHA_MASK) != 0u {
-        return select(0.0, 1.0, a >= m.alpha_cutoff);
+    var c = 1.0;
+    if (m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND)) != 0u {
+        let a = eval_alpha(tri, w);
+        if (m.flags & MATERIAL_ALPHA_MASK) != 0u {
+            c = select(0.0, 1.0, a >= m.alpha_cutoff);
+        } else {
+            c = clamp(a, 0.0, 1.0);
+        }
     }
-    return clamp(a, 0.0, 1.0);
+    if (m.flags & MATERIAL_TRANSMISSION) != 0u {
+        var t = m.transmission;
+        if m.transmission_texture != NO_TEXTURE {
+            let uv = transform_uv(interp2(tri, m.transmission_uv, w), m.transmission_xf0,
+                                  m.transmission_xf1);
+            t = t * sample_texture_linear(m.transmission_texture, uv).x;
+        }
+        c = c * (1.0 - clamp(t, 0.0, 1.0));
+    }
+    return c;
 }
 
 // Whether the point at barycentrics w of triangle tri is no surface for a draw u uniform in

@@ -10,7 +10,7 @@
 #include "shared/rng.wgsl"
 
 // The scene's materials (wgsl/shared/material.wgsl), read only where bvh_info.alpha_test is
-// set: the tree's triangles have an alphaMode MASK or BLEND material (src/bvh/mod.rs
+// set: the tree's triangles have an alphaMode MASK or BLEND material or one that transmits (src/bvh/mod.rs
 // `Bvh::attach_materials`). Other trees bind placeholders.
 // Five storage bindings, so that with the tree's four and a stage's own (seven at most) they
 // stay within 16, the GL backend's limit per stage and many devices' (a unit test in
@@ -30,7 +30,8 @@
 // walk's registers.
 override ALPHA_TEST: bool = true;
 
-// Whether the traversal reads the materials at all (the scene has MASK or BLEND materials).
+// Whether the traversal reads the materials at all (the scene has MASK or BLEND materials,
+// or transmitting ones).
 fn tests_alpha() -> bool {
     return ALPHA_TEST && bvh_info.alpha_test != 0u;
 }
@@ -54,15 +55,15 @@ fn blend_draw(ray: Ray, tri: u32) -> f32 {
 
 // Whether `ray` passes the point (u, v) of triangle tri (wgsl/shared/material.wgsl
 // `alpha_cut_out`). A cut-out point is no surface at all, for every ray gpurad casts
-// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl); a blended
-// one is passed by chance, by the share its alpha leaves.
+// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl); a blended or
+// transmitting one is passed by chance, by the share its coverage leaves.
 fn cut_out(tri: u32, u: f32, v: f32, ray: Ray) -> bool {
     if !tests_alpha() {
         return false;
     }
     let m = materials[material_ids[tri]];
     var draw = 0.0;
-    if (m.flags & MATERIAL_ALPHA_BLEND) != 0u {
+    if (m.flags & MATERIAL_PARTIAL) != 0u {
         draw = blend_draw(ray, tri);
     }
     return alpha_cut_out(tri, vec3<f32>(1.0 - u - v, u, v), draw);
