@@ -352,6 +352,35 @@ fn sites_avoid_cut_outs() {
 }
 
 #[test]
+fn uniform_coverage_weighs_a_triangle_whole_or_not_at_all() {
+    // Coverage from the factors alone (no texture reads it) is the same at every point: a
+    // quad of some coverage weighs its whole area, one of none (transmission 1, or BLEND
+    // with alpha 0) weighs nothing and gets no sites, as no ray can meet it.
+    let quad_area = 2.0 * (HALF as f64 * 2.0).powi(2);
+    for (mode, alpha, whole) in [
+        (Mode::Blend, 0.25, true),
+        (Mode::Transmission, 0.25, true),
+        (Mode::Blend, 0.0, false),
+        (Mode::Transmission, 0.0, false),
+    ] {
+        let scene = pane_scene(mode, alpha, (0.5, Vec3::ZERO), Vec3::ZERO);
+        let (sites, cdf) = sample_sites(&scene, 4000);
+        let weight = (cdf[3] - cdf[1]) as f64;
+        let on_quad = sites.iter().filter(|s| s.tri >= 2).count();
+        println!("{mode:?}, coverage {alpha}: the quad weighs {weight}, {on_quad} sites on it");
+        if whole {
+            assert!(
+                (weight - quad_area).abs() < 1e-4,
+                "{mode:?} {alpha}: {weight}"
+            );
+            assert!(on_quad > 300, "{mode:?} {alpha}: {on_quad}");
+        } else {
+            assert_eq!((weight, on_quad), (0.0, 0), "{mode:?} {alpha}");
+        }
+    }
+}
+
+#[test]
 fn thin_opaque_lines_of_a_masked_triangle_get_sites() {
     // One opaque texel column of 256 (a frame's line): 1/256 of the quad's two triangles,
     // which the 64 coarse probes of wgsl/centroids.wgsl can miss (checked without the fine

@@ -44,10 +44,14 @@ fn face_count(tri: u32) -> f32 {
 
 // Fixed points per triangle that estimate the share of a masked triangle that is not cut
 // out, and draws a site makes before it takes the first of them that is not. Where none of
-// the CUT_OUT_PROBES stays, FINE_PROBES more look again: a thin opaque feature (a frame's
-// line, a twig) may cover a share of its triangle that 64 probes miss, and a triangle of
-// weight 0 gets no sites, so rays that hit the feature would find no element there (a
-// coverage gap; tests/alpha_mask.rs `thin_opaque_lines_of_a_masked_triangle_get_sites`).
+// the CUT_OUT_PROBES stays and the triangle spans more texels of a texture its coverage
+// reads than there are probes, FINE_PROBES more look again: a thin opaque feature (a
+// frame's line, a twig) may cover a share of its triangle that 64 probes miss, and a
+// triangle of weight 0 gets no sites, so rays that hit the feature would find no element
+// there (a coverage gap; tests/alpha_mask.rs
+// `thin_opaque_lines_of_a_masked_triangle_get_sites`). A triangle within fewer texels has
+// its texels probed about once each already: the many small triangles of a transparent
+// mesh (glTF-Sample-Assets' TransmissionTest spheres) stop at 64.
 const CUT_OUT_PROBES: u32 = 64u;
 const FINE_PROBES: u32 = 1024u;
 const CUT_OUT_TRIES: u32 = 32u;
@@ -79,14 +83,69 @@ fn probes_kept(tri: u32, count: u32) -> u32 {
     return kept;
 }
 
+// The texels of texture `index` that triangle tri spans through UV set k (corner attribute)
+// and transform (r0, r1).
+fn texel_span(tri: u32, index: u32, k: u32, r0: vec4<f32>, r1: vec4<f32>) -> f32 {
+    let t = texture_info(index);
+    let a = transform_uv(interp2(tri, k, vec3<f32>(1.0, 0.0, 0.0)), r0, r1);
+    let b = transform_uv(interp2(tri, k, vec3<f32>(0.0, 1.0, 0.0)), r0, r1);
+    let c = transform_uv(interp2(tri, k, vec3<f32>(0.0, 0.0, 1.0)), r0, r1);
+    let e = b - a;
+    let f = c - a;
+    return 0.5 * abs(e.x * f.y - e.y * f.x) * f32(t.width) * f32(t.height);
+}
+
+// The most texels the triangle spans of the textures its coverage reads (the base colour's
+// alpha under MASK or BLEND, the transmission texture).
+fn coverage_texels(tri: u32) -> f32 {
+    let m = materials[material_ids[tri]];
+    var n = 0.0;
+    if (m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND)) != 0u && m.base_texture != NO_TEXTURE {
+        n = texel_span(tri, m.base_texture, 0u, m.base_xf0, m.base_xf1);
+    }
+    if (m.flags & MATERIAL_TRANSMISSION) != 0u && m.transmission_texture != NO_TEXTURE {
+        n = max(n, texel_span(tri, m.transmission_texture, m.transmission_uv,
+                              m.transmission_xf0, m.transmission_xf1));
+    }
+    return n;
+}
+
+// Whether the material's factors alone leave no coverage anywhere, whatever its textures
+// and vertex colours (which only multiply by at most 1): transmission 1 without a texture,
+// BLEND with alpha 0, MASK with alpha below the cutoff.
+fn never_covered(tri: u32) -> bool {
+    let m = materials[material_ids[tri]];
+    let a = m.base_color.w;
+    return ((m.flags & MATERIAL_TRANSMISSION) != 0u && m.transmission >= 1.0
+            && m.transmission_texture == NO_TEXTURE)
+        || ((m.flags & MATERIAL_ALPHA_BLEND) != 0u && a <= 0.0)
+        || ((m.flags & MATERIAL_ALPHA_MASK) != 0u && a < m.alpha_cutoff);
+}
+
+// Whether the vertex colours' alpha, which MASK and BLEND read, is the same at the three
+// corners (so the same everywhere on the triangle).
+fn vertex_alpha_constant(tri: u32) -> bool {
+    let a = corner_attr(tri, 0u, 7u);
+    return corner_attr(tri, 1u, 7u) == a && corner_attr(tri, 2u, 7u) == a;
+}
+
 // The share of triangle tri that is not cut out (1 unless masked), by its probes: the
-// coarse set's, or the fine set's where none of the coarse stays.
+// coarse set's, or the fine set's where none of the coarse stays on a triangle of more
+// texels than probes.
 fn kept_share(tri: u32) -> f32 {
     if !is_masked(tri) {
         return 1.0;
     }
+    if never_covered(tri) {
+        return 0.0;
+    }
+    let texels = coverage_texels(tri);
+    if texels == 0.0 && vertex_alpha_constant(tri) {
+        // The same coverage everywhere on the triangle (factors alone): one probe says all.
+        return select(0.0, 1.0, !alpha_cut_out(tri, vec3<f32>(1.0 / 3.0), 0.0));
+    }
     let kept = probes_kept(tri, CUT_OUT_PROBES);
-    if kept > 0u {
+    if kept > 0u || texels <= f32(CUT_OUT_PROBES) {
         return f32(kept) / f32(CUT_OUT_PROBES);
     }
     return f32(probes_kept(tri, FINE_PROBES)) / f32(FINE_PROBES);
