@@ -636,16 +636,9 @@ fn a_blended_pane_renders_as_the_over_blend_of_its_emission_on_the_floor() {
         let scene = pane_scene(mode, 0.25, (0.0, Vec3::Y), Vec3::X);
         let solved = solver.solve(g, &scene, &options, &|_| {}).unwrap();
         let (image, _) = solver.render(g, &solved, &cam, &options, &|_| {}).unwrap();
-        let (f, r, u) = cam.image_plane(options.width, options.height);
         let (mut sum, mut count) = (DVec3::ZERO, 0);
         for (i, px) in image.radiance.iter().enumerate() {
-            let (x, y) = (
-                (i as u32 % options.width) as f32,
-                (i as u32 / options.width) as f32,
-            );
-            let sx = 2.0 * (x + 0.5) / options.width as f32 - 1.0;
-            let sy = 1.0 - 2.0 * (y + 0.5) / options.height as f32;
-            let d = (f + r * sx + u * sy).as_dvec3();
+            let d = common::pixel_centre_dir(&cam, options.width, options.height, i);
             let at = eye.as_dvec3() + d * ((QUAD_Y - eye.y) as f64 / d.y);
             // Pixels whose whole footprint crosses the pane.
             if at.x.abs() > 0.85 || at.z.abs() > 0.85 {

@@ -713,16 +713,9 @@ fn pixel_sites_seen_from_afar_keep_their_direct_light() {
     let (image, _) = solver.render(g, &solved, &cam, &options, &|_| {}).unwrap();
     let albedo = scene.materials[0].base_color.truncate().as_dvec3();
     let v = light.map(|p| p.as_dvec3());
-    let (f, r, u) = cam.image_plane(options.width, options.height);
     let (mut floor, mut dark, mut lowest) = (0, 0, f64::INFINITY);
     for (i, px) in image.radiance.iter().enumerate() {
-        let (x, y) = (
-            (i as u32 % options.width) as f32,
-            (i as u32 / options.width) as f32,
-        );
-        let sx = 2.0 * (x + 0.5) / options.width as f32 - 1.0;
-        let sy = 1.0 - 2.0 * (y + 0.5) / options.height as f32;
-        let d = (f + r * sx + u * sy).as_dvec3();
+        let d = common::pixel_centre_dir(&cam, options.width, options.height, i);
         let p = eye.as_dvec3() - d * (eye.y as f64 / d.y);
         // Away from the emitter's foot, where E_u changes within a pixel's jitter.
         if p.x.abs() > 10.0

@@ -16,9 +16,10 @@ use crate::gpu::Gpu;
 
 /// What a tree without [`Bvh::attach_materials`] binds in place of the materials, one
 /// buffer in all five bindings: its `alpha_test` is 0, so nothing reads it, but every
-/// binding needs room for one element (a `GpuMaterial` is the largest, 112 bytes).
+/// binding needs room for one element (a `GpuMaterial` is the largest).
 fn surface_placeholder(gpu: &Gpu) -> Result<[wgpu::Buffer; 5]> {
-    let b = gpu.storage("no alpha test", 128)?;
+    let size = std::mem::size_of::<crate::gpu_scene::GpuMaterial>() as u64;
+    let b = gpu.storage("no alpha test", size)?;
     Ok(std::array::from_fn(|_| b.clone()))
 }
 

@@ -566,3 +566,18 @@ pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
         nee: 1,
     }
 }
+
+/// The direction (not normalised) of the ray through the centre of pixel `i` (row-major) of
+/// a `width` x `height` image from `cam`, as wgsl/ray_gen.wgsl spans the image plane.
+pub fn pixel_centre_dir(
+    cam: &gpurad::trace::Pinhole,
+    width: u32,
+    height: u32,
+    i: usize,
+) -> glam::DVec3 {
+    let (f, r, u) = cam.image_plane(width, height);
+    let (x, y) = ((i as u32 % width) as f32, (i as u32 / width) as f32);
+    let sx = 2.0 * (x + 0.5) / width as f32 - 1.0;
+    let sy = 1.0 - 2.0 * (y + 0.5) / height as f32;
+    (f + r * sx + u * sy).as_dvec3()
+}
