@@ -188,9 +188,9 @@ fn nee_main(
         let r1 = sqrt(clamp((x - below) / (cdf[t] - below), 0.0, 0.99999994));
         let r2 = min(g.y, 0.99999994);
         let w = vec3<f32>(1.0 - r1, r1 * (1.0 - r2), r1 * r2);
-        // A cut-out point of a masked emitter is no surface: it emits nothing; a blended
-        // one is met by a ray with probability alpha, so its light counts that share (the
-        // expectation of the ray's draw, with no variance added). The power counts the whole
+        // A cut-out point of a masked emitter is no surface: it emits nothing; a blended or
+        // transmitting one is met by a ray with probability its coverage, so its light
+        // counts that share (the expectation of the ray's draw, with no variance added). The power counts the whole
         // triangle, so the estimate stays unbiased; emitter_power.wgsl then leaves out the
         // closed form, which would count the whole triangle.
         let coverage = surface_coverage(t, w);

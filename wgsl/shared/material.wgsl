@@ -17,7 +17,7 @@ const MATERIAL_DOUBLE_SIDED: u32 = 1u;
 const MATERIAL_ALPHA_MASK: u32 = 2u;
 const MATERIAL_ALPHA_BLEND: u32 = 4u;
 const MATERIAL_TRANSMISSION: u32 = 8u;
-// Coverage below 1 anywhere: what the alpha test reads.
+// Coverage that may be below 1: what the alpha test reads.
 const MATERIAL_ALPHA_TESTED: u32 = 14u;
 // Coverage between 0 and 1: what a ray's draw decides.
 const MATERIAL_PARTIAL: u32 = 12u;

@@ -1,5 +1,7 @@
 // Closest-hit and any-hit traversal of the scene BVH (built by bvh_*.wgsl), with glTF's
-// alpha cut-outs (alphaMode MASK) and blending (BLEND, as stochastic transparency).
+// alpha cut-outs (alphaMode MASK), blending (BLEND, as stochastic transparency) and
+// thin-walled transmission (KHR_materials_transmission, the same way), and the
+// transmittance of shadow rays through them.
 //
 // Every stage that traces rays through the scene includes this file. It owns bindings 0-9:
 // the tree (0-4, wgsl/shared/bvh_walk.wgsl) and what the alpha test reads (5-9); the
@@ -10,8 +12,8 @@
 #include "shared/rng.wgsl"
 
 // The scene's materials (wgsl/shared/material.wgsl), read only where bvh_info.alpha_test is
-// set: the tree's triangles have an alphaMode MASK or BLEND material or one that transmits (src/bvh/mod.rs
-// `Bvh::attach_materials`). Other trees bind placeholders.
+// set: the tree's triangles have an alphaMode MASK or BLEND material or one that transmits
+// (src/bvh/mod.rs `Bvh::attach_materials`). Other trees bind placeholders.
 // Five storage bindings, so that with the tree's four and a stage's own (seven at most) they
 // stay within 16, the GL backend's limit per stage and many devices' (a unit test in
 // src/gpu/shaders.rs holds every stage to it): hence no array of material flags apart.
@@ -41,7 +43,8 @@ fn tests_alpha() -> bool {
 // same decisions in every run and for a closest-hit and an any-hit query alike (the tests'
 // CPU twin, tests/alpha_mask.rs `blend_draw`, repeats it), and rays of different origins
 // or directions decide independently: a pixel's jittered samples average to the surface's
-// "over" blend, and one shadow ray's chance of passing is its transmittance.
+// "over" blend, and a ray's chance of passing is the transmittance (which shadow rays take
+// as it is: `transmittance` below).
 fn blend_draw(ray: Ray, tri: u32) -> f32 {
     var h = pcg_hash(tri ^ 0xb1e4d5u);
     h = pcg_hash(h ^ bitcast<u32>(ray.origin.x));
