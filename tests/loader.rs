@@ -705,25 +705,36 @@ fn required_draco_refused() {
     );
 }
 
+/// A document with one triangle per entry of `materials` (each drawing its own; the corners
+/// carry TEXCOORD_0 to TEXCOORD_2, each a different set) and `more`'s top-level fields.
+fn triangle_per_material(materials: Value, more: Value) -> Value {
+    let mut b = Builder::default();
+    let mut prims = Vec::new();
+    for m in 0..materials.as_array().unwrap().len() {
+        let mut prim = triangle(&mut b);
+        let uv1 = b.floats(&[0.5, 0.5, 0.75, 0.5, 0.5, 0.75], "VEC2");
+        let uv2 = b.floats(&[0.1, 0.1, 0.2, 0.1, 0.1, 0.2], "VEC2");
+        prim["attributes"]["TEXCOORD_1"] = json!(uv1);
+        prim["attributes"]["TEXCOORD_2"] = json!(uv2);
+        prim["material"] = json!(m);
+        prims.push(prim);
+    }
+    let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
+    extra["meshes"] = json!([{ "primitives": prims }]);
+    extra["materials"] = materials;
+    for (k, v) in more.as_object().unwrap() {
+        extra[k] = v.clone();
+    }
+    b.document(Some(&b.data_uri()), extra)
+}
+
 #[test]
 fn alpha_modes_load_mask_with_its_cutoff_and_blend() {
     // MASK is drawn with cut-outs, BLEND as stochastic transparency (tests/alpha_mask.rs):
     // MASK's cutoff loads, 0.5 by default; neither is listed as unsupported. A negative
     // cutoff is refused by name.
     let dir = tmpdir("alpha");
-    let doc = |materials: serde_json::Value| {
-        let mut b = Builder::default();
-        let mut prims = Vec::new();
-        for m in 0..materials.as_array().unwrap().len() {
-            let mut prim = triangle(&mut b);
-            prim["material"] = json!(m);
-            prims.push(prim);
-        }
-        let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
-        extra["meshes"] = json!([{ "primitives": prims }]);
-        extra["materials"] = materials;
-        b.document(Some(&b.data_uri()), extra)
-    };
+    let doc = |materials: Value| triangle_per_material(materials, json!({}));
     let s = load_ok(&write_gltf(
         &dir,
         "t.gltf",
@@ -769,25 +780,15 @@ fn transmission_loads_its_factor_and_texture_on_a_uv_set_the_scene_keeps() {
     // and a non-finite one is refused by name.
     let dir = tmpdir("transmission");
     let doc = |materials: Value| {
-        let mut b = Builder::default();
-        let mut prims = Vec::new();
-        for m in 0..materials.as_array().unwrap().len() {
-            let mut prim = triangle(&mut b);
-            let uv1 = b.floats(&[0.5, 0.5, 0.75, 0.5, 0.5, 0.75], "VEC2");
-            let uv2 = b.floats(&[0.1, 0.1, 0.2, 0.1, 0.1, 0.2], "VEC2");
-            prim["attributes"]["TEXCOORD_1"] = json!(uv1);
-            prim["attributes"]["TEXCOORD_2"] = json!(uv2);
-            prim["material"] = json!(m);
-            prims.push(prim);
-        }
-        let mut extra = one_mesh_scene(json!(null), json!({"mesh": 0}));
-        extra["meshes"] = json!([{ "primitives": prims }]);
-        extra["extensionsUsed"] = json!(["KHR_materials_transmission"]);
-        extra["extensionsRequired"] = json!(["KHR_materials_transmission"]);
-        extra["images"] = json!([{"uri": png_data_uri(2, 2)}]);
-        extra["textures"] = json!([{"source": 0}]);
-        extra["materials"] = materials;
-        b.document(Some(&b.data_uri()), extra)
+        triangle_per_material(
+            materials,
+            json!({
+                "extensionsUsed": ["KHR_materials_transmission"],
+                "extensionsRequired": ["KHR_materials_transmission"],
+                "images": [{"uri": png_data_uri(2, 2)}],
+                "textures": [{"source": 0}],
+            }),
+        )
     };
     let ext = |v: Value| json!({"KHR_materials_transmission": v});
     let s = load_ok(&write_gltf(
