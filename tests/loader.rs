@@ -859,6 +859,99 @@ fn transmission_loads_its_factor_and_texture_on_a_uv_set_the_scene_keeps() {
 }
 
 #[test]
+fn hostile_transmission_extensions_load_or_are_refused_in_one_line() {
+    // Every pairing of odd values for transmissionFactor and transmissionTexture (wrong
+    // types, out of range, missing or huge indices and sets, non-finite transforms), and
+    // extensions that are no object at all: the loader never panics, refuses with one
+    // line naming the material, or loads a transmission the rest of gpurad can use (a
+    // factor in (0, 1], a texture that exists, finite transforms).
+    let dir = tmpdir("transmission_hostile");
+    let factors = [
+        json!(null),
+        json!(true),
+        json!(-1.0),
+        json!(0.0),
+        json!(0.5),
+        json!(1.0),
+        json!(7.0),
+        json!(1e300),
+        json!("0.5"),
+        json!([0.5]),
+        json!({}),
+    ];
+    let textures = [
+        None,
+        Some(json!(null)),
+        Some(json!(3)),
+        Some(json!({})),
+        Some(json!({"index": 0})),
+        Some(json!({"index": 1})),
+        Some(json!({"index": -1})),
+        Some(json!({"index": 0, "texCoord": 4294967295u64})),
+        Some(json!({"index": 0, "texCoord": -2})),
+        Some(json!({"index": 0, "texCoord": 2})),
+        Some(
+            json!({"index": 0, "extensions": {"KHR_texture_transform": {"scale": [1e38, 1e38], "offset": [1e38, -1e38]}}}),
+        ),
+        Some(json!({"index": 0, "extensions": {"KHR_texture_transform": "odd"}})),
+    ];
+    let mut exts: Vec<Value> = vec![json!("glass"), json!([1, 2]), json!(null), json!(0)];
+    for f in &factors {
+        for t in &textures {
+            let mut e = json!({"transmissionFactor": f});
+            if let Some(t) = t {
+                e["transmissionTexture"] = t.clone();
+            }
+            exts.push(e);
+        }
+    }
+    let (mut loaded, mut refused, mut with_transmission) = (0, 0, 0);
+    for (k, e) in exts.iter().enumerate() {
+        let doc = triangle_per_material(
+            json!([{"name": "glass", "extensions": {"KHR_materials_transmission": e}}]),
+            json!({
+                "extensionsUsed": ["KHR_materials_transmission", "KHR_texture_transform"],
+                "images": [{"uri": png_data_uri(2, 2)}],
+                "textures": [{"source": 0}],
+            }),
+        );
+        let path = write_gltf(&dir, &format!("t{k}.gltf"), &doc);
+        let r = std::panic::catch_unwind(|| load(&path, &LoadOptions::default()));
+        match r {
+            Err(_) => panic!("the loader panicked on {e}"),
+            Ok(Ok(s)) => {
+                loaded += 1;
+                if let Some(t) = &s.materials[0].transmission {
+                    with_transmission += 1;
+                    assert!(t.factor > 0.0 && t.factor <= 1.0, "{e}: {t:?}");
+                    if let Some(r) = &t.texture {
+                        assert!((r.texture as usize) < s.textures.len(), "{e}: {t:?}");
+                        assert!(
+                            r.transform.iter().flatten().all(|x| x.is_finite()),
+                            "{e}: {t:?}"
+                        );
+                    }
+                }
+            }
+            Ok(Err(err)) => {
+                refused += 1;
+                let msg = err.to_string();
+                assert!(!msg.contains('\n') && msg.len() <= 500, "{e}: {msg}");
+                assert!(
+                    msg.contains("materials[0] \"glass\": KHR_materials_transmission: "),
+                    "{e}: {msg}"
+                );
+            }
+        }
+    }
+    println!(
+        "{} extensions: {loaded} loaded ({with_transmission} transmitting), {refused} refused",
+        exts.len()
+    );
+    assert!(with_transmission > 10 && refused > 10);
+}
+
+#[test]
 fn unknown_optional_extension_loads() {
     let dir = tmpdir("optional");
     let mut b = Builder::default();

@@ -1736,7 +1736,7 @@ impl Loader<'_> {
         let factor = match ext.get("transmissionFactor") {
             None => 0.0,
             Some(v) => match v.as_f64() {
-                Some(f) if f.is_finite() => f as f32,
+                Some(f) if f.is_finite() => f,
                 _ => {
                     return Err(format!(
                         "{what}: transmissionFactor {v} is not a finite number"
@@ -1744,8 +1744,9 @@ impl Loader<'_> {
                 }
             },
         };
-        let clamped = factor.clamp(0.0, 1.0);
-        if clamped != factor {
+        let in_range = factor.clamp(0.0, 1.0);
+        let clamped = in_range as f32;
+        if in_range != factor {
             log::warn!(
                 "{}: {what}: transmissionFactor {factor} is outside [0, 1]; clamped to {clamped}",
                 self.path.display()
@@ -1760,7 +1761,9 @@ impl Loader<'_> {
             let info: json::texture::Info = serde_json::from_value(t.clone()).map_err(|e| {
                 format!("{what}: transmissionTexture: {}", one_line(&e.to_string()))
             })?;
-            let (tex, set) = self.texture_ref(&info)?;
+            let (tex, set) = self
+                .texture_ref(&info)
+                .map_err(|e| format!("{what}: transmissionTexture: {e}"))?;
             let (base_set, emissive_set) = sets;
             let slot = if set == *base_set || !used.0 {
                 *base_set = set;
