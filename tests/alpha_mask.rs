@@ -446,8 +446,6 @@ fn shadow_rays_pass_the_share_that_alpha_leaves() {
     // alpha 1, 1 at a cut-out one, 1 - 64/255 at a blended one (the expectation of the
     // rays' draws, exactly, with no noise), 1 off the quad.
     use gpurad::scene::{Light, LightKind};
-    use gpurad::solve::emission::{EmissionStage, gpu_lights};
-    let g = gpu();
     let light = Vec3::new(0.3, 3.0, 0.2);
     for mode in [Mode::Blend, Mode::Transmission, Mode::Mask, Mode::Opaque] {
         let mut scene = checker_scene(mode, Vec3::ZERO);
@@ -460,18 +458,7 @@ fn shadow_rays_pass_the_share_that_alpha_leaves() {
             position: light,
             direction: -Vec3::Y,
         }];
-        let (gs, mats, bvh) = common::uploaded(&scene);
-        let n = 3000u32;
-        let (sites, _) = CentroidSampler::new(g)
-            .unwrap()
-            .sample(g, &gs, &mats, n, 13)
-            .unwrap();
-        let ev = EmissionStage::new(g)
-            .unwrap()
-            .compute(g, &bvh, &gs, &gpu_lights(&scene), &sites)
-            .unwrap();
-        let host: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
-        let direct: Vec<[f32; 4]> = g.read(&ev.direct_irradiance, n as usize).unwrap();
+        let (host, _, direct) = common::emission_at_sites(&scene, 3000, 13);
         let (mut checked, mut partial) = (0, 0);
         for (s, d) in host.iter().zip(&direct) {
             if s.tri >= 2 {

@@ -9,24 +9,9 @@ use common::{brute_closest, gpu};
 use gpurad::gpu_scene::flatten;
 use gpurad::scene::{LightKind, Scene};
 use gpurad::solve::centroids::{CentroidSampler, Site};
-use gpurad::solve::emission::{EmissionStage, gpu_lights};
 
 fn run(scene: &Scene, n: u32) -> (Vec<Site>, Vec<[f32; 4]>, Vec<[f32; 4]>) {
-    let g = gpu();
-    let (gs, mats, bvh) = common::uploaded(scene);
-    let (sites, _) = CentroidSampler::new(g)
-        .unwrap()
-        .sample(g, &gs, &mats, n, 21)
-        .unwrap();
-    let ev = EmissionStage::new(g)
-        .unwrap()
-        .compute(g, &bvh, &gs, &gpu_lights(scene), &sites)
-        .unwrap();
-    (
-        g.read(&sites.buffer, n as usize).unwrap(),
-        g.read(&ev.epsilon, n as usize).unwrap(),
-        g.read(&ev.direct_irradiance, n as usize).unwrap(),
-    )
+    common::emission_at_sites(scene, n, 21)
 }
 
 fn load(name: &str) -> Scene {

@@ -56,9 +56,8 @@ const CUT_OUT_PROBES: u32 = 64u;
 const FINE_PROBES: u32 = 1024u;
 const CUT_OUT_TRIES: u32 = 32u;
 
-// MASK, BLEND or transmission: sites keep to the points of coverage > 0 (`alpha_cut_out`
-// with u = 0).
-fn is_masked(tri: u32) -> bool {
+// MASK, BLEND or transmission: sites keep to the points of coverage > 0 (`alpha_cut_out`).
+fn partly_covers(tri: u32) -> bool {
     return (materials[material_ids[tri]].flags & MATERIAL_ALPHA_TESTED) != 0u;
 }
 
@@ -78,7 +77,7 @@ fn probe(j: u32, count: u32) -> vec3<f32> {
 fn probes_kept(tri: u32, count: u32) -> u32 {
     var kept = 0u;
     for (var j = 0u; j < count; j = j + 1u) {
-        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j, count), 0.0));
+        kept = kept + select(0u, 1u, !alpha_cut_out(tri, probe(j, count)));
     }
     return kept;
 }
@@ -133,7 +132,7 @@ fn vertex_alpha_constant(tri: u32) -> bool {
 // coarse set's, or the fine set's where none of the coarse stays on a triangle of more
 // texels than probes.
 fn kept_share(tri: u32) -> f32 {
-    if !is_masked(tri) {
+    if !partly_covers(tri) {
         return 1.0;
     }
     if never_covered(tri) {
@@ -142,7 +141,7 @@ fn kept_share(tri: u32) -> f32 {
     let texels = coverage_texels(tri);
     if texels == 0.0 && vertex_alpha_constant(tri) {
         // The same coverage everywhere on the triangle (factors alone): one probe says all.
-        return select(0.0, 1.0, !alpha_cut_out(tri, vec3<f32>(1.0 / 3.0), 0.0));
+        return select(0.0, 1.0, !alpha_cut_out(tri, vec3<f32>(1.0 / 3.0)));
     }
     let kept = probes_kept(tri, CUT_OUT_PROBES);
     if kept > 0u || texels <= f32(CUT_OUT_PROBES) {
@@ -187,20 +186,20 @@ fn sample_main(
     // while it is cut out: uniform over what stays. A triangle has sites only if one of its
     // probes stays (kept_share > 0), so the fall-back to the probes always finds one.
     var w = uniform_point(rand01(params.seed, i, 1u), rand01(params.seed, i, 2u));
-    if alpha_cut_out(t, w, 0.0) {
+    if alpha_cut_out(t, w) {
         var found = false;
         for (var k = 0u; k < CUT_OUT_TRIES && !found; k = k + 1u) {
             let d = 3u + 2u * k;
             w = uniform_point(rand01(params.seed, i, d), rand01(params.seed, i, d + 1u));
-            found = !alpha_cut_out(t, w, 0.0);
+            found = !alpha_cut_out(t, w);
         }
         for (var j = 0u; j < CUT_OUT_PROBES && !found; j = j + 1u) {
             w = probe(j, CUT_OUT_PROBES);
-            found = !alpha_cut_out(t, w, 0.0);
+            found = !alpha_cut_out(t, w);
         }
         for (var j = 0u; j < FINE_PROBES && !found; j = j + 1u) {
             w = probe(j, FINE_PROBES);
-            found = !alpha_cut_out(t, w, 0.0);
+            found = !alpha_cut_out(t, w);
         }
     }
     let v = tri_corners(t);

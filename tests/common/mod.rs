@@ -581,3 +581,33 @@ pub fn pixel_centre_dir(
     let sy = 1.0 - 2.0 * (y + 0.5) / height as f32;
     (f + r * sx + u * sy).as_dvec3()
 }
+
+/// `n` sites of `scene` sampled with `seed` (`uploaded`'s tree, as the solve builds it) and
+/// the emission stage at them: (sites, epsilon, direct irradiance from the punctual lights).
+pub fn emission_at_sites(
+    scene: &gpurad::scene::Scene,
+    n: u32,
+    seed: u32,
+) -> (
+    Vec<gpurad::solve::centroids::Site>,
+    Vec<[f32; 4]>,
+    Vec<[f32; 4]>,
+) {
+    use gpurad::solve::centroids::CentroidSampler;
+    use gpurad::solve::emission::{EmissionStage, gpu_lights};
+    let g = gpu();
+    let (gs, mats, bvh) = uploaded(scene);
+    let (sites, _) = CentroidSampler::new(g)
+        .unwrap()
+        .sample(g, &gs, &mats, n, seed)
+        .unwrap();
+    let ev = EmissionStage::new(g)
+        .unwrap()
+        .compute(g, &bvh, &gs, &gpu_lights(scene), &sites)
+        .unwrap();
+    (
+        g.read(&sites.buffer, n as usize).unwrap(),
+        g.read(&ev.epsilon, n as usize).unwrap(),
+        g.read(&ev.direct_irradiance, n as usize).unwrap(),
+    )
+}

@@ -19,8 +19,6 @@ const MATERIAL_ALPHA_BLEND: u32 = 4u;
 const MATERIAL_TRANSMISSION: u32 = 8u;
 // Coverage that may be below 1: what the alpha test reads.
 const MATERIAL_ALPHA_TESTED: u32 = 14u;
-// Coverage between 0 and 1: what a ray's draw decides.
-const MATERIAL_PARTIAL: u32 = 12u;
 
 struct GpuMaterial {
     base_color: vec4<f32>,
@@ -218,12 +216,11 @@ fn alpha_coverage(tri: u32, w: vec3<f32>) -> f32 {
     return c;
 }
 
-// Whether the point at barycentrics w of triangle tri is no surface for a draw u uniform in
-// [0, 1): it stays with probability alpha_coverage. The one test for rays
-// (wgsl/shared/traverse.wgsl `cut_out`, u drawn per ray and triangle) and sites
-// (wgsl/centroids.wgsl, u = 0: every point that any ray can meet).
-fn alpha_cut_out(tri: u32, w: vec3<f32>, u: f32) -> bool {
-    return alpha_coverage(tri, w) <= u;
+// Whether the point at barycentrics w of triangle tri is no surface for any ray (coverage
+// 0): where sites may not lie (wgsl/centroids.wgsl). Rays also pass blended or
+// transmitting points by their draw (wgsl/shared/traverse.wgsl `cut_out`).
+fn alpha_cut_out(tri: u32, w: vec3<f32>) -> bool {
+    return alpha_coverage(tri, w) <= 0.0;
 }
 
 // Linear emitted radiance L_e at barycentrics w of triangle tri.

@@ -56,20 +56,20 @@ fn blend_draw(ray: Ray, tri: u32) -> f32 {
     return f32(h >> 8u) * (1.0 / 16777216.0);
 }
 
-// Whether `ray` passes the point (u, v) of triangle tri (wgsl/shared/material.wgsl
-// `alpha_cut_out`). A cut-out point is no surface at all, for every ray gpurad casts
-// (camera, shadow, gather, visibility) and for the sites (wgsl/centroids.wgsl); a blended or
-// transmitting one is passed by chance, by the share its coverage leaves.
+// Whether `ray` passes the point (u, v) of triangle tri: it meets it with probability its
+// coverage (wgsl/shared/material.wgsl `alpha_coverage`). A cut-out point (coverage 0) is no
+// surface at all, for every ray gpurad casts (camera, shadow, gather, visibility) and for
+// the sites (wgsl/centroids.wgsl); a blended or transmitting one (coverage in (0, 1)) is
+// passed by the ray's draw, which only such a point needs.
 fn cut_out(tri: u32, u: f32, v: f32, ray: Ray) -> bool {
     if !tests_alpha() {
         return false;
     }
-    let m = materials[material_ids[tri]];
-    var draw = 0.0;
-    if (m.flags & MATERIAL_PARTIAL) != 0u {
-        draw = blend_draw(ray, tri);
+    let c = alpha_coverage(tri, vec3<f32>(1.0 - u - v, u, v));
+    if c <= 0.0 || c >= 1.0 {
+        return c <= 0.0;
     }
-    return alpha_cut_out(tri, vec3<f32>(1.0 - u - v, u, v), draw);
+    return c <= blend_draw(ray, tri);
 }
 
 // The coverage of a point that a light sample or a quadrature point stands for, where no
