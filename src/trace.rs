@@ -111,17 +111,17 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
 /// A kernel of a stage that walks a BVH (wgsl/shared/bvh_walk.wgsl), in two variants: for
 /// trees in one binding and split across two (its `BVH_SPLIT` constant). A stage that traces
 /// rays through the scene (wgsl/shared/traverse.wgsl, [`Traversal::tracing`]) has two more,
-/// with the alpha test of alphaMode MASK (its `ALPHA_TEST` constant), each compiled the
-/// first time a tree with masked materials asks for it.
+/// with the alpha test of alphaMode MASK and BLEND and of transmission (its `ALPHA_TEST`
+/// constant), each compiled the first time a tree whose scene has such materials asks for it.
 pub struct Traversal {
     whole: (Arc<Stage>, Kernel),
     split: (Arc<Stage>, Kernel),
     /// For tracing stages: (file, entry) and the variants with the alpha test, whole and
     /// split, once compiled.
-    masked: Option<MaskedVariants>,
+    alpha_tested: Option<AlphaVariants>,
 }
 
-struct MaskedVariants {
+struct AlphaVariants {
     file: &'static str,
     entry: &'static str,
     /// Whole and split, each compiled when a tree first needs it.
@@ -145,7 +145,7 @@ impl Traversal {
         Ok(Traversal {
             whole: variant(gpu, file, entry, &[("BVH_SPLIT", "false")])?,
             split: variant(gpu, file, entry, &[("BVH_SPLIT", "true")])?,
-            masked: None,
+            alpha_tested: None,
         })
     }
 
@@ -155,7 +155,7 @@ impl Traversal {
         Ok(Traversal {
             whole: variant(gpu, file, entry, &opaque("false"))?,
             split: variant(gpu, file, entry, &opaque("true"))?,
-            masked: Some(MaskedVariants {
+            alpha_tested: Some(AlphaVariants {
                 file,
                 entry,
                 kernels: Default::default(),
@@ -167,7 +167,7 @@ impl Traversal {
     pub fn for_tree(&self, gpu: &Gpu, bvh: &Bvh) -> Result<&(Arc<Stage>, Kernel)> {
         let i = bvh.info;
         let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
-        if let (Some(m), true) = (&self.masked, i.alpha_test != 0) {
+        if let (Some(m), true) = (&self.alpha_tested, i.alpha_test != 0) {
             let cell = &m.kernels[split as usize];
             if cell.get().is_none() {
                 let consts = [

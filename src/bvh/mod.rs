@@ -83,7 +83,8 @@ impl Bvh {
     }
 
     /// Let rays through the tree pass where its triangles are cut out or, by chance, where
-    /// they are blended (alphaMode MASK and BLEND, wgsl/shared/traverse.wgsl `cut_out`):
+    /// they are blended or transmit (alphaMode MASK and BLEND, KHR_materials_transmission;
+    /// wgsl/shared/traverse.wgsl `cut_out`):
     /// the scene's materials, for a tree built over `scene`'s triangles in their order.
     /// Traversal reads them only when some material is (`GpuMaterials::alpha_test`), so an
     /// opaque scene's rays cost what they did.

@@ -27,9 +27,9 @@
 
 // Whether this variant tests alpha at all. A pipeline constant (src/trace.rs `Traversal`
 // picks the variant per tree, compiling the one with the test only for a tree whose scene
-// has masked materials): the test's texture fetch, even never taken, slowed every ray of
-// an opaque scene by 5-15 % on lavapipe (`gpurad bench rays`), as its code shares the
-// walk's registers.
+// has masked, blended or transmitting materials): the test's texture fetch, even never
+// taken, slowed every ray of an opaque scene by 5-15 % on lavapipe (`gpurad bench rays`),
+// as its code shares the walk's registers.
 override ALPHA_TEST: bool = true;
 
 // Whether the traversal reads the materials at all (the scene has MASK or BLEND materials,
