@@ -34,6 +34,10 @@ pub enum Error {
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },
 
+    /// `--environment` (a colour or an image file) cannot be used: the input and why.
+    #[error("--environment {input}: {message}")]
+    Environment { input: String, message: String },
+
     /// A GPU readback or submission failed.
     #[error("GPU: {0}")]
     Gpu(String),

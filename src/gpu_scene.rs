@@ -4,6 +4,7 @@
 use crate::Result;
 use crate::gpu::Gpu;
 use crate::scene::{AlphaMode, Scene, UvSet};
+use bytemuck::Zeroable;
 
 pub struct GpuScene {
     pub num_tris: u32,
@@ -12,6 +13,173 @@ pub struct GpuScene {
     /// n0.xyz n1.xyz n2.xyz per triangle.
     pub normals: wgpu::Buffer,
     pub material_ids: wgpu::Buffer,
+    /// The light from outside the scene (`Scene::environment`), as
+    /// wgsl/shared/environment.wgsl reads it.
+    pub environment: GpuEnvironment,
+}
+
+/// Keep in sync with wgsl/shared/environment.wgsl `EnvironmentParams` (48 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct EnvironmentParams {
+    pub scale: [f32; 3],
+    /// 0: none, 1: uniform radiance `scale`, 2: the map times `scale`.
+    pub kind: u32,
+    pub width: u32,
+    pub height: u32,
+    pub rot_cos: f32,
+    pub rot_sin: f32,
+    /// Directions drawn per element by the map's texel weights (src/solve/environment.rs);
+    /// 0 until `cdf` holds them, and for a uniform environment.
+    pub samples: u32,
+    pub pad: [u32; 3],
+}
+const _: () = assert!(std::mem::size_of::<EnvironmentParams>() == 48);
+
+/// The environment on the GPU: its parameters (a uniform, rewritten when the lighting
+/// changes), its map's texels (RGB as vec4, one placeholder texel without a map) and their
+/// cumulative weights for drawing directions (src/solve/environment.rs fills them).
+pub struct GpuEnvironment {
+    pub params: wgpu::Buffer,
+    pub texels: wgpu::Buffer,
+    /// W x H cumulative texel weights once `cdf_ready`; one placeholder entry before.
+    pub cdf: wgpu::Buffer,
+    /// Whether `cdf` holds the weights of the uploaded texels at the current scale.
+    pub cdf_ready: bool,
+    /// What `params` holds now.
+    pub current: EnvironmentParams,
+    /// The map `texels` holds (None: the placeholder), as given and as uploaded.
+    map: Option<crate::scene::EnvironmentMap>,
+    size: (u32, u32),
+    /// Whether the render shows it behind the scene (`Environment::visible`).
+    visible: bool,
+    /// Directions to draw from the map per element once `cdf` is ready
+    /// (`Environment::draws`).
+    pub draws: u32,
+}
+
+impl GpuEnvironment {
+    fn params_of(env: Option<&crate::scene::Environment>, size: (u32, u32)) -> EnvironmentParams {
+        let Some(e) = env else {
+            return EnvironmentParams::zeroed();
+        };
+        let (s, c) = e.rotation_deg.to_radians().sin_cos();
+        EnvironmentParams {
+            scale: e.scale.to_array(),
+            kind: if e.map.is_some() { 2 } else { 1 },
+            width: size.0,
+            height: size.1,
+            rot_cos: c,
+            rot_sin: s,
+            samples: 0,
+            pad: [0; 3],
+        }
+    }
+
+    /// The texels of `map` within the adapter's binding limit (16 bytes each; halved until
+    /// they fit, said in the log), or one placeholder texel, and their size.
+    fn upload_texels(
+        gpu: &Gpu,
+        map: Option<&crate::scene::EnvironmentMap>,
+    ) -> Result<(wgpu::Buffer, (u32, u32))> {
+        let Some(m) = map else {
+            return Ok((
+                gpu.storage_init("environment texels", &[[0.0f32; 4]])?,
+                (1, 1),
+            ));
+        };
+        let f = m.fitted(gpu.max_binding_bytes() / 16);
+        if f.width != m.width {
+            log::info!(
+                "environment map {} x {} halved to {} x {} for the adapter's {} MiB binding limit",
+                m.width,
+                m.height,
+                f.width,
+                f.height,
+                gpu.max_binding_bytes() >> 20
+            );
+        }
+        let t: Vec<[f32; 4]> = f.texels.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+        Ok((
+            gpu.storage_init("environment texels", &t)?,
+            (f.width, f.height),
+        ))
+    }
+
+    pub fn upload(gpu: &Gpu, env: Option<&crate::scene::Environment>) -> Result<GpuEnvironment> {
+        let map = env.and_then(|e| e.map.as_ref());
+        let (texels, size) = Self::upload_texels(gpu, map)?;
+        let current = Self::params_of(env, size);
+        Ok(GpuEnvironment {
+            params: gpu.uniform("environment params", &current),
+            texels,
+            cdf: gpu.storage("environment cdf", 4)?,
+            cdf_ready: false,
+            current,
+            map: map.cloned(),
+            size,
+            visible: env.is_some_and(|e| e.visible),
+            draws: env.map_or(0, |e| e.draws),
+        })
+    }
+
+    /// Light the scene with `env` from the next submission on: the parameters rewritten,
+    /// the texels uploaded again only for another map. No directions are drawn from the
+    /// map (`samples` 0) until src/solve/environment.rs has made its weights for this map
+    /// and scale (`cdf_ready`) and calls [`GpuEnvironment::draw`].
+    pub fn set(&mut self, gpu: &Gpu, env: Option<&crate::scene::Environment>) -> Result<()> {
+        if let Some(m) = env.and_then(|e| e.map.as_ref())
+            && self.map.as_ref() != Some(m)
+        {
+            (self.texels, self.size) = Self::upload_texels(gpu, Some(m))?;
+            self.map = Some(m.clone());
+            self.cdf_ready = false;
+        }
+        let next = Self::params_of(env, self.size);
+        if next.scale != self.current.scale {
+            // The weights are the luminance of texel x scale.
+            self.cdf_ready = false;
+        }
+        self.current = next;
+        self.visible = env.is_some_and(|e| e.visible);
+        self.draws = env.map_or(0, |e| e.draws);
+        self.write(gpu);
+        Ok(())
+    }
+
+    /// Draw `samples` directions per element by the map's weights, now in `cdf`.
+    pub fn draw(&mut self, gpu: &Gpu, samples: u32) {
+        self.current.samples = samples;
+        self.write(gpu);
+    }
+
+    fn write(&self, gpu: &Gpu) {
+        gpu.queue
+            .write_buffer(&self.params, 0, bytemuck::bytes_of(&self.current));
+    }
+
+    /// The map's texel count as uploaded (width x height), 0 without a map.
+    pub fn texel_count(&self) -> u32 {
+        if self.current.kind == 2 {
+            self.size.0 * self.size.1
+        } else {
+            0
+        }
+    }
+
+    /// Whether the render draws the environment where camera rays leave the scene: one is
+    /// set, and shown.
+    pub fn visible(&self) -> bool {
+        self.visible && self.current.kind != 0
+    }
+
+    /// The bindings a stage that includes wgsl/shared/environment.wgsl names.
+    pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 2] {
+        [
+            ("environment", self.params.as_entire_binding()),
+            ("environment_texels", self.texels.as_entire_binding()),
+        ]
+    }
 }
 
 /// Corner vectors as a flat f32 array (3 per corner).
@@ -21,12 +189,16 @@ pub fn flatten(v: &[glam::Vec3]) -> Vec<f32> {
 
 impl GpuScene {
     pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuScene> {
-        Self::upload_raw(
+        let mut s = Self::upload_raw(
             gpu,
             &flatten(&scene.positions),
             &flatten(&scene.normals),
             &scene.material_ids,
-        )
+        )?;
+        if scene.environment.is_some() {
+            s.environment = GpuEnvironment::upload(gpu, scene.environment.as_deref())?;
+        }
+        Ok(s)
     }
 
     /// From flat arrays (tests and synthetic scenes): 9 floats per triangle each.
@@ -41,6 +213,7 @@ impl GpuScene {
             positions: gpu.storage_init("scene positions", positions)?,
             normals: gpu.storage_init("scene normals", normals)?,
             material_ids: gpu.storage_init("scene material ids", material_ids)?,
+            environment: GpuEnvironment::upload(gpu, None)?,
         })
     }
 }

@@ -165,9 +165,42 @@ struct SolveArgs {
     /// are the file's, and given ones must equal them.
     #[arg(long, value_name = "FILE")]
     load_transfer: Option<PathBuf>,
+    /// Light from outside the scene, for files that bring none of their own: `R,G,B` (or
+    /// one grey value) of linear radiance arriving from every direction, or an
+    /// equirectangular (latitude-longitude) Radiance .hdr or OpenEXR .exr image, its top
+    /// row straight up (+Y), its centre column looking along -Z. It lights every surface
+    /// from the part of the sky it sees (through the gather rays that leave the scene) and
+    /// everything that light reaches, and is drawn behind the scene.
+    #[arg(long, value_name = "R,G,B|FILE")]
+    environment: Option<String>,
+    /// Multiplies the environment's radiance.
+    #[arg(long, value_name = "S", default_value_t = 1.0, requires = "environment", allow_hyphen_values = true, value_parser = parse_strength)]
+    environment_strength: f32,
+    /// Turns the environment about +Y by this many degrees (counter-clockwise seen from
+    /// above).
+    #[arg(long, value_name = "DEG", default_value_t = 0.0, requires = "environment", allow_hyphen_values = true, value_parser = parse_rotation)]
+    environment_rotation: f32,
+    /// Whether the render shows the environment where camera rays leave the scene (off:
+    /// black there; it lights the scene either way).
+    #[arg(long, value_enum, default_value_t = OnOff::On, requires = "environment")]
+    environment_visible: OnOff,
+    /// With an environment map: directions drawn per element by the map's brightness
+    /// (shadow rays, combined with the gather rays by multiple importance sampling), so a
+    /// small bright sun in the map is found; 0 leaves the map to the gather rays alone.
+    #[arg(long, value_name = "N", default_value_t = gpurad::scene::environment::DEFAULT_DRAWS, requires = "environment", value_parser = clap::value_parser!(u32).range(0..=1024))]
+    environment_draws: u32,
     /// The element options given on the command line (filled after parsing).
     #[arg(skip)]
     given: Vec<String>,
+}
+
+fn parse_rotation(s: &str) -> Result<f32, String> {
+    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() && (-3600.0..=3600.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{v} is outside [-3600, 3600] degrees"))
+    }
 }
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
@@ -187,6 +220,24 @@ const ELEMENT_FLAGS: [&str; 11] = [
 ];
 
 impl SolveArgs {
+    /// Set `--environment` (with its strength, rotation and visibility) on a loaded scene.
+    fn light_scene(&self, scene: &mut gpurad::scene::Scene) -> Result<()> {
+        let Some(value) = &self.environment else {
+            return Ok(());
+        };
+        let mut env =
+            gpurad::scene::Environment::parse(value)?.with_strength(self.environment_strength)?;
+        env.rotation_deg = self.environment_rotation;
+        env.visible = self.environment_visible == OnOff::On;
+        env.draws = self.environment_draws;
+        log::info!("environment: {}", env.describe());
+        if env.is_black() {
+            log::warn!("--environment {value}: it sends no light (black, or strength 0)");
+        }
+        scene.environment = Some(std::sync::Arc::new(env));
+        Ok(())
+    }
+
     /// The solve's options. The image fields (width, height, spp, direct, nee) are
     /// placeholders: the render sets them (`SolveOptions { width, .., ..args.options() }`);
     /// the solve itself does not read them.
@@ -583,7 +634,8 @@ enum BakeDirectArg {
 fn bake(g: &Global, a: &BakeArgs) -> Result<()> {
     use gpurad::bake::{BakeDirect, BakeOptions};
     gpurad::bake::check_output(&a.path, &a.out)?;
-    let scene = scene::load(&a.path, &a.load.options())?;
+    let mut scene = scene::load(&a.path, &a.load.options())?;
+    a.solve.light_scene(&mut scene)?;
     let o = BakeOptions {
         max_vertices: a.max_vertices,
         max_edge: a.max_edge,
@@ -1251,7 +1303,8 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
         bail!("give a scene and --out FILE (see gpurad --help)");
     };
     let exr = check_image_out(path, out)?;
-    let scene = scene::load(path, &a.load.options())?;
+    let mut scene = scene::load(path, &a.load.options())?;
+    a.solve.light_scene(&mut scene)?;
     let views = camera_views(a, &scene, path, out, exr)?;
     let height = views[0].1;
     let debug_view = match &a.view {
@@ -1473,6 +1526,7 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         bail!("--view: debug views are for single renders, not animate");
     }
     let mut scene = scene::load(path, &r.load.options())?;
+    r.solve.light_scene(&mut scene)?;
     // The lights of frame t: a sun on its arc, emission and intensities scaled.
     let sun = match (a.sun_from, a.sun_to) {
         (Some(from), Some(to)) => {
@@ -1621,8 +1675,12 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         for (i, l) in whole.lights.iter_mut().enumerate() {
             l.intensity = base_intensity[i];
         }
-        let only = |keep: &dyn Fn(bool, usize) -> bool| {
+        // The environment is never dimmed: it belongs to the first group alone.
+        let only = |keep: &dyn Fn(bool, usize) -> bool, environment: bool| {
             let mut s = whole.clone();
+            if !environment {
+                s.environment = None;
+            }
             for (i, m) in s.materials.iter_mut().enumerate() {
                 if !keep(true, i) {
                     m.emissive = glam::Vec3::ZERO;
@@ -1644,15 +1702,18 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
                 }
             })
         };
-        let mut scenes = vec![only(&|m, i| !dimmed(m, i))];
+        let mut scenes = vec![only(&|m, i| !dimmed(m, i), true)];
         for (_, mats, lights) in &dims {
-            scenes.push(only(&|m, i| {
-                if m {
-                    mats.contains(&i)
-                } else {
-                    lights.contains(&i)
-                }
-            }));
+            scenes.push(only(
+                &|m, i| {
+                    if m {
+                        mats.contains(&i)
+                    } else {
+                        lights.contains(&i)
+                    }
+                },
+                false,
+            ));
         }
         log::info!(
             "relighting by superposition of {} light group(s)",

@@ -353,3 +353,37 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
     assert!(!out.exists(), "a refused run wrote {}", out.display());
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn an_environment_stays_in_every_frame_whichever_way_frames_are_relit() {
+    // The sphere-disk scene's sun dims to a quarter under a grey sky: superposition keeps
+    // the sky in the undimmed light group alone, iteration relights with it every frame;
+    // both give the same frames, and the sky is seen in each of them at its own radiance.
+    let d = dir("environment");
+    let frames = |method: &str| -> Vec<Vec<f32>> {
+        let pattern = d.join(format!("{method}_%03d.exr"));
+        let (code, _, err) = run(gpurad()
+            .args(["animate", &scene("sphere_disk.gltf"), "--out"])
+            .arg(&pattern)
+            .args(["--frames", "3", "--dim", "sun:1:0.25", "--relight", method])
+            .args(["--environment", "0.2,0.3,0.4"])
+            .args(SMALL));
+        assert_eq!(code, 0, "{err}");
+        (0..3)
+            .map(|k| exr(&d.join(format!("{method}_{k:03}.exr"))))
+            .collect()
+    };
+    let iterated = frames("iterate");
+    let superposed = frames("superpose");
+    for k in 0..3 {
+        let diff = max_rel(&superposed[k], &iterated[k]);
+        assert!(diff < 1e-4, "frame {k}: superposed vs iterated {diff:.2e}");
+        // The image's top-left pixel sees the sky (the camera looks down at the disk from
+        // above its rim).
+        let corner = &superposed[k][..3];
+        for (c, want) in corner.iter().zip([0.2f32, 0.3, 0.4]) {
+            assert!((c - want).abs() < 1e-3, "frame {k}: corner {corner:?}");
+        }
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

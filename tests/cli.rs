@@ -238,6 +238,55 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
 }
 
 #[test]
+fn an_environment_map_lights_the_scene_and_shows_behind_it() {
+    // A uniform HDR map (every texel (0.25, 0.5, 1)) at strength 2 behind the sphere-disk
+    // scene: the sky in the image's top corner is (0.5, 1, 2), the stats name the map, and
+    // with --environment-visible off that corner is black.
+    let dir = scratch_dir("environment");
+    let hdr = dir.join("sky.hdr");
+    image::DynamicImage::ImageRgb32F(image::Rgb32FImage::from_pixel(
+        32,
+        16,
+        image::Rgb([0.25, 0.5, 1.0]),
+    ))
+    .save(&hdr)
+    .unwrap();
+    let render = |out: &std::path::Path, visible: &str| {
+        let stats = dir.join("stats.json");
+        let (code, _, err) = run(gpurad().args([
+            &scene("sphere_disk.gltf"),
+            "--out",
+            out.to_str().unwrap(),
+            "--width",
+            "32",
+            "--centroids",
+            "300",
+            "--environment",
+            hdr.to_str().unwrap(),
+            "--environment-strength",
+            "2",
+            "--environment-visible",
+            visible,
+            "--stats",
+            stats.to_str().unwrap(),
+        ]));
+        assert_eq!(code, 0, "{err}");
+        let v = read_json(&stats);
+        let env = v["environment"].as_str().unwrap_or_default().to_string();
+        assert!(env.contains("sky.hdr") && env.contains("32 x 16"), "{env}");
+        image::open(out).expect("an EXR").to_rgb32f()
+    };
+    let shown = render(&dir.join("shown.exr"), "on");
+    let corner = shown.get_pixel(0, 0).0;
+    for (c, want) in corner.iter().zip([0.5f32, 1.0, 2.0]) {
+        assert!((c - want).abs() < 1e-3 * want, "corner {corner:?}");
+    }
+    let hidden = render(&dir.join("hidden.exr"), "off");
+    assert_eq!(hidden.get_pixel(0, 0).0, [0.0; 3]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn sampled_gather_lists_keep_one_entry_per_ray() {
     let dir = scratch_dir("sampled");
     let png = dir.join("cornell.png");
@@ -354,6 +403,33 @@ fn render_refuses_bad_input_without_leaving_a_file() {
         ),
         (vec![scene("cornell_box.gltf")], "--out"),
     ];
+    // The environment's values and files, each named in its message.
+    let env = |more: &[&str]| {
+        let mut v = vec![
+            scene("cornell_box.gltf"),
+            "--out".into(),
+            out.display().to_string(),
+        ];
+        v.extend(more.iter().map(|s| s.to_string()));
+        v
+    };
+    let cases = cases.into_iter().chain([
+        (
+            env(&["--environment", "/nonexistent/sky.hdr"]),
+            "--environment /nonexistent/sky.hdr",
+        ),
+        (env(&["--environment", "1,2"]), "2 numbers"),
+        (env(&["--environment", "sky.jpg"]), "must be .hdr"),
+        (env(&["--environment-strength", "2"]), "--environment"),
+        (
+            env(&["--environment", "1", "--environment-strength", "-1"]),
+            "--environment-strength",
+        ),
+        (
+            env(&["--environment", "1", "--environment-rotation", "nan"]),
+            "--environment-rotation",
+        ),
+    ]);
     for (args, needle) in cases {
         let (code, _, err) = run(gpurad().args(&args));
         assert_ne!(code, 0, "{args:?} succeeded");

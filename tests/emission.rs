@@ -356,7 +356,7 @@ fn gathered_emission_is_the_form_factor_to_the_emitter() {
         .unwrap()
         .emission(g, &bvh, &gs, &mats, &sites, m, 9)
         .unwrap();
-    let h: Vec<[f32; 4]> = g.read(&h, n as usize).unwrap();
+    let h: Vec<[f32; 4]> = g.read(&h.emitted, n as usize).unwrap();
     let sites: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
     let (mut floor, mut worst_sigma, mut bias, mut sigma2) = (0, 0.0f64, 0.0f64, 0.0f64);
     for (s, h) in sites.iter().zip(&h) {

@@ -8,12 +8,23 @@
 // onto whatever other surface lies within the emitter's elements' support (a light quad
 // 1 cm under a ceiling shares its basis with the ceiling hidden behind it).
 //   A miss, or the back of a single-sided surface, gathers nothing (as in R).
+// Apart from H, the environment's light (src/scene/environment.rs) where the same rays miss:
+//   S_i = (1 / M) sum over the misses of pi L_env(dir),
+// the irradiance of the unoccluded part of the hemisphere, by the same cosine-weighted
+// estimate (pdf cos / pi). With an environment map whose directions are also drawn by its
+// texel weights (K of them, wgsl/environment_sample.wgsl, which adds its share next), each
+// miss is weighted by the balance heuristic instead: pi L / M becomes
+// L cos / (M cos / pi + K p_env). It is kept apart because next-event estimation replaces H
+// in the render (src/solve/pipeline.rs `Solver::light`) and nothing replaces S.
 
 #include "shared/dispatch.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/material.wgsl"
 #include "shared/gather_params.wgsl"
+#include "shared/site.wgsl"
+#include "shared/environment.wgsl"
+#include "shared/environment_sampling.wgsl"
 
 const PI: f32 = 3.141592653589793;
 
@@ -29,6 +40,14 @@ const PI: f32 = 3.141592653589793;
 @group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
 // (H_i.rgb, 0) per element; this chunk writes rows first_receiver .. + receivers.
 @group(0) @binding(9) var<storage, read_write> gathered: array<vec4<f32>>;
+@group(0) @binding(10) var<uniform> environment: EnvironmentParams;
+@group(0) @binding(11) var<storage, read> environment_texels: array<vec4<f32>>;
+// (S_i.rgb, 0) per element, rows as `gathered`.
+@group(0) @binding(12) var<storage, read_write> environment_light: array<vec4<f32>>;
+// The receivers (their shading normals: the rays' cosine) and the map's cumulative texel
+// weights, for the weight of a miss when directions are also drawn from the map.
+@group(0) @binding(13) var<storage, read> sites: array<Site>;
+@group(0) @binding(14) var<storage, read> cdf: array<f32>;
 
 @compute @workgroup_size(64)
 fn gather_emission_main(
@@ -42,10 +61,25 @@ fn gather_emission_main(
     }
     let m = params.rays_per_receiver;
     var sum = vec3<f32>(0.0);
+    var sky = vec3<f32>(0.0);
+    let normal = sites[params.first_receiver + r].normal;
     for (var j = 0u; j < m; j = j + 1u) {
         let q = r * m + j;
         let h = hits[q];
         if h.tri == INVALID {
+            // A ray wgsl/gather.wgsl did not cast (tmax 0: its direction was below the
+            // geometric surface) left nothing, and sees no sky either.
+            if rays[q].tmax > 0.0 {
+                var weight = 1.0;
+                if environment.samples > 0u {
+                    let d = normalize(rays[q].dir);
+                    let c = max(dot(normal, d), 0.0);
+                    let mf = f32(m);
+                    weight = select(0.0, c * mf / (PI * (mf * c / PI
+                        + f32(environment.samples) * environment_pdf(d))), c > 0.0);
+                }
+                sky = sky + environment_radiance(rays[q].dir) * weight;
+            }
             continue;
         }
         // The face the ray arrives at: the back of a single-sided surface emits nothing.
@@ -55,4 +89,5 @@ fn gather_emission_main(
         sum = sum + eval_emission(h.tri, vec3<f32>(1.0 - h.u - h.v, h.u, h.v));
     }
     gathered[params.first_receiver + r] = vec4<f32>(PI * sum / f32(m), 0.0);
+    environment_light[params.first_receiver + r] = vec4<f32>(PI * sky / f32(m), 0.0);
 }

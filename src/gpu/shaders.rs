@@ -46,6 +46,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/gather_params.wgsl",
     "shared/surface.wgsl",
     "shared/image.wgsl",
+    "shared/environment.wgsl",
+    "shared/environment_sampling.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",
@@ -92,6 +94,9 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "compose.wgsl",
     "probe.wgsl",
     "site_distance.wgsl",
+    "background.wgsl",
+    "environment_weights.wgsl",
+    "environment_sample.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

@@ -5,10 +5,12 @@
 //! sees the types in this module. Everything here is CPU data: the GPU stages upload it.
 
 mod accessor;
+pub mod environment;
 mod gltf_load;
 mod info;
 mod texture;
 
+pub use environment::{Environment, EnvironmentMap};
 pub use gltf_load::{LoadOptions, load, load_from_bytes};
 pub use info::SceneInfo;
 
@@ -49,6 +51,9 @@ pub struct Scene {
     pub lights: Vec<Light>,
     pub cameras: Vec<Camera>,
     pub stats: LoadStats,
+    /// Light from outside the scene (`--environment`; glTF has none, so the loader leaves
+    /// it None). Shared, since relighting clones the scene per light group.
+    pub environment: Option<std::sync::Arc<Environment>>,
 }
 
 impl Scene {

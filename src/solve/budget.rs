@@ -83,6 +83,8 @@ pub struct Work {
     pub materials: u64,
     pub textures: u64,
     pub texel_bytes: u64,
+    /// The environment map's texels on the GPU (16 bytes each, within one binding).
+    pub environment_bytes: u64,
     /// The sampled surface area (double-sided faces twice), for `--min-separation`.
     pub area: f64,
     pub sampling: Sampling,
@@ -127,6 +129,13 @@ impl Work {
             materials: scene.materials.len().max(1) as u64,
             textures: scene.textures.len() as u64,
             texel_bytes: scene.textures.iter().map(|t| t.rgba8.len() as u64).sum(),
+            environment_bytes: scene
+                .environment
+                .as_ref()
+                .and_then(|e| e.map.as_ref())
+                .map_or(0, |m| {
+                    (16 * m.width as u64 * m.height as u64).min(gpu.max_binding_bytes())
+                }),
             area,
             sampling: o.sampling,
             transfer: o.transfer.unwrap_or(TransferKind::DEFAULT),
@@ -205,9 +214,12 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             need(format!("the scene's {t} triangles"), 176 * t, SCENE),
             need(
                 "materials and textures",
-                112 * w.materials + 16 * w.textures + w.texel_bytes,
+                std::mem::size_of::<crate::gpu_scene::GpuMaterial>() as u64 * w.materials
+                    + 16 * w.textures
+                    + w.texel_bytes,
                 SCENE,
             ),
+            need("the environment map", w.environment_bytes, SCENE),
         ],
         transient: vec![],
     });
@@ -584,6 +596,7 @@ mod tests {
             materials: 4,
             textures: 0,
             texel_bytes: 0,
+            environment_bytes: 0,
             area: 6.0,
             sampling: Sampling::Count(n),
             transfer,

@@ -192,7 +192,7 @@ impl SiteEmission {
     }
 }
 
-/// Keep in sync with wgsl/combine_light.wgsl `CombineParams` (16 bytes).
+/// Keep in sync with wgsl/combine_light.wgsl `CombineParams` (32 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 struct CombineParams {
@@ -200,15 +200,19 @@ struct CombineParams {
     a_scale: f32,
     e_scale: f32,
     h_scale: f32,
+    s_scale: f32,
+    pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<CombineParams>() == 16);
+const _: () = assert!(std::mem::size_of::<CombineParams>() == 32);
 
-/// The factors of one [`CombineLight::combine`]: out = a a_in + e c E + h c rho H.
+/// The factors of one [`CombineLight::combine`]:
+/// out = a a_in + e c E + h c rho H + s c rho S.
 #[derive(Debug, Clone, Copy)]
 pub struct Combination {
     pub a: f32,
     pub e: f32,
     pub h: f32,
+    pub s: f32,
 }
 
 /// wgsl/combine_light.wgsl: the element-wise sums that turn the gather solve's light
@@ -220,12 +224,14 @@ pub struct CombineLight {
 }
 
 /// The inputs every combination reads: sites (albedo), the row scale c, the sites'
-/// emission E and the gathered emission H, each per element.
+/// emission E, the gathered emission H and the gathered environment light S, each per
+/// element.
 pub struct LightVectors<'a> {
     pub sites: &'a Sites,
     pub row_scale: &'a wgpu::Buffer,
     pub emitted: &'a wgpu::Buffer,
     pub gathered: &'a wgpu::Buffer,
+    pub environment: &'a wgpu::Buffer,
 }
 
 impl CombineLight {
@@ -237,7 +243,8 @@ impl CombineLight {
         })
     }
 
-    /// Record and submit `f.a a + f.e c E + f.h c rho H` into a new buffer named `label`.
+    /// Record and submit `f.a a + f.e c E + f.h c rho H + f.s c rho S` into a new buffer
+    /// named `label`.
     pub fn combine(
         &self,
         gpu: &Gpu,
@@ -255,6 +262,8 @@ impl CombineLight {
                 a_scale: f.a,
                 e_scale: f.e,
                 h_scale: f.h,
+                s_scale: f.s,
+                pad: [0; 3],
             },
         );
         let bg = self.stage.bind(
@@ -266,6 +275,7 @@ impl CombineLight {
                 ("a", a.as_entire_binding()),
                 ("emitted", v.emitted.as_entire_binding()),
                 ("gathered", v.gathered.as_entire_binding()),
+                ("environment_light", v.environment.as_entire_binding()),
                 ("combined", out.as_entire_binding()),
             ],
         )?;

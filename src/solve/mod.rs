@@ -10,6 +10,7 @@ pub mod budget;
 pub mod centroids;
 pub mod emission;
 pub mod emitter_tiles;
+pub mod environment;
 pub mod integrals;
 pub mod jacobi;
 pub mod nee;

@@ -112,6 +112,9 @@ pub struct SolveStats {
     pub height: u32,
     pub spp: u32,
     pub direct: DirectMode,
+    /// The environment that lit the solve (`Environment::describe`), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub environment: Option<String>,
     pub coverage_gap_pixels: u64,
     /// Whether shaded samples took their pixel centre's basis value where they could
     /// (`--basis-reuse`, [`Solver::set_basis_reuse`]); false before a render.
@@ -266,18 +269,30 @@ pub struct SolvedScene {
     /// The element integrals, where the solve made them (phi_G's row scale, the pairwise
     /// point sources).
     pub integrals: Option<Integrals>,
-    /// H of the last lighting with emitters, kept for the next: it depends on the emitters'
-    /// strengths, not on the punctual lights, so a sun sweep traces its rays once.
+    /// H and S of the last lighting with emitters or an environment, kept for the next:
+    /// they depend on the emitters' strengths and the environment, not on the punctual
+    /// lights, so a sun sweep traces their rays once.
     pub gathered: Option<GatheredEmission>,
 }
 
-/// H (`GatherTransfer::emission`) with what it was traced for: the materials' emission,
-/// the rays per element and their seed.
+/// H and S (`GatherTransfer::emission`) with what they were traced for: the materials'
+/// emission, the environment, the rays per element and their seed.
 pub struct GatheredEmission {
     pub emissive: Vec<[f32; 3]>,
+    pub environment: Option<std::sync::Arc<crate::scene::Environment>>,
     pub rays: u32,
     pub seed: u32,
-    pub h: wgpu::Buffer,
+    pub h: super::transfer::GatheredLight,
+}
+
+impl GatheredEmission {
+    /// Whether these were traced for `scene`'s emission and environment with these rays.
+    fn fits(&self, scene: &Scene, rays: u32, seed: u32) -> bool {
+        self.emissive == emissive_key(scene)
+            && self.environment == scene.environment
+            && self.rays == rays
+            && self.seed == seed
+    }
 }
 
 /// What H depends on of a scene's materials: their emission (E = pi L_e).
@@ -517,19 +532,21 @@ impl Solver {
             ));
         }
         if scene.lights.is_empty()
+            && scene.environment.is_none()
             && scene
                 .materials
                 .iter()
                 .all(|m| m.emissive == glam::Vec3::ZERO)
         {
             log::warn!(
-                "{}: no light source (no emissive material, no KHR_lights_punctual light): the image will be black",
+                "{}: no light source (no emissive material, no KHR_lights_punctual light, no --environment): the image will be black",
                 scene.source.display()
             );
         }
         super::budget::preflight(gpu, scene, o)?;
         let mut laps = Laps::new(progress, false);
-        let gs = GpuScene::upload(gpu, scene)?;
+        let mut gs = GpuScene::upload(gpu, scene)?;
+        self.gather.environment.prepare(gpu, &mut gs.environment)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
         let builder = &self.builder;
         let bvh = builder.build_scene(gpu, &gs, &mats)?;
@@ -702,7 +719,8 @@ impl Solver {
         super::budget::preflight_loaded(gpu, scene, loaded, o)?;
         let key = &loaded.key;
         let mut laps = Laps::new(progress, false);
-        let gs = GpuScene::upload(gpu, scene)?;
+        let mut gs = GpuScene::upload(gpu, scene)?;
+        self.gather.environment.prepare(gpu, &mut gs.environment)?;
         let mats = GpuMaterials::upload(gpu, scene)?;
         let bvh = self.builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
@@ -916,6 +934,7 @@ impl Solver {
             height: 0,
             spp: 0,
             direct: o.direct,
+            environment: scene.environment.as_ref().map(|e| e.describe()),
             coverage_gap_pixels: 0,
             basis_reuse: false,
             transfer_bytes: u.transfer.bytes(),
@@ -953,6 +972,7 @@ impl Solver {
         {
             solved.gathered = Some(GatheredEmission {
                 emissive: emissive_key(scene),
+                environment: scene.environment.clone(),
                 rays: t.rays_per_receiver,
                 seed: t.seed,
                 h,
@@ -994,10 +1014,16 @@ impl Solver {
             .materials
             .iter()
             .any(|m| m.emissive != glam::Vec3::ZERO);
+        // The environment (src/scene/environment.rs) is seen where the same rays miss: S.
+        s.scene.environment.set(gpu, scene.environment.as_deref())?;
+        self.gather
+            .environment
+            .prepare(gpu, &mut s.scene.environment)?;
+        let environment = scene.environment.is_some();
         // Emitters light the elements with the emission cosine rays find where they land
         // (H, wgsl/gather_emission.wgsl: the gather estimator's own rays, or M rays per
         // element for the pairwise one), and the iteration carries the reflected light alone:
-        // u = epsilon - c E + k c rho H + R u, lambda = u + c E. Through the basis instead
+        // u = epsilon - c E + k c rho (H + S) + R u, lambda = u + c E. Through the basis instead
         // (lambda = epsilon + R lambda), an emitter's light is what the elements on it
         // represent there, which mixes in every surface within their support: the
         // Cornell box's light, 1 cm under the ceiling, shares its elements with the ceiling
@@ -1011,44 +1037,39 @@ impl Solver {
             StoredTransfer::Sparse(t) => (t.rays_per_receiver, t.seed),
             StoredTransfer::Dense(_) => (o.rays.max(1), o.seed),
         };
-        let key = emissive_key(scene);
         let mut emission_rays = 0u64;
-        let gathered = if emissive {
-            match &s.gathered {
-                Some(g) if g.emissive == key && g.rays == rays && g.seed == seed => {
-                    Some(g.h.clone())
-                }
-                _ => {
-                    let h = self.gather.emission(
-                        gpu,
-                        &s.bvh,
-                        &s.scene,
-                        &s.materials,
-                        &s.sites,
-                        rays,
-                        seed,
-                    )?;
-                    emission_rays = n as u64 * rays as u64;
-                    s.gathered = Some(GatheredEmission {
-                        emissive: key,
-                        rays,
-                        seed,
-                        h: h.clone(),
-                    });
-                    Some(h)
-                }
-            }
-        } else {
-            None
-        };
+        if (emissive || environment)
+            && !s
+                .gathered
+                .as_ref()
+                .is_some_and(|g| g.fits(scene, rays, seed))
+        {
+            let h =
+                self.gather
+                    .emission(gpu, &s.bvh, &s.scene, &s.materials, &s.sites, rays, seed)?;
+            emission_rays = n as u64 * rays as u64;
+            s.gathered = Some(GatheredEmission {
+                emissive: emissive_key(scene),
+                environment: scene.environment.clone(),
+                rays,
+                seed,
+                h,
+            });
+        }
+        let gathered = s
+            .gathered
+            .as_ref()
+            .filter(|_| emissive || environment)
+            .map(|g| &g.h);
         let k = o.kernel.scale();
-        let vectors = gathered.as_ref().map(|h| LightVectors {
+        let vectors = gathered.map(|h| LightVectors {
             sites: &s.sites,
             row_scale: &rhs.row_scale,
             emitted: &emission.emitted,
-            gathered: h,
+            gathered: &h.emitted,
+            environment: &h.environment,
         });
-        let combine = |v: &LightVectors<'_>, a: &wgpu::Buffer, (fa, fe, fh), label: &str| {
+        let combine = |v: &LightVectors<'_>, a: &wgpu::Buffer, (fa, fe, fh, fs), label: &str| {
             self.combine.combine(
                 gpu,
                 v,
@@ -1057,6 +1078,7 @@ impl Solver {
                     a: fa,
                     e: fe,
                     h: fh,
+                    s: fs,
                 },
                 label,
             )
@@ -1064,10 +1086,10 @@ impl Solver {
         let (reflected_rhs, reflected_start) = match &vectors {
             Some(v) => (
                 Some(super::jacobi::Rhs {
-                    epsilon: combine(v, &rhs.epsilon, (1.0, -1.0, k), "reflected light source")?,
+                    epsilon: combine(v, &rhs.epsilon, (1.0, -1.0, k, k), "reflected light source")?,
                     row_scale: rhs.row_scale.clone(),
                 }),
-                warm.then(|| combine(v, &s.lambda, (1.0, -1.0, 0.0), "reflected light start"))
+                warm.then(|| combine(v, &s.lambda, (1.0, -1.0, 0.0, 0.0), "reflected light start"))
                     .transpose()?,
             ),
             None => (None, None),
@@ -1097,7 +1119,7 @@ impl Solver {
             );
         }
         let lambda = match &vectors {
-            Some(v) => combine(v, &sol.lambda, (1.0, 1.0, 0.0), "lambda")?,
+            Some(v) => combine(v, &sol.lambda, (1.0, 1.0, 0.0, 0.0), "lambda")?,
             None => sol.lambda,
         };
         gpu.wait()?;
@@ -1107,14 +1129,14 @@ impl Solver {
             sol.iterations
         );
         // The emitters' once-scattered light in the basis, k c rho H, which next-event
-        // estimation replaces per pixel.
+        // estimation replaces per pixel; the environment's, k c rho S, stays in the basis.
         // (Every emissive scene has H, above.)
         let emitters = match &vectors {
-            Some(v) => Some((
+            Some(v) if emissive => Some((
                 self.renderer.emitter_cdf(gpu, &s.scene, &s.materials)?,
-                combine(v, v.gathered, (0.0, 0.0, k), "emitters' direct light")?,
+                combine(v, v.gathered, (0.0, 0.0, k, 0.0), "emitters' direct light")?,
             )),
-            None => None,
+            _ => None,
         };
         laps.lap("jacobi", gpu)?;
         s.lights = lights;

@@ -43,6 +43,16 @@ struct EmissionSampleParams {
 }
 const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 32);
 
+/// Keep in sync with wgsl/background.wgsl `BackgroundParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct BackgroundParams {
+    pixels: u32,
+    weight: f32,
+    pad: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<BackgroundParams>() == 16);
+
 /// Keep in sync with wgsl/render_basis.wgsl `RenderParams`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
@@ -158,6 +168,11 @@ pub struct Renderer {
         crate::gpu::kernel::Kernel,
     ),
     emitter_tiles: super::emitter_tiles::EmitterTiles,
+    /// wgsl/background.wgsl: the environment where camera rays leave the scene.
+    background: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
     /// wgsl/element_values.wgsl: what each element carries into a pixel-mode render.
     values: (
         std::sync::Arc<crate::gpu::kernel::Stage>,
@@ -214,6 +229,10 @@ impl Renderer {
                 (s.clone(), s.kernel(gpu, "emission_sample_main"))
             },
             emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
+            background: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "background.wgsl")?;
+                (s.clone(), s.kernel(gpu, "background_main"))
+            },
             values: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "element_values.wgsl")?;
                 (s.clone(), s.kernel(gpu, "values_main"))
@@ -392,15 +411,20 @@ impl Renderer {
         // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
         // already) and when some sample is outside the shaded subset.
         let emission_only = pixel && solved.lights.is_empty() && subset.0 > 1;
-        let emitter_tiles = match traced.is_some() && emission_only && self.skip_dark_rays {
-            true => {
-                Some(
-                    self.emitter_tiles
-                        .tiles(gpu, gs, solved.materials, cam, (width, height))?,
-                )
-            }
-            false => None,
-        };
+        // A visible environment is seen wherever a camera ray leaves the scene, so then
+        // every sample's rays are traced everywhere.
+        let background = gs.environment.visible();
+        let emitter_tiles =
+            match traced.is_some() && emission_only && self.skip_dark_rays && !background {
+                true => Some(self.emitter_tiles.tiles(
+                    gpu,
+                    gs,
+                    solved.materials,
+                    cam,
+                    (width, height),
+                )?),
+                false => None,
+            };
         // What each element carries into the image: lambda (basis mode) or its indirect
         // irradiance h_k, made once here (pixel mode).
         let values = match pixel {
@@ -553,6 +577,45 @@ impl Renderer {
                 )?;
             }
         }
+        // The environment behind the scene for one sample whose rays and hits are all in
+        // `rays` and `hits`, after the sample's own pass.
+        let show_background = |rays: &wgpu::Buffer, hits: &wgpu::Buffer| -> Result<()> {
+            if !background {
+                return Ok(());
+            }
+            for (first, len) in pieces() {
+                let (f, n) = (first as u64, len as u64);
+                let params = gpu.uniform(
+                    "background params",
+                    &BackgroundParams {
+                        pixels: len,
+                        weight: 1.0 / spp as f32,
+                        pad: [0; 2],
+                    },
+                );
+                let [env0, env1] = gs.environment.bindings();
+                let bg = self.background.0.bind(
+                    gpu,
+                    &[
+                        ("params", params.as_entire_binding()),
+                        ("rays", crate::trace::range(rays, f, n, 32)),
+                        ("hits", crate::trace::range(hits, f, n, 16)),
+                        ("image", crate::trace::range(&image, f, n, 16)),
+                        env0,
+                        env1,
+                    ],
+                )?;
+                let mut enc = gpu.encoder("background");
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    self.background
+                        .1
+                        .dispatch(&mut pass, &bg, len.div_ceil(64), max_dim);
+                }
+                gpu.submit(enc);
+            }
+            Ok(())
+        };
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -678,6 +741,7 @@ impl Renderer {
                         }
                     }
                 }
+                show_background(rays, hits)?;
                 continue;
             }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
@@ -761,6 +825,7 @@ impl Renderer {
                     here,
                 )?;
             }
+            show_background(rays, hits)?;
         }
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
         Ok(Image {

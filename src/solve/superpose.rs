@@ -85,7 +85,8 @@ impl Superposition {
         for (k, scene) in groups.iter().enumerate() {
             // A group with nothing on lights nothing: its image is black (but the last is
             // rendered when no other was, for the gaps).
-            let dark = scene.lights.iter().all(|l| l.intensity == 0.0)
+            let dark = scene.environment.is_none()
+                && scene.lights.iter().all(|l| l.intensity == 0.0)
                 && scene
                     .materials
                     .iter()

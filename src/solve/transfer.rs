@@ -457,14 +457,32 @@ pub struct SparseTransfer {
     pub rays_per_receiver: u32,
     /// The rays' seed: [`GatherTransfer::emission`] traces the same rays again.
     pub seed: u32,
-    /// H for the materials the matrix was built with (`GatherTransfer::build` finds it on
-    /// the way); the solve moves it to `SolvedScene::gathered`.
-    pub emission: Option<wgpu::Buffer>,
+    /// H and S for the materials and environment the matrix was built with
+    /// (`GatherTransfer::build` finds them on the way); the solve moves them to
+    /// `SolvedScene::gathered`.
+    pub emission: Option<GatheredLight>,
     pub chunks: Vec<SparseChunk>,
     /// Ray slots whose hit was covered by more elements than `capacity` (the rest dropped).
     pub overflows: u64,
     /// Stored (element, phi) entries over all rows.
     pub nonzeros: u64,
+}
+
+/// What the gather rays find where they land (wgsl/gather_emission.wgsl), `[f32; 4]` per
+/// element: the emitters' light H (E = pi L_e at the hits) and the environment's S (pi
+/// L_env where they miss), each (1 / M) sum over the element's rays.
+pub struct GatheredLight {
+    pub emitted: wgpu::Buffer,
+    pub environment: wgpu::Buffer,
+}
+
+impl GatheredLight {
+    fn new(gpu: &Gpu, n: u32) -> Result<GatheredLight> {
+        Ok(GatheredLight {
+            emitted: gpu.storage("gathered emission", n as u64 * 16)?,
+            environment: gpu.storage("gathered environment light", n as u64 * 16)?,
+        })
+    }
 }
 
 /// The gather estimator (method.md M5): wgsl/gather.wgsl, trace, surfaces, basis; and the
@@ -479,6 +497,8 @@ pub struct GatherTransfer {
     compact: crate::gpu::kernel::Kernel,
     caster: crate::trace::RayCaster,
     evaluator: super::bases::BasisEvaluator,
+    /// The environment map's draws, S's second technique (src/solve/environment.rs).
+    pub environment: super::environment::EnvironmentSampler,
 }
 
 /// The buffers of one chunk of gather rays (`rows` receivers x M rays), made once per
@@ -532,6 +552,7 @@ impl GatherTransfer {
             emission_stage,
             caster: crate::trace::RayCaster::new(gpu)?,
             evaluator: super::bases::BasisEvaluator::new(gpu)?,
+            environment: super::environment::EnvironmentSampler::new(gpu)?,
         })
     }
 
@@ -606,7 +627,7 @@ impl GatherTransfer {
     }
 
     /// Record wgsl/gather_emission.wgsl for a traced chunk of `rows` receivers: their
-    /// rows of H in `gathered`.
+    /// rows of H and S in `gathered`, with `scene`'s environment.
     #[allow(
         clippy::too_many_arguments,
         reason = "the chunk's buffers and the materials, named apart"
@@ -618,10 +639,11 @@ impl GatherTransfer {
         scene: &GpuScene,
         mats: &crate::gpu_scene::GpuMaterials,
         t: &TracedChunk,
-        rows: u32,
-        gathered: &wgpu::Buffer,
+        (sites, rows): (&Sites, u32),
+        gathered: &GatheredLight,
     ) -> Result<()> {
         let [mat0, mat1, mat2, mat3] = mats.bindings();
+        let [env0, env1] = scene.environment.bindings();
         let bg = self.emission_stage.bind(
             gpu,
             &[
@@ -634,7 +656,15 @@ impl GatherTransfer {
                 ("rays", t.rays.as_entire_binding()),
                 ("hits", t.hits.as_entire_binding()),
                 ("surfaces", t.surfaces.as_entire_binding()),
-                ("gathered", gathered.as_entire_binding()),
+                ("gathered", gathered.emitted.as_entire_binding()),
+                env0,
+                env1,
+                (
+                    "environment_light",
+                    gathered.environment.as_entire_binding(),
+                ),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("cdf", scene.environment.cdf.as_entire_binding()),
             ],
         )?;
         let mut pass = enc.begin_compute_pass(&Default::default());
@@ -647,9 +677,9 @@ impl GatherTransfer {
         Ok(())
     }
 
-    /// H_i per element (`[f32; 4]`, E = pi L_e): the emission the gather rays of `build`
-    /// with this `rays_per_receiver` and `seed` find where they land, evaluated from `mats`
-    /// (wgsl/gather_emission.wgsl). The rays are traced again rather than kept, so that
+    /// H_i and S_i per element: the emission the gather rays of `build` with this
+    /// `rays_per_receiver` and `seed` find where they land, evaluated from `mats`, and the
+    /// environment's light where they miss (wgsl/gather_emission.wgsl). The rays are traced again rather than kept, so that
     /// relighting with other emission strengths, or a saved transfer, gets H for its own
     /// materials without storing the hits.
     #[allow(
@@ -665,10 +695,10 @@ impl GatherTransfer {
         sites: &Sites,
         rays_per_receiver: u32,
         seed: u32,
-    ) -> Result<wgpu::Buffer> {
+    ) -> Result<GatheredLight> {
         let n = sites.count;
         let m = rays_per_receiver.max(1);
-        let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
+        let gathered = GatheredLight::new(gpu, n)?;
         let per_chunk = emission_chunk_rows(gpu.max_binding_bytes(), m, n);
         let scratch = GatherScratch::new(gpu, per_chunk, m, false)?;
         let mut first = 0u32;
@@ -686,10 +716,12 @@ impl GatherTransfer {
                 (m, seed),
                 (first, rows),
             )?;
-            self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
+            self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), &gathered)?;
             gpu.submit(enc);
             first += rows;
         }
+        self.environment
+            .add(gpu, bvh, scene, sites, m, seed, &gathered.environment)?;
         Ok(gathered)
     }
 
@@ -778,7 +810,7 @@ impl GatherTransfer {
         let mut chunks = Vec::new();
         let (mut overflows, mut nonzeros) = (0u64, 0u64);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let gathered = gpu.storage("gathered emission", n as u64 * 16)?;
+        let gathered = GatheredLight::new(gpu, n)?;
         let scratch = GatherScratch::new(gpu, per_chunk.min(n), m, true)?;
         // `capacity` slots per ray, filled by every chunk's basis evaluation in turn.
         let padded = gpu.storage(
@@ -818,7 +850,7 @@ impl GatherTransfer {
                     max_dim,
                 );
             }
-            self.encode_emission(gpu, &mut enc, scene, mats, &t, rows, &gathered)?;
+            self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), &gathered)?;
             gpu.submit(enc);
             let values = self.evaluator.evaluate_into(
                 gpu,
@@ -854,6 +886,8 @@ impl GatherTransfer {
                 nonzeros += kept;
             }
         }
+        self.environment
+            .add(gpu, bvh, scene, sites, m, seed, &gathered.environment)?;
         if overflows > 0 {
             log::warn!(
                 "gather transfer: {overflows} of {} ray hits were covered by more than {capacity} elements; the rest were dropped",

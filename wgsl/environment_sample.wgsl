@@ -1,0 +1,85 @@
+// The environment's light at each element by directions drawn from its map
+// (src/solve/environment.rs), the second technique of a multiple-importance-sampled
+// estimate of S_i = integral of L_env(w) V(w) cos(w) dw (Veach & Guibas 1995, the balance
+// heuristic with sample counts): the gather rays (M per element, density cos / pi,
+// wgsl/gather_emission.wgsl) and K directions drawn by the map's texel weights
+// (wgsl/shared/environment_sampling.wgsl), each sample weighted
+//   L V cos / (M cos / pi + K p_env)
+// whichever technique drew it. A small bright source (a sun) that M cosine rays would
+// rarely find is then found by the K draws, and a dim wide sky by the cosine rays. Each
+// draw is a shadow ray to infinity, its transmittance through cut-out or blended surfaces
+// as the punctual lights' (wgsl/emission.wgsl). Adds to `environment_light`, which
+// gather_emission.wgsl wrote for the same elements first.
+
+#include "shared/dispatch.wgsl"
+#include "shared/traverse.wgsl"
+#include "shared/triangles.wgsl"
+#include "shared/site.wgsl"
+#include "shared/rng.wgsl"
+#include "shared/environment.wgsl"
+#include "shared/environment_sampling.wgsl"
+
+const PI: f32 = 3.141592653589793;
+const NO_LIMIT: f32 = 3.402823e38;
+
+// Keep in sync with src/solve/environment.rs `SampleParams`.
+struct SampleParams {
+    count: u32,
+    // The first element of this dispatch (src/solve/environment.rs splits them into ranges).
+    first: u32,
+    // M: the gather rays per element the other technique cast.
+    rays_per_receiver: u32,
+    seed: u32,
+}
+
+@group(0) @binding(10) var<uniform> params: SampleParams;
+@group(0) @binding(11) var<storage, read> positions: array<f32>;
+@group(0) @binding(12) var<storage, read> sites: array<Site>;
+@group(0) @binding(13) var<uniform> environment: EnvironmentParams;
+@group(0) @binding(14) var<storage, read> environment_texels: array<vec4<f32>>;
+@group(0) @binding(15) var<storage, read> cdf: array<f32>;
+@group(0) @binding(16) var<storage, read_write> environment_light: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn sample_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = params.first + linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.count {
+        return;
+    }
+    let s = sites[i];
+    if s.tri == INVALID {
+        return;
+    }
+    let v = tri_corners(s.tri);
+    var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
+    if s.face == 1u {
+        ng = -ng;
+    }
+    let origin = offset_ray_origin(s.position, ng);
+    let k_draws = environment.samples;
+    let m = f32(params.rays_per_receiver);
+    var sum = vec3<f32>(0.0);
+    for (var k = 0u; k < k_draws; k = k + 1u) {
+        let g = i * k_draws + k;
+        // Stratified over the cumulative weights: each draw its 1/K of the light.
+        let u0 = (f32(k) + rand01(params.seed, g, 0u)) / f32(k_draws);
+        let drawn = environment_draw(min(u0, 0.99999994), rand01(params.seed, g, 1u),
+                                     rand01(params.seed, g, 2u));
+        let d = drawn.xyz;
+        let c = dot(s.normal, d);
+        // Behind the face (shading or geometric normal): none of the element's light.
+        if drawn.w <= 0.0 || c <= 0.0 || dot(ng, d) <= 0.0 {
+            continue;
+        }
+        let passed = transmittance(Ray(origin, 0.0, d, NO_LIMIT));
+        if passed <= 0.0 {
+            continue;
+        }
+        sum = sum + environment_radiance(d) * (c * passed / (m * c / PI + f32(k_draws) * drawn.w));
+    }
+    environment_light[i] = environment_light[i] + vec4<f32>(sum, 0.0);
+}
