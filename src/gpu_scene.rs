@@ -48,8 +48,9 @@ pub struct GpuEnvironment {
     pub cdf_ready: bool,
     /// What `params` holds now.
     pub current: EnvironmentParams,
-    /// The map `texels` holds (None: the placeholder), as given and as uploaded.
-    map: Option<crate::scene::EnvironmentMap>,
+    /// The environment whose map `texels` holds (None: the placeholder), shared with the
+    /// scene rather than copied, and the map's size as uploaded.
+    map: Option<std::sync::Arc<crate::scene::Environment>>,
     size: (u32, u32),
     /// Whether the render shows it behind the scene (`Environment::visible`).
     visible: bool,
@@ -106,9 +107,13 @@ impl GpuEnvironment {
         ))
     }
 
-    pub fn upload(gpu: &Gpu, env: Option<&crate::scene::Environment>) -> Result<GpuEnvironment> {
-        let map = env.and_then(|e| e.map.as_ref());
-        let (texels, size) = Self::upload_texels(gpu, map)?;
+    pub fn upload(
+        gpu: &Gpu,
+        env: Option<&std::sync::Arc<crate::scene::Environment>>,
+    ) -> Result<GpuEnvironment> {
+        let (texels, size) = Self::upload_texels(gpu, env.and_then(|e| e.map.as_ref()))?;
+        let map = env.filter(|e| e.map.is_some()).cloned();
+        let env = env.map(|e| &**e);
         let current = Self::params_of(env, size);
         Ok(GpuEnvironment {
             params: gpu.uniform("environment params", &current),
@@ -116,7 +121,7 @@ impl GpuEnvironment {
             cdf: gpu.storage("environment cdf", 4)?,
             cdf_ready: false,
             current,
-            map: map.cloned(),
+            map,
             size,
             visible: env.is_some_and(|e| e.visible),
             draws: env.map_or(0, |e| e.draws),
@@ -127,14 +132,22 @@ impl GpuEnvironment {
     /// the texels uploaded again only for another map. No directions are drawn from the
     /// map (`samples` 0) until src/solve/environment.rs has made its weights for this map
     /// and scale (`cdf_ready`) and calls [`GpuEnvironment::draw`].
-    pub fn set(&mut self, gpu: &Gpu, env: Option<&crate::scene::Environment>) -> Result<()> {
-        if let Some(m) = env.and_then(|e| e.map.as_ref())
-            && self.map.as_ref() != Some(m)
+    pub fn set(
+        &mut self,
+        gpu: &Gpu,
+        env: Option<&std::sync::Arc<crate::scene::Environment>>,
+    ) -> Result<()> {
+        if let Some(e) = env.filter(|e| e.map.is_some())
+            && !self
+                .map
+                .as_ref()
+                .is_some_and(|held| std::sync::Arc::ptr_eq(held, e) || held.map == e.map)
         {
-            (self.texels, self.size) = Self::upload_texels(gpu, Some(m))?;
-            self.map = Some(m.clone());
+            (self.texels, self.size) = Self::upload_texels(gpu, e.map.as_ref())?;
+            self.map = Some(e.clone());
             self.cdf_ready = false;
         }
+        let env = env.map(|e| &**e);
         let next = Self::params_of(env, self.size);
         if next.scale != self.current.scale {
             // The weights are the luminance of texel x scale.
@@ -196,7 +209,7 @@ impl GpuScene {
             &scene.material_ids,
         )?;
         if scene.environment.is_some() {
-            s.environment = GpuEnvironment::upload(gpu, scene.environment.as_deref())?;
+            s.environment = GpuEnvironment::upload(gpu, scene.environment.as_ref())?;
         }
         Ok(s)
     }

@@ -49,7 +49,9 @@ struct RenderArgs {
     #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
     direct: DirectArg,
     /// Pixel mode: shadow rays per shaded sample to the emissive surfaces (next-event
-    /// estimation of their direct light); 0 takes it from the basis instead. Past 16 spp
+    /// estimation of their direct light) and, with --environment, N cosine rays and (with a
+    /// map) N directions drawn from it to the environment (sharp shadows of its sun); 0
+    /// takes both from the basis instead. Past 16 spp
     /// only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a pixel
     /// at 32, 64, 128 or 256 spp. A pixel's shadow rays are stratified together over the
     /// emitters (one correlated multi-jittered pattern).

@@ -268,7 +268,8 @@ fn an_up_facing_floor_sees_the_upper_half_of_the_map_alone() {
         25.0,
         gpurad::scene::environment::DEFAULT_DRAWS,
     );
-    let (mean, p10, p90, _) = floor_spread(&with_environment(floor(rho), env), expect.x as f64);
+    let (mean, p10, p90, _) =
+        floor_spread(&with_environment(floor(rho), env), expect.x as f64, 1, 1);
     eprintln!("with draws: mean {mean:.4}, 10th-90th percentile {p10:.4}-{p90:.4}");
     assert!(
         (mean - 1.0).abs() < 0.01 && p10 > 0.95 && p90 < 1.05,
@@ -426,8 +427,8 @@ fn sun_map(
 
 /// The irradiance on an up-facing plane under `sun_map`'s map, the sun above the horizon:
 /// pi sky + (sun - sky) x the integral of cos over the block, dphi (sin^2 t1 - sin^2 t0) / 2
-/// per texel row (theta from the zenith; the bilinear reconstruction keeps each texel's
-/// integral to second order in its size).
+/// per texel row (theta from the zenith; the light reads each texel's radiance over the
+/// whole texel, wgsl/shared/environment.wgsl `environment_texel_radiance`).
 fn sun_map_irradiance(w: u32, h: u32, sky: f64, sun: f64, row: u32, size: u32) -> f64 {
     let pi = std::f64::consts::PI;
     let dphi = 2.0 * pi / w as f64;
@@ -440,10 +441,16 @@ fn sun_map_irradiance(w: u32, h: u32, sky: f64, sun: f64, row: u32, size: u32) -
     pi * sky + (sun - sky) * block
 }
 
-/// (mean, 10th and 90th percentile) of the floor pixels' red radiance over `expect`.
-fn floor_spread(scene: &Scene, expect: f64) -> (f64, f64, f64, usize) {
+/// (mean, 10th and 90th percentile) of the floor pixels' red radiance over `expect`, in
+/// pixel mode with `nee` rays per sample for the environment's direct light (0: from the
+/// basis) and `spp` samples.
+fn floor_spread(scene: &Scene, expect: f64, nee: u32, spp: u32) -> (f64, f64, f64, usize) {
     let cam = floor_camera();
-    let o = options(Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel);
+    let o = SolveOptions {
+        nee,
+        spp,
+        ..options(Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel)
+    };
     let (img, _) = solve_and_render(gpu(), scene, &cam, &o).unwrap();
     let mut r: Vec<f64> = floor_pixels(&cam, &img)
         .into_iter()
@@ -475,15 +482,130 @@ fn a_small_bright_sun_in_the_map_is_found_by_the_draws_from_it() {
         );
         with_environment(floor(Vec3::splat(rho as f32)), env)
     };
-    let (mean, p10, p90, n) = floor_spread(&lit(32), expect);
-    let (mean0, p10_0, p90_0, _) = floor_spread(&lit(0), expect);
+    // The elements' light, seen through the basis (--nee 0).
+    let (mean, p10, p90, n) = floor_spread(&lit(32), expect, 0, 1);
+    let (mean0, p10_0, p90_0, _) = floor_spread(&lit(0), expect, 0, 1);
     eprintln!(
-        "sun in the map, {n} floor pixels / expected {expect:.4}: with 32 draws mean {mean:.4}, \
-         10th-90th percentile {p10:.3}-{p90:.3}; gather rays alone mean {mean0:.4}, {p10_0:.3}-{p90_0:.3}"
+        "sun in the map, {n} floor pixels / expected {expect:.4}, through the basis: with 32 \
+         draws mean {mean:.4}, 10th-90th percentile {p10:.3}-{p90:.3}; gather rays alone \
+         mean {mean0:.4}, {p10_0:.3}-{p90_0:.3}"
     );
     assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
-    // Measured 0.934-1.073 (16 gather rays and 32 draws per element).
-    assert!(p10 > 0.88 && p90 < 1.12, "spread {p10}-{p90}");
+    // Measured 0.989-1.009 (16 gather rays and 32 draws per element).
+    assert!(p10 > 0.95 && p90 < 1.05, "spread {p10}-{p90}");
     // Without the draws the 10th percentile has no sun (the sky's 6% alone).
     assert!(p10_0 < 0.2, "gather rays alone: 10th percentile {p10_0}");
+    // Per pixel (--nee 8: 8 cosine rays and 8 draws a sample, 4 samples), the basis's
+    // estimate taken out: unbiased too. 85% of the draws' weight is the sun's, so a pixel's
+    // 32 draws find it about 27 times.
+    let (mean, p10, p90, _) = floor_spread(&lit(32), expect, 8, 4);
+    eprintln!("per pixel: mean {mean:.4}, 10th-90th percentile {p10:.3}-{p90:.3}");
+    assert!((mean - 1.0).abs() < 0.02, "per pixel: mean {mean}");
+    // Measured 0.962-1.030.
+    assert!(p10 > 0.9 && p90 < 1.1, "per pixel: spread {p10}-{p90}");
+}
+
+#[test]
+fn a_sun_in_the_map_casts_sharp_shadows_per_pixel() {
+    // The same sun over the floor, a box floating above it. Per pixel (--nee 8) a floor
+    // point whose line to the sun the box clearly blocks gets the sky alone (under 6% of
+    // the open floor, less where the box hides sky too), and one clearly in the open gets
+    // the whole; through the basis (--nee 0) the shadow is the elements' blur.
+    let (w, h, row, size) = (256u32, 128u32, 32u32, 2u32);
+    let env = map_environment(
+        sun_map(w, h, 0.05, 2000.0, (100, row), size),
+        Vec3::ONE,
+        0.0,
+        gpurad::scene::environment::DEFAULT_DRAWS,
+    );
+    let mut scene = floor(Vec3::splat(0.5));
+    let boxed = cube(Vec3::splat(0.5));
+    let lift = Vec3::new(0.0, 1.3, 0.0);
+    let k = scene.material_ids.len();
+    scene
+        .positions
+        .extend(boxed.positions.iter().map(|p| *p * 0.5 + lift));
+    scene.normals.extend(&boxed.normals);
+    scene.uv_base.extend(&boxed.uv_base);
+    scene.uv_emissive.extend(&boxed.uv_emissive);
+    scene.colors.extend(&boxed.colors);
+    scene
+        .material_ids
+        .extend(boxed.material_ids.iter().map(|_| 0));
+    assert!(scene.material_ids.len() == k + 12);
+    let scene = with_environment(scene, env);
+    // The sun block's centre direction (its texels 100-101 x 32-33), as the map is read.
+    let pi = std::f64::consts::PI;
+    let (a, theta) = ((101.0 / w as f64 - 0.5) * 2.0 * pi, 33.0 / h as f64 * pi);
+    let sun = DVec3::new(a.sin() * theta.sin(), theta.cos(), -a.cos() * theta.sin());
+    let cam = floor_camera();
+    let (lo, hi) = (DVec3::new(-0.5, 0.8, -0.5), DVec3::new(0.5, 1.8, 0.5));
+    let open = rho_sun_sky(w, h, row, size);
+    for (nee, spp) in [(8, 4), (0, 4)] {
+        let o = SolveOptions {
+            nee,
+            spp,
+            width: 64,
+            height: 64,
+            ..options(Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel)
+        };
+        let (img, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+        let (mut shade, mut lit) = (Vec::new(), Vec::new());
+        for i in 0..img.radiance.len() {
+            let d = common::pixel_centre_dir(&cam, img.width, img.height, i);
+            let o = cam.eye.as_dvec3();
+            // Clear of the box in the image too (a pixel's samples are jittered across it).
+            let g = DVec3::splat(0.1);
+            if d.y >= 0.0 || box_hit(o, d, lo - g, hi + g).is_some() {
+                continue;
+            }
+            let p = o + d * (-o.y / d.y);
+            if p.x.abs() > 2.9 || p.z.abs() > 2.9 {
+                continue;
+            }
+            // The sun is 1.4 degrees across: a margin for its penumbra and the pixel.
+            let m = DVec3::splat(0.15);
+            let v = img.radiance[i][0] as f64 / open;
+            match (
+                box_hit(p, sun, lo + m, hi - m),
+                box_hit(p, sun, lo - m, hi + m),
+            ) {
+                (Some(_), _) => shade.push(v),
+                (None, None) => lit.push(v),
+                _ => {}
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let worst_shade = shade.iter().cloned().fold(0.0, f64::max);
+        let worst_lit = lit.iter().cloned().fold(f64::INFINITY, f64::min);
+        eprintln!(
+            "--nee {nee}: {} shadowed pixels, mean {:.3}, brightest {worst_shade:.3}; {} open, \
+             mean {:.3}, darkest {worst_lit:.3} (of the open floor's radiance)",
+            shade.len(),
+            mean(&shade),
+            lit.len(),
+            mean(&lit)
+        );
+        assert!(
+            shade.len() > 40 && lit.len() > 1000,
+            "{} {}",
+            shade.len(),
+            lit.len()
+        );
+        if nee > 0 {
+            assert!(worst_shade < 0.1, "a shadowed pixel at {worst_shade}");
+            assert!(worst_lit > 0.8, "an open pixel at {worst_lit}");
+        } else {
+            // The basis blurs the shadow over its elements (600 on the floor and box).
+            assert!(
+                worst_shade > 0.1,
+                "the basis's shadow is sharp: {worst_shade}"
+            );
+        }
+    }
+}
+
+/// The open floor's radiance (albedo 0.5) under `sun_map`'s sky of 0.05 and sun of 2,000.
+fn rho_sun_sky(w: u32, h: u32, row: u32, size: u32) -> f64 {
+    0.5 * sun_map_irradiance(w, h, 0.05, 2000.0, row, size) / std::f64::consts::PI
 }

@@ -10,6 +10,10 @@
 // draw is a shadow ray to infinity, its transmittance through cut-out or blended surfaces
 // as the punctual lights' (wgsl/emission.wgsl). Adds to `environment_light`, which
 // gather_emission.wgsl wrote for the same elements first.
+//   The render's pixel sites (pixel mode with --nee) take both techniques here, C cosine
+// rays as shadow rays to infinity and K draws, each weighted L V cos / (C cos / pi + K p_env):
+// the environment's direct irradiance at the pixel, with sharp shadows, written or added to
+// the next-event estimate's buffer (src/solve/render.rs).
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"
@@ -25,11 +29,18 @@ const NO_LIMIT: f32 = 3.402823e38;
 // Keep in sync with src/solve/environment.rs `SampleParams`.
 struct SampleParams {
     count: u32,
-    // The first element of this dispatch (src/solve/environment.rs splits them into ranges).
+    // The first site of this dispatch (src/solve/environment.rs splits them into ranges).
     first: u32,
-    // M: the gather rays per element the other technique cast.
+    // M: the cosine rays per site of the other technique (the gather rays, or `cosine`).
     rays_per_receiver: u32,
     seed: u32,
+    // C: cosine rays cast here (0 for elements, whose gather rays were cast already).
+    cosine: u32,
+    // K: directions drawn from the map per site (0 without a map).
+    draws: u32,
+    // 1: add to `environment_light`; 0: overwrite it.
+    accumulate: u32,
+    pad: u32,
 }
 
 @group(0) @binding(10) var<uniform> params: SampleParams;
@@ -52,6 +63,9 @@ fn sample_main(
     }
     let s = sites[i];
     if s.tri == INVALID {
+        if params.accumulate == 0u {
+            environment_light[i] = vec4<f32>(0.0);
+        }
         return;
     }
     let v = tri_corners(s.tri);
@@ -60,9 +74,33 @@ fn sample_main(
         ng = -ng;
     }
     let origin = offset_ray_origin(s.position, ng);
-    let k_draws = environment.samples;
+    let k_draws = params.draws;
     let m = f32(params.rays_per_receiver);
     var sum = vec3<f32>(0.0);
+    // The cosine rays (pixel sites): stratified on a grid as the gather rays.
+    let c_rays = params.cosine;
+    let a = u32(floor(sqrt(f32(c_rays) + 0.5)));
+    let b = c_rays / max(a, 1u);
+    for (var j = 0u; j < c_rays; j = j + 1u) {
+        let g = (i * c_rays + j) ^ 0x9e3779b9u;
+        var u1 = rand01(params.seed, g, 3u);
+        var u2 = rand01(params.seed, g, 4u);
+        if j < a * b {
+            u1 = (f32(j % a) + u1) / f32(a);
+            u2 = (f32(j / a) + u2) / f32(b);
+        }
+        let d = cosine_direction(s.normal, min(u1, 0.99999994), u2);
+        let c = dot(s.normal, d);
+        if c <= 0.0 || dot(ng, d) <= 0.0 {
+            continue;
+        }
+        let passed = transmittance(Ray(origin, 0.0, d, NO_LIMIT));
+        if passed <= 0.0 {
+            continue;
+        }
+        let p = m * c / PI + f32(k_draws) * environment_pdf(d);
+        sum = sum + environment_texel_radiance(d) * (c * passed / p);
+    }
     for (var k = 0u; k < k_draws; k = k + 1u) {
         let g = i * k_draws + k;
         // Stratified over the cumulative weights: each draw its 1/K of the light.
@@ -71,7 +109,7 @@ fn sample_main(
                                      rand01(params.seed, g, 2u));
         let d = drawn.xyz;
         let c = dot(s.normal, d);
-        // Behind the face (shading or geometric normal): none of the element's light.
+        // Behind the face (shading or geometric normal): none of the site's light.
         if drawn.w <= 0.0 || c <= 0.0 || dot(ng, d) <= 0.0 {
             continue;
         }
@@ -79,7 +117,11 @@ fn sample_main(
         if passed <= 0.0 {
             continue;
         }
-        sum = sum + environment_radiance(d) * (c * passed / (m * c / PI + f32(k_draws) * drawn.w));
+        sum = sum + environment_texel_radiance(d) * (c * passed / (m * c / PI + f32(k_draws) * drawn.w));
     }
-    environment_light[i] = environment_light[i] + vec4<f32>(sum, 0.0);
+    var before = vec4<f32>(0.0);
+    if params.accumulate != 0u {
+        before = environment_light[i];
+    }
+    environment_light[i] = before + vec4<f32>(sum, 0.0);
 }

@@ -1,15 +1,8 @@
 // The environment map's texel weights for drawing directions by them
-// (src/solve/environment.rs, wgsl/shared/environment_sampling.wgsl): the largest luminance
-// among the texel and its 8 neighbours x sin(theta) at its centre row (a texel's solid
-// angle is (2 pi / W) (pi / H) sin theta). The largest of the neighbourhood, not the texel
-// alone, because the radiance is read bilinearly (wgsl/shared/environment.wgsl): a point
-// of texel t blends the 4 texel centres around it, all within t's 3 x 3, so the radiance
-// anywhere in t is at most its weight's luminance, and the ratio of radiance to density
-// that the draws' variance grows with stays bounded. With the texel's own luminance a sun
-// of a few texels spread half its light into neighbours weighted as sky, which only the
-// rare gather ray found (a floor under a 2 x 2-texel sun came out 0.95 of its irradiance
-// on average, some pixels many times more). wgsl/scan_f32.wgsl then makes the weights
-// cumulative in place.
+// (src/solve/environment.rs, wgsl/shared/environment_sampling.wgsl): the luminance of the
+// texel's radiance (as the light reads it, nearest: wgsl/shared/environment.wgsl
+// `environment_texel_radiance`) x sin(theta) at its centre row (a texel's solid angle is
+// (2 pi / W) (pi / H) sin theta). wgsl/scan_f32.wgsl then makes them cumulative in place.
 
 #include "shared/dispatch.wgsl"
 #include "shared/environment.wgsl"
@@ -28,15 +21,9 @@ fn weights_main(
     if t >= environment.width * environment.height {
         return;
     }
-    let x = i32(t % environment.width);
+    let c = max(environment_texels[t].xyz * environment.scale, vec3<f32>(0.0));
+    let luminance = dot(c, vec3<f32>(0.2126, 0.7152, 0.0722));
     let y = t / environment.width;
-    var luminance = 0.0;
-    for (var dy = -1; dy <= 1; dy = dy + 1) {
-        for (var dx = -1; dx <= 1; dx = dx + 1) {
-            let c = max(environment_texel(x + dx, i32(y) + dy) * environment.scale, vec3<f32>(0.0));
-            luminance = max(luminance, dot(c, vec3<f32>(0.2126, 0.7152, 0.0722)));
-        }
-    }
     let theta = (f32(y) + 0.5) / f32(environment.height) * ENV_PI;
     cdf[t] = luminance * sin(theta);
 }

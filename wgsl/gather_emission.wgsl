@@ -78,7 +78,7 @@ fn gather_emission_main(
                     weight = select(0.0, c * mf / (PI * (mf * c / PI
                         + f32(environment.samples) * environment_pdf(d))), c > 0.0);
                 }
-                sky = sky + environment_radiance(rays[q].dir) * weight;
+                sky = sky + environment_texel_radiance(rays[q].dir) * weight;
             }
             continue;
         }

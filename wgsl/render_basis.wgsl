@@ -37,7 +37,9 @@ struct RenderParams {
     weight: f32,
     // 0: basis mode, 1: pixel mode.
     pixel_mode: u32,
-    // 1: next-event estimation of the emitters' direct light (pixel mode).
+    // 1: `pixel_emitted` holds a per-pixel estimate of direct light (pixel mode): the
+    // emitters' by next-event estimation, the environment's (wgsl/environment_sample.wgsl),
+    // or both summed.
     nee: u32,
     // The indirect term's weight relative to `weight` for this sample (pixel mode: the
     // subset of src/solve/render.rs `indirect_subset`; 0: not evaluated); 1 in basis mode.
@@ -93,7 +95,8 @@ const REUSE_COS: f32 = 0.999;
 // punctual lights).
 @group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
 @group(0) @binding(14) var<storage, read> pixel_direct: array<vec4<f32>>;
-// With nee: per pixel the emitters' sampled direct irradiance (a placeholder otherwise).
+// With nee: per pixel the emitters' and the environment's sampled direct irradiance (a
+// placeholder otherwise).
 @group(0) @binding(15) var<storage, read> pixel_emitted: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
 @group(0) @binding(16) var<storage, read_write> image: array<vec4<f32>>;

@@ -5,10 +5,12 @@
 //!
 //! The solve sees it where the gather estimator's cosine rays miss the scene
 //! (wgsl/gather_emission.wgsl: S_i = (1/M) sum over the misses of pi L_env(dir), the
-//! irradiance the unoccluded part of the hemisphere brings), so the elements carry its
-//! direct light and everything it scatters; the render shows it behind the scene
-//! (wgsl/background.wgsl). Radiance is linear, in the units of the scene's emission
-//! (L, as the EXR output holds).
+//! irradiance the unoccluded part of the hemisphere brings) and, for a map, along
+//! directions drawn by its brightness (src/solve/environment.rs), so the elements carry
+//! its direct light and everything it scatters; the render estimates its direct light per
+//! pixel and shows it behind the scene (wgsl/background.wgsl). Radiance is linear, in the
+//! units of the scene's emission (L, as the EXR output holds). The light reads a map's
+//! texel over its whole area, the background bilinearly (wgsl/shared/environment.wgsl).
 //!
 //! Directions map to an equirectangular (latitude-longitude) image as
 //! wgsl/shared/environment.wgsl `environment_radiance` reads it: the top row looks along +Y

@@ -31,8 +31,23 @@ struct SampleParams {
     first: u32,
     rays_per_receiver: u32,
     seed: u32,
+    cosine: u32,
+    draws: u32,
+    accumulate: u32,
+    pad: u32,
 }
-const _: () = assert!(std::mem::size_of::<SampleParams>() == 16);
+const _: () = assert!(std::mem::size_of::<SampleParams>() == 32);
+
+/// How one pass of wgsl/environment_sample.wgsl estimates the environment's light at its
+/// sites: `cosine` rays cast here, `draws` from the map, and `m`, the cosine rays of the
+/// whole estimate (the gather rays for elements, `cosine` for pixels) in the weights.
+#[derive(Debug, Clone, Copy)]
+struct Techniques {
+    m: u32,
+    cosine: u32,
+    draws: u32,
+    accumulate: bool,
+}
 
 pub struct EnvironmentSampler {
     weights: (Arc<Stage>, Kernel),
@@ -86,7 +101,7 @@ impl EnvironmentSampler {
         Ok(())
     }
 
-    /// Record and submit the draws' share of S for every site, added to `out` (which the
+    /// Record and submit the draws' share of S for every element, added to `out` (which the
     /// gather rays' share, `m` rays per element from `seed`, fills first).
     #[allow(clippy::too_many_arguments, reason = "the draws' inputs, named apart")]
     pub fn add(
@@ -99,22 +114,78 @@ impl EnvironmentSampler {
         seed: u32,
         out: &wgpu::Buffer,
     ) -> Result<()> {
-        let env = &scene.environment;
-        let draws = env.current.samples;
+        let draws = scene.environment.current.samples;
         if draws == 0 {
             return Ok(());
         }
+        let t = Techniques {
+            m,
+            cosine: 0,
+            draws,
+            accumulate: true,
+        };
+        self.encode(gpu, bvh, scene, sites, t, seed, out)
+    }
+
+    /// Record and submit the environment's direct irradiance at every one of `sites` (a
+    /// render's pixel sites): `rays` cosine rays and, with a map drawn from, `rays` draws,
+    /// each a shadow ray, weighted by the balance heuristic; added to `out` or written
+    /// over it.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the estimate's inputs, named apart"
+    )]
+    pub fn irradiance(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        sites: &Sites,
+        rays: u32,
+        seed: u32,
+        (out, accumulate): (&wgpu::Buffer, bool),
+    ) -> Result<()> {
+        let draws = if scene.environment.current.samples > 0 {
+            rays
+        } else {
+            0
+        };
+        let t = Techniques {
+            m: rays,
+            cosine: rays,
+            draws,
+            accumulate,
+        };
+        self.encode(gpu, bvh, scene, sites, t, seed, out)
+    }
+
+    #[allow(clippy::too_many_arguments, reason = "the pass's inputs, named apart")]
+    fn encode(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        scene: &GpuScene,
+        sites: &Sites,
+        t: Techniques,
+        seed: u32,
+        out: &wgpu::Buffer,
+    ) -> Result<()> {
+        let env = &scene.environment;
         let n = sites.count;
         let (stage, kernel) = self.sample.for_tree(gpu, bvh)?;
-        let cap = gpu.caps.shadow_rays / draws as u64;
+        let cap = gpu.caps.shadow_rays / (t.cosine + t.draws).max(1) as u64;
         for (first, here) in crate::gpu::submit::ranges(n, cap) {
             let params = gpu.uniform(
                 "environment draw params",
                 &SampleParams {
                     count: n,
                     first,
-                    rays_per_receiver: m,
+                    rays_per_receiver: t.m,
                     seed: seed ^ DRAW_SEED_SALT,
+                    cosine: t.cosine,
+                    draws: t.draws,
+                    accumulate: t.accumulate as u32,
+                    pad: 0,
                 },
             );
             let [env0, env1] = env.bindings();

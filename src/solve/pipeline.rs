@@ -263,6 +263,9 @@ pub struct SolvedScene {
     /// Scenes with emissive surfaces: their power distribution and k c rho H (the basis's
     /// estimate of their direct light), for next-event estimation in the render.
     pub emitters: Option<(super::render::EmitterCdf, wgpu::Buffer)>,
+    /// Scenes with an environment: k c rho S, the basis's estimate of its direct light,
+    /// which the render's per-pixel estimate replaces (pixel mode with --nee).
+    pub environment_once: Option<wgpu::Buffer>,
     /// R, kept: it depends on the geometry, the albedo and the elements, not on the lights
     /// (seed, section VII), so [`Solver::relight`] reuses it.
     pub transfer: StoredTransfer,
@@ -486,6 +489,14 @@ impl Solver {
                         emitters: cdf,
                         emitted_once: once,
                         samples,
+                    }),
+                    _ => None,
+                },
+                environment: match (&solved.environment_once, o.nee) {
+                    (Some(once), rays) if rays > 0 => Some(super::render::EnvironmentPixels {
+                        sampler: &self.gather.environment,
+                        environment_once: once,
+                        rays,
                     }),
                     _ => None,
                 },
@@ -961,6 +972,7 @@ impl Solver {
             stats,
             diagonal: u.diagonal,
             emitters: None,
+            environment_once: None,
             transfer: u.transfer,
             integrals: u.integrals,
             gathered: None,
@@ -1015,7 +1027,7 @@ impl Solver {
             .iter()
             .any(|m| m.emissive != glam::Vec3::ZERO);
         // The environment (src/scene/environment.rs) is seen where the same rays miss: S.
-        s.scene.environment.set(gpu, scene.environment.as_deref())?;
+        s.scene.environment.set(gpu, scene.environment.as_ref())?;
         self.gather
             .environment
             .prepare(gpu, &mut s.scene.environment)?;
@@ -1138,8 +1150,18 @@ impl Solver {
             )),
             _ => None,
         };
+        let environment_once = match &vectors {
+            Some(v) if environment => Some(combine(
+                v,
+                v.gathered,
+                (0.0, 0.0, 0.0, k),
+                "environment's direct light",
+            )?),
+            _ => None,
+        };
         laps.lap("jacobi", gpu)?;
         s.lights = lights;
+        s.environment_once = environment_once;
         s.rhs = rhs;
         s.lambda = lambda;
         s.emitters = emitters;

@@ -24,7 +24,7 @@ use bytemuck::{Pod, Zeroable};
 struct ValueParams {
     count: u32,
     nee: u32,
-    pad0: u32,
+    environment: u32,
     pad1: u32,
 }
 const _: () = assert!(std::mem::size_of::<ValueParams>() == 16);
@@ -195,6 +195,16 @@ pub struct Nee<'a> {
     pub samples: u32,
 }
 
+/// The environment's direct light estimated per pixel (src/solve/environment.rs), as
+/// next-event estimation estimates the emitters': sharp shadows instead of the basis's.
+pub struct EnvironmentPixels<'a> {
+    pub sampler: &'a super::environment::EnvironmentSampler,
+    /// k c rho S as coefficients: the basis's own estimate of that light.
+    pub environment_once: &'a wgpu::Buffer,
+    /// Cosine rays per shaded sample, and as many draws from a map.
+    pub rays: u32,
+}
+
 /// What the render needs from the solve.
 pub struct Solved<'a> {
     pub sites: &'a Sites,
@@ -209,6 +219,8 @@ pub struct Solved<'a> {
     pub lights: &'a [super::emission::GpuLight],
     /// Pixel mode only; None: the emitters' direct light comes through the basis.
     pub nee: Option<Nee<'a>>,
+    /// Pixel mode only; None: the environment's direct light comes through the basis.
+    pub environment: Option<EnvironmentPixels<'a>>,
 }
 
 impl Renderer {
@@ -324,12 +336,16 @@ impl Renderer {
             &ValueParams {
                 count: n,
                 nee: solved.nee.is_some() as u32,
-                pad0: 0,
+                environment: solved.environment.is_some() as u32,
                 pad1: 0,
             },
         );
         let placeholder = gpu.storage("no emitter light", 16)?;
         let once = solved.nee.as_ref().map_or(&placeholder, |x| x.emitted_once);
+        let env_once = solved
+            .environment
+            .as_ref()
+            .map_or(&placeholder, |x| x.environment_once);
         let bg = self.values.0.bind(
             gpu,
             &[
@@ -338,6 +354,7 @@ impl Renderer {
                 ("lambda", solved.lambda.as_entire_binding()),
                 ("epsilon", solved.epsilon.as_entire_binding()),
                 ("emitted_once", once.as_entire_binding()),
+                ("environment_once", env_once.as_entire_binding()),
                 ("values", values.as_entire_binding()),
             ],
         )?;
@@ -406,6 +423,7 @@ impl Renderer {
         let shade_kernel = self.shade.for_tree(gpu, solved.support_tree)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
+        let sky = solved.environment.as_ref().filter(|_| pixel);
         let subset = indirect_subset(spp, seed);
         // Where the emission-only samples (below) can find an emitter at all: their camera
         // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
@@ -535,7 +553,7 @@ impl Renderer {
             first: first_sample as u32,
             weight: 1.0 / spp as f32,
             pixel_mode: pixel as u32,
-            nee: nee.is_some() as u32,
+            nee: (nee.is_some() || sky.is_some()) as u32,
             indirect_scale,
             punctual: punctual as u32,
             first_pixel,
@@ -814,6 +832,27 @@ impl Renderer {
                     gpu.submit(enc);
                 }
             }
+            // The environment's direct light at the same pixel sites, added to the emitters'
+            // (or on its own): the same buffer carries both into the render.
+            let emitted = match sky.filter(|_| shade_scale > 0.0) {
+                Some(x) => {
+                    let (buf, accumulate) = match emitted {
+                        Some(b) => (b, true),
+                        None => (gpu.storage("pixel environment light", pixels * 16)?, false),
+                    };
+                    x.sampler.irradiance(
+                        gpu,
+                        bvh,
+                        gs,
+                        &pixel_site_set,
+                        x.rays,
+                        seed.wrapping_mul(0x85eb_ca6b) ^ shade_slot.wrapping_mul(0x2545_f491),
+                        (&buf, accumulate),
+                    )?;
+                    Some(buf)
+                }
+                None => emitted,
+            };
             let emitted_buf = emitted.as_ref().unwrap_or(&unbound);
             for (first_pixel, here) in pieces() {
                 walk(

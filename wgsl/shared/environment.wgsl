@@ -51,7 +51,28 @@ fn environment_uv(d: vec3<f32>) -> vec2<f32> {
     return vec2<f32>(u, v);
 }
 
-// Radiance arriving along -dir, i.e. seen looking in direction dir.
+// The radiance that lights the scene from direction dir: the map's texel around it, read
+// as it is (nearest), so that drawing directions by the texels' weights
+// (wgsl/shared/environment_sampling.wgsl) has the radiance's own shape inside each texel
+// and a small sun is drawn with nearly constant radiance over density. (Read bilinearly,
+// a 2 x 2-texel sun spreads into 16 texels of falling radiance, and per-pixel estimates of
+// one draw ranged over 0.06-3.3 of the truth.) The background is read bilinearly
+// (`environment_radiance`): the two agree on every texel's mean.
+fn environment_texel_radiance(dir: vec3<f32>) -> vec3<f32> {
+    if environment.kind == ENVIRONMENT_NONE {
+        return vec3<f32>(0.0);
+    }
+    if environment.kind == ENVIRONMENT_UNIFORM {
+        return environment.scale;
+    }
+    let uv = environment_uv(normalize(dir));
+    let x = min(u32(uv.x * f32(environment.width)), environment.width - 1u);
+    let y = min(u32(uv.y * f32(environment.height)), environment.height - 1u);
+    return environment.scale * environment_texels[y * environment.width + x].xyz;
+}
+
+// The radiance seen looking in direction dir, bilinear between texel centres: the image's
+// background (wgsl/background.wgsl).
 fn environment_radiance(dir: vec3<f32>) -> vec3<f32> {
     if environment.kind == ENVIRONMENT_NONE {
         return vec3<f32>(0.0);
