@@ -342,6 +342,138 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 
+    fn encoded(format: image::ImageFormat, w: u32, h: u32, texel: [f32; 3]) -> Vec<u8> {
+        let img = image::Rgb32FImage::from_fn(w, h, |x, y| {
+            image::Rgb([texel[0] + x as f32, texel[1] + y as f32, texel[2]])
+        });
+        let mut bytes = Vec::new();
+        image::DynamicImage::ImageRgb32F(img)
+            .write_to(&mut std::io::Cursor::new(&mut bytes), format)
+            .unwrap();
+        bytes
+    }
+
+    #[test]
+    fn hostile_environment_files_load_or_are_refused_in_one_line() {
+        // Seeded damage to a small .hdr and .exr (truncations, byte and bit flips, a byte
+        // run overwritten with 0xff or 0), NaN, infinite and negative texels written by the
+        // encoder, and headers claiming 100,000 pixels a side or 4e9 in a row: none panics;
+        // each refusal is one line naming the file; each map that loads has the size it
+        // claims, within the limit, and finite, non-negative texels.
+        let dir = std::env::temp_dir().join(format!("gpurad-env-hostile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut sources = vec![
+            (
+                "hdr",
+                encoded(image::ImageFormat::Hdr, 16, 8, [0.5, 1.0, 2.0]),
+            ),
+            (
+                "exr",
+                encoded(image::ImageFormat::OpenExr, 16, 8, [0.5, 1.0, 2.0]),
+            ),
+            (
+                "exr",
+                encoded(image::ImageFormat::OpenExr, 4, 2, [f32::NAN, 1.0, 2.0]),
+            ),
+            (
+                "exr",
+                encoded(image::ImageFormat::OpenExr, 4, 2, [-3.0, 1.0, 2.0]),
+            ),
+            (
+                "exr",
+                encoded(image::ImageFormat::OpenExr, 4, 2, [f32::INFINITY, 1.0, 2.0]),
+            ),
+        ];
+        // Radiance headers claiming 100,000 x 100,000 and 1 x 4e9 pixels, with no data.
+        for dims in ["-Y 100000 +X 100000", "-Y 1 +X 4000000000"] {
+            let h = format!("#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n{dims}\n");
+            sources.push(("hdr", h.into_bytes()));
+        }
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut loaded, mut refused) = (0u32, 0u32);
+        let mut messages = std::collections::BTreeMap::<String, u32>::new();
+        for v in 0..1200u32 {
+            let (ext, base) = &sources[v as usize % sources.len()];
+            let mut bytes = base.clone();
+            if v as usize >= sources.len() {
+                let n = bytes.len() as u64;
+                match next() % 4 {
+                    0 => bytes.truncate((next() % n) as usize),
+                    1 => {
+                        for _ in 0..1 + next() % 8 {
+                            let i = (next() % n) as usize;
+                            bytes[i] ^= 1 << (next() % 8);
+                        }
+                    }
+                    2 => {
+                        let i = (next() % n) as usize;
+                        bytes[i] = next() as u8;
+                    }
+                    _ => {
+                        let i = (next() % n) as usize;
+                        let fill = if next() % 2 == 0 { 0xff } else { 0 };
+                        for b in bytes.iter_mut().skip(i).take(1 + (next() % 16) as usize) {
+                            *b = fill;
+                        }
+                    }
+                }
+            }
+            let path = dir.join(format!("v{v}.{ext}"));
+            std::fs::write(&path, &bytes).unwrap();
+            let r = std::panic::catch_unwind(|| Environment::load(&path));
+            match r.unwrap_or_else(|_| panic!("variant {v} ({ext}) panicked")) {
+                Ok(e) => {
+                    let m = e.map.as_ref().unwrap();
+                    assert_eq!(m.texels.len() as u64, m.width as u64 * m.height as u64);
+                    assert!(m.width <= MAX_IMAGE_SIDE && m.height <= MAX_IMAGE_SIDE);
+                    assert!(
+                        m.texels
+                            .iter()
+                            .flatten()
+                            .all(|c| c.is_finite() && *c >= 0.0)
+                    );
+                    loaded += 1;
+                }
+                Err(e) => {
+                    let line = e.to_string();
+                    assert!(!line.contains('\n'), "variant {v}: {line}");
+                    assert!(line.contains(&format!("v{v}.{ext}")), "variant {v}: {line}");
+                    // What went wrong, up to the decoder's own words, per format.
+                    let kind: String = line
+                        .split(": ")
+                        .skip(1)
+                        .take(2)
+                        .collect::<Vec<_>>()
+                        .join(": ")
+                        .chars()
+                        .map(|c| if c.is_ascii_digit() { '#' } else { c })
+                        .take(60)
+                        .collect();
+                    *messages.entry(format!("{ext}: {kind}")).or_default() += 1;
+                    refused += 1;
+                }
+            }
+        }
+        let mut common: Vec<_> = messages.iter().collect();
+        common.sort_by_key(|(_, n)| std::cmp::Reverse(**n));
+        eprintln!(
+            "environment files: {loaded} loaded, {refused} refused, {} kinds of message, the \
+             commonest:",
+            messages.len()
+        );
+        for (m, n) in common.iter().take(12) {
+            eprintln!("  {n:4}  {m}");
+        }
+        assert!(loaded > 50 && refused > 200, "{loaded} / {refused}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     #[test]
     fn non_finite_texels_are_refused_and_negative_ones_clamped() {
         let map = |t: [f32; 3]| EnvironmentMap {
