@@ -6,6 +6,7 @@
 #include "shared/traverse.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/site.wgsl"
+#include "shared/site_face.wgsl"
 #include "shared/lights.wgsl"
 
 const PI: f32 = 3.141592653589793;
@@ -48,11 +49,7 @@ fn emission_main(
         emitted[i] = vec4<f32>(0.0);
         return;
     }
-    let v = tri_corners(s.tri);
-    var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
-    if s.face == 1u {
-        ng = -ng;
-    }
+    let ng = face_normal(s);
     let origin = offset_ray_origin(s.position, ng);
     var irradiance = vec3<f32>(0.0);
     for (var k = 0u; k < params.num_lights; k = k + 1u) {

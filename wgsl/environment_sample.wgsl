@@ -19,6 +19,7 @@
 #include "shared/traverse.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/site.wgsl"
+#include "shared/site_face.wgsl"
 #include "shared/rng.wgsl"
 #include "shared/environment.wgsl"
 #include "shared/environment_sampling.wgsl"
@@ -68,28 +69,17 @@ fn sample_main(
         }
         return;
     }
-    let v = tri_corners(s.tri);
-    var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
-    if s.face == 1u {
-        ng = -ng;
-    }
+    let ng = face_normal(s);
     let origin = offset_ray_origin(s.position, ng);
     let k_draws = params.draws;
     let m = f32(params.rays_per_receiver);
     var sum = vec3<f32>(0.0);
     // The cosine rays (pixel sites): stratified on a grid as the gather rays.
     let c_rays = params.cosine;
-    let a = u32(floor(sqrt(f32(c_rays) + 0.5)));
-    let b = c_rays / max(a, 1u);
     for (var j = 0u; j < c_rays; j = j + 1u) {
         let g = (i * c_rays + j) ^ 0x9e3779b9u;
-        var u1 = rand01(params.seed, g, 3u);
-        var u2 = rand01(params.seed, g, 4u);
-        if j < a * b {
-            u1 = (f32(j % a) + u1) / f32(a);
-            u2 = (f32(j / a) + u2) / f32(b);
-        }
-        let d = cosine_direction(s.normal, min(u1, 0.99999994), u2);
+        let u = grid_stratified(j, c_rays, vec2<f32>(rand01(params.seed, g, 3u), rand01(params.seed, g, 4u)));
+        let d = cosine_direction(s.normal, min(u.x, 0.99999994), u.y);
         let c = dot(s.normal, d);
         if c <= 0.0 || dot(ng, d) <= 0.0 {
             continue;

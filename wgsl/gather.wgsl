@@ -14,6 +14,7 @@
 #include "shared/rng.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/site.wgsl"
+#include "shared/site_face.wgsl"
 #include "shared/bvh_types.wgsl"
 #include "shared/gather_params.wgsl"
 
@@ -39,29 +40,15 @@ fn rays_main(
     let s = sites[params.first_receiver + q / params.rays_per_receiver];
     // The random stream of the ray's global slot: the same rays however rows are chunked.
     let g = params.first_receiver * params.rays_per_receiver + q;
-    let v = tri_corners(s.tri);
-    var ng = normalize(cross(v[1] - v[0], v[2] - v[0]));
-    if s.face == 1u {
-        ng = -ng;
-    }
-    // Stratified over the receiver's M rays: with M >= a b for the grid a = floor(sqrt M),
-    // b = floor(M / a), ray r < a b takes cell r of the a x b grid of (u1, u2) (the square
-    // that cosine_direction maps onto the projected hemisphere in equal areas), jittered in
-    // the cell; the other M - a b rays are uniform. Each cell holds 1/(a b) of the square
-    // and each ray weighs 1/M, so the row stays unbiased while its variance falls (the
-    // basis and the light seen from the receiver are smooth or have edges: about M^0.5 and
-    // M^0.25 times less than independent rays).
+    let ng = face_normal(s);
+    // Stratified over the receiver's M rays on a grid of the square that cosine_direction
+    // maps onto the projected hemisphere in equal areas (wgsl/shared/rng.wgsl
+    // `grid_stratified`): the row stays unbiased while its variance falls (the basis and
+    // the light seen from the receiver are smooth or have edges: about M^0.5 and M^0.25
+    // times less than independent rays).
     let m = params.rays_per_receiver;
-    let r = g % m;
-    let a = u32(floor(sqrt(f32(m) + 0.5)));
-    let b = m / max(a, 1u);
-    var u1 = rand01(params.seed, g, 0u);
-    var u2 = rand01(params.seed, g, 1u);
-    if r < a * b {
-        u1 = (f32(r % a) + u1) / f32(a);
-        u2 = (f32(r / a) + u2) / f32(b);
-    }
-    let dir = cosine_direction(s.normal, min(u1, 0.99999994), u2);
+    let u = grid_stratified(g % m, m, vec2<f32>(rand01(params.seed, g, 0u), rand01(params.seed, g, 1u)));
+    let dir = cosine_direction(s.normal, min(u.x, 0.99999994), u.y);
     // A direction below the geometric surface (possible where shading and geometric normals
     // differ) would start inside the surface: it gathers nothing.
     let tmax = select(0.0, 3.402823e38, dot(dir, ng) > 0.0);

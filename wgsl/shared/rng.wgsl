@@ -25,6 +25,21 @@ fn onb(n: vec3<f32>) -> array<vec3<f32>, 2> {
     );
 }
 
+// Sample r of m stratified on a grid of a x b cells over the unit square, a = floor(sqrt m),
+// b = floor(m / a): sample r < a b takes cell r (column r % a, row r / a) jittered by the
+// uniforms u; the other m - a b samples are u as they are. Each cell holds 1/(a b) of the
+// square and each sample weighs 1/m, so averages stay unbiased while their variance falls
+// (the gather rays, wgsl/gather.wgsl, and the environment's cosine rays,
+// wgsl/environment_sample.wgsl).
+fn grid_stratified(r: u32, m: u32, u: vec2<f32>) -> vec2<f32> {
+    let a = u32(floor(sqrt(f32(m) + 0.5)));
+    let b = m / max(a, 1u);
+    if r < a * b {
+        return vec2<f32>((f32(r % a) + u.x) / f32(a), (f32(r / a) + u.y) / f32(b));
+    }
+    return u;
+}
+
 // Cosine-weighted direction around unit n from two uniforms (Malley's method).
 fn cosine_direction(n: vec3<f32>, u1: f32, u2: f32) -> vec3<f32> {
     let r = sqrt(u1);
