@@ -49,12 +49,13 @@ struct RenderArgs {
     #[arg(long, value_enum, default_value_t = DirectArg::Pixel)]
     direct: DirectArg,
     /// Pixel mode: shadow rays per shaded sample to the emissive surfaces (next-event
-    /// estimation of their direct light) and, with --environment, N cosine rays and (with a
-    /// map) N directions drawn from it to the environment (sharp shadows of its sun); 0
-    /// takes both from the basis instead. Past 16 spp
-    /// only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a pixel
-    /// at 32, 64, 128 or 256 spp. A pixel's shadow rays are stratified together over the
-    /// emitters (one correlated multi-jittered pattern).
+    /// estimation of their direct light) and, with --environment, N cosine shadow rays and
+    /// (with a map whose --environment-draws is not 0) N directions drawn from it to the
+    /// environment (sharp shadows of its sun); 0 takes both from the basis instead. Past 16
+    /// spp only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a
+    /// pixel to the emitters at 32, 64, 128 or 256 spp, and 16 N or 32 N to the environment.
+    /// A pixel's shadow rays to the emitters are stratified together over them (one
+    /// correlated multi-jittered pattern).
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
     nee: u32,
     /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's
@@ -188,7 +189,8 @@ struct SolveArgs {
     environment_visible: OnOff,
     /// With an environment map: directions drawn per element by the map's brightness
     /// (shadow rays, combined with the gather rays by multiple importance sampling), so a
-    /// small bright sun in the map is found; 0 leaves the map to the gather rays alone.
+    /// small bright sun in the map is found; 0 leaves the map to the cosine rays alone, in
+    /// the elements and in the render's per-pixel estimate (--nee) too.
     #[arg(long, value_name = "N", default_value_t = gpurad::scene::environment::DEFAULT_DRAWS, requires = "environment", value_parser = clap::value_parser!(u32).range(0..=1024))]
     environment_draws: u32,
     /// The element options given on the command line (filled after parsing).

@@ -356,17 +356,27 @@ fn a_saved_transfer_relights_a_scene_with_other_emission() {
 
 #[test]
 fn an_environment_stays_in_every_frame_whichever_way_frames_are_relit() {
-    // The sphere-disk scene's sun dims to a quarter under a grey sky: superposition keeps
-    // the sky in the undimmed light group alone, iteration relights with it every frame;
-    // both give the same frames, and the sky is seen in each of them at its own radiance.
+    // The sphere-disk scene's sun dims to a quarter under a sky map (uniform texels, so its
+    // draws and weights run too): superposition keeps the sky in the undimmed light group
+    // alone, iteration relights with it every frame; both give the same frames, and the
+    // sky is seen in each of them at its own radiance (0.25, 0.375, 0.5: exact in RGBE).
     let d = dir("environment");
+    let sky = d.join("sky.hdr");
+    image::DynamicImage::ImageRgb32F(image::Rgb32FImage::from_pixel(
+        32,
+        16,
+        image::Rgb([0.25, 0.375, 0.5]),
+    ))
+    .save(&sky)
+    .unwrap();
     let frames = |method: &str| -> Vec<Vec<f32>> {
         let pattern = d.join(format!("{method}_%03d.exr"));
         let (code, _, err) = run(gpurad()
             .args(["animate", &scene("sphere_disk.gltf"), "--out"])
             .arg(&pattern)
             .args(["--frames", "3", "--dim", "sun:1:0.25", "--relight", method])
-            .args(["--environment", "0.2,0.3,0.4"])
+            .arg("--environment")
+            .arg(&sky)
             .args(SMALL));
         assert_eq!(code, 0, "{err}");
         (0..3)
@@ -381,7 +391,7 @@ fn an_environment_stays_in_every_frame_whichever_way_frames_are_relit() {
         // The image's top-left pixel sees the sky (the camera looks down at the disk from
         // above its rim).
         let corner = &superposed[k][..3];
-        for (c, want) in corner.iter().zip([0.2f32, 0.3, 0.4]) {
+        for (c, want) in corner.iter().zip([0.25f32, 0.375, 0.5]) {
             assert!((c - want).abs() < 1e-3, "frame {k}: corner {corner:?}");
         }
     }

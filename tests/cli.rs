@@ -238,7 +238,7 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
 }
 
 #[test]
-fn an_environment_map_lights_the_scene_and_shows_behind_it() {
+fn an_environment_map_file_is_read_shown_behind_the_scene_and_named_in_the_stats() {
     // A uniform HDR map (every texel (0.25, 0.5, 1)) at strength 2 behind the sphere-disk
     // scene: the sky in the image's top corner is (0.5, 1, 2), the stats name the map, and
     // with --environment-visible off that corner is black.

@@ -259,9 +259,9 @@ fn an_up_facing_floor_sees_the_upper_half_of_the_map_alone() {
         assert!(floor.len() > 800, "{}", floor.len());
         assert!(worst < 1e-4, "{direct:?}: worst {worst}");
     }
-    // With draws from the map as well (the default), by its brightness: most go to the
-    // bright lower part, below the floor's horizon, and count nothing; the estimate stays
-    // unbiased, no longer exact.
+    // With draws from the map as well (the default), by its brightness, in the elements
+    // (seen through the basis, --nee 0): most go to the bright lower part, below the
+    // floor's horizon, and count nothing; the estimate stays unbiased, no longer exact.
     let env = map_environment(
         split_map(64, 32, a, [20.0, 30.0, 40.0]),
         Vec3::splat(2.0),
@@ -269,7 +269,7 @@ fn an_up_facing_floor_sees_the_upper_half_of_the_map_alone() {
         gpurad::scene::environment::DEFAULT_DRAWS,
     );
     let (mean, p10, p90, _) =
-        floor_spread(&with_environment(floor(rho), env), expect.x as f64, 1, 1);
+        floor_spread(&with_environment(floor(rho), env), expect.x as f64, 0, 1);
     eprintln!("with draws: mean {mean:.4}, 10th-90th percentile {p10:.4}-{p90:.4}");
     assert!(
         (mean - 1.0).abs() < 0.01 && p10 > 0.95 && p90 < 1.05,
@@ -507,15 +507,17 @@ fn a_small_bright_sun_in_the_map_is_found_by_the_draws_from_it() {
 
 #[test]
 fn a_sun_in_the_map_casts_sharp_shadows_per_pixel() {
-    // The same sun over the floor, a box floating above it. Per pixel (--nee 8) a floor
-    // point whose line to the sun the box clearly blocks gets the sky alone (under 6% of
-    // the open floor, less where the box hides sky too), and one clearly in the open gets
-    // the whole; through the basis (--nee 0) the shadow is the elements' blur.
+    // The same sun over the floor, the map turned 50 degrees, a box floating above it. Per
+    // pixel (--nee 8) a floor point whose line to the sun the box clearly blocks gets the
+    // sky alone (under 6% of the open floor, less where the box hides sky too), and one
+    // clearly in the open gets the whole; through the basis (--nee 0) the shadow is the
+    // elements' blur. A turn the wrong way would put the shadow elsewhere.
     let (w, h, row, size) = (256u32, 128u32, 32u32, 2u32);
+    let turn = 50.0f32;
     let env = map_environment(
         sun_map(w, h, 0.05, 2000.0, (100, row), size),
         Vec3::ONE,
-        0.0,
+        turn,
         gpurad::scene::environment::DEFAULT_DRAWS,
     );
     let mut scene = floor(Vec3::splat(0.5));
@@ -534,10 +536,13 @@ fn a_sun_in_the_map_casts_sharp_shadows_per_pixel() {
         .extend(boxed.material_ids.iter().map(|_| 0));
     assert!(scene.material_ids.len() == k + 12);
     let scene = with_environment(scene, env);
-    // The sun block's centre direction (its texels 100-101 x 32-33), as the map is read.
+    // The sun block's centre direction (its texels 100-101 x 32-33) in the map, turned
+    // counter-clockwise about +Y as seen from above: (x, z) -> (c x + s z, -s x + c z).
     let pi = std::f64::consts::PI;
     let (a, theta) = ((101.0 / w as f64 - 0.5) * 2.0 * pi, 33.0 / h as f64 * pi);
-    let sun = DVec3::new(a.sin() * theta.sin(), theta.cos(), -a.cos() * theta.sin());
+    let m = DVec3::new(a.sin() * theta.sin(), theta.cos(), -a.cos() * theta.sin());
+    let (s, c) = (turn as f64).to_radians().sin_cos();
+    let sun = DVec3::new(c * m.x + s * m.z, m.y, -s * m.x + c * m.z);
     let cam = floor_camera();
     let (lo, hi) = (DVec3::new(-0.5, 0.8, -0.5), DVec3::new(0.5, 1.8, 0.5));
     let open = rho_sun_sky(w, h, row, size);

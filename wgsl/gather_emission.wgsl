@@ -14,8 +14,9 @@
 // estimate (pdf cos / pi). With an environment map whose directions are also drawn by its
 // texel weights (K of them, wgsl/environment_sample.wgsl, which adds its share next), each
 // miss is weighted by the balance heuristic instead: pi L / M becomes
-// L cos / (M cos / pi + K p_env). It is kept apart because next-event estimation replaces H
-// in the render (src/solve/pipeline.rs `Solver::light`) and nothing replaces S.
+// L cos / (M cos / pi + K p_env). It is kept apart from H because each has its own
+// per-pixel estimate that replaces it in the render (next-event estimation for H,
+// wgsl/environment_sample.wgsl for S; src/solve/pipeline.rs `Solver::light`).
 
 #include "shared/dispatch.wgsl"
 #include "shared/ray.wgsl"

@@ -21,7 +21,7 @@
 use glam::Vec3;
 use std::path::Path;
 
-use super::texture::MAX_IMAGE_SIDE;
+use super::texture::{MAX_IMAGE_SIDE, max_pixels};
 use crate::{Error, Result};
 
 /// What lights the scene from outside.
@@ -86,6 +86,10 @@ impl Environment {
     /// `--environment`'s value: `R,G,B` or one grey value (linear radiance), else the path
     /// of an equirectangular Radiance HDR (.hdr) or OpenEXR (.exr) image.
     pub fn parse(value: &str) -> Result<Environment> {
+        // A file of that name first: `sky_4k,v2.hdr` is a path, not three numbers.
+        if Path::new(value).is_file() {
+            return Environment::load(Path::new(value));
+        }
         let parts: Vec<&str> = value.split(',').map(str::trim).collect();
         let numbers: Option<Vec<f32>> = parts.iter().map(|p| p.parse::<f32>().ok()).collect();
         match numbers {
@@ -135,6 +139,21 @@ impl Environment {
                 ),
             ));
         }
+        // A header claiming more pixels than the file's bytes can encode is forged or cut:
+        // refused before the decoder allocates for it.
+        let len = file
+            .metadata()
+            .map_err(|e| problem(&input, e.to_string()))?
+            .len();
+        let most = max_pixels(format, len as usize);
+        if u64::from(width) * u64::from(height) > most {
+            return Err(problem(
+                &input,
+                format!(
+                    "{width} x {height} pixels is more than {len} bytes of {format:?} can encode (at most {most} pixels); the file is truncated or forged"
+                ),
+            ));
+        }
         use std::io::Seek;
         (&file)
             .seek(std::io::SeekFrom::Start(0))
@@ -176,6 +195,15 @@ impl Environment {
         }
         self.scale *= strength;
         Ok(self)
+    }
+
+    /// Whether it lights a scene as `other` does (the same radiance, map, turn and draws;
+    /// its visibility and name aside): S traced for one serves the other.
+    pub fn lights_as(&self, other: &Environment) -> bool {
+        self.scale == other.scale
+            && self.rotation_deg == other.rotation_deg
+            && self.draws == other.draws
+            && self.map == other.map
     }
 
     /// Whether it sends no light at all (a black colour or strength 0).
@@ -298,7 +326,7 @@ mod tests {
             ("inf,0,0", "finite"),
             ("NaN", "finite"),
             ("sky.png", "must be .hdr"),
-            ("/nonexistent/sky.hdr", "No such file"),
+            ("/nonexistent/sky.hdr", "sky.hdr"),
         ] {
             let e = Environment::parse(value).unwrap_err().to_string();
             assert!(e.contains(value) && e.contains(expect), "{value}: {e}");
@@ -357,7 +385,8 @@ mod tests {
     fn hostile_environment_files_load_or_are_refused_in_one_line() {
         // Seeded damage to a small .hdr and .exr (truncations, byte and bit flips, a byte
         // run overwritten with 0xff or 0), NaN, infinite and negative texels written by the
-        // encoder, and headers claiming 100,000 pixels a side or 4e9 in a row: none panics;
+        // encoder, and headers claiming 100,000 pixels a side, 4e9 in a row or 16384^2 in
+        // 60 bytes: none panics;
         // each refusal is one line naming the file; each map that loads has the size it
         // claims, within the limit, and finite, non-negative texels.
         let dir = std::env::temp_dir().join(format!("gpurad-env-hostile-{}", std::process::id()));
@@ -384,8 +413,13 @@ mod tests {
                 encoded(image::ImageFormat::OpenExr, 4, 2, [f32::INFINITY, 1.0, 2.0]),
             ),
         ];
-        // Radiance headers claiming 100,000 x 100,000 and 1 x 4e9 pixels, with no data.
-        for dims in ["-Y 100000 +X 100000", "-Y 1 +X 4000000000"] {
+        // Radiance headers claiming 100,000 x 100,000, 1 x 4e9 and (within the side limit)
+        // 16384 x 16384 pixels, with no data.
+        for dims in [
+            "-Y 100000 +X 100000",
+            "-Y 1 +X 4000000000",
+            "-Y 16384 +X 16384",
+        ] {
             let h = format!("#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n{dims}\n");
             sources.push(("hdr", h.into_bytes()));
         }

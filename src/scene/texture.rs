@@ -26,10 +26,16 @@ const SMALL_IMAGE_PIXELS: u64 = 1 << 20;
 /// expands at most 1032-fold and 1-bit rows pack 8 pixels per byte, so at most 8256. A header
 /// claiming more is a truncated or forged file, and decoders do not always stop at the end
 /// of the data: a 140-byte JPEG claiming 16384 x 16384 (1 GiB as RGBA) with no scan data
-/// kept the JPEG decoder busy for 7 to 17 s (found by tests/mutation.rs).
-fn max_pixels(format: ImageFormat, len: usize) -> u64 {
+/// kept the JPEG decoder busy for 7 to 17 s (found by tests/mutation.rs). The environment's
+/// maps (src/scene/environment.rs): a Radiance HDR scanline's run-length code spends at
+/// least 2 bytes on 127 pixels of each of its 4 channels, so at most about 16 pixels per
+/// byte; OpenEXR's strongest codec, deflate, expands at most 1032-fold on pixels of at least
+/// 3 halves (6 bytes), so at most 172.
+pub(crate) fn max_pixels(format: ImageFormat, len: usize) -> u64 {
     let per_byte: u64 = match format {
         ImageFormat::Jpeg => 2 * 512,
+        ImageFormat::Hdr => 2 * 16,
+        ImageFormat::OpenExr => 2 * 172,
         _ => 2 * 8256,
     };
     (len as u64)

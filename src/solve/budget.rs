@@ -83,7 +83,8 @@ pub struct Work {
     pub materials: u64,
     pub textures: u64,
     pub texel_bytes: u64,
-    /// The environment map's texels on the GPU (16 bytes each, within one binding).
+    /// The environment map on the GPU: its texels (16 bytes each, within one binding) and
+    /// their cumulative weights (4 bytes each).
     pub environment_bytes: u64,
     /// The sampled surface area (double-sided faces twice), for `--min-separation`.
     pub area: f64,
@@ -134,7 +135,9 @@ impl Work {
                 .as_ref()
                 .and_then(|e| e.map.as_ref())
                 .map_or(0, |m| {
-                    (16 * m.width as u64 * m.height as u64).min(gpu.max_binding_bytes())
+                    let texels =
+                        (m.width as u64 * m.height as u64).min(gpu.max_binding_bytes() / 16);
+                    20 * texels
                 }),
             area,
             sampling: o.sampling,

@@ -291,8 +291,13 @@ pub struct GatheredEmission {
 impl GatheredEmission {
     /// Whether these were traced for `scene`'s emission and environment with these rays.
     fn fits(&self, scene: &Scene, rays: u32, seed: u32) -> bool {
+        let environment = match (&self.environment, &scene.environment) {
+            (None, None) => true,
+            (Some(a), Some(b)) => std::sync::Arc::ptr_eq(a, b) || a.lights_as(b),
+            _ => false,
+        };
         self.emissive == emissive_key(scene)
-            && self.environment == scene.environment
+            && environment
             && self.rays == rays
             && self.seed == seed
     }
@@ -1141,7 +1146,8 @@ impl Solver {
             sol.iterations
         );
         // The emitters' once-scattered light in the basis, k c rho H, which next-event
-        // estimation replaces per pixel; the environment's, k c rho S, stays in the basis.
+        // estimation replaces per pixel; the environment's, k c rho S, below, which the
+        // render's per-pixel estimate of it replaces likewise.
         // (Every emissive scene has H, above.)
         let emitters = match &vectors {
             Some(v) if emissive => Some((

@@ -424,6 +424,12 @@ impl Renderer {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let sky = solved.environment.as_ref().filter(|_| pixel);
+        // The environment's per-pixel light where no next-event buffer carries it: written
+        // by each shaded sample in turn.
+        let sky_only = match (sky, nee) {
+            (Some(_), None) => Some(gpu.storage("pixel environment light", pixels * 16)?),
+            _ => None,
+        };
         let subset = indirect_subset(spp, seed);
         // Where the emission-only samples (below) can find an emitter at all: their camera
         // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
@@ -836,9 +842,10 @@ impl Renderer {
             // (or on its own): the same buffer carries both into the render.
             let emitted = match sky.filter(|_| shade_scale > 0.0) {
                 Some(x) => {
-                    let (buf, accumulate) = match emitted {
-                        Some(b) => (b, true),
-                        None => (gpu.storage("pixel environment light", pixels * 16)?, false),
+                    let (buf, accumulate) = match (emitted, &sky_only) {
+                        (Some(b), _) => (b, true),
+                        (None, Some(b)) => (b.clone(), false),
+                        (None, None) => unreachable!("sky_only exists where nee does not"),
                     };
                     x.sampler.irradiance(
                         gpu,

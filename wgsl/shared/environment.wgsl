@@ -57,7 +57,7 @@ fn environment_uv(d: vec3<f32>) -> vec2<f32> {
 // and a small sun is drawn with nearly constant radiance over density. (Read bilinearly,
 // a 2 x 2-texel sun spreads into 16 texels of falling radiance, and per-pixel estimates of
 // one draw ranged over 0.06-3.3 of the truth.) The background is read bilinearly
-// (`environment_radiance`): the two agree on every texel's mean.
+// (`environment_radiance`); the two integrate to the same over the whole map (in u, v).
 fn environment_texel_radiance(dir: vec3<f32>) -> vec3<f32> {
     if environment.kind == ENVIRONMENT_NONE {
         return vec3<f32>(0.0);
@@ -65,10 +65,17 @@ fn environment_texel_radiance(dir: vec3<f32>) -> vec3<f32> {
     if environment.kind == ENVIRONMENT_UNIFORM {
         return environment.scale;
     }
-    let uv = environment_uv(normalize(dir));
+    return environment.scale * environment_texels[environment_texel_index(normalize(dir))].xyz;
+}
+
+// The texel around unit direction d, row-major: the one whose radiance lights along d and
+// whose weight the draws' density there takes (wgsl/shared/environment_sampling.wgsl);
+// the two must read the same texel for the weights of multiple importance sampling to hold.
+fn environment_texel_index(d: vec3<f32>) -> u32 {
+    let uv = environment_uv(d);
     let x = min(u32(uv.x * f32(environment.width)), environment.width - 1u);
     let y = min(u32(uv.y * f32(environment.height)), environment.height - 1u);
-    return environment.scale * environment_texels[y * environment.width + x].xyz;
+    return y * environment.width + x;
 }
 
 // The radiance seen looking in direction dir, bilinear between texel centres: the image's

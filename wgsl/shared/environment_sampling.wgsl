@@ -6,7 +6,8 @@
 // (u, v). A direction's density over solid angle is therefore
 //   p(d) = P(t) W H / (2 pi^2 sin theta(d)),
 // with the texel read from the stored cumulative sums themselves, so the density is the
-// one the draw has whatever the sums' rounding. A stage that includes this file includes
+// one the draw has up to the sums' rounding (wgsl/scan_f32.wgsl's sums may step down by
+// an ulp between threads' runs; such a texel counts as 0). A stage that includes this file includes
 // shared/environment.wgsl and declares `cdf: array<f32>` (the map's cumulative weights,
 // W x H of them).
 
@@ -35,10 +36,7 @@ fn environment_pdf(d: vec3<f32>) -> f32 {
     if sin_theta <= 0.0 {
         return 0.0;
     }
-    let uv = environment_uv(d);
-    let x = min(u32(uv.x * f32(environment.width)), environment.width - 1u);
-    let y = min(u32(uv.y * f32(environment.height)), environment.height - 1u);
-    let p = environment_texel_probability(y * environment.width + x);
+    let p = environment_texel_probability(environment_texel_index(d));
     return p * f32(environment.width * environment.height) / (2.0 * ENV_PI * ENV_PI * sin_theta);
 }
 
