@@ -49,14 +49,12 @@ pub struct GpuEnvironment {
     /// What `params` holds now.
     pub current: EnvironmentParams,
     /// The environment whose map `texels` holds (None: the placeholder), shared with the
-    /// scene rather than copied, and the map's size as uploaded.
+    /// scene rather than copied, and the map's size as uploaded. It outlives a lighting
+    /// without the environment (a light group), so the next one with it uploads nothing.
     map: Option<std::sync::Arc<crate::scene::Environment>>,
     size: (u32, u32),
-    /// Whether the render shows it behind the scene (`Environment::visible`).
-    visible: bool,
-    /// Directions to draw from the map per element once `cdf` is ready
-    /// (`Environment::draws`).
-    pub draws: u32,
+    /// The environment `current` was made from (None: the scene has none now).
+    lit_by: Option<std::sync::Arc<crate::scene::Environment>>,
 }
 
 impl GpuEnvironment {
@@ -113,8 +111,7 @@ impl GpuEnvironment {
     ) -> Result<GpuEnvironment> {
         let (texels, size) = Self::upload_texels(gpu, env.and_then(|e| e.map.as_ref()))?;
         let map = env.filter(|e| e.map.is_some()).cloned();
-        let env = env.map(|e| &**e);
-        let current = Self::params_of(env, size);
+        let current = Self::params_of(env.map(|e| &**e), size);
         Ok(GpuEnvironment {
             params: gpu.uniform("environment params", &current),
             texels,
@@ -123,8 +120,7 @@ impl GpuEnvironment {
             current,
             map,
             size,
-            visible: env.is_some_and(|e| e.visible),
-            draws: env.map_or(0, |e| e.draws),
+            lit_by: env.cloned(),
         })
     }
 
@@ -147,15 +143,13 @@ impl GpuEnvironment {
             self.map = Some(e.clone());
             self.cdf_ready = false;
         }
-        let env = env.map(|e| &**e);
-        let next = Self::params_of(env, self.size);
+        let next = Self::params_of(env.map(|e| &**e), self.size);
         if next.scale != self.current.scale {
             // The weights are the luminance of texel x scale.
             self.cdf_ready = false;
         }
         self.current = next;
-        self.visible = env.is_some_and(|e| e.visible);
-        self.draws = env.map_or(0, |e| e.draws);
+        self.lit_by = env.cloned();
         self.write(gpu);
         Ok(())
     }
@@ -183,7 +177,13 @@ impl GpuEnvironment {
     /// Whether the render draws the environment where camera rays leave the scene: one is
     /// set, and shown.
     pub fn visible(&self) -> bool {
-        self.visible && self.current.kind != 0
+        self.lit_by.as_ref().is_some_and(|e| e.visible)
+    }
+
+    /// Directions to draw from the map per element once `cdf` is ready
+    /// (`Environment::draws`; 0 without an environment).
+    pub fn draws(&self) -> u32 {
+        self.lit_by.as_ref().map_or(0, |e| e.draws)
     }
 
     /// The bindings a stage that includes wgsl/shared/environment.wgsl names.
@@ -202,16 +202,13 @@ pub fn flatten(v: &[glam::Vec3]) -> Vec<f32> {
 
 impl GpuScene {
     pub fn upload(gpu: &Gpu, scene: &Scene) -> Result<GpuScene> {
-        let mut s = Self::upload_raw(
+        Self::upload_lit(
             gpu,
             &flatten(&scene.positions),
             &flatten(&scene.normals),
             &scene.material_ids,
-        )?;
-        if scene.environment.is_some() {
-            s.environment = GpuEnvironment::upload(gpu, scene.environment.as_ref())?;
-        }
-        Ok(s)
+            scene.environment.as_ref(),
+        )
     }
 
     /// From flat arrays (tests and synthetic scenes): 9 floats per triangle each.
@@ -221,12 +218,22 @@ impl GpuScene {
         normals: &[f32],
         material_ids: &[u32],
     ) -> Result<GpuScene> {
+        Self::upload_lit(gpu, positions, normals, material_ids, None)
+    }
+
+    fn upload_lit(
+        gpu: &Gpu,
+        positions: &[f32],
+        normals: &[f32],
+        material_ids: &[u32],
+        environment: Option<&std::sync::Arc<crate::scene::Environment>>,
+    ) -> Result<GpuScene> {
         Ok(GpuScene {
             num_tris: (positions.len() / 9) as u32,
             positions: gpu.storage_init("scene positions", positions)?,
             normals: gpu.storage_init("scene normals", normals)?,
             material_ids: gpu.storage_init("scene material ids", material_ids)?,
-            environment: GpuEnvironment::upload(gpu, None)?,
+            environment: GpuEnvironment::upload(gpu, environment)?,
         })
     }
 }

@@ -7,6 +7,7 @@
 // term.
 
 #include "shared/dispatch.wgsl"
+#include "shared/color.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/material.wgsl"
 
@@ -32,10 +33,6 @@ struct EmitterListBuild {
     tris: array<u32, 64>,
 }
 @group(0) @binding(7) var<storage, read_write> list: EmitterListBuild;
-
-fn luminance(c: vec3<f32>) -> f32 {
-    return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
-}
 
 @compute @workgroup_size(256)
 fn power_main(

@@ -5,6 +5,7 @@
 // (2 pi / W) (pi / H) sin theta). wgsl/scan_f32.wgsl then makes them cumulative in place.
 
 #include "shared/dispatch.wgsl"
+#include "shared/color.wgsl"
 #include "shared/environment.wgsl"
 
 @group(0) @binding(0) var<uniform> environment: EnvironmentParams;
@@ -21,9 +22,7 @@ fn weights_main(
     if t >= environment.width * environment.height {
         return;
     }
-    let c = max(environment_texels[t].xyz * environment.scale, vec3<f32>(0.0));
-    let luminance = dot(c, vec3<f32>(0.2126, 0.7152, 0.0722));
     let y = t / environment.width;
     let theta = (f32(y) + 0.5) / f32(environment.height) * ENV_PI;
-    cdf[t] = luminance * sin(theta);
+    cdf[t] = luminance(environment_texels[t].xyz * environment.scale) * sin(theta);
 }

@@ -22,6 +22,7 @@
 // bias there, and each light group's term on its own: src/solve/superpose.rs).
 
 #include "shared/dispatch.wgsl"
+#include "shared/color.wgsl"
 #include "shared/traverse.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/rng.wgsl"
@@ -125,10 +126,6 @@ fn unshadowed_irradiance(x: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
         }
     }
     return e;
-}
-
-fn luminance(c: vec3<f32>) -> f32 {
-    return dot(max(c, vec3<f32>(0.0)), vec3<f32>(0.2126, 0.7152, 0.0722));
 }
 
 @compute @workgroup_size(64)

@@ -46,6 +46,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/gather_params.wgsl",
     "shared/surface.wgsl",
     "shared/image.wgsl",
+    "shared/color.wgsl",
     "shared/environment.wgsl",
     "shared/environment_sampling.wgsl",
     "bvh_bounds.wgsl",

@@ -69,7 +69,7 @@ impl EnvironmentSampler {
     /// map and scale) and its draws per element (`Environment::draws`); nothing otherwise.
     pub fn prepare(&self, gpu: &Gpu, env: &mut GpuEnvironment) -> Result<()> {
         let count = env.texel_count();
-        if count == 0 || env.draws == 0 {
+        if count == 0 || env.draws() == 0 {
             return Ok(());
         }
         if !env.cdf_ready {
@@ -97,7 +97,7 @@ impl EnvironmentSampler {
             env.cdf = cdf;
             env.cdf_ready = true;
         }
-        env.draw(gpu, env.draws);
+        env.draw(gpu, env.draws());
         Ok(())
     }
 

@@ -285,7 +285,8 @@ pub struct GatheredEmission {
     pub environment: Option<std::sync::Arc<crate::scene::Environment>>,
     pub rays: u32,
     pub seed: u32,
-    pub h: super::transfer::GatheredLight,
+    /// H and S themselves.
+    pub light: super::transfer::GatheredLight,
 }
 
 impl GatheredEmission {
@@ -992,7 +993,7 @@ impl Solver {
                 environment: scene.environment.clone(),
                 rays: t.rays_per_receiver,
                 seed: t.seed,
-                h,
+                light: h,
             });
         }
         if refresh_emission {
@@ -1070,14 +1071,14 @@ impl Solver {
                 environment: scene.environment.clone(),
                 rays,
                 seed,
-                h,
+                light: h,
             });
         }
         let gathered = s
             .gathered
             .as_ref()
             .filter(|_| emissive || environment)
-            .map(|g| &g.h);
+            .map(|g| &g.light);
         let k = o.kernel.scale();
         let vectors = gathered.map(|h| LightVectors {
             sites: &s.sites,
