@@ -393,6 +393,7 @@ pub fn solve_options(
         gather_lists: lists,
         neighbors: 10,
         radius_neighbors: crate::solve::radii::NeighborSet::DEFAULT,
+        gap_probes: crate::solve::coverage::DEFAULT_PROBES,
         basis_groups: crate::solve::bases::BasisGroups::DEFAULT,
         basis: crate::solve::bases::Basis::Lehtinen,
         weights: crate::solve::integrals::PairwiseWeights::Integral,

@@ -136,6 +136,15 @@ struct SolveArgs {
     /// paper's and `gpurad validate`'s).
     #[arg(long, value_enum, default_value_t = NeighborSetArg::DEFAULT)]
     radius_neighbors: NeighborSetArg,
+    /// phi_L: probes per element, sampled over the surface like the centroids; wherever no
+    /// element covers one, the nearest facing centroid's radius grows to cover it (no
+    /// coverage gaps at the probes: gaps render magenta and lose the light of gather rays
+    /// that land there). 0 keeps the nominal radii (the seed paper's basis and `gpurad
+    /// validate`'s). The pairwise estimator's `--weights radius` (pi alpha^2 / m) reads a
+    /// grown radius as it is; its default integral weights measure the grown support.
+    #[arg(long, default_value_t = gpurad::solve::coverage::DEFAULT_PROBES,
+          value_parser = clap::value_parser!(u32).range(0..=256))]
+    gap_probes: u32,
     /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
     #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
     basis: BasisArg,
@@ -209,12 +218,13 @@ fn parse_rotation(s: &str) -> Result<f32, String> {
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
 /// given.
-const ELEMENT_FLAGS: [&str; 11] = [
+const ELEMENT_FLAGS: [&str; 12] = [
     "centroids",
     "min_separation",
     "seed",
     "neighbors",
     "radius_neighbors",
+    "gap_probes",
     "basis_groups",
     "basis",
     "transfer",
@@ -258,6 +268,7 @@ impl SolveArgs {
             gather_lists: self.gather_lists.into(),
             neighbors: self.neighbors,
             radius_neighbors: self.radius_neighbors.into(),
+            gap_probes: self.gap_probes,
             basis_groups: self.basis_groups.into(),
             basis: match self.basis {
                 BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
@@ -1973,6 +1984,11 @@ fn solve_or_load(
                 } else {
                     f.radius_neighbors
                 },
+                gap_probes: if given("gap_probes") {
+                    mine.gap_probes
+                } else {
+                    f.gap_probes
+                },
                 basis: if given("basis") { mine.basis } else { f.basis },
                 basis_groups: if given("basis_groups") {
                     mine.basis_groups
@@ -2006,6 +2022,7 @@ fn solve_or_load(
                 gather_lists: f.lists,
                 neighbors: f.neighbors,
                 radius_neighbors: f.radius_neighbors,
+                gap_probes: f.gap_probes,
                 basis: f.basis,
                 basis_groups: f.basis_groups,
                 weights: f.weights,

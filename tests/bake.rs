@@ -396,3 +396,48 @@ fn double_sided_furnace_bakes_its_outside_apart() {
     );
     assert!((r[0].1 - 1.0).abs() < 0.03, "inside {:?}", r[0]);
 }
+
+/// The furnace box turned inside out (faces outward), without emission, under a uniform
+/// sky: a convex solid sees the sky over each hemisphere and nothing else, so every
+/// vertex's radiance is rho L (tests/environment.rs checks the same for the render).
+#[test]
+fn a_convex_solid_under_a_sky_bakes_to_rho_l_at_every_vertex() {
+    let mut cube = furnace(false);
+    for t in 0..12 {
+        cube.positions.swap(3 * t + 1, 3 * t + 2);
+        cube.normals.swap(3 * t + 1, 3 * t + 2);
+    }
+    for n in &mut cube.normals {
+        *n = -*n;
+    }
+    cube.materials[0].emissive = glam::Vec3::ZERO;
+    let sky = glam::Vec3::new(1.0, 2.0, 0.5);
+    cube.environment = Some(std::sync::Arc::new(
+        gpurad::scene::Environment::uniform(sky).unwrap(),
+    ));
+    for direct in [BakeDirect::Vertex, BakeDirect::Basis] {
+        let o = BakeOptions {
+            max_vertices: 4000,
+            direct,
+            ..Default::default()
+        };
+        let baked =
+            gpurad::bake::bake(common::gpu(), &cube, &furnace_solve(600), &o, &|_| {}).unwrap();
+        let (prims, extras) = read(&baked.glb);
+        check_invariants(&prims, &extras);
+        let want = 0.5 * sky;
+        let mut worst = 0.0f64;
+        for p in &prims {
+            for r in &p.radiance {
+                for c in 0..3 {
+                    worst = worst.max((r[c] as f64 / want[c] as f64 - 1.0).abs());
+                }
+            }
+        }
+        eprintln!(
+            "convex cube under a sky, {direct:?}: {} vertices, worst {worst:.2e}, {} gap vertices",
+            baked.report.vertices, baked.report.gap_vertices
+        );
+        assert!(worst < 1e-4, "{direct:?}: worst vertex {worst} from rho L");
+    }
+}

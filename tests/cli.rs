@@ -378,6 +378,16 @@ fn render_refuses_bad_input_without_leaving_a_file() {
                 scene("cornell_box.gltf"),
                 "--out".into(),
                 out.display().to_string(),
+                "--gap-probes".into(),
+                "257".into(),
+            ],
+            "--gap-probes",
+        ),
+        (
+            vec![
+                scene("cornell_box.gltf"),
+                "--out".into(),
+                out.display().to_string(),
                 "--width".into(),
                 "1000000".into(),
             ],

@@ -121,25 +121,69 @@ fn a_convex_solid_under_a_uniform_sky_has_b_equal_to_rho_pi_l() {
     // Every point of a convex solid sees the whole sky over its hemisphere and nothing else:
     // E = pi L, B = rho pi L, radiance rho L, with no interreflection. The gather rays all
     // miss, so each element gathers S = pi L exactly and R is empty; the background is L.
+    // The seed paper's kernel rho / (2 pi) halves the reflected light: rho L / 2.
     let rho = Vec3::new(0.6, 0.4, 0.2);
     let sky = Vec3::new(1.0, 2.0, 0.5);
     let scene = with_environment(cube(rho), Environment::uniform(sky).unwrap());
     let cam = camera(Vec3::new(3.0, 2.5, 4.0), Vec3::ZERO);
-    for (basis, transfer, direct) in [
-        (Basis::Lehtinen, TransferKind::Gather, DirectMode::Pixel),
-        (Basis::Lehtinen, TransferKind::Gather, DirectMode::Basis),
-        (Basis::Lehtinen, TransferKind::Pairwise, DirectMode::Pixel),
-        (Basis::Shepard, TransferKind::Gather, DirectMode::Basis),
+    use gpurad::solve::jacobi::TransportKernel::{Paper, Physical};
+    for (basis, transfer, direct, kernel) in [
+        (
+            Basis::Lehtinen,
+            TransferKind::Gather,
+            DirectMode::Pixel,
+            Physical,
+        ),
+        (
+            Basis::Lehtinen,
+            TransferKind::Gather,
+            DirectMode::Basis,
+            Physical,
+        ),
+        (
+            Basis::Lehtinen,
+            TransferKind::Pairwise,
+            DirectMode::Pixel,
+            Physical,
+        ),
+        (
+            Basis::Shepard,
+            TransferKind::Gather,
+            DirectMode::Basis,
+            Physical,
+        ),
+        (
+            Basis::Gaussian,
+            TransferKind::Gather,
+            DirectMode::Pixel,
+            Physical,
+        ),
+        (
+            Basis::Lehtinen,
+            TransferKind::Gather,
+            DirectMode::Basis,
+            Paper,
+        ),
+        (
+            Basis::Lehtinen,
+            TransferKind::Gather,
+            DirectMode::Pixel,
+            Paper,
+        ),
     ] {
-        let (img, stats) =
-            solve_and_render(gpu(), &scene, &cam, &options(basis, transfer, direct)).unwrap();
+        let o = SolveOptions {
+            kernel,
+            ..options(basis, transfer, direct)
+        };
+        let k = if kernel == Paper { 0.5 } else { 1.0 };
+        let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
         let px = classify(&cam, &img, DVec3::splat(-1.0), DVec3::splat(1.0));
         let (mut solid, mut background, mut worst) = (0, 0, 0.0f64);
         for (i, hit) in px {
             if img.gap_fraction[i] > 0.0 {
                 continue;
             }
-            let expect = if hit { rho * sky } else { sky };
+            let expect = if hit { k * rho * sky } else { sky };
             worst = worst.max(rel(img.radiance[i], expect));
             if hit {
                 solid += 1;
@@ -148,13 +192,13 @@ fn a_convex_solid_under_a_uniform_sky_has_b_equal_to_rho_pi_l() {
             }
         }
         eprintln!(
-            "{basis:?} {transfer:?} {direct:?}: {solid} solid and {background} sky pixels, worst {worst:.2e}, {} gap pixels",
+            "{basis:?} {transfer:?} {direct:?} {kernel:?}: {solid} solid and {background} sky pixels, worst {worst:.2e}, {} gap pixels",
             stats.coverage_gap_pixels
         );
         assert!(solid > 300 && background > 300, "{solid} / {background}");
         assert!(
             worst < 1e-4,
-            "{basis:?} {transfer:?} {direct:?}: worst {worst}"
+            "{basis:?} {transfer:?} {direct:?} {kernel:?}: worst {worst}"
         );
         assert!(
             stats.coverage_gap_pixels < 40,

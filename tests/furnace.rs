@@ -229,3 +229,49 @@ fn the_indirect_term_on_a_subset_of_the_samples_keeps_the_furnace_at_two() {
         "mean {mean}, worst {worst}"
     );
 }
+
+#[test]
+fn the_papers_kernel_halves_the_emitters_light_per_pixel_too() {
+    // The seed paper's kernel rho / (2 pi) (method.md M1) halves all transport: the furnace
+    // is then B = E / (1 - rho / 2), radiance 1 / 0.75 = 4/3. In pixel mode the emitters'
+    // direct light, estimated per pixel by next-event estimation, replaces the basis's
+    // k c rho H and must take the same factor (measured without it: 1.1875 of the answer
+    // with --nee 16; basis mode and --nee 0 do not use the estimate).
+    let scene = furnace();
+    let cam = Pinhole::from_camera(&scene.cameras[0]);
+    for (direct, nee) in [
+        (DirectMode::Basis, 0),
+        (DirectMode::Pixel, 0),
+        (DirectMode::Pixel, 16),
+    ] {
+        let o = SolveOptions {
+            sampling: Sampling::Count(1000),
+            transfer: Some(TransferKind::Gather),
+            rays: 32,
+            kernel: gpurad::solve::jacobi::TransportKernel::Paper,
+            tolerance: 1e-6,
+            max_iterations: 500,
+            seed: 1,
+            width: 48,
+            height: 48,
+            direct,
+            nee,
+            ..common::small_solve()
+        };
+        let (img, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+        let vals: Vec<f64> = img
+            .radiance
+            .iter()
+            .zip(&img.gap_fraction)
+            .filter(|(_, g)| **g == 0.0)
+            .map(|(c, _)| c[0] as f64 / (4.0 / 3.0))
+            .collect();
+        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+        eprintln!("paper kernel, {direct:?} nee {nee}: mean {mean:.4} of 4/3");
+        assert!(vals.len() > 48 * 40, "{} pixels", vals.len());
+        assert!(
+            (mean - 1.0).abs() < 0.02,
+            "{direct:?} nee {nee}: mean {mean} of 4/3"
+        );
+    }
+}

@@ -8,7 +8,6 @@ mod common;
 use common::gpu;
 use gpurad::bvh::BvhBuilder;
 use gpurad::gpu_scene::{GpuMaterials, GpuScene};
-use gpurad::scene::Material;
 use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::solve::radii::{NeighborSet, RadiusFinder};
 
@@ -139,17 +138,7 @@ fn check_set(
 
 #[test]
 fn radii_match_brute_force_k_nearest() {
-    let mut room = gpurad::synth::room_with_spheres(10.0, 2, 12, 7);
-    room.materials.push(Material {
-        name: "two-sided".into(),
-        double_sided: true,
-        ..Default::default()
-    });
-    for (i, m) in room.material_ids.iter_mut().enumerate() {
-        if i % 5 == 0 {
-            *m = 2;
-        }
-    }
+    let room = common::two_sided_room();
     // Where faces meet (the room's corners, its double-sided walls) the facing set
     // leaves out neighbours that phi_L gives no weight, and alpha-dot grows.
     assert!(check("room", &room, 3000, 10, false) > 0);

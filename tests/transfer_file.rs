@@ -113,11 +113,23 @@ fn gather_transfer_with_sampled_lists_round_trips() {
     let loaded = transfer_file::read(&file).unwrap();
     let full = TransferKey {
         lists: GatherLists::Full,
-        ..key
+        ..key.clone()
     };
     let m = loaded.check_key(&full).unwrap_err().to_string();
     assert!(
         m.contains("--gather-lists sampled in the file, --gather-lists full asked"),
+        "{m}"
+    );
+    // The gap fill's probes are part of the elements too: radii grown over 16 probes per
+    // element are not the nominal ones asked for.
+    assert_eq!(key.gap_probes, gpurad::solve::coverage::DEFAULT_PROBES);
+    let nominal = TransferKey {
+        gap_probes: 0,
+        ..key.clone()
+    };
+    let m = loaded.check_key(&nominal).unwrap_err().to_string();
+    assert!(
+        m.contains("--gap-probes 16 in the file, --gap-probes 0 asked"),
         "{m}"
     );
     std::fs::remove_dir_all(&d).unwrap();
@@ -255,5 +267,44 @@ fn another_scene_or_other_options_are_refused_and_emission_is_not_compared() {
     let mut rays = loaded.key.clone();
     rays.rays = 99;
     loaded.check_key(&rays).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A transfer saved without an environment, loaded under a uniform sky: the sky's light
+/// (S, traced at the load; wgsl/gather_emission.wgsl) comes in through the box's open front,
+/// and the loaded solve equals a full solve under that sky.
+#[test]
+fn a_loaded_transfer_is_lit_by_an_environment() {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(TransferKind::Gather, Basis::Lehtinen);
+    let scene = common::scene_file("cornell_box.gltf");
+    let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
+    let d = dir("environment");
+    let file = d.join("box.gprt");
+    transfer_file::save(
+        g,
+        &file,
+        &solved,
+        &scene,
+        &TransferKey::of(&o, TransferKind::Gather),
+    )
+    .unwrap();
+    let loaded = transfer_file::read(&file).unwrap();
+    let mut sky = scene.clone();
+    sky.environment = Some(std::sync::Arc::new(
+        gpurad::scene::Environment::uniform(glam::Vec3::new(2.0, 3.0, 4.0)).unwrap(),
+    ));
+    let lit = solver.solve_loaded(g, &sky, &loaded, &o, &|_| {}).unwrap();
+    let full = solver.solve(g, &sky, &o, &|_| {}).unwrap();
+    let diff = max_rel_diff(&lambda(&lit), &lambda(&full));
+    let moved = max_rel_diff(&lambda(&lit), &lambda(&solved));
+    eprintln!("under a sky: loaded against full {diff:.2e}, against no sky {moved:.2e}");
+    // The same rays trace S in both (measured: 0, bit for bit on lavapipe).
+    assert!(
+        diff <= 1e-6,
+        "a loaded transfer under a sky differs from a full solve by {diff:.2e}"
+    );
+    assert!(moved > 0.05, "the sky barely changed lambda: {moved:.2e}");
     std::fs::remove_dir_all(&d).unwrap();
 }

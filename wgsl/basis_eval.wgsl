@@ -11,6 +11,7 @@
 #include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
+#include "shared/boxes.wgsl"
 
 // Keep in sync with src/solve/bases.rs `EvalParams`.
 struct EvalParams {
@@ -29,10 +30,6 @@ struct EvalParams {
 @group(0) @binding(9) var<storage, read_write> entries: array<vec2<u32>>;
 // Elements with phi > 0 at each query (0: a coverage gap).
 @group(0) @binding(10) var<storage, read_write> counts: array<u32>;
-
-fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
-    return all(p >= lo) && all(p <= hi);
-}
 
 // What one query has found so far, in two lists (wgsl/shared/basis.wgsl `same_group`): the
 // elements of its own group from the front of its slots, the others from the back while

@@ -23,7 +23,14 @@ struct CentroidParams {
     num_tris: u32,
     count: u32,
     seed: u32,
-    pad: u32,
+    // triangle_probes_main: the first triangle of this dispatch.
+    first: u32,
+    // 1: probes of the gap fill, which read a site's position and normal only: the
+    // material is not evaluated (albedo and emission 0; triangle_probes_main always).
+    geometry_only: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: CentroidParams;
@@ -202,6 +209,13 @@ fn sample_main(
             found = !alpha_cut_out(t, w);
         }
     }
+    sites[i] = site_at(t, w, back, params.geometry_only == 0u);
+}
+
+// The site at barycentrics w of triangle t, on its back face if `back`: the interpolated
+// shading normal (the face normal where it vanishes), and the material there if `material`
+// (else albedo and emission 0).
+fn site_at(t: u32, w: vec3<f32>, back: bool, material: bool) -> Site {
     let v = tri_corners(t);
     let p = v[0] * w.x + v[1] * w.y + v[2] * w.z;
     let b = t * 9u;
@@ -214,6 +228,49 @@ fn sample_main(
     if back {
         n = -n;
     }
-    sites[i] = Site(p, t, n, select(0u, 1u, back), eval_albedo(t, w), material_ids[t] + 1u,
-                    eval_emission(t, w), 0u, w.yz, 0u, 0u);
+    var albedo = vec3<f32>(0.0);
+    var emission = vec3<f32>(0.0);
+    if material {
+        albedo = eval_albedo(t, w);
+        emission = eval_emission(t, w);
+    }
+    return Site(p, t, n, select(0u, 1u, back), albedo, material_ids[t] + 1u, emission, 0u,
+                w.yz, 0u, 0u);
+}
+
+// Fixed points of the small triangles, for the coverage-gap fill (src/solve/coverage.rs):
+// a small feature (a chair's foot, a rail) gets few area-uniform probes or none, and its
+// own normal may face away from every centroid near it. Probe j of this dispatch is the
+// barycentre of face j % 2 of triangle `first` + j / 2, if that face expects fewer than one
+// of the area-uniform probes (their count is in `seed` here); a larger face, a back face of
+// a single-sided triangle, or a point cut out is written with a zero normal, which the fill
+// skips. (Three more points near the corners closed no more gaps on the corpus models of
+// BENCHMARKS.md, "Filling coverage gaps".)
+const TRIANGLE_PROBES: u32 = 2u;
+
+@compute @workgroup_size(64)
+fn triangle_probes_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.count {
+        return;
+    }
+    let t = params.first + i / TRIANGLE_PROBES;
+    let back = (i % 2u) == 1u;
+    let w = vec3<f32>(1.0 / 3.0);
+    var small = false;
+    if t < params.num_tris {
+        let before = select(0.0, cdf[max(t, 1u) - 1u], t > 0u);
+        let share = (cdf[t] - before) / face_count(t) / cdf[params.num_tris - 1u];
+        small = f32(params.seed) * share < 1.0;
+    }
+    if !small || (back && !is_double_sided(t)) || alpha_cut_out(t, w) {
+        sites[i] = Site(vec3<f32>(0.0), t, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
+                        vec3<f32>(0.0), 0u, vec2<f32>(0.0), 0u, 0u);
+        return;
+    }
+    sites[i] = site_at(t, w, back, false);
 }

@@ -11,6 +11,7 @@
 #include "shared/dispatch.wgsl"
 #include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
+#include "shared/boxes.wgsl"
 
 const UNDECIDED: u32 = 0u;
 const KEPT: u32 = 1u;
@@ -30,11 +31,6 @@ struct PoissonParams {
 @group(0) @binding(8) var<storage, read_write> state_out: array<u32>;
 // Candidates still undecided after this round (the host stops at 0).
 @group(0) @binding(9) var<storage, read_write> undecided: atomic<u32>;
-
-fn box_dist2(bmin: vec3<f32>, bmax: vec3<f32>, p: vec3<f32>) -> f32 {
-    let d = max(max(bmin - p, p - bmax), vec3<f32>(0.0));
-    return dot(d, d);
-}
 
 @compute @workgroup_size(64)
 fn round_main(

@@ -18,6 +18,7 @@
 #include "shared/dispatch.wgsl"
 #include "shared/bvh_walk.wgsl"
 #include "shared/site.wgsl"
+#include "shared/boxes.wgsl"
 
 const MAX_NEIGHBORS: u32 = 32u; // keep in sync with src/solve/radii.rs
 const WINDOW: u32 = 64u;
@@ -40,12 +41,6 @@ struct RadiiParams {
 @group(0) @binding(7) var<storage, read_write> radii: array<vec2<f32>>;
 // Walks lavapipe's loop limit cut short (see the walk below): 0 on any other adapter.
 @group(0) @binding(8) var<storage, read_write> cut: atomic<u32>;
-
-// Squared distance from p to the box (0 inside).
-fn box_dist2(bmin: vec3<f32>, bmax: vec3<f32>, p: vec3<f32>) -> f32 {
-    let d = max(max(bmin - p, p - bmax), vec3<f32>(0.0));
-    return dot(d, d);
-}
 
 // Insert v into the ascending list a[0..m] if it beats a[m-1]: a compare-and-swap down the
 // whole list, m steps with no early exit. A loop that shifts the larger entries up and

@@ -23,6 +23,7 @@
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
 #include "shared/image.wgsl"
+#include "shared/boxes.wgsl"
 
 const PI: f32 = 3.141592653589793;
 
@@ -50,7 +51,9 @@ struct RenderParams {
     first_pixel: u32,
     // 1: shaded samples may take the pixel centre's basis value from `cache`.
     reuse: u32,
-    pad2: u32,
+    // The transport kernel's factor on `pixel_emitted` (src/solve/render.rs): 1 physical,
+    // 0.5 the paper's, as the basis's k c rho (H + S) that it replaces.
+    emitted_scale: f32,
 }
 
 // The basis at one pixel's centre hit (`cache_main`); reach 0 where there is none (a miss,
@@ -106,10 +109,6 @@ const REUSE_COS: f32 = 0.999;
 // What element k contributes: lambda_k (basis mode) or its indirect irradiance h_k.
 fn element_value(k: u32) -> vec3<f32> {
     return values[k].xyz;
-}
-
-fn point_in_box(p: vec3<f32>, lo: vec3<f32>, hi: vec3<f32>) -> bool {
-    return all(p >= lo) && all(p <= hi);
 }
 
 // The basis sums at a point: (sum_k lambda_k w_k, sum_k w_k) and the reach of the weights
@@ -364,7 +363,8 @@ fn render_main(
             if params.nee != 0u && params.indirect_scale > 0.0 {
                 // At 0 or above: the estimate's control variate (wgsl/nee.wgsl) can leave it
                 // below in an umbra.
-                direct = direct + max(pixel_emitted[i].xyz, vec3<f32>(0.0)) * params.indirect_scale;
+                direct = direct + max(pixel_emitted[i].xyz, vec3<f32>(0.0))
+                    * (params.indirect_scale * params.emitted_scale);
             }
             b = PI * ps.emission + ps.albedo * (direct + basis_value);
         }

@@ -24,6 +24,7 @@
 //! | centroids (`--min-separation`, k = 12 area / (pi d^2 / 4) candidates) | sites 80 n | cdf 4 t; candidates 80 k, points 36 k, tree(k) + build(k), states and flags 16 k, compacted 80 k |
 //! | radii | radii 8 n, site tree tree(n) | points 36 n, build(n) |
 //! | support tree | tree(n) | boxes 36 n, build(n) |
+//! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support tree rebuilt beside the old: tree(n), boxes 36 n, build(n) |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
 //! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
@@ -94,6 +95,8 @@ pub struct Work {
     pub gather_lists: super::transfer::GatherLists,
     pub neighbors: u32,
     pub basis: Basis,
+    /// The gap fill's probes per element (0: no fill).
+    pub gap_probes: u32,
     pub weights: PairwiseWeights,
     pub pixels: u64,
     pub spp: u32,
@@ -146,6 +149,7 @@ impl Work {
             gather_lists: o.gather_lists,
             neighbors: o.neighbors,
             basis: o.basis,
+            gap_probes: o.gap_probes,
             weights: o.weights,
             pixels: o.width as u64 * o.height as u64,
             spp: o.spp.max(1),
@@ -270,6 +274,20 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             FEWER,
         )],
     });
+    if w.gap_probes > 0 && w.basis == Basis::Lehtinen {
+        let probes = (w.gap_probes as u64 * n)
+            .max(super::centroids::TRIANGLE_PROBES as u64 * t)
+            .min(super::coverage::BATCH as u64);
+        stages.push(Stage {
+            name: "gap fill",
+            kept: Vec::new(),
+            transient: vec![need(
+                "the gap fill's probes, grown radii and new support tree",
+                84 * probes + 12 * n + 4 * t + tree_bytes(n) + 36 * n + build_bytes(n),
+                FEWER,
+            )],
+        });
+    }
     let cap = w.basis.capacity(w.neighbors, n.min(u32::MAX as u64) as u32) as u64;
     let integrals = (w.transfer == TransferKind::Pairwise
         && w.weights == PairwiseWeights::Integral)
@@ -546,6 +564,8 @@ pub fn preflight_loaded(
     work.weights = key.weights;
     work.rays = key.rays;
     work.gather_lists = key.lists;
+    // The file's radii are used as they are: no gap fill.
+    work.gap_probes = 0;
     let n = loaded.sites.len() as u64;
     let mut est = estimate_for(&work, n, false);
     // Nothing is sampled or integrated: the integrals are uploaded, not computed.
@@ -607,6 +627,7 @@ mod tests {
             gather_lists: Default::default(),
             neighbors: 8,
             basis: Basis::Lehtinen,
+            gap_probes: 16,
             weights: PairwiseWeights::Integral,
             pixels: 64 * 48,
             spp: 1,

@@ -5,6 +5,7 @@
 //! | centroids.wgsl `areas_main` | positions, material_ids, materials | cdf (face area per triangle) |
 //! | scan_f32.wgsl (3 entry points) | cdf | cdf (cumulative area), block sums |
 //! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites (grouped by material) |
+//! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces |
 //! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
@@ -40,8 +41,13 @@ struct CentroidParams {
     num_tris: u32,
     count: u32,
     seed: u32,
-    pad: u32,
+    /// `triangle_probes_main`: the first triangle of the dispatch.
+    first: u32,
+    /// 1: the gap fill's probes, without their material.
+    geometry_only: u32,
+    pad: [u32; 3],
 }
+const _: () = assert!(std::mem::size_of::<CentroidParams>() == 32);
 
 /// Keep in sync with wgsl/scan_f32.wgsl `ScanParams`.
 #[repr(C)]
@@ -107,6 +113,24 @@ impl ScanF32 {
     }
 }
 
+/// Fixed probes per triangle of [`CentroidSampler::triangle_probes`] (keep in sync with
+/// wgsl/centroids.wgsl TRIANGLE_PROBES).
+pub const TRIANGLE_PROBES: u32 = 2;
+
+/// What one run of the sampler's stage does.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// The cumulative face area.
+    Areas,
+    /// Sites inverting it.
+    Sample,
+    /// The same points without their material.
+    Probes,
+    /// Fixed points per small triangle (those expecting fewer than this many area-uniform
+    /// points).
+    TriangleProbes(u32),
+}
+
 /// Sites on the GPU.
 pub struct Sites {
     pub count: u32,
@@ -117,6 +141,7 @@ pub struct CentroidSampler {
     stage: Arc<Stage>,
     areas: Kernel,
     sample: Kernel,
+    triangle_probes: Kernel,
     scan: ScanF32,
     ungroup: (Arc<Stage>, Kernel),
 }
@@ -127,6 +152,7 @@ impl CentroidSampler {
         Ok(CentroidSampler {
             areas: stage.kernel(gpu, "areas_main"),
             sample: stage.kernel(gpu, "sample_main"),
+            triangle_probes: stage.kernel(gpu, "triangle_probes_main"),
             stage,
             scan: ScanF32::new(gpu)?,
             ungroup: {
@@ -169,7 +195,7 @@ impl CentroidSampler {
         mats: &GpuMaterials,
     ) -> Result<wgpu::Buffer> {
         let cdf = gpu.storage("cumulative face area", scene.num_tris as u64 * 4)?;
-        self.run(gpu, scene, mats, &cdf, 0, 0, true)?;
+        self.run(gpu, scene, mats, &cdf, (0, 0), (Pass::Areas, None))?;
         Ok(cdf)
     }
 
@@ -184,19 +210,60 @@ impl CentroidSampler {
         count: u32,
         seed: u32,
     ) -> Result<Sites> {
-        self.run(gpu, scene, mats, cdf, count, seed, false)
+        self.run(gpu, scene, mats, cdf, (count, seed), (Pass::Sample, None))
     }
 
-    #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
+    /// [`sample_with`](Self::sample_with) into `out` (at least `count` sites), a buffer the
+    /// caller reuses from batch to batch, with positions and normals only (the gap fill's
+    /// probes: albedo and emission 0, the material not evaluated).
+    pub fn probes_into(
+        &self,
+        gpu: &Gpu,
+        (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
+        (count, seed): (u32, u32),
+        out: &wgpu::Buffer,
+    ) -> Result<Sites> {
+        self.run(
+            gpu,
+            scene,
+            mats,
+            cdf,
+            (count, seed),
+            (Pass::Probes, Some(out)),
+        )
+    }
+
+    /// The barycentre of each face of triangles `first..first + count / TRIANGLE_PROBES`
+    /// ([`TRIANGLE_PROBES`] per triangle) into `out`: the gap fill's probes
+    /// of small features (src/solve/coverage.rs), on the faces that expect fewer than one
+    /// of `area_probes` area-uniform points. A larger face, a back face of a single-sided
+    /// triangle, a point cut out or a triangle past the last is written with a zero normal
+    /// (no surface).
+    pub fn triangle_probes_into(
+        &self,
+        gpu: &Gpu,
+        (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
+        (first, count, area_probes): (u32, u32, u32),
+        out: &wgpu::Buffer,
+    ) -> Result<Sites> {
+        self.run(
+            gpu,
+            scene,
+            mats,
+            cdf,
+            (count, first),
+            (Pass::TriangleProbes(area_probes), Some(out)),
+        )
+    }
+
     fn run(
         &self,
         gpu: &Gpu,
         scene: &GpuScene,
         mats: &GpuMaterials,
         cdf: &wgpu::Buffer,
-        count: u32,
-        seed: u32,
-        areas: bool,
+        (count, seed): (u32, u32),
+        (which, out): (Pass, Option<&wgpu::Buffer>),
     ) -> Result<Sites> {
         if scene.num_tris == 0 {
             return Err(Error::Limits(
@@ -204,17 +271,36 @@ impl CentroidSampler {
             ));
         }
         let n = scene.num_tris;
-        let sites = gpu.storage(
-            "sites",
-            count.max(1) as u64 * std::mem::size_of::<Site>() as u64,
-        )?;
+        let bytes = count.max(1) as u64 * std::mem::size_of::<Site>() as u64;
+        let sites = match out {
+            Some(b) if b.size() >= bytes => b.clone(),
+            Some(b) => {
+                return Err(Error::Gpu(format!(
+                    "centroid sampling: {} bytes for {count} sites, which need {bytes}",
+                    b.size()
+                )));
+            }
+            None => gpu.storage("sites", bytes)?,
+        };
         let params = gpu.uniform(
             "centroid params",
-            &CentroidParams {
-                num_tris: n,
-                count,
-                seed,
-                pad: 0,
+            &match which {
+                Pass::TriangleProbes(area_probes) => CentroidParams {
+                    num_tris: n,
+                    count,
+                    seed: area_probes,
+                    first: seed,
+                    geometry_only: 1,
+                    pad: [0; 3],
+                },
+                _ => CentroidParams {
+                    num_tris: n,
+                    count,
+                    seed,
+                    first: 0,
+                    geometry_only: (which == Pass::Probes) as u32,
+                    pad: [0; 3],
+                },
             },
         );
         let [mat0, mat1, mat2, mat3] = mats.bindings();
@@ -240,13 +326,21 @@ impl CentroidSampler {
                 label: Some("centroids"),
                 timestamp_writes: None,
             });
-            if areas {
-                self.areas
-                    .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
-                self.scan.encode(gpu, &mut pass, cdf, n)?;
+            match which {
+                Pass::Areas => {
+                    self.areas
+                        .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+                    self.scan.encode(gpu, &mut pass, cdf, n)?;
+                }
+                Pass::Sample | Pass::Probes => {
+                    self.sample
+                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+                }
+                Pass::TriangleProbes(_) => {
+                    self.triangle_probes
+                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+                }
             }
-            self.sample
-                .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
         }
         gpu.submit(enc);
         Ok(Sites {

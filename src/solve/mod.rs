@@ -8,6 +8,7 @@
 pub mod bases;
 pub mod budget;
 pub mod centroids;
+pub mod coverage;
 pub mod emission;
 pub mod emitter_tiles;
 pub mod environment;

@@ -6,6 +6,7 @@
 
 use super::bases::{Basis, BasisEvaluator, BasisGroups};
 use super::centroids::CentroidSampler;
+use super::coverage::GapFiller;
 use super::emission::{
     Combination, CombineLight, EmissionStage, LightVectors, SiteEmission, gpu_lights,
 };
@@ -66,6 +67,9 @@ pub struct SolveOptions {
     pub neighbors: u32,
     /// Which sites alpha-dot counts (phi_L's radius).
     pub radius_neighbors: NeighborSet,
+    /// phi_L: probes per element whose coverage gaps grow radii (0: the nominal radii;
+    /// src/solve/coverage.rs).
+    pub gap_probes: u32,
     pub basis: Basis,
     /// Whether the basis draws on a point's own material first.
     pub basis_groups: BasisGroups,
@@ -97,6 +101,9 @@ pub struct SolveStats {
     pub centroids: u32,
     pub neighbors: u32,
     pub radius_neighbors: NeighborSet,
+    /// What the coverage-gap fill did (None: not run, or the elements were loaded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gap_fill: Option<super::coverage::FillStats>,
     pub basis: Basis,
     pub basis_groups: BasisGroups,
     pub transfer: TransferKind,
@@ -137,6 +144,7 @@ pub struct Solver {
     sampler: CentroidSampler,
     poisson: PoissonSampler,
     radii: RadiusFinder,
+    gap_filler: GapFiller,
     emission: EmissionStage,
     site_emission: SiteEmission,
     combine: CombineLight,
@@ -155,6 +163,7 @@ impl Solver {
             sampler: CentroidSampler::new(gpu)?,
             poisson: PoissonSampler::new(gpu)?,
             radii: RadiusFinder::new(gpu)?,
+            gap_filler: GapFiller::new(gpu)?,
             emission: EmissionStage::new(gpu)?,
             site_emission: SiteEmission::new(gpu)?,
             combine: CombineLight::new(gpu)?,
@@ -207,11 +216,12 @@ impl<'a> Laps<'a> {
 }
 
 /// The stages `solve_and_render` reports to its progress callback, in order.
-pub const STAGES: [&str; 9] = [
+pub const STAGES: [&str; 10] = [
     "scene BVH",
     "centroids",
     "radii",
     "support tree",
+    "gap fill",
     "element integrals",
     "transfer",
     "emission",
@@ -325,6 +335,8 @@ struct Unlit {
     neighbors: u32,
     /// The radius and basis choices the elements were made with (a loaded transfer's own).
     radius_neighbors: NeighborSet,
+    /// What the gap fill did (None for loaded elements, whose radii are the file's).
+    gap_fill: Option<super::coverage::FillStats>,
     basis_groups: BasisGroups,
     diagonal: f32,
     transfer: StoredTransfer,
@@ -498,6 +510,7 @@ impl Solver {
                     }),
                     _ => None,
                 },
+                kernel: solved.stats.kernel,
                 environment: match (&solved.environment_once, o.nee) {
                     (Some(once), rays) if rays > 0 => Some(super::render::EnvironmentPixels {
                         sampler: &self.gather.environment,
@@ -569,8 +582,12 @@ impl Solver {
         let bvh = builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
         let sampler = &self.sampler;
-        let mut sites = match o.sampling {
-            Sampling::Count(n) => sampler.sample(gpu, &gs, &mats, n, o.seed)?.0,
+        // The cumulative area of the centroids' sampling, for the gap fill's probes.
+        let (mut sites, area_cdf) = match o.sampling {
+            Sampling::Count(n) => {
+                let (s, cdf) = sampler.sample(gpu, &gs, &mats, n, o.seed)?;
+                (s, Some(cdf))
+            }
             Sampling::MinSeparation(d) => {
                 let (s, thrown) = self
                     .poisson
@@ -579,7 +596,7 @@ impl Solver {
                     "--min-separation {d}: {} centroids from {thrown} candidates",
                     s.count
                 );
-                s
+                (s, None)
             }
         };
         if o.basis_groups == BasisGroups::None {
@@ -609,8 +626,41 @@ impl Solver {
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
-        let support_tree = evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
+        let mut support_tree =
+            evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
         laps.lap("support tree", gpu)?;
+        // The fill grows phi_L's radii only: phi_S is global, and phi_G is not normalised,
+        // so a wider Gaussian would change its values, not only its reach.
+        let gap_fill = if o.gap_probes > 0 && o.basis == Basis::Lehtinen {
+            let f = self.gap_filler.fill(
+                gpu,
+                (sampler, area_cdf.as_ref()),
+                &gs,
+                &mats,
+                &sites,
+                &radii,
+                &support_tree,
+                (o.gap_probes, o.seed),
+            )?;
+            log::info!(
+                "gap fill: {} of {} probes uncovered at the nominal radii; {} elements grown; {} left",
+                f.gap_probes,
+                f.probes,
+                f.grown_elements,
+                f.gap_probes_left
+            );
+            if f.grown_elements > 0 {
+                support_tree =
+                    evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
+            }
+            laps.lap("gap fill", gpu)?;
+            Some(f)
+        } else {
+            None
+        };
+        // Only the fill's probes read it: not held through the transfer (the memory
+        // preflight counts it in the gap fill's stage alone).
+        drop(area_cdf);
         let elements = Elements {
             sites: &sites,
             radii: &radii,
@@ -703,6 +753,7 @@ impl Solver {
                 basis: o.basis,
                 neighbors: o.neighbors,
                 radius_neighbors: o.radius_neighbors,
+                gap_fill,
                 basis_groups: o.basis_groups,
                 diagonal: diag,
                 transfer,
@@ -870,6 +921,7 @@ impl Solver {
                 basis: key.basis,
                 neighbors: key.neighbors,
                 radius_neighbors: key.radius_neighbors,
+                gap_fill: None,
                 basis_groups: key.basis_groups,
                 diagonal: diag,
                 transfer,
@@ -937,6 +989,7 @@ impl Solver {
             centroids: u.sites.count,
             neighbors: u.neighbors,
             radius_neighbors: u.radius_neighbors,
+            gap_fill: u.gap_fill,
             basis: u.basis,
             basis_groups: u.basis_groups,
             transfer: u.transfer.kind(),

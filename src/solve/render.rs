@@ -78,7 +78,11 @@ struct RenderParams {
     /// 1: a shaded sample near its pixel centre's hit takes the basis value there
     /// (`cache`, [`Renderer::set_basis_reuse`]).
     reuse: u32,
-    pad2: u32,
+    /// The transport kernel's factor (method.md M1: 1 physical, 0.5 the paper's) on
+    /// `pixel_emitted`: light from emissive surfaces and the environment is transport, which
+    /// the basis's k c rho (H + S) scales the same way; the punctual lights' direct term
+    /// is not (M1).
+    emitted_scale: f32,
 }
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
@@ -221,6 +225,9 @@ pub struct Solved<'a> {
     pub nee: Option<Nee<'a>>,
     /// Pixel mode only; None: the environment's direct light comes through the basis.
     pub environment: Option<EnvironmentPixels<'a>>,
+    /// The transport kernel the solve used (the per-pixel estimates of emitted and
+    /// environment light take its factor).
+    pub kernel: super::jacobi::TransportKernel,
 }
 
 impl Renderer {
@@ -564,7 +571,7 @@ impl Renderer {
             punctual: punctual as u32,
             first_pixel,
             reuse: reuse as u32,
-            pad2: 0,
+            emitted_scale: solved.kernel.scale(),
         };
         // Bound where a pass has no pixel light of that kind (never read then): one for the
         // whole render.

@@ -47,6 +47,10 @@ pub struct TransferKey {
     /// Which sites alpha-dot counts (files from before the option counted all).
     #[serde(default)]
     pub radius_neighbors: NeighborSet,
+    /// phi_L: the probes per element its radii were grown to cover (0: the nominal radii,
+    /// as in files from before the option; src/solve/coverage.rs).
+    #[serde(default)]
+    pub gap_probes: u32,
     pub basis: Basis,
     /// Whether the basis draws on a point's own material first (files from before the
     /// option hold ungrouped sites).
@@ -69,6 +73,11 @@ impl TransferKey {
             seed: o.seed,
             neighbors: o.neighbors,
             radius_neighbors: o.radius_neighbors,
+            gap_probes: if o.basis == Basis::Lehtinen {
+                o.gap_probes
+            } else {
+                0
+            },
             basis: o.basis,
             basis_groups: o.basis_groups,
             transfer,
@@ -108,6 +117,11 @@ impl TransferKey {
             "--radius-neighbors",
             format!("{:?}", self.radius_neighbors).to_lowercase(),
             format!("{:?}", asked.radius_neighbors).to_lowercase(),
+        );
+        cmp(
+            "--gap-probes",
+            self.gap_probes.to_string(),
+            asked.gap_probes.to_string(),
         );
         cmp(
             "--basis",

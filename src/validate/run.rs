@@ -1174,6 +1174,8 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         neighbors: NEIGHBORS,
         // The seed paper's radii (method.md M3): every other centroid counts.
         radius_neighbors: crate::solve::radii::NeighborSet::All,
+        // The paper's nominal radii (method.md M3): the experiment is its basis.
+        gap_probes: 0,
         // The seed paper's basis (method.md M4): no groups.
         basis_groups: crate::solve::bases::BasisGroups::None,
         basis,

@@ -506,6 +506,24 @@ pub fn traverse_counting(
 }
 
 /// A scene of `scenes/`.
+/// The synthetic room with spheres (`gpurad::synth::room_with_spheres(10, 2, 12, 7)`), with
+/// every fifth triangle in a double-sided material (sites on both faces): walls meeting at
+/// corners and surfaces facing both ways, for the radii and the gap fill.
+pub fn two_sided_room() -> gpurad::scene::Scene {
+    let mut room = gpurad::synth::room_with_spheres(10.0, 2, 12, 7);
+    room.materials.push(gpurad::scene::Material {
+        name: "two-sided".into(),
+        double_sided: true,
+        ..Default::default()
+    });
+    for (i, m) in room.material_ids.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            *m = 2;
+        }
+    }
+    room
+}
+
 pub fn scene_file(name: &str) -> gpurad::scene::Scene {
     gpurad::scene::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -540,9 +558,9 @@ pub fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
 }
 
 /// A small solve and render for tests: 600 elements, the gather with 16 rays an element and
-/// full lists, phi_L with the physical kernel and the solve's default radii and groups, a
-/// tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32 image at 1 spp in pixel
-/// mode with one NEE ray. Each test states what it changes (`SolveOptions { rays: 32,
+/// full lists, phi_L with the physical kernel and the solve's default radii (the gap fill
+/// included) and groups, a tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32
+/// image at 1 spp in pixel mode with one NEE ray. Each test states what it changes (`SolveOptions { rays: 32,
 /// ..common::small_solve() }`).
 pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
     gpurad::solve::pipeline::SolveOptions {
@@ -552,6 +570,7 @@ pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
         gather_lists: Default::default(),
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
+        gap_probes: gpurad::solve::coverage::DEFAULT_PROBES,
         basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis: gpurad::solve::bases::Basis::Lehtinen,
         weights: gpurad::solve::integrals::PairwiseWeights::Integral,

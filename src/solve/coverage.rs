@@ -1,0 +1,278 @@
+//! Coverage-gap fill for phi_L (`--gap-probes`, beyond method.md M3): the nominal radius
+//! alpha-dot (the m-th nearest facing centroid) leaves points that no element covers
+//! wherever the random sampling left a patch of surface farther from every facing
+//! centroid than that centroid's own m-th neighbour. phi_L is undefined there (M4), the
+//! render shows magenta, and a gather ray that lands there carries no light.
+//!
+//! The fill samples probes area-uniform like the centroids, and takes the barycentre of each
+//! face too small to expect one of them (a small feature, a chair's foot, gets few
+//! area-uniform probes or none), finds the uncovered ones, and grows the radius of each one's nearest facing
+//! centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered points stay
+//! covered (radii only grow), so one pass leaves no probe uncovered except those beyond
+//! [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
+//! integrals, R, the render) sees the grown radii: one basis everywhere.
+//!
+//! | pass | reads | writes |
+//! |---|---|---|
+//! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
+//! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
+//! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii | grown, touched, tally |
+//! | copy | grown | radii |
+
+use super::centroids::{CentroidSampler, Sites, TRIANGLE_PROBES};
+use super::radii::Radii;
+use crate::Result;
+use crate::bvh::Bvh;
+use crate::gpu::Gpu;
+use crate::gpu_scene::{GpuMaterials, GpuScene};
+use crate::trace::Traversal;
+use bytemuck::{Pod, Zeroable};
+
+/// Probes per element by default (`--gap-probes`): their spacing is then about a quarter of
+/// the centroids' (measured in BENCHMARKS.md, "Filling coverage gaps").
+pub const DEFAULT_PROBES: u32 = 16;
+/// The grown radius over the distance to the probe: the probe lies inside with K(0.8) =
+/// 0.10 of a full weight, and so do the uncovered points around it up to 0.25 of the
+/// distance, more than the probes' spacing (the distance is at least the nominal radius,
+/// about 1.8 centroid spacings for m = 10).
+pub const REACH: f32 = 1.25;
+/// A radius grows to at most this many times its nominal value: a gap farther from every
+/// facing centroid stays a gap, counted, rather than one element reaching across the
+/// scene. The small features of real meshes need up to 8 (GlamVelvetSofa's feet, whose
+/// normals few centroids share: at 4, 73 of its 65,568 probes were left and 5 pixels of
+/// a 400-pixel render; at 8, none; measured with four fixed points per small face, before
+/// one was kept, hence that probe count).
+pub const MAX_GROWTH: f32 = 8.0;
+/// Probes per batch (80 bytes each, and a flag): within one binding everywhere.
+pub const BATCH: u32 = 1 << 18;
+/// Keeps the probes' stream apart from the centroids' (the same sampler, another seed).
+const PROBE_SEED_SALT: u32 = 0x6761_7073;
+
+/// Keep in sync with wgsl/fill_gaps.wgsl `FillParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct FillParams {
+    num_probes: u32,
+    pad: u32,
+    reach: f32,
+    max_growth: f32,
+}
+const _: () = assert!(std::mem::size_of::<FillParams>() == 16);
+
+/// What a fill did (in `--stats` as `gap_fill`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FillStats {
+    /// Probes checked: the area-uniform ones, then [`TRIANGLE_PROBES`] slots per triangle
+    /// (the small faces' barycentres; the other slots, a large face, the back of a
+    /// single-sided triangle, a point cut out, are no surface and never a gap).
+    pub probes: u32,
+    /// Probes no element covered at the nominal radii.
+    pub gap_probes: u32,
+    /// Elements whose radius grew.
+    pub grown_elements: u32,
+    /// Gap probes left uncovered: no facing centroid, or one beyond [`MAX_GROWTH`].
+    pub gap_probes_left: u32,
+}
+
+pub struct GapFiller {
+    check: Traversal,
+    fill: Traversal,
+}
+
+/// A fill in progress: the grown radii and the counts, over any number of probe batches.
+struct Growth {
+    /// Per probe of a batch, whether an element covers it (reused by every batch).
+    covered: wgpu::Buffer,
+    grown: wgpu::Buffer,
+    touched: wgpu::Buffer,
+    tally: wgpu::Buffer,
+    probes: u32,
+}
+
+impl GapFiller {
+    pub fn new(gpu: &Gpu) -> Result<GapFiller> {
+        Ok(GapFiller {
+            check: Traversal::new(gpu, "fill_gaps.wgsl", "check_main")?,
+            fill: Traversal::new(gpu, "fill_gaps.wgsl", "fill_main")?,
+        })
+    }
+
+    /// Grow `radii` (phi_L's alpha-dot) so that every one of `per_element x n` probes,
+    /// sampled area-uniform from `seed`, and the barycentres of the faces that expect fewer
+    /// than one of them, is covered (none when `per_element` is 0). `cdf`: the centroids'
+    /// cumulative area where the caller has it (made again otherwise). `support_tree` is the tree over the
+    /// nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is not 0.
+    #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
+    pub fn fill(
+        &self,
+        gpu: &Gpu,
+        (sampler, cdf): (&CentroidSampler, Option<&wgpu::Buffer>),
+        scene: &GpuScene,
+        mats: &GpuMaterials,
+        sites: &Sites,
+        radii: &Radii,
+        support_tree: &Bvh,
+        (per_element, seed): (u32, u32),
+    ) -> Result<FillStats> {
+        let probes = sites.count.saturating_mul(per_element);
+        if probes == 0 {
+            return Ok(FillStats::default());
+        }
+        let cdf = match cdf {
+            Some(c) => c.clone(),
+            None => sampler.cumulative_area(gpu, scene, mats)?,
+        };
+        let fixed = scene.num_tris.saturating_mul(TRIANGLE_PROBES);
+        // One buffer for every batch's probes: the queue runs the batches in order, and a
+        // buffer per batch could all be alive at once (none is waited for).
+        let batch_probes = probes.max(fixed).min(BATCH);
+        let out = gpu.storage("gap fill probes", batch_probes as u64 * 80)?;
+        let covered = gpu.storage("gap fill: covered probes", batch_probes as u64 * 4)?;
+        let mut growth = Growth::new(gpu, sites, radii, covered)?;
+        let mut batch = 0u32;
+        while growth.probes < probes {
+            let here = (probes - growth.probes).min(BATCH);
+            // Each batch draws from its own seed: the sampler numbers its points from 0.
+            let batch_seed = (seed ^ PROBE_SEED_SALT).wrapping_add(batch.wrapping_mul(0x9e37_79b9));
+            let points = sampler.probes_into(gpu, (scene, mats, &cdf), (here, batch_seed), &out)?;
+            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+            batch += 1;
+        }
+        // Then the small faces' barycentres: small features that the area-uniform probes
+        // miss (BATCH is a multiple of TRIANGLE_PROBES, so batches start at a triangle).
+        for (first, here) in crate::gpu::submit::ranges(fixed, BATCH as u64) {
+            let points = sampler.triangle_probes_into(
+                gpu,
+                (scene, mats, &cdf),
+                (first / TRIANGLE_PROBES, here, probes),
+                &out,
+            )?;
+            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+        }
+        growth.finish(gpu, radii)
+    }
+
+    /// [`fill`](Self::fill) at the given probes (the Site layout: position and normal).
+    pub fn fill_at(
+        &self,
+        gpu: &Gpu,
+        (sites, radii, support_tree): (&Sites, &Radii, &Bvh),
+        probes: &Sites,
+    ) -> Result<FillStats> {
+        let covered = gpu.storage(
+            "gap fill: covered probes",
+            probes.count.min(BATCH) as u64 * 4,
+        )?;
+        let mut growth = Growth::new(gpu, sites, radii, covered)?;
+        for (first, here) in crate::gpu::submit::ranges(probes.count, BATCH as u64) {
+            // A batch as a buffer of its own: the passes bind their inputs whole.
+            let part = gpu.storage("gap fill probes", here as u64 * 80)?;
+            let mut enc = gpu.encoder("gap fill: probe batch");
+            enc.copy_buffer_to_buffer(
+                &probes.buffer,
+                first as u64 * 80,
+                &part,
+                0,
+                here as u64 * 80,
+            );
+            gpu.submit(enc);
+            let part = Sites {
+                count: here,
+                buffer: part,
+            };
+            self.grow(gpu, (sites, radii, support_tree), &part, &mut growth)?;
+        }
+        growth.finish(gpu, radii)
+    }
+
+    /// One batch: the probes' coverage at the nominal radii, then the growth.
+    fn grow(
+        &self,
+        gpu: &Gpu,
+        (sites, radii, support_tree): (&Sites, &Radii, &Bvh),
+        probes: &Sites,
+        growth: &mut Growth,
+    ) -> Result<()> {
+        let here = probes.count;
+        let covered = &growth.covered;
+        let params = gpu.uniform(
+            "gap fill params",
+            &FillParams {
+                num_probes: here,
+                pad: 0,
+                reach: REACH,
+                max_growth: MAX_GROWTH,
+            },
+        );
+        let mut enc = gpu.encoder("gap fill");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            // The same bindings for both passes but the tree: the supports', then the sites'.
+            for (walk, tree) in [(&self.check, support_tree), (&self.fill, &radii.site_tree)] {
+                let (stage, kernel) = walk.for_tree(gpu, tree)?;
+                let [a, b, c, d, e] = tree.bindings();
+                let bg = stage.bind(
+                    gpu,
+                    &[
+                        a,
+                        b,
+                        c,
+                        d,
+                        e,
+                        ("params", params.as_entire_binding()),
+                        ("probes", probes.buffer.as_entire_binding()),
+                        ("covered", covered.as_entire_binding()),
+                        ("sites", sites.buffer.as_entire_binding()),
+                        ("radii", radii.buffer.as_entire_binding()),
+                        ("grown", growth.grown.as_entire_binding()),
+                        ("touched", growth.touched.as_entire_binding()),
+                        ("tally", growth.tally.as_entire_binding()),
+                    ],
+                )?;
+                kernel.dispatch(
+                    &mut pass,
+                    &bg,
+                    here.div_ceil(64),
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+        }
+        gpu.submit(enc);
+        growth.probes += here;
+        Ok(())
+    }
+}
+
+impl Growth {
+    /// The grown radii start as a copy of the nominal ones.
+    fn new(gpu: &Gpu, sites: &Sites, radii: &Radii, covered: wgpu::Buffer) -> Result<Growth> {
+        let n = sites.count;
+        let grown = gpu.storage("grown radii", n as u64 * 8)?;
+        let mut enc = gpu.encoder("gap fill: copy radii");
+        enc.copy_buffer_to_buffer(&radii.buffer, 0, &grown, 0, n as u64 * 8);
+        gpu.submit(enc);
+        Ok(Growth {
+            covered,
+            grown,
+            touched: gpu.storage_init("grown elements", &vec![0u32; n.max(1) as usize])?,
+            tally: gpu.storage_init("gap fill tally", &[0u32; 3])?,
+            probes: 0,
+        })
+    }
+
+    /// The grown radii into `radii` (when any grew), and the counts.
+    fn finish(self, gpu: &Gpu, radii: &Radii) -> Result<FillStats> {
+        let t: Vec<u32> = gpu.read(&self.tally, 3)?;
+        if t[1] > 0 {
+            let mut enc = gpu.encoder("gap fill: grown radii");
+            enc.copy_buffer_to_buffer(&self.grown, 0, &radii.buffer, 0, self.grown.size());
+            gpu.submit(enc);
+        }
+        Ok(FillStats {
+            probes: self.probes,
+            gap_probes: t[0],
+            grown_elements: t[1],
+            gap_probes_left: t[2],
+        })
+    }
+}
