@@ -182,7 +182,8 @@ struct SolveArgs {
     /// equirectangular (latitude-longitude) Radiance .hdr or OpenEXR .exr image, its top
     /// row straight up (+Y), its centre column looking along -Z. It lights every surface
     /// from the part of the sky it sees (through the gather rays that leave the scene) and
-    /// everything that light reaches, and is drawn behind the scene.
+    /// everything that light reaches, and is drawn behind the scene. One that sends no
+    /// light (black, or strength 0) is dropped with a warning: no rays are cast for it.
     #[arg(long, value_name = "R,G,B|FILE")]
     environment: Option<String>,
     /// Multiplies the environment's radiance.
@@ -246,7 +247,11 @@ impl SolveArgs {
         env.draws = self.environment_draws;
         log::info!("environment: {}", env.describe());
         if env.is_black() {
-            log::warn!("--environment {value}: it sends no light (black, or strength 0)");
+            // Its rays would all gather zero, and its background is the same black as none.
+            log::warn!(
+                "--environment {value}: it sends no light (black, or strength 0); rendered as without an environment"
+            );
+            return Ok(());
         }
         scene.environment = Some(std::sync::Arc::new(env));
         Ok(())

@@ -287,6 +287,50 @@ fn an_environment_map_file_is_read_shown_behind_the_scene_and_named_in_the_stats
 }
 
 #[test]
+fn a_black_environment_is_dropped_with_a_warning() {
+    // `--environment 0,0,0` (or strength 0) sends no light: gpurad says so and renders as
+    // without one (no environment rays), so the EXR equals the plain render bit for bit.
+    let dir = scratch_dir("black_environment");
+    let render = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let stats = dir.join("stats.json");
+        let mut args = vec![
+            scene("sphere_disk.gltf"),
+            "--out".into(),
+            out.to_str().unwrap().into(),
+            "--width".into(),
+            "32".into(),
+            "--centroids".into(),
+            "300".into(),
+            "--stats".into(),
+            stats.to_str().unwrap().into(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let (code, _, err) = run(gpurad().args(&args));
+        assert_eq!(code, 0, "{err}");
+        let v = read_json(&stats);
+        assert!(v["environment"].is_null(), "{}", v["environment"]);
+        (std::fs::read(&out).unwrap(), err)
+    };
+    let (plain, _) = render("plain.exr", &[]);
+    for extra in [
+        &["--environment", "0,0,0"][..],
+        &["--environment", "1,1,1", "--environment-strength", "0"][..],
+    ] {
+        let (black, err) = render("black.exr", extra);
+        assert!(
+            err.contains("sends no light") && err.contains("without an environment"),
+            "{extra:?}: {err}"
+        );
+        assert!(
+            black == plain,
+            "{extra:?}: the image differs from the plain render"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn sampled_gather_lists_keep_one_entry_per_ray() {
     let dir = scratch_dir("sampled");
     let png = dir.join("cornell.png");

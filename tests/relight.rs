@@ -230,3 +230,42 @@ fn the_emitters_light_is_traced_again_only_when_it_changes() {
         assert!(d <= 10.0 * TOLERANCE as f64, "{transfer:?}: {d:.2e}");
     }
 }
+
+/// A solve without an environment, relit under a uniform sky: the sky's light (S, traced
+/// by the relight; wgsl/gather_emission.wgsl) comes in through the box's open front, the
+/// relit lambda equals a full solve under that sky, and the stats name the sky the relight
+/// used (not the solve's lighting), and none again once it is taken away.
+#[test]
+fn a_relit_solve_is_lit_by_an_environment_and_says_so() {
+    let g = gpu();
+    let solver = Solver::new(g).unwrap();
+    let o = options(TransferKind::Gather, Basis::Lehtinen);
+    let base = common::scene_file("cornell_box.gltf");
+    let mut solved = solver.solve(g, &base, &o, &|_| {}).unwrap();
+    assert_eq!(solved.stats.environment, None);
+    let before = lambda(&solved);
+    let mut sky = base.clone();
+    sky.environment = Some(std::sync::Arc::new(
+        gpurad::scene::Environment::uniform(Vec3::new(2.0, 3.0, 4.0)).unwrap(),
+    ));
+    solver.relight(g, &mut solved, &sky, &o).unwrap();
+    let full = solver.solve(g, &sky, &o, &|_| {}).unwrap();
+    let d = max_rel_diff(&lambda(&solved), &lambda(&full));
+    assert!(
+        d <= 10.0 * TOLERANCE as f64,
+        "relit under a sky: lambda differs from a full solve by {d:.2e} of the peak"
+    );
+    assert!(
+        max_rel_diff(&before, &lambda(&full)) > 0.05,
+        "the sky barely changed lambda"
+    );
+    assert_eq!(solved.stats.environment, full.stats.environment);
+    assert!(solved.stats.environment.is_some());
+    solver.relight(g, &mut solved, &base, &o).unwrap();
+    assert_eq!(solved.stats.environment, None);
+    let back = max_rel_diff(&lambda(&solved), &before);
+    assert!(
+        back <= 10.0 * TOLERANCE as f64,
+        "the sky taken away again: lambda differs from the first solve by {back:.2e}"
+    );
+}

@@ -1226,6 +1226,8 @@ impl Solver {
         s.lambda = lambda;
         s.emitters = emitters;
         s.stats.kernel = o.kernel;
+        // The lighting may differ from the solve's (a relit scene): the stats name this one's.
+        s.stats.environment = scene.environment.as_ref().map(|e| e.describe());
         s.stats.iterations = sol.iterations;
         s.stats.relative_change = sol.relative_change;
         s.stats.residual = sol.residual;
