@@ -99,26 +99,18 @@ fn eval_main(
         var sp = 0u;
         var node = 0u;
         loop {
-            let nd = load_node(node);
-            var next = array<u32, 2>(INVALID, INVALID);
-            let kids = array<u32, 2>(nd.left, nd.right);
-            let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
-            let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
+            let hold = children_holding(load_node(node), p);
             for (var c = 0u; c < 2u; c = c + 1u) {
-                if kids[c] == INVALID || !point_in_box(p, lo[c], hi[c]) {
+                let k = hold.leaves[c];
+                if k == INVALID {
                     continue;
                 }
-                if (kids[c] & LEAF_BIT) == 0u {
-                    next[c] = kids[c];
-                    continue;
-                }
-                let k = load_tri(kids[c] & ~LEAF_BIT).id;
                 // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
                 let r = radii[k];
                 let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
                 take(&f, base, k, w, same_group(group, elements[k].group));
             }
-            if !advance(next[0], next[1], &walk_stack, &sp, &node) {
+            if !advance(hold.next[0], hold.next[1], &walk_stack, &sp, &node) {
                 break;
             }
         }

@@ -93,26 +93,18 @@ fn check_main(
     var node = 0u;
     if !found && bvh_info.num_tris > 0u {
         loop {
-            let nd = load_node(node);
-            var next = array<u32, 2>(INVALID, INVALID);
-            let kids = array<u32, 2>(nd.left, nd.right);
-            let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
-            let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
+            let hold = children_holding(load_node(node), p);
             for (var c = 0u; c < 2u; c = c + 1u) {
-                if kids[c] == INVALID || !point_in_box(p, lo[c], hi[c]) {
+                let k = hold.leaves[c];
+                if k == INVALID {
                     continue;
                 }
-                if (kids[c] & LEAF_BIT) == 0u {
-                    next[c] = kids[c];
-                    continue;
-                }
-                let k = load_tri(kids[c] & ~LEAF_BIT).id;
                 let r = radii[k];
                 if raw_weight(BASIS_LEHTINEN, p, normal, sites[k].position, sites[k].normal, r.x, r.y) > 0.0 {
                     found = true;
                 }
             }
-            if found || !advance(next[0], next[1], &walk_stack, &sp, &node) {
+            if found || !advance(hold.next[0], hold.next[1], &walk_stack, &sp, &node) {
                 break;
             }
         }

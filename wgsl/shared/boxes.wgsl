@@ -1,5 +1,6 @@
 // Point-against-box tests of the walks over point and support trees: whether a support's
-// box holds a point (wgsl/basis_eval.wgsl, wgsl/render_basis.wgsl, wgsl/fill_gaps.wgsl
+// box holds a point (wgsl/shared/bvh_walk.wgsl `children_holding`, the step of the support
+// walks of wgsl/basis_eval.wgsl, wgsl/render_basis.wgsl and wgsl/fill_gaps.wgsl
 // `check_main`) and the squared distance from a point to a box, the bound of the
 // nearest-site walks (wgsl/radii.wgsl, wgsl/poisson.wgsl, wgsl/fill_gaps.wgsl `fill_main`).
 

@@ -5,6 +5,7 @@
 // src/bvh/mod.rs `Bvh::bindings`.
 
 #include "shared/bvh_types.wgsl"
+#include "shared/boxes.wgsl"
 
 // Nodes are read quantized (wgsl/bvh_quantize.wgsl: 32 bytes, two 16-byte loads, against
 // 64 bytes of float boxes) and triangles as vec4 arrays (3 per TriAccel, the same bytes):
@@ -96,3 +97,31 @@ fn advance(first: u32, second: u32, stack: ptr<private, array<u32, STACK_SIZE>>,
     return true;
 }
 
+
+// The children of a node whose boxes hold the point p, for the walks over the support tree
+// (wgsl/support_boxes.wgsl), which look for every element whose support covers p:
+// wgsl/basis_eval.wgsl, wgsl/render_basis.wgsl, wgsl/fill_gaps.wgsl `check_main`. `next`
+// holds the internal children to descend (pass both to `advance`), `leaves` the ids of the
+// leaf children (element indices), in child order; INVALID where there is none.
+struct HoldingChildren {
+    next: array<u32, 2>,
+    leaves: array<u32, 2>,
+}
+
+fn children_holding(nd: BvhNode, p: vec3<f32>) -> HoldingChildren {
+    var out = HoldingChildren(array<u32, 2>(INVALID, INVALID), array<u32, 2>(INVALID, INVALID));
+    let kids = array<u32, 2>(nd.left, nd.right);
+    let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
+    let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
+    for (var c = 0u; c < 2u; c = c + 1u) {
+        if kids[c] == INVALID || !point_in_box(p, lo[c], hi[c]) {
+            continue;
+        }
+        if (kids[c] & LEAF_BIT) == 0u {
+            out.next[c] = kids[c];
+        } else {
+            out.leaves[c] = load_tri(kids[c] & ~LEAF_BIT).id;
+        }
+    }
+    return out;
+}
