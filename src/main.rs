@@ -725,6 +725,11 @@ struct BenchRunArgs {
     /// Image size (square).
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=4096))]
     size: u32,
+    /// phi_L's coverage-gap probes per element (as the render's --gap-probes; 0: the
+    /// nominal radii, no fill stage).
+    #[arg(long, default_value_t = gpurad::solve::coverage::DEFAULT_PROBES,
+          value_parser = clap::value_parser!(u32).range(0..=256))]
+    gap_probes: u32,
 }
 
 #[derive(Args, Clone)]
@@ -1122,6 +1127,7 @@ fn run(cli: Cli) -> Result<()> {
                 transfer: run.transfer.map(Into::into),
                 rays: run.rays,
                 gather_lists: run.gather_lists.into(),
+                gap_probes: run.gap_probes,
                 size: run.size,
                 repeats,
             };
@@ -2064,6 +2070,7 @@ fn bench_solve(
         rays,
         gather_lists,
         size,
+        gap_probes,
     } = run;
     use gpurad::solve::pipeline::{Solver, TransferKind};
     let path = path.unwrap_or_else(|| {
@@ -2075,7 +2082,10 @@ fn bench_solve(
     let solver = Solver::new(&gpu)?;
     let transfer: Option<TransferKind> = transfer.map(Into::into);
     let lists = gather_lists.into();
-    let opts = |n: u32| gpurad::bench::solve_options(n, transfer, (rays, lists), size);
+    let opts = |n: u32| gpurad::solve::pipeline::SolveOptions {
+        gap_probes,
+        ..gpurad::bench::solve_options(n, transfer, (rays, lists), size)
+    };
     gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;
     let mut results = Vec::new();
     for &n in counts {

@@ -34,6 +34,8 @@ pub struct ScalingOptions {
     pub rays: u32,
     /// What the gather estimator keeps per ray.
     pub gather_lists: crate::solve::transfer::GatherLists,
+    /// phi_L's coverage-gap probes per element (0: no fill).
+    pub gap_probes: u32,
     /// Image size (square).
     pub size: u32,
     /// Solves per point (the median is reported).
@@ -51,6 +53,7 @@ impl ScalingOptions {
             transfer: None,
             rays: 32,
             gather_lists: crate::solve::transfer::GatherLists::Full,
+            gap_probes: crate::solve::coverage::DEFAULT_PROBES,
             size: 256,
             repeats: 1,
         }
@@ -105,6 +108,7 @@ pub struct Scaling {
     pub backend: String,
     pub rays: u32,
     pub gather_lists: crate::solve::transfer::GatherLists,
+    pub gap_probes: u32,
     pub size: u32,
     pub repeats: u32,
     pub sweeps: Vec<Sweep>,
@@ -147,7 +151,10 @@ fn sweep_point(
     n: u32,
     o: &ScalingOptions,
 ) -> Result<ScalingPoint> {
-    let opts = solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size);
+    let opts = crate::solve::pipeline::SolveOptions {
+        gap_probes: o.gap_probes,
+        ..solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size)
+    };
     let triangles = scene.triangle_count() as u64;
     let point = match bench_solve_runs(gpu, solver, scene, &opts, o.repeats) {
         Ok(b) => ScalingPoint {
@@ -311,6 +318,7 @@ pub fn run(
         backend: format!("{:?}", gpu.info.backend),
         rays: o.rays,
         gather_lists: o.gather_lists,
+        gap_probes: o.gap_probes,
         size: o.size,
         repeats: o.repeats.max(1),
         sweeps,
@@ -331,13 +339,14 @@ impl Scaling {
     /// memory per point.
     pub fn markdown(&self) -> String {
         let mut md = format!(
-            "Adapter: {} ({}); {} x {} image, {} gather rays per element ({} lists), median of {} solve{} per point.\n",
+            "Adapter: {} ({}); {} x {} image, {} gather rays per element ({} lists), {} gap probes per element, median of {} solve{} per point.\n",
             self.adapter,
             self.backend,
             self.size,
             self.size,
             self.rays,
             format!("{:?}", self.gather_lists).to_lowercase(),
+            self.gap_probes,
             self.repeats,
             if self.repeats == 1 { "" } else { "s" }
         );

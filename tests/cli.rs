@@ -597,6 +597,48 @@ fn bench_scaling_writes_tables_plots_and_slopes() {
         assert!(png.starts_with(b"\x89PNG"), "{f}");
     }
     assert!(dir.join("scaling_triangles.svg").exists());
+    // The fill runs by default and is a stage of its own; --gap-probes 0 times the solve
+    // without it.
+    let stages = |p: &serde_json::Value| -> Vec<String> {
+        p["stages_ms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s[0].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(v["gap_probes"], 16);
+    assert!(
+        stages(&e[0]).iter().any(|s| s == "gap fill"),
+        "{:?}",
+        stages(&e[0])
+    );
+    let (code, _, err) = run(gpurad().args([
+        "bench",
+        "scaling",
+        "--out",
+        dir.to_str().unwrap(),
+        "--elements",
+        "200",
+        "--triangles",
+        "none",
+        "--size",
+        "16",
+        "--rays",
+        "4",
+        "--gap-probes",
+        "0",
+    ]));
+    assert_eq!(code, 0, "{err}");
+    let v = read_json(&dir.join("scaling.json"));
+    assert_eq!(v["gap_probes"], 0);
+    let p0 = &v["sweeps"][0]["points"][0];
+    assert!(
+        !stages(p0).iter().any(|s| s == "gap fill"),
+        "{:?}",
+        stages(p0)
+    );
+    assert!(stages(p0).iter().any(|s| s == "radii"), "{:?}", stages(p0));
     // A count out of range names the flag.
     let (code, _, err) = run(gpurad().args(["bench", "scaling", "--elements", "5"]));
     assert_ne!(code, 0);
