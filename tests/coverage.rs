@@ -200,6 +200,67 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     let grown_twice: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
     assert_eq!(twice, stats);
     assert!(grown_twice == grown, "the fill is not deterministic");
+
+    // The fill's walks start bounded by the largest nominal radius times MAX_GROWTH / REACH
+    // (no site farther can take a probe). Two probes at the edge of that bound, straight
+    // out along the normal of the site with the largest radius, at 0.99 and 1.01 of it:
+    // that site is the nearest facing one of both and no support reaches them. The first
+    // grows it to 0.99 x MAX_GROWTH times its radius, the second is left.
+    g.queue
+        .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&nominal));
+    let tree = evaluator
+        .support_tree(g, &builder, &sites, &radii, Basis::Lehtinen, diag)
+        .unwrap();
+    let (big, _) = nominal
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1[1].total_cmp(&b.1[1]))
+        .unwrap();
+    let bound = nominal[big][1] * MAX_GROWTH / REACH;
+    let edge: Vec<Site> = [0.99f32, 1.01]
+        .iter()
+        .map(|f| {
+            let s = host_sites[big];
+            Site {
+                position: std::array::from_fn(|k| s.position[k] + s.normal[k] * f * bound),
+                ..s
+            }
+        })
+        .collect();
+    let twin: Vec<Expect> = edge
+        .iter()
+        .map(|p| expect(p, &host_sites, &nominal))
+        .collect();
+    let Expect::Grows(k, need) = twin[0] else {
+        panic!("the probe inside the bound is not a gap that site {big} takes");
+    };
+    assert_eq!(k, big);
+    assert!(
+        matches!(twin[1], Expect::Left),
+        "the probe past the bound is not left"
+    );
+    let edge_probes = gpurad::solve::centroids::Sites {
+        count: 2,
+        buffer: g.storage_init("edge probes", &edge).unwrap(),
+    };
+    let at_edge = filler
+        .fill_at(g, (&sites, &radii, &tree), &edge_probes)
+        .unwrap();
+    let grown_edge: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+    eprintln!("at the bound's edge: {at_edge:?}");
+    assert_eq!(
+        (
+            at_edge.gap_probes,
+            at_edge.grown_elements,
+            at_edge.gap_probes_left
+        ),
+        (2, 1, 1)
+    );
+    let got = grown_edge[big][1] as f64;
+    assert!(
+        (got - need).abs() <= 1e-5 * need,
+        "site {big}: alpha-dot {got}, twin {need}"
+    );
 }
 
 /// The gap fill's probes of small faces (wgsl/centroids.wgsl `triangle_probes_main`): the

@@ -9,6 +9,8 @@
 //               (wgsl/support_boxes.wgsl); whether any element covers each probe, by
 //               wgsl/shared/basis.wgsl `raw_weight` as wgsl/basis_eval.wgsl decides it, the
 //               walk ending at the first one (almost every probe is covered);
+//   largest_radius_main: the largest nominal alpha-dot (tally[3]), once per fill: it bounds
+//               fill_main's walks;
 //   fill_main:  bindings 0-4 hold the tree over the sites (leaf ids: site indices); for
 //               each uncovered probe, the nearest facing site, whose radius grows.
 // Deterministic: each probe's choice reads the nominal radii only, and the grown radii are
@@ -24,7 +26,7 @@
 // Keep in sync with src/solve/coverage.rs `FillParams`.
 struct FillParams {
     num_probes: u32,
-    pad: u32,
+    num_sites: u32,
     // The grown radius over the probe's distance (> 1: the probe then lies inside, and so
     // do the points around it up to about the probes' spacing).
     reach: f32,
@@ -45,8 +47,9 @@ struct FillParams {
 @group(0) @binding(10) var<storage, read_write> grown: array<atomic<u32>>;
 // Per site: 1 once it has grown (counts each grown element once).
 @group(0) @binding(11) var<storage, read_write> touched: array<atomic<u32>>;
-// Gap probes, elements grown, gap probes left (no facing site, or one too far).
-@group(0) @binding(12) var<storage, read_write> tally: array<atomic<u32>, 3>;
+// Gap probes, elements grown, gap probes left (no facing site, or one too far), and the
+// largest nominal alpha-dot as f32 bits (largest_radius_main).
+@group(0) @binding(12) var<storage, read_write> tally: array<atomic<u32>, 4>;
 
 // One child of the walk's node: a leaf's site becomes the best if it faces the probe and is
 // nearer (ties to the lower index, so the answer does not depend on the walk's order); an
@@ -73,6 +76,19 @@ fn nearest_child(child: u32, lo: vec3<f32>, hi: vec3<f32>, p: vec3<f32>, normal:
         }
     }
     return F32_MAX;
+}
+
+// Radii are not negative, so their f32 bits order as u32 and atomicMax takes the largest.
+@compute @workgroup_size(64)
+fn largest_radius_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let k = linear_workgroup(wid, nwg) * 64u + lid;
+    if k < params.num_sites {
+        atomicMax(&tally[3], bitcast<u32>(radii[k].y));
+    }
 }
 
 @compute @workgroup_size(64)
@@ -125,12 +141,15 @@ fn fill_main(
     atomicAdd(&tally[0], 1u);
     let p = probes[q].position;
     let normal = probes[q].normal;
-    var best = F32_MAX;
+    // No site farther than the largest nominal radius times max_growth / reach can take the
+    // probe (its radius would have to grow past max_growth times its own), so the walk
+    // starts with that bound (a hair over, for the rounding of need below): a probe that
+    // no site near it faces ends its walk there, as one with no facing site at all (left),
+    // instead of walking the whole tree. One loop iteration per node, as wgsl/radii.wgsl:
+    // lavapipe ends a loop past 65,535 iterations, which the bound keeps walks far from.
+    let reach_max = bitcast<f32>(atomicLoad(&tally[3])) * params.max_growth / params.reach;
+    var best = min(reach_max * reach_max * 1.0001, F32_MAX);
     var best_k = INVALID;
-    // One loop iteration per node, as wgsl/radii.wgsl (lavapipe's loop limit). A probe that
-    // no site near it faces walks without a bound until one does; past lavapipe's 65,535
-    // iterations its walk ends early, and it grows the nearest site found so far, or none
-    // (counted as left): the same either way from run to run.
     var sp = 0u;
     var node = 0u;
     if bvh_info.num_tris > 0u {

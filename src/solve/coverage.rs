@@ -15,6 +15,7 @@
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
+//! | fill_gaps.wgsl `largest_radius_main` (once) | radii | tally (the largest radius) |
 //! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
 //! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii | grown, touched, tally |
 //! | copy | grown | radii |
@@ -53,7 +54,7 @@ const PROBE_SEED_SALT: u32 = 0x6761_7073;
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 struct FillParams {
     num_probes: u32,
-    pad: u32,
+    num_sites: u32,
     reach: f32,
     max_growth: f32,
 }
@@ -75,6 +76,7 @@ pub struct FillStats {
 }
 
 pub struct GapFiller {
+    largest: Traversal,
     check: Traversal,
     fill: Traversal,
 }
@@ -92,6 +94,7 @@ struct Growth {
 impl GapFiller {
     pub fn new(gpu: &Gpu) -> Result<GapFiller> {
         Ok(GapFiller {
+            largest: Traversal::new(gpu, "fill_gaps.wgsl", "largest_radius_main")?,
             check: Traversal::new(gpu, "fill_gaps.wgsl", "check_main")?,
             fill: Traversal::new(gpu, "fill_gaps.wgsl", "fill_main")?,
         })
@@ -129,6 +132,7 @@ impl GapFiller {
         let out = gpu.storage("gap fill probes", batch_probes as u64 * 80)?;
         let covered = gpu.storage("gap fill: covered probes", batch_probes as u64 * 4)?;
         let mut growth = Growth::new(gpu, sites, radii, covered)?;
+        self.largest_radius(gpu, (sites, radii), &out, &growth)?;
         let mut batch = 0u32;
         while growth.probes < probes {
             let here = (probes - growth.probes).min(BATCH);
@@ -164,6 +168,7 @@ impl GapFiller {
             probes.count.min(BATCH) as u64 * 4,
         )?;
         let mut growth = Growth::new(gpu, sites, radii, covered)?;
+        self.largest_radius(gpu, (sites, radii), &probes.buffer, &growth)?;
         for (first, here) in crate::gpu::submit::ranges(probes.count, BATCH as u64) {
             // A batch as a buffer of its own: the passes bind their inputs whole.
             let part = gpu.storage("gap fill probes", here as u64 * 80)?;
@@ -185,6 +190,59 @@ impl GapFiller {
         growth.finish(gpu, radii)
     }
 
+    /// The largest nominal alpha-dot into `growth.tally[3]`, the bound of the fill's walks.
+    /// `probes`: any buffer for the pass's unused probe bindings (none is read).
+    fn largest_radius(
+        &self,
+        gpu: &Gpu,
+        (sites, radii): (&Sites, &Radii),
+        probes: &wgpu::Buffer,
+        growth: &Growth,
+    ) -> Result<()> {
+        let params = gpu.uniform(
+            "gap fill params",
+            &FillParams {
+                num_probes: 0,
+                num_sites: sites.count,
+                reach: REACH,
+                max_growth: MAX_GROWTH,
+            },
+        );
+        let tree = &radii.site_tree;
+        let (stage, kernel) = self.largest.for_tree(gpu, tree)?;
+        let [a, b, c, d, e] = tree.bindings();
+        let bg = stage.bind(
+            gpu,
+            &[
+                a,
+                b,
+                c,
+                d,
+                e,
+                ("params", params.as_entire_binding()),
+                ("probes", probes.as_entire_binding()),
+                ("covered", growth.covered.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("radii", radii.buffer.as_entire_binding()),
+                ("grown", growth.grown.as_entire_binding()),
+                ("touched", growth.touched.as_entire_binding()),
+                ("tally", growth.tally.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu.encoder("gap fill: largest radius");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            kernel.dispatch(
+                &mut pass,
+                &bg,
+                sites.count.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.submit(enc);
+        Ok(())
+    }
+
     /// One batch: the probes' coverage at the nominal radii, then the growth.
     fn grow(
         &self,
@@ -199,7 +257,7 @@ impl GapFiller {
             "gap fill params",
             &FillParams {
                 num_probes: here,
-                pad: 0,
+                num_sites: sites.count,
                 reach: REACH,
                 max_growth: MAX_GROWTH,
             },
@@ -255,7 +313,7 @@ impl Growth {
             covered,
             grown,
             touched: gpu.storage_init("grown elements", &vec![0u32; n.max(1) as usize])?,
-            tally: gpu.storage_init("gap fill tally", &[0u32; 3])?,
+            tally: gpu.storage_init("gap fill tally", &[0u32; 4])?,
             probes: 0,
         })
     }
