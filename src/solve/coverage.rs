@@ -199,45 +199,20 @@ impl GapFiller {
         probes: &wgpu::Buffer,
         growth: &Growth,
     ) -> Result<()> {
-        let params = gpu.uniform(
-            "gap fill params",
-            &FillParams {
-                num_probes: 0,
-                num_sites: sites.count,
-                reach: REACH,
-                max_growth: MAX_GROWTH,
-            },
-        );
-        let tree = &radii.site_tree;
-        let (stage, kernel) = self.largest.for_tree(gpu, tree)?;
-        let [a, b, c, d, e] = tree.bindings();
-        let bg = stage.bind(
-            gpu,
-            &[
-                a,
-                b,
-                c,
-                d,
-                e,
-                ("params", params.as_entire_binding()),
-                ("probes", probes.as_entire_binding()),
-                ("covered", growth.covered.as_entire_binding()),
-                ("sites", sites.buffer.as_entire_binding()),
-                ("radii", radii.buffer.as_entire_binding()),
-                ("grown", growth.grown.as_entire_binding()),
-                ("touched", growth.touched.as_entire_binding()),
-                ("tally", growth.tally.as_entire_binding()),
-            ],
-        )?;
+        let params = fill_params(gpu, 0, sites.count);
         let mut enc = gpu.encoder("gap fill: largest radius");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            kernel.dispatch(
+            let tree = &radii.site_tree;
+            let inputs = (&params, probes, sites, radii);
+            dispatch(
+                gpu,
                 &mut pass,
-                &bg,
-                sites.count.div_ceil(64),
-                gpu.limits.max_compute_workgroups_per_dimension,
-            );
+                (&self.largest, tree),
+                inputs,
+                growth,
+                sites.count,
+            )?;
         }
         gpu.submit(enc);
         Ok(())
@@ -252,53 +227,71 @@ impl GapFiller {
         growth: &mut Growth,
     ) -> Result<()> {
         let here = probes.count;
-        let covered = &growth.covered;
-        let params = gpu.uniform(
-            "gap fill params",
-            &FillParams {
-                num_probes: here,
-                num_sites: sites.count,
-                reach: REACH,
-                max_growth: MAX_GROWTH,
-            },
-        );
+        let params = fill_params(gpu, here, sites.count);
         let mut enc = gpu.encoder("gap fill");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             // The same bindings for both passes but the tree: the supports', then the sites'.
-            for (walk, tree) in [(&self.check, support_tree), (&self.fill, &radii.site_tree)] {
-                let (stage, kernel) = walk.for_tree(gpu, tree)?;
-                let [a, b, c, d, e] = tree.bindings();
-                let bg = stage.bind(
-                    gpu,
-                    &[
-                        a,
-                        b,
-                        c,
-                        d,
-                        e,
-                        ("params", params.as_entire_binding()),
-                        ("probes", probes.buffer.as_entire_binding()),
-                        ("covered", covered.as_entire_binding()),
-                        ("sites", sites.buffer.as_entire_binding()),
-                        ("radii", radii.buffer.as_entire_binding()),
-                        ("grown", growth.grown.as_entire_binding()),
-                        ("touched", growth.touched.as_entire_binding()),
-                        ("tally", growth.tally.as_entire_binding()),
-                    ],
-                )?;
-                kernel.dispatch(
-                    &mut pass,
-                    &bg,
-                    here.div_ceil(64),
-                    gpu.limits.max_compute_workgroups_per_dimension,
-                );
+            let inputs = (&params, &probes.buffer, sites, radii);
+            for walk in [(&self.check, support_tree), (&self.fill, &radii.site_tree)] {
+                dispatch(gpu, &mut pass, walk, inputs, growth, here)?;
             }
         }
         gpu.submit(enc);
         growth.probes += here;
         Ok(())
     }
+}
+
+fn fill_params(gpu: &Gpu, num_probes: u32, num_sites: u32) -> wgpu::Buffer {
+    gpu.uniform(
+        "gap fill params",
+        &FillParams {
+            num_probes,
+            num_sites,
+            reach: REACH,
+            max_growth: MAX_GROWTH,
+        },
+    )
+}
+
+/// One pass of wgsl/fill_gaps.wgsl over `count` invocations: every entry point binds the
+/// same list (the module's one layout), `tree` at bindings 0-4.
+fn dispatch(
+    gpu: &Gpu,
+    pass: &mut wgpu::ComputePass<'_>,
+    (walk, tree): (&Traversal, &Bvh),
+    (params, probes, sites, radii): (&wgpu::Buffer, &wgpu::Buffer, &Sites, &Radii),
+    growth: &Growth,
+    count: u32,
+) -> Result<()> {
+    let (stage, kernel) = walk.for_tree(gpu, tree)?;
+    let [a, b, c, d, e] = tree.bindings();
+    let bg = stage.bind(
+        gpu,
+        &[
+            a,
+            b,
+            c,
+            d,
+            e,
+            ("params", params.as_entire_binding()),
+            ("probes", probes.as_entire_binding()),
+            ("covered", growth.covered.as_entire_binding()),
+            ("sites", sites.buffer.as_entire_binding()),
+            ("radii", radii.buffer.as_entire_binding()),
+            ("grown", growth.grown.as_entire_binding()),
+            ("touched", growth.touched.as_entire_binding()),
+            ("tally", growth.tally.as_entire_binding()),
+        ],
+    )?;
+    kernel.dispatch(
+        pass,
+        &bg,
+        count.div_ceil(64),
+        gpu.limits.max_compute_workgroups_per_dimension,
+    );
+    Ok(())
 }
 
 impl Growth {
