@@ -18,10 +18,14 @@ R=$W/results
 echo "| render | options | GPU run a = run b | GPU against $HERE_ADAPTER: max / peak | RMSE / mean | pixels > 1 % of peak |"
 echo "|---|---|---|---:|---:|---:|"
 while read -r name scene rest; do
+    if [ ! -f "$R/$name.a.exr" ] || [ ! -f "$R/$name.b.exr" ]; then
+        echo "| $name | \`$rest\` | missing: the GPU's run failed or timed out (device_check.log) | | | |"
+        continue
+    fi
     # shellcheck disable=SC2086 # the recorded options, word by word
-    "$BIN" --adapter "$HERE_ADAPTER" "$scene" --out "$W/$name.here.exr" --quiet $rest
-    same=$("$DIFF" "$R/$name.a.exr" "$R/$name.b.exr")
-    cross=$("$DIFF" "$R/$name.a.exr" "$W/$name.here.exr")
+    "$BIN" --adapter "$HERE_ADAPTER" "$scene" --out "$W/$name.here.exr" --quiet $rest < /dev/null
+    same=$("$DIFF" "$R/$name.a.exr" "$R/$name.b.exr" < /dev/null)
+    cross=$("$DIFF" "$R/$name.a.exr" "$W/$name.here.exr" < /dev/null)
     python3 - "$name" "$rest" "$same" "$cross" <<'PY'
 import json, sys
 name, rest, same, cross = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), json.loads(sys.argv[4])

@@ -9,7 +9,7 @@
 #   - `bench scaling` on the GPU: n = 1e3..1e6 on the Cornell box, and 1M and 2.3M triangles
 #     at 100,000 elements (the "2.3M-triangle / 100,000-element solve under 2 s" target);
 #   - renders of scenes/ written as EXR (twice each: the same adapter must give the same
-#     bits), for bench/compare_adapters.py to compare with lavapipe's renders made here;
+#     bits), for bench/compare_adapters.sh to compare with lavapipe's renders made here;
 #   - one large solve and render with --time-submissions: the longest submission by label
 #     (a display GPU's watchdog resets the device past about half a second).
 #
@@ -20,12 +20,14 @@
 # On the device machine, through the tool:
 #     run(command="bash bench/device_check.sh", carry=[".gl", ".devbin"], timeout_s=560)
 # Back here, on the returned folder (files_at):
-#     python3 bench/compare_adapters.py FILES_AT/device_check.tar.gz
+#     bash bench/compare_adapters.sh FILES_AT/device_check.tar.gz
 #
 # A smoke test anywhere (lavapipe, small sizes, no loader packages):
 #     QUICK=1 ADAPTER=llvmpipe OUT=/tmp/dc BIN=target/release/gpurad bash bench/device_check.sh
-# Every step has its own time limit, so one slow step cannot take the whole call; a step
-# that fails or times out is recorded in the log and the run goes on.
+# Every step has its own time limit (with the adapter listings 550 s, inside the call's 560), so one
+# slow step cannot take the whole call; a step that fails or times out is recorded in the
+# log and the run goes on, and the tar is written again after every step, so a call cut off
+# at its limit still brings back what had finished.
 set -u -o pipefail
 
 if [ "${1:-}" = "--prepare" ]; then
@@ -63,6 +65,8 @@ step() { # step NAME LIMIT_S COMMAND...: run it with a time limit, log its statu
     rc=$?
     echo "=== $name: exit $rc after $((($(date +%s%N) - t0) / 1000000)) ms" | tee -a "$LOG"
     echo "$name $rc" >> "$R/steps.txt"
+    cp "$LOG" "$R/"
+    tar -czf "$OUT/device_check.tar.gz" -C "$WORK" results
 }
 
 if ls .gl/*.deb > /dev/null 2>&1; then
@@ -71,7 +75,7 @@ if ls .gl/*.deb > /dev/null 2>&1; then
 fi
 # The NVIDIA driver's Vulkan ICD, where the loader does not find it by itself.
 if [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ] && [ -z "${VK_DRIVER_FILES:-}" ]; then
-    if ! "$BIN" adapters 2>/dev/null | grep -q "$ADAPTER"; then
+    if ! timeout 15 "$BIN" adapters 2>/dev/null | grep -q "$ADAPTER"; then
         export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
         export __EGL_VENDOR_LIBRARY_FILENAMES=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
     fi
@@ -83,8 +87,8 @@ fi
     nproc
     nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv 2>&1 || true
 } > "$R/machine.txt"
-step adapters 30 "$BIN" adapters
-"$BIN" adapters > "$R/adapters.txt" 2>&1
+step adapters 15 "$BIN" adapters
+timeout 15 "$BIN" adapters > "$R/adapters.txt" 2>&1
 if ! grep -q "$ADAPTER" "$R/adapters.txt"; then
     echo "no adapter named '$ADAPTER' (gpurad adapters above): nothing else to run" | tee -a "$LOG"
     tar -czf "$OUT/device_check.tar.gz" -C "$WORK" results
@@ -114,7 +118,7 @@ render() { # render NAME SCENE OPTIONS...
     local name=$1 scene=$2
     shift 2
     for run in a b; do
-        step "render $name $run" 60 "$BIN" "${A[@]}" "scenes/$scene" --out "$R/$name.$run.exr" \
+        step "render $name $run" 20 "$BIN" "${A[@]}" "scenes/$scene" --out "$R/$name.$run.exr" \
             --width "$SIZE" --seed 3 --quiet --stats "$R/$name.$run.json" "$@"
     done
     echo "$name scenes/$scene --width $SIZE --seed 3 $*" >> "$R/renders.txt"
@@ -125,10 +129,10 @@ render textured textured_room.gltf --spp 4
 render sphere_disk sphere_disk.gltf
 render cornell_pairwise cornell_box.gltf --transfer pairwise --centroids 800
 
-step "bench all" 200 "$BIN" "${A[@]}" bench all "${SUITE[@]}" --json "$R/bench_all.json" --markdown "$R/bench_all.md"
-step "bench scaling" 200 "$BIN" "${A[@]}" bench scaling --out "$R/scaling" --elements "$ELEMENTS" \
+step "bench all" 140 "$BIN" "${A[@]}" bench all ${SUITE[@]+"${SUITE[@]}"} --json "$R/bench_all.json" --markdown "$R/bench_all.md"
+step "bench scaling" 120 "$BIN" "${A[@]}" bench scaling --out "$R/scaling" --elements "$ELEMENTS" \
     --triangles "$TRIANGLES" --triangle-sweep-elements "$SWEEP_N" --size "$((SIZE * 4))"
-step "submissions" 90 "$BIN" "${A[@]}" --time-submissions scenes/cornell_box.gltf \
+step "submissions" 45 "$BIN" "${A[@]}" --time-submissions scenes/cornell_box.gltf \
     --out "$R/big.exr" "${BIG[@]}" --stats "$R/big.json"
 rm -f "$R/big.exr"
 

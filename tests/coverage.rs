@@ -205,7 +205,9 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     // (no site farther can take a probe). Two probes at the edge of that bound, straight
     // out along the normal of the site with the largest radius, at 0.99 and 1.01 of it:
     // that site is the nearest facing one of both and no support reaches them. The first
-    // grows it to 0.99 x MAX_GROWTH times its radius, the second is left.
+    // grows it to 0.99 x MAX_GROWTH times its radius, the second is left. This catches a
+    // bound that is too tight (one 2.5 % short fails it); no bound at all gives the same
+    // answers, only longer walks, which no count here sees.
     g.queue
         .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&nominal));
     let tree = evaluator

@@ -259,7 +259,7 @@ fn triangle_probes_main(
         return;
     }
     let t = params.first + i / TRIANGLE_PROBES;
-    let back = (i % 2u) == 1u;
+    let back = (i % TRIANGLE_PROBES) == 1u;
     let w = vec3<f32>(1.0 / 3.0);
     var small = false;
     if t < params.num_tris {

@@ -79,6 +79,9 @@ fn nearest_child(child: u32, lo: vec3<f32>, hi: vec3<f32>, p: vec3<f32>, normal:
 }
 
 // Radii are not negative, so their f32 bits order as u32 and atomicMax takes the largest.
+// A site with fewer than m facing neighbours has alpha-dot F32_MAX (wgsl/radii.wgsl): it
+// covers every point it faces, so it never takes a probe, and it would lift the bound to
+// infinity; it is left out.
 @compute @workgroup_size(64)
 fn largest_radius_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -86,7 +89,7 @@ fn largest_radius_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let k = linear_workgroup(wid, nwg) * 64u + lid;
-    if k < params.num_sites {
+    if k < params.num_sites && radii[k].y < F32_MAX {
         atomicMax(&tally[3], bitcast<u32>(radii[k].y));
     }
 }

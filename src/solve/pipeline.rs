@@ -599,6 +599,9 @@ impl Solver {
                 (s, None)
             }
         };
+        // Held until the fill only where it runs (the memory preflight counts it there).
+        let fill = o.gap_probes > 0 && o.basis == Basis::Lehtinen;
+        let area_cdf = area_cdf.filter(|_| fill);
         if o.basis_groups == BasisGroups::None {
             sampler.ungroup(gpu, &sites)?;
         }
@@ -631,7 +634,7 @@ impl Solver {
         laps.lap("support tree", gpu)?;
         // The fill grows phi_L's radii only: phi_S is global, and phi_G is not normalised,
         // so a wider Gaussian would change its values, not only its reach.
-        let gap_fill = if o.gap_probes > 0 && o.basis == Basis::Lehtinen {
+        let gap_fill = if fill {
             let f = self.gap_filler.fill(
                 gpu,
                 (sampler, area_cdf.as_ref()),

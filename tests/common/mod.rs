@@ -505,7 +505,6 @@ pub fn traverse_counting(
     (best, visits, tests)
 }
 
-/// A scene of `scenes/`.
 /// The synthetic room with spheres (`gpurad::synth::room_with_spheres(10, 2, 12, 7)`), with
 /// every fifth triangle in a double-sided material (sites on both faces): walls meeting at
 /// corners and surfaces facing both ways, for the radii and the gap fill.
@@ -524,6 +523,7 @@ pub fn two_sided_room() -> gpurad::scene::Scene {
     room
 }
 
+/// A scene of `scenes/`.
 pub fn scene_file(name: &str) -> gpurad::scene::Scene {
     gpurad::scene::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
