@@ -62,6 +62,22 @@ fn check_with(
     nee: u32,
     spp: u32,
 ) -> ((f64, f64, u64), Vec<f64>) {
+    let physical = gpurad::solve::jacobi::TransportKernel::Physical;
+    check_under(physical, basis, transfer, direct, centroids, (nee, spp))
+}
+
+/// [`check_with`] under `kernel`: the answer is B = E / (1 - k rho) with rho = 0.5, so
+/// radiance 2 under the physical kernel (k = 1) and 4/3 under the paper's (k = 1/2); the
+/// figures are relative to it.
+fn check_under(
+    kernel: gpurad::solve::jacobi::TransportKernel,
+    basis: Basis,
+    transfer: TransferKind,
+    direct: DirectMode,
+    centroids: u32,
+    (nee, spp): (u32, u32),
+) -> ((f64, f64, u64), Vec<f64>) {
+    let want = 1.0 / (1.0 - 0.5 * kernel.scale() as f64);
     let scene = furnace();
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     let o = SolveOptions {
@@ -69,6 +85,7 @@ fn check_with(
         transfer: Some(transfer),
         rays: 32,
         basis,
+        kernel,
         tolerance: 1e-6,
         max_iterations: 500,
         seed: 1,
@@ -94,14 +111,14 @@ fn check_with(
     );
     let worst = vals
         .iter()
-        .map(|v| (v / 2.0 - 1.0).abs())
+        .map(|v| (v / want - 1.0).abs())
         .fold(0.0, f64::max);
-    let mean = vals.iter().sum::<f64>() / vals.len() as f64 / 2.0;
+    let mean = vals.iter().sum::<f64>() / vals.len() as f64 / want;
     eprintln!(
-        "furnace {basis:?} {transfer:?} {direct:?} nee {nee}: mean {mean:.4}, worst pixel {worst:.4}, {} gap pixels",
+        "furnace {kernel:?} {basis:?} {transfer:?} {direct:?} nee {nee}: mean {mean:.4} of {want:.4}, worst pixel {worst:.4}, {} gap pixels",
         stats.coverage_gap_pixels
     );
-    let rel = vals.iter().map(|v| v / 2.0).collect();
+    let rel = vals.iter().map(|v| v / want).collect();
     ((mean, worst, stats.coverage_gap_pixels), rel)
 }
 
@@ -237,38 +254,20 @@ fn the_papers_kernel_halves_the_emitters_light_per_pixel_too() {
     // direct light, estimated per pixel by next-event estimation, replaces the basis's
     // k c rho H and must take the same factor (measured without it: 1.1875 of the answer
     // with --nee 16; basis mode and --nee 0 do not use the estimate).
-    let scene = furnace();
-    let cam = Pinhole::from_camera(&scene.cameras[0]);
     for (direct, nee) in [
         (DirectMode::Basis, 0),
         (DirectMode::Pixel, 0),
         (DirectMode::Pixel, 16),
     ] {
-        let o = SolveOptions {
-            sampling: Sampling::Count(1000),
-            transfer: Some(TransferKind::Gather),
-            rays: 32,
-            kernel: gpurad::solve::jacobi::TransportKernel::Paper,
-            tolerance: 1e-6,
-            max_iterations: 500,
-            seed: 1,
-            width: 48,
-            height: 48,
+        let paper = gpurad::solve::jacobi::TransportKernel::Paper;
+        let ((mean, _, _), _) = check_under(
+            paper,
+            Basis::Lehtinen,
+            TransferKind::Gather,
             direct,
-            nee,
-            ..common::small_solve()
-        };
-        let (img, _) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
-        let vals: Vec<f64> = img
-            .radiance
-            .iter()
-            .zip(&img.gap_fraction)
-            .filter(|(_, g)| **g == 0.0)
-            .map(|(c, _)| c[0] as f64 / (4.0 / 3.0))
-            .collect();
-        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-        eprintln!("paper kernel, {direct:?} nee {nee}: mean {mean:.4} of 4/3");
-        assert!(vals.len() > 48 * 40, "{} pixels", vals.len());
+            1000,
+            (nee, 1),
+        );
         assert!(
             (mean - 1.0).abs() < 0.02,
             "{direct:?} nee {nee}: mean {mean} of 4/3"
