@@ -126,56 +126,24 @@ fn a_convex_solid_under_a_uniform_sky_has_b_equal_to_rho_pi_l() {
     let sky = Vec3::new(1.0, 2.0, 0.5);
     let scene = with_environment(cube(rho), Environment::uniform(sky).unwrap());
     let cam = camera(Vec3::new(3.0, 2.5, 4.0), Vec3::ZERO);
+    use Basis::{Gaussian, Lehtinen, Shepard};
+    use TransferKind::{Gather, Pairwise};
     use gpurad::solve::jacobi::TransportKernel::{Paper, Physical};
+    let (pixel, in_basis) = (DirectMode::Pixel, DirectMode::Basis);
     for (basis, transfer, direct, kernel) in [
-        (
-            Basis::Lehtinen,
-            TransferKind::Gather,
-            DirectMode::Pixel,
-            Physical,
-        ),
-        (
-            Basis::Lehtinen,
-            TransferKind::Gather,
-            DirectMode::Basis,
-            Physical,
-        ),
-        (
-            Basis::Lehtinen,
-            TransferKind::Pairwise,
-            DirectMode::Pixel,
-            Physical,
-        ),
-        (
-            Basis::Shepard,
-            TransferKind::Gather,
-            DirectMode::Basis,
-            Physical,
-        ),
-        (
-            Basis::Gaussian,
-            TransferKind::Gather,
-            DirectMode::Pixel,
-            Physical,
-        ),
-        (
-            Basis::Lehtinen,
-            TransferKind::Gather,
-            DirectMode::Basis,
-            Paper,
-        ),
-        (
-            Basis::Lehtinen,
-            TransferKind::Gather,
-            DirectMode::Pixel,
-            Paper,
-        ),
+        (Lehtinen, Gather, pixel, Physical),
+        (Lehtinen, Gather, in_basis, Physical),
+        (Lehtinen, Pairwise, pixel, Physical),
+        (Shepard, Gather, in_basis, Physical),
+        (Gaussian, Gather, pixel, Physical),
+        (Lehtinen, Gather, in_basis, Paper),
+        (Lehtinen, Gather, pixel, Paper),
     ] {
         let o = SolveOptions {
             kernel,
             ..options(basis, transfer, direct)
         };
-        let k = if kernel == Paper { 0.5 } else { 1.0 };
+        let k = kernel.scale();
         let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
         let px = classify(&cam, &img, DVec3::splat(-1.0), DVec3::splat(1.0));
         let (mut solid, mut background, mut worst) = (0, 0, 0.0f64);
