@@ -522,10 +522,19 @@ fn next_event_estimation_is_exact_where_nothing_shadows_the_emitter() {
     let (host, estimates) = standing_emitter_nee(&scene, &[(1, 1), (4, 1)]);
     let v = light.map(|p| p.as_dvec3());
     let (mut checked, mut clipped, mut worst_formula, mut worst_gpu) = (0, 0, 0.0f64, 0.0f64);
+    let (mut on_emitter, mut worst_self) = (0, 0.0f32);
     for (&rays, got) in [1u32, 4].iter().zip(&estimates) {
         for (s, e) in host.iter().zip(got) {
             if s.tri == 2 {
-                continue; // on the emitter itself
+                // On the emitter itself (both faces: it is double-sided), which sees none of
+                // its own light. The closed form once gave these pi x its radiance wherever
+                // rounding put the site a hair off the plane (CornellBox-Original's light
+                // rendered at 2 L_e).
+                let worst = e[0].abs().max(e[1].abs()).max(e[2].abs());
+                worst_self = worst_self.max(worst);
+                assert!(worst <= 1e-3, "{rays} rays, a site on the emitter: {e:?}");
+                on_emitter += 1;
+                continue;
             }
             let x = glam::Vec3::from(s.position).as_dvec3();
             let nx = glam::Vec3::from(s.normal).as_dvec3();
@@ -555,10 +564,12 @@ fn next_event_estimation_is_exact_where_nothing_shadows_the_emitter() {
          the f64 closed form {worst_gpu:.2e} at worst, the closed form against quadrature \
          {worst_formula:.2e}"
     );
+    println!("{on_emitter} estimates on the emitter, {worst_self:.2e} at most");
     assert!(
         checked > 300 && clipped == checked,
         "{checked} sites, {clipped} clipped"
     );
+    assert!(on_emitter > 20, "{on_emitter} estimates on the emitter");
     assert!(
         worst_formula < 2e-3,
         "closed form against quadrature: {worst_formula:e}"

@@ -120,7 +120,20 @@ fn unshadowed_irradiance(x: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
         let t = emitter_list.tris[k];
         let m = materials[material_ids[t]];
         let v = tri_corners(t);
-        let front = dot(cross(v[1] - v[0], v[2] - v[0]), x - v[0]) > 0.0;
+        let c = cross(v[1] - v[0], v[2] - v[0]);
+        let d = dot(c, x - v[0]);
+        // x in the triangle's plane (a point of the emitter itself, as a camera ray's hit on
+        // a light, or of a coplanar surface) sees none of it. Rounding would put x a hair
+        // off the plane, every corner above its tangent plane, and Lambert's formula would
+        // give the whole hemisphere, pi: a double-sided light rendered at 1 + rho of its
+        // radiance (CornellBox-Original). |d| / |c| is x's distance from the plane; the
+        // band is 1e-5 of the larger of x's coordinates and the triangle's size.
+        let size = sqrt(length(c));
+        let scale = max(max(abs(x.x), abs(x.y)), max(abs(x.z), size));
+        if abs(d) <= 1e-5 * scale * length(c) {
+            continue;
+        }
+        let front = d > 0.0;
         if front || (m.flags & MATERIAL_DOUBLE_SIDED) != 0u {
             e = e + m.emissive * projected_solid_angle(x, n, v);
         }
