@@ -394,6 +394,7 @@ pub fn solve_options(
         neighbors: 10,
         radius_neighbors: crate::solve::radii::NeighborSet::DEFAULT,
         gap_probes: crate::solve::coverage::DEFAULT_PROBES,
+        radius_occlusion: crate::solve::occlusion::DEFAULT_REACH,
         basis_groups: crate::solve::bases::BasisGroups::DEFAULT,
         basis: crate::solve::bases::Basis::Lehtinen,
         weights: crate::solve::integrals::PairwiseWeights::Integral,

@@ -145,6 +145,15 @@ struct SolveArgs {
     #[arg(long, default_value_t = gpurad::solve::coverage::DEFAULT_PROBES,
           value_parser = clap::value_parser!(u32).range(0..=256))]
     gap_probes: u32,
+    /// phi_L: bound each element's radius by K times the harmonic mean distance that 16
+    /// cosine rays from its centroid travel before they hit something (the irradiance
+    /// cache's validity radius), so that an element in a narrow gap (the ceiling above a
+    /// light hung just under it, a wall behind a picture) keeps the gap's light, or its
+    /// shadow, off the open surface beside it. Runs before the gap fill. 0 keeps the nominal
+    /// radii (the seed paper's basis and `gpurad validate`'s).
+    #[arg(long, default_value_t = gpurad::solve::occlusion::DEFAULT_REACH,
+          value_parser = parse_reach)]
+    radius_occlusion: f32,
     /// Basis: Lehtinen's (partition of unity), a Gaussian radial basis, or Shepard's.
     #[arg(long, value_enum, default_value_t = BasisArg::Lehtinen)]
     basis: BasisArg,
@@ -217,15 +226,29 @@ fn parse_rotation(s: &str) -> Result<f32, String> {
     }
 }
 
+/// `--radius-occlusion`: 0 (off) or a finite K in (0, 100].
+fn parse_reach(v: &str) -> std::result::Result<f32, String> {
+    let k: f32 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("{v:?} is not a number"))?;
+    if k.is_finite() && (0.0..=100.0).contains(&k) {
+        Ok(k)
+    } else {
+        Err(format!("{v} is outside [0, 100] (0: off)"))
+    }
+}
+
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
 /// given.
-const ELEMENT_FLAGS: [&str; 12] = [
+const ELEMENT_FLAGS: [&str; 13] = [
     "centroids",
     "min_separation",
     "seed",
     "neighbors",
     "radius_neighbors",
     "gap_probes",
+    "radius_occlusion",
     "basis_groups",
     "basis",
     "transfer",
@@ -274,6 +297,7 @@ impl SolveArgs {
             neighbors: self.neighbors,
             radius_neighbors: self.radius_neighbors.into(),
             gap_probes: self.gap_probes,
+            radius_occlusion: self.radius_occlusion,
             basis_groups: self.basis_groups.into(),
             basis: match self.basis {
                 BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
@@ -730,6 +754,11 @@ struct BenchRunArgs {
     #[arg(long, default_value_t = gpurad::solve::coverage::DEFAULT_PROBES,
           value_parser = clap::value_parser!(u32).range(0..=256))]
     gap_probes: u32,
+    /// phi_L's occlusion bound K (as the render's --radius-occlusion; 0: the nominal radii,
+    /// no bound stage).
+    #[arg(long, default_value_t = gpurad::solve::occlusion::DEFAULT_REACH,
+          value_parser = parse_reach)]
+    radius_occlusion: f32,
 }
 
 #[derive(Args, Clone)]
@@ -1128,6 +1157,7 @@ fn run(cli: Cli) -> Result<()> {
                 rays: run.rays,
                 gather_lists: run.gather_lists.into(),
                 gap_probes: run.gap_probes,
+                radius_occlusion: run.radius_occlusion,
                 size: run.size,
                 repeats,
             };
@@ -2000,6 +2030,11 @@ fn solve_or_load(
                 } else {
                     f.gap_probes
                 },
+                radius_occlusion: if given("radius_occlusion") {
+                    mine.radius_occlusion
+                } else {
+                    f.radius_occlusion
+                },
                 basis: if given("basis") { mine.basis } else { f.basis },
                 basis_groups: if given("basis_groups") {
                     mine.basis_groups
@@ -2034,6 +2069,7 @@ fn solve_or_load(
                 neighbors: f.neighbors,
                 radius_neighbors: f.radius_neighbors,
                 gap_probes: f.gap_probes,
+                radius_occlusion: f.radius_occlusion,
                 basis: f.basis,
                 basis_groups: f.basis_groups,
                 weights: f.weights,
@@ -2071,6 +2107,7 @@ fn bench_solve(
         gather_lists,
         size,
         gap_probes,
+        radius_occlusion,
     } = run;
     use gpurad::solve::pipeline::{Solver, TransferKind};
     let path = path.unwrap_or_else(|| {
@@ -2084,6 +2121,7 @@ fn bench_solve(
     let lists = gather_lists.into();
     let opts = |n: u32| gpurad::solve::pipeline::SolveOptions {
         gap_probes,
+        radius_occlusion,
         ..gpurad::bench::solve_options(n, transfer, (rays, lists), size)
     };
     gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;

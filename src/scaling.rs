@@ -36,6 +36,8 @@ pub struct ScalingOptions {
     pub gather_lists: crate::solve::transfer::GatherLists,
     /// phi_L's coverage-gap probes per element (0: no fill).
     pub gap_probes: u32,
+    /// phi_L's occlusion bound K (0: none).
+    pub radius_occlusion: f32,
     /// Image size (square).
     pub size: u32,
     /// Solves per point (the median is reported).
@@ -54,6 +56,7 @@ impl ScalingOptions {
             rays: 32,
             gather_lists: crate::solve::transfer::GatherLists::Full,
             gap_probes: crate::solve::coverage::DEFAULT_PROBES,
+            radius_occlusion: crate::solve::occlusion::DEFAULT_REACH,
             size: 256,
             repeats: 1,
         }
@@ -109,6 +112,7 @@ pub struct Scaling {
     pub rays: u32,
     pub gather_lists: crate::solve::transfer::GatherLists,
     pub gap_probes: u32,
+    pub radius_occlusion: f32,
     pub size: u32,
     pub repeats: u32,
     pub sweeps: Vec<Sweep>,
@@ -153,6 +157,7 @@ fn sweep_point(
 ) -> Result<ScalingPoint> {
     let opts = crate::solve::pipeline::SolveOptions {
         gap_probes: o.gap_probes,
+        radius_occlusion: o.radius_occlusion,
         ..solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size)
     };
     let triangles = scene.triangle_count() as u64;
@@ -319,6 +324,7 @@ pub fn run(
         rays: o.rays,
         gather_lists: o.gather_lists,
         gap_probes: o.gap_probes,
+        radius_occlusion: o.radius_occlusion,
         size: o.size,
         repeats: o.repeats.max(1),
         sweeps,
@@ -339,7 +345,7 @@ impl Scaling {
     /// memory per point.
     pub fn markdown(&self) -> String {
         let mut md = format!(
-            "Adapter: {} ({}); {} x {} image, {} gather rays per element ({} lists), {} gap probes per element, median of {} solve{} per point.\n",
+            "Adapter: {} ({}); {} x {} image, {} gather rays per element ({} lists), {} gap probes per element, occlusion bound {}, median of {} solve{} per point.\n",
             self.adapter,
             self.backend,
             self.size,
@@ -347,6 +353,7 @@ impl Scaling {
             self.rays,
             format!("{:?}", self.gather_lists).to_lowercase(),
             self.gap_probes,
+            self.radius_occlusion,
             self.repeats,
             if self.repeats == 1 { "" } else { "s" }
         );

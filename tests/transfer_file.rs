@@ -132,6 +132,20 @@ fn gather_transfer_with_sampled_lists_round_trips() {
         m.contains("--gap-probes 16 in the file, --gap-probes 0 asked"),
         "{m}"
     );
+    // So is the occlusion bound on the radii.
+    assert_eq!(
+        key.radius_occlusion,
+        gpurad::solve::occlusion::DEFAULT_REACH
+    );
+    let unbounded = TransferKey {
+        radius_occlusion: 0.0,
+        ..key.clone()
+    };
+    let m = loaded.check_key(&unbounded).unwrap_err().to_string();
+    assert!(
+        m.contains("--radius-occlusion 2 in the file, --radius-occlusion 0 asked"),
+        "{m}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -69,6 +69,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "site_points.wgsl",
     "radii.wgsl",
     "fill_gaps.wgsl",
+    "occlusion_radius.wgsl",
     "order_sites.wgsl",
     "emission.wgsl",
     "support_boxes.wgsl",

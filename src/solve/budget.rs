@@ -23,6 +23,7 @@
 //! | centroids (`--centroids n`) | sites 80 n | area cdf 4 t |
 //! | centroids (`--min-separation`, k = 12 area / (pi d^2 / 4) candidates) | sites 80 n | cdf 4 t; candidates 80 k, points 36 k, tree(k) + build(k), states and flags 16 k, compacted 80 k |
 //! | radii | radii 8 n, site tree tree(n) | points 36 n, build(n) |
+//! | occlusion bound (phi_L, `--radius-occlusion` K > 0) | | a chunk of r = min(2^20 / 16, rows per binding) rays, 16 each, with their hits and surfaces r 16 64 |
 //! | support tree | tree(n) | boxes 36 n, build(n) |
 //! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support tree rebuilt beside the old: tree(n), boxes 36 n, build(n) |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
@@ -97,6 +98,8 @@ pub struct Work {
     pub basis: Basis,
     /// The gap fill's probes per element (0: no fill).
     pub gap_probes: u32,
+    /// phi_L's occlusion bound K (0: none).
+    pub radius_occlusion: f32,
     pub weights: PairwiseWeights,
     pub pixels: u64,
     pub spp: u32,
@@ -150,6 +153,7 @@ impl Work {
             neighbors: o.neighbors,
             basis: o.basis,
             gap_probes: o.gap_probes,
+            radius_occlusion: o.radius_occlusion,
             weights: o.weights,
             pixels: o.width as u64 * o.height as u64,
             spp: o.spp.max(1),
@@ -265,6 +269,20 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             FEWER,
         )],
     });
+    if w.radius_occlusion > 0.0 && w.basis == Basis::Lehtinen {
+        // src/solve/occlusion.rs: one chunk of GatherTransfer::trace_sites's scratch.
+        let m = super::occlusion::OCCLUSION_RAYS;
+        let rows = super::transfer::emission_chunk_rows(w.max_binding, m, n as u32);
+        stages.push(Stage {
+            name: "occlusion bound",
+            kept: Vec::new(),
+            transient: vec![need(
+                "the occlusion bound's rays",
+                rows as u64 * m as u64 * 64 + 4,
+                FEWER,
+            )],
+        });
+    }
     stages.push(Stage {
         name: "support tree",
         kept: vec![need("the support tree", tree_bytes(n), FEWER)],
@@ -564,8 +582,9 @@ pub fn preflight_loaded(
     work.weights = key.weights;
     work.rays = key.rays;
     work.gather_lists = key.lists;
-    // The file's radii are used as they are: no gap fill.
+    // The file's radii are used as they are: no occlusion bound, no gap fill.
     work.gap_probes = 0;
+    work.radius_occlusion = 0.0;
     let n = loaded.sites.len() as u64;
     let mut est = estimate_for(&work, n, false);
     // Nothing is sampled or integrated: the integrals are uploaded, not computed.
@@ -628,6 +647,7 @@ mod tests {
             neighbors: 8,
             basis: Basis::Lehtinen,
             gap_probes: 16,
+            radius_occlusion: 2.0,
             weights: PairwiseWeights::Integral,
             pixels: 64 * 48,
             spp: 1,

@@ -15,6 +15,7 @@ pub mod environment;
 pub mod integrals;
 pub mod jacobi;
 pub mod nee;
+pub mod occlusion;
 pub mod pipeline;
 pub mod poisson;
 pub mod probe;

@@ -70,6 +70,9 @@ pub struct SolveOptions {
     /// phi_L: probes per element whose coverage gaps grow radii (0: the nominal radii;
     /// src/solve/coverage.rs).
     pub gap_probes: u32,
+    /// phi_L: K of the occlusion bound, alpha-dot <= K x the harmonic mean distance its
+    /// centroid's rays travel (0: none; src/solve/occlusion.rs).
+    pub radius_occlusion: f32,
     pub basis: Basis,
     /// Whether the basis draws on a point's own material first.
     pub basis_groups: BasisGroups,
@@ -104,6 +107,9 @@ pub struct SolveStats {
     /// What the coverage-gap fill did (None: not run, or the elements were loaded).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gap_fill: Option<super::coverage::FillStats>,
+    /// What the occlusion bound of phi_L's radii did (None: not run, or loaded elements).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub occlusion: Option<super::occlusion::OcclusionStats>,
     pub basis: Basis,
     pub basis_groups: BasisGroups,
     pub transfer: TransferKind,
@@ -145,6 +151,7 @@ pub struct Solver {
     poisson: PoissonSampler,
     radii: RadiusFinder,
     gap_filler: GapFiller,
+    occlusion: super::occlusion::OcclusionBound,
     emission: EmissionStage,
     site_emission: SiteEmission,
     combine: CombineLight,
@@ -164,6 +171,7 @@ impl Solver {
             poisson: PoissonSampler::new(gpu)?,
             radii: RadiusFinder::new(gpu)?,
             gap_filler: GapFiller::new(gpu)?,
+            occlusion: super::occlusion::OcclusionBound::new(gpu)?,
             emission: EmissionStage::new(gpu)?,
             site_emission: SiteEmission::new(gpu)?,
             combine: CombineLight::new(gpu)?,
@@ -216,10 +224,11 @@ impl<'a> Laps<'a> {
 }
 
 /// The stages `solve_and_render` reports to its progress callback, in order.
-pub const STAGES: [&str; 10] = [
+pub const STAGES: [&str; 11] = [
     "scene BVH",
     "centroids",
     "radii",
+    "occlusion bound",
     "support tree",
     "gap fill",
     "element integrals",
@@ -337,6 +346,8 @@ struct Unlit {
     radius_neighbors: NeighborSet,
     /// What the gap fill did (None for loaded elements, whose radii are the file's).
     gap_fill: Option<super::coverage::FillStats>,
+    /// What the occlusion bound did (None for loaded elements too).
+    occlusion: Option<super::occlusion::OcclusionStats>,
     basis_groups: BasisGroups,
     diagonal: f32,
     transfer: StoredTransfer,
@@ -626,6 +637,28 @@ impl Solver {
                 sites.count
             );
         }
+        // Before the support tree and the fill: both take the bounded radii as nominal.
+        let occlusion = if o.basis == Basis::Lehtinen && o.radius_occlusion > 0.0 {
+            let s = self.occlusion.bound(
+                gpu,
+                &self.gather,
+                (&bvh, &gs, &mats),
+                &sites,
+                &radii,
+                o.radius_occlusion,
+                o.seed,
+            )?;
+            log::info!(
+                "occlusion bound: {} of {} elements' radii bounded by {} x the harmonic mean distance of their rays",
+                s.bounded_elements,
+                sites.count,
+                s.reach
+            );
+            laps.lap("occlusion bound", gpu)?;
+            Some(s)
+        } else {
+            None
+        };
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
@@ -757,6 +790,7 @@ impl Solver {
                 neighbors: o.neighbors,
                 radius_neighbors: o.radius_neighbors,
                 gap_fill,
+                occlusion,
                 basis_groups: o.basis_groups,
                 diagonal: diag,
                 transfer,
@@ -925,6 +959,7 @@ impl Solver {
                 neighbors: key.neighbors,
                 radius_neighbors: key.radius_neighbors,
                 gap_fill: None,
+                occlusion: None,
                 basis_groups: key.basis_groups,
                 diagonal: diag,
                 transfer,
@@ -993,6 +1028,7 @@ impl Solver {
             neighbors: u.neighbors,
             radius_neighbors: u.radius_neighbors,
             gap_fill: u.gap_fill,
+            occlusion: u.occlusion,
             basis: u.basis,
             basis_groups: u.basis_groups,
             transfer: u.transfer.kind(),

@@ -528,10 +528,10 @@ impl GatherScratch {
 
 /// One chunk of receivers' gather rays, traced: the buffers wgsl/gather.wgsl and the
 /// caster filled (slot q = local receiver * M + ray).
-struct TracedChunk {
+pub(crate) struct TracedChunk {
     params: wgpu::Buffer,
     rays: wgpu::Buffer,
-    hits: wgpu::Buffer,
+    pub(crate) hits: wgpu::Buffer,
     surfaces: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
     slots: u64,
@@ -696,33 +696,59 @@ impl GatherTransfer {
         rays_per_receiver: u32,
         seed: u32,
     ) -> Result<GatheredLight> {
-        let n = sites.count;
         let m = rays_per_receiver.max(1);
-        let gathered = GatheredLight::new(gpu, n)?;
+        let gathered = GatheredLight::new(gpu, sites.count)?;
+        self.trace_sites(
+            gpu,
+            (bvh, scene, &mats.flags),
+            sites,
+            (m, seed),
+            "gathered emission",
+            |enc, t, (_, rows)| {
+                self.encode_emission(gpu, enc, scene, mats, t, (sites, rows), &gathered)
+            },
+        )?;
+        self.environment
+            .add(gpu, bvh, scene, sites, m, seed, &gathered.environment)?;
+        Ok(gathered)
+    }
+
+    /// Trace the gather rays of every site (`m` each from `seed`, as [`GatherTransfer::build`]
+    /// makes them) in chunks of [`emission_chunk_rows`], and let `each` record what reads a
+    /// chunk's hits (receivers `first .. first + rows`) into the chunk's submission.
+    #[allow(clippy::type_complexity, reason = "the scene's buffers, named apart")]
+    pub(crate) fn trace_sites(
+        &self,
+        gpu: &Gpu,
+        (bvh, scene, material_flags): (&Bvh, &GpuScene, &wgpu::Buffer),
+        sites: &Sites,
+        (m, seed): (u32, u32),
+        label: &str,
+        mut each: impl FnMut(&mut wgpu::CommandEncoder, &TracedChunk, (u32, u32)) -> Result<()>,
+    ) -> Result<()> {
+        let n = sites.count;
         let per_chunk = emission_chunk_rows(gpu.max_binding_bytes(), m, n);
         let scratch = GatherScratch::new(gpu, per_chunk, m, false)?;
         let mut first = 0u32;
         while first < n {
             let rows = per_chunk.min(n - first);
-            let mut enc = gpu.encoder("gathered emission");
+            let mut enc = gpu.encoder(label);
             let t = self.trace_chunk(
                 gpu,
                 &mut enc,
                 bvh,
                 scene,
-                &mats.flags,
+                material_flags,
                 sites,
                 &scratch,
                 (m, seed),
                 (first, rows),
             )?;
-            self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), &gathered)?;
+            each(&mut enc, &t, (first, rows))?;
             gpu.submit(enc);
             first += rows;
         }
-        self.environment
-            .add(gpu, bvh, scene, sites, m, seed, &gathered.environment)?;
-        Ok(gathered)
+        Ok(())
     }
 
     /// Pack one chunk's padded basis lists into its rows' spans (wgsl/compact_rows.wgsl),

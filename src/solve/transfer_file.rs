@@ -51,6 +51,10 @@ pub struct TransferKey {
     /// as in files from before the option; src/solve/coverage.rs).
     #[serde(default)]
     pub gap_probes: u32,
+    /// phi_L: K of the occlusion bound on its radii (0: none, as in files from before the
+    /// option; src/solve/occlusion.rs).
+    #[serde(default)]
+    pub radius_occlusion: f32,
     pub basis: Basis,
     /// Whether the basis draws on a point's own material first (files from before the
     /// option hold ungrouped sites).
@@ -77,6 +81,11 @@ impl TransferKey {
                 o.gap_probes
             } else {
                 0
+            },
+            radius_occlusion: if o.basis == Basis::Lehtinen {
+                o.radius_occlusion
+            } else {
+                0.0
             },
             basis: o.basis,
             basis_groups: o.basis_groups,
@@ -122,6 +131,11 @@ impl TransferKey {
             "--gap-probes",
             self.gap_probes.to_string(),
             asked.gap_probes.to_string(),
+        );
+        cmp(
+            "--radius-occlusion",
+            self.radius_occlusion.to_string(),
+            asked.radius_occlusion.to_string(),
         );
         cmp(
             "--basis",

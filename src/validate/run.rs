@@ -1176,6 +1176,7 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         radius_neighbors: crate::solve::radii::NeighborSet::All,
         // The paper's nominal radii (method.md M3): the experiment is its basis.
         gap_probes: 0,
+        radius_occlusion: 0.0,
         // The seed paper's basis (method.md M4): no groups.
         basis_groups: crate::solve::bases::BasisGroups::None,
         basis,

@@ -558,8 +558,8 @@ pub fn max_rel_diff(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
 }
 
 /// A small solve and render for tests: 600 elements, the gather with 16 rays an element and
-/// full lists, phi_L with the physical kernel and the solve's default radii (the gap fill
-/// included) and groups, a tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32
+/// full lists, phi_L with the physical kernel and the solve's default radii (the occlusion
+/// bound and the gap fill included) and groups, a tolerance of 1e-4 in at most 200 iterations, seed 3, a 32 x 32
 /// image at 1 spp in pixel mode with one NEE ray. Each test states what it changes (`SolveOptions { rays: 32,
 /// ..common::small_solve() }`).
 pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
@@ -571,6 +571,7 @@ pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
         neighbors: 10,
         radius_neighbors: gpurad::solve::radii::NeighborSet::DEFAULT,
         gap_probes: gpurad::solve::coverage::DEFAULT_PROBES,
+        radius_occlusion: gpurad::solve::occlusion::DEFAULT_REACH,
         basis_groups: gpurad::solve::bases::BasisGroups::DEFAULT,
         basis: gpurad::solve::bases::Basis::Lehtinen,
         weights: gpurad::solve::integrals::PairwiseWeights::Integral,

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""phi_L's occlusion bound (--radius-occlusion K) on CornellBox-Original: each K rendered at
+seeds 1-3; the image means, their spread from seed to seed (the RMSE between two seeds over
+the mean), and, with --ref, each render's mean ratio and RMSE against a path-traced
+reference over the rows below the ceiling (rows >= 40 of 256: the light's edge and the
+slit's glow around it are left out), as BENCHMARKS.md "Supports bounded by occlusion" gives
+them. Runs with the Mitsuba venv's python (numpy, mi.Bitmap: bench/mitsuba/README.md).
+
+    P=/work/mitsuba-venv/bin/python
+    $P bench/occlusion_bound.py --write-scene /tmp/cbo_cam.gltf     # the file with a camera
+    $P bench/mitsuba/render.py /tmp/cbo_cam.gltf --out /tmp/cbo_ref.exr --spp 8192 \\
+        --width 256 --height 256 --seed 7
+    $P bench/occlusion_bound.py --ref /tmp/cbo_ref.exr [--k 0,1,2,4] [--gpurad target/release/gpurad]
+
+The corpus file has no camera; the written copy adds one at (0, 1, 3.4) looking along -Z,
+yfov 0.69, square, so that the ceiling and the light are in view for both renderers.
+"""
+
+import argparse
+import itertools
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CORPUS = HERE.parent / "../shared/corpus/gltf/CornellBox-Original/CornellBox-Original.gltf"
+
+
+def write_scene(out: Path) -> None:
+    g = json.loads(CORPUS.read_text())
+    g["cameras"] = [{"type": "perspective",
+                     "perspective": {"yfov": 0.69, "aspectRatio": 1.0, "znear": 0.01}}]
+    g["nodes"].append({"name": "camera", "camera": 0, "translation": [0, 1, 3.4]})
+    g["scenes"][g.get("scene", 0)]["nodes"].append(len(g["nodes"]) - 1)
+    out.write_text(json.dumps(g))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gpurad", default=str(HERE.parent / "target/release/gpurad"))
+    ap.add_argument("--k", default="0,1,2,4")
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--ref", help="a path-traced EXR of the written scene at 256 x 256")
+    ap.add_argument("--write-scene", help="write the corpus file with a camera here and stop")
+    a = ap.parse_args()
+    if a.write_scene:
+        write_scene(Path(a.write_scene))
+        return
+    sys.path.insert(0, str(HERE / "mitsuba"))
+    import numpy as np
+    from common import read_exr
+
+    ref = read_exr(a.ref)[..., :3].astype(np.float64) if a.ref else None
+    seeds = [int(s) for s in a.seeds.split(",")]
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = Path(tmp) / "cbo_cam.gltf"
+        write_scene(scene)
+        print("| K | seed | elements bounded | image mean | mean / ref (rows >= 40) | RMSE / ref mean (rows >= 40) |")
+        print("|---|---|---:|---:|---:|---:|")
+        for k in [float(x) for x in a.k.split(",")]:
+            images = []
+            for seed in seeds:
+                out = Path(tmp) / f"k{k}_{seed}.exr"
+                stats = Path(tmp) / "stats.json"
+                subprocess.run([a.gpurad, str(scene), "--out", str(out), "--width", "256",
+                                "--seed", str(seed), "--radius-occlusion", str(k), "--quiet",
+                                "--stats", str(stats)], check=True)
+                occ = json.loads(stats.read_text()).get("occlusion") or {}
+                img = read_exr(out)[..., :3].astype(np.float64)
+                images.append(img)
+                row = f"| {k:g} | {seed} | {occ.get('bounded_elements', 0)} | {img.mean():.5f} |"
+                if ref is not None:
+                    a_, r_ = img[40:], ref[40:]
+                    rmse = np.sqrt(((a_ - r_) ** 2).mean()) / r_.mean()
+                    row += f" {a_.mean() / r_.mean():.3f} | {rmse:.3f} |"
+                else:
+                    row += " | |"
+                print(row)
+            pairs = [np.sqrt(((x - y) ** 2).mean()) / y.mean()
+                     for x, y in itertools.combinations(images, 2)]
+            means = [x.mean() for x in images]
+            print(f"| {k:g} | seed to seed | | largest / smallest {max(means) / min(means):.3f} | "
+                  f"| RMSE between seeds / mean {min(pairs):.3f}-{max(pairs):.3f} |")
+
+
+if __name__ == "__main__":
+    main()
