@@ -367,6 +367,10 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
         let o = SolveOptions {
             sampling: Sampling::Count(1500),
             basis_groups: groups,
+            // The groups alone, at the nominal radii: the occlusion bound also keeps the
+            // floor's elements under the rug (whose rays meet the rug's underside at once)
+            // from reaching up into it, and with it the ungrouped rug averages 0.948.
+            radius_occlusion: 0.0,
             tolerance: 1e-6,
             max_iterations: 100,
             seed: 1,
