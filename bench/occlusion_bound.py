@@ -14,6 +14,13 @@ them. Runs with the Mitsuba venv's python (numpy, mi.Bitmap: bench/mitsuba/READM
 
 The corpus file has no camera; the written copy adds one at (0, 1, 3.4) looking along -Z,
 yfov 0.69, square, so that the ceiling and the light are in view for both renderers.
+
+    $P bench/occlusion_bound.py --scenes
+
+renders nine scenes (scenes/ and the corpus, a uniform sky for the models without light)
+with K = 0 and K = 2 at their defaults otherwise and prints, per scene, the elements bounded,
+the coverage-gap pixels of both, the mean of K = 2 over K = 0 and their RMS difference over
+the mean.
 """
 
 import argparse
@@ -38,6 +45,40 @@ def write_scene(out: Path) -> None:
     out.write_text(json.dumps(g))
 
 
+SCENES = [
+    ("scenes/cornell_box.gltf", False),
+    ("scenes/textured_room.gltf", False),
+    ("scenes/sphere_disk.gltf", False),
+    ("../shared/corpus/gltf/DamagedHelmet/glTF-Binary/DamagedHelmet.glb", True),
+    ("../shared/corpus/gltf/GlamVelvetSofa/glTF-Binary/GlamVelvetSofa.glb", True),
+    ("../shared/corpus/gltf/Bevy_IrradianceVolumeExample/IrradianceVolumeExample.glb", True),
+    ("../shared/corpus/gltf/LightsPunctualLamp/glTF/LightsPunctualLamp.gltf", True),
+    ("../shared/corpus/gltf/Bevy_CornellBox/CornellBox.glb", False),
+    ("../shared/corpus/gltf/CornellBox-Original/CornellBox-Original.gltf", False),
+]
+
+
+def compare_scenes(gpurad: str, read_exr, np) -> None:
+    print("| scene | elements bounded | gap pixels K = 0, 2 | mean, K = 2 over K = 0 | RMS difference / mean |")
+    print("|---|---:|---:|---:|---:|")
+    with tempfile.TemporaryDirectory() as tmp:
+        for rel, sky in SCENES:
+            runs = []
+            for k in (0, 2):
+                out, stats = Path(tmp) / f"{k}.exr", Path(tmp) / f"{k}.json"
+                cmd = [gpurad, str(HERE.parent / rel), "--out", str(out), "--width", "256",
+                       "--radius-occlusion", str(k), "--quiet", "--stats", str(stats)]
+                subprocess.run(cmd + (["--environment", "1,1,1"] if sky else []), check=True)
+                runs.append((read_exr(out)[..., :3].astype(np.float64),
+                             json.loads(stats.read_text())))
+            (a, sa), (b, sb) = runs
+            bounded = (sb.get("occlusion") or {}).get("bounded_elements", 0)
+            rms = np.sqrt(((a - b) ** 2).mean()) / a.mean()
+            print(f"| {Path(rel).name}{' (sky)' if sky else ''} | {bounded} | "
+                  f"{sa['coverage_gap_pixels']}, {sb['coverage_gap_pixels']} | "
+                  f"{b.mean() / a.mean():.3f} | {rms:.3f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gpurad", default=str(HERE.parent / "target/release/gpurad"))
@@ -45,6 +86,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--ref", help="a path-traced EXR of the written scene at 256 x 256")
     ap.add_argument("--write-scene", help="write the corpus file with a camera here and stop")
+    ap.add_argument("--scenes", action="store_true", help="K = 0 against K = 2 on nine scenes")
     a = ap.parse_args()
     if a.write_scene:
         write_scene(Path(a.write_scene))
@@ -52,6 +94,10 @@ def main() -> None:
     sys.path.insert(0, str(HERE / "mitsuba"))
     import numpy as np
     from common import read_exr
+
+    if a.scenes:
+        compare_scenes(a.gpurad, read_exr, np)
+        return
 
     ref = read_exr(a.ref)[..., :3].astype(np.float64) if a.ref else None
     seeds = [int(s) for s in a.seeds.split(",")]
