@@ -1403,12 +1403,13 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     };
     let progress = |done: &str| {
         if let Some(b) = &bar {
-            b.inc(1);
-            let next = STAGES
-                .iter()
-                .position(|s| done.starts_with(s))
-                .and_then(|i| STAGES.get(i + 1));
-            b.set_message(next.copied().unwrap_or("done"));
+            // The stage's place rather than a count, so that the stages a run skips (the
+            // occlusion bound, the gap fill, the element integrals) are passed over and
+            // the render fills the bar.
+            if let Some(i) = STAGES.iter().position(|s| done.starts_with(s)) {
+                b.set_position(i as u64 + 1);
+                b.set_message(STAGES.get(i + 1).copied().unwrap_or("done"));
+            }
         }
     };
     let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
