@@ -5,7 +5,7 @@ grown, gap probes left) and its stage time beside the gather transfer's, from --
 Stdlib only.
 
     python3 bench/gap_fill.py [--gpurad target/release/gpurad] [--probes 0,8,16,32]
-        [--width 400] [--spp 4] [--corpus ../shared/corpus/gltf]
+        [--width 400] [--spp 4] [--corpus ../shared/corpus/gltf] [--extra "OPTIONS"]
 
 The Cornell box (scenes/) at 2,000, 8,000 and 20,000 centroids, seeds 1 to 4; three corpus
 models under a uniform sky (--environment 1,1,1), 2,000 centroids, seeds 1 to 3.
@@ -15,6 +15,7 @@ import argparse
 import glob
 import json
 import os
+import shlex
 import subprocess
 import tempfile
 
@@ -26,6 +27,8 @@ def main() -> None:
     ap.add_argument("--width", default="400")
     ap.add_argument("--spp", default="4")
     ap.add_argument("--corpus", default="../shared/corpus/gltf")
+    ap.add_argument("--extra", default="",
+                    help='more gpurad options for every render, e.g. "--radius-occlusion 0"')
     a = ap.parse_args()
     probes = [int(p) for p in a.probes.split(",")]
     runs = [("cornell_box", "scenes/cornell_box.gltf", n, s, [])
@@ -46,7 +49,8 @@ def main() -> None:
         for p in probes:
             subprocess.run([a.gpurad, path, "--out", out, "--stats", stats, "-q",
                             "--width", a.width, "--spp", a.spp, "--centroids", str(n),
-                            "--seed", str(seed), "--gap-probes", str(p), *extra], check=True)
+                            "--seed", str(seed), "--gap-probes", str(p), *extra,
+                            *shlex.split(a.extra)], check=True)
             st = json.load(open(stats))
             gaps.append(str(st["coverage_gap_pixels"]))
             times = {s["stage"]: s["wall_ms"] for s in st["stages"]}

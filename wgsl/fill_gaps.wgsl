@@ -9,7 +9,7 @@
 //               (wgsl/support_boxes.wgsl); whether any element covers each probe, by
 //               wgsl/shared/basis.wgsl `raw_weight` as wgsl/basis_eval.wgsl decides it, the
 //               walk ending at the first one (almost every probe is covered);
-//   largest_radius_main: the largest nominal alpha-dot (tally[3]), once per fill: it bounds
+//   largest_radius_main: the largest cap (tally[3]; `caps` below), once per fill: it bounds
 //               fill_main's walks;
 //   fill_main:  bindings 0-4 hold the tree over the sites (leaf ids: site indices); for
 //               each uncovered probe, the nearest facing site, whose radius grows.
@@ -50,6 +50,9 @@ struct FillParams {
 // Gap probes, elements grown, gap probes left (no facing site, or one too far), and the
 // largest nominal alpha-dot as f32 bits (largest_radius_main).
 @group(0) @binding(12) var<storage, read_write> tally: array<atomic<u32>, 4>;
+// (alpha, alpha-dot) whose alpha-dot times max_growth caps a growth: the radii before the
+// occlusion bound shrank them (src/solve/occlusion.rs), or `radii` where it did not run.
+@group(0) @binding(13) var<storage, read> caps: array<vec2<f32>>;
 
 // One child of the walk's node: a leaf's site becomes the best if it faces the probe and is
 // nearer (ties to the lower index, so the answer does not depend on the walk's order); an
@@ -89,8 +92,8 @@ fn largest_radius_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let k = linear_workgroup(wid, nwg) * 64u + lid;
-    if k < params.num_sites && radii[k].y < F32_MAX {
-        atomicMax(&tally[3], bitcast<u32>(radii[k].y));
+    if k < params.num_sites && caps[k].y < F32_MAX {
+        atomicMax(&tally[3], bitcast<u32>(caps[k].y));
     }
 }
 
@@ -174,8 +177,7 @@ fn fill_main(
         return;
     }
     let need = sqrt(best) * params.reach;
-    let nominal = radii[best_k].y;
-    if need > nominal * params.max_growth {
+    if need > caps[best_k].y * params.max_growth {
         atomicAdd(&tally[2], 1u);
         return;
     }

@@ -23,7 +23,7 @@
 //! | centroids (`--centroids n`) | sites 80 n | area cdf 4 t |
 //! | centroids (`--min-separation`, k = 12 area / (pi d^2 / 4) candidates) | sites 80 n | cdf 4 t; candidates 80 k, points 36 k, tree(k) + build(k), states and flags 16 k, compacted 80 k |
 //! | radii | radii 8 n, site tree tree(n) | points 36 n, build(n) |
-//! | occlusion bound (phi_L, `--radius-occlusion` K > 0) | | a chunk of r = min(2^20 / 16, rows per binding) rays, 16 each, with their hits and surfaces r 16 64 |
+//! | occlusion bound (phi_L, `--radius-occlusion` K > 0) | the radii before the bound 8 n (until the gap fill ends) | a chunk of r = min(2^20 / 16, rows per binding) rays, 16 each, with their hits and surfaces r 16 64 |
 //! | support tree | tree(n) | boxes 36 n, build(n) |
 //! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support tree rebuilt beside the old: tree(n), boxes 36 n, build(n) |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
@@ -275,7 +275,8 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
         let rows = super::transfer::emission_chunk_rows(w.max_binding, m, n as u32);
         stages.push(Stage {
             name: "occlusion bound",
-            kept: Vec::new(),
+            // The radii before the bound, the gap fill's caps (freed after the fill).
+            kept: vec![need("the radii before the occlusion bound", 8 * n, FEWER)],
             transient: vec![need(
                 "the occlusion bound's rays",
                 rows as u64 * m as u64 * 64 + 4,

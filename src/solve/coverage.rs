@@ -15,9 +15,9 @@
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
-//! | fill_gaps.wgsl `largest_radius_main` (once) | radii | tally (the largest radius) |
+//! | fill_gaps.wgsl `largest_radius_main` (once) | caps (`Radii::caps`, or radii) | tally (the largest cap) |
 //! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
-//! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii | grown, touched, tally |
+//! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii, caps | grown, touched, tally |
 //! | copy | grown | radii |
 
 use super::centroids::{CentroidSampler, Sites, TRIANGLE_PROBES};
@@ -283,6 +283,14 @@ fn dispatch(
             ("grown", growth.grown.as_entire_binding()),
             ("touched", growth.touched.as_entire_binding()),
             ("tally", growth.tally.as_entire_binding()),
+            (
+                "caps",
+                radii
+                    .caps
+                    .as_ref()
+                    .unwrap_or(&radii.buffer)
+                    .as_entire_binding(),
+            ),
         ],
     )?;
     kernel.dispatch(

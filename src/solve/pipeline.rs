@@ -618,7 +618,7 @@ impl Solver {
         }
         laps.lap("centroids", gpu)?;
         super::budget::preflight_elements(gpu, scene, o, sites.count)?;
-        let radii = self.radii.compute_ordered(
+        let mut radii = self.radii.compute_ordered(
             gpu,
             builder,
             &mut sites,
@@ -644,7 +644,7 @@ impl Solver {
                 &self.gather,
                 (&bvh, &gs, &mats),
                 &sites,
-                &radii,
+                &mut radii,
                 o.radius_occlusion,
                 o.seed,
             )?;
@@ -697,6 +697,8 @@ impl Solver {
         // Only the fill's probes read it: not held through the transfer (the memory
         // preflight counts it in the gap fill's stage alone).
         drop(area_cdf);
+        // Only the fill reads the radii from before the occlusion bound.
+        radii.caps = None;
         let elements = Elements {
             sites: &sites,
             radii: &radii,

@@ -59,6 +59,10 @@ pub struct Radii {
     /// One u32: the searches lavapipe's loop limit cut short (wgsl/radii.wgsl); see
     /// [`Radii::cut_searches`].
     cut: wgpu::Buffer,
+    /// The radii before phi_L's occlusion bound shrank them (src/solve/occlusion.rs), where
+    /// it ran: the gap fill grows a radius up to MAX_GROWTH times this value, so that it
+    /// may cover a probe the bound uncovered. None: the radii themselves are the caps.
+    pub caps: Option<wgpu::Buffer>,
 }
 
 impl Radii {
@@ -230,6 +234,7 @@ impl RadiusFinder {
             buffer: radii,
             site_tree,
             cut,
+            caps: None,
         })
     }
 }
