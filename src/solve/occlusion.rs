@@ -5,8 +5,8 @@
 //! says why). The nominal radius (the m-th nearest centroid) is blind to occluders: an
 //! element centred in a 1 cm gap (the ceiling above CornellBox-Original's light quad, both
 //! of whose faces emit) spread the gap's trapped light over the open ceiling beside it, and
-//! the image's mean moved by 0.63-1.06x between seeds (BENCHMARKS.md, "Supports bounded by
-//! occlusion").
+//! the image's mean moved by 1.47x over seeds 1-3 (1.03x with the bound; BENCHMARKS.md,
+//! "Supports bounded by occlusion").
 //!
 //! Runs before the support tree and the gap fill, so both see the bounded radii as the
 //! nominal ones. The fill may grow a bounded radius again where its shrinking left a probe

@@ -637,7 +637,8 @@ impl Solver {
                 sites.count
             );
         }
-        // Before the support tree and the fill: both take the bounded radii as nominal.
+        // Before the support tree and the fill: both start from the bounded radii, and the
+        // fill caps a growth by the radii from before the bound (`Radii::caps`).
         let occlusion = if o.basis == Basis::Lehtinen && o.radius_occlusion > 0.0 {
             let s = self.occlusion.bound(
                 gpu,
