@@ -17,7 +17,7 @@
 //!
 //! | pass | reads | writes |
 //! |---|---|---|
-//! | gather.wgsl `rays_main`, trace, surfaces ([`GatherTransfer::trace_sites`]) | sites, the scene | rays, hits |
+//! | gather.wgsl `rays_main`, trace ([`GatherTransfer::trace_sites`], no surfaces) | sites, the scene | rays, hits |
 //! | occlusion_radius.wgsl `bound_main` | hits | radii (alpha-dot), bounded |
 
 use super::centroids::Sites;
@@ -106,6 +106,7 @@ impl OcclusionBound {
             (bvh, scene, &mats.flags),
             sites,
             (m, seed ^ OCCLUSION_SEED_SALT),
+            false,
             "occlusion radius",
             |enc, chunk, (first, rows)| {
                 let params = gpu.uniform(

@@ -557,7 +557,8 @@ impl GatherTransfer {
     }
 
     /// Record the rays of receivers `first .. first + rows` (M each, from `seed`: the same
-    /// rays however the rows are chunked), their closest hits and the surfaces there.
+    /// rays however the rows are chunked), their closest hits and, with `with_surfaces`,
+    /// the surfaces there (the chunk's `surfaces` hold stale values otherwise).
     #[allow(clippy::too_many_arguments, reason = "the rays' inputs, named apart")]
     fn trace_chunk(
         &self,
@@ -570,6 +571,7 @@ impl GatherTransfer {
         scratch: &GatherScratch,
         (m, seed): (u32, u32),
         (first, rows): (u32, u32),
+        with_surfaces: bool,
     ) -> Result<TracedChunk> {
         let slots = rows as u64 * m as u64;
         let (rays, hits, surfaces) = (
@@ -614,8 +616,10 @@ impl GatherTransfer {
         }
         self.caster
             .encode_closest(gpu, enc, bvh, &rays, &hits, slots)?;
-        self.caster
-            .encode_surface(gpu, enc, scene, &hits, &surfaces, slots)?;
+        if with_surfaces {
+            self.caster
+                .encode_surface(gpu, enc, scene, &hits, &surfaces, slots)?;
+        }
         Ok(TracedChunk {
             params,
             rays,
@@ -703,6 +707,7 @@ impl GatherTransfer {
             (bvh, scene, &mats.flags),
             sites,
             (m, seed),
+            true,
             "gathered emission",
             |enc, t, (_, rows)| {
                 self.encode_emission(gpu, enc, scene, mats, t, (sites, rows), &gathered)
@@ -715,14 +720,18 @@ impl GatherTransfer {
 
     /// Trace the gather rays of every site (`m` each from `seed`, as [`GatherTransfer::build`]
     /// makes them) in chunks of [`emission_chunk_rows`], and let `each` record what reads a
-    /// chunk's hits (receivers `first .. first + rows`) into the chunk's submission.
+    /// chunk's hits (receivers `first .. first + rows`) into the chunk's submission; the
+    /// surfaces at the hits too where `with_surfaces` (the occlusion bound reads the
+    /// distances alone).
     #[allow(clippy::type_complexity, reason = "the scene's buffers, named apart")]
+    #[allow(clippy::too_many_arguments, reason = "the rays' inputs, named apart")]
     pub(crate) fn trace_sites(
         &self,
         gpu: &Gpu,
         (bvh, scene, material_flags): (&Bvh, &GpuScene, &wgpu::Buffer),
         sites: &Sites,
         (m, seed): (u32, u32),
+        with_surfaces: bool,
         label: &str,
         mut each: impl FnMut(&mut wgpu::CommandEncoder, &TracedChunk, (u32, u32)) -> Result<()>,
     ) -> Result<()> {
@@ -743,6 +752,7 @@ impl GatherTransfer {
                 &scratch,
                 (m, seed),
                 (first, rows),
+                with_surfaces,
             )?;
             each(&mut enc, &t, (first, rows))?;
             gpu.submit(enc);
@@ -866,6 +876,7 @@ impl GatherTransfer {
                 &scratch,
                 (m, seed),
                 (first, rows),
+                true,
             )?;
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
