@@ -217,26 +217,31 @@ struct SolveArgs {
     given: Vec<String>,
 }
 
-fn parse_rotation(s: &str) -> Result<f32, String> {
+/// A finite number for which `ok` holds, or "VALUE `complaint`" (the float flags' parsers).
+fn finite_where(s: &str, ok: fn(f32) -> bool, complaint: &str) -> Result<f32, String> {
     let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if v.is_finite() && (-3600.0..=3600.0).contains(&v) {
+    if v.is_finite() && ok(v) {
         Ok(v)
     } else {
-        Err(format!("{v} is outside [-3600, 3600] degrees"))
+        Err(format!("{v} {complaint}"))
     }
 }
 
-/// `--radius-occlusion`: 0 (off) or a finite K in (0, 100].
-fn parse_reach(v: &str) -> std::result::Result<f32, String> {
-    let k: f32 = v
-        .trim()
-        .parse()
-        .map_err(|_| format!("{v:?} is not a number"))?;
-    if k.is_finite() && (0.0..=100.0).contains(&k) {
-        Ok(k)
-    } else {
-        Err(format!("{v} is outside [0, 100] (0: off)"))
-    }
+fn parse_rotation(s: &str) -> Result<f32, String> {
+    finite_where(
+        s,
+        |v| (-3600.0..=3600.0).contains(&v),
+        "is outside [-3600, 3600] degrees",
+    )
+}
+
+/// `--radius-occlusion`: 0 (off) or a K in (0, 100].
+fn parse_reach(s: &str) -> Result<f32, String> {
+    finite_where(
+        s,
+        |v| (0.0..=100.0).contains(&v),
+        "is outside [0, 100] (0: off)",
+    )
 }
 
 /// The options R depends on, by clap id: with --load-transfer the file supplies those not
@@ -340,30 +345,15 @@ fn parse_camera(s: &str) -> Result<CameraArg, String> {
 }
 
 fn parse_tolerance(s: &str) -> Result<f32, String> {
-    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if v.is_finite() && v > 0.0 && v < 1.0 {
-        Ok(v)
-    } else {
-        Err(format!("{v} is outside (0, 1)"))
-    }
+    finite_where(s, |v| v > 0.0 && v < 1.0, "is outside (0, 1)")
 }
 
 fn parse_separation(s: &str) -> Result<f32, String> {
-    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if v.is_finite() && v > 0.0 {
-        Ok(v)
-    } else {
-        Err(format!("{v} is not a positive distance"))
-    }
+    finite_where(s, |v| v > 0.0, "is not a positive distance")
 }
 
 fn parse_exposure(s: &str) -> Result<f32, String> {
-    let v: f32 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if v.is_finite() && v > 0.0 && v <= 1e6 {
-        Ok(v)
-    } else {
-        Err(format!("{v} is outside (0, 1e6]"))
-    }
+    finite_where(s, |v| v > 0.0 && v <= 1e6, "is outside (0, 1e6]")
 }
 
 #[derive(Clone, Copy, ValueEnum)]
