@@ -111,40 +111,39 @@ fn gather_transfer_with_sampled_lists_round_trips() {
     let key = TransferKey::of(&o, TransferKind::Gather);
     transfer_file::save(g, &file, &solved, &scene, &key).unwrap();
     let loaded = transfer_file::read(&file).unwrap();
-    let full = TransferKey {
-        lists: GatherLists::Full,
-        ..key.clone()
+    // Each element option that differs is refused by name.
+    let refused = |asked: TransferKey, says: &str| {
+        let m = loaded.check_key(&asked).unwrap_err().to_string();
+        assert!(m.contains(says), "{m}");
     };
-    let m = loaded.check_key(&full).unwrap_err().to_string();
-    assert!(
-        m.contains("--gather-lists sampled in the file, --gather-lists full asked"),
-        "{m}"
+    refused(
+        TransferKey {
+            lists: GatherLists::Full,
+            ..key.clone()
+        },
+        "--gather-lists sampled in the file, --gather-lists full asked",
     );
     // The gap fill's probes are part of the elements too: radii grown over 16 probes per
     // element are not the nominal ones asked for.
     assert_eq!(key.gap_probes, gpurad::solve::coverage::DEFAULT_PROBES);
-    let nominal = TransferKey {
-        gap_probes: 0,
-        ..key.clone()
-    };
-    let m = loaded.check_key(&nominal).unwrap_err().to_string();
-    assert!(
-        m.contains("--gap-probes 16 in the file, --gap-probes 0 asked"),
-        "{m}"
+    refused(
+        TransferKey {
+            gap_probes: 0,
+            ..key.clone()
+        },
+        "--gap-probes 16 in the file, --gap-probes 0 asked",
     );
     // So is the occlusion bound on the radii.
     assert_eq!(
         key.radius_occlusion,
         gpurad::solve::occlusion::DEFAULT_REACH
     );
-    let unbounded = TransferKey {
-        radius_occlusion: 0.0,
-        ..key.clone()
-    };
-    let m = loaded.check_key(&unbounded).unwrap_err().to_string();
-    assert!(
-        m.contains("--radius-occlusion 2 in the file, --radius-occlusion 0 asked"),
-        "{m}"
+    refused(
+        TransferKey {
+            radius_occlusion: 0.0,
+            ..key.clone()
+        },
+        "--radius-occlusion 2 in the file, --radius-occlusion 0 asked",
     );
     std::fs::remove_dir_all(&d).unwrap();
 }
