@@ -879,6 +879,23 @@ fn count_or_none<T: TryFrom<u64>>(s: &str) -> Result<Option<T>, String> {
         .map_err(|_| format!("{v}: too large"))
 }
 
+/// The command line, where a value that looks like a negative number is a value: so
+/// `--radius-occlusion -1` gets the flag's range message rather than "unexpected argument
+/// '-1'", which named neither the flag nor the range.
+fn cli_command() -> clap::Command {
+    fn negative_values(cmd: clap::Command) -> clap::Command {
+        cmd.mut_args(|a| {
+            if a.get_action().takes_values() {
+                a.allow_negative_numbers(true)
+            } else {
+                a
+            }
+        })
+        .mut_subcommands(negative_values)
+    }
+    negative_values(<Cli as clap::CommandFactory>::command())
+}
+
 fn main() {
     // Mesa's implicit device-select layer only reorders adapters for a display, which gpurad
     // does not use (it picks its own adapter), and without a display session it prints
@@ -887,7 +904,7 @@ fn main() {
         // SAFETY: first statement of main, before any thread exists.
         unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
     }
-    let matches = <Cli as clap::CommandFactory>::command().get_matches();
+    let matches = cli_command().get_matches();
     let mut cli = match <Cli as clap::FromArgMatches>::from_arg_matches(&matches) {
         Ok(c) => c,
         Err(e) => e.exit(),
@@ -2155,7 +2172,6 @@ fn bench_solve(
 mod tests {
     #[test]
     fn the_command_line_definition_is_consistent() {
-        use clap::CommandFactory;
-        super::Cli::command().debug_assert();
+        super::cli_command().debug_assert();
     }
 }

@@ -483,6 +483,24 @@ fn render_refuses_bad_input_without_leaving_a_file() {
             env(&["--environment", "1", "--environment-rotation", "nan"]),
             "--environment-rotation",
         ),
+        // A negative number is the flag's value, refused with the flag and its range (clap
+        // took it for an unknown argument and named neither).
+        (
+            env(&["--radius-occlusion", "-1"]),
+            "'--radius-occlusion <RADIUS_OCCLUSION>': -1 is outside [0, 100]",
+        ),
+        (
+            env(&["--width", "-5"]),
+            "'--width <WIDTH>': -5 is not in 1..=8192",
+        ),
+        (
+            env(&["--tolerance", "-1"]),
+            "'--tolerance <TOLERANCE>': -1 is outside (0, 1)",
+        ),
+        (
+            env(&["--exposure", "-2"]),
+            "'--exposure <EXPOSURE>': -2 is outside (0, 1e6]",
+        ),
     ]);
     for (args, needle) in cases {
         let (code, _, err) = run(gpurad().args(&args));
