@@ -11,7 +11,7 @@ use gpurad::bvh::BvhBuilder;
 use gpurad::gpu_scene::{GpuMaterials, GpuScene};
 use gpurad::solve::bases::{Basis, BasisEvaluator};
 use gpurad::solve::centroids::{CentroidSampler, Site};
-use gpurad::solve::coverage::{GapFiller, MAX_GROWTH, REACH};
+use gpurad::solve::coverage::{FillStats, GapFiller, MAX_GROWTH, REACH};
 use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver};
 use gpurad::solve::radii::{NeighborSet, RadiusFinder};
 
@@ -38,7 +38,8 @@ enum Expect {
     Unsure,
 }
 
-fn expect(p: &Site, sites: &[Site], radii: &[[f32; 2]]) -> Expect {
+/// `caps`: the radii whose MAX_GROWTH multiple bounds a growth (`Radii::caps`, or `radii`).
+fn expect(p: &Site, sites: &[Site], radii: &[[f32; 2]], caps: &[[f32; 2]]) -> Expect {
     let mut unsure = false;
     for (s, r) in sites.iter().zip(radii) {
         if dot(p.normal, s.normal) <= 0.0 {
@@ -67,7 +68,7 @@ fn expect(p: &Site, sites: &[Site], radii: &[[f32; 2]]) -> Expect {
         return Expect::Unsure;
     }
     let need = d * REACH as f64;
-    let cap = radii[k][1] as f64 * MAX_GROWTH as f64;
+    let cap = caps[k][1] as f64 * MAX_GROWTH as f64;
     if (need - cap).abs() <= 1e-5 * cap {
         Expect::Unsure
     } else if need > cap {
@@ -77,111 +78,187 @@ fn expect(p: &Site, sites: &[Site], radii: &[[f32; 2]]) -> Expect {
     }
 }
 
-#[test]
-fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
+/// A room of sites with small supports (m = 3: the random sampling leaves many gaps) and
+/// area-uniform probes, on the GPU and read back.
+struct Fixture {
+    builder: BvhBuilder,
+    evaluator: BasisEvaluator,
+    filler: GapFiller,
+    sites: gpurad::solve::centroids::Sites,
+    radii: gpurad::solve::radii::Radii,
+    probes: gpurad::solve::centroids::Sites,
+    host_sites: Vec<Site>,
+    host_probes: Vec<Site>,
+    nominal: Vec<[f32; 2]>,
+    diag: f32,
+}
+
+const N: u32 = 500;
+const PROBES: u32 = 20_000;
+
+fn fixture() -> Fixture {
     let g = gpu();
     let scene = common::two_sided_room();
     let gs = GpuScene::upload(g, &scene).unwrap();
     let mats = GpuMaterials::upload(g, &scene).unwrap();
     let sampler = CentroidSampler::new(g).unwrap();
     let builder = BvhBuilder::new(g).unwrap();
-    let evaluator = BasisEvaluator::new(g).unwrap();
-    let filler = GapFiller::new(g).unwrap();
-    // m = 3: small supports, so the random sampling leaves many gaps to fill.
-    let (n, m, np) = (500u32, 3u32, 20_000u32);
-    let (mut sites, _) = sampler.sample(g, &gs, &mats, n, 9).unwrap();
+    let (mut sites, _) = sampler.sample(g, &gs, &mats, N, 9).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
-        .compute_ordered(g, &builder, &mut sites, (m, NeighborSet::Facing))
+        .compute_ordered(g, &builder, &mut sites, (3, NeighborSet::Facing))
         .unwrap();
     let (lo, hi) = scene.bounds();
-    let diag = (hi - lo).length();
-    let tree = evaluator
-        .support_tree(g, &builder, &sites, &radii, Basis::Lehtinen, diag)
-        .unwrap();
-    let (probes, _) = sampler.sample(g, &gs, &mats, np, 77).unwrap();
-    let host_sites: Vec<Site> = g.read(&sites.buffer, n as usize).unwrap();
-    let host_probes: Vec<Site> = g.read(&probes.buffer, np as usize).unwrap();
-    let nominal: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+    let (probes, _) = sampler.sample(g, &gs, &mats, PROBES, 77).unwrap();
+    Fixture {
+        host_sites: g.read(&sites.buffer, N as usize).unwrap(),
+        host_probes: g.read(&probes.buffer, PROBES as usize).unwrap(),
+        nominal: g.read(&radii.buffer, N as usize).unwrap(),
+        evaluator: BasisEvaluator::new(g).unwrap(),
+        filler: GapFiller::new(g).unwrap(),
+        diag: (hi - lo).length(),
+        builder,
+        sites,
+        radii,
+        probes,
+    }
+}
 
-    let stats = filler.fill_at(g, (&sites, &radii, &tree), &probes).unwrap();
-    let grown: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+impl Fixture {
+    /// The radii set to `start` (caps: `caps`, or none), their support tree, and one fill at
+    /// the probes: its counts and the grown radii.
+    fn fill(
+        &mut self,
+        start: &[[f32; 2]],
+        caps: Option<&[[f32; 2]]>,
+    ) -> (FillStats, Vec<[f32; 2]>) {
+        let g = gpu();
+        g.queue
+            .write_buffer(&self.radii.buffer, 0, bytemuck::cast_slice(start));
+        self.radii.caps = caps.map(|c| g.storage_init("caps", c).unwrap());
+        let tree = self.tree();
+        let stats = self
+            .filler
+            .fill_at(g, (&self.sites, &self.radii, &tree), &self.probes)
+            .unwrap();
+        (stats, g.read(&self.radii.buffer, N as usize).unwrap())
+    }
 
-    // The twin.
-    let mut want: Vec<f64> = nominal.iter().map(|r| r[1] as f64).collect();
-    let (mut gaps, mut left, mut unsure) = (0u32, 0u32, 0u32);
-    let mut doubtful = vec![false; n as usize];
-    for p in &host_probes {
-        match expect(p, &host_sites, &nominal) {
-            Expect::Covered => {}
-            Expect::Grows(k, need) => {
-                gaps += 1;
-                want[k] = want[k].max(need);
-            }
-            Expect::Left => {
-                gaps += 1;
-                left += 1;
-            }
-            Expect::Unsure => {
-                unsure += 1;
-                // Any site this probe might grow is not compared.
-                for (k, s) in host_sites.iter().enumerate() {
-                    if dot(p.normal, s.normal) > 0.0
-                        && dist(p.position, s.position) * REACH as f64 > nominal[k][1] as f64
-                    {
-                        doubtful[k] = true;
+    fn tree(&self) -> gpurad::bvh::Bvh {
+        self.evaluator
+            .support_tree(
+                gpu(),
+                &self.builder,
+                &self.sites,
+                &self.radii,
+                Basis::Lehtinen,
+                self.diag,
+            )
+            .unwrap()
+    }
+
+    /// The fill from `start` against the twin: its counts within the probes the twin is
+    /// unsure of, and every grown radius the unsure probes cannot touch to 1e-5. Returns
+    /// the twin's gap probes and those it leaves.
+    fn check(
+        &self,
+        (stats, grown): &(FillStats, Vec<[f32; 2]>),
+        start: &[[f32; 2]],
+        caps: &[[f32; 2]],
+    ) -> (u32, u32) {
+        let (sites, n) = (&self.host_sites, N as usize);
+        let mut want: Vec<f64> = start.iter().map(|r| r[1] as f64).collect();
+        let (mut gaps, mut left, mut unsure) = (0u32, 0u32, 0u32);
+        let mut doubtful = vec![false; n];
+        for p in &self.host_probes {
+            match expect(p, sites, start, caps) {
+                Expect::Covered => {}
+                Expect::Grows(k, need) => {
+                    gaps += 1;
+                    want[k] = want[k].max(need);
+                }
+                Expect::Left => {
+                    gaps += 1;
+                    left += 1;
+                }
+                Expect::Unsure => {
+                    unsure += 1;
+                    // The probe may grow its nearest facing site or one tied with it:
+                    // those are not compared.
+                    let facing = || {
+                        sites
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, s)| dot(p.normal, s.normal) > 0.0)
+                    };
+                    let d = facing()
+                        .map(|(_, s)| dist(p.position, s.position))
+                        .fold(f64::INFINITY, f64::min);
+                    for (k, s) in facing() {
+                        if dist(p.position, s.position) <= d * (1.0 + 1e-5) {
+                            doubtful[k] = true;
+                        }
                     }
                 }
             }
         }
-    }
-    eprintln!(
-        "{n} sites, m = {m}, {np} probes: GPU {stats:?}; twin {gaps} gaps, {left} left, \
-         {unsure} unsure"
-    );
-    assert_eq!(stats.probes, np);
-    assert!(gaps >= 100, "the scene should have gaps to fill: {gaps}");
-    assert!(
-        stats.gap_probes >= gaps && stats.gap_probes <= gaps + unsure,
-        "gap probes: GPU {}, twin {gaps} (+ {unsure} unsure)",
-        stats.gap_probes
-    );
-    assert!(
-        stats.gap_probes_left >= left && stats.gap_probes_left <= left + unsure,
-        "left: GPU {}, twin {left} (+ {unsure} unsure)",
-        stats.gap_probes_left
-    );
-    let mut compared = 0;
-    let mut grew = 0u32;
-    for k in 0..n as usize {
-        assert_eq!(
-            grown[k][0], nominal[k][0],
-            "site {k}: alpha must not change"
+        eprintln!(
+            "{n} sites, {PROBES} probes: GPU {stats:?}; twin {gaps} gaps, {left} left, \
+             {unsure} unsure"
         );
-        grew += (grown[k][1] > nominal[k][1]) as u32;
-        if doubtful[k] {
-            continue;
-        }
-        compared += 1;
-        let got = grown[k][1] as f64;
+        assert_eq!(stats.probes, PROBES);
         assert!(
-            (got - want[k]).abs() <= 1e-5 * want[k],
-            "site {k}: alpha-dot {got}, twin {} (nominal {})",
-            want[k],
-            nominal[k][1]
+            stats.gap_probes >= gaps && stats.gap_probes <= gaps + unsure,
+            "gap probes: GPU {}, twin {gaps} (+ {unsure} unsure)",
+            stats.gap_probes
         );
+        assert!(
+            stats.gap_probes_left >= left && stats.gap_probes_left <= left + unsure,
+            "left: GPU {}, twin {left} (+ {unsure} unsure)",
+            stats.gap_probes_left
+        );
+        let mut compared = 0;
+        let mut grew = 0u32;
+        for k in 0..n {
+            assert_eq!(grown[k][0], start[k][0], "site {k}: alpha must not change");
+            grew += (grown[k][1] > start[k][1]) as u32;
+            if doubtful[k] {
+                continue;
+            }
+            compared += 1;
+            let got = grown[k][1] as f64;
+            assert!(
+                (got - want[k]).abs() <= 1e-5 * want[k],
+                "site {k}: alpha-dot {got}, twin {} (from {})",
+                want[k],
+                start[k][1]
+            );
+        }
+        assert_eq!(
+            grew, stats.grown_elements,
+            "grown elements counted once each"
+        );
+        assert!(compared > n * 9 / 10, "compared {compared} of {n}");
+        (gaps, left)
     }
-    assert_eq!(
-        grew, stats.grown_elements,
-        "grown elements counted once each"
-    );
-    assert!(compared > n as usize * 9 / 10, "compared {compared} of {n}");
+}
+
+#[test]
+fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
+    let g = gpu();
+    let mut f = fixture();
+    let nominal = f.nominal.clone();
+    let filled = f.fill(&nominal, None);
+    let (gaps, _) = f.check(&filled, &nominal, &nominal);
+    assert!(gaps >= 100, "the scene should have gaps to fill: {gaps}");
+    let (stats, grown) = filled;
 
     // The grown basis covers every probe but those left: a second fill finds no others.
-    let tree = evaluator
-        .support_tree(g, &builder, &sites, &radii, Basis::Lehtinen, diag)
+    let tree = f.tree();
+    let again = f
+        .filler
+        .fill_at(g, (&f.sites, &f.radii, &tree), &f.probes)
         .unwrap();
-    let again = filler.fill_at(g, (&sites, &radii, &tree), &probes).unwrap();
     eprintln!("after the fill: {again:?}");
     assert!(
         again.gap_probes <= stats.gap_probes_left,
@@ -191,15 +268,9 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     );
 
     // The same radii from the nominal ones again, bit for bit (the growth is a maximum).
-    g.queue
-        .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&nominal));
-    let tree = evaluator
-        .support_tree(g, &builder, &sites, &radii, Basis::Lehtinen, diag)
-        .unwrap();
-    let twice = filler.fill_at(g, (&sites, &radii, &tree), &probes).unwrap();
-    let grown_twice: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
-    assert_eq!(twice, stats);
-    assert!(grown_twice == grown, "the fill is not deterministic");
+    let twice = f.fill(&nominal, None);
+    assert_eq!(twice.0, stats);
+    assert!(twice.1 == grown, "the fill is not deterministic");
 
     // The fill's walks start bounded by the largest nominal radius times MAX_GROWTH / REACH
     // (no site farther can take a probe). Two probes at the edge of that bound, straight
@@ -209,10 +280,8 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     // bound that is too tight (one 2.5 % short fails it); no bound at all gives the same
     // answers, only longer walks, which no count here sees.
     g.queue
-        .write_buffer(&radii.buffer, 0, bytemuck::cast_slice(&nominal));
-    let tree = evaluator
-        .support_tree(g, &builder, &sites, &radii, Basis::Lehtinen, diag)
-        .unwrap();
+        .write_buffer(&f.radii.buffer, 0, bytemuck::cast_slice(&nominal));
+    let tree = f.tree();
     let (big, _) = nominal
         .iter()
         .enumerate()
@@ -221,17 +290,17 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     let bound = nominal[big][1] * MAX_GROWTH / REACH;
     let edge: Vec<Site> = [0.99f32, 1.01]
         .iter()
-        .map(|f| {
-            let s = host_sites[big];
+        .map(|t| {
+            let s = f.host_sites[big];
             Site {
-                position: std::array::from_fn(|k| s.position[k] + s.normal[k] * f * bound),
+                position: std::array::from_fn(|k| s.position[k] + s.normal[k] * t * bound),
                 ..s
             }
         })
         .collect();
     let twin: Vec<Expect> = edge
         .iter()
-        .map(|p| expect(p, &host_sites, &nominal))
+        .map(|p| expect(p, &f.host_sites, &nominal, &nominal))
         .collect();
     let Expect::Grows(k, need) = twin[0] else {
         panic!("the probe inside the bound is not a gap that site {big} takes");
@@ -245,10 +314,11 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
         count: 2,
         buffer: g.storage_init("edge probes", &edge).unwrap(),
     };
-    let at_edge = filler
-        .fill_at(g, (&sites, &radii, &tree), &edge_probes)
+    let at_edge = f
+        .filler
+        .fill_at(g, (&f.sites, &f.radii, &tree), &edge_probes)
         .unwrap();
-    let grown_edge: Vec<[f32; 2]> = g.read(&radii.buffer, n as usize).unwrap();
+    let grown_edge: Vec<[f32; 2]> = g.read(&f.radii.buffer, N as usize).unwrap();
     eprintln!("at the bound's edge: {at_edge:?}");
     assert_eq!(
         (
@@ -265,13 +335,37 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     );
 }
 
-/// The gap fill's probes of small faces (wgsl/centroids.wgsl `triangle_probes_main`): the
-/// barycentre of each face that expects fewer than one of the area-uniform probes; a larger
-/// face, the back of a single-sided triangle, and triangles past the last, with a zero
-/// normal. Against the scene's own corners, normals and areas, from a triangle past the
-/// first.
+/// The caps (`Radii::caps`): where the occlusion bound (src/solve/occlusion.rs) shrank a
+/// radius, the fill may grow it back to MAX_GROWTH times the radius from before the bound,
+/// not only times the bounded one. Every radius cut to 1/8 (the bound's floor), with the nominal radii as the
+/// caps, the fill matches the twin that reads the caps; without them it matches the twin
+/// that caps at the cut radii, and leaves more probes uncovered.
 #[test]
-fn triangle_probes_mark_the_small_faces() {
+fn caps_let_a_bounded_radius_grow_back() {
+    let mut f = fixture();
+    let nominal = f.nominal.clone();
+    let cut: Vec<[f32; 2]> = nominal.iter().map(|r| [r[0], r[1] / 8.0]).collect();
+    let with_caps = f.fill(&cut, Some(&nominal));
+    let (gaps, left_with) = f.check(&with_caps, &cut, &nominal);
+    let without = f.fill(&cut, None);
+    let (_, left_without) = f.check(&without, &cut, &cut);
+    eprintln!(
+        "{gaps} gaps at 1/8 of the radii: {left_with} left with the caps, {left_without} without"
+    );
+    assert!(gaps > 1000, "the cut radii should leave many gaps: {gaps}");
+    assert!(
+        left_without > left_with + 100,
+        "the caps should let more probes be covered: {left_with} left with, {left_without} without"
+    );
+}
+
+/// The gap fill's fixed probes (wgsl/centroids.wgsl `triangle_probes_main`): the barycentre
+/// of each face that expects fewer than one of the area-uniform probes, the three corners (a
+/// hair inside) of each face that expects at least `corner_from`; the faces between, the
+/// back of a single-sided triangle, and triangles past the last, a zero normal. Against the
+/// scene's own corners, normals and areas, from a triangle past the first.
+#[test]
+fn triangle_probes_mark_the_small_faces_and_the_large_faces_corners() {
     let g = gpu();
     let scene = common::two_sided_room();
     let gs = GpuScene::upload(g, &scene).unwrap();
@@ -279,16 +373,24 @@ fn triangle_probes_mark_the_small_faces() {
     let sampler = CentroidSampler::new(g).unwrap();
     let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
     let t = scene.triangle_count() as u32;
-    let per = gpurad::solve::centroids::TRIANGLE_PROBES;
-    let out = g.storage("probes", (t * per + 64) as u64 * 80).unwrap();
+    let per = gpurad::solve::centroids::TRIANGLE_PROBES as usize;
+    assert_eq!(per, 6, "three points a face, two faces");
+    let out = g
+        .storage("probes", (t * per as u32 + 64) as u64 * 80)
+        .unwrap();
     let first = 7u32;
     // Past the last triangle by 3: those slots are no surface.
-    let count = (t - first + 3) * per;
+    let count = (t - first + 3) * per as u32;
     // The walls' faces expect many, the spheres' faces about one (measured: 230 of the
-    // 697 faces below one).
-    let area_probes = 8 * t;
+    // 697 faces below one); from 4 on, a face's corners (measured: 18 points, the walls').
+    let (area_probes, corner_from) = (8 * t, 4);
     let probes = sampler
-        .triangle_probes_into(g, (&gs, &mats, &cdf), (first, count, area_probes), &out)
+        .triangle_probes_into(
+            g,
+            (&gs, &mats, &cdf),
+            (first, count, area_probes, corner_from),
+            &out,
+        )
         .unwrap();
     let got: Vec<Site> = g.read(&probes.buffer, count as usize).unwrap();
     let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
@@ -299,32 +401,41 @@ fn triangle_probes_mark_the_small_faces() {
     let total: f64 = (0..scene.triangle_count())
         .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
         .sum();
-    let (mut small, mut large, mut none, mut borderline) = (0, 0, 0, 0);
+    let inset = 1e-3f32;
+    let (mut small, mut corners, mut unprobed, mut none, mut borderline) = (0, 0, 0, 0, 0);
     for (i, p) in got.iter().enumerate() {
-        let tri = first as usize + i / per as usize;
-        let back = i % 2 == 1;
+        let tri = first as usize + i / per;
+        let (back, j) = (i % per >= 3, i % 3);
         if tri >= scene.triangle_count() || (back && !two_sided(tri)) {
             assert_eq!(p.normal, [0.0; 3], "probe {i}: no surface");
             none += 1;
             continue;
         }
         let expected = area_probes as f64 * area(tri) / total;
-        if (expected - 1.0).abs() < 1e-4 {
+        if (expected - 1.0).abs() < 1e-4 || (expected - corner_from as f64).abs() < 1e-4 {
             borderline += 1;
             continue;
         }
-        if expected >= 1.0 {
+        let w = if expected < 1.0 && j == 0 {
+            small += 1;
+            glam::Vec3::splat(1.0 / 3.0)
+        } else if expected >= corner_from as f64 {
+            corners += 1;
+            let mut w = glam::Vec3::splat(inset);
+            w[j] = 1.0 - 2.0 * inset;
+            w
+        } else {
             assert_eq!(
                 p.normal, [0.0; 3],
-                "probe {i}: a large face ({expected:.2} probes)"
+                "probe {i}: point {j} of a face expecting {expected:.2} probes"
             );
-            large += 1;
+            unprobed += 1;
             continue;
-        }
+        };
         let c = &scene.positions[3 * tri..3 * tri + 3];
         let m = &scene.normals[3 * tri..3 * tri + 3];
-        let pos = (c[0] + c[1] + c[2]) / 3.0;
-        let mut n = (m[0] + m[1] + m[2]).normalize();
+        let pos = c[0] * w.x + c[1] * w.y + c[2] * w.z;
+        let mut n = (m[0] * w.x + m[1] * w.y + m[2] * w.z).normalize();
         if back {
             n = -n;
         }
@@ -340,15 +451,14 @@ fn triangle_probes_mark_the_small_faces() {
             "probe {i}: normal {:?} vs {n}",
             p.normal
         );
-        small += 1;
     }
     eprintln!(
-        "{count} triangle probes: {small} small faces, {large} large, {none} no surface, \
-         {borderline} borderline"
+        "{count} triangle probes: {small} small faces, {corners} corners of large faces, \
+         {unprobed} slots unprobed, {none} no surface, {borderline} borderline"
     );
     assert!(
-        small > 100 && large > 100 && none > 3 * per as usize,
-        "every kind: {small}, {large}, {none}"
+        small > 100 && corners >= 12 && corners % 3 == 0 && unprobed > 100 && none > 3 * per,
+        "every kind: {small}, {corners}, {unprobed}, {none}"
     );
 }
 

@@ -28,7 +28,9 @@ struct CentroidParams {
     // 1: probes of the gap fill, which read a site's position and normal only: the
     // material is not evaluated (albedo and emission 0; triangle_probes_main always).
     geometry_only: u32,
-    pad0: u32,
+    // triangle_probes_main: a face expecting at least this many area-uniform probes (one
+    // element's worth) has its corners probed.
+    corner_from: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -238,15 +240,23 @@ fn site_at(t: u32, w: vec3<f32>, back: bool, material: bool) -> Site {
                 w.yz, 0u, 0u);
 }
 
-// Fixed points of the small triangles, for the coverage-gap fill (src/solve/coverage.rs):
-// a small feature (a chair's foot, a rail) gets few area-uniform probes or none, and its
-// own normal may face away from every centroid near it. Probe j of this dispatch is the
-// barycentre of face j % 2 of triangle `first` + j / 2, if that face expects fewer than one
-// of the area-uniform probes (their count is in `seed` here); a larger face, a back face of
-// a single-sided triangle, or a point cut out is written with a zero normal, which the fill
-// skips. (Three more points near the corners closed no more gaps on the corpus models of
-// BENCHMARKS.md, "Filling coverage gaps".)
-const TRIANGLE_PROBES: u32 = 2u;
+// Fixed points per face, for the coverage-gap fill (src/solve/coverage.rs). Slot j of
+// this dispatch is point j % 3 of face (j / 3) % 2 of triangle `first` + j / 6:
+// - a face that expects fewer than one of the area-uniform probes (their count is in
+//   `seed` here) gets its barycentre (point 0): a small feature (a chair's foot, a rail)
+//   gets few area-uniform probes or none, and its own normal may face away from every
+//   centroid near it;
+// - a face that expects at least `corner_from` of them (one element's area or more) gets
+//   its three corners, inset by CORNER_INSET of the way to the other two: where a large
+//   face meets two others (a room's corner, the floor's end at an open side) the supports
+//   bounded by the occlusion (src/solve/occlusion.rs) leave slivers narrower than the
+//   area-uniform probes' spacing (BENCHMARKS.md, "Filling coverage gaps"), and the
+//   corners are where they meet.
+// The other slots, a back face of a single-sided triangle, and a point cut out are written
+// with a zero normal, which the fill skips. (Corner points on the small faces too closed no
+// more gaps on the corpus models.)
+const TRIANGLE_PROBES: u32 = 6u;
+const CORNER_INSET: f32 = 1e-3;
 
 @compute @workgroup_size(64)
 fn triangle_probes_main(
@@ -259,15 +269,24 @@ fn triangle_probes_main(
         return;
     }
     let t = params.first + i / TRIANGLE_PROBES;
-    let back = (i % TRIANGLE_PROBES) == 1u;
-    let w = vec3<f32>(1.0 / 3.0);
-    var small = false;
+    let slot = i % TRIANGLE_PROBES;
+    let back = slot >= 3u;
+    let j = slot % 3u;
+    var w = vec3<f32>(1.0 / 3.0);
+    var probed = false;
     if t < params.num_tris {
         let before = select(0.0, cdf[max(t, 1u) - 1u], t > 0u);
         let share = (cdf[t] - before) / face_count(t) / cdf[params.num_tris - 1u];
-        small = f32(params.seed) * share < 1.0;
+        let expected = f32(params.seed) * share;
+        if expected < 1.0 {
+            probed = j == 0u;
+        } else if expected >= f32(params.corner_from) {
+            probed = true;
+            w = vec3<f32>(CORNER_INSET);
+            w[j] = 1.0 - 2.0 * CORNER_INSET;
+        }
     }
-    if !small || (back && !is_double_sided(t)) || alpha_cut_out(t, w) {
+    if !probed || (back && !is_double_sided(t)) || alpha_cut_out(t, w) {
         sites[i] = Site(vec3<f32>(0.0), t, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
                         vec3<f32>(0.0), 0u, vec2<f32>(0.0), 0u, 0u);
         return;

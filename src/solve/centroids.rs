@@ -5,7 +5,7 @@
 //! | centroids.wgsl `areas_main` | positions, material_ids, materials | cdf (face area per triangle) |
 //! | scan_f32.wgsl (3 entry points) | cdf | cdf (cumulative area), block sums |
 //! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites (grouped by material) |
-//! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces |
+//! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces, the corners of the large ones |
 //! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
@@ -45,7 +45,10 @@ struct CentroidParams {
     first: u32,
     /// 1: the gap fill's probes, without their material.
     geometry_only: u32,
-    pad: [u32; 3],
+    /// `triangle_probes_main`: a face expecting at least this many area-uniform probes has
+    /// its corners probed.
+    corner_from: u32,
+    pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<CentroidParams>() == 32);
 
@@ -115,7 +118,7 @@ impl ScanF32 {
 
 /// Fixed probes per triangle of [`CentroidSampler::triangle_probes`] (keep in sync with
 /// wgsl/centroids.wgsl TRIANGLE_PROBES).
-pub const TRIANGLE_PROBES: u32 = 2;
+pub const TRIANGLE_PROBES: u32 = 6;
 
 /// What one run of the sampler's stage does.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -126,9 +129,9 @@ enum Pass {
     Sample,
     /// The same points without their material.
     Probes,
-    /// Fixed points per small triangle (those expecting fewer than this many area-uniform
-    /// points).
-    TriangleProbes(u32),
+    /// Fixed points per face: `.0` area-uniform points in all, and the count from which a
+    /// face's corners are probed.
+    TriangleProbes(u32, u32),
 }
 
 /// Sites on the GPU.
@@ -233,17 +236,18 @@ impl CentroidSampler {
         )
     }
 
-    /// The barycentre of each face of triangles `first..first + count / TRIANGLE_PROBES`
-    /// ([`TRIANGLE_PROBES`] per triangle) into `out`: the gap fill's probes
-    /// of small features (src/solve/coverage.rs), on the faces that expect fewer than one
-    /// of `area_probes` area-uniform points. A larger face, a back face of a single-sided
-    /// triangle, a point cut out or a triangle past the last is written with a zero normal
-    /// (no surface).
+    /// Fixed points of the faces of triangles `first..first + count / TRIANGLE_PROBES`
+    /// ([`TRIANGLE_PROBES`] slots per triangle, three a face) into `out`: the gap fill's
+    /// probes (src/solve/coverage.rs). A face that expects fewer than one of `area_probes`
+    /// area-uniform points gets its barycentre (a small feature); one that expects at
+    /// least `corner_from` gets its three corners, a hair inside (where large faces meet).
+    /// The other slots, a back face of a single-sided triangle, a point cut out or a
+    /// triangle past the last are written with a zero normal (no surface).
     pub fn triangle_probes_into(
         &self,
         gpu: &Gpu,
         (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
-        (first, count, area_probes): (u32, u32, u32),
+        (first, count, area_probes, corner_from): (u32, u32, u32, u32),
         out: &wgpu::Buffer,
     ) -> Result<Sites> {
         self.run(
@@ -252,7 +256,7 @@ impl CentroidSampler {
             mats,
             cdf,
             (count, first),
-            (Pass::TriangleProbes(area_probes), Some(out)),
+            (Pass::TriangleProbes(area_probes, corner_from), Some(out)),
         )
     }
 
@@ -285,13 +289,14 @@ impl CentroidSampler {
         let params = gpu.uniform(
             "centroid params",
             &match which {
-                Pass::TriangleProbes(area_probes) => CentroidParams {
+                Pass::TriangleProbes(area_probes, corner_from) => CentroidParams {
                     num_tris: n,
                     count,
                     seed: area_probes,
                     first: seed,
                     geometry_only: 1,
-                    pad: [0; 3],
+                    corner_from,
+                    pad: [0; 2],
                 },
                 _ => CentroidParams {
                     num_tris: n,
@@ -299,7 +304,8 @@ impl CentroidSampler {
                     seed,
                     first: 0,
                     geometry_only: (which == Pass::Probes) as u32,
-                    pad: [0; 3],
+                    corner_from: 0,
+                    pad: [0; 2],
                 },
             },
         );
@@ -336,7 +342,7 @@ impl CentroidSampler {
                     self.sample
                         .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }
-                Pass::TriangleProbes(_) => {
+                Pass::TriangleProbes(..) => {
                     self.triangle_probes
                         .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }

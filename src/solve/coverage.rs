@@ -4,9 +4,11 @@
 //! centroid than that centroid's own m-th neighbour. phi_L is undefined there (M4), the
 //! render shows magenta, and a gather ray that lands there carries no light.
 //!
-//! The fill samples probes area-uniform like the centroids, and takes the barycentre of each
+//! The fill samples probes area-uniform like the centroids, takes the barycentre of each
 //! face too small to expect one of them (a small feature, a chair's foot, gets few
-//! area-uniform probes or none), finds the uncovered ones, and grows the radius of each one's nearest facing
+//! area-uniform probes or none) and the corners of each face of an element's area or more
+//! (where a room's walls meet, supports end short of slivers narrower than the probes'
+//! spacing), finds the uncovered ones, and grows the radius of each one's nearest facing
 //! centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered points stay
 //! covered (radii only grow), so one pass leaves no probe uncovered except those beyond
 //! [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
@@ -64,8 +66,8 @@ const _: () = assert!(std::mem::size_of::<FillParams>() == 16);
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct FillStats {
     /// Probes checked: the area-uniform ones, then [`TRIANGLE_PROBES`] slots per triangle
-    /// (the small faces' barycentres; the other slots, a large face, the back of a
-    /// single-sided triangle, a point cut out, are no surface and never a gap).
+    /// (the small faces' barycentres and the large faces' corners; the other slots, the
+    /// back of a single-sided triangle, a point cut out, are no surface and never a gap).
     pub probes: u32,
     /// Probes no element covered at the nominal radii.
     pub gap_probes: u32,
@@ -101,8 +103,9 @@ impl GapFiller {
     }
 
     /// Grow `radii` (phi_L's alpha-dot) so that every one of `per_element x n` probes,
-    /// sampled area-uniform from `seed`, and the barycentres of the faces that expect fewer
-    /// than one of them, is covered (none when `per_element` is 0). `cdf`: the centroids'
+    /// sampled area-uniform from `seed`, the barycentres of the faces that expect fewer
+    /// than one of them and the corners of those that expect `per_element` or more, is
+    /// covered (none when `per_element` is 0). `cdf`: the centroids'
     /// cumulative area where the caller has it (made again otherwise). `support_tree` is the tree over the
     /// nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is not 0.
     #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
@@ -142,13 +145,15 @@ impl GapFiller {
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
             batch += 1;
         }
-        // Then the small faces' barycentres: small features that the area-uniform probes
-        // miss (BATCH is a multiple of TRIANGLE_PROBES, so batches start at a triangle).
-        for (first, here) in crate::gpu::submit::ranges(fixed, BATCH as u64) {
+        // Then the small faces' barycentres, small features that the area-uniform probes
+        // miss, and the large faces' corners, where slivers between boundaries are (batches
+        // of whole triangles).
+        let chunk = BATCH - BATCH % TRIANGLE_PROBES;
+        for (first, here) in crate::gpu::submit::ranges(fixed, chunk as u64) {
             let points = sampler.triangle_probes_into(
                 gpu,
                 (scene, mats, &cdf),
-                (first / TRIANGLE_PROBES, here, probes),
+                (first / TRIANGLE_PROBES, here, probes, per_element),
                 &out,
             )?;
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
