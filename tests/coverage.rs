@@ -359,13 +359,13 @@ fn caps_let_a_bounded_radius_grow_back() {
     );
 }
 
-/// The gap fill's fixed probes (wgsl/centroids.wgsl `triangle_probes_main`): the barycentre
-/// of each face that expects fewer than one of the area-uniform probes, the three corners (a
-/// hair inside) of each face that expects at least `corner_from`; the faces between, the
-/// back of a single-sided triangle, and triangles past the last, a zero normal. Against the
-/// scene's own corners, normals and areas, from a triangle past the first.
+/// The gap fill's probes of small faces (wgsl/centroids.wgsl `triangle_probes_main`): the
+/// barycentre of each face that expects fewer than one of the area-uniform probes; a larger
+/// face, the back of a single-sided triangle, and triangles past the last, with a zero
+/// normal. Against the scene's own corners, normals and areas, from a triangle past the
+/// first.
 #[test]
-fn triangle_probes_mark_the_small_faces_and_the_large_faces_corners() {
+fn triangle_probes_mark_the_small_faces() {
     let g = gpu();
     let scene = common::two_sided_room();
     let gs = GpuScene::upload(g, &scene).unwrap();
@@ -373,24 +373,16 @@ fn triangle_probes_mark_the_small_faces_and_the_large_faces_corners() {
     let sampler = CentroidSampler::new(g).unwrap();
     let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
     let t = scene.triangle_count() as u32;
-    let per = gpurad::solve::centroids::TRIANGLE_PROBES as usize;
-    assert_eq!(per, 6, "three points a face, two faces");
-    let out = g
-        .storage("probes", (t * per as u32 + 64) as u64 * 80)
-        .unwrap();
+    let per = gpurad::solve::centroids::TRIANGLE_PROBES;
+    let out = g.storage("probes", (t * per + 64) as u64 * 80).unwrap();
     let first = 7u32;
     // Past the last triangle by 3: those slots are no surface.
-    let count = (t - first + 3) * per as u32;
+    let count = (t - first + 3) * per;
     // The walls' faces expect many, the spheres' faces about one (measured: 230 of the
-    // 697 faces below one); from 4 on, a face's corners (measured: 18 points, the walls').
-    let (area_probes, corner_from) = (8 * t, 4);
+    // 697 faces below one).
+    let area_probes = 8 * t;
     let probes = sampler
-        .triangle_probes_into(
-            g,
-            (&gs, &mats, &cdf),
-            (first, count, area_probes, corner_from),
-            &out,
-        )
+        .triangle_probes_into(g, (&gs, &mats, &cdf), (first, count, area_probes), &out)
         .unwrap();
     let got: Vec<Site> = g.read(&probes.buffer, count as usize).unwrap();
     let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
@@ -401,41 +393,32 @@ fn triangle_probes_mark_the_small_faces_and_the_large_faces_corners() {
     let total: f64 = (0..scene.triangle_count())
         .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
         .sum();
-    let inset = 1e-3f32;
-    let (mut small, mut corners, mut unprobed, mut none, mut borderline) = (0, 0, 0, 0, 0);
+    let (mut small, mut large, mut none, mut borderline) = (0, 0, 0, 0);
     for (i, p) in got.iter().enumerate() {
-        let tri = first as usize + i / per;
-        let (back, j) = (i % per >= 3, i % 3);
+        let tri = first as usize + i / per as usize;
+        let back = i % 2 == 1;
         if tri >= scene.triangle_count() || (back && !two_sided(tri)) {
             assert_eq!(p.normal, [0.0; 3], "probe {i}: no surface");
             none += 1;
             continue;
         }
         let expected = area_probes as f64 * area(tri) / total;
-        if (expected - 1.0).abs() < 1e-4 || (expected - corner_from as f64).abs() < 1e-4 {
+        if (expected - 1.0).abs() < 1e-4 {
             borderline += 1;
             continue;
         }
-        let w = if expected < 1.0 && j == 0 {
-            small += 1;
-            glam::Vec3::splat(1.0 / 3.0)
-        } else if expected >= corner_from as f64 {
-            corners += 1;
-            let mut w = glam::Vec3::splat(inset);
-            w[j] = 1.0 - 2.0 * inset;
-            w
-        } else {
+        if expected >= 1.0 {
             assert_eq!(
                 p.normal, [0.0; 3],
-                "probe {i}: point {j} of a face expecting {expected:.2} probes"
+                "probe {i}: a large face ({expected:.2} probes)"
             );
-            unprobed += 1;
+            large += 1;
             continue;
-        };
+        }
         let c = &scene.positions[3 * tri..3 * tri + 3];
         let m = &scene.normals[3 * tri..3 * tri + 3];
-        let pos = c[0] * w.x + c[1] * w.y + c[2] * w.z;
-        let mut n = (m[0] * w.x + m[1] * w.y + m[2] * w.z).normalize();
+        let pos = (c[0] + c[1] + c[2]) / 3.0;
+        let mut n = (m[0] + m[1] + m[2]).normalize();
         if back {
             n = -n;
         }
@@ -451,14 +434,117 @@ fn triangle_probes_mark_the_small_faces_and_the_large_faces_corners() {
             "probe {i}: normal {:?} vs {n}",
             p.normal
         );
+        small += 1;
     }
     eprintln!(
-        "{count} triangle probes: {small} small faces, {corners} corners of large faces, \
-         {unprobed} slots unprobed, {none} no surface, {borderline} borderline"
+        "{count} triangle probes: {small} small faces, {large} large, {none} no surface, \
+         {borderline} borderline"
     );
     assert!(
-        small > 100 && corners >= 12 && corners % 3 == 0 && unprobed > 100 && none > 3 * per,
-        "every kind: {small}, {corners}, {unprobed}, {none}"
+        small > 100 && large > 100 && none > 3 * per as usize,
+        "every kind: {small}, {large}, {none}"
+    );
+}
+
+/// The gap fill's corner probes (wgsl/centroids.wgsl `large_faces_main`,
+/// `corner_probes_main`): the list holds exactly the faces that expect at least
+/// `corner_from` of the area-uniform probes (as a set: the atomics order it), and each
+/// entry's three probes are its corners a hair inside, with the face's normal; the slots
+/// past the list, a zero normal. Against the scene's own corners, normals and areas.
+#[test]
+fn corner_probes_list_the_large_faces_and_their_corners() {
+    let g = gpu();
+    let scene = common::two_sided_room();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
+    let t = scene.triangle_count();
+    let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
+    let area = |tri: usize| {
+        let c = &scene.positions[3 * tri..3 * tri + 3];
+        0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length() as f64
+    };
+    let total: f64 = (0..t)
+        .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
+        .sum();
+    // 8 probes per triangle in all, corners from 4 on: the walls' faces (measured: 15).
+    let (area_probes, corner_from) = (8 * t as u32, 4);
+    let expected = |tri: usize| area_probes as f64 * area(tri) / total;
+    let (mut want, mut borderline) = (Vec::new(), Vec::new());
+    for tri in 0..t {
+        for face in 0..if two_sided(tri) { 2 } else { 1 } {
+            let e = expected(tri);
+            if (e - corner_from as f64).abs() < 1e-4 * e {
+                borderline.push(2 * tri as u32 + face);
+            } else if e >= corner_from as f64 {
+                want.push(2 * tri as u32 + face);
+            }
+        }
+    }
+    assert!(want.len() >= 4, "the walls are large: {want:?}");
+    // Room for all, and one more entry than listed to see the slots past the list.
+    let capacity = (want.len() + borderline.len() + 1) as u32;
+    let list = g
+        .storage_init("large faces", &vec![0u32; capacity as usize + 1])
+        .unwrap();
+    sampler
+        .large_faces_into(
+            g,
+            (&gs, &mats, &cdf),
+            (area_probes, corner_from, capacity),
+            &list,
+        )
+        .unwrap();
+    let words: Vec<u32> = g.read(&list, capacity as usize + 1).unwrap();
+    let count = words[0] as usize;
+    let mut listed: Vec<u32> = words[1..1 + count].to_vec();
+    listed.retain(|f| !borderline.contains(f));
+    listed.sort_unstable();
+    assert_eq!(listed, want, "the large faces (borderline: {borderline:?})");
+
+    let out = g.storage("probes", 3 * capacity as u64 * 80).unwrap();
+    let probes = sampler
+        .corner_probes_into(
+            g,
+            (&gs, &mats, &cdf, &list),
+            (0, 3 * capacity, capacity),
+            &out,
+        )
+        .unwrap();
+    let got: Vec<Site> = g.read(&probes.buffer, 3 * capacity as usize).unwrap();
+    let inset = 1e-3f32;
+    for (i, p) in got.iter().enumerate() {
+        if i / 3 >= count {
+            assert_eq!(p.normal, [0.0; 3], "slot {i}: past the list");
+            continue;
+        }
+        let face = words[1 + i / 3] as usize;
+        let (tri, back) = (face / 2, face % 2 == 1);
+        let mut w = glam::Vec3::splat(inset);
+        w[i % 3] = 1.0 - 2.0 * inset;
+        let c = &scene.positions[3 * tri..3 * tri + 3];
+        let m = &scene.normals[3 * tri..3 * tri + 3];
+        let pos = c[0] * w.x + c[1] * w.y + c[2] * w.z;
+        let mut n = (m[0] * w.x + m[1] * w.y + m[2] * w.z).normalize();
+        if back {
+            n = -n;
+        }
+        assert_eq!((p.tri as usize, p.face), (tri, back as u32), "slot {i}");
+        assert!(
+            (glam::Vec3::from(p.position) - pos).length() <= 1e-5 * (1.0 + pos.length()),
+            "slot {i}: {:?} vs {pos}",
+            p.position
+        );
+        assert!(
+            (glam::Vec3::from(p.normal) - n).length() <= 1e-5,
+            "slot {i}: normal {:?} vs {n}",
+            p.normal
+        );
+    }
+    eprintln!(
+        "{count} large faces listed, {} borderline",
+        borderline.len()
     );
 }
 

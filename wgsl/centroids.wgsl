@@ -28,11 +28,13 @@ struct CentroidParams {
     // 1: probes of the gap fill, which read a site's position and normal only: the
     // material is not evaluated (albedo and emission 0; triangle_probes_main always).
     geometry_only: u32,
-    // triangle_probes_main: a face expecting at least this many area-uniform probes (one
+    // large_faces_main: a face expecting at least this many area-uniform probes (one
     // element's worth) has its corners probed.
     corner_from: u32,
-    pad1: u32,
-    pad2: u32,
+    // large_faces_main, corner_probes_main: the large-face list's room (entries past it are
+    // dropped; the fill's probe count bounds the faces by n).
+    capacity: u32,
+    pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: CentroidParams;
@@ -46,6 +48,9 @@ struct CentroidParams {
 @group(0) @binding(7) var<storage, read> texels: array<u32>;
 @group(0) @binding(8) var<storage, read_write> cdf: array<f32>;
 @group(0) @binding(9) var<storage, read_write> sites: array<Site>;
+// The gap fill's large faces (large_faces_main, corner_probes_main): [0] the count, then
+// 2 t + face per face; a word of no use to the other passes.
+@group(0) @binding(10) var<storage, read_write> large_faces: array<atomic<u32>>;
 
 fn face_count(tri: u32) -> f32 {
     return select(1.0, 2.0, is_double_sided(tri));
@@ -240,23 +245,27 @@ fn site_at(t: u32, w: vec3<f32>, back: bool, material: bool) -> Site {
                 w.yz, 0u, 0u);
 }
 
-// Fixed points per face, for the coverage-gap fill (src/solve/coverage.rs). Slot j of
-// this dispatch is point j % 3 of face (j / 3) % 2 of triangle `first` + j / 6:
-// - a face that expects fewer than one of the area-uniform probes (their count is in
-//   `seed` here) gets its barycentre (point 0): a small feature (a chair's foot, a rail)
-//   gets few area-uniform probes or none, and its own normal may face away from every
-//   centroid near it;
-// - a face that expects at least `corner_from` of them (one element's area or more) gets
-//   its three corners, inset by CORNER_INSET of the way to the other two: where a large
-//   face meets two others (a room's corner, the floor's end at an open side) the supports
-//   bounded by the occlusion (src/solve/occlusion.rs) leave slivers narrower than the
-//   area-uniform probes' spacing (BENCHMARKS.md, "Filling coverage gaps"), and the
-//   corners are where they meet.
-// The other slots, a back face of a single-sided triangle, and a point cut out are written
-// with a zero normal, which the fill skips. (Corner points on the small faces too closed no
-// more gaps on the corpus models.)
-const TRIANGLE_PROBES: u32 = 6u;
-const CORNER_INSET: f32 = 1e-3;
+// The faces' shares of the area-uniform probes, `seed` of them here.
+fn expected_probes(t: u32) -> f32 {
+    let before = select(0.0, cdf[max(t, 1u) - 1u], t > 0u);
+    let share = (cdf[t] - before) / face_count(t) / cdf[params.num_tris - 1u];
+    return f32(params.seed) * share;
+}
+
+fn no_surface(i: u32, t: u32) {
+    sites[i] = Site(vec3<f32>(0.0), t, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
+                    vec3<f32>(0.0), 0u, vec2<f32>(0.0), 0u, 0u);
+}
+
+// Fixed points of the small faces, for the coverage-gap fill (src/solve/coverage.rs): a
+// small feature (a chair's foot, a rail) gets few area-uniform probes or none, and its
+// own normal may face away from every centroid near it. Probe j of this dispatch is the
+// barycentre of face j % 2 of triangle `first` + j / 2, if that face expects fewer than one
+// of the area-uniform probes; a larger face, a back face of a single-sided triangle, or a
+// point cut out is written with a zero normal, which the fill skips. (Three more points
+// near the corners closed no more gaps on the corpus models of BENCHMARKS.md, "Filling
+// coverage gaps".)
+const TRIANGLE_PROBES: u32 = 2u;
 
 @compute @workgroup_size(64)
 fn triangle_probes_main(
@@ -269,27 +278,70 @@ fn triangle_probes_main(
         return;
     }
     let t = params.first + i / TRIANGLE_PROBES;
-    let slot = i % TRIANGLE_PROBES;
-    let back = slot >= 3u;
-    let j = slot % 3u;
-    var w = vec3<f32>(1.0 / 3.0);
-    var probed = false;
-    if t < params.num_tris {
-        let before = select(0.0, cdf[max(t, 1u) - 1u], t > 0u);
-        let share = (cdf[t] - before) / face_count(t) / cdf[params.num_tris - 1u];
-        let expected = f32(params.seed) * share;
-        if expected < 1.0 {
-            probed = j == 0u;
-        } else if expected >= f32(params.corner_from) {
-            probed = true;
-            w = vec3<f32>(CORNER_INSET);
-            w[j] = 1.0 - 2.0 * CORNER_INSET;
-        }
-    }
-    if !probed || (back && !is_double_sided(t)) || alpha_cut_out(t, w) {
-        sites[i] = Site(vec3<f32>(0.0), t, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
-                        vec3<f32>(0.0), 0u, vec2<f32>(0.0), 0u, 0u);
+    let back = (i % TRIANGLE_PROBES) == 1u;
+    let w = vec3<f32>(1.0 / 3.0);
+    let small = t < params.num_tris && expected_probes(t) < 1.0;
+    if !small || (back && !is_double_sided(t)) || alpha_cut_out(t, w) {
+        no_surface(i, t);
         return;
     }
     sites[i] = site_at(t, w, back, false);
+}
+
+// The large faces, for the fill's corner probes: each face of triangle i that expects at
+// least `corner_from` area-uniform probes (one element's area or more: a room's walls,
+// never a fine mesh's faces) appends 2 i + face to `large_faces`. At most n faces can, as
+// the faces' expectations sum to n x corner_from; the list's order is the atomics' and
+// the fill's result does not depend on it (its growth is a maximum).
+@compute @workgroup_size(64)
+fn large_faces_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let t = linear_workgroup(wid, nwg) * 64u + lid;
+    if t >= params.num_tris || expected_probes(t) < f32(params.corner_from) {
+        return;
+    }
+    for (var f = 0u; f < u32(face_count(t)); f = f + 1u) {
+        let k = atomicAdd(&large_faces[0], 1u);
+        if k < params.capacity {
+            atomicStore(&large_faces[1u + k], 2u * t + f);
+        }
+    }
+}
+
+// The three corners of each large face, inset by CORNER_INSET of the way to the other two:
+// where a large face meets two others (a room's corner, the floor's end at an open side)
+// the supports that the occlusion bound shrank (src/solve/occlusion.rs) leave slivers
+// narrower than the area-uniform probes' spacing, and the corners are where they meet
+// (BENCHMARKS.md, "The large faces' corners as probes"). Probe j of this dispatch is
+// corner j % 3 of list entry `first` + j / 3; past the list's count, or cut out, a zero
+// normal.
+const CORNER_INSET: f32 = 1e-3;
+
+@compute @workgroup_size(64)
+fn corner_probes_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = linear_workgroup(wid, nwg) * 64u + lid;
+    if i >= params.count {
+        return;
+    }
+    let e = params.first + i / 3u;
+    if e >= min(atomicLoad(&large_faces[0]), params.capacity) {
+        no_surface(i, 0u);
+        return;
+    }
+    let face = atomicLoad(&large_faces[1u + e]);
+    let t = face / 2u;
+    var w = vec3<f32>(CORNER_INSET);
+    w[i % 3u] = 1.0 - 2.0 * CORNER_INSET;
+    if alpha_cut_out(t, w) {
+        no_surface(i, t);
+        return;
+    }
+    sites[i] = site_at(t, w, face % 2u == 1u, false);
 }

@@ -296,13 +296,14 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
     if w.gap_probes > 0 && w.basis == Basis::Lehtinen {
         let probes = (w.gap_probes as u64 * n)
             .max(super::centroids::TRIANGLE_PROBES as u64 * t)
+            .max(3 * n)
             .min(super::coverage::BATCH as u64);
         stages.push(Stage {
             name: "gap fill",
             kept: Vec::new(),
             transient: vec![need(
-                "the gap fill's probes, grown radii and new support tree",
-                84 * probes + 12 * n + 4 * t + tree_bytes(n) + 36 * n + build_bytes(n),
+                "the gap fill's probes, grown radii, large faces and new support tree",
+                84 * probes + 16 * n + 4 + 4 * t + tree_bytes(n) + 36 * n + build_bytes(n),
                 FEWER,
             )],
         });

@@ -5,7 +5,9 @@
 //! | centroids.wgsl `areas_main` | positions, material_ids, materials | cdf (face area per triangle) |
 //! | scan_f32.wgsl (3 entry points) | cdf | cdf (cumulative area), block sums |
 //! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites (grouped by material) |
-//! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces, the corners of the large ones |
+//! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces |
+//! | centroids.wgsl `large_faces_main` (the gap fill) | cdf, materials | large_faces (the faces of an element's area or more) |
+//! | centroids.wgsl `corner_probes_main` (the gap fill) | large_faces, the scene and its materials | their corners |
 //! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
@@ -45,10 +47,12 @@ struct CentroidParams {
     first: u32,
     /// 1: the gap fill's probes, without their material.
     geometry_only: u32,
-    /// `triangle_probes_main`: a face expecting at least this many area-uniform probes has
-    /// its corners probed.
+    /// `large_faces_main`: a face expecting at least this many area-uniform probes has its
+    /// corners probed.
     corner_from: u32,
-    pad: [u32; 2],
+    /// `large_faces_main`, `corner_probes_main`: the large-face list's room.
+    capacity: u32,
+    pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<CentroidParams>() == 32);
 
@@ -118,7 +122,7 @@ impl ScanF32 {
 
 /// Fixed probes per triangle of [`CentroidSampler::triangle_probes`] (keep in sync with
 /// wgsl/centroids.wgsl TRIANGLE_PROBES).
-pub const TRIANGLE_PROBES: u32 = 6;
+pub const TRIANGLE_PROBES: u32 = 2;
 
 /// What one run of the sampler's stage does.
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -129,9 +133,18 @@ enum Pass {
     Sample,
     /// The same points without their material.
     Probes,
-    /// Fixed points per face: `.0` area-uniform points in all, and the count from which a
-    /// face's corners are probed.
-    TriangleProbes(u32, u32),
+    /// Fixed points per small triangle (those expecting fewer than one of this many
+    /// area-uniform points).
+    TriangleProbes(u32),
+    /// The faces expecting at least `corner_from` of `area_probes` points, into a list of
+    /// room `capacity`.
+    LargeFaces {
+        area_probes: u32,
+        corner_from: u32,
+        capacity: u32,
+    },
+    /// The corners of a list's faces.
+    CornerProbes { capacity: u32 },
 }
 
 /// Sites on the GPU.
@@ -145,6 +158,10 @@ pub struct CentroidSampler {
     areas: Kernel,
     sample: Kernel,
     triangle_probes: Kernel,
+    large_faces: Kernel,
+    corner_probes: Kernel,
+    /// The large-face list's binding for the passes that do not read it.
+    no_list: wgpu::Buffer,
     scan: ScanF32,
     ungroup: (Arc<Stage>, Kernel),
 }
@@ -156,6 +173,9 @@ impl CentroidSampler {
             areas: stage.kernel(gpu, "areas_main"),
             sample: stage.kernel(gpu, "sample_main"),
             triangle_probes: stage.kernel(gpu, "triangle_probes_main"),
+            large_faces: stage.kernel(gpu, "large_faces_main"),
+            corner_probes: stage.kernel(gpu, "corner_probes_main"),
+            no_list: gpu.storage("large faces (unused)", 4)?,
             stage,
             scan: ScanF32::new(gpu)?,
             ungroup: {
@@ -198,7 +218,8 @@ impl CentroidSampler {
         mats: &GpuMaterials,
     ) -> Result<wgpu::Buffer> {
         let cdf = gpu.storage("cumulative face area", scene.num_tris as u64 * 4)?;
-        self.run(gpu, scene, mats, &cdf, (0, 0), (Pass::Areas, None))?;
+        let inputs = (scene, mats, &cdf, None);
+        self.run(gpu, inputs, (0, 0), (Pass::Areas, None))?;
         Ok(cdf)
     }
 
@@ -213,7 +234,12 @@ impl CentroidSampler {
         count: u32,
         seed: u32,
     ) -> Result<Sites> {
-        self.run(gpu, scene, mats, cdf, (count, seed), (Pass::Sample, None))
+        self.run(
+            gpu,
+            (scene, mats, cdf, None),
+            (count, seed),
+            (Pass::Sample, None),
+        )
     }
 
     /// [`sample_with`](Self::sample_with) into `out` (at least `count` sites), a buffer the
@@ -228,44 +254,82 @@ impl CentroidSampler {
     ) -> Result<Sites> {
         self.run(
             gpu,
-            scene,
-            mats,
-            cdf,
+            (scene, mats, cdf, None),
             (count, seed),
             (Pass::Probes, Some(out)),
         )
     }
 
-    /// Fixed points of the faces of triangles `first..first + count / TRIANGLE_PROBES`
-    /// ([`TRIANGLE_PROBES`] slots per triangle, three a face) into `out`: the gap fill's
-    /// probes (src/solve/coverage.rs). A face that expects fewer than one of `area_probes`
-    /// area-uniform points gets its barycentre (a small feature); one that expects at
-    /// least `corner_from` gets its three corners, a hair inside (where large faces meet).
-    /// The other slots, a back face of a single-sided triangle, a point cut out or a
-    /// triangle past the last are written with a zero normal (no surface).
+    /// The barycentre of each face of triangles `first..first + count / TRIANGLE_PROBES`
+    /// ([`TRIANGLE_PROBES`] per triangle) into `out`: the gap fill's probes
+    /// of small features (src/solve/coverage.rs), on the faces that expect fewer than one
+    /// of `area_probes` area-uniform points. A larger face, a back face of a single-sided
+    /// triangle, a point cut out or a triangle past the last is written with a zero normal
+    /// (no surface).
     pub fn triangle_probes_into(
         &self,
         gpu: &Gpu,
         (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
-        (first, count, area_probes, corner_from): (u32, u32, u32, u32),
+        (first, count, area_probes): (u32, u32, u32),
         out: &wgpu::Buffer,
     ) -> Result<Sites> {
         self.run(
             gpu,
-            scene,
-            mats,
-            cdf,
+            (scene, mats, cdf, None),
             (count, first),
-            (Pass::TriangleProbes(area_probes, corner_from), Some(out)),
+            (Pass::TriangleProbes(area_probes), Some(out)),
+        )
+    }
+
+    /// The faces that expect at least `corner_from` of `area_probes` area-uniform points
+    /// (2 t + face each) into `list`: its word 0 counts them (zero it first), then
+    /// `capacity` entries; those past its room are counted and dropped. The fill's corner
+    /// probes read it ([`corner_probes_into`](Self::corner_probes_into)); with
+    /// `corner_from` the probes per element, at most n faces qualify.
+    pub fn large_faces_into(
+        &self,
+        gpu: &Gpu,
+        (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
+        (area_probes, corner_from, capacity): (u32, u32, u32),
+        list: &wgpu::Buffer,
+    ) -> Result<()> {
+        let pass = Pass::LargeFaces {
+            area_probes,
+            corner_from,
+            capacity,
+        };
+        self.run(gpu, (scene, mats, cdf, Some(list)), (0, 0), (pass, None))?;
+        Ok(())
+    }
+
+    /// The three corners, a hair inside, of entries `first..first + count / 3` of a
+    /// large-face list of room `capacity` ([`large_faces_into`](Self::large_faces_into))
+    /// into `out`: the gap fill's probes where large faces meet. Entries past the list's
+    /// count and points cut out are written with a zero normal (no surface).
+    pub fn corner_probes_into(
+        &self,
+        gpu: &Gpu,
+        (scene, mats, cdf, list): (&GpuScene, &GpuMaterials, &wgpu::Buffer, &wgpu::Buffer),
+        (first, count, capacity): (u32, u32, u32),
+        out: &wgpu::Buffer,
+    ) -> Result<Sites> {
+        self.run(
+            gpu,
+            (scene, mats, cdf, Some(list)),
+            (count, first),
+            (Pass::CornerProbes { capacity }, Some(out)),
         )
     }
 
     fn run(
         &self,
         gpu: &Gpu,
-        scene: &GpuScene,
-        mats: &GpuMaterials,
-        cdf: &wgpu::Buffer,
+        (scene, mats, cdf, list): (
+            &GpuScene,
+            &GpuMaterials,
+            &wgpu::Buffer,
+            Option<&wgpu::Buffer>,
+        ),
         (count, seed): (u32, u32),
         (which, out): (Pass, Option<&wgpu::Buffer>),
     ) -> Result<Sites> {
@@ -289,14 +353,39 @@ impl CentroidSampler {
         let params = gpu.uniform(
             "centroid params",
             &match which {
-                Pass::TriangleProbes(area_probes, corner_from) => CentroidParams {
+                Pass::TriangleProbes(area_probes) => CentroidParams {
                     num_tris: n,
                     count,
                     seed: area_probes,
                     first: seed,
                     geometry_only: 1,
+                    corner_from: 0,
+                    capacity: 0,
+                    pad: 0,
+                },
+                Pass::LargeFaces {
+                    area_probes,
                     corner_from,
-                    pad: [0; 2],
+                    capacity,
+                } => CentroidParams {
+                    num_tris: n,
+                    count,
+                    seed: area_probes,
+                    first: 0,
+                    geometry_only: 1,
+                    corner_from,
+                    capacity,
+                    pad: 0,
+                },
+                Pass::CornerProbes { capacity } => CentroidParams {
+                    num_tris: n,
+                    count,
+                    seed: 0,
+                    first: seed,
+                    geometry_only: 1,
+                    corner_from: 0,
+                    capacity,
+                    pad: 0,
                 },
                 _ => CentroidParams {
                     num_tris: n,
@@ -305,7 +394,8 @@ impl CentroidSampler {
                     first: 0,
                     geometry_only: (which == Pass::Probes) as u32,
                     corner_from: 0,
-                    pad: [0; 2],
+                    capacity: 0,
+                    pad: 0,
                 },
             },
         );
@@ -323,6 +413,10 @@ impl CentroidSampler {
                 mat3,
                 ("cdf", cdf.as_entire_binding()),
                 ("sites", sites.as_entire_binding()),
+                (
+                    "large_faces",
+                    list.unwrap_or(&self.no_list).as_entire_binding(),
+                ),
             ],
         )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -342,8 +436,16 @@ impl CentroidSampler {
                     self.sample
                         .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }
-                Pass::TriangleProbes(..) => {
+                Pass::TriangleProbes(_) => {
                     self.triangle_probes
+                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+                }
+                Pass::LargeFaces { .. } => {
+                    self.large_faces
+                        .dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
+                }
+                Pass::CornerProbes { .. } => {
+                    self.corner_probes
                         .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }
             }

@@ -17,6 +17,7 @@
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
+//! | centroids.wgsl `large_faces_main`, then `corner_probes_main` | the cdf; the list, the scene | the large faces' list; probes |
 //! | fill_gaps.wgsl `largest_radius_main` (once) | caps (`Radii::caps`, or radii) | tally (the largest cap) |
 //! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
 //! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii, caps | grown, touched, tally |
@@ -66,8 +67,9 @@ const _: () = assert!(std::mem::size_of::<FillParams>() == 16);
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct FillStats {
     /// Probes checked: the area-uniform ones, then [`TRIANGLE_PROBES`] slots per triangle
-    /// (the small faces' barycentres and the large faces' corners; the other slots, the
-    /// back of a single-sided triangle, a point cut out, are no surface and never a gap).
+    /// (the small faces' barycentres) and 3 per element (the large faces' corners); the
+    /// other slots, a large face, the back of a single-sided triangle, a point cut out,
+    /// the corners' slots past the faces listed, are no surface and never a gap.
     pub probes: u32,
     /// Probes no element covered at the nominal radii.
     pub gap_probes: u32,
@@ -131,7 +133,7 @@ impl GapFiller {
         let fixed = scene.num_tris.saturating_mul(TRIANGLE_PROBES);
         // One buffer for every batch's probes: the queue runs the batches in order, and a
         // buffer per batch could all be alive at once (none is waited for).
-        let batch_probes = probes.max(fixed).min(BATCH);
+        let batch_probes = probes.max(fixed).max(3 * sites.count).min(BATCH);
         let out = gpu.storage("gap fill probes", batch_probes as u64 * 80)?;
         let covered = gpu.storage("gap fill: covered probes", batch_probes as u64 * 4)?;
         let mut growth = Growth::new(gpu, sites, radii, covered)?;
@@ -145,15 +147,34 @@ impl GapFiller {
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
             batch += 1;
         }
-        // Then the small faces' barycentres, small features that the area-uniform probes
-        // miss, and the large faces' corners, where slivers between boundaries are (batches
-        // of whole triangles).
-        let chunk = BATCH - BATCH % TRIANGLE_PROBES;
-        for (first, here) in crate::gpu::submit::ranges(fixed, chunk as u64) {
+        // Then the small faces' barycentres: small features that the area-uniform probes
+        // miss (BATCH is a multiple of TRIANGLE_PROBES, so batches start at a triangle).
+        for (first, here) in crate::gpu::submit::ranges(fixed, BATCH as u64) {
             let points = sampler.triangle_probes_into(
                 gpu,
                 (scene, mats, &cdf),
-                (first / TRIANGLE_PROBES, here, probes, per_element),
+                (first / TRIANGLE_PROBES, here, probes),
+                &out,
+            )?;
+            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+        }
+        // And the corners of the faces of an element's area or more, where slivers between
+        // boundaries are: at most n faces expect per_element probes or more (their
+        // expectations sum to n x per_element), listed first, three probes each.
+        let capacity = sites.count;
+        let list = gpu.storage_init("gap fill: large faces", &vec![0u32; capacity as usize + 1])?;
+        sampler.large_faces_into(
+            gpu,
+            (scene, mats, &cdf),
+            (probes, per_element, capacity),
+            &list,
+        )?;
+        let chunk = BATCH - BATCH % 3;
+        for (first, here) in crate::gpu::submit::ranges(3 * capacity, chunk as u64) {
+            let points = sampler.corner_probes_into(
+                gpu,
+                (scene, mats, &cdf, &list),
+                (first / 3, here, capacity),
                 &out,
             )?;
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
