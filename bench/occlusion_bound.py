@@ -14,6 +14,9 @@ them. Runs with the Mitsuba venv's python (numpy, mi.Bitmap: bench/mitsuba/READM
 
 The corpus file has no camera; the written copy adds one at (0, 1, 3.4) looking along -Z,
 yfov 0.69, square, so that the ceiling and the light are in view for both renderers.
+With --bevy, the same for Bevy_CornellBox (its light also a double-sided quad just under
+the ceiling): a .gltf with the GLB's buffer as a data: URI (Mitsuba's converter reads no
+.glb) and a camera at (-278, 274.4, 800) looking along -Z into the open front, yfov 0.69.
 
     $P bench/occlusion_bound.py --scenes
 
@@ -34,13 +37,35 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CORPUS = HERE.parent / "../shared/corpus/gltf/CornellBox-Original/CornellBox-Original.gltf"
+BEVY = HERE.parent / "../shared/corpus/gltf/Bevy_CornellBox/CornellBox.glb"
 
 
-def write_scene(out: Path) -> None:
-    g = json.loads(CORPUS.read_text())
+def read_glb(path: Path) -> dict:
+    """A GLB's JSON with its BIN chunk as buffers[0]'s data: URI."""
+    import base64
+    import struct
+
+    data = path.read_bytes()
+    magic, _, length = struct.unpack_from("<III", data, 0)
+    assert magic == 0x46546C67 and length == len(data), f"{path}: not a GLB"
+    chunks, at = {}, 12
+    while at < length:
+        size, kind = struct.unpack_from("<II", data, at)
+        chunks[kind] = data[at + 8:at + 8 + size]
+        at += 8 + size
+    g = json.loads(chunks[0x4E4F534A])
+    g["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
+                              + base64.b64encode(chunks[0x004E4942]).decode())
+    return g
+
+
+def write_scene(out: Path, bevy: bool = False) -> None:
+    g = read_glb(BEVY) if bevy else json.loads(CORPUS.read_text())
     g["cameras"] = [{"type": "perspective",
-                     "perspective": {"yfov": 0.69, "aspectRatio": 1.0, "znear": 0.01}}]
-    g["nodes"].append({"name": "camera", "camera": 0, "translation": [0, 1, 3.4]})
+                     "perspective": {"yfov": 0.69, "aspectRatio": 1.0,
+                                     "znear": 1.0 if bevy else 0.01}}]
+    eye = [-278.0, 274.4, 800.0] if bevy else [0, 1, 3.4]
+    g["nodes"].append({"name": "camera", "camera": 0, "translation": eye})
     g["scenes"][g.get("scene", 0)]["nodes"].append(len(g["nodes"]) - 1)
     out.write_text(json.dumps(g))
 
@@ -86,10 +111,14 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--ref", help="a path-traced EXR of the written scene at 256 x 256")
     ap.add_argument("--write-scene", help="write the corpus file with a camera here and stop")
+    ap.add_argument("--bevy", action="store_true",
+                    help="Bevy_CornellBox instead of CornellBox-Original")
+    ap.add_argument("--rows-from", type=int, default=40,
+                    help="compare with --ref from this row down (default %(default)s)")
     ap.add_argument("--scenes", action="store_true", help="K = 0 against K = 2 on nine scenes")
     a = ap.parse_args()
     if a.write_scene:
-        write_scene(Path(a.write_scene))
+        write_scene(Path(a.write_scene), a.bevy)
         return
     sys.path.insert(0, str(HERE / "mitsuba"))
     import numpy as np
@@ -103,8 +132,9 @@ def main() -> None:
     seeds = [int(s) for s in a.seeds.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         scene = Path(tmp) / "cbo_cam.gltf"
-        write_scene(scene)
-        print("| K | seed | elements bounded | image mean | mean / ref (rows >= 40) | RMSE / ref mean (rows >= 40) |")
+        write_scene(scene, a.bevy)
+        r0 = a.rows_from
+        print(f"| K | seed | elements bounded | image mean | mean / ref (rows >= {r0}) | RMSE / ref mean (rows >= {r0}) |")
         print("|---|---|---:|---:|---:|---:|")
         for k in [float(x) for x in a.k.split(",")]:
             images = []
@@ -119,7 +149,7 @@ def main() -> None:
                 images.append(img)
                 row = f"| {k:g} | {seed} | {occ.get('bounded_elements', 0)} | {img.mean():.5f} |"
                 if ref is not None:
-                    a_, r_ = img[40:], ref[40:]
+                    a_, r_ = img[r0:], ref[r0:]
                     rmse = np.sqrt(((a_ - r_) ** 2).mean()) / r_.mean()
                     row += f" {a_.mean() / r_.mean():.3f} | {rmse:.3f} |"
                 else:
