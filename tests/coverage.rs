@@ -1,8 +1,10 @@
 //! The coverage-gap fill (src/solve/coverage.rs, wgsl/fill_gaps.wgsl) on lavapipe against a
 //! brute-force twin in f64: which probes no element covers at the nominal radii, the
 //! nearest facing centroid of each, and the grown radius of every element; then that the
-//! grown basis covers the probes, that the fill gives the same radii twice, and that a
-//! render's coverage gaps close.
+//! grown basis covers the probes, that the fill gives the same radii twice, that the caps
+//! bound a growth, that the fixed probes (small faces' barycentres, large faces' corners)
+//! lie where they should, that a fill over several batches keeps each batch's growth, and
+//! that a render's coverage gaps close.
 
 mod common;
 
@@ -545,6 +547,70 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
     eprintln!(
         "{count} large faces listed, {} borderline",
         borderline.len()
+    );
+}
+
+/// A fill over more area-uniform probes than one batch holds (`BATCH`), then the small
+/// faces' and the corners' batches: every batch's growth is kept, so a second fill at the
+/// same probes finds no gap but those the first left, and the probes are counted exactly.
+#[test]
+fn a_fill_over_several_batches_keeps_every_batchs_growth() {
+    let g = gpu();
+    let scene = common::two_sided_room();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let builder = BvhBuilder::new(g).unwrap();
+    let evaluator = BasisEvaluator::new(g).unwrap();
+    let filler = GapFiller::new(g).unwrap();
+    let per = 16u32;
+    // 8,000 area-uniform probes past the first batch.
+    let n = gpurad::solve::coverage::BATCH / per + 500;
+    let (mut sites, cdf) = sampler.sample(g, &gs, &mats, n, 3).unwrap();
+    let radii = RadiusFinder::new(g)
+        .unwrap()
+        .compute_ordered(g, &builder, &mut sites, (3, NeighborSet::Facing))
+        .unwrap();
+    let (lo, hi) = scene.bounds();
+    let diag = (hi - lo).length();
+    let tree = |r: &gpurad::solve::radii::Radii| {
+        evaluator
+            .support_tree(g, &builder, &sites, r, Basis::Lehtinen, diag)
+            .unwrap()
+    };
+    let fill = |r: &gpurad::solve::radii::Radii| {
+        filler
+            .fill(
+                g,
+                (&sampler, Some(&cdf)),
+                &gs,
+                &mats,
+                &sites,
+                r,
+                &tree(r),
+                (per, 11),
+            )
+            .unwrap()
+    };
+    let first = fill(&radii);
+    let t = scene.triangle_count() as u32;
+    eprintln!("{n} sites, {per} probes each: {first:?}");
+    assert_eq!(
+        first.probes,
+        n * per + gpurad::solve::centroids::TRIANGLE_PROBES * t + 3 * n,
+        "every probe of every batch checked once"
+    );
+    assert!(
+        first.gap_probes > 1000 && first.grown_elements > 500,
+        "m = 3 should leave many gaps: {first:?}"
+    );
+    let again = fill(&radii);
+    eprintln!("again: {again:?}");
+    assert!(
+        again.gap_probes <= first.gap_probes_left,
+        "{} probes uncovered after the fill, {} were left",
+        again.gap_probes,
+        first.gap_probes_left
     );
 }
 
