@@ -581,15 +581,18 @@ pub struct CameraTiles {
     /// Tiles across and down the image.
     pub tiles_x: u32,
     pub tiles_y: u32,
-    /// 4 u32: the covered tile rows (as wgsl/emitter_tiles.wgsl keeps them), then the pixel
-    /// span they make, first pixel and count.
+    /// The covered tiles' span (keep in sync with wgsl/shared/tile_span.wgsl): 4 u32, the
+    /// covered tile rows (as wgsl/emitter_tiles.wgsl keeps them), the tiles listed and the
+    /// span's length (their pixels, whole tiles), then the list (ty x tiles_x + tx each, in
+    /// the order of the GPU's atomics).
     pub span: wgpu::Buffer,
     /// Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
     /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end).
     pub span_groups: wgpu::Buffer,
-    /// The span's pieces, as `(first, len)` pixels of the span: the image's pixel ranges of
-    /// `src/gpu/submit.rs` (`SubmissionCaps::pixel_ranges(width * height)`), the span being at most
-    /// the whole image. Piece k's rays and hits are that range of the span's buffers.
+    /// The span's pieces, as `(first, len)` indices of the span: the pixel ranges of
+    /// `src/gpu/submit.rs` over every tile's pixels
+    /// (`SubmissionCaps::pixel_ranges(emitter_tiles::span_capacity(width, height))`). Piece
+    /// k's rays and hits are that range of the span's buffers.
     pub pieces: Vec<(u32, u32)>,
 }
 
@@ -749,10 +752,10 @@ impl RayGen {
         )
     }
 
-    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of piece `piece` of their
-    /// row span alone (`CameraTiles::span`, [`CameraTiles::pieces`]): ray j of the piece's
-    /// range of `rays` is the span's pixel first + j's, in one indirect dispatch of the
-    /// piece's size.
+    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of piece `piece` of the
+    /// covered tiles' span alone (`CameraTiles::span`, [`CameraTiles::pieces`]): ray j of the
+    /// piece's range of `rays` is span index first + j's pixel, in one indirect dispatch of
+    /// the piece's size (a ray with no query past the image's edge).
     #[allow(
         clippy::too_many_arguments,
         reason = "image size and camera are separate inputs"

@@ -105,26 +105,26 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             let (tile, want) = tiles_reference(&positions, &emissive, &cam, size);
             assert_eq!(tile, t.tile, "{name} {size:?}");
             assert_eq!(got, want, "{name} {size:?}: tile counts");
-            // The span of the covered tile rows, and its dispatch size.
-            let rows: Vec<u32> = (0..t.tiles_y)
-                .filter(|&y| {
-                    want[(y * t.tiles_x) as usize..][..t.tiles_x as usize]
-                        .iter()
-                        .any(|&c| c > 0)
-                })
+            // The span: the covered tiles listed (as a set: the atomics order them), their
+            // pixels counted by whole tiles, and its dispatch size per piece.
+            let covered_tiles: Vec<u32> = (0..want.len() as u32)
+                .filter(|&k| want[k as usize] > 0)
                 .collect();
-            let (first, count) = match (rows.first(), rows.last()) {
-                (Some(&y0), Some(&y1)) => {
-                    let (a, b) = (y0 * tile, ((y1 + 1) * tile).min(size.1));
-                    (a * size.0, (b - a) * size.0)
-                }
-                _ => (0, 0),
-            };
-            let span: Vec<u32> = g.read(&t.span, 4).unwrap();
-            assert_eq!(&span[2..], &[first, count], "{name} {size:?}: span");
-            // Per piece of the span (the image's pixel ranges), the dispatch size over the
-            // span's pixels in it: none for the pieces past its end.
-            let pieces: Vec<(u32, u32)> = g.caps.pixel_ranges(size.0 * size.1).collect();
+            let span: Vec<u32> = g.read(&t.span, 4 + covered_tiles.len()).unwrap();
+            let count = covered_tiles.len() as u32 * tile * tile;
+            assert_eq!(
+                &span[2..4],
+                &[covered_tiles.len() as u32, count],
+                "{name} {size:?}: span"
+            );
+            let mut listed = span[4..].to_vec();
+            listed.sort_unstable();
+            assert_eq!(listed, covered_tiles, "{name} {size:?}: the listed tiles");
+            // Per piece of the span (pixel ranges over every tile's pixels), the dispatch
+            // size over the span's indices in it: none for the pieces past its end.
+            let capacity = gpurad::solve::emitter_tiles::span_capacity(size.0, size.1);
+            assert_eq!(capacity, (t.tiles_x * t.tiles_y * tile * tile) as u64);
+            let pieces: Vec<(u32, u32)> = g.caps.pixel_ranges(capacity as u32).collect();
             assert_eq!(t.pieces, pieces, "{name} {size:?}: pieces");
             let groups: Vec<u32> = g.read(&t.span_groups, 3 * pieces.len()).unwrap();
             for (k, &(first, len)) in pieces.iter().enumerate() {

@@ -12,6 +12,7 @@
 #include "shared/material.wgsl"
 #include "shared/surface.wgsl"
 #include "shared/image.wgsl"
+#include "shared/tile_span.wgsl"
 
 const PI: f32 = 3.141592653589793;
 
@@ -22,13 +23,19 @@ struct EmissionSampleParams {
     first: u32,
     // 1 / samples per pixel.
     weight: f32,
-    // 1: the rays and hits are those of one piece of the pixel span of
-    // wgsl/emitter_tiles.wgsl alone (bound from the piece's first ray, span_first of the
-    // span: ray j is image pixel span[2] + span_first + j's; an indirect dispatch of the
-    // piece's size), and pixels outside the span are left as they are (they add 0: no
-    // emitter can be seen there).
+    // 1: the rays and hits are those of one piece of the span of wgsl/emitter_tiles.wgsl's
+    // covered tiles alone (bound from the piece's first ray, span_first of the span: ray j
+    // is the pixel of span index span_first + j, wgsl/shared/tile_span.wgsl; an indirect
+    // dispatch of the piece's size), and pixels outside the span are left as they are (they
+    // add 0: no emitter can be seen there).
     in_span: u32,
     span_first: u32,
+    // With in_span: the tiles' side and count across, and the image's size (a span index
+    // past its edge is skipped).
+    tile: u32,
+    tiles_x: u32,
+    width: u32,
+    height: u32,
     pad0: u32,
     pad1: u32,
     pad2: u32,
@@ -46,8 +53,8 @@ struct EmissionSampleParams {
 @group(0) @binding(8) var<storage, read> hits: array<Hit>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w: none here).
 @group(0) @binding(9) var<storage, read_write> image: array<vec4<f32>>;
-// With in_span: the span (wgsl/emitter_tiles.wgsl `span`; a placeholder otherwise).
-@group(0) @binding(10) var<storage, read> span: array<u32, 4>;
+// With in_span: the span (wgsl/shared/tile_span.wgsl; a placeholder otherwise).
+@group(0) @binding(10) var<storage, read> span: array<u32>;
 
 @compute @workgroup_size(64)
 fn emission_sample_main(
@@ -58,10 +65,16 @@ fn emission_sample_main(
     let j = linear_workgroup(wid, nwg) * 64u + lid;
     var i = j;
     if params.in_span != 0u {
-        if j >= params.pixels || params.span_first + j >= span[3] {
+        let s = params.span_first + j;
+        if j >= params.pixels || s >= span[3] {
             return;
         }
-        i = span[2] + params.span_first + j;
+        let tile = max(params.tile, 1u);
+        let p = span_pixel(span[SPAN_LIST + s / (tile * tile)], s, tile, params.tiles_x);
+        if p.x >= params.width || p.y >= params.height {
+            return;
+        }
+        i = p.y * params.width + p.x;
     } else if i >= params.pixels {
         return;
     }

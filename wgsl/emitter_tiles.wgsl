@@ -12,12 +12,15 @@
 //   scan_rows_main  per tile row: the prefix sum along it;
 //   scan_cols_main  per tile column: the prefix sum down it. Tile (x, y) then holds how many
 //                   rectangles cover it.
-//   span_main       per piece of the span: the covered tile rows' pixel span, first pixel
-//                   and count (scan_cols_main widens the rows with atomics; invocation 0
-//                   stores it), and the indirect dispatch size of this piece of the
-//                   per-sample passes that run over that span alone. A piece is `piece`
-//                   pixels of the span (the render's pixel ranges, src/gpu/submit.rs), so no
-//                   submission grows with the span; pieces past the span's end get 0.
+//   list_main       per tile: a covered tile appends itself to the span's list
+//                   (wgsl/shared/tile_span.wgsl; the order is the atomics', and each pixel's
+//                   value does not depend on it);
+//   span_main       per piece of the span: the span's length, the listed tiles' pixels
+//                   (invocation 0 stores it), and the indirect dispatch size of this piece
+//                   of the per-sample passes that run over that span alone. A piece is
+//                   `piece` indices of the span (the render's pixel ranges over the tiles'
+//                   pixels, src/gpu/submit.rs), so no submission grows with the span; pieces
+//                   past the span's end get 0.
 // Each invocation's loop runs at most tiles_x or tiles_y times (the host keeps both at most
 // 4,096), far below llvmpipe's 65,535 loop iterations per invocation.
 //
@@ -36,6 +39,7 @@
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/material.wgsl"
+#include "shared/tile_span.wgsl"
 
 // Keep in sync with src/solve/emitter_tiles.rs `TileParams`.
 struct TileParams {
@@ -77,8 +81,9 @@ struct TileParams {
 @group(0) @binding(7) var<storage, read_write> tiles: array<atomic<i32>>;
 // Keep in sync with src/trace.rs `CameraTiles::span` (zeroed at creation):
 //   [0] tiles_y - the first covered tile row, [1] the last covered tile row + 1 (0, 0: none);
-//   [2] the span's first pixel, [3] its pixel count (span_main).
-@group(0) @binding(8) var<storage, read_write> span: array<atomic<u32>, 4>;
+//   [2] the covered tiles listed, [3] the span's length (span_main), then the list
+//   (wgsl/shared/tile_span.wgsl).
+@group(0) @binding(8) var<storage, read_write> span: array<atomic<u32>>;
 // Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
 // (span_main): 3 u32 a piece.
 @group(0) @binding(9) var<storage, read_write> span_groups: array<u32>;
@@ -199,6 +204,22 @@ fn scan_cols_main(
 }
 
 @compute @workgroup_size(64)
+fn list_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let t = linear_workgroup(wid, nwg) * 64u + lid;
+    if t >= params.tiles_x * params.tiles_y {
+        return;
+    }
+    if atomicLoad(&tiles[cell(t % params.tiles_x, t / params.tiles_x)]) > 0 {
+        let k = atomicAdd(&span[2], 1u);
+        atomicStore(&span[SPAN_LIST + k], t);
+    }
+}
+
+@compute @workgroup_size(64)
 fn span_main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -208,18 +229,8 @@ fn span_main(
     if k >= params.pieces {
         return;
     }
-    let top = atomicLoad(&span[0]);
-    let bottom = atomicLoad(&span[1]);
-    var first = 0u;
-    var count = 0u;
-    if bottom > 0u {
-        let y0 = (params.tiles_y - top) * params.tile;
-        let y1 = min(bottom * params.tile, params.height);
-        first = y0 * params.width;
-        count = (y1 - y0) * params.width;
-    }
+    let count = atomicLoad(&span[2]) * params.tile * params.tile;
     if k == 0u {
-        atomicStore(&span[2], first);
         atomicStore(&span[3], count);
     }
     // This piece's pixels of the span: piece k covers span pixels k piece .. (k + 1) piece.

@@ -3,12 +3,13 @@
 //     geometric normal: the ray distribution of transfer-matrix construction (method.md M5);
 //   camera_main: one pinhole primary ray per pixel centre (or jittered sample), with no
 //     query where wgsl/emitter_tiles.wgsl's tiles say no emitter can be seen;
-//   camera_span_main: the same for the pixels of the tiles' row span alone.
+//   camera_span_main: the same for the pixels of the covered tiles alone.
 
 #include "shared/dispatch.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/rng.wgsl"
+#include "shared/tile_span.wgsl"
 
 // Keep in sync with src/trace.rs `RayGenParams`.
 struct RayGenParams {
@@ -48,8 +49,8 @@ struct RayGenParams {
 // tmin: traversal misses the root's boxes, and the hit is a miss): its sample takes only
 // emitted radiance, which no ray of that pixel can find.
 @group(0) @binding(3) var<storage, read> emitter_tiles: array<i32>;
-// camera_span_main: the span of the covered tile rows (wgsl/emitter_tiles.wgsl `span`).
-@group(0) @binding(4) var<storage, read> emitter_span: array<u32, 4>;
+// camera_span_main: the span of the covered tiles (wgsl/shared/tile_span.wgsl).
+@group(0) @binding(4) var<storage, read> emitter_span: array<u32>;
 
 const FAR: f32 = 3.402823e38;
 
@@ -125,10 +126,11 @@ fn camera_main(
     rays[local] = camera_ray(params.first + local);
 }
 
-// The camera rays of one piece of the pixel span of wgsl/emitter_tiles.wgsl `span_main`
-// alone (an indirect dispatch of the piece's size; `rays` bound from the piece's first ray,
-// params.first of the span): ray j is the span's pixel params.first + j's, that is image pixel
-// emitter_span[2] + params.first + j, while params.first + j < emitter_span[3].
+// The camera rays of one piece of the span of wgsl/emitter_tiles.wgsl's covered tiles alone
+// (an indirect dispatch of the piece's size; `rays` bound from the piece's first ray,
+// params.first of the span): ray j is the pixel of span index params.first + j
+// (wgsl/shared/tile_span.wgsl), while that is below emitter_span[3]. A span index past the
+// image's edge, in a tile there, gets a ray with no query (its sample skips it).
 @compute @workgroup_size(64)
 fn camera_span_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -140,5 +142,12 @@ fn camera_span_main(
     if local >= params.count || j >= emitter_span[3] {
         return;
     }
-    rays[local] = camera_ray(emitter_span[2] + j);
+    let tile = max(params.tile, 1u);
+    let t = emitter_span[SPAN_LIST + j / (tile * tile)];
+    let p = span_pixel(t, j, tile, params.tile_stride - 1u);
+    if p.x >= params.width || p.y >= params.height {
+        rays[local] = Ray(params.eye.xyz, 0.0, params.forward.xyz, -1.0);
+        return;
+    }
+    rays[local] = camera_ray(p.y * params.width + p.x);
 }

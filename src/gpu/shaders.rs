@@ -50,6 +50,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/color.wgsl",
     "shared/environment.wgsl",
     "shared/environment_sampling.wgsl",
+    "shared/tile_span.wgsl",
     "bvh_bounds.wgsl",
     "bvh_morton.wgsl",
     "radix_sort.wgsl",

@@ -30,7 +30,7 @@
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
 //! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
-//! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays, hits, surfaces 64 P; image 16 P and its readback 16 P; past 1 spp the basis at the pixel centres 96 P (and their rays, hits and surfaces 64 P with kept hits); pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
+//! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays and hits 48 max(P, the emitter tiles' span capacity), surfaces 16 P; image 16 P and its readback 16 P; past 1 spp the basis at the pixel centres 96 P (and their rays, hits and surfaces 64 P with kept hits); pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
 //! The sizes come from the stages' own buffer sizes (`tests/budget.rs` compares them with
 //! the allocations wgpu's allocator reports for a small run). `n` with `--min-separation` is
@@ -102,6 +102,9 @@ pub struct Work {
     pub radius_occlusion: f32,
     pub weights: PairwiseWeights,
     pub pixels: u64,
+    /// The camera rays and hits a render holds: every pixel's, or every index of the
+    /// emitters' tile span where that is more (`emitter_tiles::span_capacity`).
+    pub camera_rays: u64,
     pub spp: u32,
     pub direct: DirectMode,
     pub nee: u32,
@@ -156,6 +159,8 @@ impl Work {
             radius_occlusion: o.radius_occlusion,
             weights: o.weights,
             pixels: o.width as u64 * o.height as u64,
+            camera_rays: (o.width as u64 * o.height as u64)
+                .max(super::emitter_tiles::span_capacity(o.width, o.height)),
             spp: o.spp.max(1),
             direct: o.direct,
             nee: o.nee,
@@ -412,7 +417,13 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
     });
     let p = w.pixels;
     let pixel = w.direct == DirectMode::Pixel;
-    let mut render_tmp = vec![need(format!("the render's {p} pixels"), 96 * p, PIXELS)];
+    // Camera rays and hits 48 bytes each, surfaces, image and its readback 48 a pixel.
+    let render_bytes = 48 * w.camera_rays.max(p) + 48 * p;
+    let mut render_tmp = vec![need(
+        format!("the render's {p} pixels"),
+        render_bytes,
+        PIXELS,
+    )];
     if pixel {
         // Each sample's light at the pixel sites is made anew, with no wait between the
         // samples: up to spp sets alive.
@@ -652,6 +663,7 @@ mod tests {
             radius_occlusion: 2.0,
             weights: PairwiseWeights::Integral,
             pixels: 64 * 48,
+            camera_rays: 64 * 48,
             spp: 1,
             direct: DirectMode::Pixel,
             nee: 0,

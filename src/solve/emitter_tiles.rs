@@ -4,17 +4,18 @@
 //! punctual lights, outside the shaded subset) add 0 at any pixel whose rays cannot reach an
 //! emitter, so their camera rays there are generated with no query (src/trace.rs
 //! `RayGen::encode_camera_sample`), and past the first sample the sample's passes run over
-//! the covered tile rows alone (`RayGen::encode_camera_span`, indirect dispatches, one
+//! the covered tiles' pixels alone (`RayGen::encode_camera_span`, indirect dispatches, one
 //! submission per piece of the span: `CameraTiles::pieces`): the same image, bit for bit,
 //! with closest hits traced only near the emitters (the Cornell box's light at 256 x 256:
-//! 18 of its 1,024 tiles, in 24 of its 256 rows).
+//! 18 of its 1,024 tiles).
 //!
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | `mark_main` (per triangle) | positions, materials, the camera | tiles (a 2-D difference array of the emissive triangles' tile rectangles) |
 //! | `scan_rows_main` (per tile row) | tiles | tiles (prefix sums along rows) |
 //! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile), span (the covered tile rows) |
-//! | `span_main` (per piece of the span) | span | span (the rows' first pixel and pixel count), span groups (per piece, the indirect dispatch size over the span's pixels in it) |
+//! | `list_main` (per tile) | tiles | span (the covered tiles' list and count) |
+//! | `span_main` (per piece of the span) | span | span (its length, the listed tiles' pixels), span groups (per piece, the indirect dispatch size over the span's indices in it) |
 //!
 //! [`tiles_reference`] is the CPU twin the tests compare with.
 
@@ -75,10 +76,19 @@ pub const fn tile_side(width: u32, height: u32) -> u32 {
     }
 }
 
+/// The length of the span of every tile of a `width` x `height` image: the most indices the
+/// covered tiles' span can hold (whole tiles, so at the image's right and bottom edges more
+/// than its pixels), and the rays and hits a render keeps for it.
+pub const fn span_capacity(width: u32, height: u32) -> u64 {
+    let tile = tile_side(width, height);
+    width.div_ceil(tile) as u64 * height.div_ceil(tile) as u64 * (tile as u64 * tile as u64)
+}
+
 pub struct EmitterTiles {
     mark: Kernel,
     scan_rows: Kernel,
     scan_cols: Kernel,
+    list: Kernel,
     span: Kernel,
     stage: Arc<Stage>,
 }
@@ -90,6 +100,7 @@ impl EmitterTiles {
             mark: stage.kernel(gpu, "mark_main"),
             scan_rows: stage.kernel(gpu, "scan_rows_main"),
             scan_cols: stage.kernel(gpu, "scan_cols_main"),
+            list: stage.kernel(gpu, "list_main"),
             span: stage.kernel(gpu, "span_main"),
             stage,
         })
@@ -110,11 +121,16 @@ impl EmitterTiles {
         let stride = tiles_x + 1;
         // Zero-filled at creation (wgpu clears new buffers): the difference array's start.
         let buffer = gpu.storage("emitter tiles", stride as u64 * (tiles_y as u64 + 1) * 4)?;
-        let span = gpu.storage("emitter tile span", 16)?;
-        // The span in the render's pixel ranges (src/solve/render.rs `pieces`): piece k is
-        // pixels k step .. of the span, whatever its first pixel, so no submission over it
+        // Zero-filled too: the header (wgsl/shared/tile_span.wgsl), then room for every tile.
+        let span = gpu.storage(
+            "emitter tile span",
+            (4 + tiles_x as u64 * tiles_y as u64) * 4,
+        )?;
+        // The span in the render's pixel ranges (src/solve/render.rs `pieces`) over the most
+        // it can hold: piece k is indices k step .. of the span, so no submission over it
         // grows past the cap.
-        let pieces: Vec<(u32, u32)> = gpu.caps.pixel_ranges(width * height).collect();
+        let capacity = span_capacity(width, height) as u32;
+        let pieces: Vec<(u32, u32)> = gpu.caps.pixel_ranges(capacity).collect();
         let piece = pieces.first().map_or(0, |&(_, len)| len);
         let span_groups = gpu.indirect_init(
             "emitter tile span groups",
@@ -159,11 +175,12 @@ impl EmitterTiles {
         )?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let mut enc = gpu.encoder("emitter tiles");
-        // Four passes, each reading what the pass before it wrote.
+        // Five passes, each reading what the pass before it wrote.
         for (kernel, groups) in [
             (&self.mark, scene.num_tris.div_ceil(64)),
             (&self.scan_rows, tiles_y.div_ceil(64)),
             (&self.scan_cols, tiles_x.div_ceil(64)),
+            (&self.list, (tiles_x * tiles_y).div_ceil(64)),
             (&self.span, (pieces.len() as u32).div_ceil(64)),
         ] {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {

@@ -37,11 +37,16 @@ struct EmissionSampleParams {
     first: u32,
     weight: f32,
     in_span: u32,
-    /// With `in_span`: the piece's first pixel of the span.
+    /// With `in_span`: the piece's first index of the span.
     span_first: u32,
+    /// With `in_span`: the tiles' side and count across, and the image's size.
+    tile: u32,
+    tiles_x: u32,
+    width: u32,
+    height: u32,
     pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 32);
+const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 48);
 
 /// Keep in sync with wgsl/background.wgsl `BackgroundParams`.
 #[repr(C)]
@@ -412,11 +417,14 @@ impl Renderer {
             )));
         }
         // Without kept hits, one set of buffers that every sample traces anew.
+        // Rays and hits for every pixel, and for every index of the emitters' tile span, which
+        // counts whole tiles (past the image's edge too).
+        let traced_rays = pixels.max(super::emitter_tiles::span_capacity(width, height));
         let traced = match primary {
             Some(_) => None,
             None => Some([
-                gpu.storage_unbound("camera rays", pixels * 32)?,
-                gpu.storage_unbound("camera hits", pixels * 16)?,
+                gpu.storage_unbound("camera rays", traced_rays * 32)?,
+                gpu.storage_unbound("camera hits", traced_rays * 16)?,
                 gpu.storage_unbound("camera surfaces", pixels * 16)?,
             ]),
         };
@@ -689,6 +697,10 @@ impl Renderer {
                             weight: 1.0 / spp as f32,
                             in_span: span.is_some() as u32,
                             span_first: if span.is_some() { f as u32 } else { 0 },
+                            tile: span.map_or(0, |t| t.tile),
+                            tiles_x: span.map_or(0, |t| t.tiles_x),
+                            width,
+                            height,
                             pad: [0; 3],
                         },
                     );
