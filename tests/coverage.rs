@@ -361,6 +361,78 @@ fn caps_let_a_bounded_radius_grow_back() {
     );
 }
 
+/// The two-sided room on the GPU with the centroids' cumulative face area: the fixed
+/// probes' tests' inputs.
+struct Faces {
+    scene: gpurad::scene::Scene,
+    gs: GpuScene,
+    mats: GpuMaterials,
+    sampler: CentroidSampler,
+    cdf: wgpu::Buffer,
+}
+
+fn faces() -> Faces {
+    let g = gpu();
+    let scene = common::two_sided_room();
+    let gs = GpuScene::upload(g, &scene).unwrap();
+    let mats = GpuMaterials::upload(g, &scene).unwrap();
+    let sampler = CentroidSampler::new(g).unwrap();
+    let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
+    Faces {
+        scene,
+        gs,
+        mats,
+        sampler,
+        cdf,
+    }
+}
+
+/// Per triangle, whether it is double-sided and its area; and the sampled area in all
+/// (double-sided triangles twice), as wgsl/centroids.wgsl `areas_main` counts it.
+fn face_areas(
+    scene: &gpurad::scene::Scene,
+) -> (impl Fn(usize) -> bool + '_, impl Fn(usize) -> f64 + '_, f64) {
+    let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
+    let area = |tri: usize| {
+        let c = &scene.positions[3 * tri..3 * tri + 3];
+        0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length() as f64
+    };
+    let total: f64 = (0..scene.triangle_count())
+        .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
+        .sum();
+    (two_sided, area, total)
+}
+
+/// That probe `p` (`what`) is the point of triangle `tri`'s face (`back`) at barycentrics
+/// `w`, with the interpolated normal (flipped on the back), against the scene's own corners
+/// and normals.
+fn assert_probe_at(
+    scene: &gpurad::scene::Scene,
+    p: &Site,
+    (tri, back): (usize, bool),
+    w: glam::Vec3,
+    what: &str,
+) {
+    let c = &scene.positions[3 * tri..3 * tri + 3];
+    let m = &scene.normals[3 * tri..3 * tri + 3];
+    let pos = c[0] * w.x + c[1] * w.y + c[2] * w.z;
+    let mut n = (m[0] * w.x + m[1] * w.y + m[2] * w.z).normalize();
+    if back {
+        n = -n;
+    }
+    assert_eq!((p.tri as usize, p.face), (tri, back as u32), "{what}");
+    assert!(
+        (glam::Vec3::from(p.position) - pos).length() <= 1e-5 * (1.0 + pos.length()),
+        "{what}: {:?} vs {pos}",
+        p.position
+    );
+    assert!(
+        (glam::Vec3::from(p.normal) - n).length() <= 1e-5,
+        "{what}: normal {:?} vs {n}",
+        p.normal
+    );
+}
+
 /// The gap fill's probes of small faces (wgsl/centroids.wgsl `triangle_probes_main`): the
 /// barycentre of each face that expects fewer than one of the area-uniform probes; a larger
 /// face, the back of a single-sided triangle, and triangles past the last, with a zero
@@ -369,11 +441,13 @@ fn caps_let_a_bounded_radius_grow_back() {
 #[test]
 fn triangle_probes_mark_the_small_faces() {
     let g = gpu();
-    let scene = common::two_sided_room();
-    let gs = GpuScene::upload(g, &scene).unwrap();
-    let mats = GpuMaterials::upload(g, &scene).unwrap();
-    let sampler = CentroidSampler::new(g).unwrap();
-    let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
+    let Faces {
+        scene,
+        gs,
+        mats,
+        sampler,
+        cdf,
+    } = faces();
     let t = scene.triangle_count() as u32;
     let per = gpurad::solve::centroids::TRIANGLE_PROBES;
     let out = g.storage("probes", (t * per + 64) as u64 * 80).unwrap();
@@ -387,14 +461,7 @@ fn triangle_probes_mark_the_small_faces() {
         .triangle_probes_into(g, (&gs, &mats, &cdf), (first, count, area_probes), &out)
         .unwrap();
     let got: Vec<Site> = g.read(&probes.buffer, count as usize).unwrap();
-    let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
-    let area = |tri: usize| {
-        let c = &scene.positions[3 * tri..3 * tri + 3];
-        0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length() as f64
-    };
-    let total: f64 = (0..scene.triangle_count())
-        .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
-        .sum();
+    let (two_sided, area, total) = face_areas(&scene);
     let (mut small, mut large, mut none, mut borderline) = (0, 0, 0, 0);
     for (i, p) in got.iter().enumerate() {
         let tri = first as usize + i / per as usize;
@@ -417,25 +484,8 @@ fn triangle_probes_mark_the_small_faces() {
             large += 1;
             continue;
         }
-        let c = &scene.positions[3 * tri..3 * tri + 3];
-        let m = &scene.normals[3 * tri..3 * tri + 3];
-        let pos = (c[0] + c[1] + c[2]) / 3.0;
-        let mut n = (m[0] + m[1] + m[2]).normalize();
-        if back {
-            n = -n;
-        }
-        assert_eq!(p.tri as usize, tri, "probe {i}");
-        assert_eq!(p.face, back as u32, "probe {i}");
-        assert!(
-            (glam::Vec3::from(p.position) - pos).length() <= 1e-5 * (1.0 + pos.length()),
-            "probe {i}: {:?} vs {pos}",
-            p.position
-        );
-        assert!(
-            (glam::Vec3::from(p.normal) - n).length() <= 1e-5,
-            "probe {i}: normal {:?} vs {n}",
-            p.normal
-        );
+        let third = glam::Vec3::splat(1.0 / 3.0);
+        assert_probe_at(&scene, p, (tri, back), third, &format!("probe {i}"));
         small += 1;
     }
     eprintln!(
@@ -456,20 +506,15 @@ fn triangle_probes_mark_the_small_faces() {
 #[test]
 fn corner_probes_list_the_large_faces_and_their_corners() {
     let g = gpu();
-    let scene = common::two_sided_room();
-    let gs = GpuScene::upload(g, &scene).unwrap();
-    let mats = GpuMaterials::upload(g, &scene).unwrap();
-    let sampler = CentroidSampler::new(g).unwrap();
-    let cdf = sampler.cumulative_area(g, &gs, &mats).unwrap();
+    let Faces {
+        scene,
+        gs,
+        mats,
+        sampler,
+        cdf,
+    } = faces();
     let t = scene.triangle_count();
-    let two_sided = |tri: usize| scene.materials[scene.material_ids[tri] as usize].double_sided;
-    let area = |tri: usize| {
-        let c = &scene.positions[3 * tri..3 * tri + 3];
-        0.5 * (c[1] - c[0]).cross(c[2] - c[0]).length() as f64
-    };
-    let total: f64 = (0..t)
-        .map(|k| area(k) * if two_sided(k) { 2.0 } else { 1.0 })
-        .sum();
+    let (two_sided, area, total) = face_areas(&scene);
     // 8 probes per triangle in all, corners from 4 on: the walls' faces (measured: 15).
     let (area_probes, corner_from) = (8 * t as u32, 4);
     let expected = |tri: usize| area_probes as f64 * area(tri) / total;
@@ -525,24 +570,7 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
         let (tri, back) = (face / 2, face % 2 == 1);
         let mut w = glam::Vec3::splat(inset);
         w[i % 3] = 1.0 - 2.0 * inset;
-        let c = &scene.positions[3 * tri..3 * tri + 3];
-        let m = &scene.normals[3 * tri..3 * tri + 3];
-        let pos = c[0] * w.x + c[1] * w.y + c[2] * w.z;
-        let mut n = (m[0] * w.x + m[1] * w.y + m[2] * w.z).normalize();
-        if back {
-            n = -n;
-        }
-        assert_eq!((p.tri as usize, p.face), (tri, back as u32), "slot {i}");
-        assert!(
-            (glam::Vec3::from(p.position) - pos).length() <= 1e-5 * (1.0 + pos.length()),
-            "slot {i}: {:?} vs {pos}",
-            p.position
-        );
-        assert!(
-            (glam::Vec3::from(p.normal) - n).length() <= 1e-5,
-            "slot {i}: normal {:?} vs {n}",
-            p.normal
-        );
+        assert_probe_at(&scene, p, (tri, back), w, &format!("slot {i}"));
     }
     eprintln!(
         "{count} large faces listed, {} borderline",
