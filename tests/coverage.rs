@@ -2,7 +2,7 @@
 //! brute-force twin in f64: which probes no element covers at the nominal radii, the
 //! nearest facing centroid of each, and the grown radius of every element; then that the
 //! grown basis covers the probes, that the fill gives the same radii twice, that the caps
-//! bound a growth, that the fixed probes (small faces' barycentres, large faces' corners)
+//! bound a growth, that the fixed probes (small faces' barycentres, large faces' edges)
 //! lie where they should, that a fill over several batches keeps each batch's growth, and
 //! that a render's coverage gaps close.
 
@@ -498,13 +498,14 @@ fn triangle_probes_mark_the_small_faces() {
     );
 }
 
-/// The gap fill's corner probes (wgsl/centroids.wgsl `large_faces_main`,
-/// `corner_probes_main`): the list holds exactly the faces that expect at least
-/// `corner_from` of the area-uniform probes (as a set: the atomics order it), and each
-/// entry's three probes are its corners a hair inside, with the face's normal; the slots
-/// past the list, a zero normal. Against the scene's own corners, normals and areas.
+/// The gap fill's edge probes (wgsl/centroids.wgsl `large_faces_main`,
+/// `edge_probes_main`): the list holds exactly the faces that expect at least
+/// `edges_from` of the area-uniform probes (as a set: the atomics order it), and each
+/// entry's edges get a point every mean probe spacing from their first corner on, a hair
+/// inside, with the face's normal, up to the cap; the slots past an edge's points and past
+/// the list, a zero normal. Against the scene's own corners, normals and areas.
 #[test]
-fn corner_probes_list_the_large_faces_and_their_corners() {
+fn edge_probes_list_the_large_faces_and_walk_their_edges() {
     let g = gpu();
     let Faces {
         scene,
@@ -515,16 +516,16 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
     } = faces();
     let t = scene.triangle_count();
     let (two_sided, area, total) = face_areas(&scene);
-    // 8 probes per triangle in all, corners from 4 on: the walls' faces (measured: 15).
-    let (area_probes, corner_from) = (8 * t as u32, 4);
+    // 8 probes per triangle in all, edges from 4 on: the walls' faces (measured: 15).
+    let (area_probes, edges_from) = (8 * t as u32, 4);
     let expected = |tri: usize| area_probes as f64 * area(tri) / total;
     let (mut want, mut borderline) = (Vec::new(), Vec::new());
     for tri in 0..t {
         for face in 0..if two_sided(tri) { 2 } else { 1 } {
             let e = expected(tri);
-            if (e - corner_from as f64).abs() < 1e-4 * e {
+            if (e - edges_from as f64).abs() < 1e-4 * e {
                 borderline.push(2 * tri as u32 + face);
-            } else if e >= corner_from as f64 {
+            } else if e >= edges_from as f64 {
                 want.push(2 * tri as u32 + face);
             }
         }
@@ -539,7 +540,7 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
         .large_faces_into(
             g,
             (&gs, &mats, &cdf),
-            (area_probes, corner_from, capacity),
+            (area_probes, edges_from, capacity),
             &list,
         )
         .unwrap();
@@ -550,28 +551,61 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
     listed.sort_unstable();
     assert_eq!(listed, want, "the large faces (borderline: {borderline:?})");
 
-    let out = g.storage("probes", 3 * capacity as u64 * 80).unwrap();
+    // Edges get a point every mean probe spacing, at most `per_edge`: 24 here, so that the
+    // walls' diagonals stop at the cap and their sides do not (measured: 15 of 45).
+    let per_edge = 24u32;
+    let slots = 3 * per_edge * capacity;
+    let out = g.storage("probes", slots as u64 * 80).unwrap();
     let probes = sampler
-        .corner_probes_into(
+        .edge_probes_into(
             g,
             (&gs, &mats, &cdf, &list),
-            (0, 3 * capacity, capacity),
+            (0, slots, capacity),
+            (area_probes, per_edge),
             &out,
         )
         .unwrap();
-    let got: Vec<Site> = g.read(&probes.buffer, 3 * capacity as usize).unwrap();
+    let got: Vec<Site> = g.read(&probes.buffer, slots as usize).unwrap();
+    let spacing = (total / area_probes as f64).sqrt();
     let inset = 1e-3f32;
+    let (mut points, mut capped, mut unsure) = (0, 0, 0);
     for (i, p) in got.iter().enumerate() {
-        if i / 3 >= count {
+        let entry = i / (3 * per_edge as usize);
+        if entry >= count {
             assert_eq!(p.normal, [0.0; 3], "slot {i}: past the list");
             continue;
         }
-        let face = words[1 + i / 3] as usize;
+        let face = words[1 + entry] as usize;
         let (tri, back) = (face / 2, face % 2 == 1);
+        let (edge, m) = ((i / per_edge as usize) % 3, i % per_edge as usize);
+        let c = &scene.positions[3 * tri..3 * tri + 3];
+        let ratio = (c[(edge + 1) % 3] - c[edge]).length() as f64 / spacing;
+        if (ratio - ratio.round()).abs() < 1e-4 {
+            unsure += 1;
+            continue;
+        }
+        let k = (ratio.ceil() as usize).clamp(1, per_edge as usize);
+        capped += (m == 0 && ratio.ceil() as usize > k) as usize;
+        if m >= k {
+            assert_eq!(
+                p.normal, [0.0; 3],
+                "slot {i}: past edge {edge}'s {k} points"
+            );
+            continue;
+        }
+        let f = m as f32 / k as f32;
         let mut w = glam::Vec3::splat(inset);
-        w[i % 3] = 1.0 - 2.0 * inset;
+        w[edge] = (1.0 - 2.0 * inset) * (1.0 - f) + inset;
+        w[(edge + 1) % 3] = (1.0 - 2.0 * inset) * f + inset;
         assert_probe_at(&scene, p, (tri, back), w, &format!("slot {i}"));
+        points += 1;
     }
+    eprintln!("{points} edge points, {capped} edges at the cap, {unsure} unsure");
+    assert!(
+        points > 3 * count && capped > 0 && capped < 3 * count,
+        "some edges capped, some not: {points} points, {capped} capped of {}",
+        3 * count
+    );
     eprintln!(
         "{count} large faces listed, {} borderline",
         borderline.len()
@@ -579,7 +613,7 @@ fn corner_probes_list_the_large_faces_and_their_corners() {
 }
 
 /// A fill over more area-uniform probes than one batch holds (`BATCH`), then the small
-/// faces' and the corners' batches: every batch's growth is kept, so a second fill at the
+/// faces' and the edges' batches: every batch's growth is kept, so a second fill at the
 /// same probes finds no gap but those the first left, and the probes are counted exactly.
 #[test]
 fn a_fill_over_several_batches_keeps_every_batchs_growth() {
@@ -623,10 +657,17 @@ fn a_fill_over_several_batches_keeps_every_batchs_growth() {
     let first = fill(&radii);
     let t = scene.triangle_count() as u32;
     eprintln!("{n} sites, {per} probes each: {first:?}");
+    // The large faces (those expecting per probes or more), each 3 edge_points slots.
+    let (two_sided, area, total) = face_areas(&scene);
+    let large: u32 = (0..t as usize)
+        .filter(|&k| (n * per) as f64 * area(k) / total >= per as f64)
+        .map(|k| if two_sided(k) { 2 } else { 1 })
+        .sum();
+    let edges = 3 * gpurad::solve::centroids::edge_points(n * per, large) * large;
     assert_eq!(
         first.probes,
-        n * per + gpurad::solve::centroids::TRIANGLE_PROBES * t + 3 * n,
-        "every probe of every batch checked once"
+        n * per + gpurad::solve::centroids::TRIANGLE_PROBES * t + edges,
+        "every probe of every batch checked once ({large} large faces)"
     );
     assert!(
         first.gap_probes > 1000 && first.grown_elements > 500,

@@ -29,12 +29,13 @@ struct CentroidParams {
     // material is not evaluated (albedo and emission 0; triangle_probes_main always).
     geometry_only: u32,
     // large_faces_main: a face expecting at least this many area-uniform probes (one
-    // element's worth) has its corners probed.
-    corner_from: u32,
-    // large_faces_main, corner_probes_main: the large-face list's room (entries past it are
+    // element's worth) has its edges probed.
+    edges_from: u32,
+    // large_faces_main, edge_probes_main: the large-face list's room (entries past it are
     // dropped; the fill's probe count bounds the faces by n).
     capacity: u32,
-    pad: u32,
+    // edge_probes_main: the most points an edge gets (slots per face: 3 x this).
+    edge_points: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: CentroidParams;
@@ -48,7 +49,7 @@ struct CentroidParams {
 @group(0) @binding(7) var<storage, read> texels: array<u32>;
 @group(0) @binding(8) var<storage, read_write> cdf: array<f32>;
 @group(0) @binding(9) var<storage, read_write> sites: array<Site>;
-// The gap fill's large faces (large_faces_main, corner_probes_main): [0] the count, then
+// The gap fill's large faces (large_faces_main, edge_probes_main): [0] the count, then
 // 2 t + face per face; a word of no use to the other passes.
 @group(0) @binding(10) var<storage, read_write> large_faces: array<atomic<u32>>;
 
@@ -288,10 +289,10 @@ fn triangle_probes_main(
     sites[i] = site_at(t, w, back, false);
 }
 
-// The large faces, for the fill's corner probes: each face of triangle i that expects at
-// least `corner_from` area-uniform probes (one element's area or more: a room's walls,
+// The large faces, for the fill's edge probes: each face of triangle i that expects at
+// least `edges_from` area-uniform probes (one element's area or more: a room's walls,
 // never a fine mesh's faces) appends 2 i + face to `large_faces`. At most n faces can, as
-// the faces' expectations sum to n x corner_from; the list's order is the atomics' and
+// the faces' expectations sum to n x edges_from; the list's order is the atomics' and
 // the fill's result does not depend on it (its growth is a maximum).
 @compute @workgroup_size(64)
 fn large_faces_main(
@@ -300,7 +301,7 @@ fn large_faces_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let t = linear_workgroup(wid, nwg) * 64u + lid;
-    if t >= params.num_tris || expected_probes(t) < f32(params.corner_from) {
+    if t >= params.num_tris || expected_probes(t) < f32(params.edges_from) {
         return;
     }
     for (var f = 0u; f < u32(face_count(t)); f = f + 1u) {
@@ -311,17 +312,21 @@ fn large_faces_main(
     }
 }
 
-// The three corners of each large face, inset by CORNER_INSET of the way to the other two:
-// where a large face meets two others (a room's corner, the floor's end at an open side)
-// the supports that the occlusion bound shrank (src/solve/occlusion.rs) leave slivers
-// narrower than the area-uniform probes' spacing, and the corners are where they meet
-// (BENCHMARKS.md, "The large faces' corners as probes"). Probe j of this dispatch is
-// corner j % 3 of list entry `first` + j / 3; past the list's count, or cut out, a zero
-// normal.
+// Points along the edges of each large face, a hair inside (CORNER_INSET of the way to the
+// third corner): where a large face meets others (a room's corners and edges, the floor's
+// end at an open side) the supports that the occlusion bound shrank
+// (src/solve/occlusion.rs) leave slivers narrower than the area-uniform probes' spacing,
+// along the edges and at the corners (BENCHMARKS.md, "The large faces' edges as probes").
+// Edge k runs from corner k to corner k + 1 and gets K = clamp(ceil(length / s), 1,
+// edge_points) points, at fractions 0, 1/K, ..., (K - 1)/K of its length (the first is the
+// corner), s the area-uniform probes' mean spacing sqrt(area / probes) (their count is in
+// `seed` here). Probe j of this dispatch is point (j mod edge_points) of edge
+// (j / edge_points) mod 3 of list entry `first` + j / (3 edge_points); a point past its
+// edge's K, an entry past the list's count, or a point cut out, a zero normal.
 const CORNER_INSET: f32 = 1e-3;
 
 @compute @workgroup_size(64)
-fn corner_probes_main(
+fn edge_probes_main(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
@@ -330,15 +335,28 @@ fn corner_probes_main(
     if i >= params.count {
         return;
     }
-    let e = params.first + i / 3u;
+    let per_edge = max(params.edge_points, 1u);
+    let e = params.first + i / (3u * per_edge);
     if e >= min(atomicLoad(&large_faces[0]), params.capacity) {
         no_surface(i, 0u);
         return;
     }
     let face = atomicLoad(&large_faces[1u + e]);
     let t = face / 2u;
+    let edge = (i / per_edge) % 3u;
+    let m = i % per_edge;
+    let v = tri_corners(t);
+    let spacing = sqrt(cdf[params.num_tris - 1u] / f32(max(params.seed, 1u)));
+    let points = u32(clamp(ceil(length(v[(edge + 1u) % 3u] - v[edge]) / spacing), 1.0,
+                           f32(per_edge)));
+    if m >= points {
+        no_surface(i, t);
+        return;
+    }
+    let f = f32(m) / f32(points);
     var w = vec3<f32>(CORNER_INSET);
-    w[i % 3u] = 1.0 - 2.0 * CORNER_INSET;
+    w[edge] = (1.0 - 2.0 * CORNER_INSET) * (1.0 - f) + CORNER_INSET;
+    w[(edge + 1u) % 3u] = (1.0 - 2.0 * CORNER_INSET) * f + CORNER_INSET;
     if alpha_cut_out(t, w) {
         no_surface(i, t);
         return;

@@ -301,7 +301,7 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
     if w.gap_probes > 0 && w.basis == Basis::Lehtinen {
         let probes = (w.gap_probes as u64 * n)
             .max(super::centroids::TRIANGLE_PROBES as u64 * t)
-            .max(3 * n)
+            .max(3 * super::centroids::EDGE_POINTS.0 as u64 * n)
             .min(super::coverage::BATCH as u64);
         stages.push(Stage {
             name: "gap fill",

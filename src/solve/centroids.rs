@@ -7,7 +7,7 @@
 //! | centroids.wgsl `sample_main` | cdf, the scene and its materials | sites (grouped by material) |
 //! | centroids.wgsl `triangle_probes_main` (the gap fill) | cdf, the scene and its materials | the barycentres of the small faces |
 //! | centroids.wgsl `large_faces_main` (the gap fill) | cdf, materials | large_faces (the faces of an element's area or more) |
-//! | centroids.wgsl `corner_probes_main` (the gap fill) | large_faces, the scene and its materials | their corners |
+//! | centroids.wgsl `edge_probes_main` (the gap fill) | large_faces, cdf, the scene and its materials | points along their edges |
 //! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
@@ -48,11 +48,12 @@ struct CentroidParams {
     /// 1: the gap fill's probes, without their material.
     geometry_only: u32,
     /// `large_faces_main`: a face expecting at least this many area-uniform probes has its
-    /// corners probed.
-    corner_from: u32,
-    /// `large_faces_main`, `corner_probes_main`: the large-face list's room.
+    /// edges probed.
+    edges_from: u32,
+    /// `large_faces_main`, `edge_probes_main`: the large-face list's room.
     capacity: u32,
-    pad: u32,
+    /// `edge_probes_main`: the most points an edge gets.
+    edge_points: u32,
 }
 const _: () = assert!(std::mem::size_of::<CentroidParams>() == 32);
 
@@ -124,6 +125,18 @@ impl ScanF32 {
 /// wgsl/centroids.wgsl TRIANGLE_PROBES).
 pub const TRIANGLE_PROBES: u32 = 2;
 
+/// The points an edge of a large face may get ([`CentroidSampler::edge_probes_into`]), at
+/// least and at most: [`edge_points`] picks between them.
+pub const EDGE_POINTS: (u32, u32) = (8, 1024);
+
+/// The most points an edge of each of `listed` large faces gets: as many slots in all as
+/// `area_probes` where that is within [`EDGE_POINTS`] (a room's few walls get an edge point
+/// every probe spacing; a scene of many large faces, a few each).
+pub fn edge_points(area_probes: u32, listed: u32) -> u32 {
+    let share = area_probes as u64 / (3 * listed.max(1) as u64);
+    share.clamp(EDGE_POINTS.0 as u64, EDGE_POINTS.1 as u64) as u32
+}
+
 /// What one run of the sampler's stage does.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Pass {
@@ -136,15 +149,20 @@ enum Pass {
     /// Fixed points per small triangle (those expecting fewer than one of this many
     /// area-uniform points).
     TriangleProbes(u32),
-    /// The faces expecting at least `corner_from` of `area_probes` points, into a list of
+    /// The faces expecting at least `edges_from` of `area_probes` points, into a list of
     /// room `capacity`.
     LargeFaces {
         area_probes: u32,
-        corner_from: u32,
+        edges_from: u32,
         capacity: u32,
     },
-    /// The corners of a list's faces.
-    CornerProbes { capacity: u32 },
+    /// Points along the edges of a list's faces, spaced like `area_probes` points, at most
+    /// `edge_points` an edge.
+    EdgeProbes {
+        capacity: u32,
+        area_probes: u32,
+        edge_points: u32,
+    },
 }
 
 /// Sites on the GPU.
@@ -159,7 +177,7 @@ pub struct CentroidSampler {
     sample: Kernel,
     triangle_probes: Kernel,
     large_faces: Kernel,
-    corner_probes: Kernel,
+    edge_probes: Kernel,
     /// The large-face list's binding for the passes that do not read it.
     no_list: wgpu::Buffer,
     scan: ScanF32,
@@ -174,7 +192,7 @@ impl CentroidSampler {
             sample: stage.kernel(gpu, "sample_main"),
             triangle_probes: stage.kernel(gpu, "triangle_probes_main"),
             large_faces: stage.kernel(gpu, "large_faces_main"),
-            corner_probes: stage.kernel(gpu, "corner_probes_main"),
+            edge_probes: stage.kernel(gpu, "edge_probes_main"),
             no_list: gpu.storage("large faces (unused)", 4)?,
             stage,
             scan: ScanF32::new(gpu)?,
@@ -281,43 +299,52 @@ impl CentroidSampler {
         )
     }
 
-    /// The faces that expect at least `corner_from` of `area_probes` area-uniform points
+    /// The faces that expect at least `edges_from` of `area_probes` area-uniform points
     /// (2 t + face each) into `list`: its word 0 counts them (zero it first), then
-    /// `capacity` entries; those past its room are counted and dropped. The fill's corner
-    /// probes read it ([`corner_probes_into`](Self::corner_probes_into)); with
-    /// `corner_from` the probes per element, at most n faces qualify.
+    /// `capacity` entries; those past its room are counted and dropped. The fill's edge
+    /// probes read it ([`edge_probes_into`](Self::edge_probes_into)); with `edges_from`
+    /// the probes per element, at most n faces qualify.
     pub fn large_faces_into(
         &self,
         gpu: &Gpu,
         (scene, mats, cdf): (&GpuScene, &GpuMaterials, &wgpu::Buffer),
-        (area_probes, corner_from, capacity): (u32, u32, u32),
+        (area_probes, edges_from, capacity): (u32, u32, u32),
         list: &wgpu::Buffer,
     ) -> Result<()> {
         let pass = Pass::LargeFaces {
             area_probes,
-            corner_from,
+            edges_from,
             capacity,
         };
         self.run(gpu, (scene, mats, cdf, Some(list)), (0, 0), (pass, None))?;
         Ok(())
     }
 
-    /// The three corners, a hair inside, of entries `first..first + count / 3` of a
-    /// large-face list of room `capacity` ([`large_faces_into`](Self::large_faces_into))
-    /// into `out`: the gap fill's probes where large faces meet. Entries past the list's
-    /// count and points cut out are written with a zero normal (no surface).
-    pub fn corner_probes_into(
+    /// Points along the three edges, a hair inside, of entries `first..first + count / (3
+    /// edge_points)` of a large-face list of room `capacity`
+    /// ([`large_faces_into`](Self::large_faces_into)) into `out`, 3 `edge_points` slots a
+    /// face: the gap fill's probes where large faces meet. An edge gets a point every mean
+    /// spacing of `area_probes` area-uniform points, its first corner first, at most
+    /// `edge_points`. The slots past an edge's points, entries past the list's count and
+    /// points cut out are written with a zero normal (no surface).
+    pub fn edge_probes_into(
         &self,
         gpu: &Gpu,
         (scene, mats, cdf, list): (&GpuScene, &GpuMaterials, &wgpu::Buffer, &wgpu::Buffer),
         (first, count, capacity): (u32, u32, u32),
+        (area_probes, edge_points): (u32, u32),
         out: &wgpu::Buffer,
     ) -> Result<Sites> {
+        let pass = Pass::EdgeProbes {
+            capacity,
+            area_probes,
+            edge_points,
+        };
         self.run(
             gpu,
             (scene, mats, cdf, Some(list)),
             (count, first),
-            (Pass::CornerProbes { capacity }, Some(out)),
+            (pass, Some(out)),
         )
     }
 
@@ -359,13 +386,13 @@ impl CentroidSampler {
                     seed: area_probes,
                     first: seed,
                     geometry_only: 1,
-                    corner_from: 0,
+                    edges_from: 0,
                     capacity: 0,
-                    pad: 0,
+                    edge_points: 0,
                 },
                 Pass::LargeFaces {
                     area_probes,
-                    corner_from,
+                    edges_from,
                     capacity,
                 } => CentroidParams {
                     num_tris: n,
@@ -373,19 +400,23 @@ impl CentroidSampler {
                     seed: area_probes,
                     first: 0,
                     geometry_only: 1,
-                    corner_from,
+                    edges_from,
                     capacity,
-                    pad: 0,
+                    edge_points: 0,
                 },
-                Pass::CornerProbes { capacity } => CentroidParams {
+                Pass::EdgeProbes {
+                    capacity,
+                    area_probes,
+                    edge_points,
+                } => CentroidParams {
                     num_tris: n,
                     count,
-                    seed: 0,
+                    seed: area_probes,
                     first: seed,
                     geometry_only: 1,
-                    corner_from: 0,
+                    edges_from: 0,
                     capacity,
-                    pad: 0,
+                    edge_points,
                 },
                 _ => CentroidParams {
                     num_tris: n,
@@ -393,9 +424,9 @@ impl CentroidSampler {
                     seed,
                     first: 0,
                     geometry_only: (which == Pass::Probes) as u32,
-                    corner_from: 0,
+                    edges_from: 0,
                     capacity: 0,
-                    pad: 0,
+                    edge_points: 0,
                 },
             },
         );
@@ -444,8 +475,8 @@ impl CentroidSampler {
                     self.large_faces
                         .dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
                 }
-                Pass::CornerProbes { .. } => {
-                    self.corner_probes
+                Pass::EdgeProbes { .. } => {
+                    self.edge_probes
                         .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }
             }

@@ -6,9 +6,9 @@
 //!
 //! The fill samples probes area-uniform like the centroids, takes the barycentre of each
 //! face too small to expect one of them (a small feature, a chair's foot, gets few
-//! area-uniform probes or none) and the corners of each face of an element's area or more
-//! (where a room's walls meet, supports end short of slivers narrower than the probes'
-//! spacing), finds the uncovered ones, and grows the radius of each one's nearest facing
+//! area-uniform probes or none) and points along the edges of each face of an element's
+//! area or more (where a room's walls meet, supports end short of slivers narrower than
+//! the probes' spacing), finds the uncovered ones, and grows the radius of each one's nearest facing
 //! centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered points stay
 //! covered (radii only grow), so one pass leaves no probe uncovered except those beyond
 //! [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
@@ -17,13 +17,13 @@
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
-//! | centroids.wgsl `large_faces_main`, then `corner_probes_main` | the cdf; the list, the scene | the large faces' list; probes |
+//! | centroids.wgsl `large_faces_main`, then (their count read back) `edge_probes_main` | the cdf; the list, the scene | the large faces' list; probes |
 //! | fill_gaps.wgsl `largest_radius_main` (once) | caps (`Radii::caps`, or radii) | tally (the largest cap) |
 //! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
 //! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii, caps | grown, touched, tally |
 //! | copy | grown | radii |
 
-use super::centroids::{CentroidSampler, Sites, TRIANGLE_PROBES};
+use super::centroids::{CentroidSampler, EDGE_POINTS, Sites, TRIANGLE_PROBES};
 use super::radii::Radii;
 use crate::Result;
 use crate::bvh::Bvh;
@@ -67,9 +67,10 @@ const _: () = assert!(std::mem::size_of::<FillParams>() == 16);
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct FillStats {
     /// Probes checked: the area-uniform ones, then [`TRIANGLE_PROBES`] slots per triangle
-    /// (the small faces' barycentres) and 3 per element (the large faces' corners); the
+    /// (the small faces' barycentres) and 3 [`edge_points`](super::centroids::edge_points)
+    /// per large face (points along its edges); the
     /// other slots, a large face, the back of a single-sided triangle, a point cut out,
-    /// the corners' slots past the faces listed, are no surface and never a gap.
+    /// the edges' slots past their points, are no surface and never a gap.
     pub probes: u32,
     /// Probes no element covered at the nominal radii.
     pub gap_probes: u32,
@@ -106,7 +107,8 @@ impl GapFiller {
 
     /// Grow `radii` (phi_L's alpha-dot) so that every one of `per_element x n` probes,
     /// sampled area-uniform from `seed`, the barycentres of the faces that expect fewer
-    /// than one of them and the corners of those that expect `per_element` or more, is
+    /// than one of them and points along the edges of those that expect `per_element` or
+    /// more, is
     /// covered (none when `per_element` is 0). `cdf`: the centroids'
     /// cumulative area where the caller has it (made again otherwise). `support_tree` is the tree over the
     /// nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is not 0.
@@ -133,7 +135,10 @@ impl GapFiller {
         let fixed = scene.num_tris.saturating_mul(TRIANGLE_PROBES);
         // One buffer for every batch's probes: the queue runs the batches in order, and a
         // buffer per batch could all be alive at once (none is waited for).
-        let batch_probes = probes.max(fixed).max(3 * sites.count).min(BATCH);
+        // The edges' slots: at most the area probes' count, or the fewest points an edge
+        // gets on each of at most n faces.
+        let edge_slots = sites.count.saturating_mul(3 * EDGE_POINTS.0);
+        let batch_probes = probes.max(fixed).max(edge_slots).min(BATCH);
         let out = gpu.storage("gap fill probes", batch_probes as u64 * 80)?;
         let covered = gpu.storage("gap fill: covered probes", batch_probes as u64 * 4)?;
         let mut growth = Growth::new(gpu, sites, radii, covered)?;
@@ -158,9 +163,12 @@ impl GapFiller {
             )?;
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
         }
-        // And the corners of the faces of an element's area or more, where slivers between
-        // boundaries are: at most n faces expect per_element probes or more (their
-        // expectations sum to n x per_element), listed first, three probes each.
+        // And points along the edges of the faces of an element's area or more, where
+        // slivers between boundaries are: at most n faces expect per_element probes or more
+        // (their expectations sum to n x per_element), listed first. Their count is read
+        // back to size the edges' batches: a fine mesh lists none, and a dispatch over the
+        // n faces that could be would be EDGE_SLOTS n mostly empty slots (a wait for the
+        // batches before it, which the fill's counts wait for at its end anyway).
         let capacity = sites.count;
         let list = gpu.storage_init("gap fill: large faces", &vec![0u32; capacity as usize + 1])?;
         sampler.large_faces_into(
@@ -169,12 +177,16 @@ impl GapFiller {
             (probes, per_element, capacity),
             &list,
         )?;
-        let chunk = BATCH - BATCH % 3;
-        for (first, here) in crate::gpu::submit::ranges(3 * capacity, chunk as u64) {
-            let points = sampler.corner_probes_into(
+        let listed = gpu.read::<u32>(&list, 1)?[0].min(capacity);
+        let edge_points = super::centroids::edge_points(probes, listed);
+        let per_face = 3 * edge_points;
+        let chunk = BATCH - BATCH % per_face;
+        for (first, here) in crate::gpu::submit::ranges(listed * per_face, chunk as u64) {
+            let points = sampler.edge_probes_into(
                 gpu,
                 (scene, mats, &cdf, &list),
-                (first / 3, here, capacity),
+                (first / per_face, here, capacity),
+                (probes, edge_points),
                 &out,
             )?;
             self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
