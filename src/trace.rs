@@ -581,10 +581,9 @@ pub struct CameraTiles {
     /// Tiles across and down the image.
     pub tiles_x: u32,
     pub tiles_y: u32,
-    /// The covered tiles' span (keep in sync with wgsl/shared/tile_span.wgsl): 4 u32, the
-    /// covered tile rows (as wgsl/emitter_tiles.wgsl keeps them), the tiles listed and the
-    /// span's length (their pixels, whole tiles), then the list (ty x tiles_x + tx each, in
-    /// the order of the GPU's atomics).
+    /// The covered tiles' span (keep in sync with wgsl/shared/tile_span.wgsl): 2 u32, the
+    /// tiles listed and the span's length (their pixels, whole tiles), then the list
+    /// (ty x tiles_x + tx each, in the order of the GPU's atomics).
     pub span: wgpu::Buffer,
     /// Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
     /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end).

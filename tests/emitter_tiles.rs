@@ -110,14 +110,14 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             let covered_tiles: Vec<u32> = (0..want.len() as u32)
                 .filter(|&k| want[k as usize] > 0)
                 .collect();
-            let span: Vec<u32> = g.read(&t.span, 4 + covered_tiles.len()).unwrap();
+            let span: Vec<u32> = g.read(&t.span, 2 + covered_tiles.len()).unwrap();
             let count = covered_tiles.len() as u32 * tile * tile;
             assert_eq!(
-                &span[2..4],
+                &span[..2],
                 &[covered_tiles.len() as u32, count],
                 "{name} {size:?}: span"
             );
-            let mut listed = span[4..].to_vec();
+            let mut listed = span[2..].to_vec();
             listed.sort_unstable();
             assert_eq!(listed, covered_tiles, "{name} {size:?}: the listed tiles");
             // Per piece of the span (pixel ranges over every tile's pixels), the dispatch

@@ -66,7 +66,7 @@ fn emission_sample_main(
     var i = j;
     if params.in_span != 0u {
         let s = params.span_first + j;
-        if j >= params.pixels || s >= span[3] {
+        if j >= params.pixels || s >= span[SPAN_LENGTH] {
             return;
         }
         let tile = max(params.tile, 1u);

@@ -79,10 +79,9 @@ struct TileParams {
 // (tiles_x + 1) x (tiles_y + 1): the difference array, then the count per tile. Zeroed by
 // the host before mark_main.
 @group(0) @binding(7) var<storage, read_write> tiles: array<atomic<i32>>;
-// Keep in sync with src/trace.rs `CameraTiles::span` (zeroed at creation):
-//   [0] tiles_y - the first covered tile row, [1] the last covered tile row + 1 (0, 0: none);
-//   [2] the covered tiles listed, [3] the span's length (span_main), then the list
-//   (wgsl/shared/tile_span.wgsl).
+// Keep in sync with src/trace.rs `CameraTiles::span` (zeroed at creation): the covered
+// tiles' count and list (list_main) and the span's length (span_main), as
+// wgsl/shared/tile_span.wgsl lays them out.
 @group(0) @binding(8) var<storage, read_write> span: array<atomic<u32>>;
 // Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
 // (span_main): 3 u32 a piece.
@@ -196,10 +195,6 @@ fn scan_cols_main(
     for (var y = 0u; y < params.tiles_y; y++) {
         sum += atomicLoad(&tiles[cell(x, y)]);
         atomicStore(&tiles[cell(x, y)], sum);
-        if sum > 0 {
-            atomicMax(&span[0], params.tiles_y - y);
-            atomicMax(&span[1], y + 1u);
-        }
     }
 }
 
@@ -214,7 +209,7 @@ fn list_main(
         return;
     }
     if atomicLoad(&tiles[cell(t % params.tiles_x, t / params.tiles_x)]) > 0 {
-        let k = atomicAdd(&span[2], 1u);
+        let k = atomicAdd(&span[SPAN_TILES], 1u);
         atomicStore(&span[SPAN_LIST + k], t);
     }
 }
@@ -229,9 +224,9 @@ fn span_main(
     if k >= params.pieces {
         return;
     }
-    let count = atomicLoad(&span[2]) * params.tile * params.tile;
+    let count = atomicLoad(&span[SPAN_TILES]) * params.tile * params.tile;
     if k == 0u {
-        atomicStore(&span[3], count);
+        atomicStore(&span[SPAN_LENGTH], count);
     }
     // This piece's pixels of the span: piece k covers span pixels k piece .. (k + 1) piece.
     var here = 0u;

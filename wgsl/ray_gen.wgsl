@@ -129,7 +129,7 @@ fn camera_main(
 // The camera rays of one piece of the span of wgsl/emitter_tiles.wgsl's covered tiles alone
 // (an indirect dispatch of the piece's size; `rays` bound from the piece's first ray,
 // params.first of the span): ray j is the pixel of span index params.first + j
-// (wgsl/shared/tile_span.wgsl), while that is below emitter_span[3]. A span index past the
+// (wgsl/shared/tile_span.wgsl), while that is below the span's length. A span index past the
 // image's edge, in a tile there, gets a ray with no query (its sample skips it).
 @compute @workgroup_size(64)
 fn camera_span_main(
@@ -139,7 +139,7 @@ fn camera_span_main(
 ) {
     let local = linear_workgroup(wid, nwg) * 64u + lid;
     let j = params.first + local;
-    if local >= params.count || j >= emitter_span[3] {
+    if local >= params.count || j >= emitter_span[SPAN_LENGTH] {
         return;
     }
     let tile = max(params.tile, 1u);

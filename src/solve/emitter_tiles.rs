@@ -13,7 +13,7 @@
 //! |---|---|---|
 //! | `mark_main` (per triangle) | positions, materials, the camera | tiles (a 2-D difference array of the emissive triangles' tile rectangles) |
 //! | `scan_rows_main` (per tile row) | tiles | tiles (prefix sums along rows) |
-//! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile), span (the covered tile rows) |
+//! | `scan_cols_main` (per tile column) | tiles | tiles (the count of rectangles per tile) |
 //! | `list_main` (per tile) | tiles | span (the covered tiles' list and count) |
 //! | `span_main` (per piece of the span) | span | span (its length, the listed tiles' pixels), span groups (per piece, the indirect dispatch size over the span's indices in it) |
 //!
@@ -124,7 +124,7 @@ impl EmitterTiles {
         // Zero-filled too: the header (wgsl/shared/tile_span.wgsl), then room for every tile.
         let span = gpu.storage(
             "emitter tile span",
-            (4 + tiles_x as u64 * tiles_y as u64) * 4,
+            (2 + tiles_x as u64 * tiles_y as u64) * 4,
         )?;
         // The span in the render's pixel ranges (src/solve/render.rs `pieces`) over the most
         // it can hold: piece k is indices k step .. of the span, so no submission over it

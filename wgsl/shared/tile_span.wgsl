@@ -1,10 +1,11 @@
 // The emitter tiles' span (wgsl/emitter_tiles.wgsl `list_main`, `span_main`): the covered
 // tiles listed, each `tile` x `tile` pixels in row-major order, so span index j is pixel
 // j mod tile^2 of listed tile j / tile^2. Keep in sync with src/trace.rs `CameraTiles::span`:
-//   [0], [1] the covered tile rows (tiles_y - the first, the last + 1; 0, 0: none);
-//   [2] how many tiles are listed; [3] the span's length, [2] x tile^2;
+//   [SPAN_TILES] how many tiles are listed; [SPAN_LENGTH] the span's length, that x tile^2;
 //   [SPAN_LIST + k] listed tile k, as ty x tiles_x + tx.
-const SPAN_LIST: u32 = 4u;
+const SPAN_TILES: u32 = 0u;
+const SPAN_LENGTH: u32 = 1u;
+const SPAN_LIST: u32 = 2u;
 
 // The image pixel (x, y) of span index j in listed tile `tile_index`; it may lie past the
 // image's right or bottom edge in a tile there (the caller skips it).
