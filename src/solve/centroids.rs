@@ -377,56 +377,49 @@ impl CentroidSampler {
             }
             None => gpu.storage("sites", bytes)?,
         };
+        // What every pass shares; each pass sets what it reads besides.
+        let base = CentroidParams {
+            num_tris: n,
+            count,
+            seed,
+            first: 0,
+            geometry_only: 1,
+            edges_from: 0,
+            capacity: 0,
+            edge_points: 0,
+        };
         let params = gpu.uniform(
             "centroid params",
             &match which {
                 Pass::TriangleProbes(area_probes) => CentroidParams {
-                    num_tris: n,
-                    count,
                     seed: area_probes,
                     first: seed,
-                    geometry_only: 1,
-                    edges_from: 0,
-                    capacity: 0,
-                    edge_points: 0,
+                    ..base
                 },
                 Pass::LargeFaces {
                     area_probes,
                     edges_from,
                     capacity,
                 } => CentroidParams {
-                    num_tris: n,
-                    count,
                     seed: area_probes,
-                    first: 0,
-                    geometry_only: 1,
                     edges_from,
                     capacity,
-                    edge_points: 0,
+                    ..base
                 },
                 Pass::EdgeProbes {
                     capacity,
                     area_probes,
                     edge_points,
                 } => CentroidParams {
-                    num_tris: n,
-                    count,
                     seed: area_probes,
                     first: seed,
-                    geometry_only: 1,
-                    edges_from: 0,
                     capacity,
                     edge_points,
+                    ..base
                 },
-                _ => CentroidParams {
-                    num_tris: n,
-                    count,
-                    seed,
-                    first: 0,
+                Pass::Areas | Pass::Sample | Pass::Probes => CentroidParams {
                     geometry_only: (which == Pass::Probes) as u32,
-                    edges_from: 0,
-                    capacity: 0,
-                    edge_points: 0,
+                    ..base
                 },
             },
         );

@@ -416,10 +416,23 @@ impl Renderer {
                 p.samples.len()
             )));
         }
-        // Without kept hits, one set of buffers that every sample traces anew.
-        // Rays and hits for every pixel, and for every index of the emitters' tile span, which
+        let pixel = solved.mode == DirectMode::Pixel;
+        let subset = indirect_subset(spp, seed);
+        // Where the emission-only samples (below) can find an emitter at all: their camera
+        // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
+        // already) and when some sample is outside the shaded subset.
+        let emission_only = pixel && solved.lights.is_empty() && subset.0 > 1;
+        // A visible environment is seen wherever a camera ray leaves the scene, so then
+        // every sample's rays are traced everywhere.
+        let background = gs.environment.visible();
+        let use_tiles = primary.is_none() && emission_only && self.skip_dark_rays && !background;
+        // Without kept hits, one set of buffers that every sample traces anew: rays and hits
+        // for every pixel, and with the emitters' tiles for every index of their span, which
         // counts whole tiles (past the image's edge too).
-        let traced_rays = pixels.max(super::emitter_tiles::span_capacity(width, height));
+        let traced_rays = match use_tiles {
+            true => pixels.max(super::emitter_tiles::span_capacity(width, height)),
+            false => pixels,
+        };
         let traced = match primary {
             Some(_) => None,
             None => Some([
@@ -429,7 +442,6 @@ impl Renderer {
             ]),
         };
         let image = gpu.storage("image", pixels * 16)?;
-        let pixel = solved.mode == DirectMode::Pixel;
         let pixel_sites = gpu.storage("pixel sites", if pixel { pixels * 80 } else { 80 })?;
         let pixel_site_set = super::centroids::Sites {
             count: pixels as u32,
@@ -445,25 +457,15 @@ impl Renderer {
             (Some(_), None) => Some(gpu.storage("pixel environment light", pixels * 16)?),
             _ => None,
         };
-        let subset = indirect_subset(spp, seed);
-        // Where the emission-only samples (below) can find an emitter at all: their camera
-        // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
-        // already) and when some sample is outside the shaded subset.
-        let emission_only = pixel && solved.lights.is_empty() && subset.0 > 1;
-        // A visible environment is seen wherever a camera ray leaves the scene, so then
-        // every sample's rays are traced everywhere.
-        let background = gs.environment.visible();
-        let emitter_tiles =
-            match traced.is_some() && emission_only && self.skip_dark_rays && !background {
-                true => Some(self.emitter_tiles.tiles(
-                    gpu,
-                    gs,
-                    solved.materials,
-                    cam,
-                    (width, height),
-                )?),
-                false => None,
-            };
+        let emitter_tiles = match use_tiles {
+            true => {
+                Some(
+                    self.emitter_tiles
+                        .tiles(gpu, gs, solved.materials, cam, (width, height))?,
+                )
+            }
+            false => None,
+        };
         // What each element carries into the image: lambda (basis mode) or its indirect
         // irradiance h_k, made once here (pixel mode).
         let values = match pixel {
