@@ -8,10 +8,10 @@
 //! face too small to expect one of them (a small feature, a chair's foot, gets few
 //! area-uniform probes or none) and points along the edges of each face of an element's
 //! area or more (where a room's walls meet, supports end short of slivers narrower than
-//! the probes' spacing), finds the uncovered ones, and grows the radius of each one's nearest facing
-//! centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered points stay
-//! covered (radii only grow), so one pass leaves no probe uncovered except those beyond
-//! [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
+//! the probes' spacing), finds the uncovered ones, and grows the radius of each one's
+//! nearest facing centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered
+//! points stay covered (radii only grow), so one pass leaves no probe uncovered except those
+//! beyond [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
 //! integrals, R, the render) sees the grown radii: one basis everywhere.
 //!
 //! | pass | reads | writes |
@@ -68,9 +68,9 @@ const _: () = assert!(std::mem::size_of::<FillParams>() == 16);
 pub struct FillStats {
     /// Probes checked: the area-uniform ones, then [`TRIANGLE_PROBES`] slots per triangle
     /// (the small faces' barycentres) and 3 [`edge_points`](super::centroids::edge_points)
-    /// per large face (points along its edges); the
-    /// other slots, a large face, the back of a single-sided triangle, a point cut out,
-    /// the edges' slots past their points, are no surface and never a gap.
+    /// per large face (points along its edges); the other slots, a large face, the back of
+    /// a single-sided triangle, a point cut out, the edges' slots past their points, are no
+    /// surface and never a gap.
     pub probes: u32,
     /// Probes no element covered at the nominal radii.
     pub gap_probes: u32,
@@ -108,10 +108,10 @@ impl GapFiller {
     /// Grow `radii` (phi_L's alpha-dot) so that every one of `per_element x n` probes,
     /// sampled area-uniform from `seed`, the barycentres of the faces that expect fewer
     /// than one of them and points along the edges of those that expect `per_element` or
-    /// more, is
-    /// covered (none when `per_element` is 0). `cdf`: the centroids'
-    /// cumulative area where the caller has it (made again otherwise). `support_tree` is the tree over the
-    /// nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is not 0.
+    /// more, is covered (none when `per_element` is 0). `cdf`: the centroids' cumulative
+    /// area where the caller has it (made again otherwise). `support_tree` is the tree over
+    /// the nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is
+    /// not 0.
     #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
     pub fn fill(
         &self,
