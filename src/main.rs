@@ -69,8 +69,8 @@ struct RenderArgs {
     /// Where the shaded samples take the basis's value: `on` evaluates it once per pixel at
     /// the hit of the ray through the pixel centre, and a shaded sample on the same surface
     /// within 0.15 of the smallest support there takes that value, corrected by its
-    /// gradient; the others (across an edge) walk the support tree themselves. `off`: every
-    /// shaded sample walks. Only with more than one shaded sample a pixel.
+    /// gradient; the others (across an edge) evaluate the basis themselves. `off`: every
+    /// shaded sample does. Only with more than one shaded sample a pixel.
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     basis_reuse: OnOff,
     /// Camera of the scene to render (default: the first; a scene without one gets an

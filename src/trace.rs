@@ -140,7 +140,7 @@ fn variant(
 }
 
 impl Traversal {
-    /// A stage that walks point or support trees (no alpha test).
+    /// A stage that walks a point tree (no alpha test).
     pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
         Ok(Traversal {
             whole: variant(gpu, file, entry, &[("BVH_SPLIT", "false")])?,

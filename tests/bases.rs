@@ -21,7 +21,6 @@ struct Fixture {
     queries: Sites,
     host_queries: Vec<Site>,
     diag: f32,
-    builder: BvhBuilder,
 }
 
 fn fixture(scene: &Scene, n: u32, nq: u32, queries_are_sites: bool) -> Fixture {
@@ -49,7 +48,6 @@ fn fixture(scene: &Scene, n: u32, nq: u32, queries_are_sites: bool) -> Fixture {
         radii,
         queries,
         diag: (hi - lo).length(),
-        builder,
     }
 }
 
@@ -124,14 +122,14 @@ fn reference(basis: Basis, f: &Fixture, q: &Site) -> Vec<f64> {
 fn evaluate(basis: Basis, f: &Fixture, capacity: u32) -> (Vec<Vec<(usize, f64)>>, Vec<u32>) {
     let g = gpu();
     let ev = BasisEvaluator::new(g).unwrap();
-    let tree = ev
-        .support_tree(g, &f.builder, &f.sites, &f.radii, basis, f.diag)
+    let grid = ev
+        .support_grid(g, &f.sites, &f.radii, basis, f.diag)
         .unwrap();
     let v = ev
         .evaluate(
             g,
             basis,
-            &tree,
+            &grid,
             &f.sites,
             &f.radii,
             &f.queries.buffer,
@@ -397,4 +395,105 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
     let mean = ungrouped.iter().sum::<f32>() / ungrouped.len() as f32;
     eprintln!("ungrouped: the rug's middle pixels average {mean:.3}");
     assert!(mean < 0.8, "ungrouped rug at {mean}");
+}
+
+/// The support grid's cells (src/solve/support_grid.rs), each list against its CPU twin:
+/// every element whose support box (as wgsl/support_boxes.wgsl makes it) overlaps the cell,
+/// in element order. Exact, as integers; the header against its definition (the boxes'
+/// lower corner, the mean support radius, an edge the cell cap allows).
+fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) {
+    use gpurad::solve::support_grid::max_cells;
+    let ev = BasisEvaluator::new(g).unwrap();
+    let grid = ev
+        .support_grid(g, &f.sites, &f.radii, basis, f.diag)
+        .unwrap();
+    let info = grid.info;
+    let (cells, items) = grid.download(g).unwrap();
+    let n = f.host_sites.len();
+    let radius = |r: &[f32; 2]| match basis {
+        Basis::Lehtinen => r[1].min(f.diag),
+        _ => (4.0 * r[0].min(f.diag)).min(f.diag),
+    };
+    let boxes: Vec<([f32; 3], [f32; 3])> = f
+        .host_sites
+        .iter()
+        .zip(&f.host_radii)
+        .map(|(s, r)| {
+            let c = s.position;
+            let r = radius(r);
+            (
+                [c[0] - r, c[1] - r, c[2] - r],
+                [c[0] + r, c[1] + r, c[2] + r],
+            )
+        })
+        .collect();
+    let lo = (0..3).map(|a| boxes.iter().map(|b| b.0[a]).fold(f32::MAX, f32::min));
+    assert_eq!(lo.collect::<Vec<_>>(), info.origin.to_vec(), "origin");
+    let mean = boxes
+        .iter()
+        .map(|b| 0.5 * (b.1[0] - b.0[0]) as f64)
+        .sum::<f64>()
+        / n as f64;
+    assert!(
+        (info.mean_radius as f64 - mean).abs() <= 1e-5 * mean,
+        "mean radius {} against {mean}",
+        info.mean_radius
+    );
+    assert!(
+        info.cell >= info.mean_radius * wider_than,
+        "cell {} ",
+        info.cell
+    );
+    let ncells = info.dims.iter().map(|&d| d as u64).product::<u64>();
+    assert_eq!(ncells, info.cells as u64);
+    assert!(ncells <= max_cells(n as u32) as u64);
+    // The cell of a point, as wgsl/shared/grid_types.wgsl `grid_cell_of` computes it.
+    let cell_of = |p: [f32; 3]| -> [u32; 3] {
+        std::array::from_fn(|a| {
+            let g = ((p[a] - info.origin[a]) * info.inv_cell).floor() as i32;
+            g.clamp(0, info.dims[a] as i32 - 1) as u32
+        })
+    };
+    let mut twin: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
+    for (k, b) in boxes.iter().enumerate() {
+        let (a, z) = (cell_of(b.0), cell_of(b.1));
+        for cz in a[2]..=z[2] {
+            for cy in a[1]..=z[1] {
+                for cx in a[0]..=z[0] {
+                    let c = (cz * info.dims[1] + cy) * info.dims[0] + cx;
+                    twin[c as usize].push(k as u32);
+                }
+            }
+        }
+    }
+    let total: usize = twin.iter().map(Vec::len).sum();
+    assert_eq!(total as u64, grid.items, "items in all");
+    let mut seen = vec![false; items.len()];
+    for (c, list) in twin.iter().enumerate() {
+        let [start, count] = cells[c];
+        assert_eq!(count as usize, list.len(), "cell {c}'s count");
+        let span = &items[start as usize..(start + count) as usize];
+        assert_eq!(span, &list[..], "cell {c}'s items");
+        for s in &mut seen[start as usize..(start + count) as usize] {
+            assert!(!*s, "cell {c}'s span overlaps another");
+            *s = true;
+        }
+    }
+    eprintln!(
+        "{basis:?}: {:?} cells of {:.4} (mean radius {:.4}), {} items for {n} elements",
+        info.dims, info.cell, info.mean_radius, grid.items
+    );
+}
+
+#[test]
+fn support_grid_lists_every_overlapping_support_in_element_order() {
+    let g = gpu();
+    let f = fixture(&room(), 2000, 0, false);
+    check_grid(g, Basis::Lehtinen, &f, 1.0);
+    check_grid(g, Basis::Gaussian, &f, 1.0);
+    // A binding too small for the items at the default edge (28.5 an element measured,
+    // 228 kB) but not for the cells (97 kB): the edge doubles until the items fit (about 8
+    // an element at twice the mean radius).
+    let tight = g.with_binding_limit(160_000);
+    check_grid(&tight, Basis::Lehtinen, &f, 2.0);
 }

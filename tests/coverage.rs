@@ -16,6 +16,7 @@ use gpurad::solve::centroids::{CentroidSampler, Site};
 use gpurad::solve::coverage::{FillStats, GapFiller, MAX_GROWTH, REACH};
 use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver};
 use gpurad::solve::radii::{NeighborSet, RadiusFinder};
+use gpurad::solve::support_grid::SupportGrid;
 
 fn dot(a: [f32; 3], b: [f32; 3]) -> f64 {
     (0..3).map(|k| a[k] as f64 * b[k] as f64).sum()
@@ -83,7 +84,6 @@ fn expect(p: &Site, sites: &[Site], radii: &[[f32; 2]], caps: &[[f32; 2]]) -> Ex
 /// A room of sites with small supports (m = 3: the random sampling leaves many gaps) and
 /// area-uniform probes, on the GPU and read back.
 struct Fixture {
-    builder: BvhBuilder,
     evaluator: BasisEvaluator,
     filler: GapFiller,
     sites: gpurad::solve::centroids::Sites,
@@ -119,7 +119,6 @@ fn fixture() -> Fixture {
         evaluator: BasisEvaluator::new(g).unwrap(),
         filler: GapFiller::new(g).unwrap(),
         diag: (hi - lo).length(),
-        builder,
         sites,
         radii,
         probes,
@@ -127,7 +126,7 @@ fn fixture() -> Fixture {
 }
 
 impl Fixture {
-    /// The radii set to `start` (caps: `caps`, or none), their support tree, and one fill at
+    /// The radii set to `start` (caps: `caps`, or none), their support grid, and one fill at
     /// the probes: its counts and the grown radii.
     fn fill(
         &mut self,
@@ -138,24 +137,17 @@ impl Fixture {
         g.queue
             .write_buffer(&self.radii.buffer, 0, bytemuck::cast_slice(start));
         self.radii.caps = caps.map(|c| g.storage_init("caps", c).unwrap());
-        let tree = self.tree();
+        let grid = self.grid();
         let stats = self
             .filler
-            .fill_at(g, (&self.sites, &self.radii, &tree), &self.probes)
+            .fill_at(g, (&self.sites, &self.radii, &grid), &self.probes)
             .unwrap();
         (stats, g.read(&self.radii.buffer, N as usize).unwrap())
     }
 
-    fn tree(&self) -> gpurad::bvh::Bvh {
+    fn grid(&self) -> SupportGrid {
         self.evaluator
-            .support_tree(
-                gpu(),
-                &self.builder,
-                &self.sites,
-                &self.radii,
-                Basis::Lehtinen,
-                self.diag,
-            )
+            .support_grid(gpu(), &self.sites, &self.radii, Basis::Lehtinen, self.diag)
             .unwrap()
     }
 
@@ -256,10 +248,10 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     let (stats, grown) = filled;
 
     // The grown basis covers every probe but those left: a second fill finds no others.
-    let tree = f.tree();
+    let grid = f.grid();
     let again = f
         .filler
-        .fill_at(g, (&f.sites, &f.radii, &tree), &f.probes)
+        .fill_at(g, (&f.sites, &f.radii, &grid), &f.probes)
         .unwrap();
     eprintln!("after the fill: {again:?}");
     assert!(
@@ -283,7 +275,7 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     // answers, only longer walks, which no count here sees.
     g.queue
         .write_buffer(&f.radii.buffer, 0, bytemuck::cast_slice(&nominal));
-    let tree = f.tree();
+    let grid = f.grid();
     let (big, _) = nominal
         .iter()
         .enumerate()
@@ -318,7 +310,7 @@ fn fill_matches_a_brute_force_twin_and_covers_its_probes() {
     };
     let at_edge = f
         .filler
-        .fill_at(g, (&f.sites, &f.radii, &tree), &edge_probes)
+        .fill_at(g, (&f.sites, &f.radii, &grid), &edge_probes)
         .unwrap();
     let grown_edge: Vec<[f32; 2]> = g.read(&f.radii.buffer, N as usize).unwrap();
     eprintln!("at the bound's edge: {at_edge:?}");
@@ -635,9 +627,9 @@ fn a_fill_over_several_batches_keeps_every_batchs_growth() {
         .unwrap();
     let (lo, hi) = scene.bounds();
     let diag = (hi - lo).length();
-    let tree = |r: &gpurad::solve::radii::Radii| {
+    let grid = |r: &gpurad::solve::radii::Radii| {
         evaluator
-            .support_tree(g, &builder, &sites, r, Basis::Lehtinen, diag)
+            .support_grid(g, &sites, r, Basis::Lehtinen, diag)
             .unwrap()
     };
     let fill = |r: &gpurad::solve::radii::Radii| {
@@ -649,7 +641,7 @@ fn a_fill_over_several_batches_keeps_every_batchs_growth() {
                 &mats,
                 &sites,
                 r,
-                &tree(r),
+                &grid(r),
                 (per, 11),
             )
             .unwrap()

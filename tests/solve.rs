@@ -84,14 +84,12 @@ fn run_with(
     let (lo, hi) = scene.bounds();
     let ev = BasisEvaluator::new(g).unwrap();
     let diag = (hi - lo).length();
-    let tree = ev
-        .support_tree(g, &builder, &sites, &radii, basis, diag)
-        .unwrap();
+    let grid = ev.support_grid(g, &sites, &radii, basis, diag).unwrap();
     let elements = Elements {
         sites: &sites,
         radii: &radii,
         basis,
-        support_tree: &tree,
+        support_grid: &grid,
         neighbors: M,
         max_radius: diag,
     };
@@ -421,18 +419,17 @@ fn gaussian_furnace_converges_with_coefficients_from_basis_sums() {
     let r = run(&room, n, Basis::Gaussian);
     let gs = GpuScene::upload(g, &room).unwrap();
     let mats = GpuMaterials::upload(g, &room).unwrap();
-    let builder = BvhBuilder::new(g).unwrap();
     let ev = BasisEvaluator::new(g).unwrap();
     let (lo, hi) = room.bounds();
     let diag = (hi - lo).length();
-    let tree = ev
-        .support_tree(g, &builder, &r.sites, &r.radii, Basis::Gaussian, diag)
+    let grid = ev
+        .support_grid(g, &r.sites, &r.radii, Basis::Gaussian, diag)
         .unwrap();
     let elements = Elements {
         sites: &r.sites,
         radii: &r.radii,
         basis: Basis::Gaussian,
-        support_tree: &tree,
+        support_grid: &grid,
         neighbors: M,
         max_radius: diag,
     };
@@ -482,7 +479,7 @@ fn gaussian_furnace_converges_with_coefficients_from_basis_sums() {
             .evaluate(
                 g,
                 Basis::Gaussian,
-                &tree,
+                &grid,
                 &r.sites,
                 &r.radii,
                 &r.sites.buffer,
@@ -634,18 +631,17 @@ fn gather_on(
     rays: (u32, GatherLists),
 ) -> SparseTransfer {
     let gs = GpuScene::upload(g, scene).unwrap();
-    let builder = BvhBuilder::new(g).unwrap();
     let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
     let (lo, hi) = scene.bounds();
-    let tree = ev
-        .support_tree(g, &builder, &r.sites, &r.radii, basis, (hi - lo).length())
+    let grid = ev
+        .support_grid(g, &r.sites, &r.radii, basis, (hi - lo).length())
         .unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
     let elements = Elements {
         sites: &r.sites,
         radii: &r.radii,
         basis,
-        support_tree: &tree,
+        support_grid: &grid,
         neighbors: M,
         max_radius: (hi - lo).length(),
     };

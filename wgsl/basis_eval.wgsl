@@ -1,17 +1,18 @@
 // Basis evaluation at arbitrary surface points (method.md M4, M6; src/solve/bases.rs): for
 // each query point, every element k with phi_k > 0 and its value, for phi_L (normalised:
 // partition of unity), phi_G (not normalised) or phi_S (global, normalised, interpolating).
-// phi_L and phi_G find their elements through the BVH over supports (bindings 0-4); phi_S
-// visits every element. Up to `capacity` entries per query are stored; the count says how
-// many there were (more than the capacity: the list is cut, the normalisation is not).
+// phi_L and phi_G find their elements through the grid over supports (bindings 0-2,
+// wgsl/shared/support_grid.wgsl); phi_S visits every element. Up to `capacity` entries per
+// query are stored; the count says how many there were (more than the capacity: the list is
+// cut, the normalisation is not).
 // With basis groups (Site.group), the elements of the query's own group where any of them
 // covers it, else all the others (wgsl/shared/basis.wgsl `same_group`).
 
 #include "shared/dispatch.wgsl"
-#include "shared/bvh_walk.wgsl"
+#include "shared/bvh_types.wgsl"
+#include "shared/support_grid.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
-#include "shared/boxes.wgsl"
 
 // Keep in sync with src/solve/bases.rs `EvalParams`.
 struct EvalParams {
@@ -21,15 +22,15 @@ struct EvalParams {
     capacity: u32,
 }
 
-@group(0) @binding(5) var<uniform> params: EvalParams;
-@group(0) @binding(6) var<storage, read> elements: array<Site>;
-@group(0) @binding(7) var<storage, read> radii: array<vec2<f32>>;
+@group(0) @binding(3) var<uniform> params: EvalParams;
+@group(0) @binding(4) var<storage, read> elements: array<Site>;
+@group(0) @binding(5) var<storage, read> radii: array<vec2<f32>>;
 // Query points: position and shading normal (the Site layout; other fields unused).
-@group(0) @binding(8) var<storage, read> queries: array<Site>;
+@group(0) @binding(6) var<storage, read> queries: array<Site>;
 // capacity entries per query: (element, bitcast<u32>(phi)).
-@group(0) @binding(9) var<storage, read_write> entries: array<vec2<u32>>;
+@group(0) @binding(7) var<storage, read_write> entries: array<vec2<u32>>;
 // Elements with phi > 0 at each query (0: a coverage gap).
-@group(0) @binding(10) var<storage, read_write> counts: array<u32>;
+@group(0) @binding(8) var<storage, read_write> counts: array<u32>;
 
 // What one query has found so far, in two lists (wgsl/shared/basis.wgsl `same_group`): the
 // elements of its own group from the front of its slots, the others from the back while
@@ -95,24 +96,17 @@ fn eval_main(
             let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);
             take(&f, base, k, w, same_group(group, e.group));
         }
-    } else if bvh_info.num_tris > 0u {
-        var sp = 0u;
-        var node = 0u;
-        loop {
-            let hold = children_holding(load_node(node), p);
-            for (var c = 0u; c < 2u; c = c + 1u) {
-                let k = hold.leaves[c];
-                if k == INVALID {
-                    continue;
-                }
-                // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
-                let r = radii[k];
-                let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
-                take(&f, base, k, w, same_group(group, elements[k].group));
-            }
-            if !advance(hold.next[0], hold.next[1], &walk_stack, &sp, &node) {
-                break;
-            }
+    } else {
+        // Every element the point's cell lists, in element order; those whose support does
+        // not reach the point weigh 0 (K(r) = 0 for r >= 1, G cut at r = 4), as the
+        // support boxes hold the supports.
+        let span = grid_span(p);
+        for (var j = span.x; j < span.y; j = j + 1u) {
+            let k = grid_items[j];
+            // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
+            let r = radii[k];
+            let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
+            take(&f, base, k, w, same_group(group, elements[k].group));
         }
     }
     // The own group's elements where any covers the point, else the others (moved from the

@@ -5,10 +5,7 @@
 // wherever the random sampling left a patch farther than every facing neighbour's m-th
 // neighbour (BENCHMARKS.md, "Coverage at edges" and "Filling coverage gaps").
 //
-//   check_main: bindings 0-4 hold the tree over the nominal supports
-//               (wgsl/support_boxes.wgsl); whether any element covers each probe, by
-//               wgsl/shared/basis.wgsl `raw_weight` as wgsl/basis_eval.wgsl decides it, the
-//               walk ending at the first one (almost every probe is covered);
+//   first, wgsl/coverage_check.wgsl: whether any element covers each probe (`covered`);
 //   largest_radius_main: the largest cap (tally[3]; `caps` below), once per fill: it bounds
 //               fill_main's walks;
 //   fill_main:  bindings 0-4 hold the tree over the sites (leaf ids: site indices); for
@@ -23,17 +20,7 @@
 #include "shared/basis.wgsl"
 #include "shared/boxes.wgsl"
 
-// Keep in sync with src/solve/coverage.rs `FillParams`.
-struct FillParams {
-    num_probes: u32,
-    num_sites: u32,
-    // The grown radius over the probe's distance (> 1: the probe then lies inside, and so
-    // do the points around it up to about the probes' spacing).
-    reach: f32,
-    // A radius grows to at most this many times its nominal value; a probe that would
-    // need more stays a gap (counted in `tally[2]`).
-    max_growth: f32,
-}
+#include "shared/fill_params.wgsl"
 
 @group(0) @binding(5) var<uniform> params: FillParams;
 // The probes: position and shading normal (the Site layout).
@@ -95,43 +82,6 @@ fn largest_radius_main(
     if k < params.num_sites && caps[k].y < F32_MAX {
         atomicMax(&tally[3], bitcast<u32>(caps[k].y));
     }
-}
-
-@compute @workgroup_size(64)
-fn check_main(
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_index) lid: u32,
-) {
-    let q = linear_workgroup(wid, nwg) * 64u + lid;
-    if q >= params.num_probes {
-        return;
-    }
-    let p = probes[q].position;
-    let normal = probes[q].normal;
-    // No surface there (wgsl/centroids.wgsl `triangle_probes_main`): nothing to cover.
-    var found = all(normal == vec3<f32>(0.0));
-    var sp = 0u;
-    var node = 0u;
-    if !found && bvh_info.num_tris > 0u {
-        loop {
-            let hold = children_holding(load_node(node), p);
-            for (var c = 0u; c < 2u; c = c + 1u) {
-                let k = hold.leaves[c];
-                if k == INVALID {
-                    continue;
-                }
-                let r = radii[k];
-                if raw_weight(BASIS_LEHTINEN, p, normal, sites[k].position, sites[k].normal, r.x, r.y) > 0.0 {
-                    found = true;
-                }
-            }
-            if found || !advance(hold.next[0], hold.next[1], &walk_stack, &sp, &node) {
-                break;
-            }
-        }
-    }
-    covered[q] = select(0u, 1u, found);
 }
 
 @compute @workgroup_size(64)

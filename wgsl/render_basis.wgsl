@@ -7,23 +7,24 @@
 //     direct irradiance at the pixel (wgsl/nee.wgsl) is added and the basis's estimate of
 //     it, (k c rho H)_k / rho_k (src/solve/pipeline.rs `Solver::light`), taken out of h_k
 //     (wgsl/element_values.wgsl makes h_k), so it is counted once;
-// with the elements found through the BVH over their supports (bindings 0-4; phi_S visits
-// every element), as radiance L = B / pi added into the image. With `reuse`, `cache_main`
-// first evaluates the basis once per pixel at the hit of the ray through its centre, and a
-// shaded sample on the same surface close to that point (well inside the smallest support
-// there, see `reuses`) takes that value instead of walking the tree again: the basis is
-// smooth on the scale of its supports, and the centre's value is the mean of a linear
-// variation over the pixel's stratified samples. Samples across an edge walk as before. The hit's normal faces the camera on
+// with the elements found through the grid over their supports (bindings 0-2,
+// wgsl/shared/support_grid.wgsl; phi_S visits every element), as radiance L = B / pi added
+// into the image. With `reuse`, `cache_main` first evaluates the basis once per pixel at the
+// hit of the ray through its centre, and a shaded sample on the same surface close to that
+// point (well inside the smallest support there, see `reuses`) takes that value instead of
+// evaluating the basis again: the basis is smooth on the scale of its supports, and the
+// centre's value is the mean of a linear variation over the pixel's stratified samples.
+// Samples across an edge evaluate it anew. The hit's normal faces the camera on
 // double-sided surfaces; the back of a single-sided surface is black. A point no element
 // covers is a coverage gap: counted in .w and shown magenta by the host, never NaN.
 
 #include "shared/dispatch.wgsl"
-#include "shared/bvh_walk.wgsl"
+#include "shared/bvh_types.wgsl"
+#include "shared/support_grid.wgsl"
 #include "shared/ray.wgsl"
 #include "shared/site.wgsl"
 #include "shared/basis.wgsl"
 #include "shared/image.wgsl"
-#include "shared/boxes.wgsl"
 
 const PI: f32 = 3.141592653589793;
 
@@ -82,29 +83,29 @@ struct CachedBasis {
 const REUSE_FRACTION: f32 = 0.15;
 const REUSE_COS: f32 = 0.999;
 
-@group(0) @binding(5) var<uniform> params: RenderParams;
-@group(0) @binding(6) var<storage, read> rays: array<Ray>;
-@group(0) @binding(7) var<storage, read> hits: array<Hit>;
-@group(0) @binding(8) var<storage, read> surfaces: array<Surface>;
+@group(0) @binding(3) var<uniform> params: RenderParams;
+@group(0) @binding(4) var<storage, read> rays: array<Ray>;
+@group(0) @binding(5) var<storage, read> hits: array<Hit>;
+@group(0) @binding(6) var<storage, read> surfaces: array<Surface>;
 // Bit 0: double-sided, per material (src/gpu_scene.rs MATERIAL_DOUBLE_SIDED).
-@group(0) @binding(9) var<storage, read> material_flags: array<u32>;
-@group(0) @binding(10) var<storage, read> elements: array<Site>;
-@group(0) @binding(11) var<storage, read> radii: array<vec2<f32>>;
+@group(0) @binding(7) var<storage, read> material_flags: array<u32>;
+@group(0) @binding(8) var<storage, read> elements: array<Site>;
+@group(0) @binding(9) var<storage, read> radii: array<vec2<f32>>;
 // What each element carries (element_value): lambda (basis mode) or its indirect
 // irradiance h_k (pixel mode, made by wgsl/element_values.wgsl once per render).
-@group(0) @binding(12) var<storage, read> values: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read> values: array<vec4<f32>>;
 // Pixel mode: per pixel its site (wgsl/hit_sites.wgsl) and the punctual lights' direct
 // irradiance (wgsl/emission.wgsl). Placeholders in basis mode (and the direct light without
 // punctual lights).
-@group(0) @binding(13) var<storage, read> pixel_sites: array<Site>;
-@group(0) @binding(14) var<storage, read> pixel_direct: array<vec4<f32>>;
+@group(0) @binding(11) var<storage, read> pixel_sites: array<Site>;
+@group(0) @binding(12) var<storage, read> pixel_direct: array<vec4<f32>>;
 // With nee: per pixel the emitters' and the environment's sampled direct irradiance (a
 // placeholder otherwise).
-@group(0) @binding(15) var<storage, read> pixel_emitted: array<vec4<f32>>;
+@group(0) @binding(13) var<storage, read> pixel_emitted: array<vec4<f32>>;
 // Per pixel: radiance (rgb) and the fraction of samples that were coverage gaps (w).
-@group(0) @binding(16) var<storage, read_write> image: array<vec4<f32>>;
+@group(0) @binding(14) var<storage, read_write> image: array<vec4<f32>>;
 // Per pixel: the basis at its centre's hit (written by `cache_main`, read with `reuse`).
-@group(0) @binding(17) var<storage, read_write> cache: array<CachedBasis>;
+@group(0) @binding(15) var<storage, read_write> cache: array<CachedBasis>;
 
 // What element k contributes: lambda_k (basis mode) or its indirect irradiance h_k.
 fn element_value(k: u32) -> vec3<f32> {
@@ -202,33 +203,22 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>, group: u32) -> Accumulated {
         }
         return pick(own, other);
     }
-    if bvh_info.num_tris == 0u {
-        return own;
-    }
-    var sp = 0u;
-    var node = 0u;
-    loop {
-        let hold = children_holding(load_node(node), p);
-        for (var c = 0u; c < 2u; c = c + 1u) {
-            let k = hold.leaves[c];
-            if k == INVALID {
-                continue;
+    // Every element the point's cell of the support grid lists, in element order
+    // (wgsl/shared/support_grid.wgsl); those that do not reach the point weigh 0.
+    let span = grid_span(p);
+    for (var j = span.x; j < span.y; j = j + 1u) {
+        let k = grid_items[j];
+        let e = elements[k];
+        let r = radii[k];
+        let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
+        if w > 0.0 {
+            let scale = select(r.x, r.y, params.basis == BASIS_LEHTINEN);
+            let grad = raw_weight_gradient(params.basis, p, n, e.position, e.normal, w, r.x, r.y);
+            if same_group(group, e.group) {
+                add_element(&own, k, w, grad, scale);
+            } else {
+                add_element(&other, k, w, grad, scale);
             }
-            let e = elements[k];
-            let r = radii[k];
-            let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
-            if w > 0.0 {
-                let scale = select(r.x, r.y, params.basis == BASIS_LEHTINEN);
-                let grad = raw_weight_gradient(params.basis, p, n, e.position, e.normal, w, r.x, r.y);
-                if same_group(group, e.group) {
-                    add_element(&own, k, w, grad, scale);
-                } else {
-                    add_element(&other, k, w, grad, scale);
-                }
-            }
-        }
-        if !advance(hold.next[0], hold.next[1], &walk_stack, &sp, &node) {
-            break;
         }
     }
     return pick(own, other);

@@ -1,7 +1,7 @@
-// Element supports as boxes for the BVH over supports (method.md M6; src/solve/bases.rs):
-// each element becomes a degenerate "triangle" whose bounding box is its support ball's
-// box, so the scene's BVH builder builds the tree. Support radius: alpha-dot (phi_L, K = 0
-// beyond 1) or 4 alpha (phi_G, a Euclidean bound since the site distance is never smaller).
+// Element supports as boxes for the grid over supports (method.md M6; src/solve/bases.rs,
+// wgsl/support_grid.wgsl): each element's support ball's box, lower corner then upper.
+// Support radius: alpha-dot (phi_L, K = 0 beyond 1) or 4 alpha (phi_G, a Euclidean bound
+// since the site distance is never smaller).
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"
@@ -42,10 +42,10 @@ fn supports_main(
     }
     let c = sites[k].position;
     let r = vec3<f32>(support_radius(k));
-    let corners = array<vec3<f32>, 3>(c - r, c + r, c + r);
-    for (var j = 0u; j < 3u; j = j + 1u) {
-        boxes[k * 9u + j * 3u] = corners[j].x;
-        boxes[k * 9u + j * 3u + 1u] = corners[j].y;
-        boxes[k * 9u + j * 3u + 2u] = corners[j].z;
+    let corners = array<vec3<f32>, 2>(c - r, c + r);
+    for (var j = 0u; j < 2u; j = j + 1u) {
+        boxes[k * 6u + j * 3u] = corners[j].x;
+        boxes[k * 6u + j * 3u + 1u] = corners[j].y;
+        boxes[k * 6u + j * 3u + 2u] = corners[j].z;
     }
 }

@@ -30,6 +30,9 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/bvh_types.wgsl",
     "shared/ray.wgsl",
     "shared/bvh_walk.wgsl",
+    "shared/grid_types.wgsl",
+    "shared/support_grid.wgsl",
+    "shared/fill_params.wgsl",
     "shared/traverse.wgsl",
     "shared/rng.wgsl",
     "shared/bvh_build.wgsl",
@@ -102,6 +105,8 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "background.wgsl",
     "environment_weights.wgsl",
     "environment_sample.wgsl",
+    "support_grid.wgsl",
+    "coverage_check.wgsl",
 ];
 
 /// The stage files (top level of `wgsl/`), each a complete shader after includes.

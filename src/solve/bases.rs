@@ -1,13 +1,13 @@
-//! The three bases (method.md M4) and their evaluation at arbitrary surface points through a
-//! BVH over element supports (M6): wgsl/support_boxes.wgsl, the scene's `BvhBuilder`, and
-//! wgsl/basis_eval.wgsl. phi_S is global by definition: it visits every element.
+//! The three bases (method.md M4) and their evaluation at arbitrary surface points (M6):
+//! the element supports as boxes (wgsl/support_boxes.wgsl) and a uniform grid over them
+//! (src/solve/support_grid.rs), which wgsl/basis_eval.wgsl, the render and the coverage
+//! check read. phi_S is global by definition: it visits every element.
 
 use super::centroids::Sites;
 use super::radii::Radii;
-use crate::bvh::{BuildOptions, Bvh, BvhBuilder};
+use super::support_grid::{SupportGrid, SupportGridBuilder};
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
-use crate::trace::Traversal;
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
@@ -66,7 +66,7 @@ pub struct Elements<'a> {
     pub sites: &'a Sites,
     pub radii: &'a Radii,
     pub basis: Basis,
-    pub support_tree: &'a Bvh,
+    pub support_grid: &'a SupportGrid,
     pub neighbors: u32,
     /// Cap on a radius (the scene's diagonal).
     pub max_radius: f32,
@@ -103,7 +103,8 @@ pub struct BasisValues {
 
 pub struct BasisEvaluator {
     supports: (Arc<Stage>, Kernel),
-    eval: Traversal,
+    grid: SupportGridBuilder,
+    eval: (Arc<Stage>, Kernel),
 }
 
 impl BasisEvaluator {
@@ -111,28 +112,29 @@ impl BasisEvaluator {
         let s = Stage::new(gpu, "support_boxes.wgsl")?;
         Ok(BasisEvaluator {
             supports: (s.clone(), s.kernel(gpu, "supports_main")),
-            eval: Traversal::new(gpu, "basis_eval.wgsl", "eval_main")?,
+            grid: SupportGridBuilder::new(gpu)?,
+            eval: {
+                let e = Stage::new(gpu, "basis_eval.wgsl")?;
+                (e.clone(), e.kernel(gpu, "eval_main"))
+            },
         })
     }
 
-    /// The BVH over the elements' supports for `basis` (an empty tree for phi_S, which
-    /// needs none). `max_radius` caps a support (the scene's diagonal).
-    pub fn support_tree(
+    /// The grid over the elements' supports for `basis` (an empty one for phi_S, which needs
+    /// none). `max_radius` caps a support (the scene's diagonal).
+    pub fn support_grid(
         &self,
         gpu: &Gpu,
-        builder: &BvhBuilder,
         sites: &Sites,
         radii: &Radii,
         basis: Basis,
         max_radius: f32,
-    ) -> Result<Bvh> {
-        let opts = BuildOptions::default_preset();
+    ) -> Result<SupportGrid> {
         if basis == Basis::Shepard {
-            let empty = gpu.storage("no supports", 36)?;
-            return builder.build(gpu, &empty, 0, &opts);
+            return SupportGrid::empty(gpu);
         }
         let n = sites.count;
-        let boxes = gpu.storage("support boxes", n as u64 * 36)?;
+        let boxes = gpu.storage("support boxes", n as u64 * 24)?;
         let params = gpu.uniform(
             "support params",
             &SupportParams {
@@ -162,7 +164,7 @@ impl BasisEvaluator {
             );
         }
         gpu.submit(enc);
-        builder.build(gpu, &boxes, n, &opts)
+        self.grid.build(gpu, &boxes, n)
     }
 
     /// Evaluate `basis` at `num_queries` points (`queries`: the Site layout, position and
@@ -175,7 +177,7 @@ impl BasisEvaluator {
         &self,
         gpu: &Gpu,
         basis: Basis,
-        tree: &Bvh,
+        grid: &SupportGrid,
         sites: &Sites,
         radii: &Radii,
         queries: &wgpu::Buffer,
@@ -187,7 +189,7 @@ impl BasisEvaluator {
         self.evaluate_into(
             gpu,
             basis,
-            tree,
+            grid,
             sites,
             radii,
             (queries, num_queries),
@@ -206,7 +208,7 @@ impl BasisEvaluator {
         &self,
         gpu: &Gpu,
         basis: Basis,
-        tree: &Bvh,
+        grid: &SupportGrid,
         sites: &Sites,
         radii: &Radii,
         (queries, num_queries): (&wgpu::Buffer, u32),
@@ -232,16 +234,14 @@ impl BasisEvaluator {
                 capacity,
             },
         );
-        let (stage, kernel) = self.eval.for_tree(gpu, tree)?;
-        let [a, b, c, d, e] = tree.bindings();
+        let (stage, kernel) = &self.eval;
+        let [a, b, c] = grid.bindings();
         let bg = stage.bind(
             gpu,
             &[
                 a,
                 b,
                 c,
-                d,
-                e,
                 ("params", params.as_entire_binding()),
                 ("elements", sites.buffer.as_entire_binding()),
                 ("radii", radii.buffer.as_entire_binding()),

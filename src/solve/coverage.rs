@@ -11,7 +11,7 @@
 //! the probes' spacing), finds the uncovered ones, and grows the radius of each one's
 //! nearest facing centroid to [`REACH`] times its distance (wgsl/fill_gaps.wgsl). Covered
 //! points stay covered (radii only grow), so one pass leaves no probe uncovered except those
-//! beyond [`MAX_GROWTH`] times a radius. Everything after the radii (the support tree, the
+//! beyond [`MAX_GROWTH`] times a radius. Everything after the radii (the support grid, the
 //! integrals, R, the render) sees the grown radii: one basis everywhere.
 //!
 //! | pass | reads | writes |
@@ -19,15 +19,17 @@
 //! | centroids.wgsl `sample_main` (geometry only), then `triangle_probes_main` | the centroids' area cdf, the scene | probes |
 //! | centroids.wgsl `large_faces_main`, then (their count read back) `edge_probes_main` | the cdf; the list, the scene | the large faces' list; probes |
 //! | fill_gaps.wgsl `largest_radius_main` (once) | caps (`Radii::caps`, or radii) | tally (the largest cap) |
-//! | fill_gaps.wgsl `check_main` | support tree, probes, sites, radii | covered |
+//! | coverage_check.wgsl `check_main` | support grid, probes, sites, radii | covered |
 //! | fill_gaps.wgsl `fill_main` | site tree, probes, covered, sites, radii, caps | grown, touched, tally |
 //! | copy | grown | radii |
 
 use super::centroids::{CentroidSampler, EDGE_POINTS, Sites, TRIANGLE_PROBES};
 use super::radii::Radii;
+use super::support_grid::SupportGrid;
 use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
 use crate::gpu_scene::{GpuMaterials, GpuScene};
 use crate::trace::Traversal;
 use bytemuck::{Pod, Zeroable};
@@ -82,7 +84,7 @@ pub struct FillStats {
 
 pub struct GapFiller {
     largest: Traversal,
-    check: Traversal,
+    check: (std::sync::Arc<Stage>, Kernel),
     fill: Traversal,
 }
 
@@ -100,7 +102,10 @@ impl GapFiller {
     pub fn new(gpu: &Gpu) -> Result<GapFiller> {
         Ok(GapFiller {
             largest: Traversal::new(gpu, "fill_gaps.wgsl", "largest_radius_main")?,
-            check: Traversal::new(gpu, "fill_gaps.wgsl", "check_main")?,
+            check: {
+                let s = Stage::new(gpu, "coverage_check.wgsl")?;
+                (s.clone(), s.kernel(gpu, "check_main"))
+            },
             fill: Traversal::new(gpu, "fill_gaps.wgsl", "fill_main")?,
         })
     }
@@ -109,9 +114,9 @@ impl GapFiller {
     /// sampled area-uniform from `seed`, the barycentres of the faces that expect fewer
     /// than one of them and points along the edges of those that expect `per_element` or
     /// more, is covered (none when `per_element` is 0). `cdf`: the centroids' cumulative
-    /// area where the caller has it (made again otherwise). `support_tree` is the tree over
-    /// the nominal supports; the caller rebuilds it when [`FillStats::grown_elements`] is
-    /// not 0.
+    /// area where the caller has it (made again otherwise). `grid` is the grid over the
+    /// nominal supports; the caller makes it again when [`FillStats::grown_elements`] is not
+    /// 0.
     #[allow(clippy::too_many_arguments, reason = "the stage's inputs, named apart")]
     pub fn fill(
         &self,
@@ -121,7 +126,7 @@ impl GapFiller {
         mats: &GpuMaterials,
         sites: &Sites,
         radii: &Radii,
-        support_tree: &Bvh,
+        grid: &SupportGrid,
         (per_element, seed): (u32, u32),
     ) -> Result<FillStats> {
         let probes = sites.count.saturating_mul(per_element);
@@ -149,7 +154,7 @@ impl GapFiller {
             // Each batch draws from its own seed: the sampler numbers its points from 0.
             let batch_seed = (seed ^ PROBE_SEED_SALT).wrapping_add(batch.wrapping_mul(0x9e37_79b9));
             let points = sampler.probes_into(gpu, (scene, mats, &cdf), (here, batch_seed), &out)?;
-            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+            self.grow(gpu, (sites, radii, grid), &points, &mut growth)?;
             batch += 1;
         }
         // Then the small faces' barycentres: small features that the area-uniform probes
@@ -161,7 +166,7 @@ impl GapFiller {
                 (first / TRIANGLE_PROBES, here, probes),
                 &out,
             )?;
-            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+            self.grow(gpu, (sites, radii, grid), &points, &mut growth)?;
         }
         // And points along the edges of the faces of an element's area or more, where
         // slivers between boundaries are: at most n faces expect per_element probes or more
@@ -189,7 +194,7 @@ impl GapFiller {
                 (probes, edge_points),
                 &out,
             )?;
-            self.grow(gpu, (sites, radii, support_tree), &points, &mut growth)?;
+            self.grow(gpu, (sites, radii, grid), &points, &mut growth)?;
         }
         growth.finish(gpu, radii)
     }
@@ -198,7 +203,7 @@ impl GapFiller {
     pub fn fill_at(
         &self,
         gpu: &Gpu,
-        (sites, radii, support_tree): (&Sites, &Radii, &Bvh),
+        (sites, radii, grid): (&Sites, &Radii, &SupportGrid),
         probes: &Sites,
     ) -> Result<FillStats> {
         let covered = gpu.storage(
@@ -223,7 +228,7 @@ impl GapFiller {
                 count: here,
                 buffer: part,
             };
-            self.grow(gpu, (sites, radii, support_tree), &part, &mut growth)?;
+            self.grow(gpu, (sites, radii, grid), &part, &mut growth)?;
         }
         growth.finish(gpu, radii)
     }
@@ -260,7 +265,7 @@ impl GapFiller {
     fn grow(
         &self,
         gpu: &Gpu,
-        (sites, radii, support_tree): (&Sites, &Radii, &Bvh),
+        (sites, radii, grid): (&Sites, &Radii, &SupportGrid),
         probes: &Sites,
         growth: &mut Growth,
     ) -> Result<()> {
@@ -269,11 +274,38 @@ impl GapFiller {
         let mut enc = gpu.encoder("gap fill");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            // The same bindings for both passes but the tree: the supports', then the sites'.
+            // Whether the supports cover each probe, then the nearest facing site of each
+            // probe they do not.
+            let (stage, kernel) = &self.check;
+            let [a, b, c] = grid.bindings();
+            let bg = stage.bind(
+                gpu,
+                &[
+                    a,
+                    b,
+                    c,
+                    ("params", params.as_entire_binding()),
+                    ("probes", probes.buffer.as_entire_binding()),
+                    ("covered", growth.covered.as_entire_binding()),
+                    ("sites", sites.buffer.as_entire_binding()),
+                    ("radii", radii.buffer.as_entire_binding()),
+                ],
+            )?;
+            kernel.dispatch(
+                &mut pass,
+                &bg,
+                here.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
             let inputs = (&params, &probes.buffer, sites, radii);
-            for walk in [(&self.check, support_tree), (&self.fill, &radii.site_tree)] {
-                dispatch(gpu, &mut pass, walk, inputs, growth, here)?;
-            }
+            dispatch(
+                gpu,
+                &mut pass,
+                (&self.fill, &radii.site_tree),
+                inputs,
+                growth,
+                here,
+            )?;
         }
         gpu.submit(enc);
         growth.probes += here;

@@ -4,7 +4,7 @@
 //! | pass | reads | writes |
 //! |---|---|---|
 //! | centroids.wgsl `sample_main` | cdf, the scene | query points (area-uniform, a batch) |
-//! | basis_eval.wgsl | support tree, sites, radii, query points | entries, counts |
+//! | basis_eval.wgsl | support grid, sites, radii, query points | entries, counts |
 //! | element_sums.wgsl `accumulate_main` | entries, counts | sums of phi and of shares (fixed point) |
 //! | element_sums.wgsl `weights_main` | sums, cdf | weights |
 //! | element_sums.wgsl `radius_main` | radii | weights |
@@ -208,7 +208,7 @@ impl ElementIntegrals {
             let values = evaluator.evaluate(
                 gpu,
                 e.basis,
-                e.support_tree,
+                e.support_grid,
                 e.sites,
                 e.radii,
                 &points.buffer,

@@ -22,5 +22,6 @@ pub mod probe;
 pub mod radii;
 pub mod render;
 pub mod superpose;
+pub mod support_grid;
 pub mod transfer;
 pub mod transfer_file;

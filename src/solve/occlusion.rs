@@ -8,7 +8,7 @@
 //! the image's mean moved by 1.47x over seeds 1-3 (1.03x with the bound; BENCHMARKS.md,
 //! "Supports bounded by occlusion").
 //!
-//! Runs before the support tree and the gap fill, so both see the bounded radii as the
+//! Runs before the support grid and the gap fill, so both see the bounded radii as the
 //! nominal ones. The fill may grow a bounded radius again where its shrinking left a probe
 //! uncovered, up to its cap of 8 times the radius before the bound (`Radii::caps`): with a
 //! cap over the bounded value instead, the bound raised the coverage-gap pixels of

@@ -1,6 +1,6 @@
 //! The whole solve for one scene and camera, stage after stage on the GPU, with per-stage
 //! wall times and counts (`--stats`). Stages: scene BVH, centroids (M3), radii (M3),
-//! support tree (M6), element integrals, transfer (M5), then the light-dependent ones:
+//! support grid (M6), element integrals, transfer (M5), then the light-dependent ones:
 //! emission vector (M5) and Jacobi (M5); and the render (M7). The solved scene keeps R, so
 //! [`Solver::relight`] runs only the light-dependent stages for new lights.
 
@@ -137,6 +137,8 @@ pub struct SolveStats {
     pub transfer_bytes: u64,
     /// GPU memory of the scene's BVH (nodes and leaf triangles), in bytes.
     pub bvh_bytes: u64,
+    /// The grid over the supports that the basis evaluation reads (src/solve/support_grid.rs).
+    pub support_grid: super::support_grid::GridStats,
     pub stages: Vec<StageTime>,
     /// Per-label submission times, with `--time-submissions` (src/gpu/submit.rs).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -229,7 +231,7 @@ pub const STAGES: [&str; 11] = [
     "centroids",
     "radii",
     "occlusion bound",
-    "support tree",
+    "support grid",
     "gap fill",
     "element integrals",
     "transfer",
@@ -267,7 +269,7 @@ pub struct SolvedScene {
     pub bvh: crate::bvh::Bvh,
     pub sites: super::centroids::Sites,
     pub radii: super::radii::Radii,
-    pub support_tree: crate::bvh::Bvh,
+    pub support_grid: super::support_grid::SupportGrid,
     pub basis: Basis,
     pub neighbors: u32,
     pub lights: Vec<super::emission::GpuLight>,
@@ -339,7 +341,7 @@ struct Unlit {
     bvh: crate::bvh::Bvh,
     sites: super::centroids::Sites,
     radii: super::radii::Radii,
-    support_tree: crate::bvh::Bvh,
+    support_grid: super::support_grid::SupportGrid,
     basis: Basis,
     neighbors: u32,
     /// The radius and basis choices the elements were made with (a loaded transfer's own).
@@ -471,7 +473,7 @@ impl Solver {
 
     /// [`Renderer::set_basis_reuse`](super::render::Renderer::set_basis_reuse): whether
     /// shaded samples near their pixel centre's hit take the basis value there (the
-    /// default) or each walk the support tree (`--basis-reuse off`).
+    /// default) or each evaluate it anew (`--basis-reuse off`).
     pub fn set_basis_reuse(&mut self, on: bool) {
         self.renderer.set_basis_reuse(on);
     }
@@ -507,7 +509,7 @@ impl Solver {
                 sites: &solved.sites,
                 radii: &solved.radii,
                 lambda: &solved.lambda,
-                support_tree: &solved.support_tree,
+                support_grid: &solved.support_grid,
                 basis: solved.basis,
                 epsilon: &solved.rhs.epsilon,
                 mode: o.direct,
@@ -637,7 +639,7 @@ impl Solver {
                 sites.count
             );
         }
-        // Before the support tree and the fill: both start from the bounded radii, and the
+        // Before the support grid and the fill: both start from the bounded radii, and the
         // fill caps a growth by the radii from before the bound (`Radii::caps`).
         let occlusion = if o.basis == Basis::Lehtinen && o.radius_occlusion > 0.0 {
             let s = self.occlusion.bound(
@@ -663,9 +665,8 @@ impl Solver {
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
         let evaluator = &self.evaluator;
-        let mut support_tree =
-            evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
-        laps.lap("support tree", gpu)?;
+        let mut support_grid = evaluator.support_grid(gpu, &sites, &radii, o.basis, diag)?;
+        laps.lap("support grid", gpu)?;
         // The fill grows phi_L's radii only: phi_S is global, and phi_G is not normalised,
         // so a wider Gaussian would change its values, not only its reach.
         let gap_fill = if fill {
@@ -676,7 +677,7 @@ impl Solver {
                 &mats,
                 &sites,
                 &radii,
-                &support_tree,
+                &support_grid,
                 (o.gap_probes, o.seed),
             )?;
             log::info!(
@@ -687,8 +688,7 @@ impl Solver {
                 f.gap_probes_left
             );
             if f.grown_elements > 0 {
-                support_tree =
-                    evaluator.support_tree(gpu, builder, &sites, &radii, o.basis, diag)?;
+                support_grid = evaluator.support_grid(gpu, &sites, &radii, o.basis, diag)?;
             }
             laps.lap("gap fill", gpu)?;
             Some(f)
@@ -704,7 +704,7 @@ impl Solver {
             sites: &sites,
             radii: &radii,
             basis: o.basis,
-            support_tree: &support_tree,
+            support_grid: &support_grid,
             neighbors: o.neighbors,
             max_radius: diag,
         };
@@ -788,7 +788,7 @@ impl Solver {
                 bvh,
                 sites,
                 radii,
-                support_tree,
+                support_grid,
                 basis: o.basis,
                 neighbors: o.neighbors,
                 radius_neighbors: o.radius_neighbors,
@@ -811,7 +811,7 @@ impl Solver {
 
     /// A solved scene from a saved transfer (src/solve/transfer_file.rs) instead of the
     /// geometry stages: the scene's BVH is built (it is not saved), the sites, radii,
-    /// integrals and R are uploaded, the support tree is rebuilt from them, and the
+    /// integrals and R are uploaded, the support grid is made again from them, and the
     /// light-dependent stages run for `scene`'s lights. `loaded` must have passed
     /// `check_scene(scene)`; `o`'s element options are taken from the file.
     pub fn solve_loaded(
@@ -851,10 +851,10 @@ impl Solver {
         laps.lap("radii", gpu)?;
         let (lo, hi) = scene.bounds();
         let diag = (hi - lo).length().max(1e-6);
-        let support_tree =
-            self.evaluator
-                .support_tree(gpu, &self.builder, &sites, &radii, key.basis, diag)?;
-        laps.lap("support tree", gpu)?;
+        let support_grid = self
+            .evaluator
+            .support_grid(gpu, &sites, &radii, key.basis, diag)?;
+        laps.lap("support grid", gpu)?;
         let integrals = match &loaded.integrals {
             Some((w, r)) => Some(Integrals {
                 weights: gpu.storage_init("element weights", w)?,
@@ -957,7 +957,7 @@ impl Solver {
                 bvh,
                 sites,
                 radii,
-                support_tree,
+                support_grid,
                 basis: key.basis,
                 neighbors: key.neighbors,
                 radius_neighbors: key.radius_neighbors,
@@ -1051,6 +1051,7 @@ impl Solver {
             basis_reuse: false,
             transfer_bytes: u.transfer.bytes(),
             bvh_bytes: u.bvh.bytes(),
+            support_grid: u.support_grid.stats(),
             stages: laps.stages,
             submissions: gpu.submission_times(),
         };
@@ -1066,7 +1067,7 @@ impl Solver {
             bvh: u.bvh,
             sites: u.sites,
             radii: u.radii,
-            support_tree: u.support_tree,
+            support_grid: u.support_grid,
             basis: u.basis,
             neighbors: u.neighbors,
             lights: Vec::new(),

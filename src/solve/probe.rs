@@ -144,7 +144,7 @@ impl ProbeEvaluator {
             let values = self.evaluator.evaluate(
                 gpu,
                 solved.basis,
-                &solved.support_tree,
+                &solved.support_grid,
                 &solved.sites,
                 &solved.radii,
                 &qbuf,

@@ -15,7 +15,7 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, Traversal};
+use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen};
 use bytemuck::{Pod, Zeroable};
 
 /// Keep in sync with wgsl/element_values.wgsl `ValueParams`.
@@ -162,9 +162,15 @@ pub struct PrimaryHits {
 pub struct Renderer {
     raygen: RayGen,
     caster: RayCaster,
-    shade: Traversal,
+    shade: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
     /// wgsl/render_basis.wgsl `cache_main`: the basis once per pixel at its centre's hit.
-    centre_basis: Traversal,
+    centre_basis: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
     hit_sites: (
         std::sync::Arc<crate::gpu::kernel::Stage>,
         crate::gpu::kernel::Kernel,
@@ -191,7 +197,7 @@ pub struct Renderer {
     /// (src/solve/emitter_tiles.rs; on unless a test or an A/B measurement turns it off).
     skip_dark_rays: bool,
     /// Whether shaded samples near their pixel centre's hit take the basis value there
-    /// instead of walking the support tree each (on unless `--basis-reuse off`).
+    /// instead of evaluating the basis anew each (on unless `--basis-reuse off`).
     basis_reuse: bool,
 }
 
@@ -219,7 +225,8 @@ pub struct Solved<'a> {
     pub sites: &'a Sites,
     pub radii: &'a Radii,
     pub lambda: &'a wgpu::Buffer,
-    pub support_tree: &'a Bvh,
+    /// The grid over the supports (src/solve/support_grid.rs).
+    pub support_grid: &'a super::support_grid::SupportGrid,
     pub basis: Basis,
     /// epsilon per element (pixel mode subtracts it from lambda).
     pub epsilon: &'a wgpu::Buffer,
@@ -240,8 +247,14 @@ impl Renderer {
         Ok(Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
-            shade: Traversal::new(gpu, "render_basis.wgsl", "render_main")?,
-            centre_basis: Traversal::new(gpu, "render_basis.wgsl", "cache_main")?,
+            shade: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
+                (s.clone(), s.kernel(gpu, "render_main"))
+            },
+            centre_basis: {
+                let s = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
+                (s.clone(), s.kernel(gpu, "cache_main"))
+            },
             hit_sites: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
                 (s.clone(), s.kernel(gpu, "hit_sites_main"))
@@ -268,7 +281,7 @@ impl Renderer {
 
     /// Whether a shaded sample close to its pixel centre's hit, on the same surface, takes
     /// the basis value evaluated there once per pixel (wgsl/render_basis.wgsl `reuses`), or
-    /// every shaded sample walks the support tree. On by default; the image differs by the
+    /// every shaded sample evaluates the basis anew. On by default; the image differs by the
     /// basis's change across a fraction of a pixel (BENCHMARKS.md "The basis once per
     /// pixel").
     pub fn set_basis_reuse(&mut self, on: bool) {
@@ -447,7 +460,7 @@ impl Renderer {
             count: pixels as u32,
             buffer: pixel_sites,
         };
-        let shade_kernel = self.shade.for_tree(gpu, solved.support_tree)?;
+        let shade_kernel = &self.shade;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let sky = solved.environment.as_ref().filter(|_| pixel);
@@ -520,7 +533,7 @@ impl Renderer {
         // The per-pixel passes in ranges of at most `gpu.caps.pixels`, a submission each
         // (src/gpu/submit.rs).
         let pieces = || gpu.caps.pixel_ranges(pixels as u32);
-        // The render's pass over the support tree (`kernel` of `stage`: the samples, or the
+        // The render's pass over the support grid (`kernel` of `stage`: the samples, or the
         // pixel centres) for pixels `first_pixel ..` of `here`, rays, hits and surfaces bound.
         let walk = |label: &str,
                     (stage, kernel): &(
@@ -533,15 +546,13 @@ impl Renderer {
                     here: u32|
          -> Result<()> {
             let params = gpu.uniform("render params", params);
-            let [a, b, c, d, e] = solved.support_tree.bindings();
+            let [a, b, c] = solved.support_grid.bindings();
             let bg = stage.bind(
                 gpu,
                 &[
                     a,
                     b,
                     c,
-                    d,
-                    e,
                     ("params", params.as_entire_binding()),
                     ("rays", rays.as_entire_binding()),
                     ("hits", hits.as_entire_binding()),
@@ -602,7 +613,7 @@ impl Renderer {
                     [&own[0], &own[1], &own[2]]
                 }
             };
-            let centre_kernel = self.centre_basis.for_tree(gpu, solved.support_tree)?;
+            let centre_kernel = &self.centre_basis;
             for (first, len) in pieces() {
                 let mut enc = gpu.encoder("centre rays");
                 trace_into(&mut enc, centre, None, true, None, (first, len))?;

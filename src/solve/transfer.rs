@@ -97,7 +97,7 @@ impl<'a> NearField<'a> {
         let values = evaluator.evaluate(
             gpu,
             e.basis,
-            e.support_tree,
+            e.support_grid,
             e.sites,
             e.radii,
             &points.buffer,
@@ -892,7 +892,7 @@ impl GatherTransfer {
             let values = self.evaluator.evaluate_into(
                 gpu,
                 basis,
-                e.support_tree,
+                e.support_grid,
                 sites,
                 e.radii,
                 (&scratch.queries, slots as u32),

@@ -2135,7 +2135,7 @@ fn debug_views(
         sites: &solved.sites,
         radii: &solved.radii,
         basis: solved.basis,
-        support_tree: &solved.support_tree,
+        support_grid: &solved.support_grid,
         neighbors: solved.neighbors,
         max_radius: solved.diagonal,
     };

@@ -1,6 +1,6 @@
 // A BVH built by bvh_*.wgsl, as every walk over it reads it: the quantized nodes, the leaves,
-// the walk's stack and its step. Walks over point and support trees (k-nearest, radius and
-// support queries) include this file, which owns bindings 0-4 (the tree), so their own
+// the walk's stack and its step. Walks over point trees (the k-nearest and radius queries
+// over the sites) include this file, which owns bindings 0-4 (the tree), so their own
 // bindings start at 5; ray traversal of the scene is wgsl/shared/traverse.wgsl. Host side:
 // src/bvh/mod.rs `Bvh::bindings`.
 
@@ -95,33 +95,4 @@ fn advance(first: u32, second: u32, stack: ptr<private, array<u32, STACK_SIZE>>,
         *node = (*stack)[min(*sp, STACK_SIZE - 1u)];
     }
     return true;
-}
-
-
-// The children of a node whose boxes hold the point p, for the walks over the support tree
-// (wgsl/support_boxes.wgsl), which look for every element whose support covers p:
-// wgsl/basis_eval.wgsl, wgsl/render_basis.wgsl, wgsl/fill_gaps.wgsl `check_main`. `next`
-// holds the internal children to descend (pass both to `advance`), `leaves` the ids of the
-// leaf children (element indices), in child order; INVALID where there is none.
-struct HoldingChildren {
-    next: array<u32, 2>,
-    leaves: array<u32, 2>,
-}
-
-fn children_holding(nd: BvhNode, p: vec3<f32>) -> HoldingChildren {
-    var out = HoldingChildren(array<u32, 2>(INVALID, INVALID), array<u32, 2>(INVALID, INVALID));
-    let kids = array<u32, 2>(nd.left, nd.right);
-    let lo = array<vec3<f32>, 2>(nd.lmin, nd.rmin);
-    let hi = array<vec3<f32>, 2>(nd.lmax, nd.rmax);
-    for (var c = 0u; c < 2u; c = c + 1u) {
-        if kids[c] == INVALID || !point_in_box(p, lo[c], hi[c]) {
-            continue;
-        }
-        if (kids[c] & LEAF_BIT) == 0u {
-            out.next[c] = kids[c];
-        } else {
-            out.leaves[c] = load_tri(kids[c] & ~LEAF_BIT).id;
-        }
-    }
-    return out;
 }

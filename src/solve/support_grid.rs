@@ -1,0 +1,302 @@
+//! The uniform grid over element supports (wgsl/support_grid.wgsl builds it,
+//! wgsl/shared/support_grid.wgsl reads it): the structure wgsl/basis_eval.wgsl finds the
+//! elements at a point through, in place of a walk over the support tree (method.md M6 asks
+//! for "a BVH over element supports"; a grid answers the same query with one cell's list).
+//!
+//! Area-uniform centroids (M3) make the supports about the same size everywhere, so one
+//! cell edge serves the whole scene: the mean support radius. A query reads its cell's span
+//! (two loads) and evaluates the listed elements, about 2.9 times those that cover it,
+//! where a walk over a BVH of the supports visited about 42 nodes of 8 loads each for 15
+//! boxes (BENCHMARKS.md, "The support grid"). The grid costs about 29 u32 items per
+//! element.
+
+use crate::gpu::Gpu;
+use crate::gpu::kernel::{Kernel, Stage};
+use crate::{Error, Result};
+use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
+
+/// The cell edge over the mean support radius (wgsl/support_grid.wgsl's header has what it
+/// trades). Measured on the Cornell box at 12,000 elements (BENCHMARKS.md, "The support
+/// grid"): the gather's basis evaluation 257-267 ms at 1 and 248-265 ms at 0.5 (where the
+/// cap of 4 n + 4096 cells widened the edge), against 669-706 ms for the tree walk it
+/// replaced; 29 and 48 items an element.
+pub const CELL_SCALE: f32 = 1.0;
+
+/// llvmpipe's loop limit (LP_MAX_TGSI_LOOP_ITERATIONS): a query's loop over a cell longer
+/// than this ends early on a CPU adapter.
+const CPU_LOOP_LIMIT: u32 = 65_535;
+
+/// Cells at most, for `n` elements: a scene whose bounds are mostly empty (a flat or
+/// sparse one) takes a larger edge rather than more empty cells.
+pub const fn max_cells(n: u32) -> u32 {
+    let c = 4 * n as u64 + 4096;
+    if c > (1 << 23) { 1 << 23 } else { c as u32 }
+}
+
+/// Items per element the memory preflight allows for: about (2 / CELL_SCALE + 1)^3 = 27
+/// for supports of the mean radius, more where radii vary (29 measured on the Cornell box).
+pub const ITEMS_PER_ELEMENT: u64 = 32;
+
+/// Bytes the grid holds for `n` elements, as the memory preflight counts them: the header,
+/// the cells' spans, and the items, at most one binding (`max_binding` bytes: the build
+/// widens the cells until they fit).
+pub const fn grid_bytes(n: u64, max_binding: u64) -> u64 {
+    let items = 4 * ITEMS_PER_ELEMENT * n;
+    48 + 8 * max_cells(if n > u32::MAX as u64 {
+        u32::MAX
+    } else {
+        n as u32
+    }) as u64
+        + if items < max_binding {
+            items
+        } else {
+            max_binding
+        }
+}
+
+/// Keep in sync with wgsl/shared/grid_types.wgsl `GridInfo` (48 bytes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+pub struct GridInfo {
+    pub origin: [f32; 3],
+    pub inv_cell: f32,
+    pub dims: [u32; 3],
+    pub cells: u32,
+    pub cell: f32,
+    pub mean_radius: f32,
+    pub pad: [u32; 2],
+}
+const _: () = assert!(std::mem::size_of::<GridInfo>() == 48);
+
+/// Keep in sync with wgsl/support_grid.wgsl `GridParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct GridParams {
+    count: u32,
+    max_cells: u32,
+    cell_scale: f32,
+    pad: u32,
+}
+
+/// The grid on the GPU: its header, each cell's (first item, count), and the items.
+pub struct SupportGrid {
+    pub info: GridInfo,
+    /// Items in all (elements listed, each once per cell its box overlaps).
+    pub items: u64,
+    /// The most items in one cell: the longest loop of a query.
+    pub largest_cell: u32,
+    info_buf: wgpu::Buffer,
+    cells: wgpu::Buffer,
+    items_buf: wgpu::Buffer,
+}
+
+impl SupportGrid {
+    /// Bindings 0-2 of every stage that reads the grid (wgsl/shared/support_grid.wgsl), in
+    /// order.
+    pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 3] {
+        [
+            ("grid_info", self.info_buf.as_entire_binding()),
+            ("grid_cells", self.cells.as_entire_binding()),
+            ("grid_items", self.items_buf.as_entire_binding()),
+        ]
+    }
+
+    /// A grid over no supports (phi_S, which visits every element): one empty cell.
+    pub fn empty(gpu: &Gpu) -> Result<SupportGrid> {
+        let info = GridInfo {
+            inv_cell: 1.0,
+            dims: [1; 3],
+            cells: 1,
+            cell: 1.0,
+            ..Default::default()
+        };
+        Ok(SupportGrid {
+            info,
+            items: 0,
+            largest_cell: 0,
+            info_buf: gpu.storage_init("support grid info", &[info])?,
+            cells: gpu.storage("support grid cells", 8)?,
+            items_buf: gpu.storage("support grid items", 4)?,
+        })
+    }
+
+    /// Bytes on the GPU.
+    pub fn bytes(&self) -> u64 {
+        self.info_buf.size() + self.cells.size() + self.items_buf.size()
+    }
+
+    pub fn stats(&self) -> GridStats {
+        GridStats {
+            dims: self.info.dims,
+            cell: self.info.cell,
+            mean_radius: self.info.mean_radius,
+            items: self.items,
+            largest_cell: self.largest_cell,
+            bytes: self.bytes(),
+        }
+    }
+
+    /// The cells' spans and items, downloaded (tests).
+    pub fn download(&self, gpu: &Gpu) -> Result<(Vec<[u32; 2]>, Vec<u32>)> {
+        Ok((
+            gpu.read(&self.cells, self.info.cells as usize)?,
+            gpu.read(&self.items_buf, self.items as usize)?,
+        ))
+    }
+}
+
+/// What `--stats` reports of the grid.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct GridStats {
+    pub dims: [u32; 3],
+    /// The cell's edge and the mean support radius it came from.
+    pub cell: f32,
+    pub mean_radius: f32,
+    /// Elements listed, summed over the cells, and the most in one cell.
+    pub items: u64,
+    pub largest_cell: u32,
+    /// GPU memory of the grid, in bytes.
+    pub bytes: u64,
+}
+
+/// The compiled passes of wgsl/support_grid.wgsl.
+pub struct SupportGridBuilder {
+    stage: Arc<Stage>,
+    info: Kernel,
+    count: Kernel,
+    place: Kernel,
+    fill: Kernel,
+    rank: Kernel,
+}
+
+impl SupportGridBuilder {
+    pub fn new(gpu: &Gpu) -> Result<SupportGridBuilder> {
+        let stage = Stage::new(gpu, "support_grid.wgsl")?;
+        Ok(SupportGridBuilder {
+            info: stage.kernel(gpu, "info_main"),
+            count: stage.kernel(gpu, "count_main"),
+            place: stage.kernel(gpu, "place_main"),
+            fill: stage.kernel(gpu, "fill_main"),
+            rank: stage.kernel(gpu, "rank_main"),
+            stage,
+        })
+    }
+
+    /// The grid over `n` support boxes (`boxes`: wgsl/support_boxes.wgsl's layout, 6 f32
+    /// per element). Reads back the header and the item total once, to size the items; where
+    /// they would not fit one binding, the edge doubles and the grid is made again.
+    pub fn build(&self, gpu: &Gpu, boxes: &wgpu::Buffer, n: u32) -> Result<SupportGrid> {
+        let mut scale = CELL_SCALE;
+        loop {
+            match self.build_at(gpu, boxes, n, scale)? {
+                Some(grid) => return Ok(grid),
+                None if scale < 1024.0 => scale *= 2.0,
+                None => {
+                    return Err(Error::Limits(format!(
+                        "the support grid over {n} elements needs more items than one \
+                         storage binding holds ({} MiB) even with cells {scale} times the mean support radius",
+                        gpu.max_binding_bytes() >> 20
+                    )));
+                }
+            }
+        }
+    }
+
+    /// One try at `scale`; None where the items would not fit one binding.
+    fn build_at(
+        &self,
+        gpu: &Gpu,
+        boxes: &wgpu::Buffer,
+        n: u32,
+        scale: f32,
+    ) -> Result<Option<SupportGrid>> {
+        let max_cells = max_cells(n);
+        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
+        let params = gpu.uniform(
+            "support grid params",
+            &GridParams {
+                count: n,
+                max_cells,
+                cell_scale: scale,
+                pad: 0,
+            },
+        );
+        let info_buf = gpu.storage("support grid info", 48)?;
+        let cells = gpu.storage("support grid cells", 8 * max_cells as u64)?;
+        let cursor = gpu.storage("support grid cursors", 4 * max_cells as u64)?;
+        let placed = gpu.storage("support grid placed", 16)?;
+        let bind = |[items, unsorted, item_cells]: [&wgpu::Buffer; 3]| {
+            self.stage.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("boxes", boxes.as_entire_binding()),
+                    ("info", info_buf.as_entire_binding()),
+                    ("cells", cells.as_entire_binding()),
+                    ("cursor", cursor.as_entire_binding()),
+                    ("placed", placed.as_entire_binding()),
+                    ("items", items.as_entire_binding()),
+                    ("unsorted", unsorted.as_entire_binding()),
+                    ("item_cells", item_cells.as_entire_binding()),
+                ],
+            )
+        };
+        let no_items = gpu.storage("support grid items (none yet)", 4)?;
+        let bg = bind([&no_items; 3])?;
+        let mut enc = gpu.encoder("support grid");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.info.dispatch(&mut pass, &bg, 1, max_dim);
+            self.count
+                .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+            self.place
+                .dispatch(&mut pass, &bg, max_cells.div_ceil(64), max_dim);
+        }
+        gpu.submit(enc);
+        // The one readback: how many items to make room for.
+        let info: GridInfo = gpu.read(&info_buf, 1)?[0];
+        let [total, wrapped, largest] = {
+            let t: Vec<u32> = gpu.read(&placed, 3)?;
+            [t[0], t[1], t[2]]
+        };
+        if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() {
+            return Ok(None);
+        }
+        let items_buf = gpu.storage("support grid items", 4 * total as u64)?;
+        let unsorted = gpu.storage("support grid items unsorted", 4 * total as u64)?;
+        let item_cells = gpu.storage("support grid items' cells", 4 * total as u64)?;
+        let bg = bind([&items_buf, &unsorted, &item_cells])?;
+        let mut enc = gpu.encoder("support grid");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.fill.dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+            self.rank
+                .dispatch(&mut pass, &bg, total.div_ceil(64), max_dim);
+        }
+        gpu.submit(enc);
+        log::debug!(
+            "support grid: {} x {} x {} cells of {:.4} (mean support radius {:.4}), {total} items for {n} elements, at most {largest} in a cell",
+            info.dims[0],
+            info.dims[1],
+            info.dims[2],
+            info.cell,
+            info.mean_radius
+        );
+        if largest > CPU_LOOP_LIMIT && gpu.info.device_type == wgpu::DeviceType::Cpu {
+            log::warn!(
+                "support grid: a cell lists {largest} elements; this CPU adapter ends a loop \
+                 after {CPU_LOOP_LIMIT} iterations, so points there may miss elements \
+                 (the scene's elements are crowded into a small part of its bounds)"
+            );
+        }
+        Ok(Some(SupportGrid {
+            info,
+            items: total as u64,
+            largest_cell: largest,
+            info_buf,
+            cells,
+            items_buf,
+        }))
+    }
+}
