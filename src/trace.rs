@@ -112,20 +112,16 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
 /// trees in one binding and split across two (its `BVH_SPLIT` constant). A stage that traces
 /// rays through the scene (wgsl/shared/traverse.wgsl, [`Traversal::tracing`]) has two more,
 /// with the alpha test of alphaMode MASK and BLEND and of transmission (its `ALPHA_TEST`
-/// constant), each compiled the first time a tree whose scene has such materials asks for it.
+/// constant). The common variant (one binding, no alpha test) is compiled with the stage;
+/// the others the first time a tree asks for one: compiling pipelines is most of what a run
+/// does before its first stage on a CPU adapter (BENCHMARKS.md, "Start-up"), and most runs
+/// never need them.
 pub struct Traversal {
-    whole: (Arc<Stage>, Kernel),
-    split: (Arc<Stage>, Kernel),
-    /// For tracing stages: (file, entry) and the variants with the alpha test, whole and
-    /// split, once compiled.
-    alpha_tested: Option<AlphaVariants>,
-}
-
-struct AlphaVariants {
     file: &'static str,
     entry: &'static str,
-    /// Whole and split, each compiled when a tree first needs it.
-    kernels: [std::sync::OnceLock<(Arc<Stage>, Kernel)>; 2],
+    tracing: bool,
+    /// Indexed by `split as usize + 2 * alpha_test as usize`.
+    kernels: [std::sync::OnceLock<(Arc<Stage>, Kernel)>; 4],
 }
 
 fn variant(
@@ -142,44 +138,51 @@ fn variant(
 impl Traversal {
     /// A stage that walks a point tree (no alpha test).
     pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
-        Ok(Traversal {
-            whole: variant(gpu, file, entry, &[("BVH_SPLIT", "false")])?,
-            split: variant(gpu, file, entry, &[("BVH_SPLIT", "true")])?,
-            alpha_tested: None,
-        })
+        Traversal::with(gpu, file, entry, false)
     }
 
     /// A stage that traces rays through the scene tree (wgsl/shared/traverse.wgsl).
     pub fn tracing(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
-        let opaque = |split| [("BVH_SPLIT", split), ("ALPHA_TEST", "false")];
-        Ok(Traversal {
-            whole: variant(gpu, file, entry, &opaque("false"))?,
-            split: variant(gpu, file, entry, &opaque("true"))?,
-            alpha_tested: Some(AlphaVariants {
-                file,
-                entry,
-                kernels: Default::default(),
-            }),
-        })
+        Traversal::with(gpu, file, entry, true)
+    }
+
+    fn with(
+        gpu: &Gpu,
+        file: &'static str,
+        entry: &'static str,
+        tracing: bool,
+    ) -> Result<Traversal> {
+        let t = Traversal {
+            file,
+            entry,
+            tracing,
+            kernels: Default::default(),
+        };
+        let _ = t.kernels[0].set(t.compile(gpu, false, false)?);
+        Ok(t)
+    }
+
+    fn compile(&self, gpu: &Gpu, split: bool, alpha: bool) -> Result<(Arc<Stage>, Kernel)> {
+        let split = ("BVH_SPLIT", if split { "true" } else { "false" });
+        let alpha = ("ALPHA_TEST", if alpha { "true" } else { "false" });
+        if self.tracing {
+            variant(gpu, self.file, self.entry, &[split, alpha])
+        } else {
+            variant(gpu, self.file, self.entry, &[split])
+        }
     }
 
     /// The variant for `bvh`, with its stage (for binding).
     pub fn for_tree(&self, gpu: &Gpu, bvh: &Bvh) -> Result<&(Arc<Stage>, Kernel)> {
         let i = bvh.info;
         let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
-        if let (Some(m), true) = (&self.alpha_tested, i.alpha_test != 0) {
-            let cell = &m.kernels[split as usize];
-            if cell.get().is_none() {
-                let consts = [
-                    ("BVH_SPLIT", if split { "true" } else { "false" }),
-                    ("ALPHA_TEST", "true"),
-                ];
-                // Another thread may have made it first: either is the same.
-                let _ = cell.set(variant(gpu, m.file, m.entry, &consts)?);
-            }
-            return Ok(cell.get().expect("set above"));
+        let alpha = self.tracing && i.alpha_test != 0;
+        let cell = &self.kernels[split as usize + 2 * alpha as usize];
+        if cell.get().is_none() {
+            // Another thread may have made it first: either is the same.
+            let _ = cell.set(self.compile(gpu, split, alpha)?);
         }
-        Ok(if split { &self.split } else { &self.whole })
+        Ok(cell.get().expect("set above"))
     }
 }
 

@@ -6,11 +6,28 @@
 use super::Gpu;
 use super::shaders::{self, BindingDecl, BindingKind};
 use crate::{Error, Result};
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// The stages and kernels compiled on one device, by stage key (file and constants) and by
+/// (stage key, entry point). Compiling is most of a run's start-up on a CPU adapter
+/// (BENCHMARKS.md, "Start-up"); what two owners ask for alike is compiled once.
+#[derive(Clone, Default)]
+pub(crate) struct Compiled {
+    stages: Arc<Mutex<HashMap<String, Arc<Stage>>>>,
+    kernels: Arc<Mutex<HashMap<(String, &'static str), wgpu::ComputePipeline>>>,
+}
+
+/// The cache's lock; a panic elsewhere while it was held leaves the map as it was.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 /// The compiled module and layout of one stage file, shared by its entry points.
 pub struct Stage {
     pub name: &'static str,
+    /// The file and its constants: what the device's compile cache knows it by.
+    key: String,
     pub bindings: Vec<BindingDecl>,
     module: wgpu::ShaderModule,
     layout: wgpu::BindGroupLayout,
@@ -36,6 +53,27 @@ impl Stage {
     /// The stage with some `override` constants fixed at compose time
     /// (`shaders::compose_with`).
     pub fn variant(gpu: &Gpu, name: &'static str, consts: &[(&str, &str)]) -> Result<Arc<Stage>> {
+        let key = std::iter::once(name.to_string())
+            .chain(consts.iter().map(|(c, v)| format!("{c}={v}")))
+            .collect::<Vec<_>>()
+            .join(" ");
+        if let Some(s) = lock(&gpu.compiled.stages).get(&key) {
+            return Ok(s.clone());
+        }
+        let stage = Arc::new(Self::compile(gpu, name, consts, key.clone())?);
+        // Another thread may have compiled it meanwhile: either is the same.
+        Ok(lock(&gpu.compiled.stages)
+            .entry(key)
+            .or_insert(stage)
+            .clone())
+    }
+
+    fn compile(
+        gpu: &Gpu,
+        name: &'static str,
+        consts: &[(&str, &str)],
+        key: String,
+    ) -> Result<Stage> {
         let source = shaders::compose_with(name, consts)?;
         let naga_module = shaders::validate_source(name, &source)?;
         let bindings = shaders::reflect_bindings(name, &naga_module)?;
@@ -87,17 +125,26 @@ impl Stage {
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
-        Ok(Arc::new(Stage {
+        Ok(Stage {
             name,
+            key,
             bindings,
             module,
             layout,
             pipeline_layout,
-        }))
+        })
     }
 
     /// A pipeline for one entry point of this stage.
     pub fn kernel(self: &Arc<Self>, gpu: &Gpu, entry: &'static str) -> Kernel {
+        let id = (self.key.clone(), entry);
+        if let Some(p) = lock(&gpu.compiled.kernels).get(&id) {
+            return Kernel {
+                stage: self.clone(),
+                entry,
+                pipeline: p.clone(),
+            };
+        }
         let label = format!("{}::{entry}", self.name);
         let pipeline = gpu
             .device
@@ -109,6 +156,7 @@ impl Stage {
                 compilation_options: Default::default(),
                 cache: None,
             });
+        lock(&gpu.compiled.kernels).insert(id, pipeline.clone());
         Kernel {
             stage: self.clone(),
             entry,

@@ -37,6 +37,10 @@ pub struct Gpu {
     submissions: submit::SubmissionLog,
     /// How much work a stage puts in one submission (src/gpu/submit.rs).
     pub caps: submit::SubmissionCaps,
+    /// Every stage and kernel compiled on this device (src/gpu/kernel.rs): a second request
+    /// for the same file, constants and entry point (two owners of a ray caster, say) is
+    /// served from here instead of compiling again.
+    pub(crate) compiled: kernel::Compiled,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -234,6 +238,7 @@ impl Gpu {
             stage: Default::default(),
             submissions: Default::default(),
             caps: Default::default(),
+            compiled: Default::default(),
         })
     }
 

@@ -167,24 +167,51 @@ pub struct Solver {
 
 impl Solver {
     pub fn new(gpu: &Gpu) -> Result<Solver> {
-        Ok(Solver {
-            builder: BvhBuilder::new(gpu)?,
-            sampler: CentroidSampler::new(gpu)?,
-            poisson: PoissonSampler::new(gpu)?,
-            radii: RadiusFinder::new(gpu)?,
-            gap_filler: GapFiller::new(gpu)?,
-            occlusion: super::occlusion::OcclusionBound::new(gpu)?,
-            emission: EmissionStage::new(gpu)?,
-            site_emission: SiteEmission::new(gpu)?,
-            combine: CombineLight::new(gpu)?,
-            evaluator: BasisEvaluator::new(gpu)?,
-            pairwise: PairwiseTransfer::new(gpu)?,
-            gather: GatherTransfer::new(gpu)?,
-            integrals: ElementIntegrals::new(gpu)?,
-            jacobi: Jacobi::new(gpu)?,
-            renderer: Renderer::new(gpu)?,
+        // Compiling the pipelines is most of what a run does before its first stage on a CPU
+        // adapter (BENCHMARKS.md, "Start-up"), and the stages are independent: each on a
+        // thread of its own, which the cores share out (what two of them both use, the ray
+        // caster, the device's compile cache serves to the second).
+        std::thread::scope(|s| {
+            let builder = s.spawn(|| BvhBuilder::new(gpu));
+            let sampler = s.spawn(|| CentroidSampler::new(gpu));
+            let poisson = s.spawn(|| PoissonSampler::new(gpu));
+            let radii = s.spawn(|| RadiusFinder::new(gpu));
+            let gap_filler = s.spawn(|| GapFiller::new(gpu));
+            let occlusion = s.spawn(|| super::occlusion::OcclusionBound::new(gpu));
+            let emission = s.spawn(|| EmissionStage::new(gpu));
+            let site_emission = s.spawn(|| SiteEmission::new(gpu));
+            let combine = s.spawn(|| CombineLight::new(gpu));
+            let evaluator = s.spawn(|| BasisEvaluator::new(gpu));
+            let pairwise = s.spawn(|| PairwiseTransfer::new(gpu));
+            let gather = s.spawn(|| GatherTransfer::new(gpu));
+            let integrals = s.spawn(|| ElementIntegrals::new(gpu));
+            let jacobi = s.spawn(|| Jacobi::new(gpu));
+            let renderer = s.spawn(|| Renderer::new(gpu));
+            Ok(Solver {
+                builder: joined(builder)?,
+                sampler: joined(sampler)?,
+                poisson: joined(poisson)?,
+                radii: joined(radii)?,
+                gap_filler: joined(gap_filler)?,
+                occlusion: joined(occlusion)?,
+                emission: joined(emission)?,
+                site_emission: joined(site_emission)?,
+                combine: joined(combine)?,
+                evaluator: joined(evaluator)?,
+                pairwise: joined(pairwise)?,
+                gather: joined(gather)?,
+                integrals: joined(integrals)?,
+                jacobi: joined(jacobi)?,
+                renderer: joined(renderer)?,
+            })
         })
     }
+}
+
+/// What a thread that compiled a stage's pipelines returned.
+fn joined<T>(h: std::thread::ScopedJoinHandle<'_, Result<T>>) -> Result<T> {
+    h.join()
+        .map_err(|_| Error::Gpu("compiling the pipelines panicked".into()))?
 }
 
 /// Per-stage wall times: each `lap` waits for the stage's GPU work, logs and records its

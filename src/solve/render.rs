@@ -244,17 +244,15 @@ pub struct Solved<'a> {
 
 impl Renderer {
     pub fn new(gpu: &Gpu) -> Result<Renderer> {
+        let render_basis = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
         Ok(Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
-            shade: {
-                let s = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
-                (s.clone(), s.kernel(gpu, "render_main"))
-            },
-            centre_basis: {
-                let s = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
-                (s.clone(), s.kernel(gpu, "cache_main"))
-            },
+            shade: (
+                render_basis.clone(),
+                render_basis.kernel(gpu, "render_main"),
+            ),
+            centre_basis: (render_basis.clone(), render_basis.kernel(gpu, "cache_main")),
             hit_sites: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
                 (s.clone(), s.kernel(gpu, "hit_sites_main"))
