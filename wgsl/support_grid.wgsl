@@ -123,6 +123,27 @@ fn cell_range(k: u32) -> CellRange {
     );
 }
 
+// Element k's place in every cell its box overlaps: the cell's cursor counts it, and with
+// `fill` its index goes to the slot the count gave it (count_main, then fill_main: the same
+// cells in the same order).
+fn list_element(k: u32, fill: bool) {
+    let r = cell_range(k);
+    let dims = info.dims;
+    for (var z = r.lo.z; z <= r.hi.z; z = z + 1u) {
+        for (var y = r.lo.y; y <= r.hi.y; y = y + 1u) {
+            for (var x = r.lo.x; x <= r.hi.x; x = x + 1u) {
+                let c = grid_cell_index(vec3<u32>(x, y, z), dims);
+                let slot = atomicAdd(&cursor[c], 1u);
+                if fill {
+                    let at = cells[c].x + slot;
+                    unsorted[at] = k;
+                    item_cells[at] = c;
+                }
+            }
+        }
+    }
+}
+
 @compute @workgroup_size(256)
 fn count_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -130,17 +151,8 @@ fn count_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let k = linear_workgroup(wid, nwg) * 256u + lid;
-    if k >= params.count {
-        return;
-    }
-    let r = cell_range(k);
-    let dims = info.dims;
-    for (var z = r.lo.z; z <= r.hi.z; z = z + 1u) {
-        for (var y = r.lo.y; y <= r.hi.y; y = y + 1u) {
-            for (var x = r.lo.x; x <= r.hi.x; x = x + 1u) {
-                atomicAdd(&cursor[grid_cell_index(vec3<u32>(x, y, z), dims)], 1u);
-            }
-        }
+    if k < params.count {
+        list_element(k, false);
     }
 }
 
@@ -191,20 +203,8 @@ fn fill_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let k = linear_workgroup(wid, nwg) * 256u + lid;
-    if k >= params.count {
-        return;
-    }
-    let r = cell_range(k);
-    let dims = info.dims;
-    for (var z = r.lo.z; z <= r.hi.z; z = z + 1u) {
-        for (var y = r.lo.y; y <= r.hi.y; y = y + 1u) {
-            for (var x = r.lo.x; x <= r.hi.x; x = x + 1u) {
-                let c = grid_cell_index(vec3<u32>(x, y, z), dims);
-                let at = cells[c].x + atomicAdd(&cursor[c], 1u);
-                unsorted[at] = k;
-                item_cells[at] = c;
-            }
-        }
+    if k < params.count {
+        list_element(k, true);
     }
 }
 
