@@ -496,4 +496,39 @@ fn support_grid_lists_every_overlapping_support_in_element_order() {
     // an element at twice the mean radius).
     let tight = g.with_binding_limit(160_000);
     check_grid(&tight, Basis::Lehtinen, &f, 2.0);
+    // Two unit quads 100 apart along the diagonal: at the mean radius the bounds would need
+    // about 10^10 cells, past the cap of 4 n + 4096, so the edge widens until they fit (and
+    // each quad's elements crowd a few cells).
+    let f = fixture(&two_far_quads(), 2000, 0, false);
+    check_grid(g, Basis::Lehtinen, &f, 10.0);
+}
+
+/// A unit quad at the origin and another 100 away along (1, 1, 1), both facing +Y.
+fn two_far_quads() -> Scene {
+    let quad = |o: glam::Vec3| {
+        [
+            (0.0, 0.0),
+            (0.0, 1.0),
+            (1.0, 1.0),
+            (0.0, 0.0),
+            (1.0, 1.0),
+            (1.0, 0.0),
+        ]
+        .map(|(x, z)| o + glam::Vec3::new(x, 0.0, z))
+    };
+    let positions: Vec<glam::Vec3> = quad(glam::Vec3::ZERO)
+        .into_iter()
+        .chain(quad(glam::Vec3::splat(100.0 / 3f32.sqrt())))
+        .collect();
+    let corners = positions.len();
+    Scene {
+        normals: vec![glam::Vec3::Y; corners],
+        uv_base: vec![glam::Vec2::ZERO; corners],
+        uv_emissive: vec![glam::Vec2::ZERO; corners],
+        colors: vec![glam::Vec4::ONE; corners],
+        positions,
+        material_ids: vec![0; 4],
+        materials: vec![gpurad::scene::Material::default()],
+        ..Default::default()
+    }
 }

@@ -27,8 +27,12 @@ pub const CELL_SCALE: f32 = 1.0;
 /// than this ends early on a CPU adapter.
 const CPU_LOOP_LIMIT: u32 = 65_535;
 
-/// Cells at most, for `n` elements: a scene whose bounds are mostly empty (a flat or
-/// sparse one) takes a larger edge rather than more empty cells.
+/// Cells at most, for `n` elements: a scene whose bounds are mostly empty takes a larger
+/// edge rather than more empty cells. Where those bounds hold clusters far apart (two quads
+/// 100 apart in `tests/bases.rs`: cells 55 times the mean radius), a cell then lists a
+/// cluster's elements: still exact, but each query's loop is as long as the cell's list
+/// (`GridStats::largest_cell`); a hashed grid would not widen. Flat scenes are not hurt:
+/// their cells stay the mean radius unless that would pass the cap.
 pub const fn max_cells(n: u32) -> u32 {
     let c = 4 * n as u64 + 4096;
     if c > (1 << 23) { 1 << 23 } else { c as u32 }
