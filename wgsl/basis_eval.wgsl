@@ -89,7 +89,7 @@ fn eval_main(
     var f = Found(0u, 0u, 0.0, 0.0, INVALID, INVALID);
     if all(n == vec3<f32>(0.0)) {
         // No surface (a gather ray's miss or the back of a single-sided face): every basis
-        // is 0 there (raw_weight needs a facing normal), so the walk would find nothing.
+        // is 0 there (raw_weight needs a facing normal), so no element need be looked at.
     } else if params.basis == BASIS_SHEPARD {
         for (var k = 0u; k < params.num_elements; k = k + 1u) {
             let e = elements[k];

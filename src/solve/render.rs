@@ -77,7 +77,7 @@ struct RenderParams {
     indirect_scale: f32,
     /// 1: the scene has punctual lights, whose direct light `pixel_direct` holds.
     punctual: u32,
-    /// The first pixel of this dispatch: the walk runs over ranges of at most
+    /// The first pixel of this dispatch: the pass runs over ranges of at most
     /// `gpu.caps.pixels` pixels, a submission each (src/gpu/submit.rs).
     first_pixel: u32,
     /// 1: a shaded sample near its pixel centre's hit takes the basis value there
@@ -98,8 +98,8 @@ const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 /// emitters' light are evaluated there, weighted to stay unbiased, while every sample
 /// traces its camera ray and takes the emitted radiance and the punctual lights' direct
 /// light (sharp shadows and the light's edge, which only more camera samples resolve).
-/// On lavapipe the walk and four shadow rays cost about 5x the rest of a sample
-/// (BENCHMARKS.md, "The shaded subset").
+/// On lavapipe the basis evaluation (then a walk over the supports' tree) and four shadow
+/// rays cost about 5x the rest of a sample (BENCHMARKS.md, "The shaded subset").
 pub const INDIRECT_SAMPLES: u32 = 16;
 
 /// Which samples evaluate the indirect term: sample k (in cell (k % a, k / a) of the a x b
@@ -496,7 +496,7 @@ impl Renderer {
         // The next-event rays of a pixel's shaded samples are one stratified pattern: each
         // shaded sample takes its slot of it, in order.
         let shaded = (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32;
-        // The basis once per pixel where more than one sample would walk for it.
+        // The basis once per pixel where more than one sample would evaluate it.
         let reuse = self.basis_reuse && shaded > 1;
         let cache = gpu.storage(
             "basis at pixel centres",
@@ -533,15 +533,15 @@ impl Renderer {
         let pieces = || gpu.caps.pixel_ranges(pixels as u32);
         // The render's pass over the support grid (`kernel` of `stage`: the samples, or the
         // pixel centres) for pixels `first_pixel ..` of `here`, rays, hits and surfaces bound.
-        let walk = |label: &str,
-                    (stage, kernel): &(
+        let shade_pass = |label: &str,
+                          (stage, kernel): &(
             std::sync::Arc<crate::gpu::kernel::Stage>,
             crate::gpu::kernel::Kernel,
         ),
-                    params: &RenderParams,
-                    [rays, hits, surfaces]: [&wgpu::Buffer; 3],
-                    [direct_buf, emitted_buf]: [&wgpu::Buffer; 2],
-                    here: u32|
+                          params: &RenderParams,
+                          [rays, hits, surfaces]: [&wgpu::Buffer; 3],
+                          [direct_buf, emitted_buf]: [&wgpu::Buffer; 2],
+                          here: u32|
          -> Result<()> {
             let params = gpu.uniform("render params", params);
             let [a, b, c] = solved.support_grid.bindings();
@@ -616,7 +616,7 @@ impl Renderer {
                 let mut enc = gpu.encoder("centre rays");
                 trace_into(&mut enc, centre, None, true, None, (first, len))?;
                 gpu.submit(enc);
-                walk(
+                shade_pass(
                     "centre basis",
                     centre_kernel,
                     // The centre pass writes the cache, not the image.
@@ -892,7 +892,7 @@ impl Renderer {
             };
             let emitted_buf = emitted.as_ref().unwrap_or(&unbound);
             for (first_pixel, here) in pieces() {
-                walk(
+                shade_pass(
                     "render",
                     shade_kernel,
                     &params_for(k == 0, first_pixel, shade_scale, direct.is_some()),
