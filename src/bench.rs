@@ -711,7 +711,7 @@ fn bench_adapter(
             peers: pb,
         });
     }
-    let solver = Solver::new(gpu)?;
+    let solver = Solver::new(&gpu.compiling_every_variant())?;
     let scene = &suite.solve_scene.1;
     solve_warm_up(gpu, &solver, scene, suite.gather_rays, suite.image_size)?;
     for &n in &suite.solve_centroids {

@@ -2124,7 +2124,7 @@ fn bench_solve(
     let scene = scene::load(&path, &load.options())?;
     let cam = gpurad::bench::bench_camera(&scene);
     let gpu = open_gpu(g)?;
-    let solver = Solver::new(&gpu)?;
+    let solver = Solver::new(&gpu.compiling_every_variant())?;
     let transfer: Option<TransferKind> = transfer.map(Into::into);
     let lists = gather_lists.into();
     let opts = |n: u32| gpurad::solve::pipeline::SolveOptions {

@@ -269,7 +269,9 @@ pub fn run(
     o: &ScalingOptions,
     progress: &dyn Fn(&str),
 ) -> Result<Scaling> {
-    let solver = Solver::new(gpu)?;
+    // Every variant now: the large points' split-binding trees would compile theirs in
+    // their timed stages.
+    let solver = Solver::new(&gpu.compiling_every_variant())?;
     solve_warm_up(gpu, &solver, element_scene, o.rays, o.size)?;
     let mut sweeps = Vec::new();
     if !o.elements.is_empty() {

@@ -159,6 +159,17 @@ impl Traversal {
             kernels: Default::default(),
         };
         let _ = t.kernels[0].set(t.compile(gpu, false, false)?);
+        if gpu.every_variant {
+            let alphas: &[bool] = if tracing { &[false, true] } else { &[false] };
+            for &alpha in alphas {
+                for split in [false, true] {
+                    let cell = &t.kernels[split as usize + 2 * alpha as usize];
+                    if cell.get().is_none() {
+                        let _ = cell.set(t.compile(gpu, split, alpha)?);
+                    }
+                }
+            }
+        }
         Ok(t)
     }
 

@@ -41,6 +41,9 @@ pub struct Gpu {
     /// for the same file, constants and entry point (two owners of a ray caster, say) is
     /// served from here instead of compiling again.
     pub(crate) compiled: kernel::Compiled,
+    /// Stages made on this handle compile every variant at once (`src/trace.rs`
+    /// `Traversal`), not on first use: for benchmarks, whose timed runs must not compile.
+    pub(crate) every_variant: bool,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -239,6 +242,7 @@ impl Gpu {
             submissions: Default::default(),
             caps: Default::default(),
             compiled: Default::default(),
+            every_variant: false,
         })
     }
 
@@ -264,6 +268,16 @@ impl Gpu {
         limits.max_storage_buffer_binding_size = limits.max_storage_buffer_binding_size.min(bytes);
         Gpu {
             limits,
+            ..self.clone()
+        }
+    }
+
+    /// The same device and queue, where stages made with it compile each of their variants
+    /// now rather than when a tree first asks for it (benchmarks: the warm-up then
+    /// compiles what the timed runs use, the split-binding variants of large scenes too).
+    pub fn compiling_every_variant(&self) -> Gpu {
+        Gpu {
+            every_variant: true,
             ..self.clone()
         }
     }
