@@ -398,9 +398,10 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
 }
 
 /// The support grid's cells (src/solve/support_grid.rs), each list against its CPU twin:
-/// every element whose support box (as wgsl/support_boxes.wgsl makes it) overlaps the cell,
-/// in element order. Exact, as integers; the header against its definition (the boxes'
-/// lower corner, the mean support radius, an edge the cell cap allows).
+/// in element order, every element whose support ball meets the cell and none whose box
+/// misses it (as integers; the cells within rounding of a ball's edge may go either way);
+/// the header against its definition (the boxes' lower corner, the mean support radius, an
+/// edge the cell cap allows).
 fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) {
     use gpurad::solve::support_grid::max_cells;
     let ev = BasisEvaluator::new(g).unwrap();
@@ -454,31 +455,67 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
             g.clamp(0, info.dims[a] as i32 - 1) as u32
         })
     };
-    let mut twin: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
+    // The twin, in f64: `may` lists each element in every cell its box overlaps, `must` in
+    // every cell its ball meets by more than 1e-3 of the edge (the shader grows each cell
+    // by a margin over rounding, so the cells between the two may go either way).
+    let mut may: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
+    let mut must: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
+    let edge = info.cell as f64;
     for (k, b) in boxes.iter().enumerate() {
         let (a, z) = (cell_of(b.0), cell_of(b.1));
+        let centre: [f64; 3] = std::array::from_fn(|i| 0.5 * (b.0[i] as f64 + b.1[i] as f64));
+        let radius = 0.5 * (b.1[0] as f64 - b.0[0] as f64);
         for cz in a[2]..=z[2] {
             for cy in a[1]..=z[1] {
                 for cx in a[0]..=z[0] {
                     let c = (cz * info.dims[1] + cy) * info.dims[0] + cx;
-                    twin[c as usize].push(k as u32);
+                    may[c as usize].push(k as u32);
+                    let d2: f64 = [cx, cy, cz]
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &ci)| {
+                            let lo = info.origin[i] as f64 + ci as f64 * edge + 1e-3 * edge;
+                            let hi = lo + edge - 2e-3 * edge;
+                            (lo - centre[i]).max(centre[i] - hi).max(0.0).powi(2)
+                        })
+                        .sum();
+                    if d2 < radius * radius {
+                        must[c as usize].push(k as u32);
+                    }
                 }
             }
         }
     }
-    let total: usize = twin.iter().map(Vec::len).sum();
-    assert_eq!(total as u64, grid.items, "items in all");
+    let mut total = 0u64;
     let mut seen = vec![false; items.len()];
-    for (c, list) in twin.iter().enumerate() {
+    for c in 0..info.cells as usize {
         let [start, count] = cells[c];
-        assert_eq!(count as usize, list.len(), "cell {c}'s count");
         let span = &items[start as usize..(start + count) as usize];
-        assert_eq!(span, &list[..], "cell {c}'s items");
+        total += count as u64;
+        assert!(
+            span.windows(2).all(|w| w[0] < w[1]),
+            "cell {c}'s items out of order"
+        );
+        assert!(
+            span.iter().all(|k| may[c].binary_search(k).is_ok()),
+            "cell {c} lists an element whose box misses it"
+        );
+        assert!(
+            must[c].iter().all(|k| span.binary_search(k).is_ok()),
+            "cell {c} misses an element whose ball meets it"
+        );
         for s in &mut seen[start as usize..(start + count) as usize] {
             assert!(!*s, "cell {c}'s span overlaps another");
             *s = true;
         }
     }
+    assert_eq!(total, grid.items, "items in all");
+    let (boxed, balled) = (
+        may.iter().map(Vec::len).sum::<usize>(),
+        must.iter().map(Vec::len).sum::<usize>(),
+    );
+    assert!(balled as u64 <= total && total <= boxed as u64);
+    eprintln!("{basis:?}: items {balled} (balls) <= {total} <= {boxed} (boxes)");
     eprintln!(
         "{basis:?}: {:?} cells of {:.4} (mean radius {:.4}), {} items for {n} elements",
         info.dims, info.cell, info.mean_radius, grid.items
@@ -486,14 +523,14 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
 }
 
 #[test]
-fn support_grid_lists_every_overlapping_support_in_element_order() {
+fn support_grid_lists_every_support_that_meets_a_cell_in_element_order() {
     let g = gpu();
     let f = fixture(&room(), 2000, 0, false);
     check_grid(g, Basis::Lehtinen, &f, 1.0);
     check_grid(g, Basis::Gaussian, &f, 1.0);
-    // A binding too small for the items at the default edge (28.5 an element measured,
-    // 228 kB) but not for the cells (97 kB): the edge doubles until the items fit (about 8
-    // an element at twice the mean radius).
+    // A binding too small for the items at the default edge (21.5 an element, 172 kB) but
+    // not for the cells (97 kB): the edge doubles until the items fit (about 7 an element
+    // at twice the mean radius).
     let tight = g.with_binding_limit(160_000);
     check_grid(&tight, Basis::Lehtinen, &f, 2.0);
     // Two unit quads 100 apart along the diagonal: at the mean radius the bounds would need

@@ -15,13 +15,15 @@
 // rank's loop is one cell's length.
 //
 // The cell edge is the mean support radius times `cell_scale`: a box then overlaps about
-// (2 / scale + 1)^3 cells and a cell lists about (1 + 2 scale)^2 / (pi scale^2) times the
-// elements that cover a point (the surface is 2-D); at scale 1, 27 and 2.9x, measured 29
-// and about 28 on the Cornell box (BENCHMARKS.md, "The support grid"). Where the bounds
-// would need more than `max_cells` cells, the edge grows until they fit.
+// (2 / scale + 1)^3 cells, at scale 1 27 (29 measured on the Cornell box), and the ball
+// inside it meets about three quarters of them (21.5 measured): an element is listed only
+// in the cells its ball meets (`list_element`). A cell then lists a few times the elements
+// that cover a point (BENCHMARKS.md, "The support grid"). Where the bounds would need more
+// than `max_cells` cells, the edge grows until they fit.
 
 #include "shared/dispatch.wgsl"
 #include "shared/grid_types.wgsl"
+#include "shared/boxes.wgsl"
 
 // Keep in sync with src/solve/support_grid.rs `GridParams`.
 struct GridParams {
@@ -128,10 +130,25 @@ fn cell_range(k: u32) -> CellRange {
 // cells in the same order).
 fn list_element(k: u32, fill: bool) {
     let r = cell_range(k);
-    let dims = info.dims;
+    let g = info;
+    let dims = g.dims;
+    // The support is the box's inscribed ball: a cell of the box that the ball misses
+    // (a corner cell, mostly) lists nothing, by the squared distance from the centre to
+    // the cell grown by a margin over the rounding of the cells' bounds.
+    let lo = box_lo(k);
+    let hi = box_hi(k);
+    let centre = 0.5 * (lo + hi);
+    let radius = 0.5 * (hi.x - lo.x);
+    let big = max(max(abs(lo), abs(hi)), abs(g.origin));
+    let margin = 1e-3 * g.cell + 1e-6 * max(max(big.x, big.y), big.z);
     for (var z = r.lo.z; z <= r.hi.z; z = z + 1u) {
         for (var y = r.lo.y; y <= r.hi.y; y = y + 1u) {
             for (var x = r.lo.x; x <= r.hi.x; x = x + 1u) {
+                let cell_lo = g.origin + vec3<f32>(vec3<u32>(x, y, z)) * g.cell - margin;
+                let cell_hi = cell_lo + vec3<f32>(g.cell + 2.0 * margin);
+                if box_dist2(cell_lo, cell_hi, centre) > radius * radius {
+                    continue;
+                }
                 let c = grid_cell_index(vec3<u32>(x, y, z), dims);
                 let slot = atomicAdd(&cursor[c], 1u);
                 if fill {

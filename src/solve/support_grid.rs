@@ -5,10 +5,10 @@
 //!
 //! Area-uniform centroids (M3) make the supports about the same size everywhere, so one
 //! cell edge serves the whole scene: the mean support radius. A query reads its cell's span
-//! (two loads) and evaluates the listed elements, about 2.9 times those that cover it,
-//! where a walk over a BVH of the supports visited about 42 nodes of 8 loads each for 15
-//! boxes (BENCHMARKS.md, "The support grid"). The grid costs about 29 u32 items per
-//! element.
+//! (two loads) and evaluates the listed elements, a few times those that cover it, where a
+//! walk over a BVH of the supports visited about 42 nodes of 8 loads each for 15 boxes
+//! (BENCHMARKS.md, "The support grid"). Each element is listed in the cells its support
+//! ball meets: about 21.5 u32 items per element.
 
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
@@ -20,7 +20,8 @@ use std::sync::Arc;
 /// trades). Measured on the Cornell box at 12,000 elements (BENCHMARKS.md, "The support
 /// grid"): the gather's basis evaluation 257-267 ms at 1 and 248-265 ms at 0.5 (where the
 /// cap of 4 n + 4096 cells widened the edge), against 669-706 ms for the tree walk it
-/// replaced; 29 and 48 items an element.
+/// replaced; 29 and 48 items an element (each element then listed in every cell of its
+/// box; in the cells its ball meets since, 21.5 at 1).
 pub const CELL_SCALE: f32 = 1.0;
 
 /// llvmpipe's loop limit (LP_MAX_TGSI_LOOP_ITERATIONS): a query's loop over a cell longer
@@ -38,8 +39,9 @@ pub const fn max_cells(n: u32) -> u32 {
     if c > (1 << 23) { 1 << 23 } else { c as u32 }
 }
 
-/// Items per element the memory preflight allows for: about (2 / CELL_SCALE + 1)^3 = 27
-/// for supports of the mean radius, more where radii vary (29 measured on the Cornell box).
+/// Items per element the memory preflight allows for: at most (2 / CELL_SCALE + 1)^3 = 27
+/// cells of a box for supports of the mean radius, more where radii vary; the ball meets
+/// fewer (21.5 measured on the Cornell box at 12,000 elements).
 pub const ITEMS_PER_ELEMENT: u64 = 32;
 
 /// Bytes the grid holds for `n` elements, as the memory preflight counts them: the header,
