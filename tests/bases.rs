@@ -246,6 +246,23 @@ fn rug_on_a_floor() -> Scene {
         ]
     };
     let positions: Vec<glam::Vec3> = quad(2.0, 0.0).into_iter().chain(quad(1.0, 0.01)).collect();
+    let material = |name: &str| gpurad::scene::Material {
+        name: name.into(),
+        ..Default::default()
+    };
+    facing_up(
+        positions,
+        vec![0, 0, 1, 1],
+        vec![material("floor"), material("rug")],
+    )
+}
+
+/// Triangles (three corners each) whose shading normals all face +Y.
+fn facing_up(
+    positions: Vec<glam::Vec3>,
+    material_ids: Vec<u32>,
+    materials: Vec<gpurad::scene::Material>,
+) -> Scene {
     let corners = positions.len();
     Scene {
         normals: vec![glam::Vec3::Y; corners],
@@ -253,17 +270,8 @@ fn rug_on_a_floor() -> Scene {
         uv_emissive: vec![glam::Vec2::ZERO; corners],
         colors: vec![glam::Vec4::ONE; corners],
         positions,
-        material_ids: vec![0, 0, 1, 1],
-        materials: vec![
-            gpurad::scene::Material {
-                name: "floor".into(),
-                ..Default::default()
-            },
-            gpurad::scene::Material {
-                name: "rug".into(),
-                ..Default::default()
-            },
-        ],
+        material_ids,
+        materials,
         ..Default::default()
     }
 }
@@ -557,15 +565,9 @@ fn two_far_quads() -> Scene {
         .into_iter()
         .chain(quad(glam::Vec3::splat(100.0 / 3f32.sqrt())))
         .collect();
-    let corners = positions.len();
-    Scene {
-        normals: vec![glam::Vec3::Y; corners],
-        uv_base: vec![glam::Vec2::ZERO; corners],
-        uv_emissive: vec![glam::Vec2::ZERO; corners],
-        colors: vec![glam::Vec4::ONE; corners],
+    facing_up(
         positions,
-        material_ids: vec![0; 4],
-        materials: vec![gpurad::scene::Material::default()],
-        ..Default::default()
-    }
+        vec![0; 4],
+        vec![gpurad::scene::Material::default()],
+    )
 }
