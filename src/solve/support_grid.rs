@@ -102,7 +102,7 @@ impl SupportGrid {
     /// order.
     pub fn bindings(&self) -> [(&'static str, wgpu::BindingResource<'_>); 3] {
         [
-            ("grid_info", self.info_buf.as_entire_binding()),
+            ("grid_info", crate::trace::range(&self.info_buf, 0, 1, 48)),
             ("grid_cells", self.cells.as_entire_binding()),
             ("grid_items", self.items_buf.as_entire_binding()),
         ]
@@ -228,20 +228,25 @@ impl SupportGridBuilder {
                 pad: 0,
             },
         );
-        let info_buf = gpu.storage("support grid info", 48)?;
+        // The header and, an offset alignment after it, the placement's counters: one
+        // buffer, so that the one readback reads both.
+        let placed_at = 256u64.max(gpu.limits.min_storage_buffer_offset_alignment as u64);
+        let info_buf = gpu.storage("support grid header", placed_at + 16)?;
         let cells = gpu.storage("support grid cells", 8 * max_cells as u64)?;
         let cursor = gpu.storage("support grid cursors", 4 * max_cells as u64)?;
-        let placed = gpu.storage("support grid placed", 16)?;
         let bind = |[items, unsorted, item_cells]: [&wgpu::Buffer; 3]| {
             self.stage.bind(
                 gpu,
                 &[
                     ("params", params.as_entire_binding()),
                     ("boxes", boxes.as_entire_binding()),
-                    ("info", info_buf.as_entire_binding()),
+                    ("info", crate::trace::range(&info_buf, 0, 1, 48)),
                     ("cells", cells.as_entire_binding()),
                     ("cursor", cursor.as_entire_binding()),
-                    ("placed", placed.as_entire_binding()),
+                    (
+                        "placed",
+                        crate::trace::range(&info_buf, placed_at / 16, 1, 16),
+                    ),
                     ("items", items.as_entire_binding()),
                     ("unsorted", unsorted.as_entire_binding()),
                     ("item_cells", item_cells.as_entire_binding()),
@@ -261,11 +266,10 @@ impl SupportGridBuilder {
         }
         gpu.submit(enc);
         // The one readback: how many items to make room for.
-        let info: GridInfo = gpu.read(&info_buf, 1)?[0];
-        let [total, wrapped, largest] = {
-            let t: Vec<u32> = gpu.read(&placed, 3)?;
-            [t[0], t[1], t[2]]
-        };
+        let header = gpu.read_bytes(&info_buf, 0, placed_at + 16)?;
+        let info: GridInfo = bytemuck::pod_read_unaligned(&header[..48]);
+        let [total, wrapped, largest, _]: [u32; 4] =
+            bytemuck::pod_read_unaligned(&header[placed_at as usize..]);
         if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() {
             return Ok(None);
         }
