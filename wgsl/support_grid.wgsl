@@ -1,6 +1,7 @@
 // Build the uniform grid over the elements' supports (src/solve/support_grid.rs;
 // wgsl/shared/support_grid.wgsl reads it): from the support boxes of wgsl/support_boxes.wgsl,
-// each element listed in every cell its box overlaps, each cell's list in element order.
+// each element listed in the cells of its box that its ball meets, each cell's list in
+// element order.
 //
 // Passes, in order: `info_main` (one workgroup: the boxes' bounds and mean radius, the cell
 // edge, the dimensions), `count_main` (per element: its cells' counts), `place_main` (per
@@ -125,7 +126,7 @@ fn cell_range(k: u32) -> CellRange {
     );
 }
 
-// Element k's place in every cell its box overlaps: the cell's cursor counts it, and with
+// Element k's place in every cell its ball meets: the cell's cursor counts it, and with
 // `fill` its index goes to the slot the count gave it (count_main, then fill_main: the same
 // cells in the same order).
 fn list_element(k: u32, fill: bool) {

@@ -88,7 +88,7 @@ struct GridParams {
 /// The grid on the GPU: its header, each cell's (first item, count), and the items.
 pub struct SupportGrid {
     pub info: GridInfo,
-    /// Items in all (elements listed, each once per cell its box overlaps).
+    /// Items in all (elements listed, each once per cell its ball meets).
     pub items: u64,
     /// The most items in one cell: the longest loop of a query.
     pub largest_cell: u32,

@@ -1,10 +1,11 @@
 // The uniform grid over the elements' supports (wgsl/support_grid.wgsl builds it;
-// src/solve/support_grid.rs): for a surface point, the elements whose support box may hold
-// it, in element order. Owns bindings 0-2, so a stage that reads it starts its own at 3.
-// A query reads one cell (two loads) where a walk over the support tree visits some 40
-// nodes of 8 loads each (BENCHMARKS.md, "The support grid"). Element k is listed in every
-// cell its box overlaps, and the point's cell comes from the same float expression as the
-// box corners' cells, so a box that holds the point is listed in the point's cell.
+// src/solve/support_grid.rs): for a surface point, the elements whose support may hold it,
+// in element order. Owns bindings 0-2, so a stage that reads it starts its own at 3. A
+// query reads one cell (two loads) where a walk over a tree of the supports visited some
+// 40 nodes of 8 loads each (BENCHMARKS.md, "The support grid"). Element k is listed in each
+// cell of its box that its support ball meets (the cell grown by a margin over rounding),
+// and the point's cell comes from the same float expression as the box corners' cells, so
+// an element whose ball holds the point is listed in the point's cell.
 
 #include "shared/grid_types.wgsl"
 
