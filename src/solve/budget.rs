@@ -15,8 +15,8 @@
 //! `Basis::capacity`, b the storage-binding limit, and tree(x) = a BVH over x leaves =
 //! 96 (x - 1) nodes (64 B and a 32-byte quantized copy) + 48 x leaves, build(x) = 92 x (sort keys and values 16 x, PLOC
 //! clusters, nearest and flags 76 x; the LBVH's arrays, 68 x, are fewer), grid(n) = the
-//! support grid, 48 + 8 cells(n) + items(n), items(n) = min(4 x 32 n, b) (an allowance of
-//! 32 items an element, 29 measured; src/solve/support_grid.rs `grid_bytes`), cells(n) =
+//! support grid, 272 + 8 cells(n) + items(n), items(n) = min(4 x 32 n, b) (an allowance of
+//! 32 items an element, 21.6 measured; src/solve/support_grid.rs `grid_bytes`), cells(n) =
 //! min(4 n + 4096, 2^23):
 //!
 //! | stage | kept | transient |

@@ -44,12 +44,13 @@ pub const fn max_cells(n: u32) -> u32 {
 /// fewer (21.5 measured on the Cornell box at 12,000 elements).
 pub const ITEMS_PER_ELEMENT: u64 = 32;
 
-/// Bytes the grid holds for `n` elements, as the memory preflight counts them: the header,
-/// the cells' spans, and the items, at most one binding (`max_binding` bytes: the build
-/// widens the cells until they fit).
+/// Bytes the grid holds for `n` elements, as the memory preflight counts them: the header
+/// and its counters (272: an offset alignment of 256 apart), the cells' spans, and the
+/// items, at most one binding (`max_binding` bytes: the build widens the cells until they
+/// fit).
 pub const fn grid_bytes(n: u64, max_binding: u64) -> u64 {
     let items = 4 * ITEMS_PER_ELEMENT * n;
-    48 + 8 * max_cells(if n > u32::MAX as u64 {
+    272 + 8 * max_cells(if n > u32::MAX as u64 {
         u32::MAX
     } else {
         n as u32
@@ -296,7 +297,7 @@ impl SupportGridBuilder {
         if largest > CPU_LOOP_LIMIT && gpu.info.device_type == wgpu::DeviceType::Cpu {
             log::warn!(
                 "support grid: a cell lists {largest} elements; this CPU adapter ends a loop \
-                 after {CPU_LOOP_LIMIT} iterations, so points there may miss elements \
+                 after {CPU_LOOP_LIMIT} iterations, so that cell's order and its points' bases may come out wrong \
                  (the scene's elements are crowded into a small part of its bounds)"
             );
         }
