@@ -405,12 +405,19 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
     assert!(mean < 0.8, "ungrouped rug at {mean}");
 }
 
-/// The support grid's cells (src/solve/support_grid.rs), each list against its CPU twin:
-/// in element order, every element whose support ball meets the cell and none whose box
-/// misses it (as integers; the cells within rounding of a ball's edge may go either way);
-/// the header against its definition (the boxes' lower corner, the mean support radius, an
-/// edge the cell cap allows).
-fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) {
+/// The support grid's buckets (src/solve/support_grid.rs), each list against its CPU twin:
+/// in element order, every element whose support ball meets one of the bucket's cells and
+/// none whose box misses all of them (as integers; the cells within rounding of a ball's
+/// edge may go either way), the elements whose box spans more than 1024 cells in the wide
+/// list and nowhere else; the header against its definition (the boxes' lower corner, the
+/// mean support radius, at least `wider_than` times it as the edge, dense where the cells
+/// fit the cap). Returns the header and the wide list's length.
+fn check_grid(
+    g: &gpurad::gpu::Gpu,
+    basis: Basis,
+    f: &Fixture,
+    wider_than: f32,
+) -> (gpurad::solve::support_grid::GridInfo, u32) {
     use gpurad::solve::support_grid::max_cells;
     let ev = BasisEvaluator::new(g).unwrap();
     let grid = ev
@@ -438,11 +445,18 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
         .collect();
     let lo = (0..3).map(|a| boxes.iter().map(|b| b.0[a]).fold(f32::MAX, f32::min));
     assert_eq!(lo.collect::<Vec<_>>(), info.origin.to_vec(), "origin");
-    let mean = boxes
+    // The mean over the radii within 4 times the plain mean (wgsl/support_grid.wgsl TRIM).
+    let radii: Vec<f64> = boxes
         .iter()
         .map(|b| 0.5 * (b.1[0] - b.0[0]) as f64)
-        .sum::<f64>()
-        / n as f64;
+        .collect();
+    let plain = radii.iter().sum::<f64>() / n as f64;
+    let kept: Vec<f64> = radii
+        .iter()
+        .copied()
+        .filter(|&r| r <= 4.0 * plain)
+        .collect();
+    let mean = kept.iter().sum::<f64>() / kept.len() as f64;
     assert!(
         (info.mean_radius as f64 - mean).abs() <= 1e-5 * mean,
         "mean radius {} against {mean}",
@@ -454,8 +468,12 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
         info.cell
     );
     let ncells = info.dims.iter().map(|&d| d as u64).product::<u64>();
-    assert_eq!(ncells, info.cells as u64);
-    assert!(ncells <= max_cells(n as u32) as u64);
+    let cap = max_cells(n as u32) as u64;
+    if ncells <= cap {
+        assert_eq!((info.hashed, info.buckets as u64), (0, ncells), "dense");
+    } else {
+        assert_eq!((info.hashed, info.buckets as u64), (1, cap), "hashed");
+    }
     // The cell of a point, as wgsl/shared/grid_types.wgsl `grid_cell_of` computes it.
     let cell_of = |p: [f32; 3]| -> [u32; 3] {
         std::array::from_fn(|a| {
@@ -463,21 +481,29 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
             g.clamp(0, info.dims[a] as i32 - 1) as u32
         })
     };
-    // The twin, in f64: `may` lists each element in every cell its box overlaps, `must` in
-    // every cell its ball meets by more than 1e-3 of the edge (the shader grows each cell
-    // by a margin over rounding, so the cells between the two may go either way).
-    let mut may: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
-    let mut must: Vec<Vec<u32>> = vec![Vec::new(); info.cells as usize];
+    // The twin, in f64: `may` lists each element in the bucket of every cell its box
+    // overlaps, `must` of every cell its ball meets by more than 1e-3 of the edge (the
+    // shader grows each cell by a margin over rounding, so the cells between the two may go
+    // either way); the wide ones only in the wide list, bucket `buckets`.
+    let nb = info.buckets as usize + 1;
+    let mut may: Vec<Vec<u32>> = vec![Vec::new(); nb];
+    let mut must: Vec<Vec<u32>> = vec![Vec::new(); nb];
     let edge = info.cell as f64;
     for (k, b) in boxes.iter().enumerate() {
         let (a, z) = (cell_of(b.0), cell_of(b.1));
+        let span: u64 = (0..3).map(|i| (z[i] - a[i] + 1) as u64).product();
+        if span > 1024 {
+            may[nb - 1].push(k as u32);
+            must[nb - 1].push(k as u32);
+            continue;
+        }
         let centre: [f64; 3] = std::array::from_fn(|i| 0.5 * (b.0[i] as f64 + b.1[i] as f64));
         let radius = 0.5 * (b.1[0] as f64 - b.0[0] as f64);
         for cz in a[2]..=z[2] {
             for cy in a[1]..=z[1] {
                 for cx in a[0]..=z[0] {
-                    let c = (cz * info.dims[1] + cy) * info.dims[0] + cx;
-                    may[c as usize].push(k as u32);
+                    let c = grid_bucket([cx, cy, cz], &info) as usize;
+                    may[c].push(k as u32);
                     let d2: f64 = [cx, cy, cz]
                         .iter()
                         .enumerate()
@@ -488,7 +514,7 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
                         })
                         .sum();
                     if d2 < radius * radius {
-                        must[c as usize].push(k as u32);
+                        must[c].push(k as u32);
                     }
                 }
             }
@@ -496,27 +522,34 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
     }
     let mut total = 0u64;
     let mut seen = vec![false; items.len()];
-    for c in 0..info.cells as usize {
+    for c in 0..nb {
         let [start, count] = cells[c];
         let span = &items[start as usize..(start + count) as usize];
         total += count as u64;
         assert!(
-            span.windows(2).all(|w| w[0] < w[1]),
-            "cell {c}'s items out of order"
+            span.windows(2).all(|w| w[0] <= w[1]),
+            "bucket {c}'s items out of order"
         );
-        assert!(
-            span.iter().all(|k| may[c].binary_search(k).is_ok()),
-            "cell {c} lists an element whose box misses it"
-        );
-        assert!(
-            must[c].iter().all(|k| span.binary_search(k).is_ok()),
-            "cell {c} misses an element whose ball meets it"
-        );
+        // How often the twin lists each element here, at most and at least.
+        let times = |list: &[u32], k: u32| list.iter().filter(|&&x| x == k).count();
+        for &k in span {
+            assert!(
+                times(span, k) <= times(&may[c], k),
+                "bucket {c} lists element {k} more often than its box's cells there"
+            );
+        }
+        for &k in &must[c] {
+            assert!(
+                times(span, k) >= times(&must[c], k),
+                "bucket {c} lists element {k} less often than its ball's cells there"
+            );
+        }
         for s in &mut seen[start as usize..(start + count) as usize] {
-            assert!(!*s, "cell {c}'s span overlaps another");
+            assert!(!*s, "bucket {c}'s span overlaps another");
             *s = true;
         }
     }
+    assert_eq!(cells[nb - 1][1], grid.wide, "the wide list's length");
     assert_eq!(total, grid.items, "items in all");
     let (boxed, balled) = (
         may.iter().map(Vec::len).sum::<usize>(),
@@ -525,32 +558,83 @@ fn check_grid(g: &gpurad::gpu::Gpu, basis: Basis, f: &Fixture, wider_than: f32) 
     assert!(balled as u64 <= total && total <= boxed as u64);
     eprintln!("{basis:?}: items {balled} (balls) <= {total} <= {boxed} (boxes)");
     eprintln!(
-        "{basis:?}: {:?} cells of {:.4} (mean radius {:.4}), {} items for {n} elements",
-        info.dims, info.cell, info.mean_radius, grid.items
+        "{basis:?}: {:?} cells of {:.4} (mean radius {:.4}) in {} buckets (hashed {}), {} items for {n} elements, {} wide",
+        info.dims, info.cell, info.mean_radius, info.buckets, info.hashed, grid.items, grid.wide
     );
+    (info, grid.wide)
+}
+
+/// The bucket of cell c, as wgsl/shared/grid_types.wgsl `grid_bucket` computes it.
+fn grid_bucket(c: [u32; 3], info: &gpurad::solve::support_grid::GridInfo) -> u32 {
+    if info.hashed == 0 {
+        return (c[2] * info.dims[1] + c[1]) * info.dims[0] + c[0];
+    }
+    let mut h =
+        c[0].wrapping_mul(73856093) ^ c[1].wrapping_mul(19349663) ^ c[2].wrapping_mul(83492791);
+    h = (h ^ (h >> 16)).wrapping_mul(0x7feb352d);
+    h = (h ^ (h >> 15)).wrapping_mul(0x846ca68b);
+    h ^= h >> 16;
+    h % info.buckets
 }
 
 #[test]
 fn support_grid_lists_every_support_that_meets_a_cell_in_element_order() {
     let g = gpu();
     let f = fixture(&room(), 2000, 0, false);
-    check_grid(g, Basis::Lehtinen, &f, 1.0);
+    assert_eq!(check_grid(g, Basis::Lehtinen, &f, 1.0).0.hashed, 0);
     check_grid(g, Basis::Gaussian, &f, 1.0);
     // A binding too small for the items at the default edge (21.5 an element, 172 kB) but
     // not for the cells (97 kB): the edge doubles until the items fit (about 7 an element
     // at twice the mean radius).
     let tight = g.with_binding_limit(160_000);
     check_grid(&tight, Basis::Lehtinen, &f, 2.0);
-    // Two unit quads 100 apart along the diagonal: at the mean radius the bounds would need
-    // about 10^10 cells, past the cap of 4 n + 4096, so the edge widens until they fit (and
-    // each quad's elements crowd a few cells).
-    let f = fixture(&two_far_quads(), 2000, 0, false);
-    check_grid(g, Basis::Lehtinen, &f, 10.0);
+    // Two unit quads 100 apart along the diagonal: at the mean radius the bounds need about
+    // 10^10 cells, past the cap of 4 n + 4096, so the cells share the cap's buckets by a
+    // hash and keep the mean radius as their edge (before the hash they widened to 55 times
+    // it, and each quad's elements crowded a few cells).
+    let f = fixture(&two_far_quads(0.0), 2000, 0, false);
+    let (info, wide) = check_grid(g, Basis::Lehtinen, &f, 1.0);
+    assert_eq!((info.hashed, info.cell, wide), (1, info.mean_radius, 0));
+    check_grid(g, Basis::Gaussian, &f, 1.0);
+    // The far quad shrunk to 0.05 a side: its few elements' tenth neighbours lie on the
+    // other quad, 100 away, so their supports span millions of cells: they go to the wide
+    // list.
+    let f = fixture(&two_far_quads(0.95), 2000, 0, false);
+    let (info, wide) = check_grid(g, Basis::Lehtinen, &f, 1.0);
+    assert_eq!(info.hashed, 1);
+    assert!(wide > 0, "no wide element");
 }
 
-/// A unit quad at the origin and another 100 away along (1, 1, 1), both facing +Y.
-fn two_far_quads() -> Scene {
-    let quad = |o: glam::Vec3| {
+/// The basis through a hashed grid with a wide list (two quads 100 apart, the far one small:
+/// src/solve/support_grid.rs) against the formula: the buckets' other cells' elements weigh
+/// 0, an element listed twice in a bucket counts once, and the wide elements are found.
+#[test]
+fn the_basis_matches_the_formula_through_hashed_buckets_and_the_wide_list() {
+    let g = gpu();
+    let f = fixture(&two_far_quads(0.95), 2000, 1500, false);
+    let ev = BasisEvaluator::new(g).unwrap();
+    let grid = ev
+        .support_grid(g, &f.sites, &f.radii, Basis::Lehtinen, f.diag)
+        .unwrap();
+    let (_, items) = grid.download(g).unwrap();
+    let repeats = items.windows(2).filter(|w| w[0] == w[1]).count();
+    eprintln!(
+        "hashed {}, {} wide, {repeats} elements listed twice in a row",
+        grid.info.hashed, grid.wide
+    );
+    assert!(grid.info.hashed == 1 && grid.wide > 0 && repeats > 0);
+    let (gaps, sums) = compare("phi_L", Basis::Lehtinen, &f, 64);
+    for s in &sums {
+        assert!((s - 1.0).abs() < 1e-5, "phi_L sums to {s}");
+    }
+    assert!(gaps * 20 < f.host_queries.len(), "{gaps} coverage gaps");
+    compare("phi_G", Basis::Gaussian, &f, 1200);
+}
+
+/// A unit quad at the origin and another 100 away along (1, 1, 1), both facing +Y, the far
+/// one shrunk by `shrink` (its side 1 - shrink).
+fn two_far_quads(shrink: f32) -> Scene {
+    let quad = |o: glam::Vec3, side: f32| {
         [
             (0.0, 0.0),
             (0.0, 1.0),
@@ -559,11 +643,11 @@ fn two_far_quads() -> Scene {
             (1.0, 1.0),
             (1.0, 0.0),
         ]
-        .map(|(x, z)| o + glam::Vec3::new(x, 0.0, z))
+        .map(|(x, z)| o + side * glam::Vec3::new(x, 0.0, z))
     };
-    let positions: Vec<glam::Vec3> = quad(glam::Vec3::ZERO)
+    let positions: Vec<glam::Vec3> = quad(glam::Vec3::ZERO, 1.0)
         .into_iter()
-        .chain(quad(glam::Vec3::splat(100.0 / 3f32.sqrt())))
+        .chain(quad(glam::Vec3::splat(100.0 / 3f32.sqrt()), 1.0 - shrink))
         .collect();
     facing_up(
         positions,

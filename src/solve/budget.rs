@@ -15,9 +15,9 @@
 //! `Basis::capacity`, b the storage-binding limit, and tree(x) = a BVH over x leaves =
 //! 96 (x - 1) nodes (64 B and a 32-byte quantized copy) + 48 x leaves, build(x) = 92 x (sort keys and values 16 x, PLOC
 //! clusters, nearest and flags 76 x; the LBVH's arrays, 68 x, are fewer), grid(n) = the
-//! support grid, 272 + 8 cells(n) + items(n), items(n) = min(4 x 32 n, b) (an allowance of
-//! 32 items an element, 21.6 measured; src/solve/support_grid.rs `grid_bytes`), cells(n) =
-//! min(4 n + 4096, 2^23):
+//! support grid, 272 + 8 (cells(n) + 1) + items(n), items(n) = min(4 x 32 n, b) (an
+//! allowance of 32 items an element, 21.6 measured; src/solve/support_grid.rs `grid_bytes`),
+//! cells(n) = min(4 n + 4096, 2^23) buckets (and the wide list):
 //!
 //! | stage | kept | transient |
 //! |---|---|---|
@@ -27,7 +27,7 @@
 //! | centroids (`--min-separation`, k = 12 area / (pi d^2 / 4) candidates) | sites 80 n | cdf 4 t; candidates 80 k, points 36 k, tree(k) + build(k), states and flags 16 k, compacted 80 k |
 //! | radii | radii 8 n, site tree tree(n) | points 36 n, build(n) |
 //! | occlusion bound (phi_L, `--radius-occlusion` K > 0) | the radii before the bound 8 n (until the gap fill ends) | a chunk of r = min(2^20 / 16, rows per binding) rays, 16 each, with their hits and surfaces r 16 64 |
-//! | support grid | grid(n) | boxes 24 n, the grid's build 4 cells(n) + 2 items(n) |
+//! | support grid | grid(n) | boxes 24 n, the grid's build 4 (cells(n) + 1) + 2 items(n) |
 //! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support grid made again beside the old: grid(n), boxes 24 n, the grid's build |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
@@ -200,15 +200,15 @@ fn need(what: impl Into<String>, bytes: u64, hint: &'static str) -> Need {
     }
 }
 
-/// A BVH over `x` leaves: nodes (64 B, and their quantized copy, 32 B) and leaves (48 B),
-/// each at least one.
 /// The support grid's build (freed after it): the cells' cursors and, per item, its
 /// unsorted copy and its cell.
 fn grid_build_bytes(n: u64, max_binding: u64) -> u64 {
     let items = (4 * super::support_grid::ITEMS_PER_ELEMENT * n).min(max_binding);
-    4 * super::support_grid::max_cells(n.min(u32::MAX as u64) as u32) as u64 + 2 * items
+    4 * (super::support_grid::max_cells(n.min(u32::MAX as u64) as u32) as u64 + 1) + 2 * items
 }
 
+/// A BVH over `x` leaves: nodes (64 B, and their quantized copy, 32 B) and leaves (48 B),
+/// each at least one.
 fn tree_bytes(x: u64) -> u64 {
     96 * x.saturating_sub(1).max(1) + 48 * x.max(1)
 }

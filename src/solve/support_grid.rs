@@ -9,6 +9,15 @@
 //! walk over a BVH of the supports visited about 42 nodes of 8 loads each for 15 boxes
 //! (BENCHMARKS.md, "The support grid"). Each element is listed in the cells its support
 //! ball meets: about 21.5 u32 items per element.
+//!
+//! Two cases keep a query's list short where a dense grid would not (BENCHMARKS.md, "The
+//! support grid on sparse scenes"): bounds mostly empty (a small object far from the rest)
+//! would need more cells than `max_cells`; the cells then keep the mean radius as their
+//! edge and share `max_cells` buckets by a hash of the cell, in place of widening until a
+//! cell held a whole cluster. And an element whose support spans more than
+//! `GRID_WIDE_CELLS` (1024) cells, one far from its neighbours, goes to a wide list that
+//! every query reads, in place of filling thousands of cells; the mean that sets the edge
+//! leaves out radii past 4 times the plain mean, so such elements do not widen every cell.
 
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
@@ -19,7 +28,8 @@ use std::sync::Arc;
 /// The cell edge over the mean support radius (wgsl/support_grid.wgsl's header has what it
 /// trades). Measured on the Cornell box at 12,000 elements (BENCHMARKS.md, "The support
 /// grid"): the gather's basis evaluation 257-267 ms at 1 and 248-265 ms at 0.5 (where the
-/// cap of 4 n + 4096 cells widened the edge), against 669-706 ms for the tree walk it
+/// cap of 4 n + 4096 cells then widened the edge; since, the cells share buckets instead),
+/// against 669-706 ms for the tree walk it
 /// replaced; 29 and 48 items an element (each element then listed in every cell of its
 /// box; in the cells its ball meets since, 21.5 at 1).
 pub const CELL_SCALE: f32 = 1.0;
@@ -28,16 +38,17 @@ pub const CELL_SCALE: f32 = 1.0;
 /// than this ends early on a CPU adapter.
 const CPU_LOOP_LIMIT: u32 = 65_535;
 
-/// Cells at most, for `n` elements: a scene whose bounds are mostly empty takes a larger
-/// edge rather than more empty cells. Where those bounds hold clusters far apart (two quads
-/// 100 apart in `tests/bases.rs`: cells 55 times the mean radius), a cell then lists a
-/// cluster's elements: still exact, but each query's loop is as long as the cell's list
-/// (`GridStats::largest_cell`); a hashed grid would not widen. Flat scenes are not hurt:
-/// their cells stay the mean radius unless that would pass the cap.
+/// Buckets at most, for `n` elements: where the bounds need more cells than this at the
+/// mean radius, the cells share this many buckets by a hash (wgsl/shared/grid_types.wgsl
+/// `grid_bucket`), so occupied cells rarely share one. The wide list is one more.
 pub const fn max_cells(n: u32) -> u32 {
     let c = 4 * n as u64 + 4096;
     if c > (1 << 23) { 1 << 23 } else { c as u32 }
 }
+
+/// The most elements the wide list may hold: each query reads all of them, so past this the
+/// edge doubles instead (every ball then spans an eighth of the cells).
+pub const WIDE_MAX: u32 = 256;
 
 /// Items per element the memory preflight allows for: at most (2 / CELL_SCALE + 1)^3 = 27
 /// cells of a box for supports of the mean radius, more where radii vary; the ball meets
@@ -50,11 +61,13 @@ pub const ITEMS_PER_ELEMENT: u64 = 32;
 /// fit).
 pub const fn grid_bytes(n: u64, max_binding: u64) -> u64 {
     let items = 4 * ITEMS_PER_ELEMENT * n;
-    272 + 8 * max_cells(if n > u32::MAX as u64 {
-        u32::MAX
-    } else {
-        n as u32
-    }) as u64
+    272 + 8
+        * (max_cells(if n > u32::MAX as u64 {
+            u32::MAX
+        } else {
+            n as u32
+        }) as u64
+            + 1)
         + if items < max_binding {
             items
         } else {
@@ -68,11 +81,16 @@ pub const fn grid_bytes(n: u64, max_binding: u64) -> u64 {
 pub struct GridInfo {
     pub origin: [f32; 3],
     pub inv_cell: f32,
+    /// Cells per axis over the supports' bounds.
     pub dims: [u32; 3],
-    pub cells: u32,
+    /// Buckets of the cells' lists (one per cell where `hashed` is 0); the wide list is
+    /// bucket `buckets`.
+    pub buckets: u32,
     pub cell: f32,
     pub mean_radius: f32,
-    pub pad: [u32; 2],
+    /// 1 where cells share buckets by a hash.
+    pub hashed: u32,
+    pub pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<GridInfo>() == 48);
 
@@ -86,13 +104,16 @@ struct GridParams {
     pad: u32,
 }
 
-/// The grid on the GPU: its header, each cell's (first item, count), and the items.
+/// The grid on the GPU: its header, each bucket's (first item, count) and the wide list's,
+/// and the items.
 pub struct SupportGrid {
     pub info: GridInfo,
-    /// Items in all (elements listed, each once per cell its ball meets).
+    /// Items in all (elements listed, each once per cell its ball meets, and the wide ones).
     pub items: u64,
-    /// The most items in one cell: the longest loop of a query.
+    /// The most items in one bucket: with `wide`, the longest loop of a query.
     pub largest_cell: u32,
+    /// Elements in the wide list, which every query reads.
+    pub wide: u32,
     info_buf: wgpu::Buffer,
     cells: wgpu::Buffer,
     items_buf: wgpu::Buffer,
@@ -114,7 +135,7 @@ impl SupportGrid {
         let info = GridInfo {
             inv_cell: 1.0,
             dims: [1; 3],
-            cells: 1,
+            buckets: 1,
             cell: 1.0,
             ..Default::default()
         };
@@ -122,8 +143,10 @@ impl SupportGrid {
             info,
             items: 0,
             largest_cell: 0,
+            wide: 0,
             info_buf: gpu.storage_init("support grid info", &[info])?,
-            cells: gpu.storage("support grid cells", 8)?,
+            // One empty bucket and an empty wide list.
+            cells: gpu.storage("support grid cells", 16)?,
             items_buf: gpu.storage("support grid items", 4)?,
         })
     }
@@ -136,18 +159,21 @@ impl SupportGrid {
     pub fn stats(&self) -> GridStats {
         GridStats {
             dims: self.info.dims,
+            buckets: self.info.buckets,
+            hashed: self.info.hashed != 0,
             cell: self.info.cell,
             mean_radius: self.info.mean_radius,
             items: self.items,
             largest_cell: self.largest_cell,
+            wide: self.wide,
             bytes: self.bytes(),
         }
     }
 
-    /// The cells' spans and items, downloaded (tests).
+    /// The buckets' spans (the wide list's last) and the items, downloaded (tests).
     pub fn download(&self, gpu: &Gpu) -> Result<(Vec<[u32; 2]>, Vec<u32>)> {
         Ok((
-            gpu.read(&self.cells, self.info.cells as usize)?,
+            gpu.read(&self.cells, self.info.buckets as usize + 1)?,
             gpu.read(&self.items_buf, self.items as usize)?,
         ))
     }
@@ -157,12 +183,18 @@ impl SupportGrid {
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct GridStats {
     pub dims: [u32; 3],
+    /// Buckets of the cells' lists, and whether cells share them by a hash (the bounds
+    /// would need more than `max_cells` cells).
+    pub buckets: u32,
+    pub hashed: bool,
     /// The cell's edge and the mean support radius it came from.
     pub cell: f32,
     pub mean_radius: f32,
-    /// Elements listed, summed over the cells, and the most in one cell.
+    /// Elements listed, summed over the buckets, and the most in one bucket.
     pub items: u64,
     pub largest_cell: u32,
+    /// Elements in the wide list (read by every query).
+    pub wide: u32,
     /// GPU memory of the grid, in bytes.
     pub bytes: u64,
 }
@@ -192,7 +224,8 @@ impl SupportGridBuilder {
 
     /// The grid over `n` support boxes (`boxes`: wgsl/support_boxes.wgsl's layout, 6 f32
     /// per element). Reads back the header and the item total once, to size the items; where
-    /// they would not fit one binding, the edge doubles and the grid is made again.
+    /// they would not fit one binding, or the wide list would pass `WIDE_MAX`, the edge
+    /// doubles and the grid is made again.
     pub fn build(&self, gpu: &Gpu, boxes: &wgpu::Buffer, n: u32) -> Result<SupportGrid> {
         let mut scale = CELL_SCALE;
         loop {
@@ -202,7 +235,7 @@ impl SupportGridBuilder {
                 None => {
                     return Err(Error::Limits(format!(
                         "the support grid over {n} elements needs more items than one \
-                         storage binding holds ({} MiB) even with cells {scale} times the mean support radius",
+                         storage binding holds ({} MiB), or more than {WIDE_MAX} elements wide, even with cells {scale} times the mean support radius",
                         gpu.max_binding_bytes() >> 20
                     )));
                 }
@@ -210,7 +243,8 @@ impl SupportGridBuilder {
         }
     }
 
-    /// One try at `scale`; None where the items would not fit one binding.
+    /// One try at `scale`; None where the items would not fit one binding or the wide list
+    /// would pass `WIDE_MAX`.
     fn build_at(
         &self,
         gpu: &Gpu,
@@ -233,8 +267,9 @@ impl SupportGridBuilder {
         // buffer, so that the one readback reads both.
         let placed_at = 256u64.max(gpu.limits.min_storage_buffer_offset_alignment as u64);
         let info_buf = gpu.storage("support grid header", placed_at + 16)?;
-        let cells = gpu.storage("support grid cells", 8 * max_cells as u64)?;
-        let cursor = gpu.storage("support grid cursors", 4 * max_cells as u64)?;
+        // The buckets and, one past them, the wide list.
+        let cells = gpu.storage("support grid cells", 8 * (max_cells as u64 + 1))?;
+        let cursor = gpu.storage("support grid cursors", 4 * (max_cells as u64 + 1))?;
         let bind = |[items, unsorted, item_cells]: [&wgpu::Buffer; 3]| {
             self.stage.bind(
                 gpu,
@@ -263,15 +298,15 @@ impl SupportGridBuilder {
             self.count
                 .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
             self.place
-                .dispatch(&mut pass, &bg, max_cells.div_ceil(64), max_dim);
+                .dispatch(&mut pass, &bg, (max_cells + 1).div_ceil(64), max_dim);
         }
         gpu.submit(enc);
         // The one readback: how many items to make room for.
         let header = gpu.read_bytes(&info_buf, 0, placed_at + 16)?;
         let info: GridInfo = bytemuck::pod_read_unaligned(&header[..48]);
-        let [total, wrapped, largest, _]: [u32; 4] =
+        let [total, wrapped, largest, wide]: [u32; 4] =
             bytemuck::pod_read_unaligned(&header[placed_at as usize..]);
-        if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() {
+        if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() || wide > WIDE_MAX {
             return Ok(None);
         }
         let items_buf = gpu.storage("support grid items", 4 * total as u64)?;
@@ -287,17 +322,19 @@ impl SupportGridBuilder {
         }
         gpu.submit(enc);
         log::debug!(
-            "support grid: {} x {} x {} cells of {:.4} (mean support radius {:.4}), {total} items for {n} elements, at most {largest} in a cell",
+            "support grid: {} x {} x {} cells of {:.4} (mean support radius {:.4}) in {} buckets{}, {total} items for {n} elements, at most {largest} in a bucket, {wide} wide",
             info.dims[0],
             info.dims[1],
             info.dims[2],
             info.cell,
-            info.mean_radius
+            info.mean_radius,
+            info.buckets,
+            if info.hashed != 0 { " by hash" } else { "" }
         );
-        if largest > CPU_LOOP_LIMIT && gpu.info.device_type == wgpu::DeviceType::Cpu {
+        if largest.max(wide) > CPU_LOOP_LIMIT && gpu.info.device_type == wgpu::DeviceType::Cpu {
             log::warn!(
-                "support grid: a cell lists {largest} elements; this CPU adapter ends a loop \
-                 after {CPU_LOOP_LIMIT} iterations, so that cell's order and its points' bases may come out wrong \
+                "support grid: a bucket lists {largest} elements; this CPU adapter ends a loop \
+                 after {CPU_LOOP_LIMIT} iterations, so that bucket's order and its points' bases may come out wrong \
                  (the scene's elements are crowded into a small part of its bounds)"
             );
         }
@@ -305,6 +342,7 @@ impl SupportGridBuilder {
             info,
             items: total as u64,
             largest_cell: largest,
+            wide,
             info_buf,
             cells,
             items_buf,
