@@ -82,6 +82,15 @@ pub struct RayBench {
     pub camera_mrays_per_s: f64,
     pub camera_spread: Spread,
     pub camera_gpu_mrays_per_s: Option<Spread>,
+    /// The gather estimator's rays (src/solve/transfer.rs `GatherTransfer::transfer_rays`):
+    /// `transfer_rays_per_receiver` cosine rays from each of `rays / that` area-uniform
+    /// sites (seed 1), as a transfer construction casts them, traced alone.
+    pub transfer_rays: u32,
+    pub transfer_rays_per_receiver: u32,
+    pub transfer_mrays_per_s: f64,
+    pub transfer_spread: Spread,
+    pub transfer_gpu_mrays_per_s: Option<Spread>,
+    pub transfer_hit_fraction: f64,
     pub repeats: u32,
 }
 
@@ -146,8 +155,11 @@ pub fn bench_camera(scene: &Scene) -> Pinhole {
         .map_or_else(|| Pinhole::framing(lo, hi, 0.8), Pinhole::from_camera)
 }
 
+/// Gather rays per receiver of the benchmarks' transfer rays and solves.
+pub const BENCH_GATHER_RAYS: u32 = 32;
+
 pub fn bench_rays(gpu: &Gpu, scene: &Scene, rays: u32, repeats: u32) -> Result<RayBench> {
-    Ok(bench_rays_with_peers(gpu, scene, rays, repeats, &mut [])?.0)
+    Ok(bench_rays_with_peers(gpu, scene, (rays, BENCH_GATHER_RAYS), repeats, &mut [])?.0)
 }
 
 /// One peer on one scene: its build and trace rates, how its closest hits agree with
@@ -161,11 +173,19 @@ pub struct PeerBench {
     pub build_ms: Spread,
     pub incoherent_mrays_per_s: Spread,
     pub camera_mrays_per_s: Spread,
+    /// The peer on gpurad's transfer rays.
+    pub transfer_mrays_per_s: Spread,
     /// gpurad's hits first, the peer's second.
     pub incoherent_agreement: Agreement,
     pub camera_agreement: Agreement,
+    pub transfer_agreement: Agreement,
     pub incoherent_ratio: Spread,
     pub camera_ratio: Spread,
+    /// gpurad's rate on its transfer rays over the peer's on the same rays.
+    pub transfer_ratio: Spread,
+    /// gpurad's rate on its transfer rays over the peer's on the incoherent rays (the
+    /// performance issue's target: at least 1), pair by pair of runs.
+    pub transfer_over_incoherent_ratio: Spread,
     /// gpurad's build rate over the peer's (the peer's build time over gpurad's).
     pub build_ratio: Spread,
 }
@@ -176,13 +196,20 @@ pub const AGREE_REL_TOL: f32 = 1e-4;
 /// ... plus this fraction of the scene's diagonal (hits near t = 0).
 pub const AGREE_ABS_TOL: f32 = 1e-6;
 
-/// A peer's timings as they accumulate between gpurad's runs.
+/// The three batches of rays each scene traces.
+#[derive(Clone, Copy)]
+enum Batch {
+    Incoherent,
+    Camera,
+    Transfer,
+}
+
+/// A peer's timings as they accumulate between gpurad's runs, per batch.
+#[derive(Default)]
 struct PeerRuns {
     build_s: Vec<f64>,
-    incoherent_s: Vec<f64>,
-    camera_s: Vec<f64>,
-    incoherent_agreement: Agreement,
-    camera_agreement: Agreement,
+    trace_s: [Vec<f64>; 3],
+    agreement: [Agreement; 3],
 }
 
 /// Time `peer.closest` on `rays` once, into `hits`.
@@ -194,11 +221,12 @@ fn time_peer(peer: &dyn RayPeer, rays: &[Ray], hits: &mut [Hit]) -> f64 {
 
 /// [`bench_rays`], with each of `peers` (src/peer/) building over the same world-space
 /// triangles and tracing exactly the rays gpurad traced (read back from the GPU), its
-/// timed runs alternating with gpurad's, its closest hits compared with gpurad's.
+/// timed runs alternating with gpurad's, its closest hits compared with gpurad's. Three
+/// batches of `rays`: incoherent, camera, and transfer rays of `gather_rays` a receiver.
 pub fn bench_rays_with_peers(
     gpu: &Gpu,
     scene: &Scene,
-    rays: u32,
+    (rays, gather_rays): (u32, u32),
     repeats: u32,
     peers: &mut [Box<dyn RayPeer>],
 ) -> Result<(RayBench, Vec<PeerBench>)> {
@@ -207,16 +235,7 @@ pub fn bench_rays_with_peers(
     let gs = GpuScene::upload(gpu, scene)?;
     let builder = BvhBuilder::new(gpu)?;
     let opts = BuildOptions::default_preset();
-    let mut runs: Vec<PeerRuns> = peers
-        .iter()
-        .map(|_| PeerRuns {
-            build_s: Vec::new(),
-            incoherent_s: Vec::new(),
-            camera_s: Vec::new(),
-            incoherent_agreement: Agreement::default(),
-            camera_agreement: Agreement::default(),
-        })
-        .collect();
+    let mut runs: Vec<PeerRuns> = peers.iter().map(|_| PeerRuns::default()).collect();
     // Warm-up: the first dispatch of each pipeline compiles it (lavapipe: up to a second).
     let mut bvh = builder.build(gpu, &gs.positions, gs.num_tris, &opts)?;
     gpu.wait()?;
@@ -251,17 +270,19 @@ pub fn bench_rays_with_peers(
     let raygen = RayGen::new(gpu)?;
     let ray_buf = gpu.storage_unbound("bench rays", rays as u64 * 32)?;
     let hit_buf = gpu.storage_unbound("bench hits", rays as u64 * 16)?;
-    let trace = |count: u32, t: Option<&mut GpuTimer>| -> Result<()> {
+    // Each batch by the kernel gpurad traces such rays with: incoherent rays one an
+    // invocation, camera and transfer rays four a walk (src/trace.rs
+    // `RayCaster::encode_closest_packets`).
+    let trace = |count: u32, kind: Batch, t: Option<&mut GpuTimer>| -> Result<()> {
         let mut enc = gpu.encoder("bench trace");
-        caster.encode_closest_in(
-            gpu,
-            &mut enc,
-            &bvh,
-            &ray_buf,
-            &hit_buf,
-            (0, count as u64),
-            t,
-        )?;
+        let range = (0, count as u64);
+        match kind {
+            Batch::Incoherent => {
+                caster.encode_closest_in(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, range, t)?
+            }
+            Batch::Camera | Batch::Transfer => caster
+                .encode_closest_packets_in(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, range, t)?,
+        }
         gpu.submit(enc);
         Ok(())
     };
@@ -272,9 +293,9 @@ pub fn bench_rays_with_peers(
     let batch = |count: u32,
                  peers: &[Box<dyn RayPeer>],
                  runs: &mut [PeerRuns],
-                 incoherent: bool|
+                 kind: Batch|
      -> Result<(Vec<f64>, Option<Vec<f64>>, f64)> {
-        trace(count, None)?;
+        trace(count, kind, None)?;
         gpu.wait()?;
         let ours: Vec<Hit> = gpu.read(&hit_buf, count as usize)?;
         let hit_fraction = ours.iter().filter(|h| h.tri != crate::trace::MISS).count() as f64
@@ -287,26 +308,16 @@ pub fn bench_rays_with_peers(
         let mut hits = vec![Hit::zeroed(); batch.len()];
         for (p, r) in peers.iter().zip(runs.iter_mut()) {
             p.closest(&batch, &mut hits);
-            let g = crate::peer::compare(&ours, &hits, AGREE_REL_TOL, abs_tol);
-            if incoherent {
-                r.incoherent_agreement = g;
-            } else {
-                r.camera_agreement = g;
-            }
+            r.agreement[kind as usize] = crate::peer::compare(&ours, &hits, AGREE_REL_TOL, abs_tol);
         }
         drop(ours);
         let (wall, on_gpu) = repeat(
             gpu,
             repeats,
-            |t| trace(count, t),
+            |t| trace(count, kind, t),
             || {
                 for (p, r) in peers.iter().zip(runs.iter_mut()) {
-                    let s = time_peer(p.as_ref(), &batch, &mut hits);
-                    if incoherent {
-                        r.incoherent_s.push(s);
-                    } else {
-                        r.camera_s.push(s);
-                    }
+                    r.trace_s[kind as usize].push(time_peer(p.as_ref(), &batch, &mut hits));
                 }
                 Ok(())
             },
@@ -317,7 +328,7 @@ pub fn bench_rays_with_peers(
     let mut enc = gpu.encoder("bench incoherent rays");
     raygen.encode_incoherent(gpu, &mut enc, &gs, &ray_buf, rays, 0x5eed)?;
     gpu.submit(enc);
-    let (inc, inc_gpu, hit_fraction) = batch(rays, peers, &mut runs, true)?;
+    let (inc, inc_gpu, hit_fraction) = batch(rays, peers, &mut runs, Batch::Incoherent)?;
 
     let cam = bench_camera(scene);
     let width = 1024.min(rays.max(1));
@@ -326,7 +337,28 @@ pub fn bench_rays_with_peers(
     let mut enc = gpu.encoder("bench camera rays");
     raygen.encode_camera(gpu, &mut enc, &gs, &ray_buf, width, height, &cam)?;
     gpu.submit(enc);
-    let (cam_t, cam_gpu, _) = batch(cam_rays, peers, &mut runs, false)?;
+    let (cam_t, cam_gpu, _) = batch(cam_rays, peers, &mut runs, Batch::Camera)?;
+
+    // The transfer rays: `gather_rays` from each of rays / gather_rays sites.
+    let m = gather_rays.clamp(1, rays.max(1));
+    let receivers = (rays / m).max(1);
+    let transfer_count = receivers * m;
+    {
+        let mats = crate::gpu_scene::GpuMaterials::upload(gpu, scene)?;
+        let (sites, _) = crate::solve::centroids::CentroidSampler::new(gpu)?
+            .sample(gpu, &gs, &mats, receivers, 1)?;
+        let made = crate::solve::transfer::GatherTransfer::new(gpu)?.transfer_rays(
+            gpu,
+            &gs,
+            &mats.flags,
+            &sites,
+            (m, 1),
+        )?;
+        let mut enc = gpu.encoder("bench transfer rays");
+        enc.copy_buffer_to_buffer(&made, 0, &ray_buf, 0, transfer_count as u64 * 32);
+        gpu.submit(enc);
+    }
+    let (tr_t, tr_gpu, tr_hit_fraction) = batch(transfer_count, peers, &mut runs, Batch::Transfer)?;
 
     let build = ms(&build_s);
     let inc_spread = mega_per_s(rays as u64, &inc);
@@ -355,21 +387,43 @@ pub fn bench_rays_with_peers(
         camera_mrays_per_s: cam_spread.median,
         camera_spread: cam_spread,
         camera_gpu_mrays_per_s: cam_gpu.as_deref().map(|s| mega_per_s(cam_rays as u64, s)),
+        transfer_rays: transfer_count,
+        transfer_rays_per_receiver: m,
+        transfer_mrays_per_s: mega_per_s(transfer_count as u64, &tr_t).median,
+        transfer_spread: mega_per_s(transfer_count as u64, &tr_t),
+        transfer_gpu_mrays_per_s: tr_gpu
+            .as_deref()
+            .map(|s| mega_per_s(transfer_count as u64, s)),
+        transfer_hit_fraction: tr_hit_fraction,
         repeats,
     };
     let peer_benches = peers
         .iter()
         .zip(runs)
-        .map(|(p, r)| PeerBench {
-            peer: p.name(),
-            build_ms: ms(&r.build_s),
-            incoherent_mrays_per_s: mega_per_s(rays as u64, &r.incoherent_s),
-            camera_mrays_per_s: mega_per_s(cam_rays as u64, &r.camera_s),
-            incoherent_ratio: paired(&inc, &r.incoherent_s),
-            camera_ratio: paired(&cam_t, &r.camera_s),
-            build_ratio: paired(&build_s, &r.build_s),
-            incoherent_agreement: r.incoherent_agreement,
-            camera_agreement: r.camera_agreement,
+        .map(|(p, r)| {
+            let [inc_s, cam_s, tr_s] = &r.trace_s;
+            let [inc_a, cam_a, tr_a] = r.agreement.clone();
+            PeerBench {
+                peer: p.name(),
+                build_ms: ms(&r.build_s),
+                incoherent_mrays_per_s: mega_per_s(rays as u64, inc_s),
+                camera_mrays_per_s: mega_per_s(cam_rays as u64, cam_s),
+                transfer_mrays_per_s: mega_per_s(transfer_count as u64, tr_s),
+                incoherent_ratio: paired(&inc, inc_s),
+                camera_ratio: paired(&cam_t, cam_s),
+                transfer_ratio: paired(&tr_t, tr_s),
+                // Rates, not times: the batches differ in size.
+                transfer_over_incoherent_ratio: Spread::of(
+                    tr_t.iter()
+                        .zip(inc_s)
+                        .map(|(t, i)| (transfer_count as f64 / t) / (rays as f64 / i))
+                        .collect(),
+                ),
+                build_ratio: paired(&build_s, &r.build_s),
+                incoherent_agreement: inc_a,
+                camera_agreement: cam_a,
+                transfer_agreement: tr_a,
+            }
         })
         .collect();
     Ok((bench, peer_benches))
@@ -595,7 +649,7 @@ impl Suite {
             solve_scene_name: cornell.0.clone(),
             solve_scene: cornell,
             solve_centroids: if quick { vec![300] } else { vec![1000, 10000] },
-            gather_rays: 32,
+            gather_rays: BENCH_GATHER_RAYS,
             image_size: if quick { 64 } else { 256 },
             repeats: if quick { 2 } else { 5 },
         })
@@ -688,21 +742,35 @@ fn bench_adapter(
     progress: &dyn Fn(&str),
 ) -> Result<()> {
     for (name, scene) in &suite.ray_scenes {
-        let (r, pb) = bench_rays_with_peers(gpu, scene, suite.rays, suite.repeats, peers)?;
+        let (r, pb) = bench_rays_with_peers(
+            gpu,
+            scene,
+            (suite.rays, suite.gather_rays),
+            suite.repeats,
+            peers,
+        )?;
         progress(&format!(
-            "{}: {name}: build {:.0} ms, incoherent {:.2} Mrays/s, camera {:.2} Mrays/s",
-            gpu.info.name, r.build_ms, r.incoherent_mrays_per_s, r.camera_mrays_per_s
+            "{}: {name}: build {:.0} ms, incoherent {:.2} Mrays/s, camera {:.2} Mrays/s, transfer {:.2} Mrays/s",
+            gpu.info.name,
+            r.build_ms,
+            r.incoherent_mrays_per_s,
+            r.camera_mrays_per_s,
+            r.transfer_mrays_per_s
         ));
         for x in &pb {
             progress(&format!(
-                "  {}: incoherent {:.2} Mrays/s ({:.4}% agree, gpurad/peer {:.3}), camera {:.2} ({:.4}%, {:.3})",
+                "  {}: incoherent {:.2} Mrays/s ({:.4}% agree, gpurad/peer {:.3}), camera {:.2} ({:.4}%, {:.3}), transfer {:.2} ({:.4}%, {:.3}; gpurad transfer / peer incoherent {:.3})",
                 x.peer,
                 x.incoherent_mrays_per_s.median,
                 x.incoherent_agreement.fraction() * 100.0,
                 x.incoherent_ratio.median,
                 x.camera_mrays_per_s.median,
                 x.camera_agreement.fraction() * 100.0,
-                x.camera_ratio.median
+                x.camera_ratio.median,
+                x.transfer_mrays_per_s.median,
+                x.transfer_agreement.fraction() * 100.0,
+                x.transfer_ratio.median,
+                x.transfer_over_incoherent_ratio.median
             ));
         }
         out.scenes.push(SceneBench {
@@ -765,7 +833,7 @@ impl BenchAll {
                 let _ = writeln!(m, "Stopped: {e}\n");
             }
             if !a.scenes.is_empty() {
-                m.push_str("| scene | triangles | build ms | ms/Mtri | GPU build ms | SAH | incoherent Mrays/s | GPU | hit | camera Mrays/s | GPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+                m.push_str("| scene | triangles | build ms | ms/Mtri | GPU build ms | SAH | incoherent Mrays/s | GPU | hit | camera Mrays/s | GPU | transfer Mrays/s | GPU | hit |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
                 let opt = |x: &Option<Spread>, d: usize| {
                     x.as_ref()
                         .map_or("-".to_string(), |x| format!("{:.d$}", x.median, d = d))
@@ -774,7 +842,7 @@ impl BenchAll {
                     let r = &sc.gpurad;
                     let _ = writeln!(
                         m,
-                        "| {} | {} | {} | {:.0} | {} | {:.1} | {} | {} | {:.0}% | {} | {} |",
+                        "| {} | {} | {} | {:.0} | {} | {:.1} | {} | {} | {:.0}% | {} | {} | {} | {} | {:.0}% |",
                         sc.scene,
                         r.triangles,
                         r.build_ms_spread.show(1),
@@ -786,17 +854,20 @@ impl BenchAll {
                         r.incoherent_hit_fraction * 100.0,
                         r.camera_spread.show(2),
                         opt(&r.camera_gpu_mrays_per_s, 2),
+                        r.transfer_spread.show(2),
+                        opt(&r.transfer_gpu_mrays_per_s, 2),
+                        r.transfer_hit_fraction * 100.0,
                     );
                 }
                 m.push('\n');
             }
             if a.scenes.iter().any(|s| !s.peers.is_empty()) {
-                m.push_str("| scene | peer | build ms | incoherent Mrays/s | agree | gpurad / peer | camera Mrays/s | agree | gpurad / peer | build: peer ms / gpurad ms |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+                m.push_str("| scene | peer | build ms | incoherent Mrays/s | agree | gpurad / peer | camera Mrays/s | agree | gpurad / peer | transfer Mrays/s | agree | gpurad / peer | gpurad transfer / peer incoherent | build: peer ms / gpurad ms |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
                 for sc in &a.scenes {
                     for p in &sc.peers {
                         let _ = writeln!(
                             m,
-                            "| {} | {} | {} | {} | {:.3}% | {} | {} | {:.3}% | {} | {} |",
+                            "| {} | {} | {} | {} | {:.3}% | {} | {} | {:.3}% | {} | {} | {:.3}% | {} | {} | {} |",
                             sc.scene,
                             p.peer,
                             p.build_ms.show(1),
@@ -806,6 +877,10 @@ impl BenchAll {
                             p.camera_mrays_per_s.show(2),
                             p.camera_agreement.fraction() * 100.0,
                             p.camera_ratio.show(3),
+                            p.transfer_mrays_per_s.show(2),
+                            p.transfer_agreement.fraction() * 100.0,
+                            p.transfer_ratio.show(3),
+                            p.transfer_over_incoherent_ratio.show(3),
                             p.build_ratio.show(3),
                         );
                     }

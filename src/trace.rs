@@ -200,6 +200,8 @@ impl Traversal {
 /// The compiled ray-query kernels.
 pub struct RayCaster {
     closest: Traversal,
+    /// Four rays an invocation (wgsl/shared/traverse4.wgsl).
+    closest4: Traversal,
     any: Traversal,
     surface: (Arc<Stage>, Kernel),
 }
@@ -209,6 +211,7 @@ impl RayCaster {
         let surface = Stage::new(gpu, "hit_surface.wgsl")?;
         Ok(RayCaster {
             closest: Traversal::tracing(gpu, "trace_closest.wgsl", "closest_main")?,
+            closest4: Traversal::tracing(gpu, "trace_closest.wgsl", "closest4_main")?,
             any: Traversal::tracing(gpu, "trace_any.wgsl", "any_main")?,
             surface: (surface.clone(), surface.kernel(gpu, "surface_main")),
         })
@@ -220,7 +223,7 @@ impl RayCaster {
     )]
     fn encode_query(
         &self,
-        which: &Traversal,
+        (which, per_invocation): (&Traversal, u32),
         out_name: &str,
         out_elem: u64,
         gpu: &Gpu,
@@ -249,7 +252,7 @@ impl RayCaster {
                 ]
                 .concat(),
             )?;
-            groups.push((bg, (len as u32).div_ceil(TRACE_WG)));
+            groups.push((bg, (len as u32).div_ceil(TRACE_WG * per_invocation)));
         }
         let mut pass = begin_pass(enc, timer, stage.name);
         for (bg, g) in &groups {
@@ -290,7 +293,53 @@ impl RayCaster {
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
         self.encode_query(
-            &self.closest,
+            (&self.closest, 1),
+            "hits",
+            16,
+            gpu,
+            enc,
+            bvh,
+            rays,
+            hits,
+            range,
+            timer,
+        )
+    }
+
+    /// [`RayCaster::encode_closest`] four rays an invocation, in one walk of the tree for
+    /// each four (wgsl/shared/traverse4.wgsl): the same hits but at ties, faster where
+    /// neighbouring rays walk the same nodes: a receiver's gather rays, neighbouring pixels
+    /// (BENCHMARKS.md, "Four rays a walk"). Scattered rays over a large tree are slower.
+    pub fn encode_closest_packets(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        hits: &wgpu::Buffer,
+        count: u64,
+    ) -> Result<()> {
+        self.encode_closest_packets_in(gpu, enc, bvh, rays, hits, (0, count), None)
+    }
+
+    /// [`RayCaster::encode_closest_packets`] for rays `first .. first + count` alone, timed
+    /// by `timer` where given (as [`RayCaster::encode_closest_in`]).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "encode_closest's buffers, the range and the timer, named apart"
+    )]
+    pub fn encode_closest_packets_in(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        bvh: &Bvh,
+        rays: &wgpu::Buffer,
+        hits: &wgpu::Buffer,
+        range: (u64, u64),
+        timer: Option<&mut GpuTimer>,
+    ) -> Result<()> {
+        self.encode_query(
+            (&self.closest4, 4),
             "hits",
             16,
             gpu,
@@ -317,7 +366,8 @@ impl RayCaster {
         (tiles, piece): (&CameraTiles, usize),
     ) -> Result<()> {
         let (first, len) = tiles.pieces[piece];
-        let (stage, kernel) = self.closest.for_tree(gpu, bvh)?;
+        // Four neighbouring pixels' rays a walk: the second set of dispatch sizes.
+        let (stage, kernel) = self.closest4.for_tree(gpu, bvh)?;
         let bg = stage.bind(
             gpu,
             &[
@@ -333,7 +383,8 @@ impl RayCaster {
             label: Some("closest hits (span)"),
             timestamp_writes: None,
         });
-        kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 12 * piece as u64);
+        let at = 12 * (tiles.pieces.len() + piece) as u64;
+        kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, at);
         Ok(())
     }
 
@@ -348,7 +399,7 @@ impl RayCaster {
         count: u64,
     ) -> Result<()> {
         self.encode_query(
-            &self.any,
+            (&self.any, 1),
             "occluded",
             4,
             gpu,
@@ -418,6 +469,16 @@ impl RayCaster {
         let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
         let mut enc = gpu.encoder("closest hits");
         self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
+        gpu.submit(enc);
+        gpu.read(&hb, rays.len())
+    }
+
+    /// [`RayCaster::closest`] four rays a walk (tests).
+    pub fn closest_packets(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<Hit>> {
+        let rb = gpu.storage_init("rays", rays)?;
+        let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
+        let mut enc = gpu.encoder("closest hits, four a walk");
+        self.encode_closest_packets(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
         gpu.submit(enc);
         gpu.read(&hb, rays.len())
     }
@@ -600,7 +661,8 @@ pub struct CameraTiles {
     /// (ty x tiles_x + tx each, in the order of the GPU's atomics).
     pub span: wgpu::Buffer,
     /// Per piece of the span, the indirect dispatch size of 64-invocation workgroups over it
-    /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end).
+    /// (2-D folded; 12 bytes a piece, 0 workgroups for a piece past the span's end), one a
+    /// pixel; then, after every piece's, the same for four pixels an invocation.
     pub span_groups: wgpu::Buffer,
     /// The span's pieces, as `(first, len)` indices of the span: the pixel ranges of
     /// `src/gpu/submit.rs` over every tile's pixels

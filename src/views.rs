@@ -329,7 +329,7 @@ impl Views {
         self.raygen
             .encode_camera(gpu, &mut enc, &solved.scene, &rays, width, height, cam)?;
         self.caster
-            .encode_closest(gpu, &mut enc, &solved.bvh, &rays, &hits, pixels)?;
+            .encode_closest_packets(gpu, &mut enc, &solved.bvh, &rays, &hits, pixels)?;
         self.caster
             .encode_surface(gpu, &mut enc, &solved.scene, &hits, &surfaces, pixels)?;
         gpu.submit(enc);

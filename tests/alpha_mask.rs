@@ -214,6 +214,15 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
     for mode in [Mode::Mask, Mode::Blend, Mode::Transmission, Mode::Opaque] {
         let (_, _, bvh) = common::uploaded(&checker_scene(mode, Vec3::ZERO));
         let hits = caster.closest(g, &bvh, &rays).unwrap();
+        // Four rays a walk takes the alpha test one ray at a time: the same hits (an opaque
+        // tree walks four at once, where ties may go the other way: tests/rays.rs).
+        if mode != Mode::Opaque {
+            assert_eq!(
+                caster.closest_packets(g, &bvh, &rays).unwrap(),
+                hits,
+                "{mode:?}: four rays a walk"
+            );
+        }
         // Shadow rays that end halfway between the quad and the floor: the same origins and
         // directions, so the same draws.
         let short: Vec<Ray> = rays

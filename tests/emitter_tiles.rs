@@ -126,19 +126,24 @@ fn the_gpu_tiles_equal_the_cpu_twin() {
             assert_eq!(capacity, (t.tiles_x * t.tiles_y * tile * tile) as u64);
             let pieces: Vec<(u32, u32)> = g.caps.pixel_ranges(capacity as u32).collect();
             assert_eq!(t.pieces, pieces, "{name} {size:?}: pieces");
-            let groups: Vec<u32> = g.read(&t.span_groups, 3 * pieces.len()).unwrap();
-            for (k, &(first, len)) in pieces.iter().enumerate() {
-                let here = count.saturating_sub(first).min(len);
-                let folded = gpurad::gpu::kernel::indirect_size(
-                    here.div_ceil(64),
-                    g.limits.max_compute_workgroups_per_dimension,
-                );
-                let want_groups = if here == 0 { [0, 1, 1] } else { folded };
-                assert_eq!(
-                    groups[3 * k..3 * k + 3],
-                    want_groups,
-                    "{name} {size:?}: span groups of piece {k}"
-                );
+            // One pixel an invocation, then (after every piece's) four: 64 and 256 a
+            // workgroup.
+            let groups: Vec<u32> = g.read(&t.span_groups, 6 * pieces.len()).unwrap();
+            for (half, per) in [(0, 64), (1, 256)] {
+                for (k, &(first, len)) in pieces.iter().enumerate() {
+                    let here = count.saturating_sub(first).min(len);
+                    let folded = gpurad::gpu::kernel::indirect_size(
+                        here.div_ceil(per),
+                        g.limits.max_compute_workgroups_per_dimension,
+                    );
+                    let want_groups = if here == 0 { [0, 1, 1] } else { folded };
+                    let at = 3 * (k + half * pieces.len());
+                    assert_eq!(
+                        groups[at..at + 3],
+                        want_groups,
+                        "{name} {size:?}: span groups of piece {k}, {per} a workgroup"
+                    );
+                }
             }
             let covered = want.iter().filter(|&&c| c > 0).count();
             seen[match covered {

@@ -143,6 +143,17 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
         nhit > 0 || s.n() == 0,
         "{name}: no ray hit anything; the test is not testing"
     );
+    // Four rays a walk (wgsl/shared/traverse4.wgsl), over a batch whose last packet is
+    // short (3 rays): the same brute force, and the single-ray walk's hits but at ties.
+    let part = &rays[..rays.len() - rays.len().min(1)];
+    let packed = caster.closest_packets(g, &bvh, part).unwrap();
+    compare_closest(&format!("{name}, four a walk"), s, part, &packed);
+    let differ = packed.iter().zip(&hits).filter(|(a, b)| a != b).count();
+    eprintln!(
+        "{name}: {differ} of {} hits differ from the single-ray walk's",
+        part.len()
+    );
+    assert!(differ * 100 <= part.len(), "{name}: {differ} hits differ");
 
     // Surface attributes: interpolated normal and material, computed directly.
     for (h, sf) in hits.iter().zip(&surfaces) {

@@ -233,14 +233,20 @@ fn span_main(
     if count > k * params.piece {
         here = min(count - k * params.piece, params.piece);
     }
-    let groups = (here + 63u) / 64u;
-    let m = max(params.max_groups_per_dim, 1u);
-    var size = vec3<u32>(groups, 1u, 1u);
-    if groups > m {
-        let y = (groups + m - 1u) / m;
-        size = vec3<u32>((groups + y - 1u) / y, y, 1u);
+    // 64 pixels a workgroup, then (after every piece's) 256: the four-ray walks of
+    // src/trace.rs `RayCaster::encode_closest_span`.
+    for (var half = 0u; half < 2u; half = half + 1u) {
+        let per = 64u << (2u * half);
+        let groups = (here + per - 1u) / per;
+        let m = max(params.max_groups_per_dim, 1u);
+        var size = vec3<u32>(groups, 1u, 1u);
+        if groups > m {
+            let y = (groups + m - 1u) / m;
+            size = vec3<u32>((groups + y - 1u) / y, y, 1u);
+        }
+        let at = 3u * (k + half * params.pieces);
+        span_groups[at] = size.x;
+        span_groups[at + 1u] = size.y;
+        span_groups[at + 2u] = size.z;
     }
-    span_groups[3u * k] = size.x;
-    span_groups[3u * k + 1u] = size.y;
-    span_groups[3u * k + 2u] = size.z;
 }

@@ -23,7 +23,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/color.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/traverse4.wgsl"
 #include "shared/triangles.wgsl"
 #include "shared/rng.wgsl"
 #include "shared/site.wgsl"
@@ -141,6 +141,25 @@ fn unshadowed_irradiance(x: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     return e;
 }
 
+// `e` plus the light of up to four shadow rays from `origin` (those of length below 0 are
+// none), in one walk (wgsl/shared/traverse4.wgsl): the terms of those that reach their
+// emitter point, added in ray order, as the loop adding each in turn did.
+fn shadow4(e: vec3<f32>, origin: vec3<f32>, dir: array<vec3<f32>, 4>, len: vec4<f32>,
+           term: array<vec3<f32>, 4>) -> vec3<f32> {
+    let blocked = occluded4_opaque(
+        packet4(Ray(origin, 0.0, dir[0], len.x), Ray(origin, 0.0, dir[1], len.y),
+                Ray(origin, 0.0, dir[2], len.z), Ray(origin, 0.0, dir[3], len.w)),
+        len,
+    );
+    var sum = e;
+    for (var j = 0u; j < 4u; j = j + 1u) {
+        if len[j] >= 0.0 && !blocked[j] {
+            sum = sum + term[j];
+        }
+    }
+    return sum;
+}
+
 @compute @workgroup_size(64)
 fn nee_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -178,6 +197,12 @@ fn nee_main(
     let rays_end = min(params.ray_first + params.ray_count, count);
     // The pixel's pattern: its own scramble, the same for all its shaded samples.
     let pattern = pcg_hash(pcg_hash(params.seed ^ 0x5eed11u) ^ i);
+    // Shadow rays waiting for a walk, four at a time in an opaque scene (`shadow4`): their
+    // directions, lengths (negative: no ray) and terms.
+    var wait_dir: array<vec3<f32>, 4>;
+    var wait_len = vec4<f32>(-1.0);
+    var wait_term: array<vec3<f32>, 4>;
+    var waiting = 0u;
     for (var k = params.ray_first; k < rays_end; k = k + 1u) {
         // One point of the pattern, uniform over the square on its own: its x picks the
         // triangle by power and, rescaled within that triangle's share, the first
@@ -238,11 +263,26 @@ fn nee_main(
         let target_point = offset_ray_origin(y, ny);
         let seg = target_point - origin;
         let len = length(seg);
-        let passed = transmittance(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5)));
-        if passed <= 0.0 {
+        if tests_alpha() {
+            let passed = transmittance(Ray(origin, 0.0, seg / len, len * (1.0 - 1e-5)));
+            if passed <= 0.0 {
+                continue;
+            }
+            e = e + term * passed;
             continue;
         }
-        e = e + term * passed;
+        wait_dir[waiting] = seg / len;
+        wait_len[waiting] = len * (1.0 - 1e-5);
+        wait_term[waiting] = term;
+        waiting = waiting + 1u;
+        if waiting == 4u {
+            e = shadow4(e, origin, wait_dir, wait_len, wait_term);
+            waiting = 0u;
+            wait_len = vec4<f32>(-1.0);
+        }
+    }
+    if waiting > 0u {
+        e = shadow4(e, origin, wait_dir, wait_len, wait_term);
     }
     var estimate = e / f32(count);
     if analytic {

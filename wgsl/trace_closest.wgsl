@@ -3,7 +3,7 @@
 // size is arrayLength(&rays).
 
 #include "shared/dispatch.wgsl"
-#include "shared/traverse.wgsl"
+#include "shared/traverse4.wgsl"
 
 @group(0) @binding(10) var<storage, read> rays: array<Ray>;
 @group(0) @binding(11) var<storage, read_write> hits: array<Hit>;
@@ -19,4 +19,53 @@ fn closest_main(
         return;
     }
     hits[i] = trace_closest(rays[i]);
+}
+
+// Rays 4i .. 4i + 3 in one walk (wgsl/shared/traverse4.wgsl): for batches whose neighbouring
+// rays are alike (src/trace.rs `RayCaster::encode_closest_packets`). With the alpha test,
+// one ray at a time as closest_main.
+@compute @workgroup_size(64)
+fn closest4_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = (linear_workgroup(wid, nwg) * 64u + lid) * 4u;
+    let n = arrayLength(&rays);
+    if i >= n {
+        return;
+    }
+    if tests_alpha() {
+        for (var k = i; k < min(i + 4u, n); k = k + 1u) {
+            hits[k] = trace_closest(rays[k]);
+        }
+        return;
+    }
+    // Past the batch's end, a ray that meets nothing (tmin above tmax).
+    let none = Ray(rays[i].origin, 1.0, rays[i].dir, 0.0);
+    let r0 = rays[i];
+    var r1 = none;
+    var r2 = none;
+    var r3 = none;
+    if i + 3u < n {
+        r1 = rays[i + 1u];
+        r2 = rays[i + 2u];
+        r3 = rays[i + 3u];
+    } else if i + 2u < n {
+        r1 = rays[i + 1u];
+        r2 = rays[i + 2u];
+    } else if i + 1u < n {
+        r1 = rays[i + 1u];
+    }
+    let h = traverse4_opaque(packet4(r0, r1, r2, r3), vec4<f32>(r0.tmax, r1.tmax, r2.tmax, r3.tmax));
+    hits[i] = Hit(h.t.x, h.tri.x, h.u.x, h.v.x);
+    if i + 1u < n {
+        hits[i + 1u] = Hit(h.t.y, h.tri.y, h.u.y, h.v.y);
+    }
+    if i + 2u < n {
+        hits[i + 2u] = Hit(h.t.z, h.tri.z, h.u.z, h.v.z);
+    }
+    if i + 3u < n {
+        hits[i + 3u] = Hit(h.t.w, h.tri.w, h.u.w, h.v.w);
+    }
 }

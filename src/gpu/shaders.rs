@@ -34,6 +34,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/support_grid.wgsl",
     "shared/fill_params.wgsl",
     "shared/traverse.wgsl",
+    "shared/traverse4.wgsl",
     "shared/rng.wgsl",
     "shared/bvh_build.wgsl",
     "shared/ploc_types.wgsl",

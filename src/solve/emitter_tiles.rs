@@ -134,7 +134,7 @@ impl EmitterTiles {
         let piece = pieces.first().map_or(0, |&(_, len)| len);
         let span_groups = gpu.indirect_init(
             "emitter tile span groups",
-            &[0u32, 1, 1].repeat(pieces.len()),
+            &[0u32, 1, 1].repeat(2 * pieces.len()),
         );
         let [eye, forward, right, up] = cam.gpu_axes(width, height);
         let params = gpu.uniform(

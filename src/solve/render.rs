@@ -334,8 +334,9 @@ impl Renderer {
             let sample = if spp == 1 { None } else { Some((seed, k, spp)) };
             self.raygen
                 .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample, None)?;
+            // Neighbouring pixels' rays: four a walk.
             self.caster
-                .encode_closest(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+                .encode_closest_packets(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
             self.caster
                 .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
             gpu.submit(enc);
@@ -520,8 +521,9 @@ impl Renderer {
                     .encode_camera_sample(gpu, enc, gs, rays, width, height, cam, sample, tiles)?;
             }
             let range = (first as u64, len as u64);
+            // Neighbouring pixels' rays: four a walk.
             self.caster
-                .encode_closest_in(gpu, enc, bvh, rays, hits, range, None)?;
+                .encode_closest_packets_in(gpu, enc, bvh, rays, hits, range, None)?;
             if surface {
                 self.caster
                     .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;

@@ -556,6 +556,54 @@ impl GatherTransfer {
         })
     }
 
+    /// Record wgsl/gather.wgsl `rays_main` for receivers `first .. first + rows` into
+    /// `scratch.rays`: their params and the bind group `queries_main` takes too.
+    fn encode_rays(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        (scene, material_flags, sites): (&GpuScene, &wgpu::Buffer, &Sites),
+        scratch: &GatherScratch,
+        (m, seed): (u32, u32),
+        (first, rows): (u32, u32),
+    ) -> Result<(wgpu::Buffer, wgpu::BindGroup)> {
+        let params = gpu.uniform(
+            "gather params",
+            &GatherParams {
+                receivers: rows,
+                rays_per_receiver: m,
+                // Apart from the centroids' stream of `seed`: ray slot g would otherwise
+                // draw the numbers that placed centroid g, tying a ray's direction to where
+                // another element lies.
+                seed: seed ^ GATHER_SEED_SALT,
+                first_receiver: first,
+            },
+        );
+        let bind_group = self.stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("sites", sites.buffer.as_entire_binding()),
+                ("material_flags", material_flags.as_entire_binding()),
+                ("rays", scratch.rays.as_entire_binding()),
+                ("hits", scratch.hits.as_entire_binding()),
+                ("surfaces", scratch.surfaces.as_entire_binding()),
+                ("queries", scratch.queries.as_entire_binding()),
+            ],
+        )?;
+        let slots = rows as u64 * m as u64;
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        self.rays.dispatch(
+            &mut pass,
+            &bind_group,
+            slots.div_ceil(64) as u32,
+            gpu.limits.max_compute_workgroups_per_dimension,
+        );
+        drop(pass);
+        Ok((params, bind_group))
+    }
+
     /// Record the rays of receivers `first .. first + rows` (M each, from `seed`: the same
     /// rays however the rows are chunked), their closest hits and, with `with_surfaces`,
     /// the surfaces there (the chunk's `surfaces` hold stale values otherwise).
@@ -579,43 +627,17 @@ impl GatherTransfer {
             scratch.hits.clone(),
             scratch.surfaces.clone(),
         );
-        let params = gpu.uniform(
-            "gather params",
-            &GatherParams {
-                receivers: rows,
-                rays_per_receiver: m,
-                // Apart from the centroids' stream of `seed`: ray slot g would otherwise
-                // draw the numbers that placed centroid g, tying a ray's direction to where
-                // another element lies.
-                seed: seed ^ GATHER_SEED_SALT,
-                first_receiver: first,
-            },
-        );
-        let bind_group = self.stage.bind(
+        let (params, bind_group) = self.encode_rays(
             gpu,
-            &[
-                ("params", params.as_entire_binding()),
-                ("positions", scene.positions.as_entire_binding()),
-                ("sites", sites.buffer.as_entire_binding()),
-                ("material_flags", material_flags.as_entire_binding()),
-                ("rays", rays.as_entire_binding()),
-                ("hits", hits.as_entire_binding()),
-                ("surfaces", surfaces.as_entire_binding()),
-                ("queries", scratch.queries.as_entire_binding()),
-            ],
+            enc,
+            (scene, material_flags, sites),
+            scratch,
+            (m, seed),
+            (first, rows),
         )?;
-        let groups = (slots as u32).div_ceil(64);
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            self.rays.dispatch(
-                &mut pass,
-                &bind_group,
-                groups,
-                gpu.limits.max_compute_workgroups_per_dimension,
-            );
-        }
+        // A receiver's rays share their origin and neighbouring strata: four a walk.
         self.caster
-            .encode_closest(gpu, enc, bvh, &rays, &hits, slots)?;
+            .encode_closest_packets(gpu, enc, bvh, &rays, &hits, slots)?;
         if with_surfaces {
             self.caster
                 .encode_surface(gpu, enc, scene, &hits, &surfaces, slots)?;
@@ -628,6 +650,33 @@ impl GatherTransfer {
             bind_group,
             slots,
         })
+    }
+
+    /// The gather rays of every receiver of `sites`, `m` each from `seed`, as `build` casts
+    /// them (ray r of receiver i at i * m + r; 32 bytes a ray), recorded but not traced:
+    /// `gpurad bench` traces them beside the peers. One chunk, so `sites.count * m` rays
+    /// must fit one binding.
+    pub fn transfer_rays(
+        &self,
+        gpu: &Gpu,
+        scene: &GpuScene,
+        material_flags: &wgpu::Buffer,
+        sites: &Sites,
+        (m, seed): (u32, u32),
+    ) -> Result<wgpu::Buffer> {
+        let rows = sites.count;
+        let scratch = GatherScratch::new(gpu, rows, m, false)?;
+        let mut enc = gpu.encoder("transfer rays");
+        self.encode_rays(
+            gpu,
+            &mut enc,
+            (scene, material_flags, sites),
+            &scratch,
+            (m, seed),
+            (0, rows),
+        )?;
+        gpu.submit(enc);
+        Ok(scratch.rays)
     }
 
     /// Record wgsl/gather_emission.wgsl for a traced chunk of `rows` receivers: their
