@@ -18,7 +18,7 @@ use crate::peer::{Agreement, RayPeer};
 use crate::scene::Scene;
 use crate::solve::pipeline::{SolveOptions, SolveStats, Solver, TransferKind};
 use crate::solve::transfer::GatherLists;
-use crate::trace::{Hit, Pinhole, Ray, RayCaster, RayGen};
+use crate::trace::{Hit, Pinhole, Ray, RayCaster, RayGen, Walk};
 use bytemuck::Zeroable;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -270,19 +270,16 @@ pub fn bench_rays_with_peers(
     let raygen = RayGen::new(gpu)?;
     let ray_buf = gpu.storage_unbound("bench rays", rays as u64 * 32)?;
     let hit_buf = gpu.storage_unbound("bench hits", rays as u64 * 16)?;
-    // Each batch by the kernel gpurad traces such rays with: incoherent rays one an
-    // invocation, camera and transfer rays four a walk (src/trace.rs
-    // `RayCaster::encode_closest_packets`).
+    // Each batch walked as gpurad walks such rays: incoherent rays one an invocation,
+    // camera and transfer rays four a walk (src/trace.rs `Walk`).
     let trace = |count: u32, kind: Batch, t: Option<&mut GpuTimer>| -> Result<()> {
         let mut enc = gpu.encoder("bench trace");
         let range = (0, count as u64);
-        match kind {
-            Batch::Incoherent => {
-                caster.encode_closest_in(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, range, t)?
-            }
-            Batch::Camera | Batch::Transfer => caster
-                .encode_closest_packets_in(gpu, &mut enc, &bvh, &ray_buf, &hit_buf, range, t)?,
-        }
+        let walk = match kind {
+            Batch::Incoherent => Walk::One,
+            Batch::Camera | Batch::Transfer => Walk::Four,
+        };
+        caster.encode_closest_in(gpu, &mut enc, &bvh, (&ray_buf, &hit_buf), range, walk, t)?;
         gpu.submit(enc);
         Ok(())
     };

@@ -197,6 +197,16 @@ impl Traversal {
     }
 }
 
+/// How a closest-hit batch is walked: one ray an invocation, or four neighbouring rays in
+/// one walk of the tree (wgsl/shared/traverse4.wgsl): the same hits but at ties, faster where
+/// neighbouring rays walk the same nodes (a receiver's gather rays, neighbouring pixels),
+/// slower for scattered rays over a large tree (BENCHMARKS.md, "Four rays a walk").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Walk {
+    One,
+    Four,
+}
+
 /// The compiled ray-query kernels.
 pub struct RayCaster {
     closest: Traversal,
@@ -271,85 +281,32 @@ impl RayCaster {
         hits: &wgpu::Buffer,
         count: u64,
     ) -> Result<()> {
-        self.encode_closest_in(gpu, enc, bvh, rays, hits, (0, count), None)
+        self.encode_closest_in(gpu, enc, bvh, (rays, hits), (0, count), Walk::One, None)
     }
 
     /// [`RayCaster::encode_closest`] for rays `first .. first + count` alone (`first` a
     /// multiple of 16, so the ranges' bindings stay aligned: a pass over part of a batch,
-    /// for a submission of its own, src/gpu/submit.rs), in one pass timed by `timer`
-    /// where given (benchmarks).
+    /// for a submission of its own, src/gpu/submit.rs), walked as `walk` says, in one pass
+    /// timed by `timer` where given (benchmarks).
     #[allow(
         clippy::too_many_arguments,
-        reason = "encode_closest's buffers, the range and the timer, named apart"
+        reason = "encode_closest's buffers, the range, the walk and the timer, named apart"
     )]
     pub fn encode_closest_in(
         &self,
         gpu: &Gpu,
         enc: &mut wgpu::CommandEncoder,
         bvh: &Bvh,
-        rays: &wgpu::Buffer,
-        hits: &wgpu::Buffer,
+        (rays, hits): (&wgpu::Buffer, &wgpu::Buffer),
         range: (u64, u64),
+        walk: Walk,
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
-        self.encode_query(
-            (&self.closest, 1),
-            "hits",
-            16,
-            gpu,
-            enc,
-            bvh,
-            rays,
-            hits,
-            range,
-            timer,
-        )
-    }
-
-    /// [`RayCaster::encode_closest`] four rays an invocation, in one walk of the tree for
-    /// each four (wgsl/shared/traverse4.wgsl): the same hits but at ties, faster where
-    /// neighbouring rays walk the same nodes: a receiver's gather rays, neighbouring pixels
-    /// (BENCHMARKS.md, "Four rays a walk"). Scattered rays over a large tree are slower.
-    pub fn encode_closest_packets(
-        &self,
-        gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
-        bvh: &Bvh,
-        rays: &wgpu::Buffer,
-        hits: &wgpu::Buffer,
-        count: u64,
-    ) -> Result<()> {
-        self.encode_closest_packets_in(gpu, enc, bvh, rays, hits, (0, count), None)
-    }
-
-    /// [`RayCaster::encode_closest_packets`] for rays `first .. first + count` alone, timed
-    /// by `timer` where given (as [`RayCaster::encode_closest_in`]).
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "encode_closest's buffers, the range and the timer, named apart"
-    )]
-    pub fn encode_closest_packets_in(
-        &self,
-        gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
-        bvh: &Bvh,
-        rays: &wgpu::Buffer,
-        hits: &wgpu::Buffer,
-        range: (u64, u64),
-        timer: Option<&mut GpuTimer>,
-    ) -> Result<()> {
-        self.encode_query(
-            (&self.closest4, 4),
-            "hits",
-            16,
-            gpu,
-            enc,
-            bvh,
-            rays,
-            hits,
-            range,
-            timer,
-        )
+        let which = match walk {
+            Walk::One => (&self.closest, 1),
+            Walk::Four => (&self.closest4, 4),
+        };
+        self.encode_query(which, "hits", 16, gpu, enc, bvh, rays, hits, range, timer)
     }
 
     /// [`RayCaster::encode_closest`] for the rays of piece `piece` of a pixel span
@@ -465,20 +422,16 @@ impl RayCaster {
 
     /// Upload `rays`, run closest-hit queries and read the hits back (tests, tools).
     pub fn closest(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<Hit>> {
+        self.closest_by(gpu, bvh, rays, Walk::One)
+    }
+
+    /// [`RayCaster::closest`] walked as `walk` says (tests).
+    pub fn closest_by(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray], walk: Walk) -> Result<Vec<Hit>> {
         let rb = gpu.storage_init("rays", rays)?;
         let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
         let mut enc = gpu.encoder("closest hits");
-        self.encode_closest(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
-        gpu.submit(enc);
-        gpu.read(&hb, rays.len())
-    }
-
-    /// [`RayCaster::closest`] four rays a walk (tests).
-    pub fn closest_packets(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<Hit>> {
-        let rb = gpu.storage_init("rays", rays)?;
-        let hb = gpu.storage("hits", rays.len() as u64 * 16)?;
-        let mut enc = gpu.encoder("closest hits, four a walk");
-        self.encode_closest_packets(gpu, &mut enc, bvh, &rb, &hb, rays.len() as u64)?;
+        let n = rays.len() as u64;
+        self.encode_closest_in(gpu, &mut enc, bvh, (&rb, &hb), (0, n), walk, None)?;
         gpu.submit(enc);
         gpu.read(&hb, rays.len())
     }

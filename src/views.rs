@@ -34,7 +34,7 @@ use crate::solve::centroids::Site;
 use crate::solve::jacobi::{Jacobi, Transfer, TransportKernel};
 use crate::solve::pipeline::{Sampling, SolveOptions, SolvedScene, Solver};
 use crate::solve::render::{DirectMode, Image};
-use crate::trace::{MISS, Pinhole, RayCaster, RayGen, Surface};
+use crate::trace::{MISS, Pinhole, RayCaster, RayGen, Surface, Walk};
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
@@ -328,8 +328,15 @@ impl Views {
         let mut enc = gpu.encoder("view primary rays");
         self.raygen
             .encode_camera(gpu, &mut enc, &solved.scene, &rays, width, height, cam)?;
-        self.caster
-            .encode_closest_packets(gpu, &mut enc, &solved.bvh, &rays, &hits, pixels)?;
+        self.caster.encode_closest_in(
+            gpu,
+            &mut enc,
+            &solved.bvh,
+            (&rays, &hits),
+            (0, pixels),
+            Walk::Four,
+            None,
+        )?;
         self.caster
             .encode_surface(gpu, &mut enc, &solved.scene, &hits, &surfaces, pixels)?;
         gpu.submit(enc);

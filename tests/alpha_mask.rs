@@ -218,7 +218,9 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
         // tree walks four at once, where ties may go the other way: tests/rays.rs).
         if mode != Mode::Opaque {
             assert_eq!(
-                caster.closest_packets(g, &bvh, &rays).unwrap(),
+                caster
+                    .closest_by(g, &bvh, &rays, gpurad::trace::Walk::Four)
+                    .unwrap(),
                 hits,
                 "{mode:?}: four rays a walk"
             );

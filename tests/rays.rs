@@ -146,7 +146,9 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
     // Four rays a walk (wgsl/shared/traverse4.wgsl), over a batch whose last packet is
     // short (3 rays): the same brute force, and the single-ray walk's hits but at ties.
     let part = &rays[..rays.len() - rays.len().min(1)];
-    let packed = caster.closest_packets(g, &bvh, part).unwrap();
+    let packed = caster
+        .closest_by(g, &bvh, part, gpurad::trace::Walk::Four)
+        .unwrap();
     compare_closest(&format!("{name}, four a walk"), s, part, &packed);
     let differ = packed.iter().zip(&hits).filter(|(a, b)| a != b).count();
     eprintln!(

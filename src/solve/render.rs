@@ -15,7 +15,7 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen};
+use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, Walk};
 use bytemuck::{Pod, Zeroable};
 
 /// Keep in sync with wgsl/element_values.wgsl `ValueParams`.
@@ -335,8 +335,15 @@ impl Renderer {
             self.raygen
                 .encode_camera_sample(gpu, &mut enc, gs, &rays, width, height, cam, sample, None)?;
             // Neighbouring pixels' rays: four a walk.
-            self.caster
-                .encode_closest_packets(gpu, &mut enc, bvh, &rays, &hits, pixels)?;
+            self.caster.encode_closest_in(
+                gpu,
+                &mut enc,
+                bvh,
+                (&rays, &hits),
+                (0, pixels),
+                Walk::Four,
+                None,
+            )?;
             self.caster
                 .encode_surface(gpu, &mut enc, gs, &hits, &surfaces, pixels)?;
             gpu.submit(enc);
@@ -523,7 +530,7 @@ impl Renderer {
             let range = (first as u64, len as u64);
             // Neighbouring pixels' rays: four a walk.
             self.caster
-                .encode_closest_packets_in(gpu, enc, bvh, rays, hits, range, None)?;
+                .encode_closest_in(gpu, enc, bvh, (rays, hits), range, Walk::Four, None)?;
             if surface {
                 self.caster
                     .encode_surface_range(gpu, enc, gs, hits, surfaces, range)?;

@@ -636,8 +636,15 @@ impl GatherTransfer {
             (first, rows),
         )?;
         // A receiver's rays share their origin and neighbouring strata: four a walk.
-        self.caster
-            .encode_closest_packets(gpu, enc, bvh, &rays, &hits, slots)?;
+        self.caster.encode_closest_in(
+            gpu,
+            enc,
+            bvh,
+            (&rays, &hits),
+            (0, slots),
+            crate::trace::Walk::Four,
+            None,
+        )?;
         if with_surfaces {
             self.caster
                 .encode_surface(gpu, enc, scene, &hits, &surfaces, slots)?;
