@@ -100,22 +100,13 @@ fn eval_main(
         // Every element the point's cell lists, in element order; those whose support does
         // not reach the point weigh 0 (K(r) = 0 for r >= 1, G cut at r = 4), as the
         // support boxes hold the supports.
-        // (The point's bucket, then the wide list; an element twice in a row is skipped.)
-        let spans = grid_spans(p);
-        var last = GRID_NONE;
-        for (var part = 0u; part < 2u; part = part + 1u) {
-            let span = grid_part(spans, part);
-            for (var j = span.x; j < span.y; j = j + 1u) {
-                let k = grid_items[j];
-                if k == last {
-                    continue;
-                }
-                last = k;
-                // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
-                let r = radii[k];
-                let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
-                take(&f, base, k, w, same_group(group, elements[k].group));
-            }
+        // (The point's bucket, then the wide list: wgsl/shared/support_grid.wgsl.)
+        var walk = grid_walk(p);
+        for (var k = grid_next(&walk); k != GRID_NONE; k = grid_next(&walk)) {
+            // Field by field: a whole Site would be 20 scalar loads on a CPU adapter.
+            let r = radii[k];
+            let w = raw_weight(params.basis, p, n, elements[k].position, elements[k].normal, r.x, r.y);
+            take(&f, base, k, w, same_group(group, elements[k].group));
         }
     }
     // The own group's elements where any covers the point, else the others (moved from the

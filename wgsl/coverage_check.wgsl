@@ -36,16 +36,12 @@ fn check_main(
     var found = all(normal == vec3<f32>(0.0));
     if !found {
         // The probe's bucket, then the wide list (wgsl/shared/support_grid.wgsl).
-        let spans = grid_spans(p);
-        for (var part = 0u; part < 2u && !found; part = part + 1u) {
-            let span = grid_part(spans, part);
-            for (var j = span.x; j < span.y; j = j + 1u) {
-                let k = grid_items[j];
-                let r = radii[k];
-                if raw_weight(BASIS_LEHTINEN, p, normal, sites[k].position, sites[k].normal, r.x, r.y) > 0.0 {
-                    found = true;
-                    break;
-                }
+        var walk = grid_walk(p);
+        for (var k = grid_next(&walk); k != GRID_NONE; k = grid_next(&walk)) {
+            let r = radii[k];
+            if raw_weight(BASIS_LEHTINEN, p, normal, sites[k].position, sites[k].normal, r.x, r.y) > 0.0 {
+                found = true;
+                break;
             }
         }
     }

@@ -205,28 +205,19 @@ fn accumulate(p: vec3<f32>, n: vec3<f32>, group: u32) -> Accumulated {
     }
     // Every element the point's cell of the support grid lists, in element order
     // (wgsl/shared/support_grid.wgsl); those that do not reach the point weigh 0.
-    // (The point's bucket, then the wide list; an element twice in a row is skipped.)
-    let spans = grid_spans(p);
-    var last = GRID_NONE;
-    for (var part = 0u; part < 2u; part = part + 1u) {
-        let span = grid_part(spans, part);
-        for (var j = span.x; j < span.y; j = j + 1u) {
-            let k = grid_items[j];
-            if k == last {
-                continue;
-            }
-            last = k;
-            let e = elements[k];
-            let r = radii[k];
-            let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
-            if w > 0.0 {
-                let scale = select(r.x, r.y, params.basis == BASIS_LEHTINEN);
-                let grad = raw_weight_gradient(params.basis, p, n, e.position, e.normal, w, r.x, r.y);
-                if same_group(group, e.group) {
-                    add_element(&own, k, w, grad, scale);
-                } else {
-                    add_element(&other, k, w, grad, scale);
-                }
+    // (The point's bucket, then the wide list: wgsl/shared/support_grid.wgsl.)
+    var walk = grid_walk(p);
+    for (var k = grid_next(&walk); k != GRID_NONE; k = grid_next(&walk)) {
+        let e = elements[k];
+        let r = radii[k];
+        let w = raw_weight(params.basis, p, n, e.position, e.normal, r.x, r.y);
+        if w > 0.0 {
+            let scale = select(r.x, r.y, params.basis == BASIS_LEHTINEN);
+            let grad = raw_weight_gradient(params.basis, p, n, e.position, e.normal, w, r.x, r.y);
+            if same_group(group, e.group) {
+                add_element(&own, k, w, grad, scale);
+            } else {
+                add_element(&other, k, w, grad, scale);
             }
         }
     }

@@ -8,17 +8,10 @@
 // from the same float expression as the box corners' cells, so an element whose ball holds
 // the point is listed in the point's bucket or the wide list.
 //
-// A reader visits both spans and skips an element listed twice in a row (two cells of a
-// hashed bucket):
-//     let spans = grid_spans(p);
-//     var last = GRID_NONE;
-//     for (var part = 0u; part < 2u; part = part + 1u) {
-//         let span = grid_part(spans, part);
-//         for (var j = span.x; j < span.y; j = j + 1u) {
-//             let k = grid_items[j];
-//             if k == last { continue; }
-//             last = k;
-//             ...
+// A reader walks the candidates with `grid_next`, which skips an element listed twice in a
+// row (two cells of a hashed bucket):
+//     var walk = grid_walk(p);
+//     for (var k = grid_next(&walk); k != GRID_NONE; k = grid_next(&walk)) { ... }
 
 #include "shared/grid_types.wgsl"
 
@@ -29,20 +22,49 @@
 // bucket's cells list it).
 @group(0) @binding(2) var<storage, read> grid_items: array<u32>;
 
-// No element: what a reader's `last` starts as.
+// No element: the end of a walk, and what its `last` starts as.
 const GRID_NONE: u32 = 0xffffffffu;
 
-// The items of grid_items listing the elements whose support may hold p: [x, y) in its
-// bucket, then [z, w) in the wide list.
-fn grid_spans(p: vec3<f32>) -> vec4<u32> {
+// Where a walk over the candidates for a point stands: the span left of the part it is in
+// (its bucket, then the wide list), the wide list's span while in the bucket, and the last
+// element it gave.
+struct GridWalk {
+    at: u32,
+    end: u32,
+    wide_at: u32,
+    wide_end: u32,
+    last: u32,
+}
+
+// The walk over the elements whose support may hold p: its bucket's items, then the wide
+// list's, each in element order.
+fn grid_walk(p: vec3<f32>) -> GridWalk {
     let info = grid_info;
     let c = grid_cell_of(p, info.origin, info.inv_cell, info.dims);
     let own = grid_cells[grid_bucket(c, info)];
     let wide = grid_cells[info.buckets];
-    return vec4<u32>(own.x, own.x + own.y, wide.x, wide.x + wide.y);
+    return GridWalk(own.x, own.x + own.y, wide.x, wide.x + wide.y, GRID_NONE);
 }
 
-// Part 0 (the bucket) or 1 (the wide list) of grid_spans.
-fn grid_part(spans: vec4<u32>, part: u32) -> vec2<u32> {
-    return select(spans.zw, spans.xy, part == 0u);
+// The walk's next element, or GRID_NONE at its end.
+fn grid_next(w: ptr<function, GridWalk>) -> u32 {
+    var next = GRID_NONE;
+    loop {
+        if (*w).at == (*w).end {
+            if (*w).wide_at == (*w).wide_end {
+                break;
+            }
+            (*w).at = (*w).wide_at;
+            (*w).end = (*w).wide_end;
+            (*w).wide_at = (*w).wide_end;
+        }
+        let k = grid_items[(*w).at];
+        (*w).at = (*w).at + 1u;
+        if k != (*w).last {
+            (*w).last = k;
+            next = k;
+            break;
+        }
+    }
+    return next;
 }
