@@ -73,6 +73,15 @@ fn load_tri(i: u32) -> TriAccel {
     return TriAccel(a.xyz, bitcast<u32>(a.w), bvh_tris0[k + 1u].xyz, 0u, bvh_tris0[k + 2u].xyz, 0u);
 }
 
+// `advance` for a node's two children with the nearer one first, by the entry distances
+// `t_left` and `t_right` (the ray walks: wgsl/shared/traverse.wgsl, traverse4.wgsl).
+fn advance_nearer(left: u32, right: u32, t_left: f32, t_right: f32, sp: ptr<function, u32>,
+                  node: ptr<function, u32>) -> bool {
+    let near_is_left = t_left <= t_right;
+    return advance(select(right, left, near_is_left), select(left, right, near_is_left),
+                   &walk_stack, sp, node);
+}
+
 // One step of a stack walk over the tree: go to `first` and keep `second` for later when
 // both are children to visit (INVALID: nothing there), go to whichever one is, or pop the
 // stack. Returns false when the walk is over. Every walk in the stages (closest and any hit,

@@ -169,9 +169,7 @@ fn traverse_opaque(ray: Ray, any_hit: bool) -> Hit {
             break;
         }
         // The nearer child first, the farther one on the stack.
-        let near_is_left = tl <= tr;
-        if !advance(select(next_r, next_l, near_is_left), select(next_l, next_r, near_is_left),
-                    &walk_stack, &sp, &node) {
+        if !advance_nearer(next_l, next_r, tl, tr, &sp, &node) {
             break;
         }
     }

@@ -141,9 +141,8 @@ fn walk4(pk: Packet4, tmax: vec4<f32>, any_hit: bool) -> Hits4 {
                 break;
             }
         }
-        let near_is_left = tl <= tr;
-        if !advance(select(next_r, next_l, near_is_left), select(next_l, next_r, near_is_left),
-                    &walk_stack, &sp, &node) {
+        // The nearer child first, the farther one on the stack.
+        if !advance_nearer(next_l, next_r, tl, tr, &sp, &node) {
             break;
         }
     }
