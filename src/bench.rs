@@ -336,9 +336,11 @@ pub fn bench_rays_with_peers(
     gpu.submit(enc);
     let (cam_t, cam_gpu, _) = batch(cam_rays, peers, &mut runs, Batch::Camera)?;
 
-    // The transfer rays: `gather_rays` from each of rays / gather_rays sites.
+    // The transfer rays: `gather_rays` from each of rays / gather_rays sites, within one
+    // binding (`GatherTransfer::transfer_rays` makes them in one pass).
     let m = gather_rays.clamp(1, rays.max(1));
-    let receivers = (rays / m).max(1);
+    let fit = (gpu.max_binding_bytes() / 32 / m as u64).max(1) as u32;
+    let receivers = (rays / m).clamp(1, fit);
     let transfer_count = receivers * m;
     {
         let mats = crate::gpu_scene::GpuMaterials::upload(gpu, scene)?;

@@ -207,6 +207,19 @@ pub enum Walk {
     Four,
 }
 
+impl Walk {
+    /// The walk for `bvh`: one ray an invocation where its tree tests alpha, since the
+    /// four-ray walk then traces its rays one after another (a quarter of the invocations,
+    /// no loads shared).
+    pub fn for_tree(self, bvh: &Bvh) -> Walk {
+        if bvh.info.alpha_test != 0 {
+            Walk::One
+        } else {
+            self
+        }
+    }
+}
+
 /// The compiled ray-query kernels.
 pub struct RayCaster {
     closest: Traversal,
@@ -302,7 +315,7 @@ impl RayCaster {
         walk: Walk,
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
-        let which = match walk {
+        let which = match walk.for_tree(bvh) {
             Walk::One => (&self.closest, 1),
             Walk::Four => (&self.closest4, 4),
         };
@@ -323,8 +336,11 @@ impl RayCaster {
         (tiles, piece): (&CameraTiles, usize),
     ) -> Result<()> {
         let (first, len) = tiles.pieces[piece];
-        // Four neighbouring pixels' rays a walk: the second set of dispatch sizes.
-        let (stage, kernel) = self.closest4.for_tree(gpu, bvh)?;
+        // Four neighbouring pixels' rays a walk (the second set of dispatch sizes), or one an
+        // invocation where the tree tests alpha (the first).
+        let four = Walk::Four.for_tree(bvh) == Walk::Four;
+        let which = if four { &self.closest4 } else { &self.closest };
+        let (stage, kernel) = which.for_tree(gpu, bvh)?;
         let bg = stage.bind(
             gpu,
             &[
@@ -340,7 +356,12 @@ impl RayCaster {
             label: Some("closest hits (span)"),
             timestamp_writes: None,
         });
-        let at = 12 * (tiles.pieces.len() + piece) as u64;
+        let at = 12
+            * (if four {
+                tiles.pieces.len() + piece
+            } else {
+                piece
+            }) as u64;
         kernel.dispatch_indirect(&mut pass, &bg, &tiles.span_groups, at);
         Ok(())
     }

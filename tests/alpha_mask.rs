@@ -214,15 +214,20 @@ fn rays_pass_through_cut_outs_and_blends_and_stop_at_the_rest() {
     for mode in [Mode::Mask, Mode::Blend, Mode::Transmission, Mode::Opaque] {
         let (_, _, bvh) = common::uploaded(&checker_scene(mode, Vec3::ZERO));
         let hits = caster.closest(g, &bvh, &rays).unwrap();
-        // Four rays a walk takes the alpha test one ray at a time: the same hits (an opaque
-        // tree walks four at once, where ties may go the other way: tests/rays.rs).
+        // A tree that tests alpha is walked one ray an invocation even where four a walk is
+        // asked for (src/trace.rs `Walk::for_tree`): the same hits as the single-ray walk.
+        let four = gpurad::trace::Walk::Four;
+        let want = if mode == Mode::Opaque {
+            four
+        } else {
+            gpurad::trace::Walk::One
+        };
+        assert_eq!(four.for_tree(&bvh), want, "{mode:?}: the walk");
         if mode != Mode::Opaque {
             assert_eq!(
-                caster
-                    .closest_by(g, &bvh, &rays, gpurad::trace::Walk::Four)
-                    .unwrap(),
+                caster.closest_by(g, &bvh, &rays, four).unwrap(),
                 hits,
-                "{mode:?}: four rays a walk"
+                "{mode:?}"
             );
         }
         // Shadow rays that end halfway between the quad and the floor: the same origins and

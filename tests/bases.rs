@@ -616,13 +616,40 @@ fn the_basis_matches_the_formula_through_hashed_buckets_and_the_wide_list() {
     let grid = ev
         .support_grid(g, &f.sites, &f.radii, Basis::Lehtinen, f.diag)
         .unwrap();
-    let (_, items) = grid.download(g).unwrap();
-    let repeats = items.windows(2).filter(|w| w[0] == w[1]).count();
+    let (cells, items) = grid.download(g).unwrap();
+    // Repeats within a bucket's span (not across two spans that happen to meet).
+    let repeats: usize = cells
+        .iter()
+        .map(|&[start, count]| {
+            let span = &items[start as usize..(start + count) as usize];
+            span.windows(2).filter(|w| w[0] == w[1]).count()
+        })
+        .sum();
     eprintln!(
         "hashed {}, {} wide, {repeats} elements listed twice in a row",
         grid.info.hashed, grid.wide
     );
     assert!(grid.info.hashed == 1 && grid.wide > 0 && repeats > 0);
+    // The walk gives the bucket's elements, then the wide list's, each in element order and
+    // each once (one basis group here, so each query's list is in the walk's order).
+    let [start, count] = cells[cells.len() - 1];
+    let wide: Vec<u32> = items[start as usize..(start + count) as usize].to_vec();
+    let (lists, _) = evaluate(Basis::Lehtinen, &f, 64);
+    let mut with_wide = 0;
+    for (q, l) in lists.iter().enumerate() {
+        let is_wide = |k: usize| wide.binary_search(&(k as u32)).is_ok();
+        let split = l.iter().position(|&(k, _)| is_wide(k)).unwrap_or(l.len());
+        let (own, far) = l.split_at(split);
+        with_wide += (!far.is_empty()) as usize;
+        assert!(
+            own.windows(2).all(|w| w[0].0 < w[1].0)
+                && far.windows(2).all(|w| w[0].0 < w[1].0)
+                && far.iter().all(|&(k, _)| is_wide(k)),
+            "query {q}: {l:?} is not the bucket's elements then the wide ones, in order"
+        );
+    }
+    eprintln!("{with_wide} queries found wide elements");
+    assert!(with_wide > 0, "no query found a wide element");
     let (gaps, sums) = compare("phi_L", Basis::Lehtinen, &f, 64);
     for s in &sums {
         assert!((s - 1.0).abs() < 1e-5, "phi_L sums to {s}");

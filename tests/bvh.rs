@@ -239,6 +239,18 @@ fn split_bindings_hold_the_same_tree() {
     let b = caster.closest(g, &t_split, &rays).unwrap();
     assert!(a.iter().filter(|h| h.tri != gpurad::trace::MISS).count() > 100);
     assert_eq!(a, b, "split and whole trees traverse alike");
+    // Four rays a walk, over the split tree too (its BVH_SPLIT variant): the same hits here.
+    let four = gpurad::trace::Walk::Four;
+    assert_eq!(
+        caster.closest_by(g, &t_whole, &rays, four).unwrap(),
+        a,
+        "four a walk, whole"
+    );
+    assert_eq!(
+        caster.closest_by(g, &t_split, &rays, four).unwrap(),
+        a,
+        "four a walk, split"
+    );
     assert_eq!(
         caster.any(g, &t_whole, &rays).unwrap(),
         caster.any(g, &t_split, &rays).unwrap()

@@ -150,12 +150,22 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
         .closest_by(g, &bvh, part, gpurad::trace::Walk::Four)
         .unwrap();
     compare_closest(&format!("{name}, four a walk"), s, part, &packed);
-    let differ = packed.iter().zip(&hits).filter(|(a, b)| a != b).count();
+    // A hit may differ only at a tie: another triangle at the same t (within rounding).
+    let mut differ = 0;
+    for (i, (a, b)) in packed.iter().zip(&hits).enumerate() {
+        if a != b {
+            differ += 1;
+            let rel = (a.t as f64 - b.t as f64).abs() / (b.t as f64).abs().max(1e-30);
+            assert!(
+                a.tri != MISS && b.tri != MISS && a.tri != b.tri && rel <= 1e-5,
+                "{name} ray {i}: four a walk {a:?}, one a walk {b:?}"
+            );
+        }
+    }
     eprintln!(
         "{name}: {differ} of {} hits differ from the single-ray walk's",
         part.len()
     );
-    assert!(differ * 100 <= part.len(), "{name}: {differ} hits differ");
 
     // Surface attributes: interpolated normal and material, computed directly.
     for (h, sf) in hits.iter().zip(&surfaces) {

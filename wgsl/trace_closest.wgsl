@@ -22,8 +22,8 @@ fn closest_main(
 }
 
 // Rays 4i .. 4i + 3 in one walk (wgsl/shared/traverse4.wgsl): for batches whose neighbouring
-// rays are alike (src/trace.rs `RayCaster::encode_closest_packets`). With the alpha test,
-// one ray at a time as closest_main.
+// rays are alike (src/trace.rs `Walk::Four`). The host walks trees with alpha tests one ray
+// an invocation (closest_main); should this run on one, it traces its four rays in turn.
 @compute @workgroup_size(64)
 fn closest4_main(
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -1,14 +1,15 @@
 //! The uniform grid over element supports (wgsl/support_grid.wgsl builds it,
 //! wgsl/shared/support_grid.wgsl reads it): the structure wgsl/basis_eval.wgsl finds the
 //! elements at a point through, in place of a walk over the support tree (method.md M6 asks
-//! for "a BVH over element supports"; a grid answers the same query with one cell's list).
+//! for "a BVH over element supports"; a grid answers the same query with one bucket's list
+//! and the wide list).
 //!
 //! Area-uniform centroids (M3) make the supports about the same size everywhere, so one
-//! cell edge serves the whole scene: the mean support radius. A query reads its cell's span
-//! (two loads) and evaluates the listed elements, a few times those that cover it, where a
-//! walk over a BVH of the supports visited about 42 nodes of 8 loads each for 15 boxes
-//! (BENCHMARKS.md, "The support grid"). Each element is listed in the cells its support
-//! ball meets: about 21.5 u32 items per element.
+//! cell edge serves the whole scene: the mean support radius. A query reads its bucket's and
+//! the wide list's spans (four loads) and evaluates the listed elements, a few times those
+//! that cover it, where a walk over a BVH of the supports visited about 42 nodes of 8 loads
+//! each for 15 boxes (BENCHMARKS.md, "The support grid"). Each element is listed in the
+//! cells its support ball meets: about 21.5 u32 items per element.
 //!
 //! Two cases keep a query's list short where a dense grid would not (BENCHMARKS.md, "The
 //! support grid on sparse scenes"): bounds mostly empty (a small object far from the rest)
@@ -18,6 +19,11 @@
 //! `GRID_WIDE_CELLS` (1024) cells, one far from its neighbours, goes to a wide list that
 //! every query reads, in place of filling thousands of cells; the mean that sets the edge
 //! leaves out radii past 4 times the plain mean, so such elements do not widen every cell.
+//! Both rules hold for dense grids too. A query walks its bucket, then the wide list, each
+//! in element order (wgsl/shared/support_grid.wgsl `grid_next`): with no wide element the
+//! sums over what it finds are the same whatever the grid's layout; with some, they differ
+//! by rounding. Past `WIDE_MAX` wide elements the edge doubles; at the widest edge tried,
+//! the list is kept however long (slow, still exact).
 
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
@@ -40,7 +46,9 @@ const CPU_LOOP_LIMIT: u32 = 65_535;
 
 /// Buckets at most, for `n` elements: where the bounds need more cells than this at the
 /// mean radius, the cells share this many buckets by a hash (wgsl/shared/grid_types.wgsl
-/// `grid_bucket`), so occupied cells rarely share one. The wide list is one more.
+/// `grid_bucket`): some occupied cells share one (the far-diagonal scene of BENCHMARKS.md's
+/// "The support grid on sparse scenes": at most 99 items in a bucket against the box's 65 in
+/// a cell). The wide list is one more.
 pub const fn max_cells(n: u32) -> u32 {
     let c = 4 * n as u64 + 4096;
     if c > (1 << 23) { 1 << 23 } else { c as u32 }
@@ -229,13 +237,14 @@ impl SupportGridBuilder {
     pub fn build(&self, gpu: &Gpu, boxes: &wgpu::Buffer, n: u32) -> Result<SupportGrid> {
         let mut scale = CELL_SCALE;
         loop {
-            match self.build_at(gpu, boxes, n, scale)? {
+            // At the widest edge a long wide list is kept (slow, still exact).
+            match self.build_at(gpu, boxes, n, scale, scale >= 1024.0)? {
                 Some(grid) => return Ok(grid),
                 None if scale < 1024.0 => scale *= 2.0,
                 None => {
                     return Err(Error::Limits(format!(
                         "the support grid over {n} elements needs more items than one \
-                         storage binding holds ({} MiB), or more than {WIDE_MAX} elements wide, even with cells {scale} times the mean support radius",
+                         storage binding holds ({} MiB) even with cells {scale} times the mean support radius",
                         gpu.max_binding_bytes() >> 20
                     )));
                 }
@@ -244,13 +253,14 @@ impl SupportGridBuilder {
     }
 
     /// One try at `scale`; None where the items would not fit one binding or the wide list
-    /// would pass `WIDE_MAX`.
+    /// would pass `WIDE_MAX` (unless `last`).
     fn build_at(
         &self,
         gpu: &Gpu,
         boxes: &wgpu::Buffer,
         n: u32,
         scale: f32,
+        last: bool,
     ) -> Result<Option<SupportGrid>> {
         let max_cells = max_cells(n);
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
@@ -306,7 +316,8 @@ impl SupportGridBuilder {
         let info: GridInfo = bytemuck::pod_read_unaligned(&header[..48]);
         let [total, wrapped, largest, wide]: [u32; 4] =
             bytemuck::pod_read_unaligned(&header[placed_at as usize..]);
-        if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() || wide > WIDE_MAX {
+        if wrapped != 0 || total as u64 * 4 > gpu.max_binding_bytes() || (wide > WIDE_MAX && !last)
+        {
             return Ok(None);
         }
         let items_buf = gpu.storage("support grid items", 4 * total as u64)?;
@@ -331,9 +342,11 @@ impl SupportGridBuilder {
             info.buckets,
             if info.hashed != 0 { " by hash" } else { "" }
         );
-        if largest.max(wide) > CPU_LOOP_LIMIT && gpu.info.device_type == wgpu::DeviceType::Cpu {
+        if largest as u64 + wide as u64 > CPU_LOOP_LIMIT as u64
+            && gpu.info.device_type == wgpu::DeviceType::Cpu
+        {
             log::warn!(
-                "support grid: a bucket lists {largest} elements; this CPU adapter ends a loop \
+                "support grid: a bucket lists {largest} elements and the wide list {wide}; this CPU adapter ends a loop \
                  after {CPU_LOOP_LIMIT} iterations, so that bucket's order and its points' bases may come out wrong \
                  (the scene's elements are crowded into a small part of its bounds)"
             );

@@ -672,7 +672,13 @@ impl GatherTransfer {
         (m, seed): (u32, u32),
     ) -> Result<wgpu::Buffer> {
         let rows = sites.count;
-        let scratch = GatherScratch::new(gpu, rows, m, false)?;
+        // rays_main writes the rays alone: the other buffers of its bindings as placeholders.
+        let scratch = GatherScratch {
+            rays: gpu.storage("transfer rays", rows as u64 * m as u64 * 32)?,
+            hits: gpu.storage("transfer rays: hits (unused)", 16)?,
+            surfaces: gpu.storage("transfer rays: surfaces (unused)", 16)?,
+            queries: gpu.storage("transfer rays: queries (unused)", 80)?,
+        };
         let mut enc = gpu.encoder("transfer rays");
         self.encode_rays(
             gpu,

@@ -1,15 +1,16 @@
 // The grid over the elements' supports (wgsl/support_grid.wgsl builds it;
 // src/solve/support_grid.rs): for a surface point, the elements whose support may hold it,
-// in element order. Owns bindings 0-2, so a stage that reads it starts its own at 3. A
-// query reads one bucket's span and the wide list's (four loads) where a walk over a tree of
-// the supports visited some 40 nodes of 8 loads each (BENCHMARKS.md, "The support grid").
+// in element order (the wide list's after the bucket's). Owns bindings 0-2, so a stage that
+// reads it starts its own at 3. A query reads one bucket's span and the wide list's (four
+// loads) where a walk over a tree of the supports visited some 40 nodes of 8 loads each
+// (BENCHMARKS.md, "The support grid").
 // Element k is listed in the bucket of each cell of its box that its support ball meets
 // (the cell grown by a margin over rounding), or in the wide list, and the point's cell comes
 // from the same float expression as the box corners' cells, so an element whose ball holds
 // the point is listed in the point's bucket or the wide list.
 //
-// A reader walks the candidates with `grid_next`, which skips an element listed twice in a
-// row (two cells of a hashed bucket):
+// A reader walks the candidates with `grid_next`, each once (an element may be listed twice
+// in a hashed bucket, by two of its cells):
 //     var walk = grid_walk(p);
 //     for (var k = grid_next(&walk); k != GRID_NONE; k = grid_next(&walk)) { ... }
 
@@ -37,7 +38,10 @@ struct GridWalk {
 }
 
 // The walk over the elements whose support may hold p: its bucket's items, then the wide
-// list's, each in element order.
+// list's, each in element order. Not merged: with wide elements the order is the bucket's
+// then the wide list's (the sums then differ from one list's by rounding), since a merge
+// made the basis evaluation about 1.5 times slower on lavapipe, even with the wide list
+// empty (BENCHMARKS.md, "The support grid on sparse scenes").
 fn grid_walk(p: vec3<f32>) -> GridWalk {
     let info = grid_info;
     let c = grid_cell_of(p, info.origin, info.inv_cell, info.dims);
@@ -46,7 +50,8 @@ fn grid_walk(p: vec3<f32>) -> GridWalk {
     return GridWalk(own.x, own.x + own.y, wide.x, wide.x + wide.y, GRID_NONE);
 }
 
-// The walk's next element, or GRID_NONE at its end.
+// The walk's next element, or GRID_NONE at its end. An element listed twice in its bucket
+// comes out once (its listings lie side by side).
 fn grid_next(w: ptr<function, GridWalk>) -> u32 {
     var next = GRID_NONE;
     loop {

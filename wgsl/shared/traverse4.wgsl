@@ -89,8 +89,8 @@ fn intersect_tri4(tri: TriAccel, pk: Packet4, h: ptr<function, Hits4>) {
     let qz = sx * tri.e1.y - sy * tri.e1.x;
     let v = (pk.dx * qx + pk.dy * qy + pk.dz * qz) * inv_det;
     let t = (tri.e2.x * qx + tri.e2.y * qy + tri.e2.z * qz) * inv_det;
-    let ok = det != vec4<f32>(0.0) & u >= vec4<f32>(0.0) & v >= vec4<f32>(0.0)
-        & u + v <= vec4<f32>(1.0) & t > pk.tmin & t < (*h).t;
+    let ok = (det != vec4<f32>(0.0)) & (u >= vec4<f32>(0.0)) & (v >= vec4<f32>(0.0))
+        & (u + v <= vec4<f32>(1.0)) & (t > pk.tmin) & (t < (*h).t);
     (*h).t = select((*h).t, t, ok);
     (*h).tri = select((*h).tri, vec4<u32>(tri.id), ok);
     (*h).u = select((*h).u, u, ok);
