@@ -1070,7 +1070,7 @@ fn run(cli: Cli) -> Result<()> {
                 println!(
                     "{} ({}): {} triangles, build {:.2} ms ({:.1} ms/Mtri, {:.2}..{:.2}), SAH {:.1}, depth {}\n  \
                      incoherent {:.2} Mrays/s ({:.2}..{:.2}, {:.0}% hit), camera {:.2} Mrays/s ({:.2}..{:.2}), \
-                     transfer {:.2} Mrays/s ({:.2}..{:.2}, {:.0}% hit, {} a receiver), {} rays, median of {}",
+                     transfer {:.2} Mrays/s ({:.2}..{:.2}, {:.0}% hit, {} rays, {} a receiver), {} rays, median of {}",
                     r.adapter,
                     r.backend,
                     r.triangles,
@@ -1091,6 +1091,7 @@ fn run(cli: Cli) -> Result<()> {
                     r.transfer_spread.min,
                     r.transfer_spread.max,
                     r.transfer_hit_fraction * 100.0,
+                    r.transfer_rays,
                     r.transfer_rays_per_receiver,
                     r.rays,
                     r.repeats
