@@ -957,6 +957,8 @@ fn open_gpu(g: &Global) -> Result<Gpu> {
     if g.time_submissions {
         gpu.time_submissions();
     }
+    // Each stage's GPU time, for the log and --stats.
+    gpu.time_stages();
     if !g.quiet {
         eprintln!(
             "gpurad: adapter {} ({:?}, {:?})",

@@ -209,6 +209,29 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
     ] {
         assert!(v.get(key).is_some(), "stats lack {key}");
     }
+    // Every stage's wall and GPU time (lavapipe has timestamps inside command encoders): the
+    // device's time on a stage's submissions lies within the stage's wall time, and the
+    // stages that dispatch work take some.
+    let stages = v["stages"].as_array().unwrap();
+    assert!(stages.len() >= 8, "{stages:?}");
+    for s in stages {
+        let (wall, on_gpu) = (s["wall_ms"].as_f64().unwrap(), s["gpu_ms"].as_f64());
+        let on_gpu = on_gpu.unwrap_or_else(|| panic!("no GPU time: {s}"));
+        assert!(on_gpu >= 0.0 && on_gpu <= wall * 1.01 + 0.5, "{s}");
+        let name = s["stage"].as_str().unwrap();
+        if [
+            "scene BVH",
+            "centroids",
+            "radii",
+            "transfer (gather)",
+            "jacobi",
+            "render",
+        ]
+        .contains(&name)
+        {
+            assert!(on_gpu > 0.0, "{s}");
+        }
+    }
     // Not black: the light and the walls it lights are in view.
     let lit = img
         .to_rgb8()

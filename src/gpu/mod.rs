@@ -44,6 +44,9 @@ pub struct Gpu {
     /// Stages made on this handle compile every variant at once (`src/trace.rs`
     /// `Traversal`), not on first use: for benchmarks, whose timed runs must not compile.
     pub(crate) every_variant: bool,
+    /// The GPU time of each submission, by timestamps at the start and end of its command
+    /// buffer, while [`Gpu::time_stages`] is on (src/gpu/submit.rs).
+    pub(crate) stage_clock: submit::StageClockSlot,
 }
 
 /// What `gpurad adapters` prints about one adapter.
@@ -180,7 +183,12 @@ impl Gpu {
         let info = adapter.get_info();
         let limits = adapter.limits();
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
-        let required_features = if timestamps {
+        // Timestamps between passes too, for the stages' GPU times (`Gpu::time_stages`).
+        let inside =
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let required_features = if adapter.features().contains(inside) {
+            inside
+        } else if timestamps {
             wgpu::Features::TIMESTAMP_QUERY
         } else {
             wgpu::Features::empty()
@@ -243,6 +251,7 @@ impl Gpu {
             caps: Default::default(),
             compiled: Default::default(),
             every_variant: false,
+            stage_clock: Default::default(),
         })
     }
 

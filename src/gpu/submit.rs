@@ -115,6 +115,23 @@ pub struct SubmissionStat {
 /// Every submission timed so far, in order: (label, ms).
 pub(super) type SubmissionLog = std::sync::Arc<std::sync::Mutex<Option<Vec<(String, f64)>>>>;
 
+/// Query pairs the stage clock holds: wgpu's most queries in one set, two a submission. A
+/// stage with more submissions than this reports no GPU time.
+const CLOCK_PAIRS: u32 = 2048;
+
+/// The stage clock (`Gpu::time_stages`): a timestamp at the start and at the end of each
+/// command buffer, so the sum over a stage's submissions is the time the device spent on
+/// them, idle gaps between them left out.
+pub(crate) struct StageClock {
+    set: wgpu::QuerySet,
+    /// Queries written since the last reading.
+    used: u32,
+    /// A submission found the set full since the last reading.
+    full: bool,
+}
+
+pub(crate) type StageClockSlot = std::sync::Arc<std::sync::Mutex<Option<StageClock>>>;
+
 impl Gpu {
     /// A labelled encoder (the label names it in wgpu's errors and in submission times).
     pub fn encoder(&self, label: &str) -> Encoder {
@@ -142,10 +159,34 @@ impl Gpu {
     /// Submit what `enc` recorded. When submissions are timed, wait for it and record its
     /// time (a failed wait is left for the caller's next [`Gpu::wait`] to report).
     pub fn submit(&self, enc: Encoder) -> wgpu::SubmissionIndex {
-        let Encoder { inner, label, .. } = enc;
+        let Encoder {
+            mut inner, label, ..
+        } = enc;
         let timing = self.submissions.lock().is_ok_and(|s| s.is_some());
         let start = Instant::now();
-        let index = self.queue.submit([inner.finish()]);
+        // With the stage clock on, a timestamp just before the command buffer (in one of its
+        // own, submitted with it) and one at its end: every pair taken is written.
+        let mut before = None;
+        if let Ok(mut slot) = self.stage_clock.lock()
+            && let Some(c) = slot.as_mut()
+        {
+            if c.used + 2 <= 2 * CLOCK_PAIRS {
+                let mut b = self
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("stage clock start"),
+                    });
+                b.write_timestamp(&c.set, c.used);
+                inner.write_timestamp(&c.set, c.used + 1);
+                c.used += 2;
+                before = Some(b.finish());
+            } else {
+                c.full = true;
+            }
+        }
+        let index = self
+            .queue
+            .submit(before.into_iter().chain([inner.finish()]));
         if timing {
             // A raw poll, not `wait_for`: that takes the pending wgpu error, which must stay
             // for the caller's own wait to report.
@@ -170,6 +211,69 @@ impl Gpu {
         if let Ok(mut log) = self.submissions.lock() {
             *log = Some(Vec::new());
         }
+    }
+
+    /// From now on, record each submission's GPU time (the adapter must allow timestamps
+    /// inside command encoders; otherwise nothing is recorded), for [`Gpu::stage_gpu_ms`].
+    pub fn time_stages(&self) {
+        let features = self.device.features();
+        if !features.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS) {
+            return;
+        }
+        let set = self.device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("stage clock"),
+            ty: wgpu::QueryType::Timestamp,
+            count: 2 * CLOCK_PAIRS,
+        });
+        if let Ok(mut slot) = self.stage_clock.lock() {
+            *slot = Some(StageClock {
+                set,
+                used: 0,
+                full: false,
+            });
+        }
+    }
+
+    /// The GPU time, in ms, of the submissions since the last call (or since
+    /// [`Gpu::time_stages`]), once they have completed: the sum of each command buffer's
+    /// end timestamp less its start. None when stages are not timed, or more were submitted
+    /// than the clock holds. Reads the timestamps back (a wait), untimed itself.
+    pub fn stage_gpu_ms(&self) -> crate::Result<Option<f64>> {
+        // Out of its slot while it is read, so that the readback's own encoders are not
+        // timed.
+        let Some(mut c) = self.stage_clock.lock().ok().and_then(|mut s| s.take()) else {
+            return Ok(None);
+        };
+        let result = (|| -> crate::Result<Option<f64>> {
+            if c.full {
+                return Ok(None);
+            }
+            if c.used == 0 {
+                return Ok(Some(0.0));
+            }
+            let resolve = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("stage clock resolve"),
+                size: c.used as u64 * 8,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let mut enc = self.encoder("stage clock resolve");
+            enc.resolve_query_set(&c.set, 0..c.used, &resolve, 0);
+            self.submit(enc);
+            let ticks: Vec<u64> = self.read(&resolve, c.used as usize)?;
+            let period = self.queue.get_timestamp_period() as f64;
+            let ticks_sum: u64 = ticks
+                .chunks_exact(2)
+                .map(|p| p[1].saturating_sub(p[0]))
+                .sum();
+            Ok(Some(ticks_sum as f64 * period / 1e6))
+        })();
+        c.used = 0;
+        c.full = false;
+        if let Ok(mut slot) = self.stage_clock.lock() {
+            *slot = Some(c);
+        }
+        result
     }
 
     /// The submissions timed since [`Gpu::time_submissions`], summed per label, the longest

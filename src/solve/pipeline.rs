@@ -94,7 +94,13 @@ pub struct SolveOptions {
 #[derive(Debug, Clone, Serialize)]
 pub struct StageTime {
     pub stage: String,
+    /// From the end of the stage before (or the solve's start) to the end of this one,
+    /// waiting for its GPU work.
     pub wall_ms: f64,
+    /// The device's time on the stage's submissions, by timestamps (src/gpu/submit.rs
+    /// `Gpu::stage_gpu_ms`): null where the adapter has none inside command encoders or
+    /// the stage clock is off (`Gpu::time_stages`, which the command line turns on).
+    pub gpu_ms: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -237,15 +243,19 @@ impl<'a> Laps<'a> {
     fn lap(&mut self, name: &str, gpu: &Gpu) -> Result<()> {
         gpu.finished(name)?;
         let ms = self.clock.elapsed().as_secs_f64() * 1e3;
+        // After the wall clock: its readback is in no stage's time.
+        let gpu_ms = gpu.stage_gpu_ms()?;
+        let on_gpu = gpu_ms.map_or(String::new(), |g| format!(" (GPU {g:.1} ms)"));
         if self.quiet {
-            log::debug!("{name}: {ms:.1} ms");
+            log::debug!("{name}: {ms:.1} ms{on_gpu}");
         } else {
-            log::info!("{name}: {ms:.1} ms");
+            log::info!("{name}: {ms:.1} ms{on_gpu}");
         }
         (self.progress)(name);
         self.stages.push(StageTime {
             stage: name.to_string(),
             wall_ms: ms,
+            gpu_ms,
         });
         self.clock = Instant::now();
         Ok(())
@@ -569,12 +579,15 @@ impl Solver {
         )?;
         gpu.wait()?;
         let ms = clock.elapsed().as_secs_f64() * 1e3;
-        log::info!("render: {ms:.1} ms");
+        let gpu_ms = gpu.stage_gpu_ms()?;
+        let on_gpu = gpu_ms.map_or(String::new(), |g| format!(" (GPU {g:.1} ms)"));
+        log::info!("render: {ms:.1} ms{on_gpu}");
         progress("render");
         let mut stats = solved.stats.clone();
         stats.stages.push(StageTime {
             stage: "render".into(),
             wall_ms: ms,
+            gpu_ms,
         });
         stats.width = o.width;
         stats.height = o.height;
