@@ -953,12 +953,19 @@ fn main() {
 }
 
 fn open_gpu(g: &Global) -> Result<Gpu> {
+    let gpu = open_gpu_untimed(g)?;
+    // Each stage's GPU time, for the log and --stats.
+    gpu.time_stages();
+    Ok(gpu)
+}
+
+/// [`open_gpu`] without the stage clock, whose readback at each stage's end would be in a
+/// benchmark's end-to-end times.
+fn open_gpu_untimed(g: &Global) -> Result<Gpu> {
     let gpu = Gpu::open(g.adapter.as_deref(), g.backend.into())?;
     if g.time_submissions {
         gpu.time_submissions();
     }
-    // Each stage's GPU time, for the log and --stats.
-    gpu.time_stages();
     if !g.quiet {
         eprintln!(
             "gpurad: adapter {} ({:?}, {:?})",
@@ -1181,7 +1188,7 @@ fn run(cli: Cli) -> Result<()> {
                 .with_context(|| format!("{}: cannot create the folder", out.display()))?;
             let cornell = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf");
             let scene = scene::load(&cornell, &Default::default())?;
-            let gpu = open_gpu(&cli.global)?;
+            let gpu = open_gpu_untimed(&cli.global)?;
             let quiet = cli.global.quiet;
             let s = gpurad::scaling::run(&gpu, &scene, &o, &|line| {
                 if !quiet {
@@ -1224,7 +1231,7 @@ fn bench_gpus(g: &Global, all: bool) -> Result<Vec<Gpu>> {
         }
         Ok(gpus)
     } else {
-        Ok(vec![open_gpu(g)?])
+        Ok(vec![open_gpu_untimed(g)?])
     }
 }
 
@@ -2132,7 +2139,7 @@ fn bench_solve(
     });
     let scene = scene::load(&path, &load.options())?;
     let cam = gpurad::bench::bench_camera(&scene);
-    let gpu = open_gpu(g)?;
+    let gpu = open_gpu_untimed(g)?;
     let solver = Solver::new(&gpu.compiling_every_variant())?;
     let transfer: Option<TransferKind> = transfer.map(Into::into);
     let lists = gather_lists.into();
