@@ -198,7 +198,9 @@ impl Traversal {
 }
 
 /// How a closest-hit batch is walked: one ray an invocation, or four neighbouring rays in
-/// one walk of the tree (wgsl/shared/traverse4.wgsl): the same hits but at ties, faster where
+/// one walk of the tree (wgsl/shared/traverse4.wgsl): the same triangles but at ties (on
+/// lavapipe bit for bit; llvmpipe's GL path rounds the vectorised arithmetic otherwise, so t,
+/// u and v may differ in their last bits), faster where
 /// neighbouring rays walk the same nodes (a receiver's gather rays, neighbouring pixels),
 /// slower for scattered rays over a large tree (BENCHMARKS.md, "Four rays a walk").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -239,18 +239,22 @@ fn split_bindings_hold_the_same_tree() {
     let b = caster.closest(g, &t_split, &rays).unwrap();
     assert!(a.iter().filter(|h| h.tri != gpurad::trace::MISS).count() > 100);
     assert_eq!(a, b, "split and whole trees traverse alike");
-    // Four rays a walk, over the split tree too (its BVH_SPLIT variant): the same hits here.
+    // Four rays a walk, over the split tree too (its BVH_SPLIT variant): the same hits as the
+    // single-ray walk, up to rounding (which the GL path does otherwise for the
+    // hand-vectorised arithmetic) and ties, and split and whole alike exactly.
     let four = gpurad::trace::Walk::Four;
-    assert_eq!(
+    let (fa, fb) = (
         caster.closest_by(g, &t_whole, &rays, four).unwrap(),
-        a,
-        "four a walk, whole"
-    );
-    assert_eq!(
         caster.closest_by(g, &t_split, &rays, four).unwrap(),
-        a,
-        "four a walk, split"
     );
+    assert_eq!(fa, fb, "four a walk: split and whole trees traverse alike");
+    for (i, (x, y)) in fa.iter().zip(&a).enumerate() {
+        let rel = (x.t as f64 - y.t as f64).abs() / (y.t as f64).abs().max(1e-30);
+        assert!(
+            (x.tri == gpurad::trace::MISS) == (y.tri == gpurad::trace::MISS) && rel <= 1e-5,
+            "ray {i}: four a walk {x:?}, one a walk {y:?}"
+        );
+    }
     assert_eq!(
         caster.any(g, &t_whole, &rays).unwrap(),
         caster.any(g, &t_split, &rays).unwrap()

@@ -150,14 +150,17 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
         .closest_by(g, &bvh, part, gpurad::trace::Walk::Four)
         .unwrap();
     compare_closest(&format!("{name}, four a walk"), s, part, &packed);
-    // A hit may differ only at a tie: another triangle at the same t (within rounding).
+    // A hit may differ only by rounding (the GL path rounds the hand-vectorised arithmetic
+    // otherwise: t, u and v in their last bits) or at a tie (another triangle at the same t).
     let mut differ = 0;
     for (i, (a, b)) in packed.iter().zip(&hits).enumerate() {
         if a != b {
             differ += 1;
             let rel = (a.t as f64 - b.t as f64).abs() / (b.t as f64).abs().max(1e-30);
+            let same_point =
+                a.tri == b.tri && (a.u - b.u).abs() <= 1e-5 && (a.v - b.v).abs() <= 1e-5;
             assert!(
-                a.tri != MISS && b.tri != MISS && a.tri != b.tri && rel <= 1e-5,
+                a.tri != MISS && b.tri != MISS && rel <= 1e-5 && (same_point || a.tri != b.tri),
                 "{name} ray {i}: four a walk {a:?}, one a walk {b:?}"
             );
         }

@@ -11,8 +11,10 @@
 // is intersected with all four, so each ray finds every triangle its own walk would have
 // found (the box test culls nothing a ray meets; the triangle test is the same Moller-
 // Trumbore as wgsl/shared/traverse.wgsl), and keeps the nearest. Only ties (two triangles at
-// the same t) may resolve to the other triangle, as the walk's order differs. Opaque trees
-// only: the alpha test runs per ray (`trace_closest`, `transmittance`).
+// the same t) may resolve to the other triangle, as the walk's order differs; and a driver
+// may round this hand-vectorised arithmetic otherwise than the scalar (llvmpipe's GL path:
+// t, u and v in their last bits; lavapipe: bit for bit). Opaque trees only: the alpha test
+// runs per ray (`trace_closest`, `transmittance`).
 
 #include "shared/traverse.wgsl"
 
