@@ -198,11 +198,11 @@ impl Traversal {
 }
 
 /// How a closest-hit batch is walked: one ray an invocation, or four neighbouring rays in
-/// one walk of the tree (wgsl/shared/traverse4.wgsl): the same triangles but at ties (on
-/// lavapipe bit for bit; llvmpipe's GL path rounds the vectorised arithmetic otherwise, so t,
-/// u and v may differ in their last bits), faster where
-/// neighbouring rays walk the same nodes (a receiver's gather rays, neighbouring pixels),
-/// slower for scattered rays over a large tree (BENCHMARKS.md, "Four rays a walk").
+/// one walk of the tree (wgsl/shared/traverse4.wgsl). Four a walk finds the same triangles
+/// but at ties (on lavapipe bit for bit; llvmpipe's GL path rounds the vectorised arithmetic
+/// otherwise, so t, u and v may differ in their last bits). It is faster where neighbouring
+/// rays walk the same nodes (a receiver's gather rays, neighbouring pixels), slower for
+/// scattered rays over a large tree (BENCHMARKS.md, "Four rays a walk").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Walk {
     One,
@@ -317,11 +317,17 @@ impl RayCaster {
         walk: Walk,
         timer: Option<&mut GpuTimer>,
     ) -> Result<()> {
-        let which = match walk.for_tree(bvh) {
+        let which = self.closest_kernel(walk, bvh);
+        self.encode_query(which, "hits", 16, gpu, enc, bvh, rays, hits, range, timer)
+    }
+
+    /// The closest-hit traversal for `walk` over `bvh` ([`Walk::for_tree`]) and the rays
+    /// each of its invocations takes.
+    fn closest_kernel(&self, walk: Walk, bvh: &Bvh) -> (&Traversal, u32) {
+        match walk.for_tree(bvh) {
             Walk::One => (&self.closest, 1),
             Walk::Four => (&self.closest4, 4),
-        };
-        self.encode_query(which, "hits", 16, gpu, enc, bvh, rays, hits, range, timer)
+        }
     }
 
     /// [`RayCaster::encode_closest`] for the rays of piece `piece` of a pixel span
@@ -340,8 +346,8 @@ impl RayCaster {
         let (first, len) = tiles.pieces[piece];
         // Four neighbouring pixels' rays a walk (the second set of dispatch sizes), or one an
         // invocation where the tree tests alpha (the first).
-        let four = Walk::Four.for_tree(bvh) == Walk::Four;
-        let which = if four { &self.closest4 } else { &self.closest };
+        let (which, per_invocation) = self.closest_kernel(Walk::Four, bvh);
+        let four = per_invocation == 4;
         let (stage, kernel) = which.for_tree(gpu, bvh)?;
         let bg = stage.bind(
             gpu,

@@ -243,22 +243,31 @@ impl<'a> Laps<'a> {
     fn lap(&mut self, name: &str, gpu: &Gpu) -> Result<()> {
         gpu.finished(name)?;
         let ms = self.clock.elapsed().as_secs_f64() * 1e3;
-        // After the wall clock: its readback is in no stage's time.
-        let gpu_ms = gpu.stage_gpu_ms()?;
-        let on_gpu = gpu_ms.map_or(String::new(), |g| format!(" (GPU {g:.1} ms)"));
-        if self.quiet {
-            log::debug!("{name}: {ms:.1} ms{on_gpu}");
-        } else {
-            log::info!("{name}: {ms:.1} ms{on_gpu}");
-        }
+        let stage = StageTime::ended(gpu, name, ms, self.quiet)?;
         (self.progress)(name);
-        self.stages.push(StageTime {
-            stage: name.to_string(),
-            wall_ms: ms,
-            gpu_ms,
-        });
+        self.stages.push(stage);
         self.clock = Instant::now();
         Ok(())
+    }
+}
+
+impl StageTime {
+    /// Stage `name`, whose work has completed after `wall_ms`: its GPU time read from the
+    /// stage clock (after the wall clock, so the readback is in no stage's time), both
+    /// logged (at debug level when `quiet`).
+    fn ended(gpu: &Gpu, name: &str, wall_ms: f64, quiet: bool) -> Result<StageTime> {
+        let gpu_ms = gpu.stage_gpu_ms()?;
+        let on_gpu = gpu_ms.map_or(String::new(), |g| format!(" (GPU {g:.1} ms)"));
+        if quiet {
+            log::debug!("{name}: {wall_ms:.1} ms{on_gpu}");
+        } else {
+            log::info!("{name}: {wall_ms:.1} ms{on_gpu}");
+        }
+        Ok(StageTime {
+            stage: name.to_string(),
+            wall_ms,
+            gpu_ms,
+        })
     }
 }
 
@@ -579,16 +588,10 @@ impl Solver {
         )?;
         gpu.wait()?;
         let ms = clock.elapsed().as_secs_f64() * 1e3;
-        let gpu_ms = gpu.stage_gpu_ms()?;
-        let on_gpu = gpu_ms.map_or(String::new(), |g| format!(" (GPU {g:.1} ms)"));
-        log::info!("render: {ms:.1} ms{on_gpu}");
+        let stage = StageTime::ended(gpu, "render", ms, false)?;
         progress("render");
         let mut stats = solved.stats.clone();
-        stats.stages.push(StageTime {
-            stage: "render".into(),
-            wall_ms: ms,
-            gpu_ms,
-        });
+        stats.stages.push(stage);
         stats.width = o.width;
         stats.height = o.height;
         stats.spp = o.spp;
