@@ -228,6 +228,8 @@ pub struct RayCaster {
     /// Four rays an invocation (wgsl/shared/traverse4.wgsl).
     closest4: Traversal,
     any: Traversal,
+    /// Four rays an invocation, as the next-event estimation's shadow rays.
+    any4: Traversal,
     surface: (Arc<Stage>, Kernel),
 }
 
@@ -238,6 +240,7 @@ impl RayCaster {
             closest: Traversal::tracing(gpu, "trace_closest.wgsl", "closest_main")?,
             closest4: Traversal::tracing(gpu, "trace_closest.wgsl", "closest4_main")?,
             any: Traversal::tracing(gpu, "trace_any.wgsl", "any_main")?,
+            any4: Traversal::tracing(gpu, "trace_any.wgsl", "any4_main")?,
             surface: (surface.clone(), surface.kernel(gpu, "surface_main")),
         })
     }
@@ -330,6 +333,14 @@ impl RayCaster {
         }
     }
 
+    /// [`RayCaster::closest_kernel`] for any-hit queries.
+    fn any_kernel(&self, walk: Walk, bvh: &Bvh) -> (&Traversal, u32) {
+        match walk.for_tree(bvh) {
+            Walk::One => (&self.any, 1),
+            Walk::Four => (&self.any4, 4),
+        }
+    }
+
     /// [`RayCaster::encode_closest`] for the rays of piece `piece` of a pixel span
     /// (`tiles.span`, made by [`RayGen::encode_camera_span`]): one indirect dispatch of the
     /// piece's size, `rays` and `hits` bound as the piece's range
@@ -374,7 +385,12 @@ impl RayCaster {
         Ok(())
     }
 
-    /// Record any-hit queries: `occluded[i]` (u32 0 or 1) for `rays[i]`.
+    /// Record any-hit queries: `occluded[i]` (u32 0 or 1) for `rays[i]`, walked as `walk`
+    /// says.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the query's buffers, its count and the walk, named apart"
+    )]
     pub fn encode_any(
         &self,
         gpu: &Gpu,
@@ -383,9 +399,10 @@ impl RayCaster {
         rays: &wgpu::Buffer,
         occluded: &wgpu::Buffer,
         count: u64,
+        walk: Walk,
     ) -> Result<()> {
         self.encode_query(
-            (&self.any, 1),
+            self.any_kernel(walk, bvh),
             "occluded",
             4,
             gpu,
@@ -486,10 +503,15 @@ impl RayCaster {
 
     /// Upload `rays`, run any-hit queries and read the flags back (tests, tools).
     pub fn any(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray]) -> Result<Vec<bool>> {
+        self.any_by(gpu, bvh, rays, Walk::One)
+    }
+
+    /// [`RayCaster::any`] walked as `walk` says (tests).
+    pub fn any_by(&self, gpu: &Gpu, bvh: &Bvh, rays: &[Ray], walk: Walk) -> Result<Vec<bool>> {
         let rb = gpu.storage_init("rays", rays)?;
         let ob = gpu.storage("occluded", rays.len() as u64 * 4)?;
         let mut enc = gpu.encoder("any hits");
-        self.encode_any(gpu, &mut enc, bvh, &rb, &ob, rays.len() as u64)?;
+        self.encode_any(gpu, &mut enc, bvh, &rb, &ob, rays.len() as u64, walk)?;
         gpu.submit(enc);
         Ok(gpu
             .read::<u32>(&ob, rays.len())?

@@ -194,20 +194,36 @@ fn check_scene(name: &str, s: &Setup, count: usize) {
         }
     }
 
-    // Any-hit: occluded iff the brute force finds a hit in (tmin, tmax).
+    // Any-hit: occluded iff the brute force finds a hit in (tmin, tmax), one ray an
+    // invocation and four a walk (wgsl/shared/traverse4.wgsl `occluded4_opaque`, the walk of
+    // the next-event estimation's shadow rays), the latter over the batch with a short
+    // last packet.
     let occluded = caster.any(g, &bvh, &rays).unwrap();
-    for (i, (ray, &occ)) in rays.iter().zip(&occluded).enumerate() {
-        let o = ray.origin.map(|x| x as f64);
-        let d = ray.dir.map(|x| x as f64);
-        let reference =
-            brute_closest(&s.positions, o, d, ray.tmin as f64, ray.tmax as f64).is_some();
-        if reference != occ {
-            assert!(
-                grazes_an_edge(&s.positions, o, d, ray.tmax as f64, 1e-5),
-                "{name} ray {i}: any-hit {occ}, reference {reference}"
-            );
+    let occluded4 = caster
+        .any_by(g, &bvh, part, gpurad::trace::Walk::Four)
+        .unwrap();
+    assert_eq!(occluded4.len(), part.len());
+    let mut occ_count = [0usize; 2];
+    for (walk, flags) in [("one a walk", &occluded), ("four a walk", &occluded4)] {
+        for (i, (ray, &occ)) in rays.iter().zip(flags.iter()).enumerate() {
+            let o = ray.origin.map(|x| x as f64);
+            let d = ray.dir.map(|x| x as f64);
+            let reference =
+                brute_closest(&s.positions, o, d, ray.tmin as f64, ray.tmax as f64).is_some();
+            occ_count[reference as usize] += 1;
+            if reference != occ {
+                assert!(
+                    grazes_an_edge(&s.positions, o, d, ray.tmax as f64, 1e-5),
+                    "{name} ray {i}, {walk}: any-hit {occ}, reference {reference}"
+                );
+            }
         }
     }
+    // Both answers must occur, or the comparison proves nothing.
+    assert!(
+        s.n() == 0 || occ_count.iter().all(|&c| c > 0),
+        "{name}: occluded / free rays {occ_count:?}"
+    );
 }
 
 #[test]

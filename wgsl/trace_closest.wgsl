@@ -4,6 +4,7 @@
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse4.wgsl"
+#include "shared/batch4.wgsl"
 
 @group(0) @binding(10) var<storage, read> rays: array<Ray>;
 @group(0) @binding(11) var<storage, read_write> hits: array<Hit>;
@@ -41,23 +42,8 @@ fn closest4_main(
         }
         return;
     }
-    // Past the batch's end, a ray that meets nothing (tmin above tmax).
-    let none = Ray(rays[i].origin, 1.0, rays[i].dir, 0.0);
-    let r0 = rays[i];
-    var r1 = none;
-    var r2 = none;
-    var r3 = none;
-    if i + 3u < n {
-        r1 = rays[i + 1u];
-        r2 = rays[i + 2u];
-        r3 = rays[i + 3u];
-    } else if i + 2u < n {
-        r1 = rays[i + 1u];
-        r2 = rays[i + 2u];
-    } else if i + 1u < n {
-        r1 = rays[i + 1u];
-    }
-    let h = traverse4_opaque(packet4(r0, r1, r2, r3), vec4<f32>(r0.tmax, r1.tmax, r2.tmax, r3.tmax));
+    let r = batch_rays4(i, n);
+    let h = traverse4_opaque(batch_packet4(r), batch_tmax4(r));
     hits[i] = Hit(h.t.x, h.tri.x, h.u.x, h.v.x);
     if i + 1u < n {
         hits[i + 1u] = Hit(h.t.y, h.tri.y, h.u.y, h.v.y);

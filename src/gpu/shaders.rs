@@ -35,6 +35,7 @@ pub const FILES: &[ShaderFile] = wgsl_files![
     "shared/fill_params.wgsl",
     "shared/traverse.wgsl",
     "shared/traverse4.wgsl",
+    "shared/batch4.wgsl",
     "shared/rng.wgsl",
     "shared/bvh_build.wgsl",
     "shared/ploc_types.wgsl",

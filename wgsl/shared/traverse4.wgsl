@@ -1,5 +1,5 @@
 // Closest- and any-hit traversal of four rays at once (wgsl/trace_closest.wgsl
-// `closest4_main`, the shadow rays of wgsl/nee.wgsl): one
+// `closest4_main`, wgsl/trace_any.wgsl `any4_main`, the shadow rays of wgsl/nee.wgsl): one
 // walk over the scene BVH for the packet, each node loaded once and its boxes tested against
 // all four rays, a triangle loaded once and intersected with all four. On a CPU adapter a
 // node's loads (gathers across the SIMD lanes) are what a step costs (wgsl/shared/
