@@ -630,6 +630,19 @@ fn gather_on(
     basis: Basis,
     rays: (u32, GatherLists),
 ) -> SparseTransfer {
+    gather_merged_on(g, scene, r, basis, rays, true)
+}
+
+/// [`gather_on`] with the rows' repeated elements merged or not (unmerged rows hold each
+/// ray's list in turn).
+fn gather_merged_on(
+    g: &gpurad::gpu::Gpu,
+    scene: &Scene,
+    r: &Run,
+    basis: Basis,
+    rays: (u32, GatherLists),
+    merge: bool,
+) -> SparseTransfer {
     let gs = GpuScene::upload(g, scene).unwrap();
     let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
     let (lo, hi) = scene.bounds();
@@ -647,6 +660,7 @@ fn gather_on(
     };
     gpurad::solve::transfer::GatherTransfer::new(g)
         .unwrap()
+        .with_merged_rows(merge)
         .build(g, &r.bvh, &gs, &mats, &elements, rays, 5)
         .unwrap()
 }
@@ -705,10 +719,10 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
         let counts: Vec<u32> = gp.read(&t.chunks[0].counts, n as usize * 32).unwrap();
         let gaps = counts.iter().filter(|&&c| c == 0).count();
         if lists == GatherLists::Sampled {
-            assert_eq!(
-                t.nonzeros,
-                (counts.len() - gaps) as u64,
-                "one entry per covered ray"
+            // One entry per covered ray, fewer where a row's picks repeat an element.
+            assert!(
+                t.nonzeros <= (counts.len() - gaps) as u64,
+                "at most one entry per covered ray"
             );
         }
         let worst = lambda
@@ -821,7 +835,13 @@ fn host_rows(g: &gpurad::gpu::Gpu, t: &SparseTransfer) -> (Vec<u32>, Vec<Vec<[u3
     let m = t.rays_per_receiver as usize;
     let counts: Vec<u32> = g.read(&c.counts, c.rows as usize * m).unwrap();
     let spans: Vec<[u32; 2]> = g.read(&c.spans, c.rows as usize).unwrap();
-    let entries: Vec<[u32; 2]> = g.read(&c.entries, c.nonzeros as usize).unwrap();
+    // Merged rows lie anywhere in the room of their unmerged lists: the whole buffer.
+    let entries: Vec<[u32; 2]> = g.read(&c.entries, (c.entries.size() / 8) as usize).unwrap();
+    assert_eq!(
+        spans.iter().map(|s| s[1] as u64).sum::<u64>(),
+        c.nonzeros,
+        "nonzeros count the spans"
+    );
     let rows = spans
         .iter()
         .map(|s| entries[s[0] as usize..(s[0] + s[1]) as usize].to_vec())
@@ -843,8 +863,23 @@ fn sampled_lists_pick_one_element_per_ray_with_probability_phi() {
     let gp = gpu();
     let (n, m) = (600u32, 16u32);
     let r = run(&scene, n, Basis::Lehtinen);
-    let full = gather_on(gp, &scene, &r, Basis::Lehtinen, (m, GatherLists::Full));
-    let sampled = gather_on(gp, &scene, &r, Basis::Lehtinen, (m, GatherLists::Sampled));
+    // Unmerged rows: each ray's list (or pick) in turn.
+    let full = gather_merged_on(
+        gp,
+        &scene,
+        &r,
+        Basis::Lehtinen,
+        (m, GatherLists::Full),
+        false,
+    );
+    let sampled = gather_merged_on(
+        gp,
+        &scene,
+        &r,
+        Basis::Lehtinen,
+        (m, GatherLists::Sampled),
+        false,
+    );
     let (counts, full_rows) = host_rows(gp, &full);
     let (counts_s, sampled_rows) = host_rows(gp, &sampled);
     assert_eq!(counts, counts_s, "the same rays and hits");
@@ -1049,4 +1084,70 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
     // Measured: 2,455 near pairs, 0 disagreements, worst difference 1.1e-7.
     assert!(checked > 300);
     assert!(disagree * 100 <= checked, "{disagree} of {checked}");
+}
+
+#[test]
+fn merged_rows_hold_the_sums_of_the_unmerged_rows() {
+    // The same rays (same seed) with and without merging (wgsl/compact_rows.wgsl
+    // `merge_main`): per row, the merged entries' phi summed per element must equal the
+    // unmerged row's sums (the CPU twin of the merge), within f32 rounding, and the rows
+    // must have shrunk. Both list modes; on the Cornell box at 600 elements, 32 rays.
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let gp = gpu();
+    let (n, m) = (600u32, 32u32);
+    let r = run(&scene, n, Basis::Lehtinen);
+    for lists in [GatherLists::Full, GatherLists::Sampled] {
+        let plain = gather_merged_on(gp, &scene, &r, Basis::Lehtinen, (m, lists), false);
+        let merged = gather_merged_on(gp, &scene, &r, Basis::Lehtinen, (m, lists), true);
+        let (counts, plain_rows) = host_rows(gp, &plain);
+        let (counts_m, merged_rows) = host_rows(gp, &merged);
+        assert_eq!(counts, counts_m, "the same rays and hits");
+        let sums = |row: &[[u32; 2]]| {
+            let mut s = std::collections::BTreeMap::<u32, f64>::new();
+            for e in row {
+                *s.entry(e[0]).or_default() += f32::from_bits(e[1]) as f64;
+            }
+            s
+        };
+        let mut repeats = 0usize;
+        for (i, (p, q)) in plain_rows.iter().zip(&merged_rows).enumerate() {
+            assert!(
+                q.len() <= p.len(),
+                "row {i} grew: {} > {}",
+                q.len(),
+                p.len()
+            );
+            let (sp, sq) = (sums(p), sums(q));
+            assert_eq!(
+                sp.keys().collect::<Vec<_>>(),
+                sq.keys().collect::<Vec<_>>(),
+                "row {i}: the same elements"
+            );
+            for (k, a) in &sp {
+                let b = sq[k];
+                assert!(
+                    (a - b).abs() <= 1e-5 * a.abs().max(1.0),
+                    "row {i} element {k}: unmerged sum {a}, merged {b}"
+                );
+            }
+            // Repeats the direct-mapped table let through (an element evicted and met again).
+            repeats += q.len() - sq.len();
+        }
+        eprintln!(
+            "{lists:?}: {} entries merged into {} ({repeats} repeats left)",
+            plain.nonzeros, merged.nonzeros
+        );
+        assert_eq!(
+            plain.nonzeros,
+            plain_rows.iter().map(|r| r.len() as u64).sum::<u64>()
+        );
+        assert!(
+            merged.nonzeros * 10 < plain.nonzeros * 9,
+            "{lists:?}: merging took fewer than a tenth of the entries away"
+        );
+    }
 }

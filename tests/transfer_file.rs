@@ -321,3 +321,51 @@ fn a_loaded_transfer_is_lit_by_an_environment() {
     assert!(moved > 0.05, "the sky barely changed lambda: {moved:.2e}");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn row_lengths_that_disagree_with_the_rows_are_refused() {
+    // A file whose checksum holds but whose row lengths lie: their sum is not the header's
+    // entry count, or a row claims more entries than its rays' lists kept (a merged row
+    // holds at most those, wgsl/compact_rows.wgsl `merge_main`).
+    let (d, file, _) = saved("row-lengths", TransferKind::Gather);
+    let good = std::fs::read(&file).unwrap();
+    let hlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&good[16..16 + hlen]).unwrap();
+    let mut at = 16 + hlen;
+    for s in header["sections"].as_array().unwrap() {
+        if s["name"] == "row_lengths" {
+            break;
+        }
+        at += s["bytes"].as_u64().unwrap() as usize;
+    }
+    let n = header["elements"].as_u64().unwrap() as usize;
+    let length = |b: &[u8], i: usize| u32::from_le_bytes(b[at + 4 * i..][..4].try_into().unwrap());
+    let with_lengths = |change: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.clone();
+        change(&mut b);
+        // The checksum of the changed contents, so only the lengths are wrong.
+        let body = b.len() - 8;
+        let mut h = transfer_file::Fnv64::default();
+        h.update(&b[..body]);
+        b[body..].copy_from_slice(&h.value().to_le_bytes());
+        let bad = d.join("bad.gprt");
+        std::fs::write(&bad, &b).unwrap();
+        refusal(&bad)
+    };
+    let set =
+        |b: &mut Vec<u8>, i: usize, v: u32| b[at + 4 * i..][..4].copy_from_slice(&v.to_le_bytes());
+    // One more entry in row 0 than the file holds.
+    let m = with_lengths(&|b| set(b, 0, length(&good, 0) + 1));
+    assert!(m.contains("the rows hold"), "{m}");
+    // The sum kept, but row 0 claims every entry of the file, more than its lists kept.
+    let total: u32 = (0..n).map(|i| length(&good, i)).sum();
+    assert!(total > length(&good, 0), "the other rows hold entries");
+    let m = with_lengths(&|b| {
+        set(b, 0, total);
+        for i in 1..n {
+            set(b, i, 0);
+        }
+    });
+    assert!(m.contains("more entries than its rays' lists"), "{m}");
+    std::fs::remove_dir_all(&d).unwrap();
+}

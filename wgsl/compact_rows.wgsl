@@ -12,13 +12,13 @@
 // smaller (9.3x on the Cornell box, 9.8x on the 1M-triangle room, BENCHMARKS.md). The
 // pick draws number 2 of the ray's stream (wgsl/gather.wgsl draws 0 and 1).
 //
-// Rows take their spans in workgroups of 64: a workgroup's rows are contiguous, and the
-// workgroup takes its place with one atomic add, so the workgroups' order in `packed` is
-// whatever order they ran in. A row's entries and their order do not depend on it, so
-// every sum over a row (the iteration) is the same bit for bit from run to run.
+// Rows take their spans in workgroups of 64 (wgsl/shared/row_place.wgsl): a row's entries
+// and their order do not depend on where its workgroup lands, so every sum over a row (the
+// iteration) is the same bit for bit from run to run.
 
 #include "shared/dispatch.wgsl"
 #include "shared/rng.wgsl"
+#include "shared/row_place.wgsl"
 
 // Keep in sync with src/solve/transfer.rs `CompactParams`.
 struct CompactParams {
@@ -44,9 +44,6 @@ struct CompactParams {
 // Entries placed so far in this chunk (starts at 0).
 @group(0) @binding(5) var<storage, read_write> placed: array<atomic<u32>, 1>;
 
-var<workgroup> offsets: array<u32, 64>;
-var<workgroup> base: u32;
-
 @compute @workgroup_size(64)
 fn compact_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -61,23 +58,10 @@ fn compact_main(
             len = len + kept(counts[r * m + ray]);
         }
     }
-    offsets[lid] = len;
-    workgroupBarrier();
-    if lid == 0u {
-        // Exclusive prefix sum over the workgroup's 64 rows, then its place in `packed`.
-        var sum = 0u;
-        for (var k = 0u; k < 64u; k = k + 1u) {
-            let l = offsets[k];
-            offsets[k] = sum;
-            sum = sum + l;
-        }
-        base = atomicAdd(&placed[0], sum);
-    }
-    workgroupBarrier();
+    let start = workgroup_place(lid, len);
     if r >= params.rows {
         return;
     }
-    let start = base + offsets[lid];
     spans[r] = vec2<u32>(start, len);
     var at = start;
     for (var ray = 0u; ray < m; ray = ray + 1u) {
@@ -114,4 +98,59 @@ fn compact_main(
 // Entries a ray with `count` elements at its hit keeps.
 fn kept(count: u32) -> u32 {
     return min(count, select(params.capacity, 1u, params.sampled != 0u));
+}
+
+// Merge each packed row's repeated elements in place (after compact_main, same bindings):
+// R_ik is (rho_i / M) times the sum of row i's phi for element k, so entries of one element
+// add up into one. A row's rays land near each other's hits often enough that their basis
+// lists share elements (a receiver's 160 rays on the Cornell box at 2,000 elements hold
+// 1,229 entries of about 490 elements): one entry per element in reach reads less in every
+// iteration (wgsl/jacobi_sparse.wgsl). A direct-mapped table of MERGE_SLOTS (element, sum)
+// slots per row catches the repeats that come close together: an entry whose element is in
+// its slot adds to it; otherwise the slot's entry is written out and the new one takes it.
+// Writes stay behind the reads (each written entry was read before, so the write cursor
+// stays below the read cursor), the table is flushed at the end, and the span's length
+// becomes the merged one. The sums, and so R, are those of the unmerged row up to rounding.
+const MERGE_SLOTS: u32 = 64u;
+const MERGE_EMPTY: u32 = 0xffffffffu;
+
+@compute @workgroup_size(64)
+fn merge_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let r = linear_workgroup(wid, nwg) * 64u + lid;
+    if r >= params.rows {
+        return;
+    }
+    let span = spans[r];
+    var keys: array<u32, MERGE_SLOTS>;
+    var sums: array<f32, MERGE_SLOTS>;
+    for (var s = 0u; s < MERGE_SLOTS; s = s + 1u) {
+        keys[s] = MERGE_EMPTY;
+    }
+    var w = span.x;
+    for (var e = span.x; e < span.x + span.y; e = e + 1u) {
+        let en = packed[e];
+        // Fibonacci hashing: the top bits of the element times 2^32 / golden ratio.
+        let s = (en.x * 2654435769u) >> 26u;
+        if keys[s] == en.x {
+            sums[s] = sums[s] + bitcast<f32>(en.y);
+            continue;
+        }
+        if keys[s] != MERGE_EMPTY {
+            packed[w] = vec2<u32>(keys[s], bitcast<u32>(sums[s]));
+            w = w + 1u;
+        }
+        keys[s] = en.x;
+        sums[s] = bitcast<f32>(en.y);
+    }
+    for (var s = 0u; s < MERGE_SLOTS; s = s + 1u) {
+        if keys[s] != MERGE_EMPTY {
+            packed[w] = vec2<u32>(keys[s], bitcast<u32>(sums[s]));
+            w = w + 1u;
+        }
+    }
+    spans[r] = vec2<u32>(span.x, w - span.x);
 }

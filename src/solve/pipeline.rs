@@ -931,6 +931,7 @@ impl Solver {
                 rays_per_receiver,
                 capacity,
                 counts,
+                row_lengths,
                 entries,
                 nonzeros,
                 overflows,
@@ -942,13 +943,11 @@ impl Solver {
                 while first < n {
                     let rows = per_chunk.min(n - first);
                     let slots = rows as usize * m as usize;
-                    // The file's rows are packed as wgsl/compact_rows.wgsl packs them: row
-                    // after row, each its rays' entries in ray order.
+                    // The file's rows one after another, each its own length.
                     let c = &counts[first as usize * m as usize..][..slots];
-                    let spans: Vec<[u32; 2]> = c
-                        .chunks(m as usize)
-                        .scan(0u32, |start, row| {
-                            let len: u32 = row.iter().map(|&k| k.min(cap)).sum();
+                    let spans: Vec<[u32; 2]> = row_lengths[first as usize..][..rows as usize]
+                        .iter()
+                        .scan(0u32, |start, &len| {
                             let span = [*start, len];
                             *start += len;
                             Some(span)

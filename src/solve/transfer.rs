@@ -397,7 +397,9 @@ struct GatherParams {
 
 /// Rows `first_row .. first_row + rows` of the gather estimator's matrix, packed
 /// (wgsl/compact_rows.wgsl): local row i is `entries[spans[i].0 ..][.. spans[i].1]`, the
-/// (element, phi) lists of the basis at its M rays' hits one after another in ray order.
+/// (element, phi) lists of the basis at its M rays' hits, their repeated elements merged
+/// (`merge_main`, then moved to a buffer of their own size by wgsl/repack_rows.wgsl;
+/// without it, the lists one after another in ray order).
 pub struct SparseChunk {
     pub first_row: u32,
     pub rows: u32,
@@ -411,7 +413,7 @@ pub struct SparseChunk {
     pub entries: wgpu::Buffer,
     /// (start, length) in `entries` per row, `[u32; 2]`.
     pub spans: wgpu::Buffer,
-    /// Entries in the chunk.
+    /// Entries in the chunk's rows (the sum of the span lengths).
     pub nonzeros: u64,
 }
 
@@ -450,6 +452,15 @@ struct CompactParams {
     pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<CompactParams>() == 32);
+
+/// Keep in sync with wgsl/repack_rows.wgsl `RepackParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct RepackParams {
+    rows: u32,
+    pad: [u32; 3],
+}
+const _: () = assert!(std::mem::size_of::<RepackParams>() == 16);
 
 /// The gather estimator's rows, in chunks that each fit one storage binding.
 pub struct SparseTransfer {
@@ -495,6 +506,14 @@ pub struct GatherTransfer {
     emission: crate::gpu::kernel::Kernel,
     compact_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
     compact: crate::gpu::kernel::Kernel,
+    merge: crate::gpu::kernel::Kernel,
+    repack: (
+        std::sync::Arc<crate::gpu::kernel::Stage>,
+        crate::gpu::kernel::Kernel,
+    ),
+    /// Whether a row's repeated elements are merged (wgsl/compact_rows.wgsl `merge_main`);
+    /// off only where a test reads the rows ray by ray.
+    merge_rows: bool,
     caster: crate::trace::RayCaster,
     evaluator: super::bases::BasisEvaluator,
     /// The environment map's draws, S's second technique (src/solve/environment.rs).
@@ -544,6 +563,13 @@ impl GatherTransfer {
         let compact_stage = crate::gpu::kernel::Stage::new(gpu, "compact_rows.wgsl")?;
         Ok(GatherTransfer {
             compact: compact_stage.kernel(gpu, "compact_main"),
+            merge: compact_stage.kernel(gpu, "merge_main"),
+            merge_rows: true,
+            repack: {
+                let stage = crate::gpu::kernel::Stage::new(gpu, "repack_rows.wgsl")?;
+                let kernel = stage.kernel(gpu, "repack_main");
+                (stage, kernel)
+            },
             compact_stage,
             rays: stage.kernel(gpu, "rays_main"),
             queries: stage.kernel(gpu, "queries_main"),
@@ -554,6 +580,13 @@ impl GatherTransfer {
             evaluator: super::bases::BasisEvaluator::new(gpu)?,
             environment: super::environment::EnvironmentSampler::new(gpu)?,
         })
+    }
+
+    /// This estimator with its rows' repeated elements merged or not (on by default): the
+    /// unmerged rows keep each ray's basis list in turn, which tests read ray by ray.
+    pub fn with_merged_rows(mut self, merge: bool) -> GatherTransfer {
+        self.merge_rows = merge;
+        self
     }
 
     /// Record wgsl/gather.wgsl `rays_main` for receivers `first .. first + rows` into
@@ -825,7 +858,8 @@ impl GatherTransfer {
 
     /// Pack one chunk's padded basis lists into its rows' spans (wgsl/compact_rows.wgsl),
     /// all or one sampled per ray as `lists` says, in room for `kept` entries (the
-    /// chunk's `nonzeros`).
+    /// chunk's `nonzeros` until `build` counts the merged rows), and merge each row's
+    /// repeated elements where `merge_rows`.
     fn compact(
         &self,
         gpu: &Gpu,
@@ -871,6 +905,14 @@ impl GatherTransfer {
                 rows.div_ceil(64),
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
+            if self.merge_rows {
+                self.merge.dispatch(
+                    &mut pass,
+                    &bg,
+                    rows.div_ceil(64),
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
         }
         gpu.submit(enc);
         Ok(SparseChunk {
@@ -882,6 +924,43 @@ impl GatherTransfer {
             spans,
             nonzeros: kept,
         })
+    }
+
+    /// Move `c`'s merged rows into a buffer of their own size (wgsl/repack_rows.wgsl), so R
+    /// keeps `c.nonzeros` entries rather than the room of the unmerged lists.
+    fn repack_chunk(&self, gpu: &Gpu, c: &mut SparseChunk) -> Result<()> {
+        let repacked = gpu.storage("gather rows", c.nonzeros.max(1) * 8)?;
+        let placed = gpu.storage_init("gather rows repacked", &[0u32])?;
+        let params = gpu.uniform(
+            "repack params",
+            &RepackParams {
+                rows: c.rows,
+                pad: [0; 3],
+            },
+        );
+        let bg = self.repack.0.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("packed", c.entries.as_entire_binding()),
+                ("spans", c.spans.as_entire_binding()),
+                ("repacked", repacked.as_entire_binding()),
+                ("placed", placed.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu.encoder("repack rows");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            self.repack.1.dispatch(
+                &mut pass,
+                &bg,
+                c.rows.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.submit(enc);
+        c.entries = repacked;
+        Ok(())
     }
 
     /// Record and submit M gather rays per receiver and the basis at their hits, and the
@@ -977,12 +1056,23 @@ impl GatherTransfer {
             first += rows;
         }
         if lists == GatherLists::Sampled {
-            // The statistics, once every chunk is recorded: entries kept, lists cut.
+            // The statistics, once every chunk is recorded: lists cut.
+            for c in &chunks {
+                overflows += tally(&gpu.read(&c.counts, c.rows as usize * m as usize)?).0;
+            }
+        }
+        drop(padded);
+        if self.merge_rows || lists == GatherLists::Sampled {
+            // The entries the rows hold once merged (the spans' lengths): the statistics,
+            // and the size of the buffer the merged rows move to (a readback per chunk).
+            nonzeros = 0;
             for c in &mut chunks {
-                let (cut, kept) = tally(&gpu.read(&c.counts, c.rows as usize * m as usize)?);
-                overflows += cut;
-                c.nonzeros = kept;
-                nonzeros += kept;
+                let spans: Vec<[u32; 2]> = gpu.read(&c.spans, c.rows as usize)?;
+                c.nonzeros = spans.iter().map(|s| s[1] as u64).sum();
+                nonzeros += c.nonzeros;
+                if self.merge_rows {
+                    self.repack_chunk(gpu, c)?;
+                }
             }
         }
         self.environment

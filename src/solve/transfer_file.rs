@@ -13,7 +13,7 @@
 //! | 4 | format version ([`VERSION`]) |
 //! | 4 | header length h (at most [`MAX_HEADER`]) |
 //! | h | header, JSON ([`Header`]): fingerprints, options, counts, section lengths |
-//! | ... | the sections the header lists, in its order: `sites` (80 B each, src/solve/centroids.rs `Site`), `radii` (2 f32 each), `weights` and `row_scale` (f32 each, where the solve made element integrals), then `dense` (n x n f32, row-major) or `counts` (n x M u32: elements at each gather ray's hit) and `entries` (the (element, phi) pairs of every ray, min(count, capacity) each) |
+//! | ... | the sections the header lists, in its order: `sites` (80 B each, src/solve/centroids.rs `Site`), `radii` (2 f32 each), `weights` and `row_scale` (f32 each, where the solve made element integrals), then `dense` (n x n f32, row-major) or `counts` (n x M u32: elements at each gather ray's hit), `row_lengths` (n u32: each row's entries) and `entries` (the (element, phi) pairs of every row in turn, its repeated elements merged) |
 //! | 8 | FNV-1a 64 of every byte before it |
 
 use super::bases::{Basis, BasisGroups};
@@ -32,8 +32,9 @@ use std::path::{Path, PathBuf};
 pub const MAGIC: [u8; 8] = *b"GPURADTR";
 /// Bumped whenever the layout or the meaning of a section changes. 2: the gather rays draw
 /// from a salted stream of their own, so a version-1 R no longer came from the rays that
-/// trace its emission H again.
-pub const VERSION: u32 = 2;
+/// trace its emission H again. 3: a row's repeated elements are merged
+/// (wgsl/compact_rows.wgsl `merge_main`), so the rows' lengths are a section of their own.
+pub const VERSION: u32 = 3;
 /// The longest header read (a corrupted length is refused before allocating it).
 pub const MAX_HEADER: u32 = 1 << 20;
 
@@ -343,12 +344,14 @@ pub struct LoadedTransfer {
 pub enum SavedMatrix {
     /// n x n, row-major (the pairwise estimator's G).
     Dense(Vec<f32>),
-    /// Per gather ray slot (i * M + r): its entry count (up to `capacity` kept), and the
-    /// kept (element, phi bits) pairs of all slots in order.
+    /// Per gather ray slot (i * M + r): its entry count (up to `capacity` kept; for the
+    /// statistics), per row its length, and the (element, phi bits) pairs of all rows in
+    /// order.
     Sparse {
         rays_per_receiver: u32,
         capacity: u32,
         counts: Vec<u32>,
+        row_lengths: Vec<u32>,
         entries: Vec<[u32; 2]>,
         nonzeros: u64,
         overflows: u64,
@@ -407,6 +410,10 @@ pub fn save(
                 bytes: nn * s.rays_per_receiver as u64 * 4,
             });
             sections.push(Section {
+                name: "row_lengths".into(),
+                bytes: nn * 4,
+            });
+            sections.push(Section {
                 name: "entries".into(),
                 bytes: s.nonzeros * 8,
             });
@@ -461,11 +468,22 @@ pub fn save(
                     let counts: Vec<u32> = gpu.read(&c.counts, c.rows as usize * m).map_err(io)?;
                     out.write_all(bytemuck::cast_slice(&counts))?;
                 }
-                // Row after row, each row's rays' entries in ray order (its span).
-                for c in &s.chunks {
-                    let spans: Vec<[u32; 2]> = gpu.read(&c.spans, c.rows as usize).map_err(io)?;
-                    let entries: Vec<[u32; 2]> =
-                        gpu.read(&c.entries, c.nonzeros as usize).map_err(io)?;
+                let spans: Vec<Vec<[u32; 2]>> = s
+                    .chunks
+                    .iter()
+                    .map(|c| gpu.read(&c.spans, c.rows as usize))
+                    .collect::<Result<_>>()
+                    .map_err(io)?;
+                for chunk in &spans {
+                    let lengths: Vec<u32> = chunk.iter().map(|s| s[1]).collect();
+                    out.write_all(bytemuck::cast_slice(&lengths))?;
+                }
+                // Row after row, each row's entries (its span, which lies anywhere in the
+                // room of its unmerged lists: the whole buffer is read).
+                for (c, spans) in s.chunks.iter().zip(spans) {
+                    let entries: Vec<[u32; 2]> = gpu
+                        .read(&c.entries, (c.entries.size() / 8) as usize)
+                        .map_err(io)?;
                     for [start, len] in spans {
                         let row = &entries[start as usize..][..len as usize];
                         out.write_all(bytemuck::cast_slice(row))?;
@@ -573,6 +591,7 @@ pub fn read(path: &Path) -> Result<LoadedTransfer> {
         expected.push(("dense", n * n * 4));
     } else {
         expected.push(("counts", n * m * 4));
+        expected.push(("row_lengths", n * 4));
         expected.push(("entries", h.nonzeros.saturating_mul(8)));
     }
     let listed: Vec<(&str, u64)> = h
@@ -617,11 +636,13 @@ pub fn read(path: &Path) -> Result<LoadedTransfer> {
         SavedMatrix::Dense(section(&mut r, n * n).map_err(io)?)
     } else {
         let counts: Vec<u32> = section(&mut r, n * m).map_err(io)?;
+        let row_lengths: Vec<u32> = section(&mut r, n).map_err(io)?;
         let entries: Vec<[u32; 2]> = section(&mut r, h.nonzeros).map_err(io)?;
         SavedMatrix::Sparse {
             rays_per_receiver: h.rays_per_receiver,
             capacity: h.capacity,
             counts,
+            row_lengths,
             entries,
             nonzeros: h.nonzeros,
             overflows: h.overflows,
@@ -649,16 +670,27 @@ pub fn read(path: &Path) -> Result<LoadedTransfer> {
     }
     if let SavedMatrix::Sparse {
         counts,
+        row_lengths,
         entries,
         capacity,
         nonzeros,
         ..
     } = &matrix
     {
-        let kept: u64 = counts.iter().map(|&c| c.min(*capacity) as u64).sum();
-        if kept != *nonzeros {
+        let stored: u64 = row_lengths.iter().map(|&l| l as u64).sum();
+        if stored != *nonzeros {
             return Err(e(format!(
-                "corrupted: the counts keep {kept} entries, the header {nonzeros}"
+                "corrupted: the rows hold {stored} entries, the header {nonzeros}"
+            )));
+        }
+        // A merged row holds at most the entries its rays' lists kept.
+        let longer = row_lengths
+            .iter()
+            .zip(counts.chunks(m as usize))
+            .position(|(&l, c)| l as u64 > c.iter().map(|&k| k.min(*capacity) as u64).sum());
+        if let Some(i) = longer {
+            return Err(e(format!(
+                "corrupted: row {i} holds more entries than its rays' lists"
             )));
         }
         if entries.iter().any(|p| p[0] as u64 >= n) {
