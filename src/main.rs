@@ -123,7 +123,7 @@ struct SolveArgs {
     /// What the gather estimator keeps at each ray's hit: every element whose basis
     /// function covers it, with its value (full), or one of them drawn with probability
     /// equal to its value (sampled: unbiased, R about 9x smaller and the iteration 6-8x
-    /// faster, a little noisier).
+    /// faster than with the full lists before their rows were merged, a little noisier).
     #[arg(long, value_enum, default_value_t = GatherListsArg::Full)]
     gather_lists: GatherListsArg,
     /// m: the radius of an element reaches its m-th nearest other centroid.

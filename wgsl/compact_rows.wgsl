@@ -9,7 +9,8 @@
 // (1 for the partitions of unity). Its expectation given the hit is sum_k phi_k lambda_k,
 // the full list's, so R stays unbiased; the pick's own variance is small beside the
 // direction's wherever lambda varies little across one support, and R is about 9x
-// smaller (9.3x on the Cornell box, 9.8x on the 1M-triangle room, BENCHMARKS.md). The
+// smaller (9.3x on the Cornell box, 9.8x on the 1M-triangle room, BENCHMARKS.md, against
+// full lists before merge_main merged their rows). The
 // pick draws number 2 of the ray's stream (wgsl/gather.wgsl draws 0 and 1).
 //
 // Rows take their spans in workgroups of 64 (wgsl/shared/row_place.wgsl): a row's entries

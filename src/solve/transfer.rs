@@ -425,7 +425,8 @@ pub enum GatherLists {
     #[default]
     Full,
     /// One element, drawn with probability phi, with weight sum phi: unbiased, R and the
-    /// Jacobi's reads about 9x smaller, a little more noise (BENCHMARKS.md).
+    /// Jacobi's reads about 9x smaller than the full lists before their rows were merged, a
+    /// little more noise (BENCHMARKS.md).
     Sampled,
 }
 
