@@ -28,12 +28,12 @@ def main():
     ap.add_argument("--ref", required=True, help="reference image (EXR)")
     ap.add_argument("--seeds", default="1,2,3", help="comma-separated --seed values")
     ap.add_argument("binaries", nargs="+", help="gpurad binaries, then -- and the render's arguments")
-    o, rest = ap.parse_known_args()
-    if "--" in o.binaries:
-        at = o.binaries.index("--")
-        binaries, args = o.binaries[:at], o.binaries[at + 1:] + rest
-    else:
-        binaries, args = o.binaries, rest
+    argv = sys.argv[1:]
+    if "--" not in argv:
+        sys.exit("give the render's arguments after --")
+    at = argv.index("--")
+    o = ap.parse_args(argv[:at])
+    binaries, args = o.binaries, argv[at + 1:]
     ref = common.read_exr(o.ref)
     rows = {b: [] for b in binaries}
     with tempfile.TemporaryDirectory() as tmp:
