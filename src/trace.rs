@@ -197,7 +197,7 @@ impl Traversal {
     }
 }
 
-/// How a closest-hit batch is walked: one ray an invocation, or four neighbouring rays in
+/// How a closest-hit or any-hit batch is walked: one ray an invocation, or four neighbouring rays in
 /// one walk of the tree (wgsl/shared/traverse4.wgsl). Four a walk finds the same triangles
 /// but at ties (on lavapipe bit for bit; llvmpipe's GL path rounds the vectorised arithmetic
 /// otherwise, so t, u and v may differ in their last bits). It is faster where neighbouring

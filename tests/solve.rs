@@ -835,8 +835,8 @@ fn host_rows(g: &gpurad::gpu::Gpu, t: &SparseTransfer) -> (Vec<u32>, Vec<Vec<[u3
     let m = t.rays_per_receiver as usize;
     let counts: Vec<u32> = g.read(&c.counts, c.rows as usize * m).unwrap();
     let spans: Vec<[u32; 2]> = g.read(&c.spans, c.rows as usize).unwrap();
-    // Merged rows lie anywhere in the room of their unmerged lists: the whole buffer.
-    let entries: Vec<[u32; 2]> = g.read(&c.entries, (c.entries.size() / 8) as usize).unwrap();
+    // The rows lie one after another in `nonzeros` entries, merged (and repacked) or not.
+    let entries: Vec<[u32; 2]> = g.read(&c.entries, c.nonzeros as usize).unwrap();
     assert_eq!(
         spans.iter().map(|s| s[1] as u64).sum::<u64>(),
         c.nonzeros,

@@ -105,9 +105,11 @@ fn kept(count: u32) -> u32 {
 // R_ik is (rho_i / M) times the sum of row i's phi for element k, so entries of one element
 // add up into one. A row's rays land near each other's hits often enough that their basis
 // lists share elements (a receiver's 160 rays on the Cornell box at 2,000 elements hold
-// 1,229 entries of about 490 elements): one entry per element in reach reads less in every
+// 1,229 entries of about 490 elements on average): fewer entries read less in every
 // iteration (wgsl/jacobi_sparse.wgsl). A direct-mapped table of MERGE_SLOTS (element, sum)
-// slots per row catches the repeats that come close together: an entry whose element is in
+// slots per row catches the repeats that come close together (not all: an element evicted
+// and met again is written twice; 1.9x fewer entries there, BENCHMARKS.md "Merged gather
+// rows"): an entry whose element is in
 // its slot adds to it; otherwise the slot's entry is written out and the new one takes it.
 // Writes stay behind the reads (each written entry was read before, so the write cursor
 // stays below the read cursor), the table is flushed at the end, and the span's length

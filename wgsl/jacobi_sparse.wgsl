@@ -1,10 +1,10 @@
 // Jacobi / Neumann iteration with the gather estimator's sparse rows (method.md M5;
 // src/solve/jacobi.rs): row i is one span of (element, phi) entries, its M rays' basis
-// lists one after another (wgsl/basis_eval.wgsl's output packed by wgsl/compact_rows.wgsl),
-// so
+// lists (wgsl/basis_eval.wgsl's output packed by wgsl/compact_rows.wgsl, their repeated
+// elements mostly merged by its merge_main and repacked by wgsl/repack_rows.wgsl), so
 //   lambda'_i = epsilon_i + k c_i rho_i (1 / M) sum over the span of phi lambda_element
 // (c_i as in wgsl/jacobi.wgsl).
-// Duplicate elements across rays simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
+// Repeats the merge let through simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"

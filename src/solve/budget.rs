@@ -31,7 +31,7 @@
 //! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support grid made again beside the old: grid(n), boxes 24 n, the grid's build |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
-//! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
+//! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are at most the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10, and fewer once a row's repeats are merged; each chunk's repacked rows are made after the padded lists are freed), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
 //! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays and hits 48 max(P, the emitter tiles' span capacity), surfaces 16 P; image 16 P and its readback 16 P; past 1 spp the basis at the pixel centres 96 P (and their rays, hits and surfaces 64 P with kept hits); pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
@@ -395,8 +395,9 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             .map_or(64, u64::from);
             stages.push(Stage {
                 name: "transfer",
-                // The packed rows are only as long as the basis lists at the hits; before
-                // the run their length is bounded by every list being full.
+                // The packed rows are at most as long as the basis lists at the hits (less
+                // once merged); before the run their length is bounded by every list being
+                // full.
                 kept: vec![need(
                     format!("the gather transfer of {n} elements x {m} rays x {kept} entries"),
                     n * m * (8 * kept + 4) + 8 * n,

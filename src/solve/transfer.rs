@@ -397,8 +397,8 @@ struct GatherParams {
 
 /// Rows `first_row .. first_row + rows` of the gather estimator's matrix, packed
 /// (wgsl/compact_rows.wgsl): local row i is `entries[spans[i].0 ..][.. spans[i].1]`, the
-/// (element, phi) lists of the basis at its M rays' hits, their repeated elements merged
-/// (`merge_main`, then moved to a buffer of their own size by wgsl/repack_rows.wgsl;
+/// (element, phi) lists of the basis at its M rays' hits, their repeated elements mostly
+/// merged (`merge_main`, then moved to a buffer of their own size by wgsl/repack_rows.wgsl;
 /// without it, the lists one after another in ray order).
 pub struct SparseChunk {
     pub first_row: u32,

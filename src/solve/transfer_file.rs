@@ -13,7 +13,7 @@
 //! | 4 | format version ([`VERSION`]) |
 //! | 4 | header length h (at most [`MAX_HEADER`]) |
 //! | h | header, JSON ([`Header`]): fingerprints, options, counts, section lengths |
-//! | ... | the sections the header lists, in its order: `sites` (80 B each, src/solve/centroids.rs `Site`), `radii` (2 f32 each), `weights` and `row_scale` (f32 each, where the solve made element integrals), then `dense` (n x n f32, row-major) or `counts` (n x M u32: elements at each gather ray's hit), `row_lengths` (n u32: each row's entries) and `entries` (the (element, phi) pairs of every row in turn, its repeated elements merged) |
+//! | ... | the sections the header lists, in its order: `sites` (80 B each, src/solve/centroids.rs `Site`), `radii` (2 f32 each), `weights` and `row_scale` (f32 each, where the solve made element integrals), then `dense` (n x n f32, row-major) or `counts` (n x M u32: elements at each gather ray's hit), `row_lengths` (n u32: each row's entries) and `entries` (the (element, phi) pairs of every row in turn, its repeated elements mostly merged: an element may stand more than once in a row, its entries adding) |
 //! | 8 | FNV-1a 64 of every byte before it |
 
 use super::bases::{Basis, BasisGroups};
@@ -478,12 +478,10 @@ pub fn save(
                     let lengths: Vec<u32> = chunk.iter().map(|s| s[1]).collect();
                     out.write_all(bytemuck::cast_slice(&lengths))?;
                 }
-                // Row after row, each row's entries (its span, which lies anywhere in the
-                // room of its unmerged lists: the whole buffer is read).
+                // Row after row, each row's entries (its span).
                 for (c, spans) in s.chunks.iter().zip(spans) {
-                    let entries: Vec<[u32; 2]> = gpu
-                        .read(&c.entries, (c.entries.size() / 8) as usize)
-                        .map_err(io)?;
+                    let entries: Vec<[u32; 2]> =
+                        gpu.read(&c.entries, c.nonzeros as usize).map_err(io)?;
                     for [start, len] in spans {
                         let row = &entries[start as usize..][..len as usize];
                         out.write_all(bytemuck::cast_slice(row))?;
