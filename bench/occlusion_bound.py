@@ -12,6 +12,15 @@ them. Runs with the Mitsuba venv's python (numpy, mi.Bitmap: bench/mitsuba/READM
         --width 256 --height 256 --seed 7
     $P bench/occlusion_bound.py --ref /tmp/cbo_ref.exr [--k 0,1,2,4] [--gpurad target/release/gpurad]
 
+With --single-sided-light (here and in --write-scene) the light emits down only: what it
+sends up into the 1 cm slit above it, and the slit back into the room, is gone from both
+renderers (BENCHMARKS.md, "What CornellBox-Original's slit adds"):
+
+    $P bench/occlusion_bound.py --single-sided-light --write-scene /tmp/cbo_ss.gltf
+    $P bench/mitsuba/render.py /tmp/cbo_ss.gltf --out /tmp/cbo_ss_ref.exr --spp 8192 \\
+        --width 256 --height 256 --seed 7
+    $P bench/occlusion_bound.py --single-sided-light --ref /tmp/cbo_ss_ref.exr --k 2
+
 The corpus file has no camera; the written copy adds one at (0, 1, 3.4) looking along -Z,
 yfov 0.69, square, so that the ceiling and the light are in view for both renderers.
 With --bevy, the same for Bevy_CornellBox (its light also a double-sided quad just under
@@ -59,8 +68,14 @@ def read_glb(path: Path) -> dict:
     return g
 
 
-def write_scene(out: Path, bevy: bool = False) -> None:
+def write_scene(out: Path, bevy: bool = False, single_sided_light: bool = False) -> None:
     g = read_glb(BEVY) if bevy else json.loads(CORPUS.read_text())
+    if single_sided_light:
+        # The emitters emit from their front faces alone (down, into the room): what the
+        # light adds through the slit above it is then gone from both renderers.
+        for m in g["materials"]:
+            if any(m.get("emissiveFactor", [0, 0, 0])):
+                m["doubleSided"] = False
     g["cameras"] = [{"type": "perspective",
                      "perspective": {"yfov": 0.69, "aspectRatio": 1.0,
                                      "znear": 1.0 if bevy else 0.01}}]
@@ -116,9 +131,12 @@ def main() -> None:
     ap.add_argument("--rows-from", type=int, default=40,
                     help="compare with --ref from this row down (default %(default)s)")
     ap.add_argument("--scenes", action="store_true", help="K = 0 against K = 2 on nine scenes")
+    ap.add_argument("--single-sided-light", action="store_true",
+                    help="the written scene's emissive materials single-sided (the light emits "
+                         "down only, none into the slit above it)")
     a = ap.parse_args()
     if a.write_scene:
-        write_scene(Path(a.write_scene), a.bevy)
+        write_scene(Path(a.write_scene), a.bevy, a.single_sided_light)
         return
     sys.path.insert(0, str(HERE / "mitsuba"))
     import numpy as np
@@ -132,7 +150,7 @@ def main() -> None:
     seeds = [int(s) for s in a.seeds.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         scene = Path(tmp) / "cbo_cam.gltf"
-        write_scene(scene, a.bevy)
+        write_scene(scene, a.bevy, a.single_sided_light)
         r0 = a.rows_from
         print(f"| K | seed | elements bounded | image mean | mean / ref (rows >= {r0}) | RMSE / ref mean (rows >= {r0}) |")
         print("|---|---|---:|---:|---:|---:|")
