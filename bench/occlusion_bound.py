@@ -21,6 +21,10 @@ renderers (BENCHMARKS.md, "What CornellBox-Original's slit adds"):
         --width 256 --height 256 --seed 7
     $P bench/occlusion_bound.py --single-sided-light --ref /tmp/cbo_ss_ref.exr --k 2
 
+--split-ceiling cuts CornellBox-Original's ceiling over the light out as a material (so a
+basis group) of its own, the same surface otherwise; --extra passes more arguments to
+gpurad (`--extra "--rays 512"`).
+
 The corpus file has no camera; the written copy adds one at (0, 1, 3.4) looking along -Z,
 yfov 0.69, square, so that the ceiling and the light are in view for both renderers.
 With --bevy, the same for Bevy_CornellBox (its light also a double-sided quad just under
@@ -68,8 +72,62 @@ def read_glb(path: Path) -> dict:
     return g
 
 
-def write_scene(out: Path, bevy: bool = False, single_sided_light: bool = False) -> None:
+def split_gap_ceiling(g: dict) -> None:
+    """CornellBox-Original's ceiling quad (material 1, z = -1.99 in mesh space) cut into the
+    rectangle over the light quad (x -0.24..0.23, y -0.22..0.16) and the four around it; the
+    rectangle gets a copy of the ceiling's material of its own (`ceilingGap`), so its basis
+    group is its own. The same surface and albedo: a reference of the unsplit file serves."""
+    import base64
+    import copy
+    import struct
+
+    x0, x1, y0, y1, z = -1.02, 1.0, -1.04, 0.99, -1.99
+    lx0, lx1, ly0, ly1 = -0.24, 0.23, -0.22, 0.16
+
+    def rect(xa, xb, ya, yb):  # the original quad's corner order
+        return [(xa, yb, z), (xa, ya, z), (xb, ya, z), (xb, yb, z)]
+
+    parts = [([rect(x0, x1, ly1, y1), rect(x0, x1, y0, ly0), rect(x0, lx0, ly0, ly1),
+               rect(lx1, x1, ly0, ly1)], 1), ([rect(lx0, lx1, ly0, ly1)], len(g["materials"]))]
+    data = bytearray()
+    prims = []
+    for rects, material in parts:
+        pos = [v for r in rects for v in r]
+        idx = [4 * i + k for i in range(len(rects)) for k in (0, 1, 2, 0, 2, 3)]
+        ids = []
+        for kind, payload in (("pos", b"".join(struct.pack("<3f", *v) for v in pos)),
+                              ("nrm", struct.pack("<3f", 0.0, 0.0, 1.0) * len(pos)),
+                              ("idx", b"".join(struct.pack("<I", i) for i in idx))):
+            g["bufferViews"].append({"buffer": len(g["buffers"]), "byteOffset": len(data),
+                                     "byteLength": len(payload),
+                                     "target": 34963 if kind == "idx" else 34962})
+            data += payload
+            a = {"bufferView": len(g["bufferViews"]) - 1,
+                 "componentType": 5125 if kind == "idx" else 5126,
+                 "count": len(idx) if kind == "idx" else len(pos),
+                 "type": "SCALAR" if kind == "idx" else "VEC3"}
+            if kind == "pos":
+                a["min"] = [min(v[i] for v in pos) for i in range(3)]
+                a["max"] = [max(v[i] for v in pos) for i in range(3)]
+            g["accessors"].append(a)
+            ids.append(len(g["accessors"]) - 1)
+        prims.append({"attributes": {"POSITION": ids[0], "NORMAL": ids[1]}, "indices": ids[2],
+                      "material": material})
+    mesh = g["meshes"][0]
+    assert sum(p["material"] == 1 for p in mesh["primitives"]) == 1, "not CornellBox-Original"
+    mesh["primitives"] = [p for p in mesh["primitives"] if p["material"] != 1] + prims
+    gap = copy.deepcopy(g["materials"][1])
+    gap["name"] = "ceilingGap"
+    g["materials"].append(gap)
+    g["buffers"].append({"byteLength": len(data), "uri": "data:application/octet-stream;base64,"
+                         + base64.b64encode(bytes(data)).decode()})
+
+
+def write_scene(out: Path, bevy: bool = False, single_sided_light: bool = False,
+                split_ceiling: bool = False) -> None:
     g = read_glb(BEVY) if bevy else json.loads(CORPUS.read_text())
+    if split_ceiling:
+        split_gap_ceiling(g)
     if single_sided_light:
         # The emitters emit from their front faces alone (down, into the room): what the
         # light adds through the slit above it is then gone from both renderers.
@@ -131,12 +189,16 @@ def main() -> None:
     ap.add_argument("--rows-from", type=int, default=40,
                     help="compare with --ref from this row down (default %(default)s)")
     ap.add_argument("--scenes", action="store_true", help="K = 0 against K = 2 on nine scenes")
+    ap.add_argument("--split-ceiling", action="store_true",
+                    help="CornellBox-Original's ceiling over the light a material (basis group) "
+                         "of its own")
+    ap.add_argument("--extra", default="", help="more gpurad arguments, space-separated")
     ap.add_argument("--single-sided-light", action="store_true",
                     help="the written scene's emissive materials single-sided (the light emits "
                          "down only, none into the slit above it)")
     a = ap.parse_args()
     if a.write_scene:
-        write_scene(Path(a.write_scene), a.bevy, a.single_sided_light)
+        write_scene(Path(a.write_scene), a.bevy, a.single_sided_light, a.split_ceiling)
         return
     sys.path.insert(0, str(HERE / "mitsuba"))
     import numpy as np
@@ -150,7 +212,7 @@ def main() -> None:
     seeds = [int(s) for s in a.seeds.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         scene = Path(tmp) / "cbo_cam.gltf"
-        write_scene(scene, a.bevy, a.single_sided_light)
+        write_scene(scene, a.bevy, a.single_sided_light, a.split_ceiling)
         r0 = a.rows_from
         print(f"| K | seed | elements bounded | image mean | mean / ref (rows >= {r0}) | RMSE / ref mean (rows >= {r0}) |")
         print("|---|---|---:|---:|---:|---:|")
@@ -161,7 +223,7 @@ def main() -> None:
                 stats = Path(tmp) / "stats.json"
                 subprocess.run([a.gpurad, str(scene), "--out", str(out), "--width", "256",
                                 "--seed", str(seed), "--radius-occlusion", str(k), "--quiet",
-                                "--stats", str(stats)], check=True)
+                                "--stats", str(stats), *a.extra.split()], check=True)
                 occ = json.loads(stats.read_text()).get("occlusion") or {}
                 img = read_exr(out)[..., :3].astype(np.float64)
                 images.append(img)
