@@ -43,14 +43,19 @@ def main():
                     stages[name].setdefault(st["stage"], []).append(st["wall_ms"])
                 stages[name].setdefault("total", []).append(run["total_ms"])
     names = list(stages["A"])
-    print(f"median of {o.repeats} alternating runs (ms); B/A < 1: B is faster")
-    print(f"| stage | A | B | B/A |\n|---|---:|---:|---:|")
+    print(f"median of {o.repeats} alternating runs (ms); B/A < 1: B is faster. The pairs: B's "
+          "run over the A run just before it (the two shared the machine's load), median "
+          "(min..max): where they straddle 1, the runs do not tell A from B")
+    print("| stage | A | B | B/A | pairs B/A |\n|---|---:|---:|---:|---|")
     for s in names:
-        a = statistics.median(stages["A"][s])
-        b = statistics.median(stages["B"].get(s, [float("nan")]))
+        a_runs, b_runs = stages["A"][s], stages["B"].get(s, [])
+        a = statistics.median(a_runs)
+        b = statistics.median(b_runs) if b_runs else float("nan")
         ratio = b / a if a > 0 else float("nan")
-        print(f"| {s} | {a:.0f} | {b:.0f} | {ratio:.2f} |")
-
+        pairs = sorted(y / x for x, y in zip(a_runs, b_runs) if x > 0)
+        spread = (f"{statistics.median(pairs):.2f} ({pairs[0]:.2f}..{pairs[-1]:.2f})"
+                  if pairs else "")
+        print(f"| {s} | {a:.0f} | {b:.0f} | {ratio:.2f} | {spread} |")
 
 if __name__ == "__main__":
     main()
