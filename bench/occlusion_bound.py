@@ -73,22 +73,46 @@ def read_glb(path: Path) -> dict:
 
 
 def split_gap_ceiling(g: dict) -> None:
-    """CornellBox-Original's ceiling quad (material 1, z = -1.99 in mesh space) cut into the
-    rectangle over the light quad (x -0.24..0.23, y -0.22..0.16) and the four around it; the
-    rectangle gets a copy of the ceiling's material of its own (`ceilingGap`), so its basis
-    group is its own. The same surface and albedo: a reference of the unsplit file serves."""
+    """CornellBox-Original's ceiling quad cut into the rectangle over the light quad and the
+    four around it, both read off the file (the `ceiling` material's primitive and the
+    emissive one, by their POSITION accessors' bounds, which glTF requires); the rectangle
+    gets a copy of the ceiling's material of its own (`ceilingGap`), so its basis group is
+    its own. The same surface, normal and albedo: a reference of the unsplit file serves."""
     import base64
     import copy
     import struct
 
-    x0, x1, y0, y1, z = -1.02, 1.0, -1.04, 0.99, -1.99
-    lx0, lx1, ly0, ly1 = -0.24, 0.23, -0.22, 0.16
+    mesh = g["meshes"][0]
 
-    def rect(xa, xb, ya, yb):  # the original quad's corner order
-        return [(xa, yb, z), (xa, ya, z), (xb, ya, z), (xb, yb, z)]
+    def only(pred, what):
+        found = [p for p in mesh["primitives"] if pred(g["materials"][p["material"]])]
+        assert len(found) == 1, f"not CornellBox-Original: {len(found)} {what} primitives"
+        return found[0]
 
+    ceiling = only(lambda m: m.get("name") == "ceiling", "ceiling")
+    light = only(lambda m: any(m.get("emissiveFactor", [0, 0, 0])), "emissive")
+    cmin, cmax = (g["accessors"][ceiling["attributes"]["POSITION"]][k] for k in ("min", "max"))
+    lmin, lmax = (g["accessors"][light["attributes"]["POSITION"]][k] for k in ("min", "max"))
+    assert cmin[2] == cmax[2] and lmin[2] == lmax[2], "ceiling or light not flat in z"
+    assert cmin[0] < lmin[0] < lmax[0] < cmax[0] and cmin[1] < lmin[1] < lmax[1] < cmax[1], \
+        "the light does not lie within the ceiling's extent"
+    x0, y0, z = cmin
+    x1, y1 = cmax[0], cmax[1]
+    lx0, ly0, lx1, ly1 = lmin[0], lmin[1], lmax[0], lmax[1]
+    # The ceiling's normal (its first vertex's; the quad is flat), and a winding to match.
+    na = g["accessors"][ceiling["attributes"]["NORMAL"]]
+    view = g["bufferViews"][na["bufferView"]]
+    blob = base64.b64decode(g["buffers"][view["buffer"]]["uri"].split(",", 1)[1])
+    normal = struct.unpack_from("<3f", blob, view.get("byteOffset", 0) + na.get("byteOffset", 0))
+
+    def rect(xa, xb, ya, yb):  # counter-clockwise seen from +z, clockwise for a -z normal
+        corners = [(xa, yb, z), (xa, ya, z), (xb, ya, z), (xb, yb, z)]
+        return corners if normal[2] > 0 else corners[::-1]
+
+    gap_material = len(g["materials"])
     parts = [([rect(x0, x1, ly1, y1), rect(x0, x1, y0, ly0), rect(x0, lx0, ly0, ly1),
-               rect(lx1, x1, ly0, ly1)], 1), ([rect(lx0, lx1, ly0, ly1)], len(g["materials"]))]
+               rect(lx1, x1, ly0, ly1)], ceiling["material"]),
+             ([rect(lx0, lx1, ly0, ly1)], gap_material)]
     data = bytearray()
     prims = []
     for rects, material in parts:
@@ -96,7 +120,7 @@ def split_gap_ceiling(g: dict) -> None:
         idx = [4 * i + k for i in range(len(rects)) for k in (0, 1, 2, 0, 2, 3)]
         ids = []
         for kind, payload in (("pos", b"".join(struct.pack("<3f", *v) for v in pos)),
-                              ("nrm", struct.pack("<3f", 0.0, 0.0, 1.0) * len(pos)),
+                              ("nrm", struct.pack("<3f", *normal) * len(pos)),
                               ("idx", b"".join(struct.pack("<I", i) for i in idx))):
             g["bufferViews"].append({"buffer": len(g["buffers"]), "byteOffset": len(data),
                                      "byteLength": len(payload),
@@ -113,10 +137,8 @@ def split_gap_ceiling(g: dict) -> None:
             ids.append(len(g["accessors"]) - 1)
         prims.append({"attributes": {"POSITION": ids[0], "NORMAL": ids[1]}, "indices": ids[2],
                       "material": material})
-    mesh = g["meshes"][0]
-    assert sum(p["material"] == 1 for p in mesh["primitives"]) == 1, "not CornellBox-Original"
-    mesh["primitives"] = [p for p in mesh["primitives"] if p["material"] != 1] + prims
-    gap = copy.deepcopy(g["materials"][1])
+    mesh["primitives"] = [p for p in mesh["primitives"] if p is not ceiling] + prims
+    gap = copy.deepcopy(g["materials"][ceiling["material"]])
     gap["name"] = "ceilingGap"
     g["materials"].append(gap)
     g["buffers"].append({"byteLength": len(data), "uri": "data:application/octet-stream;base64,"
