@@ -52,8 +52,9 @@ struct RenderArgs {
     /// estimation of their direct light) and, with --environment, N cosine shadow rays and
     /// (with a map whose --environment-draws is not 0) N directions drawn from it to the
     /// environment (sharp shadows of its sun); 0 takes both from the basis instead. Past 16
-    /// spp only a subset of a pixel's samples is shaded (see --spp): 16 N shadow rays a
-    /// pixel to the emitters at 32, 64, 128 or 256 spp, and 16 N or 32 N to the environment.
+    /// spp only a subset of a pixel's samples is shaded (see --spp, --shaded-samples): 16 N
+    /// shadow rays a pixel to the emitters at 32, 64, 128 or 256 spp, and 16 N or 32 N to the
+    /// environment, with the default 16 shaded samples.
     /// A pixel's shadow rays to the emitters are stratified together over them (one
     /// correlated multi-jittered pattern).
     #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(0..=256))]
@@ -61,9 +62,10 @@ struct RenderArgs {
     /// Samples per pixel, correlated multi-jittered. In pixel mode, past 16 the basis's
     /// indirect term and the emitters' next-event estimate are evaluated at a stratified
     /// subset of them (weighted to stay unbiased), the emitted radiance, materials and
-    /// punctual lights' direct light at every one. The subset holds at least 16 samples: 16
-    /// at 32, 64, 128 or 256 spp, 20 at 100, 40 at 1000, and all of them when the samples'
-    /// grid has no divisor that leaves 16 (17 to 31, or a prime spp).
+    /// punctual lights' direct light at every one. The subset holds at least
+    /// --shaded-samples (16) samples: 16 at 32, 64, 128 or 256 spp, 20 at 100 or 1000, and
+    /// all of them when the samples' grid has no divisor that leaves 16 (17 to 31, or a
+    /// prime spp).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1024))]
     spp: u32,
     /// Where the shaded samples take the basis's value: `on` evaluates it once per pixel at
@@ -73,6 +75,14 @@ struct RenderArgs {
     /// shaded sample does. Only with more than one shaded sample a pixel.
     #[arg(long, value_enum, default_value_t = OnOff::On)]
     basis_reuse: OnOff,
+    /// Pixel mode past this many spp: how many of a pixel's samples at least evaluate the
+    /// basis's indirect term and the next-event estimate (see --spp); the rest take the
+    /// emitted radiance and, with punctual lights, the materials and those lights' direct
+    /// light. Fewer are faster (the shadow rays and the basis walk are most of a shaded
+    /// sample's cost) and resolve that light across texture and geometry edges less well
+    /// (BENCHMARKS.md "Fewer shaded samples").
+    #[arg(long, value_name = "N", default_value_t = gpurad::solve::render::INDIRECT_SAMPLES, value_parser = clap::value_parser!(u32).range(1..=1024))]
+    shaded_samples: u32,
     /// Camera of the scene to render (default: the first; a scene without one gets an
     /// automatic camera that frames its bounds).
     /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
@@ -1437,6 +1447,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     };
     let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
     solver.set_basis_reuse(a.basis_reuse == OnOff::On);
+    solver.set_shaded_samples(a.shaded_samples);
     let result = solve_or_load(&gpu, &solver, &scene, &a.solve, opts, &progress);
     let (solved, opts) = match result {
         Ok(s) => s,
@@ -1722,6 +1733,7 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
     };
     let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
     solver.set_basis_reuse(r.basis_reuse == OnOff::On);
+    solver.set_shaded_samples(r.shaded_samples);
     let clock = std::time::Instant::now();
     let (mut solved, opts) = solve_or_load(&gpu, &solver, &scene, &r.solve, opts, &|_| {})?;
     let solve_ms = clock.elapsed().as_secs_f64() * 1e3;

@@ -206,9 +206,12 @@ fn render_writes_a_png_of_the_asked_size_and_stats() {
         "coverage_gap_pixels",
         "adapter",
         "stages",
+        "shaded_samples",
     ] {
         assert!(v.get(key).is_some(), "stats lack {key}");
     }
+    // One sample a pixel: it is the shaded one.
+    assert_eq!(v["shaded_samples"], 1);
     // Every stage's wall and GPU time (lavapipe has timestamps inside command encoders): the
     // device's time on a stage's submissions lies within the stage's wall time, and the
     // stages that dispatch work take some.
@@ -523,6 +526,10 @@ fn render_refuses_bad_input_without_leaving_a_file() {
         (
             env(&["--exposure", "-2"]),
             "'--exposure <EXPOSURE>': -2 is outside (0, 1e6]",
+        ),
+        (
+            env(&["--shaded-samples", "0"]),
+            "'--shaded-samples <N>': 0 is not in 1..=1024",
         ),
     ]);
     for (args, needle) in cases {

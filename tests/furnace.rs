@@ -6,7 +6,7 @@ mod common;
 use common::gpu;
 use gpurad::scene::{Camera, Material, Projection, Scene};
 use gpurad::solve::bases::Basis;
-use gpurad::solve::pipeline::{Sampling, SolveOptions, TransferKind, solve_and_render};
+use gpurad::solve::pipeline::{Sampling, SolveOptions, Solver, TransferKind};
 use gpurad::solve::render::DirectMode;
 use gpurad::trace::Pinhole;
 
@@ -63,19 +63,27 @@ fn check_with(
     spp: u32,
 ) -> ((f64, f64, u64), Vec<f64>) {
     let physical = gpurad::solve::jacobi::TransportKernel::Physical;
-    check_under(physical, basis, transfer, direct, centroids, (nee, spp))
+    check_under(
+        physical,
+        basis,
+        transfer,
+        direct,
+        centroids,
+        (nee, spp, None),
+    )
 }
 
-/// [`check_with`] under `kernel`: the answer is B = E / (1 - k rho) with rho = 0.5, so
-/// radiance 2 under the physical kernel (k = 1) and 4/3 under the paper's (k = 1/2); the
-/// figures are relative to it.
+/// [`check_with`] under `kernel`, with `shaded` the renderer's shaded samples a pixel (None:
+/// its default): the answer is B = E / (1 - k rho) with rho = 0.5, so radiance 2 under the
+/// physical kernel (k = 1) and 4/3 under the paper's (k = 1/2); the figures are relative to
+/// it.
 fn check_under(
     kernel: gpurad::solve::jacobi::TransportKernel,
     basis: Basis,
     transfer: TransferKind,
     direct: DirectMode,
     centroids: u32,
-    (nee, spp): (u32, u32),
+    (nee, spp, shaded): (u32, u32, Option<u32>),
 ) -> ((f64, f64, u64), Vec<f64>) {
     let want = 1.0 / (1.0 - 0.5 * kernel.scale() as f64);
     let scene = furnace();
@@ -96,7 +104,11 @@ fn check_under(
         nee,
         ..common::small_solve()
     };
-    let (img, stats) = solve_and_render(gpu(), &scene, &cam, &o).unwrap();
+    let mut solver = Solver::new(gpu()).unwrap();
+    if let Some(want) = shaded {
+        solver.set_shaded_samples(want);
+    }
+    let (img, stats) = solver.run(gpu(), &scene, &cam, &o, &|_| {}).unwrap();
     let vals: Vec<f64> = img
         .radiance
         .iter()
@@ -122,16 +134,18 @@ fn check_under(
     ((mean, worst, stats.coverage_gap_pixels), rel)
 }
 
-/// The phi_L gather furnace in pixel mode with 16 shadow rays per shaded sample at `spp`:
-/// (mean / 2, 10th and 90th percentile of the pixels / 2).
-fn nee_furnace(spp: u32) -> (f64, f64, f64) {
-    let ((mean, _, _), mut rel) = check_with(
+/// The phi_L gather furnace in pixel mode with 16 shadow rays per shaded sample at `spp`
+/// (`shaded`: the renderer's shaded samples a pixel, None its default): (mean / 2, 10th and
+/// 90th percentile of the pixels / 2).
+fn nee_furnace(spp: u32, shaded: Option<u32>) -> (f64, f64, f64) {
+    let physical = gpurad::solve::jacobi::TransportKernel::Physical;
+    let ((mean, _, _), mut rel) = check_under(
+        physical,
         Basis::Lehtinen,
         TransferKind::Gather,
         DirectMode::Pixel,
         1000,
-        16,
-        spp,
+        (16, spp, shaded),
     );
     rel.sort_by(f64::total_cmp);
     (mean, rel[rel.len() / 10], rel[rel.len() * 9 / 10])
@@ -143,7 +157,7 @@ fn next_event_estimation_counts_the_emitters_direct_light_once() {
     // pi (the whole hemisphere at radiance 1). With next-event estimation the render adds
     // it per pixel and takes the basis's own estimate of it out of the indirect term; the
     // image must still be radiance 2 (counted twice it would be 2.5, not at all 1.5).
-    let (mean, p10, p90) = nee_furnace(1);
+    let (mean, p10, p90) = nee_furnace(1, None);
     eprintln!("furnace with nee 16: mean {mean:.4}, 10th-90th percentile {p10:.3}-{p90:.3}");
     // Measured: mean 0.995, 10th-90th percentile 0.898-1.079 (16 area samples per pixel
     // over the six walls: the noise of next-event estimation, worst in a closed box).
@@ -158,11 +172,25 @@ fn next_event_estimation_on_the_shaded_subset_stays_unbiased() {
     // by the subset's step, 4 at 64 spp. The furnace's radiance 2 is the emission 1, the
     // emitters' direct light reflected 0.5 and the rest 0.5: weighted 1 instead of 4, the
     // image would be 1.625 (0.81 of 2), cast and weighted 4 at every sample 3.5.
-    let (mean, p10, p90) = nee_furnace(64);
+    let (mean, p10, p90) = nee_furnace(64, Some(16));
     eprintln!("furnace with nee 16 on 16 of 64 spp: mean {mean:.4}, 10th-90th {p10:.3}-{p90:.3}");
     // Measured: mean 1.0000, 10th-90th percentile 0.961-1.024.
     assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
     assert!(p10 > 0.9 && p90 < 1.1, "spread {p10}-{p90}");
+}
+
+#[test]
+fn a_shaded_subset_smaller_than_the_grids_rows_stays_unbiased() {
+    // 4 shaded samples of 64 (8 x 8): every other row of the grid, one cell each, weighted
+    // 16 (src/solve/render.rs `indirect_subset` with a step past the grid's width). Weighted
+    // 8 (the widest diagonal's step), the emitters' reflected 0.5 and the basis's 0.5 would
+    // count half: 1.5, 0.75 of 2; taken at 8 samples of the 64, 2.5.
+    let (mean, p10, p90) = nee_furnace(64, Some(4));
+    eprintln!("furnace with nee 16 on 4 of 64 spp: mean {mean:.4}, 10th-90th {p10:.3}-{p90:.3}");
+    // Measured: mean 1.0000, 10th-90th percentile 1.000-1.000 (the unoccluded box leaves
+    // the closed-form control variate of src/solve/nee.rs no noise to add).
+    assert!((mean - 1.0).abs() < 0.02, "mean {mean}");
+    assert!(p10 > 0.85 && p90 < 1.15, "spread {p10}-{p90}");
 }
 
 #[test]
@@ -266,7 +294,7 @@ fn the_papers_kernel_halves_the_emitters_light_per_pixel_too() {
             TransferKind::Gather,
             direct,
             1000,
-            (nee, 1),
+            (nee, 1, None),
         );
         assert!(
             (mean - 1.0).abs() < 0.02,

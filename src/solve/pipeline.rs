@@ -138,6 +138,10 @@ pub struct SolveStats {
     /// Whether shaded samples took their pixel centre's basis value where they could
     /// (`--basis-reuse`, [`Solver::set_basis_reuse`]); false before a render.
     pub basis_reuse: bool,
+    /// How many of a pixel's samples evaluated the basis (and the next-event estimate):
+    /// all in basis mode and at 16 spp or fewer, else the subset of `--shaded-samples`
+    /// (src/solve/render.rs `indirect_subset`); 0 before a render.
+    pub shaded_samples: u32,
     /// GPU memory of the stored transfer R as allocated (dense bands, or the gather rows'
     /// entry slots of `capacity` each and their counts), in bytes.
     pub transfer_bytes: u64,
@@ -524,6 +528,12 @@ impl Solver {
         self.renderer.set_basis_reuse(on);
     }
 
+    /// [`Renderer::set_shaded_samples`](super::render::Renderer::set_shaded_samples): how
+    /// many of a pixel's samples at least are shaded (`--shaded-samples`).
+    pub fn set_shaded_samples(&mut self, want: u32) {
+        self.renderer.set_shaded_samples(want);
+    }
+
     /// The emitters' power distribution for the materials now in `solved`, what
     /// next-event estimation samples.
     pub fn emitter_cdf(
@@ -598,6 +608,13 @@ impl Solver {
         stats.direct = o.direct;
         stats.coverage_gap_pixels = image.gap_pixels;
         stats.basis_reuse = self.renderer.basis_reuse();
+        stats.shaded_samples = match o.direct {
+            DirectMode::Pixel => {
+                let want = self.renderer.shaded_samples();
+                o.spp.max(1) / super::render::indirect_subset(o.spp, o.seed, want).0
+            }
+            DirectMode::Basis => o.spp.max(1),
+        };
         stats.submissions = gpu.submission_times();
         Ok((image, stats))
     }
@@ -1091,6 +1108,7 @@ impl Solver {
             environment: scene.environment.as_ref().map(|e| e.describe()),
             coverage_gap_pixels: 0,
             basis_reuse: false,
+            shaded_samples: 0,
             transfer_bytes: u.transfer.bytes(),
             bvh_bytes: u.bvh.bytes(),
             support_grid: u.support_grid.stats(),

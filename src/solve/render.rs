@@ -91,8 +91,8 @@ struct RenderParams {
 }
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
-/// Pixel mode shades at least this many of a pixel's camera samples when it has more (exactly
-/// this many at 32, 64, 128 or 256 spp; how many otherwise depends on how spp factors, see
+/// Pixel mode shades at least this many of a pixel's camera samples when it has more, unless
+/// [`Renderer::set_shaded_samples`] says otherwise (exactly this many at 32, 64, 128 or 256 spp; how many otherwise depends on how spp factors, see
 /// [`indirect_subset`], up to all of them for a prime spp): the
 /// basis's indirect light (smooth over a pixel) and the next-event estimate of the
 /// emitters' light are evaluated there, weighted to stay unbiased, while every sample
@@ -102,31 +102,44 @@ const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 /// rays cost about 5x the rest of a sample (BENCHMARKS.md, "The shaded subset").
 pub const INDIRECT_SAMPLES: u32 = 16;
 
-/// Which samples evaluate the indirect term: sample k (in cell (k % a, k / a) of the a x b
-/// grid of `sample_grid`) does when (k % a + k / a) % step == offset, a diagonal pattern
-/// that takes a / step cells of every row and about b / step of every column. `step` is the
-/// largest divisor of a that leaves at least [`INDIRECT_SAMPLES`] (1 when spp is smaller:
-/// every sample), and `offset` is drawn from the seed, so each cell is in the subset with
-/// probability 1 / step and the image stays unbiased over seeds with the subset's terms
-/// weighted by step. Returns (step, offset).
-pub fn indirect_subset(spp: u32, seed: u32) -> (u32, u32) {
+/// Which samples evaluate the indirect term: sample k sits in cell (i, j) = (k % a, k / a)
+/// of the a x b grid of `sample_grid`. For `step` a divisor of a it is shaded when
+/// (i + j) % step == offset, a diagonal pattern that takes a / step cells of every row and
+/// about b / step of every column. Fewer samples than the b rows hold take a step of a x r
+/// (r a divisor of b): every r-th row, j % r == offset / a, the j'-th of those c = b / r
+/// rows at column (offset % a + j' a / c) % a, so one cell in each of c rows, their columns
+/// spread over the width (distinct where c <= a). `step`
+/// is the largest such that still leaves at least `want` samples (1 when spp is smaller:
+/// every sample), and `offset` is drawn from the seed in 0 .. step, so each cell is in the
+/// subset with probability 1 / step and the image stays unbiased over seeds with the
+/// subset's terms weighted by step. Returns (step, offset).
+pub fn indirect_subset(spp: u32, seed: u32, want: u32) -> (u32, u32) {
     let spp = spp.max(1);
-    let (a, _) = crate::trace::sample_grid(spp);
-    let step = (1..=a)
-        .rev()
-        .find(|d| a.is_multiple_of(*d) && spp / d >= INDIRECT_SAMPLES)
-        .unwrap_or(1);
+    let want = want.max(1);
+    let (a, b) = crate::trace::sample_grid(spp);
+    let steps = (1..=a)
+        .filter(|d| a.is_multiple_of(*d))
+        .chain((2..=b).filter(|r| b.is_multiple_of(*r)).map(|r| a * r));
+    let step = steps.filter(|d| spp / d >= want).max().unwrap_or(1);
     (step, (seed.wrapping_mul(0x9e37_79b9) >> 16) % step)
 }
 
 /// Sample k's weight of the indirect term relative to its own (`step` or 0).
 pub fn indirect_scale(k: u32, spp: u32, (step, offset): (u32, u32)) -> f32 {
-    let (a, _) = crate::trace::sample_grid(spp);
-    if (k % a + k / a) % step == offset {
-        step as f32
-    } else {
-        0.0
-    }
+    let (a, b) = crate::trace::sample_grid(spp);
+    let (i, j) = (k % a, k / a);
+    let taken = match step <= a {
+        true => (i + j) % step == offset,
+        false => {
+            // Rows j % r == offset / a, c = b / r of them; the j'-th takes the column
+            // offset % a shifted by j' a / c, spread over the whole width (a diagonal
+            // through consecutive columns would leave half a pixel out at c = a / 2).
+            let r = step / a;
+            let c = b / r;
+            j % r == offset / a && i == (offset % a + (j / r) * a / c) % a
+        }
+    };
+    if taken { step as f32 } else { 0.0 }
 }
 
 /// How direct light reaches the image (method.md M7).
@@ -199,6 +212,9 @@ pub struct Renderer {
     /// Whether shaded samples near their pixel centre's hit take the basis value there
     /// instead of evaluating the basis anew each (on unless `--basis-reuse off`).
     basis_reuse: bool,
+    /// How many of a pixel's samples at least are shaded past that many spp
+    /// ([`indirect_subset`]; [`INDIRECT_SAMPLES`] unless `--shaded-samples`).
+    shaded_samples: u32,
 }
 
 /// Next-event estimation of the emitters' direct light in pixel mode (src/solve/nee.rs).
@@ -274,6 +290,7 @@ impl Renderer {
             },
             skip_dark_rays: true,
             basis_reuse: true,
+            shaded_samples: INDIRECT_SAMPLES,
         })
     }
 
@@ -289,6 +306,17 @@ impl Renderer {
     /// See [`Renderer::set_basis_reuse`].
     pub fn basis_reuse(&self) -> bool {
         self.basis_reuse
+    }
+
+    /// How many of a pixel's samples at least evaluate the basis and the next-event
+    /// estimate where it has more ([`indirect_subset`]); 0 counts as 1.
+    pub fn set_shaded_samples(&mut self, want: u32) {
+        self.shaded_samples = want.max(1);
+    }
+
+    /// See [`Renderer::set_shaded_samples`].
+    pub fn shaded_samples(&self) -> u32 {
+        self.shaded_samples
     }
 
     /// Whether the samples that take only emitted radiance trace their camera rays only
@@ -436,7 +464,7 @@ impl Renderer {
             )));
         }
         let pixel = solved.mode == DirectMode::Pixel;
-        let subset = indirect_subset(spp, seed);
+        let subset = indirect_subset(spp, seed, self.shaded_samples);
         // Where the emission-only samples (below) can find an emitter at all: their camera
         // rays elsewhere are not traced. Only for rays traced here (kept hits are traced
         // already) and when some sample is outside the shaded subset.
@@ -929,29 +957,53 @@ mod tests {
 
     #[test]
     fn the_indirect_subset_takes_each_sample_once_over_the_offsets() {
-        for spp in 1..=300u32 {
-            let (step, _) = indirect_subset(spp, 0);
-            let want = (spp / step).max(1);
-            assert!(
-                step == 1 || want >= INDIRECT_SAMPLES,
-                "spp {spp}: step {step}"
-            );
-            let mut times = vec![0u32; spp as usize];
-            for offset in 0..step {
-                let taken: Vec<u32> = (0..spp)
-                    .filter(|&k| indirect_scale(k, spp, (step, offset)) > 0.0)
-                    .collect();
-                assert_eq!(taken.len() as u32, want, "spp {spp}, offset {offset}");
-                for k in taken {
-                    times[k as usize] += 1;
-                    assert_eq!(indirect_scale(k, spp, (step, offset)), step as f32);
+        for want in [1, 4, 8, 16, 40] {
+            for spp in 1..=300u32 {
+                let (step, _) = indirect_subset(spp, 0, want);
+                let shaded = (spp / step).max(1);
+                assert!(step == 1 || shaded >= want, "spp {spp}: step {step}");
+                let mut times = vec![0u32; spp as usize];
+                for offset in 0..step {
+                    let taken: Vec<u32> = (0..spp)
+                        .filter(|&k| indirect_scale(k, spp, (step, offset)) > 0.0)
+                        .collect();
+                    assert_eq!(taken.len() as u32, shaded, "spp {spp}, offset {offset}");
+                    // Past one sample a row: distinct columns where they fit, none two
+                    // columns further apart than the width over the subset's size rounds up
+                    // to (a diagonal through consecutive columns would leave half the pixel
+                    // out).
+                    let (a, _) = crate::trace::sample_grid(spp);
+                    let mut columns: Vec<u32> = taken.iter().map(|k| k % a).collect();
+                    columns.sort_unstable();
+                    columns.dedup();
+                    if step >= a && shaded <= a {
+                        assert_eq!(columns.len() as u32, shaded, "spp {spp}, step {step}");
+                        let gap = a.div_ceil(shaded);
+                        let widest = columns
+                            .windows(2)
+                            .map(|w| w[1] - w[0])
+                            .chain([a + columns[0] - columns[columns.len() - 1]])
+                            .max()
+                            .unwrap_or(a);
+                        assert!(widest <= gap, "spp {spp}, step {step}: {columns:?}");
+                    }
+                    for k in taken {
+                        times[k as usize] += 1;
+                        assert_eq!(indirect_scale(k, spp, (step, offset)), step as f32);
+                    }
                 }
+                assert!(
+                    times.iter().all(|&t| t == 1),
+                    "spp {spp}, want {want}: {times:?}"
+                );
             }
-            assert!(times.iter().all(|&t| t == 1), "spp {spp}: {times:?}");
         }
+        let want = INDIRECT_SAMPLES;
         // 64 samples on 8 x 8: 16 of them, two in every row and column of the grid.
-        assert_eq!(indirect_subset(64, 5).0, 4);
-        assert_eq!(indirect_subset(16, 5), (1, 0));
+        assert_eq!(indirect_subset(64, 5, want).0, 4);
+        assert_eq!(indirect_subset(16, 5, want), (1, 0));
+        // 256 on 16 x 16, 8 wanted: every other row's diagonal cell.
+        assert_eq!(indirect_subset(256, 5, 8).0, 32);
         // The subset sizes the --spp help and README quote.
         for (spp, shaded) in [
             (32, 16),
@@ -959,13 +1011,13 @@ mod tests {
             (128, 16),
             (256, 16),
             (100, 20),
-            (1000, 40),
+            (1000, 20),
         ] {
-            assert_eq!(spp / indirect_subset(spp, 0).0, shaded, "spp {spp}");
+            assert_eq!(spp / indirect_subset(spp, 0, want).0, shaded, "spp {spp}");
         }
         for spp in [17, 31, 1021] {
             assert_eq!(
-                indirect_subset(spp, 0).0,
+                indirect_subset(spp, 0, want).0,
                 1,
                 "spp {spp}: every sample shaded"
             );
