@@ -675,6 +675,14 @@ pub struct CameraTiles {
     pub pieces: Vec<(u32, u32)>,
 }
 
+impl CameraTiles {
+    /// The span's length in pixels (its header's second word), read back: what the render
+    /// sizes its submissions of emission-only samples by (src/solve/render.rs).
+    pub fn span_pixels(&self, gpu: &Gpu) -> Result<u32> {
+        Ok(gpu.read::<u32>(&self.span, 2)?[1])
+    }
+}
+
 /// Generates ray batches on the GPU (wgsl/ray_gen.wgsl).
 pub struct RayGen {
     stage: Arc<Stage>,

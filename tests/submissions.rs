@@ -7,8 +7,10 @@ mod common;
 
 use common::gpu;
 use gpurad::gpu::submit::{SubmissionCaps, SubmissionStat};
+use gpurad::gpu_scene::{GpuMaterials, GpuScene};
+use gpurad::solve::emitter_tiles::EmitterTiles;
 use gpurad::solve::pipeline::{SolveOptions, Solver, solve_and_render};
-use gpurad::solve::render::DirectMode;
+use gpurad::solve::render::{DirectMode, INDIRECT_SAMPLES, indirect_scale, indirect_subset};
 use gpurad::trace::Pinhole;
 
 /// The submission log is the device's: one test at a time.
@@ -116,10 +118,38 @@ fn emission_only_samples_split_over_the_image_and_give_the_same_image() {
     };
     let mut solver = Solver::new(gpu()).unwrap();
     let solved = solver.solve(gpu(), &scene, &o, &|_| {}).unwrap();
+    // The span's length, and whether sample 0 (which writes every pixel, over the whole
+    // image) is one of the emission-only samples.
+    let span = EmitterTiles::new(gpu())
+        .unwrap()
+        .tiles(
+            gpu(),
+            &GpuScene::upload(gpu(), &scene).unwrap(),
+            &GpuMaterials::upload(gpu(), &scene).unwrap(),
+            &cam,
+            (o.width, o.height),
+        )
+        .unwrap()
+        .span_pixels(gpu())
+        .unwrap();
+    assert!(span > 0 && span < 1024, "span {span}");
+    let subset = indirect_subset(o.spp, o.seed, INDIRECT_SAMPLES);
+    let unshaded = |k: u32| indirect_scale(k, o.spp, subset) == 0.0;
+    let first_unshaded = unshaded(0);
+    // Under the usual caps a run of consecutive emission-only samples past sample 0 is one
+    // submission (a shaded sample between them submits what they recorded first).
+    let runs = (1..o.spp)
+        .filter(|&k| unshaded(k) && (k == 1 || !unshaded(k - 1)))
+        .count() as u32;
     let mut images = Vec::new();
     for skip_dark_rays in [false, true] {
         solver.set_skip_dark_rays(skip_dark_rays);
-        let (usual, _) = solver.render(gpu(), &solved, &cam, &o, &|_| {}).unwrap();
+        let usual_caps = gpu().with_submission_caps(SubmissionCaps::default());
+        usual_caps.time_submissions();
+        let (usual, _) = solver
+            .render(&usual_caps, &solved, &cam, &o, &|_| {})
+            .unwrap();
+        let usual_times = usual_caps.submission_times().expect("timed");
         let tiny = gpu().with_submission_caps(SubmissionCaps::tiny());
         tiny.time_submissions();
         let (split, _) = solver.render(&tiny, &solved, &cam, &o, &|_| {}).unwrap();
@@ -128,9 +158,27 @@ fn emission_only_samples_split_over_the_image_and_give_the_same_image() {
             usual.radiance == split.radiance,
             "skip_dark_rays {skip_dark_rays}: the image changed with the caps"
         );
-        // 16 emission-only samples of 1,024 pixels in ranges of 64; 16 shaded ones.
-        assert_eq!(count(&times, "emission sample"), 16 * 16, "{times:?}");
+        // 16 emission-only samples of 1,024 pixels in ranges of 64; 16 shaded ones. With
+        // the dark rays skipped, those past sample 0 cover the span alone, its pieces up to
+        // its end, and under the usual caps each run of them shares one submission.
+        let (tiny_want, usual_want) = match skip_dark_rays {
+            false => (16 * 16, 16),
+            true => {
+                let (whole, spans) = match first_unshaded {
+                    true => (1, 15),
+                    false => (0, 16),
+                };
+                (whole * 16 + spans * span.div_ceil(64), whole + runs)
+            }
+        };
+        assert!(runs < 16, "{runs} runs of 16 samples");
+        assert_eq!(count(&times, "emission sample"), tiny_want, "{times:?}");
         assert_eq!(count(&times, "primary sites"), 16 * 16, "{times:?}");
+        assert_eq!(
+            count(&usual_times, "emission sample"),
+            usual_want,
+            "{usual_times:?}"
+        );
         images.push(split.radiance);
     }
     assert!(

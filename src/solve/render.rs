@@ -703,6 +703,14 @@ impl Renderer {
             }
             Ok(())
         };
+        // The span's length, once (a readback of its header), to put consecutive
+        // emission-only samples into one submission (`Gpu::make_room` keeps it within the
+        // cap), and that submission, open.
+        let span_pixels = match &emitter_tiles {
+            Some(t) => t.span_pixels(gpu)?,
+            None => 0,
+        };
+        let mut batch: Option<crate::gpu::submit::Encoder> = None;
         for k in 0..spp {
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
@@ -778,16 +786,24 @@ impl Renderer {
                 };
                 match span {
                     Some(t) => {
-                        // A submission per piece of the span, each an indirect dispatch of
-                        // the piece's size (0 workgroups past the span's end): no
-                        // submission grows with the span (src/gpu/submit.rs).
+                        // The span's pieces, each an indirect dispatch of the piece's size
+                        // (0 workgroups past the span's end, so those are not recorded),
+                        // and consecutive samples in one submission while their pixels
+                        // stay within the cap: no submission grows with the span
+                        // (src/gpu/submit.rs), and a small span is not a submission a
+                        // sample (BENCHMARKS.md "Fewer shaded samples").
                         for (piece, &(first, len)) in t.pieces.iter().enumerate() {
+                            if first >= span_pixels {
+                                break;
+                            }
                             let bg = bind((first as u64, len as u64), &t.span)?;
-                            let mut enc = gpu.encoder("emission sample");
+                            let enc = batch.get_or_insert_with(|| gpu.encoder("emission sample"));
+                            let here = len.min(span_pixels - first) as u64;
+                            gpu.make_room(enc, here, gpu.caps.pixels as u64);
                             let sample = Some((seed, k, spp));
                             self.raygen.encode_camera_span(
                                 gpu,
-                                &mut enc,
+                                enc,
                                 gs,
                                 rays,
                                 (width, height),
@@ -797,7 +813,7 @@ impl Renderer {
                             )?;
                             self.caster.encode_closest_span(
                                 gpu,
-                                &mut enc,
+                                enc,
                                 bvh,
                                 (rays, hits),
                                 (t, piece),
@@ -811,10 +827,12 @@ impl Renderer {
                                     12 * piece as u64,
                                 );
                             }
-                            gpu.submit(enc);
                         }
                     }
                     None => {
+                        if let Some(enc) = batch.take() {
+                            gpu.submit(enc);
+                        }
                         for (first, len) in pieces() {
                             let bg = bind((first as u64, len as u64), &no_span)?;
                             let mut enc = gpu.encoder("emission sample");
@@ -834,6 +852,10 @@ impl Renderer {
                 }
                 show_background(rays, hits)?;
                 continue;
+            }
+            // What the emission-only samples before this one recorded goes first.
+            if let Some(enc) = batch.take() {
+                gpu.submit(enc);
             }
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
@@ -939,6 +961,9 @@ impl Renderer {
                 )?;
             }
             show_background(rays, hits)?;
+        }
+        if let Some(enc) = batch.take() {
+            gpu.submit(enc);
         }
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
         Ok(Image {
