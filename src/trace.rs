@@ -64,12 +64,15 @@ struct RayGenParams {
     strata_b: u32,
     tile: u32,
     tile_stride: u32,
+    /// `camera_span_main`: consecutive samples a pixel one dispatch traces (1: one).
+    span_samples: u32,
+    pad: [u32; 3],
     eye: [f32; 4],
     forward: [f32; 4],
     right: [f32; 4],
     up: [f32; 4],
 }
-const _: () = assert!(std::mem::size_of::<RayGenParams>() == 112);
+const _: () = assert!(std::mem::size_of::<RayGenParams>() == 128);
 
 const TRACE_WG: u32 = 64;
 
@@ -776,6 +779,8 @@ impl RayGen {
             strata_b: 1,
             tile: 0,
             tile_stride: 0,
+            span_samples: 1,
+            pad: [0; 3],
             eye: [0.0; 4],
             forward: [0.0; 4],
             right: [0.0; 4],
@@ -881,6 +886,55 @@ impl RayGen {
             .dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 12 * piece as u64);
         Ok(())
     }
+
+    /// Record the camera rays of `per` consecutive samples (`first_sample` = (seed, k, n):
+    /// samples k .. k + per of n) of every pixel of the span, whose length `span` the host
+    /// has read back ([`CameraTiles::span_pixels`]): ray j S + s is sample k + s of span
+    /// index j, into `rays` from its start; one dispatch of span x per rays.
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "image size and camera are separate inputs, as encode_camera_span's"
+    )]
+    pub fn encode_camera_span_samples(
+        &self,
+        gpu: &Gpu,
+        enc: &mut wgpu::CommandEncoder,
+        scene: &GpuScene,
+        rays: &wgpu::Buffer,
+        (width, height): (u32, u32),
+        cam: &Pinhole,
+        first_sample: (u32, u32, u32),
+        (tiles, span, per): (&CameraTiles, u32, u32),
+    ) -> Result<()> {
+        let mut params = camera_params(scene, width, height, cam, Some(first_sample), Some(tiles))?;
+        let count = span
+            .checked_mul(per)
+            .ok_or_else(|| Error::Limits(format!("{span} x {per} camera rays: more than 2^32")))?;
+        check_len("rays", rays, count as u64, 32)?;
+        (params.first, params.count, params.span_samples) = (0, count, per);
+        let pb = gpu.uniform("ray gen params", &params);
+        let bg = self.stage.bind(
+            gpu,
+            &[
+                ("params", pb.as_entire_binding()),
+                ("positions", scene.positions.as_entire_binding()),
+                ("rays", range(rays, 0, count as u64, 32)),
+                ("emitter_tiles", tiles.buffer.as_entire_binding()),
+                ("emitter_span", tiles.span.as_entire_binding()),
+            ],
+        )?;
+        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("ray gen (span, samples)"),
+            timestamp_writes: None,
+        });
+        self.camera_span.dispatch(
+            &mut pass,
+            &bg,
+            count.div_ceil(64),
+            gpu.limits.max_compute_workgroups_per_dimension,
+        );
+        Ok(())
+    }
 }
 
 /// The parameters of a batch of camera rays (wgsl/ray_gen.wgsl `camera_main`).
@@ -912,6 +966,8 @@ fn camera_params(
         strata_b,
         tile: tiles.map_or(0, |t| t.tile),
         tile_stride: tiles.map_or(0, |t| t.stride),
+        span_samples: 1,
+        pad: [0; 3],
         eye,
         forward,
         right,

@@ -36,7 +36,9 @@ struct EmissionSampleParams {
     tiles_x: u32,
     width: u32,
     height: u32,
-    pad0: u32,
+    // emission_batch_main: consecutive samples a pixel (hit j S + s is sample s of span
+    // index j).
+    span_samples: u32,
     pad1: u32,
     pad2: u32,
 }
@@ -78,6 +80,11 @@ fn emission_sample_main(
     } else if i >= params.pixels {
         return;
     }
+    add_sample(i, emitted(j), params.weight, params.first);
+}
+
+// The emitted radiance that hit j sees: max(pi L_e, 0) / pi where its visible face is hit.
+fn emitted(j: u32) -> vec4<f32> {
     var value = vec4<f32>(0.0);
     let h = hits[j];
     if h.tri != INVALID {
@@ -87,5 +94,30 @@ fn emission_sample_main(
             value = vec4<f32>(max(PI * eval_emission(h.tri, w), vec3<f32>(0.0)) / PI, 0.0);
         }
     }
-    add_sample(i, value, params.weight, params.first);
+    return value;
+}
+
+// span_samples consecutive samples (never the first) of the whole span in one pass: span
+// index j (below params.pixels, the span's length) adds its hits j S .. j S + S - 1 in
+// sample order, each as emission_sample_main would, so the image is the same bit for bit.
+@compute @workgroup_size(64)
+fn emission_batch_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let j = linear_workgroup(wid, nwg) * 64u + lid;
+    if j >= params.pixels || j >= span[SPAN_LENGTH] {
+        return;
+    }
+    let tile = max(params.tile, 1u);
+    let p = span_pixel(span[SPAN_LIST + j / (tile * tile)], j, tile, params.tiles_x);
+    if p.x >= params.width || p.y >= params.height {
+        return;
+    }
+    let i = p.y * params.width + p.x;
+    let per = max(params.span_samples, 1u);
+    for (var s = 0u; s < per; s = s + 1u) {
+        add_sample(i, emitted(j * per + s), params.weight, 0u);
+    }
 }

@@ -34,6 +34,12 @@ struct RayGenParams {
     // array's row stride.
     tile: u32,
     tile_stride: u32,
+    // camera_span_main: consecutive samples a pixel this dispatch traces (0 or 1: one), ray
+    // j taking sample jitter - 1 + j % span_samples of span index first + j / span_samples.
+    span_samples: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
     // Camera: origin, then the image plane's axes pre-scaled by tan(fov/2) (and the aspect).
     eye: vec4<f32>,
     forward: vec4<f32>,
@@ -81,12 +87,17 @@ fn incoherent_main(
 
 // The camera ray of pixel i for this batch's sample.
 fn camera_ray(i: u32) -> Ray {
+    return camera_ray_of(i, params.jitter);
+}
+
+// The camera ray of pixel i for sample `jitter` - 1 (0: through the pixel centre).
+fn camera_ray_of(i: u32, jitter: u32) -> Ray {
     let w = max(params.width, 1u);
     let h = max(params.height, 1u);
     var jx = 0.5;
     var jy = 0.5;
-    if params.jitter > 0u {
-        let k = params.jitter - 1u;
+    if jitter > 0u {
+        let k = jitter - 1u;
         let a = max(params.strata, 1u);
         let b = max(params.strata_b, 1u);
         if k < a * b {
@@ -94,8 +105,8 @@ fn camera_ray(i: u32) -> Ray {
             jx = j.x;
             jy = j.y;
         } else {
-            jx = rand01(params.seed, i, 2u * params.jitter);
-            jy = rand01(params.seed, i, 2u * params.jitter + 1u);
+            jx = rand01(params.seed, i, 2u * jitter);
+            jy = rand01(params.seed, i, 2u * jitter + 1u);
         }
     }
     let x = (f32(i % w) + jx) / f32(w) * 2.0 - 1.0;
@@ -130,7 +141,9 @@ fn camera_main(
 // (an indirect dispatch of the piece's size; `rays` bound from the piece's first ray,
 // params.first of the span): ray j is the pixel of span index params.first + j
 // (wgsl/shared/tile_span.wgsl), while that is below the span's length. A span index past the
-// image's edge, in a tile there, gets a ray with no query (its sample skips it).
+// image's edge, in a tile there, gets a ray with no query (its sample skips it). With
+// span_samples S > 1 (a dispatch the host sized from the span's length), a pixel's S
+// consecutive samples: ray j is sample jitter - 1 + j % S of span index first + j / S.
 @compute @workgroup_size(64)
 fn camera_span_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -138,7 +151,8 @@ fn camera_span_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let local = linear_workgroup(wid, nwg) * 64u + lid;
-    let j = params.first + local;
+    let per = max(params.span_samples, 1u);
+    let j = params.first + local / per;
     if local >= params.count || j >= emitter_span[SPAN_LENGTH] {
         return;
     }
@@ -149,5 +163,5 @@ fn camera_span_main(
         rays[local] = Ray(params.eye.xyz, 0.0, params.forward.xyz, -1.0);
         return;
     }
-    rays[local] = camera_ray(p.y * params.width + p.x);
+    rays[local] = camera_ray_of(p.y * params.width + p.x, params.jitter + local % per);
 }

@@ -44,7 +44,9 @@ struct EmissionSampleParams {
     tiles_x: u32,
     width: u32,
     height: u32,
-    pad: [u32; 3],
+    /// `emission_batch_main`: consecutive samples a pixel (1 otherwise).
+    span_samples: u32,
+    pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<EmissionSampleParams>() == 48);
 
@@ -195,6 +197,9 @@ pub struct Renderer {
         std::sync::Arc<crate::gpu::kernel::Stage>,
         crate::gpu::kernel::Kernel,
     ),
+    /// wgsl/emission_sample.wgsl `emission_batch_main`: consecutive such samples over the
+    /// emitters' span in one pass.
+    emission_batch: crate::gpu::kernel::Kernel,
     emitter_tiles: super::emitter_tiles::EmitterTiles,
     /// wgsl/background.wgsl: the environment where camera rays leave the scene.
     background: (
@@ -261,6 +266,7 @@ pub struct Solved<'a> {
 impl Renderer {
     pub fn new(gpu: &Gpu) -> Result<Renderer> {
         let render_basis = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
+        let emission_sample = crate::gpu::kernel::Stage::new(gpu, "emission_sample.wgsl")?;
         Ok(Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
@@ -275,10 +281,12 @@ impl Renderer {
             },
             emission: super::emission::EmissionStage::new(gpu)?,
             emitters: super::nee::EmitterSampler::new(gpu)?,
-            emission_sample: {
-                let s = crate::gpu::kernel::Stage::new(gpu, "emission_sample.wgsl")?;
-                (s.clone(), s.kernel(gpu, "emission_sample_main"))
-            },
+            emission_batch: emission_sample.kernel(gpu, "emission_batch_main"),
+            emission_sample: (
+                emission_sample.clone(),
+                emission_sample.kernel(gpu, "emission_sample_main"),
+            ),
+
             emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
             background: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "background.wgsl")?;
@@ -711,7 +719,12 @@ impl Renderer {
             None => 0,
         };
         let mut batch: Option<crate::gpu::submit::Encoder> = None;
+        // Samples below this were taken by a run of emission-only samples in one pass.
+        let mut skip_to = 0u32;
         for k in 0..spp {
+            if k < skip_to {
+                continue;
+            }
             let [rays, hits, surfaces] = match (&traced, primary) {
                 (Some(t), _) => t,
                 (None, Some(p)) => &p.samples[k as usize],
@@ -744,11 +757,13 @@ impl Renderer {
                 // Pixels `f .. f + n` (rays, hits and image bound as that range, so the
                 // shader's pixel count is the range's); in the span, piece `f .. f + n` of
                 // its pixels, rays and hits bound as that range and the image whole.
-                let bind = |(f, n): (u64, u64), span_buf: &wgpu::Buffer| {
+                // With `per` > 1, rays and hits `f .. f + n` are `per` samples of each of
+                // the span's n / per pixels (emission_batch_main).
+                let bind = |(f, n): (u64, u64), span_buf: &wgpu::Buffer, per: u32| {
                     let params = gpu.uniform(
                         "emission sample params",
                         &EmissionSampleParams {
-                            pixels: n as u32,
+                            pixels: (n / per as u64) as u32,
                             first: (k == 0) as u32,
                             weight: 1.0 / spp as f32,
                             in_span: span.is_some() as u32,
@@ -757,7 +772,8 @@ impl Renderer {
                             tiles_x: span.map_or(0, |t| t.tiles_x),
                             width,
                             height,
-                            pad: [0; 3],
+                            span_samples: per,
+                            pad: [0; 2],
                         },
                     );
                     let [mat0, mat1, mat2, mat3] = solved.materials.bindings();
@@ -784,7 +800,58 @@ impl Renderer {
                         ],
                     )
                 };
+                // The run of emission-only samples from k that one pass over the span can
+                // take: as many as the traced buffers and the submission cap hold a span of
+                // (at most 64 a pass), 1 where even two do not fit.
+                let run = match span {
+                    Some(_) if span_pixels > 0 => {
+                        let room = traced_rays.min(gpu.caps.pixels as u64) / span_pixels as u64;
+                        (k..spp)
+                            .take(room.min(64) as usize)
+                            .take_while(|&q| shade_of(q) == 0.0)
+                            .count() as u32
+                    }
+                    _ => 1,
+                };
                 match span {
+                    Some(t) if run > 1 => {
+                        // Samples k .. k + run at once: their camera rays (a pixel's run
+                        // consecutive), closest hits (four of a pixel's a walk) and one pass
+                        // adding them in sample order (the same image as one at a time).
+                        let count = span_pixels as u64 * run as u64;
+                        let bg = bind((0, count), &t.span, run)?;
+                        let enc = batch.get_or_insert_with(|| gpu.encoder("emission sample"));
+                        gpu.make_room(enc, count, gpu.caps.pixels as u64);
+                        self.raygen.encode_camera_span_samples(
+                            gpu,
+                            enc,
+                            gs,
+                            rays,
+                            (width, height),
+                            cam,
+                            (seed, k, spp),
+                            (t, span_pixels, run),
+                        )?;
+                        self.caster.encode_closest_in(
+                            gpu,
+                            enc,
+                            bvh,
+                            (rays, hits),
+                            (0, count),
+                            Walk::Four,
+                            None,
+                        )?;
+                        {
+                            let mut pass = enc.begin_compute_pass(&Default::default());
+                            self.emission_batch.dispatch(
+                                &mut pass,
+                                &bg,
+                                span_pixels.div_ceil(64),
+                                max_dim,
+                            );
+                        }
+                        skip_to = k + run;
+                    }
                     Some(t) => {
                         // The span's pieces, each an indirect dispatch of the piece's size
                         // (0 workgroups past the span's end, so those are not recorded),
@@ -796,7 +863,7 @@ impl Renderer {
                             if first >= span_pixels {
                                 break;
                             }
-                            let bg = bind((first as u64, len as u64), &t.span)?;
+                            let bg = bind((first as u64, len as u64), &t.span, 1)?;
                             let enc = batch.get_or_insert_with(|| gpu.encoder("emission sample"));
                             let here = len.min(span_pixels - first) as u64;
                             gpu.make_room(enc, here, gpu.caps.pixels as u64);
@@ -834,7 +901,7 @@ impl Renderer {
                             gpu.submit(enc);
                         }
                         for (first, len) in pieces() {
-                            let bg = bind((first as u64, len as u64), &no_span)?;
+                            let bg = bind((first as u64, len as u64), &no_span, 1)?;
                             let mut enc = gpu.encoder("emission sample");
                             trace(&mut enc, false, emitter_tiles.as_ref(), (first, len))?;
                             {
