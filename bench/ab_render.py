@@ -1,56 +1,79 @@
 #!/usr/bin/env python3
-"""A/B of two gpurad binaries on one render command (bench/ab_solve.py does `bench solve`).
+"""A/B of gpurad binaries on one render setting: per-stage wall times, R's entries and
+bytes, and the image's relative RMSE against a reference EXR (bench/mitsuba/common.py's
+metric, so it runs in the Mitsuba venv, whose Bitmap reads the EXR).
 
-Runs A, B, A, B, ... REPEATS times each with the same arguments plus --out and --stats, and
-prints for the render stage and for all stages together each binary's median (min..max)
-wall time from --stats and the median (min..max) over the pairs of B's time over A's: on a
-shared machine only such paired ratios within one run mean anything (BENCHMARKS.md).
+Each seed runs every binary in turn (A, B, A, B, ...), so both see the same machine load;
+with two or more binaries the last lines give each one's paired ratios over the first's
+(a seed may repeat, `--seeds 1,1,1`, to time one image several times).
 
-    bench/ab_render.py --repeats 6 /tmp/gpurad-a target/release/gpurad -- \\
-        scenes/cornell_box.gltf --width 256 --height 256 --centroids 1200 --rays 128 \\
-        --spp 256 --nee 4 --shaded-samples 4
+    /work/mitsuba-venv/bin/python bench/ab_render.py --ref REF.exr --seeds 1,2,3 \\
+        /tmp/gpurad-a /tmp/gpurad-b -- scenes/cornell_box.gltf --width 256 --height 256 \\
+        --centroids 2000 --rays 160 --spp 256 --nee 2
 """
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "mitsuba"))
+import common  # noqa: E402
 
 
-def main() -> int:
+def main():
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("a", help="binary A")
-    ap.add_argument("b", help="binary B")
-    ap.add_argument("--repeats", type=int, default=6, help="runs of each binary (default 6)")
-    ap.add_argument("args", nargs=argparse.REMAINDER, help="-- then the render's arguments")
-    o = ap.parse_args()
-    args = o.args[1:] if o.args[:1] == ["--"] else o.args
-    runs = {"A": [], "B": []}
+    ap.add_argument("--ref", required=True, help="reference image (EXR)")
+    ap.add_argument("--seeds", default="1,2,3", help="comma-separated --seed values")
+    ap.add_argument("binaries", nargs="+", help="gpurad binaries, then -- and the render's arguments")
+    argv = sys.argv[1:]
+    if "--" not in argv:
+        sys.exit("give the render's arguments after --")
+    at = argv.index("--")
+    o = ap.parse_args(argv[:at])
+    binaries, args = o.binaries, argv[at + 1:]
+    ref = common.read_exr(o.ref)
+    rows = {b: [] for b in binaries}
     with tempfile.TemporaryDirectory() as tmp:
-        out, stats = os.path.join(tmp, "out.exr"), os.path.join(tmp, "stats.json")
-        for _ in range(o.repeats):
-            for name, exe in (("A", o.a), ("B", o.b)):
-                r = subprocess.run([exe, "-q", *args, "--out", out, "--stats", stats],
+        for seed in o.seeds.split(","):
+            for k, b in enumerate(binaries):
+                out, stats = f"{tmp}/{k}.exr", f"{tmp}/{k}.json"
+                r = subprocess.run([b, *args, "--out", out, "--seed", seed, "--stats", stats, "-q"],
                                    capture_output=True, text=True)
                 if r.returncode != 0:
-                    sys.exit(f"{exe} failed:\n{r.stderr}")
+                    sys.exit(f"{b} failed:\n{r.stderr}")
                 st = json.load(open(stats))
-                times = {s["stage"]: s["wall_ms"] for s in st["stages"]}
-                times["all stages"] = sum(s["wall_ms"] for s in st["stages"])
-                runs[name].append(times)
-    for key in ("render", "all stages"):
-        a = [t[key] for t in runs["A"]]
-        b = [t[key] for t in runs["B"]]
-        ratios = sorted(y / x for x, y in zip(a, b))
-        print(f"{key}: A {statistics.median(a):.0f} ms ({min(a):.0f}..{max(a):.0f}), "
-              f"B {statistics.median(b):.0f} ms ({min(b):.0f}..{max(b):.0f}), "
-              f"B / A {statistics.median(ratios):.3f} ({ratios[0]:.3f}..{ratios[-1]:.3f})")
-    return 0
+                t = {x["stage"]: x["wall_ms"] for x in st["stages"]}
+                err = common.rel_rmse(common.read_exr(out), ref)
+                rows[b].append((err, t, st.get("nonzeros"), st.get("transfer_bytes")))
+                print(f"{b} seed {seed}: error {err:.5f}, total {sum(t.values()):.0f} ms, "
+                      f"jacobi {t.get('jacobi', 0):.0f} ms, nonzeros {st.get('nonzeros')}", flush=True)
+    for b in binaries:
+        rs = rows[b]
+        stages = rs[0][1].keys()
+        med = {s: statistics.median(r[1][s] for r in rs) for s in stages}
+        print(f"\n{b}: mean error {statistics.mean(r[0] for r in rs):.5f}, "
+              f"nonzeros {rs[0][2]}, R bytes {rs[0][3]}")
+        for s in stages:
+            print(f"  {s:24s} {med[s]:9.1f} ms (median)")
+        print(f"  {'total':24s} {statistics.median(sum(r[1].values()) for r in rs):9.1f} ms (median)")
+    # Paired ratios: each binary's run over the first binary's run of the same seed, just
+    # before it (the two shared the machine's load): where they straddle 1, the runs do not
+    # tell them apart.
+    first = rows[binaries[0]]
+    for b in binaries[1:]:
+        print(f"\n{b} / {binaries[0]}, paired by seed, median (min..max):")
+        for s in list(first[0][1].keys()) + ["total"]:
+            def ms(r):
+                return sum(r[1].values()) if s == "total" else r[1].get(s, float("nan"))
+            pairs = sorted(ms(y) / ms(x) for x, y in zip(first, rows[b]) if ms(x) > 0)
+            if pairs:
+                print(f"  {s:24s} {statistics.median(pairs):.3f} ({pairs[0]:.3f}..{pairs[-1]:.3f})")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

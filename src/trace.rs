@@ -678,6 +678,22 @@ pub struct CameraTiles {
     pub pieces: Vec<(u32, u32)>,
 }
 
+/// Which of the emitters' span's camera rays [`RayGen::encode_camera_span`] makes.
+#[derive(Clone, Copy)]
+pub enum SpanRays<'a> {
+    /// Piece k of the span ([`CameraTiles::pieces`]), one sample.
+    Piece(&'a CameraTiles, usize),
+    /// `per` consecutive samples (from the call's sample k) of every pixel of the span,
+    /// whose length `span` the host has read back ([`CameraTiles::span_pixels`]): ray
+    /// j per + s is sample k + s of span index j, into `rays` from its start, in one
+    /// dispatch of span x per rays.
+    Samples {
+        tiles: &'a CameraTiles,
+        span: u32,
+        per: u32,
+    },
+}
+
 impl CameraTiles {
     /// The span's length in pixels (its header's second word), read back: what the render
     /// sizes its submissions of emission-only samples by (src/solve/render.rs).
@@ -844,10 +860,11 @@ impl RayGen {
         )
     }
 
-    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of piece `piece` of the
-    /// covered tiles' span alone (`CameraTiles::span`, [`CameraTiles::pieces`]): ray j of the
-    /// piece's range of `rays` is span index first + j's pixel, in one indirect dispatch of
-    /// the piece's size (a ray with no query past the image's edge).
+    /// [`RayGen::encode_camera_sample`] with `tiles` for the pixels of the covered tiles'
+    /// span alone (`CameraTiles::span`): one piece of it ([`SpanRays::Piece`]), ray j of the
+    /// piece's range of `rays` span index first + j's pixel, in one indirect dispatch of the
+    /// piece's size; or a run of samples of the whole span ([`SpanRays::Samples`]). A ray past
+    /// the image's edge has no query.
     #[allow(
         clippy::too_many_arguments,
         reason = "image size and camera are separate inputs"
@@ -861,19 +878,34 @@ impl RayGen {
         (width, height): (u32, u32),
         cam: &Pinhole,
         sample: Option<(u32, u32, u32)>,
-        (tiles, piece): (&CameraTiles, usize),
+        which: SpanRays<'_>,
     ) -> Result<()> {
+        let tiles = match which {
+            SpanRays::Piece(t, _) | SpanRays::Samples { tiles: t, .. } => t,
+        };
         let mut params = camera_params(scene, width, height, cam, sample, Some(tiles))?;
-        check_len("rays", rays, params.count as u64, 32)?;
-        let (first, len) = tiles.pieces[piece];
-        (params.first, params.count) = (first, len);
+        let (first, count, per) = match which {
+            SpanRays::Piece(t, piece) => {
+                check_len("rays", rays, params.count as u64, 32)?;
+                let (first, len) = t.pieces[piece];
+                (first, len, 1)
+            }
+            SpanRays::Samples { span, per, .. } => {
+                let count = span.checked_mul(per).ok_or_else(|| {
+                    Error::Limits(format!("{span} x {per} camera rays: more than 2^32"))
+                })?;
+                check_len("rays", rays, count as u64, 32)?;
+                (0, count, per)
+            }
+        };
+        (params.first, params.count, params.span_samples) = (first, count, per);
         let pb = gpu.uniform("ray gen params", &params);
         let bg = self.stage.bind(
             gpu,
             &[
                 ("params", pb.as_entire_binding()),
                 ("positions", scene.positions.as_entire_binding()),
-                ("rays", range(rays, first as u64, len as u64, 32)),
+                ("rays", range(rays, first as u64, count as u64, 32)),
                 ("emitter_tiles", tiles.buffer.as_entire_binding()),
                 ("emitter_span", tiles.span.as_entire_binding()),
             ],
@@ -882,57 +914,20 @@ impl RayGen {
             label: Some("ray gen (span)"),
             timestamp_writes: None,
         });
-        self.camera_span
-            .dispatch_indirect(&mut pass, &bg, &tiles.span_groups, 12 * piece as u64);
-        Ok(())
-    }
-
-    /// Record the camera rays of `per` consecutive samples (`first_sample` = (seed, k, n):
-    /// samples k .. k + per of n) of every pixel of the span, whose length `span` the host
-    /// has read back ([`CameraTiles::span_pixels`]): ray j S + s is sample k + s of span
-    /// index j, into `rays` from its start; one dispatch of span x per rays.
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "image size and camera are separate inputs, as encode_camera_span's"
-    )]
-    pub fn encode_camera_span_samples(
-        &self,
-        gpu: &Gpu,
-        enc: &mut wgpu::CommandEncoder,
-        scene: &GpuScene,
-        rays: &wgpu::Buffer,
-        (width, height): (u32, u32),
-        cam: &Pinhole,
-        first_sample: (u32, u32, u32),
-        (tiles, span, per): (&CameraTiles, u32, u32),
-    ) -> Result<()> {
-        let mut params = camera_params(scene, width, height, cam, Some(first_sample), Some(tiles))?;
-        let count = span
-            .checked_mul(per)
-            .ok_or_else(|| Error::Limits(format!("{span} x {per} camera rays: more than 2^32")))?;
-        check_len("rays", rays, count as u64, 32)?;
-        (params.first, params.count, params.span_samples) = (0, count, per);
-        let pb = gpu.uniform("ray gen params", &params);
-        let bg = self.stage.bind(
-            gpu,
-            &[
-                ("params", pb.as_entire_binding()),
-                ("positions", scene.positions.as_entire_binding()),
-                ("rays", range(rays, 0, count as u64, 32)),
-                ("emitter_tiles", tiles.buffer.as_entire_binding()),
-                ("emitter_span", tiles.span.as_entire_binding()),
-            ],
-        )?;
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("ray gen (span, samples)"),
-            timestamp_writes: None,
-        });
-        self.camera_span.dispatch(
-            &mut pass,
-            &bg,
-            count.div_ceil(64),
-            gpu.limits.max_compute_workgroups_per_dimension,
-        );
+        match which {
+            SpanRays::Piece(t, piece) => self.camera_span.dispatch_indirect(
+                &mut pass,
+                &bg,
+                &t.span_groups,
+                12 * piece as u64,
+            ),
+            SpanRays::Samples { .. } => self.camera_span.dispatch(
+                &mut pass,
+                &bg,
+                count.div_ceil(64),
+                gpu.limits.max_compute_workgroups_per_dimension,
+            ),
+        }
         Ok(())
     }
 }

@@ -15,7 +15,7 @@ use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu_scene::GpuScene;
-use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, Walk};
+use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, SpanRays, Walk};
 use bytemuck::{Pod, Zeroable};
 
 /// Keep in sync with wgsl/element_values.wgsl `ValueParams`.
@@ -813,6 +813,20 @@ impl Renderer {
                     }
                     _ => 1,
                 };
+                // This sample's (and a run's) camera rays over the span.
+                let span_rays = |enc: &mut wgpu::CommandEncoder, which: SpanRays<'_>| {
+                    let sample = Some((seed, k, spp));
+                    self.raygen.encode_camera_span(
+                        gpu,
+                        enc,
+                        gs,
+                        rays,
+                        (width, height),
+                        cam,
+                        sample,
+                        which,
+                    )
+                };
                 match span {
                     Some(t) if run > 1 => {
                         // Samples k .. k + run at once: their camera rays (a pixel's run
@@ -822,16 +836,12 @@ impl Renderer {
                         let bg = bind((0, count), &t.span, run)?;
                         let enc = batch.get_or_insert_with(|| gpu.encoder("emission sample"));
                         gpu.make_room(enc, count, gpu.caps.pixels as u64);
-                        self.raygen.encode_camera_span_samples(
-                            gpu,
-                            enc,
-                            gs,
-                            rays,
-                            (width, height),
-                            cam,
-                            (seed, k, spp),
-                            (t, span_pixels, run),
-                        )?;
+                        let which = SpanRays::Samples {
+                            tiles: t,
+                            span: span_pixels,
+                            per: run,
+                        };
+                        span_rays(enc, which)?;
                         self.caster.encode_closest_in(
                             gpu,
                             enc,
@@ -867,17 +877,7 @@ impl Renderer {
                             let enc = batch.get_or_insert_with(|| gpu.encoder("emission sample"));
                             let here = len.min(span_pixels - first) as u64;
                             gpu.make_room(enc, here, gpu.caps.pixels as u64);
-                            let sample = Some((seed, k, spp));
-                            self.raygen.encode_camera_span(
-                                gpu,
-                                enc,
-                                gs,
-                                rays,
-                                (width, height),
-                                cam,
-                                sample,
-                                (t, piece),
-                            )?;
+                            span_rays(enc, SpanRays::Piece(t, piece))?;
                             self.caster.encode_closest_span(
                                 gpu,
                                 enc,
