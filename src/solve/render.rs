@@ -94,12 +94,13 @@ struct RenderParams {
 const _: () = assert!(std::mem::size_of::<RenderParams>() == 48);
 
 /// Pixel mode shades at least this many of a pixel's camera samples when it has more, unless
-/// [`Renderer::set_shaded_samples`] says otherwise (exactly this many at 32, 64, 128 or 256 spp; how many otherwise depends on how spp factors, see
-/// [`indirect_subset`], up to all of them for a prime spp): the
-/// basis's indirect light (smooth over a pixel) and the next-event estimate of the
-/// emitters' light are evaluated there, weighted to stay unbiased, while every sample
-/// traces its camera ray and takes the emitted radiance and the punctual lights' direct
-/// light (sharp shadows and the light's edge, which only more camera samples resolve).
+/// [`Renderer::set_shaded_samples`] says otherwise (exactly this many at 32, 64, 128 or 256
+/// spp; how many otherwise depends on how spp factors, see [`indirect_subset`], up to all of
+/// them for a prime spp): the basis's indirect light (smooth over a pixel) and the
+/// next-event estimate of the emitters' light are evaluated there, weighted to stay unbiased,
+/// while every sample traces its camera ray and takes the emitted radiance and the punctual
+/// lights' direct light (sharp shadows and the light's edge, which only more camera samples
+/// resolve).
 /// On lavapipe the basis evaluation (then a walk over the supports' tree) and four shadow
 /// rays cost about 5x the rest of a sample (BENCHMARKS.md, "The shaded subset").
 pub const INDIRECT_SAMPLES: u32 = 16;
@@ -110,11 +111,11 @@ pub const INDIRECT_SAMPLES: u32 = 16;
 /// about b / step of every column. Fewer samples than the b rows hold take a step of a x r
 /// (r a divisor of b): every r-th row, j % r == offset / a, the j'-th of those c = b / r
 /// rows at column (offset % a + j' a / c) % a, so one cell in each of c rows, their columns
-/// spread over the width (distinct where c <= a). `step`
-/// is the largest such that still leaves at least `want` samples (1 when spp is smaller:
-/// every sample), and `offset` is drawn from the seed in 0 .. step, so each cell is in the
-/// subset with probability 1 / step and the image stays unbiased over seeds with the
-/// subset's terms weighted by step. Returns (step, offset).
+/// spread over the width (distinct where c <= a). `step` is the largest such that still
+/// leaves at least `want` samples (1 when spp is smaller: every sample), and `offset` is
+/// drawn from the seed in 0 .. step, so each cell is in the subset with probability 1 / step
+/// and the image stays unbiased over seeds with the subset's terms weighted by step. Returns
+/// (step, offset).
 pub fn indirect_subset(spp: u32, seed: u32, want: u32) -> (u32, u32) {
     let spp = spp.max(1);
     let want = want.max(1);
@@ -286,7 +287,6 @@ impl Renderer {
                 emission_sample.clone(),
                 emission_sample.kernel(gpu, "emission_sample_main"),
             ),
-
             emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
             background: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "background.wgsl")?;
