@@ -234,18 +234,24 @@ fn skipping_the_dark_rays_gives_the_same_image_bit_for_bit() {
     let g = gpu();
     let scene = cornell();
     let mut solver = Solver::new(g).unwrap();
-    // 32 samples: 16 shaded, 16 that take only the emitted radiance.
-    let o = options(32);
-    let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
-    for (name, cam) in views(&scene) {
-        solver.set_skip_dark_rays(true);
-        let (a, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
-        solver.set_skip_dark_rays(false);
-        let (b, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
-        let bits = |i: &gpurad::solve::render::Image| -> Vec<u32> {
-            i.radiance.iter().flatten().map(|x| x.to_bits()).collect()
-        };
-        assert_eq!(bits(&a), bits(&b), "{name}: the images differ");
-        assert_eq!(a.gap_pixels, b.gap_pixels, "{name}");
+    // 32 samples: 16 shaded, 16 that take only the emitted radiance (in runs of one or two
+    // between the shaded ones); 64 with 4 shaded: runs of up to 15, each one pass over the
+    // span with the dark rays skipped (src/solve/render.rs), one sample at a time over the
+    // whole image without.
+    for (spp, shaded) in [(32, 16), (64, 4)] {
+        solver.set_shaded_samples(shaded);
+        let o = options(spp);
+        let solved = solver.solve(g, &scene, &o, &|_| {}).unwrap();
+        for (name, cam) in views(&scene) {
+            solver.set_skip_dark_rays(true);
+            let (a, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
+            solver.set_skip_dark_rays(false);
+            let (b, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
+            let bits = |i: &gpurad::solve::render::Image| -> Vec<u32> {
+                i.radiance.iter().flatten().map(|x| x.to_bits()).collect()
+            };
+            assert_eq!(bits(&a), bits(&b), "{name}, {spp} spp: the images differ");
+            assert_eq!(a.gap_pixels, b.gap_pixels, "{name}, {spp} spp");
+        }
     }
 }
