@@ -14,9 +14,11 @@ time and the mean error of the repeats.
 
 Times: Mitsuba's is the render call alone, after one warm-up render that JIT-compiles its
 kernels (reported apart), as bench/mitsuba/time_to_rmse.py. gpurad's "stages" is the sum
-of its solve and render stages from --stats (after adapter start and pipeline compilation,
-its counterpart of the warm-up); "process" is the whole process (adapter, pipelines, solve,
-render, EXR write).
+of its solve and render stages from --stats, after adapter start, pipeline creation and
+(since 2026-12-25) `--warm-up`, a small solve and render first that gives every pipeline its
+first dispatch, where lavapipe compiles its machine code: the counterpart of Mitsuba's
+warm-up (`--no-warm-up` leaves it out, as the runs before that date did); "process" is the
+whole process (adapter, pipelines, warm-up, solve, render, EXR write).
 
 Two errors, each sqrt(mean over pixels and channels of (a - ref)^2) / mean(ref) over its
 pixels: "whole" over every pixel; "diffuse" without the light and its partly covered edge
@@ -55,11 +57,12 @@ def errors(a: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     return common.rel_rmse(a, ref), common.rel_rmse_masked(a, ref, diffuse)
 
 
-def run_gpurad(exe: str, n: str, spp: str, rays: str, extra: str, seed: int, tmp: Path) -> dict:
+def run_gpurad(exe: str, n: str, spp: str, rays: str, extra: str, seed: int, tmp: Path,
+               warm_up: bool = True) -> dict:
     out, stats = tmp / "g.exr", tmp / "g.json"
     cmd = [exe, "-q", str(SCENE), "--out", str(out), "--width", "256", "--height", "256",
            "--centroids", n, "--spp", spp, "--rays", rays, "--seed", str(seed),
-           "--stats", str(stats)] + extra.split()
+           "--stats", str(stats)] + (["--warm-up"] if warm_up else []) + extra.split()
     t = time.perf_counter()
     subprocess.run(cmd, check=True)
     wall = time.perf_counter() - t
@@ -79,6 +82,9 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--target", type=float, default=0.03)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--no-warm-up", action="store_true",
+                    help="run gpurad without --warm-up (its stage times then hold each "
+                         "pipeline's first dispatch)")
     args = ap.parse_args()
     ref = common.read_exr(args.ref)
     mts = common.Renderer(SCENE, 256, 256, 0, args.sampler)
@@ -111,7 +117,8 @@ def main() -> int:
                 n, spp, rays, extra = g_rows[i]
                 runs = []
                 for r in range(args.repeats):
-                    runs.append(run_gpurad(args.gpurad, n, spp, rays, extra, r + 1, tmp))
+                    runs.append(run_gpurad(args.gpurad, n, spp, rays, extra, r + 1, tmp,
+                                           not args.no_warm_up))
                 es = [errors(x["img"], ref) for x in runs]
                 row = {"centroids": int(n), "spp": int(spp), "rays": int(rays), "extra": extra,
                        "stages_s": statistics.median(x["stages_s"] for x in runs),
@@ -134,6 +141,7 @@ def main() -> int:
                 print(f"{who}, {metric}: no row at or below {args.target}")
     if args.json:
         results.update({"ref": args.ref, "sampler": args.sampler, "repeats": args.repeats,
+                        "gpurad_warm_up": not args.no_warm_up,
                         "jit_warmup_s": jit, "mitsuba_version": mts.mi.__version__,
                         "target": args.target})
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")

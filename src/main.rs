@@ -83,6 +83,14 @@ struct RenderArgs {
     /// (BENCHMARKS.md "Fewer shaded samples").
     #[arg(long, value_name = "N", default_value_t = gpurad::solve::render::INDIRECT_SAMPLES, value_parser = clap::value_parser!(u32).range(1..=1024))]
     shaded_samples: u32,
+    /// Before the solve, solve and render a small version of the job (100 elements, at most
+    /// 16 rays, 16 x 16 pixels, the other options as given) and drop it, so that the stage
+    /// times in the log and in --stats do not hold each pipeline's first dispatch (lavapipe
+    /// compiles its machine code then): the counterpart of the path tracer's warm-up render
+    /// in BENCHMARKS.md's comparisons. The run takes about as long; only where the time goes
+    /// moves.
+    #[arg(long)]
+    warm_up: bool,
     /// Camera of the scene to render (default: the first; a scene without one gets an
     /// automatic camera that frames its bounds).
     /// `all` renders every camera of the scene from one solve, to FILE with `_cam<N>`
@@ -962,6 +970,38 @@ fn main() {
     }
 }
 
+/// `--warm-up`: a small solve and render of the same scene and options, dropped, so that
+/// every pipeline the run dispatches has had its first dispatch (where lavapipe compiles
+/// it) before the stages are timed; the submissions it made are not kept in the log.
+fn warm_up(
+    g: &Global,
+    gpu: &Gpu,
+    solver: &gpurad::solve::pipeline::Solver,
+    scene: &gpurad::scene::Scene,
+    cam: &gpurad::trace::Pinhole,
+    opts: &gpurad::solve::pipeline::SolveOptions,
+) -> Result<()> {
+    let clock = std::time::Instant::now();
+    let small = gpurad::solve::pipeline::SolveOptions {
+        sampling: gpurad::solve::pipeline::Sampling::Count(100),
+        rays: opts.rays.min(16),
+        width: 16,
+        height: 16,
+        ..opts.clone()
+    };
+    solver
+        .run(gpu, scene, cam, &small, &|_| {})
+        .map_err(|e| anyhow::anyhow!("--warm-up: {e}"))?;
+    if g.time_submissions {
+        gpu.time_submissions();
+    }
+    log::info!(
+        "warm-up: {:.0} ms (100 elements, 16 x 16 pixels)",
+        clock.elapsed().as_secs_f64() * 1e3
+    );
+    Ok(())
+}
+
 fn open_gpu(g: &Global) -> Result<Gpu> {
     let gpu = open_gpu_untimed(g)?;
     // Each stage's GPU time, for the log and --stats.
@@ -1448,6 +1488,9 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
     let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
     solver.set_basis_reuse(a.basis_reuse == OnOff::On);
     solver.set_shaded_samples(a.shaded_samples);
+    if a.warm_up {
+        warm_up(g, &gpu, &solver, &scene, &views[0].0, &opts)?;
+    }
     let result = solve_or_load(&gpu, &solver, &scene, &a.solve, opts, &progress);
     let (solved, opts) = match result {
         Ok(s) => s,
@@ -1734,6 +1777,9 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
     let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
     solver.set_basis_reuse(r.basis_reuse == OnOff::On);
     solver.set_shaded_samples(r.shaded_samples);
+    if r.warm_up {
+        warm_up(g, &gpu, &solver, &scene, &cam, &opts)?;
+    }
     let clock = std::time::Instant::now();
     let (mut solved, opts) = solve_or_load(&gpu, &solver, &scene, &r.solve, opts, &|_| {})?;
     let solve_ms = clock.elapsed().as_secs_f64() * 1e3;

@@ -544,6 +544,47 @@ fn render_refuses_bad_input_without_leaving_a_file() {
 }
 
 #[test]
+fn a_warm_up_leaves_the_image_as_it_was() {
+    // --warm-up solves and renders a small job first and drops it: the image is the same
+    // bit for bit, and the solve's counts too.
+    let dir = scratch_dir("warm_up");
+    let mut outputs = Vec::new();
+    for (name, warm) in [("cold", false), ("warm", true)] {
+        let exr = dir.join(format!("{name}.exr"));
+        let stats = dir.join(format!("{name}.json"));
+        let mut args = vec![
+            scene("cornell_box.gltf"),
+            "--out".into(),
+            exr.display().to_string(),
+            "--width".into(),
+            "32".into(),
+            "--centroids".into(),
+            "200".into(),
+            "--spp".into(),
+            "64".into(),
+            "--shaded-samples".into(),
+            "4".into(),
+            "--stats".into(),
+            stats.display().to_string(),
+        ];
+        if warm {
+            args.push("--warm-up".into());
+        }
+        let (code, _, err) = run(gpurad().args(&args));
+        assert_eq!(code, 0, "{name}: {err}");
+        let v = read_json(&stats);
+        outputs.push((
+            std::fs::read(&exr).unwrap(),
+            v["nonzeros"].clone(),
+            v["iterations"].clone(),
+            v["shaded_samples"].clone(),
+        ));
+    }
+    assert!(outputs[0] == outputs[1], "the warm-up changed the run");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn camera_all_renders_every_camera_from_one_solve() {
     // The corpus's Cameras sample has a perspective and an orthographic camera (and no
     // light: the images are black, which is not what is checked here).
