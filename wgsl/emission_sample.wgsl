@@ -67,20 +67,30 @@ fn emission_sample_main(
     let j = linear_workgroup(wid, nwg) * 64u + lid;
     var i = j;
     if params.in_span != 0u {
-        let s = params.span_first + j;
-        if j >= params.pixels || s >= span[SPAN_LENGTH] {
+        if j >= params.pixels {
             return;
         }
-        let tile = max(params.tile, 1u);
-        let p = span_pixel(span[SPAN_LIST + s / (tile * tile)], s, tile, params.tiles_x);
-        if p.x >= params.width || p.y >= params.height {
+        i = span_image_pixel(params.span_first + j);
+        if i == INVALID {
             return;
         }
-        i = p.y * params.width + p.x;
     } else if i >= params.pixels {
         return;
     }
     add_sample(i, emitted(j), params.weight, params.first);
+}
+
+// The image pixel of span index s, or INVALID past the span's length or the image's edge.
+fn span_image_pixel(s: u32) -> u32 {
+    if s >= span[SPAN_LENGTH] {
+        return INVALID;
+    }
+    let tile = max(params.tile, 1u);
+    let p = span_pixel(span[SPAN_LIST + s / (tile * tile)], s, tile, params.tiles_x);
+    if p.x >= params.width || p.y >= params.height {
+        return INVALID;
+    }
+    return p.y * params.width + p.x;
 }
 
 // The emitted radiance that hit j sees: max(pi L_e, 0) / pi where its visible face is hit.
@@ -107,15 +117,13 @@ fn emission_batch_main(
     @builtin(local_invocation_index) lid: u32,
 ) {
     let j = linear_workgroup(wid, nwg) * 64u + lid;
-    if j >= params.pixels || j >= span[SPAN_LENGTH] {
+    if j >= params.pixels {
         return;
     }
-    let tile = max(params.tile, 1u);
-    let p = span_pixel(span[SPAN_LIST + j / (tile * tile)], j, tile, params.tiles_x);
-    if p.x >= params.width || p.y >= params.height {
+    let i = span_image_pixel(j);
+    if i == INVALID {
         return;
     }
-    let i = p.y * params.width + p.x;
     let per = max(params.span_samples, 1u);
     for (var s = 0u; s < per; s = s + 1u) {
         add_sample(i, emitted(j * per + s), params.weight, 0u);
