@@ -87,8 +87,8 @@ struct RenderArgs {
     /// 16 rays, 16 x 16 pixels, the other options as given) and drop it, so that the stage
     /// times in the log and in --stats do not hold each pipeline's first dispatch (lavapipe
     /// compiles its machine code then): the counterpart of the path tracer's warm-up render
-    /// in BENCHMARKS.md's comparisons. The run takes about as long; only where the time goes
-    /// moves.
+    /// in BENCHMARKS.md's comparisons. The compilation is paid either way, outside the
+    /// stages with this flag; the process takes longer by the small job's own work.
     #[arg(long)]
     warm_up: bool,
     /// Camera of the scene to render (default: the first; a scene without one gets an
