@@ -608,13 +608,7 @@ impl Solver {
         stats.direct = o.direct;
         stats.coverage_gap_pixels = image.gap_pixels;
         stats.basis_reuse = self.renderer.basis_reuse();
-        stats.shaded_samples = match o.direct {
-            DirectMode::Pixel => {
-                let want = self.renderer.shaded_samples();
-                o.spp.max(1) / super::render::indirect_subset(o.spp, o.seed, want).0
-            }
-            DirectMode::Basis => o.spp.max(1),
-        };
+        stats.shaded_samples = self.renderer.shaded_count(o.spp, o.seed, o.direct);
         stats.submissions = gpu.submission_times();
         Ok((image, stats))
     }

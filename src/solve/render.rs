@@ -322,9 +322,14 @@ impl Renderer {
         self.shaded_samples = want.max(1);
     }
 
-    /// See [`Renderer::set_shaded_samples`].
-    pub fn shaded_samples(&self) -> u32 {
-        self.shaded_samples
+    /// How many of a pixel's `spp` samples a render in `mode` with `seed` shades: the
+    /// subset of [`indirect_subset`] in pixel mode, every sample in basis mode.
+    pub fn shaded_count(&self, spp: u32, seed: u32, mode: DirectMode) -> u32 {
+        let spp = spp.max(1);
+        match mode {
+            DirectMode::Pixel => spp / indirect_subset(spp, seed, self.shaded_samples).0,
+            DirectMode::Basis => spp,
+        }
     }
 
     /// Whether the samples that take only emitted radiance trace their camera rays only
@@ -539,7 +544,11 @@ impl Renderer {
         };
         // The next-event rays of a pixel's shaded samples are one stratified pattern: each
         // shaded sample takes its slot of it, in order.
-        let shaded = (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32;
+        let shaded = self.shaded_count(spp, seed, solved.mode);
+        debug_assert_eq!(
+            shaded,
+            (0..spp).filter(|&k| shade_of(k) > 0.0).count() as u32
+        );
         // The basis once per pixel where more than one sample would evaluate it.
         let reuse = self.basis_reuse && shaded > 1;
         let cache = gpu.storage(
@@ -719,6 +728,12 @@ impl Renderer {
             None => 0,
         };
         let mut batch: Option<crate::gpu::submit::Encoder> = None;
+        // Submit what the open submission holds, before any other submission of the render.
+        let flush = |batch: &mut Option<crate::gpu::submit::Encoder>| {
+            if let Some(enc) = batch.take() {
+                gpu.submit(enc);
+            }
+        };
         // Samples below this were taken by a run of emission-only samples in one pass.
         let mut skip_to = 0u32;
         for k in 0..spp {
@@ -897,9 +912,7 @@ impl Renderer {
                         }
                     }
                     None => {
-                        if let Some(enc) = batch.take() {
-                            gpu.submit(enc);
-                        }
+                        flush(&mut batch);
                         for (first, len) in pieces() {
                             let bg = bind((first as u64, len as u64), &no_span, 1)?;
                             let mut enc = gpu.encoder("emission sample");
@@ -921,9 +934,7 @@ impl Renderer {
                 continue;
             }
             // What the emission-only samples before this one recorded goes first.
-            if let Some(enc) = batch.take() {
-                gpu.submit(enc);
-            }
+            flush(&mut batch);
             // Pixel mode: the hits' sites and their direct light first (the scene's tree).
             let direct = if pixel {
                 for (first, len) in pieces() {
@@ -1029,9 +1040,7 @@ impl Renderer {
             }
             show_background(rays, hits)?;
         }
-        if let Some(enc) = batch.take() {
-            gpu.submit(enc);
-        }
+        flush(&mut batch);
         let px: Vec<[f32; 4]> = gpu.read(&image, pixels as usize)?;
         Ok(Image {
             width,
