@@ -260,6 +260,100 @@ fn lehtinen_basis_agrees_with_the_reference_at_the_paper_density() {
     }
 }
 
+/// The error floors of every run (src/validate/floors.rs), from the quick run: the basis
+/// matrix read back to the host gives the GPU's own fold of the solve's lambda (within 1e-4;
+/// measured 1e-7 to 8e-6 here, 1.2e-5 in the full run); the least-squares fit, started from the solve's lambda, never
+/// ends above it at the probes (its objective); and phi_L at the paper's density is where its interpolant is
+/// (the reference's values at the centroids: measured sphere 0.093 against the solve's
+/// 0.086-0.096, disk 0.134 against 0.134-0.135), so the collocation solve adds almost
+/// nothing to the basis's own error, while the fit comes to 0.022 / 0.063: the bounds
+/// below are those with a margin of about 25 %.
+#[test]
+fn the_floors_bound_the_solve_and_phi_l_solves_to_its_interpolant() {
+    let j = &quick().json;
+    let runs = j["convergence"].as_array().expect("convergence runs");
+    assert!(!runs.is_empty());
+    for (r, mode) in runs.iter().flat_map(|r| [(r, "basis"), (r, "pixel")]) {
+        let name = format!(
+            "{} {} n {} {mode}",
+            r["basis"], r["estimator"], r["n_centroids"]
+        );
+        let check = num(&r["floors"], "matrix_check");
+        assert!(
+            check < 1e-5,
+            "{name}: host Phi lambda against the GPU fold: {check}"
+        );
+        let f = &r["floors"][mode];
+        let fit = &f["fit"];
+        if fit.is_null() {
+            // Not made (the matrix too large): the reason is given instead.
+            assert!(f["best_fit_skipped"].is_string(), "{name}: {f}");
+            continue;
+        }
+        assert!(
+            num(fit, "residual_end") <= num(fit, "residual_start"),
+            "{name}: {fit}"
+        );
+        // The fit's objective is the sum of both surfaces' squared per-probe RMSEs / peak.
+        let p = &f["probe_rmse"];
+        let sq = |key: &str| {
+            (0..2)
+                .map(|k| p[key][k].as_f64().unwrap().powi(2))
+                .sum::<f64>()
+        };
+        let (solve, best) = (sq("solve"), sq("best_fit"));
+        assert!(
+            best <= solve * (1.0 + 1e-9),
+            "{name}: fit {best} above the solve {solve}"
+        );
+    }
+    let v = &j["bases"]["lehtinen"];
+    for e in ["pairwise-integral", "pairwise-radius", "gather"] {
+        let r = &v["estimators"][e];
+        let (s, d) = (num(r, "rel_rmse_sphere"), num(r, "rel_rmse_disk"));
+        let i = &r["floors"]["basis"]["interpolant"];
+        let (is, id) = (num(i, "rel_rmse_sphere"), num(i, "rel_rmse_disk"));
+        let b = &r["floors"]["basis"]["best_fit"];
+        let (bs, bd) = (num(b, "rel_rmse_sphere"), num(b, "rel_rmse_disk"));
+        eprintln!(
+            "phi_L {e}: solve {s:.4} / {d:.4}, interpolant {is:.4} / {id:.4}, best fit {bs:.4} / {bd:.4}"
+        );
+        assert!(
+            (s - is).abs() < 0.025,
+            "{e}: sphere, solve {s} against interpolant {is}"
+        );
+        assert!(
+            (d - id).abs() < 0.01,
+            "{e}: disk, solve {d} against interpolant {id}"
+        );
+        assert!(bs < 0.028 && bd < 0.08, "{e}: best fit {bs} / {bd}");
+        assert!(
+            bs < 0.5 * s && bd < 0.6 * d,
+            "{e}: best fit {bs} / {bd} against {s} / {d}"
+        );
+    }
+    // The pixel mode (the basis holds the indirect light only, which is smooth): at the
+    // paper's density, coefficients that interpolate the reference's values at the
+    // centroids come within 0.0043 on the sphere (the blending interpolant 0.061), and the
+    // pairwise-integral solve's own values, de-blended, within 0.0097 (the solve 0.066).
+    let p = &v["estimators"]["pairwise-integral"];
+    let f = &p["floors"]["pixel"];
+    let (s, i, g, d) = (
+        num(&p["direct_pixel"], "rel_rmse_sphere"),
+        num(&f["interpolant"], "rel_rmse_sphere"),
+        num(&f["interpolating"], "rel_rmse_sphere"),
+        num(&f["deblended"], "rel_rmse_sphere"),
+    );
+    eprintln!(
+        "phi_L pixel mode, sphere: solve {s:.4}, interpolant {i:.4}, interpolating {g:.4}, de-blended {d:.4}"
+    );
+    assert!(g < 0.006 && d < 0.013, "interpolating {g}, de-blended {d}");
+    assert!(
+        d < 0.25 * s && g < 0.1 * i,
+        "interpolating {g} against {i}, de-blended {d} against {s}"
+    );
+}
+
 /// phi_L at the paper's density as the render's default `--direct pixel` shows it: the
 /// direct light evaluated at each probe (its own shadow ray), the indirect part from the
 /// basis. Measured on lavapipe (quick probe grid, seed 1): relative RMSE of the parallel

@@ -167,10 +167,15 @@ impl Gpu {
     }
 
     /// Copy `bytes` bytes of `buf` from `offset` back to the host (blocking).
+    #[track_caller]
     pub fn read_bytes(&self, buf: &wgpu::Buffer, offset: u64, bytes: u64) -> Result<Vec<u8>> {
         if bytes == 0 {
             return Ok(Vec::new());
         }
+        log::debug!(
+            "readback: {bytes} bytes at {}",
+            std::panic::Location::caller()
+        );
         let mut enc = self.encoder("readback");
         let staged = self.stage_read(&mut enc, buf, offset, bytes);
         let index = self.submit(enc);
@@ -204,6 +209,7 @@ impl Gpu {
     }
 
     /// Read `count` elements of `T` from the start of `buf`.
+    #[track_caller]
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, count: usize) -> Result<Vec<T>> {
         let bytes = self.read_bytes(buf, 0, (count * std::mem::size_of::<T>()) as u64)?;
         Ok(bytemuck::pod_collect_to_vec(&bytes))

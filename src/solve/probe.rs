@@ -129,28 +129,9 @@ impl ProbeEvaluator {
         queries: &[Site],
     ) -> Result<Vec<Folded>> {
         let n = solved.sites.count;
-        if n == 0 {
-            return Err(Error::Gpu(
-                "probe evaluation: the solve has no elements".into(),
-            ));
-        }
-        let capacity = solved.basis.capacity(solved.neighbors, n).max(1);
-        let per_batch = (BATCH_BYTES.min(gpu.max_binding_bytes()) / (capacity as u64 * 8))
-            .clamp(64, 1 << 20) as usize;
         let mut out = Vec::with_capacity(queries.len());
-        for batch in queries.chunks(per_batch) {
+        self.batches(gpu, solved, queries, |batch, values| {
             let nq = batch.len() as u32;
-            let qbuf = gpu.storage_init("probe points", batch)?;
-            let values = self.evaluator.evaluate(
-                gpu,
-                solved.basis,
-                &solved.support_grid,
-                &solved.sites,
-                &solved.radii,
-                &qbuf,
-                nq,
-                capacity,
-            )?;
             let folded = gpu.storage("probe values", nq as u64 * 32)?;
             let params = gpu.uniform(
                 "probe params",
@@ -179,8 +160,119 @@ impl ProbeEvaluator {
                 value: q[0],
                 direct: q[1],
             }));
-        }
+            Ok(())
+        })?;
         Ok(out)
+    }
+
+    /// The basis itself at every query, read back as a sparse matrix (row q: the elements
+    /// covering query q with their phi, as wgsl/basis_eval.wgsl lists them and
+    /// wgsl/probe.wgsl folds them), for analyses on the host (`gpurad validate`'s best fit,
+    /// src/validate/floors.rs). Memory: 8 bytes per covering element per query.
+    pub fn matrix(&self, gpu: &Gpu, solved: &SolvedScene, queries: &[Site]) -> Result<BasisMatrix> {
+        let n = solved.sites.count;
+        let mut m = BasisMatrix {
+            offsets: vec![0],
+            elements: Vec::new(),
+            phi: Vec::new(),
+            columns: n as usize,
+            truncated: 0,
+        };
+        self.batches(gpu, solved, queries, |batch, values| {
+            let nq = batch.len();
+            let cap = values.capacity as usize;
+            let counts: Vec<u32> = gpu.read(&values.counts, nq)?;
+            let entries: Vec<[u32; 2]> = gpu.read(&values.entries, nq * cap)?;
+            for (q, &count) in counts.iter().enumerate() {
+                m.truncated += usize::from(count as usize > cap);
+                for e in &entries[q * cap..q * cap + (count as usize).min(cap)] {
+                    // As wgsl/probe.wgsl: an index past the elements is no element.
+                    if e[0] < n {
+                        m.elements.push(e[0]);
+                        m.phi.push(f32::from_bits(e[1]));
+                    }
+                }
+                m.offsets.push(m.elements.len());
+            }
+            Ok(())
+        })?;
+        Ok(m)
+    }
+
+    /// Evaluate the basis of `solved` at `queries` in batches that bound the entry lists'
+    /// memory, handing each batch and its lists to `each`.
+    fn batches(
+        &self,
+        gpu: &Gpu,
+        solved: &SolvedScene,
+        queries: &[Site],
+        mut each: impl FnMut(&[Site], &super::bases::BasisValues) -> Result<()>,
+    ) -> Result<()> {
+        let n = solved.sites.count;
+        if n == 0 {
+            return Err(Error::Gpu(
+                "probe evaluation: the solve has no elements".into(),
+            ));
+        }
+        let capacity = solved.basis.capacity(solved.neighbors, n).max(1);
+        let per_batch = (BATCH_BYTES.min(gpu.max_binding_bytes()) / (capacity as u64 * 8))
+            .clamp(64, 1 << 20) as usize;
+        for batch in queries.chunks(per_batch) {
+            let qbuf = gpu.storage_init("probe points", batch)?;
+            let values = self.evaluator.evaluate(
+                gpu,
+                solved.basis,
+                &solved.support_grid,
+                &solved.sites,
+                &solved.radii,
+                &qbuf,
+                batch.len() as u32,
+                capacity,
+            )?;
+            each(batch, &values)?;
+        }
+        Ok(())
+    }
+}
+
+/// The basis at a set of points as a sparse matrix in compressed rows ([`ProbeEvaluator::matrix`]).
+#[derive(Debug, Clone, Default)]
+pub struct BasisMatrix {
+    /// Row q's entries are `offsets[q]..offsets[q + 1]` of `elements` and `phi`.
+    pub offsets: Vec<usize>,
+    pub elements: Vec<u32>,
+    pub phi: Vec<f32>,
+    /// The number of elements (columns).
+    pub columns: usize,
+    /// Rows whose list was longer than the evaluation kept (their sums are cut short).
+    pub truncated: usize,
+}
+
+impl BasisMatrix {
+    pub fn rows(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// `y = Phi x`.
+    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
+        (0..self.rows())
+            .map(|q| {
+                (self.offsets[q]..self.offsets[q + 1])
+                    .map(|e| self.phi[e] as f64 * x[self.elements[e] as usize])
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// `x = Phi^T y`.
+    pub fn apply_transposed(&self, y: &[f64]) -> Vec<f64> {
+        let mut x = vec![0.0; self.columns];
+        for (q, yq) in y.iter().enumerate() {
+            for e in self.offsets[q]..self.offsets[q + 1] {
+                x[self.elements[e] as usize] += self.phi[e] as f64 * yq;
+            }
+        }
+        x
     }
 }
 

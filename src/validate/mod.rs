@@ -2,6 +2,7 @@
 //! meshless solve against an independent reference on the sphere-above-disk scene
 //! (method.md M8). See VALIDATION.md for the measured results.
 
+pub mod floors;
 pub mod plot;
 pub mod probe;
 pub mod reference;

@@ -27,6 +27,7 @@
 //! light is evaluated at each probe with its own shadow ray and only the indirect part
 //! comes from the basis, exactly as the product's images are made.
 
+use super::floors::{self, FitStats, FloorInputs, Part, ProbeRmse};
 use super::plot::{self, Figure, Panel, Series, Style};
 use super::probe::{self, ProbeEvaluator, ProbeGrid, ProbeValues, Probes};
 use super::reference::{self, Kernel, Reference, Resolution, SphereDisk};
@@ -289,6 +290,41 @@ pub struct RunResult {
     pub curves: Curves,
     /// The same solve scored as the render's `--direct pixel` mode shows it.
     pub direct_pixel: PixelResult,
+    /// The basis-mode error with other coefficients over the same elements
+    /// (src/validate/floors.rs): how much of the error is the basis's.
+    pub floors: Floors,
+}
+
+/// One run's error floors (src/validate/floors.rs), scored as the run itself is: in the
+/// basis mode (the basis holds all of B) and in the pixel mode (it holds the indirect
+/// part; the direct part is the closed form at each probe).
+#[derive(Debug, Clone, Serialize)]
+pub struct Floors {
+    pub basis: PartFloors,
+    pub pixel: PartFloors,
+    /// Largest difference between the host's Phi lambda and the GPU's fold at a probe (NaN
+    /// where the matrix was not read back).
+    pub matrix_check: f64,
+}
+
+/// The floors of one mode.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartFloors {
+    /// c_k times the reference's value at each centroid.
+    pub interpolant: Metrics,
+    /// Coefficients that interpolate the reference's values at the centroids, and the
+    /// solve's values de-blended the same way (None where the basis at the centroids was not
+    /// read back; `interpolation_fit` and `deblend_fit` their CGLS).
+    pub interpolating: Option<Metrics>,
+    pub deblended: Option<Metrics>,
+    pub interpolation_fit: Option<FitStats>,
+    pub deblend_fit: Option<FitStats>,
+    /// The least-squares fit at the probes; None where it was not made (`best_fit_skipped`).
+    pub best_fit: Option<Metrics>,
+    pub best_fit_skipped: Option<String>,
+    pub fit: Option<FitStats>,
+    /// Per-probe RMSEs / peak (sphere, disk) of the solve, the interpolant and the fit.
+    pub probe_rmse: ProbeRmse,
 }
 
 /// One solve as the render's pixel mode (method.md M7) evaluates it at the probes:
@@ -347,8 +383,7 @@ pub struct RadiusStats {
     pub disk_alpha_dot_max: f64,
 }
 
-fn radius_stats(gpu: &Gpu, solved: &SolvedScene) -> Result<RadiusStats> {
-    let sites = probe::download_sites(gpu, &solved.sites)?;
+fn radius_stats(gpu: &Gpu, solved: &SolvedScene, sites: &[Site]) -> Result<RadiusStats> {
     let radii: Vec<[f32; 2]> = gpu.read(&solved.radii.buffer, sites.len())?;
     let pick = |sphere: bool, c: usize| -> Vec<f64> {
         let mut v: Vec<f64> = sites
@@ -1203,6 +1238,8 @@ struct Ctx<'a> {
     evaluator: ProbeEvaluator,
     views: Views,
     reference: ReferenceCurves,
+    /// The reference itself, for its values at the centroids (src/validate/floors.rs).
+    re: Reference,
     probes: Option<Probes>,
     /// The probes as the render's primary hits (made with the probes).
     pixel_hits: Option<PrimaryHits>,
@@ -1251,6 +1288,8 @@ impl Ctx<'_> {
             .map(|k| pv.phi_sum[k])
             .collect();
         let sc = probes.grid.sphere_count();
+        let sites = probe::download_sites(self.gpu, &solved.sites)?;
+        let floors = self.floors(&solved, &sites, probes, &pv)?;
         let result = RunResult {
             basis: basis_name(basis),
             estimator: e.name(),
@@ -1267,9 +1306,10 @@ impl Ctx<'_> {
             phi_sum_min: covered.iter().copied().fold(f64::INFINITY, f64::min),
             phi_sum_max: covered.iter().copied().fold(f64::NEG_INFINITY, f64::max),
             channel_spread: pv.channel_spread,
-            radii: radius_stats(self.gpu, &solved)?,
+            radii: radius_stats(self.gpu, &solved, &sites)?,
             curves: c,
             direct_pixel,
+            floors,
         };
         log::info!(
             "{} {} separation {separation}: n = {}, {} iterations, RMSE/peak sphere {:.4} disk {:.4}, \
@@ -1304,6 +1344,81 @@ impl Ctx<'_> {
             );
         }
         Ok((result, solved))
+    }
+
+    /// The run's error floors (src/validate/floors.rs): the interpolant's and the best
+    /// fit's coefficients evaluated at the probes on the GPU as the solve's lambda is, and
+    /// scored by the same metrics.
+    fn floors(
+        &self,
+        solved: &SolvedScene,
+        sites: &[Site],
+        probes: &Probes,
+        pv: &ProbeValues,
+    ) -> Result<Floors> {
+        let peak = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(*x));
+        let geometry = self.check.geometry();
+        let inputs = FloorInputs {
+            gpu: self.gpu,
+            evaluator: &self.evaluator,
+            solved,
+            sites,
+            probes,
+            pv,
+            reference: &self.re,
+            geometry: &geometry,
+            peaks: (peak(&self.reference.b), peak(&self.reference.d)),
+        };
+        let phi = floors::matrix(&inputs)?;
+        let at_centroids = floors::matrix_at_centroids(&inputs)?;
+        let (r, s) = (self.check.sphere_radius, self.o.separation as f64);
+        // Coefficients evaluated at the probes as the solve's are, plus (pixel mode) the
+        // closed-form direct part there.
+        let score = |coefficients: &[f64], part: Part| -> Result<Metrics> {
+            let buf = floors::upload_coefficients(self.gpu, "floor coefficients", coefficients)?;
+            let mut v = self
+                .evaluator
+                .evaluate_with(self.gpu, solved, &buf, &probes.sites)?;
+            if part == Part::Indirect {
+                for (b, q) in v.b.iter_mut().zip(&probes.sites) {
+                    *b += floors::direct_at(&geometry, q.position);
+                }
+            }
+            let cv = curves(&self.o.grid, &v);
+            Ok(metrics(&cv.average_b, &cv.average_d, &self.reference, r, s))
+        };
+        let mut check = f64::NAN;
+        let mut mode = |part: Part| -> Result<PartFloors> {
+            let (c, ch) = floors::coefficients(&inputs, phi.as_ref(), at_centroids.as_ref(), part)?;
+            if part == Part::Total {
+                check = ch;
+            }
+            let (best_fit, fit, best_fit_skipped) = match &c.best_fit {
+                Ok((x, stats)) => (Some(score(x, part)?), Some(*stats), None),
+                Err(why) => (None, None, Some(why.clone())),
+            };
+            let scored = |x: &Option<(Vec<f64>, FitStats)>| -> Result<Option<Metrics>> {
+                x.as_ref().map(|(g, _)| score(g, part)).transpose()
+            };
+            Ok(PartFloors {
+                interpolant: score(&c.interpolant, part)?,
+                interpolating: scored(&c.interpolating)?,
+                deblended: scored(&c.deblended)?,
+                interpolation_fit: c.interpolating.as_ref().map(|x| x.1),
+                deblend_fit: c.deblended.as_ref().map(|x| x.1),
+                best_fit,
+                best_fit_skipped,
+                fit,
+                probe_rmse: c.probe_rmse,
+            })
+        };
+        let basis = mode(Part::Total)?;
+        let pixel = mode(Part::Indirect)?;
+        Ok(Floors {
+            basis,
+            pixel,
+            matrix_check: check,
+        })
     }
 
     /// `solved` as the render's `--direct pixel` mode shows it at the probes (method.md M7):
@@ -1510,6 +1625,7 @@ fn run_json(r: &RunResult, with_curves: bool) -> serde_json::Value {
     }
     if let Some(m) = v.as_object_mut() {
         m.insert("direct_pixel".into(), px);
+        m.insert("floors".into(), json!(r.floors));
     }
     v
 }
@@ -1613,6 +1729,52 @@ fn convergence_table(runs: &[RunResult], skipped: &[Skipped]) -> String {
             k.estimator,
             k.separation,
             k.reason
+        );
+    }
+    s
+}
+
+/// Every run's error beside its floors (src/validate/floors.rs) in one mode (`pixel` false:
+/// the basis mode), relative RMSE of the parallel / circle averages (sphere / disk) as in
+/// the other tables: the solve's, the interpolant's (the reference's values at the
+/// centroids), the best fit's, and the interpolating coefficients' (of the reference's
+/// values and of the solve's). The per-probe RMSEs are in the JSON (`floors`).
+fn floors_table(runs: &[RunResult], pixel: bool) -> String {
+    let mut s = String::from(
+        "| basis | estimator | separation | n | solve | interpolant | best fit | interpolating | de-blended solve | fit steps |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut rs: Vec<&RunResult> = runs.iter().collect();
+    rs.sort_by(|a, b| {
+        (a.basis, a.estimator, a.n_centroids).cmp(&(b.basis, b.estimator, b.n_centroids))
+    });
+    let pair = |m: Option<&Metrics>| {
+        m.map_or("-".into(), |m| {
+            format!("{} / {}", fmt_e(m.rel_rmse_sphere), fmt_e(m.rel_rmse_disk))
+        })
+    };
+    for r in rs {
+        let (f, m) = if pixel {
+            (&r.floors.pixel, &r.direct_pixel.average)
+        } else {
+            (&r.floors.basis, &r.average)
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            basis_symbol_of(r.basis),
+            r.estimator,
+            r.separation,
+            r.n_centroids,
+            pair(Some(m)),
+            pair(Some(&f.interpolant)),
+            pair(f.best_fit.as_ref()),
+            pair(f.interpolating.as_ref()),
+            pair(f.deblended.as_ref()),
+            f.fit.map_or_else(
+                || f.best_fit_skipped.clone().unwrap_or_default(),
+                |x| x.steps.to_string()
+            ),
         );
     }
     s
@@ -1804,6 +1966,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         evaluator: ProbeEvaluator::new(gpu)?,
         views: Views::new(gpu)?,
         reference: refc.clone(),
+        re: re.clone(),
         probes: None,
         pixel_hits: None,
         cam,
@@ -1947,6 +2110,11 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         table(o, &runs, &check, true)
     );
     let conv_table = convergence_table(&runs, &skipped);
+    let floors_table = format!(
+        "--direct basis:\n\n{}\n--direct pixel:\n\n{}",
+        floors_table(&runs, false),
+        floors_table(&runs, true)
+    );
     let probes = ctx.probes.as_ref();
     let mut md = String::new();
     let _ = writeln!(
@@ -1957,6 +2125,8 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     md.push_str(&table);
     md.push_str("\n## Convergence\n\n");
     md.push_str(&conv_table);
+    md.push_str("\n## Where the error is\n\n");
+    md.push_str(&floors_table);
     w.text("table.md", &md)?;
 
     let mut bases = serde_json::Map::new();
@@ -2055,7 +2225,9 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     }
     Ok(Report {
         json: doc,
-        table: format!("{table}\nConvergence:\n\n{conv_table}"),
+        table: format!(
+            "{table}\nConvergence:\n\n{conv_table}\nWhere the error is:\n\n{floors_table}"
+        ),
         files: w.files,
         runs,
         skipped,
