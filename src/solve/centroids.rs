@@ -241,6 +241,16 @@ impl CentroidSampler {
         Ok(cdf)
     }
 
+    /// The sampled total area: the last entry of [`cumulative_area`](Self::cumulative_area)'s
+    /// `cdf` for `scene` (one readback of one number).
+    pub fn total_area(gpu: &Gpu, scene: &GpuScene, cdf: &wgpu::Buffer) -> Result<f32> {
+        if scene.num_tris == 0 {
+            return Ok(0.0);
+        }
+        let last = gpu.read_bytes(cdf, (scene.num_tris as u64 - 1) * 4, 4)?;
+        Ok(f32::from_le_bytes([last[0], last[1], last[2], last[3]]))
+    }
+
     /// `count` sites from `seed`, inverting a cumulative area made by
     /// [`cumulative_area`](Self::cumulative_area).
     pub fn sample_with(

@@ -76,8 +76,7 @@ impl PoissonSampler {
         }
         // The total face area sizes the pool (one readback of one number).
         let cdf = sampler.cumulative_area(gpu, scene, mats)?;
-        let total = gpu.read_bytes(&cdf, (scene.num_tris as u64 - 1) * 4, 4)?;
-        let area = f32::from_le_bytes([total[0], total[1], total[2], total[3]]) as f64;
+        let area = CentroidSampler::total_area(gpu, scene, &cdf)? as f64;
         let disk = std::f64::consts::PI * (separation as f64 * 0.5).powi(2);
         let wanted = (CANDIDATES_PER_DISK * area / disk).ceil().max(2.0) as u64;
         if wanted > MAX_CANDIDATES {

@@ -89,10 +89,7 @@ impl<'a> NearField<'a> {
             .ok_or_else(|| Error::Limits(format!("near field: {n} x {per_element} points")))?;
         let capacity = e.basis.capacity(e.neighbors, n);
         let cdf = sampler.cumulative_area(gpu, scene, mats)?;
-        let area = *gpu
-            .read::<f32>(&cdf, scene.num_tris as usize)?
-            .last()
-            .unwrap_or(&0.0);
+        let area = super::centroids::CentroidSampler::total_area(gpu, scene, &cdf)?;
         let points = sampler.sample_with(gpu, scene, mats, &cdf, num, seed ^ 0x6e65_6172)?;
         let values = evaluator.evaluate(
             gpu,
