@@ -156,22 +156,10 @@ pub fn least_squares(
         .map(|&d| if d > 0.0 { 1.0 / d.sqrt() } else { 0.0 })
         .collect();
     // B = W^(1/2) Phi C and its transpose.
-    let apply = |y: &[f64]| -> Vec<f64> {
-        let scaled: Vec<f64> = y.iter().zip(&c).map(|(a, b)| a * b).collect();
-        a.apply(&scaled)
-            .iter()
-            .zip(&sw)
-            .map(|(a, b)| a * b)
-            .collect()
-    };
-    let apply_t = |r: &[f64]| -> Vec<f64> {
-        let weighted: Vec<f64> = r.iter().zip(&sw).map(|(a, b)| a * b).collect();
-        a.apply_transposed(&weighted)
-            .iter()
-            .zip(&c)
-            .map(|(a, b)| a * b)
-            .collect()
-    };
+    let times =
+        |u: &[f64], v: &[f64]| -> Vec<f64> { u.iter().zip(v).map(|(a, b)| a * b).collect() };
+    let apply = |y: &[f64]| times(&a.apply(&times(y, &c)), &sw);
+    let apply_t = |r: &[f64]| times(&a.apply_transposed(&times(r, &sw)), &c);
     let ax = a.apply(x);
     let mut r: Vec<f64> = (0..target.len())
         .map(|q| sw[q] * (target[q] - ax[q]))
@@ -268,6 +256,42 @@ pub struct FloorInputs<'a> {
     pub geometry: &'a SphereDisk,
     /// The reference's peaks on the sphere and the disk (the metrics' scale).
     pub peaks: (f64, f64),
+    /// The solve's coefficients, read back once ([`SolveValues::read`]).
+    pub solve: &'a SolveValues,
+}
+
+/// The solve's coefficients on the host, one grey value per element: lambda for the
+/// total, lambda - epsilon (the light scattered more than once) for the indirect part, and
+/// the row scale c_k that turns a value into a coefficient.
+pub struct SolveValues {
+    pub total: Vec<f64>,
+    pub indirect: Vec<f64>,
+    pub row_scale: Vec<f32>,
+}
+
+impl SolveValues {
+    pub fn read(gpu: &Gpu, solved: &SolvedScene) -> Result<SolveValues> {
+        let n = solved.sites.count as usize;
+        let grey = |c: &[f32; 4]| (c[0] as f64 + c[1] as f64 + c[2] as f64) / 3.0;
+        let lambda: Vec<[f32; 4]> = gpu.read(&solved.lambda, n)?;
+        let eps: Vec<[f32; 4]> = gpu.read(&solved.rhs.epsilon, n)?;
+        Ok(SolveValues {
+            total: lambda.iter().map(grey).collect(),
+            indirect: lambda
+                .iter()
+                .zip(&eps)
+                .map(|(l, e)| grey(l) - grey(e))
+                .collect(),
+            row_scale: gpu.read(&solved.rhs.row_scale, n)?,
+        })
+    }
+
+    pub fn of(&self, part: Part) -> &[f64] {
+        match part {
+            Part::Total => &self.total,
+            Part::Indirect => &self.indirect,
+        }
+    }
 }
 
 /// The basis matrix at the probes, or why it is not read back (too many entries).
@@ -318,29 +342,6 @@ pub struct ProbeRmse {
     pub best_fit: (f64, f64),
 }
 
-/// The solve's coefficients for `part`, one grey value per element: lambda for the
-/// total, lambda - epsilon (the light scattered more than once) for the indirect part.
-pub fn solve_coefficients(
-    gpu: &Gpu,
-    solved: &SolvedScene,
-    n: usize,
-    part: Part,
-) -> Result<Vec<f64>> {
-    let grey = |c: &[f32; 4]| (c[0] as f64 + c[1] as f64 + c[2] as f64) / 3.0;
-    let lambda: Vec<[f32; 4]> = gpu.read(&solved.lambda, n)?;
-    Ok(match part {
-        Part::Total => lambda.iter().map(grey).collect(),
-        Part::Indirect => {
-            let eps: Vec<[f32; 4]> = gpu.read(&solved.rhs.epsilon, n)?;
-            lambda
-                .iter()
-                .zip(&eps)
-                .map(|(l, e)| grey(l) - grey(e))
-                .collect()
-        }
-    })
-}
-
 /// Both coefficient sets of a run for `part` (see the module comment), the fit on `phi`
 /// (the basis matrix at the probes) where it was read back. Returns also the largest
 /// difference between the host's `Phi lambda` and the GPU's fold of the solve's lambda at
@@ -352,11 +353,11 @@ pub fn coefficients(
     part: Part,
 ) -> Result<(FloorCoefficients, f64)> {
     let n = i.sites.len();
-    let row_scale: Vec<f32> = i.gpu.read(&i.solved.rhs.row_scale, n)?;
+    let row_scale = &i.solve.row_scale;
     let interpolant: Vec<f64> = i
         .sites
         .iter()
-        .zip(&row_scale)
+        .zip(row_scale)
         .map(|(s, &c)| c as f64 * reference_at(i.reference, i.geometry, s.position, part))
         .collect();
     let target: Vec<f64> = i
@@ -367,14 +368,14 @@ pub fn coefficients(
         .collect();
     let sc = i.probes.grid.sphere_count();
     let nan = (f64::NAN, f64::NAN);
-    let solve = solve_coefficients(i.gpu, i.solved, n, part)?;
+    let solve = i.solve.of(part);
     // Values -> coefficients that interpolate them (the values divided by c_k first: v_k
     // here are coefficients of the quasi-interpolant, c_k times a value).
     let interpolate = |v: &[f64]| {
         at_centroids.map(|pc| {
             let values: Vec<f64> = v
                 .iter()
-                .zip(&row_scale)
+                .zip(row_scale)
                 .map(|(x, &c)| if c != 0.0 { x / c as f64 } else { 0.0 })
                 .collect();
             let mut g = v.to_vec();
@@ -390,7 +391,7 @@ pub fn coefficients(
         })
     };
     let interpolating = interpolate(&interpolant);
-    let deblended = interpolate(&solve);
+    let deblended = interpolate(solve);
     let phi = match phi {
         Ok(phi) => phi,
         Err(why) => {
@@ -410,7 +411,7 @@ pub fn coefficients(
             ));
         }
     };
-    let at_solve = phi.apply(&solve);
+    let at_solve = phi.apply(solve);
     let check = if part == Part::Total {
         (0..at_solve.len())
             .filter(|&q| !i.pv.is_gap(q))
@@ -420,7 +421,7 @@ pub fn coefficients(
         f64::NAN
     };
     let w = probe_weights(i.pv, sc, i.peaks.0, i.peaks.1);
-    let mut x = solve.clone();
+    let mut x = solve.to_vec();
     let stats = least_squares(phi, &w, &target, &mut x, FIT_TOLERANCE, FIT_MAX_STEPS);
     let probe_rmse = ProbeRmse {
         solve: probe_rel_rmse(&at_solve, &target, i.pv, sc, i.peaks),

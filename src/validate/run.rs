@@ -1368,6 +1368,7 @@ impl Ctx<'_> {
             reference: &self.re,
             geometry: &geometry,
             peaks: (peak(&self.reference.b), peak(&self.reference.d)),
+            solve: &floors::SolveValues::read(self.gpu, solved)?,
         };
         let phi = floors::matrix(&inputs)?;
         let at_centroids = floors::matrix_at_centroids(&inputs)?;
