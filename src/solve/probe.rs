@@ -176,7 +176,6 @@ impl ProbeEvaluator {
             elements: Vec::new(),
             phi: Vec::new(),
             columns: n as usize,
-            truncated: 0,
         };
         self.batches(gpu, solved, queries, |batch, values| {
             let nq = batch.len();
@@ -184,7 +183,6 @@ impl ProbeEvaluator {
             let counts: Vec<u32> = gpu.read(&values.counts, nq)?;
             let entries: Vec<[u32; 2]> = gpu.read(&values.entries, nq * cap)?;
             for (q, &count) in counts.iter().enumerate() {
-                m.truncated += usize::from(count as usize > cap);
                 for e in &entries[q * cap..q * cap + (count as usize).min(cap)] {
                     // As wgsl/probe.wgsl: an index past the elements is no element.
                     if e[0] < n {
@@ -242,10 +240,9 @@ pub struct BasisMatrix {
     pub offsets: Vec<usize>,
     pub elements: Vec<u32>,
     pub phi: Vec<f32>,
-    /// The number of elements (columns).
+    /// The number of elements (columns). A row whose list was longer than the evaluation
+    /// kept is cut short, as the fold's sums are ([`ProbeValues::truncated`] counts them).
     pub columns: usize,
-    /// Rows whose list was longer than the evaluation kept (their sums are cut short).
-    pub truncated: usize,
 }
 
 impl BasisMatrix {

@@ -531,7 +531,6 @@ mod tests {
             elements: vec![0, 3, 1, 2, 3],
             phi: vec![0.5, 0.25, 1.0, -2.0, 4.0],
             columns: 4,
-            truncated: 0,
         };
         let x = [1.0, 2.0, 3.0, 4.0];
         let y = [5.0, 6.0, 7.0];

@@ -290,7 +290,7 @@ pub struct RunResult {
     pub curves: Curves,
     /// The same solve scored as the render's `--direct pixel` mode shows it.
     pub direct_pixel: PixelResult,
-    /// The basis-mode error with other coefficients over the same elements
+    /// The error in both modes with other coefficients over the same elements
     /// (src/validate/floors.rs): how much of the error is the basis's.
     pub floors: Floors,
 }
@@ -1346,9 +1346,9 @@ impl Ctx<'_> {
         Ok((result, solved))
     }
 
-    /// The run's error floors (src/validate/floors.rs): the interpolant's and the best
-    /// fit's coefficients evaluated at the probes on the GPU as the solve's lambda is, and
-    /// scored by the same metrics.
+    /// The run's error floors (src/validate/floors.rs): the interpolant's, the best fit's
+    /// and the interpolating coefficients, evaluated at the probes on the GPU as the solve's
+    /// lambda is and scored by the same metrics, in both modes.
     fn floors(
         &self,
         solved: &SolvedScene,
