@@ -1,8 +1,8 @@
 //! How much of a run's error is the basis's and how much the solve's (`gpurad validate`,
 //! VALIDATION.md "Where the error is"). The solve's basis-mode radiosity is
-//! B(p) = sum_k lambda_k phi_k(p) with lambda from the Jacobi iteration; two other sets of
-//! coefficients over the same elements, evaluated the same way at the same probes, bound
-//! what any solve could do with them:
+//! B(p) = sum_k lambda_k phi_k(p) with lambda from the Jacobi iteration; other sets of
+//! coefficients over the same elements, evaluated the same way at the same probes, say
+//! what a solve could do with them:
 //!
 //! - **the interpolant**: lambda_k = c_k B_ref(x_k), the reference's radiosity at each
 //!   centroid x_k (c_k the row scale that turns a value into a coefficient, 1 but for
@@ -18,7 +18,6 @@
 //!   solve's). No coefficients over these elements come closer to the reference at the
 //!   probes: the representation's floor. (The table's metric averages each parallel and
 //!   circle first, so its floor is this fit's score, not a strict bound.)
-//!
 //! - **interpolating coefficients**: the coefficients g whose reconstruction passes through
 //!   given values at the centroids, sum_j g_j phi_j(x_i) = v_i (Phi_c g = v, Phi_c the basis
 //!   at the centroids; least squares by the same CGLS from g = v), for v the reference's
@@ -78,6 +77,36 @@ pub fn reference_at(re: &Reference, g: &SphereDisk, p: [f32; 3], part: Part) -> 
         (Ok(zeta), Part::Indirect) => re.b_indirect_at(zeta),
         (Err(u), Part::Total) => re.d_at(u),
         (Err(u), Part::Indirect) => re.d_indirect_at(u),
+    }
+}
+
+/// The reference at every probe, in both parts: the same for every run (the probes are
+/// placed once), so made once per validation rather than once per run and mode.
+pub struct ProbeTargets {
+    pub total: Vec<f64>,
+    pub indirect: Vec<f64>,
+}
+
+impl ProbeTargets {
+    pub fn new(re: &Reference, g: &SphereDisk, probes: &Probes) -> ProbeTargets {
+        let at = |part| {
+            probes
+                .sites
+                .iter()
+                .map(|s| reference_at(re, g, s.position, part))
+                .collect()
+        };
+        ProbeTargets {
+            total: at(Part::Total),
+            indirect: at(Part::Indirect),
+        }
+    }
+
+    pub fn of(&self, part: Part) -> &[f64] {
+        match part {
+            Part::Total => &self.total,
+            Part::Indirect => &self.indirect,
+        }
     }
 }
 
@@ -258,6 +287,8 @@ pub struct FloorInputs<'a> {
     pub peaks: (f64, f64),
     /// The solve's coefficients, read back once ([`SolveValues::read`]).
     pub solve: &'a SolveValues,
+    /// The reference at the probes ([`ProbeTargets::new`]).
+    pub targets: &'a ProbeTargets,
 }
 
 /// The solve's coefficients on the host, one grey value per element: lambda for the
@@ -319,8 +350,8 @@ pub fn matrix_at_centroids(i: &FloorInputs) -> Result<Option<BasisMatrix>> {
     Ok(Some(i.evaluator.matrix(i.gpu, i.solved, i.sites)?))
 }
 
-/// A run's coefficient sets for one part: the interpolant's, and the best fit's with its
-/// statistics, or why it was not made.
+/// A run's coefficient sets for one part: the interpolant's, the interpolating ones, and
+/// the best fit's with its statistics, or why it was not made.
 pub struct FloorCoefficients {
     pub interpolant: Vec<f64>,
     /// Interpolating the reference's values and the solve's at the centroids (None without
@@ -342,7 +373,7 @@ pub struct ProbeRmse {
     pub best_fit: (f64, f64),
 }
 
-/// Both coefficient sets of a run for `part` (see the module comment), the fit on `phi`
+/// The coefficient sets of a run for `part` (see the module comment), the fit on `phi`
 /// (the basis matrix at the probes) where it was read back. Returns also the largest
 /// difference between the host's `Phi lambda` and the GPU's fold of the solve's lambda at
 /// a covered probe (a check of the read-back matrix; NaN without it).
@@ -360,12 +391,7 @@ pub fn coefficients(
         .zip(row_scale)
         .map(|(s, &c)| c as f64 * reference_at(i.reference, i.geometry, s.position, part))
         .collect();
-    let target: Vec<f64> = i
-        .probes
-        .sites
-        .iter()
-        .map(|s| reference_at(i.reference, i.geometry, s.position, part))
-        .collect();
+    let target = i.targets.of(part);
     let sc = i.probes.grid.sphere_count();
     let nan = (f64::NAN, f64::NAN);
     let solve = i.solve.of(part);
@@ -422,11 +448,11 @@ pub fn coefficients(
     };
     let w = probe_weights(i.pv, sc, i.peaks.0, i.peaks.1);
     let mut x = solve.to_vec();
-    let stats = least_squares(phi, &w, &target, &mut x, FIT_TOLERANCE, FIT_MAX_STEPS);
+    let stats = least_squares(phi, &w, target, &mut x, FIT_TOLERANCE, FIT_MAX_STEPS);
     let probe_rmse = ProbeRmse {
-        solve: probe_rel_rmse(&at_solve, &target, i.pv, sc, i.peaks),
-        interpolant: probe_rel_rmse(&phi.apply(&interpolant), &target, i.pv, sc, i.peaks),
-        best_fit: probe_rel_rmse(&phi.apply(&x), &target, i.pv, sc, i.peaks),
+        solve: probe_rel_rmse(&at_solve, target, i.pv, sc, i.peaks),
+        interpolant: probe_rel_rmse(&phi.apply(&interpolant), target, i.pv, sc, i.peaks),
+        best_fit: probe_rel_rmse(&phi.apply(&x), target, i.pv, sc, i.peaks),
     };
     Ok((
         FloorCoefficients {

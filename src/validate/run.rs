@@ -1241,6 +1241,8 @@ struct Ctx<'a> {
     /// The reference itself, for its values at the centroids (src/validate/floors.rs).
     re: Reference,
     probes: Option<Probes>,
+    /// The reference at the probes (made with the probes).
+    targets: Option<floors::ProbeTargets>,
     /// The probes as the render's primary hits (made with the probes).
     pixel_hits: Option<PrimaryHits>,
     /// The scene's camera: the render wants one, and uses none with kept primary hits.
@@ -1269,6 +1271,11 @@ impl Ctx<'_> {
                 &self.o.grid,
             )?;
             self.pixel_hits = Some(p.primary_hits(self.gpu)?);
+            self.targets = Some(floors::ProbeTargets::new(
+                &self.re,
+                &self.check.geometry(),
+                &p,
+            ));
             self.probes = Some(p);
         }
         let probes = self
@@ -1369,6 +1376,10 @@ impl Ctx<'_> {
             geometry: &geometry,
             peaks: (peak(&self.reference.b), peak(&self.reference.d)),
             solve: &floors::SolveValues::read(self.gpu, solved)?,
+            targets: self
+                .targets
+                .as_ref()
+                .ok_or_else(|| Error::Gpu("the probes' reference values were not made".into()))?,
         };
         let phi = floors::matrix(&inputs)?;
         let at_centroids = floors::matrix_at_centroids(&inputs)?;
@@ -1969,6 +1980,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         reference: refc.clone(),
         re: re.clone(),
         probes: None,
+        targets: None,
         pixel_hits: None,
         cam,
     };
