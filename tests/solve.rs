@@ -643,6 +643,17 @@ fn gather_merged_on(
     rays: (u32, GatherLists),
     merge: bool,
 ) -> SparseTransfer {
+    try_gather(g, scene, r, basis, rays, merge).unwrap()
+}
+
+fn try_gather(
+    g: &gpurad::gpu::Gpu,
+    scene: &Scene,
+    r: &Run,
+    basis: Basis,
+    rays: (u32, GatherLists),
+    merge: bool,
+) -> gpurad::error::Result<SparseTransfer> {
     let gs = GpuScene::upload(g, scene).unwrap();
     let ev = gpurad::solve::bases::BasisEvaluator::new(g).unwrap();
     let (lo, hi) = scene.bounds();
@@ -662,7 +673,6 @@ fn gather_merged_on(
         .unwrap()
         .with_merged_rows(merge)
         .build(g, &r.bvh, &gs, &mats, &elements, rays, 5)
-        .unwrap()
 }
 
 fn furnace_box() -> Scene {
@@ -1149,5 +1159,193 @@ fn merged_rows_hold_the_sums_of_the_unmerged_rows() {
             merged.nonzeros * 10 < plain.nonzeros * 9,
             "{lists:?}: merging took fewer than a tenth of the entries away"
         );
+    }
+}
+
+/// Iterations of `loops` loops of `trips` each, one after another in one invocation, as the
+/// adapter runs them (each loop counts its own; llvmpipe shares one budget among them).
+fn loop_trips(g: &gpurad::gpu::Gpu, loops: u32, trips: u32) -> Vec<u32> {
+    let src = r#"
+@group(0) @binding(0) var<storage, read_write> out: array<u32>;
+@compute @workgroup_size(1)
+fn main() {
+    let loops = out[0];
+    let trips = out[1];
+    for (var l = 0u; l < loops; l = l + 1u) {
+        var done = 0u;
+        for (var i = 0u; i < trips; i = i + 1u) {
+            done = done + 1u;
+        }
+        out[2u + l] = done;
+    }
+}
+"#;
+    let module = g.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("loop trips"),
+        source: wgpu::ShaderSource::Wgsl(src.into()),
+    });
+    let pipeline = g
+        .device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("loop trips"),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+    let mut init = vec![0u32; 2 + loops as usize];
+    init[0] = loops;
+    init[1] = trips;
+    let buf = g.storage_init("loop trips", &init).unwrap();
+    let bg = g.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("loop trips"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: buf.as_entire_binding(),
+        }],
+    });
+    let mut enc = g.encoder("loop trips");
+    {
+        let mut pass = enc.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(1, 1, 1);
+    }
+    g.submit(enc);
+    g.read::<u32>(&buf, 2 + loops as usize).unwrap()[2..].to_vec()
+}
+
+#[test]
+fn the_adapter_loop_limit_is_as_gpu_loop_limit_says() {
+    // gpurad's stages whose loops grow with the input check them against
+    // `Gpu::loop_limit` (llvmpipe: 65,535 iterations of all of an invocation's loops
+    // together, then every loop exits silently). Measured here, so a Mesa that changes it
+    // fails this test rather than gpurad's results.
+    let g = gpu();
+    let one = loop_trips(g, 1, 100_000)[0] as u64;
+    let two = loop_trips(g, 2, 40_000);
+    eprintln!(
+        "{}: one loop of 100,000 ran {one}; two of 40,000 ran {} and {}",
+        g.info.name, two[0], two[1]
+    );
+    match g.loop_limit() {
+        Some(limit) => {
+            // A back-edge or two either side of the limit (the loop's own exit test).
+            assert!(one.abs_diff(limit) <= 2, "one loop: {one} against {limit}");
+            assert_eq!(two[0], 40_000);
+            // The second loop gets what the first left: one budget for the invocation.
+            let total = two[0] as u64 + two[1] as u64;
+            assert!(
+                total.abs_diff(limit) <= 4,
+                "two loops: {total} against {limit}"
+            );
+        }
+        None => {
+            assert_eq!(one, 100_000);
+            assert_eq!(two, vec![40_000, 40_000]);
+        }
+    }
+}
+
+#[test]
+fn phi_s_gather_rows_are_dense_and_keep_every_ray() {
+    // phi_S is global: a gather ray's hit on the validation's disk lists about 1,434 of
+    // 1,470 elements, so a receiver's 80 rays carry about 115,000 entries. Copied as lists
+    // (wgsl/compact_rows.wgsl compact_main) they passed lavapipe's loop limit, the copies
+    // ended early, and the sphere's underside lost up to half its light (VALIDATION.md).
+    // The rows are now summed per element (dense_main: M iterations an invocation).
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sphere_disk.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let g = gpu();
+    let n = 1470u32;
+    let r = run(&scene, n, Basis::Shepard);
+    let nu = n as usize;
+    // Row i as n sums, from the chunks' spans and entries.
+    let rows_of = |t: &SparseTransfer| -> Vec<Vec<f64>> {
+        let mut rows = vec![vec![0.0f64; nu]; nu];
+        for c in &t.chunks {
+            let spans: Vec<[u32; 2]> = g.read(&c.spans, c.rows as usize).unwrap();
+            let end = spans
+                .iter()
+                .map(|s| (s[0] + s[1]) as usize)
+                .max()
+                .unwrap_or(0);
+            let entries: Vec<[u32; 2]> = g.read(&c.entries, end.max(1)).unwrap();
+            for (k, s) in spans.iter().enumerate() {
+                let row = &mut rows[c.first_row as usize + k];
+                for e in &entries[s[0] as usize..(s[0] + s[1]) as usize] {
+                    row[e[0] as usize] += f32::from_bits(e[1]) as f64;
+                }
+            }
+        }
+        rows
+    };
+    for m in [16u32, 80] {
+        let t = gather_on(g, &scene, &r, Basis::Shepard, (m, GatherLists::Full));
+        assert_eq!(t.nonzeros, n as u64 * n as u64, "{m} rays: dense rows");
+        assert_eq!(t.overflows, 0);
+        let rows = rows_of(&t);
+        // phi_S sums to 1 wherever an element counts, so a row's entries add up to the
+        // number of its rays whose hit has a count.
+        let mut worst = 0.0f64;
+        for c in &t.chunks {
+            let counts: Vec<u32> = g.read(&c.counts, (c.rows * m) as usize).unwrap();
+            for k in 0..c.rows as usize {
+                let hits = counts[k * m as usize..(k + 1) * m as usize]
+                    .iter()
+                    .filter(|&&x| x > 0)
+                    .count() as f64;
+                let sum: f64 = rows[c.first_row as usize + k].iter().sum();
+                worst = worst.max((sum - hits).abs() / m as f64);
+            }
+        }
+        eprintln!(
+            "phi_S gather, {m} rays: {} chunks, rows' mass off by {worst:.2e} of M at most",
+            t.chunks.len()
+        );
+        assert!(worst < 1e-4, "{m} rays: a row lost {worst} of its rays");
+    }
+    // The dense rows against the lists summed on the CPU, at 16 rays (where the lists fit
+    // the loop limit): the same phi from the same rays.
+    let lists = rows_of(&gather_merged_on(
+        g,
+        &scene,
+        &r,
+        Basis::Shepard,
+        (16, GatherLists::Full),
+        false,
+    ));
+    let dense = rows_of(&gather_on(
+        g,
+        &scene,
+        &r,
+        Basis::Shepard,
+        (16, GatherLists::Full),
+    ));
+    let diff = lists
+        .iter()
+        .zip(&dense)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0f64, f64::max);
+    assert!(diff < 1e-5, "dense rows against the summed lists: {diff}");
+    // Where the lists do not fit (80 rays, unmerged), an error naming the limit, not rows
+    // cut short.
+    if g.loop_limit().is_some() {
+        let e = try_gather(
+            g,
+            &scene,
+            &r,
+            Basis::Shepard,
+            (80, GatherLists::Full),
+            false,
+        )
+        .err()
+        .expect("80 rays of phi_S lists pass the loop limit");
+        assert!(e.to_string().contains("ends every shader loop"), "{e}");
     }
 }

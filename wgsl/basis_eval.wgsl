@@ -138,3 +138,77 @@ fn eval_main(
         entries[base + j] = vec2<u32>(e.x, bitcast<u32>(phi));
     }
 }
+
+// phi_S with every element in its own slot (slot k = element k; phi 0 where it does not
+// count), for the gather estimator's dense rows (wgsl/compact_rows.wgsl `dense_main`,
+// src/solve/transfer.rs): a global basis has about every element at every hit, so a
+// receiver's row is dense, and summing its M rays' phi per element needs them at fixed
+// places. `capacity` = the number of elements. The same weights, choice of group, exact
+// hits and sums in the same order as eval_main, so phi is the same bit for bit. Count: the
+// elements where phi > 0, as eval_main's (0: no element counts there).
+@compute @workgroup_size(64)
+fn shepard_dense_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let q = linear_workgroup(wid, nwg) * 64u + lid;
+    if q >= params.num_queries {
+        return;
+    }
+    let p = queries[q].position;
+    let n = queries[q].normal;
+    let group = queries[q].group;
+    let base = q * params.capacity;
+    let ne = min(params.num_elements, params.capacity);
+    if all(n == vec3<f32>(0.0)) {
+        // No surface: no slot is read (dense_main skips a ray whose count is 0).
+        counts[q] = 0u;
+        return;
+    }
+    var own = 0u;
+    var other = 0u;
+    var own_sum = 0.0;
+    var other_sum = 0.0;
+    var own_exact = INVALID;
+    var other_exact = INVALID;
+    // Raw weights first (slot k keeps w_k until the second loop normalises it).
+    for (var k = 0u; k < ne; k = k + 1u) {
+        let e = elements[k];
+        let w = raw_weight(BASIS_SHEPARD, p, n, e.position, e.normal, 0.0, 0.0);
+        entries[base + k] = vec2<u32>(k, bitcast<u32>(w));
+        if w <= 0.0 {
+            continue;
+        }
+        if same_group(group, e.group) {
+            own = own + 1u;
+            own_sum = own_sum + w;
+            if w >= INF_DISTANCE {
+                own_exact = k;
+            }
+        } else {
+            other = other + 1u;
+            other_sum = other_sum + w;
+            if w >= INF_DISTANCE {
+                other_exact = k;
+            }
+        }
+    }
+    // The own group's elements where any covers the point, else the others.
+    let use_own = own > 0u;
+    let sum = select(other_sum, own_sum, use_own);
+    let exact = select(other_exact, own_exact, use_own);
+    for (var k = 0u; k < ne; k = k + 1u) {
+        let w = bitcast<f32>(entries[base + k].y);
+        var phi = 0.0;
+        if w > 0.0 && (!use_own || same_group(group, elements[k].group)) {
+            if exact != INVALID {
+                phi = select(0.0, 1.0, k == exact); // Shepard interpolates at its centroids
+            } else {
+                phi = w / sum;
+            }
+        }
+        entries[base + k] = vec2<u32>(k, bitcast<u32>(phi));
+    }
+    counts[q] = select(other, own, use_own);
+}

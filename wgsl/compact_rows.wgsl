@@ -157,3 +157,39 @@ fn merge_main(
     }
     spans[r] = vec2<u32>(span.x, w - span.x);
 }
+
+// phi_S's rows dense (after wgsl/basis_eval.wgsl `shepard_dense_main`, same bindings as
+// compact_main with `capacity` = n, the number of elements): entry k of row r is element k
+// with the sum of phi_k over the row's M rays, so a row holds n entries where compact_main
+// would copy M lists of about n each (merge_main's table of MERGE_SLOTS cannot fold n
+// distinct elements). One invocation per (row, element): M iterations each, where
+// compact_main's M x n per row passed the 65,535 loop iterations after which llvmpipe
+// (lavapipe) ends every loop of an invocation (src/gpu/mod.rs `Gpu::loop_limit`), and the
+// rows it left cut short lost up to half the light on the validation's sphere.
+@compute @workgroup_size(64)
+fn dense_main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let t = linear_workgroup(wid, nwg) * 64u + lid;
+    let n = params.capacity;
+    if t >= params.rows * n {
+        return;
+    }
+    let r = t / n;
+    let k = t % n;
+    let m = params.rays_per_receiver;
+    var sum = 0.0;
+    for (var ray = 0u; ray < m; ray = ray + 1u) {
+        let q = r * m + ray;
+        // A ray with no surface at its hit left its slots as they were.
+        if counts[q] > 0u {
+            sum = sum + bitcast<f32>(padded[q * n + k].y);
+        }
+    }
+    packed[t] = vec2<u32>(k, bitcast<u32>(sum));
+    if k == 0u {
+        spans[r] = vec2<u32>(r * n, n);
+    }
+}

@@ -15,6 +15,9 @@ pub mod timer;
 use crate::{Error, Result};
 use serde::Serialize;
 
+/// Loop iterations llvmpipe lets an invocation run ([`Gpu::loop_limit`]).
+pub const LLVMPIPE_LOOP_LIMIT: u64 = 65_535;
+
 /// A device and queue with the facts about the adapter that stages need.
 #[derive(Clone)]
 pub struct Gpu {
@@ -298,6 +301,23 @@ impl Gpu {
             caps,
             ..self.clone()
         }
+    }
+
+    /// Loop iterations one invocation may run, all its loops together, before the driver
+    /// ends them, where a limit is known. llvmpipe (lavapipe) keeps one counter per shader,
+    /// decremented at every loop's back-edge and shared by all of its loops, and once it
+    /// reaches 0 every loop exits, silently (Mesa's gallivm, `LP_MAX_TGSI_LOOP_ITERATIONS`
+    /// = 65,535). It counts the loops of a SIMD group of invocations, which run while any
+    /// lane is active, so a group takes the longest of its lanes' trips at each loop.
+    /// tests/loop_limit.rs measures it. Stages whose loops grow with the input check
+    /// against it and stop with an error rather than return cut-short results
+    /// (src/solve/transfer.rs). None: no limit known (a GPU's watchdog bounds the time
+    /// instead: src/gpu/submit.rs).
+    pub fn loop_limit(&self) -> Option<u64> {
+        let llvmpipe = [&self.info.driver, &self.info.name]
+            .iter()
+            .any(|s| s.to_ascii_lowercase().contains("llvmpipe"));
+        llvmpipe.then_some(LLVMPIPE_LOOP_LIMIT)
     }
 
     /// Largest storage binding, in bytes, this device allows (capped to what one u32 binding

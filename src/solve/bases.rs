@@ -110,13 +110,11 @@ pub struct BasisEvaluator {
 impl BasisEvaluator {
     pub fn new(gpu: &Gpu) -> Result<BasisEvaluator> {
         let s = Stage::new(gpu, "support_boxes.wgsl")?;
+        let e = Stage::new(gpu, "basis_eval.wgsl")?;
         Ok(BasisEvaluator {
             supports: (s.clone(), s.kernel(gpu, "supports_main")),
             grid: SupportGridBuilder::new(gpu)?,
-            eval: {
-                let e = Stage::new(gpu, "basis_eval.wgsl")?;
-                (e.clone(), e.kernel(gpu, "eval_main"))
-            },
+            eval: (e.clone(), e.kernel(gpu, "eval_main")),
         })
     }
 
@@ -211,6 +209,64 @@ impl BasisEvaluator {
         grid: &SupportGrid,
         sites: &Sites,
         radii: &Radii,
+        queries: (&wgpu::Buffer, u32),
+        capacity: u32,
+        entries: &wgpu::Buffer,
+    ) -> Result<BasisValues> {
+        self.eval_with(
+            &self.eval.1,
+            gpu,
+            basis,
+            grid,
+            sites,
+            radii,
+            queries,
+            capacity,
+            entries,
+        )
+    }
+
+    /// phi_S at `num_queries` points into `entries` with every element in its own slot
+    /// (slot k of a query = element k, phi 0 where it does not count; `capacity` = the
+    /// number of elements; `grid` only fills the bindings, phi_S needs none), for the
+    /// gather estimator's dense rows
+    /// (wgsl/basis_eval.wgsl `shepard_dense_main`); phi is the same as
+    /// [`BasisEvaluator::evaluate_into`]'s.
+    pub fn evaluate_shepard_dense_into(
+        &self,
+        gpu: &Gpu,
+        grid: &SupportGrid,
+        sites: &Sites,
+        radii: &Radii,
+        queries: (&wgpu::Buffer, u32),
+        entries: &wgpu::Buffer,
+    ) -> Result<BasisValues> {
+        // Made on first use (only phi_S's gather needs it; made once per device).
+        self.eval_with(
+            &self.eval.0.kernel(gpu, "shepard_dense_main"),
+            gpu,
+            Basis::Shepard,
+            grid,
+            sites,
+            radii,
+            queries,
+            sites.count,
+            entries,
+        )
+    }
+
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the evaluation's inputs, named apart"
+    )]
+    fn eval_with(
+        &self,
+        kernel: &Kernel,
+        gpu: &Gpu,
+        basis: Basis,
+        grid: &SupportGrid,
+        sites: &Sites,
+        radii: &Radii,
         (queries, num_queries): (&wgpu::Buffer, u32),
         capacity: u32,
         entries: &wgpu::Buffer,
@@ -234,7 +290,7 @@ impl BasisEvaluator {
                 capacity,
             },
         );
-        let (stage, kernel) = &self.eval;
+        let stage = &self.eval.0;
         let [a, b, c] = grid.bindings();
         let bg = stage.bind(
             gpu,

@@ -216,6 +216,79 @@ pub fn gather_chunk_rows(
     Some(fit.min(by_rays).min(n.next_multiple_of(64) as u64) as u32)
 }
 
+/// Loop iterations one SIMD group of wgsl/compact_rows.wgsl `compact_main` runs for the
+/// rows of `counts` (M rays a row, lists of `capacity` at most), a bound on `merge_main`'s
+/// and wgsl/jacobi_sparse.wgsl's too (each row's entries once, and merge_main's table
+/// twice): the rays' loop twice, the workgroup's placement (64), and at each ray the
+/// longest kept list among the workgroup's 64 rows (its lanes run the inner loop together),
+/// once per entry for full lists and twice for sampled ones (the weight's sum and the pick).
+pub fn compact_loop_iterations(
+    counts: &[u32],
+    (m, capacity): (u32, u32),
+    lists: GatherLists,
+) -> u64 {
+    let m = m.max(1) as usize;
+    let per_entry = match lists {
+        GatherLists::Full => 1,
+        GatherLists::Sampled => 2,
+    };
+    counts
+        .chunks(64 * m)
+        .map(|group| {
+            let longest: u64 = (0..m)
+                .map(|ray| {
+                    group
+                        .chunks(m)
+                        .map(|row| row.get(ray).map_or(0, |&c| c.min(capacity)) as u64)
+                        .max()
+                        .unwrap_or(0)
+                })
+                .sum();
+            (2 * m as u64 + 64).max(128) + per_entry * longest
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+/// Stop where the rows of `counts` need more loop iterations than the adapter runs
+/// ([`Gpu::loop_limit`]): their copies would end early and R would lose light, silently.
+fn compact_loop_check(
+    gpu: &Gpu,
+    counts: &[u32],
+    (m, capacity): (u32, u32),
+    lists: GatherLists,
+) -> Result<()> {
+    let Some(limit) = gpu.loop_limit() else {
+        return Ok(());
+    };
+    let needed = compact_loop_iterations(counts, (m, capacity), lists);
+    if needed > limit {
+        return Err(Error::Limits(format!(
+            "gather transfer: packing a row of {m} rays' basis lists takes {needed} loop \
+             iterations, and {} ends every shader loop after {limit}; use fewer --rays",
+            gpu.info.name
+        )));
+    }
+    Ok(())
+}
+
+/// phi_S's evaluation (wgsl/basis_eval.wgsl) loops over every element, twice for its dense
+/// rows: n within the adapter's loop limit ([`Gpu::loop_limit`]).
+pub fn shepard_loop_check(gpu: &Gpu, n: u32) -> Result<()> {
+    if let Some(limit) = gpu.loop_limit()
+        && 2 * n as u64 + 64 > limit
+    {
+        return Err(Error::Limits(format!(
+            "phi_S: {n} elements; its evaluation loops over every element twice, and {} \
+             ends every shader loop after {limit}, so at most {} elements; use fewer \
+             --centroids or another --basis",
+            gpu.info.name,
+            (limit - 64) / 2
+        )));
+    }
+    Ok(())
+}
+
 pub struct PairwiseTransfer {
     kernel: Traversal,
     near: Traversal,
@@ -396,7 +469,8 @@ struct GatherParams {
 /// (wgsl/compact_rows.wgsl): local row i is `entries[spans[i].0 ..][.. spans[i].1]`, the
 /// (element, phi) lists of the basis at its M rays' hits, their repeated elements mostly
 /// merged (`merge_main`, then moved to a buffer of their own size by wgsl/repack_rows.wgsl;
-/// without it, the lists one after another in ray order).
+/// without it, the lists one after another in ray order). phi_S's full lists are summed
+/// into dense rows instead: n entries a row, element k at k (`dense_main`).
 pub struct SparseChunk {
     pub first_row: u32,
     pub rows: u32,
@@ -581,7 +655,8 @@ impl GatherTransfer {
     }
 
     /// This estimator with its rows' repeated elements merged or not (on by default): the
-    /// unmerged rows keep each ray's basis list in turn, which tests read ray by ray.
+    /// unmerged rows keep each ray's basis list in turn, which tests read ray by ray. Merged,
+    /// phi_S's full lists become dense rows (`dense_main`).
     pub fn with_merged_rows(mut self, merge: bool) -> GatherTransfer {
         self.merge_rows = merge;
         self
@@ -924,6 +999,67 @@ impl GatherTransfer {
         })
     }
 
+    /// phi_S's dense rows of one chunk (wgsl/compact_rows.wgsl `dense_main` over the
+    /// values of wgsl/basis_eval.wgsl `shepard_dense_main`): n entries a row, element k
+    /// at k, nothing to merge or repack.
+    fn compact_dense(
+        &self,
+        gpu: &Gpu,
+        values: super::bases::BasisValues,
+        (first, rows): (u32, u32),
+        m: u32,
+    ) -> Result<SparseChunk> {
+        let n = values.capacity;
+        let nonzeros = rows as u64 * n as u64;
+        let entries = gpu.storage("gather rows", nonzeros.max(1) * 8)?;
+        let spans = gpu.storage("gather row spans", rows as u64 * 8)?;
+        let placed = gpu.storage_init("gather rows placed", &[0u32])?;
+        let params = gpu.uniform(
+            "compact params",
+            &CompactParams {
+                rows,
+                rays_per_receiver: m,
+                capacity: n,
+                sampled: 0,
+                first_slot: first * m,
+                seed: 0,
+                pad: [0; 2],
+            },
+        );
+        let bg = self.compact_stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("counts", values.counts.as_entire_binding()),
+                ("padded", values.entries.as_entire_binding()),
+                ("packed", entries.as_entire_binding()),
+                ("spans", spans.as_entire_binding()),
+                ("placed", placed.as_entire_binding()),
+            ],
+        )?;
+        let mut enc = gpu.encoder("dense rows");
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            // Made on first use (only phi_S's gather needs it; made once per device).
+            self.compact_stage.kernel(gpu, "dense_main").dispatch(
+                &mut pass,
+                &bg,
+                nonzeros.div_ceil(64) as u32,
+                gpu.limits.max_compute_workgroups_per_dimension,
+            );
+        }
+        gpu.submit(enc);
+        Ok(SparseChunk {
+            first_row: first,
+            rows,
+            capacity: n,
+            counts: values.counts,
+            entries,
+            spans,
+            nonzeros,
+        })
+    }
+
     /// Move `c`'s merged rows into a buffer of their own size (wgsl/repack_rows.wgsl), so R
     /// keeps `c.nonzeros` entries rather than the room of the unmerged lists.
     fn repack_chunk(&self, gpu: &Gpu, c: &mut SparseChunk) -> Result<()> {
@@ -993,6 +1129,14 @@ impl GatherTransfer {
             per_chunk.min(n) as u64 * m as u64 * capacity as u64 * 8,
         )?;
         let per_ray = lists.kept_per_ray(capacity);
+        // phi_S is global: about every element is at every hit, so its rows are dense, n
+        // entries each, summed per element over the rows' rays (wgsl/compact_rows.wgsl
+        // `dense_main`) rather than M lists of n packed one after another.
+        // (Unmerged rows keep the lists, which tests read ray by ray.)
+        let dense = basis == Basis::Shepard && lists == GatherLists::Full && self.merge_rows;
+        if basis == Basis::Shepard {
+            shepard_loop_check(gpu, n)?;
+        }
         // (lists cut at `capacity`, entries kept) of a chunk's counts.
         let tally = |counts: &[u32]| {
             (
@@ -1028,6 +1172,20 @@ impl GatherTransfer {
             }
             self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), &gathered)?;
             gpu.submit(enc);
+            if dense {
+                let values = self.evaluator.evaluate_shepard_dense_into(
+                    gpu,
+                    e.support_grid,
+                    sites,
+                    e.radii,
+                    (&scratch.queries, slots as u32),
+                    &padded,
+                )?;
+                chunks.push(self.compact_dense(gpu, values, (first, rows), m)?);
+                nonzeros += rows as u64 * n as u64;
+                first += rows;
+                continue;
+            }
             let values = self.evaluator.evaluate_into(
                 gpu,
                 basis,
@@ -1041,7 +1199,9 @@ impl GatherTransfer {
             let room = match lists {
                 // The counts size the packed rows: a readback per chunk (one u32 per ray).
                 GatherLists::Full => {
-                    let (cut, kept) = tally(&gpu.read(&values.counts, slots as usize)?);
+                    let counts: Vec<u32> = gpu.read(&values.counts, slots as usize)?;
+                    compact_loop_check(gpu, &counts, (m, capacity), lists)?;
+                    let (cut, kept) = tally(&counts);
                     overflows += cut;
                     nonzeros += kept;
                     kept
@@ -1054,13 +1214,16 @@ impl GatherTransfer {
             first += rows;
         }
         if lists == GatherLists::Sampled {
-            // The statistics, once every chunk is recorded: lists cut.
+            // The statistics, once every chunk is recorded: lists cut; and whether the
+            // picks ran to the end of their lists (sized only now, not to wait before).
             for c in &chunks {
-                overflows += tally(&gpu.read(&c.counts, c.rows as usize * m as usize)?).0;
+                let counts: Vec<u32> = gpu.read(&c.counts, c.rows as usize * m as usize)?;
+                compact_loop_check(gpu, &counts, (m, capacity), lists)?;
+                overflows += tally(&counts).0;
             }
         }
         drop(padded);
-        if self.merge_rows || lists == GatherLists::Sampled {
+        if !dense && (self.merge_rows || lists == GatherLists::Sampled) {
             // The entries the rows hold once merged (the spans' lengths): the statistics,
             // and the size of the buffer the merged rows move to (a readback per chunk).
             nonzeros = 0;
