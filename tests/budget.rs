@@ -488,3 +488,35 @@ fn a_cpu_adapter_holds_more_than_its_reported_heap() {
         heap >> 20
     );
 }
+
+#[test]
+fn phi_s_past_the_loop_limit_is_refused_before_it_starts() {
+    // phi_S visits every element up to three times a point (wgsl/basis_eval.wgsl), so on
+    // an adapter that ends loops (lavapipe: 65,535 iterations) a large phi_S solve would
+    // come out wrong, not just slow: refused before anything is allocated, with the limit.
+    let gpu = open();
+    let scene = cornell();
+    let o = |n| SolveOptions {
+        basis: gpurad::solve::bases::Basis::Shepard,
+        ..options(n, TransferKind::Gather)
+    };
+    let Some(limit) = gpu.loop_limit() else {
+        eprintln!("{}: no loop limit known; nothing to refuse", gpu.info.name);
+        return;
+    };
+    let most = ((limit - 64) / 3) as u32;
+    let e = gpurad::solve::budget::preflight(&gpu, &scene, &o(most + 1))
+        .err()
+        .expect("one element past the limit is refused");
+    let m = e.to_string();
+    assert!(
+        m.contains(&format!("{} elements", most + 1))
+            && m.contains(&format!("at most {most} elements"))
+            && m.contains(&format!("after {limit} iterations")),
+        "{m}"
+    );
+    // At the cap the loop check lets it through (the memory preflight may still refuse).
+    if let Err(e) = gpurad::solve::budget::preflight(&gpu, &scene, &o(most)) {
+        assert!(!e.to_string().contains("shader loop"), "{e}");
+    }
+}

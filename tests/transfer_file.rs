@@ -92,6 +92,42 @@ fn gather_transfer_round_trips() {
 }
 
 #[test]
+fn shepard_gather_transfer_round_trips() {
+    // phi_S's dense rows (n entries each, src/solve/transfer.rs `dense_main`).
+    round_trip(TransferKind::Gather, Basis::Shepard);
+}
+
+#[test]
+fn shepard_rows_of_receivers_whose_rays_all_miss_load() {
+    // On the open sphere-disk scene most of the disk's rays go to the sky: a dense row
+    // holds n entries where its rays' lists hold none, which the file check allows for
+    // phi_S (it refused such files as corrupted when the rows first became dense).
+    let g = gpu();
+    let scene = common::scene_file("sphere_disk.gltf");
+    let o = options(TransferKind::Gather, Basis::Shepard);
+    let solved = Solver::new(g)
+        .unwrap()
+        .solve(g, &scene, &o, &|_| {})
+        .unwrap();
+    let file = dir("shepard-misses").join("sd.gprt");
+    transfer_file::save(
+        g,
+        &file,
+        &solved,
+        &scene,
+        &TransferKey::of(&o, TransferKind::Gather),
+    )
+    .unwrap();
+    let loaded = transfer_file::read(&file).unwrap();
+    let again = Solver::new(g)
+        .unwrap()
+        .solve_loaded(g, &scene, &loaded, &o, &|_| {})
+        .unwrap();
+    let same = max_rel_diff(&lambda(&again), &lambda(&solved));
+    assert!(same <= 1e-6, "{same:.2e}");
+}
+
+#[test]
 fn gather_transfer_with_sampled_lists_round_trips() {
     // One entry per ray: the file keeps them, and says so (a load asking for full lists
     // is refused with the difference).

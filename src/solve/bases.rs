@@ -61,6 +61,31 @@ impl Basis {
     }
 }
 
+/// Stop before a solve whose basis evaluation would loop past the adapter's limit
+/// ([`Gpu::loop_limit`]; llvmpipe's 65,535 iterations an invocation): phi_S visits every
+/// element at every point, up to three times in wgsl/basis_eval.wgsl `eval_main` (the
+/// weights, the move of another group's list, the normalisation) and twice in
+/// `shepard_dense_main` and wgsl/element_sums.wgsl, so its elements are capped at a third
+/// of the limit. phi_L and phi_G walk the support grid: hundreds of iterations.
+pub fn loop_check(gpu: &Gpu, basis: Basis, n: u32) -> Result<()> {
+    if basis != Basis::Shepard {
+        return Ok(());
+    }
+    let Some(limit) = gpu.loop_limit() else {
+        return Ok(());
+    };
+    let most = (limit - 64) / 3;
+    if n as u64 > most {
+        return Err(Error::Limits(format!(
+            "--basis shepard: {n} elements; phi_S visits every element up to three times a \
+             point, and {} ends every shader loop after {limit} iterations, so at most {most} \
+             elements; use fewer --centroids (or a larger --min-separation) or another --basis",
+            gpu.info.name
+        )));
+    }
+    Ok(())
+}
+
 /// The elements and their basis: what every pass that evaluates the basis reads.
 pub struct Elements<'a> {
     pub sites: &'a Sites,

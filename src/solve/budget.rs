@@ -588,6 +588,9 @@ pub fn check(memory: &DeviceMemory, estimate: &Estimate) -> Result<()> {
 /// The preflight of a solve (and its render) of `scene` with `o`, before anything is
 /// allocated: `Err(Error::Limits)` when it cannot fit the adapter.
 pub fn preflight(gpu: &Gpu, scene: &Scene, o: &SolveOptions) -> Result<()> {
+    if let Sampling::Count(n) = o.sampling {
+        super::bases::loop_check(gpu, o.basis, n)?;
+    }
     let work = Work::of(gpu, scene, o);
     check(&device_memory(gpu), &estimate(&work))
 }
@@ -597,6 +600,7 @@ pub fn preflight_elements(gpu: &Gpu, scene: &Scene, o: &SolveOptions, n: u32) ->
     if matches!(o.sampling, Sampling::Count(_)) {
         return Ok(());
     }
+    super::bases::loop_check(gpu, o.basis, n)?;
     let mut work = Work::of(gpu, scene, o);
     work.transfer = o.transfer.unwrap_or(TransferKind::DEFAULT);
     check(&device_memory(gpu), &estimate_for(&work, n as u64, false))
@@ -621,6 +625,7 @@ pub fn preflight_loaded(
     work.gap_probes = 0;
     work.radius_occlusion = 0.0;
     let n = loaded.sites.len() as u64;
+    super::bases::loop_check(gpu, key.basis, n as u32)?;
     let mut est = estimate_for(&work, n, false);
     // Nothing is sampled or integrated: the integrals are uploaded, not computed.
     for s in &mut est.stages {

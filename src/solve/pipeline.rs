@@ -948,6 +948,19 @@ impl Solver {
                 overflows,
             } => {
                 let (m, cap) = (*rays_per_receiver, *capacity);
+                // The iteration loops over a row's entries (wgsl/jacobi_sparse.wgsl): on an
+                // adapter that ends loops, a longer row would be cut short, silently.
+                if let Some(limit) = gpu.loop_limit() {
+                    let longest = row_lengths.iter().copied().max().unwrap_or(0) as u64;
+                    if longest + 64 > limit {
+                        return Err(Error::Limits(format!(
+                            "{}: a row of {longest} entries, and {} ends every shader loop \
+                             after {limit} iterations",
+                            loaded.path.display(),
+                            gpu.info.name
+                        )));
+                    }
+                }
                 let per_chunk = chunk_rows(gpu, n, m, cap, key.basis)?;
                 let mut chunks = Vec::new();
                 let (mut first, mut at) = (0u32, 0usize);

@@ -272,23 +272,6 @@ fn compact_loop_check(
     Ok(())
 }
 
-/// phi_S's evaluation (wgsl/basis_eval.wgsl) loops over every element, twice for its dense
-/// rows: n within the adapter's loop limit ([`Gpu::loop_limit`]).
-pub fn shepard_loop_check(gpu: &Gpu, n: u32) -> Result<()> {
-    if let Some(limit) = gpu.loop_limit()
-        && 2 * n as u64 + 64 > limit
-    {
-        return Err(Error::Limits(format!(
-            "phi_S: {n} elements; its evaluation loops over every element twice, and {} \
-             ends every shader loop after {limit}, so at most {} elements; use fewer \
-             --centroids or another --basis",
-            gpu.info.name,
-            (limit - 64) / 2
-        )));
-    }
-    Ok(())
-}
-
 pub struct PairwiseTransfer {
     kernel: Traversal,
     near: Traversal,
@@ -1134,9 +1117,7 @@ impl GatherTransfer {
         // `dense_main`) rather than M lists of n packed one after another.
         // (Unmerged rows keep the lists, which tests read ray by ray.)
         let dense = basis == Basis::Shepard && lists == GatherLists::Full && self.merge_rows;
-        if basis == Basis::Shepard {
-            shepard_loop_check(gpu, n)?;
-        }
+        super::bases::loop_check(gpu, basis, n)?;
         // (lists cut at `capacity`, entries kept) of a chunk's counts.
         let tally = |counts: &[u32]| {
             (

@@ -681,11 +681,16 @@ pub fn read(path: &Path) -> Result<LoadedTransfer> {
                 "corrupted: the rows hold {stored} entries, the header {nonzeros}"
             )));
         }
-        // A merged row holds at most the entries its rays' lists kept.
+        // A merged row holds at most the entries its rays' lists kept; phi_S's dense rows
+        // (src/solve/transfer.rs `dense_main`) hold n, whatever its rays found.
+        let dense_rows = h.key.basis == super::bases::Basis::Shepard;
         let longer = row_lengths
             .iter()
             .zip(counts.chunks(m as usize))
-            .position(|(&l, c)| l as u64 > c.iter().map(|&k| k.min(*capacity) as u64).sum());
+            .position(|(&l, c)| {
+                let kept: u64 = c.iter().map(|&k| k.min(*capacity) as u64).sum();
+                l as u64 > if dense_rows { kept.max(n) } else { kept }
+            });
         if let Some(i) = longer {
             return Err(e(format!(
                 "corrupted: row {i} holds more entries than its rays' lists"
