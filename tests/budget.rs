@@ -506,8 +506,7 @@ fn phi_s_past_the_loop_limit_is_refused_before_it_starts() {
     };
     let most = ((limit - 64) / 3) as u32;
     let e = gpurad::solve::budget::preflight(&gpu, &scene, &o(most + 1))
-        .err()
-        .expect("one element past the limit is refused");
+        .expect_err("one element past the limit is refused");
     let m = e.to_string();
     assert!(
         m.contains(&format!("{} elements", most + 1))
