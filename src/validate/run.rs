@@ -141,7 +141,8 @@ pub struct ValidateOptions {
     pub convergence_estimators: Vec<Estimator>,
     /// Pairwise runs only up to this many centroids (n^2 rays and matrix entries).
     pub pairwise_max_n: u32,
-    /// phi_S gather runs only up to this many centroids (each ray stores all n elements).
+    /// phi_S gather runs only up to this many centroids (a chunk of its rays holds all n
+    /// elements per ray before the rows are summed).
     pub shepard_gather_max_n: u32,
     /// Gather rays per element.
     pub rays: u32,
@@ -2027,7 +2028,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
                     }
                     (Basis::Shepard, Estimator::Gather) => Some((
                         o.shepard_gather_max_n,
-                        "phi_S gather: every ray stores all n elements (n^2 M entries)",
+                        "phi_S gather: a chunk of rays holds all n elements per ray, 64 rows x M x n slots",
                     )),
                     _ => None,
                 };
