@@ -626,3 +626,60 @@ fn a_sun_in_the_map_casts_sharp_shadows_per_pixel() {
 fn rho_sun_sky(w: u32, h: u32, row: u32, size: u32) -> f64 {
     0.5 * sun_map_irradiance(w, h, 0.05, 2000.0, row, size) / std::f64::consts::PI
 }
+
+#[test]
+fn many_draws_a_site_through_a_deep_tree_keep_their_light() {
+    // The sun map over the floor, under a canopy of 100,000 small triangles (they stop
+    // about 60 % of the light): a shadow ray to the sky walks many nodes of the tree. 1,024
+    // draws per element in one invocation take more loop iterations than llvmpipe runs
+    // (65,535, then every loop ends and the draws after the cut add nothing: 0.080 against
+    // 0.163 with 32 draws, measured before src/solve/environment.rs ran a site's rays as
+    // dispatches of 16). --nee 256 (256 cosine rays and 256 draws a pixel sample) is
+    // checked the same way. Each estimate is unbiased, so many rays must give the mean of
+    // few.
+    let (w, h, row, size) = (256u32, 128u32, 32u32, 2u32);
+    let lit = |draws: u32| {
+        let env = map_environment(
+            sun_map(w, h, 0.05, 2000.0, (100, row), size),
+            Vec3::ONE,
+            0.0,
+            draws,
+        );
+        let mut s = floor(Vec3::splat(0.5));
+        let mut state = 0x2545_f491u32;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as f32 / u32::MAX as f32
+        };
+        let e = 0.02;
+        for _ in 0..100_000 {
+            let c = Vec3::new(
+                (next() * 2.0 - 1.0) * FLOOR * 1.5,
+                1.0 + next() * 2.0,
+                (next() * 2.0 - 1.0) * FLOOR * 1.5,
+            );
+            let (a, b) = (Vec3::new(e, 0.0, 0.0), Vec3::new(0.0, 0.0, e));
+            quad(&mut s, [c, c + a, c + a + b, c + b], -Vec3::Y, 0);
+        }
+        with_environment(s, env)
+    };
+    let expect = 1.0;
+    let (few, _, _, n) = floor_spread(&lit(32), expect, 0, 1);
+    let (many, _, _, _) = floor_spread(&lit(1024), expect, 0, 1);
+    let (few_px, _, _, _) = floor_spread(&lit(32), expect, 8, 4);
+    let (many_px, _, _, _) = floor_spread(&lit(32), expect, 256, 1);
+    eprintln!(
+        "under the canopy, {n} floor pixels: through the basis 32 draws {few:.4}, 1,024 draws \
+         {many:.4}; per pixel --nee 8 {few_px:.4}, --nee 256 {many_px:.4}"
+    );
+    assert!(
+        (many / few - 1.0).abs() < 0.02,
+        "1,024 draws: {many} against {few}"
+    );
+    assert!(
+        (many_px / few_px - 1.0).abs() < 0.02,
+        "--nee 256: {many_px} against {few_px}"
+    );
+}

@@ -41,7 +41,15 @@ struct SampleParams {
     draws: u32,
     // 1: add to `environment_light`; 0: overwrite it.
     accumulate: u32,
-    pad: u32,
+    pad0: u32,
+    // This dispatch's share: cosine rays cosine_from .. cosine_to of C and draws
+    // draws_from .. draws_to of K (src/solve/environment.rs runs at most
+    // NEE_RAYS_PER_DISPATCH a site per dispatch: llvmpipe ends an invocation's loops after
+    // 65,535 iterations in all, and each ray's traversal takes hundreds).
+    cosine_from: u32,
+    cosine_to: u32,
+    draws_from: u32,
+    draws_to: u32,
 }
 
 @group(0) @binding(10) var<uniform> params: SampleParams;
@@ -76,7 +84,7 @@ fn sample_main(
     var sum = vec3<f32>(0.0);
     // The cosine rays (pixel sites): stratified on a grid as the gather rays.
     let c_rays = params.cosine;
-    for (var j = 0u; j < c_rays; j = j + 1u) {
+    for (var j = params.cosine_from; j < params.cosine_to; j = j + 1u) {
         let g = (i * c_rays + j) ^ 0x9e3779b9u;
         let u = grid_stratified(j, c_rays, vec2<f32>(rand01(params.seed, g, 3u), rand01(params.seed, g, 4u)));
         let d = cosine_direction(s.normal, min(u.x, 0.99999994), u.y);
@@ -91,7 +99,7 @@ fn sample_main(
         let p = m * c / PI + f32(k_draws) * environment_pdf(d);
         sum = sum + environment_texel_radiance(d) * (c * passed / p);
     }
-    for (var k = 0u; k < k_draws; k = k + 1u) {
+    for (var k = params.draws_from; k < params.draws_to; k = k + 1u) {
         let g = i * k_draws + k;
         // Stratified over the cumulative weights: each draw its 1/K of the light.
         let u0 = (f32(k) + rand01(params.seed, g, 0u)) / f32(k_draws);

@@ -34,9 +34,13 @@ struct SampleParams {
     cosine: u32,
     draws: u32,
     accumulate: u32,
-    pad: u32,
+    pad0: u32,
+    cosine_from: u32,
+    cosine_to: u32,
+    draws_from: u32,
+    draws_to: u32,
 }
-const _: () = assert!(std::mem::size_of::<SampleParams>() == 32);
+const _: () = assert!(std::mem::size_of::<SampleParams>() == 48);
 
 /// How one pass of wgsl/environment_sample.wgsl estimates the environment's light at its
 /// sites: `cosine` rays cast here, `draws` from the map, and `m`, the cosine rays of the
@@ -173,49 +177,69 @@ impl EnvironmentSampler {
         let env = &scene.environment;
         let n = sites.count;
         let (stage, kernel) = self.sample.for_tree(gpu, bvh)?;
-        let cap = gpu.caps.shadow_rays / (t.cosine + t.draws).max(1) as u64;
-        for (first, here) in crate::gpu::submit::ranges(n, cap) {
-            let params = gpu.uniform(
-                "environment draw params",
-                &SampleParams {
-                    count: n,
-                    first,
-                    rays_per_receiver: t.m,
-                    seed: seed ^ DRAW_SEED_SALT,
-                    cosine: t.cosine,
-                    draws: t.draws,
-                    accumulate: t.accumulate as u32,
-                    pad: 0,
-                },
-            );
-            let [env0, env1] = env.bindings();
-            let bg = stage.bind(
-                gpu,
-                &[
-                    &bvh.trace_bindings()[..],
-                    &[
-                        ("params", params.as_entire_binding()),
-                        ("positions", scene.positions.as_entire_binding()),
-                        ("sites", sites.buffer.as_entire_binding()),
-                        env0,
-                        env1,
-                        ("cdf", env.cdf.as_entire_binding()),
-                        ("environment_light", out.as_entire_binding()),
-                    ],
-                ]
-                .concat(),
-            )?;
-            let mut enc = gpu.encoder("environment draws");
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                kernel.dispatch(
-                    &mut pass,
-                    &bg,
-                    here.div_ceil(64),
-                    gpu.limits.max_compute_workgroups_per_dimension,
+        // A site's C + K rays in pieces of at most NEE_RAYS_PER_DISPATCH, the cosine rays
+        // first: each piece a dispatch over the sites, adding to what the pieces before it
+        // wrote (the loop limit of llvmpipe, src/solve/nee.rs). One piece where they fit,
+        // as before.
+        let total = t.cosine + t.draws;
+        let per = super::nee::NEE_RAYS_PER_DISPATCH;
+        let pieces = (0..total.div_ceil(per).max(1)).map(|p| {
+            let (from, to) = (p * per, ((p + 1) * per).min(total));
+            (
+                (from.min(t.cosine), to.min(t.cosine)),
+                (from.max(t.cosine) - t.cosine, to.max(t.cosine) - t.cosine),
+                t.accumulate || p > 0,
+            )
+        });
+        let cap = gpu.caps.shadow_rays / per.min(total).max(1) as u64;
+        for ((cosine_from, cosine_to), (draws_from, draws_to), accumulate) in pieces {
+            for (first, here) in crate::gpu::submit::ranges(n, cap) {
+                let params = gpu.uniform(
+                    "environment draw params",
+                    &SampleParams {
+                        count: n,
+                        first,
+                        rays_per_receiver: t.m,
+                        seed: seed ^ DRAW_SEED_SALT,
+                        cosine: t.cosine,
+                        draws: t.draws,
+                        accumulate: accumulate as u32,
+                        pad0: 0,
+                        cosine_from,
+                        cosine_to,
+                        draws_from,
+                        draws_to,
+                    },
                 );
+                let [env0, env1] = env.bindings();
+                let bg = stage.bind(
+                    gpu,
+                    &[
+                        &bvh.trace_bindings()[..],
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("positions", scene.positions.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            env0,
+                            env1,
+                            ("cdf", env.cdf.as_entire_binding()),
+                            ("environment_light", out.as_entire_binding()),
+                        ],
+                    ]
+                    .concat(),
+                )?;
+                let mut enc = gpu.encoder("environment draws");
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    kernel.dispatch(
+                        &mut pass,
+                        &bg,
+                        here.div_ceil(64),
+                        gpu.limits.max_compute_workgroups_per_dimension,
+                    );
+                }
+                gpu.submit(enc);
             }
-            gpu.submit(enc);
         }
         Ok(())
     }
