@@ -59,6 +59,18 @@ fn run_with(
     method: PairwiseWeights,
     near: Option<(u32, f32)>,
 ) -> Run {
+    run_with_neighbors(scene, n, basis, method, near, M)
+}
+
+/// [`run_with`] with radii that reach the `m`-th neighbour.
+fn run_with_neighbors(
+    scene: &Scene,
+    n: u32,
+    basis: Basis,
+    method: PairwiseWeights,
+    near: Option<(u32, f32)>,
+    m: u32,
+) -> Run {
     let g = gpu();
     let gs = GpuScene::upload(g, scene).unwrap();
     let mats = GpuMaterials::upload(g, scene).unwrap();
@@ -75,7 +87,7 @@ fn run_with(
     let (sites, _) = sampler.sample(g, &gs, &mats, n, 3).unwrap();
     let radii = RadiusFinder::new(g)
         .unwrap()
-        .compute(g, &builder, &sites, (M, NeighborSet::DEFAULT))
+        .compute(g, &builder, &sites, (m, NeighborSet::DEFAULT))
         .unwrap();
     let emission = EmissionStage::new(g)
         .unwrap()
@@ -90,7 +102,7 @@ fn run_with(
         radii: &radii,
         basis,
         support_grid: &grid,
-        neighbors: M,
+        neighbors: m,
         max_radius: diag,
     };
     let integrals = ElementIntegrals::new(g).unwrap();
@@ -976,6 +988,7 @@ fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
         },
         point_area: h.point_area,
         reach: h.reach,
+        neighbors: M,
     };
     let split = PairwiseTransfer::new(&small)
         .unwrap()
@@ -1018,6 +1031,43 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
         // dispatches of the near pass (src/solve/transfer.rs `near_points_per_dispatch`).
         Some((32, 3.0)),
     );
+    let (checked, disagree) = near_field_against_quadrature(&scene, &r, 7);
+    // Measured (2026-12-25): 4,380 near pairs, 0 disagreements, worst difference 7.3e-8.
+    assert!(checked > 300);
+    assert!(disagree * 100 <= checked, "{disagree} of {checked}");
+}
+
+#[test]
+fn the_near_field_of_many_neighbours_matches_its_quadrature() {
+    // --neighbors 32: a row's reach holds about 3^2 x 32 element shares, three times m = 10's,
+    // and the ranges of 2n points a dispatch made an invocation trace about 580 rays; on the
+    // Cornell box at 2,000 elements that passed llvmpipe's loop limit and rows lost the
+    // terms of their later points (pixels down to 0.70 of their light). The ranges now
+    // shrink with m (src/solve/transfer.rs `near_points_per_dispatch`).
+    let scene = gpurad::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
+        &Default::default(),
+    )
+    .unwrap();
+    let r = run_with_neighbors(
+        &scene,
+        2000,
+        Basis::Lehtinen,
+        PairwiseWeights::Integral,
+        Some((NEAR_SAMPLES_PER_ELEMENT, NEAR_REACH)),
+        32,
+    );
+    let (checked, disagree) = near_field_against_quadrature(&scene, &r, 41);
+    // Measured: 14,276 near pairs, 0 disagreements, worst difference 5.2e-7 (with the
+    // ranges of 2n points, rows off by more than a point's term: the test fails).
+    assert!(checked > 1000);
+    assert!(disagree * 100 <= checked, "{disagree} of {checked}");
+}
+
+/// The near field of every `step`-th row of `r` against its formula in f64 with brute-force
+/// visibility (see the test above): (near pairs checked, pairs off by more than 1e-4).
+fn near_field_against_quadrature(scene: &Scene, r: &Run, step: usize) -> (usize, usize) {
+    let n = r.host_sites.len() as u32;
     let h = r.near.as_ref().unwrap();
     let g = r.transfer.download(gpu()).unwrap();
     let positions = flatten(&scene.positions);
@@ -1026,9 +1076,9 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
     let a = h.point_area as f64;
     let (mut checked, mut near_pairs, mut worst) = (0, 0, 0.0f64);
     let mut disagree = 0;
-    for i in (0..n as usize).step_by(7) {
+    for i in (0..n as usize).step_by(step) {
         let si = &r.host_sites[i];
-        let (pi, ni, gi) = (pos(si), nrm(si), face_normal(&scene, si));
+        let (pi, ni, gi) = (pos(si), nrm(si), face_normal(scene, si));
         let reach = h.reach as f64 * r.host_radii[i][1] as f64;
         let near =
             |j: usize| (pos(&r.host_sites[j]) - pi).length() + r.host_radii[j][1] as f64 <= reach;
@@ -1041,7 +1091,7 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
             }
             let dir = v / d2.sqrt();
             let (ci, cq) = (ni.dot(dir), -nrm(sq).dot(dir));
-            let gq = face_normal(&scene, sq);
+            let gq = face_normal(scene, sq);
             if ci <= 0.0 || cq <= 0.0 || gi.dot(dir) <= 0.0 || gq.dot(dir) >= 0.0 {
                 continue;
             }
@@ -1091,9 +1141,7 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
     eprintln!(
         "near field: {checked} near pairs checked ({near_pairs}), {disagree} disagreements, worst |diff| {worst:.2e}"
     );
-    // Measured: 2,455 near pairs, 0 disagreements, worst difference 1.1e-7.
-    assert!(checked > 300);
-    assert!(disagree * 100 <= checked, "{disagree} of {checked}");
+    (checked, disagree)
 }
 
 #[test]

@@ -22,7 +22,10 @@
 // dispatch (src/solve/transfer.rs `near_points_per_dispatch`): on lavapipe an invocation
 // that traced more than about a thousand rays in one dispatch lost the terms of its later
 // points, deterministically (measured with the CPU twin in tests/solve.rs: one dispatch of
-// 9,600 points at n = 300 summed only the first ~3,800; ranges of 1,024 summed all).
+// 9,600 points at n = 300 summed only the first ~3,800; ranges of 1,024 summed all). That is
+// llvmpipe's loop limit (65,535 iterations of all of an invocation's loops, src/gpu/mod.rs
+// `Gpu::loop_limit`), so the ranges shrink as the reach holds more elements (--neighbors):
+// about 180 rays a row a dispatch.
 
 #include "shared/dispatch.wgsl"
 #include "shared/traverse.wgsl"

@@ -39,11 +39,20 @@ struct NearParams {
     first_point: u32,
 }
 
-/// Points per dispatch of the near field for n elements: about 2n, so a row traces about
-/// 2n x (9 m / n) ~ 200 visibility rays a dispatch whatever n (a row's reach covers about
-/// 9 m of the n element shares); wgsl/transfer_near.wgsl says why the ranges are bounded.
-fn near_points_per_dispatch(n: u32) -> u32 {
-    n.saturating_mul(2).clamp(256, 4096)
+/// Visibility rays a row of the near field traces per dispatch, about.
+const NEAR_RAYS_PER_DISPATCH: f32 = 180.0;
+
+/// Points per dispatch of the near field for n elements of m neighbours and a reach of
+/// `reach` alpha-dot: a row's reach covers about reach^2 m of the n element shares, so a
+/// range of 180 n / (reach^2 m) points (2n at m = 10 and reach 3) holds about 180 in reach,
+/// a visibility ray each, whatever n and m. wgsl/transfer_near.wgsl says why the ranges are
+/// bounded: an invocation loops over its range and traces each ray in it, and llvmpipe ends
+/// every loop of an invocation after 65,535 iterations (`Gpu::loop_limit`); at m = 32 the
+/// ranges of 2n points were cut short on the Cornell box at 2,000 elements (pixels down to
+/// 0.70 of their light).
+fn near_points_per_dispatch(n: u32, neighbors: u32, reach: f32) -> u32 {
+    let share = (reach * reach).max(1.0) * neighbors.max(1) as f32;
+    ((NEAR_RAYS_PER_DISPATCH * n as f32 / share) as u32).clamp(64, 4096)
 }
 
 /// The pairwise estimator's near field: the pairs (i, j) with j's support within
@@ -59,6 +68,8 @@ pub struct NearField<'a> {
     /// The sampled surface area over the number of points.
     pub point_area: f32,
     pub reach: f32,
+    /// m, the neighbours a radius reaches (the share of points in a row's reach).
+    pub neighbors: u32,
 }
 
 /// Area-uniform quadrature points per element for the near field. The near field of a row
@@ -107,6 +118,7 @@ impl<'a> NearField<'a> {
             values,
             point_area: area / num as f32,
             reach,
+            neighbors: e.neighbors,
         })
     }
 }
@@ -354,7 +366,7 @@ impl PairwiseTransfer {
             )?;
             let mut near_bgs = Vec::new();
             if let Some(f) = near {
-                let step = near_points_per_dispatch(n);
+                let step = near_points_per_dispatch(n, f.neighbors, f.reach);
                 let mut first_point = 0u32;
                 while first_point < f.points.count {
                     let params = gpu.uniform(
