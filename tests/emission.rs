@@ -737,3 +737,95 @@ fn pixel_sites_seen_from_afar_keep_their_direct_light() {
         "{dark} of {floor} floor pixels lost their direct light"
     );
 }
+
+#[test]
+fn a_thousand_point_lights_through_a_deep_tree_keep_their_light() {
+    // 1,024 point lights over a floor under a canopy of 100,000 small quads: a site's
+    // shadow rays, one a light, walk many nodes of the tree each. In one invocation they
+    // passed llvmpipe's loop limit (65,535 iterations of all its loops) and the lights after
+    // the cut added nothing; the lights now run in ranges of 16 a dispatch
+    // (src/solve/emission.rs). The direct light of all of them must be the sum of eight
+    // runs of 128.
+    let mut scene = Scene {
+        materials: vec![gpurad::scene::Material {
+            base_color: glam::Vec4::new(0.5, 0.5, 0.5, 1.0),
+            ..Default::default()
+        }],
+        ..Default::default()
+    };
+    let h = 3.0f32;
+    // The floor: |x|, |z| < h at y = 0, facing up.
+    let (a, b, c, d) = (
+        glam::Vec3::new(-h, 0.0, h),
+        glam::Vec3::new(h, 0.0, h),
+        glam::Vec3::new(h, 0.0, -h),
+        glam::Vec3::new(-h, 0.0, -h),
+    );
+    for t in [[a, b, c], [a, c, d]] {
+        scene.positions.extend(t);
+        scene.normals.extend([glam::Vec3::Y; 3]);
+        scene.uv_base.extend([glam::Vec2::ZERO; 3]);
+        scene.uv_emissive.extend([glam::Vec2::ZERO; 3]);
+        scene.colors.extend([glam::Vec4::ONE; 3]);
+        scene.material_ids.push(0);
+    }
+    common::add_canopy(&mut scene, 100_000, 1.5 * h, (1.0, 2.0), 0.02);
+    let mut state = 0x9e37_79b9u32;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        state as f32 / u32::MAX as f32
+    };
+    let lights: Vec<gpurad::scene::Light> = (0..1024)
+        .map(|k| gpurad::scene::Light {
+            name: format!("light {k}"),
+            kind: LightKind::Point,
+            color: glam::Vec3::ONE,
+            intensity: 1.0,
+            range: None,
+            position: glam::Vec3::new(
+                (next() * 2.0 - 1.0) * h,
+                4.0 + next(),
+                (next() * 2.0 - 1.0) * h,
+            ),
+            direction: -glam::Vec3::Y,
+        })
+        .collect();
+    let direct_of = |ls: &[gpurad::scene::Light]| {
+        let s = Scene {
+            lights: ls.to_vec(),
+            ..scene.clone()
+        };
+        run(&s, 2000).2
+    };
+    let all = direct_of(&lights);
+    let mut parts = vec![[0.0f64; 3]; all.len()];
+    for group in lights.chunks(128) {
+        for (p, d) in parts.iter_mut().zip(direct_of(group)) {
+            for c in 0..3 {
+                p[c] += d[c] as f64;
+            }
+        }
+    }
+    let (mut worst, mut lit) = (0.0f64, 0);
+    for (a, p) in all.iter().zip(&parts) {
+        if p[0] > 0.0 {
+            lit += 1;
+            worst = worst.max((a[0] as f64 / p[0] - 1.0).abs());
+        }
+    }
+    let mean = |v: &mut dyn Iterator<Item = f64>| {
+        let (s, k) = v.fold((0.0, 0), |(s, k), x| (s + x, k + 1));
+        s / k as f64
+    };
+    let (ma, mp) = (
+        mean(&mut all.iter().map(|a| a[0] as f64)),
+        mean(&mut parts.iter().map(|p| p[0])),
+    );
+    eprintln!(
+        "1,024 lights: {lit} lit sites, mean {ma:.5} against the groups' {mp:.5}, worst site off by {worst:.2e}"
+    );
+    assert!(lit > 500, "{lit} lit sites");
+    assert!(worst < 1e-4, "a site's direct light off by {worst}");
+}

@@ -646,23 +646,7 @@ fn many_draws_a_site_through_a_deep_tree_keep_their_light() {
             draws,
         );
         let mut s = floor(Vec3::splat(0.5));
-        let mut state = 0x2545_f491u32;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            state as f32 / u32::MAX as f32
-        };
-        let e = 0.02;
-        for _ in 0..100_000 {
-            let c = Vec3::new(
-                (next() * 2.0 - 1.0) * FLOOR * 1.5,
-                1.0 + next() * 2.0,
-                (next() * 2.0 - 1.0) * FLOOR * 1.5,
-            );
-            let (a, b) = (Vec3::new(e, 0.0, 0.0), Vec3::new(0.0, 0.0, e));
-            quad(&mut s, [c, c + a, c + a + b, c + b], -Vec3::Y, 0);
-        }
+        common::add_canopy(&mut s, 100_000, FLOOR * 1.5, (1.0, 2.0), 0.02);
         with_environment(s, env)
     };
     let expect = 1.0;

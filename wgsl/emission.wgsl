@@ -17,7 +17,14 @@ struct EmissionParams {
     num_lights: u32,
     // The first site of this dispatch (src/solve/emission.rs splits the sites into ranges).
     first: u32,
+    // This dispatch's lights, light_from .. light_to (at most NEE_RAYS_PER_DISPATCH: a
+    // shadow ray each, and llvmpipe ends an invocation's loops after 65,535 iterations in
+    // all); the first range writes the site's values, the others add to them.
+    light_from: u32,
+    light_to: u32,
+    pad0: u32,
     pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(10) var<uniform> params: EmissionParams;
@@ -42,17 +49,20 @@ fn emission_main(
         return;
     }
     let s = sites[i];
+    let first_range = params.light_from == 0u;
     if s.tri == INVALID {
         // No surface (a camera ray that missed, in pixel mode).
-        direct_irradiance[i] = vec4<f32>(0.0);
-        epsilon[i] = vec4<f32>(0.0);
-        emitted[i] = vec4<f32>(0.0);
+        if first_range {
+            direct_irradiance[i] = vec4<f32>(0.0);
+            epsilon[i] = vec4<f32>(0.0);
+            emitted[i] = vec4<f32>(0.0);
+        }
         return;
     }
     let ng = face_normal(s);
     let origin = offset_ray_origin(s.position, ng);
     var irradiance = vec3<f32>(0.0);
-    for (var k = 0u; k < params.num_lights; k = k + 1u) {
+    for (var k = params.light_from; k < params.light_to; k = k + 1u) {
         let ls = sample_light(lights[k], s.position);
         let cosine = dot(s.normal, ls.dir);
         // Light from behind the face (shading or geometric normal) does not reach it.
@@ -65,7 +75,12 @@ fn emission_main(
             irradiance = irradiance + ls.irradiance * (cosine * passed);
         }
     }
-    direct_irradiance[i] = vec4<f32>(irradiance, 0.0);
-    epsilon[i] = vec4<f32>(PI * s.emission + s.albedo * irradiance, 0.0);
-    emitted[i] = vec4<f32>(PI * s.emission, 0.0);
+    if first_range {
+        direct_irradiance[i] = vec4<f32>(irradiance, 0.0);
+        epsilon[i] = vec4<f32>(PI * s.emission + s.albedo * irradiance, 0.0);
+        emitted[i] = vec4<f32>(PI * s.emission, 0.0);
+    } else {
+        direct_irradiance[i] = direct_irradiance[i] + vec4<f32>(irradiance, 0.0);
+        epsilon[i] = epsilon[i] + vec4<f32>(s.albedo * irradiance, 0.0);
+    }
 }

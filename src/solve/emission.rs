@@ -62,8 +62,13 @@ struct EmissionParams {
     /// The first site of this dispatch: ranges of at most `gpu.caps.shadow_rays` rays (a
     /// site casts one per light), a submission each (src/gpu/submit.rs).
     first: u32,
-    pad: u32,
+    /// The dispatch's lights: `light_from .. light_to`, [`super::nee::NEE_RAYS_PER_DISPATCH`]
+    /// at most (llvmpipe's loop limit: a shadow ray a light).
+    light_from: u32,
+    light_to: u32,
+    pad: [u32; 3],
 }
+const _: () = assert!(std::mem::size_of::<EmissionParams>() == 32);
 
 /// epsilon, the direct irradiance and the emission alone (pi L_e) per site, each
 /// `[f32; 4]` (rgb, 0).
@@ -104,44 +109,53 @@ impl EmissionStage {
             gpu.storage_init("lights", lights)?
         };
         let (stage, kernel) = self.kernel.for_tree(gpu, bvh)?;
-        let cap = gpu.caps.shadow_rays / lights.len().max(1) as u64;
-        for (first, here) in crate::gpu::submit::ranges(n, cap) {
-            let params = gpu.uniform(
-                "emission params",
-                &EmissionParams {
-                    count: n,
-                    num_lights: lights.len() as u32,
-                    first,
-                    pad: 0,
-                },
-            );
-            let bg = stage.bind(
-                gpu,
-                &[
-                    &bvh.trace_bindings()[..],
-                    &[
-                        ("params", params.as_entire_binding()),
-                        ("positions", scene.positions.as_entire_binding()),
-                        ("sites", sites.buffer.as_entire_binding()),
-                        ("lights", light_buf.as_entire_binding()),
-                        ("epsilon", epsilon.as_entire_binding()),
-                        ("direct_irradiance", direct.as_entire_binding()),
-                        ("emitted", emitted.as_entire_binding()),
-                    ],
-                ]
-                .concat(),
-            )?;
-            let mut enc = gpu.encoder("emission");
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                kernel.dispatch(
-                    &mut pass,
-                    &bg,
-                    here.div_ceil(64),
-                    gpu.limits.max_compute_workgroups_per_dimension,
+        // The lights in ranges of at most NEE_RAYS_PER_DISPATCH, each a pass over the sites
+        // (the first writes, the others add; one range, as before, for up to 16 lights).
+        let num_lights = lights.len() as u32;
+        let per = super::nee::NEE_RAYS_PER_DISPATCH;
+        let cap = gpu.caps.shadow_rays / num_lights.clamp(1, per) as u64;
+        for light_from in (0..num_lights.max(1)).step_by(per as usize) {
+            let light_to = (light_from + per).min(num_lights);
+            for (first, here) in crate::gpu::submit::ranges(n, cap) {
+                let params = gpu.uniform(
+                    "emission params",
+                    &EmissionParams {
+                        count: n,
+                        num_lights,
+                        first,
+                        light_from,
+                        light_to,
+                        pad: [0; 3],
+                    },
                 );
+                let bg = stage.bind(
+                    gpu,
+                    &[
+                        &bvh.trace_bindings()[..],
+                        &[
+                            ("params", params.as_entire_binding()),
+                            ("positions", scene.positions.as_entire_binding()),
+                            ("sites", sites.buffer.as_entire_binding()),
+                            ("lights", light_buf.as_entire_binding()),
+                            ("epsilon", epsilon.as_entire_binding()),
+                            ("direct_irradiance", direct.as_entire_binding()),
+                            ("emitted", emitted.as_entire_binding()),
+                        ],
+                    ]
+                    .concat(),
+                )?;
+                let mut enc = gpu.encoder("emission");
+                {
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    kernel.dispatch(
+                        &mut pass,
+                        &bg,
+                        here.div_ceil(64),
+                        gpu.limits.max_compute_workgroups_per_dimension,
+                    );
+                }
+                gpu.submit(enc);
             }
-            gpu.submit(enc);
         }
         Ok(EmissionVector {
             epsilon,

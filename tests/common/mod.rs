@@ -631,3 +631,40 @@ pub fn emission_at_sites(
         g.read(&ev.direct_irradiance, n as usize).unwrap(),
     )
 }
+
+/// Append `count` small quads (edge `edge`, facing down, material 0) scattered over
+/// |x|, |z| < `half` at heights `y0 .. y0 + depth`: a canopy a shadow ray walks many nodes of
+/// the tree through (tests of llvmpipe's loop limit, src/gpu/mod.rs `Gpu::loop_limit`).
+pub fn add_canopy(
+    s: &mut gpurad::scene::Scene,
+    count: u32,
+    half: f32,
+    (y0, depth): (f32, f32),
+    edge: f32,
+) {
+    use glam::{Vec2, Vec3, Vec4};
+    let mut state = 0x2545_f491u32;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 17;
+        state ^= state << 5;
+        state as f32 / u32::MAX as f32
+    };
+    for _ in 0..count {
+        let c = Vec3::new(
+            (next() * 2.0 - 1.0) * half,
+            y0 + next() * depth,
+            (next() * 2.0 - 1.0) * half,
+        );
+        let (a, b) = (Vec3::new(edge, 0.0, 0.0), Vec3::new(0.0, 0.0, edge));
+        // Wound to face -Y: a x (a + b) = a x b points down.
+        for t in [[c, c + a, c + a + b], [c, c + a + b, c + b]] {
+            s.positions.extend(t);
+            s.normals.extend([-Vec3::Y; 3]);
+            s.uv_base.extend([Vec2::ZERO; 3]);
+            s.uv_emissive.extend([Vec2::ZERO; 3]);
+            s.colors.extend([Vec4::ONE; 3]);
+            s.material_ids.push(0);
+        }
+    }
+}
