@@ -206,13 +206,22 @@ fn the_estimate_matches_what_the_allocator_holds() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let scene = cornell();
     let cam = Pinhole::from_camera(&scene.cameras[0]);
-    for (n, transfer) in [(1500, TransferKind::Pairwise), (1500, TransferKind::Gather)] {
+    use gpurad::solve::bases::Basis;
+    for (n, transfer, basis) in [
+        (1500, TransferKind::Pairwise, Basis::Lehtinen),
+        (1500, TransferKind::Gather, Basis::Lehtinen),
+        // phi_S's dense rows (src/solve/transfer.rs `dense_chunk`).
+        (800, TransferKind::Gather, Basis::Shepard),
+    ] {
         let gpu = open();
         if vulkan_only(&gpu, "the_estimate_matches_what_the_allocator_holds") {
             return;
         }
         let solver = Solver::new(&gpu).unwrap();
-        let o = options(n, transfer);
+        let o = SolveOptions {
+            basis,
+            ..options(n, transfer)
+        };
         let est = estimate(&Work::of(&gpu, &scene, &o));
         let base = allocated(&gpu);
         // The peak, sampled while the run goes on.
@@ -248,7 +257,7 @@ fn the_estimate_matches_what_the_allocator_holds() {
             .unwrap()
             .kept[0];
         eprintln!(
-            "{transfer:?} n={n}: kept {held} B (estimate {kept_est}), peak {peak} B (estimate {peak_est} in {}), transfer {} B (estimate {} B)",
+            "{transfer:?} {basis:?} n={n}: kept {held} B (estimate {kept_est}), peak {peak} B (estimate {peak_est} in {}), transfer {} B (estimate {} B)",
             est.stages[at].name,
             dense + sparse,
             tr.bytes

@@ -1381,6 +1381,16 @@ fn phi_s_gather_rows_are_dense_and_keep_every_ray() {
         .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
         .fold(0.0f64, f64::max);
     assert!(diff < 1e-5, "dense rows against the summed lists: {diff}");
+    // Split into chunks of 128 rows and batches of 11 receivers' rays by a binding limit of
+    // 2 MiB: the same rows bit for bit (each (row, element) sums its rays in order).
+    let small = g.with_binding_limit(2 << 20);
+    let split = gather_on(&small, &scene, &r, Basis::Shepard, (16, GatherLists::Full));
+    assert_eq!(split.chunks.len(), nu.div_ceil(128));
+    assert_eq!(
+        rows_of(&split),
+        dense,
+        "dense rows split into chunks and batches"
+    );
     // Where the lists do not fit (80 rays, unmerged), an error naming the limit, not rows
     // cut short.
     if g.loop_limit().is_some() {

@@ -31,7 +31,8 @@ struct CompactParams {
     // Global ray slot of this chunk's first slot, and the rays' (salted) seed.
     first_slot: u32,
     seed: u32,
-    pad0: u32,
+    // dense_main: the batch's first row in its chunk (its rows' rays are the batch's).
+    row_offset: u32,
     pad1: u32,
 }
 
@@ -159,8 +160,9 @@ fn merge_main(
 }
 
 // phi_S's rows dense (after wgsl/basis_eval.wgsl `shepard_dense_main`, same bindings as
-// compact_main with `capacity` = n, the number of elements): entry k of row r is element k
-// with the sum of phi_k over the row's M rays, so a row holds n entries where compact_main
+// compact_main with `capacity` = n, the number of elements; `rows` the batch's receivers,
+// whose rays' slots `padded` holds, rows row_offset .. of the chunk): entry k of row r is
+// element k with the sum of phi_k over the row's M rays, so a row holds n entries where compact_main
 // would copy M lists of about n each (merge_main's table of MERGE_SLOTS cannot fold n
 // distinct elements). One invocation per (row, element): M iterations each, where
 // compact_main's M x n per row passed the 65,535 loop iterations after which llvmpipe
@@ -188,8 +190,9 @@ fn dense_main(
             sum = sum + bitcast<f32>(padded[q * n + k].y);
         }
     }
-    packed[t] = vec2<u32>(k, bitcast<u32>(sum));
+    let row = params.row_offset + r;
+    packed[row * n + k] = vec2<u32>(k, bitcast<u32>(sum));
     if k == 0u {
-        spans[r] = vec2<u32>(r * n, n);
+        spans[row] = vec2<u32>(row * n, n);
     }
 }

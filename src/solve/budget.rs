@@ -27,11 +27,11 @@
 //! | centroids (`--min-separation`, k = 12 area / (pi d^2 / 4) candidates) | sites 80 n | cdf 4 t; candidates 80 k, points 36 k, tree(k) + build(k), states and flags 16 k, compacted 80 k |
 //! | radii | radii 8 n, site tree tree(n) | points 36 n, build(n) |
 //! | occlusion bound (phi_L, `--radius-occlusion` K > 0) | the radii before the bound 8 n (until the gap fill ends) | a chunk of r = min(2^20 / 16, rows per binding) rays, 16 each, with their hits and surfaces r 16 64 |
-//! | support grid | grid(n) | boxes 24 n, the grid's build 4 (cells(n) + 1) + 2 items(n) |
+//! | support grid (not phi_S) | grid(n) | boxes 24 n, the grid's build 4 (cells(n) + 1) + 2 items(n) |
 //! | gap fill (phi_L, `--gap-probes` g > 0) | | a batch of b = min(g n or 2 t, 2^18) probes and their flags 84 b, grown radii and flags 12 n, cdf 4 t; the support grid made again beside the old: grid(n), boxes 24 n, the grid's build |
 //! | element integrals (pairwise with integral weights, or phi_G) | weights and row scale 8 n | sums 16 n, cdf 4 t, and q = 32 n points in batches that may all be alive before the stage's wait: (84 + 8 c) q |
 //! | transfer, pairwise | G: 4 n^2 | phi_L with integral weights: the near field's cdf 4 t and q = 8 n points, (84 + 8 c) q |
-//! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are at most the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10, and fewer once a row's repeats are merged; each chunk's repacked rows are made after the padded lists are freed), or k = 1 with `--gather-lists sampled` | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c |
+//! | transfer, gather | at most: packed entries and counts n m (8 k + 4), row spans 8 n, k = c entries per ray kept (a bound: the entries are at most the lists' actual lengths, about 8 of c = 50 for phi_L, m = 10, and fewer once a row's repeats are merged; each chunk's repacked rows are made after the padded lists are freed), or k = 1 with `--gather-lists sampled`; phi_S's dense rows (full lists): n (8 n + 4 m + 8) | a chunk of r = rows per binding: r m (144 + 4 readback) and its padded lists r m 8 c; phi_S: a batch of b receivers whose slots fit one binding, b m (148 + 8 n) |
 //! | light | epsilon, row scale, lambda 36 n; emitter cdf 4 t and the emitters' once-scattered light 16 n (emissive scenes) | emission 48 n, lambda b 16 n, applied and zero vectors 32 n, the first placeholders 36 n; emissive scenes: H, the reflected light's source, start and sum 64 n, a chunk of r = min(2^20 / m, rows per binding) emission rays r m 64 |
 //! | render | kept primary hits 64 P spp (`gpurad animate`) | camera rays and hits 48 max(P, the emitter tiles' span capacity), surfaces 16 P; image 16 P and its readback 16 P; past 1 spp the basis at the pixel centres 96 P (and their rays, hits and surfaces 64 P with kept hits); pixel mode: pixel sites 80 P, the emitters' screen tiles (at most 0.3 MiB) and the elements' values 16 n, and per sample (none waited for before the next) their emission 48 P and next-event irradiance 16 P |
 //!
@@ -300,19 +300,22 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
             )],
         });
     }
-    stages.push(Stage {
-        name: "support grid",
-        kept: vec![need(
-            "the support grid",
-            grid_bytes(n, w.max_binding),
-            FEWER,
-        )],
-        transient: vec![need(
-            "the support grid's build",
-            24 * n + grid_build_bytes(n, w.max_binding),
-            FEWER,
-        )],
-    });
+    // phi_S is global and walks no grid (an empty one fills the bindings: bytes).
+    if w.basis != Basis::Shepard {
+        stages.push(Stage {
+            name: "support grid",
+            kept: vec![need(
+                "the support grid",
+                grid_bytes(n, w.max_binding),
+                FEWER,
+            )],
+            transient: vec![need(
+                "the support grid's build",
+                24 * n + grid_build_bytes(n, w.max_binding),
+                FEWER,
+            )],
+        });
+    }
     if w.gap_probes > 0 && w.basis == Basis::Lehtinen {
         let probes = (w.gap_probes as u64 * n)
             .max(super::centroids::TRIANGLE_PROBES as u64 * t)
@@ -381,6 +384,29 @@ pub fn estimate_for(w: &Work, n: u64, elements_estimated: bool) -> Estimate {
                 )],
                 transient: near,
             })
+        }
+        TransferKind::Gather
+            if w.basis == Basis::Shepard
+                && w.gather_lists == super::transfer::GatherLists::Full =>
+        {
+            // phi_S's dense rows (src/solve/transfer.rs `dense_chunk`): n entries a row and
+            // the rays' counts kept; a batch of rays' slots, M x n each, while it runs.
+            let m = w.rays.max(1) as u64;
+            let batch = super::transfer::dense_rows(w.max_binding, u64::MAX, n as u32, m as u32)
+                .map_or(1, |(_, b)| b as u64);
+            stages.push(Stage {
+                name: "transfer",
+                kept: vec![need(
+                    format!("the gather transfer of {n} elements (phi_S: dense rows)"),
+                    n * (8 * n + 4 * m + 8),
+                    "; use fewer --centroids",
+                )],
+                transient: vec![need(
+                    "a batch of gather rays",
+                    batch.min(n) * m * (148 + 8 * n),
+                    "; use fewer --rays",
+                )],
+            });
         }
         TransferKind::Gather => {
             let m = w.rays.max(1) as u64;

@@ -228,6 +228,32 @@ pub fn gather_chunk_rows(
     Some(fit.min(by_rays).min(n.next_multiple_of(64) as u64) as u32)
 }
 
+/// phi_S's dense rows (`GatherTransfer::build`): (receivers per chunk of R, a multiple of
+/// 64 whose n entries a row fit one binding; receivers per batch of rays, whose M x n slots
+/// fit one binding and whose rays stay within the submission cap).
+pub fn dense_chunk_rows(gpu: &Gpu, n: u32, m: u32) -> Result<(u32, u32)> {
+    let binding = gpu.max_binding_bytes();
+    dense_rows(binding, gpu.caps.gather_rays, n, m).ok_or_else(|| {
+        Error::Limits(format!(
+            "gather transfer: one receiver's {m} rays x {n} elements (phi_S) need {:.1} MiB, \
+             the adapter allows {:.1} MiB per binding; use fewer --rays or --centroids",
+            (n as u64 * m as u64 * 8) as f64 / 1048576.0,
+            binding as f64 / 1048576.0
+        ))
+    })
+}
+
+/// [`dense_chunk_rows`] from the numbers alone (src/solve/budget.rs sizes phi_S's batch
+/// with it); None where one receiver's slots do not fit `max_binding`.
+pub fn dense_rows(max_binding: u64, max_rays: u64, n: u32, m: u32) -> Option<(u32, u32)> {
+    let (row, m) = (n.max(1) as u64 * 8, m.max(1) as u64);
+    let chunk = (max_binding / row / 64 * 64).min(n.next_multiple_of(64) as u64);
+    let batch = (max_binding / (row * m))
+        .min((max_rays / m).max(1))
+        .min(chunk);
+    (chunk > 0 && batch > 0).then_some((chunk as u32, batch as u32))
+}
+
 /// Loop iterations one SIMD group of wgsl/compact_rows.wgsl `compact_main` runs for the
 /// rows of `counts` (M rays a row, lists of `capacity` at most), a bound on `merge_main`'s
 /// and wgsl/jacobi_sparse.wgsl's too (each row's entries once, and merge_main's table
@@ -516,7 +542,9 @@ struct CompactParams {
     sampled: u32,
     first_slot: u32,
     seed: u32,
-    pad: [u32; 2],
+    /// `dense_main`: the batch's first row in its chunk.
+    row_offset: u32,
+    pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<CompactParams>() == 32);
 
@@ -950,7 +978,8 @@ impl GatherTransfer {
                 first_slot: first * m,
                 // The pick draws from the rays' own streams (number 2 of each).
                 seed: seed ^ GATHER_SEED_SALT,
-                pad: [0; 2],
+                row_offset: 0,
+                pad: 0,
             },
         );
         let bg = self.compact_stage.bind(
@@ -994,61 +1023,138 @@ impl GatherTransfer {
         })
     }
 
-    /// phi_S's dense rows of one chunk (wgsl/compact_rows.wgsl `dense_main` over the
-    /// values of wgsl/basis_eval.wgsl `shepard_dense_main`): n entries a row, element k
-    /// at k, nothing to merge or repack.
-    fn compact_dense(
+    /// Record and submit the gather rays of receivers `first .. first + rows` (M each), their
+    /// hits as basis queries in `scratch.queries`, and the emission they find into
+    /// `gathered`.
+    #[allow(clippy::too_many_arguments, reason = "the rays' inputs, named apart")]
+    fn trace_queries(
         &self,
         gpu: &Gpu,
-        values: super::bases::BasisValues,
+        (bvh, scene, mats): (&Bvh, &GpuScene, &crate::gpu_scene::GpuMaterials),
+        sites: &Sites,
+        scratch: &GatherScratch,
+        (m, seed): (u32, u32),
         (first, rows): (u32, u32),
-        m: u32,
-    ) -> Result<SparseChunk> {
-        let n = values.capacity;
-        let nonzeros = rows as u64 * n as u64;
-        let entries = gpu.storage("gather rows", nonzeros.max(1) * 8)?;
-        let spans = gpu.storage("gather row spans", rows as u64 * 8)?;
-        let placed = gpu.storage_init("gather rows placed", &[0u32])?;
-        let params = gpu.uniform(
-            "compact params",
-            &CompactParams {
-                rows,
-                rays_per_receiver: m,
-                capacity: n,
-                sampled: 0,
-                first_slot: first * m,
-                seed: 0,
-                pad: [0; 2],
-            },
-        );
-        let bg = self.compact_stage.bind(
+        gathered: &GatheredLight,
+    ) -> Result<()> {
+        let mut enc = gpu.encoder("gather");
+        let t = self.trace_chunk(
             gpu,
-            &[
-                ("params", params.as_entire_binding()),
-                ("counts", values.counts.as_entire_binding()),
-                ("padded", values.entries.as_entire_binding()),
-                ("packed", entries.as_entire_binding()),
-                ("spans", spans.as_entire_binding()),
-                ("placed", placed.as_entire_binding()),
-            ],
+            &mut enc,
+            bvh,
+            scene,
+            &mats.flags,
+            sites,
+            scratch,
+            (m, seed),
+            (first, rows),
+            true,
         )?;
-        let mut enc = gpu.encoder("dense rows");
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
-            // Made on first use (only phi_S's gather needs it; made once per device).
-            self.compact_stage.kernel(gpu, "dense_main").dispatch(
+            self.queries.dispatch(
                 &mut pass,
-                &bg,
-                nonzeros.div_ceil(64) as u32,
+                &t.bind_group,
+                (t.slots as u32).div_ceil(64),
                 gpu.limits.max_compute_workgroups_per_dimension,
             );
         }
+        self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), gathered)?;
         gpu.submit(enc);
+        Ok(())
+    }
+
+    /// phi_S's dense rows of receivers `first .. first + rows`: n entries a row, element k at
+    /// k, nothing to merge or repack. Their rays run in batches of `batch` receivers, each
+    /// traced, evaluated into `padded` (wgsl/basis_eval.wgsl `shepard_dense_main`, every
+    /// element in its slot) and summed into its rows (wgsl/compact_rows.wgsl `dense_main`),
+    /// so the rows (n entries) need not fit one binding with their rays' slots (M n each).
+    #[allow(clippy::too_many_arguments, reason = "the chunk's inputs, named apart")]
+    fn dense_chunk(
+        &self,
+        gpu: &Gpu,
+        tree: (&Bvh, &GpuScene, &crate::gpu_scene::GpuMaterials),
+        e: &super::bases::Elements<'_>,
+        (scratch, padded, gathered): (&GatherScratch, &wgpu::Buffer, &GatheredLight),
+        (first, rows, batch): (u32, u32, u32),
+        (m, seed): (u32, u32),
+    ) -> Result<SparseChunk> {
+        let n = e.sites.count;
+        let nonzeros = rows as u64 * n as u64;
+        let entries = gpu.storage("gather rows", nonzeros.max(1) * 8)?;
+        let spans = gpu.storage("gather row spans", rows as u64 * 8)?;
+        let counts = gpu.storage("basis counts", rows as u64 * m as u64 * 4)?;
+        let placed = gpu.storage_init("gather rows placed", &[0u32])?;
+        let dense = self.compact_stage.kernel(gpu, "dense_main");
+        for off in (0..rows).step_by(batch.max(1) as usize) {
+            let b = batch.min(rows - off);
+            let slots = b as u64 * m as u64;
+            self.trace_queries(
+                gpu,
+                tree,
+                e.sites,
+                scratch,
+                (m, seed),
+                (first + off, b),
+                gathered,
+            )?;
+            let values = self.evaluator.evaluate_shepard_dense_into(
+                gpu,
+                e.support_grid,
+                e.sites,
+                e.radii,
+                (&scratch.queries, slots as u32),
+                padded,
+            )?;
+            let params = gpu.uniform(
+                "compact params",
+                &CompactParams {
+                    rows: b,
+                    rays_per_receiver: m,
+                    capacity: n,
+                    sampled: 0,
+                    first_slot: (first + off) * m,
+                    seed: 0,
+                    row_offset: off,
+                    pad: 0,
+                },
+            );
+            let bg = self.compact_stage.bind(
+                gpu,
+                &[
+                    ("params", params.as_entire_binding()),
+                    ("counts", values.counts.as_entire_binding()),
+                    ("padded", values.entries.as_entire_binding()),
+                    ("packed", entries.as_entire_binding()),
+                    ("spans", spans.as_entire_binding()),
+                    ("placed", placed.as_entire_binding()),
+                ],
+            )?;
+            let mut enc = gpu.encoder("dense rows");
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                dense.dispatch(
+                    &mut pass,
+                    &bg,
+                    (b as u64 * n as u64).div_ceil(64) as u32,
+                    gpu.limits.max_compute_workgroups_per_dimension,
+                );
+            }
+            // The batch's counts into the chunk's (statistics and saved transfers).
+            enc.copy_buffer_to_buffer(
+                &values.counts,
+                0,
+                &counts,
+                off as u64 * m as u64 * 4,
+                slots * 4,
+            );
+            gpu.submit(enc);
+        }
         Ok(SparseChunk {
             first_row: first,
             rows,
             capacity: n,
-            counts: values.counts,
+            counts,
             entries,
             spans,
             nonzeros,
@@ -1112,24 +1218,29 @@ impl GatherTransfer {
         let n = sites.count;
         let m = rays_per_receiver.max(1);
         let capacity = basis.capacity(e.neighbors, n);
-        let per_chunk = chunk_rows(gpu, n, m, capacity, basis)?;
-        let mut chunks = Vec::new();
-        let (mut overflows, mut nonzeros) = (0u64, 0u64);
-        let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
-        let gathered = GatheredLight::new(gpu, n)?;
-        let scratch = GatherScratch::new(gpu, per_chunk.min(n), m, true)?;
-        // `capacity` slots per ray, filled by every chunk's basis evaluation in turn.
-        let padded = gpu.storage(
-            "basis entries",
-            per_chunk.min(n) as u64 * m as u64 * capacity as u64 * 8,
-        )?;
-        let per_ray = lists.kept_per_ray(capacity);
         // phi_S is global: about every element is at every hit, so its rows are dense, n
         // entries each, summed per element over the rows' rays (wgsl/compact_rows.wgsl
         // `dense_main`) rather than M lists of n packed one after another.
         // (Unmerged rows keep the lists, which tests read ray by ray.)
         let dense = basis == Basis::Shepard && lists == GatherLists::Full && self.merge_rows;
         super::bases::loop_check(gpu, basis, n)?;
+        // Receivers per chunk of R, and per batch of rays traced and evaluated at once.
+        let (per_chunk, batch) = if dense {
+            dense_chunk_rows(gpu, n, m)?
+        } else {
+            let c = chunk_rows(gpu, n, m, capacity, basis)?;
+            (c, c)
+        };
+        let mut chunks = Vec::new();
+        let (mut overflows, mut nonzeros) = (0u64, 0u64);
+        let gathered = GatheredLight::new(gpu, n)?;
+        let scratch = GatherScratch::new(gpu, batch.min(n), m, true)?;
+        // `capacity` slots per ray, filled by every batch's basis evaluation in turn.
+        let padded = gpu.storage(
+            "basis entries",
+            batch.min(n) as u64 * m as u64 * capacity as u64 * 8,
+        )?;
+        let per_ray = lists.kept_per_ray(capacity);
         // (lists cut at `capacity`, entries kept) of a chunk's counts.
         let tally = |counts: &[u32]| {
             (
@@ -1141,44 +1252,28 @@ impl GatherTransfer {
         while first < n {
             let rows = per_chunk.min(n - first);
             let slots = rows as u64 * m as u64;
-            let mut enc = gpu.encoder("gather");
-            let t = self.trace_chunk(
-                gpu,
-                &mut enc,
-                bvh,
-                scene,
-                &mats.flags,
-                sites,
-                &scratch,
-                (m, seed),
-                (first, rows),
-                true,
-            )?;
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                self.queries.dispatch(
-                    &mut pass,
-                    &t.bind_group,
-                    (t.slots as u32).div_ceil(64),
-                    max_dim,
-                );
-            }
-            self.encode_emission(gpu, &mut enc, scene, mats, &t, (sites, rows), &gathered)?;
-            gpu.submit(enc);
             if dense {
-                let values = self.evaluator.evaluate_shepard_dense_into(
+                chunks.push(self.dense_chunk(
                     gpu,
-                    e.support_grid,
-                    sites,
-                    e.radii,
-                    (&scratch.queries, slots as u32),
-                    &padded,
-                )?;
-                chunks.push(self.compact_dense(gpu, values, (first, rows), m)?);
+                    (bvh, scene, mats),
+                    e,
+                    (&scratch, &padded, &gathered),
+                    (first, rows, batch),
+                    (m, seed),
+                )?);
                 nonzeros += rows as u64 * n as u64;
                 first += rows;
                 continue;
             }
+            self.trace_queries(
+                gpu,
+                (bvh, scene, mats),
+                sites,
+                &scratch,
+                (m, seed),
+                (first, rows),
+                &gathered,
+            )?;
             let values = self.evaluator.evaluate_into(
                 gpu,
                 basis,

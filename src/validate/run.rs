@@ -141,8 +141,8 @@ pub struct ValidateOptions {
     pub convergence_estimators: Vec<Estimator>,
     /// Pairwise runs only up to this many centroids (n^2 rays and matrix entries).
     pub pairwise_max_n: u32,
-    /// phi_S gather runs only up to this many centroids (a chunk of its rays holds all n
-    /// elements per ray before the rows are summed).
+    /// phi_S gather runs only up to this many centroids (its rows are dense, n^2 entries,
+    /// and a batch of its rays holds all n elements per ray before they are summed).
     pub shepard_gather_max_n: u32,
     /// Gather rays per element.
     pub rays: u32,
@@ -197,7 +197,7 @@ impl ValidateOptions {
                 separations: vec![6.0, 3.0, 1.5, 0.75],
                 convergence_estimators: ESTIMATORS.to_vec(),
                 pairwise_max_n: 6000,
-                shepard_gather_max_n: 2000,
+                shepard_gather_max_n: 6000,
                 rays: 64,
                 seed: 1,
                 tolerance: 1e-5,
@@ -2028,7 +2028,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
                     }
                     (Basis::Shepard, Estimator::Gather) => Some((
                         o.shepard_gather_max_n,
-                        "phi_S gather: a chunk of rays holds all n elements per ray, 64 rows x M x n slots",
+                        "phi_S gather: dense rows, n^2 entries",
                     )),
                     _ => None,
                 };
