@@ -166,11 +166,7 @@ fn face_normal(scene: &Scene, s: &Site) -> glam::DVec3 {
 
 #[test]
 fn pairwise_matrix_matches_its_formula_with_brute_force_visibility() {
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("cornell_box.gltf");
     let n = 300u32;
     let r = run_with(&scene, n, Basis::Lehtinen, PairwiseWeights::Radius, None);
     let g = r.transfer.download(gpu()).unwrap();
@@ -274,11 +270,7 @@ fn lu_solve(g: &[f32], rho: &[[f32; 3]], eps: &[[f32; 4]], k: f64) -> Vec<[f64; 
 fn jacobi_equals_a_dense_lu_solve() {
     // A closed room lit by a point and a spot light: every site has a direct term or
     // gets light by interreflection.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("textured_room.gltf");
     let gp = gpu();
     // phi_G is left out: with the paper's weights (2 pi alpha^2 for overlapping, unnormalised
     // elements) its row sums exceed 1 in a closed room and the iteration diverges (below).
@@ -326,11 +318,7 @@ fn jacobi_equals_a_dense_lu_solve() {
 fn the_gpu_stops_the_iteration_at_the_first_step_under_the_tolerance() {
     // wgsl/jacobi_gate.wgsl decides on the device where the iteration stops; the host
     // records batches past it, whose steps must run empty.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("textured_room.gltf");
     let gp = gpu();
     let r = run(&scene, 400, Basis::Lehtinen);
     let jacobi = Jacobi::new(gp).unwrap();
@@ -778,11 +766,7 @@ fn gather_white_furnace_is_exact_for_partitions_of_unity() {
 fn the_two_estimators_agree_within_their_error() {
     // The sphere-disk scene (open: no estimator sees a closed surface) lit by the sun:
     // the gather estimator with many rays against the pairwise one, element by element.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sphere_disk.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("sphere_disk.gltf");
     let gp = gpu();
     let r = run(&scene, 1500, Basis::Lehtinen);
     let t = gather(&scene, &r, Basis::Lehtinen, 128);
@@ -823,11 +807,7 @@ fn gather_rows_split_into_chunks_give_the_same_solution() {
     // A binding limit of 64 rows' entries forces the gather matrix into chunks of 64 rows;
     // the rays follow their global slot, so the chunked matrix and its iteration must equal
     // the single-chunk result exactly.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("textured_room.gltf");
     let gp = gpu();
     let n = 300u32;
     let rays = 8u32;
@@ -877,11 +857,7 @@ fn sampled_lists_pick_one_element_per_ray_with_probability_phi() {
     // entry must be an element of the full list, weighted by the list's phi sum; and over
     // all rays the picks must follow phi: the mean of phi_pick / w equals the mean of its
     // expectation sum_k (phi_k / w)^2 within a few standard errors.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("cornell_box.gltf");
     let gp = gpu();
     let (n, m) = (600u32, 16u32);
     let r = run(&scene, n, Basis::Lehtinen);
@@ -961,11 +937,7 @@ fn pairwise_bands_split_by_the_binding_limit_give_the_same_solution() {
     // A binding limit of 64 rows forces the dense matrix into bands of 64 rows: the matrix
     // (point sources and near field) and the iteration (8 invocations a row, change entries per 8 rows) must equal the
     // single-band result exactly.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/textured_room.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("textured_room.gltf");
     let gp = gpu();
     let n = 300u32;
     let r = run(&scene, n, Basis::Lehtinen);
@@ -1016,11 +988,7 @@ fn pairwise_near_field_matches_its_quadrature_with_brute_force_visibility() {
     // and their near pairs j (d_ij + alpha-dot_j <= reach alpha-dot_i)
     //   G_ij = sum_q a phi_j(y_q) cos_i cos_q V(p_i, y_q) / (pi d_iq^2 + a),
     // and the far pairs the point source of the formula test above.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("cornell_box.gltf");
     let n = 300u32;
     let r = run_with(
         &scene,
@@ -1044,11 +1012,7 @@ fn the_near_field_of_many_neighbours_matches_its_quadrature() {
     // Cornell box at 2,000 elements that passed llvmpipe's loop limit and rows lost the
     // terms of their later points (pixels down to 0.70 of their light). The ranges now
     // shrink with m (src/solve/transfer.rs `near_points_per_dispatch`).
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("cornell_box.gltf");
     let r = run_with_neighbors(
         &scene,
         2000,
@@ -1150,11 +1114,7 @@ fn merged_rows_hold_the_sums_of_the_unmerged_rows() {
     // `merge_main`): per row, the merged entries' phi summed per element must equal the
     // unmerged row's sums (the CPU twin of the merge), within f32 rounding, and the rows
     // must have shrunk. Both list modes; on the Cornell box at 600 elements, 32 rays.
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cornell_box.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("cornell_box.gltf");
     let gp = gpu();
     let (n, m) = (600u32, 32u32);
     let r = run(&scene, n, Basis::Lehtinen);
@@ -1304,11 +1264,7 @@ fn phi_s_gather_rows_are_dense_and_keep_every_ray() {
     // (wgsl/compact_rows.wgsl compact_main) they passed lavapipe's loop limit, the copies
     // ended early, and the sphere's underside lost up to half its light (VALIDATION.md).
     // The rows are now summed per element (dense_main: M iterations an invocation).
-    let scene = gpurad::scene::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/sphere_disk.gltf"),
-        &Default::default(),
-    )
-    .unwrap();
+    let scene = common::scene_file("sphere_disk.gltf");
     let g = gpu();
     let n = 1470u32;
     let r = run(&scene, n, Basis::Shepard);

@@ -952,6 +952,29 @@ impl GatherTransfer {
         Ok(())
     }
 
+    /// wgsl/compact_rows.wgsl's bind group (every entry point's) for `params`, over the
+    /// basis `values` at a batch of rays' hits and the rows they fill.
+    fn compact_bind(
+        &self,
+        gpu: &Gpu,
+        params: &CompactParams,
+        values: &super::bases::BasisValues,
+        (packed, spans, placed): (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer),
+    ) -> Result<wgpu::BindGroup> {
+        let params = gpu.uniform("compact params", params);
+        self.compact_stage.bind(
+            gpu,
+            &[
+                ("params", params.as_entire_binding()),
+                ("counts", values.counts.as_entire_binding()),
+                ("padded", values.entries.as_entire_binding()),
+                ("packed", packed.as_entire_binding()),
+                ("spans", spans.as_entire_binding()),
+                ("placed", placed.as_entire_binding()),
+            ],
+        )
+    }
+
     /// Pack one chunk's padded basis lists into its rows' spans (wgsl/compact_rows.wgsl),
     /// all or one sampled per ray as `lists` says, in room for `kept` entries (the
     /// chunk's `nonzeros` until `build` counts the merged rows), and merge each row's
@@ -968,8 +991,8 @@ impl GatherTransfer {
         let entries = gpu.storage("gather rows", kept.max(1) * 8)?;
         let spans = gpu.storage("gather row spans", rows as u64 * 8)?;
         let placed = gpu.storage_init("gather rows placed", &[0u32])?;
-        let params = gpu.uniform(
-            "compact params",
+        let bg = self.compact_bind(
+            gpu,
             &CompactParams {
                 rows,
                 rays_per_receiver: m,
@@ -981,17 +1004,8 @@ impl GatherTransfer {
                 row_offset: 0,
                 pad: 0,
             },
-        );
-        let bg = self.compact_stage.bind(
-            gpu,
-            &[
-                ("params", params.as_entire_binding()),
-                ("counts", values.counts.as_entire_binding()),
-                ("padded", values.entries.as_entire_binding()),
-                ("packed", entries.as_entire_binding()),
-                ("spans", spans.as_entire_binding()),
-                ("placed", placed.as_entire_binding()),
-            ],
+            &values,
+            (&entries, &spans, &placed),
         )?;
         let mut enc = gpu.encoder("compact rows");
         {
@@ -1106,8 +1120,8 @@ impl GatherTransfer {
                 (&scratch.queries, slots as u32),
                 padded,
             )?;
-            let params = gpu.uniform(
-                "compact params",
+            let bg = self.compact_bind(
+                gpu,
                 &CompactParams {
                     rows: b,
                     rays_per_receiver: m,
@@ -1118,17 +1132,8 @@ impl GatherTransfer {
                     row_offset: off,
                     pad: 0,
                 },
-            );
-            let bg = self.compact_stage.bind(
-                gpu,
-                &[
-                    ("params", params.as_entire_binding()),
-                    ("counts", values.counts.as_entire_binding()),
-                    ("padded", values.entries.as_entire_binding()),
-                    ("packed", entries.as_entire_binding()),
-                    ("spans", spans.as_entire_binding()),
-                    ("placed", placed.as_entire_binding()),
-                ],
+                &values,
+                (&entries, &spans, &placed),
             )?;
             let mut enc = gpu.encoder("dense rows");
             {
