@@ -40,10 +40,6 @@ use std::sync::Arc;
 /// box; in the cells its ball meets since, 21.5 at 1).
 pub const CELL_SCALE: f32 = 1.0;
 
-/// llvmpipe's loop limit (LP_MAX_TGSI_LOOP_ITERATIONS): a query's loop over a cell longer
-/// than this ends early on a CPU adapter.
-const CPU_LOOP_LIMIT: u32 = 65_535;
-
 /// Buckets at most, for `n` elements: where the bounds need more cells than this at the
 /// mean radius, the cells share this many buckets by a hash (wgsl/shared/grid_types.wgsl
 /// `grid_bucket`): some occupied cells share one (the far-diagonal scene of BENCHMARKS.md's
@@ -342,13 +338,17 @@ impl SupportGridBuilder {
             info.buckets,
             if info.hashed != 0 { " by hash" } else { "" }
         );
-        if largest as u64 + wide as u64 > CPU_LOOP_LIMIT as u64
-            && gpu.info.device_type == wgpu::DeviceType::Cpu
+        // A query walks its bucket and the wide list, about two loop iterations an item
+        // (wgsl/shared/support_grid.wgsl), where llvmpipe ends an invocation's loops after
+        // `Gpu::loop_limit` iterations.
+        if let Some(limit) = gpu.loop_limit()
+            && 2 * (largest as u64 + wide as u64) + 64 > limit
         {
             log::warn!(
-                "support grid: a bucket lists {largest} elements and the wide list {wide}; this CPU adapter ends a loop \
-                 after {CPU_LOOP_LIMIT} iterations, so that bucket's order and its points' bases may come out wrong \
-                 (the scene's elements are crowded into a small part of its bounds)"
+                "support grid: a bucket lists {largest} elements and the wide list {wide}; {} ends every shader loop \
+                 after {limit} iterations, so that bucket's order and its points' bases may come out wrong \
+                 (the scene's elements are crowded into a small part of its bounds)",
+                gpu.info.name
             );
         }
         Ok(Some(SupportGrid {
