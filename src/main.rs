@@ -322,11 +322,7 @@ impl SolveArgs {
             gap_probes: self.gap_probes,
             radius_occlusion: self.radius_occlusion,
             basis_groups: self.basis_groups.into(),
-            basis: match self.basis {
-                BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
-                BasisArg::Gaussian => gpurad::solve::bases::Basis::Gaussian,
-                BasisArg::Shepard => gpurad::solve::bases::Basis::Shepard,
-            },
+            basis: self.basis.into(),
             weights: match self.weights {
                 WeightsArg::Integral => PairwiseWeights::Integral,
                 WeightsArg::Radius => PairwiseWeights::Radius,
@@ -379,6 +375,43 @@ enum BasisArg {
     Lehtinen,
     Gaussian,
     Shepard,
+}
+
+impl From<BasisArg> for gpurad::solve::bases::Basis {
+    fn from(b: BasisArg) -> Self {
+        match b {
+            BasisArg::Lehtinen => gpurad::solve::bases::Basis::Lehtinen,
+            BasisArg::Gaussian => gpurad::solve::bases::Basis::Gaussian,
+            BasisArg::Shepard => gpurad::solve::bases::Basis::Shepard,
+        }
+    }
+}
+
+/// A transfer estimator of `gpurad validate` (src/validate/run.rs `Estimator`).
+#[derive(Clone, Copy, ValueEnum)]
+enum EstimatorArg {
+    /// Pairwise, point sources weighted by the integral of phi_j.
+    PairwiseIntegral,
+    /// Pairwise with the paper's weights from the radius.
+    PairwiseRadius,
+    /// Gather: cosine rays per element, the basis at each hit.
+    Gather,
+}
+
+impl From<EstimatorArg> for gpurad::validate::Estimator {
+    fn from(e: EstimatorArg) -> Self {
+        match e {
+            EstimatorArg::PairwiseIntegral => gpurad::validate::Estimator::PairwiseIntegral,
+            EstimatorArg::PairwiseRadius => gpurad::validate::Estimator::PairwiseRadius,
+            EstimatorArg::Gather => gpurad::validate::Estimator::Gather,
+        }
+    }
+}
+
+/// A convergence density of `gpurad validate`: a minimum separation in [0.25, 40] (the
+/// scene is 80 across; 0.25 makes about 85,000 elements).
+fn parse_validate_separation(s: &str) -> Result<f32, String> {
+    finite_where(s, |v| (0.25..=40.0).contains(&v), "is outside [0.25, 40]")
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -740,6 +773,17 @@ struct ValidateArgs {
     /// Seed of the centroid sampling (and gather rays).
     #[arg(long, default_value_t = 1)]
     seed: u32,
+    /// Minimum separations of the convergence study, comma-separated (default: 6,3,1.5,0.75,
+    /// or 6,3 with --quick); the table's runs at the paper's 3 always run.
+    #[arg(long, value_name = "D,...", value_delimiter = ',', value_parser = parse_validate_separation)]
+    separations: Option<Vec<f32>>,
+    /// Only these bases, comma-separated (default: all three).
+    #[arg(long, value_name = "BASIS,...", value_delimiter = ',', value_enum)]
+    bases: Option<Vec<BasisArg>>,
+    /// Only these transfer estimators, comma-separated, in the table and the convergence
+    /// study (default: all three; the convergence study of --quick: pairwise-integral).
+    #[arg(long, value_name = "ESTIMATOR,...", value_delimiter = ',', value_enum)]
+    estimators: Option<Vec<EstimatorArg>>,
 }
 
 /// The solve settings of `bench solve` and `bench scaling`.
@@ -1297,6 +1341,27 @@ fn validate(g: &Global, a: &ValidateArgs) -> Result<()> {
         KernelArg::Physical => TransportKernel::Physical,
         KernelArg::Paper => TransportKernel::Paper,
     };
+    if let Some(seps) = &a.separations {
+        o.separations = seps.clone();
+    }
+    // In the order given, each once.
+    fn once<T: PartialEq>(items: impl Iterator<Item = T>) -> Vec<T> {
+        let mut out = Vec::new();
+        for x in items {
+            if !out.contains(&x) {
+                out.push(x);
+            }
+        }
+        out
+    }
+    if let Some(b) = &a.bases {
+        o.bases = once(b.iter().map(|&b| b.into()));
+    }
+    if let Some(e) = &a.estimators {
+        // Asked for: in the convergence study too (the quick run's has pairwise-integral).
+        o.estimators = once(e.iter().map(|&e| e.into()));
+        o.convergence_estimators = o.estimators.clone();
+    }
     o.command = std::env::args().collect::<Vec<_>>().join(" ");
     let gpu = open_gpu(g)?;
     let report = gpurad::validate::validate(&gpu, &o)?;

@@ -450,3 +450,55 @@ fn a_scene_that_is_not_the_sphere_disk_is_refused() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("/proc/no-such-dir/x"), "{err}");
 }
+
+#[test]
+fn a_chosen_basis_estimator_and_density_run_alone() {
+    // `--bases`, `--estimators`, `--separations`: one cell of the study rerun on its own
+    // (how the phi_S gather anomaly of VALIDATION.md was looked into), and nothing else.
+    let dir = tmp("chosen");
+    let (code, _, err) = run(gpurad().args([
+        "validate",
+        "--quick",
+        "--bases",
+        "lehtinen",
+        "--estimators",
+        "gather",
+        "--separations",
+        "6",
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
+    assert_eq!(code, 0, "{err}");
+    let j = common::cli::read_json(&dir.join("validation.json"));
+    let bases: Vec<&String> = j["bases"].as_object().unwrap().keys().collect();
+    assert_eq!(bases, ["lehtinen"]);
+    let runs: Vec<(String, String, f64)> = j["convergence"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["basis"].as_str().unwrap().to_string(),
+                r["estimator"].as_str().unwrap().to_string(),
+                r["separation"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        runs,
+        [
+            ("lehtinen".into(), "gather".into(), 3.0),
+            ("lehtinen".into(), "gather".into(), 6.0)
+        ]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    for (flag, value, says) in [
+        ("--separations", "0.1", "outside [0.25, 40]"),
+        ("--bases", "phi_x", "possible values"),
+        ("--estimators", "pairwise", "possible values"),
+    ] {
+        let (code, _, err) = run(gpurad().args(["validate", "--quick", flag, value]));
+        assert_eq!(code, 2, "{flag} {value}: {err}");
+        assert!(err.contains(flag) && err.contains(says), "{err}");
+    }
+}

@@ -8,4 +8,4 @@ pub mod probe;
 pub mod reference;
 pub mod run;
 
-pub use run::{Report, ValidateOptions, validate};
+pub use run::{Estimator, Report, ValidateOptions, validate};

@@ -137,8 +137,12 @@ pub struct ValidateOptions {
     pub separation: f32,
     /// Minimum separations of the convergence study (the table's is reused).
     pub separations: Vec<f32>,
-    /// Estimators of the convergence study.
+    /// Estimators of the convergence study (of those in `estimators`).
     pub convergence_estimators: Vec<Estimator>,
+    /// The bases and estimators to run (all by default; `gpurad validate --bases`,
+    /// `--estimators`).
+    pub bases: Vec<Basis>,
+    pub estimators: Vec<Estimator>,
     /// Pairwise runs only up to this many centroids (n^2 rays and matrix entries).
     pub pairwise_max_n: u32,
     /// phi_S gather runs only up to this many centroids (its rows are dense, n^2 entries,
@@ -175,6 +179,8 @@ impl ValidateOptions {
                 separation: 3.0,
                 separations: vec![6.0, 3.0],
                 convergence_estimators: vec![Estimator::PairwiseIntegral],
+                bases: BASES.to_vec(),
+                estimators: ESTIMATORS.to_vec(),
                 pairwise_max_n: 6000,
                 shepard_gather_max_n: 2000,
                 rays: 32,
@@ -196,6 +202,8 @@ impl ValidateOptions {
                 separation: 3.0,
                 separations: vec![6.0, 3.0, 1.5, 0.75],
                 convergence_estimators: ESTIMATORS.to_vec(),
+                bases: BASES.to_vec(),
+                estimators: ESTIMATORS.to_vec(),
                 pairwise_max_n: 6000,
                 shepard_gather_max_n: 6000,
                 rays: 64,
@@ -1989,9 +1997,9 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     let mut skipped: Vec<Skipped> = Vec::new();
     let mut exposure: Option<f32> = None;
     let mut images = serde_json::Map::new();
-    // The paper's density: every basis with every estimator.
-    for basis in BASES {
-        for e in ESTIMATORS {
+    // The paper's density: every basis with every estimator (of those asked for).
+    for &basis in &o.bases {
+        for &e in &o.estimators {
             let (r, mut solved) = ctx.run(basis, e, o.separation)?;
             let stem = format!("{}_{}", r.basis, r.estimator);
             run_csv(&mut w, &stem, &r, &refc, &o.grid)?;
@@ -2020,8 +2028,12 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
         }
         // Dart throwing fills the surface at a fixed density: n scales as 1 / separation^2.
         let n_est = n_paper * (o.separation as f64 / sep as f64).powi(2);
-        for basis in BASES {
-            for &e in &o.convergence_estimators {
+        for &basis in &o.bases {
+            for &e in o
+                .convergence_estimators
+                .iter()
+                .filter(|e| o.estimators.contains(e))
+            {
                 let cap = match (basis, e) {
                     (_, Estimator::PairwiseIntegral | Estimator::PairwiseRadius) => {
                         Some((o.pairwise_max_n, "pairwise: n^2 rays and matrix entries"))
@@ -2107,7 +2119,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     w.text("convergence.csv", &conv)?;
     w.figure("convergence", &convergence_figure(&runs, false))?;
     w.figure("convergence_pixel", &convergence_figure(&runs, true))?;
-    for b in BASES {
+    for &b in &o.bases {
         w.figure(
             &format!("{}_convergence_curves", basis_name(b)),
             &convergence_curves_figure(b, &runs, &refc, false),
@@ -2144,7 +2156,7 @@ pub fn validate(gpu: &Gpu, o: &ValidateOptions) -> Result<Report> {
     w.text("table.md", &md)?;
 
     let mut bases = serde_json::Map::new();
-    for b in BASES {
+    for &b in &o.bases {
         let name = basis_name(b);
         let mut ests = serde_json::Map::new();
         for r in runs
