@@ -1347,6 +1347,15 @@ fn phi_s_gather_rows_are_dense_and_keep_every_ray() {
         dense,
         "dense rows split into chunks and batches"
     );
+    // The batches' counts land where their rows are.
+    let counts_of = |t: &SparseTransfer, gp: &gpurad::gpu::Gpu| -> Vec<u32> {
+        t.chunks
+            .iter()
+            .flat_map(|c| gp.read::<u32>(&c.counts, (c.rows * 16) as usize).unwrap())
+            .collect()
+    };
+    let whole = gather_on(g, &scene, &r, Basis::Shepard, (16, GatherLists::Full));
+    assert_eq!(counts_of(&split, &small), counts_of(&whole, g));
     // Where the lists do not fit (80 rays, unmerged), an error naming the limit, not rows
     // cut short.
     if g.loop_limit().is_some() {

@@ -125,6 +125,15 @@ fn shepard_rows_of_receivers_whose_rays_all_miss_load() {
         .unwrap();
     let same = max_rel_diff(&lambda(&again), &lambda(&solved));
     assert!(same <= 1e-6, "{same:.2e}");
+    // Under a 2 MiB binding: chunks of the file's n-entry rows, where sizing them as lists
+    // of M x n per row refused the file.
+    let small = g.with_binding_limit(2 << 20);
+    let again = Solver::new(&small)
+        .unwrap()
+        .solve_loaded(&small, &scene, &loaded, &o, &|_| {})
+        .unwrap();
+    let same = max_rel_diff(&lambda(&again), &lambda(&solved));
+    assert!(same <= 1e-6, "under a small binding: {same:.2e}");
 }
 
 #[test]

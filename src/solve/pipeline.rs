@@ -876,7 +876,7 @@ impl Solver {
         o: &SolveOptions,
         progress: &dyn Fn(&str),
     ) -> Result<SolvedScene> {
-        use super::transfer::{Band, SparseChunk, band_rows, chunk_rows};
+        use super::transfer::{Band, SparseChunk, band_rows};
         loaded.check_scene(scene)?;
         super::budget::preflight_loaded(gpu, scene, loaded, o)?;
         let key = &loaded.key;
@@ -961,11 +961,36 @@ impl Solver {
                         )));
                     }
                 }
-                let per_chunk = chunk_rows(gpu, n, m, cap, key.basis)?;
+                // Chunks of whole groups of 64 rows (the iteration's workgroups) while their
+                // entries and counts fit one binding: the file's rows are as long as they
+                // are (merged lists, or phi_S's dense rows of n).
+                let binding = gpu.max_binding_bytes();
+                let mut starts = vec![0u64; n as usize + 1];
+                for (i, &l) in row_lengths.iter().enumerate() {
+                    starts[i + 1] = starts[i] + l as u64;
+                }
+                let fits = |from: u32, to: u32| {
+                    (starts[to as usize] - starts[from as usize]) * 8 <= binding
+                        && (to - from) as u64 * m as u64 * 4 <= binding
+                };
                 let mut chunks = Vec::new();
                 let (mut first, mut at) = (0u32, 0usize);
                 while first < n {
-                    let rows = per_chunk.min(n - first);
+                    let mut end = first;
+                    while end < n && fits(first, (end + 64).min(n)) {
+                        end = (end + 64).min(n);
+                    }
+                    if end == first {
+                        return Err(Error::Limits(format!(
+                            "{}: the 64 rows from row {first} hold {} entries and {} ray \
+                             counts, more than the adapter's {:.1} MiB binding",
+                            loaded.path.display(),
+                            starts[(first + 64).min(n) as usize] - starts[first as usize],
+                            (first + 64).min(n).saturating_sub(first) as u64 * m as u64,
+                            binding as f64 / 1048576.0
+                        )));
+                    }
+                    let rows = end - first;
                     let slots = rows as usize * m as usize;
                     // The file's rows one after another, each its own length.
                     let c = &counts[first as usize * m as usize..][..slots];

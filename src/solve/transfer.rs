@@ -199,7 +199,7 @@ pub fn chunk_rows(gpu: &Gpu, n: u32, m: u32, capacity: u32, basis: Basis) -> Res
             (64 * row_bytes) as f64 / 1048576.0,
             gpu.max_binding_bytes() as f64 / 1048576.0,
             if basis == Basis::Shepard {
-                " or --centroids (phi_S stores every element per ray)"
+                " or --centroids (phi_S's lists hold every element per ray)"
             } else {
                 ""
             }
@@ -234,10 +234,19 @@ pub fn gather_chunk_rows(
 pub fn dense_chunk_rows(gpu: &Gpu, n: u32, m: u32) -> Result<(u32, u32)> {
     let binding = gpu.max_binding_bytes();
     dense_rows(binding, gpu.caps.gather_rays, n, m).ok_or_else(|| {
+        // Whichever does not fit: 64 rows of n entries, or one receiver's M x n slots.
+        let (what, bytes) = if 64 * n as u64 * 8 > binding {
+            (format!("64 rows of {n} entries"), 64 * n as u64 * 8)
+        } else {
+            (
+                format!("one receiver's {m} rays x {n} elements"),
+                n as u64 * m as u64 * 8,
+            )
+        };
         Error::Limits(format!(
-            "gather transfer: one receiver's {m} rays x {n} elements (phi_S) need {:.1} MiB, \
-             the adapter allows {:.1} MiB per binding; use fewer --rays or --centroids",
-            (n as u64 * m as u64 * 8) as f64 / 1048576.0,
+            "gather transfer (phi_S): {what} need {:.1} MiB, the adapter allows {:.1} MiB per \
+             binding; use fewer --rays or --centroids",
+            bytes as f64 / 1048576.0,
             binding as f64 / 1048576.0
         ))
     })

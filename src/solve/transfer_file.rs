@@ -683,7 +683,8 @@ pub fn read(path: &Path) -> Result<LoadedTransfer> {
         }
         // A merged row holds at most the entries its rays' lists kept; phi_S's dense rows
         // (src/solve/transfer.rs `dense_main`) hold n, whatever its rays found.
-        let dense_rows = h.key.basis == super::bases::Basis::Shepard;
+        let dense_rows = h.key.basis == super::bases::Basis::Shepard
+            && h.key.lists == super::transfer::GatherLists::Full;
         let longer = row_lengths
             .iter()
             .zip(counts.chunks(m as usize))
