@@ -114,8 +114,11 @@ impl EmissionStage {
         let num_lights = lights.len() as u32;
         let per = super::nee::NEE_RAYS_PER_DISPATCH;
         let cap = gpu.caps.shadow_rays / num_lights.clamp(1, per) as u64;
-        for light_from in (0..num_lights.max(1)).step_by(per as usize) {
-            let light_to = (light_from + per).min(num_lights);
+        // (One range of none where there are no lights: it writes the emission.)
+        for (light_from, here) in
+            crate::gpu::submit::ranges_aligned(num_lights.max(1), per as u64, 1)
+        {
+            let light_to = (light_from + here).min(num_lights);
             for (first, here) in crate::gpu::submit::ranges(n, cap) {
                 let params = gpu.uniform(
                     "emission params",

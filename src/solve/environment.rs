@@ -183,14 +183,15 @@ impl EnvironmentSampler {
         // as before.
         let total = t.cosine + t.draws;
         let per = super::nee::NEE_RAYS_PER_DISPATCH;
-        let pieces = (0..total.div_ceil(per).max(1)).map(|p| {
-            let (from, to) = (p * per, ((p + 1) * per).min(total));
-            (
-                (from.min(t.cosine), to.min(t.cosine)),
-                (from.max(t.cosine) - t.cosine, to.max(t.cosine) - t.cosine),
-                t.accumulate || p > 0,
-            )
-        });
+        let pieces =
+            crate::gpu::submit::ranges_aligned(total.max(1), per as u64, 1).map(|(from, here)| {
+                let to = (from + here).min(total);
+                (
+                    (from.min(t.cosine), to.min(t.cosine)),
+                    (from.max(t.cosine) - t.cosine, to.max(t.cosine) - t.cosine),
+                    t.accumulate || from > 0,
+                )
+            });
         let cap = gpu.caps.shadow_rays / per.min(total).max(1) as u64;
         for ((cosine_from, cosine_to), (draws_from, draws_to), accumulate) in pieces {
             for (first, here) in crate::gpu::submit::ranges(n, cap) {
