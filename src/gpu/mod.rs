@@ -320,6 +320,27 @@ impl Gpu {
         llvmpipe.then_some(LLVMPIPE_LOOP_LIMIT)
     }
 
+    /// `Err(Limits)` where a stage's invocations would run `needed` loop iterations, past
+    /// [`Gpu::loop_limit`]: "`what`, and ADAPTER ends every shader loop after LIMIT
+    /// iterations`advice(limit)`" (the advice says what to change, from the limit). The one
+    /// refusal of the stages that check their loops instead of having them cut.
+    pub fn check_loops(
+        &self,
+        needed: u64,
+        what: impl FnOnce() -> String,
+        advice: impl FnOnce(u64) -> String,
+    ) -> Result<()> {
+        match self.loop_limit() {
+            Some(limit) if needed > limit => Err(Error::Limits(format!(
+                "{}, and {} ends every shader loop after {limit} iterations{}",
+                what(),
+                self.info.name,
+                advice(limit)
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     /// Largest storage binding, in bytes, this device allows (capped to what one u32 binding
     /// size can name).
     pub fn max_binding_bytes(&self) -> u64 {

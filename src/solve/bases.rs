@@ -71,19 +71,17 @@ pub fn loop_check(gpu: &Gpu, basis: Basis, n: u32) -> Result<()> {
     if basis != Basis::Shepard {
         return Ok(());
     }
-    let Some(limit) = gpu.loop_limit() else {
-        return Ok(());
-    };
-    let most = (limit - 64) / 3;
-    if n as u64 > most {
-        return Err(Error::Limits(format!(
-            "--basis shepard: {n} elements; phi_S visits every element up to three times a \
-             point, and {} ends every shader loop after {limit} iterations, so at most {most} \
-             elements; use fewer --centroids (or a larger --min-separation) or another --basis",
-            gpu.info.name
-        )));
-    }
-    Ok(())
+    gpu.check_loops(
+        3 * n as u64 + 64,
+        || format!("--basis shepard: {n} elements; phi_S visits every element up to three times a point"),
+        |limit| {
+            format!(
+                ", so at most {} elements; use fewer --centroids (or a larger --min-separation) \
+                 or another --basis",
+                (limit - 64) / 3
+            )
+        },
+    )
 }
 
 /// The elements and their basis: what every pass that evaluates the basis reads.

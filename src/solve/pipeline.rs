@@ -950,17 +950,12 @@ impl Solver {
                 let (m, cap) = (*rays_per_receiver, *capacity);
                 // The iteration loops over a row's entries (wgsl/jacobi_sparse.wgsl): on an
                 // adapter that ends loops, a longer row would be cut short, silently.
-                if let Some(limit) = gpu.loop_limit() {
-                    let longest = row_lengths.iter().copied().max().unwrap_or(0) as u64;
-                    if longest + 64 > limit {
-                        return Err(Error::Limits(format!(
-                            "{}: a row of {longest} entries, and {} ends every shader loop \
-                             after {limit} iterations",
-                            loaded.path.display(),
-                            gpu.info.name
-                        )));
-                    }
-                }
+                let longest = row_lengths.iter().copied().max().unwrap_or(0) as u64;
+                gpu.check_loops(
+                    longest + 64,
+                    || format!("{}: a row of {longest} entries", loaded.path.display()),
+                    |_| String::new(),
+                )?;
                 // Chunks of whole groups of 64 rows (the iteration's workgroups) while their
                 // entries and counts fit one binding: the file's rows are as long as they
                 // are (merged lists, or phi_S's dense rows of n).

@@ -305,18 +305,15 @@ fn compact_loop_check(
     (m, capacity): (u32, u32),
     lists: GatherLists,
 ) -> Result<()> {
-    let Some(limit) = gpu.loop_limit() else {
+    if gpu.loop_limit().is_none() {
         return Ok(());
-    };
-    let needed = compact_loop_iterations(counts, (m, capacity), lists);
-    if needed > limit {
-        return Err(Error::Limits(format!(
-            "gather transfer: packing a row of {m} rays' basis lists takes {needed} loop \
-             iterations, and {} ends every shader loop after {limit}; use fewer --rays",
-            gpu.info.name
-        )));
     }
-    Ok(())
+    let needed = compact_loop_iterations(counts, (m, capacity), lists);
+    gpu.check_loops(
+        needed,
+        || format!("gather transfer: packing a row of {m} rays' basis lists takes {needed} loop iterations"),
+        |_| "; use fewer --rays".into(),
+    )
 }
 
 pub struct PairwiseTransfer {
