@@ -24,6 +24,7 @@ fn fold(groups: u32) -> vec3<u32> {
 @compute @workgroup_size(1)
 fn state_main() {
     if state.count > 1u {
+        state.worked = state.worked + 1u;
         state.merged = state.merged + state.new_nodes;
         state.count = state.next_count;
     }

@@ -34,7 +34,9 @@ struct PlocState {
     merged: u32,
     new_nodes: u32,
     root_height: u32,
-    pad: [u32; 3],
+    /// Iterations that merged clusters (wgsl/bvh_ploc_state.wgsl counts them).
+    worked: u32,
+    pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -47,9 +49,22 @@ struct PlocArgs {
 }
 const _: () = assert!(std::mem::size_of::<PlocArgs>() == 32);
 
-/// Iterations recorded per batch: enough for the scenes measured (1M triangles finish in
-/// about 25), so normally one batch and one readback.
+/// Iterations recorded per batch at most. A batch holds about as many as the clusters left
+/// need ([`iterations_left`]), since an iteration recorded after the tree is done still
+/// costs its six dispatches (about 0.45 ms on lavapipe: a 40-iteration batch made the
+/// 32-triangle Cornell box's tree in 18 ms, of which the 10 it needed take 5).
 const BATCH: u32 = 40;
+
+/// About how many iterations `clusters` clusters take to merge into one: 2 ceil(log2 c).
+/// Measured (`gpurad -vv` logs each build's count) 10 for 32 triangles, 24-26 for 1,200,
+/// 35 for 9,812, 40 for 20,000, 46 for 100,812 and 61 for 998,412: about right for small
+/// trees, short for large ones, whose first iterations over many clusters are submitted
+/// one by one anyway; a short batch costs one more readback, each iteration too many six
+/// empty dispatches.
+fn iterations_left(clusters: u32) -> u32 {
+    let log2_ceil = 32 - clusters.max(2).saturating_sub(1).leading_zeros();
+    (2 * log2_ceil).max(2)
+}
 /// Give up (a bug, not a scene) after this many iterations.
 const MAX_ITERATIONS: u32 = 4000;
 const WG: u32 = 256;
@@ -139,7 +154,8 @@ impl Ploc {
                 merged: 0,
                 new_nodes: 0,
                 root_height: 0,
-                pad: [0; 3],
+                worked: 0,
+                pad: [0; 2],
             }],
         )?;
         let args = gpu.indirect_init(
@@ -191,7 +207,8 @@ impl Ploc {
         // iterations of at most `gpu.caps.bvh_items / PLOC_WEIGHT` clusters in all
         // (src/gpu/submit.rs), sized from the count the last batch left: the first
         // iterations, over every triangle, one a submission or, past that many clusters, one
-        // in several (ranges); the later ones, on few clusters, BATCH.
+        // in several (ranges); the later ones, on few clusters, about as many as the
+        // clusters left need (`iterations_left`), at most BATCH.
         gpu.submit(enc);
         let mut enc = gpu.encoder("ploc");
         let mut clusters = n;
@@ -237,7 +254,9 @@ impl Ploc {
                 from = 1 - from;
                 iterations += 1;
             } else {
-                let batch = (room / clusters.max(1) as u64).clamp(1, BATCH as u64) as u32;
+                let batch = (room / clusters.max(1) as u64)
+                    .clamp(1, BATCH.min(iterations_left(clusters)) as u64)
+                    as u32;
                 {
                     let mut pass =
                         begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
@@ -266,6 +285,10 @@ impl Ploc {
                         s[0].merged
                     )));
                 }
+                log::debug!(
+                    "PLOC over {n} items: {} iterations merged, {iterations} recorded",
+                    s[0].worked
+                );
                 return Ok((iterations, s[0].root_height));
             }
             if iterations >= MAX_ITERATIONS {

@@ -34,7 +34,8 @@ struct PlocState {
     new_nodes: u32,
     // Height of the finished tree (set when the root is made).
     root_height: u32,
-    pad0: u32,
+    // Iterations that merged clusters (those recorded after the tree was done do nothing).
+    worked: u32,
     pad1: u32,
     pad2: u32,
 }
