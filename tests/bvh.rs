@@ -6,7 +6,7 @@
 mod common;
 
 use common::{Rng, binned_sah_build, gpu, random_soup};
-use gpurad::bvh::{BuildOptions, BvhBuilder, BvhHost, Grid, QNode, RadixSort};
+use gpurad::bvh::{BuildOptions, BvhBuilder, BvhHost, BvhNode, Grid, LEAF_BIT, QNode, RadixSort};
 use gpurad::gpu_scene::{GpuScene, flatten};
 use gpurad::synth::room_with_spheres;
 
@@ -432,5 +432,140 @@ fn the_smallest_submission_caps_build_the_same_tree() {
         assert_eq!(host.nodes, trees[0].0.nodes, "caps {k}: nodes");
         assert_eq!(host.tris, trees[0].0.tris, "caps {k}: leaves");
         assert_eq!(q, &trees[0].1, "caps {k}: quantized nodes");
+    }
+}
+
+/// The CPU twin of wgsl/bvh_ploc.wgsl (Meister and Bittner's PLOC as the shader runs it):
+/// from one cluster per leaf in the GPU tree's leaf order (the Morton order its radix sort
+/// made, which `radix_sort_matches_a_stable_cpu_sort` checks), each iteration every cluster
+/// picks, within `radius` positions either side, the partner of least merged half-area
+/// (ties: the nearer, then the pair at an even position, then the lower), mutual pairs
+/// merge into the left one's slot in slot order, and node numbers count down from n - 2 in
+/// merge order. Returns the nodes and the iterations.
+fn cpu_ploc(
+    positions: &[f32],
+    tris: &[gpurad::bvh::TriAccel],
+    radius: usize,
+) -> (Vec<BvhNode>, u32) {
+    type Cluster = ([f32; 3], [f32; 3], u32);
+    let min3 = |a: [f32; 3], b: [f32; 3]| std::array::from_fn(|k| a[k].min(b[k]));
+    let max3 = |a: [f32; 3], b: [f32; 3]| std::array::from_fn(|k| a[k].max(b[k]));
+    let half_area = |lo: [f32; 3], hi: [f32; 3]| {
+        let d: [f32; 3] = std::array::from_fn(|k| (hi[k] - lo[k]).max(0.0));
+        d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+    };
+    let n = tris.len();
+    let mut clusters: Vec<Cluster> = tris
+        .iter()
+        .enumerate()
+        .map(|(j, t)| {
+            let v = |c: usize| -> [f32; 3] {
+                std::array::from_fn(|k| positions[t.id as usize * 9 + c * 3 + k])
+            };
+            (
+                min3(v(0), min3(v(1), v(2))),
+                max3(v(0), max3(v(1), v(2))),
+                LEAF_BIT | j as u32,
+            )
+        })
+        .collect();
+    let mut nodes = vec![BvhNode::EMPTY; n - 1];
+    let (mut merged, mut iterations) = (0u32, 0u32);
+    while clusters.len() > 1 {
+        iterations += 1;
+        let count = clusters.len();
+        let nn: Vec<usize> = (0..count)
+            .map(|i| {
+                let mut best = (f32::MAX, (u32::MAX, u32::MAX, u32::MAX), usize::MAX);
+                for j in i.saturating_sub(radius)..=(count - 1).min(i + radius) {
+                    if j == i {
+                        continue;
+                    }
+                    let a = half_area(
+                        min3(clusters[i].0, clusters[j].0),
+                        max3(clusters[i].1, clusters[j].1),
+                    );
+                    let low = i.min(j) as u32;
+                    let rank = (i.max(j) as u32 - low, low & 1, low);
+                    if a < best.0 || (a == best.0 && rank < best.1) {
+                        best = (a, rank, j);
+                    }
+                }
+                best.2
+            })
+            .collect();
+        let mut next = Vec::with_capacity(count);
+        let mut made = 0u32;
+        for (i, &j) in nn.iter().enumerate() {
+            let mutual = nn[j] == i;
+            if mutual && i > j {
+                continue;
+            }
+            if !mutual {
+                next.push(clusters[i]);
+                continue;
+            }
+            let (c, o) = (clusters[i], clusters[j]);
+            let node = n as u32 - 2 - (merged + made);
+            made += 1;
+            nodes[node as usize] = BvhNode {
+                lmin: c.0,
+                left: c.2,
+                lmax: c.1,
+                right: o.2,
+                rmin: o.0,
+                rmax: o.1,
+                ..BvhNode::EMPTY
+            };
+            next.push((min3(c.0, o.0), max3(c.1, o.1), node));
+        }
+        merged += made;
+        clusters = next;
+    }
+    (nodes, iterations)
+}
+
+#[test]
+fn ploc_is_its_cpu_twin_node_for_node() {
+    // Sizes on both sides of the clusters wgsl/bvh_ploc.wgsl `tail_main` finishes in one
+    // workgroup (256): a tree of up to 256 triangles is made there alone, a larger one by
+    // the iteration passes down to about 256 clusters and the tail from there (a tail that
+    // read its clusters before they were all loaded picked other partners from 16
+    // triangles on). Ties: identical triangles, every area equal. Not a tessellated scene:
+    // the twin rounds each product of the half-area apart, while llvmpipe fuses some into
+    // multiply-adds, so where candidates' areas tie to the last bit (the synthetic room's
+    // walls and spheres) the two may pick other partners (14 to 271 of its 587 nodes
+    // differed, by the order the twin fused in; the multi-pass build before the tail
+    // differed as much). `the_smallest_submission_caps_build_the_same_tree` checks that
+    // trees the tail finishes at other cluster counts are the same, bit for bit.
+    let tri = [1.0f32, 2.0, 3.0, 2.0, 2.0, 3.0, 1.0, 3.0, 3.0];
+    let mut cases: Vec<(String, Vec<f32>)> = [2usize, 3, 16, 100, 255, 256, 257, 1000, 5000]
+        .into_iter()
+        .map(|n| {
+            (
+                format!("soup {n}"),
+                random_soup(n, 100.0, -50.0, 40 + n as u64),
+            )
+        })
+        .collect();
+    cases.push((
+        "identical 300".into(),
+        tri.iter().copied().cycle().take(9 * 300).collect(),
+    ));
+    for (name, positions) in cases {
+        let host = build_host(&positions, BuildOptions::default_preset());
+        host.validate(&positions).unwrap();
+        let (twin, iterations) = cpu_ploc(&positions, &host.tris, 8);
+        let differ = host.nodes.iter().zip(&twin).filter(|(a, b)| a != b).count();
+        eprintln!(
+            "{name}: {} nodes, {iterations} iterations, {differ} differ",
+            twin.len()
+        );
+        assert_eq!(
+            differ,
+            0,
+            "{name}: {differ} of {} nodes differ from the CPU twin",
+            twin.len()
+        );
     }
 }

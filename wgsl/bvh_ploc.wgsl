@@ -10,6 +10,8 @@
 //                 then the block totals), and the totals for the state;
 //   compact_main: clusters move to their compacted slots; each merge writes its BvhNode.
 // wgsl/bvh_ploc_state.wgsl then sets the next iteration's count and indirect dispatch size.
+// Once 256 clusters or fewer are left, tail_main runs the remaining iterations in one
+// workgroup (the same steps, in workgroup memory).
 // Node indices count down from n-2 in merge order, so the last merge, the root, is node 0,
 // and the result is the same on every run (no atomics decide anything).
 
@@ -232,5 +234,125 @@ fn compact_main(
         }
     } else {
         clusters_out[f.x] = c;
+    }
+}
+
+// The last iterations in one workgroup: once the clusters fit its 256 invocations (one
+// each), every remaining iteration of the passes above runs here, in workgroup memory, until
+// one cluster is left, so a small tree (the Cornell box's 32 triangles, the tail of every
+// tree) costs one dispatch instead of six per iteration. The same window, ranks, flags,
+// scans and node numbers as nn_main .. compact_main and wgsl/bvh_ploc_state.wgsl, so the
+// tree is the same node for node. With more clusters than TAIL, or one, it does nothing
+// (src/bvh/ploc.rs records it after each batch of iterations).
+const TAIL: u32 = 256u;
+var<workgroup> tail_lo: array<vec3<f32>, 256>;
+var<workgroup> tail_hi: array<vec3<f32>, 256>;
+var<workgroup> tail_node: array<u32, 256>;
+var<workgroup> tail_height: array<u32, 256>;
+var<workgroup> tail_nn: array<u32, 256>;
+var<workgroup> tail_count: u32;
+
+@compute @workgroup_size(256)
+fn tail_main(@builtin(local_invocation_index) lid: u32) {
+    if lid == 0u {
+        tail_count = state.count;
+    }
+    var count = workgroupUniformLoad(&tail_count);
+    if count <= 1u || count > TAIL {
+        return;
+    }
+    if lid < count {
+        let c = clusters_in[lid];
+        tail_lo[lid] = c.lo;
+        tail_hi[lid] = c.hi;
+        tail_node[lid] = c.node;
+        tail_height[lid] = c.height;
+    }
+    workgroupBarrier();
+    var merged = state.merged;
+    var worked = 0u;
+    loop {
+        if count <= 1u {
+            break;
+        }
+        // nn_main
+        var best = INVALID;
+        if lid < count {
+            let lo = select(0u, lid - params.radius, lid > params.radius);
+            let hi = min(count - 1u, lid + params.radius);
+            var best_area = 3.402823e38;
+            var best_rank = vec3<u32>(0xffffffffu);
+            for (var j = lo; j <= hi; j = j + 1u) {
+                if j == lid {
+                    continue;
+                }
+                let a = half_area(min(tail_lo[lid], tail_lo[j]), max(tail_hi[lid], tail_hi[j]));
+                let r = pair_rank(lid, j);
+                if a < best_area || (a == best_area && rank_less(r, best_rank)) {
+                    best = j;
+                    best_area = a;
+                    best_rank = r;
+                }
+            }
+        }
+        tail_nn[lid] = best;
+        workgroupBarrier();
+        // flags_main, and the scans as one workgroup scan
+        var flag = vec2<u32>(0u);
+        var mutual = false;
+        if lid < count {
+            mutual = best != INVALID && tail_nn[best] == lid;
+            flag = vec2<u32>(select(1u, select(0u, 1u, lid < best), mutual),
+                             select(0u, 1u, mutual && lid < best));
+        }
+        wg_sums[lid] = flag;
+        workgroupBarrier();
+        workgroup_scan(lid);
+        let f = wg_sums[lid] - flag;
+        // compact_main: read this slot's cluster and its partner's before any is moved
+        let keep = lid < count && flag.x == 1u;
+        var lo = vec3<f32>(0.0);
+        var hi = vec3<f32>(0.0);
+        var node = 0u;
+        var height = 0u;
+        if keep {
+            lo = tail_lo[lid];
+            hi = tail_hi[lid];
+            node = tail_node[lid];
+            height = tail_height[lid];
+            if mutual {
+                let olo = tail_lo[best];
+                let ohi = tail_hi[best];
+                let onode = tail_node[best];
+                let made = params.num_tris - 2u - (merged + f.y);
+                store_node(made, BvhNode(lo, node, hi, onode, olo, 0u, ohi, 0u));
+                height = max(height, tail_height[best]) + 1u;
+                lo = min(lo, olo);
+                hi = max(hi, ohi);
+                node = made;
+                if made == 0u {
+                    state.root_height = height;
+                }
+            }
+        }
+        let total = workgroupUniformLoad(&wg_sums[TAIL - 1u]);
+        if keep {
+            tail_lo[f.x] = lo;
+            tail_hi[f.x] = hi;
+            tail_node[f.x] = node;
+            tail_height[f.x] = height;
+        }
+        workgroupBarrier();
+        // wgsl/bvh_ploc_state.wgsl
+        merged = merged + total.y;
+        count = total.x;
+        worked = worked + 1u;
+    }
+    if lid == 0u {
+        state.merged = merged;
+        state.count = count;
+        state.next_count = count;
+        state.new_nodes = 0u;
+        state.worked = state.worked + worked;
     }
 }

@@ -12,7 +12,8 @@
 //!
 //! recorded into one command buffer (pass 7 into a second). That is the linear BVH ([`Builder::Lbvh`]); the
 //! default [`Builder::Ploc`] replaces passes 4-5 and the node half of pass 6 by the
-//! clustering iterations of wgsl/bvh_ploc.wgsl (`ploc.rs`). The CPU only sizes buffers
+//! clustering iterations of wgsl/bvh_ploc.wgsl (`ploc.rs`; the last ones, from 256 clusters,
+//! in one workgroup: `tail_main`). The CPU only sizes buffers
 //! and records dispatches.
 
 use super::Bvh;

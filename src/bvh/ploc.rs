@@ -69,6 +69,8 @@ fn iterations_left(clusters: u32) -> u32 {
 const MAX_ITERATIONS: u32 = 4000;
 const WG: u32 = 256;
 const BLOCK: u32 = 4096;
+/// Clusters wgsl/bvh_ploc.wgsl `tail_main` finishes in one workgroup (its `TAIL`).
+const TAIL: u32 = 256;
 
 /// The items of `gpu.caps.bvh_items` one cluster of one iteration counts for (see
 /// [`Ploc::build`]).
@@ -83,6 +85,7 @@ pub struct Ploc {
     scan_blocks: Kernel,
     scan_sums: Kernel,
     compact: Kernel,
+    tail: Kernel,
     state: Kernel,
 }
 
@@ -97,6 +100,7 @@ impl Ploc {
             scan_blocks: stage.kernel(gpu, "scan_blocks_main"),
             scan_sums: stage.kernel(gpu, "scan_sums_main"),
             compact: stage.kernel(gpu, "compact_main"),
+            tail: stage.kernel(gpu, "tail_main"),
             state: state_stage.kernel(gpu, "state_main"),
             stage,
             state_stage,
@@ -254,9 +258,15 @@ impl Ploc {
                 from = 1 - from;
                 iterations += 1;
             } else {
-                let batch = (room / clusters.max(1) as u64)
-                    .clamp(1, BATCH.min(iterations_left(clusters)) as u64)
-                    as u32;
+                // Iterations until about TAIL clusters are left, then the tail pass, which
+                // finishes the tree from there (or does nothing while more are left).
+                let batch = if clusters <= TAIL {
+                    0
+                } else {
+                    let to_tail = iterations_left(clusters).saturating_sub(iterations_left(TAIL));
+                    (room / clusters.max(1) as u64).clamp(1, BATCH.min(to_tail.max(1)) as u64)
+                        as u32
+                };
                 {
                     let mut pass =
                         begin_pass(&mut enc, timer.as_deref_mut(), "bvh: ploc iterations");
@@ -272,6 +282,7 @@ impl Ploc {
                         self.state.dispatch(&mut pass, &state_bg, 1, max_dim);
                         from = 1 - from;
                     }
+                    self.tail.dispatch(&mut pass, &groups[from], 1, max_dim);
                 }
                 gpu.submit(enc);
                 iterations += batch;
