@@ -34,7 +34,10 @@ pub const MAGIC: [u8; 8] = *b"GPURADTR";
 /// from a salted stream of their own, so a version-1 R no longer came from the rays that
 /// trace its emission H again. 3: a row's repeated elements are merged
 /// (wgsl/compact_rows.wgsl `merge_main`), so the rows' lengths are a section of their own.
-pub const VERSION: u32 = 3;
+/// 4: phi_S's gather rows are dense (wgsl/compact_rows.wgsl `dense_main`); a version-3 phi_S
+/// file written on lavapipe may hold rows its packing cut short at the adapter's loop limit
+/// (RELIABILITY.md "lavapipe's loop limit"), so none is read as if whole.
+pub const VERSION: u32 = 4;
 /// The longest header read (a corrupted length is refused before allocating it).
 pub const MAX_HEADER: u32 = 1 << 20;
 
