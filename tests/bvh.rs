@@ -552,8 +552,21 @@ fn ploc_is_its_cpu_twin_node_for_node() {
         "identical 300".into(),
         tri.iter().copied().cycle().take(9 * 300).collect(),
     ));
-    for (name, positions) in cases {
-        let host = build_host(&positions, BuildOptions::default_preset());
+    // And nodes split across two bindings below 256 (the tail writes the second binding
+    // too): 250 triangles whose first binding holds 130 nodes, 1,000 whose first holds 600.
+    let mut runs: Vec<(String, Vec<f32>, BuildOptions)> = cases
+        .into_iter()
+        .map(|(name, p)| (name, p, BuildOptions::default_preset()))
+        .collect();
+    for (n, nodes) in [(250usize, 130u64), (1000, 600)] {
+        runs.push((
+            format!("soup {n}, {nodes} nodes a binding"),
+            random_soup(n, 100.0, -50.0, 90 + n as u64),
+            BuildOptions::default_preset().with_binding_cap(64 * nodes),
+        ));
+    }
+    for (name, positions, opts) in runs {
+        let host = build_host(&positions, opts);
         host.validate(&positions).unwrap();
         let (twin, iterations) = cpu_ploc(&positions, &host.tris, 8);
         let differ = host.nodes.iter().zip(&twin).filter(|(a, b)| a != b).count();
