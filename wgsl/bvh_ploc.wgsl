@@ -76,6 +76,32 @@ fn rank_less(x: vec3<u32>, y: vec3<u32>) -> bool {
     return x.x < y.x || (x.x == y.x && (x.y < y.y || (x.y == y.y && x.z < y.z)));
 }
 
+// The best partner of cluster i found so far, by merged half-area, then pair_rank.
+struct Nearest {
+    index: u32,
+    area: f32,
+    rank: vec3<u32>,
+}
+
+fn no_nearest() -> Nearest {
+    return Nearest(INVALID, 3.402823e38, vec3<u32>(0xffffffffu));
+}
+
+// Cluster j, whose box merged with cluster i's is lo..hi, as i's partner if it is better.
+fn consider_partner(n: ptr<function, Nearest>, i: u32, j: u32, lo: vec3<f32>, hi: vec3<f32>) {
+    let a = half_area(lo, hi);
+    let r = pair_rank(i, j);
+    if a < (*n).area || (a == (*n).area && rank_less(r, (*n).rank)) {
+        *n = Nearest(j, a, r);
+    }
+}
+
+// The positions cluster i's search reads: `radius` either side, within the `count` clusters.
+fn search_window(i: u32, count: u32) -> vec2<u32> {
+    return vec2<u32>(select(0u, i - params.radius, i > params.radius),
+                     min(count - 1u, i + params.radius));
+}
+
 @compute @workgroup_size(256)
 fn nn_main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -88,25 +114,16 @@ fn nn_main(
         return;
     }
     let c = clusters_in[i];
-    let lo = select(0u, i - params.radius, i > params.radius);
-    let hi = min(count - 1u, i + params.radius);
-    var best = INVALID;
-    var best_area = 3.402823e38;
-    var best_rank = vec3<u32>(0xffffffffu);
-    for (var j = lo; j <= hi; j = j + 1u) {
+    let w = search_window(i, count);
+    var near = no_nearest();
+    for (var j = w.x; j <= w.y; j = j + 1u) {
         if j == i {
             continue;
         }
         let o = clusters_in[j];
-        let a = half_area(min(c.lo, o.lo), max(c.hi, o.hi));
-        let r = pair_rank(i, j);
-        if a < best_area || (a == best_area && rank_less(r, best_rank)) {
-            best = j;
-            best_area = a;
-            best_rank = r;
-        }
+        consider_partner(&near, i, j, min(c.lo, o.lo), max(c.hi, o.hi));
     }
-    nn[i] = best;
+    nn[i] = near.index;
 }
 
 @compute @workgroup_size(256)
@@ -276,25 +293,18 @@ fn tail_main(@builtin(local_invocation_index) lid: u32) {
             break;
         }
         // nn_main
-        var best = INVALID;
+        var near = no_nearest();
         if lid < count {
-            let lo = select(0u, lid - params.radius, lid > params.radius);
-            let hi = min(count - 1u, lid + params.radius);
-            var best_area = 3.402823e38;
-            var best_rank = vec3<u32>(0xffffffffu);
-            for (var j = lo; j <= hi; j = j + 1u) {
+            let w = search_window(lid, count);
+            for (var j = w.x; j <= w.y; j = j + 1u) {
                 if j == lid {
                     continue;
                 }
-                let a = half_area(min(tail_lo[lid], tail_lo[j]), max(tail_hi[lid], tail_hi[j]));
-                let r = pair_rank(lid, j);
-                if a < best_area || (a == best_area && rank_less(r, best_rank)) {
-                    best = j;
-                    best_area = a;
-                    best_rank = r;
-                }
+                consider_partner(&near, lid, j, min(tail_lo[lid], tail_lo[j]),
+                                 max(tail_hi[lid], tail_hi[j]));
             }
         }
+        let best = near.index;
         tail_nn[lid] = best;
         workgroupBarrier();
         // flags_main, and the scans as one workgroup scan
