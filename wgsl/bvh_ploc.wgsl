@@ -289,7 +289,10 @@ fn tail_main(@builtin(local_invocation_index) lid: u32) {
     var merged = state.merged;
     var worked = 0u;
     loop {
-        if count <= 1u {
+        // Every iteration merges at least the best pair (pair_rank's strict order makes it
+        // mutual), so TAIL - 1 iterations finish any tree; the bound keeps a tree that stops
+        // merging (which src/bvh/ploc.rs then refuses) from spinning.
+        if count <= 1u || worked >= TAIL {
             break;
         }
         // nn_main

@@ -51,8 +51,9 @@ const _: () = assert!(std::mem::size_of::<PlocArgs>() == 32);
 
 /// Iterations recorded per batch at most. A batch holds about as many as the clusters left
 /// need ([`iterations_left`]), since an iteration recorded after the tree is done still
-/// costs its six dispatches (about 0.45 ms on lavapipe: a 40-iteration batch made the
-/// 32-triangle Cornell box's tree in 18 ms, of which the 10 it needed take 5).
+/// costs its six dispatches (about 75 us each on lavapipe: the Cornell box's 32 triangles
+/// need 10 iterations, and a batch of 40 took 18 ms of `bvh: ploc iterations` in `gpurad
+/// bench rays`).
 const BATCH: u32 = 40;
 
 /// About how many iterations `clusters` clusters take to merge into one: 2 ceil(log2 c).
@@ -218,6 +219,9 @@ impl Ploc {
         let mut clusters = n;
         let mut iterations = 0;
         let mut from = 0usize;
+        // Whether the last batch began at TAIL clusters or fewer, so that its tail pass
+        // (wgsl/bvh_ploc.wgsl `tail_main`) had to finish the tree.
+        let mut tail_ran;
         loop {
             // A cluster's share of an iteration (the window search, the flags, the scans and
             // the move) costs about three times an item of the other build passes (lavapipe,
@@ -225,6 +229,7 @@ impl Ploc {
             // items), so it counts as PLOC_WEIGHT items of `gpu.caps.bvh_items`.
             let room = (gpu.caps.bvh_items / PLOC_WEIGHT).max(1);
             if clusters as u64 > room {
+                tail_ran = false;
                 // One iteration over more clusters than a submission may hold: its passes in
                 // ranges of whole scan blocks, a submission each, in the order the passes
                 // need (every nearest neighbour before any flag, every block's scan before
@@ -260,7 +265,8 @@ impl Ploc {
             } else {
                 // Iterations until about TAIL clusters are left, then the tail pass, which
                 // finishes the tree from there (or does nothing while more are left).
-                let batch = if clusters <= TAIL {
+                tail_ran = clusters <= TAIL;
+                let batch = if tail_ran {
                     0
                 } else {
                     let to_tail = iterations_left(clusters).saturating_sub(iterations_left(TAIL));
@@ -288,7 +294,14 @@ impl Ploc {
                 iterations += batch;
             }
             let s: Vec<PlocState> = gpu.read(&state, 1)?;
+            let before = clusters;
             clusters = s[0].count;
+            if s[0].count > 1 && tail_ran {
+                return Err(Error::Gpu(format!(
+                    "PLOC's last iterations left {} of {before} clusters unmerged",
+                    s[0].count
+                )));
+            }
             if s[0].count <= 1 {
                 if s[0].merged + 1 != n {
                     return Err(Error::Gpu(format!(
