@@ -406,7 +406,7 @@ impl BvhBuilder {
         );
         match opts.builder {
             Builder::Ploc { radius } if n >= 2 => {
-                let (_, height) = self.ploc.build(
+                let height = self.ploc.build(
                     gpu,
                     enc,
                     timer.as_deref_mut(),

@@ -110,8 +110,8 @@ impl Ploc {
 
     /// Build the internal nodes of a tree over `n >= 2` triangles sorted by Morton code
     /// (`values`: triangle index per sorted position) into `nodes` (split at `node_split`).
-    /// Submits `enc` (the sort before it) with the passes that start the clustering. Returns the iterations run
-    /// and the tree's height.
+    /// Submits `enc` (the sort before it) with the passes that start the clustering. Returns
+    /// the tree's height (the iterations it took are logged at debug).
     #[allow(
         clippy::too_many_arguments,
         reason = "the build's buffers, named apart"
@@ -127,7 +127,7 @@ impl Ploc {
         n: u32,
         node_split: u32,
         radius: u32,
-    ) -> Result<(u32, u32)> {
+    ) -> Result<u32> {
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let params_from = |first: u32| {
             gpu.uniform(
@@ -313,7 +313,7 @@ impl Ploc {
                     "PLOC over {n} items: {} iterations merged, {iterations} recorded",
                     s[0].worked
                 );
-                return Ok((iterations, s[0].root_height));
+                return Ok(s[0].root_height);
             }
             if iterations >= MAX_ITERATIONS {
                 return Err(Error::Gpu(format!(

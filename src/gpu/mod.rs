@@ -309,9 +309,9 @@ impl Gpu {
     /// reaches 0 every loop exits, silently (Mesa's gallivm, `LP_MAX_TGSI_LOOP_ITERATIONS`
     /// = 65,535). It counts the loops of a SIMD group of invocations, which run while any
     /// lane is active, so a group takes the longest of its lanes' trips at each loop.
-    /// tests/solve.rs `the_adapter_loop_limit_is_as_gpu_loop_limit_says` measures it. Stages whose loops grow with the input check
-    /// against it and stop with an error rather than return cut-short results
-    /// (src/solve/transfer.rs). None: no limit known (a GPU's watchdog bounds the time
+    /// tests/solve.rs `the_adapter_loop_limit_is_as_gpu_loop_limit_says` measures it.
+    /// Stages whose loops grow with the input check against it ([`Gpu::check_loops`]) and
+    /// stop with an error rather than return cut-short results. None: no limit known (a GPU's watchdog bounds the time
     /// instead: src/gpu/submit.rs).
     pub fn loop_limit(&self) -> Option<u64> {
         let llvmpipe = [&self.info.driver, &self.info.name]
