@@ -454,6 +454,7 @@ pub fn solve_options(
         kernel: crate::solve::jacobi::TransportKernel::Physical,
         tolerance: 1e-4,
         max_iterations: 1000,
+        iteration: crate::solve::jacobi::Iteration::DEFAULT,
         seed: 1,
         width: size,
         height: size,

@@ -190,6 +190,12 @@ struct SolveArgs {
     /// Stop iterating after this many iterations at most.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_iterations: u32,
+    /// How the iteration steps: Chebyshev's acceleration of the Jacobi steps (the bound on
+    /// R's spectral radius from the first step's row sums; plain steps where that bound is
+    /// 1 or more, or where a change grows 16-fold) or the plain Jacobi / Neumann steps. The
+    /// same fixed point and stopping rule either way.
+    #[arg(long, value_enum, default_value_t = IterationArg::Chebyshev)]
+    iteration: IterationArg,
     /// Seed of the centroid sampling and pixel jitter.
     #[arg(long, default_value_t = 1)]
     seed: u32,
@@ -333,6 +339,7 @@ impl SolveArgs {
             },
             tolerance: self.tolerance,
             max_iterations: self.max_iterations,
+            iteration: self.iteration.into(),
             seed: self.seed,
             width: 1,
             height: 1,
@@ -508,6 +515,21 @@ impl From<NeighborSetArg> for gpurad::solve::radii::NeighborSet {
         match s {
             NeighborSetArg::Facing => NeighborSet::Facing,
             NeighborSetArg::All => NeighborSet::All,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum IterationArg {
+    Chebyshev,
+    Jacobi,
+}
+
+impl From<IterationArg> for gpurad::solve::jacobi::Iteration {
+    fn from(a: IterationArg) -> Self {
+        match a {
+            IterationArg::Chebyshev => gpurad::solve::jacobi::Iteration::Chebyshev,
+            IterationArg::Jacobi => gpurad::solve::jacobi::Iteration::Jacobi,
         }
     }
 }
@@ -811,6 +833,9 @@ struct BenchRunArgs {
     #[arg(long, default_value_t = gpurad::solve::occlusion::DEFAULT_REACH,
           value_parser = parse_reach)]
     radius_occlusion: f32,
+    /// How the iteration steps (as the render's --iteration).
+    #[arg(long, value_enum, default_value_t = IterationArg::Chebyshev)]
+    iteration: IterationArg,
 }
 
 #[derive(Args, Clone)]
@@ -1275,6 +1300,7 @@ fn run(cli: Cli) -> Result<()> {
                 gather_lists: run.gather_lists.into(),
                 gap_probes: run.gap_probes,
                 radius_occlusion: run.radius_occlusion,
+                iteration: run.iteration.into(),
                 size: run.size,
                 repeats,
             };
@@ -2255,6 +2281,7 @@ fn bench_solve(
         size,
         gap_probes,
         radius_occlusion,
+        iteration,
     } = run;
     use gpurad::solve::pipeline::{Solver, TransferKind};
     let path = path.unwrap_or_else(|| {
@@ -2269,6 +2296,7 @@ fn bench_solve(
     let opts = |n: u32| gpurad::solve::pipeline::SolveOptions {
         gap_probes,
         radius_occlusion,
+        iteration: iteration.into(),
         ..gpurad::bench::solve_options(n, transfer, (rays, lists), size)
     };
     gpurad::bench::solve_warm_up(&gpu, &solver, &scene, rays, size)?;

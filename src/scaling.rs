@@ -38,6 +38,8 @@ pub struct ScalingOptions {
     pub gap_probes: u32,
     /// phi_L's occlusion bound K (0: none).
     pub radius_occlusion: f32,
+    /// How the iteration steps.
+    pub iteration: crate::solve::jacobi::Iteration,
     /// Image size (square).
     pub size: u32,
     /// Solves per point (the median is reported).
@@ -57,6 +59,7 @@ impl ScalingOptions {
             gather_lists: crate::solve::transfer::GatherLists::Full,
             gap_probes: crate::solve::coverage::DEFAULT_PROBES,
             radius_occlusion: crate::solve::occlusion::DEFAULT_REACH,
+            iteration: crate::solve::jacobi::Iteration::DEFAULT,
             size: 256,
             repeats: 1,
         }
@@ -158,6 +161,7 @@ fn sweep_point(
     let opts = crate::solve::pipeline::SolveOptions {
         gap_probes: o.gap_probes,
         radius_occlusion: o.radius_occlusion,
+        iteration: o.iteration,
         ..solve_options(n, o.transfer, (o.rays, o.gather_lists), o.size)
     };
     let triangles = scene.triangle_count() as u64;

@@ -318,6 +318,7 @@ fn furnace_solve(centroids: u32) -> SolveOptions {
         rays: 32,
         tolerance: 1e-6,
         max_iterations: 500,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 1,
         width: 1,
         height: 1,

@@ -379,6 +379,7 @@ fn basis_groups_keep_an_emitting_rug_at_its_own_radiance_in_the_image() {
             radius_occlusion: 0.0,
             tolerance: 1e-6,
             max_iterations: 100,
+            iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
             seed: 1,
             width: size,
             height: size,

@@ -57,6 +57,7 @@ fn options(n: u32, transfer: TransferKind) -> SolveOptions {
         transfer: Some(transfer),
         rays: 32,
         max_iterations: 500,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 7,
         width: 96,
         height: 72,

@@ -96,6 +96,7 @@ fn check_under(
         kernel,
         tolerance: 1e-6,
         max_iterations: 500,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 1,
         width: 48,
         height: 48,

@@ -20,6 +20,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         basis,
         tolerance: TOLERANCE,
         max_iterations: 2000,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 7,
         width: 40,
         height: 40,

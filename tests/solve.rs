@@ -12,11 +12,11 @@ use gpurad::solve::bases::{Basis, BasisEvaluator};
 use gpurad::solve::centroids::{CentroidSampler, Site, Sites};
 use gpurad::solve::emission::{EmissionStage, EmissionVector, gpu_lights};
 use gpurad::solve::integrals::{ElementIntegrals, Elements, PairwiseWeights, SAMPLES_PER_ELEMENT};
-use gpurad::solve::jacobi::{Jacobi, Rhs, Transfer, TransportKernel};
+use gpurad::solve::jacobi::{Iteration, Jacobi, Rhs, Stopping, Transfer, TransportKernel};
 use gpurad::solve::radii::{NeighborSet, Radii, RadiusFinder};
 use gpurad::solve::transfer::{
-    DenseTransfer, GatherLists, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField, PairwiseTransfer,
-    SparseTransfer,
+    Band, DenseTransfer, GatherLists, NEAR_REACH, NEAR_SAMPLES_PER_ELEMENT, NearField,
+    PairwiseTransfer, SparseTransfer,
 };
 
 struct Run {
@@ -279,38 +279,223 @@ fn jacobi_equals_a_dense_lu_solve() {
         (Basis::Shepard, TransportKernel::Paper),
     ] {
         let r = run(&scene, 400, basis);
-        let sol = Jacobi::new(gp)
-            .unwrap()
-            .solve(
+        for iteration in [Iteration::Jacobi, Iteration::Chebyshev] {
+            let sol = Jacobi::new(gp)
+                .unwrap()
+                .solve_from(
+                    gp,
+                    &r.sites,
+                    Transfer::Dense(&r.transfer),
+                    &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
+                    kernel,
+                    Stopping {
+                        tolerance: 1e-7,
+                        max_iterations: 1000,
+                        iteration,
+                    },
+                    None,
+                )
+                .unwrap();
+            let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
+            let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
+            let g = r.transfer.download(gp).unwrap();
+            let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
+            let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
+            let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+            let worst = lambda
+                .iter()
+                .zip(&exact)
+                .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
+                .fold(0.0, f64::max);
+            eprintln!(
+                "{basis:?}/{kernel:?}/{iteration:?}: {} iterations, residual {:.2e}, sigma {:.4} (bound {:.4}), worst |Jacobi - LU| {worst:.2e} of peak {peak:.3}",
+                sol.iterations, sol.residual, sol.sigma, sol.bound
+            );
+            assert!(peak > 0.1, "the test scene must be lit (peak {peak})");
+            assert!(sol.iterations > 4, "interreflection must take iterations");
+            assert!(
+                worst <= 1e-4 * peak,
+                "{iteration:?} differs from LU by {worst}"
+            );
+            assert!(sol.relative_change < 1e-7 || sol.iterations == 1000);
+            // The acceleration's bound: the largest row sum of |R| over the max-albedo channel
+            // (CPU twin: the downloaded G, rho and the kernel's k).
+            let n = r.sites.count as usize;
+            let bound = (0..n)
+                .map(|i| {
+                    let row: f64 = g[i * n..(i + 1) * n].iter().map(|v| v.abs() as f64).sum();
+                    kernel.scale() as f64
+                        * rho[i].iter().fold(0.0f32, |a, &b| a.max(b)) as f64
+                        * row
+                })
+                .fold(0.0, f64::max)
+                .min(0.999);
+            match iteration {
+                Iteration::Jacobi => {
+                    assert_eq!((sol.bound, sol.sigma, sol.restarts), (0.0, 0.0, 0))
+                }
+                Iteration::Chebyshev => {
+                    assert!(
+                        (sol.bound as f64 - bound).abs() <= 1e-5 * bound,
+                        "the gate's bound {} against the host's {bound}",
+                        sol.bound
+                    );
+                    assert!(
+                        sol.sigma > 0.0 && sol.sigma <= sol.bound,
+                        "sigma {}",
+                        sol.sigma
+                    );
+                    assert!(!sol.fell_back);
+                }
+            }
+        }
+        let _ = &r.radii;
+    }
+}
+
+/// The iteration of a closed box of albedo `rho` lit by its own emission, pairwise.
+fn bright_furnace(rho: f32) -> (Run, Scene) {
+    let mut room = furnace_box();
+    room.materials[0].base_color = glam::Vec4::new(rho, rho, rho, 1.0);
+    (run(&room, 400, Basis::Lehtinen), room)
+}
+
+fn solve_with(r: &Run, iteration: Iteration, tolerance: f32) -> gpurad::solve::jacobi::Solution {
+    let gp = gpu();
+    Jacobi::new(gp)
+        .unwrap()
+        .solve_from(
+            gp,
+            &r.sites,
+            Transfer::Dense(&r.transfer),
+            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
+            TransportKernel::Physical,
+            Stopping {
+                tolerance,
+                max_iterations: 2000,
+                iteration,
+            },
+            None,
+        )
+        .unwrap()
+}
+
+#[test]
+fn chebyshev_reaches_the_same_solution_in_fewer_steps() {
+    // A closed box of albedo 0.9: R's spectral radius near 0.9, where plain steps shrink
+    // the error by 0.9 a step and Chebyshev's by about 0.63.
+    let (r, _) = bright_furnace(0.9);
+    let gp = gpu();
+    let g = r.transfer.download(gp).unwrap();
+    let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
+    let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
+    let exact = lu_solve(&g, &rho, &eps, 1.0);
+    let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+    let worst = |sol: &gpurad::solve::jacobi::Solution| {
+        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
+        lambda
+            .iter()
+            .zip(&exact)
+            .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
+            .fold(0.0, f64::max)
+            / peak
+    };
+    let plain = solve_with(&r, Iteration::Jacobi, 1e-6);
+    let fast = solve_with(&r, Iteration::Chebyshev, 1e-6);
+    let (ep, ef) = (worst(&plain), worst(&fast));
+    eprintln!(
+        "albedo 0.9: Jacobi {} steps ({ep:.2e} of the peak from LU), Chebyshev {} steps ({ef:.2e}), sigma {:.4}, bound {:.4}, raised {} times",
+        plain.iterations, fast.iterations, fast.sigma, fast.bound, fast.restarts
+    );
+    assert!(plain.relative_change < 1e-6 && fast.relative_change < 1e-6);
+    assert!(
+        !fast.fell_back,
+        "the guard must not end a real spectrum's acceleration"
+    );
+    assert!(ef <= 2e-5 && ep <= 1e-4, "errors {ef:.2e} / {ep:.2e}");
+    assert!(
+        fast.iterations * 2 <= plain.iterations,
+        "{} accelerated steps against {} plain ones",
+        fast.iterations,
+        plain.iterations
+    );
+}
+
+#[test]
+fn a_spectrum_off_the_real_axis_ends_the_acceleration_and_still_converges() {
+    // Three elements that each light only the next (R = 0.9 x a cyclic permutation): R's
+    // eigenvalues are 0.9 e^(2 pi i k / 3), two of them far outside the ellipse that
+    // Chebyshev's steps for [-sigma, sigma] shrink, so those steps grow; the guard must end
+    // them and the plain steps must reach the fixed point (LU).
+    let gp = gpu();
+    let n = 3u32;
+    let site = Site {
+        position: [0.0; 3],
+        tri: 0,
+        normal: [0.0, 0.0, 1.0],
+        face: 0,
+        albedo: [0.9; 3],
+        group: 0,
+        emission: [0.0; 3],
+        pad1: 0,
+        bary: [0.0; 2],
+        pad2: [0; 2],
+    };
+    let host_sites = vec![site; 3];
+    let sites = Sites {
+        count: n,
+        buffer: gp.storage_init("cyclic sites", &host_sites).unwrap(),
+    };
+    // Row i sees element i + 1 (mod 3) only.
+    let mut g = vec![0.0f32; 9];
+    for i in 0..3 {
+        g[i * 3 + (i + 1) % 3] = 1.0;
+    }
+    let transfer = DenseTransfer {
+        count: n,
+        bands: vec![Band::upload_rows(gp, 0, n, &g).unwrap()],
+    };
+    let eps = vec![[1.0f32, 0.5, 0.25, 0.0], [0.0; 4], [0.0; 4]];
+    let rhs = Rhs {
+        epsilon: gp.storage_init("cyclic epsilon", &eps).unwrap(),
+        row_scale: gp.storage_init("cyclic row scale", &[1.0f32; 3]).unwrap(),
+    };
+    let exact = lu_solve(&g, &[[0.9; 3]; 3], &eps, 1.0);
+    let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+    let jacobi = Jacobi::new(gp).unwrap();
+    for iteration in [Iteration::Jacobi, Iteration::Chebyshev] {
+        let sol = jacobi
+            .solve_from(
                 gp,
-                &r.sites,
-                Transfer::Dense(&r.transfer),
-                &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-                kernel,
-                1e-7,
-                1000,
+                &sites,
+                Transfer::Dense(&transfer),
+                &rhs,
+                TransportKernel::Physical,
+                Stopping {
+                    tolerance: 1e-6,
+                    max_iterations: 2000,
+                    iteration,
+                },
+                None,
             )
             .unwrap();
-        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
-        let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
-        let g = r.transfer.download(gp).unwrap();
-        let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
-        let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
-        let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 3).unwrap();
         let worst = lambda
             .iter()
             .zip(&exact)
             .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
-            .fold(0.0, f64::max);
+            .fold(0.0, f64::max)
+            / peak;
         eprintln!(
-            "{basis:?}/{kernel:?}: {} iterations, residual {:.2e}, worst |Jacobi - LU| {worst:.2e} of peak {peak:.3}",
-            sol.iterations, sol.residual
+            "{iteration:?}: {} steps, {worst:.2e} of the peak from LU, sigma {:.4}, fell back {}",
+            sol.iterations, sol.sigma, sol.fell_back
         );
-        assert!(peak > 0.1, "the test scene must be lit (peak {peak})");
-        assert!(sol.iterations > 4, "interreflection must take iterations");
-        assert!(worst <= 1e-4 * peak, "Jacobi differs from LU by {worst}");
-        assert!(sol.relative_change < 1e-7 || sol.iterations == 1000);
-        let _ = &r.radii;
+        assert!(sol.relative_change < 1e-6, "{iteration:?} did not converge");
+        assert!(
+            worst <= 1e-4,
+            "{iteration:?}: {worst:.2e} of the peak from LU"
+        );
+        assert_eq!(sol.fell_back, iteration == Iteration::Chebyshev);
     }
 }
 

@@ -21,6 +21,7 @@ fn options(transfer: TransferKind, basis: Basis) -> SolveOptions {
         basis,
         tolerance: TOLERANCE,
         max_iterations: 2000,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 7,
         ..common::small_solve()
     }

@@ -4,7 +4,8 @@
 // elements mostly merged by its merge_main and repacked by wgsl/repack_rows.wgsl), so
 //   lambda'_i = epsilon_i + k c_i rho_i (1 / M) sum over the span of phi lambda_element
 // (c_i as in wgsl/jacobi.wgsl).
-// Repeats the merge let through simply add. Changes per workgroup as in wgsl/jacobi.wgsl.
+// Repeats the merge let through simply add. Changes per workgroup, and the Chebyshev
+// acceleration (wgsl/shared/changes.wgsl `accelerated`), as in wgsl/jacobi.wgsl.
 
 #include "shared/dispatch.wgsl"
 #include "shared/site.wgsl"
@@ -32,8 +33,11 @@ struct SparseParams {
 // c_i for row i (src/solve/jacobi.rs `Rhs`): 1 except for phi_G.
 @group(0) @binding(5) var<storage, read> row_scale: array<f32>;
 @group(0) @binding(6) var<storage, read> lambda_in: array<vec4<f32>>;
+// lambda_{k-1} in, lambda_{k+1} out (each row reads its own entry before writing it).
 @group(0) @binding(7) var<storage, read_write> lambda_out: array<vec4<f32>>;
-@group(0) @binding(8) var<storage, read_write> changes: array<vec2<f32>>;
+// Per workgroup of this chunk (wgsl/shared/changes.wgsl `step_change`).
+@group(0) @binding(8) var<storage, read_write> changes: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read> state: JacobiState;
 
 @compute @workgroup_size(64)
 fn jacobi_main(
@@ -43,18 +47,28 @@ fn jacobi_main(
 ) {
     let wg = linear_workgroup(wid, nwg);
     let r = wg * 64u + lid;
-    var change = vec2<f32>(0.0);
+    var change = vec4<f32>(0.0);
+    let omega = state.omega;
     if r < params.rows {
         let i = params.first_row + r;
         var acc = vec3<f32>(0.0);
+        // sum |phi|: the row's sum of |R| over its max-albedo channel, for the bound.
+        var size = 0.0;
         let span = spans[r];
         for (var e = span.x; e < span.x + span.y; e = e + 1u) {
             let en = entries[e];
-            acc = acc + bitcast<f32>(en.y) * lambda_in[en.x].xyz;
+            let phi = bitcast<f32>(en.y);
+            acc = acc + phi * lambda_in[en.x].xyz;
+            size = size + abs(phi);
         }
-        let m = params.rays_per_receiver;
-        let next = epsilon[i].xyz + params.kernel_scale * row_scale[i] * sites[i].albedo * acc / f32(m);
-        change = channel_change(next, lambda_in[i].xyz);
+        let m = f32(params.rays_per_receiver);
+        let albedo = sites[i].albedo;
+        let scale = params.kernel_scale * row_scale[i];
+        let jac = epsilon[i].xyz + scale * albedo * acc / m;
+        let old = lambda_in[i].xyz;
+        let next = accelerated(jac, lambda_out[i].xyz, omega);
+        let bound = abs(scale) * max(albedo.x, max(albedo.y, albedo.z)) * size / m;
+        change = step_change(next, jac, old, bound);
         lambda_out[i] = vec4<f32>(next, 0.0);
     }
     let largest = workgroup_max_change(lid, change);

@@ -1,8 +1,10 @@
 //! The Jacobi / Neumann iteration lambda <- epsilon + R lambda (method.md M5):
-//! wgsl/jacobi.wgsl over the bands of the dense transfer matrix, from lambda = epsilon,
-//! until the largest relative change is below the tolerance or the iteration limit. The
-//! stop is decided on the GPU (wgsl/jacobi_gate.wgsl after every step), so the host never
-//! waits between iterations: it reads each batch's state while the next batch runs.
+//! wgsl/jacobi.wgsl over the bands of the dense transfer matrix (wgsl/jacobi_sparse.wgsl
+//! over the gather's sparse rows), from lambda = epsilon, until the largest relative change
+//! is below the tolerance or the iteration limit, by default with Chebyshev's acceleration
+//! ([`Iteration`]). The stop is decided on the GPU (wgsl/jacobi_gate.wgsl after every
+//! step), so the host never waits between iterations: it reads each batch's state while the
+//! next batch runs.
 
 use super::centroids::Sites;
 use super::emission::EmissionVector;
@@ -80,15 +82,60 @@ impl TransportKernel {
     }
 }
 
+/// How the iteration steps (`--iteration`): the same fixed point and stopping rule either
+/// way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Iteration {
+    /// Chebyshev's semi-iterative acceleration of the Jacobi steps, with sigma (the
+    /// interval [-sigma, sigma] it takes R's eigenvalues in) chosen adaptively on the GPU
+    /// (wgsl/jacobi_gate.wgsl has the method): six plain steps, whose changes' rate of fall
+    /// over the last two estimates R's spectral radius (at most the largest row sum of |R|),
+    /// then
+    /// lambda_{k+1} = lambda_{k-1} + omega_{k+1} (epsilon + R lambda_k - lambda_{k-1}) with
+    /// Chebyshev's weights, sigma raised (and the weights restarted) where the changes fall
+    /// more slowly than it predicts, and plain steps again from a change 8 times the
+    /// smallest (the guard against a spectrum off the real axis). BENCHMARKS.md
+    /// "Chebyshev's acceleration" has what it saves.
+    #[default]
+    Chebyshev,
+    /// The plain Jacobi / Neumann steps of method.md M5 (`gpurad validate`'s).
+    Jacobi,
+}
+
+impl Iteration {
+    pub const DEFAULT: Iteration = Iteration::Chebyshev;
+}
+
+/// Where the iteration stops, and how it steps.
+#[derive(Debug, Clone, Copy)]
+pub struct Stopping {
+    /// The largest relative change of an element's value at which it stops.
+    pub tolerance: f32,
+    pub max_iterations: u32,
+    pub iteration: Iteration,
+}
+
 /// The result: lambda per element (`[f32; 4]`, rgb), with how it got there.
 pub struct Solution {
     pub lambda: wgpu::Buffer,
     pub iterations: u32,
     /// Largest relative change in the last iteration.
     pub relative_change: f32,
-    /// Largest |epsilon + R lambda - lambda| over elements and channels, from the last
-    /// iteration (lambda' - lambda = epsilon + R lambda - lambda).
+    /// Largest |epsilon + R lambda - lambda| over elements and channels, at the lambda the
+    /// last iteration started from (for the plain steps lambda' - lambda).
     pub residual: f32,
+    /// The Chebyshev acceleration's last sigma (its estimate of R's spectral radius); 0
+    /// where the steps were plain throughout ([`Iteration::Jacobi`], no interreflection,
+    /// or a stop before the first run).
+    pub sigma: f32,
+    /// Runs restarted with a raised sigma.
+    pub restarts: u32,
+    /// The largest row sum of |R| over the max-albedo channel (a bound on R's spectral
+    /// radius, as R >= 0), capped at 0.999, from the first step; 0 with plain steps.
+    pub bound: f32,
+    /// Whether the acceleration's guard ended it (the steps after it plain).
+    pub fell_back: bool,
 }
 
 /// Rows per workgroup of the iteration, so also per entry of its change buffer:
@@ -133,10 +180,12 @@ struct GateParams {
     entries: u32,
     bands: u32,
     tolerance: f32,
-    pad: u32,
+    /// 1: [`Iteration::Chebyshev`].
+    accelerate: u32,
 }
 
-/// Keep in sync with wgsl/jacobi_gate.wgsl `JacobiState`.
+/// Keep in sync with wgsl/shared/changes.wgsl `JacobiState` (the gate writes it, the
+/// steps read `omega`; all zero: before the first step, every step plain).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, Pod, Zeroable)]
 struct JacobiState {
@@ -145,8 +194,25 @@ struct JacobiState {
     stop: u32,
     relative_change: f32,
     residual: f32,
+    sigma: f32,
+    omega: f32,
+    best_change: f32,
+    run_start: u32,
+    run_change: f32,
+    bound: f32,
+    restarts: u32,
+    /// FELL_BACK (1) | RESTART (2).
+    flags: u32,
+    early_change: f32,
 }
-const _: () = assert!(std::mem::size_of::<JacobiState>() == 16);
+const _: () = assert!(std::mem::size_of::<JacobiState>() == 52);
+
+/// wgsl/shared/changes.wgsl `FELL_BACK`.
+const FELL_BACK: u32 = 1;
+
+/// Bytes of one workgroup's report in the steps' `changes` (wgsl/shared/changes.wgsl
+/// `step_change`: relative change, residual, row bound, 0).
+const CHANGE_BYTES: u64 = 16;
 
 pub struct Jacobi {
     stage: Arc<Stage>,
@@ -184,7 +250,7 @@ impl Jacobi {
         kernel: TransportKernel,
         lambda_in: &wgpu::Buffer,
         lambda_out: &wgpu::Buffer,
-        changes: &wgpu::Buffer,
+        (changes, state): (&wgpu::Buffer, &wgpu::Buffer),
     ) -> Result<Vec<(wgpu::BindGroup, u32)>> {
         let n = sites.count;
         let mut g = Vec::new();
@@ -211,6 +277,7 @@ impl Jacobi {
                             ("lambda_in", lambda_in.as_entire_binding()),
                             ("lambda_out", lambda_out.as_entire_binding()),
                             ("changes", changes.as_entire_binding()),
+                            ("state", state.as_entire_binding()),
                         ],
                     )?;
                     g.push((bg, band.rows.div_ceil(rows_per_group(transfer))));
@@ -241,6 +308,7 @@ impl Jacobi {
                             ("lambda_in", lambda_in.as_entire_binding()),
                             ("lambda_out", lambda_out.as_entire_binding()),
                             ("changes", changes.as_entire_binding()),
+                            ("state", state.as_entire_binding()),
                         ],
                     )?;
                     g.push((bg, chunk.rows.div_ceil(rows_per_group(transfer))));
@@ -276,9 +344,20 @@ impl Jacobi {
         let y = gpu.storage("transfer applied", n as u64 * 16)?;
         let changes = gpu.storage(
             "apply changes",
-            n.div_ceil(rows_per_group(transfer)) as u64 * 8,
+            n.div_ceil(rows_per_group(transfer)) as u64 * CHANGE_BYTES,
         )?;
-        let groups = self.step_groups(gpu, sites, transfer, &zero, kernel, x, &y, &changes)?;
+        // All zero: omega 0, a plain step.
+        let state = gpu.storage_init("apply state", &[JacobiState::default()])?;
+        let groups = self.step_groups(
+            gpu,
+            sites,
+            transfer,
+            &zero,
+            kernel,
+            x,
+            &y,
+            (&changes, &state),
+        )?;
         let step = self.step_kernel(transfer);
         // Bands packed into submissions of at most `gpu.caps.transfer_bytes` of R (at least
         // one band each), as the iteration packs them.
@@ -322,21 +401,18 @@ impl Jacobi {
         tolerance: f32,
         max_iterations: u32,
     ) -> Result<Solution> {
-        self.solve_from(
-            gpu,
-            sites,
-            transfer,
-            rhs,
-            kernel,
+        let stop = Stopping {
             tolerance,
             max_iterations,
-            None,
-        )
+            iteration: Iteration::DEFAULT,
+        };
+        self.solve_from(gpu, sites, transfer, rhs, kernel, stop, None)
     }
 
     /// [`Jacobi::solve`] from `start` (`[f32; 4]` per element) instead of lambda = epsilon:
     /// relighting starts from the last frame's solution, which is near the new one when the
-    /// lights move a little. The fixed point, and so the stopping rule, is the same.
+    /// lights move a little. The fixed point, and so the stopping rule, is the same. And
+    /// `stop` says how it steps, where [`Jacobi::solve`] takes the default.
     #[allow(
         clippy::too_many_arguments,
         reason = "the iteration's inputs, named apart"
@@ -348,17 +424,22 @@ impl Jacobi {
         transfer: Transfer<'_>,
         rhs: &Rhs,
         kernel: TransportKernel,
-        tolerance: f32,
-        max_iterations: u32,
+        stop: Stopping,
         start: Option<&wgpu::Buffer>,
     ) -> Result<Solution> {
+        let Stopping {
+            tolerance,
+            max_iterations,
+            iteration,
+        } = stop;
         let n = sites.count;
         let groups_total = n.div_ceil(rows_per_group(transfer));
         let lambda = [
             gpu.storage("lambda a", n as u64 * 16)?,
             gpu.storage("lambda b", n as u64 * 16)?,
         ];
-        let changes = gpu.storage("iteration changes", groups_total as u64 * 8)?;
+        let changes = gpu.storage("iteration changes", groups_total as u64 * CHANGE_BYTES)?;
+        let state = gpu.storage_init("jacobi state", &[JacobiState::default()])?;
         let mut enc = gpu.encoder("jacobi start");
         enc.copy_buffer_to_buffer(
             start.unwrap_or(&rhs.epsilon),
@@ -371,10 +452,24 @@ impl Jacobi {
         // Bind groups per band and direction: [from a, from b].
         let groups = [
             self.step_groups(
-                gpu, sites, transfer, rhs, kernel, &lambda[0], &lambda[1], &changes,
+                gpu,
+                sites,
+                transfer,
+                rhs,
+                kernel,
+                &lambda[0],
+                &lambda[1],
+                (&changes, &state),
             )?,
             self.step_groups(
-                gpu, sites, transfer, rhs, kernel, &lambda[1], &lambda[0], &changes,
+                gpu,
+                sites,
+                transfer,
+                rhs,
+                kernel,
+                &lambda[1],
+                &lambda[0],
+                (&changes, &state),
             )?,
         ];
         let step = self.step_kernel(transfer);
@@ -388,14 +483,13 @@ impl Jacobi {
             })
             .collect();
         let args = gpu.indirect_init("jacobi step sizes", &sizes);
-        let state = gpu.storage_init("jacobi state", &[JacobiState::default()])?;
         let gate_params = gpu.uniform(
             "jacobi gate params",
             &GateParams {
                 entries: groups_total,
                 bands: sizes.len() as u32,
                 tolerance,
-                pad: 0,
+                accelerate: (iteration == Iteration::Chebyshev) as u32,
             },
         );
         let gate_bg = self.gate_stage.bind(
@@ -453,7 +547,12 @@ impl Jacobi {
                     }
                 }
             }
-            let staged = gpu.stage_read(&mut enc, &state, 0, 16);
+            let staged = gpu.stage_read(
+                &mut enc,
+                &state,
+                0,
+                std::mem::size_of::<JacobiState>() as u64,
+            );
             let pending = staged.map(gpu.submit(enc));
             let before = in_flight.replace(pending);
             let stopped = match before {
@@ -486,6 +585,10 @@ impl Jacobi {
             iterations: done,
             relative_change: last.relative_change,
             residual: last.residual,
+            sigma: last.sigma,
+            restarts: last.restarts,
+            bound: last.bound,
+            fell_back: last.flags & FELL_BACK != 0,
         })
     }
 }

@@ -81,6 +81,8 @@ pub struct SolveOptions {
     pub kernel: TransportKernel,
     pub tolerance: f32,
     pub max_iterations: u32,
+    /// How the iteration steps (Chebyshev's acceleration or plain Jacobi steps).
+    pub iteration: super::jacobi::Iteration,
     pub seed: u32,
     pub width: u32,
     pub height: u32,
@@ -124,6 +126,13 @@ pub struct SolveStats {
     pub kernel: TransportKernel,
     pub visibility_rays: u64,
     pub nonzeros: u64,
+    /// How the iteration stepped (`--iteration`).
+    pub iteration: super::jacobi::Iteration,
+    /// The Chebyshev acceleration's last estimate sigma of R's spectral radius (0: plain
+    /// steps throughout), how many times it raised sigma, and whether its guard ended it.
+    pub sigma: f32,
+    pub sigma_raises: u32,
+    pub accelerated_fell_back: bool,
     pub iterations: u32,
     pub relative_change: f32,
     pub residual: f32,
@@ -1125,6 +1134,10 @@ impl Solver {
             kernel: o.kernel,
             visibility_rays: u.visibility_rays,
             nonzeros: u.nonzeros,
+            iteration: o.iteration,
+            sigma: 0.0,
+            sigma_raises: 0,
+            accelerated_fell_back: false,
             iterations: 0,
             relative_change: 0.0,
             residual: 0.0,
@@ -1304,8 +1317,11 @@ impl Solver {
             transfer,
             reflected_rhs.as_ref().unwrap_or(&rhs),
             o.kernel,
-            o.tolerance,
-            o.max_iterations,
+            super::jacobi::Stopping {
+                tolerance: o.tolerance,
+                max_iterations: o.max_iterations,
+                iteration: o.iteration,
+            },
             match &vectors {
                 Some(_) => reflected_start.as_ref(),
                 None => warm.then_some(&s.lambda),
@@ -1325,10 +1341,23 @@ impl Solver {
         };
         gpu.wait()?;
         log::debug!(
-            "jacobi iteration: {:.1} ms, {} iterations",
+            "jacobi iteration: {:.1} ms, {} iterations ({:?}, sigma {:.4}, raised {} times{})",
             iter_clock.elapsed().as_secs_f64() * 1e3,
-            sol.iterations
+            sol.iterations,
+            o.iteration,
+            sol.sigma,
+            sol.restarts,
+            if sol.fell_back {
+                ", the guard ended the acceleration"
+            } else {
+                ""
+            }
         );
+        if sol.fell_back {
+            log::info!(
+                "the iteration's Chebyshev acceleration grew a change past 8 times its smallest and stepped plainly from there (R's spectrum off the real axis)"
+            );
+        }
         // The emitters' once-scattered light in the basis, k c rho H, which next-event
         // estimation replaces per pixel; the environment's, k c rho S, below, which the
         // render's per-pixel estimate of it replaces likewise.
@@ -1358,6 +1387,10 @@ impl Solver {
         s.stats.kernel = o.kernel;
         // The lighting may differ from the solve's (a relit scene): the stats name this one's.
         s.stats.environment = scene.environment.as_ref().map(|e| e.describe());
+        s.stats.iteration = o.iteration;
+        s.stats.sigma = sol.sigma;
+        s.stats.sigma_raises = sol.restarts;
+        s.stats.accelerated_fell_back = sol.fell_back;
         s.stats.iterations = sol.iterations;
         s.stats.relative_change = sol.relative_change;
         s.stats.residual = sol.residual;

@@ -1228,6 +1228,7 @@ fn solve_options(o: &ValidateOptions, basis: Basis, e: Estimator, separation: f3
         kernel: o.kernel,
         tolerance: o.tolerance,
         max_iterations: 1000,
+        iteration: crate::solve::jacobi::Iteration::Jacobi,
         seed: o.seed,
         width: o.width,
         height: o.height,

@@ -578,6 +578,7 @@ pub fn small_solve() -> gpurad::solve::pipeline::SolveOptions {
         kernel: gpurad::solve::jacobi::TransportKernel::Physical,
         tolerance: 1e-4,
         max_iterations: 200,
+        iteration: gpurad::solve::jacobi::Iteration::DEFAULT,
         seed: 3,
         width: 32,
         height: 32,
