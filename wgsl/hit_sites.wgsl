@@ -35,34 +35,37 @@ fn hit_sites_main(
     if i >= arrayLength(&pixel_sites) {
         return;
     }
+    // One store of the site, whichever way it comes out: llvmpipe stores a struct field by
+    // field, lane by lane, and runs a store for every SIMD group whether or not any of its
+    // lanes takes that path (BENCHMARKS.md "What a branch saves on lavapipe"), so a miss's
+    // early store of its own was paid by every hit too.
     let h = hits[i];
     let ray = rays[i];
-    let none = Site(ray.origin, INVALID, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u,
-                    vec2<f32>(0.0), 0u, 0u);
-    if h.tri == INVALID {
-        pixel_sites[i] = none;
-        return;
-    }
-    var n = surfaces[i].normal;
-    var face = 0u;
-    if dot(n, ray.dir) > 0.0 {
-        if !is_double_sided(h.tri) {
-            pixel_sites[i] = none;
-            return;
+    var site = Site(ray.origin, INVALID, vec3<f32>(0.0), 0u, vec3<f32>(0.0), 0u, vec3<f32>(0.0),
+                    0u, vec2<f32>(0.0), 0u, 0u);
+    if h.tri != INVALID {
+        var n = surfaces[i].normal;
+        var face = 0u;
+        var seen = true;
+        if dot(n, ray.dir) > 0.0 {
+            seen = is_double_sided(h.tri);
+            n = -n;
+            face = 1u;
         }
-        n = -n;
-        face = 1u;
+        if seen {
+            let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
+            // The point from its barycentrics, as wgsl/centroids.wgsl places a site, not as
+            // origin + t dir: that carries the rounding of the ray's length (about an ULP of
+            // the camera's distance), which near the world's axes exceeds the few ULPs of the
+            // point itself that offset_ray_origin (wgsl/shared/ray.wgsl) moves it off its
+            // surface by, and its shadow rays then start behind the surface and hit it.
+            // Wachter and Binder (Ray Tracing Gems, ch. 6) ask for the barycentric point for
+            // this reason.
+            let v = tri_corners(h.tri);
+            let p = v[0] * w.x + v[1] * w.y + v[2] * w.z;
+            site = Site(p, h.tri, n, face, eval_albedo(h.tri, w), material_ids[h.tri] + 1u,
+                        eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
+        }
     }
-    let w = vec3<f32>(1.0 - h.u - h.v, h.u, h.v);
-    // The point from its barycentrics, as wgsl/centroids.wgsl places a site, not as
-    // origin + t dir: that carries the rounding of the ray's length (about an ULP of the
-    // camera's distance), which near the world's axes exceeds the few ULPs of the point
-    // itself that offset_ray_origin (wgsl/shared/ray.wgsl) moves it off its surface by, and
-    // its shadow rays then start behind the surface and hit it. Wachter and Binder
-    // (Ray Tracing Gems, ch. 6) ask for the barycentric point for this reason.
-    let v = tri_corners(h.tri);
-    let p = v[0] * w.x + v[1] * w.y + v[2] * w.z;
-    pixel_sites[i] = Site(p, h.tri, n, face, eval_albedo(h.tri, w),
-                          material_ids[h.tri] + 1u,
-                          eval_emission(h.tri, w), 0u, vec2<f32>(h.u, h.v), 0u, 0u);
+    pixel_sites[i] = site;
 }
