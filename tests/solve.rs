@@ -279,34 +279,20 @@ fn jacobi_equals_a_dense_lu_solve() {
         (Basis::Shepard, TransportKernel::Paper),
     ] {
         let r = run(&scene, 400, basis);
+        let rhs = Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap();
+        let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
+        let g = r.transfer.download(gp).unwrap();
+        let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
+        let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
+        let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
         for iteration in [Iteration::Jacobi, Iteration::Chebyshev] {
-            let sol = Jacobi::new(gp)
-                .unwrap()
-                .solve_from(
-                    gp,
-                    &r.sites,
-                    Transfer::Dense(&r.transfer),
-                    &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-                    kernel,
-                    Stopping {
-                        tolerance: 1e-7,
-                        max_iterations: 1000,
-                        iteration,
-                    },
-                    None,
-                )
-                .unwrap();
-            let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
-            let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
-            let g = r.transfer.download(gp).unwrap();
-            let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
-            let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
-            let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-            let worst = lambda
-                .iter()
-                .zip(&exact)
-                .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
-                .fold(0.0, f64::max);
+            let stop = Stopping {
+                tolerance: 1e-7,
+                max_iterations: 1000,
+                iteration,
+            };
+            let sol = solve_dense((&r.sites, &r.transfer, &rhs), kernel, stop);
+            let worst = peak * from_lu(&sol, &exact);
             eprintln!(
                 "{basis:?}/{kernel:?}/{iteration:?}: {} iterations, residual {:.2e}, sigma {:.4} (bound {:.4}), worst |Jacobi - LU| {worst:.2e} of peak {peak:.3}",
                 sol.iterations, sol.residual, sol.sigma, sol.bound
@@ -353,56 +339,71 @@ fn jacobi_equals_a_dense_lu_solve() {
     }
 }
 
-/// The iteration of a closed box of albedo `rho` lit by its own emission, pairwise.
-fn bright_furnace(rho: f32) -> (Run, Scene) {
+/// The pairwise transfer of a closed box of albedo `rho` lit by its own emission.
+fn bright_furnace(rho: f32) -> Run {
     let mut room = furnace_box();
     room.materials[0].base_color = glam::Vec4::new(rho, rho, rho, 1.0);
-    (run(&room, 400, Basis::Lehtinen), room)
+    run(&room, 400, Basis::Lehtinen)
 }
 
-fn solve_with(r: &Run, iteration: Iteration, tolerance: f32) -> gpurad::solve::jacobi::Solution {
+/// The iteration over a dense transfer, to `stop`.
+fn solve_dense(
+    (sites, transfer, rhs): (&Sites, &DenseTransfer, &Rhs),
+    kernel: TransportKernel,
+    stop: Stopping,
+) -> gpurad::solve::jacobi::Solution {
     let gp = gpu();
     Jacobi::new(gp)
         .unwrap()
         .solve_from(
             gp,
-            &r.sites,
-            Transfer::Dense(&r.transfer),
-            &Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap(),
-            TransportKernel::Physical,
-            Stopping {
-                tolerance,
-                max_iterations: 2000,
-                iteration,
-            },
+            sites,
+            Transfer::Dense(transfer),
+            rhs,
+            kernel,
+            stop,
             None,
         )
         .unwrap()
+}
+
+/// The largest |lambda - exact| over elements and channels, over the exact solution's peak.
+fn from_lu(sol: &gpurad::solve::jacobi::Solution, exact: &[[f64; 3]]) -> f64 {
+    let lambda: Vec<[f32; 4]> = gpu().read(&sol.lambda, exact.len()).unwrap();
+    let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+    lambda
+        .iter()
+        .zip(exact)
+        .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
+        .fold(0.0, f64::max)
+        / peak
+}
+
+/// Plain or accelerated steps to `tolerance`, at most 2,000.
+fn stopping(iteration: Iteration, tolerance: f32) -> Stopping {
+    Stopping {
+        tolerance,
+        max_iterations: 2000,
+        iteration,
+    }
 }
 
 #[test]
 fn chebyshev_reaches_the_same_solution_in_fewer_steps() {
     // A closed box of albedo 0.9: R's spectral radius near 0.9, where plain steps shrink
     // the error by 0.9 a step and Chebyshev's by about 0.63.
-    let (r, _) = bright_furnace(0.9);
+    let r = bright_furnace(0.9);
     let gp = gpu();
     let g = r.transfer.download(gp).unwrap();
     let eps: Vec<[f32; 4]> = gp.read(&r.emission.epsilon, 400).unwrap();
     let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
     let exact = lu_solve(&g, &rho, &eps, 1.0);
-    let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-    let worst = |sol: &gpurad::solve::jacobi::Solution| {
-        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 400).unwrap();
-        lambda
-            .iter()
-            .zip(&exact)
-            .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
-            .fold(0.0, f64::max)
-            / peak
-    };
-    let plain = solve_with(&r, Iteration::Jacobi, 1e-6);
-    let fast = solve_with(&r, Iteration::Chebyshev, 1e-6);
-    let (ep, ef) = (worst(&plain), worst(&fast));
+    let rhs = Rhs::unscaled(gp, &r.emission, r.sites.count).unwrap();
+    let physical = TransportKernel::Physical;
+    let system = (&r.sites, &r.transfer, &rhs);
+    let plain = solve_dense(system, physical, stopping(Iteration::Jacobi, 1e-6));
+    let fast = solve_dense(system, physical, stopping(Iteration::Chebyshev, 1e-6));
+    let (ep, ef) = (from_lu(&plain, &exact), from_lu(&fast, &exact));
     eprintln!(
         "albedo 0.9: Jacobi {} steps ({ep:.2e} of the peak from LU), Chebyshev {} steps ({ef:.2e}), sigma {:.4}, bound {:.4}, raised {} times",
         plain.iterations, fast.iterations, fast.sigma, fast.bound, fast.restarts
@@ -461,31 +462,13 @@ fn a_spectrum_off_the_real_axis_ends_the_acceleration_and_still_converges() {
         row_scale: gp.storage_init("cyclic row scale", &[1.0f32; 3]).unwrap(),
     };
     let exact = lu_solve(&g, &[[0.9; 3]; 3], &eps, 1.0);
-    let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
-    let jacobi = Jacobi::new(gp).unwrap();
     for iteration in [Iteration::Jacobi, Iteration::Chebyshev] {
-        let sol = jacobi
-            .solve_from(
-                gp,
-                &sites,
-                Transfer::Dense(&transfer),
-                &rhs,
-                TransportKernel::Physical,
-                Stopping {
-                    tolerance: 1e-6,
-                    max_iterations: 2000,
-                    iteration,
-                },
-                None,
-            )
-            .unwrap();
-        let lambda: Vec<[f32; 4]> = gp.read(&sol.lambda, 3).unwrap();
-        let worst = lambda
-            .iter()
-            .zip(&exact)
-            .flat_map(|(l, e)| (0..3).map(move |c| (l[c] as f64 - e[c]).abs()))
-            .fold(0.0, f64::max)
-            / peak;
+        let sol = solve_dense(
+            (&sites, &transfer, &rhs),
+            TransportKernel::Physical,
+            stopping(iteration, 1e-6),
+        );
+        let worst = from_lu(&sol, &exact);
         eprintln!(
             "{iteration:?}: {} steps, {worst:.2e} of the peak from LU, sigma {:.4}, fell back {}",
             sol.iterations, sol.sigma, sol.fell_back
