@@ -114,7 +114,8 @@ def main() -> None:
     ap.add_argument("--watch", choices=["residuals", "changes"], default="residuals")
     ap.add_argument("--tolerance", type=float, default=1e-4)
     a = ap.parse_args()
-    print("| case | spectral radius | Jacobi steps | Chebyshev steps | sigma | raises | guard ended it |")
+    print("| case | spectral radius | Jacobi steps | Chebyshev steps | sigma | raises "
+          "| guard ended it |")
     print("|---|---:|---:|---:|---:|---:|---|")
     for name, r, e in cases():
         rho = max(abs(np.linalg.eigvals(r)))

@@ -18,18 +18,19 @@
 // eigenvalue mu past sigma (but below 1) decays by T_s(mu / sigma) / T_s(1 / sigma), more
 // slowly, never diverging. So:
 // - sigma starts at the plain steps' rate of fall of the largest relative residual (their
-//   relative change) over their last two steps (a power iteration, which tends to rho(R) from below; over two
-//   steps, since two surfaces facing each other give R eigenvalues +-mu and their changes
-//   alternate: sphere_disk's fell by 0.016 and 0.89 in turn), at most the largest row sum
-//   of |R| from the first step (R >= 0, so that bounds rho(R)) and SIGMA_MAX;
-// - a run whose relative residual falls more slowly than (1 / T_s(1 / sigma))^ADAPT_DAMPING solves
-//   T_s(mu / sigma) = its observed ratio for mu, and where that raises sigma, one plain step
-//   starts a new run with it (at most up to the bound);
+//   relative change) over their last two steps: a power iteration, which tends to rho(R)
+//   from below; over two steps, since two surfaces facing each other give R eigenvalues
+//   +-mu and their changes alternate (sphere_disk's fell by 0.016 and 0.89 in turn). At
+//   most the largest row sum of |R| from the first step (R >= 0, so that bounds rho(R))
+//   and SIGMA_MAX;
+// - a run whose relative residual falls more slowly than (1 / T_s(1 / sigma))^ADAPT_DAMPING
+//   solves T_s(mu / sigma) = its observed ratio for mu, and where that raises sigma, one
+//   plain step starts a new run with it (at most up to the bound);
 // - the interval holds R's eigenvalues where they are real, as for exact form factors (a
 //   matrix similar to a symmetric one); complex ones outside the ellipse with foci
 //   +-sigma through 1 make the accelerated steps grow. A relative residual past GUARD
-//   times the smallest of the run ends the acceleration, and the plain steps that follow converge
-//   from wherever it stood (a spectral radius below 1 is all they need).
+//   times the smallest of the run ends the acceleration, and the plain steps that follow
+//   converge from wherever it stood (a spectral radius below 1 is all they need).
 // BENCHMARKS.md "Chebyshev's acceleration" has the steps it saves, and what a spectrum off
 // the real axis costs.
 
@@ -50,7 +51,7 @@ struct GateParams {
 // box at 1,200 elements, whose plain steps fall by about 0.58: 0.585 over steps 4 to 6,
 // where the largest absolute residual's ratio after step 4 gave 0.47).
 const ESTIMATE_STEPS: u32 = 6u;
-// sigma stays below this: omega tends to 2 / (1 + sqrt(1 - sigma^2)), and a bound near 1
+// sigma is at most this: omega tends to 2 / (1 + sqrt(1 - sigma^2)), and a sigma near 1
 // gains little while amplifying rounding.
 const SIGMA_MAX: f32 = 0.999;
 // A run adapts sigma from its third step on, while T_s(1 / sigma) is below e^40 (past it
@@ -65,7 +66,6 @@ const ADAPT_DAMPING: f32 = 0.75;
 // wandering of a run's residuals. A model of this gate (BENCHMARKS.md) found no real
 // spectrum whose residuals rose past 2, but watching changes instead a sound run at albedo
 // 0.95 did; 8 keeps a margin, at a cost on a cyclic spectrum (95 steps at 2, 110 at 8).
-
 const GUARD: f32 = 8.0;
 
 @group(0) @binding(0) var<uniform> params: GateParams;

@@ -89,14 +89,14 @@ impl TransportKernel {
 pub enum Iteration {
     /// Chebyshev's semi-iterative acceleration of the Jacobi steps, with sigma (the
     /// interval [-sigma, sigma] it takes R's eigenvalues in) chosen adaptively on the GPU
-    /// (wgsl/jacobi_gate.wgsl has the method): six plain steps, whose changes' rate of fall
-    /// over the last two estimates R's spectral radius (at most the largest row sum of |R|),
-    /// then
-    /// lambda_{k+1} = lambda_{k-1} + omega_{k+1} (epsilon + R lambda_k - lambda_{k-1}) with
-    /// Chebyshev's weights, sigma raised (and the weights restarted) where the changes fall
-    /// more slowly than it predicts, and plain steps again from a change 8 times the
-    /// smallest (the guard against a spectrum off the real axis). BENCHMARKS.md
-    /// "Chebyshev's acceleration" has what it saves.
+    /// (wgsl/jacobi_gate.wgsl has the method): six plain steps, whose largest relative
+    /// residual's rate of fall over the last two estimates R's spectral radius (at most the
+    /// largest row sum of |R|), then lambda_{k+1} = lambda_{k-1} + omega_{k+1} (epsilon +
+    /// R lambda_k - lambda_{k-1}) with Chebyshev's weights, sigma raised (and the weights
+    /// restarted) where the residuals fall more slowly than it predicts, and plain steps
+    /// again from a relative residual 8 times the run's smallest (the guard against a
+    /// spectrum off the real axis). BENCHMARKS.md "Chebyshev's acceleration" has what it
+    /// saves.
     #[default]
     Chebyshev,
     /// The plain Jacobi / Neumann steps of method.md M5 (`gpurad validate`'s).
@@ -211,7 +211,7 @@ const _: () = assert!(std::mem::size_of::<JacobiState>() == 52);
 const FELL_BACK: u32 = 1;
 
 /// Bytes of one workgroup's report in the steps' `changes` (wgsl/shared/changes.wgsl
-/// `step_change`: relative change, residual, row bound, 0).
+/// `step_change`: relative change, residual, row bound, relative residual).
 const CHANGE_BYTES: u64 = 16;
 
 pub struct Jacobi {

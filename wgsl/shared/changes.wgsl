@@ -1,9 +1,9 @@
 // What a step of the iteration reports per workgroup (wgsl/jacobi.wgsl and
 // wgsl/jacobi_sparse.wgsl), for wgsl/jacobi_gate.wgsl: the largest relative change of an
-// element, the largest residual |epsilon + R lambda - lambda|, and the largest row sum of
-// |R| (the bound on R's spectral radius that the Chebyshev acceleration takes: src/solve/
-// jacobi.rs `Iteration`), reduced by a tree in shared memory over the 64 invocations. Call
-// `workgroup_max_change` from uniform control flow.
+// element, the largest residual |epsilon + R lambda - lambda|, the largest row sum of |R|
+// (the bound on R's spectral radius that the Chebyshev acceleration takes: src/solve/
+// jacobi.rs `Iteration`) and the largest relative residual, reduced by a tree in shared
+// memory over the 64 invocations. Call `workgroup_max_change` from uniform control flow.
 
 var<workgroup> wg_change: array<vec4<f32>, 64>;
 
