@@ -46,14 +46,18 @@ struct Found {
     other_exact: u32,
 }
 
+// One store whichever list the element goes to: llvmpipe runs a SIMD group through both
+// sides of a branch and its stores lane by lane (BENCHMARKS.md "What a branch saves on
+// lavapipe"), so a store on each side was two per candidate.
 fn take(f: ptr<function, Found>, base: u32, k: u32, w: f32, own: bool) {
     if w <= 0.0 {
         return;
     }
     let cap = params.capacity;
+    var slot = INVALID;
     if own {
         if (*f).own < cap {
-            entries[base + (*f).own] = vec2<u32>(k, bitcast<u32>(w));
+            slot = base + (*f).own;
         }
         (*f).own = (*f).own + 1u;
         (*f).own_sum = (*f).own_sum + w;
@@ -62,13 +66,16 @@ fn take(f: ptr<function, Found>, base: u32, k: u32, w: f32, own: bool) {
         }
     } else {
         if (*f).own == 0u && (*f).other < cap {
-            entries[base + cap - 1u - (*f).other] = vec2<u32>(k, bitcast<u32>(w));
+            slot = base + cap - 1u - (*f).other;
         }
         (*f).other = (*f).other + 1u;
         (*f).other_sum = (*f).other_sum + w;
         if w >= INF_DISTANCE {
             (*f).other_exact = k;
         }
+    }
+    if slot != INVALID {
+        entries[slot] = vec2<u32>(k, bitcast<u32>(w));
     }
 }
 
