@@ -190,10 +190,11 @@ struct SolveArgs {
     /// Stop iterating after this many iterations at most.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
     max_iterations: u32,
-    /// How the iteration steps: Chebyshev's acceleration of the Jacobi steps (the bound on
-    /// R's spectral radius from the first step's row sums; plain steps where that bound is
-    /// 1 or more, or where a change grows 16-fold) or the plain Jacobi / Neumann steps. The
-    /// same fixed point and stopping rule either way.
+    /// How the iteration steps: Chebyshev's acceleration of the Jacobi steps (after six
+    /// plain steps, whose residuals estimate R's spectral radius, at most the largest row
+    /// sum of |R|; the estimate raised where the steps converge more slowly than it predicts,
+    /// and plain steps again where a relative residual grows 8-fold) or the plain Jacobi /
+    /// Neumann steps. The same fixed point and stopping rule either way.
     #[arg(long, value_enum, default_value_t = IterationArg::Chebyshev)]
     iteration: IterationArg,
     /// Seed of the centroid sampling and pixel jitter.

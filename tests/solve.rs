@@ -285,6 +285,16 @@ fn jacobi_equals_a_dense_lu_solve() {
         let rho: Vec<[f32; 3]> = r.host_sites.iter().map(|s| s.albedo).collect();
         let exact = lu_solve(&g, &rho, &eps, kernel.scale() as f64);
         let peak = exact.iter().flatten().fold(0.0f64, |a, &b| a.max(b.abs()));
+        // The acceleration's bound: the largest row sum of |R| over the max-albedo channel
+        // (CPU twin: the downloaded G, rho and the kernel's k).
+        let n = r.sites.count as usize;
+        let bound = (0..n)
+            .map(|i| {
+                let row: f64 = g[i * n..(i + 1) * n].iter().map(|v| v.abs() as f64).sum();
+                kernel.scale() as f64 * rho[i].iter().fold(0.0f32, |a, &b| a.max(b)) as f64 * row
+            })
+            .fold(0.0, f64::max)
+            .min(0.999);
         for iteration in [Iteration::Jacobi, Iteration::Chebyshev] {
             let stop = Stopping {
                 tolerance: 1e-7,
@@ -304,18 +314,6 @@ fn jacobi_equals_a_dense_lu_solve() {
                 "{iteration:?} differs from LU by {worst}"
             );
             assert!(sol.relative_change < 1e-7 || sol.iterations == 1000);
-            // The acceleration's bound: the largest row sum of |R| over the max-albedo channel
-            // (CPU twin: the downloaded G, rho and the kernel's k).
-            let n = r.sites.count as usize;
-            let bound = (0..n)
-                .map(|i| {
-                    let row: f64 = g[i * n..(i + 1) * n].iter().map(|v| v.abs() as f64).sum();
-                    kernel.scale() as f64
-                        * rho[i].iter().fold(0.0f32, |a, &b| a.max(b)) as f64
-                        * row
-                })
-                .fold(0.0, f64::max)
-                .min(0.999);
             match iteration {
                 Iteration::Jacobi => {
                     assert_eq!((sol.bound, sol.sigma, sol.restarts), (0.0, 0.0, 0))

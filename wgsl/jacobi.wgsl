@@ -6,8 +6,8 @@
 // src/solve/integrals.rs). Eight invocations per row of the band bound as `g`, eight rows
 // per workgroup; each workgroup also writes the largest relative change, residual and row
 // sum of |R| of its rows (wgsl/shared/changes.wgsl), which wgsl/jacobi_gate.wgsl reduces to
-// decide convergence and the Chebyshev acceleration's bound. From the second step on the
-// gate may give the steps a weight omega: lambda_{k+1} = lambda_{k-1} + omega (epsilon +
+// decide convergence and the Chebyshev acceleration's bound. After its plain steps the gate
+// may give the steps a weight omega: lambda_{k+1} = lambda_{k-1} + omega (epsilon +
 // R lambda_k - lambda_{k-1}) (wgsl/shared/changes.wgsl `accelerated`), lambda_{k-1} read
 // from the slot the step writes.
 

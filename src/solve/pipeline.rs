@@ -1355,7 +1355,7 @@ impl Solver {
         );
         if sol.fell_back {
             log::info!(
-                "the iteration's Chebyshev acceleration grew a change past 8 times its smallest and stepped plainly from there (R's spectrum off the real axis)"
+                "the iteration's Chebyshev acceleration grew a relative residual past 8 times its smallest and stepped plainly from there (R's spectrum off the real axis)"
             );
         }
         // The emitters' once-scattered light in the basis, k c rho H, which next-event
