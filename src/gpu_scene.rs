@@ -275,6 +275,65 @@ pub struct GpuTexture {
 const _: () = assert!(std::mem::size_of::<GpuTexture>() == 16);
 
 pub const NO_TEXTURE: u32 = u32::MAX;
+
+/// What a scene's materials read beyond their factors: textures, vertex colours. The stages
+/// that evaluate materials per ray or sample are compiled per scene with the code for what
+/// it lacks left out (wgsl/shared/material.wgsl's pipeline constants `TEXTURES` and
+/// `VERTEX_COLORS`; [`crate::gpu::kernel::MaterialKernel`], [`crate::trace::Traversal`]):
+/// on lavapipe a SIMD group pays for a texture fetch's loads, or the corner colours', even
+/// where none of its lanes takes that branch (BENCHMARKS.md "Materials without textures
+/// compiled without them"). The variant without a feature computes what the full one does
+/// for a scene without it, but for rounding: the full one interpolates white corner colours
+/// with barycentrics whose sum may miss 1 by an ulp (tests/material_variants.rs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub struct MaterialFeatures {
+    /// Some material samples a texture (base colour, emissive or transmission).
+    pub textures: bool,
+    /// Some corner's vertex colour is not white (1, 1, 1, 1).
+    pub vertex_colors: bool,
+}
+
+impl MaterialFeatures {
+    /// Factors alone: the variant a stage compiles up front (src/gpu/mod.rs
+    /// `Gpu::compiling_for` picks another).
+    pub const NONE: MaterialFeatures = MaterialFeatures {
+        textures: false,
+        vertex_colors: false,
+    };
+    /// Every path: what a stage compiled without the constants runs.
+    pub const ALL: MaterialFeatures = MaterialFeatures {
+        textures: true,
+        vertex_colors: true,
+    };
+    /// How many variants there are ([`MaterialFeatures::index`] is below it).
+    pub const COUNT: usize = 4;
+
+    /// The features `scene`'s materials and corners use, from what [`GpuMaterials::upload`]
+    /// uploads of them.
+    pub fn of(scene: &Scene) -> MaterialFeatures {
+        MaterialFeatures {
+            textures: scene.materials.iter().any(|m| {
+                m.base_color_texture.is_some()
+                    || m.emissive_texture.is_some()
+                    || m.transmission.as_ref().is_some_and(|t| t.texture.is_some())
+            }),
+            vertex_colors: scene.colors.iter().any(|c| *c != glam::Vec4::ONE),
+        }
+    }
+
+    pub fn index(self) -> usize {
+        self.textures as usize + 2 * self.vertex_colors as usize
+    }
+
+    /// The pipeline constants of this variant (`Stage::variant`).
+    pub fn consts(self) -> [(&'static str, &'static str); 2] {
+        let b = |v: bool| if v { "true" } else { "false" };
+        [
+            ("TEXTURES", b(self.textures)),
+            ("VERTEX_COLORS", b(self.vertex_colors)),
+        ]
+    }
+}
 pub const MATERIAL_DOUBLE_SIDED: u32 = 1;
 /// alphaMode MASK: cut out where alpha < alpha_cutoff (wgsl/shared/material.wgsl
 /// `alpha_coverage`).
@@ -409,6 +468,9 @@ pub struct GpuMaterials {
     pub corner_attrs: [wgpu::Buffer; 2],
     /// The texture table, then the texels (`gpu_textures`).
     pub texels: wgpu::Buffer,
+    /// What the materials read beyond their factors: the variant of the stages that
+    /// evaluate them.
+    pub features: MaterialFeatures,
 }
 
 impl GpuMaterials {
@@ -485,6 +547,7 @@ impl GpuMaterials {
             ],
             texels: gpu.storage_init("texture table and texels", &texels)?,
             alpha_test: scene.materials.iter().any(|m| m.partly_covers()),
+            features: MaterialFeatures::of(scene),
         })
     }
 }

@@ -755,7 +755,7 @@ fn bake(g: &Global, a: &BakeArgs) -> Result<()> {
     };
     gpurad::bake::check_scene(&scene, &o)?;
     let gpu = open_gpu(g)?;
-    let solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let solver = gpurad::solve::pipeline::Solver::for_scene(&gpu, &scene)?;
     let (solved, _) = solve_or_load(&gpu, &solver, &scene, &a.solve, a.solve.options(), &|_| {})?;
     let baked = gpurad::bake::bake_solved(&gpu, &scene, &solved, &o, &|_| {})?;
     gpurad::output::write_atomic(&a.out, &baked.glb)?;
@@ -1577,7 +1577,7 @@ fn render(g: &Global, a: &RenderArgs) -> Result<()> {
             }
         }
     };
-    let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let mut solver = gpurad::solve::pipeline::Solver::for_scene(&gpu, &scene)?;
     solver.set_basis_reuse(a.basis_reuse == OnOff::On);
     solver.set_shaded_samples(a.shaded_samples);
     if a.warm_up {
@@ -1866,7 +1866,7 @@ fn animate(g: &Global, a: &AnimateArgs) -> Result<()> {
         nee: r.nee,
         ..r.solve.options()
     };
-    let mut solver = gpurad::solve::pipeline::Solver::new(&gpu)?;
+    let mut solver = gpurad::solve::pipeline::Solver::for_scene(&gpu, &scene)?;
     solver.set_basis_reuse(r.basis_reuse == OnOff::On);
     solver.set_shaded_samples(r.shaded_samples);
     if r.warm_up {

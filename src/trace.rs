@@ -9,7 +9,7 @@ use crate::bvh::Bvh;
 use crate::gpu::Gpu;
 use crate::gpu::kernel::{Kernel, Stage};
 use crate::gpu::timer::{GpuTimer, begin_pass};
-use crate::gpu_scene::GpuScene;
+use crate::gpu_scene::{GpuScene, MaterialFeatures};
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
 use std::num::NonZeroU64;
@@ -115,7 +115,10 @@ fn check_len(what: &str, buf: &wgpu::Buffer, count: u64, elem: u64) -> Result<()
 /// trees in one binding and split across two (its `BVH_SPLIT` constant). A stage that traces
 /// rays through the scene (wgsl/shared/traverse.wgsl, [`Traversal::tracing`]) has two more,
 /// with the alpha test of alphaMode MASK and BLEND and of transmission (its `ALPHA_TEST`
-/// constant). The common variant (one binding, no alpha test) is compiled with the stage;
+/// constant), and where it evaluates materials (the alpha test, or the stage itself:
+/// [`Traversal::shading`]) one for each of the tree's [`MaterialFeatures`]
+/// (wgsl/shared/material.wgsl's `TEXTURES` and `VERTEX_COLORS`). The common variant (one
+/// binding, no alpha test, the features of `Gpu::compiling_for`) is compiled with the stage;
 /// the others the first time a tree asks for one: compiling pipelines is most of what a run
 /// does before its first stage on a CPU adapter (BENCHMARKS.md, "Start-up"), and most runs
 /// never need them.
@@ -123,8 +126,10 @@ pub struct Traversal {
     file: &'static str,
     entry: &'static str,
     tracing: bool,
-    /// Indexed by `split as usize + 2 * alpha_test as usize`.
-    kernels: [std::sync::OnceLock<(Arc<Stage>, Kernel)>; 4],
+    /// The stage evaluates materials outside the alpha test (wgsl/nee.wgsl's emitters).
+    shading: bool,
+    /// Indexed by `split as usize + 2 * alpha_test as usize + 4 * features.index()`.
+    kernels: [std::sync::OnceLock<(Arc<Stage>, Kernel)>; 4 * MaterialFeatures::COUNT],
 }
 
 fn variant(
@@ -141,12 +146,19 @@ fn variant(
 impl Traversal {
     /// A stage that walks a point tree (no alpha test).
     pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
-        Traversal::with(gpu, file, entry, false)
+        Traversal::with(gpu, file, entry, false, false)
     }
 
     /// A stage that traces rays through the scene tree (wgsl/shared/traverse.wgsl).
     pub fn tracing(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
-        Traversal::with(gpu, file, entry, true)
+        Traversal::with(gpu, file, entry, true, false)
+    }
+
+    /// [`Traversal::tracing`] for a stage that also evaluates materials itself
+    /// (wgsl/shared/material.wgsl), compiled for the tree's material features whether or not
+    /// it tests alpha.
+    pub fn shading(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<Traversal> {
+        Traversal::with(gpu, file, entry, true, true)
     }
 
     fn with(
@@ -154,21 +166,25 @@ impl Traversal {
         file: &'static str,
         entry: &'static str,
         tracing: bool,
+        shading: bool,
     ) -> Result<Traversal> {
         let t = Traversal {
             file,
             entry,
             tracing,
+            shading,
             kernels: Default::default(),
         };
-        let _ = t.kernels[0].set(t.compile(gpu, false, false)?);
+        let eager = gpu.eager_materials;
+        let (features, cell) = t.cell(false, false, eager);
+        let _ = cell.set(t.compile(gpu, false, false, features)?);
         if gpu.every_variant {
             let alphas: &[bool] = if tracing { &[false, true] } else { &[false] };
             for &alpha in alphas {
                 for split in [false, true] {
-                    let cell = &t.kernels[split as usize + 2 * alpha as usize];
+                    let (features, cell) = t.cell(split, alpha, eager);
                     if cell.get().is_none() {
-                        let _ = cell.set(t.compile(gpu, split, alpha)?);
+                        let _ = cell.set(t.compile(gpu, split, alpha, features)?);
                     }
                 }
             }
@@ -176,11 +192,46 @@ impl Traversal {
         Ok(t)
     }
 
-    fn compile(&self, gpu: &Gpu, split: bool, alpha: bool) -> Result<(Arc<Stage>, Kernel)> {
+    /// The features a variant is compiled for (those of `features` that its code reads:
+    /// none where it evaluates no material), and its cell.
+    #[allow(
+        clippy::type_complexity,
+        reason = "the cell of `kernels`, whose type is spelled there"
+    )]
+    fn cell(
+        &self,
+        split: bool,
+        alpha: bool,
+        features: MaterialFeatures,
+    ) -> (MaterialFeatures, &std::sync::OnceLock<(Arc<Stage>, Kernel)>) {
+        let features = if self.tracing && (alpha || self.shading) {
+            features
+        } else {
+            MaterialFeatures::NONE
+        };
+        (
+            features,
+            &self.kernels[split as usize + 2 * alpha as usize + 4 * features.index()],
+        )
+    }
+
+    fn compile(
+        &self,
+        gpu: &Gpu,
+        split: bool,
+        alpha: bool,
+        features: MaterialFeatures,
+    ) -> Result<(Arc<Stage>, Kernel)> {
         let split = ("BVH_SPLIT", if split { "true" } else { "false" });
         let alpha = ("ALPHA_TEST", if alpha { "true" } else { "false" });
         if self.tracing {
-            variant(gpu, self.file, self.entry, &[split, alpha])
+            let [textures, colors] = features.consts();
+            variant(
+                gpu,
+                self.file,
+                self.entry,
+                &[split, alpha, textures, colors],
+            )
         } else {
             variant(gpu, self.file, self.entry, &[split])
         }
@@ -191,10 +242,10 @@ impl Traversal {
         let i = bvh.info;
         let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
         let alpha = self.tracing && i.alpha_test != 0;
-        let cell = &self.kernels[split as usize + 2 * alpha as usize];
+        let (features, cell) = self.cell(split, alpha, bvh.material_features);
         if cell.get().is_none() {
             // Another thread may have made it first: either is the same.
-            let _ = cell.set(self.compile(gpu, split, alpha)?);
+            let _ = cell.set(self.compile(gpu, split, alpha, features)?);
         }
         Ok(cell.get().expect("set above"))
     }

@@ -23,7 +23,7 @@ pub mod glb;
 pub mod mesh;
 
 use crate::gpu::Gpu;
-use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::kernel::MaterialKernel;
 use crate::scene::Scene;
 use crate::solve::centroids::{Site, Sites};
 use crate::solve::emission::EmissionStage;
@@ -34,7 +34,6 @@ use crate::{Error, Result};
 use glam::Vec3;
 use mesh::{BakeMesh, Query};
 use std::path::Path;
-use std::sync::Arc;
 
 /// Where a vertex's direct light comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -160,16 +159,16 @@ type Parts = ([f32; 3], Option<[f32; 3]>);
 struct Evaluator {
     probe: ProbeEvaluator,
     emission: EmissionStage,
-    hit_sites: (Arc<Stage>, Kernel),
+    /// wgsl/hit_sites.wgsl, per the scene's material features.
+    hit_sites: MaterialKernel,
 }
 
 impl Evaluator {
     fn new(gpu: &Gpu) -> Result<Evaluator> {
-        let s = Stage::new(gpu, "hit_sites.wgsl")?;
         Ok(Evaluator {
             probe: ProbeEvaluator::new(gpu)?,
             emission: EmissionStage::new(gpu)?,
-            hit_sites: (s.clone(), s.kernel(gpu, "hit_sites_main")),
+            hit_sites: MaterialKernel::new(gpu, "hit_sites.wgsl", "hit_sites_main")?,
         })
     }
 
@@ -278,7 +277,8 @@ impl Evaluator {
         let sites = gpu.storage("bake sites", n as u64 * 80)?;
         let m = &solved.materials;
         let [mat0, mat1, mat2, mat3] = m.bindings();
-        let bg = self.hit_sites.0.bind(
+        let hit_sites = self.hit_sites.get(gpu, m.features)?;
+        let bg = hit_sites.stage.bind(
             gpu,
             &[
                 (
@@ -296,7 +296,7 @@ impl Evaluator {
                 ("pixel_sites", sites.as_entire_binding()),
             ],
         )?;
-        self.hit_sites.1.submit(gpu, &bg, (n as u32).div_ceil(64));
+        hit_sites.submit(gpu, &bg, (n as u32).div_ceil(64));
         let set = Sites {
             count: n as u32,
             buffer: sites,
@@ -343,7 +343,7 @@ pub fn bake(
     progress: &dyn Fn(&str),
 ) -> Result<Baked> {
     check_scene(scene, o)?;
-    let solver = Solver::new(gpu)?;
+    let solver = Solver::for_scene(gpu, scene)?;
     let solved = solver.solve(gpu, scene, solve, progress)?;
     bake_solved(gpu, scene, &solved, o, progress)
 }

@@ -227,6 +227,7 @@ impl BvhBuilder {
             ],
             info_buf: gpu.uniform_writable("bvh info", &info),
             surface: super::surface_placeholder(gpu)?,
+            material_features: crate::gpu_scene::MaterialFeatures::NONE,
         };
         let (nodes, qnodes, info_buf) = (&bvh.nodes, &bvh.qnodes, &bvh.info_buf);
         if n == 0 {

@@ -39,6 +39,11 @@ pub struct Bvh {
     /// (material ids, materials, corner attributes x 2, texture table and texels): the
     /// scene's, once [`Bvh::attach_materials`] has run; else placeholders.
     surface: [wgpu::Buffer; 5],
+    /// The attached materials' features (wgsl/shared/material.wgsl `TEXTURES`,
+    /// `VERTEX_COLORS`): the variant of the tracing stages over this tree
+    /// ([`crate::trace::Traversal::for_tree`]). Before [`Bvh::attach_materials`], the
+    /// placeholders' (factors alone).
+    pub material_features: crate::gpu_scene::MaterialFeatures,
 }
 
 /// The names of wgsl/shared/traverse.wgsl's bindings 5-9 (the alpha test's inputs).
@@ -96,6 +101,7 @@ impl Bvh {
     ) {
         self.surface = mats.surface_buffers(scene);
         self.info.alpha_test = mats.alpha_test as u32;
+        self.material_features = mats.features;
         gpu.queue.write_buffer(
             &self.info_buf,
             ALPHA_TEST_OFFSET,
@@ -135,6 +141,7 @@ impl Bvh {
             ],
             info_buf: gpu.uniform_writable("bvh info", &info),
             surface: surface_placeholder(gpu)?,
+            material_features: crate::gpu_scene::MaterialFeatures::NONE,
         })
     }
 

@@ -5,6 +5,7 @@
 
 use super::Gpu;
 use super::shaders::{self, BindingDecl, BindingKind};
+use crate::gpu_scene::MaterialFeatures;
 use crate::{Error, Result};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -191,6 +192,42 @@ impl Stage {
             layout: &self.layout,
             entries: &entries,
         }))
+    }
+}
+
+/// One entry point of a stage that evaluates materials (wgsl/shared/material.wgsl) and
+/// traces nothing, in a variant per scene's [`MaterialFeatures`] (the constants `TEXTURES`
+/// and `VERTEX_COLORS`): the one of `Gpu::compiling_for` made with it, the others when a
+/// scene first asks ([`MaterialKernel::get`]). Those of one stage and variant share their
+/// [`Stage`] through the device's compile cache, so one bind group serves them all.
+pub struct MaterialKernel {
+    file: &'static str,
+    entry: &'static str,
+    /// Indexed by `MaterialFeatures::index`.
+    kernels: [std::sync::OnceLock<Kernel>; MaterialFeatures::COUNT],
+}
+
+impl MaterialKernel {
+    pub fn new(gpu: &Gpu, file: &'static str, entry: &'static str) -> Result<MaterialKernel> {
+        let k = MaterialKernel {
+            file,
+            entry,
+            kernels: Default::default(),
+        };
+        k.get(gpu, gpu.eager_materials)?;
+        Ok(k)
+    }
+
+    /// The variant for materials with `features` (`GpuMaterials::features`); bind with its
+    /// `stage`.
+    pub fn get(&self, gpu: &Gpu, features: MaterialFeatures) -> Result<&Kernel> {
+        let cell = &self.kernels[features.index()];
+        if cell.get().is_none() {
+            let stage = Stage::variant(gpu, self.file, &features.consts())?;
+            // Another thread may have made it first: either is the same.
+            let _ = cell.set(stage.kernel(gpu, self.entry));
+        }
+        Ok(cell.get().expect("set above"))
     }
 }
 

@@ -47,6 +47,9 @@ pub struct Gpu {
     /// Stages made on this handle compile every variant at once (`src/trace.rs`
     /// `Traversal`), not on first use: for benchmarks, whose timed runs must not compile.
     pub(crate) every_variant: bool,
+    /// The material variant (wgsl/shared/material.wgsl) that stages made on this handle
+    /// compile up front; others compile when a scene first asks ([`Gpu::compiling_for`]).
+    pub(crate) eager_materials: crate::gpu_scene::MaterialFeatures,
     /// The GPU time of each submission, by timestamps at the start and end of its command
     /// buffer, while [`Gpu::time_stages`] is on (src/gpu/submit.rs).
     pub(crate) stage_clock: submit::StageClockSlot,
@@ -254,6 +257,7 @@ impl Gpu {
             caps: Default::default(),
             compiled: Default::default(),
             every_variant: false,
+            eager_materials: crate::gpu_scene::MaterialFeatures::NONE,
             stage_clock: Default::default(),
         })
     }
@@ -290,6 +294,16 @@ impl Gpu {
     pub fn compiling_every_variant(&self) -> Gpu {
         Gpu {
             every_variant: true,
+            ..self.clone()
+        }
+    }
+
+    /// The same device and queue, where stages that evaluate materials compile the variant
+    /// for `features` up front (the scene's, known before the solver is made), so that the
+    /// stages' times hold no compilation for it (as `every_variant`'s for benchmarks).
+    pub fn compiling_for(&self, features: crate::gpu_scene::MaterialFeatures) -> Gpu {
+        Gpu {
+            eager_materials: features,
             ..self.clone()
         }
     }

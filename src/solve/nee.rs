@@ -82,7 +82,7 @@ impl EmitterSampler {
             power: (s.clone(), s.kernel(gpu, "power_main")),
             list_sort: s.kernel(gpu, "list_sort_main"),
             scan: ScanF32::new(gpu)?,
-            nee: Traversal::tracing(gpu, "nee.wgsl", "nee_main")?,
+            nee: Traversal::shading(gpu, "nee.wgsl", "nee_main")?,
         })
     }
 

@@ -156,6 +156,9 @@ pub struct SolveStats {
     pub transfer_bytes: u64,
     /// GPU memory of the scene's BVH (nodes and leaf triangles), in bytes.
     pub bvh_bytes: u64,
+    /// The material variant the stages ran (src/gpu_scene.rs `MaterialFeatures`: whether
+    /// the code for textures and for vertex colours was compiled in).
+    pub material_features: crate::gpu_scene::MaterialFeatures,
     /// The grid over the supports that the basis evaluation reads (src/solve/support_grid.rs).
     pub support_grid: super::support_grid::GridStats,
     pub stages: Vec<StageTime>,
@@ -182,9 +185,18 @@ pub struct Solver {
     integrals: ElementIntegrals,
     jacobi: Jacobi,
     renderer: Renderer,
+    /// Run the stages' every-path material variant whatever the scene uses
+    /// ([`Solver::set_every_material_path`]).
+    every_material_path: bool,
 }
 
 impl Solver {
+    /// [`Solver::new`] with the stages that evaluate materials compiled up front for
+    /// `scene`'s (`MaterialFeatures::of`), so that its stages' times hold no compilation.
+    pub fn for_scene(gpu: &Gpu, scene: &crate::scene::Scene) -> Result<Solver> {
+        Solver::new(&gpu.compiling_for(crate::gpu_scene::MaterialFeatures::of(scene)))
+    }
+
     pub fn new(gpu: &Gpu) -> Result<Solver> {
         // Compiling the pipelines is most of what a run does before its first stage on a CPU
         // adapter (BENCHMARKS.md, "Start-up"), and the stages are independent: each on a
@@ -222,6 +234,7 @@ impl Solver {
                 integrals: joined(integrals)?,
                 jacobi: joined(jacobi)?,
                 renderer: joined(renderer)?,
+                every_material_path: false,
             })
         })
     }
@@ -306,7 +319,7 @@ pub fn solve_and_render(
     cam: &Pinhole,
     o: &SolveOptions,
 ) -> Result<(Image, SolveStats)> {
-    Solver::new(gpu)?.run(gpu, scene, cam, o, &|_| {})
+    Solver::for_scene(gpu, scene)?.run(gpu, scene, cam, o, &|_| {})
 }
 
 /// [`solve_and_render`], calling `progress(stage)` as each stage of [`STAGES`] finishes.
@@ -317,7 +330,7 @@ pub fn solve_and_render_with_progress(
     o: &SolveOptions,
     progress: &dyn Fn(&str),
 ) -> Result<(Image, SolveStats)> {
-    Solver::new(gpu)?.run(gpu, scene, cam, o, progress)
+    Solver::for_scene(gpu, scene)?.run(gpu, scene, cam, o, progress)
 }
 
 /// A solved scene, on the GPU: everything the render (and probes of the solution such as
@@ -537,6 +550,23 @@ impl Solver {
         self.renderer.set_basis_reuse(on);
     }
 
+    /// Whether the stages that evaluate materials run with every path compiled in (textures
+    /// and vertex colours), whatever the scene uses; by default each runs the variant for
+    /// the scene's `MaterialFeatures` (wgsl/shared/material.wgsl). For tests that compare
+    /// the two.
+    pub fn set_every_material_path(&mut self, on: bool) {
+        self.every_material_path = on;
+    }
+
+    /// `scene`'s materials on the GPU, marked with the variant the stages run for them.
+    fn upload_materials(&self, gpu: &Gpu, scene: &Scene) -> Result<GpuMaterials> {
+        let mut mats = GpuMaterials::upload(gpu, scene)?;
+        if self.every_material_path {
+            mats.features = crate::gpu_scene::MaterialFeatures::ALL;
+        }
+        Ok(mats)
+    }
+
     /// [`Renderer::set_shaded_samples`](super::render::Renderer::set_shaded_samples): how
     /// many of a pixel's samples at least are shaded (`--shaded-samples`).
     pub fn set_shaded_samples(&mut self, want: u32) {
@@ -653,7 +683,7 @@ impl Solver {
         let mut laps = Laps::new(progress, false);
         let mut gs = GpuScene::upload(gpu, scene)?;
         self.gather.environment.prepare(gpu, &mut gs.environment)?;
-        let mats = GpuMaterials::upload(gpu, scene)?;
+        let mats = self.upload_materials(gpu, scene)?;
         let builder = &self.builder;
         let bvh = builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
@@ -892,7 +922,7 @@ impl Solver {
         let mut laps = Laps::new(progress, false);
         let mut gs = GpuScene::upload(gpu, scene)?;
         self.gather.environment.prepare(gpu, &mut gs.environment)?;
-        let mats = GpuMaterials::upload(gpu, scene)?;
+        let mats = self.upload_materials(gpu, scene)?;
         let bvh = self.builder.build_scene(gpu, &gs, &mats)?;
         laps.lap("scene BVH", gpu)?;
         let n = loaded.sites.len() as u32;
@@ -1151,6 +1181,7 @@ impl Solver {
             shaded_samples: 0,
             transfer_bytes: u.transfer.bytes(),
             bvh_bytes: u.bvh.bytes(),
+            material_features: u.materials.features,
             support_grid: u.support_grid.stats(),
             stages: laps.stages,
             submissions: gpu.submission_times(),

@@ -14,6 +14,7 @@ use super::radii::Radii;
 use crate::Result;
 use crate::bvh::Bvh;
 use crate::gpu::Gpu;
+use crate::gpu::kernel::MaterialKernel;
 use crate::gpu_scene::GpuScene;
 use crate::trace::{CameraTiles, Pinhole, RayCaster, RayGen, SpanRays, Walk};
 use bytemuck::{Pod, Zeroable};
@@ -187,20 +188,15 @@ pub struct Renderer {
         std::sync::Arc<crate::gpu::kernel::Stage>,
         crate::gpu::kernel::Kernel,
     ),
-    hit_sites: (
-        std::sync::Arc<crate::gpu::kernel::Stage>,
-        crate::gpu::kernel::Kernel,
-    ),
+    /// wgsl/hit_sites.wgsl, per the scene's material features.
+    hit_sites: MaterialKernel,
     emission: super::emission::EmissionStage,
     emitters: super::nee::EmitterSampler,
     /// wgsl/emission_sample.wgsl: a sample that takes only the emitted radiance.
-    emission_sample: (
-        std::sync::Arc<crate::gpu::kernel::Stage>,
-        crate::gpu::kernel::Kernel,
-    ),
+    emission_sample: MaterialKernel,
     /// wgsl/emission_sample.wgsl `emission_batch_main`: consecutive such samples over the
-    /// emitters' span in one pass.
-    emission_batch: crate::gpu::kernel::Kernel,
+    /// emitters' span in one pass (bound as `emission_sample`: the same stage).
+    emission_batch: MaterialKernel,
     emitter_tiles: super::emitter_tiles::EmitterTiles,
     /// wgsl/background.wgsl: the environment where camera rays leave the scene.
     background: (
@@ -267,7 +263,6 @@ pub struct Solved<'a> {
 impl Renderer {
     pub fn new(gpu: &Gpu) -> Result<Renderer> {
         let render_basis = crate::gpu::kernel::Stage::new(gpu, "render_basis.wgsl")?;
-        let emission_sample = crate::gpu::kernel::Stage::new(gpu, "emission_sample.wgsl")?;
         Ok(Renderer {
             raygen: RayGen::new(gpu)?,
             caster: RayCaster::new(gpu)?,
@@ -276,17 +271,19 @@ impl Renderer {
                 render_basis.kernel(gpu, "render_main"),
             ),
             centre_basis: (render_basis.clone(), render_basis.kernel(gpu, "cache_main")),
-            hit_sites: {
-                let s = crate::gpu::kernel::Stage::new(gpu, "hit_sites.wgsl")?;
-                (s.clone(), s.kernel(gpu, "hit_sites_main"))
-            },
+            hit_sites: MaterialKernel::new(gpu, "hit_sites.wgsl", "hit_sites_main")?,
             emission: super::emission::EmissionStage::new(gpu)?,
             emitters: super::nee::EmitterSampler::new(gpu)?,
-            emission_batch: emission_sample.kernel(gpu, "emission_batch_main"),
-            emission_sample: (
-                emission_sample.clone(),
-                emission_sample.kernel(gpu, "emission_sample_main"),
-            ),
+            emission_batch: MaterialKernel::new(
+                gpu,
+                "emission_sample.wgsl",
+                "emission_batch_main",
+            )?,
+            emission_sample: MaterialKernel::new(
+                gpu,
+                "emission_sample.wgsl",
+                "emission_sample_main",
+            )?,
             emitter_tiles: super::emitter_tiles::EmitterTiles::new(gpu)?,
             background: {
                 let s = crate::gpu::kernel::Stage::new(gpu, "background.wgsl")?;
@@ -508,6 +505,10 @@ impl Renderer {
             buffer: pixel_sites,
         };
         let shade_kernel = &self.shade;
+        let features = solved.materials.features;
+        let hit_sites = self.hit_sites.get(gpu, features)?;
+        let emission_sample = self.emission_sample.get(gpu, features)?;
+        let emission_batch = self.emission_batch.get(gpu, features)?;
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let sky = solved.environment.as_ref().filter(|_| pixel);
@@ -792,7 +793,7 @@ impl Renderer {
                         },
                     );
                     let [mat0, mat1, mat2, mat3] = solved.materials.bindings();
-                    self.emission_sample.0.bind(
+                    emission_sample.stage.bind(
                         gpu,
                         &[
                             ("params", params.as_entire_binding()),
@@ -868,7 +869,7 @@ impl Renderer {
                         )?;
                         {
                             let mut pass = enc.begin_compute_pass(&Default::default());
-                            self.emission_batch.dispatch(
+                            emission_batch.dispatch(
                                 &mut pass,
                                 &bg,
                                 span_pixels.div_ceil(64),
@@ -902,7 +903,7 @@ impl Renderer {
                             )?;
                             {
                                 let mut pass = enc.begin_compute_pass(&Default::default());
-                                self.emission_sample.1.dispatch_indirect(
+                                emission_sample.dispatch_indirect(
                                     &mut pass,
                                     &bg,
                                     &t.span_groups,
@@ -919,12 +920,7 @@ impl Renderer {
                             trace(&mut enc, false, emitter_tiles.as_ref(), (first, len))?;
                             {
                                 let mut pass = enc.begin_compute_pass(&Default::default());
-                                self.emission_sample.1.dispatch(
-                                    &mut pass,
-                                    &bg,
-                                    len.div_ceil(64),
-                                    max_dim,
-                                );
+                                emission_sample.dispatch(&mut pass, &bg, len.div_ceil(64), max_dim);
                             }
                             gpu.submit(enc);
                         }
@@ -941,7 +937,7 @@ impl Renderer {
                     // wgsl/hit_sites.wgsl works per index, so it takes the range as bindings.
                     let (f, n) = (first as u64, len as u64);
                     let [mat0, mat1, mat2, mat3] = solved.materials.bindings();
-                    let hit_bg = self.hit_sites.0.bind(
+                    let hit_bg = hit_sites.stage.bind(
                         gpu,
                         &[
                             ("material_ids", gs.material_ids.as_entire_binding()),
@@ -963,9 +959,7 @@ impl Renderer {
                     trace(&mut enc, true, None, (first, len))?;
                     {
                         let mut pass = enc.begin_compute_pass(&Default::default());
-                        self.hit_sites
-                            .1
-                            .dispatch(&mut pass, &hit_bg, len.div_ceil(64), max_dim);
+                        hit_sites.dispatch(&mut pass, &hit_bg, len.div_ceil(64), max_dim);
                     }
                     gpu.submit(enc);
                 }

@@ -603,8 +603,8 @@ pub struct GatherTransfer {
     stage: std::sync::Arc<crate::gpu::kernel::Stage>,
     rays: crate::gpu::kernel::Kernel,
     queries: crate::gpu::kernel::Kernel,
-    emission_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
-    emission: crate::gpu::kernel::Kernel,
+    /// wgsl/gather_emission.wgsl, per the scene's material features.
+    emission: crate::gpu::kernel::MaterialKernel,
     compact_stage: std::sync::Arc<crate::gpu::kernel::Stage>,
     compact: crate::gpu::kernel::Kernel,
     merge: crate::gpu::kernel::Kernel,
@@ -660,7 +660,6 @@ pub(crate) struct TracedChunk {
 impl GatherTransfer {
     pub fn new(gpu: &Gpu) -> Result<GatherTransfer> {
         let stage = crate::gpu::kernel::Stage::new(gpu, "gather.wgsl")?;
-        let emission_stage = crate::gpu::kernel::Stage::new(gpu, "gather_emission.wgsl")?;
         let compact_stage = crate::gpu::kernel::Stage::new(gpu, "compact_rows.wgsl")?;
         Ok(GatherTransfer {
             compact: compact_stage.kernel(gpu, "compact_main"),
@@ -675,8 +674,11 @@ impl GatherTransfer {
             rays: stage.kernel(gpu, "rays_main"),
             queries: stage.kernel(gpu, "queries_main"),
             stage,
-            emission: emission_stage.kernel(gpu, "gather_emission_main"),
-            emission_stage,
+            emission: crate::gpu::kernel::MaterialKernel::new(
+                gpu,
+                "gather_emission.wgsl",
+                "gather_emission_main",
+            )?,
             caster: crate::trace::RayCaster::new(gpu)?,
             evaluator: super::bases::BasisEvaluator::new(gpu)?,
             environment: super::environment::EnvironmentSampler::new(gpu)?,
@@ -845,7 +847,8 @@ impl GatherTransfer {
     ) -> Result<()> {
         let [mat0, mat1, mat2, mat3] = mats.bindings();
         let [env0, env1] = scene.environment.bindings();
-        let bg = self.emission_stage.bind(
+        let emission = self.emission.get(gpu, mats.features)?;
+        let bg = emission.stage.bind(
             gpu,
             &[
                 ("params", t.params.as_entire_binding()),
@@ -869,7 +872,7 @@ impl GatherTransfer {
             ],
         )?;
         let mut pass = enc.begin_compute_pass(&Default::default());
-        self.emission.dispatch(
+        emission.dispatch(
             &mut pass,
             &bg,
             rows.div_ceil(64),

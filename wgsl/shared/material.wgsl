@@ -20,6 +20,17 @@ const MATERIAL_TRANSMISSION: u32 = 8u;
 // Coverage that may be below 1: what the alpha test reads.
 const MATERIAL_ALPHA_TESTED: u32 = 14u;
 
+// Whether any of the scene's materials samples a texture (base colour, emissive,
+// transmission), and whether any corner has a vertex colour other than white: pipeline
+// constants fixed per scene (src/gpu_scene.rs `MaterialFeatures`; src/gpu/kernel.rs
+// `MaterialKernel` and src/trace.rs `Traversal` compile the variant). Without them the code
+// that reads textures or corner colours is left out: on lavapipe a SIMD group pays for the
+// loads of a branch even where none of its lanes takes it (BENCHMARKS.md "What a branch
+// saves on lavapipe", "Materials without textures compiled without them"). The defaults keep
+// every path, for stages compiled without the constants.
+override TEXTURES: bool = true;
+override VERTEX_COLORS: bool = true;
+
 struct GpuMaterial {
     base_color: vec4<f32>,
     emissive: vec3<f32>,
@@ -74,6 +85,11 @@ fn interp2(tri: u32, k: u32, w: vec3<f32>) -> vec2<f32> {
 }
 
 fn vertex_color(tri: u32, w: vec3<f32>) -> vec4<f32> {
+    if !VERTEX_COLORS {
+        // Every corner white (src/gpu_scene.rs `corner_attributes`): what interpolating
+        // them gives, but for the rounding of barycentrics that sum to 1 within an ulp.
+        return vec4<f32>(1.0);
+    }
     var r = vec4<f32>(0.0);
     for (var c = 0u; c < 3u; c = c + 1u) {
         r = r + w[c] * vec4<f32>(corner_attr(tri, c, 4u), corner_attr(tri, c, 5u),
@@ -167,7 +183,7 @@ fn transform_uv(uv: vec2<f32>, r0: vec4<f32>, r1: vec4<f32>) -> vec2<f32> {
 fn eval_albedo(tri: u32, w: vec3<f32>) -> vec3<f32> {
     let m = materials[material_ids[tri]];
     var c = m.base_color * vertex_color(tri, w);
-    if m.base_texture != NO_TEXTURE {
+    if TEXTURES && m.base_texture != NO_TEXTURE {
         c = c * sample_texture(m.base_texture, transform_uv(interp2(tri, 0u, w), m.base_xf0, m.base_xf1));
     }
     return c.xyz;
@@ -178,7 +194,7 @@ fn eval_albedo(tri: u32, w: vec3<f32>) -> vec3<f32> {
 fn eval_alpha(tri: u32, w: vec3<f32>) -> f32 {
     let m = materials[material_ids[tri]];
     var a = m.base_color.w * vertex_color(tri, w).w;
-    if m.base_texture != NO_TEXTURE {
+    if TEXTURES && m.base_texture != NO_TEXTURE {
         a = a * sample_texture(m.base_texture, transform_uv(interp2(tri, 0u, w), m.base_xf0, m.base_xf1)).w;
     }
     return a;
@@ -206,7 +222,7 @@ fn alpha_coverage(tri: u32, w: vec3<f32>) -> f32 {
     }
     if (m.flags & MATERIAL_TRANSMISSION) != 0u {
         var t = m.transmission;
-        if m.transmission_texture != NO_TEXTURE {
+        if TEXTURES && m.transmission_texture != NO_TEXTURE {
             let uv = transform_uv(interp2(tri, m.transmission_uv, w), m.transmission_xf0,
                                   m.transmission_xf1);
             t = t * sample_texture_linear(m.transmission_texture, uv).x;
@@ -227,7 +243,7 @@ fn alpha_cut_out(tri: u32, w: vec3<f32>) -> bool {
 fn eval_emission(tri: u32, w: vec3<f32>) -> vec3<f32> {
     let m = materials[material_ids[tri]];
     var e = m.emissive;
-    if m.emissive_texture != NO_TEXTURE && any(e != vec3<f32>(0.0)) {
+    if TEXTURES && m.emissive_texture != NO_TEXTURE && any(e != vec3<f32>(0.0)) {
         e = e * sample_texture(m.emissive_texture,
                                transform_uv(interp2(tri, 2u, w), m.emissive_xf0, m.emissive_xf1)).xyz;
     }
