@@ -97,11 +97,11 @@ fn the_features_are_those_the_scene_uses() {
 
 #[test]
 fn the_variant_without_a_scenes_missing_features_renders_as_every_path_does() {
-    // Measured: lambda the same bit for bit (the sites' materials are evaluated by a stage
-    // without variants); the images 1.1e-8 RMS of the mean and 2.0e-9 of the peak apart for
-    // the Cornell box (no feature), 1.9e-8 and 9.7e-8 for textured_room (textures, no vertex
-    // colours): the every-path variant multiplies by interpolated white corners, 1 within
-    // an ulp. The bound 1e-6 is ten times the larger.
+    // Measured: lambda 7.2e-8 of its peak apart for the Cornell box (no feature) and 9.6e-9
+    // for textured_room (textures, no vertex colours); the images 1.4e-8 RMS of the mean and
+    // 2.0e-9 of the peak, and 2.8e-8 and 9.7e-8: the every-path variant multiplies the
+    // sites' and the hits' albedo by interpolated white corners, 1 within an ulp. The bound
+    // 1e-6 is ten times the largest.
     for name in ["cornell_box.gltf", "textured_room.gltf"] {
         let scene = common::scene_file(name);
         assert!(!MaterialFeatures::of(&scene).vertex_colors);

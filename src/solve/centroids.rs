@@ -11,7 +11,7 @@
 //! | ungroup_sites.wgsl `ungroup_main` (`--basis-groups none`) | sites | sites' groups (0) |
 
 use crate::gpu::Gpu;
-use crate::gpu::kernel::{Kernel, Stage};
+use crate::gpu::kernel::{Kernel, MaterialKernel, Stage};
 use crate::gpu_scene::{GpuMaterials, GpuScene};
 use crate::{Error, Result};
 use bytemuck::{Pod, Zeroable};
@@ -171,13 +171,14 @@ pub struct Sites {
     pub buffer: wgpu::Buffer,
 }
 
+/// wgsl/centroids.wgsl's passes, each per the scene's material features (the alpha test's
+/// coverage and the sites' materials; one stage per variant, so one bind group serves them).
 pub struct CentroidSampler {
-    stage: Arc<Stage>,
-    areas: Kernel,
-    sample: Kernel,
-    triangle_probes: Kernel,
-    large_faces: Kernel,
-    edge_probes: Kernel,
+    areas: MaterialKernel,
+    sample: MaterialKernel,
+    triangle_probes: MaterialKernel,
+    large_faces: MaterialKernel,
+    edge_probes: MaterialKernel,
     /// The large-face list's binding for the passes that do not read it.
     no_list: wgpu::Buffer,
     scan: ScanF32,
@@ -186,15 +187,14 @@ pub struct CentroidSampler {
 
 impl CentroidSampler {
     pub fn new(gpu: &Gpu) -> Result<CentroidSampler> {
-        let stage = Stage::new(gpu, "centroids.wgsl")?;
+        let file = "centroids.wgsl";
         Ok(CentroidSampler {
-            areas: stage.kernel(gpu, "areas_main"),
-            sample: stage.kernel(gpu, "sample_main"),
-            triangle_probes: stage.kernel(gpu, "triangle_probes_main"),
-            large_faces: stage.kernel(gpu, "large_faces_main"),
-            edge_probes: stage.kernel(gpu, "edge_probes_main"),
+            areas: MaterialKernel::new(gpu, file, "areas_main")?,
+            sample: MaterialKernel::new(gpu, file, "sample_main")?,
+            triangle_probes: MaterialKernel::new(gpu, file, "triangle_probes_main")?,
+            large_faces: MaterialKernel::new(gpu, file, "large_faces_main")?,
+            edge_probes: MaterialKernel::new(gpu, file, "edge_probes_main")?,
             no_list: gpu.storage("large faces (unused)", 4)?,
-            stage,
             scan: ScanF32::new(gpu)?,
             ungroup: {
                 let s = Stage::new(gpu, "ungroup_sites.wgsl")?;
@@ -433,8 +433,16 @@ impl CentroidSampler {
                 },
             },
         );
+        let kernel = match which {
+            Pass::Areas => &self.areas,
+            Pass::Sample | Pass::Probes => &self.sample,
+            Pass::TriangleProbes(_) => &self.triangle_probes,
+            Pass::LargeFaces { .. } => &self.large_faces,
+            Pass::EdgeProbes { .. } => &self.edge_probes,
+        }
+        .get(gpu, mats.features)?;
         let [mat0, mat1, mat2, mat3] = mats.bindings();
-        let bg = self.stage.bind(
+        let bg = kernel.stage.bind(
             gpu,
             &[
                 ("params", params.as_entire_binding()),
@@ -462,25 +470,14 @@ impl CentroidSampler {
             });
             match which {
                 Pass::Areas => {
-                    self.areas
-                        .dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
+                    kernel.dispatch(&mut pass, &bg, n.div_ceil(256), max_dim);
                     self.scan.encode(gpu, &mut pass, cdf, n)?;
                 }
-                Pass::Sample | Pass::Probes => {
-                    self.sample
-                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
-                }
-                Pass::TriangleProbes(_) => {
-                    self.triangle_probes
-                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
-                }
                 Pass::LargeFaces { .. } => {
-                    self.large_faces
-                        .dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
+                    kernel.dispatch(&mut pass, &bg, n.div_ceil(64), max_dim);
                 }
-                Pass::EdgeProbes { .. } => {
-                    self.edge_probes
-                        .dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
+                Pass::Sample | Pass::Probes | Pass::TriangleProbes(_) | Pass::EdgeProbes { .. } => {
+                    kernel.dispatch(&mut pass, &bg, count.div_ceil(64), max_dim);
                 }
             }
         }
