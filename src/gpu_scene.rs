@@ -308,8 +308,9 @@ impl MaterialFeatures {
     /// How many variants there are ([`MaterialFeatures::index`] is below it).
     pub const COUNT: usize = 4;
 
-    /// The features `scene`'s materials and corners use, from what [`GpuMaterials::upload`]
-    /// uploads of them.
+    /// The features `scene`'s materials and corners use: a texture slot that `gpu_materials`
+    /// fills, a corner colour that `corner_attributes` writes other than white (keep in sync
+    /// with both; a unit test below checks them against each other).
     pub fn of(scene: &Scene) -> MaterialFeatures {
         MaterialFeatures {
             textures: scene.materials.iter().any(|m| {
@@ -327,10 +328,10 @@ impl MaterialFeatures {
 
     /// The pipeline constants of this variant (`Stage::variant`).
     pub fn consts(self) -> [(&'static str, &'static str); 2] {
-        let b = |v: bool| if v { "true" } else { "false" };
+        use crate::gpu::kernel::flag;
         [
-            ("TEXTURES", b(self.textures)),
-            ("VERTEX_COLORS", b(self.vertex_colors)),
+            ("TEXTURES", flag(self.textures)),
+            ("VERTEX_COLORS", flag(self.vertex_colors)),
         ]
     }
 }
@@ -513,6 +514,14 @@ impl GpuMaterials {
                 ),
             ));
         }
+        // The stages run the variant of the solved materials: a texture now where there was
+        // none would be compiled out (and its texels were never uploaded).
+        if MaterialFeatures::of(scene).textures && !self.features.textures {
+            return Err(crate::Error::scene(
+                &scene.source,
+                "relighting needs the same materials as the solve: these sample a texture, the solved ones none",
+            ));
+        }
         gpu.queue.write_buffer(&self.materials, 0, bytes);
         Ok(())
     }
@@ -549,5 +558,52 @@ impl GpuMaterials {
             alpha_test: scene.materials.iter().any(|m| m.partly_covers()),
             features: MaterialFeatures::of(scene),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::TextureRef;
+
+    /// The features as the uploaded arrays hold them, read from those alone.
+    fn from_uploads(scene: &Scene) -> MaterialFeatures {
+        MaterialFeatures {
+            textures: gpu_materials(scene).iter().any(|m| {
+                [m.base_texture, m.emissive_texture, m.transmission_texture]
+                    .iter()
+                    .any(|&t| t != NO_TEXTURE)
+            }),
+            vertex_colors: corner_attributes(scene)
+                .chunks_exact(8)
+                .any(|c| c[4..8] != [1.0; 4]),
+        }
+    }
+
+    #[test]
+    fn features_agree_with_what_is_uploaded() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+        for name in ["cornell_box.gltf", "textured_room.gltf", "sphere_disk.gltf"] {
+            let mut scene = crate::scene::load(&dir.join(name), &Default::default()).unwrap();
+            assert_eq!(MaterialFeatures::of(&scene), from_uploads(&scene), "{name}");
+            // One corner coloured, then an emissive texture on the first material.
+            scene.colors.resize(scene.positions.len(), glam::Vec4::ONE);
+            scene.colors[0].y = 0.5;
+            let f = MaterialFeatures::of(&scene);
+            assert!(
+                f.vertex_colors && f == from_uploads(&scene),
+                "{name}: {f:?}"
+            );
+            scene.materials[0].emissive_texture = Some(TextureRef {
+                texture: 0,
+                transform: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            });
+            assert_eq!(
+                MaterialFeatures::of(&scene),
+                MaterialFeatures::ALL,
+                "{name}"
+            );
+            assert_eq!(from_uploads(&scene), MaterialFeatures::ALL, "{name}");
+        }
     }
 }

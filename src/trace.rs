@@ -183,9 +183,7 @@ impl Traversal {
             for &alpha in alphas {
                 for split in [false, true] {
                     let (features, cell) = t.cell(split, alpha, eager);
-                    if cell.get().is_none() {
-                        let _ = cell.set(t.compile(gpu, split, alpha, features)?);
-                    }
+                    crate::gpu::kernel::cached(cell, || t.compile(gpu, split, alpha, features))?;
                 }
             }
         }
@@ -222,8 +220,8 @@ impl Traversal {
         alpha: bool,
         features: MaterialFeatures,
     ) -> Result<(Arc<Stage>, Kernel)> {
-        let split = ("BVH_SPLIT", if split { "true" } else { "false" });
-        let alpha = ("ALPHA_TEST", if alpha { "true" } else { "false" });
+        let split = ("BVH_SPLIT", crate::gpu::kernel::flag(split));
+        let alpha = ("ALPHA_TEST", crate::gpu::kernel::flag(alpha));
         if self.tracing {
             let [textures, colors] = features.consts();
             variant(
@@ -237,17 +235,26 @@ impl Traversal {
         }
     }
 
-    /// The variant for `bvh`, with its stage (for binding).
+    /// The variant for `bvh`, with its stage (for binding), for the materials the tree has
+    /// attached.
     pub fn for_tree(&self, gpu: &Gpu, bvh: &Bvh) -> Result<&(Arc<Stage>, Kernel)> {
+        self.for_tree_with(gpu, bvh, bvh.material_features)
+    }
+
+    /// [`Traversal::for_tree`] for a stage bound to other materials than the tree's
+    /// (`Bvh::trace_bindings_with`: next-event estimation binds the call's), with their
+    /// features.
+    pub fn for_tree_with(
+        &self,
+        gpu: &Gpu,
+        bvh: &Bvh,
+        features: MaterialFeatures,
+    ) -> Result<&(Arc<Stage>, Kernel)> {
         let i = bvh.info;
         let split = i.node_split < i.num_nodes || i.tri_split < i.num_tris;
         let alpha = self.tracing && i.alpha_test != 0;
-        let (features, cell) = self.cell(split, alpha, bvh.material_features);
-        if cell.get().is_none() {
-            // Another thread may have made it first: either is the same.
-            let _ = cell.set(self.compile(gpu, split, alpha, features)?);
-        }
-        Ok(cell.get().expect("set above"))
+        let (features, cell) = self.cell(split, alpha, features);
+        crate::gpu::kernel::cached(cell, || self.compile(gpu, split, alpha, features))
     }
 }
 

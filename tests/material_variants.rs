@@ -14,16 +14,21 @@ use gpurad::solve::render::Image;
 use gpurad::trace::Pinhole;
 use std::path::Path;
 
-fn corpus(rel: &str) -> Scene {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/corpus/gltf")
-        .join(rel);
-    gpurad::scene::load(&path, &Default::default()).unwrap()
+/// A file of the shared corpus, if the corpus is there.
+fn corpus(rel: &str) -> Option<Scene> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus/gltf");
+    if !dir.is_dir() {
+        eprintln!("no corpus at {}: {rel} left out", dir.display());
+        return None;
+    }
+    Some(gpurad::scene::load(&dir.join(rel), &Default::default()).unwrap())
 }
 
-/// Next-event rays, and emission-only samples (one shaded sample of four), so that every
-/// stage with a variant runs: the gather's emission, the camera hits' sites, the shadow
-/// rays' emitters, the emission-only samples.
+/// Next-event rays, and emission-only samples (one shaded sample of four), so that the
+/// stages with a variant that an opaque scene runs all run: the centroids and the gap
+/// fill's probes, the gather's emission, the camera hits' sites, the shadow rays' emitters,
+/// the emission-only samples. (The alpha test's variants run in tests/alpha_mask.rs, for
+/// the features of its scenes.)
 fn options() -> SolveOptions {
     SolveOptions {
         width: 48,
@@ -34,8 +39,9 @@ fn options() -> SolveOptions {
     }
 }
 
-/// Solve and render `scene` with the scene's variants, or with every path compiled in.
-fn render(scene: &Scene, every_path: bool) -> (Image, Vec<[f32; 4]>) {
+/// Solve and render `scene` with the scene's variants, or with every path compiled in: the
+/// image, lambda and the variant the stages ran.
+fn render(scene: &Scene, every_path: bool) -> (Image, Vec<[f32; 4]>, MaterialFeatures) {
     let g = gpu();
     let mut solver = Solver::for_scene(g, scene).unwrap();
     solver.set_shaded_samples(1);
@@ -43,8 +49,8 @@ fn render(scene: &Scene, every_path: bool) -> (Image, Vec<[f32; 4]>) {
     let cam = Pinhole::from_camera(&scene.cameras[0]);
     let o = options();
     let solved = solver.solve(g, scene, &o, &|_| {}).unwrap();
-    let (image, _) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
-    (image, common::lambda(&solved))
+    let (image, stats) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
+    (image, common::lambda(&solved), stats.material_features)
 }
 
 /// (RMS difference / mean, largest difference / peak) of two images.
@@ -67,9 +73,9 @@ fn compare(a: &Image, b: &Image) -> (f64, f64) {
 #[test]
 fn the_features_are_those_the_scene_uses() {
     let cases = [
-        (common::scene_file("cornell_box.gltf"), false, false),
-        (common::scene_file("sphere_disk.gltf"), false, false),
-        (common::scene_file("textured_room.gltf"), true, false),
+        (Some(common::scene_file("cornell_box.gltf")), false, false),
+        (Some(common::scene_file("sphere_disk.gltf")), false, false),
+        (Some(common::scene_file("textured_room.gltf")), true, false),
         (
             corpus("BoxVertexColors/glTF/BoxVertexColors.gltf"),
             false,
@@ -83,6 +89,7 @@ fn the_features_are_those_the_scene_uses() {
         (corpus("BoxTextured/glTF/BoxTextured.gltf"), true, false),
     ];
     for (scene, textures, vertex_colors) in cases {
+        let Some(scene) = scene else { continue };
         assert_eq!(
             MaterialFeatures::of(&scene),
             MaterialFeatures {
@@ -104,9 +111,12 @@ fn the_variant_without_a_scenes_missing_features_renders_as_every_path_does() {
     // 1e-6 is ten times the largest.
     for name in ["cornell_box.gltf", "textured_room.gltf"] {
         let scene = common::scene_file(name);
-        assert!(!MaterialFeatures::of(&scene).vertex_colors);
-        let (variant, lambda_v) = render(&scene, false);
-        let (every, lambda_e) = render(&scene, true);
+        let features = MaterialFeatures::of(&scene);
+        assert!(!features.vertex_colors);
+        let (variant, lambda_v, ran_v) = render(&scene, false);
+        let (every, lambda_e, ran_e) = render(&scene, true);
+        // Two variants ran: the scene's, and the one with every path.
+        assert_eq!((ran_v, ran_e), (features, MaterialFeatures::ALL), "{name}");
         let (rms, largest) = compare(&variant, &every);
         let lambda = common::max_rel_diff(&lambda_v, &lambda_e);
         eprintln!(
@@ -136,9 +146,10 @@ fn vertex_colours_given_to_a_scene_are_seen_through_its_variant() {
             vertex_colors: true
         }
     );
-    let (a, _) = render(&plain, false);
-    let (b, _) = render(&coloured, false);
-    let (every, _) = render(&coloured, true);
+    let (a, _, _) = render(&plain, false);
+    let (b, _, ran) = render(&coloured, false);
+    assert!(ran.vertex_colors && !ran.textures);
+    let (every, _, _) = render(&coloured, true);
     // Green walls: the image's red and blue fall against its green.
     let ratio = |img: &Image| {
         let (r, g) = img.radiance.iter().fold((0.0f64, 0.0f64), |(r, g), p| {
@@ -152,8 +163,8 @@ fn vertex_colours_given_to_a_scene_are_seen_through_its_variant() {
         ratio(&b),
         ratio(&a)
     );
-    // The scene's variant and the every-path one compute the colours alike (textures
-    // aside, which it has none of).
+    // The scene's variant (the colours, no textures) and the every-path one (textures
+    // compiled in too, which the scene has none of) render alike.
     let (rms, largest) = compare(&b, &every);
     assert!(
         rms <= 1e-6 && largest <= 1e-6,

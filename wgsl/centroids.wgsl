@@ -112,6 +112,10 @@ fn texel_span(tri: u32, index: u32, k: u32, r0: vec4<f32>, r1: vec4<f32>) -> f32
 // The most texels the triangle spans of the textures its coverage reads (the base colour's
 // alpha under MASK or BLEND, the transmission texture).
 fn coverage_texels(tri: u32) -> f32 {
+    if !TEXTURES {
+        // No texture in the scene (wgsl/shared/material.wgsl's variants).
+        return 0.0;
+    }
     let m = materials[material_ids[tri]];
     var n = 0.0;
     if (m.flags & (MATERIAL_ALPHA_MASK | MATERIAL_ALPHA_BLEND)) != 0u && m.base_texture != NO_TEXTURE {
@@ -139,6 +143,10 @@ fn never_covered(tri: u32) -> bool {
 // Whether the vertex colours' alpha, which MASK and BLEND read, is the same at the three
 // corners (so the same everywhere on the triangle).
 fn vertex_alpha_constant(tri: u32) -> bool {
+    if !VERTEX_COLORS {
+        // Every corner white (wgsl/shared/material.wgsl's variants).
+        return true;
+    }
     let a = corner_attr(tri, 0u, 7u);
     return corner_attr(tri, 1u, 7u) == a && corner_attr(tri, 2u, 7u) == a;
 }

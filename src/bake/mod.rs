@@ -359,7 +359,8 @@ pub fn bake_solved(
 ) -> Result<Baked> {
     let mut mesh = check_scene(scene, o)?;
     let scene_vertices = mesh.output_vertices();
-    let ev = Evaluator::new(gpu)?;
+    // Its material stage compiled up front for the solved materials' variant.
+    let ev = Evaluator::new(&gpu.compiling_for(solved.materials.features))?;
 
     // The elements' Euclidean radii (alpha-dot) as coefficients, capped at the diagonal;
     // their median stands in where no element covers an edge's ends.

@@ -43,7 +43,7 @@ pub struct Bvh {
     /// `VERTEX_COLORS`): the variant of the tracing stages over this tree
     /// ([`crate::trace::Traversal::for_tree`]). Before [`Bvh::attach_materials`], the
     /// placeholders' (factors alone).
-    pub material_features: crate::gpu_scene::MaterialFeatures,
+    pub(crate) material_features: crate::gpu_scene::MaterialFeatures,
 }
 
 /// The names of wgsl/shared/traverse.wgsl's bindings 5-9 (the alpha test's inputs).

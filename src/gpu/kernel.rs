@@ -221,14 +221,28 @@ impl MaterialKernel {
     /// The variant for materials with `features` (`GpuMaterials::features`); bind with its
     /// `stage`.
     pub fn get(&self, gpu: &Gpu, features: MaterialFeatures) -> Result<&Kernel> {
-        let cell = &self.kernels[features.index()];
-        if cell.get().is_none() {
-            let stage = Stage::variant(gpu, self.file, &features.consts())?;
-            // Another thread may have made it first: either is the same.
-            let _ = cell.set(stage.kernel(gpu, self.entry));
-        }
-        Ok(cell.get().expect("set above"))
+        cached(&self.kernels[features.index()], || {
+            Ok(Stage::variant(gpu, self.file, &features.consts())?.kernel(gpu, self.entry))
+        })
     }
+}
+
+/// A pipeline variant held in `cell`, compiled by `make` the first time it is asked for.
+/// Another thread may compile it meanwhile: either is the same, and the first kept.
+pub(crate) fn cached<T>(
+    cell: &std::sync::OnceLock<T>,
+    make: impl FnOnce() -> Result<T>,
+) -> Result<&T> {
+    if let Some(v) = cell.get() {
+        return Ok(v);
+    }
+    let _ = cell.set(make()?);
+    Ok(cell.get().expect("set above"))
+}
+
+/// A boolean pipeline constant's value as `Stage::variant` takes it.
+pub(crate) fn flag(on: bool) -> &'static str {
+    if on { "true" } else { "false" }
 }
 
 /// One entry point, ready to dispatch.

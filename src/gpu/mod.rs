@@ -44,8 +44,9 @@ pub struct Gpu {
     /// for the same file, constants and entry point (two owners of a ray caster, say) is
     /// served from here instead of compiling again.
     pub(crate) compiled: kernel::Compiled,
-    /// Stages made on this handle compile every variant at once (`src/trace.rs`
-    /// `Traversal`), not on first use: for benchmarks, whose timed runs must not compile.
+    /// Stages made on this handle compile every tree variant at once (`src/trace.rs`
+    /// `Traversal`: split binding, alpha test; the material variant of `eager_materials`
+    /// alone), not on first use: for benchmarks, whose timed runs must not compile.
     pub(crate) every_variant: bool,
     /// The material variant (wgsl/shared/material.wgsl) that stages made on this handle
     /// compile up front; others compile when a scene first asks ([`Gpu::compiling_for`]).
@@ -288,9 +289,11 @@ impl Gpu {
         }
     }
 
-    /// The same device and queue, where stages made with it compile each of their variants
-    /// now rather than when a tree first asks for it (benchmarks: the warm-up then
+    /// The same device and queue, where stages made with it compile each of their tree
+    /// variants now rather than when a tree first asks for it (benchmarks: the warm-up then
     /// compiles what the timed runs use, the split-binding variants of large scenes too).
+    /// Of the material variants only `eager_materials`' ([`Gpu::compiling_for`]); a
+    /// benchmark's warm-up run of its scene compiles the scene's.
     pub fn compiling_every_variant(&self) -> Gpu {
         Gpu {
             every_variant: true,

@@ -177,7 +177,13 @@ pub struct SiteEmission {
 
 impl SiteEmission {
     pub fn new(gpu: &Gpu) -> Result<SiteEmission> {
-        let stage = crate::gpu::kernel::Stage::new(gpu, "site_emission.wgsl")?;
+        // Once per element (relighting): every material path compiled in (MaterialFeatures::ALL), no
+        // variant per scene.
+        let stage = crate::gpu::kernel::Stage::variant(
+            gpu,
+            "site_emission.wgsl",
+            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+        )?;
         Ok(SiteEmission {
             kernel: stage.kernel(gpu, "site_emission_main"),
             stage,

@@ -95,7 +95,13 @@ pub struct EmitterTiles {
 
 impl EmitterTiles {
     pub fn new(gpu: &Gpu) -> Result<EmitterTiles> {
-        let stage = Stage::new(gpu, "emitter_tiles.wgsl")?;
+        // Once per triangle: every material path compiled in (MaterialFeatures::ALL), no
+        // variant per scene.
+        let stage = Stage::variant(
+            gpu,
+            "emitter_tiles.wgsl",
+            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+        )?;
         Ok(EmitterTiles {
             mark: stage.kernel(gpu, "mark_main"),
             scan_rows: stage.kernel(gpu, "scan_rows_main"),

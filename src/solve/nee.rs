@@ -77,7 +77,13 @@ pub struct EmitterCdf {
 
 impl EmitterSampler {
     pub fn new(gpu: &Gpu) -> Result<EmitterSampler> {
-        let s = Stage::new(gpu, "emitter_power.wgsl")?;
+        // Once per triangle: every material path compiled in (MaterialFeatures::ALL), no
+        // variant per scene.
+        let s = Stage::variant(
+            gpu,
+            "emitter_power.wgsl",
+            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+        )?;
         Ok(EmitterSampler {
             power: (s.clone(), s.kernel(gpu, "power_main")),
             list_sort: s.kernel(gpu, "list_sort_main"),
@@ -143,7 +149,8 @@ impl EmitterSampler {
     ) -> Result<wgpu::Buffer> {
         let out = gpu.storage("emitter irradiance", points.count.max(1) as u64 * 16)?;
         let (grid_a, grid_b) = crate::trace::sample_grid(slots.max(1) * samples.max(1));
-        let (stage, kernel) = self.nee.for_tree(gpu, bvh)?;
+        // The variant for this call's materials, which it binds (below) in the tree's stead.
+        let (stage, kernel) = self.nee.for_tree_with(gpu, bvh, mats.features)?;
         // A submission per range of points and piece of their rays, at most
         // `gpu.caps.shadow_rays` rays each (src/gpu/submit.rs); every point's rays are its
         // own, so the ranges change nothing but the submissions. The pieces run in order:

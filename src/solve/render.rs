@@ -509,6 +509,11 @@ impl Renderer {
         let hit_sites = self.hit_sites.get(gpu, features)?;
         let emission_sample = self.emission_sample.get(gpu, features)?;
         let emission_batch = self.emission_batch.get(gpu, features)?;
+        // One bind group serves both: one file and variant, one stage in the compile cache.
+        debug_assert!(std::sync::Arc::ptr_eq(
+            &emission_sample.stage,
+            &emission_batch.stage
+        ));
         let max_dim = gpu.limits.max_compute_workgroups_per_dimension;
         let nee = solved.nee.as_ref().filter(|_| pixel);
         let sky = solved.environment.as_ref().filter(|_| pixel);
