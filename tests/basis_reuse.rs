@@ -23,25 +23,6 @@ fn options(basis: Basis, direct: DirectMode) -> SolveOptions {
     }
 }
 
-/// (RMS difference / mean, largest difference / peak, pixels that differ) of two images.
-fn compare(a: &Image, b: &Image) -> (f64, f64, usize) {
-    let (mut sq, mut sum, mut peak, mut largest, mut differ) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0);
-    for (p, q) in a.radiance.iter().zip(&b.radiance) {
-        let mut this = 0.0f64;
-        for c in 0..3 {
-            let d = (p[c] as f64 - q[c] as f64).abs();
-            sq += d * d;
-            sum += p[c] as f64;
-            peak = peak.max(p[c] as f64);
-            this = this.max(d);
-        }
-        largest = largest.max(this);
-        differ += (this > 0.0) as usize;
-    }
-    let count = a.radiance.len() as f64 * 3.0;
-    ((sq / count).sqrt() / (sum / count), largest / peak, differ)
-}
-
 #[test]
 fn reusing_the_centre_basis_stays_within_the_tolerance_of_walking_every_sample() {
     let g = gpu();
@@ -57,7 +38,7 @@ fn reusing_the_centre_basis_stays_within_the_tolerance_of_walking_every_sample()
             solver.set_basis_reuse(true);
             let (reused, stats) = solver.render(g, &solved, &cam, &o, &|_| {}).unwrap();
             assert!(stats.basis_reuse);
-            let (rms, largest, differ) = compare(&walked, &reused);
+            let (rms, largest, differ) = common::image_difference(&walked, &reused);
             println!(
                 "{basis:?} {direct:?}: RMS {rms:.2e} of the mean, largest {largest:.2e} of the \
                  peak, {differ} of {} pixels differ",

@@ -55,19 +55,8 @@ fn render(scene: &Scene, every_path: bool) -> (Image, Vec<[f32; 4]>, MaterialFea
 
 /// (RMS difference / mean, largest difference / peak) of two images.
 fn compare(a: &Image, b: &Image) -> (f64, f64) {
-    let (mut sq, mut sum, mut peak, mut largest) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for (p, q) in a.radiance.iter().zip(&b.radiance) {
-        for c in 0..3 {
-            let d = (p[c] as f64 - q[c] as f64).abs();
-            sq += d * d;
-            sum += p[c] as f64;
-            peak = peak.max(p[c] as f64);
-            largest = largest.max(d);
-        }
-    }
-    let count = a.radiance.len() as f64 * 3.0;
-    assert!(sum > 0.0, "a black image hides every difference");
-    ((sq / count).sqrt() / (sum / count), largest / peak)
+    let (rms, largest, _) = common::image_difference(a, b);
+    (rms, largest)
 }
 
 #[test]

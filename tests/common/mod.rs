@@ -669,3 +669,26 @@ pub fn add_canopy(
         }
     }
 }
+
+/// (RMS difference / mean, largest difference / peak, pixels that differ) of two images.
+pub fn image_difference(
+    a: &gpurad::solve::render::Image,
+    b: &gpurad::solve::render::Image,
+) -> (f64, f64, usize) {
+    let (mut sq, mut sum, mut peak, mut largest, mut differ) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0);
+    for (p, q) in a.radiance.iter().zip(&b.radiance) {
+        let mut this = 0.0f64;
+        for c in 0..3 {
+            let d = (p[c] as f64 - q[c] as f64).abs();
+            sq += d * d;
+            sum += p[c] as f64;
+            peak = peak.max(p[c] as f64);
+            this = this.max(d);
+        }
+        largest = largest.max(this);
+        differ += (this > 0.0) as usize;
+    }
+    let count = a.radiance.len() as f64 * 3.0;
+    assert!(sum > 0.0, "a black image hides every difference");
+    ((sq / count).sqrt() / (sum / count), largest / peak, differ)
+}
