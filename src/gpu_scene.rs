@@ -313,13 +313,19 @@ impl MaterialFeatures {
     /// with both; a unit test below checks them against each other).
     pub fn of(scene: &Scene) -> MaterialFeatures {
         MaterialFeatures {
-            textures: scene.materials.iter().any(|m| {
-                m.base_color_texture.is_some()
-                    || m.emissive_texture.is_some()
-                    || m.transmission.as_ref().is_some_and(|t| t.texture.is_some())
-            }),
+            textures: Self::samples_textures(&scene.materials),
             vertex_colors: scene.colors.iter().any(|c| *c != glam::Vec4::ONE),
         }
+    }
+
+    /// Whether some of `materials` samples a texture: [`MaterialFeatures::of`]'s `textures`,
+    /// without the pass over the corners.
+    pub fn samples_textures(materials: &[crate::scene::Material]) -> bool {
+        materials.iter().any(|m| {
+            m.base_color_texture.is_some()
+                || m.emissive_texture.is_some()
+                || m.transmission.as_ref().is_some_and(|t| t.texture.is_some())
+        })
     }
 
     pub fn index(self) -> usize {
@@ -515,8 +521,9 @@ impl GpuMaterials {
             ));
         }
         // The stages run the variant of the solved materials: a texture now where there was
-        // none would be compiled out (and its texels were never uploaded).
-        if MaterialFeatures::of(scene).textures && !self.features.textures {
+        // none would be compiled out (and its texels were never uploaded). Only the
+        // materials: relighting rewrites them frame after frame, not the corners.
+        if MaterialFeatures::samples_textures(&scene.materials) && !self.features.textures {
             return Err(crate::Error::scene(
                 &scene.source,
                 "relighting needs the same materials as the solve: these sample a texture, the solved ones none",

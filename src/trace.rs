@@ -177,7 +177,7 @@ impl Traversal {
         };
         let eager = gpu.eager_materials;
         let (features, cell) = t.cell(false, false, eager);
-        let _ = cell.set(t.compile(gpu, false, false, features)?);
+        crate::gpu::kernel::cached(cell, || t.compile(gpu, false, false, features))?;
         if gpu.every_variant {
             let alphas: &[bool] = if tracing { &[false, true] } else { &[false] };
             for &alpha in alphas {
@@ -191,7 +191,8 @@ impl Traversal {
     }
 
     /// The features a variant is compiled for (those of `features` that its code reads:
-    /// none where it evaluates no material), and its cell.
+    /// none where it evaluates no material; `alpha` is only ever set for a tracing stage),
+    /// and its cell.
     #[allow(
         clippy::type_complexity,
         reason = "the cell of `kernels`, whose type is spelled there"
@@ -202,7 +203,7 @@ impl Traversal {
         alpha: bool,
         features: MaterialFeatures,
     ) -> (MaterialFeatures, &std::sync::OnceLock<(Arc<Stage>, Kernel)>) {
-        let features = if self.tracing && (alpha || self.shading) {
+        let features = if alpha || self.shading {
             features
         } else {
             MaterialFeatures::NONE

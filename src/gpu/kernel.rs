@@ -51,6 +51,17 @@ impl Stage {
         Self::variant(gpu, name, &[])
     }
 
+    /// A stage that evaluates materials (wgsl/shared/material.wgsl), compiled for
+    /// `features` (its `TEXTURES` and `VERTEX_COLORS`; `MaterialFeatures::ALL` for every
+    /// path).
+    pub fn for_materials(
+        gpu: &Gpu,
+        name: &'static str,
+        features: MaterialFeatures,
+    ) -> Result<Arc<Stage>> {
+        Self::variant(gpu, name, &features.consts())
+    }
+
     /// The stage with some `override` constants fixed at compose time
     /// (`shaders::compose_with`).
     pub fn variant(gpu: &Gpu, name: &'static str, consts: &[(&str, &str)]) -> Result<Arc<Stage>> {
@@ -222,7 +233,7 @@ impl MaterialKernel {
     /// `stage`.
     pub fn get(&self, gpu: &Gpu, features: MaterialFeatures) -> Result<&Kernel> {
         cached(&self.kernels[features.index()], || {
-            Ok(Stage::variant(gpu, self.file, &features.consts())?.kernel(gpu, self.entry))
+            Ok(Stage::for_materials(gpu, self.file, features)?.kernel(gpu, self.entry))
         })
     }
 }

@@ -179,10 +179,10 @@ impl SiteEmission {
     pub fn new(gpu: &Gpu) -> Result<SiteEmission> {
         // Once per element (relighting): every material path compiled in (MaterialFeatures::ALL), no
         // variant per scene.
-        let stage = crate::gpu::kernel::Stage::variant(
+        let stage = crate::gpu::kernel::Stage::for_materials(
             gpu,
             "site_emission.wgsl",
-            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+            crate::gpu_scene::MaterialFeatures::ALL,
         )?;
         Ok(SiteEmission {
             kernel: stage.kernel(gpu, "site_emission_main"),

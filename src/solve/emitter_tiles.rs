@@ -97,10 +97,10 @@ impl EmitterTiles {
     pub fn new(gpu: &Gpu) -> Result<EmitterTiles> {
         // Once per triangle: every material path compiled in (MaterialFeatures::ALL), no
         // variant per scene.
-        let stage = Stage::variant(
+        let stage = Stage::for_materials(
             gpu,
             "emitter_tiles.wgsl",
-            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+            crate::gpu_scene::MaterialFeatures::ALL,
         )?;
         Ok(EmitterTiles {
             mark: stage.kernel(gpu, "mark_main"),

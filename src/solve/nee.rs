@@ -79,10 +79,10 @@ impl EmitterSampler {
     pub fn new(gpu: &Gpu) -> Result<EmitterSampler> {
         // Once per triangle: every material path compiled in (MaterialFeatures::ALL), no
         // variant per scene.
-        let s = Stage::variant(
+        let s = Stage::for_materials(
             gpu,
             "emitter_power.wgsl",
-            &crate::gpu_scene::MaterialFeatures::ALL.consts(),
+            crate::gpu_scene::MaterialFeatures::ALL,
         )?;
         Ok(EmitterSampler {
             power: (s.clone(), s.kernel(gpu, "power_main")),

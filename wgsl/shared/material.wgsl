@@ -26,8 +26,8 @@ const MATERIAL_ALPHA_TESTED: u32 = 14u;
 // `MaterialKernel` and src/trace.rs `Traversal` compile the variant). Without them the code
 // that reads textures or corner colours is left out: on lavapipe a SIMD group pays for the
 // loads of a branch even where none of its lanes takes it (BENCHMARKS.md "What a branch
-// saves on lavapipe", "Materials without textures compiled without them"). The defaults keep
-// every path, for stages compiled without the constants.
+// saves on lavapipe", "Materials without textures compiled without them"). Every stage sets
+// them; the defaults (every path) are for the composed files' naga validation alone.
 override TEXTURES: bool = true;
 override VERTEX_COLORS: bool = true;
 
